@@ -1,0 +1,6 @@
+"""Benchmark suites for ``visnav bench``; each module defines ``cases(quick)``."""
+
+# Suite modules, in the order the table lists them.
+SUITES = [
+    "color",
+]

@@ -1,0 +1,5 @@
+import sys
+
+from visnav.cli import main
+
+sys.exit(main())

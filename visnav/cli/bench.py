@@ -1,0 +1,39 @@
+"""``visnav bench``: median time per call of each stage beside a same-run baseline."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from visnav import bench
+from visnav._io import write_json
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("bench", help="time each stage against a same-run baseline")
+    p.add_argument("groups", nargs="*", help="suites to run (default: all)")
+    p.add_argument("--json", metavar="FILE", help="also write the table as JSON")
+    p.add_argument("--repeats", type=int, default=7, help="timed runs per case (median taken)")
+    p.add_argument("--quick", action="store_true", help="fewer, smaller cases (for tests)")
+    return p
+
+
+def run(args) -> int:
+    if args.repeats < 1:
+        raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
+    bench.single_thread()
+    cases = bench.collect(args.groups or None, quick=args.quick)
+    table = bench.run_cases(cases, repeats=args.repeats,
+                            progress=lambda s: print(f"  timing {s}", file=sys.stderr))
+    with_pd_opts(lambda: print(table.to_string(index=False)))
+    if args.json:
+        write_json(args.json, {"repeats": args.repeats, "cases": table.to_dict(orient="records")})
+        print(f"wrote {args.json}")
+    return 0
+
+
+def with_pd_opts(fn):
+    import pandas as pd
+
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        fn()

@@ -1,0 +1,1 @@
+"""Scores against truth: masks (SAD, IoU, F1, Q), matches, trajectories and maps."""
