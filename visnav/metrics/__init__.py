@@ -1,1 +1,3 @@
 """Scores against truth: masks (SAD, IoU, F1, Q), matches, trajectories and maps."""
+
+from visnav.metrics.masks import *  # noqa: F401,F403
