@@ -1,0 +1,730 @@
+"""Ground-plane features: corner detectors, SIFT keypoints and windowed matching.
+
+The thesis (section 4.2) computes SIFT keypoints and descriptors only inside the
+detected path, so every keypoint lies on the ground plane (Figure 5), and matches a
+keypoint only against candidates near the place it is expected to be in the next
+frame. Section 5.2 compares detection and matching on the grayscale image with the
+same on the log-chromaticity (invariant) image, where shadow edges are weak.
+
+Contents
+--------
+structure_tensor, harris, shi_tomasi, noble
+    Corner response maps from the smoothed structure tensor of a single-channel image.
+corner_peaks, detect_corners
+    Non-maximum suppression of a response map into corner locations.
+to_space
+    The single-channel uint8 image SIFT runs on: ``"gray"`` or ``"invariant"``.
+detect_and_describe
+    OpenCV SIFT, optionally restricted to an (eroded) path mask.
+match
+    Lowe's ratio test, an optional mutual check and the expected-location window.
+match_correctness
+    Whether each match agrees with a known homography.
+
+Coordinates are OpenCV's: ``(x, y)`` = (column, row), in pixels, with pixel centres
+at integer positions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Literal, Union
+
+import cv2
+import numpy as np
+
+from visnav._checks import check_gray, check_int, check_mask, check_positive, check_rgb
+
+__all__ = [
+    "Corners",
+    "Keypoints",
+    "Matches",
+    "structure_tensor",
+    "harris",
+    "shi_tomasi",
+    "noble",
+    "corner_peaks",
+    "detect_corners",
+    "to_space",
+    "erode_mask",
+    "detect_and_describe",
+    "match",
+    "project_points",
+    "match_correctness",
+]
+
+Space = Literal["gray", "invariant"]
+#: A prediction of where image-1 points appear in image 2: a (3, 3) homography or a
+#: function mapping an (N, 2) array of (x, y) to an (N, 2) array.
+Expected = Union[np.ndarray, Callable[[np.ndarray], np.ndarray]]
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass(frozen=True)
+class Corners:
+    """Corner locations and their detector responses.
+
+    Attributes
+    ----------
+    xy : (N, 2) float64 array
+        Corner positions ``(x, y)`` in pixels, strongest first.
+    response : (N,) float32 array
+        The detector's response at each corner.
+    """
+
+    xy: np.ndarray
+    response: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.xy.shape[0])
+
+    def to_frame(self):
+        """The corners as a pandas table with columns ``x, y, response``."""
+        import pandas as pd
+
+        return pd.DataFrame({"x": self.xy[:, 0], "y": self.xy[:, 1], "response": self.response})
+
+
+@dataclass(frozen=True)
+class Keypoints:
+    """SIFT keypoints of one image and their descriptors.
+
+    Attributes
+    ----------
+    xy : (N, 2) float32 array
+        Keypoint positions ``(x, y)`` in pixels.
+    size : (N,) float32 array
+        Diameter of the keypoint's neighbourhood, pixels.
+    angle : (N,) float32 array
+        Main orientation, degrees in [0, 360).
+    response : (N,) float32 array
+        Detector response (contrast of the scale-space extremum).
+    descriptors : (N, 128) float32 array
+        SIFT descriptors.
+    """
+
+    xy: np.ndarray
+    size: np.ndarray
+    angle: np.ndarray
+    response: np.ndarray
+    descriptors: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.xy.shape[0])
+
+    @classmethod
+    def empty(cls) -> "Keypoints":
+        """No keypoints (a blank frame or an empty mask)."""
+        z = np.zeros(0, np.float32)
+        return cls(np.zeros((0, 2), np.float32), z, z.copy(), z.copy(), np.zeros((0, 128), np.float32))
+
+    def scaled(self, sx: float, sy: float | None = None) -> "Keypoints":
+        """The same keypoints in an image ``sx`` (``sy``) times as wide (tall).
+
+        Pixel centres are kept aligned, as by ``cv2.resize``:
+        ``x' = (x + 0.5) * sx - 0.5``. Sizes scale by the mean factor.
+        """
+        sx = check_positive(sx, "sx")
+        sy = sx if sy is None else check_positive(sy, "sy")
+        xy = np.empty_like(self.xy)
+        xy[:, 0] = (self.xy[:, 0] + 0.5) * sx - 0.5
+        xy[:, 1] = (self.xy[:, 1] + 0.5) * sy - 0.5
+        return Keypoints(xy, (self.size * (sx + sy) / 2).astype(np.float32), self.angle,
+                         self.response, self.descriptors)
+
+    def to_frame(self):
+        """The keypoints as a pandas table: ``x, y, size, angle, response``."""
+        import pandas as pd
+
+        return pd.DataFrame({"x": self.xy[:, 0], "y": self.xy[:, 1], "size": self.size,
+                             "angle": self.angle, "response": self.response})
+
+
+@dataclass(frozen=True)
+class Matches:
+    """Matches between the keypoints of two images.
+
+    Attributes
+    ----------
+    pairs : (M, 2) int64 array
+        Row ``(i, j)``: keypoint ``i`` of image 1 matches keypoint ``j`` of image 2.
+    distances : (M,) float32 array
+        Euclidean descriptor distance of each match.
+    xy1, xy2 : (M, 2) float32 arrays
+        The matched positions ``(x, y)`` in image 1 and image 2, pixels.
+    n_keypoints : tuple of int
+        How many keypoints each image had, ``(n1, n2)``.
+    """
+
+    pairs: np.ndarray
+    distances: np.ndarray
+    xy1: np.ndarray
+    xy2: np.ndarray
+    n_keypoints: tuple[int, int] = (0, 0)
+
+    def __len__(self) -> int:
+        return int(self.pairs.shape[0])
+
+    @classmethod
+    def empty(cls, n_keypoints: tuple[int, int] = (0, 0)) -> "Matches":
+        """No matches."""
+        return cls(np.zeros((0, 2), np.int64), np.zeros(0, np.float32),
+                   np.zeros((0, 2), np.float32), np.zeros((0, 2), np.float32),
+                   (int(n_keypoints[0]), int(n_keypoints[1])))
+
+    def subset(self, keep: np.ndarray) -> "Matches":
+        """The matches selected by the boolean or index array ``keep``."""
+        return Matches(self.pairs[keep], self.distances[keep], self.xy1[keep], self.xy2[keep],
+                       self.n_keypoints)
+
+    def to_frame(self):
+        """The matches as a pandas table: ``i, j, x1, y1, x2, y2, distance``."""
+        import pandas as pd
+
+        return pd.DataFrame({"i": self.pairs[:, 0], "j": self.pairs[:, 1],
+                             "x1": self.xy1[:, 0], "y1": self.xy1[:, 1],
+                             "x2": self.xy2[:, 0], "y2": self.xy2[:, 1],
+                             "distance": self.distances})
+
+
+# --------------------------------------------------------------------------- corners
+
+
+def _as_float(img: np.ndarray, name: str) -> np.ndarray:
+    """A single-channel image as float32, integers scaled to [0, 1] by their dtype's range."""
+    arr = check_gray(img, name)
+    if arr.dtype == bool:
+        return arr.astype(np.float32)
+    if np.issubdtype(arr.dtype, np.integer):
+        return (arr.astype(np.float32) / float(np.iinfo(arr.dtype).max))
+    if not np.issubdtype(arr.dtype, np.floating):
+        raise ValueError(f"{name} must hold integer or float values, got dtype {arr.dtype}")
+    out = arr.astype(np.float32, copy=False)
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"{name} must hold finite values, got NaN or inf")
+    return out
+
+
+def structure_tensor(
+    img: np.ndarray, sigma: float = 1.5, *, ksize: int = 3, box: int | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The smoothed structure tensor (second-moment matrix) of an image.
+
+    Parameters
+    ----------
+    img : (H, W) array, uint8 / uint16 / float
+        Single-channel image; integer images are scaled to [0, 1] first.
+    sigma : float
+        Standard deviation of the Gaussian window, pixels (ignored when ``box`` is given).
+    ksize : int
+        Aperture of the Sobel derivative (1, 3, 5 or 7).
+    box : int, optional
+        Use a ``box`` x ``box`` mean filter instead of the Gaussian window.
+
+    Returns
+    -------
+    axx, axy, ayy : (H, W) float32 arrays
+        Window sums of ``Ix**2``, ``Ix*Iy`` and ``Iy**2``.
+    """
+    f = _as_float(img, "img")
+    sigma = check_positive(sigma, "sigma")
+    ksize = check_int(ksize, "ksize", minimum=1)
+    if ksize not in (1, 3, 5, 7):
+        raise ValueError(f"ksize must be 1, 3, 5 or 7, got {ksize}")
+    ix = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=ksize, borderType=cv2.BORDER_REFLECT)
+    iy = cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=ksize, borderType=cv2.BORDER_REFLECT)
+    if box is not None:
+        box = check_int(box, "box", minimum=1)
+
+        def smooth(a: np.ndarray) -> np.ndarray:
+            return cv2.boxFilter(a, cv2.CV_32F, (box, box), borderType=cv2.BORDER_REFLECT)
+    else:
+        def smooth(a: np.ndarray) -> np.ndarray:
+            return cv2.GaussianBlur(a, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+    return smooth(ix * ix), smooth(ix * iy), smooth(iy * iy)
+
+
+def harris(img: np.ndarray, k: float = 0.04, sigma: float = 1.5, *, ksize: int = 3) -> np.ndarray:
+    """Harris corner response ``det(A) - k * trace(A)**2`` of the structure tensor ``A``.
+
+    Parameters
+    ----------
+    img : (H, W) array, uint8 or float
+        Single-channel image.
+    k : float
+        Harris sensitivity, typically 0.04-0.06.
+    sigma : float
+        Gaussian window of the structure tensor, pixels.
+    ksize : int
+        Sobel aperture.
+
+    Returns
+    -------
+    (H, W) float32 array
+        Positive at corners, negative along edges, near zero in flat regions.
+    """
+    k = check_positive(k, "k")
+    axx, axy, ayy = structure_tensor(img, sigma, ksize=ksize)
+    tr = axx + ayy
+    return (axx * ayy - axy * axy - np.float32(k) * tr * tr).astype(np.float32)
+
+
+def shi_tomasi(img: np.ndarray, sigma: float = 1.5, *, ksize: int = 3) -> np.ndarray:
+    """Shi and Tomasi's response: the smaller eigenvalue of the structure tensor.
+
+    Parameters
+    ----------
+    img : (H, W) array, uint8 or float
+        Single-channel image.
+    sigma : float
+        Gaussian window of the structure tensor, pixels.
+    ksize : int
+        Sobel aperture.
+
+    Returns
+    -------
+    (H, W) float32 array, >= 0
+    """
+    axx, axy, ayy = structure_tensor(img, sigma, ksize=ksize)
+    half_tr = 0.5 * (axx + ayy)
+    root = np.sqrt(0.25 * (axx - ayy) ** 2 + axy * axy)
+    return np.maximum(half_tr - root, 0.0).astype(np.float32)
+
+
+def noble(img: np.ndarray, sigma: float = 1.5, *, ksize: int = 3, eps: float = 1e-12) -> np.ndarray:
+    """Noble's harmonic-mean corner response ``det(A) / trace(A)`` (thesis eq 3-4).
+
+    Unlike Harris there is no sensitivity ``k`` to tune. Where the trace is zero (a
+    flat patch) the response is 0, not NaN: ``eps`` is added to the trace.
+
+    Parameters
+    ----------
+    img : (H, W) array, uint8 or float
+        Single-channel image.
+    sigma : float
+        Gaussian window of the structure tensor, pixels.
+    ksize : int
+        Sobel aperture.
+    eps : float
+        Added to the trace to guard the division.
+
+    Returns
+    -------
+    (H, W) float32 array, >= 0
+        Half the harmonic mean of the two eigenvalues.
+    """
+    eps = check_positive(eps, "eps")
+    axx, axy, ayy = structure_tensor(img, sigma, ksize=ksize)
+    det = np.maximum(axx * ayy - axy * axy, 0.0)  # rounding can make it slightly negative
+    return (det / (axx + ayy + np.float32(eps))).astype(np.float32)
+
+
+def corner_peaks(
+    response: np.ndarray,
+    *,
+    min_distance: int = 5,
+    threshold_rel: float = 0.01,
+    max_corners: int | None = None,
+    mask: np.ndarray | None = None,
+    exclude_border: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Local maxima of a corner response map.
+
+    A pixel is a corner when it equals the maximum of its ``(2 * min_distance + 1)``
+    square neighbourhood (grey dilation), exceeds ``threshold_rel`` times the map's
+    maximum and is positive. Equal neighbouring maxima (plateaus) are all kept.
+
+    Parameters
+    ----------
+    response : (H, W) float array
+        A response map, e.g. from :func:`harris`.
+    min_distance : int
+        Suppression radius, pixels (>= 1).
+    threshold_rel : float
+        Least response as a fraction of the maximum response, in [0, 1].
+    max_corners : int, optional
+        Keep only the strongest ``max_corners``.
+    mask : (H, W) bool array, optional
+        Keep only corners where the mask is True.
+    exclude_border : int
+        Drop corners closer than this to the image border, pixels.
+
+    Returns
+    -------
+    xy : (N, 2) float64 array
+        Corner positions ``(x, y)``, strongest first.
+    responses : (N,) float32 array
+        Their responses.
+    """
+    r = check_gray(response, "response")
+    if not np.issubdtype(r.dtype, np.floating):
+        r = r.astype(np.float32)
+    r = r.astype(np.float32, copy=False)
+    if not np.all(np.isfinite(r)):
+        raise ValueError("response must hold finite values, got NaN or inf")
+    min_distance = check_int(min_distance, "min_distance", minimum=1)
+    threshold_rel = check_positive(threshold_rel, "threshold_rel", allow_zero=True)
+    if threshold_rel > 1:
+        raise ValueError(f"threshold_rel must be in [0, 1], got {threshold_rel}")
+    if max_corners is not None:
+        max_corners = check_int(max_corners, "max_corners", minimum=0)
+    exclude_border = check_int(exclude_border, "exclude_border", minimum=0)
+    empty = (np.zeros((0, 2), np.float64), np.zeros(0, np.float32))
+    rmax = float(r.max())
+    if rmax <= 0:
+        return empty
+    size = 2 * min_distance + 1
+    dil = cv2.dilate(r, np.ones((size, size), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    peak = (r == dil) & (r > 0) & (r >= threshold_rel * rmax)
+    if mask is not None:
+        peak &= check_mask(mask, r.shape)
+    if exclude_border:
+        b = exclude_border
+        peak[:b, :] = False
+        peak[-b:, :] = False
+        peak[:, :b] = False
+        peak[:, -b:] = False
+    rows, cols = np.nonzero(peak)
+    vals = r[rows, cols]
+    order = np.argsort(-vals, kind="stable")
+    if max_corners is not None:
+        order = order[:max_corners]
+    xy = np.stack([cols[order], rows[order]], axis=1).astype(np.float64)
+    return xy, vals[order].astype(np.float32)
+
+
+def detect_corners(
+    img: np.ndarray,
+    method: Literal["harris", "shi_tomasi", "noble"] = "harris",
+    *,
+    sigma: float = 1.5,
+    k: float = 0.04,
+    min_distance: int = 5,
+    threshold_rel: float = 0.01,
+    max_corners: int | None = None,
+    mask: np.ndarray | None = None,
+    exclude_border: int = 0,
+) -> Corners:
+    """Compute one detector's response map and its peaks (see :func:`corner_peaks`)."""
+    if method == "harris":
+        resp = harris(img, k=k, sigma=sigma)
+    elif method == "shi_tomasi":
+        resp = shi_tomasi(img, sigma=sigma)
+    elif method == "noble":
+        resp = noble(img, sigma=sigma)
+    else:
+        raise ValueError(f"method must be 'harris', 'shi_tomasi' or 'noble', got {method!r}")
+    xy, r = corner_peaks(resp, min_distance=min_distance, threshold_rel=threshold_rel,
+                         max_corners=max_corners, mask=mask, exclude_border=exclude_border)
+    return Corners(xy, r)
+
+
+# --------------------------------------------------------------------------- SIFT
+
+
+def to_space(rgb: np.ndarray, space: Space = "gray", *, theta_deg: float = 43.58) -> np.ndarray:
+    """The single-channel uint8 image features are computed on.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) uint8 array
+        The frame.
+    space : {"gray", "invariant"}
+        ``"gray"``: :func:`visnav.color.grayscale` scaled to 0-255;
+        ``"invariant"``: :func:`visnav.color.invariant_image` (log-chromaticity
+        projection at ``theta_deg``, exponentiated and equalised).
+    theta_deg : float
+        Invariant direction, degrees (only for ``"invariant"``).
+
+    Returns
+    -------
+    (H, W) uint8 array
+    """
+    from visnav import color
+
+    rgb = check_rgb(rgb, "rgb")
+    if space == "gray":
+        g = color.grayscale(rgb)
+        return np.clip(np.rint(np.asarray(g, np.float32) * 255.0), 0, 255).astype(np.uint8)
+    if space == "invariant":
+        return np.asarray(color.invariant_image(rgb, theta_deg=theta_deg), np.uint8)
+    raise ValueError(f"space must be 'gray' or 'invariant', got {space!r}")
+
+
+def erode_mask(mask: np.ndarray, px: int) -> np.ndarray:
+    """Shrink a boolean mask by ``px`` pixels (3x3 cross erosion, ``px`` times).
+
+    Parameters
+    ----------
+    mask : (H, W) bool array
+    px : int
+        Pixels to erode, >= 0.
+
+    Returns
+    -------
+    (H, W) bool array
+    """
+    m = check_mask(mask)
+    px = check_int(px, "px", minimum=0)
+    if px == 0 or not m.any():
+        return m.copy()
+    # Pixels outside the image count as outside the path, so the border erodes too.
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1, 2 * px + 1))
+    out = cv2.erode(m.astype(np.uint8), k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return out.astype(bool)
+
+
+def detect_and_describe(
+    image_u8: np.ndarray,
+    mask: np.ndarray | None = None,
+    *,
+    erode_px: int = 4,
+    n_features: int = 0,
+    n_octave_layers: int = 3,
+    contrast_threshold: float = 0.04,
+    edge_threshold: float = 10.0,
+    sigma: float = 1.6,
+) -> Keypoints:
+    """Detect SIFT keypoints and compute their descriptors (OpenCV ``SIFT_create``).
+
+    Parameters
+    ----------
+    image_u8 : (H, W) uint8 array
+        Single-channel image, e.g. from :func:`to_space`.
+    mask : (H, W) bool array, optional
+        Detect only inside this region (the detected path, thesis Fig 5). It is first
+        eroded by ``erode_px`` so that keypoints right at the boundary, whose
+        descriptors would straddle it, are not kept.
+    erode_px : int
+        Erosion of ``mask`` in pixels (0 = use it as is).
+    n_features : int
+        Keep the best ``n_features`` keypoints (0 = all).
+    n_octave_layers, contrast_threshold, edge_threshold, sigma
+        OpenCV's SIFT parameters (Lowe's defaults).
+
+    Returns
+    -------
+    Keypoints
+        ``N = 0`` for a blank frame or an empty mask.
+    """
+    img = check_gray(image_u8, "image_u8")
+    if img.dtype != np.uint8:
+        raise ValueError(f"image_u8 must have dtype uint8, got {img.dtype}")
+    n_features = check_int(n_features, "n_features", minimum=0)
+    n_octave_layers = check_int(n_octave_layers, "n_octave_layers", minimum=1)
+    contrast_threshold = check_positive(contrast_threshold, "contrast_threshold", allow_zero=True)
+    edge_threshold = check_positive(edge_threshold, "edge_threshold")
+    sigma = check_positive(sigma, "sigma")
+    m8 = None
+    if mask is not None:
+        m = erode_mask(check_mask(mask, img.shape), erode_px)
+        if not m.any():
+            return Keypoints.empty()
+        m8 = m.astype(np.uint8) * 255
+    sift = cv2.SIFT_create(nfeatures=n_features, nOctaveLayers=n_octave_layers,
+                           contrastThreshold=contrast_threshold, edgeThreshold=edge_threshold,
+                           sigma=sigma)
+    kps, desc = sift.detectAndCompute(np.ascontiguousarray(img), m8)
+    if not kps or desc is None:
+        return Keypoints.empty()
+    xy = np.array([kp.pt for kp in kps], np.float32).reshape(-1, 2)
+    size = np.array([kp.size for kp in kps], np.float32)
+    angle = np.array([kp.angle for kp in kps], np.float32)
+    resp = np.array([kp.response for kp in kps], np.float32)
+    return Keypoints(xy, size, angle, resp, np.asarray(desc, np.float32).reshape(-1, 128))
+
+
+# --------------------------------------------------------------------------- matching
+
+
+def project_points(h: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Map points by a homography.
+
+    Parameters
+    ----------
+    h : (3, 3) array
+    xy : (N, 2) array
+        Points ``(x, y)``.
+
+    Returns
+    -------
+    (N, 2) float64 array
+        The mapped points; points mapped to or behind the line at infinity
+        (``w <= 0``) come back as ``inf`` so no distance test can accept them.
+    """
+    h = np.asarray(h, np.float64)
+    if h.shape != (3, 3) or not np.all(np.isfinite(h)):
+        raise ValueError(f"homography must be a finite (3, 3) array, got shape {h.shape}")
+    p = np.asarray(xy, np.float64).reshape(-1, 2)
+    w = h[2, 0] * p[:, 0] + h[2, 1] * p[:, 1] + h[2, 2]
+    num = p @ h[:2, :2].T + h[:2, 2]
+    out = np.full_like(num, np.inf)
+    ok = w > 1e-12
+    out[ok] = num[ok] / w[ok, None]
+    return out
+
+
+def _predict(expected: Expected | None, xy: np.ndarray) -> np.ndarray:
+    if expected is None:
+        return xy.astype(np.float64)
+    if callable(expected):
+        pred = np.asarray(expected(xy.astype(np.float64)), np.float64)
+        if pred.shape != xy.shape:
+            raise ValueError(f"expected must map (N, 2) points to (N, 2), got shape {pred.shape}")
+        return np.where(np.isfinite(pred), pred, np.inf)
+    return project_points(expected, xy)
+
+
+def match(
+    kp1: Keypoints,
+    kp2: Keypoints,
+    *,
+    ratio: float = 0.8,
+    mutual: bool = False,
+    expected: Expected | None = None,
+    window: float | None = None,
+    max_distance: float | None = None,
+    chunk: int = 1024,
+) -> Matches:
+    """Match descriptors with Lowe's ratio test, optionally inside an expected window.
+
+    For each keypoint ``i`` of image 1, the candidates are the keypoints of image 2
+    (all of them, or only those within ``window`` pixels of the predicted position of
+    ``i``). The nearest candidate ``j`` is accepted when its descriptor distance is
+    below ``ratio`` times that of the second nearest. A keypoint with a single
+    candidate in its window has no second distance: it passes the ratio test (use
+    ``max_distance`` to bound such matches).
+
+    Parameters
+    ----------
+    kp1, kp2 : Keypoints
+        Keypoints of image 1 and image 2.
+    ratio : float
+        Lowe's ratio, in (0, 1].
+    mutual : bool
+        Also require ``i`` to be the nearest candidate of ``j`` (cross check, under the
+        same window).
+    expected : (3, 3) array or callable, optional
+        Where each keypoint of image 1 should appear in image 2: a homography, or a
+        function mapping (N, 2) ``(x, y)`` to (N, 2). Default: the same place (a camera
+        that has not moved), used only when ``window`` is given.
+    window : float, optional
+        Search radius around the predicted position, pixels. None = whole image.
+    max_distance : float, optional
+        Reject matches whose descriptor distance exceeds this.
+    chunk : int
+        Rows of the distance matrix computed at a time (bounds memory).
+
+    Returns
+    -------
+    Matches
+        Empty when either image has no keypoints.
+    """
+    ratio = check_positive(ratio, "ratio")
+    if ratio > 1:
+        raise ValueError(f"ratio must be in (0, 1], got {ratio}")
+    if window is not None:
+        window = check_positive(window, "window")
+    elif expected is not None:
+        raise ValueError("window must be given when expected is given, got window=None")
+    if max_distance is not None:
+        max_distance = check_positive(max_distance, "max_distance")
+    chunk = check_int(chunk, "chunk", minimum=1)
+    for name, kp in (("kp1", kp1), ("kp2", kp2)):
+        if not isinstance(kp, Keypoints):
+            raise ValueError(f"{name} must be a Keypoints, got {type(kp).__name__}")
+    n1, n2 = len(kp1), len(kp2)
+    if n1 == 0 or n2 == 0:
+        return Matches.empty((n1, n2))
+
+    d1 = kp1.descriptors.astype(np.float32, copy=False)
+    d2 = kp2.descriptors.astype(np.float32, copy=False)
+    sq2 = np.einsum("ij,ij->i", d2, d2)
+    pred = _predict(expected, kp1.xy) if window is not None else None
+    xy2 = kp2.xy.astype(np.float64)
+
+    best_j = np.empty(n1, np.int64)
+    best_d = np.empty(n1, np.float64)
+    second_d = np.empty(n1, np.float64)
+    col_best_i = np.full(n2, -1, np.int64)
+    col_best_d = np.full(n2, np.inf)
+    rows = np.arange(n1)
+    for s in range(0, n1, chunk):
+        e = min(s + chunk, n1)
+        a = d1[s:e]
+        # Squared distances by |a|^2 + |b|^2 - 2ab (one matrix product), then sqrt.
+        dd = np.einsum("ij,ij->i", a, a)[:, None] + sq2[None, :] - 2.0 * (a @ d2.T)
+        dist = np.sqrt(np.maximum(dd, 0.0))
+        if pred is not None:
+            dx = pred[s:e, 0, None] - xy2[None, :, 0]
+            dy = pred[s:e, 1, None] - xy2[None, :, 1]
+            with np.errstate(invalid="ignore"):
+                far = ~(dx * dx + dy * dy <= window * window)
+            dist[far] = np.inf
+        if n2 >= 2:
+            two = np.argpartition(dist, 1, axis=1)[:, :2]
+            dv = np.take_along_axis(dist, two, axis=1)
+            first = np.argmin(dv, axis=1)
+            r = np.arange(e - s)
+            best_j[s:e] = two[r, first]
+            best_d[s:e] = dv[r, first]
+            second_d[s:e] = dv[r, 1 - first]
+        else:
+            best_j[s:e] = 0
+            best_d[s:e] = dist[:, 0]
+            second_d[s:e] = np.inf
+        if mutual:
+            ci = np.argmin(dist, axis=0)
+            cd = dist[ci, np.arange(n2)]
+            better = cd < col_best_d
+            col_best_d[better] = cd[better]
+            col_best_i[better] = ci[better] + s
+
+    ok = np.isfinite(best_d)
+    with np.errstate(invalid="ignore"):
+        ok &= ~(best_d >= ratio * second_d)  # inf second distance always passes
+    if max_distance is not None:
+        ok &= best_d <= max_distance
+    if mutual:
+        ok &= col_best_i[best_j] == rows
+    i = rows[ok]
+    j = best_j[ok]
+    if i.size == 0:
+        return Matches.empty((n1, n2))
+    # Report exact distances (the expansion above loses a little precision).
+    exact = np.linalg.norm(d1[i].astype(np.float64) - d2[j].astype(np.float64), axis=1)
+    return Matches(np.stack([i, j], axis=1).astype(np.int64), exact.astype(np.float32),
+                   kp1.xy[i].astype(np.float32), kp2.xy[j].astype(np.float32), (n1, n2))
+
+
+def match_correctness(matches: Matches, homography: np.ndarray | None = None,
+                      tol_px: float = 3.0) -> np.ndarray:
+    """Whether each match agrees with the true motion between the images.
+
+    A match is correct when its image-1 point, mapped by ``homography``, lands within
+    ``tol_px`` pixels of its image-2 point.
+
+    Parameters
+    ----------
+    matches : Matches
+    homography : (3, 3) array, optional
+        True mapping from image-1 to image-2 pixels; None = identity (static camera).
+    tol_px : float
+        Tolerance, pixels.
+
+    Returns
+    -------
+    (M,) bool array
+    """
+    if not isinstance(matches, Matches):
+        raise ValueError(f"matches must be a Matches, got {type(matches).__name__}")
+    tol_px = check_positive(tol_px, "tol_px")
+    if len(matches) == 0:
+        return np.zeros(0, bool)
+    h = np.eye(3) if homography is None else homography
+    mapped = project_points(h, matches.xy1)
+    gap = mapped - matches.xy2.astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        return np.einsum("ij,ij->i", gap, gap) <= tol_px * tol_px
