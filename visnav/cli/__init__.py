@@ -21,6 +21,7 @@ import sys
 COMMANDS = [
     "reproduce",
     "bench",
+    "match",
 ]
 
 

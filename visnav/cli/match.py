@@ -1,0 +1,109 @@
+"""``visnav match``: SIFT matches between two images, on grayscale or the invariant image.
+
+Keypoints are detected at a working size (the thesis's 240 x 320 by default) and the
+reported coordinates are scaled back to each input image's own pixels.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from visnav.cli import CommandError
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        rows, cols = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected ROWSxCOLS such as 240x320, got {text!r}") from None
+    if rows < 8 or cols < 8:
+        raise argparse.ArgumentTypeError(f"working size must be at least 8x8, got {text!r}")
+    return rows, cols
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("match", help="match SIFT features between two images",
+                       description="Detect and match SIFT features between two images "
+                                   "(Lowe's ratio test), on grayscale or the invariant image.")
+    p.add_argument("image1", metavar="IMAGE1", help="first image file")
+    p.add_argument("image2", metavar="IMAGE2", help="second image file")
+    p.add_argument("--space", choices=("gray", "invariant"), default="gray",
+                   help="image features are computed on (default: gray)")
+    p.add_argument("--theta", type=float, default=43.58, metavar="DEG",
+                   help="invariant direction for --space invariant (default: 43.58)")
+    p.add_argument("--mask-path", action="store_true",
+                   help="keep only keypoints on the detected path (ground plane)")
+    p.add_argument("--ratio", type=float, default=0.8, help="Lowe's ratio (default: 0.8)")
+    p.add_argument("--mutual", action="store_true", help="also require a mutual best match")
+    p.add_argument("--window", type=float, default=None, metavar="PX",
+                   help="search only this many working-size pixels around the same position")
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--working-size", type=_size, default=(240, 320), metavar="ROWSxCOLS",
+                      help="size features are detected at (default: 240x320)")
+    size.add_argument("--full-size", action="store_true",
+                      help="detect at each input's own size")
+    p.add_argument("--json", action="store_true", help="print the matches as JSON")
+    return p
+
+
+def _prepare(path: str, args):
+    from visnav import features
+    from visnav.image import load_rgb, resize_to_working
+
+    rgb = load_rgb(path)
+    h, w = rgb.shape[:2]
+    work = rgb if args.full_size else resize_to_working(rgb, args.working_size)
+    mask = None
+    if args.mask_path:
+        from visnav.segment import detect_path
+
+        mask = detect_path(work).mask
+    img = features.to_space(work, args.space, theta_deg=args.theta)
+    kp = features.detect_and_describe(img, mask)
+    # Scale factors from working-size pixels back to the input's pixels.
+    return kp, w / work.shape[1], h / work.shape[0]
+
+
+def run(args) -> int:
+    import numpy as np
+
+    from visnav import features
+
+    if not 0 < args.ratio <= 1:
+        raise ValueError(f"--ratio must be in (0, 1], got {args.ratio}")
+    if args.window is not None and not args.window > 0:
+        raise ValueError(f"--window must be > 0 pixels, got {args.window}")
+    try:
+        kp1, sx1, sy1 = _prepare(args.image1, args)
+        kp2, sx2, sy2 = _prepare(args.image2, args)
+    except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        raise CommandError(str(exc)) from None
+    m = features.match(kp1, kp2, ratio=args.ratio, mutual=args.mutual, window=args.window)
+    for name, kp in ((args.image1, kp1), (args.image2, kp2)):
+        if len(kp) == 0:
+            where = " on the detected path" if args.mask_path else ""
+            print(f"visnav match: note: no keypoints found{where} in {name}; 0 matches",
+                  file=sys.stderr)
+    x1 = (m.xy1[:, 0] + 0.5) * sx1 - 0.5
+    y1 = (m.xy1[:, 1] + 0.5) * sy1 - 0.5
+    x2 = (m.xy2[:, 0] + 0.5) * sx2 - 0.5
+    y2 = (m.xy2[:, 1] + 0.5) * sy2 - 0.5
+    if args.json:
+        out = {
+            "keypoints": [len(kp1), len(kp2)],
+            "matches": [
+                {"x1": round(float(a), 3), "y1": round(float(b), 3), "x2": round(float(c), 3),
+                 "y2": round(float(d), 3), "distance": round(float(e), 3)}
+                for a, b, c, d, e in zip(x1, y1, x2, y2, m.distances)
+            ],
+        }
+        print(json.dumps(out))
+        return 0
+    size = "full size" if args.full_size else "x".join(map(str, args.working_size))
+    print(f"{args.space} SIFT at {size}{', path only' if args.mask_path else ''}: "
+          f"{len(kp1)} and {len(kp2)} keypoints, {len(m)} matches (ratio {args.ratio})")
+    if len(m):
+        print(f"median descriptor distance {float(np.median(m.distances)):.1f}")
+    return 0
