@@ -1,0 +1,425 @@
+"""Color models of thesis 4.1: L2 normalisation (eq 1) and log-chromaticity projection (eq 2).
+
+Conventions
+-----------
+* Input is an RGB array (H, W, 3): uint8 (0..255), uint16 (0..65535) or float in [0, 1].
+  uint8 input takes a fast path through 256-entry lookup tables and OpenCV kernels;
+  other dtypes take a float32 numpy path that computes the same formulas.
+* **Zero-valued channels.** A logarithm or a division by a zero channel is undefined, so
+  every channel value is floored at half a quantisation step before use: ``0.5 / 255``
+  for uint8, ``0.5 / 65535`` for uint16 and :data:`FLOAT_FLOOR` for float input. Thus a
+  black pixel (0, 0, 0) L2-normalises to the neutral (1, 1, 1) / sqrt(3), and its
+  log-chromaticity is 0. No function here returns NaN or inf for finite input.
+* Angles are in degrees; ``theta_deg = 43.58`` (Li et al., the thesis's choice) is the
+  default invariant direction.
+
+References
+----------
+.. [1] Finlayson, Hordley, Lu, Drew, "On the removal of shadows from images", PAMI 2006.
+.. [2] Finlayson, Drew, Lu, "Entropy minimization for shadow removal", IJCV 2009.
+.. [3] Maddern et al., "Illumination invariant imaging: applications in robust
+       vision-based localisation, mapping and classification for autonomous vehicles",
+       ICRA Workshop 2014.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from visnav._checks import check_int, check_rgb
+
+__all__ = [
+    "THESIS_THETA_DEG",
+    "FLOAT_FLOOR",
+    "AngleEstimate",
+    "alpha_from_angle",
+    "alpha_from_peaks",
+    "angle_from_alpha",
+    "angle_from_peaks",
+    "calibrate_angle",
+    "grayscale",
+    "invariant_image",
+    "l2_normalize",
+    "log_chroma",
+    "log_chroma_coordinates",
+]
+
+#: The projection direction the thesis uses (degrees), after Li et al.
+THESIS_THETA_DEG = 43.58
+
+#: Floor applied to float channel values before division or logarithm.
+FLOAT_FLOOR = 0.5 / 255.0
+
+# BT.601 luma weights, as MATLAB's rgb2gray and OpenCV's RGB2GRAY use.
+_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+# Lookup tables over the 256 uint8 levels, built once at import (a few kB).
+_LEVELS_U8 = np.maximum(np.arange(256, dtype=np.float64), 0.5)
+_LN_U8 = np.log(_LEVELS_U8 / 255.0)
+_FLOORED_U8 = _LEVELS_U8.astype(np.float32).reshape(1, 256)
+
+
+def _floored_float(rgb: np.ndarray) -> np.ndarray:
+    """Channels as float32 in (0, 1], floored at half a quantisation step."""
+    if rgb.dtype == np.uint8:
+        return np.maximum(rgb.astype(np.float32), 0.5) / 255.0
+    if rgb.dtype == np.uint16:
+        return np.maximum(rgb.astype(np.float32), 0.5) / 65535.0
+    if np.issubdtype(rgb.dtype, np.integer):
+        raise ValueError(f"rgb integer input must be uint8 or uint16, got {rgb.dtype}")
+    f = rgb.astype(np.float32, copy=False)
+    if not np.all(np.isfinite(f)):
+        raise ValueError("rgb holds NaN or infinite values")
+    lo, hi = float(f.min()), float(f.max())
+    if lo < 0.0 or hi > 1.0:
+        raise ValueError(f"rgb float input must lie in [0, 1], got values from {lo:.4g} to {hi:.4g}")
+    return np.maximum(f, np.float32(FLOAT_FLOOR))
+
+
+def grayscale(rgb: np.ndarray) -> np.ndarray:
+    """Luma of an RGB image (BT.601 weights), the thesis's "grayscale intensity image".
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) array_like, uint8, uint16 or float in [0, 1]
+
+    Returns
+    -------
+    gray : (H, W) float32 ndarray in [0, 1]
+    """
+    arr = check_rgb(rgb, "rgb")
+    if arr.dtype == np.uint8:
+        out = cv2.transform(arr.astype(np.float32), (_LUMA / 255.0).reshape(1, 3))
+        return out.reshape(arr.shape[:2])
+    f = _floored_float(arr) if arr.dtype != np.uint8 else arr
+    return (f @ _LUMA).astype(np.float32)
+
+
+def l2_normalize(rgb: np.ndarray) -> np.ndarray:
+    """Divide each pixel's (r, g, b) by its Euclidean norm (thesis eq 1).
+
+    Every pixel then has unit "intensity" in the L2 sense; a uniform scaling of the
+    light (shadow of the same colour temperature, exposure) leaves the output unchanged.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) array_like, uint8, uint16 or float in [0, 1]
+
+    Returns
+    -------
+    normalized : (H, W, 3) float32 ndarray, each pixel of unit L2 norm, values in (0, 1].
+        Zero channels are floored first (see the module notes): black maps to
+        (1, 1, 1) / sqrt(3).
+    """
+    arr = check_rgb(rgb, "rgb")
+    if arr.dtype == np.uint8:
+        f = cv2.LUT(arr, np.repeat(_FLOORED_U8[..., None], 3, axis=2))
+    else:
+        f = _floored_float(arr)
+    sq = cv2.multiply(f, f)
+    norm = cv2.sqrt(cv2.transform(sq, np.ones((1, 3), np.float32)))
+    inv = cv2.divide(1.0, norm)
+    return cv2.multiply(f, cv2.merge([inv, inv, inv]))
+
+
+def log_chroma_coordinates(rgb: np.ndarray) -> np.ndarray:
+    """Per-pixel log-chromaticities (ln(r/g), ln(b/g)), zero channels floored.
+
+    Returns
+    -------
+    chi : (H, W, 2) float32 ndarray
+    """
+    arr = check_rgb(rgb, "rgb")
+    f = np.log(_floored_float(arr))
+    return np.stack([f[..., 0] - f[..., 1], f[..., 2] - f[..., 1]], axis=-1).astype(np.float32)
+
+
+def _projection_weights(theta_deg: float) -> tuple[float, float]:
+    t = float(theta_deg)
+    if not math.isfinite(t):
+        raise ValueError(f"theta_deg must be a finite angle in degrees, got {theta_deg!r}")
+    r = math.radians(t)
+    return math.cos(r), math.sin(r)
+
+
+def log_chroma(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> np.ndarray:
+    """The log-chromaticity projection of thesis eq 2.
+
+    ``inv = cos(theta) ln(r / g) + sin(theta) ln(b / g)``. Under Planckian light seen by
+    narrow-band sensors a surface's (ln r/g, ln b/g) moves along one direction as the
+    colour temperature changes; projecting orthogonally to it (at the right theta)
+    removes the illuminant, and with it most of a cast shadow.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) array_like, uint8, uint16 or float in [0, 1]
+    theta_deg : float
+        Projection direction in degrees (default 43.58, the thesis's value).
+
+    Returns
+    -------
+    inv : (H, W) float32 ndarray
+        Finite everywhere (zero channels floored; see the module notes). For uint8 input
+        the values lie within +-(|cos| + |sin|) ln(510).
+    """
+    arr = check_rgb(rgb, "rgb")
+    c, s = _projection_weights(theta_deg)
+    if arr.dtype == np.uint8:
+        # inv = c ln r + s ln b - (c + s) ln g: one table per channel, then a channel sum.
+        lut = np.stack([c * _LN_U8, -(c + s) * _LN_U8, s * _LN_U8], axis=-1)
+        per_channel = cv2.LUT(arr, lut.astype(np.float32).reshape(1, 256, 3))
+        return cv2.transform(per_channel, np.ones((1, 3), np.float32)).reshape(arr.shape[:2])
+    f = np.log(_floored_float(arr))
+    return (c * (f[..., 0] - f[..., 1]) + s * (f[..., 2] - f[..., 1])).astype(np.float32)
+
+
+def invariant_image(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> np.ndarray:
+    """The thesis's viewable invariant image: exp of eq 2, then histogram equalisation.
+
+    The exponential is scaled linearly to 0..255 over its range in the frame and then
+    histogram-equalised (OpenCV's 256-bin equalisation), as the thesis does "to make the
+    matrix easier to view and also work with". Equal invariant values within a frame
+    always give equal output values.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) array_like, uint8, uint16 or float in [0, 1]
+    theta_deg : float
+        Projection direction in degrees.
+
+    Returns
+    -------
+    image : (H, W) uint8 ndarray
+        A constant frame (every pixel the same invariant) gives all zeros.
+    """
+    inv = log_chroma(rgb, theta_deg)
+    e = cv2.exp(inv)
+    lo, hi = cv2.minMaxLoc(e)[:2]
+    if hi - lo <= 1e-12 * max(1.0, abs(hi)):
+        return np.zeros(inv.shape, np.uint8)
+    scaled = cv2.convertScaleAbs(e, alpha=255.0 / (hi - lo), beta=-lo * 255.0 / (hi - lo))
+    return cv2.equalizeHist(scaled)
+
+
+# ----------------------------------------------------------------------------------------
+# The invariant direction from sensor peaks, Maddern's alpha, and from data.
+
+
+def alpha_from_angle(theta_deg: float) -> float:
+    """Maddern et al.'s alpha for a projection angle: ``tan(theta) = alpha / (1 - alpha)``.
+
+    Maddern's invariant ``ln G - alpha ln B - (1 - alpha) ln R`` equals eq 2 up to the
+    factor ``-(cos + sin)``, so ``alpha = sin / (sin + cos)``. The thesis's 43.58 deg is
+    alpha = 0.4876.
+    """
+    c, s = _projection_weights(theta_deg)
+    if abs(s + c) < 1e-12:
+        raise ValueError(f"theta_deg = {theta_deg} has no finite alpha (sin + cos = 0)")
+    return s / (s + c)
+
+
+def angle_from_alpha(alpha: float) -> float:
+    """Projection angle in degrees, in [0, 180), from Maddern's alpha (inverse of
+    :func:`alpha_from_angle`)."""
+    a = float(alpha)
+    if not math.isfinite(a):
+        raise ValueError(f"alpha must be finite, got {alpha!r}")
+    return math.degrees(math.atan2(a, 1.0 - a)) % 180.0
+
+
+def alpha_from_peaks(lambda_b: float, lambda_g: float, lambda_r: float) -> float:
+    """Maddern's alpha from the sensors' peak wavelengths: ``1/lg = a/lb + (1-a)/lr``."""
+    lb, lg, lr = (float(v) for v in (lambda_b, lambda_g, lambda_r))
+    if not (0 < lb < lg < lr):
+        raise ValueError(
+            "peak wavelengths must satisfy 0 < lambda_b < lambda_g < lambda_r, "
+            f"got {lambda_b}, {lambda_g}, {lambda_r}"
+        )
+    return (1.0 / lg - 1.0 / lr) / (1.0 / lb - 1.0 / lr)
+
+
+def angle_from_peaks(lambda_b: float, lambda_g: float, lambda_r: float) -> float:
+    """Invariant direction (degrees) for narrow-band sensors peaking at the given
+    wavelengths (any one unit, e.g. nm), under the Wien approximation to Planck's law.
+
+    With delta sensors the log-chromaticity of a surface under a Planckian of
+    temperature T is ``const - (c2 / T) (1/lr - 1/lg, 1/lb - 1/lg)``; eq 2 is invariant
+    when (cos, sin) is orthogonal to that direction:
+    ``tan(theta) = (1/lg - 1/lr) / (1/lb - 1/lg)``.
+    """
+    return angle_from_alpha(alpha_from_peaks(lambda_b, lambda_g, lambda_r))
+
+
+@dataclass(frozen=True)
+class AngleEstimate:
+    """An invariant direction estimated from data.
+
+    Attributes
+    ----------
+    theta_deg : float
+        The estimate, in [0, 180) degrees.
+    std_deg : float
+        Bootstrap standard deviation of the estimate (degrees): the confidence measure;
+        small is confident.
+    confidence : float
+        0..1: how distinct the optimum is (entropy: depth of the minimum relative to the
+        curve's range; shadow: 1 - spread of the lit-to-shadow shifts relative to their
+        length).
+    method : str
+        ``"entropy"`` or ``"shadow"``.
+    angles_deg, scores : ndarray
+        The searched angles and the criterion at each (entropy in bits); empty for
+        ``"shadow"``.
+    """
+
+    theta_deg: float
+    std_deg: float
+    confidence: float
+    method: str
+    angles_deg: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    scores: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+
+
+def _as_pixels(images_or_pixels) -> np.ndarray:
+    """Stack RGB images or (N, 3) pixel arrays into one (N, 3) float32 array in (0, 1]."""
+    items = images_or_pixels
+    if isinstance(items, np.ndarray):
+        items = [items]
+    chunks = []
+    for i, item in enumerate(items):
+        a = np.asarray(item)
+        if a.ndim == 2 and a.shape[1] == 3:
+            a = a.reshape(-1, 1, 3)
+        a = check_rgb(a, f"images_or_pixels[{i}]")
+        chunks.append(_floored_float(a).reshape(-1, 3))
+    if not chunks:
+        raise ValueError("images_or_pixels is empty; give at least one RGB image or (N, 3) pixel array")
+    return np.concatenate(chunks, axis=0)
+
+
+def _entropy_curve(chi: np.ndarray, angles_deg: np.ndarray) -> np.ndarray:
+    """Shannon entropy (bits) of the 1-D projection at each angle, Scott's-rule bins on the
+    middle 90% of the data (Finlayson, Drew & Lu 2009)."""
+    rad = np.radians(angles_deg)
+    proj = chi @ np.stack([np.cos(rad), np.sin(rad)])  # (N, A)
+    lo, hi = np.percentile(proj, [5, 95], axis=0)
+    out = np.empty(len(angles_deg))
+    n = proj.shape[0]
+    for j in range(len(angles_deg)):
+        x = proj[:, j]
+        x = x[(x >= lo[j]) & (x <= hi[j])]
+        sd = x.std()
+        if sd <= 0 or x.size < 2:
+            out[j] = 0.0
+            continue
+        width = 3.5 * sd * n ** (-1.0 / 3.0)
+        bins = max(1, int(math.ceil((hi[j] - lo[j]) / width)))
+        counts = np.bincount(np.minimum(((x - lo[j]) / width).astype(np.int64), bins - 1), minlength=bins)
+        p = counts[counts > 0] / x.size
+        out[j] = float(-(p * np.log2(p)).sum())
+    return out
+
+
+def calibrate_angle(
+    images_or_pixels,
+    *,
+    method: str = "entropy",
+    shadow_pixels=None,
+    step_deg: float = 1.0,
+    max_pixels: int = 20000,
+    n_bootstrap: int = 20,
+    rng=None,
+) -> AngleEstimate:
+    """Estimate the invariant direction theta (degrees) from data.
+
+    Parameters
+    ----------
+    images_or_pixels : (H, W, 3) array, (N, 3) array, or a sequence of these
+        RGB data (uint8, uint16 or float in [0, 1]). For ``method="shadow"`` these are the
+        pixels of surfaces in direct light.
+    method : {"entropy", "shadow"}
+        ``"entropy"``: the angle whose projection has the least entropy (Finlayson, Drew &
+        Lu 2009): a shadow-free projection collapses each surface to one value.
+        ``"shadow"``: from the same surfaces lit and in shadow: the mean log-chromaticity
+        shift from lit to shadow is the illuminant direction; theta is orthogonal to it.
+    shadow_pixels : array or sequence, optional
+        Required for ``"shadow"``: the same surfaces in shadow.
+    step_deg : float
+        Angle grid step for ``"entropy"``.
+    max_pixels : int
+        Pixels used (a seeded random subset when there are more).
+    n_bootstrap : int
+        Bootstrap resamples for ``std_deg`` (0 disables it: std_deg = 0).
+    rng : {numpy.random.Generator, int, None}
+        Source of the subset and bootstrap draws.
+
+    Returns
+    -------
+    AngleEstimate
+    """
+    rng = np.random.default_rng(rng)
+    max_pixels = check_int(max_pixels, "max_pixels", minimum=10)
+    n_bootstrap = check_int(n_bootstrap, "n_bootstrap", minimum=0)
+    if method not in ("entropy", "shadow"):
+        raise ValueError(f"method must be 'entropy' or 'shadow', got {method!r}")
+    px = _as_pixels(images_or_pixels)
+    if px.shape[0] > max_pixels:
+        px = px[rng.choice(px.shape[0], max_pixels, replace=False)]
+    lp = np.log(px)
+    chi = np.stack([lp[:, 0] - lp[:, 1], lp[:, 2] - lp[:, 1]], axis=1).astype(np.float64)
+
+    if method == "shadow":
+        if shadow_pixels is None:
+            raise ValueError("method='shadow' needs shadow_pixels: the same surfaces in shadow")
+        sp = _as_pixels(shadow_pixels)
+        if sp.shape[0] > max_pixels:
+            sp = sp[rng.choice(sp.shape[0], max_pixels, replace=False)]
+        ls = np.log(sp)
+        chi_s = np.stack([ls[:, 0] - ls[:, 1], ls[:, 2] - ls[:, 1]], axis=1).astype(np.float64)
+
+        def estimate(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+            d = b.mean(axis=0) - a.mean(axis=0)
+            length = float(np.hypot(*d))
+            if length < 1e-9:
+                raise ValueError("lit and shadow pixels have the same mean log-chromaticity; "
+                                 "no illuminant direction can be found")
+            # The invariant direction is orthogonal to the illuminant shift d.
+            theta = math.degrees(math.atan2(d[0], -d[1])) % 180.0
+            spread = float(np.hypot(*(a.std(axis=0) / math.sqrt(len(a)) + b.std(axis=0) / math.sqrt(len(b)))))
+            return theta, max(0.0, 1.0 - spread / length)
+
+        theta, conf = estimate(chi, chi_s)
+        boots = []
+        for _ in range(n_bootstrap):
+            ia = rng.integers(0, len(chi), len(chi))
+            ib = rng.integers(0, len(chi_s), len(chi_s))
+            boots.append(estimate(chi[ia], chi_s[ib])[0])
+        return AngleEstimate(theta, _circular_std_deg(boots, theta), conf, "shadow")
+
+    step = float(step_deg)
+    if not (0 < step <= 45):
+        raise ValueError(f"step_deg must be in (0, 45], got {step_deg!r}")
+    angles = np.arange(0.0, 180.0, step)
+
+    def best(c: np.ndarray) -> tuple[float, np.ndarray]:
+        h = _entropy_curve(c, angles)
+        return float(angles[int(np.argmin(h))]), h
+
+    theta, curve = best(chi)
+    span = float(curve.max() - curve.min())
+    conf = 0.0 if span <= 0 else float((np.median(curve) - curve.min()) / span)
+    boots = [best(chi[rng.integers(0, len(chi), len(chi))])[0] for _ in range(n_bootstrap)]
+    return AngleEstimate(theta, _circular_std_deg(boots, theta), conf, "entropy", angles, curve)
+
+
+def _circular_std_deg(samples: Sequence[float], centre: float) -> float:
+    """Std of angles defined modulo 180 degrees, measured around ``centre``."""
+    if len(samples) == 0:
+        return 0.0
+    d = (np.asarray(samples, dtype=float) - centre + 90.0) % 180.0 - 90.0
+    return float(np.sqrt(np.mean(d**2)))

@@ -1,0 +1,231 @@
+"""Reading, validating, resizing and writing images: the one place that touches image files.
+
+Every reader returns arrays in RGB order (never OpenCV's BGR) and 8 bits per channel:
+16-bit files are scaled to 8 bits, an alpha channel is dropped. Every writer is atomic
+(temporary name, then rename), so a failed write leaves nothing half-written behind.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from visnav._checks import check_gray, check_rgb
+from visnav._io import write_bytes
+
+__all__ = [
+    "IMAGE_SUFFIXES",
+    "WORKING_SIZE",
+    "list_images",
+    "load_gray",
+    "load_mask",
+    "load_rgb",
+    "resize_mask",
+    "resize_to_working",
+    "save_png",
+    "to_uint8",
+]
+
+#: (rows, cols) at which the thesis processes every frame.
+WORKING_SIZE: tuple[int, int] = (240, 320)
+
+#: File endings read as images (case-insensitive).
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".ppm", ".pgm", ".pnm", ".tif", ".tiff", ".bmp")
+
+
+def _read_raw(path: str | os.PathLike) -> np.ndarray:
+    """Decode ``path`` with OpenCV, unchanged depth and channels (BGR order)."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"image file {p} does not exist")
+    if p.is_dir():
+        raise ValueError(f"image path {p} is a directory, not an image file")
+    data = np.fromfile(str(p), dtype=np.uint8)
+    if data.size == 0:
+        raise ValueError(f"image file {p} is empty (0 bytes)")
+    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED | cv2.IMREAD_IGNORE_ORIENTATION)
+    if img is None:
+        raise ValueError(
+            f"image file {p} could not be decoded as PNG, JPEG, PPM or TIFF ({data.size} bytes)"
+        )
+    if img.size == 0 or img.shape[0] == 0 or img.shape[1] == 0:
+        raise ValueError(f"image file {p} holds a zero-sized image, shape {img.shape}")
+    return img
+
+
+def to_uint8(img: np.ndarray, name: str = "image") -> np.ndarray:
+    """Scale an integer or float image to uint8.
+
+    uint16 is scaled by 255/65535 (rounded); float must lie in [0, 1] and is scaled by 255.
+    """
+    if img.dtype == np.uint8:
+        return img
+    if img.dtype == np.uint16:
+        return ((img.astype(np.uint32) * 255 + 32767) // 65535).astype(np.uint8)
+    if np.issubdtype(img.dtype, np.floating):
+        if not np.all(np.isfinite(img)):
+            raise ValueError(f"{name} holds NaN or infinite values")
+        lo, hi = float(img.min()), float(img.max())
+        if lo < 0.0 or hi > 1.0:
+            raise ValueError(f"{name} is floating point outside [0, 1] (range {lo:.3g} to {hi:.3g})")
+        return np.round(img * 255.0).astype(np.uint8)
+    raise ValueError(f"{name} has unsupported dtype {img.dtype}")
+
+
+def load_rgb(path: str | os.PathLike) -> np.ndarray:
+    """Read a color image file as RGB.
+
+    Parameters
+    ----------
+    path : path-like
+        A PNG, JPEG, PPM or TIFF file with three or four channels, 8 or 16 bits.
+
+    Returns
+    -------
+    rgb : (H, W, 3) uint8 ndarray
+        Red, green, blue; 16-bit input scaled to 8 bits; alpha dropped.
+
+    Raises
+    ------
+    FileNotFoundError
+        When ``path`` does not exist.
+    ValueError
+        When the file cannot be decoded, is empty, or holds a single-channel (gray) image.
+    """
+    img = _read_raw(path)
+    if img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 1):
+        raise ValueError(
+            f"image file {path} is a single-channel (gray) image of shape {img.shape[:2]}; "
+            "an RGB image is needed"
+        )
+    if img.ndim != 3 or img.shape[2] not in (3, 4):
+        raise ValueError(f"image file {path} has an unsupported shape {img.shape}")
+    code = cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB
+    rgb = cv2.cvtColor(to_uint8(img, name=f"image file {path}"), code)
+    return np.ascontiguousarray(rgb)
+
+
+def load_gray(path: str | os.PathLike) -> np.ndarray:
+    """Read an image file as one 8-bit channel.
+
+    A color file is converted to luma (ITU-R BT.601 weights, as OpenCV does); 16-bit
+    files are scaled to 8 bits.
+
+    Returns
+    -------
+    gray : (H, W) uint8 ndarray
+    """
+    img = _read_raw(path)
+    img = to_uint8(img, name=f"image file {path}")
+    if img.ndim == 3:
+        if img.shape[2] == 1:
+            img = img[:, :, 0]
+        elif img.shape[2] == 4:
+            img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY)
+        elif img.shape[2] == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        else:
+            raise ValueError(f"image file {path} has an unsupported shape {img.shape}")
+    return np.ascontiguousarray(img)
+
+
+def load_mask(path: str | os.PathLike, threshold: int = 127) -> np.ndarray:
+    """Read a mask image: pixels brighter than ``threshold`` are True.
+
+    Returns
+    -------
+    mask : (H, W) bool ndarray
+    """
+    return load_gray(path) > threshold
+
+
+def list_images(folder: str | os.PathLike) -> list[Path]:
+    """The image files directly inside ``folder``, in name order."""
+    d = Path(folder)
+    if not d.exists():
+        raise FileNotFoundError(f"folder {d} does not exist")
+    if not d.is_dir():
+        raise NotADirectoryError(f"{d} is not a folder")
+    return sorted(p for p in d.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+
+
+def resize_to_working(rgb: np.ndarray, size: tuple[int, int] = WORKING_SIZE) -> np.ndarray:
+    """Resize an image to ``size`` = (rows, cols) with area interpolation.
+
+    Area interpolation averages the source pixels under each target pixel, which is the
+    right filter for shrinking (no aliasing); when enlarging it behaves like bilinear.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) or (H, W) ndarray
+    size : (rows, cols)
+
+    Returns
+    -------
+    (rows, cols, 3) or (rows, cols) ndarray of the input's dtype.
+    """
+    arr = np.asarray(rgb)
+    if arr.ndim == 3:
+        check_rgb(arr, "rgb")
+    else:
+        check_gray(arr, "rgb")
+    rows, cols = _check_size(size)
+    if arr.shape[:2] == (rows, cols):
+        return arr
+    return cv2.resize(arr, (cols, rows), interpolation=cv2.INTER_AREA)
+
+
+def resize_mask(mask: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize a boolean mask to ``size`` = (rows, cols) with nearest-neighbour sampling."""
+    m = np.asarray(mask)
+    check_gray(m, "mask")
+    rows, cols = _check_size(size)
+    if m.shape == (rows, cols):
+        return m.astype(bool, copy=False)
+    out = cv2.resize(m.astype(np.uint8), (cols, rows), interpolation=cv2.INTER_NEAREST)
+    return out.astype(bool)
+
+
+def _check_size(size) -> tuple[int, int]:
+    try:
+        rows, cols = (int(s) for s in size)
+    except (TypeError, ValueError):
+        raise ValueError(f"size must be (rows, cols), got {size!r}") from None
+    if rows <= 0 or cols <= 0:
+        raise ValueError(f"size must be positive (rows, cols), got {size!r}")
+    return rows, cols
+
+
+def save_png(path: str | os.PathLike, image: np.ndarray) -> Path:
+    """Write an image as PNG, atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        Target file; its folder is created if needed.
+    image : (H, W) bool, (H, W) uint8/uint16 or (H, W, 3) uint8 RGB ndarray
+        Booleans are written as 0 / 255.
+
+    Returns
+    -------
+    Path of the written file.
+    """
+    arr = np.asarray(image)
+    if arr.dtype == bool:
+        arr = arr.astype(np.uint8) * 255
+    if arr.ndim == 3:
+        check_rgb(arr, "image")
+        if arr.dtype != np.uint8:
+            raise ValueError(f"RGB image to save must be uint8, got {arr.dtype}")
+        arr = cv2.cvtColor(arr, cv2.COLOR_RGB2BGR)
+    else:
+        check_gray(arr, "image")
+        if arr.dtype not in (np.uint8, np.uint16):
+            raise ValueError(f"single-channel image to save must be bool, uint8 or uint16, got {arr.dtype}")
+    ok, buf = cv2.imencode(".png", arr)
+    if not ok:  # pragma: no cover - OpenCV fails only on exotic input
+        raise ValueError(f"could not encode image of shape {arr.shape} as PNG for {path}")
+    return write_bytes(path, buf.tobytes())
