@@ -1,0 +1,746 @@
+"""Path detection (thesis 4.1.3): which pixels of a frame are traversable path.
+
+The robot stands on the path, so a region at the bottom centre of the frame (the *seed
+region*) is path by assumption. Its colour statistics decide what else is path.
+
+Detectors
+---------
+:func:`detect_path`
+    The thesis detector. One binary image per colour model (L2-normalised RGB, eq 1, and
+    the log-chromaticity projection, eq 2): a pixel passes a model when every channel
+    lies within ``k`` standard deviations of the seed region's mean (the deviation
+    floored at ``std_floor``). The two binary images are ANDed, the largest blob that
+    touches the seed region is kept, holes are optionally filled.
+:func:`detect_path_color`
+    The same procedure on plain RGB (the "without colour invariance" column of Table 1).
+:func:`detect_path_kmeans`
+    k-means clustering (scikit-learn) of per-pixel features; the path is the cluster most
+    of the seed region falls in, then the same blob step (the thesis's reference method).
+:func:`detect_path_likelihood`
+    Ours: a per-frame likelihood model of the invariant after Alvarez & Lopez (2011): a
+    histogram of the smoothed log-chromaticity in the seed region is back-projected onto
+    the frame and thresholded relative to its peak; a loose L2 gate, morphological
+    clean-up, the blob step and hole filling follow.
+
+The blob step
+-------------
+The connected components (8-connectivity) of the combined mask are labelled. The largest
+component that overlaps the seed region is kept. When no component overlaps the seed
+region, the largest component in the frame is kept instead (the thesis's literal "largest
+blob") and a :class:`PathNotFoundWarning` is emitted, because the robot-on-path
+assumption failed for this frame.
+
+Warnings
+--------
+:class:`PathNotFoundWarning` (a ``UserWarning``) is emitted, and the result's ``found``
+is False, in exactly these cases:
+
+* fewer than ``min_lit_fraction`` of the seed region's pixels are brighter than
+  ``dark_level`` (an all-black or nearly black frame): no statistics can be trusted, and
+  every returned mask is empty;
+* the combined mask is empty: the returned mask is empty;
+* no blob touches the seed region: the largest blob elsewhere is returned (see above).
+
+A seed region that does not lie inside the image is a ``ValueError``.
+
+References
+----------
+.. [1] West, "Enhanced Visual Navigation for Mobile Robots", 2014, sections 4.1.3, 4.6.
+.. [2] Alvarez, Lopez, "Road detection based on illuminant invariance", IEEE T-ITS 12(1), 2011.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from visnav._checks import check_int, check_mask, check_positive, check_rgb
+from visnav.color import THESIS_THETA_DEG, l2_normalize, log_chroma
+from visnav.image import to_uint8
+
+__all__ = [
+    "METHODS",
+    "PathDetection",
+    "PathNotFoundWarning",
+    "SeedRegion",
+    "cost_map",
+    "detect",
+    "detect_path",
+    "detect_path_color",
+    "detect_path_kmeans",
+    "detect_path_likelihood",
+    "keep_seed_blob",
+    "fill_holes",
+    "seed_mask",
+]
+
+#: Names accepted by :func:`detect` (and ``visnav detect --method``).
+METHODS = ("invariant", "color", "kmeans", "likelihood")
+
+
+class PathNotFoundWarning(UserWarning):
+    """No trustworthy path was found in a frame (see the module notes for the cases)."""
+
+
+@dataclass(frozen=True)
+class SeedRegion:
+    """The image region assumed to be path: the robot stands there.
+
+    Sizes and positions are fractions of the image when given as floats in (0, 1] (or
+    [0, 1] for the offsets) and pixels when given as ints.
+
+    Attributes
+    ----------
+    shape : {"rect", "ellipse"}
+        A rectangle, or the ellipse inscribed in that rectangle.
+    height, width : float or int
+        Size of the (bounding) rectangle: fraction of the image's rows / columns, or pixels.
+    bottom : float or int
+        Gap between the region's lower edge and the image's last row.
+    center_x : float or int
+        Column of the region's centre: fraction of the width (0.5 = centre) or pixel.
+    """
+
+    shape: str = "rect"
+    height: float | int = 0.15
+    width: float | int = 0.3
+    bottom: float | int = 0.0
+    center_x: float | int = 0.5
+
+    def box(self, image_shape: Sequence[int]) -> tuple[int, int, int, int]:
+        """The bounding box ``(row0, row1, col0, col1)`` (half-open) in an image of ``image_shape``.
+
+        Raises
+        ------
+        ValueError
+            If the shape is unknown, a size is not positive, or the box is not inside the image.
+        """
+        if self.shape not in ("rect", "ellipse"):
+            raise ValueError(f"seed_region.shape must be 'rect' or 'ellipse', got {self.shape!r}")
+        rows, cols = int(image_shape[0]), int(image_shape[1])
+        h = _extent(self.height, rows, "seed_region.height")
+        w = _extent(self.width, cols, "seed_region.width")
+        b = _offset(self.bottom, rows, "seed_region.bottom")
+        cx = _offset(self.center_x, cols, "seed_region.center_x", centre=True)
+        r1 = rows - b
+        r0 = r1 - h
+        c0 = int(round(cx - w / 2.0))
+        c1 = c0 + w
+        if r0 < 0 or c0 < 0 or r1 > rows or c1 > cols or h < 1 or w < 1:
+            raise ValueError(
+                f"seed_region must lie inside the {rows}x{cols} image, got rows {r0}..{r1} "
+                f"and columns {c0}..{c1}"
+            )
+        return r0, r1, c0, c1
+
+
+def _extent(v: float | int, n: int, name: str) -> int:
+    if isinstance(v, (bool, np.bool_)):
+        raise ValueError(f"{name} must be a fraction in (0, 1] or a pixel count, got {v!r}")
+    if isinstance(v, (int, np.integer)):
+        if v < 1:
+            raise ValueError(f"{name} must be at least 1 pixel, got {v}")
+        return int(v)
+    f = check_positive(v, name)
+    if f > 1.0:
+        raise ValueError(f"{name} as a float must be a fraction in (0, 1], got {v!r} (give pixels as an int)")
+    return max(1, int(round(f * n)))
+
+
+def _offset(v: float | int, n: int, name: str, centre: bool = False) -> float:
+    if isinstance(v, (bool, np.bool_)):
+        raise ValueError(f"{name} must be a fraction in [0, 1] or a pixel position, got {v!r}")
+    if isinstance(v, (int, np.integer)):
+        if v < 0:
+            raise ValueError(f"{name} must be >= 0 pixels, got {v}")
+        return float(v) if centre else int(v)
+    f = check_positive(v, name, allow_zero=True)
+    if f > 1.0:
+        raise ValueError(f"{name} as a float must be a fraction in [0, 1], got {v!r} (give pixels as an int)")
+    return f * n if centre else int(round(f * n))
+
+
+def seed_mask(image_shape: Sequence[int], seed_region: SeedRegion = SeedRegion()) -> np.ndarray:
+    """The seed region as a boolean (H, W) mask.
+
+    Raises
+    ------
+    ValueError
+        If the region does not lie inside the image.
+    """
+    r0, r1, c0, c1 = seed_region.box(image_shape)
+    out = np.zeros((int(image_shape[0]), int(image_shape[1])), bool)
+    out[r0:r1, c0:c1] = _roi_mask(seed_region, r1 - r0, c1 - c0)
+    return out
+
+
+def _roi_mask(seed_region: SeedRegion, h: int, w: int) -> np.ndarray:
+    """The region's pixels inside its own bounding box, (h, w) bool."""
+    if seed_region.shape == "rect":
+        return np.ones((h, w), bool)
+    yy = (np.arange(h, dtype=np.float32) + 0.5 - h / 2.0) / (h / 2.0)
+    xx = (np.arange(w, dtype=np.float32) + 0.5 - w / 2.0) / (w / 2.0)
+    inside = yy[:, None] ** 2 + xx[None, :] ** 2 <= 1.0
+    if not inside.any():  # a 1-pixel ellipse still holds its centre pixel
+        inside[h // 2, w // 2] = True
+    return inside
+
+
+@dataclass(frozen=True, eq=False)
+class PathDetection:
+    """The result of a path detector.
+
+    Attributes
+    ----------
+    mask : (H, W) bool ndarray
+        The path (the kept blob, holes filled if asked).
+    combined : (H, W) bool ndarray
+        The mask before the blob step (for :func:`detect_path`: ``l2_mask & chroma_mask``).
+    l2_mask, chroma_mask : (H, W) bool ndarray or None
+        The per-model binary images of :func:`detect_path` (and of the gates of
+        :func:`detect_path_likelihood`); None for methods without them.
+    seed_box : (row0, row1, col0, col1)
+        The seed region's bounding box, half-open, in pixels.
+    found : bool
+        False when a :class:`PathNotFoundWarning` was emitted for this frame.
+    method : str
+        Which detector produced this (one of :data:`METHODS`).
+    """
+
+    mask: np.ndarray
+    combined: np.ndarray
+    l2_mask: np.ndarray | None
+    chroma_mask: np.ndarray | None
+    seed_box: tuple[int, int, int, int]
+    found: bool
+    method: str
+
+    @property
+    def fraction(self) -> float:
+        """Fraction of the frame classified as path."""
+        return float(np.count_nonzero(self.mask)) / self.mask.size
+
+
+# ----------------------------------------------------------------------------------------
+# Shared steps
+
+
+def _prepare(rgb, seed_region: SeedRegion) -> tuple[np.ndarray, tuple[int, int, int, int], np.ndarray]:
+    arr = check_rgb(rgb, "rgb")
+    if not isinstance(seed_region, SeedRegion):
+        raise ValueError(f"seed_region must be a SeedRegion, got {type(seed_region).__name__}")
+    if arr.dtype != np.uint8:
+        if np.issubdtype(arr.dtype, np.integer) and arr.dtype != np.uint16:
+            raise ValueError(f"rgb integer input must be uint8 or uint16, got {arr.dtype}")
+        arr = to_uint8(arr, name="rgb")
+    arr = np.ascontiguousarray(arr)
+    box = seed_region.box(arr.shape)
+    roi = _roi_mask(seed_region, box[1] - box[0], box[3] - box[2])
+    return arr, box, roi
+
+
+def _lit(rgb_roi: np.ndarray, roi: np.ndarray, dark_level: int) -> np.ndarray:
+    """Pixels of the seed region brighter than ``dark_level`` in their largest channel."""
+    return (rgb_roi.max(axis=2) > dark_level) & roi
+
+
+def _empty(shape, box, method: str, with_models: bool, why: str) -> PathDetection:
+    warnings.warn(why, PathNotFoundWarning, stacklevel=3)
+    z = np.zeros(shape[:2], bool)
+    return PathDetection(z, z.copy(), z.copy() if with_models else None,
+                         z.copy() if with_models else None, box, False, method)
+
+
+def _seed_stats(img: np.ndarray, box, sel: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-channel mean and std (floored) of ``img`` over ``sel`` inside ``box``."""
+    r0, r1, c0, c1 = box
+    roi = img[r0:r1, c0:c1]
+    mean, std = cv2.meanStdDev(roi, mask=sel.view(np.uint8))
+    return mean.ravel(), np.maximum(std.ravel(), floor)
+
+
+def _in_band(img: np.ndarray, mean: np.ndarray, std: np.ndarray, k: float) -> np.ndarray:
+    """``|img - mean| <= k * std`` for every channel, as a uint8 0/255 image (OpenCV inRange)."""
+    lo = mean - k * std
+    hi = mean + k * std
+    if img.ndim == 2:
+        return cv2.inRange(img, float(lo[0]), float(hi[0]))
+    return cv2.inRange(img, tuple(float(v) for v in lo), tuple(float(v) for v in hi))
+
+
+def keep_seed_blob(
+    mask: np.ndarray, box: tuple[int, int, int, int], roi: np.ndarray | None = None
+) -> tuple[np.ndarray, bool]:
+    """Keep the largest 8-connected blob of ``mask`` that overlaps the seed region.
+
+    Parameters
+    ----------
+    mask : (H, W) bool or uint8 ndarray
+        Non-zero = candidate path.
+    box : (row0, row1, col0, col1)
+        Seed region bounding box.
+    roi : (row1 - row0, col1 - col0) bool ndarray, optional
+        Which pixels of the box belong to the seed region (default: all).
+
+    Returns
+    -------
+    kept : (H, W) bool ndarray
+        The blob; when no blob overlaps the seed region, the largest blob of the frame;
+        empty when ``mask`` is empty.
+    touches_seed : bool
+        Whether the kept blob overlaps the seed region.
+    """
+    m = np.asarray(mask)
+    m8 = m.view(np.uint8) if m.dtype == bool else (m != 0).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(m8, connectivity=8, ltype=cv2.CV_32S)
+    if n <= 1:
+        return np.zeros(m.shape, bool), False
+    r0, r1, c0, c1 = box
+    under = labels[r0:r1, c0:c1]
+    if roi is not None:
+        under = under[roi]
+    present = np.unique(under)
+    present = present[present > 0]
+    areas = stats[:, cv2.CC_STAT_AREA]
+    if present.size:
+        best = int(present[np.argmax(areas[present])])
+        return labels == best, True
+    best = int(np.argmax(areas[1:]) + 1)
+    return labels == best, False
+
+
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """Fill the holes of a binary mask: background regions not connected to the border.
+
+    Parameters
+    ----------
+    mask : (H, W) array_like, non-zero = foreground
+
+    Returns
+    -------
+    (H, W) bool ndarray
+    """
+    m = check_mask(mask, name="mask")
+    h, w = m.shape
+    pad = np.zeros((h + 2, w + 2), np.uint8)
+    pad[1:-1, 1:-1] = m
+    flood = pad.copy()
+    cv2.floodFill(flood, np.zeros((h + 4, w + 4), np.uint8), (0, 0), 1)
+    # Pixels still 0 after flooding the outside are holes.
+    return m | (flood[1:-1, 1:-1] == 0)
+
+
+def _finish(combined: np.ndarray, box, roi, holes: bool, method: str,
+            l2m: np.ndarray | None, chm: np.ndarray | None) -> PathDetection:
+    if not combined.any():
+        warnings.warn(f"{method} path detection found no pixel like the seed region; the mask is empty",
+                      PathNotFoundWarning, stacklevel=3)
+        return PathDetection(combined, combined, l2m, chm, box, False, method)
+    kept, touches = keep_seed_blob(combined, box, roi)
+    if not touches:
+        warnings.warn(f"{method} path detection: no blob touches the seed region; "
+                      "kept the largest blob of the frame instead", PathNotFoundWarning, stacklevel=3)
+    if holes:
+        kept = fill_holes(kept)
+    return PathDetection(kept, combined, l2m, chm, box, touches, method)
+
+
+def _check_common(k: float, std_floor: float, dark_level: int, min_lit_fraction: float):
+    check_positive(k, "k")
+    check_positive(std_floor, "std_floor", allow_zero=True)
+    check_int(dark_level, "dark_level", minimum=0)
+    f = check_positive(min_lit_fraction, "min_lit_fraction", allow_zero=True)
+    if f > 1:
+        raise ValueError(f"min_lit_fraction must be in [0, 1], got {min_lit_fraction!r}")
+
+
+# ----------------------------------------------------------------------------------------
+# The thesis detector and its colour baseline
+
+
+def detect_path(
+    rgb: np.ndarray,
+    *,
+    seed_region: SeedRegion = SeedRegion(),
+    theta_deg: float = THESIS_THETA_DEG,
+    k: float = 3.0,
+    k_chroma: float | None = None,
+    std_floor: float = 0.01,
+    chroma_std_floor: float = 0.02,
+    fill_holes: bool = False,
+    dark_level: int = 8,
+    min_lit_fraction: float = 0.25,
+) -> PathDetection:
+    """The thesis's colour-invariant path detector (4.1.3).
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) ndarray
+        uint8 (fast path), uint16 or float in [0, 1]; the thesis works at 240 x 320.
+    seed_region : SeedRegion
+        Region assumed to be path (default: bottom-centre rectangle, 15% x 30% of the frame).
+    theta_deg : float
+        Log-chromaticity projection direction, degrees (eq 2; default 43.58).
+    k : float
+        Half-width of the acceptance band in seed standard deviations, for the L2 model.
+    k_chroma : float, optional
+        The same for the log-chromaticity model (default: ``k``).
+    std_floor, chroma_std_floor : float
+        Least standard deviation used for the L2 components (unitless, in [0, 1]) and for
+        the log-chromaticity (natural-log units), so a uniform seed does not give a band
+        of zero width.
+    fill_holes : bool
+        Fill holes of the kept blob (the thesis does not: obstacles inside the path stay
+        visible; use :func:`cost_map` instead).
+    dark_level : int
+        Seed pixels whose largest channel is <= this (uint8 levels) are too dark to carry
+        colour and are left out of the statistics.
+    min_lit_fraction : float
+        Least fraction of the seed region that must be brighter than ``dark_level``.
+
+    Returns
+    -------
+    PathDetection
+        With ``l2_mask``, ``chroma_mask``, ``combined = l2_mask & chroma_mask`` and the kept
+        ``mask``; see the module notes for when it warns.
+
+    Raises
+    ------
+    ValueError
+        For a non-RGB input, a seed region not inside the image or a bad parameter.
+    """
+    _check_common(k, std_floor, dark_level, min_lit_fraction)
+    kc = k if k_chroma is None else check_positive(k_chroma, "k_chroma")
+    check_positive(chroma_std_floor, "chroma_std_floor", allow_zero=True)
+    arr, box, roi = _prepare(rgb, seed_region)
+    r0, r1, c0, c1 = box
+    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
+    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
+        return _empty(arr.shape, box, "invariant", True,
+                      "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
+    l2 = l2_normalize(arr)
+    ch = log_chroma(arr, theta_deg)
+    m, s = _seed_stats(l2, box, sel, std_floor)
+    l2m = _in_band(l2, m, s, k)
+    m, s = _seed_stats(ch, box, sel, chroma_std_floor)
+    chm = _in_band(ch, m, s, kc)
+    combined = cv2.bitwise_and(l2m, chm)
+    return _finish(combined > 0, box, roi, fill_holes, "invariant", l2m > 0, chm > 0)
+
+
+def detect_path_color(
+    rgb: np.ndarray,
+    *,
+    seed_region: SeedRegion = SeedRegion(),
+    k: float = 3.0,
+    std_floor: float = 0.02,
+    fill_holes: bool = False,
+    dark_level: int = 8,
+    min_lit_fraction: float = 0.25,
+) -> PathDetection:
+    """The colour baseline: the thesis's procedure on plain RGB (Table 1, third column).
+
+    Each of R, G, B (scaled to [0, 1]) must lie within ``k`` seed standard deviations
+    (floored at ``std_floor``) of the seed mean; then the same blob step as
+    :func:`detect_path`. Parameters and warnings as there.
+
+    Returns
+    -------
+    PathDetection
+        ``l2_mask`` and ``chroma_mask`` are None; ``combined`` is the RGB band mask.
+    """
+    _check_common(k, std_floor, dark_level, min_lit_fraction)
+    arr, box, roi = _prepare(rgb, seed_region)
+    r0, r1, c0, c1 = box
+    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
+    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
+        return _empty(arr.shape, box, "color", False,
+                      "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
+    m, s = _seed_stats(arr, box, sel, std_floor * 255.0)
+    combined = _in_band(arr, m, s, k)
+    return _finish(combined > 0, box, roi, fill_holes, "color", None, None)
+
+
+# ----------------------------------------------------------------------------------------
+# k-means reference
+
+
+_KMEANS_FEATURES = ("rgb", "l2", "chroma", "xy")
+
+
+def _feature_stack(arr: np.ndarray, features: Sequence[str], weights: Sequence[float],
+                   theta_deg: float) -> np.ndarray:
+    h, w = arr.shape[:2]
+    cols = []
+    for name, wt in zip(features, weights):
+        if name == "rgb":
+            f = arr.reshape(-1, 3).astype(np.float32) / 255.0
+        elif name == "l2":
+            f = l2_normalize(arr).reshape(-1, 3)
+        elif name == "chroma":
+            f = log_chroma(arr, theta_deg).reshape(-1, 1)
+        else:  # "xy": row and column as fractions of the frame
+            yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+            f = np.stack([yy.ravel() / h, xx.ravel() / w], axis=1)
+        # Each group is standardised (by its overall std) so weights compare groups fairly.
+        sd = float(f.std())
+        cols.append(f * (float(wt) / sd if sd > 1e-12 else 0.0))
+    return np.concatenate(cols, axis=1).astype(np.float32)
+
+
+def detect_path_kmeans(
+    rgb: np.ndarray,
+    *,
+    k: int = 4,
+    features: Sequence[str] = ("rgb",),
+    weights: Sequence[float] | None = None,
+    seed: int = 0,
+    seed_region: SeedRegion = SeedRegion(),
+    theta_deg: float = THESIS_THETA_DEG,
+    n_init: int = 4,
+    fit_pixels: int = 20000,
+    fill_holes: bool = False,
+    dark_level: int = 8,
+    min_lit_fraction: float = 0.25,
+) -> PathDetection:
+    """k-means path segmentation, the thesis's reference method (5.1).
+
+    Pixels are clustered (scikit-learn ``KMeans``, ``n_init`` restarts, ``random_state =
+    seed``) on the chosen features; the path is the cluster holding most of the seed
+    region; then the blob step of :func:`detect_path`.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) ndarray
+    k : int
+        Number of clusters (>= 2).
+    features : sequence of {"rgb", "l2", "chroma", "xy"}
+        Per-pixel features: RGB in [0, 1], L2-normalised RGB, log-chromaticity (at
+        ``theta_deg``), and (row, col) position as fractions of the frame. Each group is
+        divided by its overall standard deviation before weighting.
+    weights : sequence of float, optional
+        One weight per feature group (default: all 1).
+    seed : int
+        ``random_state`` of KMeans and of the subset used for fitting.
+    n_init : int
+        k-means restarts.
+    fit_pixels : int
+        The centres are fitted on a seeded random subset of this many pixels, then every
+        pixel is assigned to its nearest centre.
+
+    Returns
+    -------
+    PathDetection
+        ``combined`` is the path cluster before the blob step.
+    """
+    k = check_int(k, "k", minimum=2)
+    n_init = check_int(n_init, "n_init", minimum=1)
+    fit_pixels = check_int(fit_pixels, "fit_pixels", minimum=100)
+    features = tuple(features)
+    if not features:
+        raise ValueError("features must name at least one of rgb, l2, chroma, xy, got none")
+    for f in features:
+        if f not in _KMEANS_FEATURES:
+            raise ValueError(f"features must be among {', '.join(_KMEANS_FEATURES)}, got {f!r}")
+    if weights is None:
+        weights = (1.0,) * len(features)
+    weights = tuple(weights)
+    if len(weights) != len(features):
+        raise ValueError(f"weights must have one value per feature ({len(features)}), got {len(weights)}")
+    for wt in weights:
+        check_positive(wt, "weights", allow_zero=True)
+    _check_common(1.0, 0.0, dark_level, min_lit_fraction)
+    arr, box, roi = _prepare(rgb, seed_region)
+    r0, r1, c0, c1 = box
+    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
+    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
+        return _empty(arr.shape, box, "kmeans", False,
+                      "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
+
+    from sklearn.cluster import KMeans  # imported here: scikit-learn is slow to import
+
+    X = _feature_stack(arr, features, weights, theta_deg)
+    rng = np.random.default_rng(seed)
+    fit = X if X.shape[0] <= fit_pixels else X[rng.choice(X.shape[0], fit_pixels, replace=False)]
+    n_clusters = min(k, len(np.unique(fit, axis=0)))
+    if n_clusters < 2:
+        labels = np.zeros(X.shape[0], np.int64)
+    else:
+        km = KMeans(n_clusters=n_clusters, n_init=n_init, random_state=seed).fit(fit)
+        labels = km.predict(X)
+    labels = labels.reshape(arr.shape[:2])
+    counts = np.bincount(labels[r0:r1, c0:c1][sel], minlength=n_clusters)
+    combined = labels == int(np.argmax(counts))
+    return _finish(combined, box, roi, fill_holes, "kmeans", None, None)
+
+
+# ----------------------------------------------------------------------------------------
+# Ours: per-frame likelihood of the invariant (Alvarez & Lopez 2011)
+
+
+def detect_path_likelihood(
+    rgb: np.ndarray,
+    *,
+    seed_region: SeedRegion = SeedRegion(),
+    theta_deg: float = THESIS_THETA_DEG,
+    blur_sigma: float = 0.0,
+    bins: int = 64,
+    threshold: float = 0.1,
+    l2_k: float | None = 3.0,
+    max_brightness: float | None = 1.3,
+    std_floor: float = 0.01,
+    chroma_std_floor: float = 0.02,
+    open_px: int = 3,
+    close_px: int = 7,
+    fill_holes: bool = True,
+    dark_level: int = 8,
+    min_lit_fraction: float = 0.25,
+) -> PathDetection:
+    """Our path detector: a per-frame likelihood model of the illuminant invariant.
+
+    1. The log-chromaticity (eq 2, at ``theta_deg``) is smoothed with a Gaussian of
+       ``blur_sigma`` pixels (sensor noise in ln r/g, ln b/g is large in dark pixels).
+    2. A ``bins``-bin histogram of the seed region's values over the seed mean +- 8 seed
+       standard deviations is normalised to a peak of 1 and back-projected onto the frame:
+       each pixel's value is the relative likelihood that the seed's surface produced it.
+       Pixels at or above ``threshold`` pass.
+    3. A loose gate on L2-normalised RGB (``l2_k`` seed standard deviations, None to
+       disable) drops surfaces of a clearly different hue that the 1-D invariant confuses
+       with the path.
+    4. Morphological opening (``open_px``) removes specks, closing (``close_px``) joins the
+       path across thin lane marks; the blob step keeps the seed-connected blob, and
+       ``fill_holes`` fills enclosed gaps.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) ndarray
+    seed_region, theta_deg, std_floor, chroma_std_floor, dark_level, min_lit_fraction
+        As in :func:`detect_path`.
+    blur_sigma : float
+        Gaussian smoothing of the invariant, pixels (0 = none).
+    bins : int
+        Histogram bins over the seed's +-8 standard deviations.
+    threshold : float
+        Least relative likelihood (0..1] to call a pixel path.
+    l2_k : float or None
+        Half-width of the L2 gate in seed standard deviations.
+    open_px, close_px : int
+        Sizes of the elliptical structuring elements (0 = skip the step).
+    fill_holes : bool
+        Fill holes of the kept blob.
+
+    Returns
+    -------
+    PathDetection
+        ``chroma_mask`` holds the thresholded back-projection, ``l2_mask`` the L2 gate
+        (all true when disabled), ``combined`` their AND after the morphology.
+
+    References
+    ----------
+    .. [1] Alvarez, Lopez, "Road detection based on illuminant invariance", IEEE T-ITS 2011.
+    """
+    _check_common(1.0, std_floor, dark_level, min_lit_fraction)
+    check_positive(blur_sigma, "blur_sigma", allow_zero=True)
+    bins = check_int(bins, "bins", minimum=2)
+    thr = check_positive(threshold, "threshold")
+    if thr > 1:
+        raise ValueError(f"threshold must be in (0, 1], got {threshold!r}")
+    if l2_k is not None:
+        check_positive(l2_k, "l2_k")
+    if max_brightness is not None:
+        check_positive(max_brightness, "max_brightness")
+    open_px = check_int(open_px, "open_px", minimum=0)
+    close_px = check_int(close_px, "close_px", minimum=0)
+    arr, box, roi = _prepare(rgb, seed_region)
+    r0, r1, c0, c1 = box
+    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
+    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
+        return _empty(arr.shape, box, "likelihood", True,
+                      "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
+
+    ch = log_chroma(arr, theta_deg)
+    if blur_sigma > 0:
+        ch = cv2.GaussianBlur(ch, (0, 0), float(blur_sigma))
+    m, s = _seed_stats(ch, box, sel, chroma_std_floor)
+    lo = float(m[0] - 8.0 * s[0])
+    hi = float(m[0] + 8.0 * s[0])
+    seed_vals = ch[r0:r1, c0:c1][sel]
+    hist = cv2.calcHist([seed_vals.reshape(-1, 1)], [0], None, [bins], [lo, hi]).ravel()
+    hist = cv2.GaussianBlur(hist.reshape(1, -1), (0, 0), 1.0).ravel()  # small-sample smoothing
+    peak = float(hist.max())
+    lut = hist / peak if peak > 0 else hist
+    idx = np.clip(((ch - lo) * (bins / (hi - lo))).astype(np.int32), -1, bins)
+    # Values outside the histogram's range have zero likelihood.
+    table = np.concatenate([[0.0], lut, [0.0]]).astype(np.float32)
+    like = table[idx + 1]
+    chm = (like >= thr).astype(np.uint8) * 255
+    if l2_k is not None:
+        l2 = l2_normalize(arr)
+        lm, ls = _seed_stats(l2, box, sel, std_floor)
+        l2m = _in_band(l2, lm, ls, float(l2_k))
+    else:
+        l2m = np.full(arr.shape[:2], 255, np.uint8)
+    if max_brightness is not None:
+        # A shadow only darkens the path: nothing much brighter than the lit seed is path.
+        bright = arr.max(axis=2)
+        ref = float(np.percentile(bright[r0:r1, c0:c1][sel], 95))
+        l2m = cv2.bitwise_and(l2m, (bright <= max_brightness * ref).astype(np.uint8) * 255)
+    combined = cv2.bitwise_and(chm, l2m)
+    if open_px > 0:
+        combined = cv2.morphologyEx(combined, cv2.MORPH_OPEN,
+                                    cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px)))
+    if close_px > 0:
+        combined = cv2.morphologyEx(combined, cv2.MORPH_CLOSE,
+                                    cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close_px, close_px)))
+    return _finish(combined > 0, box, roi, fill_holes, "likelihood", l2m > 0, chm > 0)
+
+
+# ----------------------------------------------------------------------------------------
+
+
+def detect(rgb: np.ndarray, method: str = "invariant", **kwargs) -> PathDetection:
+    """Run the detector named ``method`` (one of :data:`METHODS`) with its keyword arguments.
+
+    ``theta_deg`` is ignored by ``"color"``, which has no projection.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if method == "invariant":
+        return detect_path(rgb, **kwargs)
+    if method == "color":
+        kwargs.pop("theta_deg", None)
+        return detect_path_color(rgb, **kwargs)
+    if method == "kmeans":
+        return detect_path_kmeans(rgb, **kwargs)
+    return detect_path_likelihood(rgb, **kwargs)
+
+
+def cost_map(mask: np.ndarray, sigma: float = 6.0) -> np.ndarray:
+    """Pixel-density cost map of a path mask (thesis 4.1.3, Fig 4, and 4.6).
+
+    ``cost = 1 - GaussianBlur(mask, sigma)``: a pixel deep inside the path costs 0, one
+    far from any path pixel costs 1, and a path pixel near obstacles or the path's edge
+    costs in between. Image borders are reflected, so the frame's edge itself adds no cost.
+
+    Parameters
+    ----------
+    mask : (H, W) array_like
+        Non-zero = path.
+    sigma : float
+        Standard deviation of the Gaussian in pixels (> 0); the kernel spans +-3 sigma.
+
+    Returns
+    -------
+    cost : (H, W) float32 ndarray in [0, 1]
+        0 = surely path, 1 = surely not.
+    """
+    m = check_mask(mask, name="mask")
+    sg = check_positive(sigma, "sigma")
+    ksize = 2 * int(math.ceil(3.0 * sg)) + 1
+    density = cv2.GaussianBlur(m.astype(np.float32), (ksize, ksize), sg)
+    return np.clip(1.0 - density, 0.0, 1.0).astype(np.float32, copy=False)
