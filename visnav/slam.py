@@ -1,0 +1,1431 @@
+"""Particle-filter SLAM: FastSLAM 1.0 over SE(2) poses with one EKF per landmark.
+
+Thesis sections 4.4 (particle filter), 4.5.1 (localisation) and 5.4 (simulation with a
+multilateration position fix as the observation); Montemerlo et al. 2002 for FastSLAM.
+
+Frames and units
+----------------
+World and robot frames are right-handed and planar: ``x`` forward, ``y`` to the left,
+``theta`` counter-clockwise from the world ``x`` axis; metres and radians. A pose is
+``(x, y, theta)``; an odometry increment ``(dx, dy, dtheta)`` is expressed in the robot
+frame of the pose it starts from.
+
+State
+-----
+A :class:`FastSLAM` filter holds its particles as arrays, never as Python objects:
+
+``poses``        (P, 3) float64, one pose per particle;
+``means``        (P, L, 2) float64, landmark means in the world frame (metres);
+``covs``         (P, L, 2, 2) float64, landmark covariances;
+``seen``         (P, L) bool, whether landmark slot ``j`` of particle ``p`` is in use;
+``log_weights``  (P,) float64, normalised so that ``logsumexp(log_weights) == 0``.
+
+Every step is vectorised over particles and over the landmarks observed in the step.
+
+Observation models
+------------------
+Each model is a small set of pure functions (``*_predict``, ``*_jacobian``,
+``*_inverse``) and a frozen dataclass holding its noise that the filter calls:
+
+:class:`RangeBearing`
+    ``z = (range [m], bearing [rad])`` of a landmark in the robot frame.
+:class:`GroundPlane`
+    the thesis's image-plane placement (eq 6), ``z = (r [px], theta [rad])`` measured
+    in the image with the robot at the bottom centre (see :func:`ground_plane_predict`).
+:class:`Multilateration`
+    ranges to several *known* landmarks; its inverse is a least-squares position fix of
+    the robot with a covariance (:func:`multilaterate`), the thesis's 5.4 observation,
+    used by :meth:`FastSLAM.update_position`.
+
+References
+----------
+.. [1] M. Montemerlo, S. Thrun, D. Koller, B. Wegbreit, "FastSLAM: A factored solution
+   to the simultaneous localization and mapping problem", AAAI 2002.
+.. [2] S. Thrun, W. Burgard, D. Fox, "Probabilistic Robotics", MIT Press 2005,
+   ch. 4.3 (low-variance resampling) and ch. 13 (FastSLAM).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from visnav._checks import check_int, check_positive
+
+__all__ = [
+    "wrap_angle",
+    "compose",
+    "relative",
+    "integrate_odometry",
+    "range_bearing_predict",
+    "range_bearing_jacobian",
+    "range_bearing_inverse",
+    "ground_plane_predict",
+    "ground_plane_jacobian",
+    "ground_plane_inverse",
+    "image_polar",
+    "multilateration_predict",
+    "multilateration_jacobian",
+    "multilaterate",
+    "RangeBearing",
+    "GroundPlane",
+    "Multilateration",
+    "PositionFix",
+    "normalize_log_weights",
+    "effective_sample_size",
+    "systematic_resample",
+    "StepDiagnostics",
+    "Estimate",
+    "FastSLAM",
+    "make_path",
+    "test_paths",
+    "scatter_landmarks",
+    "Simulation",
+    "simulate",
+    "SimulationResult",
+    "run_simulation",
+]
+
+_TWO_PI = 2.0 * np.pi
+_LOG_TWO_PI = float(np.log(_TWO_PI))
+# Below this distance (metres) a landmark is treated as on top of the robot, where the
+# bearing is undefined; predictions clamp to it instead of dividing by zero.
+_MIN_RANGE = 1e-9
+
+
+# --------------------------------------------------------------------------- SE(2)
+
+
+def wrap_angle(a: Any) -> np.ndarray:
+    """Wrap angles (radians) to ``[-pi, pi)``; any shape, float64 out."""
+    a = np.asarray(a, dtype=np.float64)
+    return (a + np.pi) % _TWO_PI - np.pi
+
+
+def compose(poses: Any, increments: Any) -> np.ndarray:
+    """Compose poses with robot-frame increments: ``pose (+) u``.
+
+    Parameters
+    ----------
+    poses : (..., 3) array_like
+        ``(x, y, theta)`` in the world frame, metres and radians.
+    increments : (..., 3) array_like
+        ``(dx, dy, dtheta)`` in the robot frame of ``poses``; broadcast against ``poses``.
+
+    Returns
+    -------
+    (..., 3) float64 array
+        The new poses, ``theta`` wrapped to ``[-pi, pi)``.
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    u = np.asarray(increments, dtype=np.float64)
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    x = p[..., 0] + c * u[..., 0] - s * u[..., 1]
+    y = p[..., 1] + s * u[..., 0] + c * u[..., 1]
+    th = wrap_angle(p[..., 2] + u[..., 2])
+    return np.stack(np.broadcast_arrays(x, y, th), axis=-1)
+
+
+def relative(a: Any, b: Any) -> np.ndarray:
+    """The increment ``u`` with ``compose(a, u) == b``, in the robot frame of ``a``; (..., 3)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    return np.stack(np.broadcast_arrays(c * dx + s * dy, -s * dx + c * dy,
+                                        wrap_angle(b[..., 2] - a[..., 2])), axis=-1)
+
+
+def integrate_odometry(increments: Any, start: Any = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """Dead reckoning: chain ``(T-1, 3)`` robot-frame increments from ``start`` into (T, 3) poses."""
+    u = _as_array(increments, "increments", (None, 3))
+    out = np.empty((u.shape[0] + 1, 3))
+    out[0] = _as_array(start, "start", (3,))
+    for t in range(u.shape[0]):  # a recurrence over time, not over particles
+        out[t + 1] = compose(out[t], u[t])
+    return out
+
+
+# --------------------------------------------------------------- observation models
+
+
+def _robot_frame(poses: np.ndarray, landmarks: np.ndarray) -> tuple[np.ndarray, ...]:
+    """World-frame differences and robot-frame offsets of landmarks; all broadcast."""
+    dx = landmarks[..., 0] - poses[..., 0]
+    dy = landmarks[..., 1] - poses[..., 1]
+    c, s = np.cos(poses[..., 2]), np.sin(poses[..., 2])
+    fwd = c * dx + s * dy
+    left = -s * dx + c * dy
+    return dx, dy, fwd, left
+
+
+def range_bearing_predict(poses: Any, landmarks: Any) -> np.ndarray:
+    """Range (m) and bearing (rad, counter-clockwise from the robot's forward axis).
+
+    Parameters
+    ----------
+    poses : (..., 3) array_like
+        Robot poses ``(x, y, theta)``.
+    landmarks : (..., 2) array_like
+        World positions, broadcast against ``poses[..., :2]``.
+
+    Returns
+    -------
+    (..., 2) float64 array
+        ``(range, bearing)`` with bearing in ``[-pi, pi)``.
+
+    Examples
+    --------
+    >>> range_bearing_predict([0.0, 0.0, np.pi / 2], [0.0, 2.0]).round(6).tolist()
+    [2.0, 0.0]
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    m = np.asarray(landmarks, dtype=np.float64)
+    _, _, fwd, left = _robot_frame(p, m)
+    return np.stack([np.hypot(fwd, left), np.arctan2(left, fwd)], axis=-1)
+
+
+def range_bearing_jacobian(poses: Any, landmarks: Any) -> np.ndarray:
+    """Jacobian of :func:`range_bearing_predict` with respect to the landmark; (..., 2, 2).
+
+    Rows are ``(range, bearing)``, columns the landmark's world ``(x, y)``.
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    m = np.asarray(landmarks, dtype=np.float64)
+    dx, dy, _, _ = _robot_frame(p, m)
+    q = np.maximum(dx * dx + dy * dy, _MIN_RANGE**2)
+    rho = np.sqrt(q)
+    row0 = np.stack([dx / rho, dy / rho], axis=-1)
+    row1 = np.stack([-dy / q, dx / q], axis=-1)
+    return np.stack([row0, row1], axis=-2)
+
+
+def range_bearing_inverse(poses: Any, z: Any) -> np.ndarray:
+    """World position of a landmark seen at ``z = (range, bearing)`` from ``poses``; (..., 2)."""
+    p = np.asarray(poses, dtype=np.float64)
+    z = np.asarray(z, dtype=np.float64)
+    a = p[..., 2] + z[..., 1]
+    return np.stack([p[..., 0] + z[..., 0] * np.cos(a), p[..., 1] + z[..., 0] * np.sin(a)], axis=-1)
+
+
+def ground_plane_predict(poses: Any, landmarks: Any, exponent: float = 1.2, scale: float = 1.0) -> np.ndarray:
+    """Image polar coordinates ``(r [px], theta [rad])`` of a ground landmark (thesis eq 6).
+
+    The image frame has its origin at the bottom-centre pixel, where the thesis places
+    the robot; ``u`` points to the right of the image and ``v`` up the image (towards
+    the horizon), both in pixels. ``r = hypot(u, v)`` and ``theta = atan2(u, v)`` is the
+    angle between the keypoint and the image's vertical centreline, positive to the
+    right. Eq 6 linearises the ground plane as a ground distance of
+    ``scale * r ** exponent`` metres along the direction ``theta``, so in the robot frame
+    (``x`` forward, ``y`` left) the keypoint lies at
+    ``scale * r**exponent * (cos theta, -sin theta)``.
+
+    The thesis writes eq 6 as ``x_i = X_t + r**(6/5) [sin theta, cos theta]``, which is
+    this model with the robot heading along the world ``y`` axis (``theta_robot = pi/2``)
+    and ``scale = 1``; here the offset is rotated by the robot heading.
+
+    Parameters
+    ----------
+    poses : (..., 3) array_like
+        Robot poses.
+    landmarks : (..., 2) array_like
+        World positions (metres).
+    exponent : float
+        The thesis's 6/5: ground distance grows as ``r ** exponent``.
+    scale : float
+        Metres per ``pixel ** exponent``.
+
+    Returns
+    -------
+    (..., 2) float64 array
+        ``(r, theta)``.
+    """
+    rb = range_bearing_predict(poses, landmarks)
+    r = (np.maximum(rb[..., 0], _MIN_RANGE) / scale) ** (1.0 / exponent)
+    return np.stack([r, -rb[..., 1]], axis=-1)
+
+
+def ground_plane_jacobian(poses: Any, landmarks: Any, exponent: float = 1.2, scale: float = 1.0) -> np.ndarray:
+    """Jacobian of :func:`ground_plane_predict` with respect to the landmark; (..., 2, 2)."""
+    p = np.asarray(poses, dtype=np.float64)
+    m = np.asarray(landmarks, dtype=np.float64)
+    h = range_bearing_jacobian(p, m)
+    rho = np.maximum(range_bearing_predict(p, m)[..., 0], _MIN_RANGE)
+    r = (rho / scale) ** (1.0 / exponent)
+    # r = (rho / s)^(1/k)  =>  dr/drho = r / (k rho); theta = -bearing.
+    out = np.empty_like(h)
+    out[..., 0, :] = h[..., 0, :] * (r / (exponent * rho))[..., None]
+    out[..., 1, :] = -h[..., 1, :]
+    return out
+
+
+def ground_plane_inverse(poses: Any, z: Any, exponent: float = 1.2, scale: float = 1.0) -> np.ndarray:
+    """World position of a keypoint at image polar ``z = (r, theta)`` seen from ``poses``; (..., 2)."""
+    z = np.asarray(z, dtype=np.float64)
+    rho = scale * np.maximum(z[..., 0], 0.0) ** exponent
+    return range_bearing_inverse(poses, np.stack([rho, -z[..., 1]], axis=-1))
+
+
+def image_polar(points: Any, image_shape: tuple[int, int]) -> np.ndarray:
+    """Polar coordinates ``(r [px], theta [rad])`` of pixels about the bottom-centre pixel.
+
+    Parameters
+    ----------
+    points : (N, 2) array_like
+        Pixel positions as ``(x, y)`` = (column, row), OpenCV's keypoint order.
+    image_shape : (int, int)
+        ``(H, W)`` of the image.
+
+    Returns
+    -------
+    (N, 2) float64 array
+        ``r = hypot(u, v)`` and ``theta = atan2(u, v)`` with ``u = x - (W - 1) / 2`` to the
+        right and ``v = (H - 1) - y`` up the image, as :func:`ground_plane_predict` uses.
+    """
+    pts = _as_array(points, "points", (None, 2))
+    h, w = int(image_shape[0]), int(image_shape[1])
+    u = pts[:, 0] - (w - 1) / 2.0
+    v = (h - 1) - pts[:, 1]
+    return np.stack([np.hypot(u, v), np.arctan2(u, v)], axis=-1)
+
+
+def multilateration_predict(poses: Any, anchors: Any) -> np.ndarray:
+    """Ranges (m) from robot positions to known landmarks.
+
+    Parameters
+    ----------
+    poses : (..., 2) or (..., 3) array_like
+        Robot positions (a heading, if given, is ignored).
+    anchors : (K, 2) array_like
+        Known landmark positions.
+
+    Returns
+    -------
+    (..., K) float64 array
+    """
+    p = np.asarray(poses, dtype=np.float64)[..., None, :2]
+    a = np.asarray(anchors, dtype=np.float64)
+    return np.linalg.norm(a - p, axis=-1)
+
+
+def multilateration_jacobian(poses: Any, anchors: Any) -> np.ndarray:
+    """Jacobian of :func:`multilateration_predict` with respect to the robot position; (..., K, 2)."""
+    p = np.asarray(poses, dtype=np.float64)[..., None, :2]
+    a = np.asarray(anchors, dtype=np.float64)
+    d = p - a
+    return d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), _MIN_RANGE)
+
+
+@dataclass(frozen=True)
+class PositionFix:
+    """A least-squares robot position from ranges to known landmarks.
+
+    Attributes
+    ----------
+    position : (2,) float64 array
+        World ``(x, y)``, metres.
+    covariance : (2, 2) float64 array
+        ``range_std**2 (J^T J)^-1`` at the solution, m^2.
+    rms_residual : float
+        Root-mean-square range residual at the solution, metres.
+    n_anchors : int
+        Number of ranges used.
+    """
+
+    position: np.ndarray
+    covariance: np.ndarray
+    rms_residual: float
+    n_anchors: int
+
+
+def multilaterate(anchors: Any, ranges: Any, range_std: float, iterations: int = 10) -> PositionFix:
+    """Position of the robot from ranges to three or more known landmarks.
+
+    A linear solution (each squared-range equation minus their mean) starts a few
+    Gauss-Newton steps on the range residuals; the covariance is the Gauss-Newton one,
+    ``range_std**2 (J^T J)^-1``.
+
+    Parameters
+    ----------
+    anchors : (K, 2) array_like
+        Known landmark positions, ``K >= 3``, not all on one line.
+    ranges : (K,) array_like
+        Measured ranges, metres, ``>= 0``.
+    range_std : float
+        Standard deviation of one range measurement, metres, ``> 0``.
+    iterations : int
+        Gauss-Newton steps after the linear solution.
+
+    Returns
+    -------
+    PositionFix
+
+    Raises
+    ------
+    ValueError
+        Fewer than three anchors, mismatched shapes, negative ranges, or anchors so close
+        to collinear that the position is not determined.
+    """
+    a = _as_array(anchors, "anchors", (None, 2))
+    r = _as_array(ranges, "ranges", (a.shape[0],))
+    sigma = check_positive(range_std, "range_std")
+    if a.shape[0] < 3:
+        raise ValueError(f"anchors must hold at least 3 landmarks for a 2-D position fix, got {a.shape[0]}")
+    if np.any(r < 0):
+        raise ValueError(f"ranges must be >= 0, got a minimum of {r.min()!r}")
+    # Linear start: |p|^2 - 2 a_i.p + |a_i|^2 = r_i^2; subtracting the mean removes |p|^2.
+    sq = np.sum(a * a, axis=1) - r * r
+    A = 2.0 * (a - a.mean(axis=0))
+    b = sq - sq.mean()
+    sv = np.linalg.svd(A, compute_uv=False)
+    if sv[-1] <= 1e-9 * max(sv[0], 1e-300):
+        raise ValueError("anchors must not all lie on one line, or the position fix is not determined")
+    p = np.linalg.lstsq(A, b, rcond=None)[0]
+    for _ in range(int(iterations)):
+        J = multilateration_jacobian(p, a)
+        res = r - multilateration_predict(p, a)
+        step = np.linalg.lstsq(J, res, rcond=None)[0]
+        p = p + step
+        if np.linalg.norm(step) < 1e-12:
+            break
+    J = multilateration_jacobian(p, a)
+    JtJ = J.T @ J
+    if np.linalg.cond(JtJ) > 1e12:
+        raise ValueError("anchors must not all lie on one line as seen from the robot, or the position fix is not determined")
+    cov = sigma**2 * np.linalg.inv(JtJ)
+    res = r - multilateration_predict(p, a)
+    return PositionFix(p, 0.5 * (cov + cov.T), float(np.sqrt(np.mean(res**2))), int(a.shape[0]))
+
+
+@dataclass(frozen=True)
+class RangeBearing:
+    """Range-bearing sensor with independent Gaussian noise.
+
+    Attributes
+    ----------
+    range_std : float
+        Metres.
+    bearing_std : float
+        Radians.
+    """
+
+    range_std: float = 0.1
+    bearing_std: float = 0.02
+
+    def __post_init__(self) -> None:
+        check_positive(self.range_std, "range_std")
+        check_positive(self.bearing_std, "bearing_std")
+
+    @property
+    def noise_cov(self) -> np.ndarray:
+        """(2, 2) measurement covariance."""
+        return np.diag([self.range_std**2, self.bearing_std**2])
+
+    def predict(self, poses: Any, landmarks: Any) -> np.ndarray:
+        return range_bearing_predict(poses, landmarks)
+
+    def jacobian(self, poses: Any, landmarks: Any) -> np.ndarray:
+        return range_bearing_jacobian(poses, landmarks)
+
+    def inverse(self, poses: Any, z: Any) -> np.ndarray:
+        return range_bearing_inverse(poses, z)
+
+    def residual(self, z: Any, zhat: Any) -> np.ndarray:
+        """``z - zhat`` with the bearing difference wrapped; (..., 2)."""
+        d = np.asarray(z, dtype=np.float64) - np.asarray(zhat, dtype=np.float64)
+        return np.stack([d[..., 0], wrap_angle(d[..., 1])], axis=-1)
+
+    def validate(self, z: np.ndarray) -> None:
+        if np.any(z[:, 0] < 0):
+            raise ValueError(f"observed ranges must be >= 0, got a minimum of {z[:, 0].min()!r}")
+
+
+@dataclass(frozen=True)
+class GroundPlane:
+    """The thesis's image-plane keypoint placement (eq 6) with Gaussian noise.
+
+    See :func:`ground_plane_predict` for the image frame.
+
+    Attributes
+    ----------
+    r_std : float
+        Noise of the radial image distance, pixels.
+    theta_std : float
+        Noise of the angle from the image centreline, radians.
+    exponent : float
+        Ground distance grows as ``r ** exponent`` (the thesis's 6/5).
+    scale : float
+        Metres per ``pixel ** exponent``.
+    """
+
+    r_std: float = 2.0
+    theta_std: float = 0.02
+    exponent: float = 1.2
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_positive(self.r_std, "r_std")
+        check_positive(self.theta_std, "theta_std")
+        check_positive(self.exponent, "exponent")
+        check_positive(self.scale, "scale")
+
+    @property
+    def noise_cov(self) -> np.ndarray:
+        """(2, 2) measurement covariance."""
+        return np.diag([self.r_std**2, self.theta_std**2])
+
+    def predict(self, poses: Any, landmarks: Any) -> np.ndarray:
+        return ground_plane_predict(poses, landmarks, self.exponent, self.scale)
+
+    def jacobian(self, poses: Any, landmarks: Any) -> np.ndarray:
+        return ground_plane_jacobian(poses, landmarks, self.exponent, self.scale)
+
+    def inverse(self, poses: Any, z: Any) -> np.ndarray:
+        return ground_plane_inverse(poses, z, self.exponent, self.scale)
+
+    def residual(self, z: Any, zhat: Any) -> np.ndarray:
+        """``z - zhat`` with the angle difference wrapped; (..., 2)."""
+        d = np.asarray(z, dtype=np.float64) - np.asarray(zhat, dtype=np.float64)
+        return np.stack([d[..., 0], wrap_angle(d[..., 1])], axis=-1)
+
+    def validate(self, z: np.ndarray) -> None:
+        if np.any(z[:, 0] < 0):
+            raise ValueError(f"observed image radii must be >= 0, got a minimum of {z[:, 0].min()!r}")
+
+
+@dataclass(frozen=True)
+class Multilateration:
+    """Ranges to known landmarks; its inverse is a position fix (thesis 5.4).
+
+    Attributes
+    ----------
+    range_std : float
+        Noise of one range, metres.
+    """
+
+    range_std: float = 0.1
+
+    def __post_init__(self) -> None:
+        check_positive(self.range_std, "range_std")
+
+    def predict(self, poses: Any, anchors: Any) -> np.ndarray:
+        return multilateration_predict(poses, anchors)
+
+    def jacobian(self, poses: Any, anchors: Any) -> np.ndarray:
+        return multilateration_jacobian(poses, anchors)
+
+    def inverse(self, anchors: Any, ranges: Any) -> PositionFix:
+        return multilaterate(anchors, ranges, self.range_std)
+
+
+# ----------------------------------------------------------------------- weights
+
+
+def normalize_log_weights(log_weights: Any) -> tuple[np.ndarray, bool]:
+    """Normalise log weights so they sum to one in linear space (log-sum-exp).
+
+    Parameters
+    ----------
+    log_weights : (P,) array_like
+        Unnormalised log weights; ``-inf`` is a zero weight, NaN is treated as ``-inf``.
+
+    Returns
+    -------
+    log_weights : (P,) float64 array
+        Normalised.
+    reset : bool
+        True when no weight was finite (every weight underflowed); the weights are then
+        reset to uniform, ``-log P`` each.
+    """
+    lw = np.asarray(log_weights, dtype=np.float64)
+    lw = np.where(np.isnan(lw), -np.inf, lw)
+    top = np.max(lw) if lw.size else -np.inf
+    if not np.isfinite(top):
+        # -inf everywhere (or +inf, an overflow): nothing to tell particles apart by.
+        return np.full(lw.shape, -np.log(max(lw.size, 1))), True
+    lse = top + np.log(np.sum(np.exp(lw - top)))
+    return lw - lse, False
+
+
+def effective_sample_size(log_weights: Any) -> float:
+    """Effective sample size ``1 / sum(w**2)`` of (possibly unnormalised) log weights."""
+    lw, _ = normalize_log_weights(log_weights)
+    return float(1.0 / np.sum(np.exp(2.0 * lw)))
+
+
+def systematic_resample(log_weights: Any, rng: Any = None) -> np.ndarray:
+    """Low-variance (systematic) resampling: indices of the particles to keep.
+
+    One uniform offset ``u0 ~ U[0, 1/P)`` and ``P`` evenly spaced pointers
+    ``u0 + k / P`` are read off the cumulative weights [2]_.
+
+    Parameters
+    ----------
+    log_weights : (P,) array_like
+        Log weights (normalised or not).
+    rng : numpy.random.Generator or int, optional
+
+    Returns
+    -------
+    (P,) int64 array
+        Sorted indices into the particles; particle ``k`` appears about ``P w_k`` times.
+    """
+    rng = np.random.default_rng(rng)
+    lw, _ = normalize_log_weights(log_weights)
+    n = lw.size
+    cdf = np.cumsum(np.exp(lw))
+    cdf[-1] = 1.0  # guard the last pointer against round-off
+    pointers = (rng.random() + np.arange(n)) / n
+    return np.minimum(np.searchsorted(cdf, pointers, side="right"), n - 1).astype(np.int64)
+
+
+# ------------------------------------------------------------------------- filter
+
+
+@dataclass(frozen=True)
+class StepDiagnostics:
+    """What one predict or update step did.
+
+    Attributes
+    ----------
+    n_observations : int
+        Observations passed to the step.
+    n_associated : int
+        (particle, observation) pairs that updated an existing landmark.
+    n_new : int
+        (particle, observation) pairs that initialised a new landmark.
+    n_dropped : int
+        Pairs neither associated nor initialised (ambiguous, duplicate or no free slot).
+    ess : float
+        Effective sample size after the update, before any resampling.
+    resampled : bool
+        Whether the particles were resampled.
+    weights_reset : bool
+        True when every weight underflowed and the weights were reset to uniform.
+    """
+
+    n_observations: int = 0
+    n_associated: int = 0
+    n_new: int = 0
+    n_dropped: int = 0
+    ess: float = 0.0
+    resampled: bool = False
+    weights_reset: bool = False
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Summary of the particle cloud.
+
+    Attributes
+    ----------
+    pose : (3,) float64 array
+        Weighted mean ``(x, y, theta)``; ``theta`` is the circular mean.
+    std : (3,) float64 array
+        Weighted standard deviation per axis (``theta``: circular, radians).
+    landmarks : (L, 2) float64 array
+        Landmark means of the chosen particle (or the weighted mean, see
+        :meth:`FastSLAM.estimate`); rows not in use are zero.
+    landmark_covs : (L, 2, 2) float64 array
+        Their covariances.
+    seen : (L,) bool array
+        Rows of ``landmarks`` in use.
+    best : int
+        Index of the highest-weight particle.
+    """
+
+    pose: np.ndarray
+    std: np.ndarray
+    landmarks: np.ndarray
+    landmark_covs: np.ndarray
+    seen: np.ndarray
+    best: int
+
+
+class FastSLAM:
+    """FastSLAM 1.0: particles over SE(2) poses, one 2-D EKF per landmark per particle.
+
+    Parameters
+    ----------
+    n_particles : int
+        Number of particles ``P``, ``>= 1``.
+    max_landmarks : int
+        Landmark slots ``L`` per particle, ``>= 1``.
+    motion_std : (3,) array_like of float
+        Standard deviation of the noise added to each odometry increment
+        ``(dx [m], dy [m], dtheta [rad])``, per step, each ``>= 0``.
+    model : RangeBearing or GroundPlane
+        Observation model for landmark observations.
+    association : {"known", "nearest"}
+        ``"known"``: every observation carries a landmark id (simulation).
+        ``"nearest"``: nearest neighbour by Mahalanobis distance per particle, gated at
+        ``gate`` (and by descriptor distance when descriptors are given); an observation
+        no landmark passes the gate for initialises a new one.
+    gate : float
+        Mahalanobis gate (in standard deviations) for ``"nearest"``.
+    descriptor_gate : float, optional
+        Largest Euclidean descriptor distance for an association, when descriptors are given.
+    new_landmark_log_likelihood : float, optional
+        Log likelihood credited to a particle for each landmark it initialises; by
+        default the Gaussian log density at the gate distance with the measurement noise.
+    resample_threshold : float
+        Resample when ``ESS < resample_threshold * P``; in ``[0, 1]``.
+    initial_pose : (3,) array_like
+        Every particle starts here (the thesis starts every map at ``[0 0 0]``).
+    initial_std : (3,) array_like
+        Spread of the initial cloud, ``>= 0``.
+    rng : numpy.random.Generator or int, optional
+        Source of all randomness.
+
+    Examples
+    --------
+    >>> f = FastSLAM(100, 10, motion_std=(0.05, 0.02, 0.01), rng=0)
+    >>> f.predict((1.0, 0.0, 0.0))
+    >>> d = f.update([[2.0, 0.1]], ids=[3])
+    >>> bool(f.seen[0, 3])
+    True
+    """
+
+    def __init__(
+        self,
+        n_particles: int,
+        max_landmarks: int,
+        motion_std: Any = (0.05, 0.05, 0.01),
+        model: RangeBearing | GroundPlane | None = None,
+        association: Literal["known", "nearest"] = "known",
+        gate: float = 3.0,
+        descriptor_gate: float | None = None,
+        new_landmark_log_likelihood: float | None = None,
+        resample_threshold: float = 0.5,
+        initial_pose: Any = (0.0, 0.0, 0.0),
+        initial_std: Any = (0.0, 0.0, 0.0),
+        rng: Any = None,
+    ) -> None:
+        self.rng = np.random.default_rng(rng)
+        P = check_int(n_particles, "n_particles", minimum=1)
+        L = check_int(max_landmarks, "max_landmarks", minimum=1)
+        self.motion_std = _nonneg_vector(motion_std, "motion_std", 3)
+        self.model = RangeBearing() if model is None else model
+        if not isinstance(self.model, (RangeBearing, GroundPlane)):
+            raise ValueError(f"model must be a RangeBearing or GroundPlane, got {type(self.model).__name__}")
+        if association not in ("known", "nearest"):
+            raise ValueError(f"association must be 'known' or 'nearest', got {association!r}")
+        self.association = association
+        self.gate = check_positive(gate, "gate")
+        self.descriptor_gate = None if descriptor_gate is None else check_positive(descriptor_gate, "descriptor_gate")
+        thr = float(resample_threshold)
+        if not 0.0 <= thr <= 1.0:
+            raise ValueError(f"resample_threshold must be in [0, 1], got {resample_threshold!r}")
+        self.resample_threshold = thr
+        R = self.model.noise_cov
+        if new_landmark_log_likelihood is None:
+            new_landmark_log_likelihood = -0.5 * self.gate**2 - _LOG_TWO_PI - 0.5 * np.log(np.linalg.det(R))
+        self.new_landmark_log_likelihood = float(new_landmark_log_likelihood)
+        if not np.isfinite(self.new_landmark_log_likelihood):
+            raise ValueError(f"new_landmark_log_likelihood must be finite, got {new_landmark_log_likelihood!r}")
+
+        start = _as_array(initial_pose, "initial_pose", (3,))
+        spread = _nonneg_vector(initial_std, "initial_std", 3)
+        self.poses = np.tile(start, (P, 1)) + self.rng.standard_normal((P, 3)) * spread
+        self.poses[:, 2] = wrap_angle(self.poses[:, 2])
+        self.means = np.zeros((P, L, 2))
+        self.covs = np.zeros((P, L, 2, 2))
+        self.seen = np.zeros((P, L), dtype=bool)
+        self.log_weights = np.full(P, -np.log(P))
+        # Descriptors of landmarks live once in a bank; particles point into it, so a
+        # resample copies (P, L) indices rather than (P, L, D) descriptors.
+        self.descriptor_index = np.full((P, L), -1, dtype=np.int64)
+        self._bank: np.ndarray | None = None
+
+    # -- properties ----------------------------------------------------------------
+
+    @property
+    def n_particles(self) -> int:
+        return self.poses.shape[0]
+
+    @property
+    def max_landmarks(self) -> int:
+        return self.means.shape[1]
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(P,) normalised linear weights."""
+        return np.exp(self.log_weights)
+
+    # -- motion --------------------------------------------------------------------
+
+    def predict(self, u: Any) -> None:
+        """Move every particle by the odometry increment ``u = (dx, dy, dtheta)`` plus noise.
+
+        Parameters
+        ----------
+        u : (3,) array_like
+            Robot-frame increment, metres and radians; each particle draws its own
+            Gaussian noise with standard deviations ``motion_std``.
+        """
+        inc = _as_array(u, "u", (3,))
+        noisy = inc + self.rng.standard_normal((self.n_particles, 3)) * self.motion_std
+        self.poses = compose(self.poses, noisy)
+
+    # -- landmark update -------------------------------------------------------------
+
+    def update(
+        self,
+        z: Any,
+        ids: Any = None,
+        descriptors: Any = None,
+        reweight: bool = True,
+    ) -> StepDiagnostics:
+        """Fold one step's landmark observations into every particle, then maybe resample.
+
+        Parameters
+        ----------
+        z : (M, 2) array_like
+            Observations in the model's units (``M`` may be 0).
+        ids : (M,) array_like of int, optional
+            Landmark ids in ``[0, max_landmarks)``, distinct; required for ``"known"``
+            association and ignored for ``"nearest"``.
+        descriptors : (M, D) array_like, optional
+            Feature descriptors, for descriptor gating under ``"nearest"``.
+        reweight : bool
+            When False the landmark EKFs are updated but the weights are not (the map is
+            built given each particle's pose while another observation, such as a position
+            fix, weights the particles).
+
+        Returns
+        -------
+        StepDiagnostics
+        """
+        zz = np.asarray(z, dtype=np.float64) if _is_empty(z) else z
+        zz = np.zeros((0, 2)) if _is_empty(zz) else _as_array(zz, "z", (None, 2))
+        M = zz.shape[0]
+        self.model.validate(zz)
+        if M == 0:
+            return self._finish(np.zeros(self.n_particles), 0, 0, 0, 0, reweight=False)
+        desc = None
+        if descriptors is not None:
+            desc = np.asarray(descriptors, dtype=np.float32)
+            if desc.ndim != 2 or desc.shape[0] != M:
+                raise ValueError(f"descriptors must have shape ({M}, D) to match z, got {desc.shape}")
+            if not np.all(np.isfinite(desc)):
+                raise ValueError("descriptors must be finite, got NaN or inf")
+            if self._bank is not None and self._bank.shape[1] != desc.shape[1]:
+                raise ValueError(f"descriptors must have {self._bank.shape[1]} columns like earlier steps, got {desc.shape[1]}")
+
+        if self.association == "known":
+            if ids is None:
+                raise ValueError("ids must be given for known data association, got None")
+            idv = np.asarray(ids)
+            if idv.shape != (M,) or not (idv.size == 0 or np.issubdtype(idv.dtype, np.integer)):
+                raise ValueError(f"ids must be {M} integers matching z, got shape {idv.shape} and dtype {idv.dtype}")
+            if idv.size and (idv.min() < 0 or idv.max() >= self.max_landmarks):
+                raise ValueError(f"ids must lie in [0, {self.max_landmarks}), got values from {idv.min()} to {idv.max()}")
+            if np.unique(idv).size != M:
+                raise ValueError("ids must be distinct within one step, got a repeated id")
+            P = self.n_particles
+            pidx = np.repeat(np.arange(P), M)
+            midx = np.tile(np.arange(M), P)
+            jidx = np.tile(idv.astype(np.int64), P)
+            old = self.seen[pidx, jidx]
+            pa, ma, ja = pidx[old], midx[old], jidx[old]
+            pn, mn, jn = pidx[~old], midx[~old], jidx[~old]
+            dropped = 0
+        else:
+            pa, ma, ja, pn, mn, jn, dropped = self._associate_nearest(zz, desc)
+
+        R = self.model.noise_cov
+        loglik = np.zeros(self.n_particles)
+        # Existing landmarks: EKF update of (P*M) 2-D Gaussians at once.
+        if pa.size:
+            pose = self.poses[pa]
+            mu = self.means[pa, ja]
+            sig = self.covs[pa, ja]
+            zhat = self.model.predict(pose, mu)
+            H = self.model.jacobian(pose, mu)
+            S = H @ sig @ _T(H) + R
+            Sinv = _inv2(S)
+            nu = self.model.residual(zz[ma], zhat)
+            K = sig @ _T(H) @ Sinv
+            IKH = np.eye(2) - K @ H
+            self.means[pa, ja] = mu + np.einsum("nij,nj->ni", K, nu)
+            new_sig = IKH @ sig @ _T(IKH) + K @ R @ _T(K)  # Joseph form keeps it PSD
+            self.covs[pa, ja] = 0.5 * (new_sig + _T(new_sig))
+            d2 = np.einsum("ni,nij,nj->n", nu, Sinv, nu)
+            ll = -0.5 * d2 - 0.5 * np.log(_det2(S)) - _LOG_TWO_PI
+            loglik += np.bincount(pa, weights=ll, minlength=self.n_particles)
+        # New landmarks: invert the observation, covariance G^-1 R G^-T.
+        if pn.size:
+            mu = self.model.inverse(self.poses[pn], zz[mn])
+            Ginv = _inv2(self.model.jacobian(self.poses[pn], mu))
+            sig = Ginv @ R @ _T(Ginv)
+            self.means[pn, jn] = mu
+            self.covs[pn, jn] = 0.5 * (sig + _T(sig))
+            self.seen[pn, jn] = True
+            if desc is not None:
+                self._store_descriptors(pn, mn, jn, desc)
+            loglik += self.new_landmark_log_likelihood * np.bincount(pn, minlength=self.n_particles)
+        return self._finish(loglik, M, int(pa.size), int(pn.size), dropped, reweight=reweight)
+
+    def _associate_nearest(self, z: np.ndarray, desc: np.ndarray | None):
+        """Per-particle nearest-neighbour association by Mahalanobis distance."""
+        P, L, M = self.n_particles, self.max_landmarks, z.shape[0]
+        counts = self.seen.sum(axis=1)
+        n_used = int(counts.max())
+        best_j = np.full((P, M), -1, dtype=np.int64)
+        best_d2 = np.full((P, M), np.inf)
+        if n_used:
+            mu = self.means[:, :n_used]
+            sig = self.covs[:, :n_used]
+            pose = self.poses[:, None, :]
+            zhat = self.model.predict(pose, mu)  # (P, n, 2)
+            H = self.model.jacobian(pose, mu)
+            Sinv = _inv2(H @ sig @ _T(H) + self.model.noise_cov)  # (P, n, 2, 2)
+            nu = self.model.residual(z[None, :, None, :], zhat[:, None, :, :])  # (P, M, n, 2)
+            d2 = np.einsum("pmni,pnij,pmnj->pmn", nu, Sinv, nu)
+            valid = np.broadcast_to(self.seen[:, None, :n_used], d2.shape)
+            if desc is not None and self.descriptor_gate is not None and self._bank is not None:
+                di = self.descriptor_index[:, :n_used]
+                has = di >= 0
+                uniq, inv = np.unique(np.where(has, di, 0), return_inverse=True)
+                dd = _pairwise_dist(desc, self._bank[uniq])[:, inv.reshape(di.shape)]  # (M, P, n)
+                ok = np.moveaxis(dd, 0, 1) <= self.descriptor_gate
+                valid = valid & (ok | ~has[:, None, :])
+            d2 = np.where(valid, d2, np.inf)
+            best_j = np.argmin(d2, axis=2)
+            best_d2 = np.take_along_axis(d2, best_j[..., None], axis=2)[..., 0]
+        assoc = best_d2 <= self.gate**2
+        # One observation per landmark per particle: keep the closest, drop the rest.
+        pa, ma = np.nonzero(assoc)
+        ja, da = best_j[pa, ma], best_d2[pa, ma]
+        order = np.lexsort((da, pa * L + ja))
+        key = (pa * L + ja)[order]
+        first = np.ones(key.size, dtype=bool)
+        first[1:] = key[1:] != key[:-1]
+        keep = order[first]
+        dup = assoc.sum() - keep.size
+        pa, ma, ja = pa[keep], ma[keep], ja[keep]
+        # The rest start landmarks in the particle's next free slots.
+        newmask = ~assoc
+        rank = np.cumsum(newmask, axis=1) - 1
+        slot = counts[:, None] + rank
+        fits = newmask & (slot < L)
+        pn, mn = np.nonzero(fits)
+        jn = slot[pn, mn]
+        full = int(newmask.sum() - fits.sum())
+        return pa, ma, ja, pn, mn, jn, int(dup) + full
+
+    def _store_descriptors(self, pn: np.ndarray, mn: np.ndarray, jn: np.ndarray, desc: np.ndarray) -> None:
+        used, inv = np.unique(mn, return_inverse=True)
+        base = 0 if self._bank is None else self._bank.shape[0]
+        chunk = desc[used]
+        self._bank = chunk.copy() if self._bank is None else np.concatenate([self._bank, chunk])
+        self.descriptor_index[pn, jn] = base + inv.reshape(-1)
+
+    # -- position fix (thesis 5.4) ----------------------------------------------------
+
+    def update_position(self, position: Any, covariance: Any) -> StepDiagnostics:
+        """Weight particles by a position fix ``N(position; particle xy, covariance)``.
+
+        Parameters
+        ----------
+        position : (2,) array_like
+            World ``(x, y)`` of the robot, metres, e.g. :attr:`PositionFix.position`.
+        covariance : (2, 2) array_like
+            Its covariance, symmetric positive definite, m^2.
+
+        Returns
+        -------
+        StepDiagnostics
+        """
+        z = _as_array(position, "position", (2,))
+        C = _as_array(covariance, "covariance", (2, 2))
+        if not np.allclose(C, C.T) or np.linalg.eigvalsh(0.5 * (C + C.T)).min() <= 0:
+            raise ValueError("covariance must be symmetric positive definite, got a matrix that is not")
+        nu = z - self.poses[:, :2]
+        Cinv = np.linalg.inv(C)
+        ll = -0.5 * np.einsum("pi,ij,pj->p", nu, Cinv, nu) - 0.5 * np.log(np.linalg.det(C)) - _LOG_TWO_PI
+        return self._finish(ll, 1, self.n_particles, 0, 0, reweight=True)
+
+    # -- weights and resampling ------------------------------------------------------------
+
+    def _finish(self, loglik: np.ndarray, M: int, na: int, nn: int, nd: int, reweight: bool) -> StepDiagnostics:
+        reset = False
+        if reweight:
+            self.log_weights, reset = normalize_log_weights(self.log_weights + loglik)
+        ess = effective_sample_size(self.log_weights)
+        resampled = False
+        if reweight and ess < self.resample_threshold * self.n_particles:
+            self.resample()
+            resampled = True
+        return StepDiagnostics(M, na, nn, nd, ess, resampled, reset)
+
+    def resample(self, indices: Any = None) -> np.ndarray:
+        """Replace the particles by copies of the ones chosen by systematic resampling.
+
+        Parameters
+        ----------
+        indices : (P,) array_like of int, optional
+            Use these instead of drawing them (for tests and custom schemes).
+
+        Returns
+        -------
+        (P,) int64 array
+            The indices used. Every state array is rebuilt by fancy indexing, which
+            copies: no two particles share landmark storage afterwards.
+        """
+        if indices is None:
+            idx = systematic_resample(self.log_weights, self.rng)
+        else:
+            idx = np.asarray(indices)
+            if idx.shape != (self.n_particles,) or not np.issubdtype(idx.dtype, np.integer):
+                raise ValueError(f"indices must be {self.n_particles} integers, got shape {idx.shape} and dtype {idx.dtype}")
+            if idx.min() < 0 or idx.max() >= self.n_particles:
+                raise ValueError(f"indices must lie in [0, {self.n_particles}), got values from {idx.min()} to {idx.max()}")
+        self.poses = self.poses[idx]
+        self.means = self.means[idx]
+        self.covs = self.covs[idx]
+        self.seen = self.seen[idx]
+        self.descriptor_index = self.descriptor_index[idx]
+        self.log_weights = np.full(self.n_particles, -np.log(self.n_particles))
+        return idx
+
+    # -- summary ----------------------------------------------------------------------
+
+    def estimate(self, landmarks: Literal["best", "weighted"] = "best") -> Estimate:
+        """Mean pose and spread of the cloud, and a landmark map.
+
+        Parameters
+        ----------
+        landmarks : {"best", "weighted"}
+            ``"best"``: the highest-weight particle's landmarks. ``"weighted"``: the
+            weight-averaged landmark means over the particles that have each slot (only
+            meaningful with known ids, where a slot is the same landmark in every particle).
+
+        Returns
+        -------
+        Estimate
+        """
+        if landmarks not in ("best", "weighted"):
+            raise ValueError(f"landmarks must be 'best' or 'weighted', got {landmarks!r}")
+        w = self.weights
+        xy = w @ self.poses[:, :2]
+        s, c = w @ np.sin(self.poses[:, 2]), w @ np.cos(self.poses[:, 2])
+        th = float(np.arctan2(s, c))
+        var_xy = w @ (self.poses[:, :2] - xy) ** 2
+        rbar = min(float(np.hypot(s, c)), 1.0)
+        std_th = float(np.sqrt(-2.0 * np.log(rbar))) if rbar > 0 else float(np.pi)
+        pose = np.array([xy[0], xy[1], th])
+        std = np.array([np.sqrt(var_xy[0]), np.sqrt(var_xy[1]), std_th])
+        best = int(np.argmax(self.log_weights))
+        if landmarks == "best":
+            lm, lc, seen = self.means[best].copy(), self.covs[best].copy(), self.seen[best].copy()
+        else:
+            ws = w[:, None] * self.seen
+            tot = ws.sum(axis=0)
+            seen = tot > 0
+            safe = np.where(seen, tot, 1.0)
+            lm = np.einsum("pl,pli->li", ws, self.means) / safe[:, None]
+            lc = np.einsum("pl,plij->lij", ws, self.covs) / safe[:, None, None]
+        return Estimate(pose, std, lm, lc, seen, best)
+
+
+# -------------------------------------------------------------------- simulation
+
+
+def make_path(kind: str, n_steps: int = 200, step_length: float = 0.25) -> np.ndarray:
+    """A true trajectory starting at the origin heading along ``x``.
+
+    Parameters
+    ----------
+    kind : {"straight", "curved", "loop", "s_curve"}
+        ``"curved"`` bends left through 90 degrees at constant curvature; ``"loop"`` is a
+        closed circle; ``"s_curve"`` a sinusoidal weave.
+    n_steps : int
+        Number of poses ``T``, ``>= 2``.
+    step_length : float
+        Distance between consecutive poses, metres.
+
+    Returns
+    -------
+    (T, 3) float64 array
+        Poses ``(x, y, theta)``, theta tangent to the path.
+    """
+    T = check_int(n_steps, "n_steps", minimum=2)
+    ds = check_positive(step_length, "step_length")
+    length = ds * (T - 1)
+    s = np.arange(T) * ds
+    if kind == "straight":
+        heading = np.zeros(T)
+    elif kind == "curved":
+        heading = (np.pi / 2) * s / length
+    elif kind == "loop":
+        heading = _TWO_PI * s / length
+    elif kind == "s_curve":
+        heading = 0.6 * np.sin(_TWO_PI * 1.5 * s / length)
+    else:
+        raise ValueError(f"kind must be 'straight', 'curved', 'loop' or 's_curve', got {kind!r}")
+    # Integrate the heading at mid-steps so a constant curvature gives an exact arc.
+    mid = 0.5 * (heading[1:] + heading[:-1])
+    xy = np.zeros((T, 2))
+    xy[1:, 0] = np.cumsum(ds * np.cos(mid))
+    xy[1:, 1] = np.cumsum(ds * np.sin(mid))
+    return np.column_stack([xy, wrap_angle(heading)])
+
+
+def test_paths(n_steps: int = 200, step_length: float = 0.25) -> dict[str, np.ndarray]:
+    """The named test trajectories ``{"straight", "curved", "loop", "s_curve"}`` -> (T, 3)."""
+    return {k: make_path(k, n_steps, step_length) for k in ("straight", "curved", "loop", "s_curve")}
+
+
+test_paths.__test__ = False  # not a pytest test despite the name
+
+
+def scatter_landmarks(path: Any, n: int, band: float = 3.0, rng: Any = None) -> np.ndarray:
+    """Scatter ``n`` landmarks uniformly along a path within ``band`` metres either side.
+
+    Parameters
+    ----------
+    path : (T, 3) array_like
+        Poses; landmarks are placed at a uniformly drawn arc length, offset
+        perpendicular to the heading by ``U(-band, band)``.
+    n : int
+        Number of landmarks, ``>= 1``.
+    band : float
+        Half-width of the band, metres, ``> 0``.
+    rng : numpy.random.Generator or int, optional
+
+    Returns
+    -------
+    (n, 2) float64 array
+    """
+    rng = np.random.default_rng(rng)
+    p = _as_array(path, "path", (None, 3))
+    if p.shape[0] < 2:
+        raise ValueError(f"path must hold at least 2 poses, got {p.shape[0]}")
+    n = check_int(n, "n", minimum=1)
+    band = check_positive(band, "band")
+    seg = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    s = rng.uniform(0.0, arc[-1], n)
+    x = np.interp(s, arc, p[:, 0])
+    y = np.interp(s, arc, p[:, 1])
+    th = np.interp(s, arc, np.unwrap(p[:, 2]))
+    off = rng.uniform(-band, band, n)
+    return np.column_stack([x - off * np.sin(th), y + off * np.cos(th)])
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """A seeded simulated run (thesis 5.4).
+
+    Attributes
+    ----------
+    truth : (T, 3) float64 array
+        True poses.
+    landmarks : (N, 2) float64 array
+        True landmark positions.
+    odometry : (T-1, 3) float64 array
+        Noisy robot-frame increments.
+    observations : list of (M_t, 2) float64 arrays
+        Noisy landmark observations at each pose (``observations[0]`` at the start), in
+        the units of ``model``.
+    ids : list of (M_t,) int64 arrays
+        The landmark observed by each row.
+    ranges : list of (M_t,) float64 arrays
+        Noisy ranges to the same landmarks (the multilateration observation).
+    model : RangeBearing or GroundPlane
+    odometry_std : (3,) float64 array
+    range_std : float
+    """
+
+    truth: np.ndarray
+    landmarks: np.ndarray
+    odometry: np.ndarray
+    observations: list
+    ids: list
+    ranges: list
+    model: Any
+    odometry_std: np.ndarray
+    range_std: float
+
+
+def simulate(
+    truth: Any,
+    landmarks: Any,
+    odometry_std: Any = (0.02, 0.01, 0.01),
+    model: RangeBearing | GroundPlane | None = None,
+    range_std: float = 0.1,
+    sensing_range: float = 5.0,
+    fov_deg: float = 360.0,
+    seed: Any = None,
+) -> Simulation:
+    """Noisy odometry and landmark observations along a true trajectory, from one seed.
+
+    Parameters
+    ----------
+    truth : (T, 3) array_like
+        True poses (e.g. :func:`make_path`, or a synthetic world's truth poses).
+    landmarks : (N, 2) array_like
+        True landmark positions.
+    odometry_std : (3,) array_like
+        Gaussian noise of each increment ``(dx [m], dy [m], dtheta [rad])``.
+    model : RangeBearing or GroundPlane, optional
+        Observation model and its noise (default :class:`RangeBearing`).
+    range_std : float
+        Noise of the separate range measurements used for multilateration, metres.
+    sensing_range : float
+        Landmarks farther than this (metres) are not seen.
+    fov_deg : float
+        Full field of view centred on the heading, degrees, in ``(0, 360]``.
+    seed : int or numpy.random.Generator, optional
+
+    Returns
+    -------
+    Simulation
+    """
+    rng = np.random.default_rng(seed)
+    X = _as_array(truth, "truth", (None, 3))
+    if X.shape[0] < 2:
+        raise ValueError(f"truth must hold at least 2 poses, got {X.shape[0]}")
+    lm = _as_array(landmarks, "landmarks", (None, 2))
+    sd = _nonneg_vector(odometry_std, "odometry_std", 3)
+    model = RangeBearing() if model is None else model
+    rs = check_positive(range_std, "range_std")
+    rmax = check_positive(sensing_range, "sensing_range")
+    fov = check_positive(fov_deg, "fov_deg")
+    if fov > 360.0:
+        raise ValueError(f"fov_deg must be in (0, 360], got {fov_deg!r}")
+    odo = relative(X[:-1], X[1:]) + rng.standard_normal((X.shape[0] - 1, 3)) * sd
+    odo[:, 2] = wrap_angle(odo[:, 2])
+    rb = range_bearing_predict(X[:, None, :], lm[None, :, :])  # (T, N, 2)
+    visible = (rb[..., 0] <= rmax) & (rb[..., 0] > 1e-6) & (np.abs(rb[..., 1]) <= np.radians(fov) / 2)
+    zall = model.predict(X[:, None, :], lm[None, :, :])
+    noise = rng.standard_normal(zall.shape) * np.sqrt(np.diag(model.noise_cov))
+    zall = zall + noise
+    zall[..., 0] = np.abs(zall[..., 0])  # a range or radius is never negative
+    zall[..., 1] = wrap_angle(zall[..., 1])
+    rall = np.abs(rb[..., 0] + rng.standard_normal(rb.shape[:2]) * rs)
+    obs, ids, rng_list = [], [], []
+    for t in range(X.shape[0]):
+        k = np.flatnonzero(visible[t])
+        obs.append(zall[t, k])
+        ids.append(k.astype(np.int64))
+        rng_list.append(rall[t, k])
+    return Simulation(X, lm, odo, obs, ids, rng_list, model, sd, rs)
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """The filter and dead reckoning on one :class:`Simulation`.
+
+    Attributes
+    ----------
+    filtered : (T, 3) float64 array
+        Mean pose of the cloud after each step.
+    cloud_std : (T, 3) float64 array
+        Standard deviation of the cloud per axis after each step (before resampling
+        shrinks it the next time).
+    odometry : (T, 3) float64 array
+        Dead-reckoned poses.
+    landmarks : (N, 2) float64 array
+        Estimated landmarks (best particle), matched to the truth rows; rows never seen
+        are NaN-free zeros with ``landmark_seen`` False.
+    landmark_seen : (N,) bool array
+    pose_rmse_filter : float
+        RMS position error of ``filtered`` against the truth, metres.
+    pose_rmse_odometry : float
+        RMS position error of dead reckoning, metres.
+    landmark_rmse : float
+        RMS position error of the seen landmarks, metres (0.0 if none was seen).
+    landmark_rmse_odometry : float
+        RMS error of the same landmarks placed by dead reckoning from their first sighting.
+    n_resampled : int
+        Steps that resampled.
+    n_weight_resets : int
+        Steps whose weights all underflowed.
+    """
+
+    filtered: np.ndarray
+    cloud_std: np.ndarray
+    odometry: np.ndarray
+    landmarks: np.ndarray
+    landmark_seen: np.ndarray
+    pose_rmse_filter: float
+    pose_rmse_odometry: float
+    landmark_rmse: float
+    landmark_rmse_odometry: float
+    n_resampled: int
+    n_weight_resets: int
+
+
+def run_simulation(
+    sim: Simulation,
+    n_particles: int = 100,
+    observation: Literal["landmarks", "multilateration"] = "landmarks",
+    association: Literal["known", "nearest"] = "known",
+    motion_std: Any = None,
+    resample_threshold: float = 0.5,
+    seed: Any = None,
+) -> SimulationResult:
+    """Run :class:`FastSLAM` and dead reckoning over a :class:`Simulation`.
+
+    Parameters
+    ----------
+    sim : Simulation
+    n_particles : int
+    observation : {"landmarks", "multilateration"}
+        ``"landmarks"``: FastSLAM proper, weights from the landmark observations against
+        each particle's own map. ``"multilateration"`` (thesis 5.4): weights from a
+        least-squares position fix on the ranges to the (known) landmarks seen, when at
+        least three are seen; the landmark EKFs are still updated from the observations,
+        without reweighting, so a map is built.
+    association : {"known", "nearest"}
+    motion_std : (3,) array_like, optional
+        The filter's motion noise; defaults to the simulation's odometry noise.
+    resample_threshold : float
+    seed : int or numpy.random.Generator, optional
+        Seeds the filter.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    if observation not in ("landmarks", "multilateration"):
+        raise ValueError(f"observation must be 'landmarks' or 'multilateration', got {observation!r}")
+    N = sim.landmarks.shape[0]
+    T = sim.truth.shape[0]
+    ms = sim.odometry_std if motion_std is None else motion_std
+    # The nearest-neighbour filter may create a few spurious landmarks; give it headroom.
+    cap = N if association == "known" else 2 * N + 16
+    f = FastSLAM(
+        n_particles, cap, motion_std=ms, model=sim.model, association=association,
+        resample_threshold=resample_threshold, initial_pose=sim.truth[0], rng=seed,
+    )
+    est = np.empty((T, 3))
+    std = np.empty((T, 3))
+    n_res = n_reset = 0
+    mlat = Multilateration(sim.range_std)
+    for t in range(T):
+        if t > 0:
+            f.predict(sim.odometry[t - 1])
+        z, ids = sim.observations[t], sim.ids[t]
+        if observation == "landmarks":
+            d = f.update(z, ids=ids)
+        else:
+            f.update(z, ids=ids, reweight=False)
+            d = StepDiagnostics()
+            if ids.size >= 3:
+                try:
+                    fix = mlat.inverse(sim.landmarks[ids], sim.ranges[t])
+                except ValueError:
+                    fix = None  # collinear anchors: no fix this step
+                if fix is not None:
+                    d = f.update_position(fix.position, fix.covariance)
+        n_res += d.resampled
+        n_reset += d.weights_reset
+        e = f.estimate()
+        est[t], std[t] = e.pose, e.std
+    odo = integrate_odometry(sim.odometry, sim.truth[0])
+    e = f.estimate("best")
+    if association == "known":
+        lm, seen = e.landmarks, e.seen
+    else:
+        # Match each true landmark to the nearest estimated one.
+        # Match each true landmark that was ever observed to the nearest estimated one.
+        lm = np.zeros((N, 2))
+        seen = np.zeros(N, dtype=bool)
+        have = e.landmarks[e.seen]
+        if have.shape[0]:
+            d = np.linalg.norm(sim.landmarks[:, None, :] - have[None], axis=2)
+            lm = have[np.argmin(d, axis=1)]
+            seen[np.concatenate(sim.ids)] = True
+    err_lm = np.linalg.norm(lm - sim.landmarks, axis=1)[seen]
+    # Dead-reckoned map: each landmark placed from its first sighting with the odometry pose.
+    first = {}
+    for t in range(T):
+        for row, k in enumerate(sim.ids[t]):
+            first.setdefault(int(k), (t, row))
+    odo_lm = np.zeros((N, 2))
+    for k, (t, row) in first.items():
+        odo_lm[k] = sim.model.inverse(odo[t], sim.observations[t][row])
+    ever = np.zeros(N, dtype=bool)
+    ever[list(first)] = True
+    err_odo_lm = np.linalg.norm(odo_lm - sim.landmarks, axis=1)[ever]
+    return SimulationResult(
+        filtered=est,
+        cloud_std=std,
+        odometry=odo,
+        landmarks=lm,
+        landmark_seen=seen,
+        pose_rmse_filter=_rmse(est[:, :2] - sim.truth[:, :2]),
+        pose_rmse_odometry=_rmse(odo[:, :2] - sim.truth[:, :2]),
+        landmark_rmse=_rmse(err_lm) if err_lm.size else 0.0,
+        landmark_rmse_odometry=_rmse(err_odo_lm) if err_odo_lm.size else 0.0,
+        n_resampled=int(n_res),
+        n_weight_resets=int(n_reset),
+    )
+
+
+# ------------------------------------------------------------------------ helpers
+
+
+def _rmse(e: np.ndarray) -> float:
+    e = np.asarray(e, dtype=np.float64)
+    if e.ndim == 2:
+        return float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
+    return float(np.sqrt(np.mean(e * e)))
+
+
+def _is_empty(value: Any) -> bool:
+    try:
+        return np.size(value) == 0
+    except (TypeError, ValueError):
+        return False
+
+
+def _T(a: np.ndarray) -> np.ndarray:
+    return np.swapaxes(a, -1, -2)
+
+
+def _det2(a: np.ndarray) -> np.ndarray:
+    return a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
+
+
+def _inv2(a: np.ndarray) -> np.ndarray:
+    """Closed-form inverse of a stack of 2x2 matrices (much faster than a batched LAPACK call)."""
+    det = _det2(a)
+    out = np.empty_like(a)
+    out[..., 0, 0] = a[..., 1, 1]
+    out[..., 1, 1] = a[..., 0, 0]
+    out[..., 0, 1] = -a[..., 0, 1]
+    out[..., 1, 0] = -a[..., 1, 0]
+    return out / det[..., None, None]
+
+
+def _pairwise_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Euclidean distances between rows of ``a`` (M, D) and ``b`` (K, D); (M, K)."""
+    d2 = np.sum(a * a, axis=1)[:, None] + np.sum(b * b, axis=1)[None, :] - 2.0 * a @ b.T
+    return np.sqrt(np.maximum(d2, 0.0))
+
+
+def _as_array(value: Any, name: str, shape: tuple) -> np.ndarray:
+    """``value`` as a finite float64 array of ``shape`` (None = any length)."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numeric, got {type(value).__name__}") from None
+    if arr.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, arr.shape)):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got NaN or inf")
+    return arr
+
+
+def _nonneg_vector(value: Any, name: str, n: int) -> np.ndarray:
+    arr = _as_array(value, name, (n,))
+    if np.any(arr < 0):
+        raise ValueError(f"{name} must be >= 0 in every component, got {arr.tolist()}")
+    return arr
