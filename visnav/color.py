@@ -42,6 +42,8 @@ __all__ = [
     "angle_from_alpha",
     "angle_from_peaks",
     "calibrate_angle",
+    "ColorStage",
+    "color_stage",
     "grayscale",
     "invariant_image",
     "l2_normalize",
@@ -178,6 +180,89 @@ def log_chroma(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> np.ndarr
     return (c * (f[..., 0] - f[..., 1]) + s * (f[..., 2] - f[..., 1])).astype(np.float32)
 
 
+@dataclass(frozen=True)
+class ColorStage:
+    """Every color model of one frame, as :func:`color_stage` returns them.
+
+    Attributes
+    ----------
+    l2 : (H, W, 3) float32 ndarray
+        :func:`l2_normalize` of the frame.
+    chroma : (H, W) float32 ndarray
+        :func:`log_chroma` of the frame (the raw projection, eq 2).
+    invariant : (H, W) uint8 ndarray
+        :func:`invariant_image` of the frame.
+    theta_deg : float
+        The projection direction used.
+    """
+
+    l2: np.ndarray
+    chroma: np.ndarray
+    invariant: np.ndarray
+    theta_deg: float
+
+
+def _stage_tables(theta_deg: float) -> tuple:
+    c, s = _projection_weights(theta_deg)
+    key = (c, s)
+    tables = _TABLE_CACHE.get(key)
+    if tables is None:
+        tables = (
+            _LEVELS_U8.astype(np.float32),
+            (c * _LN_U8).astype(np.float32),
+            (-(c + s) * _LN_U8).astype(np.float32),
+            (s * _LN_U8).astype(np.float32),
+            np.exp(c * _LN_U8),
+            np.exp(-(c + s) * _LN_U8),
+            np.exp(s * _LN_U8),
+        )
+        if len(_TABLE_CACHE) > 64:
+            _TABLE_CACHE.clear()
+        _TABLE_CACHE[key] = tables
+    return tables
+
+
+_TABLE_CACHE: dict = {}
+
+
+def _run_stage_u8(arr: np.ndarray, theta_deg: float, want_l2: bool):
+    from visnav._color_kernels import color_stage_u8
+
+    arr = np.ascontiguousarray(arr)
+    rows, cols = arr.shape[:2]
+    l2 = np.empty((rows, cols, 3) if want_l2 else (1, 1, 3), np.float32)
+    inv = np.empty((rows, cols), np.float32)
+    eq = np.empty((rows, cols), np.uint8)
+    color_stage_u8(arr, *_stage_tables(theta_deg), want_l2, l2, inv, eq)
+    return l2, inv, eq
+
+
+def color_stage(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> ColorStage:
+    """The whole color stage of thesis 4.1 for one frame: L2, log-chroma, invariant image.
+
+    For uint8 input this runs one compiled pass over the frame (lookup tables over the
+    256 levels; the exponential as a product of per-channel power tables), which gives the
+    same values as calling :func:`l2_normalize`, :func:`log_chroma` and
+    :func:`invariant_image` separately, several times faster.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) array_like, uint8, uint16 or float in [0, 1]
+    theta_deg : float
+        Projection direction in degrees.
+
+    Returns
+    -------
+    ColorStage
+    """
+    arr = check_rgb(rgb, "rgb")
+    if arr.dtype == np.uint8:
+        l2, inv, eq = _run_stage_u8(arr, theta_deg, True)
+        return ColorStage(l2, inv, eq, float(theta_deg))
+    return ColorStage(l2_normalize(arr), log_chroma(arr, theta_deg), invariant_image(arr, theta_deg),
+                      float(theta_deg))
+
+
 def invariant_image(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> np.ndarray:
     """The thesis's viewable invariant image: exp of eq 2, then histogram equalisation.
 
@@ -197,7 +282,14 @@ def invariant_image(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> np.
     image : (H, W) uint8 ndarray
         A constant frame (every pixel the same invariant) gives all zeros.
     """
-    inv = log_chroma(rgb, theta_deg)
+    arr = check_rgb(rgb, "rgb")
+    if arr.dtype == np.uint8:
+        return _run_stage_u8(arr, theta_deg, False)[2]
+    return _equalized_exp(log_chroma(arr, theta_deg))
+
+
+def _equalized_exp(inv: np.ndarray) -> np.ndarray:
+    """exp, linear scaling to 0..255 over the frame's range, histogram equalisation."""
     e = cv2.exp(inv)
     lo, hi = cv2.minMaxLoc(e)[:2]
     if hi - lo <= 1e-12 * max(1.0, abs(hi)):

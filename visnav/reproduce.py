@@ -1,0 +1,365 @@
+"""Run the experiment notebooks headlessly and publish them as HTML reports.
+
+``visnav reproduce`` executes each notebook in ``notebooks/`` with papermill, writes
+``<out>/<name>.ipynb``, ``<out>/<name>.html`` (code hidden unless asked) and the
+notebook's own ``<out>/<name>.json`` of key figures, and rebuilds ``<out>/index.html``:
+one row per experiment with its status, run time, parameters and key figures beside the
+thesis's. A notebook that fails or times out does not stop the others: its report still
+renders with the error shown, and the index marks it failed.
+
+Every file is produced in a private staging folder inside ``<out>`` and moved into place
+only when complete, so ``<out>`` never holds a half-written report.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+from visnav._io import write_json, write_text
+
+__all__ = [
+    "RunResult",
+    "build_index",
+    "find_notebooks",
+    "notebook_parameters",
+    "notebooks_dir",
+    "parse_value",
+    "run_notebook",
+    "reproduce",
+]
+
+#: Seconds one cell may run before the notebook counts as timed out.
+DEFAULT_CELL_TIMEOUT = 1200
+
+_MANIFEST = "runs.json"
+
+
+def notebooks_dir() -> Path:
+    """The project's ``notebooks/`` folder (``$VISNAV_NOTEBOOKS`` overrides it)."""
+    env = os.environ.get("VISNAV_NOTEBOOKS")
+    d = Path(env) if env else Path(__file__).resolve().parents[1] / "notebooks"
+    if not d.is_dir():
+        raise FileNotFoundError(f"notebook folder {d} does not exist")
+    return d
+
+
+def find_notebooks(names: Iterable[str] = (), folder: str | os.PathLike | None = None) -> list[Path]:
+    """The notebooks to run, in name order.
+
+    Each of ``names`` may be a full stem (``01_color_invariance``), its number (``01``)
+    or the part after the number (``color_invariance``). No names means all notebooks.
+    """
+    d = Path(folder) if folder else notebooks_dir()
+    every = sorted(p for p in d.glob("*.ipynb") if not p.name.startswith("."))
+    if not every:
+        raise FileNotFoundError(f"no notebooks (*.ipynb) in {d}")
+    names = list(names)
+    if not names:
+        return every
+    chosen: list[Path] = []
+    for name in names:
+        stem = Path(name).stem
+        hits = [p for p in every if p.stem == stem or p.stem.split("_", 1)[0] == stem
+                or (p.stem.split("_", 1) + [""])[1] == stem]
+        if not hits:
+            raise ValueError(
+                f"no notebook named {name!r}; choose from {', '.join(p.stem for p in every)}"
+            )
+        for p in hits:
+            if p not in chosen:
+                chosen.append(p)
+    return sorted(chosen)
+
+
+def notebook_parameters(path: str | os.PathLike) -> dict[str, dict]:
+    """The parameters a notebook declares in its cell tagged ``parameters``.
+
+    Returns a dict of name to papermill's description (``default``, ``inferred_type_name``,
+    ``help``).
+    """
+    import papermill
+
+    params = papermill.inspect_notebook(str(path))
+    if not params:
+        raise ValueError(f"notebook {path} has no cell tagged 'parameters'")
+    return dict(params)
+
+
+def parse_value(text: str) -> Any:
+    """Turn a ``-p KEY VALUE`` string into a Python value (bool, int, float, None or str).
+
+    Lists and dicts may be given in JSON (``[1, 2]``).
+    """
+    t = text.strip()
+    low = t.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    if low in ("none", "null"):
+        return None
+    for conv in (int, float):
+        try:
+            return conv(t)
+        except ValueError:
+            pass
+    if t[:1] in "[{":
+        try:
+            return json.loads(t)
+        except json.JSONDecodeError:
+            raise ValueError(f"parameter value {text!r} looks like JSON but does not parse") from None
+    return t
+
+
+@dataclass
+class RunResult:
+    """What happened to one notebook."""
+
+    name: str
+    status: str  # "ok", "failed" or "timeout"
+    seconds: float
+    parameters: dict = field(default_factory=dict)
+    error: str = ""
+    figures: dict = field(default_factory=dict)
+    html: str = ""
+    ipynb: str = ""
+    json: str = ""
+    finished: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+def _export_html(nb_path: Path, html_path: Path, show_code: bool, banner: str = "") -> None:
+    """Render an executed notebook to standalone HTML (images embedded as data URIs)."""
+    import nbformat
+    from nbconvert import HTMLExporter
+
+    nb = nbformat.read(str(nb_path), as_version=4)
+    if banner:
+        cell = nbformat.v4.new_markdown_cell(banner)
+        nb.cells.insert(0, cell)
+    exporter = HTMLExporter(template_name="lab", exclude_input=not show_code,
+                            exclude_input_prompt=True, exclude_output_prompt=True)
+    body, _ = exporter.from_notebook_node(nb)
+    html_path.write_text(body, encoding="utf-8")
+
+
+def run_notebook(
+    path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    parameters: dict | None = None,
+    *,
+    show_code: bool = False,
+    cell_timeout: float = DEFAULT_CELL_TIMEOUT,
+    staging: str | os.PathLike | None = None,
+) -> RunResult:
+    """Execute one notebook with papermill and publish its ``.ipynb``, ``.html`` and ``.json``.
+
+    Parameters
+    ----------
+    path : path-like
+        The notebook.
+    out_dir : path-like
+        Where the finished files go (created if needed).
+    parameters : dict, optional
+        Papermill parameters; ``figures_path`` is always set to the staged JSON path.
+    show_code : bool
+        Keep code cells in the HTML.
+    cell_timeout : float
+        Seconds per cell before the run counts as timed out.
+    staging : path-like, optional
+        A private folder for the files while they are written (default: a new hidden
+        folder inside ``out_dir``, removed afterwards).
+
+    Returns
+    -------
+    RunResult
+        ``status`` is ``"ok"``, ``"failed"`` or ``"timeout"``; never raises for a notebook
+        that fails.
+    """
+    import papermill
+    from nbclient.exceptions import CellTimeoutError, DeadKernelError
+    from papermill.exceptions import PapermillExecutionError
+
+    src = Path(path).resolve()
+    out = Path(out_dir).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    own_staging = staging is None
+    stage = Path(tempfile.mkdtemp(prefix=".staging-", dir=out)) if own_staging else Path(staging)
+    name = src.stem
+    params = dict(parameters or {})
+    staged_json = stage / f"{name}.json"
+    params["figures_path"] = str(staged_json)
+    staged_nb = stage / f"{name}.ipynb"
+    staged_html = stage / f"{name}.html"
+    status, error = "ok", ""
+    t0 = time.perf_counter()
+    try:
+        papermill.execute_notebook(
+            str(src), str(staged_nb), parameters=params, kernel_name="python3",
+            progress_bar=False, log_output=False, execution_timeout=cell_timeout,
+            request_save_on_cell_execute=True,
+        )
+    except PapermillExecutionError as exc:
+        status, error = "failed", f"{exc.ename}: {exc.evalue}"
+    except CellTimeoutError:
+        status, error = "timeout", f"a cell ran longer than {cell_timeout:g} s"
+    except DeadKernelError as exc:
+        status, error = "failed", f"the kernel died: {exc}"
+    except Exception as exc:  # noqa: BLE001 - any failure is recorded, the others go on
+        status, error = "failed", f"{type(exc).__name__}: {exc}"
+    seconds = time.perf_counter() - t0
+    try:
+        if not staged_nb.exists():
+            # The kernel never started or the notebook could not be read: publish the source.
+            shutil.copyfile(src, staged_nb)
+        banner = "" if status == "ok" else (
+            f"**This notebook did not finish ({status}).** {html.escape(error)}"
+        )
+        _export_html(staged_nb, staged_html, show_code, banner)
+        figures: dict = {}
+        if status == "ok":
+            if not staged_json.exists():
+                status, error = "failed", "the notebook finished without writing its key-figures JSON"
+            else:
+                figures = json.loads(staged_json.read_text(encoding="utf-8")).get("figures", {})
+        result_params = {k: v for k, v in params.items() if k != "figures_path"}
+        # Publish: each file replaces its old version only now that it is complete.
+        published = {}
+        for kind, staged in (("ipynb", staged_nb), ("html", staged_html), ("json", staged_json)):
+            target = out / staged.name
+            if staged.exists():
+                os.replace(staged, target)
+                published[kind] = target.name
+            elif target.exists() and status != "ok":
+                target.unlink()  # an old JSON would misreport a failed run's figures
+        return RunResult(name, status, round(seconds, 2), result_params, error, figures,
+                         published.get("html", ""), published.get("ipynb", ""),
+                         published.get("json", ""), time.strftime("%Y-%m-%d %H:%M:%S"))
+    finally:
+        if own_staging:
+            shutil.rmtree(stage, ignore_errors=True)
+
+
+def _load_manifest(out: Path) -> dict[str, dict]:
+    p = out / _MANIFEST
+    if not p.exists():
+        return {}
+    try:
+        return {r["name"]: r for r in json.loads(p.read_text(encoding="utf-8"))["runs"]}
+    except (json.JSONDecodeError, KeyError, TypeError):
+        return {}
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return html.escape(str(v))
+
+
+def build_index(out_dir: str | os.PathLike, runs: list[dict]) -> Path:
+    """Write ``index.html``: one row per experiment, key figures beside the thesis's."""
+    out = Path(out_dir)
+    rows = []
+    for r in sorted(runs, key=lambda r: r["name"]):
+        status = r["status"]
+        link = (f'<a href="{html.escape(r["html"])}">{html.escape(r["name"])}</a>'
+                if r.get("html") else html.escape(r["name"]))
+        extra = []
+        if r.get("ipynb"):
+            extra.append(f'<a href="{html.escape(r["ipynb"])}">ipynb</a>')
+        if r.get("json"):
+            extra.append(f'<a href="{html.escape(r["json"])}">json</a>')
+        params = ", ".join(f"{html.escape(str(k))}={_fmt(v)}" for k, v in r.get("parameters", {}).items())
+        figs = "".join(
+            f"<tr><td>{html.escape(k)}</td><td>{_fmt(f.get('value'))} {html.escape(str(f.get('unit') or ''))}</td>"
+            f"<td>{_fmt(f.get('thesis'))}</td><td>{html.escape(str(f.get('note') or ''))}</td></tr>"
+            for k, f in r.get("figures", {}).items()
+        )
+        fig_table = (f'<table class="figs"><tr><th>figure</th><th>measured</th><th>thesis</th>'
+                     f"<th>note</th></tr>{figs}</table>") if figs else ""
+        err = f'<div class="err">{html.escape(r.get("error", ""))}</div>' if r.get("error") else ""
+        rows.append(
+            f'<tr class="{html.escape(status)}"><td>{link}<br><small>{" · ".join(extra)}</small></td>'
+            f'<td class="status">{html.escape(status)}</td><td>{r.get("seconds", 0):.1f} s<br>'
+            f'<small>{html.escape(r.get("finished", ""))}</small></td>'
+            f"<td><small>{params or 'defaults'}</small></td><td>{err}{fig_table}</td></tr>"
+        )
+    n_ok = sum(r["status"] == "ok" for r in runs)
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>visnav reports</title>
+<style>
+body {{ font-family: system-ui, sans-serif; margin: 2em; }}
+table {{ border-collapse: collapse; }}
+td, th {{ border: 1px solid #ccc; padding: 4px 8px; vertical-align: top; text-align: left; }}
+table.figs td, table.figs th {{ border: none; border-bottom: 1px solid #eee; font-size: 90%; }}
+tr.ok td.status {{ color: #176117; font-weight: bold; }}
+tr.failed td.status, tr.timeout td.status {{ color: #a11; font-weight: bold; }}
+.err {{ color: #a11; font-family: monospace; white-space: pre-wrap; }}
+</style></head><body>
+<h1>visnav: reproduced experiments</h1>
+<p>West (2014), <em>Enhanced Visual Navigation for Mobile Robots</em>, reproduced on public
+data and a physically lit synthetic world. {n_ok} of {len(runs)} experiments ran.
+Each row links to its report; "thesis" gives the thesis's number where it reports one.</p>
+<table><tr><th>experiment</th><th>status</th><th>run time</th><th>parameters</th><th>key figures</th></tr>
+{''.join(rows)}
+</table></body></html>
+"""
+    return write_text(out / "index.html", page)
+
+
+def reproduce(
+    names: Iterable[str] = (),
+    out_dir: str | os.PathLike = "reports",
+    overrides: dict[str, Any] | None = None,
+    *,
+    fast: bool = False,
+    show_code: bool = False,
+    cell_timeout: float = DEFAULT_CELL_TIMEOUT,
+    folder: str | os.PathLike | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> list[RunResult]:
+    """Run notebooks into ``out_dir`` and rebuild its index; returns one result per notebook.
+
+    ``overrides`` are checked against each notebook's parameters first: a name no chosen
+    notebook declares is a ValueError, and nothing runs. A name is passed to the
+    notebooks that declare it.
+    """
+    notebooks = find_notebooks(names, folder)
+    overrides = dict(overrides or {})
+    declared = {nb: notebook_parameters(nb) for nb in notebooks}
+    for key in overrides:
+        if key == "figures_path":
+            raise ValueError("figures_path is set by the runner and cannot be overridden")
+        if not any(key in d for d in declared.values()):
+            known = sorted({k for d in declared.values() for k in d} - {"figures_path"})
+            raise ValueError(f"unknown parameter {key!r}; the chosen notebooks take: {', '.join(known)}")
+    out = Path(out_dir).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = _load_manifest(out)
+    results = []
+    for i, nb in enumerate(notebooks):
+        if progress:
+            progress(nb.stem, i, len(notebooks))
+        params = {k: v for k, v in overrides.items() if k in declared[nb]}
+        if fast and "fast" in declared[nb]:
+            params["fast"] = True
+        res = run_notebook(nb, out, params, show_code=show_code, cell_timeout=cell_timeout)
+        results.append(res)
+        manifest[res.name] = asdict(res)
+        # Keep the index current after every notebook, so a stopped run still shows its rows.
+        write_json(out / _MANIFEST, {"runs": list(manifest.values())})
+        build_index(out, list(manifest.values()))
+    if progress:
+        progress("", len(notebooks), len(notebooks))
+    return results
