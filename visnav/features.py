@@ -467,7 +467,7 @@ def erode_mask(mask: np.ndarray, px: int) -> np.ndarray:
     (H, W) bool array
     """
     m = check_mask(mask)
-    px = check_int(px, "px", minimum=0)
+    px = check_int(px, "erode_px", minimum=0)
     if px == 0 or not m.any():
         return m.copy()
     # Pixels outside the image count as outside the path, so the border erodes too.
@@ -512,6 +512,7 @@ def detect_and_describe(
     img = check_gray(image_u8, "image_u8")
     if img.dtype != np.uint8:
         raise ValueError(f"image_u8 must have dtype uint8, got {img.dtype}")
+    erode_px = check_int(erode_px, "erode_px", minimum=0)
     n_features = check_int(n_features, "n_features", minimum=0)
     n_octave_layers = check_int(n_octave_layers, "n_octave_layers", minimum=1)
     contrast_threshold = check_positive(contrast_threshold, "contrast_threshold", allow_zero=True)
@@ -577,6 +578,18 @@ def _predict(expected: Expected | None, xy: np.ndarray) -> np.ndarray:
     return project_points(expected, xy)
 
 
+def _two_smallest(dist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row: index and value of the smallest entry, and the second smallest value."""
+    n = dist.shape[1]
+    r = np.arange(dist.shape[0])
+    if n < 2:
+        return np.zeros(dist.shape[0], np.int64), dist[:, 0], np.full(dist.shape[0], np.inf, dist.dtype)
+    two = np.argpartition(dist, 1, axis=1)[:, :2]
+    dv = np.take_along_axis(dist, two, axis=1)
+    first = np.argmin(dv, axis=1)
+    return two[r, first].astype(np.int64), dv[r, first], dv[r, 1 - first]
+
+
 def match(
     kp1: Keypoints,
     kp2: Keypoints,
@@ -585,6 +598,7 @@ def match(
     mutual: bool = False,
     expected: Expected | None = None,
     window: float | None = None,
+    lone: Literal["global", "accept", "reject"] = "global",
     max_distance: float | None = None,
     chunk: int = 1024,
 ) -> Matches:
@@ -592,10 +606,9 @@ def match(
 
     For each keypoint ``i`` of image 1, the candidates are the keypoints of image 2
     (all of them, or only those within ``window`` pixels of the predicted position of
-    ``i``). The nearest candidate ``j`` is accepted when its descriptor distance is
-    below ``ratio`` times that of the second nearest. A keypoint with a single
-    candidate in its window has no second distance: it passes the ratio test (use
-    ``max_distance`` to bound such matches).
+    ``i``: out-of-window distances are set to infinity). The nearest candidate ``j``
+    is accepted when its descriptor distance is below ``ratio`` times that of the
+    second-nearest candidate.
 
     Parameters
     ----------
@@ -612,6 +625,13 @@ def match(
         that has not moved), used only when ``window`` is given.
     window : float, optional
         Search radius around the predicted position, pixels. None = whole image.
+    lone : {"global", "accept", "reject"}
+        What to do when a window holds a single candidate, so there is no second
+        distance: ``"global"`` (default) compares it with the nearest *other*
+        descriptor of the whole image 2 (plain Lowe for that keypoint; a random lone
+        keypoint in a badly predicted window is then rejected); ``"accept"`` keeps it;
+        ``"reject"`` drops it. Image 2 holding a single keypoint in all has nothing to
+        be confused with, and passes under ``"global"`` and ``"accept"``.
     max_distance : float, optional
         Reject matches whose descriptor distance exceeds this.
     chunk : int
@@ -621,6 +641,13 @@ def match(
     -------
     Matches
         Empty when either image has no keypoints.
+
+    Notes
+    -----
+    The distance matrix is computed with one matrix product per chunk of rows
+    (``|a|^2 + |b|^2 - 2 a.b`` in float32), and the reported distances of the kept
+    matches are recomputed exactly. Without a window this gives the same matches as
+    OpenCV's ``BFMatcher.knnMatch(k=2)`` with the ratio test.
     """
     ratio = check_positive(ratio, "ratio")
     if ratio > 1:
@@ -629,6 +656,8 @@ def match(
         window = check_positive(window, "window")
     elif expected is not None:
         raise ValueError("window must be given when expected is given, got window=None")
+    if lone not in ("global", "accept", "reject"):
+        raise ValueError(f"lone must be 'global', 'accept' or 'reject', got {lone!r}")
     if max_distance is not None:
         max_distance = check_positive(max_distance, "max_distance")
     chunk = check_int(chunk, "chunk", minimum=1)
@@ -658,23 +687,21 @@ def match(
         dd = np.einsum("ij,ij->i", a, a)[:, None] + sq2[None, :] - 2.0 * (a @ d2.T)
         dist = np.sqrt(np.maximum(dd, 0.0))
         if pred is not None:
+            g_j, g_best, g_second = _two_smallest(dist)
             dx = pred[s:e, 0, None] - xy2[None, :, 0]
             dy = pred[s:e, 1, None] - xy2[None, :, 1]
             with np.errstate(invalid="ignore"):
                 far = ~(dx * dx + dy * dy <= window * window)
             dist[far] = np.inf
-        if n2 >= 2:
-            two = np.argpartition(dist, 1, axis=1)[:, :2]
-            dv = np.take_along_axis(dist, two, axis=1)
-            first = np.argmin(dv, axis=1)
-            r = np.arange(e - s)
-            best_j[s:e] = two[r, first]
-            best_d[s:e] = dv[r, first]
-            second_d[s:e] = dv[r, 1 - first]
-        else:
-            best_j[s:e] = 0
-            best_d[s:e] = dist[:, 0]
-            second_d[s:e] = np.inf
+        bj, bd, sd = _two_smallest(dist)
+        if pred is not None:
+            solo = np.isfinite(bd) & ~np.isfinite(sd)
+            if lone == "global":
+                # The nearest descriptor other than j anywhere in image 2.
+                sd = np.where(solo, np.where(g_j == bj, g_second, g_best), sd)
+            elif lone == "reject":
+                bd = np.where(solo, np.inf, bd)
+        best_j[s:e], best_d[s:e], second_d[s:e] = bj, bd, sd
         if mutual:
             ci = np.argmin(dist, axis=0)
             cd = dist[ci, np.arange(n2)]
@@ -684,7 +711,7 @@ def match(
 
     ok = np.isfinite(best_d)
     with np.errstate(invalid="ignore"):
-        ok &= ~(best_d >= ratio * second_d)  # inf second distance always passes
+        ok &= ~(best_d >= ratio * second_d)  # an infinite second distance passes
     if max_distance is not None:
         ok &= best_d <= max_distance
     if mutual:
