@@ -70,3 +70,17 @@ def color_stage_u8(rgb, floored, ln_r, ln_g, ln_b, pow_r, pow_g, pow_b, want_l2,
     for i in range(rows):
         for j in range(cols):
             eq[i, j] = lut[eq[i, j]]
+
+
+@njit(cache=True, fastmath=True, boundscheck=False, nogil=True)
+def l2_u8(rgb, floored, out):  # pragma: no cover - compiled
+    rows, cols = rgb.shape[0], rgb.shape[1]
+    for i in range(rows):
+        for j in range(cols):
+            fr = floored[rgb[i, j, 0]]
+            fg = floored[rgb[i, j, 1]]
+            fb = floored[rgb[i, j, 2]]
+            k = 1.0 / math.sqrt(fr * fr + fg * fg + fb * fb)
+            out[i, j, 0] = fr * k
+            out[i, j, 1] = fg * k
+            out[i, j, 2] = fb * k

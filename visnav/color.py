@@ -120,9 +120,12 @@ def l2_normalize(rgb: np.ndarray) -> np.ndarray:
     """
     arr = check_rgb(rgb, "rgb")
     if arr.dtype == np.uint8:
-        f = cv2.LUT(arr, np.repeat(_FLOORED_U8[..., None], 3, axis=2))
-    else:
-        f = _floored_float(arr)
+        from visnav._color_kernels import l2_u8
+
+        out = np.empty(arr.shape, np.float32)
+        l2_u8(np.ascontiguousarray(arr), _FLOORED_U8.ravel(), out)
+        return out
+    f = _floored_float(arr)
     sq = cv2.multiply(f, f)
     norm = cv2.sqrt(cv2.transform(sq, np.ones((1, 3), np.float32)))
     inv = cv2.divide(1.0, norm)
@@ -489,7 +492,8 @@ def calibrate_angle(
         boots = []
         for _ in range(n_bootstrap):
             ia = rng.integers(0, len(chi), len(chi))
-            ib = rng.integers(0, len(chi_s), len(chi_s))
+            # Equal-length sets are taken as pairs (pixel i lit and in shadow): resample pairs.
+            ib = ia if len(chi_s) == len(chi) else rng.integers(0, len(chi_s), len(chi_s))
             boots.append(estimate(chi[ia], chi_s[ib])[0])
         return AngleEstimate(theta, _circular_std_deg(boots, theta), conf, "shadow")
 
