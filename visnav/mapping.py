@@ -1,0 +1,290 @@
+"""View maps built from path masks and poses (thesis 4.5.2, Figs 6-7, 13 and 16).
+
+For every frame the path mask (or cost map) is warped to a top-down raster of the ground
+in front of the robot (:func:`visnav.geometry.warp_to_ground`, thesis eq 9 and Fig 6),
+that raster, zero-padded, is rotated and shifted by the robot's pose, and the result is
+OR-ed into a global binary map (or, for a cost map, added and divided by the number of
+observations of each cell). The global map grows in zero-padded chunks whenever the
+robot's view leaves it. The starting pose is ``(0, 0, 0)`` unless poses say otherwise.
+
+Layout
+------
+World coordinates are metres in the frame of the start pose (x forward at the start, y
+left). Map cell ``(row, col)`` has its centre at ``x = origin[0] + col * m``,
+``y = origin[1] - row * m`` (``m = m_per_cell``): the start heading points right and +y
+points up the page, as a map is drawn.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+
+from visnav._checks import check_int, check_positive
+from visnav.geometry import Camera, GroundGrid, horizon_row, image_to_ground, warp_to_ground
+from visnav.motion import ground_grid
+
+__all__ = ["ViewMap", "view_extent"]
+
+
+def view_extent(camera: Camera, max_range_m: float | None = None) -> tuple[float, float, float, float]:
+    """Ground rectangle ``(x_min, x_max, y_min, y_max)`` (metres) mapped from each frame.
+
+    Forward it spans the ground region of :func:`visnav.motion.ground_grid` (bottom row
+    to a third of the way up from the horizon, at most ``max_range_m``); sideways, the
+    full width seen at its far edge. Cells outside the image are simply not observed.
+    """
+    g = ground_grid(camera, max_range_m=max_range_m)
+    x0, x1 = g.extent_m[0], g.extent_m[1]
+    # Lateral reach at the far edge: the ground seen by the image's side columns there.
+    v = float(np.clip(camera.cy + camera.fy * math.tan(
+        math.atan2(camera.height_m, x1) - math.radians(camera.pitch_deg)), horizon_row(camera) + 1,
+        camera.height - 1))
+    side = image_to_ground(camera, np.array([[0.0, v], [camera.width - 1.0, v]]))
+    half = float(np.max(np.abs(side[:, 1]))) if np.all(np.isfinite(side)) else (x1 - x0)
+    return (x0, x1, -half, half)
+
+
+class ViewMap:
+    """A global top-down map of the path, grown frame by frame.
+
+    Parameters
+    ----------
+    camera : visnav.geometry.Camera
+        The camera whose masks are added.
+    m_per_cell : float
+        Map resolution, metres per cell.
+    kind : {"binary", "cost"}
+        ``"binary"``: a cell is path once any observation says so (OR). ``"cost"``: the
+        mean of the observed values (added and normalised by the observation count).
+    extent_m : (x_min, x_max, y_min, y_max), optional
+        Ground rectangle of each frame that is mapped (default :func:`view_extent`).
+    chunk_cells : int
+        The map grows by multiples of this many cells on the side the robot leaves by.
+
+    Attributes
+    ----------
+    origin : (2,) float ndarray
+        World ``(x, y)`` of the centre of cell (0, 0), metres.
+    frames : int
+        Frames added so far.
+
+    Examples
+    --------
+    >>> from visnav.geometry import default_camera
+    >>> cam = default_camera()
+    >>> vm = ViewMap(cam, m_per_cell=0.05)
+    >>> vm.add(np.ones(cam.shape, bool), (0.0, 0.0, 0.0))
+    >>> bool(vm.grid.any())
+    True
+    """
+
+    def __init__(
+        self,
+        camera: Camera,
+        m_per_cell: float = 0.05,
+        *,
+        kind: Literal["binary", "cost"] = "binary",
+        extent_m: tuple[float, float, float, float] | None = None,
+        chunk_cells: int = 128,
+    ) -> None:
+        if kind not in ("binary", "cost"):
+            raise ValueError(f"kind must be 'binary' or 'cost', got {kind!r}")
+        self.camera = camera
+        self.m_per_cell = check_positive(m_per_cell, "m_per_cell")
+        self.kind = kind
+        self.extent_m = tuple(float(e) for e in (extent_m if extent_m is not None else view_extent(camera)))
+        GroundGrid(self.extent_m, self.m_per_cell)  # validates the extent
+        self.chunk_cells = check_int(chunk_cells, "chunk_cells", minimum=1)
+        self.origin = np.zeros(2)
+        self._sum = np.zeros((0, 0), np.float32)  # OR (binary) or summed values (cost)
+        self._count = np.zeros((0, 0), np.float32)  # observations per cell
+        self.frames = 0
+
+    # ------------------------------------------------------------------ coordinates
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, cols) of the map."""
+        return self._count.shape  # type: ignore[return-value]
+
+    def world_to_cell(self, xy: Any) -> np.ndarray:
+        """World points (N, 2) metres -> fractional cells (N, 2) as ``(row, col)``."""
+        p = np.asarray(xy, dtype=float)
+        single = p.ndim == 1
+        p = p.reshape(-1, 2)
+        rc = np.stack([(self.origin[1] - p[:, 1]) / self.m_per_cell,
+                       (p[:, 0] - self.origin[0]) / self.m_per_cell], axis=1)
+        return rc[0] if single else rc
+
+    def cell_to_world(self, rc: Any) -> np.ndarray:
+        """Cells (N, 2) as ``(row, col)`` -> world points (N, 2) metres (cell centres)."""
+        q = np.asarray(rc, dtype=float)
+        single = q.ndim == 1
+        q = q.reshape(-1, 2)
+        xy = np.stack([self.origin[0] + q[:, 1] * self.m_per_cell,
+                       self.origin[1] - q[:, 0] * self.m_per_cell], axis=1)
+        return xy[0] if single else xy
+
+    @property
+    def bounds_m(self) -> tuple[float, float, float, float]:
+        """World ``(x_min, x_max, y_min, y_max)`` covered by the map's cells (edges)."""
+        rows, cols = self.shape
+        m = self.m_per_cell
+        return (self.origin[0] - m / 2, self.origin[0] + (cols - 0.5) * m,
+                self.origin[1] - (rows - 0.5) * m, self.origin[1] + m / 2)
+
+    # ------------------------------------------------------------------ contents
+
+    @property
+    def observed(self) -> np.ndarray:
+        """(rows, cols) bool: cells seen by at least one frame."""
+        return self._count > 0
+
+    @property
+    def count(self) -> np.ndarray:
+        """(rows, cols) float32: observations of each cell."""
+        return self._count.copy()
+
+    @property
+    def grid(self) -> np.ndarray:
+        """The map: bool path cells (binary) or float32 mean cost in [0, 1] (cost)."""
+        if self.kind == "binary":
+            return self._sum > 0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self._count > 0, self._sum / np.maximum(self._count, 1), 0).astype(np.float32)
+
+    def to_uint8(self) -> np.ndarray:
+        """The map as 8-bit: 255 = path (binary), or the cost scaled to 0..255."""
+        g = self.grid
+        if g.dtype == bool:
+            return g.astype(np.uint8) * 255
+        return np.clip(np.round(g * 255.0), 0, 255).astype(np.uint8)
+
+    def to_png(self, path: str | os.PathLike) -> None:
+        """Write the map as an 8-bit PNG (atomically), row 0 at the top (+y)."""
+        from visnav.image import save_png
+
+        if self.frames == 0:
+            raise ValueError("the view map is empty: add at least one frame before writing it")
+        save_png(path, self.to_uint8())
+
+    # ------------------------------------------------------------------ building
+
+    def _ensure(self, rows: tuple[float, float], cols: tuple[float, float]) -> None:
+        """Grow the map (zero padding, in chunks) to hold the given cell ranges."""
+        m = self.m_per_cell
+        if self._count.size == 0:
+            # First frame: the map starts as the frame's footprint, rounded out to chunks.
+            r0, c0 = math.floor(rows[0]) - 1, math.floor(cols[0]) - 1
+            self.origin = self.origin + np.array([c0 * m, -r0 * m])
+            n_r = math.ceil(rows[1]) + 2 - r0
+            n_c = math.ceil(cols[1]) + 2 - c0
+            ch = self.chunk_cells
+            shape = (ch * math.ceil(n_r / ch), ch * math.ceil(n_c / ch))
+            self._sum = np.zeros(shape, np.float32)
+            self._count = np.zeros(shape, np.float32)
+            return
+        R, C = self.shape
+        ch = self.chunk_cells
+        top = max(0, math.ceil((-math.floor(rows[0]) + 1) / ch)) * ch
+        left = max(0, math.ceil((-math.floor(cols[0]) + 1) / ch)) * ch
+        bottom = max(0, math.ceil((math.ceil(rows[1]) + 2 - R) / ch)) * ch
+        right = max(0, math.ceil((math.ceil(cols[1]) + 2 - C) / ch)) * ch
+        if top or left or bottom or right:
+            pad = ((top, bottom), (left, right))
+            self._sum = np.pad(self._sum, pad)
+            self._count = np.pad(self._count, pad)
+            self.origin = self.origin + np.array([-left * m, top * m])
+
+    def add(self, observation: np.ndarray, pose: Any) -> None:
+        """Add one frame's path mask (or cost map) seen from ``pose``.
+
+        Parameters
+        ----------
+        observation : (H, W) bool mask or float cost in [0, 1]
+            Image-space path mask / cost map of the camera's size. A binary map takes a
+            cost map as ``cost >= 0.5``; a cost map takes a mask as 0 / 1.
+        pose : (3,) array_like
+            ``(x, y, theta)`` of the robot in the world frame, metres and radians.
+        """
+        obs = np.asarray(observation)
+        if obs.ndim != 2 or obs.shape != self.camera.shape:
+            raise ValueError(f"observation must be a ({self.camera.shape[0]}, {self.camera.shape[1]}) "
+                             f"mask or cost map matching the camera, got shape {obs.shape}")
+        p = np.asarray(pose, dtype=float).reshape(-1)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"pose must be three finite numbers (x, y, theta), got {pose!r}")
+        if obs.dtype == bool:
+            vals = obs.astype(np.float32)
+        elif np.issubdtype(obs.dtype, np.floating):
+            if not np.all(np.isfinite(obs)):
+                raise ValueError("observation must hold finite values, got a NaN or inf")
+            vals = np.clip(obs.astype(np.float32), 0.0, 1.0)
+        elif np.issubdtype(obs.dtype, np.integer):
+            vals = (obs > 0).astype(np.float32) if obs.max(initial=0) <= 1 else \
+                np.clip(obs.astype(np.float32) / 255.0, 0, 1)
+        else:
+            raise ValueError(f"observation must be bool, integer or float, got dtype {obs.dtype}")
+        if self.kind == "binary":
+            vals = (vals >= 0.5).astype(np.float32)
+        # Step 1 (eq 9, Fig 6): perspective correction to a top-down raster in metres.
+        raster = warp_to_ground(vals, self.camera, self.extent_m, self.m_per_cell,
+                                interpolation="nearest" if self.kind == "binary" else "linear")
+        data = np.asarray(raster.data, np.float32)
+        valid = raster.valid.astype(np.float32)
+        # Step 2: the raster's footprint in the world, so the map can grow to hold it.
+        x0, x1, y0, y1 = self.extent_m
+        c, s = math.cos(p[2]), math.sin(p[2])
+        corners = np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]])
+        world = corners @ np.array([[c, s], [-s, c]]) + p[:2]
+        # Cells are addressed at their centres; an outer margin of one cell covers edges.
+        rc = self.world_to_cell(world)
+        self._ensure((rc[:, 0].min(), rc[:, 0].max()), (rc[:, 1].min(), rc[:, 1].max()))
+        rc = self.world_to_cell(world)
+        r0 = max(0, math.floor(rc[:, 0].min()) - 1)
+        c0 = max(0, math.floor(rc[:, 1].min()) - 1)
+        r1 = min(self.shape[0], math.ceil(rc[:, 0].max()) + 2)
+        c1 = min(self.shape[1], math.ceil(rc[:, 1].max()) + 2)
+        # Step 3 (Fig 7): rotate and shift the raster by the pose into that window. The
+        # affine map takes window (col, row) -> world -> robot frame -> raster (col, row).
+        m = self.m_per_cell
+        ox, oy = self.cell_to_world(np.array([r0, c0], float))
+        A = np.array([[m, 0.0, ox], [0.0, -m, oy], [0.0, 0.0, 1.0]])
+        Pinv = np.array([[c, s, -(c * p[0] + s * p[1])], [-s, c, s * p[0] - c * p[1]], [0, 0, 1.0]])
+        B = np.array([[0.0, -1.0 / m, y1 / m - 0.5], [-1.0 / m, 0.0, x1 / m - 0.5], [0, 0, 1.0]])
+        M = (B @ Pinv @ A)[:2]
+        size = (c1 - c0, r1 - r0)
+        interp = cv2.INTER_NEAREST if self.kind == "binary" else cv2.INTER_LINEAR
+        flags = interp | cv2.WARP_INVERSE_MAP
+        seen = cv2.warpAffine(valid, M, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0.5
+        chunk = cv2.warpAffine(data, M, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        # Step 4: OR (binary) or add (cost) into the global map.
+        win_sum = self._sum[r0:r1, c0:c1]
+        win_cnt = self._count[r0:r1, c0:c1]
+        if self.kind == "binary":
+            win_sum[seen & (chunk > 0.5)] = 1.0
+        else:
+            win_sum[seen] += chunk[seen]
+        win_cnt[seen] += 1.0
+        self.frames += 1
+
+    def add_sequence(self, observations: Any, poses: Any) -> "ViewMap":
+        """Add every frame of a sequence (masks and poses in step); returns ``self``."""
+        P = np.asarray(poses, dtype=float)
+        if P.ndim != 2 or P.shape[1] != 3:
+            raise ValueError(f"poses must be a (T, 3) array, got shape {P.shape}")
+        n = 0
+        for i, obs in enumerate(observations):
+            if i >= len(P):
+                raise ValueError(f"more observations than poses ({len(P)})")
+            self.add(obs, P[i])
+            n += 1
+        if n != len(P):
+            raise ValueError(f"got {n} observations for {len(P)} poses")
+        return self

@@ -1,0 +1,270 @@
+"""Trajectory and map scores: ATE, RPE per metre, end-point drift and map IoU.
+
+Poses are (T, 3) arrays of ``(x, y, theta)`` in metres and radians, x forward and y left
+at the start pose. The estimate and the truth are compared frame by frame (row ``i`` of
+one is the same instant as row ``i`` of the other).
+
+Conventions
+-----------
+* **ATE** (absolute trajectory error) is the RMS position error after the rigid 2-D
+  alignment (rotation + translation, no scale) that minimises it: Umeyama's closed form
+  [1]_ restricted to SE(2). It measures the shape of the path, not where it starts.
+* **RPE** (relative pose error) compares the motion over ``delta`` frames: the estimate's
+  relative pose ``inv(P_i) P_{i+delta}`` against the truth's, and reports the RMS
+  translation error, the RMS rotation error and the translation error per metre travelled
+  (total relative translation error over total true distance of those segments).
+* **Drift** is the end-point position error over the distance travelled, with both
+  trajectories expressed in their own start frame (no alignment), as a percentage.
+* **Map IoU** compares two occupancy maps on the world frame of the start pose: both are
+  placed on the union of their extents (a cell outside a map's extent is "not path") and
+  the IoU of the path cells is taken. No alignment is done, so drift shows in the score.
+
+References
+----------
+.. [1] S. Umeyama, "Least-squares estimation of transformation parameters between two
+   point patterns", IEEE TPAMI 13(4), 1991.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "TrajectoryErrors",
+    "align_se2",
+    "absolute_trajectory_error",
+    "relative_pose_error",
+    "end_point_drift",
+    "path_length",
+    "trajectory_errors",
+    "map_iou",
+]
+
+
+def _check_poses(poses: Any, name: str) -> np.ndarray:
+    arr = np.asarray(poses, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must be a (T, 3) array of (x, y, theta), got shape {arr.shape}")
+    if arr.shape[0] < 1:
+        raise ValueError(f"{name} must hold at least one pose, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must hold finite values, got a NaN or inf")
+    return arr
+
+
+def _check_pair(est: Any, truth: Any) -> tuple[np.ndarray, np.ndarray]:
+    e = _check_poses(est, "est")
+    t = _check_poses(truth, "truth")
+    if e.shape != t.shape:
+        raise ValueError(f"est and truth must have the same shape, got {e.shape} and {t.shape}")
+    return e, t
+
+
+def _wrap(a: np.ndarray | float) -> np.ndarray:
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def _to_start_frame(poses: np.ndarray) -> np.ndarray:
+    """Express every pose in the frame of the first one."""
+    x0, y0, t0 = poses[0]
+    c, s = np.cos(t0), np.sin(t0)
+    d = poses[:, :2] - (x0, y0)
+    out = np.empty_like(poses)
+    out[:, 0] = c * d[:, 0] + s * d[:, 1]
+    out[:, 1] = -s * d[:, 0] + c * d[:, 1]
+    out[:, 2] = _wrap(poses[:, 2] - t0)
+    return out
+
+
+def _relative(poses: np.ndarray, delta: int) -> np.ndarray:
+    """Relative poses ``inv(P_i) P_{i+delta}``, shape (T - delta, 3)."""
+    a, b = poses[:-delta], poses[delta:]
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    d = b[:, :2] - a[:, :2]
+    return np.stack(
+        [c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], _wrap(b[:, 2] - a[:, 2])], axis=1
+    )
+
+
+@dataclass(frozen=True)
+class TrajectoryErrors:
+    """All trajectory scores of one estimate against the truth.
+
+    Attributes
+    ----------
+    ate_m : float
+        RMS position error after SE(2) alignment, metres.
+    rpe_m : float
+        RMS relative translation error over ``delta`` frames, metres.
+    rpe_deg : float
+        RMS relative rotation error over ``delta`` frames, degrees.
+    rpe_per_m : float
+        Relative translation error per metre travelled (dimensionless; x100 for %).
+    drift_pct : float
+        End-point position error over the true path length, percent.
+    end_error_m : float
+        End-point position error in the start frame, metres.
+    length_m : float
+        True path length, metres.
+    """
+
+    ate_m: float
+    rpe_m: float
+    rpe_deg: float
+    rpe_per_m: float
+    drift_pct: float
+    end_error_m: float
+    length_m: float
+
+
+def path_length(poses: Any) -> float:
+    """Length of the polyline through the poses' positions, metres."""
+    p = _check_poses(poses, "poses")
+    return float(np.sum(np.hypot(*np.diff(p[:, :2], axis=0).T))) if len(p) > 1 else 0.0
+
+
+def align_se2(est: Any, truth: Any) -> tuple[np.ndarray, float, np.ndarray]:
+    """Rigid 2-D alignment of the estimate's positions onto the truth's.
+
+    Parameters
+    ----------
+    est, truth : (T, 3) array_like
+        Poses ``(x, y, theta)``; only the positions enter the fit.
+
+    Returns
+    -------
+    aligned : (T, 3) float ndarray
+        The estimate moved by the best rotation and translation (headings rotated too).
+    angle : float
+        The rotation applied, radians.
+    shift : (2,) float ndarray
+        The translation applied after the rotation, metres.
+    """
+    e, t = _check_pair(est, truth)
+    me, mt = e[:, :2].mean(axis=0), t[:, :2].mean(axis=0)
+    a, b = e[:, :2] - me, t[:, :2] - mt
+    # For SE(2) the Umeyama SVD reduces to one angle: atan2 of the summed cross and dot.
+    cross = float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
+    dot = float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
+    angle = float(np.arctan2(cross, dot)) if (cross or dot) else 0.0
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s], [s, c]])
+    shift = mt - R @ me
+    aligned = np.empty_like(e)
+    aligned[:, :2] = e[:, :2] @ R.T + shift
+    aligned[:, 2] = _wrap(e[:, 2] + angle)
+    return aligned, angle, shift
+
+
+def absolute_trajectory_error(est: Any, truth: Any, align: bool = True) -> float:
+    """RMS position error (metres) after SE(2) alignment (``align=False``: in start frames)."""
+    e, t = _check_pair(est, truth)
+    if align:
+        e = align_se2(e, t)[0]
+    else:
+        e, t = _to_start_frame(e), _to_start_frame(t)
+    return float(np.sqrt(np.mean(np.sum((e[:, :2] - t[:, :2]) ** 2, axis=1))))
+
+
+def relative_pose_error(est: Any, truth: Any, delta: int = 1) -> tuple[float, float, float]:
+    """Relative pose error over ``delta`` frames.
+
+    Returns
+    -------
+    rpe_m : float
+        RMS relative translation error, metres.
+    rpe_deg : float
+        RMS relative rotation error, degrees.
+    rpe_per_m : float
+        Summed relative translation error over summed true segment length (0 when the
+        truth does not move).
+    """
+    e, t = _check_pair(est, truth)
+    if isinstance(delta, bool) or not isinstance(delta, (int, np.integer)) or delta < 1:
+        raise ValueError(f"delta must be an integer >= 1, got {delta!r}")
+    if len(e) <= delta:
+        return 0.0, 0.0, 0.0
+    re, rt = _relative(e, delta), _relative(t, delta)
+    err = np.hypot(re[:, 0] - rt[:, 0], re[:, 1] - rt[:, 1])
+    rot = np.degrees(np.abs(_wrap(re[:, 2] - rt[:, 2])))
+    dist = float(np.sum(np.hypot(rt[:, 0], rt[:, 1])))
+    per_m = float(np.sum(err) / dist) if dist > 0 else 0.0
+    return float(np.sqrt(np.mean(err**2))), float(np.sqrt(np.mean(rot**2))), per_m
+
+
+def end_point_drift(est: Any, truth: Any) -> tuple[float, float]:
+    """End-point error (metres) and that error over the true path length (percent)."""
+    e, t = _check_pair(est, truth)
+    e, t = _to_start_frame(e), _to_start_frame(t)
+    err = float(np.hypot(*(e[-1, :2] - t[-1, :2])))
+    length = path_length(t)
+    return err, (100.0 * err / length if length > 0 else 0.0)
+
+
+def trajectory_errors(est: Any, truth: Any, delta: int = 1) -> TrajectoryErrors:
+    """Every score of :class:`TrajectoryErrors` for one estimate."""
+    e, t = _check_pair(est, truth)
+    rpe_m, rpe_deg, per_m = relative_pose_error(e, t, delta)
+    end_m, drift = end_point_drift(e, t)
+    return TrajectoryErrors(
+        ate_m=absolute_trajectory_error(e, t),
+        rpe_m=rpe_m,
+        rpe_deg=rpe_deg,
+        rpe_per_m=per_m,
+        drift_pct=drift,
+        end_error_m=end_m,
+        length_m=path_length(t),
+    )
+
+
+def _map_parts(m: Any, name: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """(bool grid, world xy of cell (0, 0) centre, metres per cell) of a map-like object."""
+    if hasattr(m, "grid") and hasattr(m, "m_per_cell") and hasattr(m, "origin"):
+        grid = np.asarray(m.grid)
+        origin = np.asarray(m.origin, dtype=float)
+        mpc = float(m.m_per_cell)
+    else:
+        raise ValueError(
+            f"{name} must be a map with grid, origin and m_per_cell attributes, got {type(m).__name__}"
+        )
+    if grid.ndim != 2:
+        raise ValueError(f"{name}.grid must be 2-D, got shape {grid.shape}")
+    return grid > (0.5 if grid.dtype != bool else 0), origin, mpc
+
+
+def map_iou(map: Any, truth_map: Any) -> float:
+    """IoU of the path cells of two maps on the world frame of the start pose.
+
+    Parameters
+    ----------
+    map, truth_map : ViewMap-like
+        Objects with ``grid`` (R, C) (bool, or cost in [0, 1] thresholded at 0.5),
+        ``origin`` (world ``(x, y)`` of cell (0, 0), metres) and ``m_per_cell``, in the
+        layout of :class:`visnav.mapping.ViewMap` (column = x, row = -y). Both must share
+        ``m_per_cell``; their extents need not match.
+
+    Returns
+    -------
+    float
+        ``|A & B| / |A | B|`` over the union of both extents; 1.0 when both are empty.
+    """
+    a, oa, ma = _map_parts(map, "map")
+    b, ob, mb = _map_parts(truth_map, "truth_map")
+    if not np.isclose(ma, mb):
+        raise ValueError(f"map and truth_map must share m_per_cell, got {ma} and {mb}")
+    # Cell (r, c) of a map sits at world (x0 + c m, y0 - r m); find integer offsets.
+    off_b = np.array([(oa[1] - ob[1]) / ma, (ob[0] - oa[0]) / ma])  # (rows, cols) of b in a
+    off_b = np.round(off_b).astype(int)
+    r0 = min(0, off_b[0]); c0 = min(0, off_b[1])
+    r1 = max(a.shape[0], off_b[0] + b.shape[0]); c1 = max(a.shape[1], off_b[1] + b.shape[1])
+    A = np.zeros((r1 - r0, c1 - c0), bool)
+    B = np.zeros_like(A)
+    A[-r0:-r0 + a.shape[0], -c0:-c0 + a.shape[1]] = a
+    B[off_b[0] - r0:off_b[0] - r0 + b.shape[0], off_b[1] - c0:off_b[1] - c0 + b.shape[1]] = b
+    union = int(np.count_nonzero(A | B))
+    if union == 0:
+        return 1.0
+    return float(np.count_nonzero(A & B) / union)

@@ -1,0 +1,957 @@
+"""Frame-to-frame global motion of a ground camera, and trajectories from it (thesis 4.3).
+
+Every estimator looks only at the ground in front of the robot. A :class:`GroundGrid`
+is a rectangle of the ground plane in the robot frame of one pose (x forward, y left,
+metres) sampled at ``m_per_cell``; :func:`to_topdown` resamples an image onto it with the
+camera's ground homography (:func:`visnav.geometry.ground_homography`). Four estimators
+turn two frames into one SE(2) increment ``(dx, dy, dtheta)``, the motion from the
+previous pose to the current one in the robot frame of the previous pose:
+
+``block``
+    Sum of squared differences of a few small blocks of the current top-down view
+    searched in the previous one (``cv2.matchTemplate``), sub-cell refinement by a
+    parabola through the minimum, then a robust rigid fit over the block displacements:
+    the global-motion block matcher that the thesis ran in RoboRealm.
+``phase``
+    Phase correlation (``cv2.phaseCorrelate``, Hanning window) of the two top-down views,
+    after rotating the current view by each angle of a small search; the angle with the
+    sharpest peak, refined by a parabola, gives the rotation.
+``flow``
+    Dense optical flow (OpenCV DIS) on the image, sampled on a lattice of textured ground
+    pixels, both ends back-projected to the ground, reduced to one motion by RANSAC and a
+    least-squares rigid fit.
+``sift``
+    SIFT keypoints inside the path mask (:mod:`visnav.features`), matched, mapped to the
+    ground, rigid fit with RANSAC (thesis 4.2 and 5.4).
+
+Each runs on ``space="gray"`` (:func:`visnav.color.grayscale`) or ``space="invariant"``
+(:func:`visnav.color.invariant_image`). A frame pair that gives no usable evidence (blank,
+saturated, all shadow, no path, too few matches) yields a zero increment with
+``ok=False`` and a ``reason``; the estimators never raise on image content.
+
+Geometry of the fit: a ground point seen at ``q`` in the current robot frame lies at
+``p = R(dtheta) q + (dx, dy)`` in the previous one, so the rigid transform that carries
+current-frame points onto previous-frame points *is* the increment.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Sequence
+
+import cv2
+import numpy as np
+
+from visnav._checks import check_int, check_mask, check_positive
+from visnav.geometry import GroundGrid, ground_homography, horizon_row, integrate, se2_apply
+
+__all__ = [
+    "METHODS",
+    "SPACES",
+    "MotionEstimate",
+    "Trajectory",
+    "ground_grid",
+    "to_topdown",
+    "prepare_image",
+    "fit_se2",
+    "fit_se2_ransac",
+    "block_motion",
+    "phase_motion",
+    "flow_motion",
+    "feature_motion",
+    "estimate_motion",
+    "estimate_trajectory",
+    "integrate_increments",
+]
+
+#: Motion estimators by name.
+METHODS = ("block", "phase", "flow", "sift")
+#: Image spaces the estimators can run on.
+SPACES = ("gray", "invariant")
+
+# Least standard deviation (image in [0, 1]) of a region for it to count as textured:
+# about two grey levels of an 8-bit image.
+_MIN_STD = 2.0 / 255.0
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass(frozen=True)
+class MotionEstimate:
+    """One frame-to-frame motion.
+
+    Attributes
+    ----------
+    dx, dy : float
+        Translation from the previous pose to the current one, metres, in the robot
+        frame of the previous pose (x forward, y left).
+    dtheta : float
+        Rotation, radians, counter-clockwise positive (towards +y).
+    ok : bool
+        Whether the estimate rests on enough evidence; when False the increment is zero.
+    confidence : float
+        Quality in [0, 1] (inlier fraction, or phase-correlation peak response).
+    inliers : int
+        Number of blocks, flow samples or matches that agree with the motion.
+    reason : str
+        Why the estimate is not ok ("" when it is).
+    """
+
+    dx: float
+    dy: float
+    dtheta: float
+    ok: bool = True
+    confidence: float = 1.0
+    inliers: int = 0
+    reason: str = ""
+
+    @property
+    def increment(self) -> np.ndarray:
+        """The increment ``(dx, dy, dtheta)`` as a (3,) float array."""
+        return np.array([self.dx, self.dy, self.dtheta], dtype=float)
+
+    @staticmethod
+    def failed(reason: str) -> "MotionEstimate":
+        """A zero increment marked not ok, with its ``reason``."""
+        return MotionEstimate(0.0, 0.0, 0.0, ok=False, confidence=0.0, inliers=0, reason=reason)
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Poses integrated from frame-to-frame estimates.
+
+    Attributes
+    ----------
+    poses : (T, 3) float ndarray
+        ``(x, y, theta)`` of every frame in the frame of the first one (metres, radians);
+        ``poses[0]`` is ``(0, 0, 0)``.
+    estimates : tuple of MotionEstimate
+        The T - 1 increments, ``estimates[i]`` from frame i to frame i + 1.
+    method, space : str
+        How the estimates were made.
+    """
+
+    poses: np.ndarray
+    estimates: tuple[MotionEstimate, ...]
+    method: str
+    space: str
+
+    @property
+    def ok_fraction(self) -> float:
+        """Share of steps whose estimate is ok (1.0 for a single frame)."""
+        if not self.estimates:
+            return 1.0
+        return float(np.mean([e.ok for e in self.estimates]))
+
+
+# --------------------------------------------------------------------------- ground grid
+
+
+def _cell_to_ground(grid: GroundGrid) -> np.ndarray:
+    """3x3 matrix mapping homogeneous ``(col, row, 1)`` of ``grid`` to ``(x, y, 1)`` metres."""
+    m = grid.m_per_cell
+    _, x_max, _, y_max = grid.extent_m
+    return np.array([[0.0, -m, x_max - 0.5 * m], [-m, 0.0, y_max - 0.5 * m], [0.0, 0.0, 1.0]])
+
+
+def _homography(camera: Any) -> np.ndarray:
+    """Pixel -> ground homography of ``camera`` (3x3 float, column-vector convention)."""
+    return np.asarray(ground_homography(camera), dtype=float)
+
+
+def _pixels_to_ground(H: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+    h = np.c_[uv, np.ones(len(uv))] @ H.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return h[:, :2] / h[:, 2:3]
+
+
+def ground_grid(
+    camera: Any,
+    m_per_cell: float | None = None,
+    *,
+    max_range_m: float | None = None,
+    cells: int = 96,
+) -> GroundGrid:
+    """The largest ground rectangle fully seen by ``camera``, for top-down views.
+
+    The rectangle starts at the ground distance of the bottom image row and spans
+    laterally the half-width seen on that row (so every cell lies inside the image); it
+    reaches forward to the ground seen a third of the way from the horizon (or the image
+    top) down to the bottom row, and at most ``max_range_m``.
+
+    Parameters
+    ----------
+    camera : visnav.geometry.Camera
+        Intrinsics, height and pitch.
+    m_per_cell : float, optional
+        Cell size in metres; by default the longer side gets ``cells`` cells.
+    max_range_m : float, optional
+        Farthest forward distance, metres.
+    cells : int
+        Cells along the longer side when ``m_per_cell`` is not given.
+    """
+    cells = check_int(cells, "cells", minimum=8)
+    H = _homography(camera)
+    width, height = int(camera.width), int(camera.height)
+    fy, cy = float(camera.fy), float(camera.cy)
+    pitch = math.radians(float(camera.pitch_deg))
+    v_horizon = cy - fy * math.tan(pitch)
+    v_bottom = height - 1.0
+    v_far = max(0.0, v_horizon + (v_bottom - v_horizon) / 3.0) if v_horizon < v_bottom else 0.0
+    pts = _pixels_to_ground(H, np.array([[0.0, v_bottom], [width - 1.0, v_bottom],
+                                         [(width - 1) / 2.0, v_bottom], [(width - 1) / 2.0, v_far]]))
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("camera does not see the ground at the bottom of the image; check pitch_deg")
+    x_near = float(pts[2, 0])
+    x_far = float(pts[3, 0])
+    if not (np.isfinite(x_far) and x_far > x_near):
+        x_far = x_near + 4.0 * abs(pts[0, 1] - pts[1, 1])
+    if max_range_m is not None:
+        x_far = min(x_far, check_positive(max_range_m, "max_range_m"))
+    half = 0.5 * abs(float(pts[0, 1] - pts[1, 1]))
+    # Keep the lateral extent within the bottom row and centred on the optical axis.
+    y_centre = 0.5 * float(pts[0, 1] + pts[1, 1])
+    if not (x_far > x_near and half > 0):
+        raise ValueError(f"camera sees no ground rectangle (near {x_near:.3g} m, far {x_far:.3g} m)")
+    if m_per_cell is None:
+        m_per_cell = max(x_far - x_near, 2 * half) / cells
+    m = check_positive(m_per_cell, "m_per_cell")
+    return GroundGrid((x_near, x_far, y_centre - half, y_centre + half), m)
+
+
+def _topdown_map(H: np.ndarray, grid: GroundGrid, angle: float = 0.0) -> np.ndarray:
+    """3x3 matrix taking top-down cells to image pixels (view rotated by ``angle``)."""
+    c, s = math.cos(angle), math.sin(angle)
+    # Sample the current image at R(angle)^T g: see phase_motion for why.
+    rot_t = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    return np.linalg.inv(H) @ rot_t @ _cell_to_ground(grid)
+
+
+def to_topdown(
+    image: np.ndarray,
+    camera: Any,
+    grid: GroundGrid | None = None,
+    *,
+    interpolation: int = cv2.INTER_LINEAR,
+    angle: float = 0.0,
+) -> np.ndarray:
+    """Resample ``image`` onto the ground ``grid`` (bird's-eye view).
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) ndarray
+        Camera image (any dtype OpenCV warps: uint8, float32, bool via uint8).
+    camera : visnav.geometry.Camera
+    grid : GroundGrid, optional
+        Default :func:`ground_grid` of the camera.
+    interpolation : int
+        OpenCV flag (``cv2.INTER_NEAREST`` for masks).
+    angle : float
+        Rotate the sampled ground by ``-angle`` radians about the robot (used by the
+        phase-correlation rotation search).
+
+    Returns
+    -------
+    (rows, cols) or (rows, cols, C) ndarray, same dtype
+        Cells outside the image are 0.
+    """
+    grid = grid or ground_grid(camera)
+    arr = np.asarray(image)
+    src = arr.astype(np.uint8) if arr.dtype == bool else arr
+    M = _topdown_map(_homography(camera), grid, angle)
+    rows, cols = grid.shape
+    out = cv2.warpPerspective(src, M, (cols, rows), flags=interpolation | cv2.WARP_INVERSE_MAP,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return out.astype(bool) if arr.dtype == bool else out
+
+
+# --------------------------------------------------------------------------- image space
+
+
+def prepare_image(frame: np.ndarray, space: str = "gray") -> np.ndarray:
+    """One frame as a float32 (H, W) image in [0, 1] in the chosen space.
+
+    Parameters
+    ----------
+    frame : (H, W, 3) uint8 RGB, or (H, W) gray (uint8, uint16, or float in [0, 1])
+    space : {"gray", "invariant"}
+        ``"invariant"`` needs an RGB frame.
+    """
+    if space not in SPACES:
+        raise ValueError(f"space must be one of {', '.join(SPACES)}, got {space!r}")
+    arr = np.asarray(frame)
+    if arr.ndim == 3 and arr.shape[2] == 4:
+        arr = arr[..., :3]
+    if arr.ndim == 2:
+        if space == "invariant":
+            raise ValueError("space 'invariant' needs RGB frames, got a single-channel frame")
+        if arr.size == 0:
+            raise ValueError(f"frame must not be empty, got shape {arr.shape}")
+        return _to_unit(arr)
+    if arr.ndim != 3 or arr.shape[2] != 3 or arr.shape[0] == 0 or arr.shape[1] == 0:
+        raise ValueError(f"frame must be (H, W, 3) RGB or (H, W) gray, got shape {arr.shape}")
+    from visnav import color
+
+    if space == "gray":
+        return np.asarray(color.grayscale(arr), dtype=np.float32)
+    return np.asarray(color.invariant_image(arr), dtype=np.float32) / np.float32(255.0)
+
+
+def _to_unit(arr: np.ndarray) -> np.ndarray:
+    if arr.dtype == np.uint8:
+        return arr.astype(np.float32) / np.float32(255.0)
+    if arr.dtype == np.uint16:
+        return arr.astype(np.float32) / np.float32(65535.0)
+    if arr.dtype == bool:
+        return arr.astype(np.float32)
+    if np.issubdtype(arr.dtype, np.floating):
+        out = np.nan_to_num(arr.astype(np.float32), nan=0.0, posinf=1.0, neginf=0.0)
+        return np.clip(out, 0.0, 1.0)
+    if np.issubdtype(arr.dtype, np.integer):
+        return np.clip(arr.astype(np.float32) / np.float32(255.0), 0.0, 1.0)
+    raise ValueError(f"frame must hold integer or float values, got dtype {arr.dtype}")
+
+
+# --------------------------------------------------------------------------- rigid fits
+
+
+def fit_se2(p_prev: np.ndarray, q_curr: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Least-squares rigid 2-D transform with ``p_prev ~ R(theta) q_curr + t``.
+
+    Parameters
+    ----------
+    p_prev, q_curr : (N, 2) float arrays, N >= 2
+        The same ground points in the previous and the current robot frame, metres.
+    weights : (N,) array, optional
+        Non-negative weights.
+
+    Returns
+    -------
+    (3,) float ndarray
+        ``(tx, ty, theta)``: the increment from the previous pose to the current one.
+    """
+    p = np.asarray(p_prev, dtype=float).reshape(-1, 2)
+    q = np.asarray(q_curr, dtype=float).reshape(-1, 2)
+    if p.shape != q.shape:
+        raise ValueError(f"p_prev and q_curr must have the same shape, got {p.shape} and {q.shape}")
+    if len(p) < 2:
+        raise ValueError(f"fit_se2 needs at least 2 point pairs, got {len(p)}")
+    w = np.ones(len(p)) if weights is None else np.asarray(weights, dtype=float).reshape(-1)
+    if w.shape != (len(p),) or np.any(w < 0) or w.sum() <= 0:
+        raise ValueError(f"weights must be {len(p)} non-negative numbers with a positive sum")
+    w = w / w.sum()
+    mp, mq = w @ p, w @ q
+    a, b = q - mq, p - mp
+    cross = float(np.sum(w * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])))
+    dot = float(np.sum(w * (a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1])))
+    theta = math.atan2(cross, dot) if (cross or dot) else 0.0
+    c, s = math.cos(theta), math.sin(theta)
+    t = mp - np.array([c * mq[0] - s * mq[1], s * mq[0] + c * mq[1]])
+    return np.array([t[0], t[1], theta])
+
+
+def _residuals(inc: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    c, s = math.cos(inc[2]), math.sin(inc[2])
+    px = c * q[:, 0] - s * q[:, 1] + inc[0]
+    py = s * q[:, 0] + c * q[:, 1] + inc[1]
+    return np.hypot(px - p[:, 0], py - p[:, 1])
+
+
+def fit_se2_ransac(
+    p_prev: np.ndarray,
+    q_curr: np.ndarray,
+    threshold_m: float,
+    *,
+    iterations: int = 200,
+    rng: np.random.Generator | int | None = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid fit robust to outliers: RANSAC over pairs of matches, then least squares.
+
+    Parameters
+    ----------
+    p_prev, q_curr : (N, 2) float arrays
+        Matched ground points (previous, current robot frame), metres.
+    threshold_m : float
+        Largest residual of an inlier, metres.
+    iterations : int
+        Hypotheses drawn (each from 2 pairs); all are scored at once.
+    rng : Generator or int, optional
+        Source of the samples (default seed 0, so results repeat).
+
+    Returns
+    -------
+    increment : (3,) float ndarray
+        ``(tx, ty, theta)`` refitted on the inliers.
+    inliers : (N,) bool ndarray
+    """
+    rng = np.random.default_rng(rng)
+    thr = check_positive(threshold_m, "threshold_m")
+    iterations = check_int(iterations, "iterations", minimum=1)
+    p = np.asarray(p_prev, dtype=float).reshape(-1, 2)
+    q = np.asarray(q_curr, dtype=float).reshape(-1, 2)
+    n = len(p)
+    if p.shape != q.shape:
+        raise ValueError(f"p_prev and q_curr must have the same shape, got {p.shape} and {q.shape}")
+    if n < 2:
+        raise ValueError(f"fit_se2_ransac needs at least 2 point pairs, got {n}")
+    i = rng.integers(0, n, iterations)
+    j = (i + rng.integers(1, n, iterations)) % n  # j != i
+    dp, dq = p[j] - p[i], q[j] - q[i]
+    theta = np.arctan2(dp[:, 1], dp[:, 0]) - np.arctan2(dq[:, 1], dq[:, 0])
+    c, s = np.cos(theta), np.sin(theta)
+    tx = p[i, 0] - (c * q[i, 0] - s * q[i, 1])
+    ty = p[i, 1] - (s * q[i, 0] + c * q[i, 1])
+    # (iterations, n) residuals of every hypothesis on every pair.
+    rx = c[:, None] * q[None, :, 0] - s[:, None] * q[None, :, 1] + tx[:, None] - p[None, :, 0]
+    ry = s[:, None] * q[None, :, 0] + c[:, None] * q[None, :, 1] + ty[:, None] - p[None, :, 1]
+    inl = (rx * rx + ry * ry) <= thr * thr
+    counts = inl.sum(axis=1)
+    # Ties go to the hypothesis with the smaller summed inlier residual.
+    best = int(np.lexsort((np.where(inl, rx * rx + ry * ry, 0).sum(axis=1), -counts))[0])
+    mask = inl[best]
+    if mask.sum() < 2:
+        mask = np.ones(n, bool) if n == 2 else mask
+        if mask.sum() < 2:
+            return fit_se2(p, q), np.ones(n, bool)
+    inc = fit_se2(p[mask], q[mask])
+    for _ in range(2):  # refit on the refined inlier set
+        new = _residuals(inc, p, q) <= thr
+        if new.sum() < 2 or np.array_equal(new, mask):
+            break
+        mask = new
+        inc = fit_se2(p[mask], q[mask])
+    return inc, mask
+
+
+# --------------------------------------------------------------------------- estimators
+
+
+@dataclass(frozen=True)
+class _Context:
+    """What every estimator needs about the camera, computed once per sequence."""
+
+    camera: Any
+    grid: GroundGrid
+    H: np.ndarray
+    cell_to_pixel: np.ndarray
+    valid: np.ndarray  # (rows, cols) bool: top-down cells inside the image
+    pixel_roi: np.ndarray  # (H, W) bool: image pixels whose ground point is in the grid
+
+
+def _context(camera: Any, grid: GroundGrid | None) -> _Context:
+    for attr in ("fx", "fy", "cx", "cy", "width", "height", "pitch_deg"):
+        if not hasattr(camera, attr):
+            raise ValueError(f"camera must be a visnav.geometry.Camera, got {type(camera).__name__} "
+                             f"without {attr!r}")
+    grid = grid or ground_grid(camera)
+    H = _homography(camera)
+    M = _topdown_map(H, grid)
+    rows, cols = grid.shape
+    w, h = int(camera.width), int(camera.height)
+    valid = cv2.warpPerspective(np.ones((h, w), np.uint8), M, (cols, rows),
+                                flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+    uu, vv = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    g = _pixels_to_ground(H, np.c_[uu.ravel(), vv.ravel()])
+    x0, x1, y0, y1 = grid.extent_m
+    with np.errstate(invalid="ignore"):
+        roi = (g[:, 0] >= x0) & (g[:, 0] <= x1) & (g[:, 1] >= y0) & (g[:, 1] <= y1)
+    # A pixel above the horizon maps to a point behind the camera: not ground.
+    roi &= vv.ravel() > horizon_row(camera)
+    return _Context(camera, grid, H, M, valid, roi.reshape(h, w))
+
+
+def _check_frame_shape(img: np.ndarray, ctx: _Context, name: str) -> None:
+    want = (int(ctx.camera.height), int(ctx.camera.width))
+    if img.shape[:2] != want:
+        raise ValueError(f"{name} must be {want[0]}x{want[1]} to match the camera, got {img.shape[:2]}")
+
+
+def _warp(img: np.ndarray, ctx: _Context, angle: float = 0.0, nearest: bool = False) -> np.ndarray:
+    M = ctx.cell_to_pixel if angle == 0.0 else _topdown_map(ctx.H, ctx.grid, angle)
+    rows, cols = ctx.grid.shape
+    flags = (cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR) | cv2.WARP_INVERSE_MAP
+    return cv2.warpPerspective(img, M, (cols, rows), flags=flags,
+                               borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def _parabola(fm: float, f0: float, fp: float) -> float:
+    """Offset in [-0.5, 0.5] of the extremum of the parabola through three samples."""
+    den = fm - 2.0 * f0 + fp
+    if den == 0 or not np.isfinite(den):
+        return 0.0
+    return float(np.clip(0.5 * (fm - fp) / den, -0.5, 0.5))
+
+
+@dataclass(frozen=True)
+class _BlockState:
+    top: np.ndarray  # float32 top-down view
+    textured: bool
+    mask_top: np.ndarray | None
+
+
+def _block_prepare(img: np.ndarray, ctx: _Context, mask: np.ndarray | None) -> _BlockState:
+    top = _warp(img, ctx)
+    vals = top[ctx.valid]
+    std = float(vals.std()) if vals.size else 0.0
+    mtop = None if mask is None else _warp(mask.astype(np.uint8), ctx, nearest=True).astype(bool)
+    return _BlockState(top, std >= _MIN_STD, mtop)
+
+
+# Value given to cells outside the image in the searched view: far from any image value
+# in [0, 1], so a block never matches there.
+_OUTSIDE = -1.0
+
+
+def _block_search(prev_top: np.ndarray, cur: _BlockState, ctx: _Context, blocks: list,
+                  predict: Callable[[np.ndarray], np.ndarray], reach: tuple[int, int, int],
+                  bs: int) -> tuple[list, list, list]:
+    """Match each block of the current view in the padded previous view.
+
+    ``predict`` maps block-centre cells (N, 2) of the current view to their expected
+    cells in the previous one; ``reach = (ahead, behind, side)`` bounds the search (cells).
+    """
+    ahead, behind, side = reach
+    pad = prev_top.shape[0] - ctx.grid.shape[0]
+    pad //= 2
+    centres = np.array([(r + (bs - 1) / 2.0, c + (bs - 1) / 2.0) for r, c in blocks])
+    expected = predict(centres)
+    ps, qs, ws = [], [], []
+    for (r, c), qc, ec in zip(blocks, centres, expected):
+        tpl = cur.top[r:r + bs, c:c + bs]
+        # Top-left of the block where the prediction puts it, in padded coordinates.
+        er = int(round(ec[0] - (bs - 1) / 2.0)) + pad
+        ecol = int(round(ec[1] - (bs - 1) / 2.0)) + pad
+        r0, c0 = er - ahead, ecol - side
+        r1, c1 = er + bs + behind, ecol + bs + side
+        if r0 < 0 or c0 < 0 or r1 > prev_top.shape[0] or c1 > prev_top.shape[1]:
+            continue
+        ssd = cv2.matchTemplate(prev_top[r0:r1, c0:c1], tpl, cv2.TM_SQDIFF)
+        _, _, (mc, mr), _ = cv2.minMaxLoc(ssd)
+        f0 = float(ssd[mr, mc])
+        med = float(np.median(ssd))
+        if med <= 0 or f0 > 0.5 * med:  # flat or ambiguous cost surface
+            continue
+        sr = _parabola(ssd[mr - 1, mc], f0, ssd[mr + 1, mc]) if 0 < mr < ssd.shape[0] - 1 else 0.0
+        sc = _parabola(ssd[mr, mc - 1], f0, ssd[mr, mc + 1]) if 0 < mc < ssd.shape[1] - 1 else 0.0
+        ps.append((r0 - pad + mr + sr + (bs - 1) / 2.0, c0 - pad + mc + sc + (bs - 1) / 2.0))
+        qs.append(tuple(qc))
+        ws.append(1.0 - f0 / med)
+    return ps, qs, ws
+
+
+def _block_between(a: _BlockState, b: _BlockState, ctx: _Context, *, block_cells: int,
+                   max_step_m: float, max_turn_deg: float, grid_blocks: tuple[int, int]
+                   ) -> MotionEstimate:
+    if not (a.textured and b.textured):
+        return MotionEstimate.failed("no texture in the ground view")
+    g = ctx.grid
+    m = g.m_per_cell
+    rows, cols = g.shape
+    bs = block_cells
+    # Forward motion moves the current view's content to smaller rows (farther ahead) in
+    # the previous view; turning moves it sideways by about x * dtheta.
+    ahead = int(math.ceil(max_step_m / m)) + 1
+    behind = max(2, ahead // 4)
+    side = int(math.ceil((0.5 * max_step_m + g.extent_m[1] * math.radians(max_turn_deg)) / m)) + 1
+    pad = max(ahead, behind, side) + 1
+    prev_top = cv2.copyMakeBorder(np.where(ctx.valid, a.top, _OUTSIDE).astype(np.float32),
+                                  pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=_OUTSIDE)
+    nr, nc = grid_blocks
+    if rows < bs or cols < bs:
+        return MotionEstimate.failed("ground view smaller than one block")
+    r_pos = np.linspace(0, rows - bs, nr).round().astype(int)
+    c_pos = np.linspace(0, cols - bs, nc).round().astype(int)
+    blocks = []
+    for r in r_pos:
+        for c in c_pos:
+            if not ctx.valid[r:r + bs, c:c + bs].all():
+                continue
+            if float(b.top[r:r + bs, c:c + bs].std()) < _MIN_STD:
+                continue
+            if b.mask_top is not None and b.mask_top[r:r + bs, c:c + bs].mean() < 0.5:
+                continue
+            blocks.append((int(r), int(c)))
+    if len(blocks) < 3:
+        return MotionEstimate.failed(f"only {len(blocks)} textured ground blocks")
+    # Coarse pass: every block searched over the whole motion range.
+    ps, qs, _ = _block_search(prev_top, b, ctx, blocks, lambda q: q, (ahead, behind, side), bs)
+    if len(ps) < 3:
+        return MotionEstimate.failed(f"only {len(ps)} blocks found a distinct match")
+    inc, inl = fit_se2_ransac(g.to_ground(np.array(ps)), g.to_ground(np.array(qs)),
+                              threshold_m=1.5 * m, iterations=64)
+    if inl.sum() < 3:
+        return MotionEstimate.failed(f"only {int(inl.sum())} blocks agree on one motion")
+
+    # Fine pass: search a few cells around where the coarse motion puts each block, which
+    # recovers blocks whose coarse match was ambiguous.
+    def predict(qc: np.ndarray) -> np.ndarray:
+        return g.to_cell(se2_apply(inc, g.to_ground(qc)))
+
+    ps, qs, _ = _block_search(prev_top, b, ctx, blocks, predict, (3, 3, 3), bs)
+    if len(ps) >= 3:
+        inc2, inl2 = fit_se2_ransac(g.to_ground(np.array(ps)), g.to_ground(np.array(qs)),
+                                    threshold_m=1.0 * m, iterations=64)
+        if inl2.sum() >= max(3, int(inl.sum())):
+            inc, inl = inc2, inl2
+    return MotionEstimate(float(inc[0]), float(inc[1]), float(inc[2]), ok=True,
+                          confidence=float(inl.sum() / len(blocks)), inliers=int(inl.sum()))
+
+
+@dataclass(frozen=True)
+class _ImageState:
+    img: np.ndarray  # float32 in [0, 1]
+    mask: np.ndarray | None
+
+
+def _phase_between(a: _ImageState, b: _ImageState, ctx: _Context, *, max_turn_deg: float,
+                   tiles: int, min_response: float) -> MotionEstimate:
+    rows, cols = ctx.grid.shape
+    m = ctx.grid.m_per_cell
+    pa = _warp(a.img, ctx)
+    va = pa[ctx.valid]
+    if va.size == 0 or float(va.std()) < _MIN_STD:
+        return MotionEstimate.failed("no texture in the previous ground view")
+    cb = _warp(b.img, ctx)
+    vb = cb[ctx.valid]
+    if vb.size == 0 or float(vb.std()) < _MIN_STD:
+        return MotionEstimate.failed("no texture in the current ground view")
+    # Zero-mean views so the constant outside the image does not dominate the spectrum.
+    pa = np.where(ctx.valid, pa - va.mean(), 0).astype(np.float32)
+    mean_b = float(vb.mean())
+
+    def shift_of(p: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, float]:
+        win = cv2.createHanningWindow((p.shape[1], p.shape[0]), cv2.CV_32F)
+        (dcol, drow), resp = cv2.phaseCorrelate(p, c, win)
+        # c(cell) ~ p(cell - shift): a point at cell q of the current view sits at q + shift
+        # ... of the previous one (row, col).
+        return np.array([drow, dcol]), float(resp)
+
+    # Rotation: phase-correlate tiles along the view's depth; a turn shifts far tiles
+    # sideways more than near ones, and the rigid fit through the tile shifts gives it.
+    angle = 0.0
+    if tiles >= 2 and max_turn_deg > 0:
+        cbz = np.where(ctx.valid, cb - mean_b, 0).astype(np.float32)
+        edges = np.linspace(0, rows, tiles + 1).round().astype(int)
+        ps, qs, ws = [], [], []
+        for r0, r1 in zip(edges[:-1], edges[1:]):
+            if r1 - r0 < 8:
+                continue
+            sh, resp = shift_of(pa[r0:r1], cbz[r0:r1])
+            if resp < min_response:
+                continue
+            centre = np.array([(r0 + r1 - 1) / 2.0, (cols - 1) / 2.0])
+            qs.append(centre)
+            ps.append(centre - sh)
+            ws.append(resp)
+        if len(ps) >= 2:
+            angle = float(fit_se2(ctx.grid.to_ground(np.array(ps)),
+                                  ctx.grid.to_ground(np.array(qs)), np.array(ws))[2])
+            angle = float(np.clip(angle, -math.radians(max_turn_deg), math.radians(max_turn_deg)))
+    # Translation: the whole current view resampled at R(angle)^T g is the previous view
+    # moved by -t (see the module notes), so one correlation finds t.
+    both = np.dstack([b.img, np.ones_like(b.img)])
+    w = _warp(both, ctx, angle)
+    cr = np.where(w[..., 1] > 0.999, w[..., 0] - mean_b, 0).astype(np.float32)
+    sh, resp = shift_of(pa, cr)
+    if resp < min_response:
+        return MotionEstimate.failed(f"phase correlation peak {resp:.3f} below {min_response}")
+    # One cell down (+row) is -m in x, one cell right (+col) is -m in y; the previous view's
+    # content at cell c appears at c + shift in the current one, so t = +shift * m.
+    tx, ty = float(sh[0] * m), float(sh[1] * m)
+    return MotionEstimate(tx, ty, angle, ok=True, confidence=float(np.clip(resp, 0, 1)), inliers=0)
+
+
+def _to_u8(img: np.ndarray) -> np.ndarray:
+    return np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8)
+
+
+_DIS: dict[int, Any] = {}
+
+
+def _dis(preset: int) -> Any:
+    if preset not in _DIS:
+        _DIS[preset] = cv2.DISOpticalFlow_create(preset)
+    return _DIS[preset]
+
+
+def _flow_between(a: _ImageState, b: _ImageState, ctx: _Context, *, step_px: int,
+                  min_samples: int, threshold_m: float | None, rng: Any) -> MotionEstimate:
+    ua, ub = _to_u8(a.img), _to_u8(b.img)
+    flow = _dis(cv2.DISOPTICAL_FLOW_PRESET_FAST).calc(ua, ub, None)
+    # Flow is only trustworthy where the previous image has gradient.
+    gx = cv2.Sobel(a.img, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(a.img, cv2.CV_32F, 0, 1, ksize=3)
+    grad = np.hypot(gx, gy)
+    sel = np.zeros(ua.shape, bool)
+    sel[step_px // 2::step_px, step_px // 2::step_px] = True
+    sel &= ctx.pixel_roi & (grad > 8 * _MIN_STD)
+    if a.mask is not None:
+        sel &= a.mask
+    vv, uu = np.nonzero(sel)
+    if len(uu) < min_samples:
+        return MotionEstimate.failed(f"only {len(uu)} textured ground samples for the flow")
+    f = flow[vv, uu]
+    ok = np.all(np.isfinite(f), axis=1)
+    uv0 = np.c_[uu, vv].astype(float)[ok]
+    uv1 = uv0 + f[ok]
+    p = _pixels_to_ground(ctx.H, uv0)
+    q = _pixels_to_ground(ctx.H, uv1)
+    fin = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
+    p, q = p[fin], q[fin]
+    if len(p) < min_samples:
+        return MotionEstimate.failed(f"only {len(p)} flow samples map to the ground")
+    thr = threshold_m if threshold_m is not None else 2.0 * ctx.grid.m_per_cell
+    inc, inl = fit_se2_ransac(p, q, threshold_m=thr, iterations=200, rng=rng)
+    if inl.sum() < min_samples:
+        return MotionEstimate.failed(f"only {int(inl.sum())} flow samples agree on one motion")
+    return MotionEstimate(float(inc[0]), float(inc[1]), float(inc[2]), ok=True,
+                          confidence=float(inl.mean()), inliers=int(inl.sum()))
+
+
+@dataclass(frozen=True, eq=False)
+class _FeatureState:
+    kp: Any
+    n: int
+
+
+def _feature_prepare(img: np.ndarray, ctx: _Context, mask: np.ndarray | None) -> _FeatureState:
+    from visnav import features
+
+    roi = ctx.pixel_roi if mask is None else (ctx.pixel_roi & mask)
+    if not roi.any() or float(img[roi].std()) < _MIN_STD:
+        return _FeatureState(None, 0)
+    kp = features.detect_and_describe(_to_u8(img), roi)
+    return _FeatureState(kp, len(np.asarray(kp.xy)))
+
+
+def _feature_between(a: _FeatureState, b: _FeatureState, ctx: _Context, *, ratio: float,
+                     min_matches: int, threshold_m: float | None, rng: Any) -> MotionEstimate:
+    from visnav import features
+
+    if a.n < 2 or b.n < 2:
+        return MotionEstimate.failed(f"too few keypoints on the ground ({a.n} and {b.n})")
+    mt = features.match(a.kp, b.kp, ratio=ratio)
+    xy1, xy2 = np.asarray(mt.xy1, dtype=float), np.asarray(mt.xy2, dtype=float)
+    if len(xy1) < min_matches:
+        return MotionEstimate.failed(f"only {len(xy1)} feature matches")
+    p = _pixels_to_ground(ctx.H, xy1)
+    q = _pixels_to_ground(ctx.H, xy2)
+    fin = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
+    p, q = p[fin], q[fin]
+    if len(p) < min_matches:
+        return MotionEstimate.failed(f"only {len(p)} feature matches map to the ground")
+    thr = threshold_m if threshold_m is not None else 2.0 * ctx.grid.m_per_cell
+    inc, inl = fit_se2_ransac(p, q, threshold_m=thr, iterations=300, rng=rng)
+    if inl.sum() < min_matches:
+        return MotionEstimate.failed(f"only {int(inl.sum())} matches agree on one motion")
+    return MotionEstimate(float(inc[0]), float(inc[1]), float(inc[2]), ok=True,
+                          confidence=float(inl.mean()), inliers=int(inl.sum()))
+
+
+# --------------------------------------------------------------------------- public API
+
+_DEFAULTS: dict[str, dict[str, Any]] = {
+    "block": dict(block_cells=16, max_step_m=None, max_turn_deg=6.0, grid_blocks=(3, 4)),
+    "phase": dict(max_turn_deg=6.0, tiles=3, min_response=0.03),
+    "flow": dict(step_px=8, min_samples=12, threshold_m=None, rng=0),
+    "sift": dict(ratio=0.8, min_matches=6, threshold_m=None, rng=0),
+}
+
+
+@dataclass
+class _Estimator:
+    """Per-sequence state: each frame is prepared once and compared with the last."""
+
+    method: str
+    space: str
+    ctx: _Context
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def prepare(self, frame: np.ndarray, mask: np.ndarray | None, name: str) -> Any:
+        img = prepare_image(frame, self.space)
+        _check_frame_shape(img, self.ctx, name)
+        if mask is not None:
+            mask = check_mask(mask, img.shape, name=f"{name} mask")
+        if self.method == "block":
+            return _block_prepare(img, self.ctx, mask)
+        if self.method == "sift":
+            return _feature_prepare(img, self.ctx, mask)
+        return _ImageState(img, mask)
+
+    def between(self, a: Any, b: Any) -> MotionEstimate:
+        o = self.options
+        if self.method == "block":
+            return _block_between(a, b, self.ctx, **o)
+        if self.method == "phase":
+            return _phase_between(a, b, self.ctx, **o)
+        if self.method == "flow":
+            return _flow_between(a, b, self.ctx, **o)
+        return _feature_between(a, b, self.ctx, **o)
+
+
+def _estimator(method: str, space: str, camera: Any, grid: GroundGrid | None,
+               options: dict[str, Any]) -> _Estimator:
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if space not in SPACES:
+        raise ValueError(f"space must be one of {', '.join(SPACES)}, got {space!r}")
+    unknown = set(options) - set(_DEFAULTS[method])
+    if unknown:
+        raise ValueError(f"method {method!r} takes no option {sorted(unknown)[0]!r}; "
+                         f"it takes {', '.join(_DEFAULTS[method])}")
+    ctx = _context(camera, grid)
+    opts = {**_DEFAULTS[method], **options}
+    if method == "block":
+        if opts["max_step_m"] is None:
+            # A fifth of the ground view's depth per frame.
+            opts["max_step_m"] = 0.2 * (ctx.grid.extent_m[1] - ctx.grid.extent_m[0])
+        check_positive(opts["max_step_m"], "max_step_m")
+        opts["block_cells"] = check_int(opts["block_cells"], "block_cells", minimum=4)
+        nr, nc = opts["grid_blocks"]
+        opts["grid_blocks"] = (check_int(nr, "grid_blocks rows", minimum=1),
+                               check_int(nc, "grid_blocks cols", minimum=1))
+    if method in ("block", "phase"):
+        check_positive(opts["max_turn_deg"], "max_turn_deg", allow_zero=True)
+    if method == "phase":
+        opts["tiles"] = check_int(opts["tiles"], "tiles", minimum=1)
+    return _Estimator(method, space, ctx, opts)
+
+
+def _pair(method: str, prev: np.ndarray, curr: np.ndarray, camera: Any, space: str,
+          grid: GroundGrid | None, mask_prev: np.ndarray | None, mask_curr: np.ndarray | None,
+          options: dict[str, Any]) -> MotionEstimate:
+    est = _estimator(method, space, camera, grid, options)
+    a = est.prepare(prev, mask_prev, "prev")
+    b = est.prepare(curr, mask_curr, "curr")
+    return est.between(a, b)
+
+
+def block_motion(prev: np.ndarray, curr: np.ndarray, camera: Any, *, space: str = "gray",
+                 grid: GroundGrid | None = None, mask_prev: np.ndarray | None = None,
+                 mask_curr: np.ndarray | None = None, **options: Any) -> MotionEstimate:
+    """Global motion by block matching on the top-down views.
+
+    Parameters
+    ----------
+    prev, curr : (H, W, 3) uint8 RGB or (H, W) gray
+        Consecutive frames of the camera's size.
+    camera : visnav.geometry.Camera
+    space : {"gray", "invariant"}
+    grid : GroundGrid, optional
+        Ground region (default :func:`ground_grid`).
+    mask_prev, mask_curr : (H, W) bool, optional
+        Path masks; blocks are taken where the current mask covers half the block.
+    **options
+        ``block_cells`` (16), ``max_step_m`` (a fifth of the view depth),
+        ``max_turn_deg`` (6), ``grid_blocks`` ((3, 4) blocks).
+
+    Returns
+    -------
+    MotionEstimate
+        ``inliers`` counts the blocks that agree; ``confidence`` is their share.
+    """
+    return _pair("block", prev, curr, camera, space, grid, mask_prev, mask_curr, options)
+
+
+def phase_motion(prev: np.ndarray, curr: np.ndarray, camera: Any, *, space: str = "gray",
+                 grid: GroundGrid | None = None, **options: Any) -> MotionEstimate:
+    """Global motion by phase correlation of the top-down views, with a rotation search.
+
+    The current view is resampled at ``R(a)^T g`` for each candidate angle ``a``; at the
+    true rotation it is the previous view moved by ``-t``, which ``cv2.phaseCorrelate``
+    finds. ``options``: ``max_turn_deg`` (6), ``n_angles`` (7), ``min_response`` (0.03).
+    ``confidence`` is the peak response.
+    """
+    return _pair("phase", prev, curr, camera, space, grid, None, None, options)
+
+
+def flow_motion(prev: np.ndarray, curr: np.ndarray, camera: Any, *, space: str = "gray",
+                grid: GroundGrid | None = None, mask_prev: np.ndarray | None = None,
+                **options: Any) -> MotionEstimate:
+    """Global motion from dense DIS optical flow back-projected to the ground.
+
+    ``options``: ``step_px`` (8, lattice of samples), ``min_samples`` (12),
+    ``threshold_m`` (RANSAC inlier distance, default two cells), ``rng`` (0).
+    """
+    return _pair("flow", prev, curr, camera, space, grid, mask_prev, None, options)
+
+
+def feature_motion(prev: np.ndarray, curr: np.ndarray, camera: Any, *, space: str = "gray",
+                   grid: GroundGrid | None = None, mask_prev: np.ndarray | None = None,
+                   mask_curr: np.ndarray | None = None, **options: Any) -> MotionEstimate:
+    """Global motion from SIFT matches on the ground (inside the path masks if given).
+
+    ``options``: ``ratio`` (0.8, Lowe's test), ``min_matches`` (6), ``threshold_m``
+    (RANSAC inlier distance, default two cells), ``rng`` (0).
+    """
+    return _pair("sift", prev, curr, camera, space, grid, mask_prev, mask_curr, options)
+
+
+def estimate_motion(prev: np.ndarray, curr: np.ndarray, camera: Any, method: str = "block", *,
+                    space: str = "gray", grid: GroundGrid | None = None,
+                    mask_prev: np.ndarray | None = None, mask_curr: np.ndarray | None = None,
+                    **options: Any) -> MotionEstimate:
+    """Frame-to-frame motion by the named ``method`` (one of :data:`METHODS`)."""
+    return _pair(method, prev, curr, camera, space, grid, mask_prev, mask_curr, options)
+
+
+def integrate_increments(increments: np.ndarray) -> np.ndarray:
+    """Compose (N, 3) increments from the start pose (0, 0, 0) into (N + 1, 3) poses."""
+    return integrate(np.asarray(increments, dtype=float).reshape(-1, 3))
+
+
+def estimate_trajectory(
+    frames: Iterable[np.ndarray],
+    camera: Any,
+    method: str = "block",
+    space: str = "gray",
+    *,
+    masks: Iterable[np.ndarray | None] | None = None,
+    grid: GroundGrid | None = None,
+    progress: Callable[[int], None] | None = None,
+    **options: Any,
+) -> Trajectory:
+    """Integrate frame-to-frame motion over a sequence.
+
+    Parameters
+    ----------
+    frames : iterable of (H, W, 3) uint8 RGB or (H, W) gray
+        The sequence, read once in order (a generator is fine).
+    camera : visnav.geometry.Camera
+    method : {"block", "phase", "flow", "sift"}
+    space : {"gray", "invariant"}
+    masks : iterable of (H, W) bool or None, optional
+        Path mask of each frame (used by block, flow and sift).
+    grid : GroundGrid, optional
+    progress : callable, optional
+        Called with the index of each frame after it is processed.
+    **options
+        Passed to the estimator (see :func:`block_motion` and the others).
+
+    Returns
+    -------
+    Trajectory
+        Poses (T, 3) from ``(0, 0, 0)``; a step that is not ok holds the pose.
+    """
+    est = _estimator(method, space, camera, grid, options)
+    mask_iter = iter(masks) if masks is not None else None
+    estimates: list[MotionEstimate] = []
+    prev_state = None
+    n = 0
+    for i, frame in enumerate(frames):
+        mask = next(mask_iter, None) if mask_iter is not None else None
+        state = est.prepare(frame, mask, f"frame {i}")
+        if prev_state is not None:
+            estimates.append(est.between(prev_state, state))
+        prev_state = state
+        n += 1
+        if progress is not None:
+            progress(i)
+    if n == 0:
+        raise ValueError("frames must hold at least one frame, got none")
+    poses = integrate_increments(np.array([e.increment for e in estimates]).reshape(-1, 3))
+    return Trajectory(poses=poses, estimates=tuple(estimates), method=method, space=space)
