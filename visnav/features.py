@@ -671,8 +671,11 @@ def match(
     d1 = kp1.descriptors.astype(np.float32, copy=False)
     d2 = kp2.descriptors.astype(np.float32, copy=False)
     sq2 = np.einsum("ij,ij->i", d2, d2)
-    pred = _predict(expected, kp1.xy) if window is not None else None
-    xy2 = kp2.xy.astype(np.float64)
+    pred = None
+    if window is not None:
+        with np.errstate(over="ignore", invalid="ignore"):
+            pred = _predict(expected, kp1.xy).astype(np.float32)
+    xy2 = kp2.xy.astype(np.float32)
 
     best_j = np.empty(n1, np.int64)
     best_d = np.empty(n1, np.float64)
@@ -686,19 +689,21 @@ def match(
         # Squared distances by |a|^2 + |b|^2 - 2ab (one matrix product), then sqrt.
         dd = np.einsum("ij,ij->i", a, a)[:, None] + sq2[None, :] - 2.0 * (a @ d2.T)
         dist = np.sqrt(np.maximum(dd, 0.0))
+        full = dist
         if pred is not None:
-            g_j, g_best, g_second = _two_smallest(dist)
             dx = pred[s:e, 0, None] - xy2[None, :, 0]
             dy = pred[s:e, 1, None] - xy2[None, :, 1]
             with np.errstate(invalid="ignore"):
-                far = ~(dx * dx + dy * dy <= window * window)
-            dist[far] = np.inf
+                near = dx * dx + dy * dy <= window * window
+            dist = np.where(near, dist, np.float32(np.inf))
         bj, bd, sd = _two_smallest(dist)
         if pred is not None:
             solo = np.isfinite(bd) & ~np.isfinite(sd)
-            if lone == "global":
+            if lone == "global" and solo.any():
                 # The nearest descriptor other than j anywhere in image 2.
-                sd = np.where(solo, np.where(g_j == bj, g_second, g_best), sd)
+                g_j, g_best, g_second = _two_smallest(full[solo])
+                sd = sd.copy()
+                sd[solo] = np.where(g_j == bj[solo], g_second, g_best)
             elif lone == "reject":
                 bd = np.where(solo, np.inf, bd)
         best_j[s:e], best_d[s:e], second_d[s:e] = bj, bd, sd

@@ -3,4 +3,5 @@
 # Suite modules, in the order the table lists them.
 SUITES = [
     "color",
+    "features",
 ]

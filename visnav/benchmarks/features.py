@@ -1,0 +1,92 @@
+"""Feature stage benchmarks: detect, describe and match one 240x320 pair.
+
+The pair is Oxford leuven img1 / img2 (an exposure change) resized to 240x320. The
+"path mask" is a fixed ground-plane trapezoid (the lower part of the frame, narrowing
+towards the horizon), so the timing does not depend on the path detector.
+
+Baselines, each timed in the same run:
+
+- the masked pipeline against the same pipeline on the full frame (what restricting
+  SIFT to the ground plane, thesis 4.2, saves);
+- :func:`visnav.features.match` against OpenCV's ``BFMatcher.knnMatch(k=2)`` with the
+  ratio test in Python (the library reference for brute-force matching);
+- windowed matching against matching without a window (the window's cost or saving).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from visnav import features
+from visnav.bench import Case
+
+
+def _pair(quick: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from visnav import datasets
+    from visnav.image import resize_to_working
+
+    size = (120, 160) if quick else (240, 320)
+    ds = datasets.load("oxford_leuven")
+    a = resize_to_working(np.ascontiguousarray(ds["img1"].rgb), size)
+    b = resize_to_working(np.ascontiguousarray(ds["img2"].rgb), size)
+    return a, b, trapezoid(size)
+
+
+def trapezoid(size: tuple[int, int]) -> np.ndarray:
+    """A ground-plane mask: the lower 55 % of the frame, full width at the bottom."""
+    rows, cols = size
+    top = int(rows * 0.45)
+    pts = np.array([[0, rows - 1], [cols - 1, rows - 1], [int(cols * 0.7), top],
+                    [int(cols * 0.3), top]], np.int32)
+    m = np.zeros(size, np.uint8)
+    cv2.fillPoly(m, [pts], 1)
+    return m.astype(bool)
+
+
+def bf_ratio_match(kp1: features.Keypoints, kp2: features.Keypoints, ratio: float = 0.8) -> list:
+    """OpenCV brute-force k=2 matching with Lowe's ratio test (the library baseline)."""
+    if len(kp1) == 0 or len(kp2) < 2:
+        return []
+    knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(kp1.descriptors, kp2.descriptors, k=2)
+    return [m for m, n in knn if m.distance < ratio * n.distance]
+
+
+def _pipeline(a, b, space, mask, matcher):
+    ia, ib = features.to_space(a, space), features.to_space(b, space)
+    k1 = features.detect_and_describe(ia, mask)
+    k2 = features.detect_and_describe(ib, mask)
+    return matcher(k1, k2)
+
+
+def cases(quick: bool = False) -> list[Case]:
+    a, b, mask = _pair(quick)
+    ours = features.match
+    out: list[Case] = []
+    spaces = ("gray",) if quick else ("gray", "invariant")
+    for space in spaces:
+        out.append(Case(
+            "features", f"{space}: detect+describe+match, path mask",
+            lambda s=space: _pipeline(a, b, s, mask, ours),
+            lambda s=space: _pipeline(a, b, s, None, ours),
+            "same on the full frame",
+        ))
+        out.append(Case(
+            "features", f"{space}: detect+describe+match, full frame",
+            lambda s=space: _pipeline(a, b, s, None, ours),
+            lambda s=space: _pipeline(a, b, s, None, bf_ratio_match),
+            "cv2.BFMatcher knnMatch + ratio test",
+        ))
+    g1 = features.detect_and_describe(features.to_space(a, "gray"))
+    g2 = features.detect_and_describe(features.to_space(b, "gray"))
+    out.append(Case(
+        "features", f"match only ({len(g1)} x {len(g2)} keypoints)",
+        lambda: ours(g1, g2), lambda: bf_ratio_match(g1, g2),
+        "cv2.BFMatcher knnMatch + ratio test",
+    ))
+    out.append(Case(
+        "features", "match only, 20 px expected-location window",
+        lambda: ours(g1, g2, window=20.0), lambda: ours(g1, g2),
+        "match without a window",
+    ))
+    return out
