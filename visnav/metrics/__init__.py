@@ -2,3 +2,4 @@
 
 from visnav.metrics.masks import *  # noqa: F401,F403
 from visnav.metrics.matches import *  # noqa: F401,F403
+from visnav.metrics.trajectory import *  # noqa: F401,F403
