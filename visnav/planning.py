@@ -1,0 +1,1061 @@
+"""Path planning on a traversability grid: A*, D* Lite and a tilted potential field.
+
+Thesis 4.6 turns the per-pixel path mask into a workspace in two ways: the binary mask
+itself (every path pixel is free, every other pixel blocked) or a *pixel-density* cost
+map (the mask blurred and inverted, so a cell's cost grows with the non-path pixels
+around it). Section 5.5 plans from the bottom centre of the frame to a goal with D*.
+This module plans on either kind of map.
+
+Grid and cost convention
+------------------------
+A :class:`Grid` holds one traversal cost per cell, a float64 array of shape (H, W):
+a finite cost > 0 for a free cell, ``inf`` for a blocked one. Cells are addressed as
+``(row, col)``. Each cell is joined to its 8 neighbours, and **a step from cell a to
+a neighbour b costs**
+
+    ``length(a, b) * (cost[a] + cost[b]) / 2``,
+
+where ``length`` is 1 for a horizontal or vertical step and sqrt(2) for a diagonal one
+(the mean of the two cells' costs times the distance between their centres, the
+convention of scikit-image's ``MCP_Geometric``). A step into a blocked cell costs
+``inf``, and so does a diagonal step that cuts the corner of a blocked cell (either of
+the two cells it passes between is blocked): a robot cannot squeeze between two
+diagonally touching obstacles. Every function here (:func:`astar`, :class:`DStarLite`,
+:func:`potential_field`, :func:`path_cost`, :func:`is_valid_path`) uses this one
+convention, so a path's cost means the same thing whichever planner found it. The cost
+of a path is the sum of its steps; a single-cell path costs 0.
+
+Grids are built from a mask (:func:`grid_from_mask`: free cells cost 1) or from a cost
+image (:func:`grid_from_cost`: cost per cell ``1 + gain * c`` for ``c`` in [0, 1],
+blocked where ``c >= threshold``). Either can *inflate* obstacles by a radius in cells,
+blocking every cell whose centre lies within that Euclidean distance of a blocked cell.
+
+Planning queries and outcomes
+-----------------------------
+Every planner returns a :class:`PlanResult`. Start and goal are ``(row, col)`` integer
+pairs; a malformed pair raises ``ValueError``, while a well-formed pair that lies
+outside the grid is a planning outcome, ``reason="out_of_bounds"`` (a goal projected
+beyond a local map is a normal event in a robot's loop). A blocked start or goal gives
+``"start_blocked"`` / ``"goal_blocked"``; a goal in another connected component gives
+``"unreachable"``; a potential field stuck in a local minimum gives
+``"local_minimum"``.
+
+References
+----------
+.. [1] P. E. Hart, N. J. Nilsson, B. Raphael, "A formal basis for the heuristic
+   determination of minimum cost paths", IEEE Trans. SSC 4(2), 1968.
+.. [2] S. Koenig, M. Likhachev, "D* Lite", AAAI 2002 (the optimised version, Fig. 4).
+.. [3] O. Khatib, "Real-time obstacle avoidance for manipulators and mobile robots",
+   IJRR 5(1), 1986.
+
+Examples
+--------
+>>> import numpy as np
+>>> mask = np.ones((5, 7), bool); mask[1:4, 3] = False
+>>> res = astar(grid_from_mask(mask), (2, 0), (2, 6))
+>>> res.reached, round(res.cost, 3), res.path[0].tolist(), res.path[-1].tolist()
+(True, 7.657, [2, 0], [2, 6])
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from heapq import heapify, heappop, heappush
+from typing import Any, Sequence
+
+import numpy as np
+
+from visnav._checks import check_gray, check_mask, check_positive
+
+__all__ = [
+    "REASONS",
+    "Grid",
+    "PlanResult",
+    "grid_from_mask",
+    "grid_from_cost",
+    "inflate",
+    "astar",
+    "DStarLite",
+    "dstar_lite",
+    "tilted_potential",
+    "steepest_descent",
+    "potential_field",
+    "path_cost",
+    "is_valid_path",
+    "octile_distance",
+]
+
+#: Every value :attr:`PlanResult.reason` may take besides ``None``.
+REASONS = ("start_blocked", "goal_blocked", "unreachable", "out_of_bounds", "local_minimum")
+
+INF = math.inf
+SQRT2 = math.sqrt(2.0)
+
+# The 8 neighbour steps (drow, dcol): 4 straight ones first, then the diagonals.
+_STEPS = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
+_LENGTHS = (1.0, 1.0, 1.0, 1.0, SQRT2, SQRT2, SQRT2, SQRT2)
+_REVERSE = (1, 0, 3, 2, 7, 6, 5, 4)  # index of the opposite step
+
+
+# --------------------------------------------------------------------------- grids
+
+
+@dataclass(frozen=True, eq=False)
+class Grid:
+    """A traversal-cost grid, 8-connected (see the module docstring for step costs).
+
+    Attributes
+    ----------
+    cost : (H, W) float64 ndarray, read-only
+        Cost of each cell: finite and > 0 where free, ``inf`` where blocked.
+
+    Raises
+    ------
+    ValueError
+        If ``cost`` is not a non-empty 2-D array of numbers > 0 (``inf`` allowed).
+    """
+
+    cost: np.ndarray
+
+    def __post_init__(self) -> None:
+        arr = check_gray(self.cost, "cost")
+        if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+            raise ValueError(f"cost must hold numbers, got dtype {arr.dtype}")
+        arr = np.array(arr, dtype=np.float64)  # private copy, so it can be made read-only
+        if np.isnan(arr).any():
+            raise ValueError("cost must not contain NaN (use inf for blocked cells)")
+        if (arr <= 0).any():
+            raise ValueError(f"cost must be > 0 in every cell (inf = blocked), got minimum {arr.min()!r}")
+        arr.setflags(write=False)
+        object.__setattr__(self, "cost", arr)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, cols) of the grid."""
+        return self.cost.shape  # type: ignore[return-value]
+
+    @property
+    def blocked(self) -> np.ndarray:
+        """(H, W) bool, True where the cell cannot be entered."""
+        return np.isinf(self.cost)
+
+    @property
+    def free(self) -> np.ndarray:
+        """(H, W) bool, True where the cell can be entered."""
+        return np.isfinite(self.cost)
+
+    @cached_property
+    def min_cost(self) -> float:
+        """Least cost of a free cell (1.0 if every cell is blocked); scales the heuristic."""
+        finite = self.cost[np.isfinite(self.cost)]
+        return float(finite.min()) if finite.size else 1.0
+
+    def contains(self, cell: tuple[int, int]) -> bool:
+        """True if ``cell`` = (row, col) lies inside the grid."""
+        r, c = cell
+        return 0 <= r < self.cost.shape[0] and 0 <= c < self.cost.shape[1]
+
+    @cached_property
+    def _padded(self) -> "_Padded":
+        return _Padded.build(self.cost)
+
+
+@dataclass(frozen=True)
+class _Padded:
+    """Flat-index view of a grid with a one-cell blocked border, for the search loops.
+
+    Cell (r, c) has flat index ``(r + 1) * wp + (c + 1)``; neighbour k of index i is
+    ``i + offsets[k]`` and never falls off the array, because the border is blocked.
+    ``weights[k][i]`` is the cost of the step from i in direction k (inf if forbidden).
+    """
+
+    wp: int
+    offsets: tuple[int, ...]
+    cost: list
+    w8: np.ndarray
+    weights: tuple[memoryview, ...]
+
+    @staticmethod
+    def build(cost: np.ndarray) -> "_Padded":
+        h, w = cost.shape
+        wp = w + 2
+        cp = np.full((h + 2, wp), np.inf)
+        cp[1:-1, 1:-1] = cost
+        offsets = tuple(dr * wp + dc for dr, dc in _STEPS)
+        w8 = _step_weights(cp)
+        w8.setflags(write=False)
+        # memoryviews index like lists (a Python float per item) at no conversion cost
+        weights = tuple(memoryview(w8[k]) for k in range(8))
+        return _Padded(wp=wp, offsets=offsets, cost=cp.ravel().tolist(), w8=w8, weights=weights)
+
+    def index(self, cell: tuple[int, int]) -> int:
+        return (cell[0] + 1) * self.wp + cell[1] + 1
+
+    def cell(self, i: int) -> tuple[int, int]:
+        r, c = divmod(i, self.wp)
+        return r - 1, c - 1
+
+
+def _step_weights(cp: np.ndarray) -> np.ndarray:
+    """Per-direction step costs over a padded cost array, shape (8, hp * wp)."""
+    hp, wp = cp.shape
+    inner = cp[1:-1, 1:-1]
+    blocked = np.isinf(cp)
+    out = np.full((8, hp, wp), np.inf)
+    for k, ((dr, dc), length) in enumerate(zip(_STEPS, _LENGTHS)):
+        step = out[k, 1:-1, 1:-1]
+        np.add(inner, cp[1 + dr : hp - 1 + dr, 1 + dc : wp - 1 + dc], out=step)
+        step *= 0.5 * length
+        if dr and dc:  # a diagonal may not cut the corner of a blocked cell
+            corner = blocked[1 + dr : hp - 1 + dr, 1:-1] | blocked[1:-1, 1 + dc : wp - 1 + dc]
+            step[corner] = np.inf
+    return out.reshape(8, hp * wp)
+
+
+def _cost_of_cell_image(cost: Any) -> np.ndarray:
+    """A cost image (uint8 0..255, bool, or float in [0, 1]) as float64 in [0, 1]."""
+    arr = check_gray(cost, "cost")
+    if arr.dtype == np.uint8:
+        return arr.astype(np.float64) / 255.0
+    if arr.dtype == bool:
+        return arr.astype(np.float64)
+    if np.issubdtype(arr.dtype, np.floating):
+        arr = arr.astype(np.float64)
+        if not np.isfinite(arr).all():
+            raise ValueError("cost must be finite everywhere, got NaN or inf")
+        lo, hi = float(arr.min()), float(arr.max())
+        # a blurred mask may overshoot [0, 1] by rounding error; more than that is a mistake
+        if lo < -1e-6 or hi > 1.0 + 1e-6:
+            raise ValueError(f"cost must lie in [0, 1] when floating point, got range {lo:.6g} to {hi:.6g}")
+        return np.clip(arr, 0.0, 1.0)
+    raise ValueError(f"cost must be uint8 (0..255) or float in [0, 1], got dtype {arr.dtype}")
+
+
+def inflate(blocked: np.ndarray, radius: float) -> np.ndarray:
+    """Grow blocked cells by ``radius`` cells.
+
+    Parameters
+    ----------
+    blocked : (H, W) array_like of bool
+        True where a cell is blocked.
+    radius : float
+        Inflation radius in cells, >= 0. Every cell whose centre lies within this
+        Euclidean distance of a blocked cell's centre becomes blocked; 0 changes nothing.
+        The edge of the grid is not an obstacle.
+
+    Returns
+    -------
+    (H, W) ndarray of bool
+    """
+    from scipy import ndimage
+
+    b = check_mask(blocked, name="blocked")
+    r = check_positive(radius, "radius", allow_zero=True)
+    if r == 0 or not b.any():
+        return b.copy()
+    if b.all():
+        return b.copy()
+    dist = ndimage.distance_transform_edt(~b)
+    return dist <= r + 1e-9
+
+
+def grid_from_mask(mask: Any, inflate_radius: float = 0) -> Grid:
+    """A grid from a traversability mask: free cells cost 1, the rest are blocked.
+
+    Parameters
+    ----------
+    mask : (H, W) array_like
+        True (or non-zero) where a cell is traversable, e.g. ``detect_path(rgb).mask``.
+    inflate_radius : float, optional
+        Obstacle inflation radius in cells (>= 0); see :func:`inflate`.
+
+    Returns
+    -------
+    Grid
+    """
+    free = check_mask(mask)
+    if free.shape[0] == 0 or free.shape[1] == 0:
+        raise ValueError(f"mask must not be empty, got shape {free.shape}")
+    blocked = inflate(~free, inflate_radius)
+    return Grid(np.where(blocked, np.inf, 1.0))
+
+
+def grid_from_cost(
+    cost: Any, gain: float = 10.0, threshold: float = 0.5, inflate_radius: float = 0
+) -> Grid:
+    """A grid from a pixel-density cost image (thesis 4.6).
+
+    Parameters
+    ----------
+    cost : (H, W) array_like
+        Traversal cost image: float in [0, 1], or uint8 where 0 = free and 255 = worst
+        (scaled by 1/255), e.g. ``cost_map(mask)``.
+    gain : float, optional
+        Cell cost is ``1 + gain * cost``, so a free cell costs between 1 and ``1 + gain``.
+        >= 0; 0 makes every unblocked cell cost 1.
+    threshold : float, optional
+        Cells with ``cost >= threshold`` are blocked; > 0. The default 0.5 blocks what a
+        blurred mask calls mostly not-path while isolated noise pixels stay passable;
+        a threshold above 1 blocks nothing.
+    inflate_radius : float, optional
+        Obstacle inflation radius in cells (>= 0); see :func:`inflate`.
+
+    Returns
+    -------
+    Grid
+    """
+    c = _cost_of_cell_image(cost)
+    g = check_positive(gain, "gain", allow_zero=True)
+    t = check_positive(threshold, "threshold")
+    blocked = inflate(c >= t, inflate_radius)
+    return Grid(np.where(blocked, np.inf, 1.0 + g * c))
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """Outcome of one planning query.
+
+    Attributes
+    ----------
+    path : (N, 2) int64 ndarray
+        (row, col) of each cell from start to goal inclusive; shape (0, 2) when no path.
+    cost : float
+        Cost of ``path`` (module convention); ``inf`` when there is no path.
+    expanded : int
+        Search effort: cells expanded (A*, D* Lite: in this call) or descent steps (field).
+    reached : bool
+        True only when ``path`` ends at the goal.
+    reason : str or None
+        None on success, else one of :data:`REASONS`.
+    algorithm : str
+        ``"astar"``, ``"dstar-lite"``, ``"field"`` or ``"field+astar"`` (field with fallback).
+    """
+
+    path: np.ndarray
+    cost: float
+    expanded: int
+    reached: bool
+    reason: str | None
+    algorithm: str
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.path, dtype=np.int64).reshape(-1, 2)
+        p.setflags(write=False)
+        object.__setattr__(self, "path", p)
+        if self.reason is not None and self.reason not in REASONS:
+            raise ValueError(f"reason must be None or one of {REASONS}, got {self.reason!r}")
+        if self.reached != (self.reason is None):
+            raise ValueError(f"reached={self.reached} contradicts reason={self.reason!r}")
+
+
+def _failure(reason: str, algorithm: str, expanded: int = 0) -> PlanResult:
+    return PlanResult(np.zeros((0, 2), np.int64), INF, expanded, False, reason, algorithm)
+
+
+def _check_cell(cell: Any, name: str) -> tuple[int, int]:
+    """A (row, col) pair of integers, or ValueError."""
+    try:
+        arr = np.asarray(cell)
+    except Exception:  # pragma: no cover - asarray rarely fails
+        raise ValueError(f"{name} must be a (row, col) pair of integers, got {cell!r}") from None
+    if arr.shape != (2,) or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise ValueError(f"{name} must be a (row, col) pair of integers, got {cell!r}")
+    if np.issubdtype(arr.dtype, np.floating) and not (np.isfinite(arr).all() and (arr == np.round(arr)).all()):
+        raise ValueError(f"{name} must be a (row, col) pair of integers, got {cell!r}")
+    return int(arr[0]), int(arr[1])
+
+
+def _check_grid(grid: Any) -> Grid:
+    if not isinstance(grid, Grid):
+        raise ValueError(f"grid must be a visnav.planning.Grid (see grid_from_mask), got {type(grid).__name__}")
+    return grid
+
+
+def _endpoint_problem(grid: Grid, start: tuple[int, int], goal: tuple[int, int]) -> str | None:
+    if not grid.contains(start) or not grid.contains(goal):
+        return "out_of_bounds"
+    if np.isinf(grid.cost[start]):
+        return "start_blocked"
+    if np.isinf(grid.cost[goal]):
+        return "goal_blocked"
+    return None
+
+
+def octile_distance(a: tuple[int, int], b: tuple[int, int]) -> float:
+    """Length of the shortest 8-connected move sequence from cell ``a`` to ``b``, in cells."""
+    dr, dc = abs(a[0] - b[0]), abs(a[1] - b[1])
+    return max(dr, dc) + (SQRT2 - 1.0) * min(dr, dc)
+
+
+def _octile_flat(hp: int, wp: int, cell: tuple[int, int], scale: float) -> np.ndarray:
+    """Scaled octile distance from ``cell`` to every index of a padded (hp, wp) grid, flat."""
+    rr = np.abs(np.arange(hp) - (cell[0] + 1))[:, None]
+    cc = np.abs(np.arange(wp) - (cell[1] + 1))[None, :]
+    h = np.maximum(rr, cc) + (SQRT2 - 1.0) * np.minimum(rr, cc)
+    return (scale * h).ravel()
+
+
+# --------------------------------------------------------------------------- A*
+
+
+def astar(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:
+    """Least-cost 8-connected path by A* with an octile heuristic.
+
+    Parameters
+    ----------
+    grid : Grid
+        Costs and blocked cells.
+    start, goal : (row, col) pair of int
+        Cells to join.
+
+    Returns
+    -------
+    PlanResult
+        ``algorithm="astar"``; ``expanded`` counts cells taken off the open list.
+
+    Notes
+    -----
+    The heuristic is the octile distance times the grid's least cell cost, which is
+    a lower bound of every step's cost (see the module docstring), so it is admissible
+    and consistent and the path is optimal. Ties in f are broken toward the smaller
+    heuristic (deeper nodes), which on uniform grids avoids expanding whole plateaus.
+    The search runs over flat indices of a padded grid whose step costs are computed
+    once per grid with numpy.
+    """
+    grid = _check_grid(grid)
+    start = _check_cell(start, "start")
+    goal = _check_cell(goal, "goal")
+    problem = _endpoint_problem(grid, start, goal)
+    if problem:
+        return _failure(problem, "astar")
+    if start == goal:
+        return PlanResult(np.array([start]), 0.0, 0, True, None, "astar")
+    pad = grid._padded
+    n = len(pad.cost)
+    s, t = pad.index(start), pad.index(goal)
+    hl = memoryview(_octile_flat(grid.shape[0] + 2, pad.wp, goal, grid.min_cost))
+    g = [INF] * n
+    parent = [-1] * n
+    closed = bytearray(n)
+    g[s] = 0.0
+    heap = [(hl[s], hl[s], s)]
+    o0, o1, o2, o3, o4, o5, o6, o7 = pad.offsets
+    w0, w1, w2, w3, w4, w5, w6, w7 = pad.weights
+    pop, push = heappop, heappush
+    expanded = 0
+    # The 8 neighbours are written out: a loop over (offset, weights) pairs costs about
+    # a third more per expansion in CPython. A forbidden step has weight inf, so it never
+    # passes the ``ng < g[j]`` test and needs no separate check.
+    while heap:
+        i = pop(heap)[2]
+        if closed[i]:
+            continue
+        closed[i] = 1
+        expanded += 1
+        if i == t:
+            break
+        gi = g[i]
+        ng = gi + w0[i]
+        j = i + o0
+        if ng < g[j]:
+            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
+        ng = gi + w1[i]
+        j = i + o1
+        if ng < g[j]:
+            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
+        ng = gi + w2[i]
+        j = i + o2
+        if ng < g[j]:
+            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
+        ng = gi + w3[i]
+        j = i + o3
+        if ng < g[j]:
+            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
+        ng = gi + w4[i]
+        j = i + o4
+        if ng < g[j]:
+            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
+        ng = gi + w5[i]
+        j = i + o5
+        if ng < g[j]:
+            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
+        ng = gi + w6[i]
+        j = i + o6
+        if ng < g[j]:
+            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
+        ng = gi + w7[i]
+        j = i + o7
+        if ng < g[j]:
+            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
+    if not closed[t]:
+        return _failure("unreachable", "astar", expanded)
+    cells = [t]
+    while cells[-1] != s:
+        cells.append(parent[cells[-1]])
+    path = [pad.cell(i) for i in reversed(cells)]
+    return PlanResult(np.array(path), g[t], expanded, True, None, "astar")
+
+
+# --------------------------------------------------------------------------- D* Lite
+
+
+class DStarLite:
+    """Incremental least-cost planning by D* Lite (optimised version of [2]_).
+
+    The search runs backward from the goal and keeps its g / rhs values between calls,
+    so after a few cells change (:meth:`update_cells`) or the robot moves
+    (:meth:`move_start`), :meth:`plan` repairs only the part of the search the change
+    affects. Costs are those of :func:`astar` on the same grid (the paths may differ
+    where several are equally cheap).
+
+    Parameters
+    ----------
+    grid : Grid
+        Initial costs; the planner keeps its own copy.
+    start, goal : (row, col) pair of int
+        Robot cell and target cell. The goal is fixed for the planner's life.
+
+    Notes
+    -----
+    Keys are ``[min(g, rhs) + h(start, s) + km, min(g, rhs)]`` with the octile
+    heuristic scaled by the least cell cost. A start move is folded into ``km``
+    lazily, at the next repair. A changed cell alters the steps out of every cell of
+    its 3 x 3 block (into the cell, or diagonally past its corner); their rhs values are
+    recomputed from their neighbours before the repair. If a cell becomes cheaper than
+    the heuristic's scale, the scale drops and every queued key is recomputed.
+    The queue is a binary heap with lazy deletion: ``open[s]`` holds the live entry.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> planner = DStarLite(grid_from_mask(np.ones((20, 20), bool)), (19, 10), (0, 10))
+    >>> planner.plan().cost
+    19.0
+    >>> planner.update_cells([(10, 10)], np.inf)
+    >>> round(planner.plan().cost, 3)
+    19.828
+    """
+
+    def __init__(self, grid: Grid, start: Sequence[int], goal: Sequence[int]) -> None:
+        grid = _check_grid(grid)
+        self._shape = grid.shape
+        self._start = _check_cell(start, "start")
+        self._goal = _check_cell(goal, "goal")
+        self._cost = np.array(grid.cost)  # writable copy, kept in step with the lists
+        pad = grid._padded
+        self._wp = pad.wp
+        self._offsets = pad.offsets
+        self._pcost = list(pad.cost)
+        self._w8 = pad.w8.copy()  # (8, n) step costs, written by update_cells
+        self._w = tuple(memoryview(self._w8[k]) for k in range(8))
+        self._hscale = grid.min_cost
+        self._initialised = False
+
+    # -- state -------------------------------------------------------------------
+    @property
+    def start(self) -> tuple[int, int]:
+        """Current robot cell (row, col)."""
+        return self._start
+
+    @property
+    def goal(self) -> tuple[int, int]:
+        """Target cell (row, col)."""
+        return self._goal
+
+    @property
+    def grid(self) -> Grid:
+        """The planner's current costs as a new :class:`Grid`."""
+        return Grid(self._cost)
+
+    def _idx(self, cell: tuple[int, int]) -> int:
+        return (cell[0] + 1) * self._wp + cell[1] + 1
+
+    def _cell(self, i: int) -> tuple[int, int]:
+        r, c = divmod(i, self._wp)
+        return r - 1, c - 1
+
+    def _inside(self, cell: tuple[int, int]) -> bool:
+        return 0 <= cell[0] < self._shape[0] and 0 <= cell[1] < self._shape[1]
+
+    def _set_reference(self, s: int) -> None:
+        """Make flat index ``s`` the start the heuristic measures from."""
+        self._s = s
+        self._s_last = s
+        self._hl = memoryview(_octile_flat(self._shape[0] + 2, self._wp, self._cell(s), self._hscale))
+
+    def _initialise(self) -> None:
+        n = len(self._pcost)
+        self._g = [INF] * n
+        self._rhs = [INF] * n
+        self._open: dict[int, tuple[float, float, int]] = {}
+        self._heap: list = []
+        self._km = 0.0
+        self._t = self._idx(self._goal)
+        self._set_reference(self._idx(self._start))
+        self._rhs[self._t] = 0.0
+        entry = (self._hl[self._t], 0.0, self._t)
+        self._open[self._t] = entry
+        self._heap.append(entry)
+        self._initialised = True
+
+    def _sync_start(self) -> None:
+        """Fold a start move into km, lazily, as the optimised version does."""
+        s = self._idx(self._start)
+        if s != self._s_last:
+            self._km += self._hscale * octile_distance(self._cell(self._s_last), self._start)
+            self._set_reference(s)
+
+    def _update_vertex(self, v: int) -> None:
+        gv = self._g[v]
+        rv = self._rhs[v]
+        if gv != rv:
+            m = gv if gv < rv else rv
+            k1 = m + self._hl[v] + self._km
+            e = self._open.get(v)
+            if e is None or e[0] != k1 or e[1] != m:
+                e = (k1, m, v)
+                self._open[v] = e
+                heappush(self._heap, e)
+        elif v in self._open:
+            del self._open[v]
+
+    def _rekey(self) -> None:
+        """Recompute every queued key from the current start; km restarts at 0."""
+        self._km = 0.0
+        self._set_reference(self._s)
+        g, rhs, hl = self._g, self._rhs, self._hl
+        for v in list(self._open):
+            m = min(g[v], rhs[v])
+            self._open[v] = (m + hl[v], m, v)
+        self._heap = list(self._open.values())
+        heapify(self._heap)
+
+    # -- public API --------------------------------------------------------------
+    def move_start(self, cell: Sequence[int]) -> None:
+        """Move the robot to ``cell`` (row, col); the next :meth:`plan` starts there.
+
+        Raises
+        ------
+        ValueError
+            If ``cell`` is not a (row, col) pair inside the grid.
+        """
+        cell = _check_cell(cell, "cell")
+        if not self._inside(cell):
+            raise ValueError(f"cell must lie inside the {self._shape[0]}x{self._shape[1]} grid, got {cell}")
+        self._start = cell
+
+    def update_cells(self, cells: Any, new_costs: Any) -> None:
+        """Change the cost of some cells (``inf`` blocks them); the next plan repairs the search.
+
+        Parameters
+        ----------
+        cells : (K, 2) array_like of int
+            (row, col) of each changed cell, inside the grid.
+        new_costs : float or (K,) array_like of float
+            New cost of each cell: > 0, or ``inf`` for blocked.
+
+        Raises
+        ------
+        ValueError
+            If a cell is outside the grid or a cost is NaN or <= 0.
+        """
+        cells_arr = np.asarray(cells)
+        if cells_arr.size == 0:
+            return
+        if cells_arr.ndim != 2 or cells_arr.shape[1] != 2 or not np.issubdtype(cells_arr.dtype, np.integer):
+            raise ValueError(f"cells must be a (K, 2) array of integer (row, col), got shape {cells_arr.shape} "
+                             f"and dtype {cells_arr.dtype}")
+        h, w = self._shape
+        rows, cols = cells_arr[:, 0], cells_arr[:, 1]
+        if (rows < 0).any() or (rows >= h).any() or (cols < 0).any() or (cols >= w).any():
+            raise ValueError(f"cells must lie inside the {h}x{w} grid, got rows {rows.min()}..{rows.max()} "
+                             f"and cols {cols.min()}..{cols.max()}")
+        try:
+            costs = np.broadcast_to(np.asarray(new_costs, dtype=np.float64), (len(cells_arr),))
+        except ValueError:
+            raise ValueError(f"new_costs must be one number or one per cell ({len(cells_arr)}), "
+                             f"got shape {np.shape(new_costs)}") from None
+        if np.isnan(costs).any() or (costs <= 0).any():
+            raise ValueError("new_costs must be > 0 or inf (blocked), got NaN or a value <= 0")
+        self._cost[rows, cols] = costs
+        wp = self._wp
+        flat = ((rows + 1) * wp + cols + 1).tolist()
+        pcost = self._pcost
+        for i, c in zip(flat, costs.tolist()):
+            pcost[i] = c
+        # Every cell of the 3x3 block around a changed cell has a changed outgoing step
+        # (into the cell, or diagonally past its corner).
+        affected = set()
+        for i in flat:
+            for d in (-wp - 1, -wp, -wp + 1, -1, 0, 1, wp - 1, wp, wp + 1):
+                r, c = divmod(i + d, wp)
+                if 1 <= r <= h and 1 <= c <= w:
+                    affected.add(i + d)
+        self._recompute_weights(affected)
+        cheapest = float(costs.min())
+        if not self._initialised:
+            self._hscale = min(self._hscale, cheapest)
+            return
+        self._sync_start()
+        if cheapest < self._hscale:
+            self._hscale = cheapest
+            self._rekey()
+        t, g, rhs, W, offs = self._t, self._g, self._rhs, self._w, self._offsets
+        for u in affected:
+            if u != t:
+                best = INF
+                for k in range(8):
+                    x = W[k][u] + g[u + offs[k]]
+                    if x < best:
+                        best = x
+                rhs[u] = best
+            self._update_vertex(u)
+
+    def _recompute_weights(self, cells: set) -> None:
+        pc, W, offs = self._pcost, self._w, self._offsets
+        wp = self._wp
+        for u in cells:
+            cu = pc[u]
+            for k in range(8):
+                v = u + offs[k]
+                dr, dc = _STEPS[k]
+                if dr and dc and (pc[u + dr * wp] == INF or pc[u + dc] == INF):
+                    wk = INF
+                else:
+                    wk = (0.5 * _LENGTHS[k]) * (cu + pc[v])
+                W[k][u] = wk
+                W[_REVERSE[k]][v] = wk  # the reverse step costs exactly the same
+
+    def _compute_shortest_path(self) -> int:
+        # ComputeShortestPath of the optimised D* Lite, with UpdateVertex inlined where
+        # it is hot. A vertex whose rhs did not change needs no UpdateVertex: its queue
+        # entry is still right, or is re-keyed when it reaches the top.
+        g, rhs, W, offs, hl = self._g, self._rhs, self._w, self._offsets, self._hl
+        open_, heap = self._open, self._heap
+        s, t, km = self._s, self._t, self._km
+        pop, push = heappop, heappush
+        expanded = 0
+        while heap:
+            top = heap[0]
+            u = top[2]
+            if open_.get(u) is not top:
+                pop(heap)  # stale entry
+                continue
+            k1, k2 = top[0], top[1]
+            gs, rs = g[s], rhs[s]
+            ms = gs if gs < rs else rs
+            if not (k1 < ms + km or (k1 == ms + km and k2 < ms) or rs > gs):
+                break
+            pop(heap)
+            gu, ru = g[u], rhs[u]
+            m = gu if gu < ru else ru
+            n1 = m + hl[u] + km
+            if k1 < n1 or (k1 == n1 and k2 < m):
+                e = (n1, m, u)
+                open_[u] = e
+                push(heap, e)
+                continue
+            expanded += 1
+            if gu > ru:  # overconsistent: settle u, offer it to its neighbours
+                g[u] = ru
+                del open_[u]
+                for k in range(8):
+                    x = W[k][u] + ru
+                    v = u + offs[k]
+                    if x < rhs[v] and v != t:
+                        rhs[v] = x
+                        gv = g[v]
+                        if gv != x:
+                            mv = gv if gv < x else x
+                            e = (mv + hl[v] + km, mv, v)
+                            open_[v] = e
+                            push(heap, e)
+                        elif v in open_:
+                            del open_[v]
+            else:  # underconsistent: raise u, re-derive whoever leaned on it
+                g[u] = INF
+                for k in range(9):
+                    if k < 8:
+                        w = W[k][u]
+                        if w == INF:
+                            continue
+                        v = u + offs[k]
+                        if v == t or rhs[v] != w + gu:
+                            continue
+                    else:  # u itself: its rhs does not involve g(u); just requeue it
+                        self._update_vertex(u)
+                        continue
+                    best = INF
+                    for j in range(8):
+                        x = W[j][v] + g[v + offs[j]]
+                        if x < best:
+                            best = x
+                    rhs[v] = best
+                    self._update_vertex(v)
+        return expanded
+
+    def plan(self) -> PlanResult:
+        """Plan (or repair the last plan) from the current start to the goal.
+
+        Returns
+        -------
+        PlanResult
+            ``algorithm="dstar-lite"``; ``expanded`` counts vertex expansions in this call.
+        """
+        if not (self._inside(self._start) and self._inside(self._goal)):
+            return _failure("out_of_bounds", "dstar-lite")
+        if not self._initialised:
+            self._initialise()
+        else:
+            self._sync_start()
+        if np.isinf(self._cost[self._start]):
+            return _failure("start_blocked", "dstar-lite")
+        if np.isinf(self._cost[self._goal]):
+            return _failure("goal_blocked", "dstar-lite")
+        if self._start == self._goal:
+            return PlanResult(np.array([self._start]), 0.0, 0, True, None, "dstar-lite")
+        expanded = self._compute_shortest_path()
+        s, t = self._s, self._t
+        if self._rhs[s] == INF:
+            return _failure("unreachable", "dstar-lite", expanded)
+        g, W, offs = self._g, self._w, self._offsets
+        path = [s]
+        seen = {s}
+        u = s
+        total = 0.0
+        while u != t:
+            best, bv, bw = INF, -1, INF
+            for k in range(8):
+                w = W[k][u]
+                x = w + g[u + offs[k]]
+                if x < best:
+                    best, bv, bw = x, u + offs[k], w
+            if bv < 0 or bv in seen:  # cannot happen after a completed repair
+                raise RuntimeError("D* Lite path extraction failed: the search state is inconsistent")
+            total += bw
+            path.append(bv)
+            seen.add(bv)
+            u = bv
+        cells = np.array([self._cell(i) for i in path])
+        return PlanResult(cells, total, expanded, True, None, "dstar-lite")
+
+
+def dstar_lite(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:
+    """One D* Lite plan from scratch (``DStarLite(grid, start, goal).plan()``)."""
+    return DStarLite(grid, start, goal).plan()
+
+
+# --------------------------------------------------------------------------- field
+
+
+def tilted_potential(grid: Grid, goal: Sequence[int], slope: float = 1.0) -> np.ndarray:
+    """The cost map tilted toward the goal (thesis 4.6): ``cost + slope * distance``.
+
+    Parameters
+    ----------
+    grid : Grid
+    goal : (row, col) pair of int, inside the grid
+    slope : float, optional
+        Rise of the potential per cell of Euclidean distance from the goal, > 0.
+
+    Returns
+    -------
+    (H, W) float64 ndarray
+        The potential; ``inf`` on blocked cells. The goal is set below every other
+        cell, so it is the global minimum (the thesis's remedy for a goal that the
+        tilt alone would not make lowest).
+    """
+    grid = _check_grid(grid)
+    goal = _check_cell(goal, "goal")
+    if not grid.contains(goal):
+        raise ValueError(f"goal must lie inside the {grid.shape[0]}x{grid.shape[1]} grid, got {goal}")
+    k = check_positive(slope, "slope")
+    rr, cc = np.indices(grid.shape, dtype=np.float64)
+    u = grid.cost + k * np.hypot(rr - goal[0], cc - goal[1])
+    finite = np.isfinite(u)
+    low = float(u[finite].min()) if finite.any() else 0.0
+    u[goal] = low - k
+    return u
+
+
+def steepest_descent(
+    grid: Grid, potential: np.ndarray, start: Sequence[int], goal: Sequence[int]
+) -> tuple[np.ndarray, bool]:
+    """Follow the potential downhill cell by cell from ``start``.
+
+    At each cell, step to the allowed neighbour (module convention: not blocked, no
+    corner cutting) with the steepest descent, ``(U[here] - U[next]) / step length``,
+    and stop at the goal or where no neighbour is lower (a local minimum). The
+    potential strictly falls at every step, so the walk cannot loop; a revisit is
+    still checked and treated as a local minimum.
+
+    Returns
+    -------
+    trace : (N, 2) int64 ndarray
+        The cells visited, from ``start``.
+    reached : bool
+        True when the last cell is the goal.
+    """
+    grid = _check_grid(grid)
+    u = np.asarray(potential, dtype=np.float64)
+    if u.shape != grid.shape:
+        raise ValueError(f"potential must have the grid's shape {grid.shape}, got {u.shape}")
+    start = _check_cell(start, "start")
+    goal = _check_cell(goal, "goal")
+    pad = grid._padded
+    up = np.full((grid.shape[0] + 2, pad.wp), np.inf)
+    up[1:-1, 1:-1] = u
+    ul = up.ravel().tolist()
+    i, t = pad.index(start), pad.index(goal)
+    trace = [i]
+    seen = {i}
+    inv_len = [1.0 / x for x in _LENGTHS]
+    while i != t:
+        here = ul[i]
+        best, nxt = 0.0, -1
+        for k in range(8):
+            if pad.weights[k][i] == INF:
+                continue
+            j = i + pad.offsets[k]
+            drop = (here - ul[j]) * inv_len[k]
+            if drop > best:
+                best, nxt = drop, j
+        if nxt < 0 or nxt in seen:
+            break
+        trace.append(nxt)
+        seen.add(nxt)
+        i = nxt
+    return np.array([pad.cell(j) for j in trace], dtype=np.int64), i == t
+
+
+def potential_field(
+    grid: Grid,
+    start: Sequence[int],
+    goal: Sequence[int],
+    slope: float = 1.0,
+    fallback: bool = False,
+) -> PlanResult:
+    """Plan by steepest descent on the tilted cost map (thesis 4.6).
+
+    Parameters
+    ----------
+    grid : Grid
+    start, goal : (row, col) pair of int
+    slope : float, optional
+        Tilt per cell of distance to the goal, > 0 (see :func:`tilted_potential`).
+    fallback : bool, optional
+        If the descent stops in a local minimum, finish with A* from the cell where it
+        stopped; the result then has ``algorithm="field+astar"``.
+
+    Returns
+    -------
+    PlanResult
+        ``algorithm="field"``; ``expanded`` is the number of descent steps (plus A*'s
+        expansions after a fallback). Stuck without fallback: ``reached=False``,
+        ``reason="local_minimum"``, an empty path and infinite cost; the walk itself is
+        available from :func:`steepest_descent`.
+    """
+    grid = _check_grid(grid)
+    start = _check_cell(start, "start")
+    goal = _check_cell(goal, "goal")
+    k = check_positive(slope, "slope")
+    problem = _endpoint_problem(grid, start, goal)
+    if problem:
+        return _failure(problem, "field")
+    trace, reached = steepest_descent(grid, tilted_potential(grid, goal, k), start, goal)
+    steps = len(trace) - 1
+    if reached:
+        return PlanResult(trace, path_cost(grid, trace), steps, True, None, "field")
+    if not fallback:
+        return _failure("local_minimum", "field", steps)
+    rest = astar(grid, tuple(trace[-1]), goal)
+    if not rest.reached:
+        return _failure(rest.reason or "unreachable", "field+astar", steps + rest.expanded)
+    path = np.concatenate([trace[:-1], rest.path])
+    return PlanResult(path, path_cost(grid, path), steps + rest.expanded, True, None, "field+astar")
+
+
+# --------------------------------------------------------------------------- paths
+
+
+def _check_path(grid: Grid, path: Any) -> np.ndarray:
+    p = np.asarray(path)
+    if p.size == 0:
+        return np.zeros((0, 2), np.int64)
+    if p.ndim != 2 or p.shape[1] != 2 or not np.issubdtype(p.dtype, np.integer):
+        raise ValueError(f"path must be an (N, 2) integer array of (row, col), got shape {p.shape} and dtype {p.dtype}")
+    h, w = grid.shape
+    if (p[:, 0] < 0).any() or (p[:, 0] >= h).any() or (p[:, 1] < 0).any() or (p[:, 1] >= w).any():
+        raise ValueError(f"path must stay inside the {h}x{w} grid")
+    return p.astype(np.int64)
+
+
+def path_cost(grid: Grid, path: Any) -> float:
+    """Cost of a path under the module's step-cost convention.
+
+    Parameters
+    ----------
+    grid : Grid
+    path : (N, 2) array_like of int
+        (row, col) cells in order.
+
+    Returns
+    -------
+    float
+        Sum of step costs; 0 for a single free cell; ``inf`` for an empty path or one
+        that enters a blocked cell or cuts a blocked corner (the cost of "no path").
+
+    Raises
+    ------
+    ValueError
+        If the path leaves the grid or two consecutive cells are not 8-neighbours.
+    """
+    grid = _check_grid(grid)
+    p = _check_path(grid, path)
+    if len(p) == 0:
+        return INF
+    d = np.diff(p, axis=0)
+    if len(d) and (np.abs(d).max(axis=1) != 1).any():
+        raise ValueError("path must move to an 8-neighbour at every step (no jumps, no repeated cells)")
+    c = grid.cost
+    if np.isinf(c[p[:, 0], p[:, 1]]).any():
+        return INF
+    if len(d) == 0:
+        return 0.0
+    a, b = p[:-1], p[1:]
+    diag = (d[:, 0] != 0) & (d[:, 1] != 0)
+    corner = np.isinf(c[b[:, 0], a[:, 1]]) | np.isinf(c[a[:, 0], b[:, 1]])
+    if (diag & corner).any():
+        return INF
+    length = np.where(diag, SQRT2, 1.0)
+    steps = (0.5 * length) * (c[a[:, 0], a[:, 1]] + c[b[:, 0], b[:, 1]])
+    return float(steps.sum())
+
+
+def is_valid_path(
+    grid: Grid, path: Any, start: Sequence[int] | None = None, goal: Sequence[int] | None = None
+) -> bool:
+    """True if ``path`` is a non-empty 8-connected walk over free cells with no cut corners.
+
+    Optionally also checks that it begins at ``start`` and ends at ``goal``.
+    """
+    grid = _check_grid(grid)
+    p = np.asarray(path)
+    if p.size == 0 or p.ndim != 2 or p.shape[1] != 2 or not np.issubdtype(p.dtype, np.integer):
+        return False
+    h, w = grid.shape
+    if (p[:, 0] < 0).any() or (p[:, 0] >= h).any() or (p[:, 1] < 0).any() or (p[:, 1] >= w).any():
+        return False
+    if start is not None and tuple(p[0]) != tuple(_check_cell(start, "start")):
+        return False
+    if goal is not None and tuple(p[-1]) != tuple(_check_cell(goal, "goal")):
+        return False
+    d = np.diff(p, axis=0)
+    if len(d) and (np.abs(d).max(axis=1) != 1).any():
+        return False
+    return bool(np.isfinite(path_cost(grid, p)))
