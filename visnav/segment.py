@@ -297,7 +297,7 @@ def keep_seed_blob(
     """
     m = np.asarray(mask)
     m8 = m.view(np.uint8) if m.dtype == bool else (m != 0).astype(np.uint8)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(m8, connectivity=8, ltype=cv2.CV_32S)
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(m8, 8, cv2.CV_32S, cv2.CCL_BBDT)
     if n <= 1:
         return np.zeros(m.shape, bool), False
     r0, r1, c0, c1 = box
@@ -363,6 +363,70 @@ def _check_common(k: float, std_floor: float, dark_level: int, min_lit_fraction:
 # The thesis detector and its colour baseline
 
 
+def _thesis_bands(arr: np.ndarray, lo_l2: np.ndarray, hi_l2: np.ndarray, lo_c: float, hi_c: float,
+                  theta_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The two band tests of :func:`detect_path` over the frame: (l2_mask, chroma_mask, AND).
+
+    uint8 input goes through one compiled pass (numba) that computes each pixel's L2
+    components and log-chromaticity from the same 256-entry tables as
+    :mod:`visnav.color` and tests both bands without storing the float images; without
+    numba, the float images are built with :mod:`visnav.color` and tested with OpenCV.
+    """
+    kernel = _bands_kernel()
+    if kernel is not None:
+        c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
+        ln = _LN_U8
+        out = np.empty((3,) + arr.shape[:2], np.uint8)
+        kernel(arr, _FLOORED_U8, (c * ln).astype(np.float32), (-(c + s) * ln).astype(np.float32),
+               (s * ln).astype(np.float32), lo_l2.astype(np.float32), hi_l2.astype(np.float32),
+               np.float32(lo_c), np.float32(hi_c), out[0], out[1], out[2])
+        return out[0].view(bool), out[1].view(bool), out[2].view(bool)
+    l2m = cv2.inRange(l2_normalize(arr), tuple(float(v) for v in lo_l2), tuple(float(v) for v in hi_l2))
+    chm = cv2.inRange(log_chroma(arr, theta_deg), lo_c, hi_c)
+    return l2m > 0, chm > 0, cv2.bitwise_and(l2m, chm) > 0
+
+
+_LN_U8 = np.log(np.maximum(np.arange(256, dtype=np.float64), 0.5) / 255.0)
+_FLOORED_U8 = np.maximum(np.arange(256, dtype=np.float32), 0.5)
+_KERNEL: list = []
+
+
+def _bands_kernel():
+    """The compiled band kernel, or None when numba is unavailable (compiled once, cached)."""
+    if _KERNEL:
+        return _KERNEL[0]
+    try:
+        from numba import njit
+    except ImportError:  # pragma: no cover - numba is a dependency; this keeps a fallback
+        _KERNEL.append(None)
+        return None
+
+    @njit(cache=True, fastmath=True, boundscheck=False, nogil=True)
+    def bands(rgb, floored, ln_r, ln_g, ln_b, lo, hi, lo_c, hi_c, l2m, chm, comb):  # pragma: no cover
+        rows, cols = rgb.shape[0], rgb.shape[1]
+        for i in range(rows):
+            for j in range(cols):
+                r = rgb[i, j, 0]
+                g = rgb[i, j, 1]
+                b = rgb[i, j, 2]
+                fr = floored[r]
+                fg = floored[g]
+                fb = floored[b]
+                q = 1.0 / math.sqrt(fr * fr + fg * fg + fb * fb)
+                a0 = fr * q
+                a1 = fg * q
+                a2 = fb * q
+                ok1 = (lo[0] <= a0 <= hi[0]) and (lo[1] <= a1 <= hi[1]) and (lo[2] <= a2 <= hi[2])
+                v = ln_r[r] + ln_g[g] + ln_b[b]
+                ok2 = lo_c <= v <= hi_c
+                l2m[i, j] = 1 if ok1 else 0
+                chm[i, j] = 1 if ok2 else 0
+                comb[i, j] = 1 if (ok1 and ok2) else 0
+
+    _KERNEL.append(bands)
+    return bands
+
+
 def detect_path(
     rgb: np.ndarray,
     *,
@@ -423,14 +487,18 @@ def detect_path(
     if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
         return _empty(arr.shape, box, "invariant", True,
                       "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
-    l2 = l2_normalize(arr)
-    ch = log_chroma(arr, theta_deg)
-    m, s = _seed_stats(l2, box, sel, std_floor)
-    l2m = _in_band(l2, m, s, k)
-    m, s = _seed_stats(ch, box, sel, chroma_std_floor)
-    chm = _in_band(ch, m, s, kc)
-    combined = cv2.bitwise_and(l2m, chm)
-    return _finish(combined > 0, box, roi, fill_holes, "invariant", l2m > 0, chm > 0)
+    # Statistics from the seed region alone; the band tests over the frame are fused.
+    seed_rgb = np.ascontiguousarray(arr[r0:r1, c0:c1])
+    sel8 = sel.view(np.uint8)
+    m1, s1 = cv2.meanStdDev(l2_normalize(seed_rgb), mask=sel8)
+    m2, s2 = cv2.meanStdDev(log_chroma(seed_rgb, theta_deg), mask=sel8)
+    s1 = np.maximum(s1.ravel(), std_floor)
+    s2 = np.maximum(s2.ravel(), chroma_std_floor)
+    l2m, chm, combined = _thesis_bands(
+        arr, m1.ravel() - k * s1, m1.ravel() + k * s1,
+        float(m2[0, 0] - kc * s2[0]), float(m2[0, 0] + kc * s2[0]), theta_deg,
+    )
+    return _finish(combined, box, roi, fill_holes, "invariant", l2m, chm)
 
 
 def detect_path_color(
@@ -580,7 +648,22 @@ def detect_path_kmeans(
 
 
 # ----------------------------------------------------------------------------------------
-# Ours: per-frame likelihood of the invariant (Alvarez & Lopez 2011)
+# Ours: a per-frame likelihood model of the invariant with per-pixel sensor noise
+
+
+def _inv_sq_lut() -> np.ndarray:
+    v = np.maximum(np.arange(256, dtype=np.float64), 0.5)
+    return np.repeat((1.0 / v**2).astype(np.float32).reshape(1, 256, 1), 3, axis=2)
+
+
+_INV_SQ_U8 = _inv_sq_lut()
+
+
+def _noise_var(inv_sq: np.ndarray, w: tuple[float, float, float]) -> np.ndarray:
+    """Per-pixel variance of a log-chromaticity combination ``w . (ln r, ln g, ln b)``
+    for unit sensor noise: ``sum_i w_i^2 / v_i^2`` (first-order error propagation)."""
+    out = cv2.transform(inv_sq, np.array([[w[0] ** 2, w[1] ** 2, w[2] ** 2]], np.float32))
+    return out.reshape(inv_sq.shape[:2])
 
 
 def detect_path_likelihood(
@@ -588,12 +671,10 @@ def detect_path_likelihood(
     *,
     seed_region: SeedRegion = SeedRegion(),
     theta_deg: float = THESIS_THETA_DEG,
-    blur_sigma: float = 0.0,
-    bins: int = 64,
-    threshold: float = 0.1,
-    l2_k: float | None = 3.0,
+    k: float = 3.0,
+    noise_sigma: float = 2.0,
+    illuminant_span: float | None = 1.0,
     max_brightness: float | None = 1.3,
-    std_floor: float = 0.01,
     chroma_std_floor: float = 0.02,
     open_px: int = 3,
     close_px: int = 7,
@@ -603,55 +684,64 @@ def detect_path_likelihood(
 ) -> PathDetection:
     """Our path detector: a per-frame likelihood model of the illuminant invariant.
 
-    1. The log-chromaticity (eq 2, at ``theta_deg``) is smoothed with a Gaussian of
-       ``blur_sigma`` pixels (sensor noise in ln r/g, ln b/g is large in dark pixels).
-    2. A ``bins``-bin histogram of the seed region's values over the seed mean +- 8 seed
-       standard deviations is normalised to a peak of 1 and back-projected onto the frame:
-       each pixel's value is the relative likelihood that the seed's surface produced it.
-       Pixels at or above ``threshold`` pass.
-    3. A loose gate on L2-normalised RGB (``l2_k`` seed standard deviations, None to
-       disable) drops surfaces of a clearly different hue that the 1-D invariant confuses
-       with the path.
-    4. Morphological opening (``open_px``) removes specks, closing (``close_px``) joins the
-       path across thin lane marks; the blob step keeps the seed-connected blob, and
-       ``fill_holes`` fills enclosed gaps.
+    The seed region gives a per-frame model of the path's surface (after Alvarez & Lopez
+    2011 [1]_, who back-project the seed's histogram of the invariant). Two things differ
+    from the thesis detector, and both matter most in cast shadows:
+
+    1. **Noise-aware band on the invariant.** The log-chromaticity (eq 2) of a dark pixel
+       is far noisier than that of a lit one (``d ln v = dv / v``). Each pixel's
+       variance is propagated from a sensor noise of ``noise_sigma`` uint8 levels:
+       ``var(inv) = sigma^2 (cos^2 / r^2 + (cos + sin)^2 / g^2 + sin^2 / b^2)``. The
+       surface's own spread is the seed's variance less its mean noise variance
+       (floored at ``chroma_std_floor^2``). A pixel passes when
+       ``|inv - mean| <= k sqrt(surface_var + var(inv))``: a Gaussian likelihood
+       threshold whose width adapts to the pixel's brightness.
+    2. **An illuminant-aligned gate instead of L2.** L2 normalisation removes intensity
+       but not the bluer colour of skylight in a shadow, so ANDing it (as the thesis does)
+       drops shadowed path. Here the second coordinate is the log-chromaticity along the
+       illuminant direction (``log_chroma(rgb, theta + 90)``), which a change of light
+       moves by up to ``illuminant_span`` (natural-log units) either way; it still
+       rejects surfaces of clearly different hue that the 1-D invariant confuses with the
+       path. None disables it.
+
+    Then pixels brighter than ``max_brightness`` times the seed's 95th-percentile
+    brightness are dropped (a shadow only darkens; this removes sky), and morphological
+    opening (``open_px``) and closing (``close_px``), the seed-connected blob step and
+    hole filling follow.
 
     Parameters
     ----------
     rgb : (H, W, 3) ndarray
-    seed_region, theta_deg, std_floor, chroma_std_floor, dark_level, min_lit_fraction
+        uint8 (fast path), uint16 or float in [0, 1].
+    seed_region, theta_deg, chroma_std_floor, dark_level, min_lit_fraction
         As in :func:`detect_path`.
-    blur_sigma : float
-        Gaussian smoothing of the invariant, pixels (0 = none).
-    bins : int
-        Histogram bins over the seed's +-8 standard deviations.
-    threshold : float
-        Least relative likelihood (0..1] to call a pixel path.
-    l2_k : float or None
-        Half-width of the L2 gate in seed standard deviations.
+    k : float
+        Half-width of the acceptance band in (noise-inflated) standard deviations.
+    noise_sigma : float
+        Sensor noise standard deviation in uint8 levels (>= 0).
+    illuminant_span : float or None
+        Tolerance along the illuminant direction, natural-log units.
+    max_brightness : float or None
+        Brightness gate relative to the lit seed (None disables it).
     open_px, close_px : int
-        Sizes of the elliptical structuring elements (0 = skip the step).
+        Sizes of the elliptical structuring elements (0 skips the step).
     fill_holes : bool
         Fill holes of the kept blob.
 
     Returns
     -------
     PathDetection
-        ``chroma_mask`` holds the thresholded back-projection, ``l2_mask`` the L2 gate
-        (all true when disabled), ``combined`` their AND after the morphology.
+        ``chroma_mask`` is the band on the invariant, ``l2_mask`` the illuminant and
+        brightness gates, ``combined`` their AND after the morphology.
 
     References
     ----------
     .. [1] Alvarez, Lopez, "Road detection based on illuminant invariance", IEEE T-ITS 2011.
     """
-    _check_common(1.0, std_floor, dark_level, min_lit_fraction)
-    check_positive(blur_sigma, "blur_sigma", allow_zero=True)
-    bins = check_int(bins, "bins", minimum=2)
-    thr = check_positive(threshold, "threshold")
-    if thr > 1:
-        raise ValueError(f"threshold must be in (0, 1], got {threshold!r}")
-    if l2_k is not None:
-        check_positive(l2_k, "l2_k")
+    _check_common(k, chroma_std_floor, dark_level, min_lit_fraction)
+    sigma_n = check_positive(noise_sigma, "noise_sigma", allow_zero=True)
+    if illuminant_span is not None:
+        check_positive(illuminant_span, "illuminant_span", allow_zero=True)
     if max_brightness is not None:
         check_positive(max_brightness, "max_brightness")
     open_px = check_int(open_px, "open_px", minimum=0)
@@ -663,41 +753,42 @@ def detect_path_likelihood(
         return _empty(arr.shape, box, "likelihood", True,
                       "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
 
-    ch = log_chroma(arr, theta_deg)
-    if blur_sigma > 0:
-        ch = cv2.GaussianBlur(ch, (0, 0), float(blur_sigma))
-    m, s = _seed_stats(ch, box, sel, chroma_std_floor)
-    lo = float(m[0] - 8.0 * s[0])
-    hi = float(m[0] + 8.0 * s[0])
-    seed_vals = ch[r0:r1, c0:c1][sel]
-    hist = cv2.calcHist([seed_vals.reshape(-1, 1)], [0], None, [bins], [lo, hi]).ravel()
-    hist = cv2.GaussianBlur(hist.reshape(1, -1), (0, 0), 1.0).ravel()  # small-sample smoothing
-    peak = float(hist.max())
-    lut = hist / peak if peak > 0 else hist
-    idx = np.clip(((ch - lo) * (bins / (hi - lo))).astype(np.int32), -1, bins)
-    # Values outside the histogram's range have zero likelihood.
-    table = np.concatenate([[0.0], lut, [0.0]]).astype(np.float32)
-    like = table[idx + 1]
-    chm = (like >= thr).astype(np.uint8) * 255
-    if l2_k is not None:
-        l2 = l2_normalize(arr)
-        lm, ls = _seed_stats(l2, box, sel, std_floor)
-        l2m = _in_band(l2, lm, ls, float(l2_k))
-    else:
-        l2m = np.full(arr.shape[:2], 255, np.uint8)
+    t = math.radians(float(theta_deg))
+    c, s = math.cos(t), math.sin(t)
+    inv_sq = cv2.LUT(arr, _INV_SQ_U8)
+    sel8 = sel.view(np.uint8)
+
+    def band(values: np.ndarray, weights: tuple[float, float, float], kk: float,
+             span: float) -> np.ndarray:
+        nv = _noise_var(inv_sq, weights) * np.float32(sigma_n**2)
+        mean, std = cv2.meanStdDev(values[r0:r1, c0:c1], mask=sel8)
+        noise_seed = cv2.mean(nv[r0:r1, c0:c1], mask=sel8)[0]
+        surf = max(float(std[0, 0]) ** 2 - noise_seed, chroma_std_floor**2)
+        d = cv2.absdiff(values, float(mean[0, 0]))
+        if span > 0:
+            d = cv2.max(cv2.subtract(d, span), 0.0)
+        # |d| <= kk sqrt(surf + nv)  <=>  d^2 - kk^2 nv <= kk^2 surf
+        lhs = cv2.subtract(cv2.multiply(d, d), nv * np.float32(kk * kk))
+        return cv2.compare(lhs, kk * kk * surf, cv2.CMP_LE)
+
+    chm = band(log_chroma(arr, theta_deg), (c, -(c + s), s), float(k), 0.0)
+    gate = np.full(arr.shape[:2], 255, np.uint8)
+    if illuminant_span is not None:
+        gate = band(log_chroma(arr, float(theta_deg) + 90.0), (-s, s - c, c), float(k),
+                    float(illuminant_span))
     if max_brightness is not None:
-        # A shadow only darkens the path: nothing much brighter than the lit seed is path.
-        bright = arr.max(axis=2)
+        rr, gg, bb = cv2.split(arr)
+        bright = cv2.max(cv2.max(rr, gg), bb)
         ref = float(np.percentile(bright[r0:r1, c0:c1][sel], 95))
-        l2m = cv2.bitwise_and(l2m, (bright <= max_brightness * ref).astype(np.uint8) * 255)
-    combined = cv2.bitwise_and(chm, l2m)
+        gate = cv2.bitwise_and(gate, cv2.compare(bright, max_brightness * ref, cv2.CMP_LE))
+    combined = cv2.bitwise_and(chm, gate)
     if open_px > 0:
         combined = cv2.morphologyEx(combined, cv2.MORPH_OPEN,
                                     cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px)))
     if close_px > 0:
         combined = cv2.morphologyEx(combined, cv2.MORPH_CLOSE,
                                     cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close_px, close_px)))
-    return _finish(combined > 0, box, roi, fill_holes, "likelihood", l2m > 0, chm > 0)
+    return _finish(combined > 0, box, roi, fill_holes, "likelihood", gate > 0, chm > 0)
 
 
 # ----------------------------------------------------------------------------------------

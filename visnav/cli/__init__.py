@@ -22,6 +22,8 @@ COMMANDS = [
     "reproduce",
     "bench",
     "match",
+    "detect",
+    "odometry",
 ]
 
 
