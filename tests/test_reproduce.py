@@ -1,0 +1,188 @@
+"""The notebook runner: every notebook in its fast setting, the reports and the index."""
+
+import base64
+import json
+import re
+from html.parser import HTMLParser
+from pathlib import Path
+
+import nbformat
+import pytest
+
+from visnav import reproduce as rp
+from visnav.cli import main
+
+NOTEBOOKS = rp.find_notebooks()
+
+
+class _Links(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.links: list[tuple[str, str]] = []
+
+    def handle_starttag(self, tag, attrs):
+        for k, v in attrs:
+            if v and ((tag == "a" and k == "href") or (tag == "img" and k == "src")):
+                self.links.append((tag, v))
+
+
+def _check_links(page: Path) -> int:
+    """Every local link and every image in ``page`` resolves; returns the image count."""
+    parser = _Links()
+    parser.feed(page.read_text(encoding="utf-8"))
+    images = 0
+    for tag, url in parser.links:
+        if url.startswith("#") or re.match(r"^(https?|mailto):", url):
+            assert tag != "img", f"{page.name}: image {url[:60]} is not embedded"
+            continue
+        if url.startswith("data:"):
+            head, _, payload = url.partition(",")
+            assert ";base64" in head, f"{page.name}: data URL without base64"
+            raw = base64.b64decode(payload, validate=True)
+            assert len(raw) > 100
+            if "image/png" in head:
+                assert raw[:8] == b"\x89PNG\r\n\x1a\n"
+            images += tag == "img"
+            continue
+        target = (page.parent / url.split("#")[0]).resolve()
+        assert target.exists(), f"{page.name}: link {url} does not resolve"
+        images += tag == "img"
+    return images
+
+
+@pytest.fixture(scope="module")
+def fast_reports(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reports")
+    results = rp.reproduce(out_dir=out, fast=True)
+    return out, {r.name: r for r in results}
+
+
+def test_notebooks_are_clean_and_parametrised():
+    for nb_path in NOTEBOOKS:
+        nb = nbformat.read(str(nb_path), as_version=4)
+        code = [c for c in nb.cells if c.cell_type == "code"]
+        assert "parameters" in code[0].metadata.get("tags", []), nb_path.name
+        assert all(not c.outputs and c.execution_count is None for c in code), nb_path.name
+        params = rp.notebook_parameters(nb_path)
+        assert {"fast", "figures_path"} <= set(params), nb_path.name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("nb_path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_runs_fast_and_writes_figures(fast_reports, nb_path):
+    out, results = fast_reports
+    r = results[nb_path.stem]
+    assert r.status == "ok", r.error
+    data = json.loads((out / f"{r.name}.json").read_text())
+    assert data["name"] == r.name
+    assert data["parameters"]["fast"] is True
+    assert data["figures"], "no key figures"
+    for key, fig in data["figures"].items():
+        assert set(fig) >= {"value", "unit", "thesis", "note"}, key
+        v = fig["value"]
+        assert v is not None and (not isinstance(v, float) or v == v), f"{key} is not a number"
+    html = out / f"{r.name}.html"
+    assert _check_links(html) >= 1, "report has no figure"
+    assert "<pre" not in html.read_text() or "Traceback" not in html.read_text()
+
+
+@pytest.mark.slow
+def test_index_links_resolve_and_lists_every_notebook(fast_reports):
+    out, results = fast_reports
+    index = out / "index.html"
+    text = index.read_text()
+    for name in results:
+        assert f'href="{name}.html"' in text
+    _check_links(index)
+    assert not list(out.glob(".staging-*")), "staging folder left behind"
+
+
+def test_unknown_parameter_is_an_error_and_runs_nothing(tmp_path):
+    with pytest.raises(ValueError, match="unknown parameter 'no_such_knob'"):
+        rp.reproduce(["01"], tmp_path, {"no_such_knob": 1})
+    assert not list(tmp_path.iterdir())
+
+
+def test_unknown_notebook_name(tmp_path):
+    with pytest.raises(ValueError, match="no notebook named 'zz'"):
+        rp.find_notebooks(["zz"])
+
+
+@pytest.mark.parametrize("text, value", [("3", 3), ("2.5", 2.5), ("True", True), ("false", False),
+                                         ("None", None), ("abc", "abc"), ("[1, 2]", [1, 2])])
+def test_parse_value(text, value):
+    assert rp.parse_value(text) == value
+
+
+def _write_nb(path: Path, body: str, params: str = "fast = False\nfigures_path = ''\n") -> None:
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    p = nbformat.v4.new_code_cell(params)
+    p.metadata["tags"] = ["parameters"]
+    nb.cells = [p, nbformat.v4.new_code_cell(body)]
+    nbformat.write(nb, str(path))
+
+
+_GOOD = """
+from visnav.experiments import figure, write_figures
+write_figures('{name}', dict(fast=fast), {{'answer': figure(42, 'units', thesis=41)}}, figures_path or None)
+"""
+
+
+@pytest.mark.slow
+def test_failing_and_timed_out_notebooks_do_not_stop_the_others(tmp_path, monkeypatch, capsys):
+    nbs = tmp_path / "nbs"
+    nbs.mkdir()
+    _write_nb(nbs / "a_good.ipynb", _GOOD.format(name="a_good"))
+    _write_nb(nbs / "b_bad.ipynb", "raise RuntimeError('deliberate failure')")
+    _write_nb(nbs / "c_slow.ipynb", "import time\ntime.sleep(30)")
+    _write_nb(nbs / "d_good.ipynb", _GOOD.format(name="d_good"))
+    out = tmp_path / "reports"
+    monkeypatch.setenv("VISNAV_NOTEBOOKS", str(nbs))
+    status = main(["reproduce", "--out", str(out), "--timeout", "4"])
+    err = capsys.readouterr().err
+    assert status == 1
+    assert "b_bad" in err and "c_slow" in err and "a_good" not in err.split("did not finish")[-1]
+    runs = {r["name"]: r for r in json.loads((out / "runs.json").read_text())["runs"]}
+    assert runs["a_good"]["status"] == "ok" and runs["d_good"]["status"] == "ok"
+    assert runs["b_bad"]["status"] == "failed" and "deliberate failure" in runs["b_bad"]["error"]
+    assert runs["c_slow"]["status"] == "timeout"
+    # The failed reports still render, with the error shown.
+    assert "deliberate failure" in (out / "b_bad.html").read_text()
+    assert "did not finish" in (out / "c_slow.html").read_text()
+    assert not (out / "b_bad.json").exists()
+    index = (out / "index.html").read_text()
+    assert index.count('class="failed"') == 1 and index.count('class="timeout"') == 1
+    assert runs["a_good"]["figures"]["answer"]["thesis"] == 41
+    _check_links(out / "index.html")
+    assert not list(out.glob(".staging-*")) and not list(out.glob(".*.tmp"))
+
+
+@pytest.mark.slow
+def test_show_code_and_override(tmp_path, monkeypatch):
+    nbs = tmp_path / "nbs"
+    nbs.mkdir()
+    _write_nb(nbs / "p.ipynb", "marker_value = k * 2\nprint('MARKER', marker_value)\n" + _GOOD.format(name="p"),
+              params="fast = False\nfigures_path = ''\nk = 1\n")
+    monkeypatch.setenv("VISNAV_NOTEBOOKS", str(nbs))
+    out = tmp_path / "r"
+    assert main(["reproduce", "--out", str(out), "-p", "k", "21", "--show-code"]) == 0
+    text = (out / "p.html").read_text()
+    assert "MARKER 42" in text and "marker_value" in text
+    assert main(["reproduce", "--out", str(out)]) == 0
+    assert "marker_value" not in (out / "p.html").read_text()  # code hidden by default
+    assert main(["reproduce", "--out", str(out), "-p", "nope", "1"]) == 1
+
+
+@pytest.mark.slow
+def test_papermill_direct_with_parameter(tmp_path):
+    """Researchers may run a notebook with papermill itself, as papermill users expect."""
+    import papermill
+
+    nb = rp.find_notebooks(["01"])[0]
+    out = tmp_path / "out.ipynb"
+    papermill.execute_notebook(str(nb), str(out), parameters={"fast": True, "theta_deg": 40.0,
+                                                              "figures_path": str(tmp_path / "f.json")},
+                               kernel_name="python3", progress_bar=False)
+    data = json.loads((tmp_path / "f.json").read_text())
+    assert data["parameters"]["theta_deg"] == 40.0
