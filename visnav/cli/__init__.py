@@ -24,6 +24,7 @@ COMMANDS = [
     "match",
     "detect",
     "odometry",
+    "plan",
 ]
 
 
