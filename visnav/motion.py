@@ -680,6 +680,10 @@ def _dis(preset: int) -> Any:
 
 def _flow_between(a: _ImageState, b: _ImageState, ctx: _Context, *, step_px: int,
                   min_samples: int, threshold_m: float | None, rng: Any) -> MotionEstimate:
+    roi = ctx.pixel_roi
+    for st, which in ((a, "previous"), (b, "current")):
+        if float(st.img[roi].std()) < _MIN_STD:
+            return MotionEstimate.failed(f"no texture on the ground in the {which} frame")
     ua, ub = _to_u8(a.img), _to_u8(b.img)
     flow = _dis(cv2.DISOPTICAL_FLOW_PRESET_FAST).calc(ua, ub, None)
     # Flow is only trustworthy where the previous image has gradient.
