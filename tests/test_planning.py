@@ -481,3 +481,116 @@ def test_field_error_slope():
 def test_tilted_potential_error_goal_outside():
     with pytest.raises(ValueError, match="goal must lie inside"):
         P.tilted_potential(walled_grid(), (9, 9))
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def _write_map(tmp_path, array, name="map.png"):
+    from visnav.image import save_png
+
+    return str(save_png(tmp_path / name, array))
+
+
+def _wall_map() -> np.ndarray:
+    gray = np.full((20, 30), 255, np.uint8)
+    gray[10, 5:25] = 0  # a wall with gaps at both ends
+    return gray
+
+
+@pytest.fixture
+def map_png(tmp_path):
+    return _write_map(tmp_path, _wall_map())
+
+
+@pytest.mark.parametrize("algo", ["astar", "dstar-lite", "field"])
+def test_cli_plan_json(map_png, capsys, algo):
+    from visnav.cli import main
+
+    argv = ["plan", map_png, "--start", "19,15", "--goal", "0,15", "--algo", algo, "--json"]
+    if algo == "field":
+        argv.append("--fallback")
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"cost", "path", "expanded"}
+    assert out["path"][0] == [19, 15] and out["path"][-1] == [0, 15]
+    grid = P.grid_from_mask(_wall_map() == 255)
+    assert P.is_valid_path(grid, np.array(out["path"]))
+    assert out["cost"] == pytest.approx(P.path_cost(grid, np.array(out["path"])))
+    if algo != "field":
+        assert out["cost"] == pytest.approx(P.astar(grid, (19, 15), (0, 15)).cost)
+
+
+def test_cli_plan_cost_map_and_drawing(tmp_path, capsys):
+    from visnav.cli import main
+    from visnav.image import load_rgb
+
+    cost = np.zeros((20, 30), np.uint8)
+    cost[:, 10:20] = 100  # an expensive band the cheapest path goes around
+    cost[5, :] = 255      # a wall ...
+    cost[5, 0] = 0        # ... with one gap
+    src = _write_map(tmp_path, cost)
+    out_png = tmp_path / "drawn.png"
+    assert main(["plan", src, "--cost", "--start", "19,15", "--goal", "0,15",
+                 "--out", str(out_png)]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("astar: cost ") and "wrote" in text
+    drawn = load_rgb(out_png)
+    assert drawn.shape == (20, 30, 3)
+    assert tuple(drawn[5, 0]) == (255, 0, 0)  # the path uses the only gap
+
+
+def test_cli_plan_no_path_exits_2(tmp_path, capsys):
+    from visnav.cli import main
+
+    gray = np.full((10, 10), 255, np.uint8)
+    gray[5, :] = 0
+    src = _write_map(tmp_path, gray)
+    assert main(["plan", src, "--start", "9,5", "--goal", "0,5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no path from 9,5 to 0,5" in err[0] and "cannot be reached" in err[0]
+    assert main(["plan", src, "--start", "5,5", "--goal", "0,5", "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "start cell is blocked" in captured.err
+
+
+def test_cli_plan_inflation_closes_a_gap(tmp_path, capsys):
+    from visnav.cli import main
+
+    gray = np.full((15, 15), 255, np.uint8)
+    gray[7, :6] = 0
+    gray[7, 9:] = 0  # a 3-cell gap
+    src = _write_map(tmp_path, gray)
+    assert main(["plan", src, "--start", "14,7", "--goal", "0,7", "--inflate", "1"]) == 0
+    assert main(["plan", src, "--start", "14,7", "--goal", "0,7", "--inflate", "2"]) == 2
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--start", "19;15", "--goal", "0,15"], "--start must be ROW,COL"),
+        (["--start", "19,15", "--goal", "0,a"], "--goal must be ROW,COL"),
+        (["--start", "20,15", "--goal", "0,15"], "--start 20,15 lies outside the 20x30 map"),
+        (["--start", "19,15", "--goal", "0,-1"], "--goal 0,-1 lies outside"),
+        (["--start", "19,15", "--goal", "0,15", "--inflate", "-1"], "--inflate must be >= 0"),
+        (["--start", "19,15", "--goal", "0,15", "--cost", "--gain", "x"], "--gain must be a number"),
+    ],
+)
+def test_cli_plan_bad_input_exits_1(map_png, capsys, extra, message):
+    from visnav.cli import main
+
+    assert main(["plan", map_png, *extra]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+
+
+def test_cli_plan_unreadable_map_exits_1(tmp_path, capsys):
+    from visnav.cli import main
+
+    assert main(["plan", str(tmp_path / "missing.png"), "--start", "0,0", "--goal", "1,1"]) == 1
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"not an image")
+    assert main(["plan", str(bad), "--start", "0,0", "--goal", "1,1"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "missing.png" in err[0] and "bad.png" in err[1]
