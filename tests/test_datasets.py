@@ -165,6 +165,10 @@ def test_diplodoc_polygon_agrees_with_raster(sets):
     iou = (m & r).sum() / (m | r).sum()
     assert iou > 0.95
     assert int(r.sum()) == 25801
+    # The upstream raster keeps the occluder as road; the polygon truth removes it.
+    road_only = D.diplodoc_polygon_mask(s.meta["polygon_path"].read_text().splitlines()[0], s.shape)
+    occluded = road_only & ~m
+    assert 0 < occluded.sum() < 100 and r[occluded].all()
 
 
 def test_diplodoc_polygon_occlusion_is_removed():
@@ -421,3 +425,19 @@ def test_fetch_needs_a_checksum(tmp_path):
 def test_fetch_unknown_name(tmp_path):
     with pytest.raises(ValueError, match="unknown remote data set 'x'"):
         D.fetch("x", tmp_path)
+
+
+# --------------------------------------------------------------------------- notebook 00's checks
+
+
+def test_experiment_key_figures(sets):
+    from visnav.experiments import datasets as exp
+
+    table = exp.summary_table(sets)
+    assert list(table.index) == ALL
+    assert table.loc["kitti_odometry", "samples"] == 51 and table.loc["diplodoc", "files"] == 7
+    assert 20 < table["size_mb"].sum() < 40
+    figs = exp.key_figures(sets, table)
+    assert figs["diplodoc_polygon_vs_raster_iou"]["value"] > 0.95
+    assert abs(figs["kitti_odometry_path_length"]["value"] - 59.85) < 0.05
+    assert 15.0 < figs["leuven_corner_excursion"]["value"] < 17.0  # img6's top-left corner, 16.4 px
