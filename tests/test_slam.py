@@ -466,3 +466,28 @@ def test_simulation_observations_respect_range_and_fov():
         rb = slam.range_bearing_predict(sim.truth[t], lm[ids])
         assert np.all(rb[:, 0] <= 2.0) and np.all(np.abs(rb[:, 1]) <= np.pi / 4)
         assert sim.observations[t].shape == (ids.size, 2) and sim.ranges[t].shape == (ids.size,)
+
+
+def test_vectorised_step_matches_per_particle_loop():
+    import copy
+
+    from visnav.benchmarks import slam as bench_slam
+
+    model = slam.RangeBearing(0.1, 0.02)
+    world = np.random.default_rng(4).uniform(-5, 5, (6, 2))
+    f = slam.FastSLAM(7, 6, motion_std=(0.05, 0.05, 0.02), model=model, resample_threshold=0.9, rng=5)
+    f.update(slam.range_bearing_predict(np.zeros(3), world[:4]), ids=np.arange(4))
+    particles = bench_slam.particles_from(f)
+    loop_rng = copy.deepcopy(f.rng)
+    z = slam.range_bearing_predict([0.3, 0.0, 0.05], world[2:]) + 0.05
+    ids = np.arange(2, 6)  # two landmarks in the map, two new
+    u = np.array([0.3, 0.0, 0.05])
+    for _ in range(3):
+        f.predict(u)
+        f.update(z, ids=ids)
+        particles = bench_slam.loop_step(particles, u, z, ids, model, f.motion_std, loop_rng,
+                                         f.new_landmark_log_likelihood, 0.9)
+    np.testing.assert_allclose(f.poses, [p.pose for p in particles], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(f.means, [p.means for p in particles], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(f.covs, [p.covs for p in particles], rtol=1e-8, atol=1e-14)
+    np.testing.assert_allclose(f.log_weights, [p.log_weight for p in particles], rtol=1e-9)

@@ -844,22 +844,16 @@ class FastSLAM:
             sig = self.covs[pa, ja]
             zhat = self.model.predict(pose, mu)
             H = self.model.jacobian(pose, mu)
-            S = H @ sig @ _T(H) + R
-            Sinv = _inv2(S)
             nu = self.model.residual(zz[ma], zhat)
-            K = sig @ _T(H) @ Sinv
-            IKH = np.eye(2) - K @ H
-            self.means[pa, ja] = mu + np.einsum("nij,nj->ni", K, nu)
-            new_sig = IKH @ sig @ _T(IKH) + K @ R @ _T(K)  # Joseph form keeps it PSD
-            self.covs[pa, ja] = 0.5 * (new_sig + _T(new_sig))
-            d2 = np.einsum("ni,nij,nj->n", nu, Sinv, nu)
-            ll = -0.5 * d2 - 0.5 * np.log(_det2(S)) - _LOG_TWO_PI
+            new_mu, new_sig, ll = _ekf_update(mu, sig, nu, H, R)
+            self.means[pa, ja] = new_mu
+            self.covs[pa, ja] = new_sig
             loglik += np.bincount(pa, weights=ll, minlength=self.n_particles)
         # New landmarks: invert the observation, covariance G^-1 R G^-T.
         if pn.size:
             mu = self.model.inverse(self.poses[pn], zz[mn])
             Ginv = _inv2(self.model.jacobian(self.poses[pn], mu))
-            sig = Ginv @ R @ _T(Ginv)
+            sig = _mm(_mm(Ginv, np.broadcast_to(R, Ginv.shape)), _T(Ginv))
             self.means[pn, jn] = mu
             self.covs[pn, jn] = 0.5 * (sig + _T(sig))
             self.seen[pn, jn] = True
@@ -881,9 +875,10 @@ class FastSLAM:
             pose = self.poses[:, None, :]
             zhat = self.model.predict(pose, mu)  # (P, n, 2)
             H = self.model.jacobian(pose, mu)
-            Sinv = _inv2(H @ sig @ _T(H) + self.model.noise_cov)  # (P, n, 2, 2)
+            Sinv = _inv2(_mm(_mm(H, sig), _T(H)) + self.model.noise_cov)  # (P, n, 2, 2)
             nu = self.model.residual(z[None, :, None, :], zhat[:, None, :, :])  # (P, M, n, 2)
-            d2 = np.einsum("pmni,pnij,pmnj->pmn", nu, Sinv, nu)
+            Sn = _mv(Sinv[:, None], nu)
+            d2 = nu[..., 0] * Sn[..., 0] + nu[..., 1] * Sn[..., 1]
             valid = np.broadcast_to(self.seen[:, None, :n_used], d2.shape)
             if desc is not None and self.descriptor_gate is not None and self._bank is not None:
                 di = self.descriptor_index[:, :n_used]
@@ -1383,6 +1378,46 @@ def _is_empty(value: Any) -> bool:
         return np.size(value) == 0
     except (TypeError, ValueError):
         return False
+
+
+def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Products of stacks of 2x2 matrices, written out: several times faster than ``@``."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    a00, a01, a10, a11 = a[..., 0, 0], a[..., 0, 1], a[..., 1, 0], a[..., 1, 1]
+    b00, b01, b10, b11 = b[..., 0, 0], b[..., 0, 1], b[..., 1, 0], b[..., 1, 1]
+    out[..., 0, 0] = a00 * b00 + a01 * b10
+    out[..., 0, 1] = a00 * b01 + a01 * b11
+    out[..., 1, 0] = a10 * b00 + a11 * b10
+    out[..., 1, 1] = a10 * b01 + a11 * b11
+    return out
+
+
+def _mv(a: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Stacks of 2x2 matrices times stacks of 2-vectors; (..., 2)."""
+    return np.stack([a[..., 0, 0] * v[..., 0] + a[..., 0, 1] * v[..., 1],
+                     a[..., 1, 0] * v[..., 0] + a[..., 1, 1] * v[..., 1]], axis=-1)
+
+
+def _ekf_update(mu: np.ndarray, sig: np.ndarray, nu: np.ndarray, H: np.ndarray, R: np.ndarray):
+    """Kalman update of N 2-D landmark Gaussians; returns new means, covariances, log likelihoods.
+
+    ``mu`` (N, 2), ``sig`` (N, 2, 2), innovation ``nu`` (N, 2), Jacobian ``H`` (N, 2, 2),
+    noise ``R`` (2, 2). The covariance uses the Joseph form, which stays symmetric
+    positive semi-definite under round-off.
+    """
+    Ht = _T(H)
+    sig_Ht = _mm(sig, Ht)
+    S = _mm(H, sig_Ht) + R
+    det = _det2(S)
+    Sinv = _inv2(S)
+    K = _mm(sig_Ht, Sinv)
+    IKH = np.eye(2) - _mm(K, H)
+    new_sig = _mm(_mm(IKH, sig), _T(IKH)) + _mm(_mm(K, np.broadcast_to(R, K.shape)), _T(K))
+    new_sig = 0.5 * (new_sig + _T(new_sig))
+    Sn = _mv(Sinv, nu)
+    d2 = nu[..., 0] * Sn[..., 0] + nu[..., 1] * Sn[..., 1]
+    ll = -0.5 * d2 - 0.5 * np.log(det) - _LOG_TWO_PI
+    return mu + _mv(K, nu), new_sig, ll
 
 
 def _T(a: np.ndarray) -> np.ndarray:

@@ -4,4 +4,5 @@
 SUITES = [
     "color",
     "features",
+    "slam",
 ]
