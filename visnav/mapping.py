@@ -261,8 +261,10 @@ class ViewMap:
         size = (c1 - c0, r1 - r0)
         interp = cv2.INTER_NEAREST if self.kind == "binary" else cv2.INTER_LINEAR
         flags = interp | cv2.WARP_INVERSE_MAP
-        seen = cv2.warpAffine(valid, M, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0.5
+        # A cost cell counts only where its bilinear footprint lies wholly inside the
+        # raster, so values at the view's edge are not diluted by the zeros outside it.
+        seen = cv2.warpAffine(valid, M, size, flags=flags, borderMode=cv2.BORDER_CONSTANT,
+                              borderValue=0) > (0.5 if self.kind == "binary" else 0.999)
         chunk = cv2.warpAffine(data, M, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         # Step 4: OR (binary) or add (cost) into the global map.
         win_sum = self._sum[r0:r1, c0:c1]

@@ -1,0 +1,172 @@
+"""Tests for visnav.mapping.ViewMap and visnav.metrics.trajectory.map_iou."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from visnav.geometry import default_camera, ground_to_image
+from visnav.mapping import ViewMap, view_extent
+from visnav.metrics.trajectory import map_iou
+
+CAM = default_camera()
+FULL = np.ones(CAM.shape, bool)
+
+
+def _strip_mask(half_width_m: float = 0.25) -> np.ndarray:
+    """Image mask of the ground strip |y| <= half_width_m in front of the robot."""
+    vv, uu = np.mgrid[0:CAM.height, 0:CAM.width]
+    from visnav.geometry import image_to_ground
+
+    below = vv > 20
+    xy = np.full((CAM.height * CAM.width, 2), np.nan)
+    xy[below.ravel()] = image_to_ground(CAM, np.c_[uu[below], vv[below]].astype(float))
+    return (np.abs(xy[:, 1]) <= half_width_m).reshape(CAM.shape) & below
+
+
+def test_view_extent_covers_the_seen_ground():
+    x0, x1, y0, y1 = view_extent(CAM)
+    assert 1.0 < x0 < x1 and np.isclose(y0, -y1)
+    uv = ground_to_image(CAM, np.array([[x1 - 0.01, y1 * 0.99]]))
+    assert 0 <= uv[0, 0] < 5 or uv[0, 0] < 0  # the far corner is at (or beyond) the image edge
+
+
+def test_first_frame_lands_in_front_of_the_robot():
+    vm = ViewMap(CAM, m_per_cell=0.05)
+    vm.add(FULL, (0.0, 0.0, 0.0))
+    rows, cols = np.nonzero(vm.grid)
+    xy = vm.cell_to_world(np.c_[rows, cols])
+    x0, x1, _, _ = vm.extent_m
+    assert xy[:, 0].min() >= x0 - 0.05 and xy[:, 0].max() <= x1 + 0.05
+    assert vm.frames == 1 and vm.observed.sum() == vm.grid.sum()
+
+
+def test_strip_is_mapped_at_its_width():
+    vm = ViewMap(CAM, m_per_cell=0.02)
+    vm.add(_strip_mask(0.25), (0.0, 0.0, 0.0))
+    rows, cols = np.nonzero(vm.grid)
+    y = vm.cell_to_world(np.c_[rows, cols])[:, 1]
+    assert abs(y.min() + 0.25) < 0.04 and abs(y.max() - 0.25) < 0.04
+
+
+def test_rotated_pose_rotates_the_chunk():
+    vm = ViewMap(CAM, m_per_cell=0.05)
+    vm.add(_strip_mask(0.2), (1.0, 2.0, np.pi / 2))  # facing +y
+    xy = vm.cell_to_world(np.argwhere(vm.grid))
+    assert abs(np.median(xy[:, 0]) - 1.0) < 0.06 and np.median(xy[:, 1]) > 3.0
+
+
+def test_map_grows_in_chunks_and_keeps_its_content():
+    vm = ViewMap(CAM, m_per_cell=0.05, chunk_cells=64)
+    strip = _strip_mask(0.2)
+    vm.add(strip, (0.0, 0.0, 0.0))
+    first = vm.world_to_cell(np.array([2.0, 0.0])).round().astype(int)
+    assert vm.grid[first[0], first[1]]
+    shape0 = vm.shape
+    for k in range(1, 12):
+        vm.add(strip, (k * 1.0, 0.0, 0.0))
+        vm.add(strip, (0.0, -k * 1.0, -np.pi / 2))
+    assert vm.shape[0] > shape0[0] and vm.shape[1] > shape0[1]
+    assert vm.shape[0] % 64 == 0 and vm.shape[1] % 64 == 0
+    again = vm.world_to_cell(np.array([2.0, 0.0])).round().astype(int)
+    assert vm.grid[again[0], again[1]]
+    far = vm.world_to_cell(np.array([13.0, 0.0])).round().astype(int)
+    assert vm.grid[far[0], far[1]]
+
+
+def test_or_keeps_what_was_seen():
+    vm = ViewMap(CAM, m_per_cell=0.05)
+    vm.add(FULL, (0, 0, 0))
+    before = vm.grid.copy()
+    vm.add(np.zeros(CAM.shape, bool), (0, 0, 0))
+    np.testing.assert_array_equal(vm.grid, before)
+    assert vm.count.max() == 2
+
+
+def test_cost_map_is_the_mean_of_observations():
+    vm = ViewMap(CAM, m_per_cell=0.05, kind="cost")
+    vm.add(np.ones(CAM.shape, np.float32), (0, 0, 0))
+    vm.add(np.zeros(CAM.shape, np.float32), (0, 0, 0))
+    g = vm.grid
+    assert g.dtype == np.float32
+    inner = vm.count == 2
+    np.testing.assert_allclose(g[inner], 0.5, atol=1e-6)
+    assert np.all(g[~vm.observed] == 0)
+
+
+def test_world_cell_round_trip():
+    vm = ViewMap(CAM)
+    vm.add(FULL, (0.3, -0.2, 0.4))
+    xy = np.array([[1.23, -0.4], [2.0, 0.5]])
+    np.testing.assert_allclose(vm.cell_to_world(vm.world_to_cell(xy)), xy, atol=1e-12)
+    b = vm.bounds_m
+    assert b[0] < 1.23 < b[1] and b[2] < -0.4 < b[3]
+
+
+def test_to_png_writes_the_map(tmp_path):
+    from visnav.image import load_mask
+
+    vm = ViewMap(CAM)
+    vm.add(_strip_mask(), (0, 0, 0))
+    vm.to_png(tmp_path / "map.png")
+    np.testing.assert_array_equal(load_mask(tmp_path / "map.png"), vm.grid)
+
+
+def test_to_png_error_empty_map(tmp_path):
+    with pytest.raises(ValueError, match="empty"):
+        ViewMap(CAM).to_png(tmp_path / "map.png")
+
+
+def test_add_error_wrong_shape():
+    with pytest.raises(ValueError, match="observation must be"):
+        ViewMap(CAM).add(np.ones((10, 10), bool), (0, 0, 0))
+
+
+def test_add_error_bad_pose():
+    with pytest.raises(ValueError, match="pose must be three finite numbers"):
+        ViewMap(CAM).add(FULL, (0, np.nan, 0))
+
+
+def test_error_kind():
+    with pytest.raises(ValueError, match="kind must be"):
+        ViewMap(CAM, kind="probability")
+
+
+def test_error_m_per_cell():
+    with pytest.raises(ValueError, match="m_per_cell"):
+        ViewMap(CAM, m_per_cell=0)
+
+
+def test_add_sequence_error_count():
+    with pytest.raises(ValueError, match="2 observations for 3 poses"):
+        ViewMap(CAM).add_sequence([FULL, FULL], np.zeros((3, 3)))
+
+
+# --------------------------------------------------------------------------- map IoU
+
+
+def test_map_iou_identical_and_disjoint():
+    a = ViewMap(CAM).add_sequence([_strip_mask()], np.zeros((1, 3)))
+    assert map_iou(a, a) == 1.0
+    b = ViewMap(CAM).add_sequence([_strip_mask()], np.array([[0.0, 5.0, 0.0]]))
+    assert map_iou(a, b) == 0.0
+
+
+def test_map_iou_of_a_shifted_copy():
+    a = ViewMap(CAM, m_per_cell=0.05).add_sequence([_strip_mask(0.25)], np.zeros((1, 3)))
+    b = ViewMap(CAM, m_per_cell=0.05).add_sequence([_strip_mask(0.25)], np.array([[0.0, 0.25, 0.0]]))
+    # Two 0.5 m strips overlapping by half: IoU = 0.25 / 0.75.
+    assert abs(map_iou(a, b) - 1 / 3) < 0.06
+    assert map_iou(a, b) == map_iou(b, a)
+
+
+def test_map_iou_error_resolution():
+    a = ViewMap(CAM, m_per_cell=0.05).add_sequence([FULL], np.zeros((1, 3)))
+    b = ViewMap(CAM, m_per_cell=0.1).add_sequence([FULL], np.zeros((1, 3)))
+    with pytest.raises(ValueError, match="share m_per_cell"):
+        map_iou(a, b)
+
+
+def test_map_iou_error_not_a_map():
+    with pytest.raises(ValueError, match="must be a map"):
+        map_iou(np.zeros((3, 3)), np.zeros((3, 3)))
