@@ -5,4 +5,5 @@ SUITES = [
     "color",
     "features",
     "slam",
+    "segment",
 ]
