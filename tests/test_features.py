@@ -196,15 +196,25 @@ def test_detect_and_describe_errors():
         F.detect_and_describe(texture(), np.ones((240, 320), bool), erode_px=-1)
 
 
-def test_to_space_gray_and_invariant():
+def test_to_space_gray_invariant_and_log_chroma():
     rgb = np.dstack([texture(seed=1), texture(seed=2), texture(seed=3)])
+    for space in ("gray", "invariant", "log_chroma"):
+        img = F.to_space(rgb, space)
+        assert img.shape == (240, 320) and img.dtype == np.uint8
     g = F.to_space(rgb, "gray")
-    inv = F.to_space(rgb, "invariant")
-    assert g.shape == inv.shape == (240, 320) and g.dtype == inv.dtype == np.uint8
-    with pytest.raises(ValueError, match="space must be 'gray' or 'invariant'"):
+    np.testing.assert_array_equal(F.to_space(np.dstack([g, g, g]), "gray"), g)
+    # The log-chroma stretch clips 0.5 % at each end: both ends are reached.
+    lc = F.to_space(rgb, "log_chroma")
+    assert lc.min() == 0 and lc.max() == 255
+    assert np.mean(lc == 255) == pytest.approx(0.005, abs=0.003)
+    # A gray frame has one chromaticity everywhere: a constant (zero) image, no NaN.
+    assert np.all(F.to_space(np.dstack([g, g, g]), "log_chroma") == 0)
+    with pytest.raises(ValueError, match="space must be 'gray', 'invariant' or 'log_chroma'"):
         F.to_space(rgb, "hsv")
     with pytest.raises(ValueError, match="rgb must be an RGB array"):
         F.to_space(texture(), "gray")
+    with pytest.raises(ValueError, match="clip_percent must be in"):
+        F.to_space(rgb, "log_chroma", clip_percent=50)
 
 
 # --------------------------------------------------------------------------- matching
@@ -292,8 +302,13 @@ def test_match_lone_candidate_policies_and_max_distance():
     np.testing.assert_array_equal(m.pairs, [[0, 0]])
     kp2 = _kps([[11, 10], [12, 10], [60, 60]], [d[0] + 1, d[1], d[2]])  # two in the window
     np.testing.assert_array_equal(F.match(kp1, kp2, window=5.0).pairs, [[0, 0]])
-    # A single keypoint in image 2 has nothing to be confused with.
-    np.testing.assert_array_equal(F.match(kp1, _kps([[0, 0]], d[:1])).pairs, [[0, 0]])
+    # A single keypoint in image 2: no second distance anywhere, only "accept" keeps it.
+    one = _kps([[0, 0]], d[:1])
+    assert len(F.match(kp1, one)) == 0 and len(F.match(kp1, one, window=50.0)) == 0
+    np.testing.assert_array_equal(F.match(kp1, one, lone="accept").pairs, [[0, 0]])
+    two = _kps([[10, 10], [300, 300]], d[:2])
+    assert len(F.match(_kps([[10, 10], [20, 20]], d[:2]), one)) == 0
+    np.testing.assert_array_equal(F.match(kp1, two).pairs, [[0, 0]])
 
 
 def test_match_with_no_keypoints_gives_zero_matches(pair):

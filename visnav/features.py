@@ -13,7 +13,8 @@ structure_tensor, harris, shi_tomasi, noble
 corner_peaks, detect_corners
     Non-maximum suppression of a response map into corner locations.
 to_space
-    The single-channel uint8 image SIFT runs on: ``"gray"`` or ``"invariant"``.
+    The single-channel uint8 image SIFT runs on: ``"gray"``, ``"invariant"`` or
+    ``"log_chroma"``.
 detect_and_describe
     OpenCV SIFT, optionally restricted to an (eroded) path mask.
 match
@@ -53,7 +54,7 @@ __all__ = [
     "match_correctness",
 ]
 
-Space = Literal["gray", "invariant"]
+Space = Literal["gray", "invariant", "log_chroma"]
 #: A prediction of where image-1 points appear in image 2: a (3, 3) homography or a
 #: function mapping an (N, 2) array of (x, y) to an (N, 2) array.
 Expected = Union[np.ndarray, Callable[[np.ndarray], np.ndarray]]
@@ -424,23 +425,38 @@ def detect_corners(
 # --------------------------------------------------------------------------- SIFT
 
 
-def to_space(rgb: np.ndarray, space: Space = "gray", *, theta_deg: float = 43.58) -> np.ndarray:
+def to_space(rgb: np.ndarray, space: Space = "gray", *, theta_deg: float = 43.58,
+             clip_percent: float = 0.5) -> np.ndarray:
     """The single-channel uint8 image features are computed on.
 
     Parameters
     ----------
     rgb : (H, W, 3) uint8 array
         The frame.
-    space : {"gray", "invariant"}
-        ``"gray"``: :func:`visnav.color.grayscale` scaled to 0-255;
-        ``"invariant"``: :func:`visnav.color.invariant_image` (log-chromaticity
-        projection at ``theta_deg``, exponentiated and equalised).
+    space : {"gray", "invariant", "log_chroma"}
+        ``"gray"``: :func:`visnav.color.grayscale` scaled to 0-255.
+        ``"invariant"``: :func:`visnav.color.invariant_image`, the thesis's viewable
+        invariant (exp of the log-chromaticity projection at ``theta_deg``, scaled over
+        its range, histogram-equalised).
+        ``"log_chroma"``: the projection :func:`visnav.color.log_chroma` itself,
+        stretched linearly so that its ``clip_percent`` and ``100 - clip_percent``
+        percentiles map to 0 and 255.
     theta_deg : float
-        Invariant direction, degrees (only for ``"invariant"``).
+        Invariant direction, degrees (not used for ``"gray"``).
+    clip_percent : float
+        Percent of pixels clipped at each end by the ``"log_chroma"`` stretch, in [0, 50).
 
     Returns
     -------
     (H, W) uint8 array
+
+    Notes
+    -----
+    The thesis's invariant image scales ``exp(inv)`` over its full range before
+    equalising. A few very dark or saturated pixels have extreme log ratios; they take
+    most of that range, so the rest of the frame lands in a handful of levels and the
+    equalised image is nearly binary (on Oxford leuven img1, 19 distinct levels). The
+    ``"log_chroma"`` stretch ignores those outliers, keeping the projection's texture.
     """
     from visnav import color
 
@@ -450,7 +466,16 @@ def to_space(rgb: np.ndarray, space: Space = "gray", *, theta_deg: float = 43.58
         return np.clip(np.rint(np.asarray(g, np.float32) * 255.0), 0, 255).astype(np.uint8)
     if space == "invariant":
         return np.asarray(color.invariant_image(rgb, theta_deg=theta_deg), np.uint8)
-    raise ValueError(f"space must be 'gray' or 'invariant', got {space!r}")
+    if space == "log_chroma":
+        clip_percent = check_positive(clip_percent, "clip_percent", allow_zero=True)
+        if clip_percent >= 50:
+            raise ValueError(f"clip_percent must be in [0, 50), got {clip_percent}")
+        lc = np.asarray(color.log_chroma(rgb, theta_deg=theta_deg), np.float32)
+        lo, hi = np.percentile(lc, [clip_percent, 100.0 - clip_percent])
+        if not hi - lo > 1e-6:
+            return np.zeros(lc.shape, np.uint8)
+        return cv2.convertScaleAbs(lc, alpha=255.0 / (hi - lo), beta=-lo * 255.0 / (hi - lo))
+    raise ValueError(f"space must be 'gray', 'invariant' or 'log_chroma', got {space!r}")
 
 
 def erode_mask(mask: np.ndarray, px: int) -> np.ndarray:
@@ -626,12 +651,13 @@ def match(
     window : float, optional
         Search radius around the predicted position, pixels. None = whole image.
     lone : {"global", "accept", "reject"}
-        What to do when a window holds a single candidate, so there is no second
-        distance: ``"global"`` (default) compares it with the nearest *other*
-        descriptor of the whole image 2 (plain Lowe for that keypoint; a random lone
-        keypoint in a badly predicted window is then rejected); ``"accept"`` keeps it;
-        ``"reject"`` drops it. Image 2 holding a single keypoint in all has nothing to
-        be confused with, and passes under ``"global"`` and ``"accept"``.
+        What to do when a keypoint has a single candidate, so there is no second
+        distance for the ratio test: ``"global"`` (default) compares it with the
+        nearest *other* descriptor of the whole image 2 (plain Lowe for that keypoint;
+        a random lone keypoint in a badly predicted window is then rejected);
+        ``"accept"`` keeps it; ``"reject"`` drops it. When image 2 holds a single
+        keypoint in all there is no second distance anywhere: only ``"accept"`` keeps
+        such a match (otherwise every keypoint of image 1 would match that one).
     max_distance : float, optional
         Reject matches whose descriptor distance exceeds this.
     chunk : int
@@ -697,15 +723,15 @@ def match(
                 near = dx * dx + dy * dy <= window * window
             dist = np.where(near, dist, np.float32(np.inf))
         bj, bd, sd = _two_smallest(dist)
-        if pred is not None:
+        solo = np.isfinite(bd) & ~np.isfinite(sd)
+        if lone == "global" and pred is not None and solo.any():
+            # The nearest descriptor other than j anywhere in image 2.
+            g_j, g_best, g_second = _two_smallest(full[solo])
+            sd = sd.copy()
+            sd[solo] = np.where(g_j == bj[solo], g_second, g_best)
             solo = np.isfinite(bd) & ~np.isfinite(sd)
-            if lone == "global" and solo.any():
-                # The nearest descriptor other than j anywhere in image 2.
-                g_j, g_best, g_second = _two_smallest(full[solo])
-                sd = sd.copy()
-                sd[solo] = np.where(g_j == bj[solo], g_second, g_best)
-            elif lone == "reject":
-                bd = np.where(solo, np.inf, bd)
+        if lone != "accept":
+            bd = np.where(solo, np.inf, bd)  # no second distance: the ratio test fails
         best_j[s:e], best_d[s:e], second_d[s:e] = bj, bd, sd
         if mutual:
             ci = np.argmin(dist, axis=0)
@@ -716,7 +742,7 @@ def match(
 
     ok = np.isfinite(best_d)
     with np.errstate(invalid="ignore"):
-        ok &= ~(best_d >= ratio * second_d)  # an infinite second distance passes
+        ok &= ~(best_d >= ratio * second_d)  # an infinite second distance passes (lone="accept")
     if max_distance is not None:
         ok &= best_d <= max_distance
     if mutual:

@@ -29,8 +29,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                                    "(Lowe's ratio test), on grayscale or the invariant image.")
     p.add_argument("image1", metavar="IMAGE1", help="first image file")
     p.add_argument("image2", metavar="IMAGE2", help="second image file")
-    p.add_argument("--space", choices=("gray", "invariant"), default="gray",
-                   help="image features are computed on (default: gray)")
+    p.add_argument("--space", choices=("gray", "invariant", "log_chroma"), default="gray",
+                   help="image features are computed on: grayscale, the thesis invariant image, "
+                        "or the percentile-stretched log-chromaticity projection (default: gray)")
     p.add_argument("--theta", type=float, default=43.58, metavar="DEG",
                    help="invariant direction for --space invariant (default: 43.58)")
     p.add_argument("--mask-path", action="store_true",
@@ -57,9 +58,15 @@ def _prepare(path: str, args):
     work = rgb if args.full_size else resize_to_working(rgb, args.working_size)
     mask = None
     if args.mask_path:
+        import warnings
+
         from visnav.segment import detect_path
 
-        mask = detect_path(work).mask
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            mask = detect_path(work).mask
+        for w in caught:
+            print(f"visnav match: note: {path}: {w.message}", file=sys.stderr)
     img = features.to_space(work, args.space, theta_deg=args.theta)
     kp = features.detect_and_describe(img, mask)
     # Scale factors from working-size pixels back to the input's pixels.
