@@ -25,6 +25,7 @@ COMMANDS = [
     "detect",
     "odometry",
     "plan",
+    "synth",
 ]
 
 
