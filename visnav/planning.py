@@ -85,6 +85,8 @@ __all__ = [
     "path_cost",
     "is_valid_path",
     "octile_distance",
+    "reachable",
+    "auto_goal",
 ]
 
 #: Every value :attr:`PlanResult.reason` may take besides ``None``.
@@ -1059,3 +1061,51 @@ def is_valid_path(
     if len(d) and (np.abs(d).max(axis=1) != 1).any():
         return False
     return bool(np.isfinite(path_cost(grid, p)))
+
+
+# --------------------------------------------------------------------------- goals
+
+
+def reachable(grid: Grid, start: Sequence[int]) -> np.ndarray:
+    """Cells a path from ``start`` can reach.
+
+    Because no diagonal step may cut a blocked corner, every allowed diagonal step has
+    a free 4-connected detour, so reachability is plain 4-connectivity.
+
+    Returns
+    -------
+    (H, W) ndarray of bool
+        All False when ``start`` is outside the grid or blocked.
+    """
+    from scipy import ndimage
+
+    grid = _check_grid(grid)
+    start = _check_cell(start, "start")
+    if not grid.contains(start) or np.isinf(grid.cost[start]):
+        return np.zeros(grid.shape, bool)
+    labels, _ = ndimage.label(grid.free)
+    return labels == labels[start]
+
+
+def auto_goal(grid: Grid, start: Sequence[int]) -> tuple[int, int] | None:
+    """A goal far up the map: the demonstration rule of thesis 5.5 made automatic.
+
+    The robot stands at the bottom of a camera frame, so the farthest point of the path
+    ahead is the reachable cell with the smallest row. Rule: take the topmost row that
+    holds a cell reachable from ``start``; within it, the reachable cell nearest to the
+    middle of that row's reachable cells (so the goal sits mid-path, not on an edge).
+
+    Returns
+    -------
+    (row, col) or None
+        None when ``start`` reaches no cell other than itself.
+    """
+    reach = reachable(grid, start)
+    if reach.sum() < 2:
+        return None
+    rows = np.flatnonzero(reach.any(axis=1))
+    top = int(rows[0])
+    cols = np.flatnonzero(reach[top])
+    mid = 0.5 * (cols[0] + cols[-1])
+    col = int(cols[np.argmin(np.abs(cols - mid))])
+    return top, col

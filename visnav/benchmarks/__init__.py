@@ -6,4 +6,5 @@ SUITES = [
     "features",
     "slam",
     "segment",
+    "planning",
 ]

@@ -1,0 +1,148 @@
+"""Planning benchmarks at 240x320: A* and D* Lite first plans, D* Lite local repairs.
+
+The scene (:func:`scene`) is a seeded, detected-path-like mask: a winding free band
+that widens toward the bottom of the frame as a path does in perspective, with rocks
+on it, speckle noise from the segmentation and a few false path blobs beside it. The
+robot starts at the bottom centre and the goal is :func:`visnav.planning.auto_goal`.
+
+Cases, each on the binary grid (``grid_from_mask``) and the pixel-density grid
+(``grid_from_cost(segment.cost_map(mask))``):
+
+- first plans by A* and D* Lite, grid set-up included, beside scikit-image's compiled
+  ``MCP_Geometric`` (same mean-of-two-cells step cost; it does allow a diagonal to cut
+  a blocked corner, so its costs on the binary grid can be a little lower). Target
+  100 ms.
+- a D* Lite repair after a 5x5 block appears on the current path 25 cells ahead of the
+  robot, beside A* from scratch on the changed grid (and, in a second row, beside
+  ``MCP_Geometric`` from scratch). Target 10 ms. Every call toggles the block (appears,
+  then clears), so the time is the mean of both kinds of local change.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from visnav import planning
+from visnav.bench import Case
+
+#: Steps along the current path at which the benchmark's 5x5 block appears.
+BLOCK_AHEAD = 25
+
+
+def scene(shape: tuple[int, int] = (240, 320), seed: int = 0) -> np.ndarray:
+    """A seeded detected-path-like traversability mask.
+
+    Parameters
+    ----------
+    shape : (rows, cols)
+    seed : int
+        Seed of the generator (rocks, noise, the band's bends).
+
+    Returns
+    -------
+    (rows, cols) ndarray of bool
+        True where the "detector" says path. The bottom-centre cell is always free.
+    """
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    rr, cc = np.indices(shape, dtype=np.float64)
+    t = rr / max(h - 1, 1)  # 0 at the top (far), 1 at the bottom (near)
+    phase = rng.uniform(0, 2 * np.pi)
+    centre = w / 2 + 0.18 * w * np.sin(3.0 * (1 - t) + phase) * (1 - t) ** 0.5
+    centre += (w / 2 - centre[-1:, :])  # the path passes under the robot
+    half = w * (0.04 + 0.30 * t)
+    edge = rng.normal(0, 0.01 * w, (h, 1))  # ragged borders
+    mask = np.abs(cc - centre) < half + edge
+    # rocks on the path, none right under the robot
+    for _ in range(max(1, (h * w) // 6000)):
+        r = rng.uniform(0.1, 0.8) * h
+        c = centre[int(r), 0] + rng.uniform(-0.8, 0.8) * half[int(r), 0]
+        rad = rng.uniform(0.01, 0.03) * w
+        mask &= (rr - r) ** 2 + (cc - c) ** 2 > rad * rad
+    # false path blobs off the path, and speckle noise everywhere
+    for _ in range(4):
+        r, c = rng.uniform(0, h), rng.uniform(0, w)
+        rad = rng.uniform(0.02, 0.05) * w
+        mask |= (rr - r) ** 2 + (cc - c) ** 2 < rad * rad
+    mask ^= rng.random(shape) < 0.003
+    mask[-3:, w // 2 - 2 : w // 2 + 3] = True
+    return mask
+
+
+def _setup(shape: tuple[int, int], kind: str):
+    from visnav import segment
+
+    mask = scene(shape, seed=0)
+    if kind == "mask":
+        cost = planning.grid_from_mask(mask).cost
+    else:
+        cost = planning.grid_from_cost(segment.cost_map(mask)).cost
+    start = (shape[0] - 1, shape[1] // 2)
+    goal = planning.auto_goal(planning.Grid(cost), start)
+    return np.array(cost), start, goal
+
+
+def _mcp(cost: np.ndarray, start, goal) -> float:
+    from skimage.graph import MCP_Geometric
+
+    mcp = MCP_Geometric(cost, fully_connected=True)
+    cum, _ = mcp.find_costs([start], [goal])
+    mcp.traceback(goal)
+    return float(cum[goal])
+
+
+class _Toggle:
+    """A planned D* Lite whose every call flips a 5x5 block on its path and replans."""
+
+    def __init__(self, cost: np.ndarray, start, goal) -> None:
+        self.planner = planning.DStarLite(planning.Grid(cost), start, goal)
+        first = self.planner.plan()
+        r, c = first.path[min(BLOCK_AHEAD, len(first.path) - 1)]
+        h, w = cost.shape
+        rows, cols = np.mgrid[r - 2 : r + 3, c - 2 : c + 3]
+        keep = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        self.cells = np.stack([rows[keep], cols[keep]], axis=1)
+        self.before = cost[rows[keep], cols[keep]]
+        self.changed = cost.copy()
+        self.changed[rows[keep], cols[keep]] = np.inf
+        self.blocked = False
+
+    def __call__(self) -> planning.PlanResult:
+        self.blocked = not self.blocked
+        self.planner.update_cells(self.cells, np.inf if self.blocked else self.before)
+        return self.planner.plan()
+
+
+def cases(quick: bool = False) -> list[Case]:
+    shape = (60, 80) if quick else (240, 320)
+    size = f"{shape[0]}x{shape[1]}"
+    out: list[Case] = []
+    for kind in ("mask", "cost"):
+        cost, start, goal = _setup(shape, kind)
+        label = "binary mask" if kind == "mask" else "pixel-density cost map"
+        mcp = lambda cost=cost, start=start, goal=goal: _mcp(cost, start, goal)  # noqa: E731
+        out.append(Case(
+            "planning", f"A* first plan, {label} {size}",
+            lambda cost=cost, start=start, goal=goal: planning.astar(planning.Grid(cost), start, goal),
+            mcp, "skimage MCP_Geometric", target_ms=100.0,
+        ))
+        out.append(Case(
+            "planning", f"D* Lite first plan, {label} {size}",
+            lambda cost=cost, start=start, goal=goal: planning.DStarLite(planning.Grid(cost), start, goal).plan(),
+            mcp, "skimage MCP_Geometric", target_ms=100.0,
+        ))
+        toggle = _Toggle(cost, start, goal)
+        changed = toggle.changed
+        out.append(Case(
+            "planning", f"D* Lite replan, 5x5 block on path {BLOCK_AHEAD} cells ahead, {label}",
+            toggle,
+            lambda changed=changed, start=start, goal=goal: planning.astar(planning.Grid(changed), start, goal),
+            "A* from scratch", target_ms=10.0,
+        ))
+        out.append(Case(
+            "planning", f"D* Lite replan (as above) vs compiled, {label}",
+            toggle,
+            lambda changed=changed, start=start, goal=goal: _mcp(changed, start, goal),
+            "skimage MCP_Geometric from scratch", target_ms=10.0,
+        ))
+    return out
