@@ -1,0 +1,307 @@
+"""Experiment 06: the particle filter of thesis 4.4 / 5.4 (Figs 17-19) in simulation.
+
+The thesis took its visual-odometry path as the "actual" path, simulated landmark
+positions along it, added Gaussian noise, and filtered the odometry with a particle
+filter whose observation was a multilateration position fix from the landmarks; it
+showed the paths and the cloud's standard deviations (Figs 17-19) without numbers.
+
+Here the true path is known, so the filter and dead reckoning are both scored against it
+(pose RMSE, landmark RMSE) over many seeds with 95 % confidence intervals, on several
+paths, and the effect of particle count and odometry noise is measured. Two observation
+settings are run:
+
+``"multilateration"`` (the thesis's 5.4)
+    weights from a least-squares position fix on the noisy ranges to the landmarks in
+    view (known positions, as in the thesis's simulation); the landmark EKFs are still
+    updated, without reweighting, so a map is built and scored.
+``"landmarks"`` (FastSLAM proper, beyond the thesis)
+    weights from the landmark observations against each particle's own map; no
+    landmark position is known in advance.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from visnav import slam
+from visnav.experiments._report import figure
+
+PATHS = ("straight", "curved", "loop", "s_curve")
+OBSERVATIONS = ("multilateration", "landmarks")
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One simulated world and sensor setting (every knob of a run but the seed).
+
+    Attributes
+    ----------
+    n_steps : int
+        Poses per path.
+    step_length : float
+        Metres between poses.
+    n_landmarks : int
+        Landmarks scattered along the path.
+    band : float
+        Landmarks lie within this many metres either side of the path.
+    odometry_std : tuple of float
+        Noise of each odometry increment ``(dx [m], dy [m], dtheta [rad])``.
+    range_std : float
+        Noise of each range used for multilateration, metres.
+    bearing_std : float
+        Noise of each bearing, radians (range-bearing observations use ``range_std`` too).
+    sensing_range : float
+        Metres.
+    fov_deg : float
+        Full field of view, degrees.
+    n_particles : int
+    observation : str
+        ``"multilateration"`` or ``"landmarks"``.
+    """
+
+    n_steps: int = 200
+    step_length: float = 0.25
+    n_landmarks: int = 60
+    band: float = 3.0
+    odometry_std: tuple = (0.02, 0.01, 0.01)
+    range_std: float = 0.1
+    bearing_std: float = 0.02
+    sensing_range: float = 6.0
+    fov_deg: float = 120.0
+    n_particles: int = 100
+    observation: str = "multilateration"
+
+    def replace(self, **changes) -> "Setting":
+        return Setting(**{**self.__dict__, **changes})
+
+
+@dataclass(frozen=True)
+class Run:
+    """One seeded run: the simulation and the filter's result on it."""
+
+    path: str
+    seed: int
+    setting: Setting
+    sim: slam.Simulation
+    result: slam.SimulationResult
+    seconds: float
+
+
+def run_one(path: str, seed: int, setting: Setting) -> Run:
+    """Simulate ``path`` with ``seed`` and run the filter and dead reckoning on it.
+
+    The seed is split into independent streams for the landmarks, the sensor noise and
+    the filter, so changing one knob does not reshuffle the others' randomness.
+    """
+    s_world, s_noise, s_filter = np.random.SeedSequence(seed).spawn(3)
+    truth = slam.make_path(path, setting.n_steps, setting.step_length)
+    lm = slam.scatter_landmarks(truth, setting.n_landmarks, setting.band, rng=np.random.default_rng(s_world))
+    model = slam.RangeBearing(setting.range_std, setting.bearing_std)
+    sim = slam.simulate(truth, lm, setting.odometry_std, model, range_std=setting.range_std,
+                        sensing_range=setting.sensing_range, fov_deg=setting.fov_deg,
+                        seed=np.random.default_rng(s_noise))
+    t0 = time.perf_counter()
+    res = slam.run_simulation(sim, setting.n_particles, observation=setting.observation,
+                              seed=np.random.default_rng(s_filter))
+    return Run(path, int(seed), setting, sim, res, time.perf_counter() - t0)
+
+
+def _row(run: Run) -> dict:
+    r = run.result
+    return {
+        "path": run.path,
+        "observation": run.setting.observation,
+        "seed": run.seed,
+        "n_particles": run.setting.n_particles,
+        "pose_rmse_filter_m": r.pose_rmse_filter,
+        "pose_rmse_odometry_m": r.pose_rmse_odometry,
+        "landmark_rmse_filter_m": r.landmark_rmse,
+        "landmark_rmse_odometry_m": r.landmark_rmse_odometry,
+        "final_error_filter_m": float(np.linalg.norm(r.filtered[-1, :2] - run.sim.truth[-1, :2])),
+        "final_error_odometry_m": float(np.linalg.norm(r.odometry[-1, :2] - run.sim.truth[-1, :2])),
+        "mean_cloud_std_m": float(np.mean(np.hypot(r.cloud_std[:, 0], r.cloud_std[:, 1]))),
+        "resampled_steps": r.n_resampled,
+        "weight_resets": r.n_weight_resets,
+        "ms_per_step": 1e3 * run.seconds / run.sim.truth.shape[0],
+    }
+
+
+def seed_table(paths=PATHS, seeds=range(20), setting: Setting = Setting(),
+               observations=OBSERVATIONS) -> pd.DataFrame:
+    """One row per (observation, path, seed) with the errors of the filter and of dead reckoning."""
+    rows = [_row(run_one(p, s, setting.replace(observation=o))) for o in observations for p in paths for s in seeds]
+    return pd.DataFrame(rows)
+
+
+def mean_ci(values, level: float = 0.95) -> tuple[float, float]:
+    """Mean and half-width of its ``level`` Student-t confidence interval (0 for one value)."""
+    v = np.asarray(values, dtype=np.float64)
+    m = float(v.mean())
+    if v.size < 2:
+        return m, 0.0
+    half = float(stats.t.ppf(0.5 + level / 2, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
+    return m, half
+
+
+def summary_table(table: pd.DataFrame, by=("observation", "path")) -> pd.DataFrame:
+    """Mean and 95 % CI of each error, and of the paired odometry-minus-filter difference."""
+    out = []
+    keys = list(by)
+    groups = table.groupby(keys, sort=False) if keys else [((), table)]
+    for key, g in groups:
+        key = key if isinstance(key, tuple) else (key,)
+        row = dict(zip(keys, key))
+        row["n_seeds"] = int(g["seed"].nunique())
+        for col in ("pose_rmse_filter_m", "pose_rmse_odometry_m", "landmark_rmse_filter_m", "landmark_rmse_odometry_m"):
+            m, h = mean_ci(g[col])
+            row[col] = m
+            row[col.replace("_m", "_ci95_m")] = h
+        m, h = mean_ci(g["pose_rmse_odometry_m"] - g["pose_rmse_filter_m"])
+        row["pose_gain_m"], row["pose_gain_ci95_m"] = m, h
+        row["filter_better_share"] = float(np.mean(g["pose_rmse_filter_m"] < g["pose_rmse_odometry_m"]))
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def particle_sweep(counts=(10, 30, 100, 300, 1000), path: str = "loop", seeds=range(10),
+                   setting: Setting = Setting(), observations=OBSERVATIONS) -> pd.DataFrame:
+    """Pose RMSE (mean, 95 % CI) and time per step against the number of particles."""
+    rows = []
+    for o in observations:
+        for n in counts:
+            runs = [_row(run_one(path, s, setting.replace(n_particles=int(n), observation=o))) for s in seeds]
+            t = pd.DataFrame(runs)
+            m, h = mean_ci(t["pose_rmse_filter_m"])
+            lm, lh = mean_ci(t["landmark_rmse_filter_m"])
+            rows.append({"observation": o, "n_particles": int(n), "pose_rmse_filter_m": m, "pose_rmse_ci95_m": h,
+                         "landmark_rmse_filter_m": lm, "landmark_rmse_ci95_m": lh,
+                         "pose_rmse_odometry_m": float(t["pose_rmse_odometry_m"].mean()),
+                         "ms_per_step": float(t["ms_per_step"].median())})
+    return pd.DataFrame(rows)
+
+
+def noise_sweep(scales=(0.25, 0.5, 1.0, 2.0, 4.0), path: str = "loop", seeds=range(10),
+                setting: Setting = Setting(), observations=OBSERVATIONS) -> pd.DataFrame:
+    """Pose RMSE of the filter and of odometry as the odometry noise is scaled.
+
+    The filter's motion model is told the scaled noise; the sensor noise stays fixed.
+    """
+    rows = []
+    base = np.asarray(setting.odometry_std, dtype=np.float64)
+    for o in observations:
+        for k in scales:
+            st = setting.replace(odometry_std=tuple(base * float(k)), observation=o)
+            t = pd.DataFrame([_row(run_one(path, s, st)) for s in seeds])
+            mf, hf = mean_ci(t["pose_rmse_filter_m"])
+            mo, ho = mean_ci(t["pose_rmse_odometry_m"])
+            rows.append({"observation": o, "noise_scale": float(k), "dtheta_std_rad": float(base[2] * k),
+                         "pose_rmse_filter_m": mf, "pose_rmse_filter_ci95_m": hf,
+                         "pose_rmse_odometry_m": mo, "pose_rmse_odometry_ci95_m": ho})
+    return pd.DataFrame(rows)
+
+
+# ------------------------------------------------------------------------ figures
+
+
+def figure_paths(runs: list[Run]):
+    """Figs 17-19, one row per run: (a) true path, (b) odometry and filtered paths,
+    (c) standard deviation of the particle cloud in x and y over time."""
+    fig, axes = plt.subplots(len(runs), 3, figsize=(13, 3.6 * len(runs)), squeeze=False)
+    for i, run in enumerate(runs):
+        sim, r = run.sim, run.result
+        a, b, c = axes[i]
+        a.plot(sim.truth[:, 0], sim.truth[:, 1], "k-", lw=1.5)
+        a.plot(*sim.truth[0, :2], "o", color="green")
+        a.plot(*sim.truth[-1, :2], "o", color="red")
+        a.set_title(f"a) true path: {run.path}", fontsize=9)
+        b.plot(sim.landmarks[:, 0], sim.landmarks[:, 1], "k+", ms=5, label="landmarks (true)")
+        seen = r.landmark_seen
+        b.plot(r.landmarks[seen, 0], r.landmarks[seen, 1], "x", color="orange", ms=4, label="landmarks (filter)")
+        b.plot(r.odometry[:, 0], r.odometry[:, 1], "b-", lw=1.2, label="odometry")
+        b.plot(r.filtered[:, 0], r.filtered[:, 1], "r-", lw=1.2, label="particle filter")
+        b.plot(sim.truth[:, 0], sim.truth[:, 1], "k:", lw=1.0, label="truth")
+        b.set_title(f"b) odometry RMSE {r.pose_rmse_odometry:.2f} m, filter {r.pose_rmse_filter:.2f} m "
+                    f"({run.setting.observation})", fontsize=9)
+        if i == 0:
+            b.legend(fontsize=7, loc="best")
+        t = np.arange(r.cloud_std.shape[0])
+        c.plot(t, r.cloud_std[:, 0], label="std x")
+        c.plot(t, r.cloud_std[:, 1], label="std y")
+        c.set_xlabel("step")
+        c.set_ylabel("m")
+        c.set_title("c) particle cloud standard deviation", fontsize=9)
+        c.legend(fontsize=7)
+        for ax in (a, b):
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_xlabel("x (m)")
+            ax.set_ylabel("y (m)")
+    fig.tight_layout()
+    return fig
+
+
+def figure_sweeps(particles: pd.DataFrame, noise: pd.DataFrame):
+    """Pose RMSE against particle count and against odometry noise, per observation setting."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.6))
+    for o, g in particles.groupby("observation", sort=False):
+        a.errorbar(g["n_particles"], g["pose_rmse_filter_m"], yerr=g["pose_rmse_ci95_m"], marker="o", capsize=3, label=o)
+    if len(particles):
+        a.axhline(particles["pose_rmse_odometry_m"].mean(), color="b", ls="--", lw=1, label="odometry")
+    a.set_xscale("log")
+    a.set_xlabel("particles")
+    a.set_ylabel("pose RMSE (m)")
+    a.set_title("particle count (95 % CI)", fontsize=9)
+    a.legend(fontsize=7)
+    for o, g in noise.groupby("observation", sort=False):
+        b.errorbar(g["noise_scale"], g["pose_rmse_filter_m"], yerr=g["pose_rmse_filter_ci95_m"], marker="o",
+                   capsize=3, label=f"filter: {o}")
+    g = noise.drop_duplicates("noise_scale")
+    b.errorbar(g["noise_scale"], g["pose_rmse_odometry_m"], yerr=g["pose_rmse_odometry_ci95_m"], marker="s",
+               color="b", capsize=3, ls="--", label="odometry")
+    b.set_xscale("log")
+    b.set_yscale("log")
+    b.set_xlabel("odometry noise scale")
+    b.set_ylabel("pose RMSE (m)")
+    b.set_title("odometry noise (95 % CI)", fontsize=9)
+    b.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def key_figures(summary_all: pd.DataFrame, observation: str, particles: pd.DataFrame | None = None) -> dict:
+    """Key figures for the JSON record from :func:`summary_table` over all paths.
+
+    ``summary_all`` has one row per observation setting (``by=("observation",)``);
+    the headline figures are those of ``observation``.
+    """
+    row = summary_all.set_index("observation").loc[observation]
+    note = f"{observation} observation; mean over seeds and paths"
+    figs = {
+        "pose_rmse_filter_m": figure(float(row["pose_rmse_filter_m"]), "m", note=note + f", 95% CI +/- {row['pose_rmse_filter_ci95_m']:.3f}"),
+        "pose_rmse_odometry_m": figure(float(row["pose_rmse_odometry_m"]), "m", note=note + f", 95% CI +/- {row['pose_rmse_odometry_ci95_m']:.3f}"),
+        "n_seeds": figure(int(row["n_seeds"]), "seeds", note="per path"),
+        "landmark_rmse_filter_m": figure(float(row["landmark_rmse_filter_m"]), "m", note=note),
+        "landmark_rmse_odometry_m": figure(float(row["landmark_rmse_odometry_m"]), "m",
+                                           note="landmarks placed from dead reckoning at first sighting"),
+        "pose_gain_m": figure(float(row["pose_gain_m"]), "m",
+                              note=f"odometry minus filter pose RMSE, paired, 95% CI +/- {row['pose_gain_ci95_m']:.3f}"),
+        "filter_better_share": figure(float(row["filter_better_share"]), "fraction",
+                                      note="share of (path, seed) runs where the filter beats odometry"),
+    }
+    for o, r in summary_all.set_index("observation").iterrows():
+        if o != observation:
+            figs[f"pose_rmse_filter_{o}_m"] = figure(float(r["pose_rmse_filter_m"]), "m",
+                                                     note=f"{o} observation, 95% CI +/- {r['pose_rmse_filter_ci95_m']:.3f}")
+            figs[f"landmark_rmse_filter_{o}_m"] = figure(float(r["landmark_rmse_filter_m"]), "m", note=f"{o} observation")
+    if particles is not None and len(particles):
+        p = particles[particles["observation"] == observation]
+        if len(p):
+            last = p.iloc[-1]
+            figs["ms_per_step_max_particles"] = figure(float(last["ms_per_step"]), "ms",
+                                                       note=f"{int(last['n_particles'])} particles, whole step incl. bookkeeping")
+    return figs
