@@ -177,6 +177,20 @@ def test_erode_mask():
     assert F.erode_mask(full, 1).sum() == 64  # the image border erodes too
 
 
+def test_fill_small_holes_keeps_large_holes_and_border_gaps():
+    m = np.ones((40, 40), bool)
+    m[5, 5] = False  # speckle: 1 px
+    m[20:30, 20:30] = False  # an obstacle: 100 px
+    m[0:3, 10:12] = False  # a notch at the border: not a hole
+    out = F.fill_small_holes(m, 64)
+    assert out[5, 5] and not out[25, 25] and not out[1, 10]
+    assert F.fill_small_holes(m, 101)[25, 25]
+    np.testing.assert_array_equal(F.fill_small_holes(m, 0), m)
+    assert not F.fill_small_holes(np.zeros((5, 5), bool), 64).any()
+    with pytest.raises(ValueError, match="max_hole_px must be >= 0"):
+        F.fill_small_holes(m, -1)
+
+
 def test_keypoints_scaled_keeps_pixel_centres_aligned():
     kp = F.detect_and_describe(texture())
     s = kp.scaled(2.0, 3.0)

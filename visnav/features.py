@@ -48,6 +48,7 @@ __all__ = [
     "detect_corners",
     "to_space",
     "erode_mask",
+    "fill_small_holes",
     "detect_and_describe",
     "match",
     "project_points",
@@ -501,11 +502,42 @@ def erode_mask(mask: np.ndarray, px: int) -> np.ndarray:
     return out.astype(bool)
 
 
+def fill_small_holes(mask: np.ndarray, max_hole_px: int) -> np.ndarray:
+    """Fill the holes of a boolean mask smaller than ``max_hole_px`` pixels.
+
+    A hole is a 4-connected region of False pixels that does not touch the image
+    border. Larger holes (obstacles on the path) are kept.
+
+    Parameters
+    ----------
+    mask : (H, W) bool array
+    max_hole_px : int
+        Holes with fewer pixels than this are filled (0 = none).
+
+    Returns
+    -------
+    (H, W) bool array
+    """
+    m = check_mask(mask)
+    max_hole_px = check_int(max_hole_px, "max_hole_px", minimum=0)
+    if max_hole_px == 0 or m.all() or not m.any():
+        return m.copy()
+    n, lab, stats, _ = cv2.connectedComponentsWithStats((~m).astype(np.uint8), connectivity=4)
+    small = np.zeros(n, bool)
+    small[1:] = stats[1:, cv2.CC_STAT_AREA] < max_hole_px
+    # Background regions touching the border are not holes.
+    border = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+    small[border] = False
+    small[0] = False  # label 0 is the mask itself
+    return m | small[lab]
+
+
 def detect_and_describe(
     image_u8: np.ndarray,
     mask: np.ndarray | None = None,
     *,
     erode_px: int = 4,
+    max_hole_px: int = 64,
     n_features: int = 0,
     n_octave_layers: int = 3,
     contrast_threshold: float = 0.04,
@@ -524,6 +556,9 @@ def detect_and_describe(
         descriptors would straddle it, are not kept.
     erode_px : int
         Erosion of ``mask`` in pixels (0 = use it as is).
+    max_hole_px : int
+        Holes of ``mask`` smaller than this (a detector's speckle) are filled before the
+        erosion, which would otherwise grow each into a disc ``2 * erode_px`` wide.
     n_features : int
         Keep the best ``n_features`` keypoints (0 = all).
     n_octave_layers, contrast_threshold, edge_threshold, sigma
@@ -545,7 +580,7 @@ def detect_and_describe(
     sigma = check_positive(sigma, "sigma")
     m8 = None
     if mask is not None:
-        m = erode_mask(check_mask(mask, img.shape), erode_px)
+        m = erode_mask(fill_small_holes(check_mask(mask, img.shape), max_hole_px), erode_px)
         if not m.any():
             return Keypoints.empty()
         m8 = m.astype(np.uint8) * 255
