@@ -26,6 +26,7 @@ COMMANDS = [
     "odometry",
     "plan",
     "synth",
+    "sweep",
 ]
 
 
