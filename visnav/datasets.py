@@ -619,7 +619,7 @@ def _load_camvid(root: Path, classes: tuple[int, ...] | None) -> tuple[list[Samp
             "lighting": "dusk" if seq == "0001TP" else "daylight",
         }
         samples.append(Sample(img_path.stem, img_path, _ro(rgb), truth_mask=_ro(np.isin(labels, cls)), meta=meta))
-    return samples, {"classes": CAMVID_CLASSES}
+    return samples, {"class_names": CAMVID_CLASSES}
 
 
 def _load_kitti_road(root: Path) -> tuple[list[Sample], dict]:
@@ -726,7 +726,8 @@ def _load_kitti_odometry(root: Path) -> tuple[list[Sample], dict]:
     camera = Camera(fx=float(P0[0, 0]), fy=float(P0[1, 1]), cx=float(P0[0, 2]), cy=float(P0[1, 2]),
                     width=w, height=h, baseline=baseline)
     meta = {"poses_3x4": _ro(raw), "calib": calib, "frame_rate_hz": 10.0, "sequence": "06"}
-    return samples, {"poses": _ro(poses), "camera": camera, "meta": meta}
+    meta["poses"], meta["camera"] = _ro(poses), camera
+    return samples, meta
 
 
 _SETS: dict[str, _SetInfo] = {
@@ -828,6 +829,9 @@ def load(name: str, *, classes: tuple[int, ...] | None = None, check: bool = Tru
         - oxford_leuven: ``index`` N of imgN.
         - kitti_odometry: ``frame``; the dataset's meta has ``poses_3x4`` (T, 3, 4) and ``calib``.
 
+        Every dataset's meta has ``experiments`` (which notebooks use it); camvid_shadows
+        adds ``class_names``, oxford_leuven ``reference`` ("img1").
+
     Raises
     ------
     ValueError
@@ -843,16 +847,15 @@ def load(name: str, *, classes: tuple[int, ...] | None = None, check: bool = Tru
     if check:
         verify(root)
     if name == "camvid_shadows":
-        samples, extra = i.loader(root, classes)
+        samples, meta = i.loader(root, classes)
     else:
-        samples, extra = i.loader(root)
+        samples, meta = i.loader(root)
     if not samples:
         raise FileNotFoundError(f"data set {name!r} in {root} holds no images")
+    poses, camera = meta.pop("poses", None), meta.pop("camera", None)
     return Dataset(
         name=name, description=i.description, licence=i.licence, truth=i.truth, root=root,
-        samples=samples, poses=extra.get("poses"), camera=extra.get("camera"),
-        meta={"experiments": i.experiments, **{k: v for k, v in extra.items() if k not in ("poses", "camera", "meta")},
-              **extra.get("meta", {})},
+        samples=samples, poses=poses, camera=camera, meta={"experiments": i.experiments, **meta},
     )
 
 
