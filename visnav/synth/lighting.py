@@ -6,8 +6,8 @@ The model is deliberately simple and stated in full:
   :data:`NOON_ELEVATION_DEG` due south at 12:00 (a northern-hemisphere day). In the world
   frame +x is east and +y north, so the sun's azimuth (counter-clockwise from +x) runs
   from 0 deg at dawn through -90 deg at noon to -180 deg at dusk.
-* Sun colour temperature rises from ~2600 K at the horizon to ~6000 K high in the sky:
-  ``T_sun = 2600 + 3400 (1 - exp(-elevation / 12 deg))``.
+* Sun colour temperature rises from ~2600 K at the horizon to ~5800 K high in the sky:
+  ``T_sun = 2600 + 3400 (1 - exp(-elevation / 20 deg))`` (4430 K at 07:00, 5830 K at noon).
 * Direct sun irradiance on the (horizontal) ground is ``sin(elevation) exp(-tau / sin(elevation))``
   (Beer-Lambert through an air mass ``1 / sin(elevation)``, optical depth ``tau``).
 * The sky is a diffuse Planckian, bluer than the sun (9000-15000 K when clear), with an
@@ -111,7 +111,7 @@ class Lighting:
         elev = max(NOON_ELEVATION_DEG * math.sin(phase), 0.5)
         az = -math.degrees(phase)  # 0 at dawn (east), -90 at noon (south), -180 at dusk
         se = math.sin(math.radians(elev))
-        t_sun = 2600.0 + 3400.0 * (1.0 - math.exp(-elev / 12.0))
+        t_sun = 2600.0 + 3400.0 * (1.0 - math.exp(-elev / 20.0))
         if weather == "clear":
             tau, t_sky, sky, vis = 0.12, 9000.0 + 6000.0 * se, 0.06 + 0.16 * se, 8000.0
             sun = se * math.exp(-tau / se)

@@ -232,7 +232,11 @@ def _prepared(world: World, lighting: Lighting, sensor: Sensor) -> dict:
     for _ in range(_LEVELS - 1):
         pyr.append(cv2.pyrDown(pyr[-1]))
     sky_rgb = sensor.response(lighting.sky_spectrum()).astype(np.float32)
-    entry = {"pyramid": pyr, "mean": L.reshape(-1, 3).mean(axis=0), "sky": sky_rgb, "vis": vis}
+    from visnav.synth.spectra import MATERIALS
+
+    detail_amp = np.array([MATERIALS[m].contrast for m in world.materials], np.float32)
+    entry = {"pyramid": pyr, "mean": L.reshape(-1, 3).mean(axis=0), "sky": sky_rgb, "vis": vis,
+             "detail_amp": detail_amp}
     # Keep at most a few lightings per world: the rasters are tens of MB each.
     old = [k for k in cache if isinstance(k, tuple) and k and k[0] == "radiance"]
     for k in old[:-3]:
@@ -294,16 +298,55 @@ def _cell_maps(rays: dict, pose: np.ndarray, world: World) -> tuple[np.ndarray, 
     return r, col
 
 
-def _sample_nearest(raster: np.ndarray, r: np.ndarray, c: np.ndarray, ground: np.ndarray) -> np.ndarray:
-    # Nearest cell by explicit rounding (cell centres at integers), the same rule as
-    # World.sample_path, so the truth masks agree with the world map exactly.
-    ri = np.floor(r + 0.5).astype(np.int64)
-    ci = np.floor(c + 0.5).astype(np.int64)
-    rows, cols = raster.shape[:2]
-    ok = ground & (ri >= 0) & (ri < rows) & (ci >= 0) & (ci < cols)
-    out = np.zeros(r.shape, raster.dtype)
-    out[ok] = raster[ri[ok], ci[ok]]
+_DETAIL_TEXEL_M = 0.006  # detail texture sample spacing, metres (tile: 512 x 6 mm = 3.07 m)
+
+
+@lru_cache(maxsize=8)
+def _detail_tile(seed: int) -> np.ndarray:
+    # Periodic band-limited noise (1/f amplitude between ~1.2 cm and ~12 cm), made by
+    # filtering white noise in the Fourier domain so the tile wraps seamlessly.
+    n = 512
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 17]))
+    white = rng.standard_normal((n, n))
+    f = np.fft.fftfreq(n)
+    k = np.hypot(f[:, None], f[None, :]) / _DETAIL_TEXEL_M  # cycles per metre
+    band = np.where((k > 8.0) & (k < 80.0), 1.0 / np.maximum(k, 1e-9), 0.0)
+    tile = np.real(np.fft.ifft2(np.fft.fft2(white) * band))
+    tile = (tile - tile.mean()) / tile.std()
+    out = tile.astype(np.float32)
+    out.setflags(write=False)
     return out
+
+
+@lru_cache(maxsize=16)
+def _frame_plan(camera: Camera, m_per_cell: float) -> dict:
+    rays = _camera_rays(camera)
+    ground = rays["ground"]
+    foot = rays["foot"]
+    level = np.clip(np.log2(np.maximum(foot, 1e-9) / m_per_cell) - 0.5, 0, _LEVELS - 1)
+    levels = {}
+    for lv in range(_LEVELS):
+        w = np.maximum(0.0, 1.0 - np.abs(level - lv)) * ground
+        rows = np.nonzero(w.max(axis=1) > 0)[0]
+        if len(rows):
+            a, b = int(rows[0]), int(rows[-1]) + 1
+            levels[lv] = (a, b, np.ascontiguousarray(w[a:b, :, None].astype(np.float32)))
+    wd = np.clip(np.log2(m_per_cell / np.maximum(foot, 1e-9)) / np.log2(m_per_cell / _DETAIL_TEXEL_M), 0, 1)
+    wd = np.where(ground, wd, 0.0)
+    rows = np.nonzero(wd.max(axis=1) > 0)[0]
+    detail = (int(rows[0]), int(rows[-1]) + 1, wd[rows[0]:rows[-1] + 1, :, None].astype(np.float32)) \
+        if len(rows) else (0, 0, np.zeros((0, camera.width, 1), np.float32))
+    elev = np.maximum(rays["elev"], 0.0)
+    grad_sun = (0.7 + 0.8 * np.exp(-np.degrees(elev) / 10.0)).astype(np.float32)[..., None]
+    grad_oc = ((1.0 + 2.0 * np.sin(elev)) / 1.8).astype(np.float32)[..., None]
+    return {"levels": levels, "detail": detail, "grad_sun": grad_sun, "grad_overcast": grad_oc,
+            "air_sun": 1.5, "air_overcast": 1.0 / 1.8, "ground3": ground[..., None]}
+
+
+@lru_cache(maxsize=32)
+def _haze(camera: Camera, visibility_m: float) -> np.ndarray:
+    d = _camera_rays(camera)["dist"]
+    return np.exp(-3.0 * d / visibility_m).astype(np.float32)[..., None]
 
 
 # --------------------------------------------------------------------------- frame
@@ -361,39 +404,55 @@ def render_frame(world: World, pose: Any, camera: Camera | None = None,
     ground = rays["ground"]
     r, c = _cell_maps(rays, pose, world)
 
-    # Trilinear mip-mapped sampling of the radiance pyramid.
-    level = np.clip(np.log2(np.maximum(rays["foot"], 1e-9) / world.m_per_cell) - 0.5, 0, _LEVELS - 1)
+    plan = _frame_plan(camera, world.m_per_cell)
+    ri = np.floor(r + 0.5).astype(np.int64)
+    ci = np.floor(c + 0.5).astype(np.int64)
+    rows, cols = world.grid.shape
+    inside = ground & (ri >= 0) & (ri < rows) & (ci >= 0) & (ci < cols)
+    ri, ci = ri[inside], ci[inside]
+
+    # Trilinear mip-mapped sampling of the radiance pyramid, each level only over the
+    # band of rows whose footprint needs it.
     lin = np.zeros(camera.shape + (3,), np.float32)
     border = tuple(float(v) for v in prep["mean"])
-    for lv, img in enumerate(prep["pyramid"]):
-        w = np.maximum(0.0, 1.0 - np.abs(level - lv)).astype(np.float32)
-        if not np.any(w[ground] > 0):
-            continue
+    for lv, (a, b, w) in plan["levels"].items():
         f = 2.0 ** lv
-        mx = ((c + 0.5) / f - 0.5).astype(np.float32)
-        my = ((r + 0.5) / f - 0.5).astype(np.float32)
-        samp = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=border)
-        lin += w[..., None] * samp
+        mx = ((c[a:b] + 0.5) / f - 0.5).astype(np.float32)
+        my = ((r[a:b] + 0.5) / f - 0.5).astype(np.float32)
+        samp = cv2.remap(prep["pyramid"][lv], mx, my, cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=border)
+        lin[a:b] += w * samp
+
+    # Sub-cell detail: a periodic fine albedo texture in world coordinates, faded out
+    # where the pixel footprint grows past the world's cell size (the pyramid then
+    # carries the texture).
+    a, b, wd = plan["detail"]
+    if b > a:
+        tile = _detail_tile(world.seed)
+        n = tile.shape[0]
+        X = pose[0] + math.cos(pose[2]) * rays["x"][a:b] - math.sin(pose[2]) * rays["y"][a:b]
+        Y = pose[1] + math.sin(pose[2]) * rays["x"][a:b] + math.cos(pose[2]) * rays["y"][a:b]
+        dx = np.mod(-Y / _DETAIL_TEXEL_M, n).astype(np.float32)
+        dy = np.mod(-X / _DETAIL_TEXEL_M, n).astype(np.float32)
+        det = cv2.remap(tile, dx, dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+        amp = np.zeros(camera.shape, np.float32)
+        amp[inside] = prep["detail_amp"][world.material[ri, ci]]
+        lin[a:b] *= np.exp(wd[..., 0] * amp[a:b] * det)[..., None]
 
     # Sky: the sky illuminant's colour, brighter toward the horizon (clear / hazy) or
-    # toward the zenith (overcast, CIE overcast sky 1 + 2 sin(elevation)).
-    elev = np.maximum(rays["elev"], 0.0)
-    if lighting.has_sun:
-        grad = 0.7 + 0.8 * np.exp(-np.degrees(elev) / 10.0)
-    else:
-        grad = (1.0 + 2.0 * np.sin(elev)) / 1.8
+    # toward the zenith (overcast, CIE overcast sky 1 + 2 sin(elevation)); distant
+    # ground fades into the horizon sky (haze).
     sky_rgb = prep["sky"]
-    air = sky_rgb * np.float32(1.5 if lighting.has_sun else 1.0 / 1.8)
-    t = np.exp(-3.0 * rays["dist"] / lighting.visibility_m).astype(np.float32)[..., None]
-    lin = np.where(ground[..., None], lin * t + air * (1 - t), grad[..., None].astype(np.float32) * sky_rgb)
-    lin = lin.astype(np.float32)
+    grad = plan["grad_sun"] if lighting.has_sun else plan["grad_overcast"]
+    air = sky_rgb * np.float32(plan["air_sun"] if lighting.has_sun else plan["air_overcast"])
+    t = _haze(camera, lighting.visibility_m)
+    lin = np.where(plan["ground3"], lin * t + air * (1 - t), grad * sky_rgb).astype(np.float32)
 
-    path_mask = _sample_nearest(world.path, r, c, ground).astype(bool)
+    path_mask = np.zeros(camera.shape, bool)
+    path_mask[inside] = world.path[ri, ci]
+    shadow_mask = np.zeros(camera.shape, bool)
     if lighting.has_sun:
-        vis = _sample_nearest(prep["vis"], r, c, ground)
-        shadow_mask = ground & (vis < 0.5)
-    else:
-        shadow_mask = np.zeros(camera.shape, bool)
+        shadow_mask[inside] = prep["vis"][ri, ci] < 0.5
 
     rgb, k, gains, lin_exposed = _capture(lin, ground, sensor, capture, rng)
     return Frame(rgb=rgb, linear=lin_exposed if keep_linear else None, path_mask=path_mask,

@@ -106,7 +106,8 @@ def path_map(world: World, frame_pose: Any, extent_m: tuple[float, float, float,
 
 def trajectory(world: World, n_frames: int, step_m: float = 0.1, start_m: float = 1.0,
                wobble_m: float = 0.12, wobble_period_m: float = 7.0,
-               rng: np.random.Generator | int | None = None) -> np.ndarray:
+               rng: np.random.Generator | int | None = None,
+               lookahead_m: float = _LOOKAHEAD_M) -> np.ndarray:
     """Poses that follow the main path's centre line with a smooth lateral wobble.
 
     Parameters
@@ -124,6 +125,8 @@ def trajectory(world: World, n_frames: int, step_m: float = 0.1, start_m: float 
         Nominal period of the wobble along the path, metres.
     rng : Generator or int, optional
         Chooses the wobble's phases.
+    lookahead_m : float
+        Path that must remain beyond the last pose (for the camera to see), metres.
 
     Returns
     -------
@@ -135,12 +138,13 @@ def trajectory(world: World, n_frames: int, step_m: float = 0.1, start_m: float 
     check_positive(start_m, "start_m", allow_zero=True)
     check_positive(wobble_m, "wobble_m", allow_zero=True)
     check_positive(wobble_period_m, "wobble_period_m")
+    look = check_positive(lookahead_m, "lookahead_m", allow_zero=True)
     line = world.centreline
     sl = _arclength(line)
-    need = start_m + (n - 1) * step + _LOOKAHEAD_M
+    need = start_m + (n - 1) * step + look
     if need > sl[-1]:
         raise ValueError(
-            f"n_frames = {n} at step_m = {step} needs {need:.1f} m of path (with {_LOOKAHEAD_M:.0f} m to see ahead) "
+            f"n_frames = {n} at step_m = {step} needs {need:.1f} m of path (with {look:.0f} m to see ahead) "
             f"but the world's path is {sl[-1]:.1f} m long; make a larger world (size_m) or take fewer frames")
     # Fine samples along the track, then the poses at the frame arc lengths.
     s = np.arange(start_m - 0.5, start_m + (n - 1) * step + 0.5 + 1e-9, 0.02)
@@ -271,8 +275,9 @@ def render_scenes(n: int, seed: int = 0, camera: Camera | None = None,
     """Independent scenes: a different world, pose and time of day for each frame.
 
     Each scene ``i`` is a new world (``make_world(seed * 100003 + i, layout)``), seen from
-    a pose 1.5..(length - 9) m along its path, up to 0.25 m off the centre line and
-    turned up to 12 deg from the path's direction, at a random time in ``time_range``
+    a pose 1.5..(length - 9) m along its path, up to 0.2 m off the centre line and
+    turned up to 10 deg from the path's direction (redrawn, up to 20 times, until the
+    ground 1.1-1.6 m straight ahead -- the bottom centre of the image -- is path), at a random time in ``time_range``
     and a random weather (clear twice as likely as each of the others).
 
     Parameters
@@ -315,12 +320,18 @@ def render_scenes(n: int, seed: int = 0, camera: Camera | None = None,
         lay = str(rng.choice(layouts))
         world = make_world(int(seed * 100003 + i), lay, size_m=size_m)
         length = world.path_length_m
-        s = float(rng.uniform(1.5, max(length - 9.0, 1.6)))
-        base = trajectory(world, 1, start_m=s, wobble_m=0.0)[0]
-        pose = base + np.array([0.0, 0.0, math.radians(rng.uniform(-12.0, 12.0))])
-        lateral = rng.uniform(-0.25, 0.25)
-        pose[0] -= math.sin(base[2]) * lateral
-        pose[1] += math.cos(base[2]) * lateral
+        for _ in range(20):
+            s = float(rng.uniform(1.5, max(length - 9.0, 1.6)))
+            base = trajectory(world, 1, start_m=min(s, length - 2.0), wobble_m=0.0, lookahead_m=2.0)[0]
+            pose = base + np.array([0.0, 0.0, math.radians(rng.uniform(-10.0, 10.0))])
+            lateral = rng.uniform(-0.2, 0.2)
+            pose[0] -= math.sin(base[2]) * lateral
+            pose[1] += math.cos(base[2]) * lateral
+            # The robot stands on the path: the ground seen at the bottom centre of the
+            # image, and a little beyond, must be path.
+            ahead = se2_apply(pose, np.array([[1.1, 0.0], [1.6, 0.0], [1.3, 0.2], [1.3, -0.2]]))
+            if world.sample_path(ahead).all():
+                break
         lt = Lighting.at(float(rng.uniform(t0, t1)), str(rng.choice(weathers, p=wprob / wprob.sum())))
         frames.append(render_frame(world, pose, camera, lt, sensor, capture,
                                    rng=int(rng.integers(0, 2 ** 63)), keep_linear=keep_linear))
