@@ -173,51 +173,62 @@ def ground_grid(
     m_per_cell: float | None = None,
     *,
     max_range_m: float | None = None,
+    lateral: float = 0.0,
     cells: int = 96,
 ) -> GroundGrid:
-    """The largest ground rectangle fully seen by ``camera``, for top-down views.
+    """A ground rectangle seen by ``camera``, for top-down views.
 
-    The rectangle starts at the ground distance of the bottom image row and spans
-    laterally the half-width seen on that row (so every cell lies inside the image); it
-    reaches forward to the ground seen a third of the way from the horizon (or the image
-    top) down to the bottom row, and at most ``max_range_m``.
+    The rectangle starts at the ground distance of the bottom image row and reaches
+    forward to the ground seen a third of the way from the horizon (or the image top)
+    down to the bottom row, at most ``max_range_m``. Sideways it spans the width seen on
+    the bottom row (``lateral=0``: every cell inside the image), the width seen at its
+    far edge (``lateral=1``: the near corners fall outside the image), or in between.
 
     Parameters
     ----------
     camera : visnav.geometry.Camera
         Intrinsics, height and pitch.
     m_per_cell : float, optional
-        Cell size in metres; by default the longer side gets ``cells`` cells.
+        Cell size in metres; by default the depth of the rectangle gets ``cells`` cells.
     max_range_m : float, optional
         Farthest forward distance, metres.
+    lateral : float
+        Width between the bottom row's (0) and the far edge's (1).
     cells : int
-        Cells along the longer side when ``m_per_cell`` is not given.
+        Cells along the depth when ``m_per_cell`` is not given.
+
+    Returns
+    -------
+    visnav.geometry.GroundGrid
     """
     cells = check_int(cells, "cells", minimum=8)
+    lateral = check_positive(lateral, "lateral", allow_zero=True)
+    if lateral > 1:
+        raise ValueError(f"lateral must be in [0, 1], got {lateral!r}")
     H = _homography(camera)
     width, height = int(camera.width), int(camera.height)
-    fy, cy = float(camera.fy), float(camera.cy)
-    pitch = math.radians(float(camera.pitch_deg))
-    v_horizon = cy - fy * math.tan(pitch)
+    v_horizon = horizon_row(camera)
     v_bottom = height - 1.0
-    v_far = max(0.0, v_horizon + (v_bottom - v_horizon) / 3.0) if v_horizon < v_bottom else 0.0
+    if not v_horizon < v_bottom:
+        raise ValueError("camera does not see the ground at the bottom of the image; check pitch_deg")
+    v_far = max(0.0, v_horizon + (v_bottom - v_horizon) / 3.0)
     pts = _pixels_to_ground(H, np.array([[0.0, v_bottom], [width - 1.0, v_bottom],
-                                         [(width - 1) / 2.0, v_bottom], [(width - 1) / 2.0, v_far]]))
+                                         [(width - 1) / 2.0, v_bottom], [(width - 1) / 2.0, v_far],
+                                         [0.0, v_far], [width - 1.0, v_far]]))
     if not np.all(np.isfinite(pts)):
         raise ValueError("camera does not see the ground at the bottom of the image; check pitch_deg")
     x_near = float(pts[2, 0])
     x_far = float(pts[3, 0])
-    if not (np.isfinite(x_far) and x_far > x_near):
-        x_far = x_near + 4.0 * abs(pts[0, 1] - pts[1, 1])
     if max_range_m is not None:
         x_far = min(x_far, check_positive(max_range_m, "max_range_m"))
-    half = 0.5 * abs(float(pts[0, 1] - pts[1, 1]))
-    # Keep the lateral extent within the bottom row and centred on the optical axis.
+    half_near = 0.5 * abs(float(pts[0, 1] - pts[1, 1]))
+    half_far = 0.5 * abs(float(pts[4, 1] - pts[5, 1])) * (x_far / float(pts[3, 0]))
+    half = (1.0 - lateral) * half_near + lateral * max(half_far, half_near)
     y_centre = 0.5 * float(pts[0, 1] + pts[1, 1])
     if not (x_far > x_near and half > 0):
         raise ValueError(f"camera sees no ground rectangle (near {x_near:.3g} m, far {x_far:.3g} m)")
     if m_per_cell is None:
-        m_per_cell = max(x_far - x_near, 2 * half) / cells
+        m_per_cell = (x_far - x_near) / cells
     m = check_positive(m_per_cell, "m_per_cell")
     return GroundGrid((x_near, x_far, y_centre - half, y_centre + half), m)
 
@@ -441,12 +452,18 @@ class _Context:
     pixel_roi: np.ndarray  # (H, W) bool: image pixels whose ground point is in the grid
 
 
-def _context(camera: Any, grid: GroundGrid | None) -> _Context:
+# Default lateral extent of the ground view per method: the block matcher, the flow and
+# the features gain from seeing the path's edges; phase correlation wants a view with no
+# image border inside it (a fixed edge pulls the peak to zero shift).
+_LATERAL = {"block": 0.4, "phase": 0.0, "flow": 0.4, "sift": 0.4}
+
+
+def _context(camera: Any, grid: GroundGrid | None, lateral: float = 0.0) -> _Context:
     for attr in ("fx", "fy", "cx", "cy", "width", "height", "pitch_deg"):
         if not hasattr(camera, attr):
             raise ValueError(f"camera must be a visnav.geometry.Camera, got {type(camera).__name__} "
                              f"without {attr!r}")
-    grid = grid or ground_grid(camera)
+    grid = grid or ground_grid(camera, lateral=lateral)
     H = _homography(camera)
     M = _topdown_map(H, grid)
     rows, cols = grid.shape
@@ -480,10 +497,11 @@ def _warp(img: np.ndarray, ctx: _Context, angle: float = 0.0, nearest: bool = Fa
 
 def _parabola(fm: float, f0: float, fp: float) -> float:
     """Offset in [-0.5, 0.5] of the extremum of the parabola through three samples."""
+    fm, f0, fp = float(fm), float(f0), float(fp)
     den = fm - 2.0 * f0 + fp
-    if den == 0 or not np.isfinite(den):
+    if not den > 0:  # not a minimum (or not finite): no refinement
         return 0.0
-    return float(np.clip(0.5 * (fm - fp) / den, -0.5, 0.5))
+    return min(0.5, max(-0.5, 0.5 * (fm - fp) / den))
 
 
 @dataclass(frozen=True)
@@ -501,102 +519,124 @@ def _block_prepare(img: np.ndarray, ctx: _Context, mask: np.ndarray | None) -> _
     return _BlockState(top, std >= _MIN_STD, mtop)
 
 
+# Least number of blocks that must agree on one motion.
+_MIN_BLOCKS = 4
+
 # Value given to cells outside the image in the searched view: far from any image value
 # in [0, 1], so a block never matches there.
 _OUTSIDE = -1.0
 
 
-def _block_search(prev_top: np.ndarray, cur: _BlockState, ctx: _Context, blocks: list,
-                  predict: Callable[[np.ndarray], np.ndarray], reach: tuple[int, int, int],
-                  bs: int) -> tuple[list, list, list]:
-    """Match each block of the current view in the padded previous view.
+def _block_search(prev_pad: np.ndarray, pad: int, cur_top: np.ndarray, blocks: np.ndarray,
+                  expected: np.ndarray, reach: tuple[int, int, int], bs: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Find each block of ``cur_top`` in the padded previous view.
 
-    ``predict`` maps block-centre cells (N, 2) of the current view to their expected
-    cells in the previous one; ``reach = (ahead, behind, side)`` bounds the search (cells).
+    Parameters
+    ----------
+    prev_pad : 2-D float32
+        The previous view with ``pad`` cells of :data:`_OUTSIDE` on every side.
+    blocks : (N, 2) int
+        Top-left cells ``(row, col)`` of the blocks in ``cur_top``.
+    expected : (N, 2) float
+        Where each block's top-left is expected in the previous view (unpadded cells).
+    reach : (ahead, behind, side)
+        Search range in cells: rows above and below the expected place, columns each side.
+
+    Returns
+    -------
+    found : (K, 2) float
+        Sub-cell top-left of each found block in the previous view.
+    index : (K,) int
+        Which blocks were found (distinct minimum of the SSD surface).
     """
     ahead, behind, side = reach
-    pad = prev_top.shape[0] - ctx.grid.shape[0]
-    pad //= 2
-    centres = np.array([(r + (bs - 1) / 2.0, c + (bs - 1) / 2.0) for r, c in blocks])
-    expected = predict(centres)
-    ps, qs, ws = [], [], []
-    for (r, c), qc, ec in zip(blocks, centres, expected):
-        tpl = cur.top[r:r + bs, c:c + bs]
-        # Top-left of the block where the prediction puts it, in padded coordinates.
-        er = int(round(ec[0] - (bs - 1) / 2.0)) + pad
-        ecol = int(round(ec[1] - (bs - 1) / 2.0)) + pad
-        r0, c0 = er - ahead, ecol - side
-        r1, c1 = er + bs + behind, ecol + bs + side
-        if r0 < 0 or c0 < 0 or r1 > prev_top.shape[0] or c1 > prev_top.shape[1]:
+    found, index = [], []
+    for k, ((r, c), (er, ec)) in enumerate(zip(blocks, expected)):
+        tpl = cur_top[r:r + bs, c:c + bs]
+        r0 = int(round(er)) + pad - ahead
+        c0 = int(round(ec)) + pad - side
+        r1 = r0 + ahead + bs + behind
+        c1 = c0 + 2 * side + bs
+        if r0 < 0 or c0 < 0 or r1 > prev_pad.shape[0] or c1 > prev_pad.shape[1]:
             continue
-        ssd = cv2.matchTemplate(prev_top[r0:r1, c0:c1], tpl, cv2.TM_SQDIFF)
-        _, _, (mc, mr), _ = cv2.minMaxLoc(ssd)
-        f0 = float(ssd[mr, mc])
-        med = float(np.median(ssd))
-        if med <= 0 or f0 > 0.5 * med:  # flat or ambiguous cost surface
+        ssd = cv2.matchTemplate(prev_pad[r0:r1, c0:c1], tpl, cv2.TM_SQDIFF)
+        lo, _, (mc, mr), _ = cv2.minMaxLoc(ssd)
+        # Distinct: the minimum well below the surface's mean (not a flat or ambiguous one).
+        if not lo < 0.5 * cv2.mean(ssd)[0]:
             continue
-        sr = _parabola(ssd[mr - 1, mc], f0, ssd[mr + 1, mc]) if 0 < mr < ssd.shape[0] - 1 else 0.0
-        sc = _parabola(ssd[mr, mc - 1], f0, ssd[mr, mc + 1]) if 0 < mc < ssd.shape[1] - 1 else 0.0
-        ps.append((r0 - pad + mr + sr + (bs - 1) / 2.0, c0 - pad + mc + sc + (bs - 1) / 2.0))
-        qs.append(tuple(qc))
-        ws.append(1.0 - f0 / med)
-    return ps, qs, ws
+        sr = _parabola(ssd[mr - 1, mc], lo, ssd[mr + 1, mc]) if 0 < mr < ssd.shape[0] - 1 else 0.0
+        sc = _parabola(ssd[mr, mc - 1], lo, ssd[mr, mc + 1]) if 0 < mc < ssd.shape[1] - 1 else 0.0
+        found.append((r0 - pad + mr + sr, c0 - pad + mc + sc))
+        index.append(k)
+    return np.array(found, float).reshape(-1, 2), np.array(index, int)
 
 
 def _block_between(a: _BlockState, b: _BlockState, ctx: _Context, *, block_cells: int,
-                   max_step_m: float, max_turn_deg: float, grid_blocks: tuple[int, int]
-                   ) -> MotionEstimate:
+                   max_step_m: float, max_turn_deg: float, max_blocks: int) -> MotionEstimate:
     if not (a.textured and b.textured):
         return MotionEstimate.failed("no texture in the ground view")
     g = ctx.grid
     m = g.m_per_cell
     rows, cols = g.shape
-    bs = block_cells
-    # Forward motion moves the current view's content to smaller rows (farther ahead) in
-    # the previous view; turning moves it sideways by about x * dtheta.
-    ahead = int(math.ceil(max_step_m / m)) + 1
-    behind = max(2, ahead // 4)
-    side = int(math.ceil((0.5 * max_step_m + g.extent_m[1] * math.radians(max_turn_deg)) / m)) + 1
-    pad = max(ahead, behind, side) + 1
-    prev_top = cv2.copyMakeBorder(np.where(ctx.valid, a.top, _OUTSIDE).astype(np.float32),
-                                  pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=_OUTSIDE)
-    nr, nc = grid_blocks
+    bs = block_cells - block_cells % 2  # even, so it halves exactly for the coarse pass
     if rows < bs or cols < bs:
         return MotionEstimate.failed("ground view smaller than one block")
-    r_pos = np.linspace(0, rows - bs, nr).round().astype(int)
-    c_pos = np.linspace(0, cols - bs, nc).round().astype(int)
-    blocks = []
-    for r in r_pos:
-        for c in c_pos:
+    # Candidate blocks tile the view; those wholly inside the image, textured and (with a
+    # mask) on the path are kept, thinned evenly to at most max_blocks.
+    cand = []
+    for r in range(0, rows - bs + 1, bs):
+        for c in range(((cols % bs) // 2) & ~1, cols - bs + 1, bs):
             if not ctx.valid[r:r + bs, c:c + bs].all():
                 continue
-            if float(b.top[r:r + bs, c:c + bs].std()) < _MIN_STD:
+            if cv2.meanStdDev(b.top[r:r + bs, c:c + bs])[1][0, 0] < _MIN_STD:
                 continue
             if b.mask_top is not None and b.mask_top[r:r + bs, c:c + bs].mean() < 0.5:
                 continue
-            blocks.append((int(r), int(c)))
-    if len(blocks) < 3:
-        return MotionEstimate.failed(f"only {len(blocks)} textured ground blocks")
-    # Coarse pass: every block searched over the whole motion range.
-    ps, qs, _ = _block_search(prev_top, b, ctx, blocks, lambda q: q, (ahead, behind, side), bs)
-    if len(ps) < 3:
-        return MotionEstimate.failed(f"only {len(ps)} blocks found a distinct match")
-    inc, inl = fit_se2_ransac(g.to_ground(np.array(ps)), g.to_ground(np.array(qs)),
-                              threshold_m=1.5 * m, iterations=64)
-    if inl.sum() < 3:
+            cand.append((r, c))
+    if len(cand) < 3:
+        return MotionEstimate.failed(f"only {len(cand)} textured ground blocks")
+    if len(cand) > max_blocks:
+        cand = [cand[i] for i in np.linspace(0, len(cand) - 1, max_blocks).round().astype(int)]
+    blocks = np.array(cand, int)
+    half = (bs - 1) / 2.0
+    q = g.to_ground(blocks + half)  # block centres, current robot frame
+
+    # Coarse pass at half resolution over the whole motion range. Forward motion moves
+    # the current view's content to smaller rows (farther ahead) in the previous view;
+    # turning moves it sideways by about x * dtheta.
+    ahead = int(math.ceil(max_step_m / m / 2)) + 1
+    behind = max(2, ahead // 4)
+    side = int(math.ceil((0.5 * max_step_m + g.extent_m[1] * math.radians(max_turn_deg)) / m / 2)) + 1
+    prev = np.where(ctx.valid, a.top, _OUTSIDE).astype(np.float32)
+    pad = max(ahead, behind, side) + 2
+    small = cv2.copyMakeBorder(cv2.pyrDown(prev), pad, pad, pad, pad, cv2.BORDER_CONSTANT,
+                               value=_OUTSIDE)
+    cur_small = cv2.pyrDown(b.top)
+    found, idx = _block_search(small, pad, cur_small, blocks // 2, (blocks // 2).astype(float),
+                               (ahead, behind, side), bs // 2)
+    if len(idx) < 3:
+        return MotionEstimate.failed(f"only {len(idx)} blocks found a distinct match")
+    # A coarse cell i covers full cells 2i and 2i + 1.
+    p = g.to_ground(2.0 * found + half)
+    inc, inl = fit_se2_ransac(p, q[idx], threshold_m=3.0 * m, iterations=64)
+    if inl.sum() < _MIN_BLOCKS:
         return MotionEstimate.failed(f"only {int(inl.sum())} blocks agree on one motion")
 
-    # Fine pass: search a few cells around where the coarse motion puts each block, which
-    # recovers blocks whose coarse match was ambiguous.
-    def predict(qc: np.ndarray) -> np.ndarray:
-        return g.to_cell(se2_apply(inc, g.to_ground(qc)))
-
-    ps, qs, _ = _block_search(prev_top, b, ctx, blocks, predict, (3, 3, 3), bs)
-    if len(ps) >= 3:
-        inc2, inl2 = fit_se2_ransac(g.to_ground(np.array(ps)), g.to_ground(np.array(qs)),
-                                    threshold_m=1.0 * m, iterations=64)
-        if inl2.sum() >= max(3, int(inl.sum())):
-            inc, inl = inc2, inl2
+    # Fine pass at full resolution, a few cells around where the coarse motion puts each
+    # block; this also recovers blocks whose coarse match was ambiguous.
+    pad_f = 2 * pad + 4
+    full = cv2.copyMakeBorder(prev, pad_f, pad_f, pad_f, pad_f, cv2.BORDER_CONSTANT, value=_OUTSIDE)
+    expected = g.to_cell(se2_apply(inc, q)) - half
+    found, idx = _block_search(full, pad_f, b.top, blocks, expected, (3, 3, 3), bs)
+    if len(idx) >= _MIN_BLOCKS:
+        # Within the few cells searched, a least-squares fit with one round of outlier
+        # rejection is as robust as RANSAC and cheaper.
+        pf, qf = g.to_ground(found + half), q[idx]
+        inc2 = fit_se2(pf, qf)
+        keep = _residuals(inc2, pf, qf) <= 1.0 * m
+        if keep.sum() >= _MIN_BLOCKS:
+            inc, inl = fit_se2(pf[keep], qf[keep]), keep
     return MotionEstimate(float(inc[0]), float(inc[1]), float(inc[2]), ok=True,
                           confidence=float(inl.sum() / len(blocks)), inliers=int(inl.sum()))
 
@@ -759,7 +799,7 @@ def _feature_between(a: _FeatureState, b: _FeatureState, ctx: _Context, *, ratio
 # --------------------------------------------------------------------------- public API
 
 _DEFAULTS: dict[str, dict[str, Any]] = {
-    "block": dict(block_cells=16, max_step_m=None, max_turn_deg=6.0, grid_blocks=(3, 4)),
+    "block": dict(block_cells=16, max_step_m=None, max_turn_deg=5.0, max_blocks=14),
     "phase": dict(max_turn_deg=6.0, tiles=3, min_response=0.03),
     "flow": dict(step_px=8, min_samples=12, threshold_m=None, rng=0),
     "sift": dict(ratio=0.8, min_matches=6, threshold_m=None, rng=0),
@@ -807,17 +847,15 @@ def _estimator(method: str, space: str, camera: Any, grid: GroundGrid | None,
     if unknown:
         raise ValueError(f"method {method!r} takes no option {sorted(unknown)[0]!r}; "
                          f"it takes {', '.join(_DEFAULTS[method])}")
-    ctx = _context(camera, grid)
+    ctx = _context(camera, grid, _LATERAL[method])
     opts = {**_DEFAULTS[method], **options}
     if method == "block":
         if opts["max_step_m"] is None:
-            # A fifth of the ground view's depth per frame.
-            opts["max_step_m"] = 0.2 * (ctx.grid.extent_m[1] - ctx.grid.extent_m[0])
+            # An eighth of the ground view's depth per frame.
+            opts["max_step_m"] = 0.125 * (ctx.grid.extent_m[1] - ctx.grid.extent_m[0])
         check_positive(opts["max_step_m"], "max_step_m")
         opts["block_cells"] = check_int(opts["block_cells"], "block_cells", minimum=4)
-        nr, nc = opts["grid_blocks"]
-        opts["grid_blocks"] = (check_int(nr, "grid_blocks rows", minimum=1),
-                               check_int(nc, "grid_blocks cols", minimum=1))
+        opts["max_blocks"] = check_int(opts["max_blocks"], "max_blocks", minimum=3)
     if method in ("block", "phase"):
         check_positive(opts["max_turn_deg"], "max_turn_deg", allow_zero=True)
     if method == "phase":
@@ -850,8 +888,8 @@ def block_motion(prev: np.ndarray, curr: np.ndarray, camera: Any, *, space: str 
     mask_prev, mask_curr : (H, W) bool, optional
         Path masks; blocks are taken where the current mask covers half the block.
     **options
-        ``block_cells`` (16), ``max_step_m`` (a fifth of the view depth),
-        ``max_turn_deg`` (6), ``grid_blocks`` ((3, 4) blocks).
+        ``block_cells`` (16), ``max_step_m`` (an eighth of the view depth),
+        ``max_turn_deg`` (5), ``max_blocks`` (14).
 
     Returns
     -------

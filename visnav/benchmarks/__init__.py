@@ -4,7 +4,9 @@
 SUITES = [
     "color",
     "features",
+    "motion",
     "slam",
     "segment",
     "planning",
+    "synth",
 ]
