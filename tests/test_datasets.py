@@ -441,3 +441,22 @@ def test_experiment_key_figures(sets):
     assert figs["diplodoc_polygon_vs_raster_iou"]["value"] > 0.95
     assert abs(figs["kitti_odometry_path_length"]["value"] - 59.85) < 0.05
     assert 15.0 < figs["leuven_corner_excursion"]["value"] < 17.0  # img6's top-left corner, 16.4 px
+
+
+def test_synth_overlay_draws_truth():
+    from types import SimpleNamespace
+
+    from visnav.experiments import datasets as exp
+
+    rgb = np.full((20, 30, 3), 100, np.uint8)
+    ground = np.zeros((20, 30), bool)
+    ground[8:] = True
+    path = np.zeros_like(ground)
+    path[8:, 10:20] = True
+    shadow = np.zeros_like(ground)
+    shadow[12:18, 2:8] = True
+    out = exp.synth_overlay(SimpleNamespace(rgb=rgb, path_mask=path, ground_mask=ground, shadow_mask=shadow))
+    np.testing.assert_array_equal(out[2, 15], rgb[2, 15])  # sky untinted
+    assert out[15, 15, 2] > out[15, 15, 0]  # path blue
+    assert out[10, 25, 0] > out[10, 25, 2]  # off path red
+    np.testing.assert_array_equal(out[12, 4], exp.SHADOW_TINT)  # shadow outline

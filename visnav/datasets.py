@@ -822,7 +822,7 @@ def load(name: str, *, classes: tuple[int, ...] | None = None, check: bool = Tru
 
         - camvid_shadows: ``labels`` (H, W) uint8 class indices, ``pavement_mask``,
           ``classes``, ``sequence``, ``frame``, ``lighting`` ("daylight" / "dusk").
-        - kitti_road: ``lane_mask`` (ego lane), ``valid_mask`` (False on the black border
+        - kitti_road: ``lane_mask`` (ego lane), ``valid_mask`` (False on the black
           area the benchmark does not evaluate), ``category``.
         - diplodoc: ``frame``; on frame 1 ``raster_mask`` (the upstream -gt.png decoded).
         - shadow_ground: ``group``; ``shadow_free`` / ``shadow_free_of`` link the ISTD pair.

@@ -3,7 +3,8 @@
 One table of the sets (samples, files, size, truth, licence, which experiment uses them)
 and one gallery figure per set, plus a few consistency figures: the DIPLODOC polygon
 truth against the upstream raster (IoU), the KITTI odometry path length, the leuven
-homographies' largest corner excursion.
+homographies' largest corner excursion. A last gallery shows the synthetic world
+(:mod:`visnav.synth`) the same way: sun vs overcast, times of day, a short drive.
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ __all__ = [
     "overlay_mask",
     "run",
     "summary_table",
+    "synth_gallery",
+    "synth_overlay",
 ]
 
 #: Tints for the galleries (RGB).
@@ -348,3 +351,78 @@ def _check_n(n: Any) -> int:
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be an integer >= 1, got {n!r}")
     return int(n)
+
+
+# --------------------------------------------------------------------------- the synthetic world
+
+
+def synth_overlay(frame, alpha: float = 0.35) -> np.ndarray:
+    """A synthetic frame with its truth drawn on: path blue, off-path ground red (sky
+    untinted), cast-shadow outline yellow.
+
+    Parameters
+    ----------
+    frame : visnav.synth.Frame
+
+    Returns
+    -------
+    (H, W, 3) uint8
+    """
+    out = overlay_mask(frame.rgb, frame.path_mask, alpha=alpha, valid=frame.ground_mask)
+    contours, _ = cv2.findContours(frame.shadow_mask.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(out, contours, -1, SHADOW_TINT, 1, cv2.LINE_8)
+    return out
+
+
+def _synth_label(frame) -> str:
+    lt = frame.lighting
+    when = f"{lt.time_of_day:.1f} h " if lt.time_of_day is not None else ""
+    return (f"{when}{lt.weather}: path {frame.path_mask.mean():.0%}, "
+            f"shadow {frame.shadow_mask.mean():.0%}")
+
+
+def synth_gallery(seed: int = 0, fast: bool = False) -> dict[str, Any]:
+    """Galleries of the synthetic world, with path and shadow truth overlaid.
+
+    Three figures: ``"sun_vs_overcast"`` (one pose in clear sun, with cast shadows, and
+    overcast, without), ``"times_of_day"`` (that pose from morning to evening) and
+    ``"sequence"`` (a short drive along the path, 0.5 m between frames, 10 h clear sky).
+
+    Parameters
+    ----------
+    seed : int
+        Seeds the world, the drive and the sensor noise.
+    fast : bool
+        Fewer frames (for the test suite).
+
+    Returns
+    -------
+    dict of name to matplotlib Figure
+    """
+    from visnav import synth
+
+    n_frames = 3 if fast else 8
+    times = (9.0, 15.0) if fast else (7.0, 9.0, 12.0, 15.0, 17.0)
+    seq = synth.render_sequence(n_frames=n_frames, step_m=0.5, seed=seed,
+                                lighting=synth.Lighting.at(10.0, "clear"))
+    k = int(np.argmax([f.shadow_mask.mean() for f in seq.frames]))
+    pose = seq.poses[k]
+    sunny = seq.frames[k]
+    overcast = synth.render_frame(seq.world, pose, seq.camera, synth.Lighting.at(10.0, "overcast"),
+                                  seq.sensor, seq.capture, rng=seed)
+    cells = [(sunny.rgb, "10 h clear (sun and sky)"), (synth_overlay(sunny), _synth_label(sunny)),
+             (overcast.rgb, "10 h overcast (sky only)"), (synth_overlay(overcast), _synth_label(overcast))]
+    figs = {"sun_vs_overcast": _grid(cells, "synthetic world: the same pose in sun and under cloud "
+                                            "(path blue, off path red, shadow outline yellow)", 4)}
+    tod = synth.render_times_of_day(world=seq.world, pose=pose, times=times, weather="clear",
+                                    camera=seq.camera, sensor=seq.sensor, capture=seq.capture, seed=seed)
+    figs["times_of_day"] = _grid([(synth_overlay(f), _synth_label(f)) for f in tod],
+                                 "synthetic world: one pose through a clear day", min(len(tod), 5))
+    rel = seq.relative_poses
+    rel = rel + 0.0  # no "-0.00" in the titles
+    cells = [(synth_overlay(f), f"frame {i}: x {rel[i, 0]:.1f} m, y {rel[i, 1]:+.2f} m, "
+                                f"shadow {f.shadow_mask.mean():.0%}")
+             for i, f in enumerate(seq.frames)]
+    figs["sequence"] = _grid(cells, f"synthetic drive, {len(seq)} frames 0.5 m apart, 10 h clear "
+                                    f"({seq.world.path_length_m:.0f} m path)", 4)
+    return figs
