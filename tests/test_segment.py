@@ -226,9 +226,10 @@ def test_likelihood_detector_on_shadow_scene():
 
 
 def test_likelihood_detector_keeps_dark_noisy_shadow():
-    # In a deep shadow the log-chromaticity is noisy; the noise-aware band keeps it.
+    # In a deep shadow the log-chromaticity is noisy; told the sensor noise (3 levels),
+    # the noise-aware band keeps the shadow.
     rgb, truth = scene(shadow=0.3, noise=3.0)
-    ours = iou(sg.detect_path_likelihood(rgb).mask, truth)
+    ours = iou(sg.detect_path_likelihood(rgb, noise_sigma=3.0).mask, truth)
     thesis = iou(sg.detect_path(rgb).mask, truth)
     assert ours > 0.95 and ours > thesis + 0.05
 

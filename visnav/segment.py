@@ -660,6 +660,7 @@ def _inv_sq_lut() -> np.ndarray:
 
 
 _INV_SQ_U8 = _inv_sq_lut()
+_LN_U8_F32 = np.log(np.maximum(np.arange(256, dtype=np.float64), 0.5) / 255.0).astype(np.float32)
 
 
 def _noise_var(inv_sq: np.ndarray, w: tuple[float, float, float]) -> np.ndarray:
@@ -674,9 +675,10 @@ def detect_path_likelihood(
     *,
     seed_region: SeedRegion = SeedRegion(),
     theta_deg: float = THESIS_THETA_DEG,
-    k: float = 3.0,
-    noise_sigma: float = 2.0,
-    illuminant_span: float | None = 1.0,
+    k: float = 2.0,
+    noise_sigma: float = 0.5,
+    illuminant_span: float | None = 0.2,
+    shadow_ratio: float = 4.0,
     max_brightness: float | None = 1.3,
     chroma_std_floor: float = 0.02,
     open_px: int = 3,
@@ -685,32 +687,38 @@ def detect_path_likelihood(
     dark_level: int = 8,
     min_lit_fraction: float = 0.25,
 ) -> PathDetection:
-    """Our path detector: a per-frame likelihood model of the illuminant invariant.
+    """Our path detector: a per-frame likelihood model of the seed's log-chromaticity.
 
     The seed region gives a per-frame model of the path's surface (after Alvarez & Lopez
-    2011 [1]_, who back-project the seed's histogram of the invariant). Two things differ
-    from the thesis detector, and both matter most in cast shadows:
+    2011 [1]_) in the 2-D log-chromaticity plane, split into the invariant coordinate
+    (eq 2 at ``theta_deg``) and the illuminant coordinate (``log_chroma(rgb, theta +
+    90)``, along which a change of light moves a surface). Three things differ from the
+    thesis detector, and all matter most in cast shadows:
 
-    1. **Noise-aware band on the invariant.** The log-chromaticity (eq 2) of a dark pixel
-       is far noisier than that of a lit one (``d ln v = dv / v``). Each pixel's
-       variance is propagated from a sensor noise of ``noise_sigma`` uint8 levels:
-       ``var(inv) = sigma^2 (cos^2 / r^2 + (cos + sin)^2 / g^2 + sin^2 / b^2)``. The
-       surface's own spread is the seed's variance less its mean noise variance
-       (floored at ``chroma_std_floor^2``). A pixel passes when
-       ``|inv - mean| <= k sqrt(surface_var + var(inv))``: a Gaussian likelihood
-       threshold whose width adapts to the pixel's brightness.
-    2. **An illuminant-aligned gate instead of L2.** L2 normalisation removes intensity
-       but not the bluer colour of skylight in a shadow, so ANDing it (as the thesis does)
-       drops shadowed path. Here the second coordinate is the log-chromaticity along the
-       illuminant direction (``log_chroma(rgb, theta + 90)``), which a change of light
-       moves by up to ``illuminant_span`` (natural-log units) either way; it still
-       rejects surfaces of clearly different hue that the 1-D invariant confuses with the
-       path. None disables it.
+    1. **Noise-aware bands.** The log-chromaticity of a dark pixel is far noisier than
+       that of a lit one (``d ln v = dv / v``). Each pixel's variance is propagated from a
+       sensor noise of ``noise_sigma`` uint8 levels, e.g. for the invariant
+       ``sigma^2 (cos^2 / r^2 + (cos + sin)^2 / g^2 + sin^2 / b^2)``; the surface's own
+       spread is the seed's variance less its mean noise variance (floored at
+       ``chroma_std_floor^2``). A pixel passes a band when
+       ``|x - mean| <= k sqrt(surface_var + noise_var)``: a Gaussian likelihood threshold
+       whose width adapts to the pixel's brightness.
+    2. **A shadow-shaped illuminant band instead of L2.** L2 normalisation removes
+       intensity but not the bluer colour of skylight in a shadow, so ANDing it (as the
+       thesis does) drops shadowed path. Here a pixel darker than the seed may sit up to
+       ``a`` higher on the illuminant coordinate (bluer), a brighter one up to ``a`` lower
+       (warmer), with ``a = illuminant_span * min(1, |ln(brightness ratio)| /
+       ln(shadow_ratio))``; a pixel as bright as the seed gets no allowance. Surfaces of
+       another hue that the 1-D invariant confuses with the path are still rejected.
+       ``illuminant_span=None`` drops this band.
+    3. Pixels brighter than ``max_brightness`` times the seed's 95th-percentile
+       brightness (largest channel) are dropped: this removes sky and white walls, but
+       also sunlit path when the robot itself stands in shadow (None disables it).
 
-    Then pixels brighter than ``max_brightness`` times the seed's 95th-percentile
-    brightness are dropped (a shadow only darkens; this removes sky), and morphological
-    opening (``open_px``) and closing (``close_px``), the seed-connected blob step and
-    hole filling follow.
+    Morphological opening (``open_px``) and closing (``close_px``), the seed-connected
+    blob step and hole filling follow. The defaults were tuned on a training split
+    (synthetic scenes of seed 0 and CamVid sequence 0016E5); see
+    :mod:`visnav.experiments.path_detection`.
 
     Parameters
     ----------
@@ -719,13 +727,15 @@ def detect_path_likelihood(
     seed_region, theta_deg, chroma_std_floor, dark_level, min_lit_fraction
         As in :func:`detect_path`.
     k : float
-        Half-width of the acceptance band in (noise-inflated) standard deviations.
+        Half-width of the bands in (noise-inflated) standard deviations.
     noise_sigma : float
         Sensor noise standard deviation in uint8 levels (>= 0).
     illuminant_span : float or None
-        Tolerance along the illuminant direction, natural-log units.
+        Largest shift allowed along the illuminant coordinate, natural-log units.
+    shadow_ratio : float
+        Brightness ratio (> 1) at which the full ``illuminant_span`` is allowed.
     max_brightness : float or None
-        Brightness gate relative to the lit seed (None disables it).
+        Brightness gate relative to the seed.
     open_px, close_px : int
         Sizes of the elliptical structuring elements (0 skips the step).
     fill_holes : bool
@@ -747,6 +757,8 @@ def detect_path_likelihood(
         check_positive(illuminant_span, "illuminant_span", allow_zero=True)
     if max_brightness is not None:
         check_positive(max_brightness, "max_brightness")
+    if check_positive(shadow_ratio, "shadow_ratio") <= 1.0:
+        raise ValueError(f"shadow_ratio must be > 1, got {shadow_ratio!r}")
     open_px = check_int(open_px, "open_px", minimum=0)
     close_px = check_int(close_px, "close_px", minimum=0)
     arr, box, roi = _prepare(rgb, seed_region)
@@ -762,23 +774,34 @@ def detect_path_likelihood(
     sel8 = sel.view(np.uint8)
 
     def band(values: np.ndarray, weights: tuple[float, float, float], kk: float,
-             span: float) -> np.ndarray:
+             allow_lo: np.ndarray | None = None, allow_hi: np.ndarray | None = None) -> np.ndarray:
         nv = _noise_var(inv_sq, weights) * np.float32(sigma_n**2)
         mean, std = cv2.meanStdDev(values[r0:r1, c0:c1], mask=sel8)
         noise_seed = cv2.mean(nv[r0:r1, c0:c1], mask=sel8)[0]
         surf = max(float(std[0, 0]) ** 2 - noise_seed, chroma_std_floor**2)
-        d = cv2.absdiff(values, float(mean[0, 0]))
-        if span > 0:
-            d = cv2.max(cv2.subtract(d, span), 0.0)
+        d = cv2.subtract(values, float(mean[0, 0]))
+        if allow_lo is not None:
+            # Only the excess beyond the allowed shift [-allow_lo, allow_hi] counts.
+            d = d - np.clip(d, -allow_lo, allow_hi)
         # |d| <= kk sqrt(surf + nv)  <=>  d^2 - kk^2 nv <= kk^2 surf
         lhs = cv2.subtract(cv2.multiply(d, d), nv * np.float32(kk * kk))
         return cv2.compare(lhs, kk * kk * surf, cv2.CMP_LE)
 
-    chm = band(log_chroma(arr, theta_deg), (c, -(c + s), s), float(k), 0.0)
+    chm = band(log_chroma(arr, theta_deg), (c, -(c + s), s), float(k))
     gate = np.full(arr.shape[:2], 255, np.uint8)
     if illuminant_span is not None:
+        # A darker pixel may be the path in shadow (lit by bluer skylight: the
+        # illuminant coordinate grows); a brighter one the path in sun (it shrinks).
+        # The allowed shift grows with the brightness ratio to the seed, reaching
+        # illuminant_span at a factor of shadow_ratio.
+        gray = cv2.cvtColor(arr, cv2.COLOR_RGB2GRAY)
+        ref = max(float(np.median(gray[r0:r1, c0:c1][sel])), 0.5)
+        ln_ratio = _LN_U8_F32[gray] - np.float32(math.log(ref / 255.0))
+        allow = np.clip(np.abs(ln_ratio) * np.float32(illuminant_span / math.log(shadow_ratio)),
+                        0.0, np.float32(illuminant_span))
+        zero = np.zeros_like(allow)
         gate = band(log_chroma(arr, float(theta_deg) + 90.0), (-s, s - c, c), float(k),
-                    float(illuminant_span))
+                    np.where(ln_ratio > 0, allow, zero), np.where(ln_ratio < 0, allow, zero))
     if max_brightness is not None:
         rr, gg, bb = cv2.split(arr)
         bright = cv2.max(cv2.max(rr, gg), bb)
