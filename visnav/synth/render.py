@@ -336,11 +336,34 @@ def _frame_plan(camera: Camera, m_per_cell: float) -> dict:
     rows = np.nonzero(wd.max(axis=1) > 0)[0]
     detail = (int(rows[0]), int(rows[-1]) + 1, wd[rows[0]:rows[-1] + 1, :, None].astype(np.float32)) \
         if len(rows) else (0, 0, np.zeros((0, camera.width, 1), np.float32))
-    elev = np.maximum(rays["elev"], 0.0)
-    grad_sun = (0.7 + 0.8 * np.exp(-np.degrees(elev) / 10.0)).astype(np.float32)[..., None]
-    grad_oc = ((1.0 + 2.0 * np.sin(elev)) / 1.8).astype(np.float32)[..., None]
-    return {"levels": levels, "detail": detail, "grad_sun": grad_sun, "grad_overcast": grad_oc,
-            "air_sun": 1.5, "air_overcast": 1.0 / 1.8, "ground3": ground[..., None]}
+    return {"levels": levels, "detail": detail, "ground3": ground[..., None]}
+
+
+_SKY_CACHE: dict = {}
+
+
+def _sky_terms(camera: Camera, lighting: Lighting, sensor_key: tuple,
+               sky_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # Per (camera, lighting, sensor): haze transmittance t, the airlight term to add to
+    # t-attenuated ground radiance, and the sky image for pixels above the horizon.
+    key = (camera, lighting, sensor_key)
+    hit = _SKY_CACHE.get(key)
+    if hit is not None:
+        return hit
+    elev = np.maximum(_camera_rays(camera)["elev"], 0.0)
+    if lighting.has_sun:
+        grad = 0.7 + 0.8 * np.exp(-np.degrees(elev) / 10.0)
+        air = sky_rgb * np.float32(1.5)  # the horizon sky
+    else:
+        grad = (1.0 + 2.0 * np.sin(elev)) / 1.8
+        air = sky_rgb * np.float32(1.0 / 1.8)
+    grad = grad.astype(np.float32)[..., None]
+    t = _haze(camera, lighting.visibility_m)
+    out = (t, (air * (1 - t)).astype(np.float32), (grad * sky_rgb).astype(np.float32))
+    if len(_SKY_CACHE) >= 32:
+        _SKY_CACHE.pop(next(iter(_SKY_CACHE)))
+    _SKY_CACHE[key] = out
+    return out
 
 
 @lru_cache(maxsize=32)
@@ -442,11 +465,10 @@ def render_frame(world: World, pose: Any, camera: Camera | None = None,
     # Sky: the sky illuminant's colour, brighter toward the horizon (clear / hazy) or
     # toward the zenith (overcast, CIE overcast sky 1 + 2 sin(elevation)); distant
     # ground fades into the horizon sky (haze).
-    sky_rgb = prep["sky"]
-    grad = plan["grad_sun"] if lighting.has_sun else plan["grad_overcast"]
-    air = sky_rgb * np.float32(plan["air_sun"] if lighting.has_sun else plan["air_overcast"])
-    t = _haze(camera, lighting.visibility_m)
-    lin = np.where(plan["ground3"], lin * t + air * (1 - t), grad * sky_rgb).astype(np.float32)
+    t, air_term, sky_img = _sky_terms(camera, lighting, sensor.key, prep["sky"])
+    lin *= t
+    lin += air_term
+    np.copyto(lin, sky_img, where=~plan["ground3"])
 
     path_mask = np.zeros(camera.shape, bool)
     path_mask[inside] = world.path[ri, ci]
@@ -466,9 +488,9 @@ _SRGB_LUT = np.round(linear_to_srgb(np.arange(65536) / 65535.0) * 255.0).astype(
 
 def _capture(lin: np.ndarray, ground: np.ndarray, sensor: Sensor, capture: Capture,
              rng: np.random.Generator) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
-    sel = ground if ground.any() else np.ones(ground.shape, bool)
+    sel = (ground if ground.any() else np.ones(ground.shape, bool)).astype(np.uint8)
     if capture.exposure == "auto":
-        m = float(lin[sel].mean())
+        m = float(np.mean(cv2.mean(lin, sel)[:3]))
         k = 0.2 / m if m > 0 else 1.0
     else:
         k = float(capture.exposure)
@@ -480,7 +502,7 @@ def _capture(lin: np.ndarray, ground: np.ndarray, sensor: Sensor, capture: Captu
         v = v + sd * rng.standard_normal(v.shape, dtype=np.float32)
     v = np.clip(v, 0.0, 1.0)
     if capture.white_balance == "grey-world":
-        means = v[sel].mean(axis=0).astype(np.float64)
+        means = np.array(cv2.mean(v, sel)[:3], dtype=np.float64)
         gains = means[1] / np.maximum(means, 1e-9)
     elif capture.white_balance == "fixed":
         ref = sensor.response(planck(5500.0))
