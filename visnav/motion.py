@@ -762,13 +762,14 @@ class _FeatureState:
     n: int
 
 
-def _feature_prepare(img: np.ndarray, ctx: _Context, mask: np.ndarray | None) -> _FeatureState:
+def _feature_prepare(img: np.ndarray, ctx: _Context, mask: np.ndarray | None,
+                     contrast_threshold: float) -> _FeatureState:
     from visnav import features
 
     roi = ctx.pixel_roi if mask is None else (ctx.pixel_roi & mask)
     if not roi.any() or float(img[roi].std()) < _MIN_STD:
         return _FeatureState(None, 0)
-    kp = features.detect_and_describe(_to_u8(img), roi)
+    kp = features.detect_and_describe(_to_u8(img), roi, contrast_threshold=contrast_threshold)
     return _FeatureState(kp, len(np.asarray(kp.xy)))
 
 
@@ -802,7 +803,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
     "block": dict(block_cells=16, max_step_m=None, max_turn_deg=5.0, max_blocks=14),
     "phase": dict(max_turn_deg=6.0, tiles=3, min_response=0.03),
     "flow": dict(step_px=8, min_samples=12, threshold_m=None, rng=0),
-    "sift": dict(ratio=0.8, min_matches=6, threshold_m=None, rng=0),
+    "sift": dict(ratio=0.8, min_matches=6, threshold_m=None, rng=0, contrast_threshold=0.04),
 }
 
 
@@ -823,7 +824,7 @@ class _Estimator:
         if self.method == "block":
             return _block_prepare(img, self.ctx, mask)
         if self.method == "sift":
-            return _feature_prepare(img, self.ctx, mask)
+            return _feature_prepare(img, self.ctx, mask, self.options["contrast_threshold"])
         return _ImageState(img, mask)
 
     def between(self, a: Any, b: Any) -> MotionEstimate:
@@ -834,7 +835,7 @@ class _Estimator:
             return _phase_between(a, b, self.ctx, **o)
         if self.method == "flow":
             return _flow_between(a, b, self.ctx, **o)
-        return _feature_between(a, b, self.ctx, **o)
+        return _feature_between(a, b, self.ctx, **{k: v for k, v in o.items() if k != "contrast_threshold"})
 
 
 def _estimator(method: str, space: str, camera: Any, grid: GroundGrid | None,
@@ -928,7 +929,8 @@ def feature_motion(prev: np.ndarray, curr: np.ndarray, camera: Any, *, space: st
     """Global motion from SIFT matches on the ground (inside the path masks if given).
 
     ``options``: ``ratio`` (0.8, Lowe's test), ``min_matches`` (6), ``threshold_m``
-    (RANSAC inlier distance, default two cells), ``rng`` (0).
+    (RANSAC inlier distance, default two cells), ``rng`` (0), ``contrast_threshold``
+    (0.04, Lowe's; lower finds keypoints on weak texture).
     """
     return _pair("sift", prev, curr, camera, space, grid, mask_prev, mask_curr, options)
 
