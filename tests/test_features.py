@@ -483,3 +483,76 @@ def test_cli_mask_path_restricts_keypoints(images, capsys, monkeypatch):
     out = json.loads(capsys.readouterr().out)
     assert len(out["matches"]) > 0
     assert min(m["y1"] for m in out["matches"]) >= 240  # input pixels: bottom half of 480 rows
+
+
+# --------------------------------------------------------------------------- experiment 03
+
+
+def _textured_rgb(seed=0, shape=(120, 160)) -> np.ndarray:
+    return np.dstack([texture(shape, seed=seed + c) for c in range(3)])
+
+
+def test_experiment_blank_frame_and_empty_mask_give_zero_matches_and_a_note():
+    from visnav.experiments import features as E
+
+    rgb = _textured_rgb()
+    blank = np.full_like(rgb, 100)
+    empty = np.zeros(rgb.shape[:2], bool)
+    full = np.ones(rgb.shape[:2], bool)
+    pairs = [E.Pair("blank", rgb, blank, np.eye(3), full, full),
+             E.Pair("empty mask", rgb, rgb, np.eye(3), empty, full),
+             E.Pair("same", rgb, rgb, np.eye(3), full, full)]
+    res = E.evaluate_pairs(pairs, spaces=("gray", "log_chroma"))
+    t = E.results_table(res)
+    assert len(t) == 3 * 2 * 2
+    blank_rows = t[t["pair"] == "blank"]
+    assert (blank_rows["matches"] == 0).all() and (blank_rows["precision"] == 0).all()
+    assert blank_rows["note"].str.contains("no keypoints in image 2").all()
+    em = t[(t["pair"] == "empty mask") & (t["region"] == "path")]
+    assert (em["matches"] == 0).all() and em["note"].str.contains("no keypoints in image 1").all()
+    same = t[(t["pair"] == "same") & (t["space"] == "gray")]
+    assert (same["matches"] > 10).all() and (same["precision"] == 1.0).all()
+    wide = E.side_by_side(t)
+    assert {"gray matches", "gray correct", "log_chroma matches"} <= set(wide.columns)
+    both = E.table2_with_thesis(wide, "path")
+    assert len(both) == 7 and list(both["thesis gray"]) == [10, 4, 25, 125, 34, 1, 3]
+    assert list(both["pair"][:3]) == ["blank", "empty mask", "same"] and both["pair"][3] == ""
+    s = E.summary(t)
+    assert np.isfinite(s["precision"]).all()
+    figs = E.source_figures(t, "x", "path", thesis=True, spaces=("gray", "invariant"))
+    assert figs["x_matches_gray"]["thesis"] == 202 and figs["x_precision_invariant"]["value"] == 0.0
+    assert "no matches" in figs["x_precision_invariant"]["note"]
+
+
+def test_experiment_scale_homography_carries_the_truth_to_the_new_grid():
+    from visnav.experiments import features as E
+
+    h = np.array([[1.1, 0.02, 5.0], [-0.01, 0.95, -3.0], [1e-5, 2e-5, 1.0]])
+    pts = np.array([[10.0, 20.0], [400.0, 300.0], [850.0, 590.0]])
+    s = 0.35
+    hs = E.scale_homography(h, s)
+    to_small = lambda p: (p + 0.5) * s - 0.5  # noqa: E731
+    np.testing.assert_allclose(F.project_points(hs, to_small(pts)), to_small(F.project_points(h, pts)),
+                               atol=1e-9)
+    assert hs[2, 2] == pytest.approx(1.0)
+
+
+def test_experiment_fig9_counts_corners_on_a_pure_shadow_edge():
+    from visnav.experiments import features as E
+
+    # A uniform coloured surface with a rectangular cast shadow that only darkens it:
+    # the shadow's corners are corners in grayscale, and invisible to log-chromaticity.
+    rgb = np.zeros((120, 160, 3), np.uint8)
+    rgb[...] = (180, 120, 60)
+    shadow = np.zeros((120, 160), bool)
+    shadow[40:80, 50:110] = True
+    rgb[shadow] = (90, 60, 30)
+    table, pts = E.corners_on_shadow_edges([("box", rgb, shadow, None)], max_corners=10, edge_px=3)
+    gray = table[table["image"] == "gray"]
+    assert (gray["corners"] == 4).all() and (gray["on_shadow_edge"] == 4).all()
+    chroma = table[table["image"] == "log-chroma"]
+    assert (chroma["on_shadow_edge"] == 0).all()
+    assert 0 < table["edge_share"].iloc[0] < 0.2
+    figs = E.fig9_figures(table, "f")
+    assert figs["f_shadow_edge_fraction_gray"]["value"] == 1.0
+    assert figs["f_shadow_edge_fraction_log_chroma"]["value"] == 0.0

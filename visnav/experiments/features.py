@@ -44,7 +44,9 @@ from visnav.metrics import match_score
 #: Thesis Table 2: (grayscale matches, log-chromaticity matches) for its seven private pairs.
 THESIS_TABLE2: tuple[tuple[int, int], ...] = ((10, 25), (4, 4), (25, 22), (125, 103), (34, 18), (1, 1), (3, 4))
 
-SPACES = ("gray", "invariant")
+SPACES = ("gray", "invariant", "log_chroma")
+SPACE_LABELS = {"gray": "grayscale", "invariant": "invariant image (thesis: exp + equalise)",
+                "log_chroma": "log-chromaticity (percentile stretch)"}
 REGIONS = ("full", "path")
 
 
@@ -242,6 +244,7 @@ def evaluate_pairs(
     window: float | None = None,
     theta_deg: float = color.THESIS_THETA_DEG,
     erode_px: int = 4,
+    max_hole_px: int = 64,
     sift: dict | None = None,
 ) -> list[PairResult]:
     """Detect, describe and match every pair in every space and region.
@@ -249,18 +252,45 @@ def evaluate_pairs(
     Keypoints of an image shared by several pairs (leuven's img1) are computed once.
     A region with no keypoints (an empty path mask, a blank frame) gives zero matches
     and a note, not an exception.
+
+    Parameters
+    ----------
+    pairs : sequence of Pair
+    spaces : sequence of {"gray", "invariant", "log_chroma"}
+        Images SIFT runs on (see :func:`visnav.features.to_space`).
+    regions : sequence of {"full", "path"}
+        Whole frame, or only inside each pair's path masks.
+    ratio : float
+        Lowe's ratio.
+    tol_px : float
+        A match is correct when the true homography puts its image-1 point within this
+        many pixels of its image-2 point.
+    window : float, optional
+        Search radius around the position the *true* homography predicts (an oracle
+        for the odometry a robot would use); None = whole image.
+    theta_deg : float
+        Invariant direction, degrees.
+    erode_px, max_hole_px : int
+        Path-mask preparation (see :func:`visnav.features.detect_and_describe`).
+    sift : dict, optional
+        Further keyword arguments for :func:`visnav.features.detect_and_describe`.
+
+    Returns
+    -------
+    list of PairResult, ordered by pair, region, space.
     """
     sift = dict(sift or {})
     cache: dict[tuple[int, str, str], features.Keypoints] = {}
 
     def kps(rgb: np.ndarray, mask: np.ndarray | None, space: str, region: str) -> features.Keypoints:
-        key = (id(rgb), space, region)
+        key = (id(rgb), id(mask) if region == "path" else 0, space, region)
         if key not in cache:
             img = features.to_space(rgb, space, theta_deg=theta_deg)
             m = mask if region == "path" else None
             if region == "path" and m is None:
                 raise ValueError("region 'path' needs pairs with masks, got a pair without mask1/mask2")
-            cache[key] = features.detect_and_describe(img, m, erode_px=erode_px, **sift)
+            cache[key] = features.detect_and_describe(img, m, erode_px=erode_px,
+                                                      max_hole_px=max_hole_px, **sift)
         return cache[key]
 
     results = []
@@ -286,36 +316,45 @@ def results_table(results: Sequence[PairResult]) -> pd.DataFrame:
 
 
 def side_by_side(table: pd.DataFrame) -> pd.DataFrame:
-    """Table 2's layout: per pair and region, grayscale next to log-chromaticity."""
+    """Table 2's layout: one row per pair and region, the spaces side by side.
+
+    Columns ``<space> matches``, ``<space> correct``, ``<space> precision`` for each
+    space in the table (``gray``, ``invariant``, ``log_chroma``).
+    """
     rows = []
+    spaces = [s for s in SPACES if (table["space"] == s).any()]
     for (pair, region), g in table.groupby(["pair", "region"], sort=False):
         row: dict[str, Any] = {"pair": pair, "region": region}
-        for space, label in (("gray", "gray"), ("invariant", "log-chroma")):
+        for space in spaces:
             r = g[g["space"] == space]
             if len(r):
                 r = r.iloc[0]
-                row[f"{label} matches"] = int(r["matches"])
-                row[f"{label} correct"] = int(r["correct"])
-                row[f"{label} precision"] = float(r["precision"])
+                row[f"{space} matches"] = int(r["matches"])
+                row[f"{space} correct"] = int(r["correct"])
+                row[f"{space} precision"] = float(r["precision"])
         rows.append(row)
     return pd.DataFrame(rows)
 
 
 def thesis_table2() -> pd.DataFrame:
     """The thesis's Table 2 (seven private pairs, matches only)."""
-    return pd.DataFrame({"thesis pair": [f"set {i + 1}" for i in range(len(THESIS_TABLE2))],
-                         "gray matches": [a for a, _ in THESIS_TABLE2],
-                         "log-chroma matches": [b for _, b in THESIS_TABLE2]})
+    return pd.DataFrame({"thesis set": [i + 1 for i in range(len(THESIS_TABLE2))],
+                         "thesis gray": [a for a, _ in THESIS_TABLE2],
+                         "thesis log-chroma": [b for _, b in THESIS_TABLE2]})
 
 
-def table2_with_thesis(ours: pd.DataFrame, region: str = "path") -> pd.DataFrame:
-    """Our pairs' match counts for one region next to the thesis's seven rows."""
-    mine = ours[ours["region"] == region].reset_index(drop=True)
+def table2_with_thesis(wide: pd.DataFrame, region: str = "path") -> pd.DataFrame:
+    """Our pairs' match and correct-match counts for one region beside the thesis's rows.
+
+    ``wide`` is :func:`side_by_side`'s table. Rows are aligned by position only: the
+    thesis's pairs were private, so row i of one side has nothing to do with row i of
+    the other. Blank cells where one side has fewer rows.
+    """
+    mine = wide[wide["region"] == region].reset_index(drop=True)
+    cols = ["pair"] + [c for c in mine.columns if c.endswith(" matches") or c.endswith(" correct")]
     thesis = thesis_table2()
     n = max(len(mine), len(thesis))
-    left = thesis.reindex(range(n))
-    right = mine[["pair", "gray matches", "gray correct", "log-chroma matches", "log-chroma correct"]].reindex(range(n))
-    out = pd.concat([left, right], axis=1)
+    out = pd.concat([thesis.reindex(range(n)), mine[cols].reindex(range(n))], axis=1)
     return out.astype(object).where(out.notna(), "")
 
 
@@ -324,6 +363,32 @@ def summary(table: pd.DataFrame) -> pd.DataFrame:
     g = table.groupby(["space", "region"], sort=False)[["matches", "correct"]].sum().reset_index()
     g["precision"] = np.where(g["matches"] > 0, g["correct"] / g["matches"].clip(lower=1), 0.0).round(4)
     return g
+
+
+# --------------------------------------------------------------------------- Fig 5
+
+
+def plot_fig5(rgb: np.ndarray, mask: np.ndarray, space: str = "gray", *, erode_px: int = 4,
+              max_hole_px: int = 64, theta_deg: float = color.THESIS_THETA_DEG):
+    """Thesis Fig 5: SIFT keypoints on the full frame (left) vs restricted to the path (right)."""
+    img = features.to_space(rgb, space, theta_deg=theta_deg)
+    full = features.detect_and_describe(img)
+    on = features.detect_and_describe(img, mask, erode_px=erode_px, max_hole_px=max_hole_px)
+    used = features.erode_mask(features.fill_small_holes(mask, max_hole_px), erode_px)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, kp, title in ((axes[0], full, "full frame"), (axes[1], on, "ground plane (path mask)")):
+        ax.imshow(rgb)
+        if kp is on:
+            ax.contour(used.astype(float), levels=[0.5], colors="cyan", linewidths=0.7)
+        if len(kp):
+            ax.scatter(kp.xy[:, 0], kp.xy[:, 1], s=np.clip(kp.size, 2, 40) * 2, facecolors="none",
+                       edgecolors="yellow", linewidths=0.7)
+        ax.set_title(f"{title}: {len(kp)} keypoints", fontsize=9)
+        ax.axis("off")
+    fig.suptitle(f"Fig 5: SIFT keypoints ({SPACE_LABELS.get(space, space)}) on the full frame "
+                 "vs on the detected path", fontsize=10)
+    fig.tight_layout()
+    return fig
 
 
 # --------------------------------------------------------------------------- Fig 9
@@ -473,22 +538,20 @@ def _draw_pair(ax, img1: np.ndarray, img2: np.ndarray, res: PairResult | None, t
     ax.imshow(canvas)
     if res is not None and len(res.matches):
         m = res.matches
+        from matplotlib.collections import LineCollection
+
         for ok, col in ((True, "lime"), (False, "red")):
             sel = res.correct == ok
             if sel.any():
-                xs = np.stack([m.xy1[sel, 0], m.xy2[sel, 0] + a.shape[1]])
-                ys = np.stack([m.xy1[sel, 1], m.xy2[sel, 1]])
-                ax.plot(xs, ys, "-", color=col, lw=0.6, alpha=0.8)
+                p2 = m.xy2[sel] + np.float32([a.shape[1], 0])
+                segs = np.stack([m.xy1[sel], p2], axis=1)
+                ax.add_collection(LineCollection(segs, colors=col, linewidths=0.6, alpha=0.8))
         s = match_score(res.correct)
         title += f": {s.n_matches} matches, {s.n_correct} correct"
     elif res is not None:
         title += ": 0 matches"
     ax.set_title(title, fontsize=9)
     ax.axis("off")
-
-
-SPACE_LABELS = {"gray": "grayscale", "invariant": "invariant image (thesis: exp + equalise)",
-                "log_chroma": "log-chromaticity (percentile stretch)"}
 
 
 def plot_matches(pair: Pair, results: Sequence[PairResult], region: str = "path",
@@ -522,16 +585,66 @@ def plot_matches(pair: Pair, results: Sequence[PairResult], region: str = "path"
 # --------------------------------------------------------------------------- key figures
 
 
-def key_figures(table: pd.DataFrame, prefix: str, region: str = "path") -> dict[str, dict]:
-    """Pooled precision and correct-match totals per space, for one source's table."""
+THESIS_TOTALS = {"gray": sum(a for a, _ in THESIS_TABLE2), "invariant": sum(b for _, b in THESIS_TABLE2)}
+#: Pairs of thesis Table 2 where log-chromaticity found at least as many matches as grayscale.
+THESIS_MEETS_OR_EXCEEDS = sum(b >= a for a, b in THESIS_TABLE2) / len(THESIS_TABLE2)
+
+
+def source_figures(table: pd.DataFrame, prefix: str, region: str, *, thesis: bool = False,
+                   spaces: Sequence[str] | None = None) -> dict[str, dict]:
+    """Pooled precision and match / correct-match totals per space for one source and region.
+
+    Keys: ``<prefix>_precision_<space>``, ``<prefix>_correct_<space>``,
+    ``<prefix>_matches_<space>``. With ``thesis=True`` the match totals carry the sums
+    of thesis Table 2 (its log-chromaticity column beside ``invariant``), and
+    ``<prefix>_invariant_meets_gray`` the share of pairs where the invariant image
+    found at least as many matches as grayscale (thesis: 4 of 7).
+    """
     figs: dict[str, dict] = {}
-    for space in SPACES:
-        t = table[(table["space"] == space) & (table["region"] == region)]
-        n, c = int(t["matches"].sum()), int(t["correct"].sum())
+    t = table[table["region"] == region]
+    spaces = list(spaces or [s for s in ("gray", "invariant", "log_chroma") if (t["space"] == s).any()])
+    where = f"{region} region" if region == "path" else "full frame"
+    for space in spaces:
+        ts = t[t["space"] == space]
+        n, c = int(ts["matches"].sum()), int(ts["correct"].sum())
         prec = c / n if n else 0.0
         figs[f"{prefix}_precision_{space}"] = figure(
-            round(prec, 4), "fraction", note=f"{c} of {n} matches correct over {len(t)} pairs, {region} region"
+            round(prec, 4), "fraction",
+            note=f"{c} of {n} matches correct, pooled over {len(ts)} pairs, {where}"
             + ("" if n else "; no matches, precision taken as 0"))
-        figs[f"{prefix}_correct_{space}"] = figure(c, "matches", note=f"correct matches summed over {len(t)} pairs, {region} region")
-        figs[f"{prefix}_matches_{space}"] = figure(n, "matches", note=f"matches summed over {len(t)} pairs, {region} region")
+        figs[f"{prefix}_correct_{space}"] = figure(
+            c, "matches", note=f"correct matches summed over {len(ts)} pairs, {where}")
+        th = THESIS_TOTALS.get(space) if thesis else None
+        figs[f"{prefix}_matches_{space}"] = figure(
+            n, "matches", thesis=th,
+            note=f"matches summed over {len(ts)} pairs, {where}"
+            + ("; thesis: sum of its Table 2 over 7 private pairs" if th is not None else ""))
+    if thesis and {"gray", "invariant"} <= set(spaces):
+        g = t[t["space"] == "gray"].set_index("pair")["matches"]
+        i = t[t["space"] == "invariant"].set_index("pair")["matches"]
+        common = g.index.intersection(i.index)
+        share = float((i[common] >= g[common]).mean()) if len(common) else 0.0
+        figs[f"{prefix}_invariant_meets_gray"] = figure(
+            round(share, 4), "fraction of pairs", thesis=round(THESIS_MEETS_OR_EXCEEDS, 4),
+            note=f"pairs where the invariant image has at least as many matches as grayscale "
+                 f"({int(round(share * len(common)))} of {len(common)}), {where}; thesis: 4 of 7")
+    return figs
+
+
+def fig9_figures(table: pd.DataFrame, prefix: str) -> dict[str, dict]:
+    """Share of corners on shadow edges per image (both detectors pooled), and the chance level."""
+    figs: dict[str, dict] = {}
+    if table.empty:
+        return figs
+    for image, key in (("gray", "gray"), ("log-chroma", "log_chroma")):
+        t = table[table["image"] == image]
+        n, on = int(t["corners"].sum()), int(t["on_shadow_edge"].sum())
+        figs[f"{prefix}_shadow_edge_fraction_{key}"] = figure(
+            round(on / n, 4) if n else 0.0, "fraction",
+            note=f"{on} of {n} Harris + Shi-Tomasi corners within the edge band of a shadow "
+                 f"boundary, {t['frame'].nunique()} frames" + ("" if n else "; no corners, taken as 0"))
+    chance = table.drop_duplicates("frame")["edge_share"].mean()
+    figs[f"{prefix}_shadow_edge_chance"] = figure(
+        round(float(chance), 4), "fraction", note="mean share of the counted area inside the edge band "
+        "(what corners placed at random would score)")
     return figs
