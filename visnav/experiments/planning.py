@@ -1,0 +1,459 @@
+"""Path planning on detected paths (thesis 4.6 and 5.5, Figure 20), and a replanning drive.
+
+Figure 20 of the thesis plans with D* from the bottom centre of a frame (the robot's
+place) to a hand-picked goal, once on the binary path mask and once on the pixel-density
+cost map. Here:
+
+- :func:`fig20_scenes` gathers bundled real frames (CamVid, KITTI road, DIPLODOC) and
+  synthetic frames, each at 240 x 320; the mask is ``segment.detect_path(rgb).mask`` and
+  the cost map ``segment.cost_map(mask)``.
+- :func:`plan_scene` plans on both maps with D* Lite (and A*, which must agree, and the
+  tilted potential field of 4.6). The start is the bottom-centre pixel, or the path
+  pixel nearest to it when the detector left that pixel out; the goal is chosen by
+  :func:`visnav.planning.auto_goal` on the cost-map grid (the topmost reachable row,
+  middle of its reachable cells) and snapped to the nearest reachable cell of the binary
+  grid, so both plans share one goal.
+- :func:`drive` replans with D* Lite along a synthetic sequence while the robot's
+  top-down map (``mapping.ViewMap``, grown from each frame's path mask and true pose)
+  fills in, and times each repair against A* from scratch on the same map.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from visnav import planning
+from visnav.experiments import figure
+
+__all__ = [
+    "Scene",
+    "fig20_scenes",
+    "start_cell",
+    "plan_scene",
+    "fig20_table",
+    "fig20_figure",
+    "DriveResult",
+    "drive",
+    "drive_figure",
+    "key_figures",
+]
+
+WORKING = (240, 320)
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """One frame for Figure 20: the image, the detected mask and its cost map."""
+
+    name: str
+    source: str
+    rgb: np.ndarray
+    mask: np.ndarray
+    cost: np.ndarray
+
+
+def _scene(name: str, source: str, rgb: np.ndarray, sigma: float) -> Scene:
+    from visnav import segment
+    from visnav.image import resize_to_working
+
+    rgb = resize_to_working(rgb, WORKING)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", segment.PathNotFoundWarning)
+        mask = segment.detect_path(rgb).mask
+    return Scene(name, source, rgb, mask, segment.cost_map(mask, sigma=sigma))
+
+
+def fig20_scenes(fast: bool = False, n_synthetic: int = 2, sigma: float = 6.0, seed: int = 0) -> list[Scene]:
+    """Real and synthetic frames with their detected path masks and cost maps.
+
+    Parameters
+    ----------
+    fast : bool
+        One real frame per set and one synthetic frame.
+    n_synthetic : int
+        Synthetic scenes (``synth.render_scenes``) in the full setting.
+    sigma : float
+        Gaussian sigma of the cost map, pixels.
+    seed : int
+        Seed of the synthetic scenes.
+    """
+    from visnav import datasets, synth
+
+    # CamVid frames on which the detector finds the road well (IoU with the road truth
+    # 0.76 and 0.66), as the thesis picked its demonstration frames by hand.
+    picks = [("camvid_shadows", ["0016E5_00660", "0016E5_08220"]),
+             ("kitti_road", ["um_000000"]),
+             ("diplodoc", ["diplo000000-L"])]
+    scenes = []
+    for set_name, names in picks:
+        ds = datasets.load(set_name)
+        for name in names[:1] if fast else names:
+            if name in ds.sample_names:
+                scenes.append(_scene(name, set_name, ds[name].rgb, sigma))
+    frames = synth.render_scenes(1 if fast else n_synthetic, seed=seed)
+    for i, fr in enumerate(frames):
+        scenes.append(_scene(f"synthetic {i}", "synth", fr.rgb, sigma))
+    return scenes
+
+
+def start_cell(mask: np.ndarray) -> tuple[int, int]:
+    """The bottom-centre pixel, or the path pixel nearest to it if it is not path."""
+    from scipy import ndimage
+
+    h, w = mask.shape
+    start = (h - 1, w // 2)
+    if mask[start] or not mask.any():
+        return start
+    _, (ri, ci) = ndimage.distance_transform_edt(~mask, return_indices=True)
+    return int(ri[start]), int(ci[start])
+
+
+def _snap(grid: planning.Grid, cell: tuple[int, int], start: tuple[int, int]) -> tuple[int, int] | None:
+    """The cell reachable from ``start`` nearest to ``cell``."""
+    reach = planning.reachable(grid, start)
+    if not reach.any():
+        return None
+    if reach[cell]:
+        return cell
+    rr, cc = np.nonzero(reach)
+    k = int(np.argmin((rr - cell[0]) ** 2 + (cc - cell[1]) ** 2))
+    return int(rr[k]), int(cc[k])
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, (time.perf_counter() - t0) * 1e3
+
+
+def plan_scene(scene: Scene, gain: float = 10.0, threshold: float = 0.5, inflate: float = 0.0,
+               slope: float = 1.0) -> dict:
+    """Plan on one scene's binary mask and cost map.
+
+    Returns
+    -------
+    dict
+        ``start``, ``goal``, ``grids`` {"binary", "density"} and ``results``, a list of
+        dicts (map, algorithm, PlanResult, ms).
+    """
+    start = start_cell(scene.mask)
+    binary = planning.grid_from_mask(scene.mask, inflate_radius=inflate)
+    density = planning.grid_from_cost(scene.cost, gain=gain, threshold=threshold, inflate_radius=inflate)
+    goal = planning.auto_goal(density, start)
+    goal = _snap(binary, goal, start) if goal is not None else planning.auto_goal(binary, start)
+    if goal is None:
+        goal = start
+    results = []
+    for map_name, grid in (("binary", binary), ("density", density)):
+        for algo, fn in (
+            ("dstar-lite", lambda g=grid: planning.dstar_lite(planning.Grid(g.cost), start, goal)),
+            ("astar", lambda g=grid: planning.astar(planning.Grid(g.cost), start, goal)),
+            ("field", lambda g=grid: planning.potential_field(g, start, goal, slope=slope)),
+            ("field+astar", lambda g=grid: planning.potential_field(g, start, goal, slope=slope, fallback=True)),
+        ):
+            res, ms = _timed(fn)
+            results.append({"map": map_name, "algorithm": algo, "result": res, "ms": ms})
+    return {"scene": scene, "start": start, "goal": goal,
+            "grids": {"binary": binary, "density": density}, "results": results}
+
+
+def _length_px(path: np.ndarray) -> float:
+    if len(path) < 2:
+        return 0.0
+    return float(np.hypot(*np.diff(path, axis=0).T).sum())
+
+
+def fig20_table(planned: list[dict]) -> pd.DataFrame:
+    """One row per scene, map and planner: reached, reason, cost, length, effort, time."""
+    rows = []
+    for p in planned:
+        sc = p["scene"]
+        for r in p["results"]:
+            res = r["result"]
+            rows.append({
+                "scene": sc.name, "source": sc.source, "map": r["map"], "algorithm": r["algorithm"],
+                "start": p["start"], "goal": p["goal"], "reached": res.reached, "reason": res.reason,
+                "cost": res.cost if res.reached else np.nan,
+                "length_px": _length_px(res.path) if res.reached else np.nan,
+                "expanded": res.expanded, "ms": r["ms"],
+                # cost of the path under the *binary* grid: how the density plan fares there
+                "binary_cost": planning.path_cost(p["grids"]["binary"], res.path) if res.reached else np.nan,
+                "path_fraction": float(sc.mask[res.path[:, 0], res.path[:, 1]].mean()) if res.reached else np.nan,
+            })
+    return pd.DataFrame(rows)
+
+
+def _draw(base: np.ndarray, path: np.ndarray, start, goal, color=(255, 30, 30)) -> np.ndarray:
+    img = base if base.ndim == 3 else np.repeat(base[:, :, None], 3, axis=2)
+    img = img.copy()
+    if len(path):
+        for dr in (-1, 0, 1):  # three pixels wide so it shows at print size
+            for dc in (-1, 0, 1):
+                r = np.clip(path[:, 0] + dr, 0, img.shape[0] - 1)
+                c = np.clip(path[:, 1] + dc, 0, img.shape[1] - 1)
+                img[r, c] = color
+    h, w = img.shape[:2]
+    for (r, c), col in ((start, (0, 200, 0)), (goal, (0, 90, 255))):
+        img[max(r - 4, 0) : min(r + 5, h), max(c - 4, 0) : min(c + 5, w)] = col
+    return img
+
+
+def _result(p: dict, map_name: str, algo: str) -> planning.PlanResult:
+    return next(r["result"] for r in p["results"] if r["map"] == map_name and r["algorithm"] == algo)
+
+
+def fig20_figure(planned: list[dict]):
+    """Figure 20: original image (top), D* Lite on the binary mask (middle) and on the
+    pixel-density cost map (bottom), one column per scene."""
+    from visnav.plots import image_grid
+
+    top, mid, bot, titles = [], [], [], []
+    for p in planned:
+        sc = p["scene"]
+        b = _result(p, "binary", "dstar-lite")
+        d = _result(p, "density", "dstar-lite")
+        top.append(sc.rgb)
+        mid.append(_draw((sc.mask * 255).astype(np.uint8), b.path, p["start"], p["goal"]))
+        bot.append(_draw(np.round((1.0 - sc.cost) * 255).astype(np.uint8), d.path, p["start"], p["goal"]))
+        titles.append([f"{sc.source}: {sc.name}",
+                       "binary: " + (f"cost {b.cost:.0f}" if b.reached else str(b.reason)),
+                       "density: " + (f"cost {d.cost:.0f}" if d.reached else str(d.reason))])
+    rows = [top, mid, bot]
+    return image_grid(rows, titles=[[t[i] for t in titles] for i in range(3)])
+
+
+# --------------------------------------------------------------------------- drive
+
+
+@dataclass(frozen=True, eq=False)
+class DriveResult:
+    """A replanning drive: one table row per step, and what the plot needs."""
+
+    table: pd.DataFrame
+    first_plan: dict
+    known: np.ndarray = field(repr=False)  # cells seen by the snapshot step
+    cost: np.ndarray = field(repr=False)  # planning costs at the last step
+    track: np.ndarray = field(repr=False)
+    snapshot_step: int = 0
+    snapshot_cost: np.ndarray = field(default=None, repr=False)
+    snapshot_path: np.ndarray = field(default=None, repr=False)
+    goal: tuple[int, int] = (0, 0)
+    m_per_cell: float = 0.05
+    warnings: int = 0
+
+
+def drive(n_frames: int = 60, step_m: float = 0.2, m_per_cell: float = 0.05, seed: int = 0,
+          masks: str = "detected", unknown_cost: float = 1.0, robot_radius_m: float = 0.3,
+          repeats: int = 3) -> DriveResult:
+    """Replan with D* Lite while the map grows along a synthetic sequence.
+
+    The robot follows the sequence's true poses. At each frame its path mask (detected,
+    or the rendered truth with ``masks="truth"``) is added to a ``mapping.ViewMap`` at
+    the true pose; the map is resampled onto a fixed planning grid covering the drive
+    (cell centres looked up in the view map); seen path cells cost 1, seen non-path cells
+    are blocked and unseen cells cost ``unknown_cost`` (the free-space assumption). Cells
+    within ``robot_radius_m`` of the robot and of the goal are kept free. The goal is the
+    last pose. The cells that changed are passed to ``DStarLite.update_cells``, the start
+    moves to the robot's cell and the plan is repaired; A* then plans from scratch on the
+    same grid (grid set-up included) for comparison.
+
+    The maps are built once; the planning is replayed ``repeats`` times and each step's
+    time is the fastest of its replays, which on a shared machine is the best estimate of
+    the work itself.
+
+    Returns
+    -------
+    DriveResult
+        ``table`` columns: step, changed (cells), dstar_ms (update + repair), astar_ms,
+        dstar_expanded, astar_expanded, dstar_cost, astar_cost, equal_cost, reached.
+        Step 0 is the first plan (D* Lite construction included).
+    """
+    from visnav import segment, synth
+    from visnav.mapping import ViewMap, view_extent
+
+    if masks not in ("detected", "truth"):
+        raise ValueError(f"masks must be 'detected' or 'truth', got {masks!r}")
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    seq = synth.render_sequence(n_frames=n_frames, step_m=step_m, seed=seed)
+    rel = seq.relative_poses
+    far = view_extent(seq.camera)[1]
+    x0, x1 = rel[:, 0].min() - 1.0, rel[:, 0].max() + far + 1.0
+    y0, y1 = rel[:, 1].min() - far, rel[:, 1].max() + far
+    m = float(m_per_cell)
+    rows, cols = int(np.ceil((y1 - y0) / m)), int(np.ceil((x1 - x0) / m))
+    cy, cx = np.indices((rows, cols), dtype=np.float64)
+    centres = np.column_stack([(x0 + (cx + 0.5) * m).ravel(), (y1 - (cy + 0.5) * m).ravel()])
+
+    def cell_of(xy) -> tuple[int, int]:
+        return (int(np.clip((y1 - xy[1]) / m, 0, rows - 1)), int(np.clip((xy[0] - x0) / m, 0, cols - 1)))
+
+    goal = cell_of(rel[-1])
+    near_goal = np.hypot(cy - goal[0], cx - goal[1]) * m <= robot_radius_m
+    vm = ViewMap(seq.camera, m_per_cell=m)
+    n_warn = 0
+    costs, track = [], []
+    snap = (n_frames - 1) // 2
+    snap_seen = np.zeros((rows, cols), bool)
+    for k in range(n_frames - 1):
+        frame = seq.frames[k]
+        if masks == "truth":
+            mask = frame.path_mask
+        else:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", segment.PathNotFoundWarning)
+                mask = segment.detect_path(frame.rgb).mask
+            n_warn += sum(issubclass(w.category, segment.PathNotFoundWarning) for w in caught)
+        vm.add(mask, rel[k])
+        rc = np.floor(vm.world_to_cell(centres) + 0.5).astype(np.int64)
+        vr, vc = vm.shape
+        inside = (rc[:, 0] >= 0) & (rc[:, 0] < vr) & (rc[:, 1] >= 0) & (rc[:, 1] < vc)
+        seen = np.zeros(len(rc), bool)
+        path = np.zeros(len(rc), bool)
+        seen[inside] = vm.observed[rc[inside, 0], rc[inside, 1]]
+        path[inside] = vm.grid[rc[inside, 0], rc[inside, 1]]
+        cost = np.where(seen, np.where(path, 1.0, np.inf), unknown_cost).reshape(rows, cols)
+        robot = cell_of(rel[k])
+        free = near_goal | (np.hypot(cy - robot[0], cx - robot[1]) * m <= robot_radius_m)
+        cost[free] = np.minimum(cost[free], 1.0)
+        costs.append(cost)
+        track.append(robot)
+        if k == snap:
+            snap_seen = seen.reshape(rows, cols)
+
+    runs = [_replay(costs, track, goal) for _ in range(repeats)]
+    table = runs[0].copy()
+    table["dstar_ms"] = np.min([r.dstar_ms.to_numpy() for r in runs], axis=0)
+    table["astar_ms"] = np.min([r.astar_ms.to_numpy() for r in runs], axis=0)
+    first = table.iloc[0].to_dict()
+    plan = planning.DStarLite(planning.Grid(costs[snap]), track[snap], goal).plan()
+    return DriveResult(table=table, first_plan=first, known=snap_seen, cost=costs[-1],
+                       track=np.array(track), snapshot_step=snap, snapshot_cost=costs[snap],
+                       snapshot_path=plan.path, goal=goal, m_per_cell=m, warnings=n_warn)
+
+
+def _replay(costs: list[np.ndarray], track: list[tuple[int, int]], goal: tuple[int, int]) -> pd.DataFrame:
+    """Plan along the drive once: D* Lite repairs beside A* from scratch, timed.
+
+    The garbage collector is paused during the replay (as ``timeit`` pauses it), so a
+    collection of unrelated objects is not billed to whichever planner triggered it.
+    """
+    import gc
+
+    enabled = gc.isenabled()
+    try:
+        gc.disable()
+        return _replay_steps(costs, track, goal)
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def _replay_steps(costs, track, goal) -> pd.DataFrame:
+    planner = None
+    prev = None
+    out = []
+    for k, (cost, robot) in enumerate(zip(costs, track)):
+        if planner is None:
+            t0 = time.perf_counter()
+            planner = planning.DStarLite(planning.Grid(cost), robot, goal)
+            res = planner.plan()
+            ms = (time.perf_counter() - t0) * 1e3
+            changed = cost.size
+        else:
+            diff = np.argwhere(cost != prev)
+            t0 = time.perf_counter()
+            planner.update_cells(diff, cost[diff[:, 0], diff[:, 1]])
+            planner.move_start(robot)
+            res = planner.plan()
+            ms = (time.perf_counter() - t0) * 1e3
+            changed = len(diff)
+        t0 = time.perf_counter()
+        ref = planning.astar(planning.Grid(cost), robot, goal)
+        ams = (time.perf_counter() - t0) * 1e3
+        prev = cost
+        out.append({"step": k, "changed": changed, "dstar_ms": ms, "astar_ms": ams,
+                    "dstar_expanded": res.expanded, "astar_expanded": ref.expanded,
+                    "dstar_cost": res.cost, "astar_cost": ref.cost,
+                    "equal_cost": bool((np.isinf(res.cost) and np.isinf(ref.cost))
+                                       or np.isclose(res.cost, ref.cost, rtol=1e-9, atol=1e-9)),
+                    "reached": res.reached})
+    return pd.DataFrame(out)
+
+
+def drive_figure(result: DriveResult):
+    """Left: planning time per step, D* Lite repair against A* from scratch. Right: the
+    planning grid half-way through the drive (white = seen path, black = seen non-path,
+    grey = unseen and assumed free), the robot's track so far and its plan from there."""
+    t = result.table
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(12, 4), gridspec_kw={"width_ratios": [1, 1.3]})
+    rep = t[t.step > 0]
+    ax0.semilogy(rep.step, rep.astar_ms, "o-", ms=3, label="A* from scratch")
+    ax0.semilogy(rep.step, rep.dstar_ms, "o-", ms=3, label="D* Lite repair")
+    ax0.set_xlabel("step")
+    ax0.set_ylabel("planning time per step (ms)")
+    ax0.grid(True, which="both", alpha=0.3)
+    ax0.legend()
+    cost = result.snapshot_cost
+    img = np.full(cost.shape, 0.55)
+    img[np.isinf(cost)] = 0.0
+    k = result.snapshot_step
+    ax1.imshow(img, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+    seen_free = np.isfinite(cost) & result.known
+    ax1.imshow(np.ma.masked_where(~seen_free, np.ones(cost.shape)), cmap="gray", vmin=0, vmax=1,
+               interpolation="nearest")
+    tr = result.track[: k + 1]
+    ax1.plot(tr[:, 1], tr[:, 0], "g-", lw=2, label="robot track")
+    if result.snapshot_path is not None and len(result.snapshot_path):
+        ax1.plot(result.snapshot_path[:, 1], result.snapshot_path[:, 0], "r-", lw=1.5,
+                 label=f"D* Lite plan at step {k}")
+    ax1.plot(result.goal[1], result.goal[0], "bo", label="goal")
+    ax1.set_title(f"planning grid at step {k}, {result.m_per_cell:g} m per cell")
+    ax1.legend(loc="lower right", fontsize=8)
+    ax1.axis("off")
+    fig.tight_layout()
+    return fig
+
+
+def key_figures(fig20: pd.DataFrame, drive_result: DriveResult) -> dict:
+    """The notebook's key figures."""
+    t = drive_result.table
+    rep = t[t.step > 0]
+    dmed = float(rep.dstar_ms.median())
+    amed = float(rep.astar_ms.median())
+    dl = fig20[fig20.algorithm == "dstar-lite"]
+    field = fig20[fig20.algorithm == "field"]
+    both = fig20.pivot_table(index="scene", columns=["map", "algorithm"], values="cost", aggfunc="first")
+    agree = []
+    for mp in ("binary", "density"):
+        if (mp, "dstar-lite") in both and (mp, "astar") in both:
+            a, b = both[(mp, "dstar-lite")], both[(mp, "astar")]
+            agree.extend(((a.isna() & b.isna()) | np.isclose(a, b, rtol=1e-9)).tolist())
+    dens = dl[dl["map"] == "density"]
+    return {
+        "dstar_replan_ms_median": figure(dmed, "ms", note="D* Lite update + repair per drive step, median"),
+        "astar_scratch_ms_median": figure(amed, "ms", note="A* from scratch on the same map, median"),
+        "replan_speedup": figure(amed / dmed, "x", note="astar_scratch_ms_median / dstar_replan_ms_median"),
+        "plans_equal_cost_fraction": figure(float(rep.equal_cost.mean()), "",
+                                            note="drive steps where D* Lite's cost equals fresh A*'s"),
+        "dstar_first_plan_ms": figure(float(drive_result.first_plan["dstar_ms"]), "ms",
+                                      note="first D* Lite plan of the drive, grid set-up included"),
+        "fig20_scenes": figure(int(fig20.scene.nunique()), "", note="frames planned for Figure 20"),
+        "fig20_reached_fraction": figure(float(dl.reached.mean()), "",
+                                         note="D* Lite plans (binary and density) that reach the goal"),
+        "fig20_dstar_equals_astar_fraction": figure(float(np.mean(agree)) if agree else 0.0, "",
+                                                    note="Figure 20 plans where D* Lite's cost equals A*'s"),
+        "fig20_density_on_path_fraction": figure(
+            float(dens.path_fraction.mean()) if dens.reached.any() else 0.0, "",
+            note="share of the density plans' cells the detector called path"),
+        "field_local_minimum_fraction": figure(float((field.reason == "local_minimum").mean()), "",
+                                               note="potential-field runs stuck in a local minimum (no fallback)"),
+        "drive_mask_warnings": figure(int(drive_result.warnings), "",
+                                      note="drive frames where the detector found no path"),
+    }
