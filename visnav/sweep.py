@@ -60,6 +60,7 @@ import importlib
 import inspect
 import itertools
 import json
+import logging
 import math
 import os
 import socket
@@ -698,8 +699,10 @@ def _run_on_dask(tgt: Target, todo: list[dict], out: Path, *, scheduler: str | N
             raise ValueError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     else:
         n = workers or min(len(todo), os.cpu_count() or 1)
+        # Worker warnings (e.g. a nanny killing a slow-to-exit worker at close) would
+        # clutter the progress bar; a point's own failure is recorded in its status.json.
         cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=None)
+                                           dashboard_address=":0", silence_logs=logging.ERROR)
         client = distributed.Client(cluster)
     try:
         futures = {}
