@@ -27,7 +27,7 @@ irradiance ``E_sky`` has radiance ``E_sky``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, Literal
 

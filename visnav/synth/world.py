@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -146,6 +146,9 @@ class World:
             return np.ones(self.grid.shape, np.float32)
         key = ("sunvis", round(lighting.sun_elevation_deg, 6), round(lighting.sun_azimuth_deg, 6))
         if key not in self._cache:
+            old = [k for k in self._cache if isinstance(k, tuple) and k and k[0] == "sunvis"]
+            for k in old[:-7]:  # keep the 8 most recent sun directions (7 MB each at 40 m / 3 cm)
+                del self._cache[k]
             self._cache[key] = _sun_visibility(self, lighting.sun_elevation_deg, lighting.sun_azimuth_deg)
         return self._cache[key]
 
