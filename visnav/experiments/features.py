@@ -458,15 +458,30 @@ def corners_on_shadow_edges(
 
 
 def synth_shadow_frames(pairs: Sequence[Pair], horizon_margin_px: int = 10) -> list[tuple]:
-    """Fig 9 inputs from synthetic pairs: the first frame of each, counted on the ground
-    more than ``horizon_margin_px`` below the horizon (far ground is a blur of shadows)."""
+    """Fig 9 inputs from synthetic pairs: both frames of each pair that have cast shadows,
+    counted on the ground more than ``horizon_margin_px`` below the horizon (the far
+    ground is a blur of shadows)."""
     out = []
     for p in pairs:
-        if p.source != "synth" or not p.meta["shadow1"].any():
+        if p.source != "synth":
             continue
         ground = features.erode_mask(p.meta["ground1"], horizon_margin_px)
-        out.append((p.name, p.rgb1, p.meta["shadow1"], ground))
+        t1, t2 = p.meta["times"]
+        for k, (rgb, shadow, t) in enumerate(((p.rgb1, p.meta["shadow1"], t1), (p.rgb2, p.meta["shadow2"], t2))):
+            if (shadow & ground).any():
+                out.append((f"{p.name.split(' (')[0]} at {t:g}h", rgb, shadow, ground))
     return out
+
+
+def most_shadowed(frames: Sequence[tuple], edge_px: int = 3) -> tuple:
+    """The frame whose shadow-edge band covers the largest share of its counted area."""
+    def share(f):
+        _, _, shadow, valid = f
+        e = shadow_edges(shadow, edge_px)
+        return float(e[valid].mean()) if valid is not None and valid.any() else float(e.mean())
+    if not frames:
+        raise ValueError("frames must not be empty, got no frames")
+    return max(frames, key=share)
 
 
 def photo_shadow_frames(max_side: int = 480) -> list[tuple]:
