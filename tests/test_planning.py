@@ -376,6 +376,26 @@ def test_is_valid_path_rejections():
     assert not P.is_valid_path(grid, np.array([(7, 0)]))
 
 
+def test_reachable_is_4_connectivity_under_the_corner_rule():
+    mask = np.ones((3, 3), bool)
+    mask[0, 1] = mask[1, 0] = False  # (0, 0) touches the rest only diagonally, past blocked corners
+    reach = P.reachable(P.grid_from_mask(mask), (2, 2))
+    assert not reach[0, 0] and reach[1, 1] and reach.sum() == 6
+    assert P.astar(P.grid_from_mask(mask), (2, 2), (0, 0)).reason == "unreachable"
+    assert not P.reachable(P.grid_from_mask(mask), (0, 1)).any()  # blocked start
+
+
+def test_auto_goal_topmost_reachable_row_middle():
+    mask = np.zeros((10, 11), bool)
+    mask[3:, 2:9] = True   # the path
+    mask[0:2, 0:4] = True  # a higher blob the robot cannot reach
+    grid = P.grid_from_mask(mask)
+    assert P.auto_goal(grid, (9, 5)) == (3, 5)
+    lone = np.zeros((4, 4), bool)
+    lone[3, 1] = True
+    assert P.auto_goal(P.grid_from_mask(lone), (3, 1)) is None
+
+
 # --------------------------------------------------------------------------- bad input
 
 

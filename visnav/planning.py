@@ -175,7 +175,7 @@ class _Padded:
 
     wp: int
     offsets: tuple[int, ...]
-    cost: list
+    cost: np.ndarray
     w8: np.ndarray
     weights: tuple[memoryview, ...]
 
@@ -190,7 +190,7 @@ class _Padded:
         w8.setflags(write=False)
         # memoryviews index like lists (a Python float per item) at no conversion cost
         weights = tuple(memoryview(w8[k]) for k in range(8))
-        return _Padded(wp=wp, offsets=offsets, cost=cp.ravel().tolist(), w8=w8, weights=weights)
+        return _Padded(wp=wp, offsets=offsets, cost=cp.ravel(), w8=w8, weights=weights)
 
     def index(self, cell: tuple[int, int]) -> int:
         return (cell[0] + 1) * self.wp + cell[1] + 1
@@ -552,7 +552,7 @@ class DStarLite:
         pad = grid._padded
         self._wp = pad.wp
         self._offsets = pad.offsets
-        self._pcost = list(pad.cost)
+        self._pc = pad.cost.copy()  # padded flat costs, written by update_cells
         self._w8 = pad.w8.copy()  # (8, n) step costs, written by update_cells
         self._w = tuple(memoryview(self._w8[k]) for k in range(8))
         self._hscale = grid.min_cost
@@ -591,7 +591,7 @@ class DStarLite:
         self._hl = memoryview(_octile_flat(self._shape[0] + 2, self._wp, self._cell(s), self._hscale))
 
     def _initialise(self) -> None:
-        n = len(self._pcost)
+        n = len(self._pc)
         self._g = [INF] * n
         self._rhs = [INF] * n
         self._open: dict[int, tuple[float, float, int]] = {}
@@ -686,18 +686,14 @@ class DStarLite:
             raise ValueError("new_costs must be > 0 or inf (blocked), got NaN or a value <= 0")
         self._cost[rows, cols] = costs
         wp = self._wp
-        flat = ((rows + 1) * wp + cols + 1).tolist()
-        pcost = self._pcost
-        for i, c in zip(flat, costs.tolist()):
-            pcost[i] = c
+        flat = (rows + 1) * wp + cols + 1
+        self._pc[flat] = costs
         # Every cell of the 3x3 block around a changed cell has a changed outgoing step
         # (into the cell, or diagonally past its corner).
-        affected = set()
-        for i in flat:
-            for d in (-wp - 1, -wp, -wp + 1, -1, 0, 1, wp - 1, wp, wp + 1):
-                r, c = divmod(i + d, wp)
-                if 1 <= r <= h and 1 <= c <= w:
-                    affected.add(i + d)
+        ring = np.array([-wp - 1, -wp, -wp + 1, -1, 0, 1, wp - 1, wp, wp + 1])
+        near = np.unique((flat[:, None] + ring[None, :]).ravel())
+        r, c = np.divmod(near, wp)
+        affected = near[(r >= 1) & (r <= h) & (c >= 1) & (c <= w)]
         self._recompute_weights(affected)
         cheapest = float(costs.min())
         if not self._initialised:
@@ -708,7 +704,7 @@ class DStarLite:
             self._hscale = cheapest
             self._rekey()
         t, g, rhs, W, offs = self._t, self._g, self._rhs, self._w, self._offsets
-        for u in affected:
+        for u in affected.tolist():
             if u != t:
                 best = INF
                 for k in range(8):
@@ -718,22 +714,20 @@ class DStarLite:
                 rhs[u] = best
             self._update_vertex(u)
 
-    def _recompute_weights(self, cells: set) -> None:
-        pc, W, offs = self._pcost, self._w, self._offsets
-        wp = self._wp
-        for u in cells:
-            cu = pc[u]
-            for k in range(8):
-                v = u + offs[k]
-                dr, dc = _STEPS[k]
-                if dr and dc and (pc[u + dr * wp] == INF or pc[u + dc] == INF):
-                    wk = INF
-                else:
-                    wk = (0.5 * _LENGTHS[k]) * (cu + pc[v])
-                W[k][u] = wk
-                W[_REVERSE[k]][v] = wk  # the reverse step costs exactly the same
+    def _recompute_weights(self, cells: np.ndarray) -> None:
+        """Recompute, with numpy, every step out of ``cells`` and the reverse steps."""
+        pc, w8, wp = self._pc, self._w8, self._wp
+        from_cost = pc[cells]
+        for k, ((dr, dc), length) in enumerate(zip(_STEPS, _LENGTHS)):
+            to = cells + self._offsets[k]
+            # same operands in the same order as _step_weights, so the same floats
+            wk = (0.5 * length) * (from_cost + pc[to])
+            if dr and dc:
+                wk[np.isinf(pc[cells + dr * wp]) | np.isinf(pc[cells + dc])] = np.inf
+            w8[k, cells] = wk
+            w8[_REVERSE[k], to] = wk  # the reverse step costs exactly the same
 
-    def _compute_shortest_path(self) -> int:
+    def _compute_shortest_path(self, full: bool = False) -> int:
         # ComputeShortestPath of the optimised D* Lite, with UpdateVertex inlined where
         # it is hot. A vertex whose rhs did not change needs no UpdateVertex: its queue
         # entry is still right, or is re-keyed when it reaches the top.
@@ -741,6 +735,7 @@ class DStarLite:
         open_, heap = self._open, self._heap
         s, t, km = self._s, self._t, self._km
         pop, push = heappop, heappush
+        pairs = tuple(zip(offs, W))
         expanded = 0
         while heap:
             top = heap[0]
@@ -751,7 +746,7 @@ class DStarLite:
             k1, k2 = top[0], top[1]
             gs, rs = g[s], rhs[s]
             ms = gs if gs < rs else rs
-            if not (k1 < ms + km or (k1 == ms + km and k2 < ms) or rs > gs):
+            if not full and not (k1 < ms + km or (k1 == ms + km and k2 < ms) or rs > gs):
                 break
             pop(heap)
             gu, ru = g[u], rhs[u]
@@ -766,9 +761,9 @@ class DStarLite:
             if gu > ru:  # overconsistent: settle u, offer it to its neighbours
                 g[u] = ru
                 del open_[u]
-                for k in range(8):
-                    x = W[k][u] + ru
-                    v = u + offs[k]
+                for off, wk in pairs:
+                    x = wk[u] + ru
+                    v = u + off
                     if x < rhs[v] and v != t:
                         rhs[v] = x
                         gv = g[v]
@@ -822,9 +817,24 @@ class DStarLite:
         if self._start == self._goal:
             return PlanResult(np.array([self._start]), 0.0, 0, True, None, "dstar-lite")
         expanded = self._compute_shortest_path()
-        s, t = self._s, self._t
-        if self._rhs[s] == INF:
+        if self._rhs[self._s] == INF:
             return _failure("unreachable", "dstar-lite", expanded)
+        extracted = self._extract()
+        if extracted is None:
+            # The repair stops once the start is consistent; a cell further along whose g
+            # is still stale can send the greedy walk in a circle (floating-point ties
+            # after many repairs). Settling the whole queue makes every g exact.
+            expanded += self._compute_shortest_path(full=True)
+            extracted = self._extract()
+            if extracted is None:  # pragma: no cover - would be a bug in the repair itself
+                raise RuntimeError("D* Lite path extraction failed: the search state is inconsistent")
+        path, total = extracted
+        cells = np.array([self._cell(i) for i in path])
+        return PlanResult(cells, total, expanded, True, None, "dstar-lite")
+
+    def _extract(self) -> tuple[list[int], float] | None:
+        """Walk from the start to the goal by least step cost + g; None on a loop."""
+        s, t = self._s, self._t
         g, W, offs = self._g, self._w, self._offsets
         path = [s]
         seen = {s}
@@ -837,14 +847,13 @@ class DStarLite:
                 x = w + g[u + offs[k]]
                 if x < best:
                     best, bv, bw = x, u + offs[k], w
-            if bv < 0 or bv in seen:  # cannot happen after a completed repair
-                raise RuntimeError("D* Lite path extraction failed: the search state is inconsistent")
+            if bv < 0 or bv in seen:
+                return None
             total += bw
             path.append(bv)
             seen.add(bv)
             u = bv
-        cells = np.array([self._cell(i) for i in path])
-        return PlanResult(cells, total, expanded, True, None, "dstar-lite")
+        return path, total
 
 
 def dstar_lite(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:
