@@ -305,3 +305,262 @@ def key_figures(summary_all: pd.DataFrame, observation: str, particles: pd.DataF
             figs["ms_per_step_max_particles"] = figure(float(last["ms_per_step"]), "ms",
                                                        note=f"{int(last['n_particles'])} particles, whole step incl. bookkeeping")
     return figs
+
+
+# ------------------------------------------------ beyond the thesis: real keypoints
+
+
+@dataclass(frozen=True)
+class KeypointTracks:
+    """SIFT keypoints tracked through a rendered sequence, as landmark observations.
+
+    Attributes
+    ----------
+    truth : (T, 3) float64
+        True poses in the first frame's frame.
+    vo : (T - 1, 3) float64
+        Visual-odometry increments: a RANSAC rigid fit of each frame pair's matched
+        ground points (the thesis's motion input); a pair without a fit repeats the
+        previous increment.
+    vo_ok : (T - 1,) bool
+        Pairs with a fit.
+    observations : list of (M_t, 2) float64
+        Range (m) and bearing (rad) of each tracked keypoint's ground point, robot frame.
+    ids : list of (M_t,) int64
+        Track id of each observation (a track = one ground point matched through at
+        least ``min_track_length`` frames).
+    landmarks_true : (N, 2) float64
+        Each track's true ground position: its ground points placed with the true poses
+        and averaged (flat ground and an exact camera, so only keypoint localisation
+        error remains).
+    keypoints_per_frame : float
+    matches_per_pair : float
+    """
+
+    truth: np.ndarray
+    vo: np.ndarray
+    vo_ok: np.ndarray
+    observations: list
+    ids: list
+    landmarks_true: np.ndarray
+    keypoints_per_frame: float
+    matches_per_pair: float
+
+
+def track_keypoints(seq, space: str = "gray", contrast_threshold: float = 0.01, ratio: float = 0.8,
+                    max_range_m: float = 6.0, ransac_threshold_m: float = 0.05, min_inliers: int = 6,
+                    min_track_length: int = 3, seed: int = 0) -> KeypointTracks:
+    """Detect SIFT inside each frame's path mask, match consecutive frames, chain tracks.
+
+    Parameters
+    ----------
+    seq : visnav.synth.Sequence
+        Rendered frames with their truth (path masks, camera, poses).
+    space : str
+        Image the keypoints are found on (:func:`visnav.features.to_space`).
+    contrast_threshold : float
+        SIFT contrast threshold (the synthetic ground's texture is faint).
+    ratio : float
+        Lowe's ratio for matching (mutual matches only).
+    max_range_m : float
+        Keypoints whose ground point lies farther than this are not used.
+    ransac_threshold_m : float
+        Inlier distance of the rigid fit; only inlier matches continue a track.
+    min_inliers : int
+        Fewest inliers for a visual-odometry fit.
+    min_track_length : int
+        Tracks seen in fewer frames are not used as landmarks.
+    seed : int
+        Seeds RANSAC.
+    """
+    from visnav import features, geometry, motion
+
+    cam = seq.camera
+    kps, ground = [], []
+    for fr in seq.frames:
+        kp = features.detect_and_describe(features.to_space(fr.rgb, space), fr.path_mask,
+                                          contrast_threshold=contrast_threshold)
+        g = geometry.image_to_ground(cam, kp.xy.astype(np.float64), above_horizon="nan") if len(kp) else np.zeros((0, 2))
+        g = np.asarray(g).reshape(-1, 2)
+        ok = np.all(np.isfinite(g), axis=1) & (np.hypot(g[:, 0], g[:, 1]) <= max_range_m)
+        keep = np.flatnonzero(ok)
+        kps.append(features.Keypoints(kp.xy[keep], kp.size[keep], kp.angle[keep], kp.response[keep],
+                                      kp.descriptors[keep]))
+        ground.append(g[keep])
+    T = len(kps)
+    track = [np.full(len(k), -1, dtype=np.int64) for k in kps]
+    n_tracks = 0
+    vo = np.zeros((T - 1, 3))
+    vo_ok = np.zeros(T - 1, dtype=bool)
+    n_matches = []
+    rng = np.random.default_rng(seed)
+    for t in range(1, T):
+        m = features.match(kps[t - 1], kps[t], ratio=ratio, mutual=True)
+        n_matches.append(len(m))
+        inl = np.zeros(len(m), dtype=bool)
+        if len(m) >= max(min_inliers, 2):
+            p, q = ground[t - 1][m.pairs[:, 0]], ground[t][m.pairs[:, 1]]
+            inc, inl = motion.fit_se2_ransac(p, q, ransac_threshold_m, iterations=300, rng=rng)
+            if inl.sum() >= min_inliers:
+                vo[t - 1], vo_ok[t - 1] = inc, True
+        if not vo_ok[t - 1]:
+            inl[:] = False
+            vo[t - 1] = vo[t - 2] if t >= 2 else 0.0  # hold the last speed
+        for i, j in m.pairs[inl]:
+            if track[t - 1][i] < 0:
+                track[t - 1][i] = n_tracks
+                n_tracks += 1
+            track[t][j] = track[t - 1][i]
+    # Keep tracks seen in at least min_track_length frames and number them 0..N-1: a
+    # landmark seen twice barely constrains the pose, and each slot costs every particle.
+    length = np.zeros(n_tracks, dtype=np.int64)
+    for tr in track:
+        np.add.at(length, tr[tr >= 0], 1)
+    relabel = np.full(n_tracks, -1, dtype=np.int64)
+    long_enough = length >= min_track_length
+    relabel[long_enough] = np.arange(int(long_enough.sum()))
+    track = [np.where(tr >= 0, relabel[np.maximum(tr, 0)], -1) for tr in track]
+    n_tracks = int(long_enough.sum())
+    truth = slam.relative(seq.poses[0], seq.poses)
+    obs, ids = [], []
+    sums = np.zeros((n_tracks, 2))
+    counts = np.zeros(n_tracks)
+    for t in range(T):
+        k = track[t] >= 0
+        g = ground[t][k]
+        obs.append(np.column_stack([np.hypot(g[:, 0], g[:, 1]), np.arctan2(g[:, 1], g[:, 0])]) if k.any() else np.zeros((0, 2)))
+        ids.append(track[t][k])
+        w = slam.range_bearing_inverse(truth[t], obs[-1]) if k.any() else np.zeros((0, 2))
+        np.add.at(sums, track[t][k], w)
+        np.add.at(counts, track[t][k], 1.0)
+    lm_true = sums / np.maximum(counts, 1.0)[:, None]
+    return KeypointTracks(truth, vo, vo_ok, obs, ids, lm_true, float(np.mean([len(k) for k in kps])),
+                          float(np.mean(n_matches)) if n_matches else 0.0)
+
+
+def keypoint_slam(tracks: KeypointTracks, n_particles: int = 100, motion_std=(0.003, 0.003, 0.002),
+                  range_std: float = 0.05, bearing_std: float = 0.005, extra_odometry_std=(0.0, 0.0, 0.0),
+                  seed: int = 0) -> dict:
+    """FastSLAM on tracked keypoints with visual odometry as the motion input.
+
+    ``extra_odometry_std`` adds Gaussian noise to every visual-odometry increment (a
+    worse odometer, such as the thesis's); the filter's motion noise is then
+    ``hypot(motion_std, extra_odometry_std)``. Returns a dict of the filtered and
+    odometry paths (T, 3), cloud std, and the pose and landmark RMSE of the filter and
+    of the odometry alone.
+    """
+    rng = np.random.default_rng(seed)
+    extra = np.asarray(extra_odometry_std, dtype=np.float64)
+    vo = tracks.vo + rng.standard_normal(tracks.vo.shape) * extra
+    n_lm = max(int(tracks.landmarks_true.shape[0]), 1)
+    f = slam.FastSLAM(n_particles, n_lm, motion_std=np.hypot(np.asarray(motion_std, dtype=np.float64), extra),
+                      model=slam.RangeBearing(range_std, bearing_std), rng=rng)
+    T = tracks.truth.shape[0]
+    est, std = np.empty((T, 3)), np.empty((T, 3))
+    for t in range(T):
+        if t:
+            f.predict(vo[t - 1])
+        f.update(tracks.observations[t], ids=tracks.ids[t])
+        e = f.estimate()
+        est[t], std[t] = e.pose, e.std
+    odo = slam.integrate_odometry(vo)
+    e = f.estimate("best")
+    seen = e.seen[: tracks.landmarks_true.shape[0]]
+    lm_err = np.linalg.norm(e.landmarks[: seen.size][seen] - tracks.landmarks_true[seen], axis=1)
+    # Odometry map: each track placed from its first observation with the odometry pose.
+    odo_lm = np.zeros_like(tracks.landmarks_true)
+    placed = np.zeros(tracks.landmarks_true.shape[0], dtype=bool)
+    for t in range(T):
+        ids = tracks.ids[t]
+        new = ~placed[ids]
+        if new.any():
+            odo_lm[ids[new]] = slam.range_bearing_inverse(odo[t], tracks.observations[t][new])
+            placed[ids[new]] = True
+    odo_err = np.linalg.norm(odo_lm[placed] - tracks.landmarks_true[placed], axis=1)
+    rm = lambda e: float(np.sqrt(np.mean(np.sum(e * e, axis=1))))  # noqa: E731
+    return {
+        "filtered": est, "cloud_std": std, "odometry": odo, "landmarks": e.landmarks[seen],
+        "pose_rmse_filter_m": rm(est[:, :2] - tracks.truth[:, :2]),
+        "pose_rmse_odometry_m": rm(odo[:, :2] - tracks.truth[:, :2]),
+        "landmark_rmse_filter_m": float(np.sqrt(np.mean(lm_err**2))) if lm_err.size else 0.0,
+        "landmark_rmse_odometry_m": float(np.sqrt(np.mean(odo_err**2))) if odo_err.size else 0.0,
+        "n_tracks": int(tracks.landmarks_true.shape[0]),
+    }
+
+
+def keypoint_runs(seeds=range(3), n_frames: int = 60, step_m: float = 0.1, n_particles: int = 100,
+                  motion_std=(0.003, 0.003, 0.002), space: str = "gray",
+                  extra_odometry_std=(0.0, 0.0, 0.0)) -> list[tuple[KeypointTracks, dict]]:
+    """Render a sequence per seed, track its keypoints and run the filter on them.
+
+    Each seed gives two runs on the same tracks: visual odometry as measured
+    (``odometry="vo"``) and with ``extra_odometry_std`` noise added (``"vo+noise"``),
+    the latter only when that noise is not zero.
+    """
+    from visnav import synth
+
+    out = []
+    noisy = bool(np.any(np.asarray(extra_odometry_std, dtype=np.float64) > 0))
+    for s in seeds:
+        seq = synth.render_sequence(n_frames=n_frames, step_m=step_m, seed=int(s))
+        tr = track_keypoints(seq, space=space, seed=int(s))
+        out.append((tr, {"seed": int(s), "odometry_input": "vo", **keypoint_slam(tr, n_particles, motion_std, seed=int(s))}))
+        if noisy:
+            r = keypoint_slam(tr, n_particles, motion_std, extra_odometry_std=extra_odometry_std, seed=int(s))
+            out.append((tr, {"seed": int(s), "odometry_input": "vo+noise", **r}))
+    return out
+
+
+def keypoint_table(runs: list[tuple[KeypointTracks, dict]]) -> pd.DataFrame:
+    """Filter against visual odometry alone, one row per run of :func:`keypoint_runs`."""
+    rows = []
+    for tr, r in runs:
+        rows.append({"seed": r["seed"], "odometry_input": r["odometry_input"], "keypoints_per_frame": tr.keypoints_per_frame,
+                     "matches_per_pair": tr.matches_per_pair, "vo_ok_share": float(tr.vo_ok.mean()),
+                     "n_tracks": r["n_tracks"],
+                     **{key: r[key] for key in ("pose_rmse_filter_m", "pose_rmse_odometry_m",
+                                          "landmark_rmse_filter_m", "landmark_rmse_odometry_m")}})
+    return pd.DataFrame(rows)
+
+
+def figure_keypoints(runs: list[tuple[KeypointTracks, dict]]):
+    """Per run: true path, visual odometry and filtered paths with the keypoint map; cloud std."""
+    fig, axes = plt.subplots(len(runs), 2, figsize=(11, 3.8 * len(runs)), squeeze=False)
+    for i, (tr, r) in enumerate(runs):
+        a, c = axes[i]
+        a.plot(tr.landmarks_true[:, 0], tr.landmarks_true[:, 1], ".", color="0.7", ms=2, label="keypoints (true)")
+        a.plot(r["landmarks"][:, 0], r["landmarks"][:, 1], ".", color="orange", ms=2, label="keypoints (filter)")
+        a.plot(tr.truth[:, 0], tr.truth[:, 1], "k:", lw=1.2, label="truth")
+        a.plot(r["odometry"][:, 0], r["odometry"][:, 1], "b-", lw=1.2, label="visual odometry")
+        a.plot(r["filtered"][:, 0], r["filtered"][:, 1], "r-", lw=1.2, label="particle filter")
+        a.set_aspect("equal", adjustable="datalim")
+        a.set_xlabel("x (m)")
+        a.set_ylabel("y (m)")
+        a.set_title(f"VO RMSE {r['pose_rmse_odometry_m']:.3f} m, filter {r['pose_rmse_filter_m']:.3f} m, "
+                    f"{r['n_tracks']} tracks", fontsize=9)
+        if i == 0:
+            a.legend(fontsize=7, markerscale=4)
+        t = np.arange(r["cloud_std"].shape[0])
+        c.plot(t, r["cloud_std"][:, 0], label="std x")
+        c.plot(t, r["cloud_std"][:, 1], label="std y")
+        c.set_xlabel("frame")
+        c.set_ylabel("m")
+        c.set_title("particle cloud standard deviation", fontsize=9)
+        c.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def keypoint_figures(table: pd.DataFrame) -> dict:
+    """Key figures of the keypoint runs (means over seeds), per odometry input."""
+    figs = {}
+    for name, g in table.groupby("odometry_input", sort=False):
+        tag = "vo" if name == "vo" else "noisy_vo"
+        n = int(g["seed"].nunique())
+        figs[f"keypoints_{tag}_pose_rmse_filter_m"] = figure(float(g["pose_rmse_filter_m"].mean()), "m",
+                                                             note=f"FastSLAM on tracked SIFT keypoints, {name} input, {n} seeds")
+        figs[f"keypoints_{tag}_pose_rmse_odometry_m"] = figure(float(g["pose_rmse_odometry_m"].mean()), "m",
+                                                               note=f"{name} alone, {n} seeds")
+        figs[f"keypoints_{tag}_landmark_rmse_filter_m"] = figure(float(g["landmark_rmse_filter_m"].mean()), "m",
+                                                                 note=f"tracked keypoints' ground positions, {name} input")
+    return figs
