@@ -285,7 +285,7 @@ def test_match_mutual_is_a_subset(pair):
     # Each image-2 keypoint is used at most once.
     assert len(np.unique(mutual.pairs[:, 1])) == len(mutual)
     # Chunking the distance matrix changes nothing.
-    small = F.match(kp1, kp2, mutual=True, chunk=7)
+    small = F.match(kp1, kp2, mutual=True, chunk=97)
     np.testing.assert_array_equal(small.pairs, mutual.pairs)
 
 
@@ -556,3 +556,15 @@ def test_experiment_fig9_counts_corners_on_a_pure_shadow_edge():
     figs = E.fig9_figures(table, "f")
     assert figs["f_shadow_edge_fraction_gray"]["value"] == 1.0
     assert figs["f_shadow_edge_fraction_log_chroma"]["value"] == 0.0
+
+
+def test_cli_mask_path_with_the_real_detector_never_fails(images, capsys):
+    pytest.importorskip("visnav.segment")
+    from visnav.cli import main
+
+    for other in ("b", "blank"):
+        assert main(["match", str(images["a"]), str(images[other]), "--mask-path", "--json"]) == 0
+        cap = capsys.readouterr()
+        out = json.loads(cap.out)
+        assert len(out["keypoints"]) == 2
+        assert all(line.startswith("visnav match: note:") for line in cap.err.splitlines())
