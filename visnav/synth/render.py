@@ -13,8 +13,10 @@ How a frame is made (and why it is fast)
    with :func:`visnav.geometry.ground_homography`, with its footprint on the ground
    (which pyramid level to read).
 3. **Per frame** the ground points are moved to the world by the SE(2) pose and the
-   pyramid is sampled with ``cv2.remap`` (trilinear between levels); haze fades distant
-   ground toward the horizon sky; pixels above the horizon get a sky gradient.
+   pyramid is sampled with ``cv2.remap`` (trilinear between levels), a periodic sub-cell
+   detail texture adds albedo grain close to the camera, haze fades distant ground
+   toward the horizon sky; pixels above the horizon get a sky gradient and a distant
+   tree line (foliage under the same sun and sky, 150 m away through the haze).
 4. **The camera**: exposure (auto: mean ground level 0.2), shot and read noise, white
    balance (grey world, fixed for a 5500 K reference, or none), sRGB encoding, optional
    JPEG (in memory, ``cv2.imencode``).
@@ -37,7 +39,7 @@ import numpy as np
 from visnav._checks import check_int, check_positive
 from visnav.geometry import Camera, default_camera, ground_homography, horizon_row, se2_relative
 from visnav.synth.lighting import Lighting
-from visnav.synth.spectra import Sensor, linear_to_srgb, planck, reflectance
+from visnav.synth.spectra import MATERIALS, Sensor, linear_to_srgb, planck, reflectance
 from visnav.synth.world import World
 
 __all__ = ["Capture", "Frame", "render_frame", "material_responses", "ground_radiance",
@@ -232,11 +234,16 @@ def _prepared(world: World, lighting: Lighting, sensor: Sensor) -> dict:
     for _ in range(_LEVELS - 1):
         pyr.append(cv2.pyrDown(pyr[-1]))
     sky_rgb = sensor.response(lighting.sky_spectrum()).astype(np.float32)
-    from visnav.synth.spectra import MATERIALS
-
     detail_amp = np.array([MATERIALS[m].contrast for m in world.materials], np.float32)
+    # Distant tree line: foliage (a darkened grass reflectance) under the sky and a
+    # share of the sun (its sunlit and shaded sides averaged), seen through haze.
+    leaf = 0.45 * reflectance("grass", 0)
+    foliage = sensor.response(leaf * (lighting.sky_spectrum() + 0.4 * lighting.sun_spectrum()))
+    t_far = math.exp(-3.0 * _TREELINE_M / lighting.visibility_m)
+    horizon = sky_rgb * (1.5 if lighting.has_sun else 1.0 / 1.8)
+    trees = (foliage * t_far + horizon * (1 - t_far)).astype(np.float32)
     entry = {"pyramid": pyr, "mean": L.reshape(-1, 3).mean(axis=0), "sky": sky_rgb, "vis": vis,
-             "detail_amp": detail_amp}
+             "detail_amp": detail_amp, "trees": trees}
     # Keep at most a few lightings per world: the rasters are tens of MB each.
     old = [k for k in cache if isinstance(k, tuple) and k and k[0] == "radiance"]
     for k in old[:-3]:
@@ -340,6 +347,37 @@ def _frame_plan(camera: Camera, m_per_cell: float) -> dict:
 
 
 _SKY_CACHE: dict = {}
+_TREELINE_M = 150.0  # distance of the tree line on the horizon, metres
+
+
+@lru_cache(maxsize=8)
+def _treeline_profile(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    # Tree-line height (radians above the horizon) as a periodic function of azimuth:
+    # a random Fourier series, clipped so that gaps (open horizon) appear.
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 19]))
+    k = np.arange(1, 61)
+    amp = rng.normal(0, 1, (2, len(k))) / k ** 0.8
+    az = np.linspace(0, 2 * math.pi, 2048, endpoint=False)
+    prof = (amp[0] @ np.cos(np.outer(k, az)) + amp[1] @ np.sin(np.outer(k, az)))
+    prof = prof / prof.std()
+    h = np.radians(np.clip(0.9 + 0.8 * prof, 0.0, None)).astype(np.float32)
+    shade = (0.8 + 0.2 * np.tanh(np.roll(prof, 7) - prof)).astype(np.float32)  # crowns lit unevenly
+    return h, shade
+
+
+def _draw_treeline(lin: np.ndarray, rays: dict, camera: Camera, pose: np.ndarray, seed: int,
+                   trees: np.ndarray) -> None:
+    h, shade = _treeline_profile(seed)
+    n = len(h)
+    u = np.arange(camera.width, dtype=np.float64)
+    az = pose[2] + np.arctan2(camera.cx - u, camera.fx)  # left of the optical axis = larger azimuth
+    idx = (np.mod(az, 2 * math.pi) / (2 * math.pi) * n).astype(np.int64) % n
+    top = h[idx][None, :]
+    sky = ~rays["ground"]
+    mask = sky & (rays["elev"] < top)
+    if mask.any():
+        col = np.broadcast_to(shade[idx][None, :], mask.shape)[mask]
+        lin[mask] = trees[None, :] * col[:, None]
 
 
 def _sky_terms(camera: Camera, lighting: Lighting, sensor_key: tuple,
@@ -469,6 +507,7 @@ def render_frame(world: World, pose: Any, camera: Camera | None = None,
     lin *= t
     lin += air_term
     np.copyto(lin, sky_img, where=~plan["ground3"])
+    _draw_treeline(lin, rays, camera, pose, world.seed, prep["trees"])
 
     path_mask = np.zeros(camera.shape, bool)
     path_mask[inside] = world.path[ri, ci]

@@ -189,7 +189,7 @@ def render_sequence(world: World | None = None, n_frames: int = 200, step_m: flo
     ----------
     world : World, optional
         Defaults to ``make_world(seed, "curved", size_m)`` with ``size_m`` just large
-        enough for the drive.
+        enough for the drive (3 cm cells, coarser beyond a 60 m world).
     n_frames : int
         Frames to render (>= 1).
     step_m : float
@@ -213,9 +213,11 @@ def render_sequence(world: World | None = None, n_frames: int = 200, step_m: flo
     camera, sensor, capture = _resolve(camera, sensor, capture)
     lighting = lighting or Lighting.at(10.0, "clear")
     if world is None:
-        # A curved path runs about 1.1x the distance across the world.
-        size = max(24.0, 1.0 + (n - 1) * step + _LOOKAHEAD_M + 2 * 3.0 + 2.0)
-        world = make_world(seed, "curved", size_m=math.ceil(size))
+        # The curved centre line is longer than the 6 m-shorter span it crosses, so this
+        # size always leaves room for the drive and the look-ahead. Long drives get
+        # coarser cells (at most 2000 x 2000 of them, i.e. ~0.5 GB of rasters at most).
+        size = math.ceil(max(24.0, 1.0 + (n - 1) * step + _LOOKAHEAD_M + 2 * 3.0 + 2.0))
+        world = make_world(seed, "curved", size_m=size, m_per_cell=min(max(0.03, size / 2000.0), 0.1))
     ss = np.random.SeedSequence([seed, 7])
     r_traj, r_noise = (np.random.default_rng(s) for s in ss.spawn(2))
     poses = trajectory(world, n, step_m=step, wobble_m=wobble_m, rng=r_traj)
