@@ -16,11 +16,12 @@ a neighbour b costs**
     ``length(a, b) * (cost[a] + cost[b]) / 2``,
 
 where ``length`` is 1 for a horizontal or vertical step and sqrt(2) for a diagonal one
-(the mean of the two cells' costs times the distance between their centres, the
-convention of scikit-image's ``MCP_Geometric``). A step into a blocked cell costs
-``inf``, and so does a diagonal step that cuts the corner of a blocked cell (either of
-the two cells it passes between is blocked): a robot cannot squeeze between two
-diagonally touching obstacles. Every function here (:func:`astar`, :class:`DStarLite`,
+(the mean of the two cells' costs times the distance between their centres, as in
+scikit-image's ``MCP_Geometric``). A step into a blocked cell costs ``inf``, and so
+does a diagonal step that cuts the corner of a blocked cell (either of the two cells it
+passes between is blocked): a robot cannot squeeze between two diagonally touching
+obstacles. (``MCP_Geometric`` does allow such steps, so on grids with blocked cells its
+costs can be slightly lower.) Every function here (:func:`astar`, :class:`DStarLite`,
 :func:`potential_field`, :func:`path_cost`, :func:`is_valid_path`) uses this one
 convention, so a path's cost means the same thing whichever planner found it. The cost
 of a path is the sum of its steps; a single-cell path costs 0.
@@ -60,7 +61,7 @@ Examples
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from heapq import heapify, heappop, heappush
 from typing import Any, Sequence
