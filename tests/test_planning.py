@@ -229,6 +229,18 @@ def test_dstar_replans_equal_fresh_astar(seed):
         check_result(grid, res, planner.start, goal)
 
 
+@pytest.mark.parametrize("seed", range(10))
+def test_dstar_changes_before_the_first_plan(seed):
+    rng = np.random.default_rng(2000 + seed)
+    planner = P.DStarLite(P.Grid(random_cost(rng, (12, 15), 0.2)), (11, 0), (0, 14))
+    cells = np.stack([rng.integers(0, 12, 6), rng.integers(0, 15, 6)], axis=1)
+    planner.update_cells(cells, rng.choice([0.2, 2.0, np.inf], 6))
+    planner.move_start(random_cell(rng, (12, 15)))
+    res = planner.plan()
+    fresh = P.astar(planner.grid, planner.start, planner.goal)
+    assert same_cost(res.cost, fresh.cost) and res.reason == fresh.reason
+
+
 def test_dstar_move_start_only_equals_fresh_astar():
     rng = np.random.default_rng(7)
     cost = random_cost(rng, (30, 40), 0.2)
