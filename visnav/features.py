@@ -15,8 +15,8 @@ corner_peaks, detect_corners
 to_space
     The single-channel uint8 image SIFT runs on: ``"gray"``, ``"invariant"`` or
     ``"log_chroma"``.
-detect_and_describe
-    OpenCV SIFT, optionally restricted to an (eroded) path mask.
+fill_small_holes, erode_mask, detect_and_describe
+    OpenCV SIFT, optionally restricted to a path mask (speckle filled, then eroded).
 match
     Lowe's ratio test, an optional mutual check and the expected-location window.
 match_correctness
@@ -24,6 +24,11 @@ match_correctness
 
 Coordinates are OpenCV's: ``(x, y)`` = (column, row), in pixels, with pixel centres
 at integer positions.
+
+The thesis describes its SIFT keypoints as found by Noble's harmonic-mean detector
+(eq 3-4) followed by a Laplacian scale selection. OpenCV's SIFT, used here, finds them
+as extrema of a difference-of-Gaussians pyramid (Lowe's method); :func:`noble` is
+provided for the corner comparisons.
 """
 
 from __future__ import annotations
@@ -64,7 +69,7 @@ Expected = Union[np.ndarray, Callable[[np.ndarray], np.ndarray]]
 # --------------------------------------------------------------------------- results
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Corners:
     """Corner locations and their detector responses.
 
@@ -89,7 +94,7 @@ class Corners:
         return pd.DataFrame({"x": self.xy[:, 0], "y": self.xy[:, 1], "response": self.response})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Keypoints:
     """SIFT keypoints of one image and their descriptors.
 
@@ -144,7 +149,7 @@ class Keypoints:
                              "angle": self.angle, "response": self.response})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Matches:
     """Matches between the keypoints of two images.
 

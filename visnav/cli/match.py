@@ -33,7 +33,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="image features are computed on: grayscale, the thesis invariant image, "
                         "or the percentile-stretched log-chromaticity projection (default: gray)")
     p.add_argument("--theta", type=float, default=43.58, metavar="DEG",
-                   help="invariant direction for --space invariant (default: 43.58)")
+                   help="invariant direction for --space invariant or log_chroma (default: 43.58)")
     p.add_argument("--mask-path", action="store_true",
                    help="keep only keypoints on the detected path (ground plane)")
     p.add_argument("--ratio", type=float, default=0.8, help="Lowe's ratio (default: 0.8)")

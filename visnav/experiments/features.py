@@ -18,6 +18,10 @@ What is measured
 
 - Figs 10-11: the matches of two pairs drawn (green correct, red wrong).
 
+Images compared: ``gray``; ``invariant``, the thesis's viewable invariant image
+(:func:`visnav.color.invariant_image`); ``log_chroma``, the projection stretched between
+its percentiles (see :func:`visnav.features.to_space` for why both).
+
 Image size
 ----------
 Leuven's images are 900x600. By default they are used at full size (``leuven_scale =
