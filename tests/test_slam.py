@@ -491,3 +491,26 @@ def test_vectorised_step_matches_per_particle_loop():
     np.testing.assert_allclose(f.means, [p.means for p in particles], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(f.covs, [p.covs for p in particles], rtol=1e-8, atol=1e-14)
     np.testing.assert_allclose(f.log_weights, [p.log_weight for p in particles], rtol=1e-9)
+
+
+def test_experiment_mean_ci_known_value():
+    from visnav.experiments import particle_filter as pf
+
+    m, h = pf.mean_ci([1.0, 2.0, 3.0])
+    assert m == pytest.approx(2.0)
+    assert h == pytest.approx(4.302652729911275 * 1.0 / np.sqrt(3))  # t(0.975, 2) * sd / sqrt(n)
+    assert pf.mean_ci([5.0]) == (5.0, 0.0)
+
+
+def test_experiment_key_figures_carry_required_keys():
+    from visnav.experiments import particle_filter as pf
+
+    setting = pf.Setting(n_steps=30, n_landmarks=20)
+    table = pf.seed_table(("straight", "loop"), range(2), setting)
+    assert len(table) == 2 * 2 * 2
+    figs = pf.key_figures(pf.summary_table(table, by=("observation",)), "multilateration")
+    for key in ("pose_rmse_filter_m", "pose_rmse_odometry_m", "n_seeds"):
+        assert key in figs
+    assert figs["n_seeds"]["value"] == 2
+    expected = table[table.observation == "multilateration"]["pose_rmse_filter_m"].mean()
+    assert figs["pose_rmse_filter_m"]["value"] == pytest.approx(expected)
