@@ -8,6 +8,8 @@ import math
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from visnav import geometry as g
 
@@ -256,3 +258,26 @@ def test_se2_errors():
         g.se2_inverse([0, np.nan, 0])
     with pytest.raises(ValueError, match=r"shape \(N, 3\)"):
         g.integrate(np.zeros((3, 2)))
+
+
+# --------------------------------------------------------------------------- properties
+
+_coord = st.floats(-50, 50, allow_nan=False)
+_angle = st.floats(-math.pi, math.pi, allow_nan=False)
+_pose = st.tuples(_coord, _coord, _angle)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_pose, _pose)
+def test_se2_relative_then_compose_returns_b(a, b):
+    rel = g.se2_relative(a, b)
+    back = g.se2_compose(a, rel)
+    np.testing.assert_allclose(back[:2], b[:2], atol=1e-9)
+    assert abs(g.wrap_angle(back[2] - b[2])) < 1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0, 319), st.floats(25, 239))
+def test_pixel_ground_pixel_round_trip(u, v):
+    xy = g.image_to_ground(CAM, [u, v])
+    np.testing.assert_allclose(g.ground_to_image(CAM, xy), [u, v], atol=1e-7)

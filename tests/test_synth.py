@@ -251,6 +251,7 @@ def test_frame_fields_and_types(world):
     assert f.path_mask.dtype == bool and f.shadow_mask.dtype == bool
     assert f.linear.dtype == np.float32 and np.isfinite(f.linear).all()
     np.testing.assert_allclose(f.homography, g.ground_homography(f.camera))
+    assert f.world is world
     np.testing.assert_allclose(f.relative_pose, 0.0, atol=1e-12)
     hz = g.horizon_row(f.camera)
     assert not f.path_mask[: int(hz)].any() and not f.ground_mask[: int(hz)].any()
@@ -337,6 +338,7 @@ def test_sequence_follows_the_path_with_true_poses(world):
     for i, f in enumerate(seq.frames):
         np.testing.assert_allclose(f.relative_pose, rel[i], atol=1e-9)
         assert f.linear is None  # not kept by default in sequences
+    assert seq.world_map.data is world.path and seq.world_map.grid == world.grid
     pm = seq.path_map(extent_m=(0.0, 4.0, -2.0, 2.0), m_per_cell=0.05)
     cx, cy = pm.grid.centres()
     near = (np.abs(cx - 1.5) < 0.2) & (np.abs(cy) < 0.2)

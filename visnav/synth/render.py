@@ -29,7 +29,7 @@ irradiance ``E_sky`` has radiance ``E_sky``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any, Literal
 
@@ -128,6 +128,9 @@ class Frame:
         Multiplier applied to radiance.
     wb_gains : (3,) float64
         White-balance gains applied.
+    world : World
+        The world rendered (shared, not copied), for truth maps
+        (:func:`visnav.synth.path_map`).
     """
 
     rgb: np.ndarray
@@ -143,6 +146,7 @@ class Frame:
     sensor: str
     exposure: float
     wb_gains: np.ndarray
+    world: World | None = field(default=None, repr=False)
 
     @property
     def relative_pose(self) -> np.ndarray:
@@ -519,7 +523,7 @@ def render_frame(world: World, pose: Any, camera: Camera | None = None,
     return Frame(rgb=rgb, linear=lin_exposed if keep_linear else None, path_mask=path_mask,
                  shadow_mask=shadow_mask, ground_mask=ground.copy(), pose=pose, start_pose=start,
                  homography=rays["H"].copy(), camera=camera, lighting=lighting, sensor=sensor.name,
-                 exposure=k, wb_gains=gains)
+                 exposure=k, wb_gains=gains, world=world)
 
 
 _SRGB_LUT = np.round(linear_to_srgb(np.arange(65536) / 65535.0) * 255.0).astype(np.uint8)

@@ -60,6 +60,12 @@ class Sequence:
         """(T - 1, 3) true motion from frame k to k + 1, in frame k's frame."""
         return se2_relative(self.poses[:-1], self.poses[1:])
 
+    @property
+    def world_map(self) -> GroundRaster:
+        """The world's truth path raster in the WORLD frame (``world.grid`` layout)."""
+        w = self.world
+        return GroundRaster(data=w.path, valid=np.ones(w.grid.shape, bool), grid=w.grid)
+
     def path_map(self, extent_m: tuple[float, float, float, float] | None = None,
                  m_per_cell: float = 0.05) -> GroundRaster:
         """The world's truth path map in the START pose's frame (see :func:`path_map`)."""
