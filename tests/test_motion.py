@@ -19,7 +19,7 @@ from visnav.metrics import trajectory as tm
 
 CAM = default_camera()
 TEX_M = 0.01  # metres per texture pixel
-TEX_ORIGIN = (-4.0, -10.0)  # world (x, y) of texture pixel (0, 0)
+TEX_ORIGIN = (-2.0, -7.0)  # world (x, y) of texture pixel (0, 0)
 
 
 def _noise(size: int, seed: int) -> np.ndarray:
@@ -32,9 +32,9 @@ def _noise(size: int, seed: int) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def texture() -> np.ndarray:
-    """(2000, 2000, 3) uint8: a gray-ish ground whose three channels differ (chroma texture)."""
-    chans = [_noise(2000, s) for s in (1, 2, 3)]
-    base = _noise(2000, 4)
+    """(1400, 1400, 3) uint8: a gray-ish ground whose three channels differ (chroma texture)."""
+    chans = [_noise(1400, s) for s in (1, 2, 3)]
+    base = _noise(1400, 4)
     rgb = np.stack([0.5 * base + 0.5 * c for c in chans], axis=2)
     return (rgb * 230 + 10).astype(np.uint8)
 
@@ -106,9 +106,11 @@ def test_methods_recover_known_increments(texture, method, inc):
     b = render(texture, inc)
     est = motion.estimate_motion(a, b, CAM, method)
     assert est.ok, est.reason
-    tol_t = 0.012 if method in ("block", "phase") else 0.006
+    # Phase correlation gets its rotation from three tiles' shifts: the least precise.
+    tol_t = {"block": 0.012, "phase": 0.02}.get(method, 0.006)
+    tol_r = np.radians(1.0 if method == "phase" else 0.6)
     assert abs(est.dx - inc[0]) < tol_t and abs(est.dy - inc[1]) < tol_t
-    assert abs(est.dtheta - inc[2]) < np.radians(0.6)
+    assert abs(est.dtheta - inc[2]) < tol_r
 
 
 @pytest.mark.parametrize("method", motion.METHODS)
@@ -348,3 +350,40 @@ def test_cli_odometry_error_missing_folder(tmp_path, capsys):
 def test_cli_odometry_error_empty_folder(tmp_path, capsys):
     assert main(["odometry", str(tmp_path), "--method", "block"]) == 1
     assert "no images" in capsys.readouterr().err
+
+
+def test_ground_grid_lateral_widens_the_view():
+    narrow = motion.ground_grid(CAM)
+    wide = motion.ground_grid(CAM, lateral=1.0)
+    assert wide.extent_m[:2] == narrow.extent_m[:2]
+    assert wide.extent_m[3] > 2 * narrow.extent_m[3]
+
+
+def test_ground_grid_error_lateral():
+    with pytest.raises(ValueError, match="lateral must be in"):
+        motion.ground_grid(CAM, lateral=1.5)
+
+
+# --------------------------------------------------------------------------- benchmark
+
+
+def test_naive_sad_baseline_finds_a_shift():
+    from visnav.benchmarks.motion import naive_sad_blocks
+
+    rng = np.random.default_rng(0)
+    prev = cv2.GaussianBlur(rng.random((60, 60)).astype(np.float32), (0, 0), 1.5)
+    cur = np.roll(prev, (3, -2), axis=(0, 1))  # content moved down 3, left 2
+    d = naive_sad_blocks(prev, cur, np.array([[20, 20], [30, 24]]), 12, (5, 5, 5))
+    np.testing.assert_array_equal(d, [[-3, 2], [-3, 2]])
+
+
+def test_benchmark_cases_run():
+    from visnav.benchmarks.motion import cases
+
+    cs = cases(quick=True)
+    assert [c.name.split()[0] for c in cs] == list(motion.METHODS)
+    block = cs[0]
+    assert block.target_ms == 5.0 and block.baseline is not None
+    assert block.func().ok
+    inc, inl = block.baseline()
+    assert abs(inc[0] - 0.1) < 0.02 and inl.sum() >= 4

@@ -1,33 +1,37 @@
 """Frame-to-frame global motion of a ground camera, and trajectories from it (thesis 4.3).
 
-Every estimator looks only at the ground in front of the robot. A :class:`GroundGrid`
-is a rectangle of the ground plane in the robot frame of one pose (x forward, y left,
-metres) sampled at ``m_per_cell``; :func:`to_topdown` resamples an image onto it with the
-camera's ground homography (:func:`visnav.geometry.ground_homography`). Four estimators
-turn two frames into one SE(2) increment ``(dx, dy, dtheta)``, the motion from the
-previous pose to the current one in the robot frame of the previous pose:
+Every estimator looks only at the ground in front of the robot: a
+:class:`visnav.geometry.GroundGrid` rectangle of the ground plane in the robot frame of
+one pose (x forward, y left, metres), chosen by :func:`ground_grid` from the camera, onto
+which :func:`to_topdown` resamples an image with the camera's ground homography
+(:func:`visnav.geometry.ground_homography`). Four estimators turn two frames into one
+SE(2) increment ``(dx, dy, dtheta)``, the motion from the previous pose to the current
+one in the robot frame of the previous pose:
 
 ``block``
-    Sum of squared differences of a few small blocks of the current top-down view
-    searched in the previous one (``cv2.matchTemplate``), sub-cell refinement by a
-    parabola through the minimum, then a robust rigid fit over the block displacements:
-    the global-motion block matcher that the thesis ran in RoboRealm.
+    Sum of squared differences of up to 14 blocks of the current top-down view searched
+    in the previous one (``cv2.matchTemplate``): a coarse pass at half resolution over the
+    whole motion range, a robust rigid fit (RANSAC), then a fine pass a few cells around
+    the predicted place with parabola sub-cell refinement and a least-squares refit. This
+    is the global-motion block matcher the thesis ran in RoboRealm.
 ``phase``
-    Phase correlation (``cv2.phaseCorrelate``, Hanning window) of the two top-down views,
-    after rotating the current view by each angle of a small search; the angle with the
-    sharpest peak, refined by a parabola, gives the rotation.
+    Phase correlation (``cv2.phaseCorrelate``, Hanning window) of the two top-down views:
+    tiles along the view's depth give shifts whose rigid fit is the rotation (a turn moves
+    far ground sideways more than near ground); the current view, resampled rotated by
+    it, correlated with the previous one gives the translation.
 ``flow``
     Dense optical flow (OpenCV DIS) on the image, sampled on a lattice of textured ground
     pixels, both ends back-projected to the ground, reduced to one motion by RANSAC and a
     least-squares rigid fit.
 ``sift``
-    SIFT keypoints inside the path mask (:mod:`visnav.features`), matched, mapped to the
-    ground, rigid fit with RANSAC (thesis 4.2 and 5.4).
+    SIFT keypoints inside the ground region and the path mask (:mod:`visnav.features`),
+    ratio-test matched, mapped to the ground, rigid fit with RANSAC (thesis 4.2 and 5.4).
 
 Each runs on ``space="gray"`` (:func:`visnav.color.grayscale`) or ``space="invariant"``
 (:func:`visnav.color.invariant_image`). A frame pair that gives no usable evidence (blank,
 saturated, all shadow, no path, too few matches) yields a zero increment with
-``ok=False`` and a ``reason``; the estimators never raise on image content.
+``ok=False`` and a ``reason``; the estimators never raise on image content (they do
+raise ``ValueError`` on a wrong argument: a frame of the wrong size, an unknown option).
 
 Geometry of the fit: a ground point seen at ``q`` in the current robot frame lies at
 ``p = R(dtheta) q + (dx, dy)`` in the previous one, so the rigid transform that carries
@@ -38,7 +42,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable
 
 import cv2
 import numpy as np
@@ -670,33 +674,40 @@ def _phase_between(a: _ImageState, b: _ImageState, ctx: _Context, *, max_turn_de
         # ... of the previous one (row, col).
         return np.array([drow, dcol]), float(resp)
 
-    # Rotation: phase-correlate tiles along the view's depth; a turn shifts far tiles
-    # sideways more than near ones, and the rigid fit through the tile shifts gives it.
-    angle = 0.0
-    if tiles >= 2 and max_turn_deg > 0:
-        cbz = np.where(ctx.valid, cb - mean_b, 0).astype(np.float32)
+    both = np.dstack([b.img, np.ones_like(b.img)])
+
+    def view(angle: float) -> np.ndarray:
+        # The current view resampled at R(angle)^T g, zero-mean, 0 outside the image.
+        w = _warp(both, ctx, angle)
+        return np.where(w[..., 1] > 0.999, w[..., 0] - mean_b, 0).astype(np.float32)
+
+    def tile_angle(cv: np.ndarray) -> float:
+        # Phase-correlate tiles along the view's depth; a turn shifts far tiles sideways
+        # more than near ones, and the rigid fit through the tile shifts gives it.
         edges = np.linspace(0, rows, tiles + 1).round().astype(int)
         ps, qs, ws = [], [], []
         for r0, r1 in zip(edges[:-1], edges[1:]):
             if r1 - r0 < 8:
                 continue
-            sh, resp = shift_of(pa[r0:r1], cbz[r0:r1])
+            sh, resp = shift_of(pa[r0:r1], cv[r0:r1])
             if resp < min_response:
                 continue
             centre = np.array([(r0 + r1 - 1) / 2.0, (cols - 1) / 2.0])
             qs.append(centre)
             ps.append(centre - sh)
             ws.append(resp)
-        if len(ps) >= 2:
-            angle = float(fit_se2(ctx.grid.to_ground(np.array(ps)),
-                                  ctx.grid.to_ground(np.array(qs)), np.array(ws))[2])
-            angle = float(np.clip(angle, -math.radians(max_turn_deg), math.radians(max_turn_deg)))
-    # Translation: the whole current view resampled at R(angle)^T g is the previous view
-    # moved by -t (see the module notes), so one correlation finds t.
-    both = np.dstack([b.img, np.ones_like(b.img)])
-    w = _warp(both, ctx, angle)
-    cr = np.where(w[..., 1] > 0.999, w[..., 0] - mean_b, 0).astype(np.float32)
-    sh, resp = shift_of(pa, cr)
+        if len(ps) < 2:
+            return 0.0
+        return float(fit_se2(ctx.grid.to_ground(np.array(ps)), ctx.grid.to_ground(np.array(qs)),
+                             np.array(ws))[2])
+
+    angle = 0.0
+    limit = math.radians(max_turn_deg)
+    if tiles >= 2 and max_turn_deg > 0:
+        angle = float(np.clip(tile_angle(view(0.0)), -limit, limit))
+    # Translation: the current view resampled at R(angle)^T g is the previous view moved
+    # by -t (see the module notes), so one correlation finds t.
+    sh, resp = shift_of(pa, view(angle))
     if resp < min_response:
         return MotionEstimate.failed(f"phase correlation peak {resp:.3f} below {min_response}")
     # One cell down (+row) is -m in x, one cell right (+col) is -m in y; the previous view's
@@ -902,12 +913,13 @@ def block_motion(prev: np.ndarray, curr: np.ndarray, camera: Any, *, space: str 
 
 def phase_motion(prev: np.ndarray, curr: np.ndarray, camera: Any, *, space: str = "gray",
                  grid: GroundGrid | None = None, **options: Any) -> MotionEstimate:
-    """Global motion by phase correlation of the top-down views, with a rotation search.
+    """Global motion by phase correlation of the top-down views.
 
-    The current view is resampled at ``R(a)^T g`` for each candidate angle ``a``; at the
-    true rotation it is the previous view moved by ``-t``, which ``cv2.phaseCorrelate``
-    finds. ``options``: ``max_turn_deg`` (6), ``n_angles`` (7), ``min_response`` (0.03).
-    ``confidence`` is the peak response.
+    The rotation comes from the shifts of ``tiles`` bands along the view's depth; the
+    current view resampled at ``R(dtheta)^T g`` is then the previous view moved by
+    ``-t``, which ``cv2.phaseCorrelate`` finds. ``options``: ``max_turn_deg`` (6, the
+    rotation is clipped to it), ``tiles`` (3), ``min_response`` (0.03, least peak).
+    ``confidence`` is the final peak response.
     """
     return _pair("phase", prev, curr, camera, space, grid, None, None, options)
 
