@@ -350,6 +350,15 @@ def test_trajectory_too_long_for_world(world):
         synth.trajectory(world, 1000, step_m=0.1)
 
 
+def test_sequence_world_fits_the_drive_and_refuses_huge_ones():
+    w = synth.sequence_world(0, n_frames=40, step_m=0.25, layout="straight")
+    assert synth.trajectory(w, 40, step_m=0.25).shape == (40, 3)
+    with pytest.raises(ValueError, match="wider than 200 m"):
+        synth.sequence_world(0, n_frames=5000, step_m=1.0)
+    with pytest.raises(ValueError, match="at most 4000 x 4000"):
+        synth.make_world(0, size_m=150.0, m_per_cell=0.02)
+
+
 def test_times_of_day_same_pose_different_light(world):
     frames = synth.render_times_of_day(world, times=(8.0, 12.0, 16.0), seed=0)
     assert len(frames) == 3

@@ -651,6 +651,8 @@ def warp_to_ground(image_or_mask: Any, camera: Camera,
                         borderMode=cv2.BORDER_REPLICATE)
         if is_bool:
             out = out.astype(bool)
+        elif out.dtype != arr.dtype:
+            out = out.astype(arr.dtype)  # int64 labels went through int32
     else:
         src = np.ascontiguousarray(arr.astype(np.float32))
         out = cv2.remap(src, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)

@@ -72,8 +72,7 @@ def run(args) -> int:
     if args.kind == "sequence":
         n = args.frames or 200
         lighting = synth.Lighting.at(args.time, args.weather)
-        size = max(24.0, 1.0 + (n - 1) * args.step + 8.0 + 8.0)
-        world = synth.make_world(args.seed, args.layout, size_m=float(np.ceil(size)))
+        world = synth.sequence_world(args.seed, n, args.step, layout=args.layout)
         seq = synth.render_sequence(world, n, step_m=args.step, lighting=lighting, sensor=sensor,
                                     capture=capture, seed=args.seed)
         frames = list(seq.frames)

@@ -25,7 +25,7 @@ from visnav.synth.lighting import WEATHERS, Lighting
 from visnav.synth.render import (Capture, Frame, ground_radiance, invariant_angle,
                                  material_responses, render_frame)
 from visnav.synth.sequence import (Sequence, path_map, render_scenes, render_sequence,
-                                   render_times_of_day, trajectory)
+                                   render_times_of_day, sequence_world, trajectory)
 from visnav.synth.spectra import (MATERIALS, PATH_MATERIALS, VERGE_MATERIALS, WAVELENGTHS_NM,
                                   Material, Sensor, planck, reflectance)
 from visnav.synth.world import LAYOUTS, Caster, World, make_world
@@ -35,5 +35,5 @@ __all__ = [
     "PATH_MATERIALS", "Sensor", "Sequence", "VERGE_MATERIALS", "WAVELENGTHS_NM", "WEATHERS",
     "World", "ground_radiance", "invariant_angle", "make_world", "material_responses",
     "path_map", "planck", "reflectance", "render_frame", "render_scenes", "render_sequence",
-    "render_times_of_day", "trajectory",
+    "render_times_of_day", "sequence_world", "trajectory",
 ]

@@ -15,7 +15,7 @@ from visnav.synth.render import Capture, Frame, render_frame
 from visnav.synth.spectra import Sensor
 from visnav.synth.world import LAYOUTS, World, _arclength, make_world
 
-__all__ = ["Sequence", "trajectory", "render_sequence", "render_times_of_day", "render_scenes",
+__all__ = ["Sequence", "sequence_world", "trajectory", "render_sequence", "render_times_of_day", "render_scenes",
            "path_map"]
 
 _LOOKAHEAD_M = 8.0  # ground the camera needs to see ahead of its last pose
@@ -185,6 +185,28 @@ def _resolve(camera: Camera | None, sensor: Sensor | str | None, capture: Captur
     return camera, sensor, capture or Capture()
 
 
+def sequence_world(seed: int, n_frames: int, step_m: float, layout: str = "curved") -> World:
+    """A world just large enough to drive ``n_frames`` frames ``step_m`` apart along its path.
+
+    The centre line is at least as long as the span it crosses (the world's side less
+    6 m), so the side is chosen as drive + look-ahead + margins. Cells are 3 cm, coarser
+    for long drives so the world stays within 2000 x 2000 cells (~0.5 GB of rasters).
+
+    Raises
+    ------
+    ValueError
+        When the drive would need a world larger than 200 m.
+    """
+    n = check_int(n_frames, "n_frames", minimum=1)
+    step = check_positive(step_m, "step_m")
+    drive = (n - 1) * step
+    size = math.ceil(max(24.0, 1.0 + drive + _LOOKAHEAD_M + 2 * 3.0 + 2.0))
+    if size > 200:
+        raise ValueError(f"a drive of {drive:.0f} m ({n} frames, {step} m apart) needs a world wider than 200 m; "
+                         "take fewer frames or a smaller step (drives up to ~180 m are supported)")
+    return make_world(seed, layout, size_m=size, m_per_cell=min(max(0.03, size / 2000.0), 0.1))  # type: ignore[arg-type]
+
+
 def render_sequence(world: World | None = None, n_frames: int = 200, step_m: float = 0.1,
                     camera: Camera | None = None, lighting: Lighting | None = None,
                     sensor: Sensor | str | None = None, capture: Capture | None = None,
@@ -194,8 +216,8 @@ def render_sequence(world: World | None = None, n_frames: int = 200, step_m: flo
     Parameters
     ----------
     world : World, optional
-        Defaults to ``make_world(seed, "curved", size_m)`` with ``size_m`` just large
-        enough for the drive (3 cm cells, coarser beyond a 60 m world).
+        Defaults to :func:`sequence_world` ``(seed, n_frames, step_m)``: a curved path
+        just long enough for the drive.
     n_frames : int
         Frames to render (>= 1).
     step_m : float
@@ -219,11 +241,7 @@ def render_sequence(world: World | None = None, n_frames: int = 200, step_m: flo
     camera, sensor, capture = _resolve(camera, sensor, capture)
     lighting = lighting or Lighting.at(10.0, "clear")
     if world is None:
-        # The curved centre line is longer than the 6 m-shorter span it crosses, so this
-        # size always leaves room for the drive and the look-ahead. Long drives get
-        # coarser cells (at most 2000 x 2000 of them, i.e. ~0.5 GB of rasters at most).
-        size = math.ceil(max(24.0, 1.0 + (n - 1) * step + _LOOKAHEAD_M + 2 * 3.0 + 2.0))
-        world = make_world(seed, "curved", size_m=size, m_per_cell=min(max(0.03, size / 2000.0), 0.1))
+        world = sequence_world(seed, n, step)
     ss = np.random.SeedSequence([seed, 7])
     r_traj, r_noise = (np.random.default_rng(s) for s in ss.spawn(2))
     poses = trajectory(world, n, step_m=step, wobble_m=wobble_m, rng=r_traj)

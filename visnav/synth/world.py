@@ -323,6 +323,9 @@ def make_world(seed: int = 0, layout: Layout = "curved", size_m: float = 40.0,
     half = size_m / 2.0
     grid = GroundGrid((-half, half, -half, half), res)
     shape = grid.shape
+    if shape[0] * shape[1] > 16_000_000:
+        raise ValueError(f"size_m / m_per_cell = {size_m:g} / {res:g} makes {shape[0]} x {shape[1]} cells; "
+                         "at most 4000 x 4000 are allowed (use larger cells or a smaller world)")
 
     pm = path_material or str(r_layout.choice(PATH_MATERIALS))
     vm = verge_material or str(r_layout.choice(VERGE_MATERIALS))
@@ -404,7 +407,7 @@ def make_world(seed: int = 0, layout: Layout = "curved", size_m: float = 40.0,
             cand = Caster("building", float(c[0]), float(c[1]), height_m=float(r_cast.uniform(3.0, 8.0)),
                           radius_m=float(half_l), canopy_m=float(half_w),
                           angle=float(math.atan2(t[1], t[0]) + r_cast.normal(0, 0.15)))
-            clear = max(half_l, half_w)
+            clear = math.hypot(half_l, half_w)
         # Keep the caster's base off every path.
         if np.min(np.hypot(*(np.vstack(lines) - c).T)) < 0.5 * width + clear:
             continue
