@@ -239,7 +239,7 @@ def test_sweep_on_scheduler_address_reruns_other_setting(tmp_path, cluster):
                            progress=False)
     assert list(fast["attempts"]) == [2, 2]
     st = sweep.read_status(out / "points" / first["id"][0])
-    assert st["fast"] is True and st["target"] == DEMO
+    assert st["fast"] is True and st["target"] == DEMO and st["target_key"] == DEMO
 
 
 def test_cli_sweep_exit_status_and_summary(tmp_path, cluster, capsys):
@@ -287,3 +287,7 @@ def test_notebook_sweep_fast(tmp_path, cluster):
     assert sweep.read_status(out / "points" / table["id"][0])["parameters"] == {"theta_deg": 30.0}
     contrast = list(table["shadow_contrast_log_chroma"])
     assert contrast[0] != contrast[1]  # the angle reached the notebook
+    # "01" names the same notebook: both points count as done, nothing runs.
+    again = sweep.run_sweep("01", {"parameters": {"theta_deg": [30.0, 60.0]}}, out,
+                            scheduler="tcp://127.0.0.1:1", fast=True, progress=False)
+    assert list(again["attempts"]) == [1, 1] and list(again["status"]) == ["ok", "ok"]

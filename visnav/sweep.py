@@ -284,6 +284,14 @@ class Target:
     required: tuple[str, ...] = ()
 
     @property
+    def key(self) -> str:
+        """What identifies the target across runs: the notebook's name, or ``module:function``.
+
+        ``01`` and ``01_color_invariance`` name the same notebook and share one key.
+        """
+        return Path(self.path).stem if self.kind == "notebook" else self.spec
+
+    @property
     def takes_fast(self) -> bool:
         """Whether the target has a ``fast`` parameter (``fast=True`` is then passed on)."""
         return "fast" in self.accepts
@@ -422,7 +430,8 @@ def run_point(
 
     This runs on a worker. It first writes ``status.json`` with status ``"running"``
     (so a sweep stopped now will run the point again), then the target's output, then
-    the final ``status.json``: ``id``, ``target``, ``kind``, ``parameters``, ``fast``,
+    the final ``status.json``: ``id``, ``target`` (as given), ``target_key``
+    (:attr:`Target.key`), ``kind``, ``parameters``, ``fast``,
     ``status`` (``"ok"``, ``"failed"`` or ``"timeout"``), ``seconds``, ``error``,
     ``figures`` (name to value), ``report`` (file name inside ``point_dir``),
     ``attempts`` (how many times the point has been started), ``started``,
@@ -442,6 +451,7 @@ def run_point(
     status = {
         "id": point_id(params),
         "target": target.spec,
+        "target_key": target.key,
         "kind": target.kind,
         "parameters": params,
         "fast": bool(fast),
@@ -501,9 +511,14 @@ def demo_point(x: float, y: float = 0.0, fast: bool = False) -> dict:
 # ------------------------------------------------------------------------------- the table
 
 
-def _is_done(status: dict | None, target: Target, fast: bool) -> bool:
-    return bool(status) and status.get("status") == "ok" and status.get("target") == target.spec \
+def _same_run(status: dict | None, target: Target, fast: bool) -> bool:
+    """Whether a recorded point was run for this target in this setting."""
+    return bool(status) and status.get("target_key") == target.key \
         and bool(status.get("fast")) == bool(fast)
+
+
+def _is_done(status: dict | None, target: Target, fast: bool) -> bool:
+    return _same_run(status, target, fast) and status.get("status") == "ok"
 
 
 def sweep_table(out_dir: str | os.PathLike, points: list[dict[str, Any]]):
@@ -670,8 +685,7 @@ def run_sweep(
         st = read_status(out / "points" / point_id(p))
         if _is_done(st, tgt, fast):
             continue
-        if not retry_failed and st and st.get("status") in ("failed", "timeout") \
-                and st.get("target") == tgt.spec and bool(st.get("fast")) == bool(fast):
+        if not retry_failed and _same_run(st, tgt, fast) and st.get("status") in ("failed", "timeout"):
             continue
         todo.append(p)
 
@@ -720,7 +734,10 @@ def _run_on_dask(tgt: Target, todo: list[dict], out: Path, *, scheduler: str | N
                 pid, p = futures[fut]
                 if fut.status != "finished":
                     # The worker died or the task could not run: record it from here.
-                    exc = fut.exception()
+                    try:
+                        exc = fut.exception()
+                    except Exception as lost:  # noqa: BLE001 - e.g. a cancelled future
+                        exc = lost
                     _record_lost(out / "points" / pid, tgt, p, fast, exc)
                     failed += 1
                 elif fut.result().get("status") != "ok":
@@ -737,7 +754,7 @@ def _run_on_dask(tgt: Target, todo: list[dict], out: Path, *, scheduler: str | N
 
 def _record_lost(folder: Path, tgt: Target, p: dict, fast: bool, exc: BaseException | None) -> None:
     st = read_status(folder) or {}
-    st.update(id=point_id(p), target=tgt.spec, kind=tgt.kind, parameters=p, fast=bool(fast),
+    st.update(id=point_id(p), target=tgt.spec, target_key=tgt.key, kind=tgt.kind, parameters=p, fast=bool(fast),
               status="failed", error=f"{type(exc).__name__}: {exc}" if exc else "the task was lost",
               figures={}, finished=time.strftime("%Y-%m-%d %H:%M:%S"))
     st.setdefault("seconds", 0.0)
