@@ -1,0 +1,476 @@
+"""Experiment 08: closed-loop navigation in the synthetic world (beyond the thesis).
+
+The thesis ran each stage offline. Here a robot drives: at every step it renders its
+camera frame at the true pose, detects the path, estimates its motion from the previous
+frame, paints the path into a growing top-down map, replans with D* Lite on that map's
+cost and moves (with motion noise) along the first part of the plan. Two pipelines are
+compared on the same worlds and lighting:
+
+``invariant``
+    the thesis detector (L2 AND log-chroma around the seed statistics);
+``color``
+    the same detector on plain RGB (color classification, Table 1's third column).
+
+Both use the same odometry (block matching on the ground inside the detected path,
+gated against the commanded motion), mapping and planner, so the difference between
+them is the path detection.
+
+A run succeeds when the robot's true position comes within ``goal_tol_m`` of the goal
+without leaving the path (standing off the true path, or on an obstacle, for
+``off_path_limit`` consecutive steps) and within ``max_steps``. The goal is given to the
+robot in its start frame, as a point a fixed arc length along the path.
+
+Frames of reference: the robot's estimate, the map and the plan live in the *start
+frame* (x forward, y left of the start pose); the renderer works in the world frame.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from visnav import geometry, motion, planning, segment, synth
+from visnav._checks import check_int, check_positive
+from visnav.experiments._report import figure
+from visnav.mapping import ViewMap
+
+PIPELINES = ("invariant", "color")
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Settings of one closed-loop run (lengths in metres, angles in degrees).
+
+    Attributes
+    ----------
+    goal_distance_m : float
+        Arc length along the path from the start to the goal.
+    start_m : float
+        Arc length of the start pose along the path's centre line.
+    step_m : float
+        Distance commanded per step.
+    max_turn_deg : float
+        Largest heading change commanded per step (the odometry searches +-8 deg).
+    lookahead_m : float
+        The robot heads for the plan's point this far ahead.
+    plan_m_per_cell : float
+        Resolution of the planning grid.
+    margin_m : float
+        Planning grid margin around the start-goal box.
+    unknown_cost, path_gain, block_below : float
+        Unseen cells cost ``unknown_cost``; a seen cell with path belief p (mean of the
+        masks that covered it) costs ``1 + path_gain (1 - p)``, blocked below
+        ``block_below``.
+    goal_tol_m : float
+        Success radius around the goal (true position).
+    off_path_limit : int
+        Consecutive steps off the true path that count as leaving it.
+    max_steps_factor : float
+        Steps allowed: this times ``goal_distance_m / step_m``.
+    noise_forward, noise_lateral_m, noise_turn_deg : float
+        Motion noise: relative std of the distance, std sideways slip (m), std of the
+        heading change (deg), per step.
+    time_of_day : float
+        Hours (lighting and shadow direction).
+    weather : str
+    odometry_space : {"gray", "invariant"}
+        Image the block matcher works on (both pipelines use the same).
+    gate_m, gate_deg : float
+        The camera's motion estimate is used when it agrees with the commanded motion
+        within these bounds (translation, heading); otherwise, or when the camera gives no
+        estimate, the robot dead-reckons its command.
+    """
+
+    goal_distance_m: float = 20.0
+    start_m: float = 2.0
+    step_m: float = 0.2
+    max_turn_deg: float = 6.0
+    lookahead_m: float = 1.2
+    plan_m_per_cell: float = 0.1
+    margin_m: float = 5.0
+    unknown_cost: float = 3.0
+    path_gain: float = 6.0
+    block_below: float = 0.3
+    goal_tol_m: float = 0.75
+    off_path_limit: int = 3
+    max_steps_factor: float = 2.0
+    noise_forward: float = 0.05
+    noise_lateral_m: float = 0.01
+    noise_turn_deg: float = 0.5
+    time_of_day: float = 10.0
+    weather: str = "clear"
+    odometry_space: str = "gray"
+    gate_m: float = 0.08
+    gate_deg: float = 3.0
+
+    def __post_init__(self) -> None:
+        if self.odometry_space not in ("gray", "invariant"):
+            raise ValueError(f"odometry_space must be 'gray' or 'invariant', got {self.odometry_space!r}")
+        for name in ("goal_distance_m", "step_m", "max_turn_deg", "lookahead_m", "plan_m_per_cell",
+                     "unknown_cost", "goal_tol_m", "max_steps_factor"):
+            check_positive(getattr(self, name), name)
+        for name in ("margin_m", "path_gain", "block_below", "noise_forward", "noise_lateral_m",
+                     "noise_turn_deg", "start_m"):
+            check_positive(getattr(self, name), name, allow_zero=True)
+        check_int(self.off_path_limit, "off_path_limit", minimum=1)
+
+
+@dataclass(frozen=True)
+class LoopRun:
+    """The outcome of one closed-loop run.
+
+    Attributes
+    ----------
+    world_seed : int
+    layout, pipeline : str
+    success : bool
+    reason : str
+        ``"reached"``, ``"left_path"``, ``"believed_arrived"`` (the robot's estimate reached
+        the goal but the true position did not), ``"no_plan"`` or ``"max_steps"``.
+    steps : int
+    driven_m, shortest_m : float
+        True distance driven, and the shortest on-path distance from start to goal.
+    final_error_m : float
+        True distance from the goal at the end.
+    pipeline_ms : (steps,) float ndarray
+        Per-step time of detection + odometry + mapping + planning (rendering excluded).
+    render_ms : float
+        Median time to render one frame.
+    true_poses, est_poses : (steps + 1, 3) float ndarray
+        In the start frame.
+    goal_xy : (2,) float ndarray
+        In the start frame.
+    strip : list of (rgb, mask) pairs
+        A few frames with their detected masks, for figures.
+    view_map : ViewMap
+    camera_fraction : float
+        Share of steps whose motion came from the camera (the rest: dead-reckoning).
+    """
+
+    world_seed: int
+    layout: str
+    pipeline: str
+    success: bool
+    reason: str
+    steps: int
+    driven_m: float
+    shortest_m: float
+    final_error_m: float
+    pipeline_ms: np.ndarray = field(repr=False)
+    render_ms: float = 0.0
+    true_poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
+    est_poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
+    goal_xy: np.ndarray = field(default_factory=lambda: np.zeros(2), repr=False)
+    strip: list = field(default_factory=list, repr=False)
+    view_map: ViewMap | None = field(default=None, repr=False)
+    camera_fraction: float = 0.0
+
+    @property
+    def distance_ratio(self) -> float:
+        """Driven distance over the shortest on-path distance (1 is the best possible)."""
+        return self.driven_m / self.shortest_m if self.shortest_m > 0 else float("inf")
+
+
+def point_along(line: np.ndarray, s: float) -> np.ndarray:
+    """The point at arc length ``s`` (metres) along a polyline (N, 2), clipped to its ends."""
+    seg = np.hypot(*np.diff(line, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    s = float(np.clip(s, 0.0, cum[-1]))
+    return np.array([np.interp(s, cum, line[:, 0]), np.interp(s, cum, line[:, 1])])
+
+
+def shortest_on_path_m(world: synth.World, a_xy: np.ndarray, b_xy: np.ndarray) -> float:
+    """Shortest distance (metres) from ``a`` to ``b`` (world frame) staying on the path
+    raster (8-connected geometric distance, scikit-image's MCP)."""
+    from skimage.graph import MCP_Geometric
+
+    costs = np.where(world.path, 1.0, -1.0)  # negative = impassable for MCP
+    ra, rb = (np.rint(world.grid.to_cell(np.asarray(p, float).reshape(1, 2))[0]).astype(int)
+              for p in (a_xy, b_xy))
+    mcp = MCP_Geometric(costs, fully_connected=True)
+    cum, _ = mcp.find_costs([tuple(ra)], [tuple(rb)])
+    d = float(cum[tuple(rb)])
+    return d * world.m_per_cell if math.isfinite(d) else float("inf")
+
+
+class _PlanningGrid:
+    """A fixed grid in the start frame, fed from the growing view map."""
+
+    def __init__(self, start_xy: np.ndarray, goal_xy: np.ndarray, cfg: LoopConfig):
+        lo = np.minimum(start_xy, goal_xy) - cfg.margin_m
+        hi = np.maximum(start_xy, goal_xy) + cfg.margin_m
+        self.res = cfg.plan_m_per_cell
+        self.x0, self.y1 = lo[0], hi[1]
+        self.shape = (int(math.ceil((hi[1] - lo[1]) / self.res)), int(math.ceil((hi[0] - lo[0]) / self.res)))
+        rr, cc = np.mgrid[0:self.shape[0], 0:self.shape[1]]
+        self.centres = np.stack([self.x0 + (cc.ravel() + 0.5) * self.res,
+                                 self.y1 - (rr.ravel() + 0.5) * self.res], axis=1)
+        self.cfg = cfg
+        self.cost = np.full(self.shape, cfg.unknown_cost)
+
+    def cell(self, xy: np.ndarray) -> tuple[int, int]:
+        r = int(math.floor((self.y1 - xy[1]) / self.res))
+        c = int(math.floor((xy[0] - self.x0) / self.res))
+        return (min(max(r, 0), self.shape[0] - 1), min(max(c, 0), self.shape[1] - 1))
+
+    def xy(self, cells: np.ndarray) -> np.ndarray:
+        cells = np.asarray(cells, float).reshape(-1, 2)
+        return np.stack([self.x0 + (cells[:, 1] + 0.5) * self.res, self.y1 - (cells[:, 0] + 0.5) * self.res], 1)
+
+    def costs_from(self, vm: ViewMap) -> np.ndarray:
+        cfg = self.cfg
+        out = np.full(self.shape[0] * self.shape[1], cfg.unknown_cost)
+        if vm.frames == 0:
+            return out.reshape(self.shape)
+        rc = np.rint(vm.world_to_cell(self.centres)).astype(np.int64)
+        rows, cols = vm.shape
+        inside = (rc[:, 0] >= 0) & (rc[:, 0] < rows) & (rc[:, 1] >= 0) & (rc[:, 1] < cols)
+        seen = np.zeros_like(inside)
+        belief = np.zeros(len(out))
+        obs, grid = vm.observed, vm.grid
+        r, c = rc[inside, 0], rc[inside, 1]
+        seen[inside] = obs[r, c]
+        belief[inside] = grid[r, c]
+        p = belief[seen]
+        out[seen] = np.where(p < cfg.block_below, np.inf, 1.0 + cfg.path_gain * (1.0 - p))
+        return out.reshape(self.shape)
+
+
+def _command(path_xy: np.ndarray, pose: np.ndarray, cfg: LoopConfig) -> tuple[float, float]:
+    """(distance, heading change) toward the plan point ``lookahead_m`` ahead."""
+    d = np.hypot(path_xy[:, 0] - pose[0], path_xy[:, 1] - pose[1])
+    ahead = np.nonzero(d >= cfg.lookahead_m)[0]
+    target = path_xy[ahead[0]] if len(ahead) else path_xy[-1]
+    bearing = math.atan2(target[1] - pose[1], target[0] - pose[0])
+    turn = float(geometry.wrap_angle(bearing - pose[2]))
+    lim = math.radians(cfg.max_turn_deg)
+    turn = max(-lim, min(lim, turn))
+    # Slow down for sharp turns so the camera keeps seeing the path.
+    dist = cfg.step_m * (0.5 if abs(turn) >= lim else 1.0)
+    return dist, turn
+
+
+def _arc(dist: float, turn: float) -> np.ndarray:
+    """SE(2) increment of driving ``dist`` while turning by ``turn`` (constant curvature)."""
+    return np.array([dist * math.cos(turn / 2), dist * math.sin(turn / 2), turn])
+
+
+def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved",
+             config: LoopConfig | None = None, *, rng=None, keep_strip: int = 6,
+             world_size_m: float = 40.0) -> LoopRun:
+    """Drive one robot from the start to the goal in a generated world.
+
+    Parameters
+    ----------
+    world_seed : int
+        Seed of :func:`visnav.synth.make_world`.
+    pipeline : {"invariant", "color"}
+    layout : str
+        One of :data:`visnav.synth.LAYOUTS`.
+    config : LoopConfig, optional
+    rng : {numpy.random.Generator, int, None}
+        Motion and sensor noise.
+    keep_strip : int
+        Frames kept (evenly spaced) for a figure.
+
+    Returns
+    -------
+    LoopRun
+    """
+    if pipeline not in PIPELINES:
+        raise ValueError(f"pipeline must be one of {PIPELINES}, got {pipeline!r}")
+    cfg = config or LoopConfig()
+    rng = np.random.default_rng(rng)
+    world = synth.make_world(seed=world_seed, layout=layout, size_m=world_size_m)
+    camera = geometry.default_camera()
+    lighting = synth.Lighting.at(cfg.time_of_day, cfg.weather)
+    sensor = synth.Sensor.broadband()
+    start_world = synth.trajectory(world, 1, start_m=cfg.start_m, wobble_m=0.0)[0]
+    goal_world = point_along(world.centreline, cfg.start_m + cfg.goal_distance_m)
+    goal_xy = geometry.se2_apply(geometry.se2_inverse(start_world), goal_world)
+    shortest = shortest_on_path_m(world, start_world[:2], goal_world)
+
+    space = cfg.odometry_space
+    detect = segment.detect_path if pipeline == "invariant" else segment.detect_path_color
+    vm = ViewMap(camera, m_per_cell=cfg.plan_m_per_cell / 2, kind="cost")
+    pg = _PlanningGrid(np.zeros(2), goal_xy, cfg)
+    planner = planning.DStarLite(planning.Grid(pg.cost.copy()), pg.cell(np.zeros(2)), pg.cell(goal_xy))
+
+    true_pose = np.zeros(3)  # start frame
+    est_pose = np.zeros(3)
+    true_poses, est_poses = [true_pose.copy()], [est_pose.copy()]
+    max_steps = int(math.ceil(cfg.max_steps_factor * cfg.goal_distance_m / cfg.step_m))
+    strip_at = set(np.linspace(0, max_steps - 1, keep_strip).astype(int).tolist()) if keep_strip else set()
+    strip, pipeline_ms, render_ms, used_camera = [], [], [], []
+    prev_frame = prev_mask = None
+    off_path, driven, reason = 0, 0.0, "max_steps"
+    command = (0.0, 0.0)
+
+    import warnings
+
+    for step in range(max_steps):
+        t0 = time.perf_counter()
+        world_pose = geometry.se2_compose(start_world, true_pose)
+        frame = synth.render_frame(world, world_pose, camera, lighting, sensor, rng=rng, keep_linear=False)
+        t1 = time.perf_counter()
+        render_ms.append((t1 - t0) * 1e3)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", segment.PathNotFoundWarning)
+            mask = detect(frame.rgb).mask
+        if prev_frame is not None:
+            est = motion.block_motion(prev_frame, frame.rgb, camera, space=space,
+                                      mask_prev=prev_mask, mask_curr=mask, max_turn_deg=8.0)
+            # The camera's estimate is trusted when it agrees with the command; without
+            # one (or far from it) the robot dead-reckons its own command.
+            cmd = _arc(*command)
+            agree = (est.ok and np.hypot(*(est.increment[:2] - cmd[:2])) <= cfg.gate_m
+                     and abs(float(geometry.wrap_angle(est.dtheta - cmd[2]))) <= math.radians(cfg.gate_deg))
+            inc = est.increment if agree else cmd
+            used_camera.append(agree)
+            est_pose = geometry.se2_compose(est_pose, inc)
+        vm.add(mask.astype(np.float32), est_pose)
+        new_cost = pg.costs_from(vm)
+        here = pg.cell(est_pose[:2])
+        r0, c0 = here
+        # The robot stands on its own cell: never block it (nor the goal).
+        new_cost[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2] = np.minimum(
+            new_cost[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2], cfg.unknown_cost)
+        g = pg.cell(goal_xy)
+        new_cost[g] = min(new_cost[g], cfg.unknown_cost)
+        changed = np.argwhere(new_cost != pg.cost)
+        if len(changed):
+            planner.update_cells(changed, new_cost[changed[:, 0], changed[:, 1]])
+            pg.cost = new_cost
+        planner.move_start(here)
+        plan = planner.plan()
+        pipeline_ms.append((time.perf_counter() - t1) * 1e3)
+        if step in strip_at:
+            strip.append((frame.rgb, mask))
+        if not plan.reached:
+            reason = "no_plan"
+            break
+        if len(plan.path) <= 2 or np.hypot(*(est_pose[:2] - goal_xy)) <= cfg.goal_tol_m / 2:
+            reason = "believed_arrived"
+            break
+        command = _command(pg.xy(plan.path), est_pose, cfg)
+        dist, turn = command
+        noisy = _arc(dist * (1.0 + cfg.noise_forward * rng.standard_normal()),
+                     turn + math.radians(cfg.noise_turn_deg) * rng.standard_normal())
+        noisy[1] += cfg.noise_lateral_m * rng.standard_normal()
+        true_pose = geometry.se2_compose(true_pose, noisy)
+        driven += float(np.hypot(noisy[0], noisy[1]))
+        prev_frame, prev_mask = frame.rgb, mask
+        true_poses.append(true_pose.copy())
+        est_poses.append(est_pose.copy())
+        on_path = bool(world.sample_path(geometry.se2_compose(start_world, true_pose)[:2][None])[0])
+        off_path = 0 if on_path else off_path + 1
+        if off_path >= cfg.off_path_limit:
+            reason = "left_path"
+            break
+        if np.hypot(*(true_pose[:2] - goal_xy)) <= cfg.goal_tol_m:
+            reason = "reached"
+            break
+    final_err = float(np.hypot(*(true_pose[:2] - goal_xy)))
+    if reason == "believed_arrived" and final_err <= cfg.goal_tol_m:
+        reason = "reached"
+    return LoopRun(world_seed, layout, pipeline, reason == "reached", reason, len(true_poses) - 1,
+                   driven, shortest, final_err, np.asarray(pipeline_ms), float(np.median(render_ms)),
+                   np.asarray(true_poses), np.asarray(est_poses), goal_xy, strip, vm,
+                   float(np.mean(used_camera)) if used_camera else 0.0)
+
+
+def worlds(n: int, seed: int = 0) -> list[dict]:
+    """``n`` world settings cycling through layouts and times of day, seeds from ``seed``."""
+    n = check_int(n, "n_worlds", minimum=1)
+    layouts = ("curved", "straight", "winding", "fork")
+    hours = (9.0, 10.5, 12.0, 14.0, 16.0)
+    return [{"world_seed": seed + i, "layout": layouts[i % len(layouts)], "time_of_day": hours[i % len(hours)]}
+            for i in range(n)]
+
+
+def run_many(n_worlds: int = 20, seed: int = 0, config: LoopConfig | None = None,
+             pipelines=PIPELINES, progress=None) -> tuple[pd.DataFrame, list[LoopRun]]:
+    """Run every pipeline on ``n_worlds`` worlds; one table row per run."""
+    from dataclasses import replace
+
+    base = config or LoopConfig()
+    rows, runs = [], []
+    settings = worlds(n_worlds, seed)
+    for k, w in enumerate(settings):
+        cfg = replace(base, time_of_day=w["time_of_day"])
+        for pipe in pipelines:
+            run = run_loop(w["world_seed"], pipe, w["layout"], cfg, rng=[w["world_seed"], 1])
+            runs.append(run)
+            rows.append({"world": w["world_seed"], "layout": w["layout"], "time_of_day": w["time_of_day"],
+                         "pipeline": pipe, "success": run.success, "reason": run.reason, "steps": run.steps,
+                         "driven_m": run.driven_m, "shortest_m": run.shortest_m,
+                         "distance_ratio": run.distance_ratio, "final_error_m": run.final_error_m,
+                         "ms_per_step": float(np.median(run.pipeline_ms)) if len(run.pipeline_ms) else np.nan,
+                         "render_ms": run.render_ms, "camera_fraction": run.camera_fraction})
+        if progress:
+            progress(k + 1, len(settings))
+    return pd.DataFrame(rows), runs
+
+
+def summary(table: pd.DataFrame) -> pd.DataFrame:
+    """Success rate, distance ratio (successful runs) and time per step, per pipeline."""
+    out = []
+    for pipe, t in table.groupby("pipeline", sort=False):
+        ok = t[t["success"]]
+        out.append({"pipeline": pipe, "runs": len(t), "success_rate": float(t["success"].mean()),
+                    "distance_ratio_median": float(ok["distance_ratio"].median()) if len(ok) else np.nan,
+                    "final_error_m_median": float(t["final_error_m"].median()),
+                    "ms_per_step_median": float(t["ms_per_step"].median()),
+                    "render_ms_median": float(t["render_ms"].median()),
+                    "failures": ", ".join(f"{k}: {v}" for k, v in t.loc[~t["success"], "reason"]
+                                          .value_counts().items()) or "none"})
+    return pd.DataFrame(out)
+
+
+def key_figures(table: pd.DataFrame) -> dict:
+    s = summary(table).set_index("pipeline")
+    figs = {"n_worlds": figure(int(table["world"].nunique()), "worlds")}
+    for pipe in s.index:
+        figs[f"success_rate_{pipe}"] = figure(float(s.loc[pipe, "success_rate"]), "fraction",
+                                              note="goal reached without leaving the path")
+        ratio = s.loc[pipe, "distance_ratio_median"]
+        if ratio == ratio:
+            figs[f"distance_ratio_{pipe}"] = figure(float(ratio), "x shortest",
+                                                    note="median over successful runs")
+        figs[f"ms_per_step_{pipe}"] = figure(float(s.loc[pipe, "ms_per_step_median"]), "ms",
+                                             note="detect + odometry + map + D* Lite replan; rendering excluded")
+    return figs
+
+
+def plot_run(run: LoopRun):
+    """The run's true and estimated paths over its view map, and a strip of frames."""
+    import matplotlib.pyplot as plt
+
+    from visnav.plots import overlay_mask
+
+    n = len(run.strip)
+    fig = plt.figure(figsize=(2.6 * max(n, 3), 6.5))
+    ax = fig.add_subplot(2, 1, 1)
+    vm = run.view_map
+    if vm is not None and vm.frames:
+        x0, x1, y0, y1 = vm.bounds_m
+        ax.imshow(np.where(vm.observed, vm.grid, np.nan), extent=(x0, x1, y0, y1), cmap="viridis",
+                  vmin=0, vmax=1, origin="upper", alpha=0.8)
+    ax.plot(run.true_poses[:, 0], run.true_poses[:, 1], "w-", lw=2, label="true")
+    ax.plot(run.est_poses[:, 0], run.est_poses[:, 1], "r--", lw=1.5, label="estimated")
+    ax.plot(0, 0, "o", color="lime", ms=8, label="start")
+    ax.plot(*run.goal_xy, "*", color="red", ms=12, label="goal")
+    ax.set_aspect("equal")
+    ax.legend(loc="best", fontsize=7)
+    ax.set_title(f"world {run.world_seed} ({run.layout}), {run.pipeline}: {run.reason}, "
+                 f"{run.driven_m:.1f} m driven / {run.shortest_m:.1f} m shortest", fontsize=9)
+    for i, (rgb, mask) in enumerate(run.strip):
+        a = fig.add_subplot(2, max(n, 1), max(n, 1) + i + 1)
+        a.imshow(overlay_mask(rgb, mask))
+        a.axis("off")
+    fig.tight_layout()
+    return fig
