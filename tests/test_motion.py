@@ -387,3 +387,14 @@ def test_benchmark_cases_run():
     assert block.func().ok
     inc, inl = block.baseline()
     assert abs(inc[0] - 0.1) < 0.02 and inl.sum() >= 4
+
+
+def test_cli_odometry_error_invariant_on_gray_frames(tmp_path, capsys, texture):
+    from visnav.image import save_png
+
+    for i in range(2):
+        save_png(tmp_path / f"{i}.png", cv2.cvtColor(render(texture, (0.05 * i, 0, 0)), cv2.COLOR_RGB2GRAY))
+    (tmp_path / "camera.json").write_text(json.dumps(CAM.to_dict()))
+    assert main(["odometry", str(tmp_path), "--method", "block", "--space", "invariant"]) == 1
+    assert "needs RGB frames" in capsys.readouterr().err
+    assert main(["odometry", str(tmp_path), "--method", "block"]) == 0  # gray space is fine
