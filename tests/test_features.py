@@ -568,3 +568,17 @@ def test_cli_mask_path_with_the_real_detector_never_fails(images, capsys):
         out = json.loads(cap.out)
         assert len(out["keypoints"]) == 2
         assert all(line.startswith("visnav match: note:") for line in cap.err.splitlines())
+
+
+def test_cli_gray_input_works_for_gray_sift_only(tmp_path, capsys):
+    from visnav.cli import main
+    from visnav.image import save_png
+
+    path = tmp_path / "gray.png"
+    save_png(path, texture((240, 320), seed=4))
+    assert main(["match", str(path), str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["keypoints"][0] > 20 and len(out["matches"]) == out["keypoints"][0]
+    assert all(m["distance"] == 0 and m["x1"] == m["x2"] for m in out["matches"])
+    assert main(["match", str(path), str(path), "--space", "invariant"]) == 1
+    assert "RGB" in capsys.readouterr().err

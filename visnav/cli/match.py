@@ -51,9 +51,22 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def _prepare(path: str, args):
     from visnav import features
-    from visnav.image import load_rgb, resize_to_working
+    import numpy as np
 
-    rgb = load_rgb(path)
+    from visnav.image import load_gray, load_rgb, resize_to_working
+
+    try:
+        rgb = load_rgb(path)
+    except ValueError as exc:
+        # A gray file is fine for grayscale SIFT (not for the chromaticity spaces or the
+        # path detector, which need color): the original error stands otherwise.
+        if args.space != "gray" or args.mask_path:
+            raise
+        try:
+            g = load_gray(path)
+        except ValueError:
+            raise exc from None
+        rgb = np.dstack([g, g, g])
     h, w = rgb.shape[:2]
     work = rgb if args.full_size else resize_to_working(rgb, args.working_size)
     mask = None
