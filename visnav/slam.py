@@ -593,7 +593,8 @@ class StepDiagnostics:
     n_observations : int
         Observations passed to the step.
     n_associated : int
-        (particle, observation) pairs that updated an existing landmark.
+        (particle, observation) pairs that updated an existing landmark (0 for a
+        position fix, which updates no landmark).
     n_new : int
         (particle, observation) pairs that initialised a new landmark.
     n_dropped : int
@@ -941,7 +942,7 @@ class FastSLAM:
         nu = z - self.poses[:, :2]
         Cinv = np.linalg.inv(C)
         ll = -0.5 * np.einsum("pi,ij,pj->p", nu, Cinv, nu) - 0.5 * np.log(np.linalg.det(C)) - _LOG_TWO_PI
-        return self._finish(ll, 1, self.n_particles, 0, 0, reweight=True)
+        return self._finish(ll, 1, 0, 0, 0, reweight=True)
 
     # -- weights and resampling ------------------------------------------------------------
 
@@ -1220,8 +1221,8 @@ class SimulationResult:
     filtered : (T, 3) float64 array
         Mean pose of the cloud after each step.
     cloud_std : (T, 3) float64 array
-        Standard deviation of the cloud per axis after each step (before resampling
-        shrinks it the next time).
+        Weighted standard deviation of the cloud per axis after each step's update (and
+        its resampling, when the step resampled).
     odometry : (T, 3) float64 array
         Dead-reckoned poses.
     landmarks : (N, 2) float64 array
