@@ -7,8 +7,9 @@ when that folder exists (the layout ``visnav synth`` writes). The camera comes f
 frame), or with ``--tum`` in the TUM trajectory format ``timestamp tx ty tz qx qy qz qw``
 (frame index as timestamp, z = 0) that ``evo`` reads. Without ``--out`` the poses go to
 standard output. ``--map FILE.png`` also writes the binary view map (thesis 4.5.2) of the
-path masks: ``FRAMES_DIR/masks`` when it holds one mask per frame, else the masks the
-thesis's detector finds in each (RGB) frame.
+path masks: ``FRAMES_DIR/masks`` when it holds one mask per frame (``*_path.png`` when
+there are such files, as ``visnav synth`` writes them), else the masks the thesis's
+detector finds in each (RGB) frame.
 """
 
 from __future__ import annotations
@@ -87,6 +88,9 @@ def run(args) -> int:
 
     masks_dir = root / "masks"
     mask_files = list_images(masks_dir) if masks_dir.is_dir() else []
+    # ``visnav synth`` writes <frame>_path.png and <frame>_shadow.png side by side.
+    path_files = [f for f in mask_files if f.stem.endswith("_path")]
+    mask_files = path_files or mask_files
     use_mask_files = bool(args.map) and len(mask_files) == len(files)
     need_rgb = args.space == "invariant" or (bool(args.map) and not use_mask_files)
     load = load_rgb if need_rgb else load_gray
