@@ -535,6 +535,9 @@ def test_experiment_scale_homography_carries_the_truth_to_the_new_grid():
     np.testing.assert_allclose(F.project_points(hs, to_small(pts)), to_small(F.project_points(h, pts)),
                                atol=1e-9)
     assert hs[2, 2] == pytest.approx(1.0)
+    ha = E.scale_homography(h, (0.5, 0.25), (0.5, 0.25))
+    to_a = lambda p: (p + 0.5) * [0.5, 0.25] - 0.5  # noqa: E731
+    np.testing.assert_allclose(F.project_points(ha, to_a(pts)), to_a(F.project_points(h, pts)), atol=1e-9)
 
 
 def test_experiment_fig9_counts_corners_on_a_pure_shadow_edge():

@@ -84,15 +84,18 @@ class Pair:
     meta: dict[str, Any] = field(default_factory=dict)
 
 
-def _scaling(s: float) -> np.ndarray:
-    """Pixel-centre-aligned scaling ``x' = (x + 0.5) s - 0.5`` as a 3x3 matrix."""
-    return np.array([[s, 0, 0.5 * s - 0.5], [0, s, 0.5 * s - 0.5], [0, 0, 1.0]])
+def _scaling(s: float | tuple[float, float]) -> np.ndarray:
+    """Pixel-centre-aligned scaling ``x' = (x + 0.5) sx - 0.5`` (and y) as a 3x3 matrix."""
+    sx, sy = (s, s) if np.isscalar(s) else (float(s[0]), float(s[1]))
+    return np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1.0]])
 
 
-def scale_homography(h: np.ndarray, scale1: float, scale2: float | None = None) -> np.ndarray:
+def scale_homography(h: np.ndarray, scale1: float | tuple[float, float],
+                     scale2: float | tuple[float, float] | None = None) -> np.ndarray:
     """The homography between two images after resizing them by ``scale1`` and ``scale2``.
 
-    ``H_s = S2 H S1^-1``, normalised so that ``H_s[2, 2] == 1``.
+    ``H_s = S2 H S1^-1``, normalised so that ``H_s[2, 2] == 1``. A scale is one factor
+    or ``(sx, sy)`` (new width / old width, new height / old height).
     """
     scale2 = scale1 if scale2 is None else scale2
     hs = _scaling(scale2) @ np.asarray(h, np.float64) @ np.linalg.inv(_scaling(scale1))
@@ -124,9 +127,9 @@ def leuven_pairs(scale: float = 1.0, targets: Sequence[int] = (2, 3, 4, 5, 6)) -
     ----------
     scale : float
         Resize factor for the 900x600 images (1.0 = full size); the true homographies
-        are carried to the new pixel grid (see :func:`scale_homography`). The exact
-        factor used per axis is ``round(900 s) / 900`` (and 600 for rows); both are
-        within 0.2 % of ``scale``, far inside the tolerance of a correct match.
+        are carried to the new pixel grid (see :func:`scale_homography`) with the
+        per-axis factors actually used (``round(900 s) / 900`` across, ``round(600 s) /
+        600`` down).
     targets : sequence of int
         Which imgN to pair with img1.
     """
@@ -139,7 +142,12 @@ def leuven_pairs(scale: float = 1.0, targets: Sequence[int] = (2, 3, 4, 5, 6)) -
         s = ds[f"img{n}"]
         rgb2 = _resize(s.rgb, scale)
         mask2, note2 = detect_path_quiet(rgb2)
-        h = scale_homography(s.homography, scale) if scale != 1.0 else np.asarray(s.homography, float)
+        if scale == 1.0:
+            h = np.asarray(s.homography, float)
+        else:
+            f1 = (rgb1.shape[1] / ref.shape[1], rgb1.shape[0] / ref.shape[0])
+            f2 = (rgb2.shape[1] / s.shape[1], rgb2.shape[0] / s.shape[0])
+            h = scale_homography(s.homography, f1, f2)
         notes = "; ".join(x for x in (note1, note2) if x)
         out.append(Pair(f"leuven 1-{n}", rgb1, rgb2, h, mask1, mask2, "leuven",
                         {"target": n, "scale": scale, "note": notes}))
