@@ -284,6 +284,16 @@ def test_shadow_mask_follows_lighting(world):
     assert not (f.shadow_mask & ~f.ground_mask).any()
 
 
+def test_world_pickles_without_its_caches(world):
+    import pickle
+
+    world.sun_visibility(synth.Lighting.at(9.0))
+    assert world._cache
+    back = pickle.loads(pickle.dumps(world))
+    assert back._cache == {} and np.array_equal(back.path, world.path)
+    assert back.casters == world.casters
+
+
 def test_same_seed_same_frames_bit_for_bit(world):
     a = synth.render_sequence(world, n_frames=3, seed=4, capture=synth.Capture(jpeg_quality=80))
     b = synth.render_sequence(world, n_frames=3, seed=4, capture=synth.Capture(jpeg_quality=80))
@@ -377,6 +387,9 @@ def test_render_scenes_are_independent_and_on_path():
     assert len({f.rgb.tobytes() for f in frames}) == 3
     for f in frames:
         assert f.path_mask[-10:, 155:165].mean() > 0.9
+        assert f.world is None  # worlds are not kept unless asked
+    kept = synth.render_scenes(1, seed=2, size_m=14.0, keep_worlds=True)[0]
+    assert np.array_equal(kept.rgb, frames[0].rgb) and kept.world is not None
     with pytest.raises(ValueError, match="layouts"):
         synth.render_scenes(1, layouts=("maze",))
 

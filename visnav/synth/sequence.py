@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, Sequence as Seq
@@ -297,7 +298,7 @@ def render_scenes(n: int, seed: int = 0, camera: Camera | None = None,
                   sensor: Sensor | str | None = None, capture: Capture | None = None,
                   layouts: Seq[str] = LAYOUTS, weathers: Seq[str] = WEATHERS,
                   time_range: tuple[float, float] = (7.0, 17.0), size_m: float = 24.0,
-                  keep_linear: bool = False) -> list[Frame]:
+                  keep_linear: bool = False, keep_worlds: bool = False) -> list[Frame]:
     """Independent scenes: a different world, pose and time of day for each frame.
 
     Each scene ``i`` is a new world (``make_world(seed * 100003 + i, layout)``), seen from
@@ -319,6 +320,11 @@ def render_scenes(n: int, seed: int = 0, camera: Camera | None = None,
         Hours, within (6, 18).
     size_m : float
         World size for each scene, metres (small keeps this fast).
+    keep_linear : bool
+        Keep each frame's linear image.
+    keep_worlds : bool
+        Keep each scene's world in :attr:`Frame.world` (tens of MB each); by default
+        ``Frame.world`` is None so that the worlds can be freed.
 
     Returns
     -------
@@ -359,6 +365,7 @@ def render_scenes(n: int, seed: int = 0, camera: Camera | None = None,
             if world.sample_path(ahead).all():
                 break
         lt = Lighting.at(float(rng.uniform(t0, t1)), str(rng.choice(weathers, p=wprob / wprob.sum())))
-        frames.append(render_frame(world, pose, camera, lt, sensor, capture,
-                                   rng=int(rng.integers(0, 2 ** 63)), keep_linear=keep_linear))
+        f = render_frame(world, pose, camera, lt, sensor, capture,
+                         rng=int(rng.integers(0, 2 ** 63)), keep_linear=keep_linear)
+        frames.append(f if keep_worlds else dataclasses.replace(f, world=None))
     return frames

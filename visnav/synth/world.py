@@ -113,6 +113,12 @@ class World:
     casters: tuple = field(repr=False)
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
+    def __getstate__(self) -> dict:
+        # Pickle (e.g. to Dask workers) without the cached radiance rasters.
+        state = dict(self.__dict__)
+        state["_cache"] = {}
+        return state
+
     @property
     def size_m(self) -> float:
         return self.grid.extent_m[1] - self.grid.extent_m[0]
