@@ -241,6 +241,29 @@ def test_dstar_changes_before_the_first_plan(seed):
     assert same_cost(res.cost, fresh.cost) and res.reason == fresh.reason
 
 
+def test_dstar_long_repair_sequences_with_float_ties():
+    # Uniform costs make many keys equal in exact arithmetic but an ulp apart in floats;
+    # a repair that stopped on such a "tie" once left g(start) too low.
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        h, w = int(rng.integers(3, 9)), int(rng.integers(3, 9))
+        cost = np.where(rng.random((h, w)) > rng.uniform(0, 0.3), 1.0, np.inf)
+        start, goal = (h - 1, w // 2), (0, int(rng.integers(w)))
+        cost[start] = cost[goal] = 1.0
+        planner = P.DStarLite(P.Grid(cost), start, goal)
+        res = planner.plan()
+        for _ in range(10):
+            if res.reached and len(res.path) > 1 and rng.random() < 0.7:
+                planner.move_start(tuple(res.path[1]))
+            k = int(rng.integers(1, 4))
+            cells = np.stack([rng.integers(0, h, k), rng.integers(0, w, k)], axis=1)
+            planner.update_cells(cells, rng.choice([1.0, np.inf, 1.5], k))
+            res = planner.plan()
+            fresh = P.astar(planner.grid, planner.start, goal)
+            assert same_cost(res.cost, fresh.cost) and res.reason == fresh.reason
+            check_result(planner.grid, res, planner.start, goal)
+
+
 def test_dstar_move_start_only_equals_fresh_astar():
     rng = np.random.default_rng(7)
     cost = random_cost(rng, (30, 40), 0.2)

@@ -747,7 +747,12 @@ class DStarLite:
             k1, k2 = top[0], top[1]
             gs, rs = g[s], rhs[s]
             ms = gs if gs < rs else rs
-            if not full and not (k1 < ms + km or (k1 == ms + km and k2 < ms) or rs > gs):
+            # Stop once the top key is not below the start's key. Keys are sums of
+            # floats, so two keys equal in exact arithmetic can differ by an ulp; the
+            # comparison allows a relative 1e-9 so that such a tie is still processed
+            # (processing a few more vertices is always safe, missing one is not).
+            ks1 = ms + km
+            if not full and k1 > ks1 + 1e-9 * (1.0 + ks1) and not rs > gs:
                 break
             pop(heap)
             gu, ru = g[u], rhs[u]
@@ -777,24 +782,21 @@ class DStarLite:
                             del open_[v]
             else:  # underconsistent: raise u, re-derive whoever leaned on it
                 g[u] = INF
-                for k in range(9):
-                    if k < 8:
-                        w = W[k][u]
-                        if w == INF:
-                            continue
-                        v = u + offs[k]
-                        if v == t or rhs[v] != w + gu:
-                            continue
-                    else:  # u itself: its rhs does not involve g(u); just requeue it
-                        self._update_vertex(u)
+                for off, wk in pairs:
+                    w = wk[u]
+                    if w == INF:
                         continue
+                    v = u + off
+                    if v == t or rhs[v] != w + gu:
+                        continue  # v's rhs did not come through u
                     best = INF
-                    for j in range(8):
-                        x = W[j][v] + g[v + offs[j]]
+                    for off2, wk2 in pairs:
+                        x = wk2[v] + g[v + off2]
                         if x < best:
                             best = x
                     rhs[v] = best
                     self._update_vertex(v)
+                self._update_vertex(u)  # u's own rhs does not involve g(u): just requeue it
         return expanded
 
     def plan(self) -> PlanResult:
@@ -822,9 +824,9 @@ class DStarLite:
             return _failure("unreachable", "dstar-lite", expanded)
         extracted = self._extract()
         if extracted is None:
-            # The repair stops once the start is consistent; a cell further along whose g
-            # is still stale can send the greedy walk in a circle (floating-point ties
-            # after many repairs). Settling the whole queue makes every g exact.
+            # Safety net: were a stale g (a tie lost to rounding beyond the tolerance of
+            # the stopping test) to send the greedy walk in a circle, settling the whole
+            # queue makes every g exact.
             expanded += self._compute_shortest_path(full=True)
             extracted = self._extract()
             if extracted is None:  # pragma: no cover - would be a bug in the repair itself
