@@ -291,3 +291,31 @@ def test_notebook_sweep_fast(tmp_path, cluster):
     again = sweep.run_sweep("01", {"parameters": {"theta_deg": [30.0, 60.0]}}, out,
                             scheduler="tcp://127.0.0.1:1", fast=True, progress=False)
     assert list(again["attempts"]) == [1, 1] and list(again["status"]) == ["ok", "ok"]
+
+
+# ------------------------------------------------------------------ the path-detection point
+
+
+def test_path_detection_point_fast():
+    from visnav.experiments.sweeps import FAST_FRAMES, path_detection_point
+
+    figs = path_detection_point(theta_deg=43.58, k=3.0, fast=True)
+    for name in ("camvid_shadows", "kitti_road", "diplodoc"):
+        assert 0.0 < figs[f"iou_{name}"]["value"] <= 1.0
+    assert figs["frames"]["value"] == FAST_FRAMES + 2 + 1  # KITTI has 2, DIPLODOC 1 with truth
+    means = [figs[f"iou_{n}"]["value"] for n in ("camvid_shadows", "kitti_road", "diplodoc")]
+    assert figs["iou_mean"]["value"] == pytest.approx(sum(means) / 3)
+    # 0 and 180 degrees project onto the same line with opposite signs: the band about
+    # the seed mean is symmetric, so the masks and scores are the same.
+    a = path_detection_point(theta_deg=0.0, k=2.0, sets=["diplodoc"])
+    b = path_detection_point(theta_deg=180.0, k=2.0, sets=["diplodoc"])
+    assert a["iou_diplodoc"]["value"] == pytest.approx(b["iou_diplodoc"]["value"], abs=1e-6)
+
+
+def test_path_detection_point_error_set():
+    from visnav.experiments.sweeps import path_detection_point
+
+    with pytest.raises(ValueError, match="sets must be drawn from .* got 'leuven'"):
+        path_detection_point(sets=["leuven"])
+    with pytest.raises(ValueError, match="sets must name at least one data set"):
+        path_detection_point(sets=[])

@@ -579,9 +579,8 @@ def _table_html(table, out: Path) -> str:
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in cols) + "<th>report</th>"
     body = []
     for r in table.to_dict(orient="records"):
-        cells = "".join(
-            f'<td class="{"status" if c == "status" else ("err" if c == "error" else "")}">{_cell(r[c])}</td>'
-            for c in cols)
+        css = {"status": ' class="status"', "error": ' class="err"'}
+        cells = "".join(f"<td{css.get(c, '')}>{_cell(r[c])}</td>" for c in cols)
         link = (f'<a href="{html.escape(r["report"])}">{html.escape(Path(r["report"]).name)}</a>'
                 if r["report"] else "")
         body.append(f'<tr class="{html.escape(str(r["status"]))}">{cells}<td>{link}</td></tr>')
@@ -644,7 +643,8 @@ def run_sweep(
         Address of a running Dask scheduler (``tcp://host:8786``). Default: a
         ``LocalCluster`` of ``workers`` single-threaded worker processes, closed at the end.
     workers : int, optional
-        Worker processes of the local cluster (default: one per core).
+        Worker processes of the local cluster (default: one per core, but no more than
+        the points to run).
     fast : bool
         Pass ``fast=True`` to a target that has a ``fast`` parameter.
     progress : bool

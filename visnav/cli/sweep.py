@@ -22,7 +22,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="address of a running Dask scheduler (default: a local cluster)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes of the local cluster (default: one per core)")
+                   help="worker processes of the local cluster (default: one per core, "
+                   "at most one per point to run)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder (default: reports/sweeps/<grid name>)")
     p.add_argument("--fast", action="store_true", help="pass fast=True to a target that takes it")
