@@ -19,6 +19,20 @@ Quick start
 
 Everything is deterministic given the seeds: the same seed gives the same frames, bit
 for bit.
+
+Model and its limits
+--------------------
+* Ground radiance per sensor channel is ``albedo x integral(reflectance x (sky + v sun)
+  x sensitivity)`` with ``v`` the sun's visibility (0 in cast shadow, fractional under
+  leaves and in penumbrae). Surfaces are Lambertian; no inter-reflection, no sky
+  occlusion (a shadowed cell still sees the whole sky).
+* The world is flat: trees, poles and buildings exist only through their shadows;
+  rocks and puddles are flat patches of other materials (and are not path).
+* Modules: :mod:`~visnav.synth.spectra` (Planck, reflectances, sensors),
+  :mod:`~visnav.synth.lighting` (sun and sky by time and weather),
+  :mod:`~visnav.synth.world` (maps, textures, casters, shadows),
+  :mod:`~visnav.synth.render` (frames, camera pipeline, invariant angle),
+  :mod:`~visnav.synth.sequence` (trajectories, sequences, scene sets).
 """
 
 from visnav.synth.lighting import WEATHERS, Lighting
