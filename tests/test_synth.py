@@ -443,3 +443,20 @@ def test_cli_refuses_non_empty_folder(tmp_path, capsys):
     assert "not empty" in err and "--force" in err and "Traceback" not in err
     assert main(["synth", "--out", str(tmp_path), "--frames", "1", "--force"]) == 0
     assert main(["synth", "--out", str(tmp_path / "x"), "--frames", "1", "--jpeg", "0"]) == 1
+
+
+def test_broadband_sensor_is_less_invariant_than_narrowband():
+    # Broad overlapping channels break the delta-sensor model: at their own best angle
+    # the sun/shadow residual is ~0.045 (narrow-band: ~0.01), still far below the
+    # thesis angle's 0.13 for this sensor.
+    lt = synth.Lighting.at(12.0)
+    res = {}
+    for s in (NARROW, BROAD):
+        R = synth.material_responses(tuple(synth.MATERIALS), lt, s)
+        lit, shade = (R[:, :, 0] + R[:, :, 1]).reshape(-1, 3), R[:, :, 0].reshape(-1, 3)
+        theta = synth.invariant_angle(s, "fit")
+        res[s.name] = np.abs(_inv(lit, theta) - _inv(shade, theta)).max()
+        res[s.name + "_thesis"] = np.abs(_inv(lit, THESIS_THETA_DEG) - _inv(shade, THESIS_THETA_DEG)).max()
+    assert res["narrow"] < 0.015 < res["broad"] < 0.06
+    assert res["broad_thesis"] > 2 * res["broad"]
+    assert synth.invariant_angle(BROAD, "fit") == pytest.approx(synth.invariant_angle(BROAD), abs=0.5)
