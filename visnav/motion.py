@@ -40,6 +40,7 @@ current-frame points onto previous-frame points *is* the increment.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
@@ -467,6 +468,22 @@ def _context(camera: Any, grid: GroundGrid | None, lateral: float = 0.0) -> _Con
         if not hasattr(camera, attr):
             raise ValueError(f"camera must be a visnav.geometry.Camera, got {type(camera).__name__} "
                              f"without {attr!r}")
+    if grid is not None and not isinstance(grid, GroundGrid):
+        raise ValueError(f"grid must be a visnav.geometry.GroundGrid, got {type(grid).__name__}")
+    try:
+        return _cached_context(camera, grid, float(lateral))
+    except TypeError:  # an unhashable camera-like object: build it afresh
+        return _build_context(camera, grid, float(lateral))
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_context(camera: Any, grid: GroundGrid | None, lateral: float) -> _Context:
+    # Pair-by-pair callers (estimate_motion in a loop) would otherwise rebuild the
+    # per-pixel ground lookup of the camera for every pair.
+    return _build_context(camera, grid, lateral)
+
+
+def _build_context(camera: Any, grid: GroundGrid | None, lateral: float) -> _Context:
     grid = grid or ground_grid(camera, lateral=lateral)
     H = _homography(camera)
     M = _topdown_map(H, grid)
@@ -482,7 +499,10 @@ def _context(camera: Any, grid: GroundGrid | None, lateral: float = 0.0) -> _Con
         roi = (g[:, 0] >= x0) & (g[:, 0] <= x1) & (g[:, 1] >= y0) & (g[:, 1] <= y1)
     # A pixel above the horizon maps to a point behind the camera: not ground.
     roi &= vv.ravel() > horizon_row(camera)
-    return _Context(camera, grid, H, M, valid, roi.reshape(h, w))
+    roi = roi.reshape(h, w)
+    for arr in (H, M, valid, roi):
+        arr.setflags(write=False)  # shared between calls through the cache
+    return _Context(camera, grid, H, M, valid, roi)
 
 
 def _check_frame_shape(img: np.ndarray, ctx: _Context, name: str) -> None:
