@@ -237,6 +237,12 @@ def test_se2_apply_matches_compose():
     pts = np.array([[1.0, 0.5], [-2.0, 3.0]])
     via = g.se2_compose(POSES[1], np.column_stack([pts, np.zeros(2)]))[:, :2]
     np.testing.assert_allclose(g.se2_apply(POSES[1], pts), via, atol=1e-12)
+    # One point under many poses, and one pose per point.
+    many = g.se2_apply(POSES, [1.0, 0.5])
+    assert many.shape == (4, 2)
+    np.testing.assert_allclose(many[1], g.se2_apply(POSES[1], [1.0, 0.5]), atol=1e-12)
+    with pytest.raises(ValueError, match="one per point"):
+        g.se2_apply(POSES, np.zeros((3, 2)))
 
 
 def test_integrate_chains_increments():

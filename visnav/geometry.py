@@ -740,7 +740,7 @@ def se2_apply(pose: Any, xy: Any) -> np.ndarray:
     pose : (3,) or (N, 3) array_like
         One pose for all points, or one pose per point.
     xy : (N, 2) or (2,) array_like
-        Points in the robot frame, metres.
+        Points in the robot frame, metres; a single point broadcasts against N poses.
 
     Returns
     -------
@@ -748,7 +748,7 @@ def se2_apply(pose: Any, xy: Any) -> np.ndarray:
     """
     P, sp = _as_poses(pose, "pose")
     Q, sq = _as_points(xy, "xy")
-    if len(P) != 1 and len(P) != len(Q):
+    if len(P) != 1 and len(Q) != 1 and len(P) != len(Q):
         raise ValueError(f"pose must be a single pose or one per point, got {len(P)} poses for {len(Q)} points")
     c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
     x = P[:, 0] + c * Q[:, 0] - s * Q[:, 1]
