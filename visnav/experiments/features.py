@@ -43,7 +43,7 @@ import pandas as pd
 
 from visnav import color, datasets, features
 from visnav.experiments._report import figure
-from visnav.metrics import match_score
+from visnav.metrics import match_score, repeatability
 
 #: Thesis Table 2: (grayscale matches, log-chromaticity matches) for its seven private pairs.
 THESIS_TABLE2: tuple[tuple[int, int], ...] = ((10, 25), (4, 4), (25, 22), (125, 103), (34, 18), (1, 1), (3, 4))
@@ -227,7 +227,13 @@ def synth_pairs(
 
 @dataclass(frozen=True, eq=False)
 class PairResult:
-    """Keypoints, matches and their correctness for one pair, space and region."""
+    """Keypoints, matches and their correctness for one pair, space and region.
+
+    ``repeatability`` is the share of image-1 keypoints (that map into image 2) with an
+    image-2 keypoint within ``tol_px`` of their true position
+    (:func:`visnav.metrics.repeatability`): the detector's part of the result, before
+    any descriptor is compared.
+    """
 
     pair: str
     space: str
@@ -236,12 +242,14 @@ class PairResult:
     kp2: features.Keypoints
     matches: features.Matches
     correct: np.ndarray
+    repeatability: float = 0.0
     note: str = ""
 
     def row(self) -> dict:
         s = match_score(self.correct)
         return {"pair": self.pair, "space": self.space, "region": self.region,
                 "keypoints1": len(self.kp1), "keypoints2": len(self.kp2),
+                "repeatability": round(self.repeatability, 4),
                 "matches": s.n_matches, "correct": s.n_correct, "precision": round(s.precision, 4),
                 "note": self.note}
 
@@ -318,7 +326,8 @@ def evaluate_pairs(
                 if len(k1) == 0 or len(k2) == 0:
                     notes.append("no keypoints in " + " and ".join(
                         n for n, k in (("image 1", k1), ("image 2", k2)) if len(k) == 0))
-                results.append(PairResult(p.name, space, region, k1, k2, m, c, "; ".join(notes)))
+                rep = repeatability(k1.xy, k2.xy, p.homography, tol_px=tol_px, shape2=p.rgb2.shape[:2])
+                results.append(PairResult(p.name, space, region, k1, k2, m, c, rep, "; ".join(notes)))
     return results
 
 
@@ -371,9 +380,12 @@ def table2_with_thesis(wide: pd.DataFrame, region: str = "path") -> pd.DataFrame
 
 
 def summary(table: pd.DataFrame) -> pd.DataFrame:
-    """Totals per space and region: matches, correct, pooled precision."""
-    g = table.groupby(["space", "region"], sort=False)[["matches", "correct"]].sum().reset_index()
+    """Totals per space and region: matches, correct, pooled precision, mean repeatability."""
+    grouped = table.groupby(["space", "region"], sort=False)
+    g = grouped[["matches", "correct"]].sum().reset_index()
     g["precision"] = np.where(g["matches"] > 0, g["correct"] / g["matches"].clip(lower=1), 0.0).round(4)
+    if "repeatability" in table:
+        g["mean repeatability"] = grouped["repeatability"].mean().round(4).to_numpy()
     return g
 
 
@@ -641,6 +653,11 @@ def source_figures(table: pd.DataFrame, prefix: str, region: str, *, thesis: boo
             + ("" if n else "; no matches, precision taken as 0"))
         figs[f"{prefix}_correct_{space}"] = figure(
             c, "matches", note=f"correct matches summed over {len(ts)} pairs, {where}")
+        if "repeatability" in ts and len(ts):
+            figs[f"{prefix}_repeatability_{space}"] = figure(
+                round(float(ts["repeatability"].mean()), 4), "fraction",
+                note=f"share of image-1 keypoints detected again within tol_px in image 2, "
+                     f"mean over {len(ts)} pairs, {where}")
         th = THESIS_TOTALS.get(space) if thesis else None
         figs[f"{prefix}_matches_{space}"] = figure(
             n, "matches", thesis=th,
