@@ -398,3 +398,8 @@ def test_cli_odometry_error_invariant_on_gray_frames(tmp_path, capsys, texture):
     assert main(["odometry", str(tmp_path), "--method", "block", "--space", "invariant"]) == 1
     assert "needs RGB frames" in capsys.readouterr().err
     assert main(["odometry", str(tmp_path), "--method", "block"]) == 0  # gray space is fine
+
+
+def test_to_topdown_error_image_size():
+    with pytest.raises(ValueError, match="to match the camera"):
+        motion.to_topdown(np.zeros((10, 10), np.uint8), CAM)

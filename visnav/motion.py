@@ -266,8 +266,8 @@ def to_topdown(
     interpolation : int
         OpenCV flag (``cv2.INTER_NEAREST`` for masks).
     angle : float
-        Rotate the sampled ground by ``-angle`` radians about the robot (used by the
-        phase-correlation rotation search).
+        Sample the ground at ``R(angle)^T g`` (the view turned by ``angle`` radians about
+        the robot), as phase correlation does to undo a turn.
 
     Returns
     -------
@@ -276,6 +276,9 @@ def to_topdown(
     """
     grid = grid or ground_grid(camera)
     arr = np.asarray(image)
+    want = (int(camera.height), int(camera.width))
+    if arr.ndim not in (2, 3) or arr.shape[:2] != want:
+        raise ValueError(f"image must be {want[0]}x{want[1]} to match the camera, got shape {arr.shape}")
     src = arr.astype(np.uint8) if arr.dtype == bool else arr
     M = _topdown_map(_homography(camera), grid, angle)
     rows, cols = grid.shape
