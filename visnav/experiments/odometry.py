@@ -238,6 +238,18 @@ def figure_paths(seq: Drive, runs: list[Run], title: str = ""):
     return fig
 
 
+def _crop(ax, vm: ViewMap, poses: np.ndarray, margin_m: float = 1.0) -> None:
+    """Limit the axes to the observed cells and the poses (the map itself grows in chunks)."""
+    rc = np.argwhere(vm.observed)
+    pts = poses[:, :2]
+    if len(rc):
+        pts = np.vstack([pts, vm.cell_to_world(rc[[rc[:, 0].argmin(), rc[:, 0].argmax(),
+                                                   rc[:, 1].argmin(), rc[:, 1].argmax()]])])
+    lo, hi = pts.min(axis=0) - margin_m, pts.max(axis=0) + margin_m
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+
+
 def _show_map(ax, vm: ViewMap, poses: np.ndarray, title: str) -> None:
     x0, x1, y0, y1 = vm.bounds_m
     ax.set_facecolor("black")  # beyond the map's cells nothing was seen either
@@ -248,6 +260,7 @@ def _show_map(ax, vm: ViewMap, poses: np.ndarray, title: str) -> None:
     ax.set_title(title, fontsize=10)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
+    _crop(ax, vm, poses)
 
 
 def figure_maps(seq: Drive, runs: list[Run], truth: ViewMap | None):
@@ -282,6 +295,38 @@ def figure_frames(seq: Drive, n: int = 4):
             ax.contour(seq.detected_masks[i], levels=[0.5], colors="yellow", linewidths=0.8)
         ax.set_title(f"frame {i}", fontsize=9)
         ax.axis("off")
+    fig.tight_layout()
+    return fig
+
+
+def cost_view_map(seq: Drive, poses: np.ndarray, m_per_cell: float = 0.05,
+                  sigma_px: float = 6.0) -> ViewMap:
+    """The cost-map variant of 4.5.2: each frame's pixel-density cost map (4.1.3) placed at
+    its pose, added and divided by the observations of each cell."""
+    from visnav.segment import cost_map
+
+    if seq.detected_masks is None:
+        raise ValueError(f"sequence {seq.name!r} has no path masks to make cost maps from")
+    vm = ViewMap(seq.camera, m_per_cell=m_per_cell, kind="cost")
+    return vm.add_sequence((cost_map(m, sigma_px) for m in seq.detected_masks), poses)
+
+
+def figure_cost_map(binary: ViewMap, cost: ViewMap, poses: np.ndarray, title: str = ""):
+    """Binary view map beside the cost view map of the same run (0 = surely path)."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    _show_map(axes[0], binary, poses, f"binary (OR) {title}")
+    x0, x1, y0, y1 = cost.bounds_m
+    shown = np.where(cost.observed, cost.grid, np.nan)
+    im = axes[1].imshow(shown, cmap="viridis", extent=(x0, x1, y0, y1), vmin=0, vmax=1,
+                        interpolation="nearest")
+    axes[1].plot(*poses[0, :2], "o", color="limegreen", ms=8)
+    axes[1].plot(*poses[-1, :2], "o", color="red", ms=8)
+    _crop(axes[1], cost, poses)
+    axes[1].set_title(f"cost (mean of observations) {title}", fontsize=10)
+    axes[1].set_xlabel("x (m)")
+    fig.colorbar(im, ax=axes[1], fraction=0.04, label="cost")
     fig.tight_layout()
     return fig
 
