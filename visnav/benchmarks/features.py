@@ -11,6 +11,10 @@ Baselines, each timed in the same run:
 - :func:`visnav.features.match` against OpenCV's ``BFMatcher.knnMatch(k=2)`` with the
   ratio test in Python (the library reference for brute-force matching);
 - windowed matching against matching without a window (the window's cost or saving).
+
+Matching is one float32 matrix product per chunk of rows; like OpenCV (which
+``visnav bench`` pins to one thread), the BLAS behind numpy is limited to one thread
+while these cases are collected and timed, so the figures are per core.
 """
 
 from __future__ import annotations
@@ -59,7 +63,22 @@ def _pipeline(a, b, space, mask, matcher):
     return matcher(k1, k2)
 
 
+_BLAS_LIMIT = None
+
+
+def _one_blas_thread() -> None:
+    # Kept for the life of the process: timing runs after cases() returns.
+    global _BLAS_LIMIT
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a dependency of scikit-learn
+        return
+    if _BLAS_LIMIT is None:
+        _BLAS_LIMIT = threadpool_limits(limits=1, user_api="blas")
+
+
 def cases(quick: bool = False) -> list[Case]:
+    _one_blas_thread()
     a, b, mask = _pair(quick)
     ours = features.match
     out: list[Case] = []
