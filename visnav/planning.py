@@ -828,6 +828,8 @@ class DStarLite:
             # the stopping test) to send the greedy walk in a circle, settling the whole
             # queue makes every g exact.
             expanded += self._compute_shortest_path(full=True)
+            if self._rhs[self._s] == INF:
+                return _failure("unreachable", "dstar-lite", expanded)
             extracted = self._extract()
             if extracted is None:  # pragma: no cover - would be a bug in the repair itself
                 raise RuntimeError("D* Lite path extraction failed: the search state is inconsistent")
