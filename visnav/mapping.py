@@ -206,9 +206,11 @@ class ViewMap:
 
         Parameters
         ----------
-        observation : (H, W) bool mask or float cost in [0, 1]
-            Image-space path mask / cost map of the camera's size. A binary map takes a
-            cost map as ``cost >= 0.5``; a cost map takes a mask as 0 / 1.
+        observation : (H, W) bool mask, or float values in [0, 1]
+            Image-space data of the camera's size. A cost map (``kind="cost"``) averages
+            whatever values it is given (e.g. :func:`visnav.segment.cost_map`, 0 = surely
+            path), a mask counting as 0 / 1; a binary map takes float values >= 0.5 as
+            path (a probability of path, not a cost). uint8 input is read as 0..255.
         pose : (3,) array_like
             ``(x, y, theta)`` of the robot in the world frame, metres and radians.
         """

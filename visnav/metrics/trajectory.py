@@ -241,7 +241,8 @@ def map_iou(map: Any, truth_map: Any) -> float:
     Parameters
     ----------
     map, truth_map : ViewMap-like
-        Objects with ``grid`` (R, C) (bool, or cost in [0, 1] thresholded at 0.5),
+        Objects with ``grid`` (R, C) (bool, or float thresholded at 0.5 as a probability of
+        path: invert a cost map, where 0 = path, before scoring it),
         ``origin`` (world ``(x, y)`` of cell (0, 0), metres) and ``m_per_cell``, in the
         layout of :class:`visnav.mapping.ViewMap` (column = x, row = -y). Both must share
         ``m_per_cell``; their extents need not match.
