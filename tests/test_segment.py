@@ -197,15 +197,15 @@ def test_error_cost_map_sigma():
 
 def test_kmeans_detector_finds_path_deterministically():
     rgb, truth = scene(shadow=1.0)
-    a = sg.detect_path_kmeans(rgb, k=2, features=("rgb",), seed=3)
-    b = sg.detect_path_kmeans(rgb, k=2, features=("rgb",), seed=3)
+    a = sg.detect_path_kmeans(rgb, k=2, features=("rgb",), seed=3, n_init=1)
+    b = sg.detect_path_kmeans(rgb, k=2, features=("rgb",), seed=3, n_init=1)
     assert np.array_equal(a.mask, b.mask)
     assert iou(a.mask, truth) > 0.95 and a.method == "kmeans"
 
 
 def test_kmeans_features_and_weights():
     rgb, truth = scene()
-    d = sg.detect_path_kmeans(rgb, k=2, features=("chroma", "xy"), weights=(1.0, 0.2))
+    d = sg.detect_path_kmeans(rgb, k=2, features=("chroma", "xy"), weights=(1.0, 0.2), n_init=1)
     assert iou(d.mask, truth) > 0.9
 
 
