@@ -242,6 +242,11 @@ def test_compiled_and_fallback_bands_agree(monkeypatch):
     assert np.count_nonzero(fast.combined != slow.combined) <= 0.001 * rgb.shape[0] * rgb.shape[1]
 
 
+def test_error_likelihood_shadow_ratio():
+    with pytest.raises(ValueError, match="shadow_ratio must be > 1"):
+        sg.detect_path_likelihood(scene()[0], shadow_ratio=1.0)
+
+
 def test_error_likelihood_noise_sigma():
     with pytest.raises(ValueError, match="noise_sigma must be a finite number"):
         sg.detect_path_likelihood(scene()[0], noise_sigma=-1.0)

@@ -17,10 +17,11 @@ Detectors
     k-means clustering (scikit-learn) of per-pixel features; the path is the cluster most
     of the seed region falls in, then the same blob step (the thesis's reference method).
 :func:`detect_path_likelihood`
-    Ours: a per-frame likelihood model of the invariant after Alvarez & Lopez (2011): a
-    histogram of the smoothed log-chromaticity in the seed region is back-projected onto
-    the frame and thresholded relative to its peak; a loose L2 gate, morphological
-    clean-up, the blob step and hole filling follow.
+    Ours: a per-frame likelihood model of the seed's surface in the log-chromaticity
+    plane (after Alvarez & Lopez 2011): noise-aware bands whose width follows each
+    pixel's brightness, an illuminant band that lets darker pixels be bluer (shadow) and
+    brighter ones warmer (sun), a brightness gate, morphological clean-up, the blob step
+    and hole filling.
 
 The blob step
 -------------

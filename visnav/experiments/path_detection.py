@@ -271,13 +271,17 @@ def margin_table(scores: pd.DataFrame) -> pd.DataFrame:
 
 def timing_table(rgb: np.ndarray, repeats: int = 15, include_kmeans: bool = True) -> pd.DataFrame:
     """Median ms per 240 x 320 frame of each method on one core, beside the thesis's 15.6 ms
-    colour stage (the thesis gives no per-method time beyond that)."""
+    colour stage (the thesis gives no per-method time beyond that). ``cost_map`` is the
+    cost map alone, from a ready mask."""
     from visnav.bench import single_thread
 
     single_thread()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", segment.PathNotFoundWarning)
+        mask = segment.detect_path(rgb).mask
     fns = {"invariant": lambda: segment.detect_path(rgb), "color": lambda: segment.detect_path_color(rgb),
            "likelihood": lambda: segment.detect_path_likelihood(rgb),
-           "cost_map": lambda: segment.cost_map(segment.detect_path(rgb).mask)}
+           "cost_map": lambda: segment.cost_map(mask)}
     if include_kmeans:
         fns["kmeans (k=4, rgb)"] = lambda: segment.detect_path_kmeans(rgb, k=4)
     recs = []
