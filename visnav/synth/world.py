@@ -40,6 +40,7 @@ LAYOUTS = ("straight", "curved", "winding", "fork")
 Layout = Literal["straight", "curved", "winding", "fork"]
 
 _MARGIN_M = 3.0  # the main path starts and ends this far inside the world's edge
+_MIN_TURN_RADIUS_M = 5.0  # tightest bend of a generated centre line (the fork branch: 1/0.02 = 50 m)
 
 
 @dataclass(frozen=True)
@@ -206,12 +207,17 @@ def _centrelines(layout: str, size_m: float, rng: np.random.Generator) -> tuple[
         amp = rng.uniform(0.08, 0.14) * size_m
         period = rng.uniform(0.7, 1.1) * size_m
         phase = rng.uniform(0, 2 * math.pi)
+        # A sinusoid's sharpest bend has curvature amp (2 pi / period)^2: keep its radius
+        # >= _MIN_TURN_RADIUS_M, as a robot's path would be.
+        amp = min(amp, (period / (2 * math.pi)) ** 2 / _MIN_TURN_RADIUS_M)
         y = amp * (np.sin(2 * math.pi * x / period + phase) - math.sin(2 * math.pi * x[0] / period + phase))
     else:  # winding
-        a1, a2 = rng.uniform(0.06, 0.1) * size_m, rng.uniform(0.02, 0.04) * size_m
-        p1, p2 = rng.uniform(0.5, 0.8) * size_m, rng.uniform(0.2, 0.3) * size_m
+        a1, a2 = rng.uniform(0.06, 0.1) * size_m, rng.uniform(0.01, 0.02) * size_m
+        p1, p2 = rng.uniform(0.5, 0.8) * size_m, rng.uniform(0.3, 0.45) * size_m
         f1, f2 = rng.uniform(0, 2 * math.pi, 2)
-        y = a1 * np.sin(2 * math.pi * x / p1 + f1) + a2 * np.sin(2 * math.pi * x / p2 + f2)
+        bend = a1 * (2 * math.pi / p1) ** 2 + a2 * (2 * math.pi / p2) ** 2
+        scale = min(1.0, 1.0 / (_MIN_TURN_RADIUS_M * bend))
+        y = scale * (a1 * np.sin(2 * math.pi * x / p1 + f1) + a2 * np.sin(2 * math.pi * x / p2 + f2))
         y = y - y[0]
     y = np.clip(y, -half, half)
     main = np.column_stack([x, y])
@@ -288,7 +294,7 @@ def make_world(seed: int = 0, layout: Layout = "curved", size_m: float = 40.0,
         Everything random in the world follows from this.
     layout : {"straight", "curved", "winding", "fork"}
         Shape of the path's centre line (which runs roughly along +x, starting
-        3 m inside the world's west edge).
+        3 m inside the world's west edge; no bend is tighter than a 5 m radius).
     size_m : float
         Side of the square world, metres (>= 12).
     m_per_cell : float
