@@ -514,3 +514,13 @@ def test_experiment_key_figures_carry_required_keys():
     assert figs["n_seeds"]["value"] == 2
     expected = table[table.observation == "multilateration"]["pose_rmse_filter_m"].mean()
     assert figs["pose_rmse_filter_m"]["value"] == pytest.approx(expected)
+
+
+def test_benchmark_cases_run_once():
+    from visnav.benchmarks import slam as bench_slam
+
+    cases = bench_slam.cases(quick=True)
+    assert [c.name for c in cases] == ["fastslam_step_100p_50lm"]
+    for c in cases:
+        c.func()
+        c.baseline()
