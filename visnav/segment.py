@@ -379,8 +379,7 @@ def _thesis_bands(arr: np.ndarray, lo_l2: np.ndarray, hi_l2: np.ndarray, lo_c: f
         ln = _LN_U8
         out = np.empty((3,) + arr.shape[:2], np.uint8)
         kernel(arr, _FLOORED_U8, (c * ln).astype(np.float32), (-(c + s) * ln).astype(np.float32),
-               (s * ln).astype(np.float32), lo_l2.astype(np.float32),
-               (np.maximum(lo_l2, 0.0) ** 2).astype(np.float32),
+               (s * ln).astype(np.float32), (np.maximum(lo_l2, 0.0) ** 2).astype(np.float32),
                (np.sign(hi_l2) * hi_l2**2).astype(np.float32),
                np.float32(lo_c), np.float32(hi_c), out[0], out[1], out[2])
         return out[0].view(bool), out[1].view(bool), out[2].view(bool)
@@ -405,7 +404,7 @@ def _bands_kernel():
         return None
 
     @njit(cache=True, fastmath=True, boundscheck=False, nogil=True)
-    def bands(rgb, floored, ln_r, ln_g, ln_b, lo, lo2, hi2, lo_c, hi_c, l2m, chm, comb):  # pragma: no cover
+    def bands(rgb, floored, ln_r, ln_g, ln_b, lo2, hi2, lo_c, hi_c, l2m, chm, comb):  # pragma: no cover
         rows, cols = rgb.shape[0], rgb.shape[1]
         for i in range(rows):
             for j in range(cols):
@@ -416,16 +415,17 @@ def _bands_kernel():
                 fg = floored[g]
                 fb = floored[b]
                 # lo <= f / n <= hi without a square root: the components are > 0, so
-                # compare squares (a negative lower bound always holds).
+                # compare squares (lo2 = max(lo, 0)^2, so a negative bound always holds).
+                # Bitwise & on comparisons (no short-circuit) lets the loop vectorise.
                 n2 = fr * fr + fg * fg + fb * fb
-                ok1 = ((lo[0] <= 0 or fr * fr >= lo2[0] * n2) and fr * fr <= hi2[0] * n2
-                       and (lo[1] <= 0 or fg * fg >= lo2[1] * n2) and fg * fg <= hi2[1] * n2
-                       and (lo[2] <= 0 or fb * fb >= lo2[2] * n2) and fb * fb <= hi2[2] * n2)
+                ok1 = ((fr * fr >= lo2[0] * n2) & (fr * fr <= hi2[0] * n2)
+                       & (fg * fg >= lo2[1] * n2) & (fg * fg <= hi2[1] * n2)
+                       & (fb * fb >= lo2[2] * n2) & (fb * fb <= hi2[2] * n2))
                 v = ln_r[r] + ln_g[g] + ln_b[b]
-                ok2 = lo_c <= v <= hi_c
-                l2m[i, j] = 1 if ok1 else 0
-                chm[i, j] = 1 if ok2 else 0
-                comb[i, j] = 1 if (ok1 and ok2) else 0
+                ok2 = (v >= lo_c) & (v <= hi_c)
+                l2m[i, j] = ok1
+                chm[i, j] = ok2
+                comb[i, j] = ok1 & ok2
 
     _KERNEL.append(bands)
     return bands
