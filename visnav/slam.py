@@ -1402,23 +1402,52 @@ def _mv(a: np.ndarray, v: np.ndarray) -> np.ndarray:
 def _ekf_update(mu: np.ndarray, sig: np.ndarray, nu: np.ndarray, H: np.ndarray, R: np.ndarray):
     """Kalman update of N 2-D landmark Gaussians; returns new means, covariances, log likelihoods.
 
-    ``mu`` (N, 2), ``sig`` (N, 2, 2), innovation ``nu`` (N, 2), Jacobian ``H`` (N, 2, 2),
-    noise ``R`` (2, 2). The covariance uses the Joseph form, which stays symmetric
-    positive semi-definite under round-off.
+    ``mu`` (N, 2), ``sig`` (N, 2, 2) symmetric, innovation ``nu`` (N, 2), Jacobian ``H``
+    (N, 2, 2), noise ``R`` (2, 2). Written out component by component on contiguous
+    (N,) arrays, which is several times faster than stacked 2x2 products. The
+    covariance uses the Joseph form, ``(I - KH) sig (I - KH)^T + K R K^T``, which stays
+    symmetric positive semi-definite under round-off.
     """
-    Ht = _T(H)
-    sig_Ht = _mm(sig, Ht)
-    S = _mm(H, sig_Ht) + R
-    det = _det2(S)
-    Sinv = _inv2(S)
-    K = _mm(sig_Ht, Sinv)
-    IKH = np.eye(2) - _mm(K, H)
-    new_sig = _mm(_mm(IKH, sig), _T(IKH)) + _mm(_mm(K, np.broadcast_to(R, K.shape)), _T(K))
-    new_sig = 0.5 * (new_sig + _T(new_sig))
-    Sn = _mv(Sinv, nu)
-    d2 = nu[..., 0] * Sn[..., 0] + nu[..., 1] * Sn[..., 1]
+    a, b, d = sig[:, 0, 0].copy(), sig[:, 0, 1].copy(), sig[:, 1, 1].copy()
+    h00, h01, h10, h11 = (H[:, i, j].copy() for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))
+    r00, r01, r11 = float(R[0, 0]), float(R[0, 1]), float(R[1, 1])
+    # P = H sig; sig H^T = P^T.
+    p00, p01 = h00 * a + h01 * b, h00 * b + h01 * d
+    p10, p11 = h10 * a + h11 * b, h10 * b + h11 * d
+    s00 = p00 * h00 + p01 * h01 + r00
+    s01 = p00 * h10 + p01 * h11 + r01
+    s11 = p10 * h10 + p11 * h11 + r11
+    det = s00 * s11 - s01 * s01
+    inv = 1.0 / det
+    # K = sig H^T S^-1.
+    k00 = (p00 * s11 - p10 * s01) * inv
+    k01 = (p10 * s00 - p00 * s01) * inv
+    k10 = (p01 * s11 - p11 * s01) * inv
+    k11 = (p11 * s00 - p01 * s01) * inv
+    n0, n1 = nu[:, 0], nu[:, 1]
+    new_mu = np.empty_like(mu)
+    new_mu[:, 0] = mu[:, 0] + k00 * n0 + k01 * n1
+    new_mu[:, 1] = mu[:, 1] + k10 * n0 + k11 * n1
+    # A = I - K H.
+    a00 = 1.0 - (k00 * h00 + k01 * h10)
+    a01 = -(k00 * h01 + k01 * h11)
+    a10 = -(k10 * h00 + k11 * h10)
+    a11 = 1.0 - (k10 * h01 + k11 * h11)
+    # A sig, then (A sig) A^T + K R K^T, keeping the three distinct entries.
+    q00, q01 = a00 * a + a01 * b, a00 * b + a01 * d
+    q10, q11 = a10 * a + a11 * b, a10 * b + a11 * d
+    kr00, kr01 = k00 * r00 + k01 * r01, k00 * r01 + k01 * r11
+    kr10, kr11 = k10 * r00 + k11 * r01, k10 * r01 + k11 * r11
+    c00 = q00 * a00 + q01 * a01 + kr00 * k00 + kr01 * k01
+    c11 = q10 * a10 + q11 * a11 + kr10 * k10 + kr11 * k11
+    c01 = 0.5 * (q00 * a10 + q01 * a11 + kr00 * k10 + kr01 * k11
+                 + q10 * a00 + q11 * a01 + kr10 * k00 + kr11 * k01)
+    new_sig = np.empty_like(sig)
+    new_sig[:, 0, 0], new_sig[:, 1, 1] = c00, c11
+    new_sig[:, 0, 1] = new_sig[:, 1, 0] = c01
+    d2 = (n0 * (s11 * n0 - s01 * n1) + n1 * (s00 * n1 - s01 * n0)) * inv
     ll = -0.5 * d2 - 0.5 * np.log(det) - _LOG_TWO_PI
-    return mu + _mv(K, nu), new_sig, ll
+    return new_mu, new_sig, ll
 
 
 def _T(a: np.ndarray) -> np.ndarray:
