@@ -403,3 +403,9 @@ def test_cli_odometry_error_invariant_on_gray_frames(tmp_path, capsys, texture):
 def test_to_topdown_error_image_size():
     with pytest.raises(ValueError, match="to match the camera"):
         motion.to_topdown(np.zeros((10, 10), np.uint8), CAM)
+
+
+def test_error_flow_preset(texture):
+    a = render(texture, (0, 0, 0))
+    with pytest.raises(ValueError, match="preset must be one of"):
+        motion.flow_motion(a, a, CAM, preset="slow")

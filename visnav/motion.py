@@ -752,14 +752,20 @@ def _dis(preset: int) -> Any:
     return _DIS[preset]
 
 
+_DIS_PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+                "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+                "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
+
+
 def _flow_between(a: _ImageState, b: _ImageState, ctx: _Context, *, step_px: int,
-                  min_samples: int, threshold_m: float | None, rng: Any) -> MotionEstimate:
+                  min_samples: int, threshold_m: float | None, rng: Any,
+                  preset: str) -> MotionEstimate:
     roi = ctx.pixel_roi
     for st, which in ((a, "previous"), (b, "current")):
         if float(st.img[roi].std()) < _MIN_STD:
             return MotionEstimate.failed(f"no texture on the ground in the {which} frame")
     ua, ub = _to_u8(a.img), _to_u8(b.img)
-    flow = _dis(cv2.DISOPTICAL_FLOW_PRESET_FAST).calc(ua, ub, None)
+    flow = _dis(_DIS_PRESETS[preset]).calc(ua, ub, None)
     # Flow is only trustworthy where the previous image has gradient.
     gx = cv2.Sobel(a.img, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(a.img, cv2.CV_32F, 0, 1, ksize=3)
@@ -836,7 +842,7 @@ def _feature_between(a: _FeatureState, b: _FeatureState, ctx: _Context, *, ratio
 _DEFAULTS: dict[str, dict[str, Any]] = {
     "block": dict(block_cells=16, max_step_m=None, max_turn_deg=5.0, max_blocks=14),
     "phase": dict(max_turn_deg=6.0, tiles=3, min_response=0.03),
-    "flow": dict(step_px=8, min_samples=12, threshold_m=None, rng=0),
+    "flow": dict(step_px=8, min_samples=12, threshold_m=None, rng=0, preset="medium"),
     "sift": dict(ratio=0.8, min_matches=6, threshold_m=None, rng=0, contrast_threshold=0.04),
 }
 
@@ -895,6 +901,10 @@ def _estimator(method: str, space: str, camera: Any, grid: GroundGrid | None,
         check_positive(opts["max_turn_deg"], "max_turn_deg", allow_zero=True)
     if method == "phase":
         opts["tiles"] = check_int(opts["tiles"], "tiles", minimum=1)
+    if method == "flow":
+        if opts["preset"] not in _DIS_PRESETS:
+            raise ValueError(f"preset must be one of {', '.join(_DIS_PRESETS)}, got {opts['preset']!r}")
+        opts["step_px"] = check_int(opts["step_px"], "step_px", minimum=1)
     return _Estimator(method, space, ctx, opts)
 
 
@@ -953,7 +963,8 @@ def flow_motion(prev: np.ndarray, curr: np.ndarray, camera: Any, *, space: str =
     """Global motion from dense DIS optical flow back-projected to the ground.
 
     ``options``: ``step_px`` (8, lattice of samples), ``min_samples`` (12),
-    ``threshold_m`` (RANSAC inlier distance, default two cells), ``rng`` (0).
+    ``threshold_m`` (RANSAC inlier distance, default two cells), ``rng`` (0), ``preset``
+    ("medium"; "fast" and "ultrafast" trade accuracy for speed, DIS's presets).
     """
     return _pair("flow", prev, curr, camera, space, grid, mask_prev, None, options)
 
