@@ -524,3 +524,16 @@ def test_benchmark_cases_run_once():
     for c in cases:
         c.func()
         c.baseline()
+
+
+def test_landmark_covariances_stay_symmetric_positive_definite():
+    rng = np.random.default_rng(2)
+    model = slam.RangeBearing(0.05, 0.01)
+    f = slam.FastSLAM(20, 3, motion_std=(0.01, 0.01, 0.005), model=model, rng=2)
+    world = np.array([[3.0, 1.0], [2.0, -1.5], [6.0, 0.2]])
+    for t in range(300):
+        f.predict([0.0, 0.0, 0.0])
+        f.update(slam.range_bearing_predict(np.zeros(3), world) + rng.normal(0, [0.05, 0.01], (3, 2)), ids=[0, 1, 2])
+    np.testing.assert_array_equal(f.covs, np.swapaxes(f.covs, -1, -2))
+    assert np.linalg.eigvalsh(f.covs).min() > 0
+    np.testing.assert_allclose(f.estimate().landmarks, world, atol=0.05)
