@@ -228,7 +228,7 @@ def table1(rows: list[tuple[dict, Item]], masks: dict | None = None) -> tuple[pd
 
 
 def score_table(items: list[Item], masks: dict) -> pd.DataFrame:
-    """Per frame and method: IoU, precision, recall, F1, Q against the true path."""
+    """Per frame and method: IoU, precision, recall, F1, Q and SAD (pixels) against the true path."""
     recs = []
     methods = sorted({m for (_, m) in masks}, key=lambda m: list(METHODS).index(m) if m in METHODS else 99)
     for it in items:
@@ -239,13 +239,14 @@ def score_table(items: list[Item], masks: dict) -> pd.DataFrame:
                 continue
             s = mask_scores(masks[(it.name, m)], it.truth, it.valid)
             recs.append({"set": it.set, "split": it.split, "frame": it.name, "method": m,
-                         **{k: s[k] for k in ("iou", "precision", "recall", "f1", "quality")}})
+                         **{k: s[k] for k in ("iou", "precision", "recall", "f1", "quality", "sad")}})
     return pd.DataFrame(recs)
 
 
 def summary_table(scores: pd.DataFrame) -> pd.DataFrame:
-    """Mean IoU, F1 and Q per data set (rows) and method (column groups), with frame counts."""
-    g = scores.groupby(["set", "split", "method"])[["iou", "f1", "quality"]].mean()
+    """Mean IoU, F1, Q and SAD against truth per data set (rows) and method (column groups),
+    with frame counts."""
+    g = scores.groupby(["set", "split", "method"])[["iou", "f1", "quality", "sad"]].mean()
     wide = g.unstack("method")
     wide.columns = [f"{metric}_{method}" for metric, method in wide.columns]
     wide["frames"] = scores.groupby(["set", "split"])["frame"].nunique()
@@ -358,9 +359,17 @@ def figure8(rows: list[tuple[dict, Item]], masks: dict):
 
 
 def key_figures(t1: pd.DataFrame, margins: pd.DataFrame, timing: pd.DataFrame,
-                synth_seed: int) -> dict[str, dict]:
-    """The key figures for ``02_path_detection.json``."""
+                synth_seed: int, scores: pd.DataFrame | None = None) -> dict[str, dict]:
+    """The key figures for ``02_path_detection.json`` (``scores`` adds SAD against truth
+    on the synthetic scenes: Table 1's measure with the truth as the reference)."""
     figs: dict[str, dict] = {}
+    if scores is not None and (scores["set"] == "synth").any():
+        syn = scores[scores["set"] == "synth"].groupby("method")["sad"].mean()
+        for m, label in (("invariant", "invariant"), ("color", "color"), ("likelihood", "ours")):
+            if m in syn:
+                figs[f"sad_{label}_synth_vs_truth"] = figure(
+                    float(syn[m]), "pixels", None,
+                    f"mean SAD against the true path mask on the synthetic scenes, seed {synth_seed}")
     short = {"synth": "synth", "camvid_0016E5": "camvid_train", "camvid_0001TP": "camvid",
              "kitti_road": "kitti", "diplodoc": "diplodoc"}
     for s, row in margins.iterrows():
