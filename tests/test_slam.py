@@ -536,4 +536,8 @@ def test_landmark_covariances_stay_symmetric_positive_definite():
         f.update(slam.range_bearing_predict(np.zeros(3), world) + rng.normal(0, [0.05, 0.01], (3, 2)), ids=[0, 1, 2])
     np.testing.assert_array_equal(f.covs, np.swapaxes(f.covs, -1, -2))
     assert np.linalg.eigvalsh(f.covs).min() > 0
-    np.testing.assert_allclose(f.estimate().landmarks, world, atol=0.05)
+    # The cloud and its maps drift together (nothing fixes the world frame), so compare
+    # what does not depend on the frame: distances between the landmarks.
+    est = f.estimate().landmarks
+    dist = lambda m: np.linalg.norm(m[:, None] - m[None], axis=2)  # noqa: E731
+    np.testing.assert_allclose(dist(est), dist(world), atol=0.05)
