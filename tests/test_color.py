@@ -76,9 +76,29 @@ def test_color_stage_matches_separate_calls(frame):
     np.testing.assert_allclose(st.l2, color.l2_normalize(frame), atol=1e-6)
     np.testing.assert_allclose(st.chroma, color.log_chroma(frame, 40.0), atol=1e-6)
     # The compiled path equals the reference float path (exp, scale, OpenCV equalisation).
-    ref = color._equalized_exp(color.log_chroma(frame, 40.0))
+    ref = color.equalize(color.log_chroma(frame, 40.0))
     assert np.mean(st.invariant != ref) < 0.01
     assert np.abs(st.invariant.astype(int) - ref).max() <= 1
+
+
+def test_invariant_image_uses_the_full_range_despite_outliers():
+    """A few extreme pixels must not squash everything else into a few levels."""
+    rng = np.random.default_rng(4)
+    img = rng.integers(90, 160, (60, 80, 3), dtype=np.uint8)
+    img[0, :5] = (255, 1, 255)  # extreme log-chromaticities
+    out = color.invariant_image(img)
+    assert len(np.unique(out)) > 100
+    assert abs(float(out.mean()) - 127.5) < 10  # equalised: roughly uniform
+
+
+def test_equalize_is_rank_based():
+    v = np.array([[0.0, 1.0, 1.0, 3.0]])
+    np.testing.assert_array_equal(color.equalize(v, levels=4), [[0, 170, 170, 255]])
+    # Any increasing transform of the values gives the same output at fine levels.
+    rng = np.random.default_rng(0)
+    w = rng.normal(size=(50, 50))
+    np.testing.assert_array_equal(color.equalize(w, levels=64),
+                                  color.equalize(3.0 * w + 7.0, levels=64))
 
 
 def test_invariant_image_uint8_and_constant_frame(frame):

@@ -5,8 +5,9 @@ is first used. The kernel computes exactly the formulas of ``visnav.color``:
 
 * L2 normalisation from the floored channel values (a 256-entry table);
 * log-chromaticity ``c ln r + s ln b - (c + s) ln g`` as a sum of three tables;
-* ``exp`` of it as a product of three tables ``r^c b^s g^-(c+s)`` (no ``exp`` per pixel);
-* linear scaling of the exponential to 0..255 and OpenCV's histogram equalisation rule.
+* histogram equalisation of it over :data:`visnav.color.EQUALIZE_LEVELS` levels with
+  OpenCV's rule (equalisation depends only on the order of values, so equalising the
+  exponential and equalising the projection itself are the same thing).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from numba import njit
 
 
 @njit(cache=True, fastmath=True, boundscheck=False, nogil=True)
-def color_stage_u8(rgb, floored, ln_r, ln_g, ln_b, pow_r, pow_g, pow_b, want_l2, l2, inv, eq):  # pragma: no cover - compiled
+def color_stage_u8(rgb, floored, ln_r, ln_g, ln_b, want_l2, l2, inv, eq, levels, scratch):  # pragma: no cover - compiled
     rows, cols = rgb.shape[0], rgb.shape[1]
     vmin = np.inf
     vmax = -np.inf
@@ -41,35 +42,41 @@ def color_stage_u8(rgb, floored, ln_r, ln_g, ln_b, pow_r, pow_g, pow_b, want_l2,
                 vmin = v
             if v > vmax:
                 vmax = v
-    emin = math.exp(vmin)
-    emax = math.exp(vmax)
-    if emax - emin <= 1e-12 * max(1.0, emax):
+    total = rows * cols
+    if vmax - vmin <= 1e-9:
         eq[:, :] = 0
         return
-    a = 255.0 / (emax - emin)
-    hist = np.zeros(256, np.int64)
+    a = (levels - 1) / (vmax - vmin)
+    hist = np.zeros(levels, np.int64)
     for i in range(rows):
         for j in range(cols):
-            q = int((pow_r[rgb[i, j, 0]] * pow_g[rgb[i, j, 1]] * pow_b[rgb[i, j, 2]] - emin) * a + 0.5)
-            q = min(max(q, 0), 255)
-            eq[i, j] = q
+            q = int((inv[i, j] - vmin) * a + 0.5)
+            q = min(max(q, 0), levels - 1)
+            scratch[i, j] = q
             hist[q] += 1
+    lut = equalization_lut(hist, total)
+    for i in range(rows):
+        for j in range(cols):
+            eq[i, j] = lut[scratch[i, j]]
+
+
+@njit(cache=True, boundscheck=False, nogil=True)
+def equalization_lut(hist, total):  # pragma: no cover - compiled
+    """OpenCV's equalisation rule over any number of levels, to 0..255: the lowest occupied
+    level maps to 0, level k to round(255 * (cdf(k) - cdf(lowest)) / (total - cdf(lowest)))."""
+    levels = hist.shape[0]
+    lut = np.zeros(levels, np.uint8)
     first = 0
     while hist[first] == 0:
         first += 1
-    total = rows * cols
     if hist[first] == total:
-        eq[:, :] = 0
-        return
-    lut = np.zeros(256, np.uint8)
+        return lut
     scale = 255.0 / (total - hist[first])
     acc = 0
-    for k in range(first + 1, 256):
+    for k in range(first + 1, levels):
         acc += hist[k]
         lut[k] = min(int(acc * scale + 0.5), 255)
-    for i in range(rows):
-        for j in range(cols):
-            eq[i, j] = lut[eq[i, j]]
+    return lut
 
 
 @njit(cache=True, fastmath=True, boundscheck=False, nogil=True)

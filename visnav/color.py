@@ -42,6 +42,8 @@ __all__ = [
     "angle_from_alpha",
     "angle_from_peaks",
     "calibrate_angle",
+    "equalize",
+    "EQUALIZE_LEVELS",
     "ColorStage",
     "color_stage",
     "grayscale",
@@ -56,6 +58,9 @@ THESIS_THETA_DEG = 43.58
 
 #: Floor applied to float channel values before division or logarithm.
 FLOAT_FLOOR = 0.5 / 255.0
+
+#: Levels the log-chroma projection is quantised to before histogram equalisation.
+EQUALIZE_LEVELS = 4096
 
 # BT.601 luma weights, as MATLAB's rgb2gray and OpenCV's RGB2GRAY use.
 _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
@@ -215,9 +220,6 @@ def _stage_tables(theta_deg: float) -> tuple:
             (c * _LN_U8).astype(np.float32),
             (-(c + s) * _LN_U8).astype(np.float32),
             (s * _LN_U8).astype(np.float32),
-            np.exp(c * _LN_U8),
-            np.exp(-(c + s) * _LN_U8),
-            np.exp(s * _LN_U8),
         )
         if len(_TABLE_CACHE) > 64:
             _TABLE_CACHE.clear()
@@ -236,7 +238,8 @@ def _run_stage_u8(arr: np.ndarray, theta_deg: float, want_l2: bool):
     l2 = np.empty((rows, cols, 3) if want_l2 else (1, 1, 3), np.float32)
     inv = np.empty((rows, cols), np.float32)
     eq = np.empty((rows, cols), np.uint8)
-    color_stage_u8(arr, *_stage_tables(theta_deg), want_l2, l2, inv, eq)
+    scratch = np.empty((rows, cols), np.uint16)
+    color_stage_u8(arr, *_stage_tables(theta_deg), want_l2, l2, inv, eq, EQUALIZE_LEVELS, scratch)
     return l2, inv, eq
 
 
@@ -244,8 +247,7 @@ def color_stage(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> ColorSt
     """The whole color stage of thesis 4.1 for one frame: L2, log-chroma, invariant image.
 
     For uint8 input this runs one compiled pass over the frame (lookup tables over the
-    256 levels; the exponential as a product of per-channel power tables), which gives the
-    same values as calling :func:`l2_normalize`, :func:`log_chroma` and
+    256 levels), which gives the same values as calling :func:`l2_normalize`, :func:`log_chroma` and
     :func:`invariant_image` separately, several times faster.
 
     Parameters
@@ -269,10 +271,13 @@ def color_stage(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> ColorSt
 def invariant_image(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> np.ndarray:
     """The thesis's viewable invariant image: exp of eq 2, then histogram equalisation.
 
-    The exponential is scaled linearly to 0..255 over its range in the frame and then
-    histogram-equalised (OpenCV's 256-bin equalisation), as the thesis does "to make the
-    matrix easier to view and also work with". Equal invariant values within a frame
-    always give equal output values.
+    Histogram equalisation depends only on the order of the values, and ``exp`` keeps
+    that order, so the exponential needs no computing: the projection itself is
+    quantised to :data:`EQUALIZE_LEVELS` levels between its minimum and maximum in the
+    frame and equalised to 0..255 with OpenCV's rule. (Quantising the exponential
+    linearly to 256 levels instead, as a literal reading would, lets the few brightest
+    outliers take most of the range and leaves a near-binary image.) Equal invariant
+    values within a frame always give equal output values.
 
     Parameters
     ----------
@@ -288,17 +293,33 @@ def invariant_image(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> np.
     arr = check_rgb(rgb, "rgb")
     if arr.dtype == np.uint8:
         return _run_stage_u8(arr, theta_deg, False)[2]
-    return _equalized_exp(log_chroma(arr, theta_deg))
+    return equalize(log_chroma(arr, theta_deg))
 
 
-def _equalized_exp(inv: np.ndarray) -> np.ndarray:
-    """exp, linear scaling to 0..255 over the frame's range, histogram equalisation."""
-    e = cv2.exp(inv)
-    lo, hi = cv2.minMaxLoc(e)[:2]
-    if hi - lo <= 1e-12 * max(1.0, abs(hi)):
-        return np.zeros(inv.shape, np.uint8)
-    scaled = cv2.convertScaleAbs(e, alpha=255.0 / (hi - lo), beta=-lo * 255.0 / (hi - lo))
-    return cv2.equalizeHist(scaled)
+def equalize(values: np.ndarray, levels: int | None = None) -> np.ndarray:
+    """Histogram-equalise a float image to uint8 over ``levels`` linear bins of its range.
+
+    Parameters
+    ----------
+    values : (H, W) float ndarray, finite
+    levels : int, optional
+        Quantisation levels between the minimum and the maximum (default
+        :data:`EQUALIZE_LEVELS`).
+
+    Returns
+    -------
+    (H, W) uint8 ndarray; all zeros for a constant image.
+    """
+    from visnav._color_kernels import equalization_lut
+
+    v = np.asarray(values, dtype=np.float64)
+    n = EQUALIZE_LEVELS if levels is None else check_int(levels, "levels", minimum=2)
+    lo, hi = float(v.min()), float(v.max())
+    if hi - lo <= 1e-9:
+        return np.zeros(v.shape, np.uint8)
+    q = np.clip(((v - lo) * ((n - 1) / (hi - lo)) + 0.5).astype(np.int64), 0, n - 1)
+    hist = np.bincount(q.ravel(), minlength=n)
+    return equalization_lut(hist, q.size)[q]
 
 
 # ----------------------------------------------------------------------------------------

@@ -30,11 +30,13 @@ def numpy_log_chroma(rgb: np.ndarray, theta_deg: float = THETA) -> np.ndarray:
     return math.cos(t) * (f[..., 0] - f[..., 1]) + math.sin(t) * (f[..., 2] - f[..., 1])
 
 
-def numpy_equalize_exp(inv: np.ndarray) -> np.ndarray:
+def numpy_equalize_exp(inv: np.ndarray, levels: int = color.EQUALIZE_LEVELS) -> np.ndarray:
     e = np.exp(inv)
-    lo, hi = e.min(), e.max()
-    q = np.clip(np.round((e - lo) * (255.0 / (hi - lo))), 0, 255).astype(np.int64)
-    hist = np.bincount(q.ravel(), minlength=256)
+    # Equalisation is rank-based: bin exp's values by their logarithm, as visnav.color does.
+    le = np.log(e)
+    lo, hi = le.min(), le.max()
+    q = np.clip(np.round((le - lo) * ((levels - 1) / (hi - lo))), 0, levels - 1).astype(np.int64)
+    hist = np.bincount(q.ravel(), minlength=levels)
     cdf = np.cumsum(hist)
     first = cdf[np.nonzero(hist)[0][0]]
     lut = np.clip(np.round((cdf - first) * 255.0 / (q.size - first)), 0, 255).astype(np.uint8)
