@@ -403,7 +403,6 @@ def _bands_kernel():
         _KERNEL.append(None)
         return None
 
-    @njit(cache=True, fastmath=True, boundscheck=False, nogil=True)
     def bands(rgb, floored, ln_r, ln_g, ln_b, lo2, hi2, lo_c, hi_c, l2m, chm, comb):  # pragma: no cover
         rows, cols = rgb.shape[0], rgb.shape[1]
         for i in range(rows):
@@ -427,8 +426,22 @@ def _bands_kernel():
                 chm[i, j] = ok2
                 comb[i, j] = ok1 & ok2
 
-    _KERNEL.append(bands)
-    return bands
+    kernel = njit(cache=True, fastmath=True, boundscheck=False, nogil=True)(bands)
+    try:
+        _warm_up(kernel)
+    except Exception:  # pragma: no cover - an unreadable or stale on-disk cache
+        kernel = njit(cache=False, fastmath=True, boundscheck=False, nogil=True)(bands)
+        _warm_up(kernel)
+    _KERNEL.append(kernel)
+    return kernel
+
+
+def _warm_up(kernel) -> None:
+    """Compile (or load) the band kernel on a one-pixel frame."""
+    t = np.zeros(256, np.float32)
+    out = np.zeros((3, 1, 1), np.uint8)
+    kernel(np.zeros((1, 1, 3), np.uint8), _FLOORED_U8, t, t, t, np.zeros(3, np.float32),
+           np.ones(3, np.float32), np.float32(-1.0), np.float32(1.0), out[0], out[1], out[2])
 
 
 def detect_path(
@@ -481,6 +494,23 @@ def detect_path(
     ------
     ValueError
         For a non-RGB input, a seed region not inside the image or a bad parameter.
+
+    Notes
+    -----
+    The thesis gives no threshold; ``k = 3`` had the best mean IoU of k in {1.5, 2, 2.5,
+    3, 4} on the training split (CamVid 0016E5). uint16 and float input is converted to
+    uint8 first (:func:`visnav.image.to_uint8`), so every input takes the same path.
+    At 240 x 320 one call takes about 1-2 ms on one core (``visnav bench segment``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rgb = np.full((240, 320, 3), (60, 140, 50), np.uint8)  # grass
+    >>> rgb[:, 100:220] = (150, 120, 90)                       # a path up the middle
+    >>> rgb[100:140] //= 2                                     # a cast shadow across it
+    >>> det = detect_path(rgb)
+    >>> bool(det.mask[120, 160]), bool(det.mask[120, 50])
+    (True, False)
     """
     _check_common(k, std_floor, dark_level, min_lit_fraction)
     kc = k if k_chroma is None else check_positive(k_chroma, "k_chroma")
