@@ -21,6 +21,8 @@ settings are run:
 
 from __future__ import annotations
 
+import functools
+import math
 import time
 from dataclasses import dataclass
 
@@ -32,7 +34,7 @@ from scipy import stats
 from visnav import slam
 from visnav.experiments._report import figure
 
-PATHS = ("straight", "curved", "loop", "s_curve")
+PATHS = ("straight", "curved", "loop", "s_curve", "synth_winding")
 OBSERVATIONS = ("multilateration", "landmarks")
 
 
@@ -93,6 +95,33 @@ class Run:
     seconds: float
 
 
+@functools.lru_cache(maxsize=8)
+def _synth_path(layout: str, n_steps: int, step_length: float) -> np.ndarray:
+    from visnav import synth
+
+    length = (n_steps - 1) * step_length
+    for size in (length + 10.0, 1.3 * length + 10.0, 1.8 * length + 10.0):
+        world = synth.make_world(0, layout, size_m=float(math.ceil(size)))
+        try:
+            poses = synth.trajectory(world, n_steps, step_m=step_length, lookahead_m=0.0, rng=0)
+        except ValueError:
+            continue  # the world's path is too short for the drive: try a larger world
+        return slam.relative(poses[0], poses)
+    raise ValueError(f"no synthetic {layout!r} world up to {math.ceil(size)} m holds a {length:.0f} m drive")
+
+
+def true_path(path: str, n_steps: int, step_length: float) -> np.ndarray:
+    """A true trajectory (T, 3) by name, starting at the origin heading along x.
+
+    ``"straight"``, ``"curved"``, ``"loop"``, ``"s_curve"``: :func:`visnav.slam.make_path`.
+    ``"synth_<layout>"`` (e.g. ``"synth_winding"``): the centre-line drive of a
+    :mod:`visnav.synth` world of that layout (world seed 0), in its start pose's frame.
+    """
+    if path.startswith("synth_"):
+        return _synth_path(path[len("synth_"):], int(n_steps), float(step_length)).copy()
+    return slam.make_path(path, n_steps, step_length)
+
+
 def run_one(path: str, seed: int, setting: Setting) -> Run:
     """Simulate ``path`` with ``seed`` and run the filter and dead reckoning on it.
 
@@ -100,7 +129,7 @@ def run_one(path: str, seed: int, setting: Setting) -> Run:
     the filter, so changing one knob does not reshuffle the others' randomness.
     """
     s_world, s_noise, s_filter = np.random.SeedSequence(seed).spawn(3)
-    truth = slam.make_path(path, setting.n_steps, setting.step_length)
+    truth = true_path(path, setting.n_steps, setting.step_length)
     lm = slam.scatter_landmarks(truth, setting.n_landmarks, setting.band, rng=np.random.default_rng(s_world))
     model = slam.RangeBearing(setting.range_std, setting.bearing_std)
     sim = slam.simulate(truth, lm, setting.odometry_std, model, range_std=setting.range_std,
