@@ -611,16 +611,17 @@ def _block_between(a: _BlockState, b: _BlockState, ctx: _Context, *, block_cells
         return MotionEstimate.failed("ground view smaller than one block")
     # Candidate blocks tile the view; those wholly inside the image, textured and (with a
     # mask) on the path are kept, thinned evenly to at most max_blocks.
-    cand = []
-    for r in range(0, rows - bs + 1, bs):
-        for c in range(((cols % bs) // 2) & ~1, cols - bs + 1, bs):
-            if not ctx.valid[r:r + bs, c:c + bs].all():
-                continue
-            if cv2.meanStdDev(b.top[r:r + bs, c:c + bs])[1][0, 0] < _MIN_STD:
-                continue
-            if b.mask_top is not None and b.mask_top[r:r + bs, c:c + bs].mean() < 0.5:
-                continue
-            cand.append((r, c))
+    c_start = ((cols % bs) // 2) & ~1
+    nr, nc = rows // bs, (cols - c_start) // bs
+    region = np.s_[:nr * bs, c_start:c_start + nc * bs]
+
+    def tiles(arr: np.ndarray) -> np.ndarray:
+        return arr[region].reshape(nr, bs, nc, bs)
+
+    keep = tiles(ctx.valid).all(axis=(1, 3)) & (tiles(b.top).std(axis=(1, 3)) >= _MIN_STD)
+    if b.mask_top is not None:
+        keep &= tiles(b.mask_top).mean(axis=(1, 3)) >= 0.5
+    cand = [(int(i) * bs, c_start + int(j) * bs) for i, j in np.argwhere(keep)]
     if len(cand) < 3:
         return MotionEstimate.failed(f"only {len(cand)} textured ground blocks")
     if len(cand) > max_blocks:
