@@ -47,8 +47,8 @@ def test_short_run_is_consistent(short_run):
     assert run.success == (run.reason == "reached")
     if run.success:
         assert run.final_error_m <= cfg.goal_tol_m
-    # The shortest on-path distance is at least the straight-line distance to the goal.
-    assert run.shortest_m >= np.hypot(*run.goal_xy) - 0.1
+    # The shortest on-path distance is at least the straight-line distance to the goal radius.
+    assert run.shortest_m >= np.hypot(*run.goal_xy) - cfg.goal_tol_m - 0.1
     assert run.driven_m > 0 and np.all(run.pipeline_ms > 0)
     assert 0.0 <= run.camera_fraction <= 1.0
     assert len(run.strip) <= 2

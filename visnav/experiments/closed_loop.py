@@ -63,8 +63,9 @@ class LoopConfig:
         Planning grid margin around the start-goal box.
     unknown_cost, path_gain, block_below : float
         Unseen cells cost ``unknown_cost``; a seen cell with path belief p (mean of the
-        masks that covered it) costs ``1 + path_gain (1 - p)``, blocked below
-        ``block_below``.
+        masks that covered it) costs ``1 + path_gain (1 - p)``, and is blocked when p is
+        below ``block_below`` (0: never; a drifting map with hard walls can shut the goal
+        off, so by default seen verge is only expensive).
     goal_tol_m : float
         Success radius around the goal (true position).
     off_path_limit : int
@@ -85,7 +86,7 @@ class LoopConfig:
         estimate, the robot dead-reckons its command.
     """
 
-    goal_distance_m: float = 20.0
+    goal_distance_m: float = 15.0
     start_m: float = 2.0
     step_m: float = 0.2
     max_turn_deg: float = 6.0
@@ -93,8 +94,8 @@ class LoopConfig:
     plan_m_per_cell: float = 0.1
     margin_m: float = 5.0
     unknown_cost: float = 3.0
-    path_gain: float = 6.0
-    block_below: float = 0.3
+    path_gain: float = 12.0
+    block_below: float = 0.0
     goal_tol_m: float = 0.75
     off_path_limit: int = 3
     max_steps_factor: float = 2.0
@@ -133,7 +134,8 @@ class LoopRun:
         the goal but the true position did not), ``"no_plan"`` or ``"max_steps"``.
     steps : int
     driven_m, shortest_m : float
-        True distance driven, and the shortest on-path distance from start to goal.
+        True distance driven, and the shortest on-path distance from the start to within
+        ``goal_tol_m`` of the goal.
     final_error_m : float
         True distance from the goal at the end.
     pipeline_ms : (steps,) float ndarray
@@ -183,17 +185,29 @@ def point_along(line: np.ndarray, s: float) -> np.ndarray:
     return np.array([np.interp(s, cum, line[:, 0]), np.interp(s, cum, line[:, 1])])
 
 
-def shortest_on_path_m(world: synth.World, a_xy: np.ndarray, b_xy: np.ndarray) -> float:
-    """Shortest distance (metres) from ``a`` to ``b`` (world frame) staying on the path
-    raster (8-connected geometric distance, scikit-image's MCP)."""
+def shortest_on_path_m(world: synth.World, a_xy: np.ndarray, b_xy: np.ndarray, tol_m: float = 0.0) -> float:
+    """Shortest distance (metres) from ``a`` to within ``tol_m`` of ``b`` (world frame),
+    staying on the path raster (8-connected geometric distance, scikit-image's MCP).
+
+    ``a`` is snapped to the nearest path cell; inf when no path cell near ``b`` is
+    reachable.
+    """
     from skimage.graph import MCP_Geometric
 
     costs = np.where(world.path, 1.0, -1.0)  # negative = impassable for MCP
-    ra, rb = (np.rint(world.grid.to_cell(np.asarray(p, float).reshape(1, 2))[0]).astype(int)
-              for p in (a_xy, b_xy))
-    mcp = MCP_Geometric(costs, fully_connected=True)
-    cum, _ = mcp.find_costs([tuple(ra)], [tuple(rb)])
-    d = float(cum[tuple(rb)])
+    rows, cols = world.path.shape
+    rr, cc = np.nonzero(world.path)
+    if len(rr) == 0:
+        return float("inf")
+    ra = world.grid.to_cell(np.asarray(a_xy, float).reshape(1, 2))[0]
+    k = int(np.argmin((rr - ra[0]) ** 2 + (cc - ra[1]) ** 2))
+    cum, _ = MCP_Geometric(costs, fully_connected=True).find_costs([(int(rr[k]), int(cc[k]))])
+    rb = world.grid.to_cell(np.asarray(b_xy, float).reshape(1, 2))[0]
+    radius = max(tol_m / world.m_per_cell, 1.0)
+    near = (rr - rb[0]) ** 2 + (cc - rb[1]) ** 2 <= radius**2
+    if not near.any():
+        return float("inf")
+    d = float(np.min(cum[rr[near], cc[near]]))
     return d * world.m_per_cell if math.isfinite(d) else float("inf")
 
 
@@ -292,7 +306,7 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
     start_world = synth.trajectory(world, 1, start_m=cfg.start_m, wobble_m=0.0)[0]
     goal_world = point_along(world.centreline, cfg.start_m + cfg.goal_distance_m)
     goal_xy = geometry.se2_apply(geometry.se2_inverse(start_world), goal_world)
-    shortest = shortest_on_path_m(world, start_world[:2], goal_world)
+    shortest = shortest_on_path_m(world, start_world[:2], goal_world, cfg.goal_tol_m)
 
     space = cfg.odometry_space
     detect = segment.detect_path if pipeline == "invariant" else segment.detect_path_color
