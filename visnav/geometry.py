@@ -363,6 +363,7 @@ class HomographyFit:
 
     @property
     def n_inliers(self) -> int:
+        """Number of inlier correspondences."""
         return int(self.inliers.sum())
 
 

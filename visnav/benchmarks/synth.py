@@ -44,6 +44,7 @@ def per_pixel_spectral(world, pose, camera, lighting, sensor, chunk: int = 8192)
 
 
 def cases(quick: bool = False) -> list[Case]:
+    """One frame beside the per-pixel spectral baseline, and a whole 200-frame drive."""
     camera = default_camera()
     size, res, n_seq = (18.0, 0.05, 5) if quick else (30.0, 0.03, 200)
     world = make_world(0, "curved", size_m=size, m_per_cell=res)

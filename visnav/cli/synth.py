@@ -24,6 +24,7 @@ from visnav._io import write_json, write_text
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
+    """Register ``visnav synth`` and its options."""
     p = sub.add_parser("synth", help="render a synthetic sequence, scene set or times of day with ground truth")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (must be empty or absent)")
     p.add_argument("--kind", choices=("scenes", "sequence", "times"), default="sequence",
@@ -45,6 +46,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
+    """Render the requested frames and write them with their truth; returns 0."""
     from visnav import synth
     from visnav.image import save_png
 

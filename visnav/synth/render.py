@@ -92,6 +92,7 @@ class Capture:
                 raise ValueError(f"jpeg_quality must be within 1..100, got {self.jpeg_quality!r}")
 
     def describe(self) -> dict:
+        """Plain-dict summary for metadata files."""
         return {"exposure": self.exposure, "white_balance": self.white_balance, "noise": self.noise,
                 "full_well_e": self.full_well_e, "read_noise_e": self.read_noise_e,
                 "jpeg_quality": self.jpeg_quality}

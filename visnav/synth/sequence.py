@@ -49,6 +49,7 @@ class Sequence:
     seed: int
 
     def __len__(self) -> int:
+        """Number of frames."""
         return len(self.frames)
 
     @property

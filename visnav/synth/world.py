@@ -122,10 +122,12 @@ class World:
 
     @property
     def size_m(self) -> float:
+        """Side of the square world, metres."""
         return self.grid.extent_m[1] - self.grid.extent_m[0]
 
     @property
     def m_per_cell(self) -> float:
+        """Raster cell size, metres."""
         return self.grid.m_per_cell
 
     @property
