@@ -18,6 +18,7 @@ import pandas as pd
 
 from visnav import datasets
 from visnav.experiments._report import figure
+from visnav.plots import overlay_mask
 
 __all__ = [
     "diplodoc_agreement",
@@ -27,7 +28,6 @@ __all__ = [
     "leuven_corner_excursion",
     "odometry_path_length",
     "outline_homography",
-    "overlay_mask",
     "run",
     "summary_table",
     "synth_gallery",
@@ -176,31 +176,6 @@ def _grid(cells: list[tuple[np.ndarray, str]], title: str, ncols: int, cell_w: f
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
-
-
-def overlay_mask(rgb: np.ndarray, mask: np.ndarray, alpha: float = 0.45, inside=PATH_TINT,
-                 outside=NOT_PATH_TINT, valid: np.ndarray | None = None) -> np.ndarray:
-    """Tint ``rgb`` with ``inside`` where ``mask`` is True and ``outside`` elsewhere.
-
-    Parameters
-    ----------
-    rgb : (H, W, 3) uint8
-    mask : (H, W) bool
-    alpha : float
-        Tint strength in [0, 1].
-    valid : (H, W) bool, optional
-        Pixels to tint; the others are left as they are.
-
-    Returns
-    -------
-    (H, W, 3) uint8
-    """
-    base = rgb.astype(np.float32)
-    tint = np.where(mask[..., None], np.float32(inside), np.float32(outside))
-    out = (1.0 - alpha) * base + alpha * tint
-    if valid is not None:
-        out = np.where(valid[..., None], out, base)
-    return np.clip(np.round(out), 0, 255).astype(np.uint8)
 
 
 def _tint_only(rgb: np.ndarray, mask: np.ndarray, tint, alpha: float = 0.5) -> np.ndarray:
