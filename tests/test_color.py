@@ -101,6 +101,17 @@ def test_equalize_is_rank_based():
                                   color.equalize(3.0 * w + 7.0, levels=64))
 
 
+def test_color_stage_reuses_buffers(frame):
+    first = color.color_stage(frame)
+    other = np.ascontiguousarray(frame[::-1])
+    again = color.color_stage(other, out=first)
+    assert again.l2 is first.l2 and again.invariant is first.invariant
+    np.testing.assert_array_equal(again.invariant, color.invariant_image(other))
+    np.testing.assert_allclose(again.chroma, color.log_chroma(other), atol=1e-6)
+    small = color.color_stage(frame[:5, :7], out=first)  # another size: fresh arrays
+    assert small.l2.shape == (5, 7, 3) and small.l2 is not first.l2
+
+
 def test_invariant_image_uint8_and_constant_frame(frame):
     out = color.invariant_image(frame)
     assert out.dtype == np.uint8 and out.shape == frame.shape[:2]

@@ -19,45 +19,34 @@ from numba import njit
 
 
 @njit(cache=True, fastmath=True, boundscheck=False, nogil=True)
-def color_stage_u8(rgb, floored, ln_r, ln_g, ln_b, want_l2, l2, inv, eq, levels, scratch):  # pragma: no cover - compiled
+def chroma_u8(rgb, ln_r, ln_g, ln_b, inv):  # pragma: no cover - compiled
+    # The frame's min and max are left to numpy, whose reductions are vectorised (a
+    # running min / max in this loop, or numba's own, costs more than the loop itself).
     rows, cols = rgb.shape[0], rgb.shape[1]
-    vmin = np.inf
-    vmax = -np.inf
     for i in range(rows):
         for j in range(cols):
-            r = rgb[i, j, 0]
-            g = rgb[i, j, 1]
-            b = rgb[i, j, 2]
-            if want_l2:
-                fr = floored[r]
-                fg = floored[g]
-                fb = floored[b]
-                k = 1.0 / math.sqrt(fr * fr + fg * fg + fb * fb)
-                l2[i, j, 0] = fr * k
-                l2[i, j, 1] = fg * k
-                l2[i, j, 2] = fb * k
-            v = ln_r[r] + ln_g[g] + ln_b[b]
-            inv[i, j] = v
-            if v < vmin:
-                vmin = v
-            if v > vmax:
-                vmax = v
-    total = rows * cols
-    if vmax - vmin <= 1e-9:
-        eq[:, :] = 0
-        return
-    a = (levels - 1) / (vmax - vmin)
+            inv[i, j] = ln_r[rgb[i, j, 0]] + ln_g[rgb[i, j, 1]] + ln_b[rgb[i, j, 2]]
+
+
+@njit(cache=True, fastmath=True, boundscheck=False, nogil=True)
+def equalize_range(values, vmin, vmax, levels, scratch, eq):  # pragma: no cover - compiled
+    """Quantise ``values`` to ``levels`` bins over [vmin, vmax] and equalise into ``eq``."""
+    fv = values.ravel()
+    fs = scratch.ravel()
+    fe = eq.ravel()
+    n = fv.size
+    a = np.float32((levels - 1) / (vmax - vmin))
+    off = np.float32(0.5) - np.float32(vmin) * a
+    top = levels - 1
+    for p in range(n):
+        q = np.int32(fv[p] * a + off)
+        fs[p] = min(max(q, 0), top)
     hist = np.zeros(levels, np.int64)
-    for i in range(rows):
-        for j in range(cols):
-            q = int((inv[i, j] - vmin) * a + 0.5)
-            q = min(max(q, 0), levels - 1)
-            scratch[i, j] = q
-            hist[q] += 1
-    lut = equalization_lut(hist, total)
-    for i in range(rows):
-        for j in range(cols):
-            eq[i, j] = lut[scratch[i, j]]
+    for p in range(n):
+        hist[fs[p]] += 1
+    lut = equalization_lut(hist, n)
+    for p in range(n):
+        fe[p] = lut[fs[p]]
 
 
 @njit(cache=True, boundscheck=False, nogil=True)
@@ -80,14 +69,16 @@ def equalization_lut(hist, total):  # pragma: no cover - compiled
 
 
 @njit(cache=True, fastmath=True, boundscheck=False, nogil=True)
-def l2_u8(rgb, floored, out):  # pragma: no cover - compiled
+def l2_u8(rgb, floored, squared, out):  # pragma: no cover - compiled
+    # float32 throughout: mixing in float64 (math.sqrt, Python floats) halves the speed.
     rows, cols = rgb.shape[0], rgb.shape[1]
+    one = np.float32(1.0)
     for i in range(rows):
         for j in range(cols):
-            fr = floored[rgb[i, j, 0]]
-            fg = floored[rgb[i, j, 1]]
-            fb = floored[rgb[i, j, 2]]
-            k = 1.0 / math.sqrt(fr * fr + fg * fg + fb * fb)
-            out[i, j, 0] = fr * k
-            out[i, j, 1] = fg * k
-            out[i, j, 2] = fb * k
+            r = rgb[i, j, 0]
+            g = rgb[i, j, 1]
+            b = rgb[i, j, 2]
+            k = one / np.sqrt(squared[r] + squared[g] + squared[b])
+            out[i, j, 0] = floored[r] * k
+            out[i, j, 1] = floored[g] * k
+            out[i, j, 2] = floored[b] * k

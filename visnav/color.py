@@ -69,6 +69,7 @@ _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 _LEVELS_U8 = np.maximum(np.arange(256, dtype=np.float64), 0.5)
 _LN_U8 = np.log(_LEVELS_U8 / 255.0)
 _FLOORED_U8 = _LEVELS_U8.astype(np.float32).reshape(1, 256)
+_SQUARED_U8 = (_LEVELS_U8**2).astype(np.float32)
 
 
 def _floored_float(rgb: np.ndarray) -> np.ndarray:
@@ -128,7 +129,7 @@ def l2_normalize(rgb: np.ndarray) -> np.ndarray:
         from visnav._color_kernels import l2_u8
 
         out = np.empty(arr.shape, np.float32)
-        l2_u8(np.ascontiguousarray(arr), _FLOORED_U8.ravel(), out)
+        l2_u8(np.ascontiguousarray(arr), _FLOORED_U8.ravel(), _SQUARED_U8, out)
         return out
     f = _floored_float(arr)
     sq = cv2.multiply(f, f)
@@ -217,6 +218,7 @@ def _stage_tables(theta_deg: float) -> tuple:
     if tables is None:
         tables = (
             _LEVELS_U8.astype(np.float32),
+            (_LEVELS_U8**2).astype(np.float32),
             (c * _LN_U8).astype(np.float32),
             (-(c + s) * _LN_U8).astype(np.float32),
             (s * _LN_U8).astype(np.float32),
@@ -230,31 +232,46 @@ def _stage_tables(theta_deg: float) -> tuple:
 _TABLE_CACHE: dict = {}
 
 
-def _run_stage_u8(arr: np.ndarray, theta_deg: float, want_l2: bool):
-    from visnav._color_kernels import color_stage_u8
+def _run_stage_u8(arr: np.ndarray, theta_deg: float, want_l2: bool, out: "ColorStage | None" = None):
+    from visnav._color_kernels import chroma_u8, equalize_range, l2_u8
 
     arr = np.ascontiguousarray(arr)
     rows, cols = arr.shape[:2]
-    l2 = np.empty((rows, cols, 3) if want_l2 else (1, 1, 3), np.float32)
-    inv = np.empty((rows, cols), np.float32)
-    eq = np.empty((rows, cols), np.uint8)
-    scratch = np.empty((rows, cols), np.uint16)
-    color_stage_u8(arr, *_stage_tables(theta_deg), want_l2, l2, inv, eq, EQUALIZE_LEVELS, scratch)
+    floored, squared, ln_r, ln_g, ln_b = _stage_tables(theta_deg)
+    reuse = out is not None and out.chroma.shape == (rows, cols)
+    l2 = None
+    if want_l2:
+        l2 = out.l2 if reuse else np.empty((rows, cols, 3), np.float32)
+        l2_u8(arr, floored, squared, l2)
+    inv = out.chroma if reuse else np.empty((rows, cols), np.float32)
+    chroma_u8(arr, ln_r, ln_g, ln_b, inv)
+    eq = out.invariant if reuse else np.empty((rows, cols), np.uint8)
+    lo, hi = float(inv.min()), float(inv.max())
+    if hi - lo > 1e-6:
+        scratch = np.empty((rows, cols), np.uint16)
+        equalize_range(inv, lo, hi, EQUALIZE_LEVELS, scratch, eq)
+    else:
+        eq[:] = 0
     return l2, inv, eq
 
 
-def color_stage(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> ColorStage:
+def color_stage(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG,
+                out: ColorStage | None = None) -> ColorStage:
     """The whole color stage of thesis 4.1 for one frame: L2, log-chroma, invariant image.
 
-    For uint8 input this runs one compiled pass over the frame (lookup tables over the
-    256 levels), which gives the same values as calling :func:`l2_normalize`, :func:`log_chroma` and
-    :func:`invariant_image` separately, several times faster.
+    For uint8 input this runs compiled loops over the frame (lookup tables over the 256
+    levels), which give the same values as calling :func:`l2_normalize`,
+    :func:`log_chroma` and :func:`invariant_image` separately.
 
     Parameters
     ----------
     rgb : (H, W, 3) array_like, uint8, uint16 or float in [0, 1]
     theta_deg : float
         Projection direction in degrees.
+    out : ColorStage, optional
+        The result for a previous frame of the same size: its arrays are overwritten
+        and returned (uint8 input only), which saves allocating about 1.4 MB per frame in
+        a video loop. Ignored when the size differs.
 
     Returns
     -------
@@ -262,7 +279,7 @@ def color_stage(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> ColorSt
     """
     arr = check_rgb(rgb, "rgb")
     if arr.dtype == np.uint8:
-        l2, inv, eq = _run_stage_u8(arr, theta_deg, True)
+        l2, inv, eq = _run_stage_u8(arr, theta_deg, True, out)
         return ColorStage(l2, inv, eq, float(theta_deg))
     return ColorStage(l2_normalize(arr), log_chroma(arr, theta_deg), invariant_image(arr, theta_deg),
                       float(theta_deg))
@@ -314,8 +331,10 @@ def equalize(values: np.ndarray, levels: int | None = None) -> np.ndarray:
 
     v = np.asarray(values, dtype=np.float64)
     n = EQUALIZE_LEVELS if levels is None else check_int(levels, "levels", minimum=2)
+    if not np.all(np.isfinite(v)):
+        raise ValueError("values to equalise must be finite, got NaN or inf")
     lo, hi = float(v.min()), float(v.max())
-    if hi - lo <= 1e-9:
+    if hi - lo <= 1e-6:
         return np.zeros(v.shape, np.uint8)
     q = np.clip(((v - lo) * ((n - 1) / (hi - lo)) + 0.5).astype(np.int64), 0, n - 1)
     hist = np.bincount(q.ravel(), minlength=n)

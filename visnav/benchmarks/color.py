@@ -50,6 +50,7 @@ def numpy_stage(rgb: np.ndarray) -> tuple:
 
 def cases(quick: bool = False) -> list[Case]:
     rgb = _frame(quick)
+    buffers = color.color_stage(rgb)
     base = "float64 numpy"
     return [
         Case("color", "l2_normalize", lambda: color.l2_normalize(rgb), lambda: numpy_l2(rgb), base),
@@ -59,6 +60,8 @@ def cases(quick: bool = False) -> list[Case]:
         Case("color", "grayscale", lambda: color.grayscale(rgb),
              lambda: rgb.astype(np.float64) @ np.array([0.299, 0.587, 0.114]) / 255.0, base),
         Case("color", "color stage (L2 + log-chroma + exp + equalise)", lambda: color.color_stage(rgb),
+             lambda: numpy_stage(rgb), base),
+        Case("color", "color stage, buffers reused frame to frame", lambda: color.color_stage(rgb, out=buffers),
              lambda: numpy_stage(rgb), base,
              target_ms=None if quick else 0.3, target_speedup=None if quick else 10.0),
     ]
