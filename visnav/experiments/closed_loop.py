@@ -9,7 +9,10 @@ compared on the same worlds and lighting:
 ``invariant``
     the thesis detector (L2 AND log-chroma around the seed statistics);
 ``color``
-    the same detector on plain RGB (color classification, Table 1's third column).
+    the same detector on plain RGB (color classification, Table 1's third column);
+``likelihood``
+    our detector of experiment 02 (noise-aware log-chromaticity bands with a shadow
+    allowance, :func:`visnav.segment.detect_path_likelihood`).
 
 Both use the same odometry (block matching on the ground inside the detected path,
 gated against the commanded motion), mapping and planner, so the difference between
@@ -38,7 +41,9 @@ from visnav._checks import check_int, check_positive
 from visnav.experiments._report import figure
 from visnav.mapping import ViewMap
 
-PIPELINES = ("invariant", "color")
+PIPELINES = ("invariant", "color", "likelihood")
+_DETECTORS = {"invariant": segment.detect_path, "color": segment.detect_path_color,
+              "likelihood": segment.detect_path_likelihood}
 
 
 @dataclass(frozen=True)
@@ -93,7 +98,7 @@ class LoopConfig:
     lookahead_m: float = 1.2
     plan_m_per_cell: float = 0.1
     margin_m: float = 5.0
-    unknown_cost: float = 3.0
+    unknown_cost: float = 6.0
     path_gain: float = 12.0
     block_below: float = 0.0
     goal_tol_m: float = 0.75
@@ -282,7 +287,7 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
     ----------
     world_seed : int
         Seed of :func:`visnav.synth.make_world`.
-    pipeline : {"invariant", "color"}
+    pipeline : {"invariant", "color", "likelihood"}
     layout : str
         One of :data:`visnav.synth.LAYOUTS`.
     config : LoopConfig, optional
@@ -309,7 +314,7 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
     shortest = shortest_on_path_m(world, start_world[:2], goal_world, cfg.goal_tol_m)
 
     space = cfg.odometry_space
-    detect = segment.detect_path if pipeline == "invariant" else segment.detect_path_color
+    detect = _DETECTORS[pipeline]
     vm = ViewMap(camera, m_per_cell=cfg.plan_m_per_cell / 2, kind="cost")
     pg = _PlanningGrid(np.zeros(2), goal_xy, cfg)
     planner = planning.DStarLite(planning.Grid(pg.cost.copy()), pg.cell(np.zeros(2)), pg.cell(goal_xy))
