@@ -460,3 +460,15 @@ def test_synth_overlay_draws_truth():
     assert out[15, 15, 2] > out[15, 15, 0]  # path blue
     assert out[10, 25, 0] > out[10, 25, 2]  # off path red
     np.testing.assert_array_equal(out[12, 4], exp.SHADOW_TINT)  # shadow outline
+
+
+def test_kitti_intrinsics_to_ground_camera():
+    from visnav.geometry import Camera, ground_homography
+
+    ds = D.load("kitti_odometry")
+    cam = ds.camera.to_camera(height_m=1.65, pitch_deg=1.0)
+    assert isinstance(cam, Camera)
+    assert (cam.fx, cam.cy, cam.width, cam.height) == (ds.camera.fx, ds.camera.cy, ds.camera.width,
+                                                       ds.camera.height)
+    assert cam.height_m == 1.65 and cam.pitch_deg == 1.0
+    assert np.all(np.isfinite(ground_homography(cam)))

@@ -38,13 +38,14 @@ import cv2
 import numpy as np
 
 from visnav._io import atomic_path
+from visnav.geometry import Camera
 from visnav.image import load_gray, load_mask, load_rgb
 
 __all__ = [
     "CAMVID_CLASSES",
     "CAMVID_PAVEMENT",
     "CAMVID_ROAD",
-    "Camera",
+    "Intrinsics",
     "Dataset",
     "REMOTES",
     "Remote",
@@ -90,8 +91,12 @@ _CHECKSUMS = "CHECKSUMS.sha256"
 
 
 @dataclass(frozen=True)
-class Camera:
-    """Pinhole intrinsics of a camera, in pixels.
+class Intrinsics:
+    """Pinhole intrinsics of a data set's camera, in pixels.
+
+    The ground-plane camera model the library works with is
+    :class:`visnav.geometry.Camera`, which adds the mounting height and pitch;
+    :meth:`to_camera` makes one.
 
     Attributes
     ----------
@@ -117,6 +122,12 @@ class Camera:
     def K(self) -> np.ndarray:
         """The (3, 3) float64 intrinsic matrix."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def to_camera(self, height_m: float, pitch_deg: float):
+        """The :class:`visnav.geometry.Camera` of these intrinsics mounted ``height_m``
+        above flat ground, pitched ``pitch_deg`` down."""
+        return Camera(fx=self.fx, fy=self.fy, cx=self.cx, cy=self.cy, height_m=height_m,
+                      pitch_deg=pitch_deg, width=self.width, height=self.height)
 
 
 @dataclass(frozen=True, eq=False)
@@ -200,7 +211,7 @@ class Dataset:
     samples : list of Sample
     poses : (T, 3) float64 ndarray or None
         SE(2) ground-plane poses (x, y, theta) of a sequence, one per sample.
-    camera : Camera or None
+    camera : Intrinsics or None
         Intrinsics of a sequence's camera.
     meta : dict
         Set-level extras.
@@ -213,7 +224,7 @@ class Dataset:
     root: Path
     samples: list[Sample]
     poses: np.ndarray | None = None
-    camera: Camera | None = None
+    camera: Intrinsics | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -723,7 +734,7 @@ def _load_kitti_odometry(root: Path) -> tuple[list[Sample], dict]:
     baseline = None
     if "P1" in calib and P0[0, 0] != 0:
         baseline = float(-calib["P1"][0, 3] / P0[0, 0])
-    camera = Camera(fx=float(P0[0, 0]), fy=float(P0[1, 1]), cx=float(P0[0, 2]), cy=float(P0[1, 2]),
+    camera = Intrinsics(fx=float(P0[0, 0]), fy=float(P0[1, 1]), cx=float(P0[0, 2]), cy=float(P0[1, 2]),
                     width=w, height=h, baseline=baseline)
     meta = {"poses_3x4": _ro(raw), "calib": calib, "frame_rate_hz": 10.0, "sequence": "06"}
     meta["poses"], meta["camera"] = _ro(poses), camera

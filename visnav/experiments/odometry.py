@@ -125,9 +125,7 @@ def kitti_sequence(pitch_deg: float = 1.0, height_m: float = KITTI_HEIGHT_M,
     from visnav import datasets
 
     ds = datasets.load("kitti_odometry")
-    c = ds.camera
-    cam = Camera(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy, height_m=height_m, pitch_deg=pitch_deg,
-                 width=c.width, height=c.height)
+    cam = ds.camera.to_camera(height_m, pitch_deg)
     n = len(ds) if n_frames is None else min(int(n_frames), len(ds))
     return Drive(name=f"KITTI 06 (pitch {pitch_deg:g} deg)", frames=[s.image for s in ds][:n],
                     truth=np.asarray(ds.poses)[:n], camera=cam)
