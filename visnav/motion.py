@@ -782,19 +782,8 @@ def _flow_between(a: _ImageState, b: _ImageState, ctx: _Context, *, step_px: int
     f = flow[vv, uu]
     ok = np.all(np.isfinite(f), axis=1)
     uv0 = np.c_[uu, vv].astype(float)[ok]
-    uv1 = uv0 + f[ok]
-    p = _pixels_to_ground(ctx.H, uv0)
-    q = _pixels_to_ground(ctx.H, uv1)
-    fin = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
-    p, q = p[fin], q[fin]
-    if len(p) < min_samples:
-        return MotionEstimate.failed(f"only {len(p)} flow samples map to the ground")
-    thr = threshold_m if threshold_m is not None else 2.0 * ctx.grid.m_per_cell
-    inc, inl = fit_se2_ransac(p, q, threshold_m=thr, iterations=200, rng=rng)
-    if inl.sum() < min_samples:
-        return MotionEstimate.failed(f"only {int(inl.sum())} flow samples agree on one motion")
-    return MotionEstimate(float(inc[0]), float(inc[1]), float(inc[2]), ok=True,
-                          confidence=float(inl.mean()), inliers=int(inl.sum()))
+    return _rigid_from_pixel_pairs(uv0, uv0 + f[ok], ctx, min_samples, threshold_m, 200, rng,
+                                   "flow samples")
 
 
 @dataclass(frozen=True, eq=False)
@@ -824,16 +813,27 @@ def _feature_between(a: _FeatureState, b: _FeatureState, ctx: _Context, *, ratio
     xy1, xy2 = np.asarray(mt.xy1, dtype=float), np.asarray(mt.xy2, dtype=float)
     if len(xy1) < min_matches:
         return MotionEstimate.failed(f"only {len(xy1)} feature matches")
-    p = _pixels_to_ground(ctx.H, xy1)
-    q = _pixels_to_ground(ctx.H, xy2)
+    return _rigid_from_pixel_pairs(xy1, xy2, ctx, min_matches, threshold_m, 300, rng, "feature matches")
+
+
+def _rigid_from_pixel_pairs(uv0: np.ndarray, uv1: np.ndarray, ctx: _Context, min_pairs: int,
+                            threshold_m: float | None, iterations: int, rng: Any,
+                            what: str) -> MotionEstimate:
+    """Map pixel correspondences to the ground and fit one SE(2) motion by RANSAC.
+
+    Pairs whose points do not land on the ground are dropped; too few pairs, before or
+    after RANSAC, give a failed estimate naming ``what`` was counted.
+    """
+    p = _pixels_to_ground(ctx.H, uv0)
+    q = _pixels_to_ground(ctx.H, uv1)
     fin = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
     p, q = p[fin], q[fin]
-    if len(p) < min_matches:
-        return MotionEstimate.failed(f"only {len(p)} feature matches map to the ground")
+    if len(p) < min_pairs:
+        return MotionEstimate.failed(f"only {len(p)} {what} map to the ground")
     thr = threshold_m if threshold_m is not None else 2.0 * ctx.grid.m_per_cell
-    inc, inl = fit_se2_ransac(p, q, threshold_m=thr, iterations=300, rng=rng)
-    if inl.sum() < min_matches:
-        return MotionEstimate.failed(f"only {int(inl.sum())} matches agree on one motion")
+    inc, inl = fit_se2_ransac(p, q, threshold_m=thr, iterations=iterations, rng=rng)
+    if inl.sum() < min_pairs:
+        return MotionEstimate.failed(f"only {int(inl.sum())} {what} agree on one motion")
     return MotionEstimate(float(inc[0]), float(inc[1]), float(inc[2]), ok=True,
                           confidence=float(inl.mean()), inliers=int(inl.sum()))
 
