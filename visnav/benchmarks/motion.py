@@ -7,9 +7,12 @@ top-down warp, or keypoints) and comparing it with the previous, already prepare
 
 Baselines, each timed in the same run:
 
-- block matching (target: at most 5 ms per frame, the real-time budget of the thesis's
-  RoboRealm module) against a naive numpy SAD search over the same blocks and range;
-- phase correlation against the same correlations done with ``numpy.fft``;
+- block matching (target: at most 5 ms per frame) against the same blocks matched
+  directly with OpenCV (:class:`DirectBlockMatcher`: one ``matchTemplate`` pass per block
+  over the whole search range, ``estimateAffinePartial2D``), tested to agree within 1 cm
+  and 0.3 degrees on this pair;
+- phase correlation against one whole-view ``cv2.phaseCorrelate`` (:func:`direct_phase`,
+  translation only), tested to agree within 1 cm on a straight pair;
 - DIS dense flow against OpenCV's Farneback flow feeding the same ground fit;
 - SIFT on the ground region against SIFT on the whole frame (then the same fit).
 """
@@ -41,9 +44,9 @@ def naive_sad_blocks(prev_top: np.ndarray, cur_top: np.ndarray, blocks: np.ndarr
                      reach: tuple[int, int, int]) -> np.ndarray:
     """Exhaustive SAD search of each block, one numpy difference per displacement.
 
-    The straightforward way to write the block matcher: for every block and every
-    candidate displacement in the window, sum the absolute differences. Returns the
-    best integer displacement ``(drow, dcol)`` of each block.
+    A reference for the tests (it is too slow to be a fair timing baseline): for every
+    block and every candidate displacement in the window, sum the absolute differences.
+    Returns the best integer displacement ``(drow, dcol)`` of each block.
     """
     ahead, behind, side = reach
     pad = max(ahead, behind, side)
@@ -61,47 +64,97 @@ def naive_sad_blocks(prev_top: np.ndarray, cur_top: np.ndarray, blocks: np.ndarr
     return out
 
 
-def _naive_block_frame(est, prev_state, frame):
-    st = est.prepare(frame, None, "frame")
-    o = est.options
-    g = est.ctx.grid
+def _vertex(f: np.ndarray) -> float:
+    """Sub-cell offset of a parabola's minimum through three samples (0 at an edge)."""
+    if f.size != 3:
+        return 0.0
+    den = float(f[0] - 2 * f[1] + f[2])
+    return float(np.clip(0.5 * (f[0] - f[2]) / den, -0.5, 0.5)) if den > 0 else 0.0
+
+
+class DirectBlockMatcher:
+    """Block odometry written directly with OpenCV: the fair same-run baseline.
+
+    Per frame: grayscale and top-down warp (``cv2.cvtColor``, ``cv2.warpPerspective``),
+    the textured blocks tiling the valid view, one ``cv2.matchTemplate`` (SSD) pass per
+    block over its whole search window at full resolution, ``cv2.minMaxLoc`` for the
+    peak (refined by a parabola through its neighbours, and dropped when the surface has
+    no distinct minimum), and ``cv2.estimateAffinePartial2D`` (RANSAC) on the block centres in
+    ground coordinates for the motion. Same blocks, range and ground view as
+    :func:`visnav.motion.block_motion` with its defaults.
+    """
+
+    def __init__(self, camera, block_cells: int = 16, max_blocks: int = 14, max_turn_deg: float = 5.0,
+                 lateral: float = 0.4) -> None:
+        from visnav.geometry import GroundGrid  # noqa: F401  (the grid type returned below)
+
+        self.camera = camera
+        self.grid = motion.ground_grid(camera, lateral=lateral)
+        g = self.grid
+        self.valid = motion.to_topdown(np.ones((camera.height, camera.width), bool), camera, g,
+                                       interpolation=cv2.INTER_NEAREST)
+        self.bs = block_cells
+        self.max_blocks = max_blocks
+        m = g.m_per_cell
+        max_step = 0.125 * (g.extent_m[1] - g.extent_m[0])
+        self.ahead = int(math.ceil(max_step / m)) + 1
+        self.behind = max(2, self.ahead // 4)
+        self.side = int(math.ceil((0.5 * max_step + g.extent_m[1] * math.radians(max_turn_deg)) / m)) + 1
+
+    def prepare(self, rgb: np.ndarray) -> np.ndarray:
+        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32) * np.float32(1 / 255)
+        return motion.to_topdown(gray, self.camera, self.grid)
+
+    def between(self, prev_top: np.ndarray, cur_top: np.ndarray):
+        """(increment (3,), inlier mask) of the motion from ``prev_top`` to ``cur_top``, or None."""
+        bs, g = self.bs, self.grid
+        rows, cols = g.shape
+        pad = max(self.ahead, self.behind, self.side)
+        prev = cv2.copyMakeBorder(np.where(self.valid, prev_top, -1.0).astype(np.float32), pad, pad, pad, pad,
+                                  cv2.BORDER_CONSTANT, value=-1.0)
+        blocks = [(r, c) for r in range(0, rows - bs + 1, bs) for c in range(0, cols - bs + 1, bs)
+                  if self.valid[r:r + bs, c:c + bs].all() and cur_top[r:r + bs, c:c + bs].std() >= 2 / 255]
+        if len(blocks) > self.max_blocks:
+            blocks = [blocks[i] for i in np.linspace(0, len(blocks) - 1, self.max_blocks).round().astype(int)]
+        found, kept = [], []
+        for r, c in blocks:
+            win = prev[pad + r - self.ahead:pad + r + bs + self.behind, pad + c - self.side:pad + c + bs + self.side]
+            ssd = cv2.matchTemplate(win, cur_top[r:r + bs, c:c + bs], cv2.TM_SQDIFF)
+            lo, _, (mc, mr), _ = cv2.minMaxLoc(ssd)
+            if not lo < 0.5 * cv2.mean(ssd)[0]:
+                continue  # a flat or ambiguous surface
+            found.append((r - self.ahead + mr + _vertex(ssd[mr - 1:mr + 2, mc]),
+                          c - self.side + mc + _vertex(ssd[mr, mc - 1:mc + 2])))
+            kept.append((r, c))
+        if len(found) < 3:
+            return None
+        half = (bs - 1) / 2
+        q = g.to_ground(np.array(kept, float) + half).astype(np.float32)
+        p = g.to_ground(np.array(found, float) + half).astype(np.float32)
+        M, inl = cv2.estimateAffinePartial2D(q, p, method=cv2.RANSAC, ransacReprojThreshold=1.5 * g.m_per_cell)
+        if M is None:
+            return None
+        return np.array([M[0, 2], M[1, 2], math.atan2(M[1, 0], M[0, 0])]), inl.ravel().astype(bool)
+
+
+def direct_phase(camera, prev_rgb: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+    """Translation-only motion by one whole-view ``cv2.phaseCorrelate``: (dx, dy, 0) in metres.
+
+    The direct OpenCV version of :func:`visnav.motion.phase_motion` (which adds a rotation
+    from depth tiles and a second correlation after undoing it): both frames to gray,
+    top-down views of the same ground rectangle, zero mean, Hanning window.
+    """
+    g = motion.ground_grid(camera)
+    win = None
+    views = []
+    for f in (prev_rgb, rgb):
+        gray = cv2.cvtColor(f, cv2.COLOR_RGB2GRAY).astype(np.float32) * np.float32(1 / 255)
+        top = motion.to_topdown(gray, camera, g)
+        views.append(top - np.float32(top.mean()))
+    win = cv2.createHanningWindow((views[0].shape[1], views[0].shape[0]), cv2.CV_32F)
+    (dcol, drow), _ = cv2.phaseCorrelate(views[0], views[1], win)
     m = g.m_per_cell
-    bs = o["block_cells"]
-    rows, cols = g.shape
-    blocks = np.array([(r, c) for r in range(0, rows - bs + 1, bs)
-                       for c in range(0, cols - bs + 1, bs)
-                       if est.ctx.valid[r:r + bs, c:c + bs].all()])[: o["max_blocks"]]
-    ahead = int(math.ceil(o["max_step_m"] / m)) + 1
-    side = int(math.ceil((0.5 * o["max_step_m"] + g.extent_m[1] * math.radians(o["max_turn_deg"])) / m)) + 1
-    d = naive_sad_blocks(prev_state.top, st.top, blocks, bs, (ahead, max(2, ahead // 4), side))
-    q = g.to_ground(blocks + (bs - 1) / 2)
-    p = g.to_ground(blocks + d + (bs - 1) / 2)
-    return motion.fit_se2_ransac(p, q, threshold_m=1.5 * m, iterations=64)
-
-
-def _numpy_phase(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """Phase correlation with numpy.fft (Hanning window, integer peak)."""
-    win = np.outer(np.hanning(a.shape[0]), np.hanning(a.shape[1]))
-    A, B = np.fft.fft2(a * win), np.fft.fft2(b * win)
-    R = A.conj() * B
-    R /= np.maximum(np.abs(R), 1e-12)
-    r = np.fft.ifft2(R).real
-    i, j = np.unravel_index(np.argmax(r), r.shape)
-    return float(i), float(j)
-
-
-def _numpy_phase_frame(est, prev_img, frame):
-    img = motion.prepare_image(frame, "gray")
-    ctx = est.ctx
-    pa = motion._warp(prev_img, ctx)
-    rows = pa.shape[0]
-    edges = np.linspace(0, rows, est.options["tiles"] + 1).round().astype(int)
-    cb = motion._warp(img, ctx)
-    for r0, r1 in zip(edges[:-1], edges[1:]):
-        _numpy_phase(pa[r0:r1], cb[r0:r1])
-    both = np.dstack([img, np.ones_like(img)])
-    w = motion._warp(both, ctx, 0.01)
-    return _numpy_phase(pa, w[..., 0])
+    return np.array([drow * m, dcol * m, 0.0])
 
 
 def _farneback_frame(est, prev_img, frame):
@@ -143,12 +196,13 @@ def cases(quick: bool = False) -> list[Case]:
             baseline, bname, target = None, "", None
             if space == "gray":
                 if method == "block":
-                    baseline = lambda e=est, p=prev: _naive_block_frame(e, p, b)
-                    bname, target = "naive numpy SAD search, same blocks and range", 5.0
+                    direct = DirectBlockMatcher(cam)
+                    top_a = direct.prepare(a)
+                    baseline = lambda d=direct, t=top_a: d.between(t, d.prepare(b))
+                    bname, target = "OpenCV: matchTemplate per block + estimateAffinePartial2D", 5.0
                 elif method == "phase":
-                    gimg = motion.prepare_image(a, "gray")
-                    baseline = lambda e=est, g=gimg: _numpy_phase_frame(e, g, b)
-                    bname = "same correlations with numpy.fft"
+                    baseline = lambda: direct_phase(cam, a, b)
+                    bname = "one whole-view cv2.phaseCorrelate (no rotation)"
                 elif method == "flow":
                     gimg = motion.prepare_image(a, "gray")
                     baseline = lambda e=est, g=gimg: _farneback_frame(e, g, b)

@@ -1,19 +1,22 @@
 """Path detection benchmarks at 240x320: each detector beside a same-run baseline.
 
-The thesis detector (target <= 2 ms per frame) is timed beside a naive float64 numpy
-version of the same procedure written here (float images, numpy band tests, SciPy
-labelling). The other detectors are timed beside the thesis detector, and the cost map
-beside a float64 SciPy Gaussian filter.
+The thesis detector (target <= 2 ms per frame) is timed beside the same procedure written
+plainly with float32 numpy lookup tables and OpenCV (:func:`plain_detect_path`, tested to
+give the same mask). The other detectors are timed beside the thesis detector, and the
+cost map beside a float32 ``cv2.GaussianBlur`` (the same call our cost map makes, so the
+ratio shows only the wrapper's overhead).
 """
 
 from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from visnav import segment
 from visnav.bench import Case
+from visnav.benchmarks.color import numpy_l2, numpy_log_chroma
 from visnav.color import THESIS_THETA_DEG
 
 
@@ -34,46 +37,46 @@ def _frame(quick: bool) -> np.ndarray:
     return resize_to_working(sample.image, (240, 320))
 
 
-def naive_detect_path(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG, k: float = 3.0,
+def plain_detect_path(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG, k: float = 3.0,
                       std_floor: float = 0.01, chroma_std_floor: float = 0.02,
                       height: float = 0.15, width: float = 0.3) -> np.ndarray:
-    """The thesis detector written plainly in float64 numpy (+ SciPy labelling): the baseline.
+    """The thesis detector as a user would write it with numpy and OpenCV: the baseline.
 
-    Returns the (H, W) bool path mask; same seed region (bottom-centre rectangle) and
-    the same rules as :func:`visnav.segment.detect_path` with its defaults.
+    float32 L2 and log-chromaticity images from 256-entry lookup tables
+    (:mod:`visnav.benchmarks.color`), seed statistics by ``cv2.meanStdDev``, the two band
+    tests by ``cv2.inRange``, the blob by ``cv2.connectedComponentsWithStats``
+    (8-connected). Returns the (H, W) bool path mask of a uint8 frame; same seed region
+    (bottom-centre rectangle) and rules as :func:`visnav.segment.detect_path` with its
+    defaults, which ``tests/test_bench_baselines.py`` checks.
     """
-    from scipy import ndimage
-
     h, w = rgb.shape[:2]
-    f = np.maximum(rgb.astype(np.float64), 0.5)
-    l2 = f / np.sqrt((f * f).sum(axis=-1, keepdims=True))
-    lf = np.log(f / 255.0)
-    t = math.radians(theta_deg)
-    ch = math.cos(t) * (lf[..., 0] - lf[..., 1]) + math.sin(t) * (lf[..., 2] - lf[..., 1])
+    l2 = numpy_l2(rgb)
+    ch = numpy_log_chroma(rgb, theta_deg)
     sh, sw = max(1, round(height * h)), max(1, round(width * w))
     c0 = int(round(w / 2 - sw / 2))
     r0, c1 = h - sh, c0 + sw
-    lit = rgb[r0:h, c0:c1].max(axis=2) > 8
-    seed_l2 = l2[r0:h, c0:c1][lit]
-    seed_ch = ch[r0:h, c0:c1][lit]
-    m1, s1 = seed_l2.mean(axis=0), np.maximum(seed_l2.std(axis=0), std_floor)
-    m2, s2 = seed_ch.mean(), max(seed_ch.std(), chroma_std_floor)
-    combined = np.all(np.abs(l2 - m1) <= k * s1, axis=-1) & (np.abs(ch - m2) <= k * s2)
-    labels, n = ndimage.label(combined, structure=np.ones((3, 3)))
-    if n == 0:
-        return combined
+    lit = (rgb[r0:h, c0:c1].max(axis=2) > 8).astype(np.uint8)
+    m1, s1 = cv2.meanStdDev(np.ascontiguousarray(l2[r0:h, c0:c1]), mask=lit)
+    m2, s2 = cv2.meanStdDev(np.ascontiguousarray(ch[r0:h, c0:c1]), mask=lit)
+    m1, s1 = m1.ravel(), np.maximum(s1.ravel(), std_floor)
+    m2, s2 = float(m2[0, 0]), max(float(s2[0, 0]), chroma_std_floor)
+    band_l2 = cv2.inRange(l2, tuple(float(v) for v in m1 - k * s1), tuple(float(v) for v in m1 + k * s1))
+    combined = cv2.bitwise_and(band_l2, cv2.inRange(ch, m2 - k * s2, m2 + k * s2))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(combined, connectivity=8)
+    if n <= 1:
+        return combined > 0
     under = np.unique(labels[r0:h, c0:c1])
     under = under[under > 0]
-    areas = np.bincount(labels.ravel())
+    areas = stats[:, cv2.CC_STAT_AREA].copy()
     areas[0] = 0
     best = under[np.argmax(areas[under])] if under.size else int(np.argmax(areas))
     return labels == best
 
 
-def naive_cost_map(mask: np.ndarray, sigma: float = 6.0) -> np.ndarray:
-    from scipy import ndimage
-
-    return 1.0 - ndimage.gaussian_filter(mask.astype(np.float64), sigma, truncate=3.0)
+def opencv_cost_map(mask: np.ndarray, sigma: float = 6.0) -> np.ndarray:
+    """``1 - GaussianBlur(mask)`` in float32 with OpenCV (the same kernel size rule)."""
+    ksize = 2 * int(math.ceil(3.0 * sigma)) + 1
+    return 1.0 - cv2.GaussianBlur(mask.astype(np.float32), (ksize, ksize), sigma)
 
 
 def cases(quick: bool = False) -> list[Case]:
@@ -82,14 +85,14 @@ def cases(quick: bool = False) -> list[Case]:
     thesis = lambda: segment.detect_path(rgb)  # noqa: E731
     g = "segment"
     return [
-        Case(g, "detect_path (thesis, 240x320)", thesis, lambda: naive_detect_path(rgb),
-             "float64 numpy + scipy.ndimage.label", target_ms=None if quick else 2.0),
+        Case(g, "detect_path (thesis, 240x320)", thesis, lambda: plain_detect_path(rgb),
+             "float32 numpy tables + cv2.inRange + cv2.connectedComponents", target_ms=None if quick else 2.0),
         Case(g, "detect_path_color (RGB baseline)", lambda: segment.detect_path_color(rgb), thesis,
              "thesis detector"),
         Case(g, "detect_path_likelihood (ours)", lambda: segment.detect_path_likelihood(rgb), thesis,
              "thesis detector"),
         Case(g, "detect_path_kmeans (k=4, rgb)", lambda: segment.detect_path_kmeans(rgb, k=4), thesis,
              "thesis detector"),
-        Case(g, "cost_map (sigma 6)", lambda: segment.cost_map(mask), lambda: naive_cost_map(mask),
-             "float64 scipy.ndimage.gaussian_filter"),
+        Case(g, "cost_map (sigma 6)", lambda: segment.cost_map(mask), lambda: opencv_cost_map(mask),
+             "float32 cv2.GaussianBlur"),
     ]

@@ -139,7 +139,7 @@ def calibration_table(samples, band_px: int = 8, gap_px: int = 2, n_bootstrap: i
 
 def timing_table(samples, theta_deg: float, repeats: int = 15) -> pd.DataFrame:
     """Median time per 240x320 frame of each model and of the whole stage, beside the
-    same formulas in plain float64 numpy, timed in the same run."""
+    same formulas in float32 numpy with lookup tables, timed in the same run."""
     from visnav.benchmarks.color import numpy_l2, numpy_log_chroma, numpy_stage
 
     frame = resize_to_working(samples[0].image)
@@ -155,7 +155,7 @@ def timing_table(samples, theta_deg: float, repeats: int = 15) -> pd.DataFrame:
     for name, fast_fn, base_fn in rows:
         ms = time_call(fast_fn, repeats=repeats)
         base = time_call(base_fn, repeats=repeats)
-        out.append({"step": name, "ms_per_frame": ms, "numpy_float64_ms": base, "speedup": base / ms})
+        out.append({"step": name, "ms_per_frame": ms, "numpy_lut_ms": base, "speedup": base / ms})
     return pd.DataFrame(out)
 
 
@@ -178,7 +178,7 @@ def key_figures(contrast: pd.DataFrame, calib: pd.DataFrame, timing: pd.DataFram
                                            thesis=THESIS_MS_PER_FRAME,
                                            note="240x320, one core, median of repeats"),
         "speedup_vs_numpy": figure(float(stage["speedup"]), "x",
-                                   note="same formulas in plain float64 numpy, same run"),
+                                   note="same formulas in float32 numpy with lookup tables, same run"),
     }
     if "shadow_theta_deg" in calib:
         figs["theta_shadow_median_deg"] = figure(float(calib["shadow_theta_deg"].dropna().median()), "deg",
