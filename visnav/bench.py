@@ -37,6 +37,11 @@ class Case:
         Budget for the median time per call, in milliseconds.
     target_speedup : float, optional
         Least acceptable ``baseline_ms / median_ms``.
+    measure : callable, optional
+        Called once after the timing; returns further figures of the case (e.g. peak
+        memory growth, ``{"rss_growth_mb": 1.2}``), which join its row of the table.
+    limits : dict, optional
+        Greatest acceptable value of some of those figures (``{"rss_growth_mb": 16.0}``).
     """
 
     group: str
@@ -46,6 +51,22 @@ class Case:
     baseline_name: str = ""
     target_ms: float | None = None
     target_speedup: float | None = None
+    measure: Callable[[], dict[str, float]] | None = None
+    limits: dict[str, float] | None = None
+
+
+def rss_mb() -> float:
+    """Resident memory of this process now, in MB (peak so far where /proc is missing)."""
+    try:
+        with open("/proc/self/statm") as f:
+            pages = int(f.read().split()[1])
+        import os
+
+        return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
+    except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
 
 
 def time_call(func: Callable[[], Any], repeats: int = 7, number: int | None = None) -> float:
@@ -85,7 +106,11 @@ def run_cases(cases: list[Case], repeats: int = 7, progress: Callable[[str], Non
             ok = False
         if case.target_speedup is not None and (speedup is None or speedup < case.target_speedup):
             ok = False
-        has_target = case.target_ms is not None or case.target_speedup is not None
+        figures = case.measure() if case.measure else {}
+        for key, limit in (case.limits or {}).items():
+            if not figures.get(key, float("inf")) <= limit:
+                ok = False
+        has_target = case.target_ms is not None or case.target_speedup is not None or bool(case.limits)
         rows.append(
             {
                 "group": case.group,
@@ -97,6 +122,7 @@ def run_cases(cases: list[Case], repeats: int = 7, progress: Callable[[str], Non
                 "target_ms": case.target_ms,
                 "target_speedup": case.target_speedup,
                 "meets_target": ok if has_target else None,
+                **{k: round(float(v), 2) for k, v in figures.items()},
             }
         )
     return pd.DataFrame(rows)

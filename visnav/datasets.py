@@ -587,12 +587,9 @@ def kitti_poses_to_se2(poses: np.ndarray) -> np.ndarray:
     T = np.zeros((P.shape[0], 4, 4))
     T[:, :3, :] = P[:, :3, :]
     T[:, 3, 3] = 1.0
-    rel = np.linalg.inv(T[0]) @ T
-    R, t = rel[:, :3, :3], rel[:, :3, 3]
-    out = np.empty((P.shape[0], 3))
-    out[:, 0] = t[:, 2]
-    out[:, 1] = -t[:, 0]
-    out[:, 2] = np.arctan2(-R[:, 0, 2], R[:, 2, 2])
+    from visnav.io import poses_from_kitti
+
+    out = poses_from_kitti(np.linalg.inv(T[0]) @ T)
     out[0] = 0.0  # exactly, not 1e-16
     return out
 

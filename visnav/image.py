@@ -19,6 +19,8 @@ from visnav._io import write_bytes
 __all__ = [
     "IMAGE_SUFFIXES",
     "WORKING_SIZE",
+    "decode_image",
+    "from_bgr",
     "list_images",
     "load_gray",
     "load_mask",
@@ -75,6 +77,77 @@ def to_uint8(img: np.ndarray, name: str = "image") -> np.ndarray:
     raise ValueError(f"{name} has unsupported dtype {img.dtype}")
 
 
+def _as_rgb(img: np.ndarray, what: str) -> np.ndarray:
+    """A decoded BGR / BGRA image (8 or 16 bits) as contiguous uint8 RGB."""
+    if img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 1):
+        raise ValueError(
+            f"{what} is a single-channel (gray) image of shape {img.shape[:2]}; "
+            "an RGB image is needed"
+        )
+    if img.ndim != 3 or img.shape[2] not in (3, 4):
+        raise ValueError(f"{what} has an unsupported shape {img.shape}")
+    code = cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB
+    return np.ascontiguousarray(cv2.cvtColor(to_uint8(img, name=what), code))
+
+
+def _as_gray(img: np.ndarray, what: str) -> np.ndarray:
+    """A decoded gray, BGR or BGRA image (8 or 16 bits) as contiguous uint8 luma."""
+    img = to_uint8(img, name=what)
+    if img.ndim == 3:
+        if img.shape[2] == 1:
+            img = img[:, :, 0]
+        elif img.shape[2] == 4:
+            img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY)
+        elif img.shape[2] == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        else:
+            raise ValueError(f"{what} has an unsupported shape {img.shape}")
+    return np.ascontiguousarray(img)
+
+
+def from_bgr(img: np.ndarray, what: str = "image", gray: bool = False) -> np.ndarray:
+    """An image in OpenCV's channel order (as a video decoder returns it) as RGB or gray.
+
+    Parameters
+    ----------
+    img : (H, W), (H, W, 3) or (H, W, 4) uint8 or uint16 ndarray
+        Gray, BGR or BGRA.
+    what : str
+        What the image is, for error messages (e.g. ``"frame 12 of drive.mp4"``).
+    gray : bool
+        Return one luma channel instead of RGB.
+
+    Returns
+    -------
+    (H, W, 3) or (H, W) uint8 ndarray
+    """
+    return _as_gray(img, what) if gray else _as_rgb(img, what)
+
+
+def decode_image(data: bytes, what: str = "image data", gray: bool = False) -> np.ndarray:
+    """Decode an encoded image held in memory (PNG, JPEG, ...) as RGB or gray.
+
+    This is how a compressed image message of a ROS bag is read; files go through
+    :func:`load_rgb` / :func:`load_gray`.
+
+    Returns
+    -------
+    (H, W, 3) or (H, W) uint8 ndarray
+
+    Raises
+    ------
+    ValueError
+        When ``data`` is empty or not an image OpenCV can decode.
+    """
+    buf = np.frombuffer(bytes(data), dtype=np.uint8)
+    if buf.size == 0:
+        raise ValueError(f"{what} is empty (0 bytes)")
+    img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED | cv2.IMREAD_IGNORE_ORIENTATION)
+    if img is None or img.size == 0:
+        raise ValueError(f"{what} could not be decoded as PNG, JPEG, PPM or TIFF ({buf.size} bytes)")
+    return from_bgr(img, what, gray)
+
+
 def load_rgb(path: str | os.PathLike) -> np.ndarray:
     """Read a color image file as RGB.
 
@@ -95,17 +168,7 @@ def load_rgb(path: str | os.PathLike) -> np.ndarray:
     ValueError
         When the file cannot be decoded, is empty, or holds a single-channel (gray) image.
     """
-    img = _read_raw(path)
-    if img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 1):
-        raise ValueError(
-            f"image file {path} is a single-channel (gray) image of shape {img.shape[:2]}; "
-            "an RGB image is needed"
-        )
-    if img.ndim != 3 or img.shape[2] not in (3, 4):
-        raise ValueError(f"image file {path} has an unsupported shape {img.shape}")
-    code = cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB
-    rgb = cv2.cvtColor(to_uint8(img, name=f"image file {path}"), code)
-    return np.ascontiguousarray(rgb)
+    return _as_rgb(_read_raw(path), f"image file {path}")
 
 
 def load_gray(path: str | os.PathLike) -> np.ndarray:
@@ -118,18 +181,7 @@ def load_gray(path: str | os.PathLike) -> np.ndarray:
     -------
     gray : (H, W) uint8 ndarray
     """
-    img = _read_raw(path)
-    img = to_uint8(img, name=f"image file {path}")
-    if img.ndim == 3:
-        if img.shape[2] == 1:
-            img = img[:, :, 0]
-        elif img.shape[2] == 4:
-            img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY)
-        elif img.shape[2] == 3:
-            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-        else:
-            raise ValueError(f"image file {path} has an unsupported shape {img.shape}")
-    return np.ascontiguousarray(img)
+    return _as_gray(_read_raw(path), f"image file {path}")
 
 
 def load_mask(path: str | os.PathLike, threshold: int = 127) -> np.ndarray:

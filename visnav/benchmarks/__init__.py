@@ -9,4 +9,5 @@ SUITES = [
     "segment",
     "planning",
     "synth",
+    "io",
 ]

@@ -32,7 +32,11 @@ from typing import Any
 
 import numpy as np
 
+# Trajectory files (TUM, KITTI, CSV) are read here too, so scores start from a file.
+from visnav.io import TimedPoses, associate, read_trajectory
+
 __all__ = [
+    "TimedPoses",
     "TrajectoryErrors",
     "align_se2",
     "absolute_trajectory_error",
@@ -41,6 +45,8 @@ __all__ = [
     "path_length",
     "trajectory_errors",
     "map_iou",
+    "associate",
+    "read_trajectory",
 ]
 
 
