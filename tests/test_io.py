@@ -350,3 +350,81 @@ def test_bench_io_streams_the_same_frames_in_flat_memory(tmp_path):
     row = table.iloc[0]
     assert row["frames"] == 500 and row["frames_mb"] == pytest.approx(500 * 48 * 64 * 3 / 1e6, abs=0.01)
     assert row["rss_growth_mb"] < 16.0 and bool(row["meets_target"])
+
+
+# --------------------------------------------------------------------------- command line
+
+#: How far the poses from the MP4 may stray from those from its PNG frames (mp4v codec
+#: noise, 10 frames, 0.9 m; about 2 mm and 0.001 rad measured): metres for x and y, radians.
+VIDEO_POSE_TOL = (0.01, 0.01, 0.005)
+
+
+def _odometry(args, out):
+    assert main(["odometry", *map(str, args), "--method", "flow", "--tum", "--out", str(out)]) == 0
+    return io.read_trajectory(out)
+
+
+def test_cli_odometry_same_poses_from_png_mp4_and_bag(drive, tmp_path, capsys):
+    cam = drive["camera"]
+    png = _odometry([drive["seq"]], tmp_path / "png.txt")
+    mp4 = _odometry([drive["mp4"], "--camera", drive["seq"] / "camera.json"], tmp_path / "mp4.txt")
+    bag = _odometry([drive["bag"], "--topic", "/camera/image_raw", "--height-m", cam.height_m,
+                     "--pitch-deg", cam.pitch_deg], tmp_path / "bag.txt")
+    assert len(png.poses) == len(mp4.poses) == len(bag.poses) == N_FRAMES
+    truth = io.read_trajectory(drive["seq"] / "poses.csv").poses
+    assert np.hypot(*png.poses[-1, :2]) > 0.5  # the drive moved
+    dev = np.abs(mp4.poses - png.poses).max(axis=0)
+    assert np.all(dev <= VIDEO_POSE_TOL), dev
+    # The codec moves the poses far less than the method's own error does.
+    assert dev[:2].max() < 0.5 * np.abs(png.poses[:, :2] - truth[:, :2]).max() + 0.005
+    np.testing.assert_allclose(bag.poses, png.poses, atol=2e-6)  # raw rgb8 in the bag: lossless
+    # Timestamps come from each source: frame index, video time, bag header stamps.
+    np.testing.assert_allclose(png.stamps, np.arange(N_FRAMES))
+    np.testing.assert_allclose(mp4.stamps, np.arange(N_FRAMES) / 10.0, atol=1e-6)
+    np.testing.assert_allclose(bag.stamps, 1e9 + np.arange(N_FRAMES) / 10.0, atol=1e-6)
+
+
+def test_cli_odometry_kitti_and_stride(drive, tmp_path):
+    out = tmp_path / "poses.txt"
+    assert main(["odometry", str(drive["mp4"]), "--camera", str(drive["seq"] / "camera.json"),
+                 "--method", "flow", "--kitti", "--stride", "2", "--out", str(out)]) == 0
+    rows = np.array([r.split() for r in out.read_text().splitlines()], float)
+    assert rows.shape == (N_FRAMES // 2, 12)
+    np.testing.assert_allclose(rows[0], [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0])
+    assert io.read_trajectory(out).fmt == "kitti"
+
+
+@pytest.mark.parametrize("case, message", [
+    ("text", "not a video OpenCV can decode: it holds text (10 bytes, starting 'not frames')"),
+    ("topic", "has no topic /front/image; its topics are /camera/camera_info (sensor_msgs/msg/CameraInfo), "
+              "/camera/image_raw (sensor_msgs/msg/Image)"),
+    ("not-image", "topic /camera/camera_info of bag"),
+    ("no-mounting", "the intrinsics come from /camera/camera_info; give the mounting with --height-m and --pitch-deg"),
+    ("video-camera", "give the camera with --camera JSON: a video carries no calibration"),
+])
+def test_cli_odometry_bad_source_one_line(drive, tmp_path, capsys, case, message):
+    bad = tmp_path / "drive.mp4"
+    bad.write_text("not frames")
+    args = {"text": [bad, "--camera", drive["seq"] / "camera.json"],
+            "topic": [drive["bag"], "--topic", "/front/image"],
+            "not-image": [drive["bag"], "--topic", "/camera/camera_info"],
+            "no-mounting": [drive["bag"]],
+            "video-camera": [drive["mp4"]]}[case]
+    assert main(["odometry", *map(str, args), "--method", "flow"]) == 1
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("visnav odometry: ") and message in lines[0], lines
+    assert captured.out == ""
+
+
+def test_progress_plain_lines_when_not_a_terminal():
+    import io as stdio
+
+    from visnav.cli._sources import progress
+
+    buf = stdio.StringIO()
+    assert list(progress(range(100), 100, "visnav odometry", stream=buf)) == list(range(100))
+    lines = buf.getvalue().splitlines()
+    assert len(lines) == 10 and lines[0] == "visnav odometry: 10/100 frames" and lines[-1].endswith("100/100 frames")
+    buf = stdio.StringIO()
+    assert list(progress(range(10), 10, "x", stream=buf)) == list(range(10)) and buf.getvalue() == ""
