@@ -428,3 +428,39 @@ def test_progress_plain_lines_when_not_a_terminal():
     assert len(lines) == 10 and lines[0] == "visnav odometry: 10/100 frames" and lines[-1].endswith("100/100 frames")
     buf = stdio.StringIO()
     assert list(progress(range(10), 10, "x", stream=buf)) == list(range(10)) and buf.getvalue() == ""
+
+
+def test_cli_detect_video_writes_masks_per_frame(drive, tmp_path, capsys):
+    from visnav.image import load_mask
+
+    out = tmp_path / "masks"
+    assert main(["detect", str(drive["mp4"]), "--out", str(out), "--stride", "4", "--cost"]) == 0
+    names = sorted(f.name for f in out.iterdir())
+    assert names == [f"drive_{i:06d}_{k}.png" for i in (0, 4, 8) for k in ("cost", "mask")]
+    truth = load_mask(drive["seq"] / "masks" / "000004_path.png")
+    got = load_mask(out / "drive_000004_mask.png")
+    assert got.shape == truth.shape and (got & truth).sum() / max((got | truth).sum(), 1) > 0.5
+    assert "drive.mp4 frame 8:" in capsys.readouterr().out
+
+
+def test_cli_detect_overlay_video_from_a_bag(drive, tmp_path, capsys):
+    out = tmp_path / "overlay.mp4"
+    assert main(["detect", str(drive["bag"]), "--overlay", str(out), "--end", "0.45"]) == 0
+    src = io.open_source(out)
+    frames = [f.image for f in src]
+    assert len(frames) == 5 and frames[0].shape == (240, 320, 3)
+    # Tinted: the lower middle (path) leans blue, the top corners (verge or sky) red.
+    f = frames[2].astype(int)
+    assert f[200:, 140:180, 2].mean() > f[200:, 140:180, 0].mean()
+    assert "5 frames" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--overlay", "o.mp4"], "--overlay takes one video or bag input, got 2 input(s) of which 1 video(s) or bag(s)"),
+    ([], "give --out DIR for the masks"),
+])
+def test_cli_detect_errors(drive, tmp_path, capsys, args, message):
+    one_png = list_images(drive["seq"] / "frames")[0]
+    assert main(["detect", str(drive["mp4"]), str(one_png), *args]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]

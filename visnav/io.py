@@ -62,6 +62,7 @@ __all__ = [
     "open_source",
     "poses_from_kitti",
     "read_trajectory",
+    "source_kind",
     "write_bag",
     "write_trajectory",
     "write_video",
@@ -359,21 +360,30 @@ def open_source(
     if not p.exists():
         raise FileNotFoundError(f"source {p} does not exist")
     kw = dict(gray=gray, stride=int(stride), start_s=start_s, end_s=end_s)
-    if topic is not None and not _is_bag(p):
+    kind = source_kind(p)
+    if topic is not None and kind != "bag":
         raise ValueError(f"a topic ({topic}) was given but {p} is not a ROS bag")
-    if _is_bag(p):
-        return _BagSource(p, topic=topic, **kw)
-    if p.is_dir():
-        return _FolderSource(p, **kw)
-    if p.suffix.lower() in IMAGE_SUFFIXES:
+    if kind == "image":
         raise ValueError(f"{p} is a single image file, not a video, bag or folder of frames")
-    return _VideoSource(p, **kw)
+    if kind == "bag":
+        return _BagSource(p, topic=topic, **kw)
+    return _FolderSource(p, **kw) if kind == "folder" else _VideoSource(p, **kw)
 
 
-def _is_bag(p: Path) -> bool:
+def source_kind(path: str | os.PathLike) -> str:
+    """What :func:`open_source` would read ``path`` as, from its name and type alone.
+
+    Returns
+    -------
+    {"bag", "folder", "image", "video"}
+        ``"image"`` for a single image file (not a source); ``"video"`` for any other file.
+    """
+    p = Path(path)
     if p.is_dir():
-        return (p / "metadata.yaml").is_file()
-    return p.suffix.lower() in BAG_SUFFIXES
+        return "bag" if (p / "metadata.yaml").is_file() else "folder"
+    if p.suffix.lower() in BAG_SUFFIXES:
+        return "bag"
+    return "image" if p.suffix.lower() in IMAGE_SUFFIXES else "video"
 
 
 def _sniff(path: Path) -> tuple[str, bool]:

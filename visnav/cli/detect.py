@@ -5,6 +5,12 @@ For each input image ``<stem>.<ext>`` it writes ``<stem>_mask.png`` (0 = not pat
 255 = highest cost). Detection runs at the working size; the mask is resized back with
 nearest-neighbour sampling, the cost map with bilinear sampling.
 
+A video file or a ROS bag (``--topic``, ``--stride``, ``--start``, ``--end`` as for
+``visnav odometry``) is read frame by frame: each frame ``i`` gets
+``<stem>_<i:06d>_mask.png`` (and ``_cost.png``) in ``--out``, or, with ``--overlay
+FILE.mp4``, the frames with the path tinted blue and the rest red go into one video
+instead.
+
 An input that cannot be read is reported on stderr (one line naming it) and skipped;
 the exit status is then 1 once every other image is done. A frame where no path is
 found still gets its (empty) mask, a warning line on stderr, and exit status 0.
@@ -21,12 +27,16 @@ import cv2
 import numpy as np
 
 from visnav.cli import CommandError
+from visnav.cli._sources import add_source_arguments, open_from_args, progress
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("detect", help="detect the traversable path in images (thesis 4.1.3)")
-    p.add_argument("images", nargs="+", metavar="IMAGE", help="image files or folders of images")
-    p.add_argument("--out", required=True, metavar="DIR", help="folder for <stem>_mask.png files")
+    p.add_argument("images", nargs="+", metavar="IMAGE",
+                   help="image files, folders of images, video files or ROS bags")
+    p.add_argument("--out", metavar="DIR", help="folder for <stem>_mask.png files")
+    p.add_argument("--overlay", metavar="VIDEO",
+                   help="for one video or bag input: write the frames with the path tinted as a video")
     p.add_argument("--method", default="invariant",
                    choices=["invariant", "color", "kmeans", "likelihood"],
                    help="detector (default: invariant, the thesis's)")
@@ -35,6 +45,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--cost", action="store_true", help="also write <stem>_cost.png")
     p.add_argument("--working-size", default="240x320", metavar="RxC",
                    help="rows x columns at which to detect (default 240x320)")
+    add_source_arguments(p)
     return p
 
 
@@ -66,17 +77,23 @@ def _inputs(items: list[str]) -> list[Path]:
 
 
 def run(args) -> int:
-    from visnav import segment
-    from visnav.image import load_rgb, resize_mask, resize_to_working, save_png
+    from visnav.image import load_rgb
 
     size = _parse_size(args.working_size)
     if args.theta is not None and not np.isfinite(args.theta):
         raise ValueError(f"--theta must be a finite angle in degrees, got {args.theta}")
-    paths = _inputs(args.images)
+    streams = [Path(i) for i in args.images if _is_stream(Path(i))]
+    if args.overlay:
+        if len(streams) != 1 or len(args.images) != 1:
+            raise ValueError(f"--overlay takes one video or bag input, got {len(args.images)} input(s) "
+                             f"of which {len(streams)} video(s) or bag(s)")
+        return _run_overlay(args, streams[0], size)
+    if not args.out:
+        raise ValueError("give --out DIR for the masks (or --overlay VIDEO for a video or bag input)")
+    paths = _inputs([i for i in args.images if not _is_stream(Path(i))])
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CommandError(f"--out {out} exists and is not a folder")
-    kwargs = {} if args.theta is None or args.method == "color" else {"theta_deg": args.theta}
 
     status = 0
     for path in paths:
@@ -86,21 +103,75 @@ def run(args) -> int:
             print(f"visnav detect: skipped {path}: {exc}", file=sys.stderr)
             status = 1
             continue
-        small = resize_to_working(rgb, size)
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", segment.PathNotFoundWarning)
-            det = segment.detect(small, args.method, **kwargs)
-        for w in caught:
-            if issubclass(w.category, segment.PathNotFoundWarning):
-                print(f"visnav detect: warning: {path}: {w.message}", file=sys.stderr)
-            else:  # pass other warnings on unchanged
-                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-        mask = resize_mask(det.mask, rgb.shape[:2])
-        save_png(out / f"{path.stem}_mask.png", mask)
-        line = f"{path}: {100.0 * det.fraction:.1f}% path -> {out / (path.stem + '_mask.png')}"
-        if args.cost:
-            cost = segment.cost_map(det.mask)
-            cost = cv2.resize(cost, (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_LINEAR)
-            save_png(out / f"{path.stem}_cost.png", np.round(np.clip(cost, 0, 1) * 255).astype(np.uint8))
-        print(line)
+        _detect_and_save(args, rgb, size, str(path), out, path.stem)
+    for path in streams:
+        source = open_from_args(path, args)
+        for f in progress(source, len(source), f"visnav detect {path}"):
+            _detect_and_save(args, f.image, size, f"{path} frame {f.index}", out,
+                             f"{path.stem}_{f.index:06d}")
     return status
+
+
+def _is_stream(p: Path) -> bool:
+    """A video file or a ROS bag (anything but an image file or a plain folder of images)."""
+    from visnav.io import source_kind
+
+    kind = source_kind(p)
+    return kind == "bag" or (kind == "video" and p.is_file())
+
+
+def _detect_one(args, rgb: np.ndarray, size: tuple[int, int], name: str):
+    """The detection of one frame at the working size, and its mask at the frame's size."""
+    from visnav import segment
+    from visnav.image import resize_mask, resize_to_working
+
+    kwargs = {} if args.theta is None or args.method == "color" else {"theta_deg": args.theta}
+    small = resize_to_working(rgb, size)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", segment.PathNotFoundWarning)
+        det = segment.detect(small, args.method, **kwargs)
+    for w in caught:
+        if issubclass(w.category, segment.PathNotFoundWarning):
+            print(f"visnav detect: warning: {name}: {w.message}", file=sys.stderr)
+        else:  # pass other warnings on unchanged
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return det, resize_mask(det.mask, rgb.shape[:2])
+
+
+def _detect_and_save(args, rgb: np.ndarray, size: tuple[int, int], name: str, out: Path, stem: str) -> None:
+    from visnav import segment
+    from visnav.image import save_png
+
+    det, mask = _detect_one(args, rgb, size, name)
+    save_png(out / f"{stem}_mask.png", mask)
+    line = f"{name}: {100.0 * det.fraction:.1f}% path -> {out / (stem + '_mask.png')}"
+    if args.cost:
+        cost = segment.cost_map(det.mask)
+        cost = cv2.resize(cost, (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_LINEAR)
+        save_png(out / f"{stem}_cost.png", np.round(np.clip(cost, 0, 1) * 255).astype(np.uint8))
+    print(line)
+
+
+def _run_overlay(args, path: Path, size: tuple[int, int]) -> int:
+    """Write one video of the source's frames with the detected path tinted (thesis Fig 3)."""
+    from visnav.io import write_video
+    from visnav.plots import overlay_mask
+
+    source = open_from_args(path, args)
+    fractions: list[float] = []
+    times: list[float] = []
+
+    def tinted():
+        for f in progress(source, len(source), f"visnav detect {path}"):
+            det, mask = _detect_one(args, f.image, size, f"{path} frame {f.index}")
+            fractions.append(det.fraction)
+            times.append(f.time_s)
+            yield overlay_mask(f.image, mask)
+
+    fps = getattr(source, "fps", 0.0) / args.stride if source.kind == "video" else 0.0
+    if not fps > 0:
+        fps = 10.0  # a bag's or folder's frames carry stamps, not a rate
+    write_video(args.overlay, tinted(), fps=fps)
+    print(f"{path}: {len(fractions)} frames, {100.0 * float(np.mean(fractions)):.1f}% path on average "
+          f"-> {args.overlay}")
+    return 0
