@@ -464,3 +464,57 @@ def test_cli_detect_errors(drive, tmp_path, capsys, args, message):
     assert main(["detect", str(drive["mp4"]), str(one_png), *args]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
+
+
+# --------------------------------------------------------------------------- README example
+
+
+def _readme_blocks():
+    """The fenced blocks of the README's section on one's own robot data, in order."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Your own robot's data", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"```(\w+)\n(.*?)```", section, flags=re.S)
+
+
+def test_readme_robot_data_example_runs(tmp_path, monkeypatch, capsys):
+    import os
+    import shlex
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    blocks = _readme_blocks()
+    assert [lang for lang, _ in blocks] == ["bash", "python", "bash"]
+    monkeypatch.chdir(tmp_path)
+    evo_out = ""
+    for lang, code in blocks:
+        if lang == "python":
+            exec(compile(code, "README.md", "exec"), {})
+            continue
+        for line in filter(None, (ln.strip() for ln in code.splitlines())):
+            argv = shlex.split(line)
+            if argv[0] == "visnav":
+                assert main(argv[1:]) == 0, line
+            else:
+                assert argv[0] == "evo_ape", line
+                exe = Path(sys.executable).parent / "evo_ape"
+                if not exe.exists():
+                    pytest.skip("evo's command line is not installed")
+                env = dict(os.environ, HOME=str(tmp_path), MPLBACKEND="Agg")
+                run = subprocess.run([str(exe), *argv[1:]], capture_output=True, text=True, env=env, timeout=120)
+                assert run.returncode == 0, run.stderr
+                evo_out = run.stdout
+    assert len(list(io.open_source("drive_path.mp4"))) == 12
+    ours = io.read_trajectory("video.tum")
+    assert len(ours.poses) == 12 and ours.stamps[-1] == pytest.approx(1.1)
+    # evo's printed rmse is our ATE on the same two files.
+    import re
+
+    from visnav.metrics import trajectory as tm
+
+    rmse = float(re.search(r"rmse\s+([0-9.eE+-]+)", evo_out).group(1))
+    est, truth = tm.associate(tm.read_trajectory("bag.kitti"), tm.read_trajectory("truth.kitti"))
+    assert tm.absolute_trajectory_error(est, truth) == pytest.approx(rmse, rel=1e-4)
