@@ -68,10 +68,15 @@ __all__ = [
     "estimate_motion",
     "estimate_trajectory",
     "integrate_increments",
+    "EPIPOLAR_DEFAULTS",
+    "GroundObservation",
+    "EpipolarGroundOdometry",
+    "refine_relative_pose",
 ]
 
-#: Motion estimators by name.
-METHODS = ("block", "phase", "flow", "sift")
+#: Motion estimators by name (``epipolar`` is the ground-camera odometry at the end of
+#: this module; the other four are the thesis's top-down family).
+METHODS = ("block", "phase", "flow", "sift", "epipolar")
 #: Image spaces the estimators can run on.
 SPACES = ("gray", "invariant")
 
@@ -136,12 +141,20 @@ class Trajectory:
         The T - 1 increments, ``estimates[i]`` from frame i to frame i + 1.
     method, space : str
         How the estimates were made.
+    pitch_deg, roll_deg : float
+        The camera's pitch and roll the ``epipolar`` method ended with (estimated, or the
+        camera's pitch when it was held); NaN for the top-down methods.
+    observations : tuple of GroundObservation
+        Per-step ground fits of the ``epipolar`` method (empty for the others).
     """
 
     poses: np.ndarray
     estimates: tuple[MotionEstimate, ...]
     method: str
     space: str
+    pitch_deg: float = float("nan")
+    roll_deg: float = float("nan")
+    observations: tuple = ()
 
     @property
     def ok_fraction(self) -> float:
@@ -912,6 +925,9 @@ def _estimator(method: str, space: str, camera: Any, grid: GroundGrid | None,
 def _pair(method: str, prev: np.ndarray, curr: np.ndarray, camera: Any, space: str,
           grid: GroundGrid | None, mask_prev: np.ndarray | None, mask_curr: np.ndarray | None,
           options: dict[str, Any]) -> MotionEstimate:
+    if method == "epipolar":
+        traj = estimate_trajectory([prev, curr], camera, "epipolar", space, **options)
+        return traj.estimates[0]
     est = _estimator(method, space, camera, grid, options)
     a = est.prepare(prev, mask_prev, "prev")
     b = est.prepare(curr, mask_curr, "curr")
@@ -1028,6 +1044,8 @@ def estimate_trajectory(
     Trajectory
         Poses (T, 3) from ``(0, 0, 0)``; a step that is not ok holds the pose.
     """
+    if method == "epipolar":
+        return _epipolar_trajectory(frames, camera, space, progress, options)
     est = _estimator(method, space, camera, grid, options)
     mask_iter = iter(masks) if masks is not None else None
     estimates: list[MotionEstimate] = []
@@ -1046,3 +1064,612 @@ def estimate_trajectory(
         raise ValueError("frames must hold at least one frame, got none")
     poses = integrate_increments(np.array([e.increment for e in estimates]).reshape(-1, 3))
     return Trajectory(poses=poses, estimates=tuple(estimates), method=method, space=space)
+
+
+# --------------------------------------------------------------------------- epipolar-ground odometry
+#
+# ``epipolar``: the odometry of a car camera (thesis 4.3 and 5.4 ask the camera alone to
+# keep track of the robot; the top-down estimators above assume a known pitch, which a
+# real mounting does not give to a tenth of a degree, and a tenth of a degree is a
+# percent of scale on a level car camera).
+#
+# * Rotation and direction of travel come from the epipolar geometry of corners over the
+#   whole frame: distant points fix the rotation, which ground points alone do not.
+#   Shi-Tomasi corners are tracked by pyramidal Lucas-Kanade (forward and backward), the
+#   essential matrix is fitted by RANSAC (cv2.findEssentialMat, five-point) and the
+#   pose (cv2.recoverPose) refined by Gauss-Newton on the Sampson error of the inliers
+#   with Huber weights.
+# * Metric scale comes from the ground: with R and the unit translation t fixed, the
+#   ground's homography between the frames is H = R + t m^T with m = (s / h) n (s the
+#   length of the step, h the camera height, n the ground normal in the camera frame).
+#   m is linear in H, so a direct (photometric) Gauss-Newton fit of m, with an affine
+#   brightness change, on the textured pixels of a lane-wide corridor ahead of the car
+#   gives the step length s = h |m| and the ground normal n = m / |m| -- the camera's
+#   pitch and roll -- in one fit. Dense alignment, not tracked ground corners: a ground
+#   patch near the bottom of a car's image grows by a quarter between frames, which
+#   biases translation-only corner tracking (on KITTI 06 a sparse ground fit read the
+#   step 7 % short and the pitch 0.7 deg high).
+# * The pitch and roll are refined as the sequence goes: the running median of the
+#   per-frame normals levels the robot frame, places the corridor and seeds the next fit;
+#   a frame whose own normal strays from it by more than ``max_tilt_deg`` is refitted with
+#   the normal held (scale only). A given pitch (``estimate_pitch=False``) holds the
+#   normal at the camera's pitch and zero roll from the start.
+# * Frames are compared with the last keyframe, so a car that stands still (rotation-
+#   compensated parallax below ``min_parallax_px``), a blank frame or a frame the fits
+#   reject holds the pose with the reason and the next frame is compared with the same
+#   keyframe.
+#
+# Tracker: measured with ``visnav.experiments.odometry.compare_trackers`` on the
+# synthetic training drives (seeds listed there), the KLT tracker gives the rotation and
+# direction of travel as well as SIFT or ORB matching at a fraction of the cost per frame
+# (the numbers are in notebook 04); see that function for the command.
+
+#: Options of the epipolar-ground method and their defaults.
+EPIPOLAR_DEFAULTS: dict[str, Any] = dict(
+    estimate_pitch=True, max_corners=800, corner_quality=0.01, min_parallax_px=0.5,
+    min_inliers=30, corridor_half_width_m=1.75, corridor_range_heights=12.0,
+    max_tilt_deg=3.0, ransac_threshold_px=1.0, max_pixels=3000, rng=0,
+)
+
+# Resolutions of the ground fit, coarse to fine (the frame is halved between them).
+_LEVEL_SCALES = (0.25, 0.5, 1.0)
+
+
+class _GroundWarp:
+    """Textured corridor pixels of one pyramid level and the warp of the next frame onto them."""
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, K: np.ndarray, roi: np.ndarray,
+                 R: np.ndarray, t: np.ndarray, max_pixels: int) -> None:
+        gx = cv2.Sobel(A, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(A, cv2.CV_32F, 0, 1, ksize=3)
+        # One grey level per pixel (Sobel's 3x3 kernel is eight times the derivative).
+        sel = roi & (np.hypot(gx, gy) > 8.0 / 255.0)
+        vv, uu = np.nonzero(sel)
+        if len(uu) > max_pixels:
+            keep = np.linspace(0, len(uu) - 1, max_pixels).astype(int)
+            vv, uu = vv[keep], uu[keep]
+        self.size = len(uu)
+        self.B = B
+        self.Bx = cv2.Sobel(B, cv2.CV_32F, 1, 0, ksize=3) / np.float32(8.0)
+        self.By = cv2.Sobel(B, cv2.CV_32F, 0, 1, ksize=3) / np.float32(8.0)
+        self.ia = A[vv, uu].astype(float)
+        self.K = K
+        self.y = np.c_[(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones(len(uu))]
+        self.Ry = self.y @ np.asarray(R, float).T
+        self.t = np.asarray(t, float)
+
+    def evaluate(self, m: np.ndarray, gain_bias: np.ndarray, n_fixed: np.ndarray | None,
+                 huber: float | None = None):
+        """(robust cost, residuals, Jacobian, Huber weights, Huber threshold) at ``m``;
+        residuals None when fewer than 50 pixels land inside the next frame. The Huber
+        threshold is 1.345 robust sigmas of these residuals unless ``huber`` is given."""
+        fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
+        t = self.t
+        q = self.Ry + np.outer(self.y @ m, t)
+        q2 = q[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = (fx * q[:, 0] / q2 + cx).astype(np.float32).reshape(-1, 1)
+            v = (fy * q[:, 1] / q2 + cy).astype(np.float32).reshape(-1, 1)
+        ib = cv2.remap(self.B, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                       borderValue=float("nan")).ravel().astype(float)
+        ok = np.isfinite(ib) & (q2 > 0)
+        if ok.sum() < 50:
+            return math.inf, None, None, None, huber
+        gx = cv2.remap(self.Bx, u, v, cv2.INTER_LINEAR).ravel()[ok]
+        gy = cv2.remap(self.By, u, v, cv2.INTER_LINEAR).ravel()[ok]
+        q, q2, y, ia = q[ok], q2[ok], self.y[ok], self.ia[ok]
+        res = ib[ok] - (gain_bias[0] * ia + gain_bias[1])
+        # d(pixel)/dq times dq/dm = t y^T: one scalar per pixel times y.
+        g = ((gx * fx * t[0] + gy * fy * t[1]) / q2
+             - (gx * fx * q[:, 0] + gy * fy * q[:, 1]) * t[2] / q2 ** 2)
+        Jm = (g * (y @ n_fixed))[:, None] if n_fixed is not None else g[:, None] * y
+        J = np.c_[Jm, -ia, -np.ones_like(ia)]
+        a = np.abs(res)
+        c = huber if huber is not None else 1.345 * (1.4826 * float(np.median(a)) + 1e-6)
+        w = np.where(a <= c, 1.0, c / np.maximum(a, 1e-12))
+        # Mean over the pixels inside the next frame (a step ahead takes the nearest
+        # ground out of the bottom of the image; counting those would favour standing).
+        cost = float(np.mean(np.where(a <= c, 0.5 * a * a, c * a - 0.5 * c * c)))
+        return cost, res, J, w, c
+
+    def misfit(self, m: np.ndarray) -> float:
+        """Mean absolute photometric difference at ``m`` after removing the median
+        difference (a brightness offset), over the pixels that stay in the frame."""
+        fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
+        q = self.Ry + np.outer(self.y @ m, self.t)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = (fx * q[:, 0] / q[:, 2] + cx).astype(np.float32).reshape(-1, 1)
+            v = (fy * q[:, 1] / q[:, 2] + cy).astype(np.float32).reshape(-1, 1)
+        ib = cv2.remap(self.B, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                       borderValue=float("nan")).ravel()
+        ok = np.isfinite(ib) & (q[:, 2] > 0)
+        if ok.sum() < 50:
+            return math.inf
+        d = ib[ok] - self.ia[ok]
+        return float(np.mean(np.abs(d - np.median(d))))
+
+
+
+@dataclass(frozen=True)
+class GroundObservation:
+    """What the epipolar-ground method saw of the ground in one frame pair.
+
+    Attributes
+    ----------
+    pitch_deg, roll_deg : float
+        The ground normal of this pair as the camera's downward pitch and its roll
+        (degrees; roll positive when the ground normal leans to the image's right).
+        NaN when the pair held the pose.
+    scale_m : float
+        Length of the step, metres (NaN when held).
+    pixels : int
+        Ground pixels the fit used.
+    held_normal : bool
+        Whether the normal was held at the running estimate (scale-only fit).
+    """
+
+    pitch_deg: float
+    roll_deg: float
+    scale_m: float
+    pixels: int = 0
+    held_normal: bool = False
+
+
+_LK = dict(winSize=(15, 15), maxLevel=3,
+           criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
+
+
+def _normal_from_angles(pitch: float, roll: float) -> np.ndarray:
+    """Unit ground normal (pointing down, camera frame) of a pitch and roll in radians."""
+    return np.array([math.sin(roll) * math.cos(pitch), math.cos(roll) * math.cos(pitch), math.sin(pitch)])
+
+
+def _angles_from_normal(n: np.ndarray) -> tuple[float, float]:
+    """(pitch, roll) in radians of a unit downward ground normal in the camera frame."""
+    return math.asin(float(np.clip(n[2], -1.0, 1.0))), math.atan2(float(n[0]), float(n[1]))
+
+
+def _skew(t: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+
+
+def _sampson(E: np.ndarray, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
+    """Sampson distances (normalised image units) of correspondences x0 -> x1 under E."""
+    X0 = np.c_[x0, np.ones(len(x0))]
+    X1 = np.c_[x1, np.ones(len(x1))]
+    Ex0 = X0 @ E.T
+    Etx1 = X1 @ E
+    num = np.sum(X1 * Ex0, axis=1)
+    den = Ex0[:, 0] ** 2 + Ex0[:, 1] ** 2 + Etx1[:, 0] ** 2 + Etx1[:, 1] ** 2
+    return num / np.sqrt(den + 1e-300)
+
+
+def _unit_from_angles(a: float, b: float) -> np.ndarray:
+    return np.array([math.sin(a) * math.cos(b), math.sin(a) * math.sin(b), math.cos(a)])
+
+
+def refine_relative_pose(R: np.ndarray, t: np.ndarray, x0: np.ndarray, x1: np.ndarray,
+                         focal_px: float, iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Newton refinement of a relative pose on the Sampson error, Huber-weighted.
+
+    Parameters
+    ----------
+    R : (3, 3) float
+        Rotation with ``X1 = R X0 + s t`` (camera frames of the two views).
+    t : (3,) float
+        Unit direction of the translation.
+    x0, x1 : (N, 2) float
+        Corresponding points in normalised image coordinates (N >= 5).
+    focal_px : float
+        Focal length, so that the Huber threshold is one pixel.
+    iterations : int
+
+    Returns
+    -------
+    R, t : refined rotation (3, 3) and unit translation (3,)
+    """
+    t = np.asarray(t, float).ravel() / np.linalg.norm(t)
+    w0 = cv2.Rodrigues(np.asarray(R, float))[0].ravel()
+    p = np.r_[w0, math.acos(float(np.clip(t[2], -1, 1))), math.atan2(t[1], t[0])]
+
+    def res(q: np.ndarray) -> np.ndarray:
+        Rq = cv2.Rodrigues(q[:3].reshape(3, 1))[0]
+        return focal_px * _sampson(_skew(_unit_from_angles(q[3], q[4])) @ Rq, x0, x1)
+
+    eps = 1e-6
+    for _ in range(iterations):
+        r = res(p)
+        J = np.empty((len(r), 5))
+        for k in range(5):
+            dq = p.copy()
+            dq[k] += eps
+            J[:, k] = (res(dq) - r) / eps
+        a = np.abs(r)
+        w = np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-12))
+        A = J.T @ (J * w[:, None])
+        step = -np.linalg.solve(A + 1e-9 * np.trace(A) * np.eye(5), J.T @ (w * r))
+        p = p + step
+        if np.abs(step).max() < 1e-9:
+            break
+    return cv2.Rodrigues(p[:3].reshape(3, 1))[0], _unit_from_angles(p[3], p[4])
+
+
+@dataclass(frozen=True, eq=False)
+class _Keyframe:
+    img: np.ndarray  # uint8 gray
+    pts: np.ndarray  # (N, 2) float32 corners
+    pyr: tuple  # blurred float32 images per level for the ground fit
+    index: int
+
+
+def _blank(img: np.ndarray) -> bool:
+    return float(img.std()) < 255.0 * _MIN_STD
+
+
+class EpipolarGroundOdometry:
+    """Frame-by-frame epipolar-ground odometry (the ``epipolar`` method of this module).
+
+    Parameters
+    ----------
+    camera : visnav.geometry.Camera
+        Intrinsics, image size and mounting height; its ``pitch_deg`` is the starting
+        guess (``estimate_pitch=True``) or the pitch held throughout (False).
+    space : {"gray", "invariant"}
+        Image the corners and the ground are measured on.
+    **options
+        See :data:`EPIPOLAR_DEFAULTS`: ``estimate_pitch`` (True), ``max_corners``
+        (1000), ``corner_quality`` (0.01, Shi-Tomasi), ``min_parallax_px`` (0.5,
+        rotation-compensated median parallax below which the car counts as standing),
+        ``min_inliers`` (30), ``corridor_half_width_m`` (1.75, half a 3.5 m lane),
+        ``corridor_range_heights`` (12, the corridor's far end in camera heights),
+        ``max_tilt_deg`` (3), ``ransac_threshold_px`` (1), ``rng`` (0).
+
+    Notes
+    -----
+    :meth:`step` takes one frame and returns the increment from the previous frame;
+    :attr:`pitch_deg` and :attr:`roll_deg` are the running estimates.
+    """
+
+    def __init__(self, camera: Any, space: str = "gray", **options: Any) -> None:
+        if space not in SPACES:
+            raise ValueError(f"space must be one of {', '.join(SPACES)}, got {space!r}")
+        unknown = set(options) - set(EPIPOLAR_DEFAULTS)
+        if unknown:
+            raise ValueError(f"method 'epipolar' takes no option {sorted(unknown)[0]!r}; "
+                             f"it takes {', '.join(EPIPOLAR_DEFAULTS)}")
+        o = {**EPIPOLAR_DEFAULTS, **options}
+        for attr in ("fx", "fy", "cx", "cy", "width", "height", "height_m", "pitch_deg"):
+            if not hasattr(camera, attr):
+                raise ValueError(f"camera must be a visnav.geometry.Camera, got {type(camera).__name__}")
+        self.camera = camera
+        self.space = space
+        self.K = np.asarray(camera.K, float)
+        self.shape = (int(camera.height), int(camera.width))
+        self.estimate_pitch = bool(o["estimate_pitch"])
+        self.max_corners = check_int(o["max_corners"], "max_corners", minimum=20)
+        self.corner_quality = check_positive(o["corner_quality"], "corner_quality")
+        self.min_parallax_px = check_positive(o["min_parallax_px"], "min_parallax_px", allow_zero=True)
+        self.min_inliers = check_int(o["min_inliers"], "min_inliers", minimum=8)
+        self.half_width_m = check_positive(o["corridor_half_width_m"], "corridor_half_width_m")
+        self.range_heights = check_positive(o["corridor_range_heights"], "corridor_range_heights")
+        self.max_tilt = math.radians(check_positive(o["max_tilt_deg"], "max_tilt_deg"))
+        self.threshold_px = check_positive(o["ransac_threshold_px"], "ransac_threshold_px")
+        self.rng = np.random.default_rng(o["rng"])
+        self.max_pixels = check_int(o["max_pixels"], "max_pixels", minimum=100)
+        self._normals: list[np.ndarray] = []
+        self._n = _normal_from_angles(math.radians(float(camera.pitch_deg)), 0.0)
+        self._key: _Keyframe | None = None
+        self._m_prev: np.ndarray | None = None
+        self._frames = 0
+        self._fails = 0
+        self._corridor_mask = np.zeros(self.shape, bool)
+        self.observations: list[GroundObservation] = []
+
+    # ----------------------------------------------------------------- running ground
+    @property
+    def normal(self) -> np.ndarray:
+        """Running ground normal (unit, pointing down, camera frame)."""
+        return self._n.copy()
+
+    @property
+    def pitch_deg(self) -> float:
+        """Running estimate of the camera's downward pitch, degrees."""
+        return math.degrees(_angles_from_normal(self._n)[0])
+
+    @property
+    def roll_deg(self) -> float:
+        """Running estimate of the camera's roll, degrees."""
+        return math.degrees(_angles_from_normal(self._n)[1])
+
+    def _update_normal(self, n: np.ndarray) -> None:
+        if not self.estimate_pitch:
+            return
+        self._normals.append(n)
+        med = np.median(np.array(self._normals), axis=0)
+        self._n = med / np.linalg.norm(med)
+
+    # ----------------------------------------------------------------- pieces
+    def _gray(self, frame: np.ndarray, name: str) -> np.ndarray:
+        img = prepare_image(frame, self.space)
+        if img.shape != self.shape:
+            raise ValueError(f"{name} is {img.shape[0]}x{img.shape[1]} but the camera is "
+                             f"{self.shape[0]}x{self.shape[1]}; every frame must have the camera's size")
+        return _to_u8(img)
+
+    def _detect(self, img: np.ndarray) -> np.ndarray:
+        min_dist = max(3.0, self.shape[1] / 120.0)
+        p = cv2.goodFeaturesToTrack(img, self.max_corners, self.corner_quality, min_dist, blockSize=5)
+        return np.zeros((0, 2), np.float32) if p is None else p.reshape(-1, 2).astype(np.float32)
+
+    def _pyramid(self, img: np.ndarray) -> tuple:
+        f = img.astype(np.float32) / np.float32(255.0)
+        levels = [f]
+        for _ in range(len(_LEVEL_SCALES) - 1):
+            g = levels[0]
+            levels.insert(0, cv2.resize(g, (g.shape[1] // 2, g.shape[0] // 2), interpolation=cv2.INTER_AREA))
+        return tuple(cv2.GaussianBlur(x, (0, 0), 1.0) for x in levels)
+
+    def _keyframe(self, img: np.ndarray, index: int) -> _Keyframe:
+        return _Keyframe(img, self._detect(img), self._pyramid(img), index)
+
+    def _corridor(self) -> np.ndarray:
+        """(H, W) bool: pixels whose ray meets the ground inside the corridor ahead.
+
+        The corridor is the ground rectangle from half a camera height to
+        ``corridor_range_heights`` heights ahead and ``corridor_half_width_m`` to either
+        side, under the running ground normal, drawn as its image polygon.
+        """
+        h = float(self.camera.height_m)
+        fwd, left, up = self._robot_axes()
+        corners = [(x, y) for x, y in ((0.5 * h, -self.half_width_m), (0.5 * h, self.half_width_m),
+                                       (self.range_heights * h, self.half_width_m),
+                                       (self.range_heights * h, -self.half_width_m))]
+        X = np.array([x * fwd + y * left - h * up for x, y in corners])
+        if np.any(X[:, 2] <= 1e-6):
+            return np.zeros(self.shape, bool)
+        uv = (X @ self.K.T)[:, :2] / X[:, 2:3]
+        mask = np.zeros(self.shape, np.uint8)
+        # Fixed-point polygon (4 fractional bits), clipped by OpenCV to the image.
+        cv2.fillConvexPoly(mask, np.round(uv * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+        return mask.astype(bool)
+
+    def _set_corridor(self) -> None:
+        self._corridor_mask = self._corridor()
+        self._corridor_levels = []
+        for lv in range(len(_LEVEL_SCALES)):
+            rows, cols = self._pyramid_shape(lv)
+            self._corridor_levels.append(cv2.resize(self._corridor_mask.astype(np.uint8), (cols, rows),
+                                                    interpolation=cv2.INTER_NEAREST) > 0)
+
+    def _pyramid_shape(self, lv: int) -> tuple[int, int]:
+        rows, cols = self.shape
+        for _ in range(len(_LEVEL_SCALES) - 1 - lv):
+            rows, cols = rows // 2, cols // 2
+        return rows, cols
+
+    def _robot_axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward, left and up of the robot in the camera frame (from the running normal)."""
+        n = self._n
+        up = -n
+        fwd = np.array([0.0, 0.0, 1.0]) - n * n[2]
+        fwd /= np.linalg.norm(fwd)
+        return fwd, np.cross(up, fwd), up
+
+    def _increment(self, R: np.ndarray, t: np.ndarray, s: float) -> np.ndarray:
+        fwd, left, up = self._robot_axes()
+        Rrc = np.vstack([fwd, left, up])
+        d = Rrc @ (-R.T @ (s * t))
+        M = Rrc @ R.T @ Rrc.T
+        return np.array([d[0], d[1], math.atan2(M[1, 0], M[0, 0])])
+
+    def _relative_pose(self, key: _Keyframe, img: np.ndarray):
+        """(R, t, inliers, median parallax px) from the keyframe to ``img``, or a reason."""
+        p0 = key.pts
+        if len(p0) < self.min_inliers:
+            return f"only {len(p0)} corners in the keyframe"
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(key.img, img, p0, None, **_LK)
+        pb, st2, _ = cv2.calcOpticalFlowPyrLK(img, key.img, p1, p0.copy(),
+                                              flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **_LK)
+        ok = (st.ravel() == 1) & (st2.ravel() == 1) & (np.linalg.norm(pb - p0, axis=1) < 1.0)
+        if ok.sum() < self.min_inliers:
+            return f"only {int(ok.sum())} corners tracked"
+        a, b = p0[ok].astype(float), p1[ok].astype(float)
+        K = self.K
+        x0 = np.c_[(a[:, 0] - K[0, 2]) / K[0, 0], (a[:, 1] - K[1, 2]) / K[1, 1]]
+        x1 = np.c_[(b[:, 0] - K[0, 2]) / K[0, 0], (b[:, 1] - K[1, 2]) / K[1, 1]]
+        f = 0.5 * (K[0, 0] + K[1, 1])
+        parallax = float(np.median(np.linalg.norm(b - a, axis=1)))
+        if parallax < self.min_parallax_px:
+            return f"standing still (median flow {parallax:.2f} px)"
+        seed = int(self.rng.integers(0, 2**31 - 1))
+        cv2.setRNGSeed(seed)
+        E, mask = cv2.findEssentialMat(x0, x1, np.eye(3), cv2.RANSAC, 0.999, self.threshold_px / f)
+        if E is None or E.shape != (3, 3):
+            return "no essential matrix fits the tracks"
+        inl = mask.ravel() == 1
+        if inl.sum() < self.min_inliers:
+            return f"only {int(inl.sum())} tracks agree on one motion"
+        # A scene that is (nearly) all ground fits one homography as well as the
+        # essential matrix, which then has a second, wrong decomposition; there the
+        # homography's decomposition with the normal nearest the running one is used.
+        Hg, hmask = cv2.findHomography(a, b, cv2.RANSAC, self.threshold_px)
+        if Hg is not None and hmask.sum() >= 0.9 * inl.sum():
+            planar = self._planar_pose(Hg)
+            if planar is not None:
+                R, t, m = planar
+                return R, t, int(hmask.sum()), float(hmask.mean()), m
+        _, R, t, _ = cv2.recoverPose(E, x0[inl], x1[inl], np.eye(3))
+        R, t = refine_relative_pose(R, t.ravel(), x0[inl], x1[inl], f)
+        return R, t, int(inl.sum()), float(inl.mean()), None
+
+    def _planar_pose(self, Hg: np.ndarray):
+        """(R, unit t, m) of the decomposition of a pixel homography whose plane normal is
+        nearest the running ground normal; None when none points below the camera."""
+        _, Rs, ts, ns = cv2.decomposeHomographyMat(Hg, self.K)
+        best, best_cos = None, 0.0
+        for R, t, n in zip(Rs, ts, ns):
+            t, n = t.ravel(), n.ravel()
+            # OpenCV's x2 ~ (R + t n^T / d) x1 with d = 1 is ours with m = n |t|, t unit.
+            if n @ self._n < 0:
+                n, t = -n, -t
+            c = float(n @ self._n)
+            if c > best_cos and np.linalg.norm(t) > 0:
+                best, best_cos = (R, t / np.linalg.norm(t), n * np.linalg.norm(t)), c
+        return best
+
+    def _ground(self, key: _Keyframe, pyr: tuple, R: np.ndarray, t: np.ndarray,
+                m0: np.ndarray, hold: bool) -> tuple[np.ndarray, int]:
+        """Direct fit of m (H = R + t m^T) on the corridor, coarse to fine.
+
+        Gauss-Newton on the Huber-weighted photometric residual with an affine brightness
+        change, a step halved until the robust cost falls; ``hold`` fits only ``|m|``
+        along the running normal.
+        """
+        m = np.asarray(m0, float).copy()
+        n_fixed = self._n.copy()
+        gain_bias = np.array([1.0, 0.0])
+        used = 0
+        for lv, (A, B) in enumerate(zip(key.pyr, pyr)):
+            warp = _GroundWarp(A, B, self._level_K(lv), self._corridor_levels[lv], R, t, self.max_pixels)
+            if warp.size < 50:
+                raise _Held(f"only {warp.size} textured ground pixels in the corridor")
+            cost, res, J, w, c = warp.evaluate(m, gain_bias, n_fixed if hold else None)
+            for _ in range(8):
+                if res is None:
+                    raise _Held("the ground corridor leaves the next frame")
+                H_ = J.T @ (J * w[:, None])
+                d = -np.linalg.solve(H_ + 1e-9 * np.trace(H_) * np.eye(len(H_)), J.T @ (w * res))
+                dm = d[0] * n_fixed if hold else d[:3]
+                for _ in range(5):
+                    trial = warp.evaluate(m + dm, gain_bias + d[-2:], n_fixed if hold else None, c)
+                    if trial[1] is not None and trial[0] <= cost:
+                        break
+                    dm, d = 0.5 * dm, 0.5 * d
+                else:
+                    break
+                m, gain_bias = m + dm, gain_bias + d[-2:]
+                cost, res, J, w, c = warp.evaluate(m, gain_bias, n_fixed if hold else None)
+                used = warp.size
+                if np.abs(dm).max() < 1e-5 * np.linalg.norm(m):
+                    break
+        if not np.all(np.isfinite(m)) or float(np.linalg.norm(m)) == 0.0:
+            raise _Held("the ground fit did not converge")
+        return m, used
+
+    def _level_K(self, lv: int) -> np.ndarray:
+        s = _LEVEL_SCALES[lv]
+        K = self.K.copy()
+        K[0, 0] *= s
+        K[1, 1] *= s
+        K[0, 2] = (self.K[0, 2] + 0.5) * s - 0.5
+        K[1, 2] = (self.K[1, 2] + 0.5) * s - 0.5
+        return K
+
+    # ----------------------------------------------------------------- one frame
+    def step(self, frame: np.ndarray, name: str = "frame") -> MotionEstimate | None:
+        """Take the next frame; the increment from the previous frame (None for the first).
+
+        A held step returns ``MotionEstimate.failed(reason)`` (zero increment) and keeps
+        the keyframe, so the next frame is measured from the last good one.
+        """
+        img = self._gray(frame, name)
+        index = self._frames
+        self._frames += 1
+        if self._key is None:
+            if _blank(img):
+                return None if index == 0 else MotionEstimate.failed("blank frame (no texture)")
+            self._key = self._keyframe(img, index)
+            self._set_corridor()
+            return None if index == 0 else MotionEstimate.failed("first textured frame (new keyframe)")
+        if _blank(img):
+            self.observations.append(GroundObservation(math.nan, math.nan, math.nan))
+            return MotionEstimate.failed("blank frame (no texture)")
+        key = self._key
+        rel = self._relative_pose(key, img)
+        if isinstance(rel, str):
+            self.observations.append(GroundObservation(math.nan, math.nan, math.nan))
+            self._fails = 0 if rel.startswith("standing") else self._fails + 1
+            if len(key.pts) < self.min_inliers or self._fails >= 3:
+                # The keyframe no longer connects to the images: start again from here.
+                self._key = self._keyframe(img, index)
+                self._m_prev = None
+                self._fails = 0
+            return MotionEstimate.failed(rel)
+        self._fails = 0
+        R, t, inliers, frac, m_planar = rel
+        pyr = self._pyramid(img)
+        hold = not self.estimate_pitch
+        try:
+            if m_planar is not None:
+                m0 = m_planar
+            elif self._m_prev is not None:
+                m0 = self._m_prev
+            else:
+                m0 = self._initial_m(key, pyr, R, t)
+            if hold:
+                m0 = float(np.linalg.norm(m0)) * self._n
+            m, used = self._ground(key, pyr, R, t, m0, hold)
+            if float(m @ self._n) < 0:
+                # H = R + t m^T is the same with the signs of t and m both flipped; the
+                # ground lies below the camera (m . n > 0), which settles the direction
+                # of travel where the cheirality test of a near-planar scene cannot.
+                m, t = -m, -t
+            n = m / np.linalg.norm(m)
+            strays = math.acos(float(np.clip(n @ self._n, -1, 1))) > self.max_tilt
+            if not hold and strays and len(self._normals) >= 3:
+                m, used = self._ground(key, pyr, R, t, float(np.linalg.norm(m)) * self._n, True)
+                hold = True
+                if float(m @ self._n) < 0:
+                    m, t = -m, -t
+        except _Held as exc:
+            self.observations.append(GroundObservation(math.nan, math.nan, math.nan))
+            return MotionEstimate.failed(str(exc))
+        s = float(self.camera.height_m) * float(np.linalg.norm(m))
+        n = m / np.linalg.norm(m)
+        pitch, roll = _angles_from_normal(n)
+        self.observations.append(GroundObservation(math.degrees(pitch), math.degrees(roll), s, used, hold))
+        # The ground's tilt shows only through the parallax of a step: a turn on the spot
+        # leaves m near zero and its direction arbitrary.
+        if not hold and s > 0.03 * float(self.camera.height_m):
+            self._update_normal(n)
+            self._set_corridor()
+        inc = self._increment(R, t, s)
+        self._m_prev = m
+        self._key = self._keyframe(img, index)
+        return MotionEstimate(float(inc[0]), float(inc[1]), float(inc[2]), ok=True,
+                              confidence=frac, inliers=inliers)
+
+    def _initial_m(self, key: _Keyframe, pyr: tuple, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Seed for a ground fit with no previous step: the step length along the running
+        normal that best aligns the coarsest corridor, searched from 0.02 to 3 camera
+        heights."""
+        warp = _GroundWarp(key.pyr[0], pyr[0], self._level_K(0), self._corridor_levels[0], R, t,
+                           self.max_pixels)
+        if warp.size < 50:
+            raise _Held(f"only {warp.size} textured ground pixels in the corridor")
+        ks = np.geomspace(0.02, 3.0, 32)
+        costs = [warp.misfit(k * self._n) for k in ks]
+        return float(ks[int(np.argmin(costs))]) * self._n
+
+
+class _Held(Exception):
+    """A frame pair that gives no ground estimate (caught inside the method)."""
+
+
+def _epipolar_trajectory(frames: Iterable[np.ndarray], camera: Any, space: str,
+                         progress: Callable[[int], None] | None, options: dict[str, Any]) -> Trajectory:
+    vo = EpipolarGroundOdometry(camera, space, **options)
+    estimates: list[MotionEstimate] = []
+    n = 0
+    for i, frame in enumerate(frames):
+        e = vo.step(frame, f"frame {i}")
+        if e is not None:
+            estimates.append(e)
+        n += 1
+        if progress is not None:
+            progress(i)
+    if n == 0:
+        raise ValueError("frames must hold at least one frame, got none")
+    poses = integrate_increments(np.array([e.increment for e in estimates]).reshape(-1, 3))
+    return Trajectory(poses=poses, estimates=tuple(estimates), method="epipolar", space=space,
+                      pitch_deg=vo.pitch_deg, roll_deg=vo.roll_deg, observations=tuple(vo.observations))
