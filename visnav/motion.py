@@ -53,6 +53,7 @@ from visnav.geometry import GroundGrid, ground_homography, horizon_row, integrat
 
 __all__ = [
     "METHODS",
+    "TOPDOWN_METHODS",
     "SPACES",
     "MotionEstimate",
     "Trajectory",
@@ -77,6 +78,8 @@ __all__ = [
 #: Motion estimators by name (``epipolar`` is the ground-camera odometry at the end of
 #: this module; the other four are the thesis's top-down family).
 METHODS = ("block", "phase", "flow", "sift", "epipolar")
+#: The top-down estimators (frame pairs on the ground view, with a given pitch).
+TOPDOWN_METHODS = METHODS[:4]
 #: Image spaces the estimators can run on.
 SPACES = ("gray", "invariant")
 
@@ -1249,7 +1252,7 @@ def _unit_from_angles(a: float, b: float) -> np.ndarray:
 
 
 def refine_relative_pose(R: np.ndarray, t: np.ndarray, x0: np.ndarray, x1: np.ndarray,
-                         focal_px: float, iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
+                         focal_px: float, iterations: int = 5) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Newton refinement of a relative pose on the Sampson error, Huber-weighted.
 
     Parameters
@@ -1390,11 +1393,15 @@ class EpipolarGroundOdometry:
 
     # ----------------------------------------------------------------- pieces
     def _gray(self, frame: np.ndarray, name: str) -> np.ndarray:
-        img = prepare_image(frame, self.space)
+        arr = np.asarray(frame)
+        if self.space == "gray" and arr.dtype == np.uint8 and arr.ndim == 2:
+            img = arr  # already what the trackers take
+        else:
+            img = prepare_image(frame, self.space)
         if img.shape != self.shape:
             raise ValueError(f"{name} is {img.shape[0]}x{img.shape[1]} but the camera is "
                              f"{self.shape[0]}x{self.shape[1]}; every frame must have the camera's size")
-        return _to_u8(img)
+        return img if img.dtype == np.uint8 else _to_u8(img)
 
     def _detect(self, img: np.ndarray) -> np.ndarray:
         min_dist = max(3.0, self.shape[1] / 120.0)
@@ -1492,7 +1499,7 @@ class EpipolarGroundOdometry:
         # A scene that is (nearly) all ground fits one homography as well as the
         # essential matrix, which then has a second, wrong decomposition; there the
         # homography's decomposition with the normal nearest the running one is used.
-        Hg, hmask = cv2.findHomography(a, b, cv2.RANSAC, self.threshold_px)
+        Hg, hmask = cv2.findHomography(a, b, cv2.RANSAC, self.threshold_px, maxIters=300, confidence=0.99)
         if Hg is not None and hmask.sum() >= 0.9 * inl.sum():
             planar = self._planar_pose(Hg)
             if planar is not None:
@@ -1548,7 +1555,7 @@ class EpipolarGroundOdometry:
                 else:
                     break
                 m, gain_bias = m + dm, gain_bias + d[-2:]
-                cost, res, J, w, c = warp.evaluate(m, gain_bias, n_fixed if hold else None)
+                cost, res, J, w, c = trial
                 used = warp.size
                 if np.abs(dm).max() < 1e-5 * np.linalg.norm(m):
                     break

@@ -15,6 +15,13 @@ Baselines, each timed in the same run:
   translation only), tested to agree within 1 cm on a straight pair;
 - DIS dense flow against OpenCV's Farneback flow feeding the same ground fit;
 - SIFT on the ground region against SIFT on the whole frame (then the same fit).
+
+The epipolar-ground method is timed on a car camera's frame size, 1241x376 (KITTI's
+largest): the bundled KITTI 06 frames 0 and 1 (1226x370) padded by edge replication,
+one core (``cv2.setNumThreads(1)`` inside the call). Beside it, timed in the same run on
+the same frames: the textbook OpenCV essential-matrix pipeline (SIFT, ratio test,
+``findEssentialMat``, ``recoverPose``; it has no scale) and the thesis's block matcher
+(with the camera at 1 degree of pitch, as the top-down methods need one given).
 """
 
 from __future__ import annotations
@@ -184,12 +191,74 @@ def _full_frame_sift(prev_kp, frame, est):
     return motion.fit_se2_ransac(p[ok], q[ok], threshold_m=2 * est.ctx.grid.m_per_cell)
 
 
+#: Frame size of the epipolar-ground benchmark (width, height).
+CAR_FRAME = (1241, 376)
+
+
+def car_pair() -> tuple[np.ndarray, np.ndarray, object]:
+    """KITTI 06 frames 0 and 1 padded to :data:`CAR_FRAME`, and their camera (1.65 m, 1 deg)."""
+    import dataclasses
+
+    from visnav import datasets
+
+    ds = datasets.load("kitti_odometry")
+    w, h = CAR_FRAME
+    frames = []
+    for s in (ds[0], ds[1]):
+        img = np.asarray(s.image)
+        frames.append(cv2.copyMakeBorder(img, 0, h - img.shape[0], 0, w - img.shape[1], cv2.BORDER_REPLICATE))
+    cam = dataclasses.replace(ds.camera.to_camera(1.65, 1.0), width=w, height=h)
+    return frames[0], frames[1], cam
+
+
+def opencv_essential_step(prev_gray: np.ndarray, frame: np.ndarray, K: np.ndarray):
+    """The textbook pipeline: SIFT, Lowe's ratio test, findEssentialMat, recoverPose.
+
+    Returns ``(R, t)`` with ``t`` of unit length (the method gives no scale).
+    """
+    sift = cv2.SIFT_create()
+    k1, d1 = sift.detectAndCompute(prev_gray, None)
+    k2, d2 = sift.detectAndCompute(frame, None)
+    pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d1, d2, k=2)
+    good = [m for m, n in (p for p in pairs if len(p) == 2) if m.distance < 0.8 * n.distance]
+    p1 = np.float64([k1[m.queryIdx].pt for m in good])
+    p2 = np.float64([k2[m.trainIdx].pt for m in good])
+    E, mask = cv2.findEssentialMat(p1, p2, K, cv2.RANSAC, 0.999, 1.0)
+    _, R, t, _ = cv2.recoverPose(E, p1, p2, K, mask=mask)
+    return R, t.ravel()
+
+
+def _one_core(func):
+    def run():
+        n = cv2.getNumThreads()
+        cv2.setNumThreads(1)
+        try:
+            return func()
+        finally:
+            cv2.setNumThreads(n)
+    return run
+
+
+def _epipolar_frame(a: np.ndarray, b: np.ndarray, cam) -> motion.MotionEstimate:
+    """One new frame: the odometry holds frame ``a`` as its keyframe and takes ``b``."""
+    vo = motion.EpipolarGroundOdometry(cam)
+    vo.step(a)
+    state = (vo._key, vo._corridor_mask, vo._corridor_levels)
+
+    def step():
+        vo._key, vo._corridor_mask, vo._corridor_levels = state
+        vo._m_prev = 0.73 * vo.normal  # a previous step of 1.2 m (what a running sequence has)
+        vo._normals = []
+        return vo.step(b)
+    return step
+
+
 def cases(quick: bool = False) -> list[Case]:
     a, b, cam = _pair()
     out: list[Case] = []
     spaces = ("gray",) if quick else ("gray", "invariant")
     for space in spaces:
-        for method in motion.METHODS:
+        for method in motion.TOPDOWN_METHODS:
             est = motion._estimator(method, space, cam, None, {})
             prev = est.prepare(a, None, "prev")
             func = (lambda e=est, p=prev: _per_frame(e, p, b))
@@ -216,4 +285,14 @@ def cases(quick: bool = False) -> list[Case]:
                     bname = "SIFT on the whole frame, same fit"
             out.append(Case("motion", f"{method} ({space}), ms per 240x320 frame", func,
                             baseline, bname, target_ms=target))
+    ca, cb, ccam = car_pair()
+    w, h = CAR_FRAME
+    blk = motion._estimator("block", "gray", ccam, None, {"max_step_m": 2.0})
+    prev = blk.prepare(ca, None, "prev")
+    out.append(Case("motion", f"block (gray), ms per {w}x{h} frame, one core",
+                    _one_core(lambda: _per_frame(blk, prev, cb))))
+    out.append(Case("motion", f"epipolar (gray), ms per {w}x{h} frame, one core",
+                    _one_core(_epipolar_frame(ca, cb, ccam)),
+                    _one_core(lambda: opencv_essential_step(ca, cb, ccam.K)),
+                    "OpenCV SIFT + findEssentialMat + recoverPose (no scale)", target_ms=60.0))
     return out
