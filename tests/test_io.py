@@ -518,3 +518,27 @@ def test_readme_robot_data_example_runs(tmp_path, monkeypatch, capsys):
     rmse = float(re.search(r"rmse\s+([0-9.eE+-]+)", evo_out).group(1))
     est, truth = tm.associate(tm.read_trajectory("bag.kitti"), tm.read_trajectory("truth.kitti"))
     assert tm.absolute_trajectory_error(est, truth) == pytest.approx(rmse, rel=1e-4)
+
+
+def test_cli_odometry_truth_pairs_by_frame_and_by_stamp(drive, tmp_path, capsys):
+    from visnav.metrics import trajectory as tm
+
+    truth_csv = drive["seq"] / "poses.csv"
+    out = tmp_path / "p.tum"
+    assert main(["odometry", str(drive["mp4"]), "--camera", str(drive["seq"] / "camera.json"), "--method", "flow",
+                 "--stride", "3", "--tum", "--out", str(out), "--truth", str(truth_csv)]) == 0
+    line = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("against")][0]
+    assert "(4 poses paired" in line  # frames 0, 3, 6, 9 of the CSV's frame column
+    est, truth = io.read_trajectory(out), io.read_trajectory(truth_csv)
+    ate = tm.absolute_trajectory_error(est.poses, truth.poses[[0, 3, 6, 9]])
+    assert f"ATE {ate:.3f} m" in line
+    # A TUM truth stamped like the video pairs by time instead.
+    io.write_trajectory(tmp_path / "truth.tum", truth.poses, "tum", stamps=np.arange(N_FRAMES) / 10.0)
+    assert main(["odometry", str(drive["mp4"]), "--camera", str(drive["seq"] / "camera.json"), "--method", "flow",
+                 "--start", "0.5", "--truth", str(tmp_path / "truth.tum")]) == 0
+    assert "(5 poses paired" in capsys.readouterr().err
+    bad = tmp_path / "bad.txt"
+    bad.write_text("1 2 3\n")
+    assert main(["odometry", str(drive["seq"]), "--method", "flow", "--truth", str(bad)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not TUM (8 numbers a line), KITTI (12) or CSV" in err[0]

@@ -690,11 +690,14 @@ class TimedPoses:
         Seconds (TUM files), or None when the file holds no times (CSV, KITTI).
     fmt : {"csv", "tum", "kitti"}
         The format the file was read as.
+    frames : (T,) int64 ndarray or None
+        Frame numbers (a CSV ``frame`` column), or None.
     """
 
     poses: np.ndarray
     stamps: np.ndarray | None
     fmt: str
+    frames: np.ndarray | None = None
 
 
 def kitti_from_poses(poses: Any) -> np.ndarray:
@@ -859,7 +862,13 @@ def _read_csv(p: Path, lines: list[tuple[int, str]]) -> TimedPoses:
     rows = _numbers(p, [(i, ln.replace(",", " ")) for i, ln in lines[1:]], len(head)) if len(lines) > 1 else None
     if rows is None:
         raise ValueError(f"CSV trajectory file {p} holds a header but no poses")
-    return TimedPoses(rows[:, cols].copy(), None if tcol is None else rows[:, tcol].copy(), "csv")
+    frames = None
+    if "frame" in head:
+        f = rows[:, head.index("frame")]
+        if not np.array_equal(f, np.round(f)):
+            raise ValueError(f"CSV trajectory file {p} has a frame column that is not whole numbers")
+        frames = f.astype(np.int64)
+    return TimedPoses(rows[:, cols].copy(), None if tcol is None else rows[:, tcol].copy(), "csv", frames)
 
 
 def associate(est: TimedPoses, truth: TimedPoses, max_dt: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
@@ -867,14 +876,21 @@ def associate(est: TimedPoses, truth: TimedPoses, max_dt: float = 0.01) -> tuple
 
     With stamps on both sides, each estimate pose is paired with the truth pose nearest in
     time when they are at most ``max_dt`` seconds apart (each truth pose used once, as
-    ``evo`` associates TUM files); otherwise pose ``i`` goes with pose ``i`` and the two
-    must be equally long.
+    ``evo`` associates TUM files); else, with frame numbers on both sides, poses of the
+    same frame are paired; otherwise pose ``i`` goes with pose ``i`` and the two must be
+    equally long.
 
     Returns
     -------
     est_poses, truth_poses : (N, 3) float64 ndarray
         The paired poses, row by row.
     """
+    if (est.stamps is None or truth.stamps is None) and est.frames is not None and truth.frames is not None:
+        common, ei, ti = np.intersect1d(est.frames, truth.frames, return_indices=True)
+        if len(common) == 0:
+            raise ValueError(f"the estimate's frames {est.frames.min()}..{est.frames.max()} and the truth's "
+                             f"{truth.frames.min()}..{truth.frames.max()} have none in common")
+        return est.poses[ei], truth.poses[ti]
     if est.stamps is None or truth.stamps is None:
         if len(est.poses) != len(truth.poses):
             raise ValueError(f"the estimate has {len(est.poses)} poses and the truth {len(truth.poses)}; "

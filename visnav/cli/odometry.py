@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from visnav.cli._sources import add_source_arguments, open_from_args, progress
-from visnav.io import format_trajectory
+from visnav.io import TimedPoses, associate, format_trajectory, read_trajectory
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -47,6 +47,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     fmt = p.add_mutually_exclusive_group()
     fmt.add_argument("--tum", action="store_true", help="write the TUM format instead of CSV")
     fmt.add_argument("--kitti", action="store_true", help="write the KITTI format (12 numbers a line)")
+    p.add_argument("--truth", metavar="FILE",
+                   help="score the poses against a TUM, KITTI or CSV trajectory (ATE, RPE, drift on stderr)")
     p.add_argument("--map", metavar="PNG", help="also write the binary view map")
     p.add_argument("--m-per-cell", type=float, default=0.05, metavar="M",
                    help="view-map resolution in metres per cell (default 0.05)")
@@ -83,14 +85,17 @@ def run(args) -> int:
         except ValueError as exc:
             raise ValueError(f"{why} needs RGB frames, but {exc}") from None
 
+    truth = read_trajectory(args.truth) if args.truth else None
     masks: list[np.ndarray] = []
     stamps: list[float] = []
+    indices: list[int] = []
 
     def frames():
         for f in progress(source, len(source), "visnav odometry"):
             if args.map:
                 masks.append(load_mask(mask_files[f.index]) if use_mask_files else _detect(f.image))
             stamps.append(f.time_s)
+            indices.append(f.index)
             yield f.image
 
     traj = estimate_trajectory(frames(), camera, method=args.method, space=args.space)
@@ -111,11 +116,27 @@ def run(args) -> int:
                 raise ValueError(f"mask shape {mask.shape} does not match the camera {camera.shape}")
             vm.add(mask, pose)
         vm.to_png(args.map)
+    if truth is not None:
+        est = TimedPoses(traj.poses, np.array(stamps), fmt, np.array(indices))
+        print(_score_line(est, truth, args.truth), file=sys.stderr)
     bad = len(traj.estimates) - sum(e.ok for e in traj.estimates)
     dest = args.out or "stdout"
     print(f"{len(traj.poses)} frames, {bad} steps held the pose; poses -> {dest}"
           + (f", map -> {args.map}" if args.map else ""), file=sys.stderr)
     return 0
+
+
+def _score_line(est, truth, name: str) -> str:
+    """One line of trajectory scores of ``est`` against the truth file ``name``."""
+    from visnav.metrics.trajectory import trajectory_errors
+
+    e, t = associate(est, truth)
+    if len(e) < 2:
+        raise ValueError(f"only {len(e)} pose(s) of the estimate pair with the truth {name}; need 2 or more")
+    s = trajectory_errors(e, t)
+    return (f"against {name} ({len(e)} poses paired, {s.length_m:.2f} m): ATE {s.ate_m:.3f} m, "
+            f"RPE {s.rpe_m:.4f} m and {s.rpe_deg:.3f} deg per step ({100 * s.rpe_per_m:.2f}% of the distance), "
+            f"end-point drift {s.drift_pct:.2f}%")
 
 
 def _camera(args, root: Path, source):
