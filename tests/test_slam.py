@@ -182,30 +182,57 @@ def _filter_with_landmark(P=5, rng=0):
     return f
 
 
-def test_resample_copies_not_aliases():
+def test_resample_shares_blocks_until_a_particle_writes():
     f = _filter_with_landmark()
     f.resample(indices=np.zeros(5, dtype=int))
-    before = f.means[1].copy(), f.covs[1].copy(), f.poses[1].copy()
-    f.means[0, 0] += 100.0
-    f.covs[0, 0] *= 3.0
-    f.poses[0] += 1.0
-    f.seen[0, 3] = True
-    np.testing.assert_array_equal(f.means[1], before[0])
-    np.testing.assert_array_equal(f.covs[1], before[1])
-    np.testing.assert_array_equal(f.poses[1], before[2])
-    assert not f.seen[1, 3]
+    before = f.means[1].copy(), f.covs[1].copy(), f.seen[1].copy()
+    f.poses[0] += 1.0  # only particle 0 moves, so only its landmark updates differ
+    f.update([[2.5, 0.1], [1.0, 0.3]], ids=[0, 3], reweight=False)
+    f.update([[2.5, 0.1]], ids=[0], reweight=False)  # particle 0 already owns its block
+    assert f.seen[0, 3] and f.seen[1, 3]
+    assert not np.allclose(f.means[0, 0], f.means[1, 0])  # each particle wrote its own copy
+    np.testing.assert_allclose(f.means[1, 0], f.means[2, 0])
+    assert not np.allclose(f.means[1, 0], before[0][0])
+    np.testing.assert_array_equal(f.means[1, 2], before[0][2])  # landmark 2 was not observed
+    np.testing.assert_array_equal(f.covs[1, 2], before[1][2])
 
 
 def test_resample_then_ekf_update_changes_one_particle_only():
     f = _filter_with_landmark(P=3)
     f.resample(indices=[1, 1, 1])
-    f.seen[0, 0] = True
     mean_before = f.means[2, 0].copy()
     f.poses[0, 0] += 0.5  # only particle 0 moves, so only its landmark update differs
     f.update([[2.5, 0.1]], ids=[0], reweight=False)
     assert not np.allclose(f.means[0, 0], f.means[1, 0])
     np.testing.assert_allclose(f.means[1, 0], f.means[2, 0])
     assert not np.allclose(f.means[2, 0], mean_before)
+
+
+def test_landmark_store_matches_dense_arrays_through_resampling():
+    """Copy-on-write blocks against plain (P, L) arrays copied on every resample."""
+    rng = np.random.default_rng(5)
+    P, L = 6, 21  # blocks of 8: the last block is partial
+    f = slam.FastSLAM(P, L, motion_std=(0.02, 0.02, 0.01), rng=1)
+    dense = {k: getattr(f, k) for k in ("means", "covs", "seen")}
+    store = f._store
+    for step in range(30):
+        idx = rng.integers(0, P, P)
+        store.resample(idx)
+        dense = {k: v[idx] for k, v in dense.items()}
+        p = rng.integers(0, P, 10)
+        j = rng.integers(0, L, 10)
+        key = np.unique(p * L + j)
+        p, j = key // L, key % L
+        mu = rng.normal(size=(p.size, 2))
+        store.write(p, j, est=np.concatenate([mu, np.zeros((p.size, 4))], 1), seen=True)
+        dense["means"][p, j] = mu
+        dense["seen"][p, j] = True
+        for k in ("means", "seen"):
+            np.testing.assert_array_equal(store.gather(k), dense[k])
+        np.testing.assert_array_equal(store.count, dense["seen"].sum(axis=1))
+        assert (store.ref >= 0).all() and store.ref.sum() == P * store.nb
+    # blocks nobody points to are free and get reused
+    assert len(store.ref) - len(store.free) <= P * store.nb
 
 
 def test_resampling_triggers_below_ess_threshold():
@@ -493,6 +520,29 @@ def test_vectorised_step_matches_per_particle_loop():
     np.testing.assert_allclose(f.log_weights, [p.log_weight for p in particles], rtol=1e-9)
 
 
+def test_dense_baseline_step_matches_filter():
+    import copy
+
+    from visnav.benchmarks import slam as bench_slam
+
+    f, step, world = bench_slam.big_map(9, 40, observed=6, seed=3)
+    for _ in range(2):
+        step()
+    state = bench_slam.dense_state(f)
+    rng = copy.deepcopy(f.rng)
+    for k in range(4):
+        ids = np.array([1, 5, 8, 20, 33, 39]) if k % 2 else np.arange(6)
+        z = slam.range_bearing_predict(np.zeros(3), world[ids]) + 0.05
+        f.predict(np.zeros(3))
+        f.update(z, ids=ids)
+        state = bench_slam.dense_step(state, np.zeros(3), z, ids, f.model, f.motion_std, rng,
+                                      f.new_landmark_log_likelihood, 1.0)
+    np.testing.assert_allclose(f.poses, state["poses"], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(f.means, state["means"], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(f.covs, state["covs"], rtol=1e-8, atol=1e-14)
+    np.testing.assert_array_equal(f.seen, state["seen"])
+
+
 def test_experiment_mean_ci_known_value():
     from visnav.experiments import particle_filter as pf
 
@@ -520,7 +570,7 @@ def test_benchmark_cases_run_once():
     from visnav.benchmarks import slam as bench_slam
 
     cases = bench_slam.cases(quick=True)
-    assert [c.name for c in cases] == ["fastslam_step_100p_50lm"]
+    assert [c.name.split(",")[0] for c in cases] == ["fastslam_step_100p_50lm", "fastslam_step_100p_500lm"]
     for c in cases:
         c.func()
         c.baseline()

@@ -376,27 +376,35 @@ def multilaterate(anchors: Any, ranges: Any, range_std: float, iterations: int =
     if np.any(r < 0):
         raise ValueError(f"ranges must be >= 0, got a minimum of {r.min()!r}")
     # Linear start: |p|^2 - 2 a_i.p + |a_i|^2 = r_i^2; subtracting the mean removes |p|^2.
+    # Two unknowns: every least-squares solve below is a 2x2 normal-equation solve.
     sq = np.sum(a * a, axis=1) - r * r
     A = 2.0 * (a - a.mean(axis=0))
-    b = sq - sq.mean()
-    sv = np.linalg.svd(A, compute_uv=False)
-    if sv[-1] <= 1e-9 * max(sv[0], 1e-300):
+    AtA = A.T @ A
+    ev = np.linalg.eigvalsh(AtA)  # squared singular values of A
+    if ev[0] <= 1e-18 * max(ev[1], 1e-300):
         raise ValueError("anchors must not all lie on one line, or the position fix is not determined")
-    p = np.linalg.lstsq(A, b, rcond=None)[0]
+    p = _solve2(AtA, A.T @ (sq - sq.mean()))
     for _ in range(int(iterations)):
-        J = multilateration_jacobian(p, a)
-        res = r - multilateration_predict(p, a)
-        step = np.linalg.lstsq(J, res, rcond=None)[0]
+        d = p - a
+        dist = np.sqrt(np.einsum("ki,ki->k", d, d))
+        J = d / np.maximum(dist, _MIN_RANGE)[:, None]
+        step = _solve2(J.T @ J, J.T @ (r - dist))
         p = p + step
-        if np.linalg.norm(step) < 1e-12:
+        if step[0] * step[0] + step[1] * step[1] < 1e-24:
             break
     J = multilateration_jacobian(p, a)
     JtJ = J.T @ J
     if np.linalg.cond(JtJ) > 1e12:
         raise ValueError("anchors must not all lie on one line as seen from the robot, or the position fix is not determined")
-    cov = sigma**2 * np.linalg.inv(JtJ)
+    cov = sigma**2 * _inv2(JtJ)
     res = r - multilateration_predict(p, a)
     return PositionFix(p, 0.5 * (cov + cov.T), float(np.sqrt(np.mean(res**2))), int(a.shape[0]))
+
+
+def _solve2(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Solve the 2x2 system ``M x = v`` by Cramer's rule (M well conditioned)."""
+    det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+    return np.array([M[1, 1] * v[0] - M[0, 1] * v[1], M[0, 0] * v[1] - M[1, 0] * v[0]]) / det
 
 
 @dataclass(frozen=True)
@@ -731,13 +739,10 @@ class FastSLAM:
         spread = _nonneg_vector(initial_std, "initial_std", 3)
         self.poses = np.tile(start, (P, 1)) + self.rng.standard_normal((P, 3)) * spread
         self.poses[:, 2] = wrap_angle(self.poses[:, 2])
-        self.means = np.zeros((P, L, 2))
-        self.covs = np.zeros((P, L, 2, 2))
-        self.seen = np.zeros((P, L), dtype=bool)
         self.log_weights = np.full(P, -np.log(P))
-        # Descriptors of landmarks live once in a bank; particles point into it, so a
-        # resample copies (P, L) indices rather than (P, L, D) descriptors.
-        self.descriptor_index = np.full((P, L), -1, dtype=np.int64)
+        self._store = _LandmarkStore(P, L)
+        # Descriptors of landmarks live once in a bank; particles point into it (through
+        # the landmark store), so a landmark carries one index, not a descriptor.
         self._bank: np.ndarray | None = None
 
     # -- properties ----------------------------------------------------------------
@@ -748,7 +753,32 @@ class FastSLAM:
 
     @property
     def max_landmarks(self) -> int:
-        return self.means.shape[1]
+        return self._store.n_landmarks
+
+    @property
+    def means(self) -> np.ndarray:
+        """(P, L, 2) landmark means of every particle (a new array; metres)."""
+        return self._store.gather("means")
+
+    @property
+    def covs(self) -> np.ndarray:
+        """(P, L, 2, 2) landmark covariances of every particle (a new array; m^2)."""
+        return self._store.gather("covs")
+
+    @property
+    def seen(self) -> np.ndarray:
+        """(P, L) bool: which landmark slots each particle has initialised (a new array)."""
+        return self._store.gather("seen")
+
+    @property
+    def descriptor_index(self) -> np.ndarray:
+        """(P, L) int64 row of each landmark's descriptor in the bank, -1 for none (a new array)."""
+        return self._store.gather("desc")
+
+    @property
+    def memory_bytes(self) -> int:
+        """Bytes held by the landmark estimates (shared blocks counted once) and the block table."""
+        return self._store.nbytes
 
     @property
     def weights(self) -> np.ndarray:
@@ -829,7 +859,8 @@ class FastSLAM:
             pidx = np.repeat(np.arange(P), M)
             midx = np.tile(np.arange(M), P)
             jidx = np.tile(idv.astype(np.int64), P)
-            old = self.seen[pidx, jidx]
+            blk, off = self._store.locate(pidx, jidx)
+            old = self._store.pool["seen"][blk, off]
             pa, ma, ja = pidx[old], midx[old], jidx[old]
             pn, mn, jn = pidx[~old], midx[~old], jidx[~old]
             dropped = 0
@@ -841,23 +872,23 @@ class FastSLAM:
         # Existing landmarks: EKF update of (P*M) 2-D Gaussians at once.
         if pa.size:
             pose = self.poses[pa]
-            mu = self.means[pa, ja]
-            sig = self.covs[pa, ja]
+            if self.association == "known":
+                est = self._store.pool["est"][blk[old], off[old]]
+            else:
+                est = self._store.pool["est"][self._store.locate(pa, ja)]
+            mu, sig = est[:, :2], est[:, 2:].reshape(-1, 2, 2)
             zhat = self.model.predict(pose, mu)
             H = self.model.jacobian(pose, mu)
             nu = self.model.residual(zz[ma], zhat)
             new_mu, new_sig, ll = _ekf_update(mu, sig, nu, H, R)
-            self.means[pa, ja] = new_mu
-            self.covs[pa, ja] = new_sig
+            self._store.write(pa, ja, est=_pack(new_mu, new_sig))
             loglik += np.bincount(pa, weights=ll, minlength=self.n_particles)
         # New landmarks: invert the observation, covariance G^-1 R G^-T.
         if pn.size:
             mu = self.model.inverse(self.poses[pn], zz[mn])
             Ginv = _inv2(self.model.jacobian(self.poses[pn], mu))
             sig = _mm(_mm(Ginv, np.broadcast_to(R, Ginv.shape)), _T(Ginv))
-            self.means[pn, jn] = mu
-            self.covs[pn, jn] = 0.5 * (sig + _T(sig))
-            self.seen[pn, jn] = True
+            self._store.write(pn, jn, est=_pack(mu, 0.5 * (sig + _T(sig))), seen=True)
             if desc is not None:
                 self._store_descriptors(pn, mn, jn, desc)
             loglik += self.new_landmark_log_likelihood * np.bincount(pn, minlength=self.n_particles)
@@ -866,13 +897,13 @@ class FastSLAM:
     def _associate_nearest(self, z: np.ndarray, desc: np.ndarray | None):
         """Per-particle nearest-neighbour association by Mahalanobis distance."""
         P, L, M = self.n_particles, self.max_landmarks, z.shape[0]
-        counts = self.seen.sum(axis=1)
+        counts = self._store.count
         n_used = int(counts.max())
         best_j = np.full((P, M), -1, dtype=np.int64)
         best_d2 = np.full((P, M), np.inf)
         if n_used:
-            mu = self.means[:, :n_used]
-            sig = self.covs[:, :n_used]
+            mu = self._store.gather("means", n_used)
+            sig = self._store.gather("covs", n_used)
             pose = self.poses[:, None, :]
             zhat = self.model.predict(pose, mu)  # (P, n, 2)
             H = self.model.jacobian(pose, mu)
@@ -880,9 +911,9 @@ class FastSLAM:
             nu = self.model.residual(z[None, :, None, :], zhat[:, None, :, :])  # (P, M, n, 2)
             Sn = _mv(Sinv[:, None], nu)
             d2 = nu[..., 0] * Sn[..., 0] + nu[..., 1] * Sn[..., 1]
-            valid = np.broadcast_to(self.seen[:, None, :n_used], d2.shape)
+            valid = np.broadcast_to(self._store.gather("seen", n_used)[:, None, :], d2.shape)
             if desc is not None and self.descriptor_gate is not None and self._bank is not None:
-                di = self.descriptor_index[:, :n_used]
+                di = self._store.gather("desc", n_used)
                 has = di >= 0
                 uniq, inv = np.unique(np.where(has, di, 0), return_inverse=True)
                 dd = _pairwise_dist(desc, self._bank[uniq])[:, inv.reshape(di.shape)]  # (M, P, n)
@@ -917,7 +948,7 @@ class FastSLAM:
         base = 0 if self._bank is None else self._bank.shape[0]
         chunk = desc[used]
         self._bank = chunk.copy() if self._bank is None else np.concatenate([self._bank, chunk])
-        self.descriptor_index[pn, jn] = base + inv.reshape(-1)
+        self._store.write(pn, jn, desc=base + inv.reshape(-1))
 
     # -- position fix (thesis 5.4) ----------------------------------------------------
 
@@ -937,11 +968,14 @@ class FastSLAM:
         """
         z = _as_array(position, "position", (2,))
         C = _as_array(covariance, "covariance", (2, 2))
-        if not np.allclose(C, C.T) or np.linalg.eigvalsh(0.5 * (C + C.T)).min() <= 0:
+        # 2x2: symmetric positive definite <=> symmetric, positive diagonal, positive det
+        det = float(C[0, 0] * C[1, 1] - C[0, 1] * C[1, 0])
+        if not (abs(C[0, 1] - C[1, 0]) <= 1e-8 + 1e-5 * abs(C[1, 0]) and C[0, 0] > 0 and det > 0):
             raise ValueError("covariance must be symmetric positive definite, got a matrix that is not")
         nu = z - self.poses[:, :2]
-        Cinv = np.linalg.inv(C)
-        ll = -0.5 * np.einsum("pi,ij,pj->p", nu, Cinv, nu) - 0.5 * np.log(np.linalg.det(C)) - _LOG_TWO_PI
+        Cinv = _inv2(C)
+        ll = (-0.5 * (Cinv[0, 0] * nu[:, 0] ** 2 + (Cinv[0, 1] + Cinv[1, 0]) * nu[:, 0] * nu[:, 1]
+                      + Cinv[1, 1] * nu[:, 1] ** 2) - 0.5 * np.log(det) - _LOG_TWO_PI)
         return self._finish(ll, 1, 0, 0, 0, reweight=True)
 
     # -- weights and resampling ------------------------------------------------------------
@@ -968,8 +1002,10 @@ class FastSLAM:
         Returns
         -------
         (P,) int64 array
-            The indices used. Every state array is rebuilt by fancy indexing, which
-            copies: no two particles share landmark storage afterwards.
+            The indices used. Poses are copied; landmark estimates are not: the
+            resampled particles share their parents' landmark blocks until one of them
+            updates a landmark, which then copies only that block (copy on write), so a
+            resample costs O(particles x blocks) index work, not a copy of every map.
         """
         if indices is None:
             idx = systematic_resample(self.log_weights, self.rng)
@@ -980,10 +1016,7 @@ class FastSLAM:
             if idx.min() < 0 or idx.max() >= self.n_particles:
                 raise ValueError(f"indices must lie in [0, {self.n_particles}), got values from {idx.min()} to {idx.max()}")
         self.poses = self.poses[idx]
-        self.means = self.means[idx]
-        self.covs = self.covs[idx]
-        self.seen = self.seen[idx]
-        self.descriptor_index = self.descriptor_index[idx]
+        self._store.resample(idx)
         self.log_weights = np.full(self.n_particles, -np.log(self.n_particles))
         return idx
 
@@ -1016,15 +1049,140 @@ class FastSLAM:
         std = np.array([np.sqrt(var_xy[0]), np.sqrt(var_xy[1]), std_th])
         best = int(np.argmax(self.log_weights))
         if landmarks == "best":
-            lm, lc, seen = self.means[best].copy(), self.covs[best].copy(), self.seen[best].copy()
+            one = np.array([best])
+            lm, lc, seen = (self._store.gather(k, rows=one)[0] for k in ("means", "covs", "seen"))
         else:
             ws = w[:, None] * self.seen
+            means, covs = self.means, self.covs
             tot = ws.sum(axis=0)
             seen = tot > 0
             safe = np.where(seen, tot, 1.0)
-            lm = np.einsum("pl,pli->li", ws, self.means) / safe[:, None]
-            lc = np.einsum("pl,plij->lij", ws, self.covs) / safe[:, None, None]
+            lm = np.einsum("pl,pli->li", ws, means) / safe[:, None]
+            lc = np.einsum("pl,plij->lij", ws, covs) / safe[:, None, None]
         return Estimate(pose, std, lm, lc, seen, best)
+
+
+class _LandmarkStore:
+    """Every particle's landmark EKFs in shared, copy-on-write blocks.
+
+    The ``L`` landmark slots of a particle are cut into blocks of :attr:`BLOCK` slots. A
+    pool holds block contents (each slot's mean and covariance packed as 6 floats, its
+    seen flag and, once descriptors are used, its descriptor row); a ``(P, n_blocks)``
+    table says which pool block each particle's block is, and a reference count per pool
+    block says how many particles share it. Resampling only reindexes the table; writing
+    to a shared block first gives the writer its own copy of that block. A step that
+    updates ``M`` landmarks in ``P`` particles thus costs O(P x M) (plus O(P x L / BLOCK)
+    table indexing on a resample) however large the map. Initially every block of every
+    particle is the one empty block.
+    """
+
+    BLOCK = 8
+
+    def __init__(self, n_particles: int, n_landmarks: int) -> None:
+        self.n_landmarks = int(n_landmarks)
+        self.B = min(self.BLOCK, self.n_landmarks)
+        self.nb = -(-self.n_landmarks // self.B)
+        self.table = np.zeros((n_particles, self.nb), dtype=np.intp)
+        self.count = np.zeros(n_particles, dtype=np.int64)  # slots initialised per particle
+        self.pool = {"est": np.zeros((1, self.B, 6)), "seen": np.zeros((1, self.B), dtype=bool)}
+        self.ref = np.array([n_particles * self.nb], dtype=np.int64)
+        self.free = np.zeros(0, dtype=np.intp)
+
+    @property
+    def nbytes(self) -> int:
+        used = len(self.ref) - len(self.free)
+        per_block = sum(a[0].nbytes for a in self.pool.values())
+        return int(used * per_block + self.table.nbytes + self.ref.nbytes)
+
+    def locate(self, p: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pool block and offset of (particle p[k], landmark j[k]) for reading."""
+        return self.table[p, j // self.B], j % self.B
+
+    def gather(self, field: str, n: int | None = None, rows: np.ndarray | None = None) -> np.ndarray:
+        """``means`` (.., 2), ``covs`` (.., 2, 2), ``seen`` or ``desc`` of the first ``n``
+        landmark slots (all by default) of ``rows`` (all particles)."""
+        n = self.n_landmarks if n is None else int(n)
+        nb = -(-n // self.B)
+        t = self.table[:, :nb] if rows is None else self.table[rows, :nb]
+        if field == "desc" and "desc" not in self.pool:
+            return np.full((t.shape[0], n), -1, dtype=np.int64)
+        src = self.pool["est" if field in ("means", "covs") else field]
+        a = src[t].reshape((t.shape[0], nb * self.B) + src.shape[2:])[:, :n]
+        if field == "means":
+            return a[..., :2].copy()
+        if field == "covs":
+            return a[..., 2:].reshape(a.shape[:2] + (2, 2))
+        return a
+
+    def write(self, p: np.ndarray, j: np.ndarray, **values) -> None:
+        """Set fields (``est`` (N, 6), ``seen``, ``desc``) at (p[k], j[k]), copying any
+        block the writer shares with others first. Pairs must be distinct."""
+        if p.size == 0:
+            return
+        if "desc" in values and "desc" not in self.pool:
+            self.pool["desc"] = np.full(self.pool["seen"].shape, -1, dtype=np.int64)
+        key = p * self.nb + j // self.B
+        if key.size < 2 or bool((key[1:] >= key[:-1]).all()):  # sorted (known ids in order)
+            first = np.r_[True, key[1:] != key[:-1]]
+            uk, inv = key[first], np.cumsum(first) - 1
+        else:
+            uk, inv = np.unique(key, return_inverse=True)
+        flat = self.table.reshape(-1)
+        slots = flat[uk]
+        shared = self.ref[slots] > 1
+        if shared.any():
+            # When every particle sharing a block writes to it in this call, one of them
+            # keeps the original block; only the others need copies.
+            cand = np.flatnonzero(shared)
+            cs = slots[cand]
+            writers = np.bincount(cs, minlength=len(self.ref))
+            owner = np.empty(len(self.ref), dtype=np.intp)
+            owner[cs] = cand  # one writer per block (the last one listed)
+            full = np.flatnonzero((writers == self.ref) & (writers > 0))
+            shared[owner[full]] = False
+        if shared.any():
+            src = slots[shared]
+            new = self._alloc(src.size)
+            for a in self.pool.values():
+                a[new] = a[src]
+            np.subtract.at(self.ref, src, 1)
+            self.ref[new] = 1
+            slots[shared] = new
+            flat[uk[shared]] = new
+            gone = np.unique(src[self.ref[src] == 0])
+            if gone.size:
+                self.free = np.concatenate([self.free, gone])
+        s, o = slots[inv.reshape(-1)], j % self.B
+        if values.get("seen") is True:
+            fresh = ~self.pool["seen"][s, o]
+            self.count += np.bincount(p[fresh], minlength=self.count.size)
+        for name, v in values.items():
+            self.pool[name][s, o] = v
+
+    def _alloc(self, n: int) -> np.ndarray:
+        if self.free.size < n:
+            cap = len(self.ref)
+            grow = max(n - self.free.size, cap)
+            for name, a in self.pool.items():
+                self.pool[name] = np.concatenate([a, np.full((grow,) + a.shape[1:], -1 if name == "desc" else 0,
+                                                             a.dtype)])
+            self.ref = np.concatenate([self.ref, np.zeros(grow, np.int64)])
+            self.free = np.concatenate([self.free, np.arange(cap, cap + grow)])
+        k = self.free.size - n
+        out, self.free = self.free[k:], self.free[:k]
+        return out
+
+    def resample(self, idx: np.ndarray) -> None:
+        """Particle k becomes a copy of particle idx[k]: shares its blocks, copies nothing."""
+        self.table = self.table[idx]
+        self.count = self.count[idx]
+        self.ref = np.bincount(self.table.reshape(-1), minlength=len(self.ref))
+        self.free = np.flatnonzero(self.ref == 0)
+
+
+def _pack(mu: np.ndarray, sig: np.ndarray) -> np.ndarray:
+    """(N, 6) rows of mean (2) and covariance (4) for the landmark store."""
+    return np.concatenate([mu, sig.reshape(-1, 4)], axis=1)
 
 
 # -------------------------------------------------------------------- simulation

@@ -29,6 +29,7 @@ frame* (x forward, y left of the start pose); the renderer works in the world fr
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -278,6 +279,20 @@ def _arc(dist: float, turn: float) -> np.ndarray:
     return np.array([dist * math.cos(turn / 2), dist * math.sin(turn / 2), turn])
 
 
+@functools.lru_cache(maxsize=2)
+def _scene(world_seed: int, layout: str, world_size_m: float, start_m: float, goal_distance_m: float,
+           goal_tol_m: float) -> tuple[synth.World, np.ndarray, np.ndarray, float]:
+    """The world, start pose, goal point (world frame) and shortest on-path distance of a run.
+
+    Cached: every pipeline driven in the same world shares one world (and its rendering
+    caches, such as the ground radiance under a lighting) instead of generating it again.
+    """
+    world = synth.make_world(seed=world_seed, layout=layout, size_m=world_size_m)
+    start_world = synth.trajectory(world, 1, start_m=start_m, wobble_m=0.0)[0]
+    goal_world = point_along(world.centreline, start_m + goal_distance_m)
+    return world, start_world, goal_world, shortest_on_path_m(world, start_world[:2], goal_world, goal_tol_m)
+
+
 def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved",
              config: LoopConfig | None = None, *, rng=None, keep_strip: int = 6,
              world_size_m: float = 40.0) -> LoopRun:
@@ -304,14 +319,12 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
         raise ValueError(f"pipeline must be one of {PIPELINES}, got {pipeline!r}")
     cfg = config or LoopConfig()
     rng = np.random.default_rng(rng)
-    world = synth.make_world(seed=world_seed, layout=layout, size_m=world_size_m)
+    world, start_world, goal_world, shortest = _scene(int(world_seed), layout, float(world_size_m),
+                                                      cfg.start_m, cfg.goal_distance_m, cfg.goal_tol_m)
     camera = geometry.default_camera()
     lighting = synth.Lighting.at(cfg.time_of_day, cfg.weather)
     sensor = synth.Sensor.broadband()
-    start_world = synth.trajectory(world, 1, start_m=cfg.start_m, wobble_m=0.0)[0]
-    goal_world = point_along(world.centreline, cfg.start_m + cfg.goal_distance_m)
     goal_xy = geometry.se2_apply(geometry.se2_inverse(start_world), goal_world)
-    shortest = shortest_on_path_m(world, start_world[:2], goal_world, cfg.goal_tol_m)
 
     space = cfg.odometry_space
     detect = _DETECTORS[pipeline]

@@ -126,8 +126,16 @@ def run_one(path: str, seed: int, setting: Setting) -> Run:
     """Simulate ``path`` with ``seed`` and run the filter and dead reckoning on it.
 
     The seed is split into independent streams for the landmarks, the sensor noise and
-    the filter, so changing one knob does not reshuffle the others' randomness.
+    the filter, so changing one knob does not reshuffle the others' randomness. A run is
+    a pure function of its arguments, so it is computed once per process: the figure
+    cells, the seed table and the sweeps share the runs they have in common (the sweeps'
+    100-particle, unscaled-noise points are runs of the seed table).
     """
+    return _run_one(str(path), int(seed), setting)
+
+
+@functools.lru_cache(maxsize=1024)
+def _run_one(path: str, seed: int, setting: Setting) -> Run:
     s_world, s_noise, s_filter = np.random.SeedSequence(seed).spawn(3)
     truth = true_path(path, setting.n_steps, setting.step_length)
     lm = slam.scatter_landmarks(truth, setting.n_landmarks, setting.band, rng=np.random.default_rng(s_world))
