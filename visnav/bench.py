@@ -42,6 +42,9 @@ class Case:
         memory growth, ``{"rss_growth_mb": 1.2}``), which join its row of the table.
     limits : dict, optional
         Greatest acceptable value of some of those figures (``{"rss_growth_mb": 16.0}``).
+    repeats : int, optional
+        Timed runs for this case (default: the run's); a case with its own count runs
+        no warm-up call (for cases that take seconds, after smaller ones warmed up).
     """
 
     group: str
@@ -53,6 +56,7 @@ class Case:
     target_speedup: float | None = None
     measure: Callable[[], dict[str, float]] | None = None
     limits: dict[str, float] | None = None
+    repeats: int | None = None
 
 
 def rss_mb() -> float:
@@ -69,13 +73,17 @@ def rss_mb() -> float:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
 
 
-def time_call(func: Callable[[], Any], repeats: int = 7, number: int | None = None) -> float:
+def time_call(func: Callable[[], Any], repeats: int = 7, number: int | None = None,
+              warmup: bool = True) -> float:
     """Median wall time of one call of ``func``, in milliseconds.
 
     ``number`` calls are timed together in each of ``repeats`` runs; by default
-    ``number`` is chosen so one run lasts about 20 ms.
+    ``number`` is chosen so one run lasts about 20 ms (1 without a warm-up call).
     """
-    func()  # warm-up: caches, lazy imports, JIT-free first-call costs
+    if warmup:
+        func()  # warm-up: caches, lazy imports, JIT-free first-call costs
+    if number is None and not warmup:
+        number = 1
     if number is None:
         t0 = time.perf_counter()
         func()
@@ -98,8 +106,9 @@ def run_cases(cases: list[Case], repeats: int = 7, progress: Callable[[str], Non
     for case in cases:
         if progress:
             progress(f"{case.group}/{case.name}")
-        ms = time_call(case.func, repeats=repeats)
-        base_ms = time_call(case.baseline, repeats=repeats) if case.baseline else None
+        reps, warm = (repeats, True) if case.repeats is None else (case.repeats, False)
+        ms = time_call(case.func, repeats=reps, warmup=warm)
+        base_ms = time_call(case.baseline, repeats=reps, warmup=warm) if case.baseline else None
         speedup = (base_ms / ms) if base_ms else None
         ok = True
         if case.target_ms is not None and ms > case.target_ms:

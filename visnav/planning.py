@@ -63,12 +63,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from heapq import heapify, heappop, heappush
 from typing import Any, Sequence
 
 import numpy as np
 
-from visnav._checks import check_gray, check_mask, check_positive
+from visnav._checks import check_gray, check_int, check_mask, check_positive
 
 __all__ = [
     "REASONS",
@@ -99,7 +98,6 @@ SQRT2 = math.sqrt(2.0)
 # The 8 neighbour steps (drow, dcol): 4 straight ones first, then the diagonals.
 _STEPS = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
 _LENGTHS = (1.0, 1.0, 1.0, 1.0, SQRT2, SQRT2, SQRT2, SQRT2)
-_REVERSE = (1, 0, 3, 2, 7, 6, 5, 4)  # index of the opposite step
 
 
 # --------------------------------------------------------------------------- grids
@@ -165,33 +163,36 @@ class Grid:
         return _Padded.build(self.cost)
 
 
-@dataclass(frozen=True)
 class _Padded:
     """Flat-index view of a grid with a one-cell blocked border, for the search loops.
 
     Cell (r, c) has flat index ``(r + 1) * wp + (c + 1)``; neighbour k of index i is
     ``i + offsets[k]`` and never falls off the array, because the border is blocked.
-    ``weights[k][i]`` is the cost of the step from i in direction k (inf if forbidden).
+    ``cost`` is the flat padded cost array the compiled searches read;
+    ``weights[k][i]`` (built on first use, 64 bytes per cell) is the cost of the step
+    from i in direction k (inf if forbidden), for the potential-field descent.
     """
 
-    wp: int
-    offsets: tuple[int, ...]
-    cost: np.ndarray
-    w8: np.ndarray
-    weights: tuple[memoryview, ...]
+    def __init__(self, cost: np.ndarray) -> None:
+        h, w = cost.shape
+        self.wp = w + 2
+        cp = np.full((h + 2, self.wp), np.inf)
+        cp[1:-1, 1:-1] = cost
+        self.offsets = tuple(dr * self.wp + dc for dr, dc in _STEPS)
+        self._cp = cp
+        self.cost = cp.ravel()
+        self.cost.setflags(write=False)
 
     @staticmethod
     def build(cost: np.ndarray) -> "_Padded":
-        h, w = cost.shape
-        wp = w + 2
-        cp = np.full((h + 2, wp), np.inf)
-        cp[1:-1, 1:-1] = cost
-        offsets = tuple(dr * wp + dc for dr, dc in _STEPS)
-        w8 = _step_weights(cp)
+        return _Padded(cost)
+
+    @cached_property
+    def weights(self) -> tuple[memoryview, ...]:
+        w8 = _step_weights(self._cp)
         w8.setflags(write=False)
         # memoryviews index like lists (a Python float per item) at no conversion cost
-        weights = tuple(memoryview(w8[k]) for k in range(8))
-        return _Padded(wp=wp, offsets=offsets, cost=cp.ravel(), w8=w8, weights=weights)
+        return tuple(memoryview(w8[k]) for k in range(8))
 
     def index(self, cell: tuple[int, int]) -> int:
         return (cell[0] + 1) * self.wp + cell[1] + 1
@@ -199,6 +200,11 @@ class _Padded:
     def cell(self, i: int) -> tuple[int, int]:
         r, c = divmod(i, self.wp)
         return r - 1, c - 1
+
+    def cells(self, flat: np.ndarray) -> np.ndarray:
+        """(N, 2) int64 (row, col) of flat indices."""
+        r, c = np.divmod(np.asarray(flat, dtype=np.int64), self.wp)
+        return np.stack([r - 1, c - 1], axis=1)
 
 
 def _step_weights(cp: np.ndarray) -> np.ndarray:
@@ -395,14 +401,6 @@ def octile_distance(a: tuple[int, int], b: tuple[int, int]) -> float:
     return max(dr, dc) + (SQRT2 - 1.0) * min(dr, dc)
 
 
-def _octile_flat(hp: int, wp: int, cell: tuple[int, int], scale: float) -> np.ndarray:
-    """Scaled octile distance from ``cell`` to every index of a padded (hp, wp) grid, flat."""
-    rr = np.abs(np.arange(hp) - (cell[0] + 1))[:, None]
-    cc = np.abs(np.arange(wp) - (cell[1] + 1))[None, :]
-    h = np.maximum(rr, cc) + (SQRT2 - 1.0) * np.minimum(rr, cc)
-    return (scale * h).ravel()
-
-
 # --------------------------------------------------------------------------- A*
 
 
@@ -427,8 +425,11 @@ def astar(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:
     a lower bound of every step's cost (see the module docstring), so it is admissible
     and consistent and the path is optimal. Ties in f are broken toward the smaller
     heuristic (deeper nodes), which on uniform grids avoids expanding whole plateaus.
-    The search runs over flat indices of a padded grid whose step costs are computed
-    once per grid with numpy.
+    The search is a compiled loop (:mod:`visnav._planning_kernels`) over the 8-step
+    neighbour table, on flat indices of the padded grid, with an indexed binary heap
+    as the open list; step costs and the heuristic are computed as they are needed,
+    so it keeps 13 bytes per cell (g, heap position, parent direction) beside the
+    grid's padded costs.
     """
     grid = _check_grid(grid)
     start = _check_cell(start, "start")
@@ -438,70 +439,13 @@ def astar(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:
         return _failure(problem, "astar")
     if start == goal:
         return PlanResult(np.array([start]), 0.0, 0, True, None, "astar")
+    from visnav import _planning_kernels as K
+
     pad = grid._padded
-    n = len(pad.cost)
-    s, t = pad.index(start), pad.index(goal)
-    hl = memoryview(_octile_flat(grid.shape[0] + 2, pad.wp, goal, grid.min_cost))
-    g = [INF] * n
-    parent = [-1] * n
-    closed = bytearray(n)
-    g[s] = 0.0
-    heap = [(hl[s], hl[s], s)]
-    o0, o1, o2, o3, o4, o5, o6, o7 = pad.offsets
-    w0, w1, w2, w3, w4, w5, w6, w7 = pad.weights
-    pop, push = heappop, heappush
-    expanded = 0
-    # The 8 neighbours are written out: a loop over (offset, weights) pairs costs about
-    # a third more per expansion in CPython. A forbidden step has weight inf, so it never
-    # passes the ``ng < g[j]`` test and needs no separate check.
-    while heap:
-        i = pop(heap)[2]
-        if closed[i]:
-            continue
-        closed[i] = 1
-        expanded += 1
-        if i == t:
-            break
-        gi = g[i]
-        ng = gi + w0[i]
-        j = i + o0
-        if ng < g[j]:
-            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
-        ng = gi + w1[i]
-        j = i + o1
-        if ng < g[j]:
-            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
-        ng = gi + w2[i]
-        j = i + o2
-        if ng < g[j]:
-            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
-        ng = gi + w3[i]
-        j = i + o3
-        if ng < g[j]:
-            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
-        ng = gi + w4[i]
-        j = i + o4
-        if ng < g[j]:
-            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
-        ng = gi + w5[i]
-        j = i + o5
-        if ng < g[j]:
-            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
-        ng = gi + w6[i]
-        j = i + o6
-        if ng < g[j]:
-            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
-        ng = gi + w7[i]
-        j = i + o7
-        if ng < g[j]:
-            g[j] = ng; parent[j] = i; hj = hl[j]; push(heap, (ng + hj, hj, j))  # noqa: E702
-    if not closed[t]:
-        return _failure("unreachable", "astar", expanded)
-    cells = [t]
-    while cells[-1] != s:
-        cells.append(parent[cells[-1]])
-    path = [pad.cell(i) for i in reversed(cells)]
-    return PlanResult(np.array(path), g[t], expanded, True, None, "astar")
+    cost, expanded, path = K.astar(pad.cost, pad.wp, pad.index(start), pad.index(goal), grid.min_cost)
+    if not path.size:
+        return _failure("unreachable", "astar", int(expanded))
+    return PlanResult(pad.cells(path), float(cost), int(expanded), True, None, "astar")
 
 
 # --------------------------------------------------------------------------- D* Lite
@@ -526,12 +470,15 @@ class DStarLite:
     Notes
     -----
     Keys are ``[min(g, rhs) + h(start, s) + km, min(g, rhs)]`` with the octile
-    heuristic scaled by the least cell cost. A start move is folded into ``km``
-    lazily, at the next repair. A changed cell alters the steps out of every cell of
-    its 3 x 3 block (into the cell, or diagonally past its corner); their rhs values are
-    recomputed from their neighbours before the repair. If a cell becomes cheaper than
-    the heuristic's scale, the scale drops and every queued key is recomputed.
-    The queue is a binary heap with lazy deletion: ``open[s]`` holds the live entry.
+    heuristic scaled by the least cell cost, computed when a key is made, so a start
+    move costs O(1): it is folded into the key modifier ``km`` (lazily, at the next
+    repair), never by recomputing heuristics. A changed cell alters the steps out of
+    every cell of its 3 x 3 block (into the cell, or diagonally past its corner); their
+    rhs values are recomputed from their neighbours before the repair. If a cell becomes
+    cheaper than the heuristic's scale, the scale drops and every queued key is
+    recomputed. The search loops are compiled (:mod:`visnav._planning_kernels`); the
+    queue is an indexed binary heap over the open cells, and the per-cell state is g,
+    rhs and a heap position (20 bytes) beside the padded costs (8 bytes).
 
     Examples
     --------
@@ -549,13 +496,9 @@ class DStarLite:
         self._shape = grid.shape
         self._start = _check_cell(start, "start")
         self._goal = _check_cell(goal, "goal")
-        self._cost = np.array(grid.cost)  # writable copy, kept in step with the lists
         pad = grid._padded
         self._wp = pad.wp
-        self._offsets = pad.offsets
         self._pc = pad.cost.copy()  # padded flat costs, written by update_cells
-        self._w8 = pad.w8.copy()  # (8, n) step costs, written by update_cells
-        self._w = tuple(memoryview(self._w8[k]) for k in range(8))
         self._hscale = grid.min_cost
         self._initialised = False
 
@@ -573,7 +516,14 @@ class DStarLite:
     @property
     def grid(self) -> Grid:
         """The planner's current costs as a new :class:`Grid`."""
-        return Grid(self._cost)
+        h, w = self._shape
+        return Grid(self._pc.reshape(h + 2, w + 2)[1:-1, 1:-1])
+
+    @property
+    def bytes_per_cell(self) -> float:
+        """Bytes of per-cell state the planner holds (g, rhs, heap position, padded cost)."""
+        arrays = [self._pc] + ([self._g, self._rhs, self._pos] if self._initialised else [])
+        return sum(a.nbytes for a in arrays) / (self._shape[0] * self._shape[1])
 
     def _idx(self, cell: tuple[int, int]) -> int:
         return (cell[0] + 1) * self._wp + cell[1] + 1
@@ -585,58 +535,29 @@ class DStarLite:
     def _inside(self, cell: tuple[int, int]) -> bool:
         return 0 <= cell[0] < self._shape[0] and 0 <= cell[1] < self._shape[1]
 
-    def _set_reference(self, s: int) -> None:
-        """Make flat index ``s`` the start the heuristic measures from."""
-        self._s = s
-        self._s_last = s
-        self._hl = memoryview(_octile_flat(self._shape[0] + 2, self._wp, self._cell(s), self._hscale))
-
     def _initialise(self) -> None:
         n = len(self._pc)
-        self._g = [INF] * n
-        self._rhs = [INF] * n
-        self._open: dict[int, tuple[float, float, int]] = {}
-        self._heap: list = []
+        self._g = np.full(n, INF)
+        self._rhs = np.full(n, INF)
+        self._pos = np.full(n, -1, np.int32)
+        self._hv = np.empty(1024, np.int64)
+        self._k1 = np.empty(1024)
+        self._k2 = np.empty(1024)
         self._km = 0.0
         self._t = self._idx(self._goal)
-        self._set_reference(self._idx(self._start))
+        self._s = self._idx(self._start)
         self._rhs[self._t] = 0.0
-        entry = (self._hl[self._t], 0.0, self._t)
-        self._open[self._t] = entry
-        self._heap.append(entry)
+        self._hv[0], self._k1[0], self._k2[0] = self._t, self._hscale * octile_distance(self._start, self._goal), 0.0
+        self._pos[self._t] = 0
+        self._size = 1
         self._initialised = True
 
     def _sync_start(self) -> None:
         """Fold a start move into km, lazily, as the optimised version does."""
         s = self._idx(self._start)
-        if s != self._s_last:
-            self._km += self._hscale * octile_distance(self._cell(self._s_last), self._start)
-            self._set_reference(s)
-
-    def _update_vertex(self, v: int) -> None:
-        gv = self._g[v]
-        rv = self._rhs[v]
-        if gv != rv:
-            m = gv if gv < rv else rv
-            k1 = m + self._hl[v] + self._km
-            e = self._open.get(v)
-            if e is None or e[0] != k1 or e[1] != m:
-                e = (k1, m, v)
-                self._open[v] = e
-                heappush(self._heap, e)
-        elif v in self._open:
-            del self._open[v]
-
-    def _rekey(self) -> None:
-        """Recompute every queued key from the current start; km restarts at 0."""
-        self._km = 0.0
-        self._set_reference(self._s)
-        g, rhs, hl = self._g, self._rhs, self._hl
-        for v in list(self._open):
-            m = min(g[v], rhs[v])
-            self._open[v] = (m + hl[v], m, v)
-        self._heap = list(self._open.values())
-        heapify(self._heap)
+        if s != self._s:
+            self._km += self._hscale * octile_distance(self._cell(self._s), self._start)
+            self._s = s
 
     # -- public API --------------------------------------------------------------
     def move_start(self, cell: Sequence[int]) -> None:
@@ -685,180 +606,95 @@ class DStarLite:
                              f"got shape {np.shape(new_costs)}") from None
         if np.isnan(costs).any() or (costs <= 0).any():
             raise ValueError("new_costs must be > 0 or inf (blocked), got NaN or a value <= 0")
-        self._cost[rows, cols] = costs
         wp = self._wp
         flat = (rows + 1) * wp + cols + 1
         self._pc[flat] = costs
+        cheapest = float(costs.min())
+        if not self._initialised:
+            self._hscale = min(self._hscale, cheapest)
+            return
         # Every cell of the 3x3 block around a changed cell has a changed outgoing step
         # (into the cell, or diagonally past its corner).
         ring = np.array([-wp - 1, -wp, -wp + 1, -1, 0, 1, wp - 1, wp, wp + 1])
         near = np.unique((flat[:, None] + ring[None, :]).ravel())
         r, c = np.divmod(near, wp)
         affected = near[(r >= 1) & (r <= h) & (c >= 1) & (c <= w)]
-        self._recompute_weights(affected)
-        cheapest = float(costs.min())
-        if not self._initialised:
-            self._hscale = min(self._hscale, cheapest)
-            return
+        from visnav import _planning_kernels as K
+
         self._sync_start()
         if cheapest < self._hscale:
             self._hscale = cheapest
-            self._rekey()
-        t, g, rhs, W, offs = self._t, self._g, self._rhs, self._w, self._offsets
-        for u in affected.tolist():
-            if u != t:
-                best = INF
-                for k in range(8):
-                    x = W[k][u] + g[u + offs[k]]
-                    if x < best:
-                        best = x
-                rhs[u] = best
-            self._update_vertex(u)
+            self._km = 0.0
+            K.dstar_rekey(wp, self._g, self._rhs, self._pos, self._hv, self._k1, self._k2, self._size,
+                          self._s, self._hscale)
+        self._hv, self._k1, self._k2, self._size = K.dstar_cells_changed(
+            self._pc, wp, self._g, self._rhs, self._pos, self._hv, self._k1, self._k2, self._size,
+            affected, self._t, self._s, self._hscale, self._km)
 
-    def _recompute_weights(self, cells: np.ndarray) -> None:
-        """Recompute, with numpy, every step out of ``cells`` and the reverse steps."""
-        pc, w8, wp = self._pc, self._w8, self._wp
-        from_cost = pc[cells]
-        for k, ((dr, dc), length) in enumerate(zip(_STEPS, _LENGTHS)):
-            to = cells + self._offsets[k]
-            # same operands in the same order as _step_weights, so the same floats
-            wk = (0.5 * length) * (from_cost + pc[to])
-            if dr and dc:
-                wk[np.isinf(pc[cells + dr * wp]) | np.isinf(pc[cells + dc])] = np.inf
-            w8[k, cells] = wk
-            w8[_REVERSE[k], to] = wk  # the reverse step costs exactly the same
+    def _compute(self, full: bool = False) -> int:
+        from visnav import _planning_kernels as K
 
-    def _compute_shortest_path(self, full: bool = False) -> int:
-        # ComputeShortestPath of the optimised D* Lite, with UpdateVertex inlined where
-        # it is hot. A vertex whose rhs did not change needs no UpdateVertex: its queue
-        # entry is still right, or is re-keyed when it reaches the top.
-        g, rhs, W, offs, hl = self._g, self._rhs, self._w, self._offsets, self._hl
-        open_, heap = self._open, self._heap
-        s, t, km = self._s, self._t, self._km
-        pop, push = heappop, heappush
-        pairs = tuple(zip(offs, W))
-        expanded = 0
-        while heap:
-            top = heap[0]
-            u = top[2]
-            if open_.get(u) is not top:
-                pop(heap)  # stale entry
-                continue
-            k1, k2 = top[0], top[1]
-            gs, rs = g[s], rhs[s]
-            ms = gs if gs < rs else rs
-            # Stop once the top key is not below the start's key. Keys are sums of
-            # floats, so two keys equal in exact arithmetic can differ by an ulp; the
-            # comparison allows a relative 1e-9 so that such a tie is still processed
-            # (processing a few more vertices is always safe, missing one is not).
-            ks1 = ms + km
-            if not full and k1 > ks1 + 1e-9 * (1.0 + ks1) and not rs > gs:
-                break
-            pop(heap)
-            gu, ru = g[u], rhs[u]
-            m = gu if gu < ru else ru
-            n1 = m + hl[u] + km
-            if k1 < n1 or (k1 == n1 and k2 < m):
-                e = (n1, m, u)
-                open_[u] = e
-                push(heap, e)
-                continue
-            expanded += 1
-            if gu > ru:  # overconsistent: settle u, offer it to its neighbours
-                g[u] = ru
-                del open_[u]
-                for off, wk in pairs:
-                    x = wk[u] + ru
-                    v = u + off
-                    if x < rhs[v] and v != t:
-                        rhs[v] = x
-                        gv = g[v]
-                        if gv != x:
-                            mv = gv if gv < x else x
-                            e = (mv + hl[v] + km, mv, v)
-                            open_[v] = e
-                            push(heap, e)
-                        elif v in open_:
-                            del open_[v]
-            else:  # underconsistent: raise u, re-derive whoever leaned on it
-                g[u] = INF
-                for off, wk in pairs:
-                    w = wk[u]
-                    if w == INF:
-                        continue
-                    v = u + off
-                    if v == t or rhs[v] != w + gu:
-                        continue  # v's rhs did not come through u
-                    best = INF
-                    for off2, wk2 in pairs:
-                        x = wk2[v] + g[v + off2]
-                        if x < best:
-                            best = x
-                    rhs[v] = best
-                    self._update_vertex(v)
-                self._update_vertex(u)  # u's own rhs does not involve g(u): just requeue it
-        return expanded
+        self._hv, self._k1, self._k2, self._size, expanded = K.dstar_compute(
+            self._pc, self._wp, self._g, self._rhs, self._pos, self._hv, self._k1, self._k2, self._size,
+            self._s, self._t, self._hscale, self._km, full)
+        return int(expanded)
 
-    def plan(self) -> PlanResult:
+    def plan(self, max_cells: int | None = None) -> PlanResult:
         """Plan (or repair the last plan) from the current start to the goal.
+
+        Parameters
+        ----------
+        max_cells : int, optional
+            Extract only the first ``max_cells`` steps of the path (what a controller
+            follows before the next replan): the repair is the same, and ``cost`` is
+            still the whole path's optimal cost, but ``path`` ends early (it is the
+            whole path when shorter). By default the whole path.
 
         Returns
         -------
         PlanResult
             ``algorithm="dstar-lite"``; ``expanded`` counts vertex expansions in this call.
         """
+        limit = None if max_cells is None else check_int(max_cells, "max_cells", minimum=1)
         if not (self._inside(self._start) and self._inside(self._goal)):
             return _failure("out_of_bounds", "dstar-lite")
         if not self._initialised:
             self._initialise()
         else:
             self._sync_start()
-        if np.isinf(self._cost[self._start]):
+        if self._pc[self._s] == INF:
             return _failure("start_blocked", "dstar-lite")
-        if np.isinf(self._cost[self._goal]):
+        if self._pc[self._t] == INF:
             return _failure("goal_blocked", "dstar-lite")
         if self._start == self._goal:
             return PlanResult(np.array([self._start]), 0.0, 0, True, None, "dstar-lite")
-        expanded = self._compute_shortest_path()
+        expanded = self._compute()
         if self._rhs[self._s] == INF:
             return _failure("unreachable", "dstar-lite", expanded)
-        extracted = self._extract()
+        extracted = self._extract(limit)
         if extracted is None:
             # Safety net: were a stale g (a tie lost to rounding beyond the tolerance of
-            # the stopping test) to send the greedy walk in a circle, settling the whole
+            # the stopping test) to send the greedy walk astray, settling the whole
             # queue makes every g exact.
-            expanded += self._compute_shortest_path(full=True)
+            expanded += self._compute(full=True)
             if self._rhs[self._s] == INF:
                 return _failure("unreachable", "dstar-lite", expanded)
-            extracted = self._extract()
+            extracted = self._extract(limit)
             if extracted is None:  # pragma: no cover - would be a bug in the repair itself
                 raise RuntimeError("D* Lite path extraction failed: the search state is inconsistent")
         path, total = extracted
-        cells = np.array([self._cell(i) for i in path])
-        return PlanResult(cells, total, expanded, True, None, "dstar-lite")
+        if limit is not None and path[-1] != self._t:
+            total = float(self._rhs[self._s])
+        r, c = np.divmod(path, self._wp)
+        return PlanResult(np.stack([r - 1, c - 1], axis=1), total, expanded, True, None, "dstar-lite")
 
-    def _extract(self) -> tuple[list[int], float] | None:
-        """Walk from the start to the goal by least step cost + g; None on a loop."""
-        s, t = self._s, self._t
-        g, W, offs = self._g, self._w, self._offsets
-        path = [s]
-        seen = {s}
-        u = s
-        total = 0.0
-        while u != t:
-            best, bv, bw = INF, -1, INF
-            for k in range(8):
-                w = W[k][u]
-                x = w + g[u + offs[k]]
-                if x < best:
-                    best, bv, bw = x, u + offs[k], w
-            if bv < 0 or bv in seen:
-                return None
-            total += bw
-            path.append(bv)
-            seen.add(bv)
-            u = bv
-        return path, total
+    def _extract(self, limit: int | None) -> tuple[np.ndarray, float] | None:
+        """Walk from the start by least step cost + g; None when g does not fall strictly."""
+        from visnav import _planning_kernels as K
+
+        steps = len(self._pc) if limit is None else limit
+        path, total, ok = K.dstar_extract(self._pc, self._wp, self._g, self._s, self._t, steps)
+        return (path, float(total)) if ok else None
 
 
 def dstar_lite(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:

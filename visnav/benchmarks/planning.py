@@ -16,6 +16,13 @@ Cases, each on the binary grid (``grid_from_mask``) and the pixel-density grid
   robot, beside A* from scratch on the changed grid (and, in a second row, beside
   ``MCP_Geometric`` from scratch). Target 10 ms. Every call toggles the block (appears,
   then clears), so the time is the mean of both kinds of local change.
+
+Then random grids with 25 % of the cells blocked (:func:`random_grid`), 1000x1000 and
+4000x4000 (one timed run at 4000x4000): A* first plans beside ``MCP_Geometric`` (target
+2x faster), the bytes of search state per cell in the case names, and at 1000x1000 the
+D* Lite first plan and its repairs for a 5x5 block ahead of the robot, half way along
+the path and near the goal (the backward search must redo most of its tree for a change
+near the goal), and after the robot moves 10 cells with no change.
 """
 
 from __future__ import annotations
@@ -92,12 +99,19 @@ def _mcp(cost: np.ndarray, start, goal) -> float:
 
 
 class _Toggle:
-    """A planned D* Lite whose every call flips a 5x5 block on its path and replans."""
+    """A planned D* Lite whose every call flips a 5x5 block on its path and replans.
 
-    def __init__(self, cost: np.ndarray, start, goal) -> None:
+    ``where`` places the block: ``"ahead"`` (:data:`BLOCK_AHEAD` steps from the robot),
+    ``"mid"`` (half way along the path) or ``"goal"`` (:data:`BLOCK_AHEAD` steps before
+    the goal).
+    """
+
+    def __init__(self, cost: np.ndarray, start, goal, where: str = "ahead") -> None:
         self.planner = planning.DStarLite(planning.Grid(cost), start, goal)
         first = self.planner.plan()
-        r, c = first.path[min(BLOCK_AHEAD, len(first.path) - 1)]
+        n = len(first.path)
+        at = {"ahead": BLOCK_AHEAD, "mid": n // 2, "goal": n - 1 - BLOCK_AHEAD}[where]
+        r, c = first.path[min(max(at, 3), n - 4)]
         h, w = cost.shape
         rows, cols = np.mgrid[r - 2 : r + 3, c - 2 : c + 3]
         keep = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
@@ -113,7 +127,19 @@ class _Toggle:
         return self.planner.plan()
 
 
+def random_grid(shape: tuple[int, int], blocked: float = 0.25, seed: int = 0):
+    """A seeded grid with a share of cells blocked at random (cost 1 elsewhere), and the
+    bottom-centre start and top-centre goal (both free)."""
+    rng = np.random.default_rng(seed)
+    cost = np.where(rng.random(shape) < blocked, np.inf, 1.0)
+    start, goal = (shape[0] - 1, shape[1] // 2), (0, shape[1] // 2)
+    cost[start] = cost[goal] = 1.0
+    return cost, start, goal
+
+
 def cases(quick: bool = False) -> list[Case]:
+    from visnav._planning_kernels import ASTAR_BYTES_PER_CELL
+
     shape = (60, 80) if quick else (240, 320)
     size = f"{shape[0]}x{shape[1]}"
     out: list[Case] = []
@@ -145,4 +171,57 @@ def cases(quick: bool = False) -> list[Case]:
             lambda changed=changed, start=start, goal=goal: _mcp(changed, start, goal),
             "skimage MCP_Geometric from scratch", target_ms=10.0,
         ))
+    # Large random grids (25 % blocked): first plans against MCP, and D* Lite repairs
+    # for a block ahead of the robot, half way along the path and near the goal.
+    for n in ((100,) if quick else (1000, 4000)):
+        cost, start, goal = random_grid((n, n))
+        big = n >= 4000
+        rep = 1 if big else None
+        grid = planning.Grid(cost)
+        mcp = lambda cost=cost, start=start, goal=goal: _mcp(cost, start, goal)  # noqa: E731
+        out.append(Case(
+            "planning", f"A* first plan, random 25% blocked {n}x{n} ({ASTAR_BYTES_PER_CELL} B/cell search state "
+            f"+ 8 B/cell padded costs)",
+            lambda grid=grid, start=start, goal=goal: planning.astar(grid, start, goal),
+            mcp, "skimage MCP_Geometric", target_speedup=None if quick else 2.0, repeats=rep,
+        ))
+        if big:
+            continue
+        dstar = planning.DStarLite(grid, start, goal)
+        dstar.plan()
+        out.append(Case(
+            "planning", f"D* Lite first plan, random 25% blocked {n}x{n} ({dstar.bytes_per_cell:.0f} B/cell)",
+            lambda grid=grid, start=start, goal=goal: planning.DStarLite(grid, start, goal).plan(),
+            mcp, "skimage MCP_Geometric", repeats=rep,
+        ))
+        for where, what in (("ahead", f"{BLOCK_AHEAD} cells ahead"), ("mid", "mid-path"),
+                            ("goal", f"{BLOCK_AHEAD} cells before the goal")):
+            toggle = _Toggle(cost, start, goal, where)
+            changed = toggle.changed
+            out.append(Case(
+                "planning", f"D* Lite replan, 5x5 block {what}, random {n}x{n}", toggle,
+                lambda changed=changed, start=start, goal=goal: planning.astar(planning.Grid(changed), start, goal),
+                "A* from scratch", repeats=rep,
+            ))
+        mover = _Mover(grid, start, goal)
+        out.append(Case(
+            "planning", f"D* Lite replan after the robot moves 10 cells, no change, random {n}x{n}", mover,
+            lambda grid=grid, mover=mover, goal=goal: planning.astar(grid, mover.planner.start, goal),
+            "A* from scratch", repeats=rep,
+        ))
     return out
+
+
+class _Mover:
+    """A planned D* Lite whose every call moves the start 10 cells along the path (and back)."""
+
+    def __init__(self, grid: planning.Grid, start, goal) -> None:
+        self.planner = planning.DStarLite(grid, start, goal)
+        path = self.planner.plan().path
+        self.cells = [tuple(int(v) for v in path[0]), tuple(int(v) for v in path[min(10, len(path) - 1)])]
+        self.k = 0
+
+    def __call__(self) -> planning.PlanResult:
+        self.k ^= 1
+        self.planner.move_start(self.cells[self.k])
+        return self.planner.plan()

@@ -1,0 +1,356 @@
+"""Compiled (numba) search loops behind :mod:`visnav.planning`: A* and D* Lite.
+
+Kept apart from :mod:`visnav.planning` so the compiler is loaded only when a planner
+first runs. Both searches work on the flat padded cost array of a grid (a one-cell
+blocked border, so no neighbour index falls off the array) and compute each step's
+cost when they need it, from the neighbour table below and the module convention of
+:mod:`visnav.planning`: ``length * (cost[a] + cost[b]) / 2``, ``inf`` into a blocked
+cell or diagonally past a blocked corner. The heuristic (octile distance times the
+least cell cost) is also computed on demand, so per-cell state is a few flat arrays:
+
+- A*: g (float64), heap position (int32), parent direction (uint8): 13 bytes per cell
+  beside the padded costs (8 bytes);
+- D* Lite: g and rhs (float64), heap position (int32): 20 bytes per cell beside the
+  padded costs.
+
+The open list is an indexed binary heap (decrease-key, no stale entries) over the open
+cells only, with keys compared lexicographically.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+SQRT2 = math.sqrt(2.0)
+
+#: Bytes of A* search state per cell: g (float64), heap position (int32), parent step (uint8).
+ASTAR_BYTES_PER_CELL = 8 + 4 + 1
+INF = np.inf
+
+# The neighbour table: 8 steps (drow, dcol), straight ones first, and their lengths.
+DROW = np.array([-1, 1, 0, 0, -1, -1, 1, 1], np.int64)
+DCOL = np.array([0, 0, -1, 1, -1, 1, -1, 1], np.int64)
+HALF_LENGTH = np.array([0.5, 0.5, 0.5, 0.5, 0.5 * SQRT2, 0.5 * SQRT2, 0.5 * SQRT2, 0.5 * SQRT2])
+
+
+@njit(cache=True, inline="always")
+def step_cost(pc, i, k, wp):  # pragma: no cover - compiled
+    """Cost of the step from flat index ``i`` in direction ``k`` (inf if forbidden)."""
+    dr, dc = DROW[k], DCOL[k]
+    j = i + dr * wp + dc
+    cj = pc[j]
+    if cj == INF:
+        return INF
+    if dr != 0 and dc != 0 and (pc[i + dr * wp] == INF or pc[i + dc] == INF):
+        return INF
+    return (pc[i] + cj) * HALF_LENGTH[k]
+
+
+@njit(cache=True, inline="always")
+def octile(i, tr, tc, wp, scale):  # pragma: no cover - compiled
+    dr = abs(i // wp - tr)
+    dc = abs(i % wp - tc)
+    if dr < dc:
+        dr, dc = dc, dr
+    return scale * (dr + (SQRT2 - 1.0) * dc)
+
+
+# ----------------------------------------------------------------- indexed heap
+
+
+@njit(cache=True, inline="always")
+def _less(k1, k2, a, b):  # pragma: no cover - compiled
+    return k1[a] < k1[b] or (k1[a] == k1[b] and k2[a] < k2[b])
+
+
+@njit(cache=True)
+def _sift_up(hv, k1, k2, pos, p):  # pragma: no cover - compiled
+    while p > 0:
+        q = (p - 1) >> 1
+        if not _less(k1, k2, p, q):
+            break
+        _swap(hv, k1, k2, pos, p, q)
+        p = q
+
+
+@njit(cache=True)
+def _sift_down(hv, k1, k2, pos, p, size):  # pragma: no cover - compiled
+    while True:
+        a = 2 * p + 1
+        if a >= size:
+            break
+        b = a + 1
+        m = b if b < size and _less(k1, k2, b, a) else a
+        if not _less(k1, k2, m, p):
+            break
+        _swap(hv, k1, k2, pos, p, m)
+        p = m
+
+
+@njit(cache=True, inline="always")
+def _swap(hv, k1, k2, pos, a, b):  # pragma: no cover - compiled
+    hv[a], hv[b] = hv[b], hv[a]
+    k1[a], k1[b] = k1[b], k1[a]
+    k2[a], k2[b] = k2[b], k2[a]
+    pos[hv[a]] = a
+    pos[hv[b]] = b
+
+
+@njit(cache=True)
+def grow(hv, k1, k2):  # pragma: no cover - compiled
+    n = hv.size * 2
+    nv = np.empty(n, hv.dtype)
+    n1 = np.empty(n, np.float64)
+    n2 = np.empty(n, np.float64)
+    nv[: hv.size] = hv
+    n1[: hv.size] = k1
+    n2[: hv.size] = k2
+    return nv, n1, n2
+
+
+# ----------------------------------------------------------------- A*
+
+
+@njit(cache=True)
+def astar(pc, wp, s, t, hscale):  # pragma: no cover - compiled
+    """A* from flat index s to t. Returns (cost, expanded, path as flat indices from s)."""
+    n = pc.size
+    g = np.full(n, INF)
+    pos = np.full(n, -1, np.int32)  # -1: never queued; -2: closed; else heap position
+    parent = np.zeros(n, np.uint8)
+    tr, tc = t // wp, t % wp
+    cap = 1024
+    hv = np.empty(cap, np.int64)
+    k1 = np.empty(cap, np.float64)
+    k2 = np.empty(cap, np.float64)
+    g[s] = 0.0
+    hs = octile(s, tr, tc, wp, hscale)
+    hv[0], k1[0], k2[0] = s, hs, hs
+    pos[s] = 0
+    size = 1
+    expanded = 0
+    while size > 0:
+        i = hv[0]
+        size -= 1
+        if size > 0:
+            _swap(hv, k1, k2, pos, 0, size)
+            _sift_down(hv, k1, k2, pos, 0, size)
+        pos[i] = -2
+        expanded += 1
+        if i == t:
+            break
+        gi = g[i]
+        for k in range(8):
+            w = step_cost(pc, i, k, wp)
+            if w == INF:
+                continue
+            j = i + DROW[k] * wp + DCOL[k]
+            ng = gi + w
+            if ng < g[j]:  # a closed cell never improves: the heuristic is consistent
+                g[j] = ng
+                parent[j] = k
+                hj = octile(j, tr, tc, wp, hscale)
+                p = pos[j]
+                if p < 0:
+                    if size == hv.size:
+                        hv, k1, k2 = grow(hv, k1, k2)
+                    p = size
+                    size += 1
+                    hv[p] = j
+                    pos[j] = p
+                k1[p], k2[p] = ng + hj, hj  # ties in f go to the smaller h (deeper cells)
+                _sift_up(hv, k1, k2, pos, p)
+    if pos[t] != -2:
+        return INF, expanded, np.empty(0, np.int64)
+    m = 1
+    j = t
+    while j != s:
+        k = parent[j]
+        j -= DROW[k] * wp + DCOL[k]
+        m += 1
+    path = np.empty(m, np.int64)
+    j = t
+    for q in range(m - 1, -1, -1):
+        path[q] = j
+        if q:
+            k = parent[j]
+            j -= DROW[k] * wp + DCOL[k]
+    return g[t], expanded, path
+
+
+# ----------------------------------------------------------------- D* Lite
+
+
+@njit(cache=True, inline="always")
+def _queue(hv, k1, k2, pos, size, v, a, b):  # pragma: no cover - compiled
+    """Insert v with key (a, b) or change its key; returns (hv, k1, k2, size)."""
+    p = pos[v]
+    if p < 0:
+        if size == hv.size:
+            hv, k1, k2 = grow(hv, k1, k2)
+        p = size
+        size += 1
+        hv[p] = v
+        pos[v] = p
+        k1[p], k2[p] = a, b
+        _sift_up(hv, k1, k2, pos, p)
+    else:
+        up = a < k1[p] or (a == k1[p] and b < k2[p])
+        k1[p], k2[p] = a, b
+        if up:
+            _sift_up(hv, k1, k2, pos, p)
+        else:
+            _sift_down(hv, k1, k2, pos, p, size)
+    return hv, k1, k2, size
+
+
+@njit(cache=True, inline="always")
+def _dequeue(hv, k1, k2, pos, size, v):  # pragma: no cover - compiled
+    """Remove v (queued) from the heap; returns the new size."""
+    p = pos[v]
+    size -= 1
+    pos[v] = -1
+    if p != size:
+        hv[p], k1[p], k2[p] = hv[size], k1[size], k2[size]
+        pos[hv[p]] = p
+        _sift_up(hv, k1, k2, pos, p)
+        _sift_down(hv, k1, k2, pos, pos[hv[p]], size)
+    return size
+
+
+@njit(cache=True)
+def dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, v, sr, sc, hscale, km):  # pragma: no cover
+    gv, rv = g[v], rhs[v]
+    if gv != rv:
+        m = gv if gv < rv else rv
+        a = m + octile(v, sr, sc, wp, hscale) + km
+        p = pos[v]
+        if p < 0 or k1[p] != a or k2[p] != m:
+            hv, k1, k2, size = _queue(hv, k1, k2, pos, size, v, a, m)
+    elif pos[v] >= 0:
+        size = _dequeue(hv, k1, k2, pos, size, v)
+    return hv, k1, k2, size
+
+
+@njit(cache=True)
+def dstar_compute(pc, wp, g, rhs, pos, hv, k1, k2, size, s, t, hscale, km, full):  # pragma: no cover
+    """ComputeShortestPath of the optimised D* Lite [Koenig & Likhachev 2002, Fig. 4].
+
+    Returns (hv, k1, k2, size, expanded). Keys are compared with a relative 1e-9
+    allowance in the stopping test, so that two keys equal in exact arithmetic but an
+    ulp apart are still processed (processing more vertices is always safe).
+    """
+    sr, sc = s // wp, s % wp
+    expanded = 0
+    while size > 0:
+        u = hv[0]
+        a, b = k1[0], k2[0]
+        gs, rs = g[s], rhs[s]
+        ks = (gs if gs < rs else rs) + km
+        if not full and a > ks + 1e-9 * (1.0 + ks) and not rs > gs:
+            break
+        gu, ru = g[u], rhs[u]
+        m = gu if gu < ru else ru
+        na = m + octile(u, sr, sc, wp, hscale) + km
+        if a < na or (a == na and b < m):
+            hv, k1, k2, size = _queue(hv, k1, k2, pos, size, u, na, m)
+            continue
+        expanded += 1
+        if gu > ru:  # overconsistent: settle u, offer it to its neighbours
+            g[u] = ru
+            size = _dequeue(hv, k1, k2, pos, size, u)
+            for k in range(8):
+                w = step_cost(pc, u, k, wp)
+                if w == INF:
+                    continue
+                v = u + DROW[k] * wp + DCOL[k]
+                x = w + ru
+                if x < rhs[v] and v != t:
+                    rhs[v] = x
+                    hv, k1, k2, size = dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, v, sr, sc,
+                                                           hscale, km)
+        else:  # underconsistent: raise u, re-derive whoever leaned on it
+            g[u] = INF
+            for k in range(8):
+                w = step_cost(pc, u, k, wp)
+                if w == INF:
+                    continue
+                v = u + DROW[k] * wp + DCOL[k]
+                if v == t or rhs[v] != w + gu:
+                    continue  # v's rhs did not come through u
+                rhs[v] = best_rhs(pc, wp, g, v)
+                hv, k1, k2, size = dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, v, sr, sc,
+                                                       hscale, km)
+            hv, k1, k2, size = dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, u, sr, sc,
+                                                   hscale, km)
+    return hv, k1, k2, size, expanded
+
+
+@njit(cache=True)
+def best_rhs(pc, wp, g, v):  # pragma: no cover - compiled
+    best = INF
+    for k in range(8):
+        w = step_cost(pc, v, k, wp)
+        if w != INF:
+            x = w + g[v + DROW[k] * wp + DCOL[k]]
+            if x < best:
+                best = x
+    return best
+
+
+@njit(cache=True)
+def dstar_cells_changed(pc, wp, g, rhs, pos, hv, k1, k2, size, cells, t, s, hscale, km):  # pragma: no cover
+    """Re-derive rhs of ``cells`` (flat indices whose outgoing steps changed) and requeue."""
+    sr, sc = s // wp, s % wp
+    for q in range(cells.size):
+        u = cells[q]
+        if u != t:
+            rhs[u] = best_rhs(pc, wp, g, u)
+        hv, k1, k2, size = dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, u, sr, sc, hscale, km)
+    return hv, k1, k2, size
+
+
+@njit(cache=True)
+def dstar_rekey(wp, g, rhs, pos, hv, k1, k2, size, s, hscale):  # pragma: no cover - compiled
+    """Recompute every queued key from start s with km = 0, then restore the heap order."""
+    sr, sc = s // wp, s % wp
+    for p in range(size):
+        v = hv[p]
+        m = g[v] if g[v] < rhs[v] else rhs[v]
+        k1[p], k2[p] = m + octile(v, sr, sc, wp, hscale), m
+    for p in range(size // 2 - 1, -1, -1):
+        _sift_down(hv, k1, k2, pos, p, size)
+
+
+@njit(cache=True)
+def dstar_extract(pc, wp, g, s, t, max_steps):  # pragma: no cover - compiled
+    """Walk from s by least step cost + g, at most max_steps steps (or to t).
+
+    Returns (flat indices, their total step cost, ok); ok is False when the walk does
+    not make g fall strictly (a stale g that could send it in a circle).
+    """
+    out = np.empty(min(max_steps, pc.size) + 1, np.int64)
+    out[0] = s
+    m = 1
+    u = s
+    total = 0.0
+    while u != t and m <= max_steps:
+        best, bv, bw = INF, -1, INF
+        for k in range(8):
+            w = step_cost(pc, u, k, wp)
+            if w == INF:
+                continue
+            v = u + DROW[k] * wp + DCOL[k]
+            x = w + g[v]
+            if x < best:
+                best, bv, bw = x, v, w
+        if bv < 0 or not g[bv] < g[u] and u != s:
+            return out[:m], total, False
+        total += bw
+        out[m] = bv
+        m += 1
+        u = bv
+    return out[:m], total, True
