@@ -1,4 +1,4 @@
-"""Tests of visnav.geometry: camera model, homographies, fitting, top-down warp, SE(2)."""
+"""Tests of visnav.geometry: camera model, homographies, fitting, top-down warp."""
 
 from __future__ import annotations
 
@@ -205,82 +205,7 @@ def test_warp_to_ground_linear_for_float_and_shape_check():
         g.warp_to_ground(np.zeros((10, 10)), CAM)
 
 
-# --------------------------------------------------------------------------- SE(2)
-
-
-POSES = np.array([[1.0, 2.0, 0.5], [-3.0, 0.5, -2.9], [0.0, 0.0, 3.1], [10.0, -4.0, 1.2]])
-
-
-def test_se2_inverse_identities():
-    ident = g.se2_compose(POSES, g.se2_inverse(POSES))
-    np.testing.assert_allclose(ident, 0, atol=1e-12)
-    np.testing.assert_allclose(g.se2_compose(g.se2_inverse(POSES), POSES), 0, atol=1e-12)
-    np.testing.assert_allclose(g.se2_inverse(g.se2_inverse(POSES)), POSES, atol=1e-12)
-
-
-def test_se2_compose_associative_and_relative():
-    a, b, c = POSES[0], POSES[1], POSES[3]
-    left = g.se2_compose(g.se2_compose(a, b), c)
-    right = g.se2_compose(a, g.se2_compose(b, c))
-    np.testing.assert_allclose(left, right, atol=1e-12)
-    np.testing.assert_allclose(g.se2_compose(a, g.se2_relative(a, c)), c, atol=1e-12)
-
-
-def test_se2_known_values():
-    # Facing +y (theta = 90 deg), a point 1 m ahead lies at +y in the world.
-    np.testing.assert_allclose(g.se2_apply([0, 0, math.pi / 2], [1.0, 0.0]), [0.0, 1.0], atol=1e-12)
-    np.testing.assert_allclose(g.se2_relative([1, 1, 0], [2, 1, 0.3]), [1, 0, 0.3], atol=1e-12)
-    assert g.wrap_angle(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
-
-
-def test_se2_apply_matches_compose():
-    pts = np.array([[1.0, 0.5], [-2.0, 3.0]])
-    via = g.se2_compose(POSES[1], np.column_stack([pts, np.zeros(2)]))[:, :2]
-    np.testing.assert_allclose(g.se2_apply(POSES[1], pts), via, atol=1e-12)
-    # One point under many poses, and one pose per point.
-    many = g.se2_apply(POSES, [1.0, 0.5])
-    assert many.shape == (4, 2)
-    np.testing.assert_allclose(many[1], g.se2_apply(POSES[1], [1.0, 0.5]), atol=1e-12)
-    with pytest.raises(ValueError, match="one per point"):
-        g.se2_apply(POSES, np.zeros((3, 2)))
-
-
-def test_integrate_chains_increments():
-    inc = np.tile([1.0, 0.0, math.pi / 2], (4, 1))
-    traj = g.integrate(inc)
-    assert traj.shape == (5, 3)
-    np.testing.assert_allclose(traj[:, :2], [[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]], atol=1e-12)
-    # Round trip: relative motions of a trajectory integrate back to it.
-    rel = g.se2_relative(POSES[:-1], POSES[1:])
-    np.testing.assert_allclose(g.integrate(rel, start=POSES[0]), POSES, atol=1e-9)
-
-
-def test_se2_errors():
-    with pytest.raises(ValueError, match="shape"):
-        g.se2_compose(np.zeros(2), np.zeros(3))
-    with pytest.raises(ValueError, match="same length"):
-        g.se2_compose(np.zeros((2, 3)), np.zeros((3, 3)))
-    with pytest.raises(ValueError, match="finite"):
-        g.se2_inverse([0, np.nan, 0])
-    with pytest.raises(ValueError, match=r"shape \(N, 3\)"):
-        g.integrate(np.zeros((3, 2)))
-
-
 # --------------------------------------------------------------------------- properties
-
-_coord = st.floats(-50, 50, allow_nan=False)
-_angle = st.floats(-math.pi, math.pi, allow_nan=False)
-_pose = st.tuples(_coord, _coord, _angle)
-
-
-@settings(max_examples=60, deadline=None)
-@given(_pose, _pose)
-def test_se2_relative_then_compose_returns_b(a, b):
-    rel = g.se2_relative(a, b)
-    back = g.se2_compose(a, rel)
-    np.testing.assert_allclose(back[:2], b[:2], atol=1e-9)
-    assert abs(g.wrap_angle(back[2] - b[2])) < 1e-9
-
 
 @settings(max_examples=60, deadline=None)
 @given(st.floats(0, 319), st.floats(25, 239))

@@ -14,7 +14,8 @@ import pytest
 
 from visnav import motion
 from visnav.cli import main
-from visnav.geometry import default_camera, ground_homography, horizon_row, integrate
+from visnav.geometry import default_camera, ground_homography, horizon_row
+from visnav.se2 import integrate
 from visnav.metrics import trajectory as tm
 
 CAM = default_camera()

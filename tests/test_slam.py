@@ -19,23 +19,6 @@ def _fd_jacobian(f, x, eps=1e-6):
     return np.stack(cols, axis=-1)
 
 
-# ----------------------------------------------------------------------- SE(2)
-
-
-def test_compose_known_value_and_relative_inverts_it():
-    pose = np.array([1.0, 2.0, np.pi / 2])
-    out = slam.compose(pose, [1.0, 0.5, np.pi / 2])
-    # Forward is +y, left is -x at heading pi/2.
-    np.testing.assert_allclose(out, [0.5, 3.0, -np.pi], atol=1e-12)
-    np.testing.assert_allclose(slam.relative(pose, out), [1.0, 0.5, np.pi / 2], atol=1e-12)
-
-
-def test_integrate_odometry_square():
-    u = np.tile([1.0, 0.0, np.pi / 2], (4, 1))
-    poses = slam.integrate_odometry(u)
-    np.testing.assert_allclose(poses[:, :2], [[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]], atol=1e-12)
-
-
 # ----------------------------------------------------------- observation models
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from visnav import geometry as g
+from visnav import se2
 from visnav import synth
 from visnav.color import THESIS_THETA_DEG, angle_from_peaks, log_chroma
 from visnav.image import load_mask, load_rgb
@@ -171,7 +172,7 @@ def test_rendered_frame_invariant_agrees_in_shadow_and_sun(world):
     # A building beside the start of the path throws its shadow across the path at noon.
     pose = synth.trajectory(world, 1, start_m=1.0, wobble_m=0.0)[0]
     lt = synth.Lighting.at(12.0, "clear")
-    ahead = g.se2_apply(pose, [3.0, 0.0])
+    ahead = se2.transform_points(pose, [3.0, 0.0])
     d = lt.shadow_direction()
     base = ahead - d * 4.0 + np.array([0.0, 0.0])
     b = synth.Caster("building", float(base[0]), float(base[1]), height_m=6.0, radius_m=1.0,
@@ -267,7 +268,7 @@ def test_path_mask_agrees_with_homography_and_world_map(world):
     sel = f.ground_mask
     uv = np.column_stack([u[sel], v[sel]])
     xy_robot, _ = g.apply_homography(f.homography, uv)
-    on_path = world.sample_path(g.se2_apply(f.pose, xy_robot))
+    on_path = world.sample_path(se2.transform_points(f.pose, xy_robot))
     agree = (on_path == f.path_mask[sel]).mean()
     assert agree > 0.999
     assert f.path_mask[sel].sum() > 1000
@@ -344,7 +345,7 @@ def test_sequence_follows_the_path_with_true_poses(world):
     steps = np.hypot(*np.diff(seq.poses[:, :2], axis=0).T)
     np.testing.assert_allclose(steps, 0.2, rtol=0.05)
     assert rel[-1, 0] > 0.9  # moving forward
-    np.testing.assert_allclose(g.integrate(seq.increments), rel, atol=1e-9)
+    np.testing.assert_allclose(se2.integrate(seq.increments), rel, atol=1e-9)
     for i, f in enumerate(seq.frames):
         np.testing.assert_allclose(f.relative_pose, rel[i], atol=1e-9)
         assert f.linear is None  # not kept by default in sequences

@@ -1,4 +1,4 @@
-"""Ground-plane geometry: the pinhole camera, image <-> ground homographies, SE(2) poses.
+"""Ground-plane geometry: the pinhole camera and image <-> ground homographies.
 
 Conventions
 -----------
@@ -16,9 +16,7 @@ Top-down rasters (:class:`GroundGrid`) are laid out as the robot sees the ground
 above, robot at the bottom centre looking up the page: row 0 is the farthest forward
 (``x = x_max``), column 0 the farthest left (``y = y_max``).
 
-SE(2) poses are ``(x, y, theta)`` arrays in metres and radians, ``theta`` counter-clockwise
-from the world ``x`` axis and wrapped to ``[-pi, pi)``. Every SE(2) function accepts a
-single pose ``(3,)`` or a stack ``(N, 3)``.
+SE(2) poses (``(x, y, theta)``, metres and radians) live in :mod:`visnav.se2`.
 """
 
 from __future__ import annotations
@@ -48,12 +46,6 @@ __all__ = [
     "GroundGrid",
     "GroundRaster",
     "warp_to_ground",
-    "wrap_angle",
-    "se2_compose",
-    "se2_inverse",
-    "se2_apply",
-    "se2_relative",
-    "integrate",
 ]
 
 
@@ -663,137 +655,3 @@ def warp_to_ground(image_or_mask: Any, camera: Camera,
     zero = np.zeros((), out.dtype)
     out = np.where(valid[..., None] if out.ndim == 3 else valid, out, zero)
     return GroundRaster(data=out, valid=valid, grid=grid)
-
-
-# --------------------------------------------------------------------------- SE(2)
-
-
-def wrap_angle(theta: Any) -> np.ndarray | float:
-    """Wrap angles (radians) to ``[-pi, pi)``."""
-    t = np.asarray(theta, dtype=np.float64)
-    out = (t + np.pi) % (2 * np.pi) - np.pi
-    return float(out) if out.ndim == 0 else out
-
-
-def _as_poses(p: Any, name: str) -> tuple[np.ndarray, bool]:
-    arr = np.asarray(p, dtype=np.float64)
-    single = arr.ndim == 1
-    if single:
-        arr = arr[None, :]
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must be a pose (3,) or a stack of poses (N, 3), got shape {np.shape(p)}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must hold finite values, got NaN or inf")
-    return arr, single
-
-
-def _out(arr: np.ndarray, single: bool) -> np.ndarray:
-    return arr[0] if single else arr
-
-
-def se2_compose(a: Any, b: Any) -> np.ndarray:
-    """Compose SE(2) poses: ``a ⊕ b``, pose ``b`` (given in ``a``'s frame) taken to the world.
-
-    Parameters
-    ----------
-    a, b : (3,) or (N, 3) array_like
-        Poses ``(x, y, theta)``; a single pose broadcasts against a stack.
-
-    Returns
-    -------
-    (3,) or (N, 3) float64
-    """
-    A, sa = _as_poses(a, "a")
-    B, sb = _as_poses(b, "b")
-    if len(A) != len(B) and 1 not in (len(A), len(B)):
-        raise ValueError(f"a and b must be stacks of the same length or single poses, got {len(A)} and {len(B)}")
-    c, s = np.cos(A[:, 2]), np.sin(A[:, 2])
-    x = A[:, 0] + c * B[:, 0] - s * B[:, 1]
-    y = A[:, 1] + s * B[:, 0] + c * B[:, 1]
-    t = wrap_angle(A[:, 2] + B[:, 2])
-    return _out(np.column_stack([x, y, np.atleast_1d(t)]), sa and sb)
-
-
-def se2_inverse(a: Any) -> np.ndarray:
-    """Inverse SE(2) pose: ``se2_compose(a, se2_inverse(a)) == 0``.
-
-    Parameters
-    ----------
-    a : (3,) or (N, 3) array_like
-
-    Returns
-    -------
-    (3,) or (N, 3) float64
-    """
-    A, sa = _as_poses(a, "a")
-    c, s = np.cos(A[:, 2]), np.sin(A[:, 2])
-    x = -(c * A[:, 0] + s * A[:, 1])
-    y = -(-s * A[:, 0] + c * A[:, 1])
-    t = wrap_angle(-A[:, 2])
-    return _out(np.column_stack([x, y, np.atleast_1d(t)]), sa)
-
-
-def se2_apply(pose: Any, xy: Any) -> np.ndarray:
-    """Map points from a pose's (robot) frame to the world frame.
-
-    Parameters
-    ----------
-    pose : (3,) or (N, 3) array_like
-        One pose for all points, or one pose per point.
-    xy : (N, 2) or (2,) array_like
-        Points in the robot frame, metres; a single point broadcasts against N poses.
-
-    Returns
-    -------
-    (N, 2) or (2,) float64 points in the world frame.
-    """
-    P, sp = _as_poses(pose, "pose")
-    Q, sq = _as_points(xy, "xy")
-    if len(P) != 1 and len(Q) != 1 and len(P) != len(Q):
-        raise ValueError(f"pose must be a single pose or one per point, got {len(P)} poses for {len(Q)} points")
-    c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
-    x = P[:, 0] + c * Q[:, 0] - s * Q[:, 1]
-    y = P[:, 1] + s * Q[:, 0] + c * Q[:, 1]
-    return _out(np.column_stack([x, y]), sq and sp)
-
-
-def se2_relative(a: Any, b: Any) -> np.ndarray:
-    """Pose ``b`` expressed in pose ``a``'s frame: ``se2_inverse(a) ⊕ b``.
-
-    ``se2_compose(a, se2_relative(a, b)) == b``.
-    """
-    return se2_compose(se2_inverse(a), b)
-
-
-def integrate(increments: Any, start: Any = (0.0, 0.0, 0.0)) -> np.ndarray:
-    """Chain relative motions into a trajectory.
-
-    Parameters
-    ----------
-    increments : (N, 3) array_like
-        Motion from pose k to pose k+1, each in pose k's frame (x forward, y left, dtheta).
-    start : (3,) array_like
-        The first pose.
-
-    Returns
-    -------
-    (N + 1, 3) float64 poses, the first being ``start``.
-    """
-    inc = np.asarray(increments, dtype=np.float64)
-    if inc.ndim == 1 and inc.size == 0:
-        inc = inc.reshape(0, 3)
-    if inc.ndim != 2 or inc.shape[1] != 3:
-        raise ValueError(f"increments must have shape (N, 3), got {np.shape(increments)}")
-    if not np.all(np.isfinite(inc)):
-        raise ValueError("increments must hold finite values, got NaN or inf")
-    s, _ = _as_poses(start, "start")
-    if len(s) != 1:
-        raise ValueError(f"start must be a single pose (3,), got shape {np.shape(start)}")
-    # Cumulative headings first, then rotate every translation by the heading before it.
-    theta = s[0, 2] + np.concatenate([[0.0], np.cumsum(inc[:, 2])])
-    c, sn = np.cos(theta[:-1]), np.sin(theta[:-1])
-    dx = c * inc[:, 0] - sn * inc[:, 1]
-    dy = sn * inc[:, 0] + c * inc[:, 1]
-    x = s[0, 0] + np.concatenate([[0.0], np.cumsum(dx)])
-    y = s[0, 1] + np.concatenate([[0.0], np.cumsum(dy)])
-    return np.column_stack([x, y, wrap_angle(theta)])

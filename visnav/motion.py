@@ -49,7 +49,8 @@ import cv2
 import numpy as np
 
 from visnav._checks import check_int, check_mask, check_positive
-from visnav.geometry import GroundGrid, ground_homography, horizon_row, integrate, se2_apply
+from visnav.geometry import GroundGrid, ground_homography, horizon_row
+from visnav.se2 import integrate, transform_points
 
 __all__ = [
     "METHODS",
@@ -671,7 +672,7 @@ def _block_between(a: _BlockState, b: _BlockState, ctx: _Context, *, block_cells
     # block; this also recovers blocks whose coarse match was ambiguous.
     pad_f = 2 * pad + 4
     full = cv2.copyMakeBorder(prev, pad_f, pad_f, pad_f, pad_f, cv2.BORDER_CONSTANT, value=_OUTSIDE)
-    expected = g.to_cell(se2_apply(inc, q)) - half
+    expected = g.to_cell(transform_points(inc, q)) - half
     found, idx = _block_search(full, pad_f, b.top, blocks, expected, (3, 3, 3), bs)
     if len(idx) >= _MIN_BLOCKS:
         # Within the few cells searched, a least-squares fit with one round of outlier

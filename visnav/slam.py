@@ -53,12 +53,9 @@ from typing import Any, Literal
 import numpy as np
 
 from visnav._checks import check_int, check_positive
+from visnav.se2 import compose_unchecked, integrate, relative_unchecked, wrap_angle
 
 __all__ = [
-    "wrap_angle",
-    "compose",
-    "relative",
-    "integrate_odometry",
     "range_bearing_predict",
     "range_bearing_jacobian",
     "range_bearing_inverse",
@@ -93,59 +90,6 @@ _LOG_TWO_PI = float(np.log(_TWO_PI))
 # Below this distance (metres) a landmark is treated as on top of the robot, where the
 # bearing is undefined; predictions clamp to it instead of dividing by zero.
 _MIN_RANGE = 1e-9
-
-
-# --------------------------------------------------------------------------- SE(2)
-
-
-def wrap_angle(a: Any) -> np.ndarray:
-    """Wrap angles (radians) to ``[-pi, pi)``; any shape, float64 out."""
-    a = np.asarray(a, dtype=np.float64)
-    return (a + np.pi) % _TWO_PI - np.pi
-
-
-def compose(poses: Any, increments: Any) -> np.ndarray:
-    """Compose poses with robot-frame increments: ``pose (+) u``.
-
-    Parameters
-    ----------
-    poses : (..., 3) array_like
-        ``(x, y, theta)`` in the world frame, metres and radians.
-    increments : (..., 3) array_like
-        ``(dx, dy, dtheta)`` in the robot frame of ``poses``; broadcast against ``poses``.
-
-    Returns
-    -------
-    (..., 3) float64 array
-        The new poses, ``theta`` wrapped to ``[-pi, pi)``.
-    """
-    p = np.asarray(poses, dtype=np.float64)
-    u = np.asarray(increments, dtype=np.float64)
-    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
-    x = p[..., 0] + c * u[..., 0] - s * u[..., 1]
-    y = p[..., 1] + s * u[..., 0] + c * u[..., 1]
-    th = wrap_angle(p[..., 2] + u[..., 2])
-    return np.stack(np.broadcast_arrays(x, y, th), axis=-1)
-
-
-def relative(a: Any, b: Any) -> np.ndarray:
-    """The increment ``u`` with ``compose(a, u) == b``, in the robot frame of ``a``; (..., 3)."""
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
-    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-    return np.stack(np.broadcast_arrays(c * dx + s * dy, -s * dx + c * dy,
-                                        wrap_angle(b[..., 2] - a[..., 2])), axis=-1)
-
-
-def integrate_odometry(increments: Any, start: Any = (0.0, 0.0, 0.0)) -> np.ndarray:
-    """Dead reckoning: chain ``(T-1, 3)`` robot-frame increments from ``start`` into (T, 3) poses."""
-    u = _as_array(increments, "increments", (None, 3))
-    out = np.empty((u.shape[0] + 1, 3))
-    out[0] = _as_array(start, "start", (3,))
-    for t in range(u.shape[0]):  # a recurrence over time, not over particles
-        out[t + 1] = compose(out[t], u[t])
-    return out
 
 
 # --------------------------------------------------------------- observation models
@@ -798,7 +742,7 @@ class FastSLAM:
         """
         inc = _as_array(u, "u", (3,))
         noisy = inc + self.rng.standard_normal((self.n_particles, 3)) * self.motion_std
-        self.poses = compose(self.poses, noisy)
+        self.poses = compose_unchecked(self.poses, noisy)
 
     # -- landmark update -------------------------------------------------------------
 
@@ -1351,7 +1295,7 @@ def simulate(
     fov = check_positive(fov_deg, "fov_deg")
     if fov > 360.0:
         raise ValueError(f"fov_deg must be in (0, 360], got {fov_deg!r}")
-    odo = relative(X[:-1], X[1:]) + rng.standard_normal((X.shape[0] - 1, 3)) * sd
+    odo = relative_unchecked(X[:-1], X[1:]) + rng.standard_normal((X.shape[0] - 1, 3)) * sd
     odo[:, 2] = wrap_angle(odo[:, 2])
     rb = range_bearing_predict(X[:, None, :], lm[None, :, :])  # (T, N, 2)
     visible = (rb[..., 0] <= rmax) & (rb[..., 0] > 1e-6) & (np.abs(rb[..., 1]) <= np.radians(fov) / 2)
@@ -1481,7 +1425,7 @@ def run_simulation(
         n_reset += d.weights_reset
         e = f.estimate()
         est[t], std[t] = e.pose, e.std
-    odo = integrate_odometry(sim.odometry, sim.truth[0])
+    odo = integrate(sim.odometry, sim.truth[0])
     e = f.estimate("best")
     if association == "known":
         lm, seen = e.landmarks, e.seen

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from visnav import slam
+from visnav import se2, slam
 from visnav.bench import Case
 
 N_LANDMARKS = 50
@@ -66,7 +66,7 @@ def loop_step(
     R = model.noise_cov
     noise = rng.standard_normal((P, 3)) * motion_std
     for k, p in enumerate(particles):
-        p.pose = slam.compose(p.pose, u + noise[k])
+        p.pose = se2.compose_unchecked(p.pose, u + noise[k])
     for p in particles:
         for m in range(z.shape[0]):
             j = int(ids[m])

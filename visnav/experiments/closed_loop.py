@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from visnav import geometry, motion, planning, segment, synth
+from visnav import geometry, motion, planning, se2, segment, synth
 from visnav._checks import check_int, check_positive
 from visnav.experiments._report import figure
 from visnav.mapping import ViewMap
@@ -266,7 +266,7 @@ def _command(path_xy: np.ndarray, pose: np.ndarray, cfg: LoopConfig) -> tuple[fl
     ahead = np.nonzero(d >= cfg.lookahead_m)[0]
     target = path_xy[ahead[0]] if len(ahead) else path_xy[-1]
     bearing = math.atan2(target[1] - pose[1], target[0] - pose[0])
-    turn = float(geometry.wrap_angle(bearing - pose[2]))
+    turn = float(se2.wrap_angle(bearing - pose[2]))
     lim = math.radians(cfg.max_turn_deg)
     turn = max(-lim, min(lim, turn))
     # Slow down for sharp turns so the camera keeps seeing the path.
@@ -324,7 +324,7 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
     camera = geometry.default_camera()
     lighting = synth.Lighting.at(cfg.time_of_day, cfg.weather)
     sensor = synth.Sensor.broadband()
-    goal_xy = geometry.se2_apply(geometry.se2_inverse(start_world), goal_world)
+    goal_xy = se2.transform_points(se2.inverse(start_world), goal_world)
 
     space = cfg.odometry_space
     detect = _DETECTORS[pipeline]
@@ -346,7 +346,7 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
 
     for step in range(max_steps):
         t0 = time.perf_counter()
-        world_pose = geometry.se2_compose(start_world, true_pose)
+        world_pose = se2.compose(start_world, true_pose)
         frame = synth.render_frame(world, world_pose, camera, lighting, sensor, rng=rng, keep_linear=False)
         t1 = time.perf_counter()
         render_ms.append((t1 - t0) * 1e3)
@@ -360,10 +360,10 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
             # one (or far from it) the robot dead-reckons its own command.
             cmd = _arc(*command)
             agree = (est.ok and np.hypot(*(est.increment[:2] - cmd[:2])) <= cfg.gate_m
-                     and abs(float(geometry.wrap_angle(est.dtheta - cmd[2]))) <= math.radians(cfg.gate_deg))
+                     and abs(float(se2.wrap_angle(est.dtheta - cmd[2]))) <= math.radians(cfg.gate_deg))
             inc = est.increment if agree else cmd
             used_camera.append(agree)
-            est_pose = geometry.se2_compose(est_pose, inc)
+            est_pose = se2.compose(est_pose, inc)
         vm.add(mask.astype(np.float32), est_pose)
         new_cost = pg.costs_from(vm)
         here = pg.cell(est_pose[:2])
@@ -393,12 +393,12 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
         noisy = _arc(dist * (1.0 + cfg.noise_forward * rng.standard_normal()),
                      turn + math.radians(cfg.noise_turn_deg) * rng.standard_normal())
         noisy[1] += cfg.noise_lateral_m * rng.standard_normal()
-        true_pose = geometry.se2_compose(true_pose, noisy)
+        true_pose = se2.compose(true_pose, noisy)
         driven += float(np.hypot(noisy[0], noisy[1]))
         prev_frame, prev_mask = frame.rgb, mask
         true_poses.append(true_pose.copy())
         est_poses.append(est_pose.copy())
-        on_path = bool(world.sample_path(geometry.se2_compose(start_world, true_pose)[:2][None])[0])
+        on_path = bool(world.sample_path(se2.compose(start_world, true_pose)[:2][None])[0])
         off_path = 0 if on_path else off_path + 1
         if off_path >= cfg.off_path_limit:
             reason = "left_path"

@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from visnav import slam
+from visnav import se2, slam
 from visnav.experiments._report import figure
 
 PATHS = ("straight", "curved", "loop", "s_curve", "synth_winding")
@@ -106,7 +106,7 @@ def _synth_path(layout: str, n_steps: int, step_length: float) -> np.ndarray:
             poses = synth.trajectory(world, n_steps, step_m=step_length, lookahead_m=0.0, rng=0)
         except ValueError:
             continue  # the world's path is too short for the drive: try a larger world
-        return slam.relative(poses[0], poses)
+        return se2.relative(poses[0], poses)
     raise ValueError(f"no synthetic {layout!r} world up to {math.ceil(size)} m holds a {length:.0f} m drive")
 
 
@@ -458,7 +458,7 @@ def track_keypoints(seq, space: str = "gray", contrast_threshold: float = 0.01, 
     relabel[long_enough] = np.arange(int(long_enough.sum()))
     track = [np.where(tr >= 0, relabel[np.maximum(tr, 0)], -1) for tr in track]
     n_tracks = int(long_enough.sum())
-    truth = slam.relative(seq.poses[0], seq.poses)
+    truth = se2.relative(seq.poses[0], seq.poses)
     obs, ids = [], []
     sums = np.zeros((n_tracks, 2))
     counts = np.zeros(n_tracks)
@@ -500,7 +500,7 @@ def keypoint_slam(tracks: KeypointTracks, n_particles: int = 100, motion_std=(0.
         f.update(tracks.observations[t], ids=tracks.ids[t])
         e = f.estimate()
         est[t], std[t] = e.pose, e.std
-    odo = slam.integrate_odometry(vo)
+    odo = se2.integrate(vo)
     e = f.estimate("best")
     seen = e.seen[: tracks.landmarks_true.shape[0]]
     lm_err = np.linalg.norm(e.landmarks[: seen.size][seen] - tracks.landmarks_true[seen], axis=1)

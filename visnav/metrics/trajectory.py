@@ -34,6 +34,7 @@ import numpy as np
 
 # Trajectory files (TUM, KITTI, CSV) are read here too, so scores start from a file.
 from visnav.io import TimedPoses, associate, read_trajectory
+from visnav.se2 import relative_unchecked, wrap_angle
 
 __all__ = [
     "TimedPoses",
@@ -67,32 +68,6 @@ def _check_pair(est: Any, truth: Any) -> tuple[np.ndarray, np.ndarray]:
     if e.shape != t.shape:
         raise ValueError(f"est and truth must have the same shape, got {e.shape} and {t.shape}")
     return e, t
-
-
-def _wrap(a: np.ndarray | float) -> np.ndarray:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
-
-
-def _to_start_frame(poses: np.ndarray) -> np.ndarray:
-    """Express every pose in the frame of the first one."""
-    x0, y0, t0 = poses[0]
-    c, s = np.cos(t0), np.sin(t0)
-    d = poses[:, :2] - (x0, y0)
-    out = np.empty_like(poses)
-    out[:, 0] = c * d[:, 0] + s * d[:, 1]
-    out[:, 1] = -s * d[:, 0] + c * d[:, 1]
-    out[:, 2] = _wrap(poses[:, 2] - t0)
-    return out
-
-
-def _relative(poses: np.ndarray, delta: int) -> np.ndarray:
-    """Relative poses ``inv(P_i) P_{i+delta}``, shape (T - delta, 3)."""
-    a, b = poses[:-delta], poses[delta:]
-    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
-    d = b[:, :2] - a[:, :2]
-    return np.stack(
-        [c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], _wrap(b[:, 2] - a[:, 2])], axis=1
-    )
 
 
 @dataclass(frozen=True)
@@ -161,7 +136,7 @@ def align_se2(est: Any, truth: Any) -> tuple[np.ndarray, float, np.ndarray]:
     shift = mt - R @ me
     aligned = np.empty_like(e)
     aligned[:, :2] = e[:, :2] @ R.T + shift
-    aligned[:, 2] = _wrap(e[:, 2] + angle)
+    aligned[:, 2] = wrap_angle(e[:, 2] + angle)
     return aligned, angle, shift
 
 
@@ -171,7 +146,7 @@ def absolute_trajectory_error(est: Any, truth: Any, align: bool = True) -> float
     if align:
         e = align_se2(e, t)[0]
     else:
-        e, t = _to_start_frame(e), _to_start_frame(t)
+        e, t = relative_unchecked(e[0], e), relative_unchecked(t[0], t)
     return float(np.sqrt(np.mean(np.sum((e[:, :2] - t[:, :2]) ** 2, axis=1))))
 
 
@@ -193,9 +168,10 @@ def relative_pose_error(est: Any, truth: Any, delta: int = 1) -> tuple[float, fl
         raise ValueError(f"delta must be an integer >= 1, got {delta!r}")
     if len(e) <= delta:
         return 0.0, 0.0, 0.0
-    re, rt = _relative(e, delta), _relative(t, delta)
+    re = relative_unchecked(e[:-delta], e[delta:])
+    rt = relative_unchecked(t[:-delta], t[delta:])
     err = np.hypot(re[:, 0] - rt[:, 0], re[:, 1] - rt[:, 1])
-    rot = np.degrees(np.abs(_wrap(re[:, 2] - rt[:, 2])))
+    rot = np.degrees(np.abs(wrap_angle(re[:, 2] - rt[:, 2])))
     dist = float(np.sum(np.hypot(rt[:, 0], rt[:, 1])))
     per_m = float(np.sum(err) / dist) if dist > 0 else 0.0
     return float(np.sqrt(np.mean(err**2))), float(np.sqrt(np.mean(rot**2))), per_m
@@ -204,7 +180,7 @@ def relative_pose_error(est: Any, truth: Any, delta: int = 1) -> tuple[float, fl
 def end_point_drift(est: Any, truth: Any) -> tuple[float, float]:
     """End-point error (metres) and that error over the true path length (percent)."""
     e, t = _check_pair(est, truth)
-    e, t = _to_start_frame(e), _to_start_frame(t)
+    e, t = relative_unchecked(e[0], e), relative_unchecked(t[0], t)
     err = float(np.hypot(*(e[-1, :2] - t[-1, :2])))
     length = path_length(t)
     return err, (100.0 * err / length if length > 0 else 0.0)

@@ -37,7 +37,8 @@ import cv2
 import numpy as np
 
 from visnav._checks import check_int, check_positive
-from visnav.geometry import Camera, default_camera, ground_homography, horizon_row, se2_relative
+from visnav.geometry import Camera, default_camera, ground_homography, horizon_row
+from visnav.se2 import relative
 from visnav.synth.lighting import Lighting
 from visnav.synth.spectra import MATERIALS, Sensor, linear_to_srgb, planck, reflectance
 from visnav.synth.world import World
@@ -152,7 +153,7 @@ class Frame:
     @property
     def relative_pose(self) -> np.ndarray:
         """(3,) pose in the start pose's frame (x forward, y left of the start)."""
-        return se2_relative(self.start_pose, self.pose)
+        return relative(self.start_pose, self.pose)
 
 
 # --------------------------------------------------------------------------- physics

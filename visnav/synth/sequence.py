@@ -10,7 +10,8 @@ from typing import Any, Sequence as Seq
 import numpy as np
 
 from visnav._checks import check_int, check_positive
-from visnav.geometry import Camera, GroundGrid, GroundRaster, default_camera, se2_apply, se2_relative
+from visnav.geometry import Camera, GroundGrid, GroundRaster, default_camera
+from visnav.se2 import inverse, relative, transform_points
 from visnav.synth.lighting import WEATHERS, Lighting
 from visnav.synth.render import Capture, Frame, render_frame
 from visnav.synth.spectra import Sensor
@@ -55,12 +56,12 @@ class Sequence:
     @property
     def relative_poses(self) -> np.ndarray:
         """(T, 3) poses in the first pose's frame (x forward, y left of the start)."""
-        return se2_relative(self.poses[0], self.poses)
+        return relative(self.poses[0], self.poses)
 
     @property
     def increments(self) -> np.ndarray:
         """(T - 1, 3) true motion from frame k to k + 1, in frame k's frame."""
-        return se2_relative(self.poses[:-1], self.poses[1:])
+        return relative(self.poses[:-1], self.poses[1:])
 
     @property
     def world_map(self) -> GroundRaster:
@@ -100,12 +101,12 @@ def path_map(world: World, frame_pose: Any, extent_m: tuple[float, float, float,
     if extent_m is None:
         h = world.size_m / 2.0
         corners = np.array([[-h, -h], [-h, h], [h, -h], [h, h]])
-        local = se2_apply(se2_relative(pose, np.zeros(3)), corners)
+        local = transform_points(inverse(pose), corners)
         extent_m = (float(local[:, 0].min()), float(local[:, 0].max()),
                     float(local[:, 1].min()), float(local[:, 1].max()))
     grid = GroundGrid(tuple(extent_m), m_per_cell)  # type: ignore[arg-type]
     x, y = grid.centres()
-    pts = se2_apply(pose, np.column_stack([x.ravel(), y.ravel()]))
+    pts = transform_points(pose, np.column_stack([x.ravel(), y.ravel()]))
     h = world.size_m / 2.0
     inside = (np.abs(pts[:, 0]) < h) & (np.abs(pts[:, 1]) < h)
     data = world.sample_path(pts)
@@ -362,7 +363,7 @@ def render_scenes(n: int, seed: int = 0, camera: Camera | None = None,
             pose[1] += math.cos(base[2]) * lateral
             # The robot stands on the path: the ground seen at the bottom centre of the
             # image, and a little beyond, must be path.
-            ahead = se2_apply(pose, np.array([[1.1, 0.0], [1.6, 0.0], [1.3, 0.2], [1.3, -0.2]]))
+            ahead = transform_points(pose, np.array([[1.1, 0.0], [1.6, 0.0], [1.3, 0.2], [1.3, -0.2]]))
             if world.sample_path(ahead).all():
                 break
         lt = Lighting.at(float(rng.uniform(t0, t1)), str(rng.choice(weathers, p=wprob / wprob.sum())))
