@@ -205,6 +205,18 @@ def test_warp_to_ground_linear_for_float_and_shape_check():
         g.warp_to_ground(np.zeros((10, 10)), CAM)
 
 
+def test_ground_grid_lateral_widens_the_view():
+    narrow = g.ground_grid(CAM)
+    wide = g.ground_grid(CAM, lateral=1.0)
+    assert wide.extent_m[:2] == narrow.extent_m[:2]
+    assert wide.extent_m[3] > 2 * narrow.extent_m[3]
+
+
+def test_ground_grid_error_lateral():
+    with pytest.raises(ValueError, match="lateral must be in"):
+        g.ground_grid(CAM, lateral=1.5)
+
+
 # --------------------------------------------------------------------------- properties
 
 @settings(max_examples=60, deadline=None)

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from visnav import motion
+from visnav import geometry, motion
 from visnav.cli import main
 from visnav.geometry import default_camera, ground_homography, horizon_row
 from visnav.se2 import integrate
@@ -93,7 +93,7 @@ def test_fit_se2_error_shape_mismatch():
 
 
 def test_ground_grid_lies_inside_the_image():
-    g = motion.ground_grid(CAM)
+    g = geometry.ground_grid(CAM)
     x0, x1, y0, y1 = g.extent_m
     assert 1.0 < x0 < x1 and y0 < 0 < y1
     top = motion.to_topdown(np.full(CAM.shape, 255, np.uint8), CAM, g)
@@ -351,18 +351,6 @@ def test_cli_odometry_error_missing_folder(tmp_path, capsys):
 def test_cli_odometry_error_empty_folder(tmp_path, capsys):
     assert main(["odometry", str(tmp_path), "--method", "block"]) == 1
     assert "no images" in capsys.readouterr().err
-
-
-def test_ground_grid_lateral_widens_the_view():
-    narrow = motion.ground_grid(CAM)
-    wide = motion.ground_grid(CAM, lateral=1.0)
-    assert wide.extent_m[:2] == narrow.extent_m[:2]
-    assert wide.extent_m[3] > 2 * narrow.extent_m[3]
-
-
-def test_ground_grid_error_lateral():
-    with pytest.raises(ValueError, match="lateral must be in"):
-        motion.ground_grid(CAM, lateral=1.5)
 
 
 # --------------------------------------------------------------------------- benchmark

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import warnings
 
+import cv2
 import numpy as np
 import pytest
 
 import visnav.cli
 from visnav import segment as sg
+from visnav.color import l2_normalize, log_chroma
 from visnav.image import load_gray, save_png
 from visnav.metrics import iou
 
@@ -234,12 +236,18 @@ def test_likelihood_detector_keeps_dark_noisy_shadow():
     assert ours > 0.95 and ours > thesis + 0.05
 
 
-def test_compiled_and_fallback_bands_agree(monkeypatch):
+def test_compiled_bands_match_float_images_and_opencv():
+    # Reference: the float L2 and log-chroma images of visnav.color, banded by cv2.inRange.
     rgb, _ = scene()
-    fast = sg.detect_path(rgb)
-    monkeypatch.setattr(sg, "_KERNEL", [None])
-    slow = sg.detect_path(rgb)
-    assert np.count_nonzero(fast.combined != slow.combined) <= 0.001 * rgb.shape[0] * rgb.shape[1]
+    lo_l2, hi_l2 = np.array([0.45, 0.4, 0.3]), np.array([0.75, 0.7, 0.65])
+    l2m, chm, both = sg._thesis_bands(rgb, lo_l2, hi_l2, -0.3, 0.1, 30.0)
+    ref_l2 = cv2.inRange(l2_normalize(rgb), tuple(lo_l2), tuple(hi_l2)) > 0
+    ref_ch = cv2.inRange(log_chroma(rgb, 30.0), -0.3, 0.1) > 0
+    assert 0 < ref_l2.sum() < ref_l2.size and 0 < ref_ch.sum() < ref_ch.size
+    tol = 0.001 * rgb.shape[0] * rgb.shape[1]  # pixels on a bound may round either way
+    assert np.count_nonzero(l2m != ref_l2) <= tol
+    assert np.count_nonzero(chm != ref_ch) <= tol
+    assert np.count_nonzero(both != (ref_l2 & ref_ch)) <= tol
 
 
 def test_error_likelihood_shadow_ratio():

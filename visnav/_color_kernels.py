@@ -1,13 +1,15 @@
-"""Compiled (numba) kernel for the whole uint8 color stage in one pass over the frame.
+"""The colour lookup tables and the compiled (numba) kernels of the uint8 colour stage.
 
-Kept apart from :mod:`visnav.color` so the compiler is loaded only when the fast path
-is first used. The kernel computes exactly the formulas of ``visnav.color``:
+One home for both, used by :mod:`visnav.color` and :mod:`visnav.segment`. The kernels
+compute exactly the formulas of ``visnav.color``:
 
 * L2 normalisation from the floored channel values (a 256-entry table);
 * log-chromaticity ``c ln r + s ln b - (c + s) ln g`` as a sum of three tables;
 * histogram equalisation of it over :data:`visnav.color.EQUALIZE_LEVELS` levels with
   OpenCV's rule (equalisation depends only on the order of values, so equalising the
-  exponential and equalising the projection itself are the same thing).
+  exponential and equalising the projection itself are the same thing);
+* the two band tests of :func:`visnav.segment.detect_path` (L2 components and
+  log-chromaticity inside per-channel bounds) without storing the float images.
 """
 
 from __future__ import annotations
@@ -16,6 +18,47 @@ import math
 
 import numpy as np
 from numba import njit
+
+__all__ = [
+    "LEVELS_U8",
+    "LN_U8",
+    "FLOORED_U8",
+    "SQUARED_U8",
+    "INV_SQUARED_U8",
+    "chroma_tables",
+    "chroma_u8",
+    "equalize_range",
+    "equalization_lut",
+    "l2_u8",
+    "path_bands_u8",
+]
+
+# Tables over the 256 uint8 levels, built once at import (a few kB). A zero channel is
+# floored to 0.5 so that its logarithm and its share of the L2 norm stay finite.
+LEVELS_U8 = np.maximum(np.arange(256, dtype=np.float64), 0.5)
+LN_U8 = np.log(LEVELS_U8 / 255.0)
+FLOORED_U8 = LEVELS_U8.astype(np.float32)
+SQUARED_U8 = (LEVELS_U8**2).astype(np.float32)
+INV_SQUARED_U8 = (1.0 / LEVELS_U8**2).astype(np.float32)
+
+_CHROMA_CACHE: dict = {}
+
+
+def chroma_tables(c: float, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """float32 tables ``(c ln r, -(c + s) ln g, s ln b)`` over the 256 levels, cached.
+
+    ``c, s`` are the cosine and sine of the projection angle; the log-chromaticity of a
+    uint8 pixel ``(r, g, b)`` is ``ln_r[r] + ln_g[g] + ln_b[b]``.
+    """
+    key = (c, s)
+    tables = _CHROMA_CACHE.get(key)
+    if tables is None:
+        tables = ((c * LN_U8).astype(np.float32), (-(c + s) * LN_U8).astype(np.float32),
+                  (s * LN_U8).astype(np.float32))
+        if len(_CHROMA_CACHE) > 64:
+            _CHROMA_CACHE.clear()
+        _CHROMA_CACHE[key] = tables
+    return tables
 
 
 @njit(cache=True, fastmath=True, boundscheck=False, nogil=True)
@@ -82,3 +125,33 @@ def l2_u8(rgb, floored, squared, out):  # pragma: no cover - compiled
             out[i, j, 0] = floored[r] * k
             out[i, j, 1] = floored[g] * k
             out[i, j, 2] = floored[b] * k
+
+
+@njit(cache=True, fastmath=True, boundscheck=False, nogil=True)
+def path_bands_u8(rgb, floored, ln_r, ln_g, ln_b, lo2, hi2, lo_c, hi_c, l2m, chm, comb):  # pragma: no cover
+    """L2 band test into ``l2m``, log-chroma band test into ``chm``, both into ``comb``.
+
+    ``lo2 = max(lo, 0)^2`` and ``hi2 = sign(hi) hi^2`` are the squared L2 bounds per
+    channel; ``lo_c, hi_c`` the log-chroma bounds. Outputs are (H, W) uint8 0 / 1.
+    """
+    rows, cols = rgb.shape[0], rgb.shape[1]
+    for i in range(rows):
+        for j in range(cols):
+            r = rgb[i, j, 0]
+            g = rgb[i, j, 1]
+            b = rgb[i, j, 2]
+            fr = floored[r]
+            fg = floored[g]
+            fb = floored[b]
+            # lo <= f / n <= hi without a square root: the components are > 0, so
+            # compare squares (lo2 = max(lo, 0)^2, so a negative bound always holds).
+            # Bitwise & on comparisons (no short-circuit) lets the loop vectorise.
+            n2 = fr * fr + fg * fg + fb * fb
+            ok1 = ((fr * fr >= lo2[0] * n2) & (fr * fr <= hi2[0] * n2)
+                   & (fg * fg >= lo2[1] * n2) & (fg * fg <= hi2[1] * n2)
+                   & (fb * fb >= lo2[2] * n2) & (fb * fb <= hi2[2] * n2))
+            v = ln_r[r] + ln_g[g] + ln_b[b]
+            ok2 = (v >= lo_c) & (v <= hi_c)
+            l2m[i, j] = ok1
+            chm[i, j] = ok2
+            comb[i, j] = ok1 & ok2

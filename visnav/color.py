@@ -32,6 +32,15 @@ import cv2
 import numpy as np
 
 from visnav._checks import check_int, check_rgb
+from visnav._color_kernels import (
+    FLOORED_U8,
+    SQUARED_U8,
+    chroma_tables,
+    chroma_u8,
+    equalization_lut,
+    equalize_range,
+    l2_u8,
+)
 
 __all__ = [
     "THESIS_THETA_DEG",
@@ -65,11 +74,6 @@ EQUALIZE_LEVELS = 4096
 # BT.601 luma weights, as MATLAB's rgb2gray and OpenCV's RGB2GRAY use.
 _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 
-# Lookup tables over the 256 uint8 levels, built once at import (a few kB).
-_LEVELS_U8 = np.maximum(np.arange(256, dtype=np.float64), 0.5)
-_LN_U8 = np.log(_LEVELS_U8 / 255.0)
-_FLOORED_U8 = _LEVELS_U8.astype(np.float32).reshape(1, 256)
-_SQUARED_U8 = (_LEVELS_U8**2).astype(np.float32)
 
 
 def _floored_float(rgb: np.ndarray) -> np.ndarray:
@@ -126,10 +130,8 @@ def l2_normalize(rgb: np.ndarray) -> np.ndarray:
     """
     arr = check_rgb(rgb, "rgb")
     if arr.dtype == np.uint8:
-        from visnav._color_kernels import l2_u8
-
         out = np.empty(arr.shape, np.float32)
-        l2_u8(np.ascontiguousarray(arr), _FLOORED_U8.ravel(), _SQUARED_U8, out)
+        l2_u8(np.ascontiguousarray(arr), FLOORED_U8, SQUARED_U8, out)
         return out
     f = _floored_float(arr)
     sq = cv2.multiply(f, f)
@@ -182,8 +184,8 @@ def log_chroma(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG) -> np.ndarr
     c, s = _projection_weights(theta_deg)
     if arr.dtype == np.uint8:
         # inv = c ln r + s ln b - (c + s) ln g: one table per channel, then a channel sum.
-        lut = np.stack([c * _LN_U8, -(c + s) * _LN_U8, s * _LN_U8], axis=-1)
-        per_channel = cv2.LUT(arr, lut.astype(np.float32).reshape(1, 256, 3))
+        lut = np.stack(chroma_tables(c, s), axis=-1)
+        per_channel = cv2.LUT(arr, lut.reshape(1, 256, 3))
         return cv2.transform(per_channel, np.ones((1, 3), np.float32)).reshape(arr.shape[:2])
     f = np.log(_floored_float(arr))
     return (c * (f[..., 0] - f[..., 1]) + s * (f[..., 2] - f[..., 1])).astype(np.float32)
@@ -211,38 +213,15 @@ class ColorStage:
     theta_deg: float
 
 
-def _stage_tables(theta_deg: float) -> tuple:
-    c, s = _projection_weights(theta_deg)
-    key = (c, s)
-    tables = _TABLE_CACHE.get(key)
-    if tables is None:
-        tables = (
-            _LEVELS_U8.astype(np.float32),
-            (_LEVELS_U8**2).astype(np.float32),
-            (c * _LN_U8).astype(np.float32),
-            (-(c + s) * _LN_U8).astype(np.float32),
-            (s * _LN_U8).astype(np.float32),
-        )
-        if len(_TABLE_CACHE) > 64:
-            _TABLE_CACHE.clear()
-        _TABLE_CACHE[key] = tables
-    return tables
-
-
-_TABLE_CACHE: dict = {}
-
-
 def _run_stage_u8(arr: np.ndarray, theta_deg: float, want_l2: bool, out: "ColorStage | None" = None):
-    from visnav._color_kernels import chroma_u8, equalize_range, l2_u8
-
     arr = np.ascontiguousarray(arr)
     rows, cols = arr.shape[:2]
-    floored, squared, ln_r, ln_g, ln_b = _stage_tables(theta_deg)
+    ln_r, ln_g, ln_b = chroma_tables(*_projection_weights(theta_deg))
     reuse = out is not None and out.chroma.shape == (rows, cols)
     l2 = None
     if want_l2:
         l2 = out.l2 if reuse else np.empty((rows, cols, 3), np.float32)
-        l2_u8(arr, floored, squared, l2)
+        l2_u8(arr, FLOORED_U8, SQUARED_U8, l2)
     inv = out.chroma if reuse else np.empty((rows, cols), np.float32)
     chroma_u8(arr, ln_r, ln_g, ln_b, inv)
     eq = out.invariant if reuse else np.empty((rows, cols), np.uint8)
@@ -327,8 +306,6 @@ def equalize(values: np.ndarray, levels: int | None = None) -> np.ndarray:
     -------
     (H, W) uint8 ndarray; all zeros for a constant image.
     """
-    from visnav._color_kernels import equalization_lut
-
     v = np.asarray(values, dtype=np.float64)
     n = EQUALIZE_LEVELS if levels is None else check_int(levels, "levels", minimum=2)
     if not np.all(np.isfinite(v)):

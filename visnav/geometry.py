@@ -44,6 +44,7 @@ __all__ = [
     "HomographyFit",
     "fit_homography",
     "GroundGrid",
+    "ground_grid",
     "GroundRaster",
     "warp_to_ground",
 ]
@@ -555,6 +556,71 @@ class GroundGrid:
         x = self.extent_m[1] - (np.arange(rows) + 0.5) * self.m_per_cell
         y = self.extent_m[3] - (np.arange(cols) + 0.5) * self.m_per_cell
         return np.broadcast_to(x[:, None], (rows, cols)), np.broadcast_to(y[None, :], (rows, cols))
+
+
+def ground_grid(
+    camera: Any,
+    m_per_cell: float | None = None,
+    *,
+    max_range_m: float | None = None,
+    lateral: float = 0.0,
+    cells: int = 96,
+) -> GroundGrid:
+    """A ground rectangle seen by ``camera``, for top-down views.
+
+    The rectangle starts at the ground distance of the bottom image row and reaches
+    forward to the ground seen a third of the way from the horizon (or the image top)
+    down to the bottom row, at most ``max_range_m``. Sideways it spans the width seen on
+    the bottom row (``lateral=0``: every cell inside the image), the width seen at its
+    far edge (``lateral=1``: the near corners fall outside the image), or in between.
+
+    Parameters
+    ----------
+    camera : Camera
+        Intrinsics, height and pitch.
+    m_per_cell : float, optional
+        Cell size in metres; by default the depth of the rectangle gets ``cells`` cells.
+    max_range_m : float, optional
+        Farthest forward distance, metres.
+    lateral : float
+        Width between the bottom row's (0) and the far edge's (1).
+    cells : int
+        Cells along the depth when ``m_per_cell`` is not given.
+
+    Returns
+    -------
+    GroundGrid
+    """
+    cells = check_int(cells, "cells", minimum=8)
+    lateral = check_positive(lateral, "lateral", allow_zero=True)
+    if lateral > 1:
+        raise ValueError(f"lateral must be in [0, 1], got {lateral!r}")
+    H = ground_homography(camera)
+    width, height = int(camera.width), int(camera.height)
+    v_horizon = horizon_row(camera)
+    v_bottom = height - 1.0
+    if not v_horizon < v_bottom:
+        raise ValueError("camera does not see the ground at the bottom of the image; check pitch_deg")
+    v_far = max(0.0, v_horizon + (v_bottom - v_horizon) / 3.0)
+    pts, _ = apply_homography(H, np.array([[0.0, v_bottom], [width - 1.0, v_bottom],
+                                         [(width - 1) / 2.0, v_bottom], [(width - 1) / 2.0, v_far],
+                                         [0.0, v_far], [width - 1.0, v_far]]))
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("camera does not see the ground at the bottom of the image; check pitch_deg")
+    x_near = float(pts[2, 0])
+    x_far = float(pts[3, 0])
+    if max_range_m is not None:
+        x_far = min(x_far, check_positive(max_range_m, "max_range_m"))
+    half_near = 0.5 * abs(float(pts[0, 1] - pts[1, 1]))
+    half_far = 0.5 * abs(float(pts[4, 1] - pts[5, 1])) * (x_far / float(pts[3, 0]))
+    half = (1.0 - lateral) * half_near + lateral * max(half_far, half_near)
+    y_centre = 0.5 * float(pts[0, 1] + pts[1, 1])
+    if not (x_far > x_near and half > 0):
+        raise ValueError(f"camera sees no ground rectangle (near {x_near:.3g} m, far {x_far:.3g} m)")
+    if m_per_cell is None:
+        m_per_cell = (x_far - x_near) / cells
+    m = check_positive(m_per_cell, "m_per_cell")
+    return GroundGrid((x_near, x_far, y_centre - half, y_centre + half), m)
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,7 @@ import cv2
 import numpy as np
 
 from visnav._checks import check_int, check_positive
-from visnav.geometry import Camera, GroundGrid, horizon_row, image_to_ground, warp_to_ground
-from visnav.motion import ground_grid
+from visnav.geometry import Camera, GroundGrid, ground_grid, horizon_row, image_to_ground, warp_to_ground
 
 __all__ = ["ViewMap", "view_extent"]
 
@@ -34,7 +33,7 @@ __all__ = ["ViewMap", "view_extent"]
 def view_extent(camera: Camera, max_range_m: float | None = None) -> tuple[float, float, float, float]:
     """Ground rectangle ``(x_min, x_max, y_min, y_max)`` (metres) mapped from each frame.
 
-    Forward it spans the ground region of :func:`visnav.motion.ground_grid` (bottom row
+    Forward it spans the ground region of :func:`visnav.geometry.ground_grid` (bottom row
     to a third of the way up from the horizon, at most ``max_range_m``); sideways, the
     full width seen at its far edge. Cells outside the image are simply not observed.
     """

@@ -2,7 +2,7 @@
 
 Every estimator looks only at the ground in front of the robot: a
 :class:`visnav.geometry.GroundGrid` rectangle of the ground plane in the robot frame of
-one pose (x forward, y left, metres), chosen by :func:`ground_grid` from the camera, onto
+one pose (x forward, y left, metres), chosen by :func:`visnav.geometry.ground_grid` from the camera, onto
 which :func:`to_topdown` resamples an image with the camera's ground homography
 (:func:`visnav.geometry.ground_homography`). Four estimators turn two frames into one
 SE(2) increment ``(dx, dy, dtheta)``, the motion from the previous pose to the current
@@ -49,7 +49,7 @@ import cv2
 import numpy as np
 
 from visnav._checks import check_int, check_mask, check_positive
-from visnav.geometry import GroundGrid, ground_homography, horizon_row
+from visnav.geometry import GroundGrid, ground_grid, ground_homography, horizon_row
 from visnav.se2 import integrate, transform_points
 
 __all__ = [
@@ -58,7 +58,6 @@ __all__ = [
     "SPACES",
     "MotionEstimate",
     "Trajectory",
-    "ground_grid",
     "to_topdown",
     "prepare_image",
     "fit_se2",
@@ -190,71 +189,6 @@ def _pixels_to_ground(H: np.ndarray, uv: np.ndarray) -> np.ndarray:
         return h[:, :2] / h[:, 2:3]
 
 
-def ground_grid(
-    camera: Any,
-    m_per_cell: float | None = None,
-    *,
-    max_range_m: float | None = None,
-    lateral: float = 0.0,
-    cells: int = 96,
-) -> GroundGrid:
-    """A ground rectangle seen by ``camera``, for top-down views.
-
-    The rectangle starts at the ground distance of the bottom image row and reaches
-    forward to the ground seen a third of the way from the horizon (or the image top)
-    down to the bottom row, at most ``max_range_m``. Sideways it spans the width seen on
-    the bottom row (``lateral=0``: every cell inside the image), the width seen at its
-    far edge (``lateral=1``: the near corners fall outside the image), or in between.
-
-    Parameters
-    ----------
-    camera : visnav.geometry.Camera
-        Intrinsics, height and pitch.
-    m_per_cell : float, optional
-        Cell size in metres; by default the depth of the rectangle gets ``cells`` cells.
-    max_range_m : float, optional
-        Farthest forward distance, metres.
-    lateral : float
-        Width between the bottom row's (0) and the far edge's (1).
-    cells : int
-        Cells along the depth when ``m_per_cell`` is not given.
-
-    Returns
-    -------
-    visnav.geometry.GroundGrid
-    """
-    cells = check_int(cells, "cells", minimum=8)
-    lateral = check_positive(lateral, "lateral", allow_zero=True)
-    if lateral > 1:
-        raise ValueError(f"lateral must be in [0, 1], got {lateral!r}")
-    H = _homography(camera)
-    width, height = int(camera.width), int(camera.height)
-    v_horizon = horizon_row(camera)
-    v_bottom = height - 1.0
-    if not v_horizon < v_bottom:
-        raise ValueError("camera does not see the ground at the bottom of the image; check pitch_deg")
-    v_far = max(0.0, v_horizon + (v_bottom - v_horizon) / 3.0)
-    pts = _pixels_to_ground(H, np.array([[0.0, v_bottom], [width - 1.0, v_bottom],
-                                         [(width - 1) / 2.0, v_bottom], [(width - 1) / 2.0, v_far],
-                                         [0.0, v_far], [width - 1.0, v_far]]))
-    if not np.all(np.isfinite(pts)):
-        raise ValueError("camera does not see the ground at the bottom of the image; check pitch_deg")
-    x_near = float(pts[2, 0])
-    x_far = float(pts[3, 0])
-    if max_range_m is not None:
-        x_far = min(x_far, check_positive(max_range_m, "max_range_m"))
-    half_near = 0.5 * abs(float(pts[0, 1] - pts[1, 1]))
-    half_far = 0.5 * abs(float(pts[4, 1] - pts[5, 1])) * (x_far / float(pts[3, 0]))
-    half = (1.0 - lateral) * half_near + lateral * max(half_far, half_near)
-    y_centre = 0.5 * float(pts[0, 1] + pts[1, 1])
-    if not (x_far > x_near and half > 0):
-        raise ValueError(f"camera sees no ground rectangle (near {x_near:.3g} m, far {x_far:.3g} m)")
-    if m_per_cell is None:
-        m_per_cell = (x_far - x_near) / cells
-    m = check_positive(m_per_cell, "m_per_cell")
-    return GroundGrid((x_near, x_far, y_centre - half, y_centre + half), m)
-
-
 def _topdown_map(H: np.ndarray, grid: GroundGrid, angle: float = 0.0) -> np.ndarray:
     """3x3 matrix taking top-down cells to image pixels (view rotated by ``angle``)."""
     c, s = math.cos(angle), math.sin(angle)
@@ -279,7 +213,7 @@ def to_topdown(
         Camera image (any dtype OpenCV warps: uint8, float32, bool via uint8).
     camera : visnav.geometry.Camera
     grid : GroundGrid, optional
-        Default :func:`ground_grid` of the camera.
+        Default :func:`visnav.geometry.ground_grid` of the camera.
     interpolation : int
         OpenCV flag (``cv2.INTER_NEAREST`` for masks).
     angle : float
@@ -950,7 +884,7 @@ def block_motion(prev: np.ndarray, curr: np.ndarray, camera: Any, *, space: str 
     camera : visnav.geometry.Camera
     space : {"gray", "invariant"}
     grid : GroundGrid, optional
-        Ground region (default :func:`ground_grid`).
+        Ground region (default :func:`visnav.geometry.ground_grid`).
     mask_prev, mask_curr : (H, W) bool, optional
         Path masks; blocks are taken where the current mask covers half the block.
     **options

@@ -61,6 +61,7 @@ import cv2
 import numpy as np
 
 from visnav._checks import check_int, check_mask, check_positive, check_rgb
+from visnav._color_kernels import FLOORED_U8, INV_SQUARED_U8, LN_U8, chroma_tables, path_bands_u8
 from visnav.color import THESIS_THETA_DEG, l2_normalize, log_chroma
 from visnav.image import to_uint8
 
@@ -368,80 +369,17 @@ def _thesis_bands(arr: np.ndarray, lo_l2: np.ndarray, hi_l2: np.ndarray, lo_c: f
                   theta_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The two band tests of :func:`detect_path` over the frame: (l2_mask, chroma_mask, AND).
 
-    uint8 input goes through one compiled pass (numba) that computes each pixel's L2
-    components and log-chromaticity from the same 256-entry tables as
-    :mod:`visnav.color` and tests both bands without storing the float images; without
-    numba, the float images are built with :mod:`visnav.color` and tested with OpenCV.
+    One compiled pass (:func:`visnav._color_kernels.path_bands_u8`) computes each pixel's
+    L2 components and log-chromaticity from the same 256-entry tables as
+    :mod:`visnav.color` and tests both bands without storing the float images.
     """
-    kernel = _bands_kernel()
-    if kernel is not None:
-        c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
-        ln = _LN_U8
-        out = np.empty((3,) + arr.shape[:2], np.uint8)
-        kernel(arr, _FLOORED_U8, (c * ln).astype(np.float32), (-(c + s) * ln).astype(np.float32),
-               (s * ln).astype(np.float32), (np.maximum(lo_l2, 0.0) ** 2).astype(np.float32),
-               (np.sign(hi_l2) * hi_l2**2).astype(np.float32),
-               np.float32(lo_c), np.float32(hi_c), out[0], out[1], out[2])
-        return out[0].view(bool), out[1].view(bool), out[2].view(bool)
-    l2m = cv2.inRange(l2_normalize(arr), tuple(float(v) for v in lo_l2), tuple(float(v) for v in hi_l2))
-    chm = cv2.inRange(log_chroma(arr, theta_deg), lo_c, hi_c)
-    return l2m > 0, chm > 0, cv2.bitwise_and(l2m, chm) > 0
-
-
-_LN_U8 = np.log(np.maximum(np.arange(256, dtype=np.float64), 0.5) / 255.0)
-_FLOORED_U8 = np.maximum(np.arange(256, dtype=np.float32), 0.5)
-_KERNEL: list = []
-
-
-def _bands_kernel():
-    """The compiled band kernel, or None when numba is unavailable (compiled once, cached)."""
-    if _KERNEL:
-        return _KERNEL[0]
-    try:
-        from numba import njit
-    except ImportError:  # pragma: no cover - numba is a dependency; this keeps a fallback
-        _KERNEL.append(None)
-        return None
-
-    def bands(rgb, floored, ln_r, ln_g, ln_b, lo2, hi2, lo_c, hi_c, l2m, chm, comb):  # pragma: no cover
-        rows, cols = rgb.shape[0], rgb.shape[1]
-        for i in range(rows):
-            for j in range(cols):
-                r = rgb[i, j, 0]
-                g = rgb[i, j, 1]
-                b = rgb[i, j, 2]
-                fr = floored[r]
-                fg = floored[g]
-                fb = floored[b]
-                # lo <= f / n <= hi without a square root: the components are > 0, so
-                # compare squares (lo2 = max(lo, 0)^2, so a negative bound always holds).
-                # Bitwise & on comparisons (no short-circuit) lets the loop vectorise.
-                n2 = fr * fr + fg * fg + fb * fb
-                ok1 = ((fr * fr >= lo2[0] * n2) & (fr * fr <= hi2[0] * n2)
-                       & (fg * fg >= lo2[1] * n2) & (fg * fg <= hi2[1] * n2)
-                       & (fb * fb >= lo2[2] * n2) & (fb * fb <= hi2[2] * n2))
-                v = ln_r[r] + ln_g[g] + ln_b[b]
-                ok2 = (v >= lo_c) & (v <= hi_c)
-                l2m[i, j] = ok1
-                chm[i, j] = ok2
-                comb[i, j] = ok1 & ok2
-
-    kernel = njit(cache=True, fastmath=True, boundscheck=False, nogil=True)(bands)
-    try:
-        _warm_up(kernel)
-    except Exception:  # pragma: no cover - an unreadable or stale on-disk cache
-        kernel = njit(cache=False, fastmath=True, boundscheck=False, nogil=True)(bands)
-        _warm_up(kernel)
-    _KERNEL.append(kernel)
-    return kernel
-
-
-def _warm_up(kernel) -> None:
-    """Compile (or load) the band kernel on a one-pixel frame."""
-    t = np.zeros(256, np.float32)
-    out = np.zeros((3, 1, 1), np.uint8)
-    kernel(np.zeros((1, 1, 3), np.uint8), _FLOORED_U8, t, t, t, np.zeros(3, np.float32),
-           np.ones(3, np.float32), np.float32(-1.0), np.float32(1.0), out[0], out[1], out[2])
+    t = math.radians(theta_deg)
+    ln_r, ln_g, ln_b = chroma_tables(math.cos(t), math.sin(t))
+    out = np.empty((3,) + arr.shape[:2], np.uint8)
+    path_bands_u8(arr, FLOORED_U8, ln_r, ln_g, ln_b, (np.maximum(lo_l2, 0.0) ** 2).astype(np.float32),
+                  (np.sign(hi_l2) * hi_l2**2).astype(np.float32),
+                  np.float32(lo_c), np.float32(hi_c), out[0], out[1], out[2])
+    return out[0].view(bool), out[1].view(bool), out[2].view(bool)
 
 
 def detect_path(
@@ -685,13 +623,9 @@ def detect_path_kmeans(
 # Ours: a per-frame likelihood model of the invariant with per-pixel sensor noise
 
 
-def _inv_sq_lut() -> np.ndarray:
-    v = np.maximum(np.arange(256, dtype=np.float64), 0.5)
-    return np.repeat((1.0 / v**2).astype(np.float32).reshape(1, 256, 1), 3, axis=2)
-
-
-_INV_SQ_U8 = _inv_sq_lut()
-_LN_U8_F32 = np.log(np.maximum(np.arange(256, dtype=np.float64), 0.5) / 255.0).astype(np.float32)
+# Per-channel tables for cv2.LUT on an RGB frame, and ln(level / 255) for a gray one.
+_INV_SQ_RGB = np.repeat(INV_SQUARED_U8.reshape(1, 256, 1), 3, axis=2)
+_LN_U8_F32 = LN_U8.astype(np.float32)
 
 
 def _noise_var(inv_sq: np.ndarray, w: tuple[float, float, float]) -> np.ndarray:
@@ -801,7 +735,7 @@ def detect_path_likelihood(
 
     t = math.radians(float(theta_deg))
     c, s = math.cos(t), math.sin(t)
-    inv_sq = cv2.LUT(arr, _INV_SQ_U8)
+    inv_sq = cv2.LUT(arr, _INV_SQ_RGB)
     sel8 = sel.view(np.uint8)
 
     def band(values: np.ndarray, weights: tuple[float, float, float], kk: float,

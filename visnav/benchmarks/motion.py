@@ -31,7 +31,7 @@ import math
 import cv2
 import numpy as np
 
-from visnav import motion
+from visnav import geometry, motion
 from visnav.bench import Case
 
 
@@ -96,7 +96,7 @@ class DirectBlockMatcher:
         from visnav.geometry import GroundGrid  # noqa: F401  (the grid type returned below)
 
         self.camera = camera
-        self.grid = motion.ground_grid(camera, lateral=lateral)
+        self.grid = geometry.ground_grid(camera, lateral=lateral)
         g = self.grid
         self.valid = motion.to_topdown(np.ones((camera.height, camera.width), bool), camera, g,
                                        interpolation=cv2.INTER_NEAREST)
@@ -151,7 +151,7 @@ def direct_phase(camera, prev_rgb: np.ndarray, rgb: np.ndarray) -> np.ndarray:
     from depth tiles and a second correlation after undoing it): both frames to gray,
     top-down views of the same ground rectangle, zero mean, Hanning window.
     """
-    g = motion.ground_grid(camera)
+    g = geometry.ground_grid(camera)
     win = None
     views = []
     for f in (prev_rgb, rgb):
