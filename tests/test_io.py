@@ -190,7 +190,7 @@ def test_write_video_errors(tmp_path):
 
 
 def _drive_poses(n: int = 40, seed: int = 0) -> np.ndarray:
-    from visnav.geometry import integrate
+    from visnav.se2 import integrate
 
     rng = np.random.default_rng(seed)
     inc = np.stack([0.1 + 0.02 * rng.standard_normal(n - 1), 0.01 * rng.standard_normal(n - 1),
@@ -279,7 +279,7 @@ def test_metrics_module_reads_trajectories(tmp_path):
 
 
 def _evo_pair(tmp_path, fmt: str):
-    from visnav.geometry import integrate
+    from visnav.se2 import integrate
 
     truth = _drive_poses(60, seed=1)
     rng = np.random.default_rng(2)
