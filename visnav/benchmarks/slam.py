@@ -118,7 +118,7 @@ def dense_step(state: dict, u: np.ndarray, z: np.ndarray, ids: np.ndarray, model
     """
     P = state["poses"].shape[0]
     R = model.noise_cov
-    poses = slam.compose(state["poses"], u + rng.standard_normal((P, 3)) * motion_std)
+    poses = se2.compose_unchecked(state["poses"], u + rng.standard_normal((P, 3)) * motion_std)
     means, covs, seen = state["means"], state["covs"], state["seen"]
     pidx = np.repeat(np.arange(P), len(ids))
     midx = np.tile(np.arange(len(ids)), P)
