@@ -223,7 +223,7 @@ def test_to_space_gray_invariant_and_log_chroma():
     assert np.mean(lc == 255) == pytest.approx(0.005, abs=0.003)
     # A gray frame has one chromaticity everywhere: a constant (zero) image, no NaN.
     assert np.all(F.to_space(np.dstack([g, g, g]), "log_chroma") == 0)
-    with pytest.raises(ValueError, match="space must be 'gray', 'invariant' or 'log_chroma'"):
+    with pytest.raises(ValueError, match="space must be 'gray', 'clahe', 'invariant', 'log_chroma' or"):
         F.to_space(rgb, "hsv")
     with pytest.raises(ValueError, match="rgb must be an RGB array"):
         F.to_space(texture(), "gray")

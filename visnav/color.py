@@ -51,6 +51,9 @@ __all__ = [
     "angle_from_alpha",
     "angle_from_peaks",
     "calibrate_angle",
+    "measurable_chroma",
+    "robust_log_chroma",
+    "noise_level",
     "equalize",
     "EQUALIZE_LEVELS",
     "ColorStage",
@@ -536,3 +539,160 @@ def _circular_std_deg(samples: Sequence[float], centre: float) -> float:
         return 0.0
     d = (np.asarray(samples, dtype=float) - centre + 90.0) % 180.0 - 90.0
     return float(np.sqrt(np.mean(d**2)))
+
+
+# ----------------------------------------------------------------------------------------
+# An invariant for real cameras: chroma only where it is measurable, smoothed before the
+# projection.
+
+
+def measurable_chroma(rgb: np.ndarray, dark: float = 0.04, saturated: float = 0.98) -> np.ndarray:
+    """Pixels whose chromaticity a camera measures: no channel dark or clipped.
+
+    A channel near 0 makes ``ln(r / g)`` a ratio of noise (and of JPEG rounding); a
+    channel at full scale has lost its true value. Either way the pixel's
+    log-chromaticity says nothing about the surface.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) array_like, uint8, uint16 or float in [0, 1]
+    dark : float
+        Least channel value, as a fraction of full scale, in [0, 1).
+    saturated : float
+        Greatest channel value, as a fraction of full scale, in (dark, 1].
+
+    Returns
+    -------
+    (H, W) bool ndarray
+        True where every channel lies within ``[dark, saturated]``.
+    """
+    arr = check_rgb(rgb, "rgb")
+    dark, saturated = float(dark), float(saturated)
+    if not (0.0 <= dark < saturated <= 1.0):
+        raise ValueError(f"need 0 <= dark < saturated <= 1, got dark={dark!r}, saturated={saturated!r}")
+    if arr.dtype == np.uint8:
+        lo, hi = math.ceil(dark * 255.0), math.floor(saturated * 255.0)
+        return (arr.min(axis=2) >= lo) & (arr.max(axis=2) <= hi)
+    f = _floored_float(arr)
+    return (f.min(axis=2) >= dark) & (f.max(axis=2) <= saturated)
+
+
+def _normalized_blur(values: np.ndarray, weight: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Gaussian normalised convolution: the weighted local mean and the local weight."""
+    num = cv2.GaussianBlur(values * weight, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+    den = cv2.GaussianBlur(weight, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+    return num / np.maximum(den, np.float32(1e-6)), den
+
+
+def robust_log_chroma(
+    rgb: np.ndarray,
+    theta_deg: float = THESIS_THETA_DEG,
+    *,
+    dark: float = 0.04,
+    saturated: float = 0.98,
+    smoothing: str = "gaussian",
+    sigma_px: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The log-chromaticity projection (eq 2) computed only where chroma is measurable.
+
+    1. Pixels with a dark or clipped channel (:func:`measurable_chroma`) get no vote.
+    2. The projection of the others is smoothed, before anything else uses it, by a
+       Gaussian normalised convolution of ``sigma_px`` (masked pixels excluded from
+       the average), or by a bilateral filter on the log-chromaticities (edge
+       preserving: it averages JPEG's 8x8 chroma blocks and sensor noise but not
+       across a colour edge).
+    3. Masked pixels are filled from the valid pixels around them (normalised
+       convolution at ``4 * sigma_px``, at least 4 px), and wherever no valid pixel is
+       near, with the median of the valid ones.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) array_like, uint8, uint16 or float in [0, 1]
+    theta_deg : float
+        Projection direction in degrees.
+    dark, saturated : float
+        Channel limits as fractions of full scale (see :func:`measurable_chroma`).
+    smoothing : {"gaussian", "bilateral", "none"}
+    sigma_px : float
+        Spatial scale of the smoothing, pixels (> 0).
+
+    Returns
+    -------
+    projection : (H, W) float32 ndarray
+        Finite everywhere; a frame with no measurable pixel is all zeros.
+    valid : (H, W) bool ndarray
+        The measurable pixels.
+    """
+    arr = check_rgb(rgb, "rgb")
+    valid = measurable_chroma(arr, dark, saturated)
+    if smoothing not in ("gaussian", "bilateral", "none"):
+        raise ValueError(f"smoothing must be 'gaussian', 'bilateral' or 'none', got {smoothing!r}")
+    sigma = float(sigma_px)
+    if not (math.isfinite(sigma) and sigma > 0):
+        raise ValueError(f"sigma_px must be a positive number of pixels, got {sigma_px!r}")
+    if not valid.any():
+        return np.zeros(arr.shape[:2], np.float32), valid
+    w = valid.astype(np.float32)
+    keep = valid
+    if smoothing == "bilateral":
+        chi = log_chroma_coordinates(arr)
+        chi[~valid] = np.median(chi[valid], axis=0)  # refilled below; keeps them from making edges
+        # Range sigma 0.1 in ln units: about 10 % chromaticity, wider than JPEG's chroma
+        # rounding, narrower than the step between two materials.
+        chi3 = np.dstack([chi, np.zeros(chi.shape[:2], np.float32)])  # OpenCV filters 1 or 3 channels
+        chi = cv2.bilateralFilter(chi3, d=-1, sigmaColor=0.1, sigmaSpace=sigma)[..., :2]
+        c, s = _projection_weights(theta_deg)
+        proj = log_chroma(arr, theta_deg)
+        smooth = (c * chi[..., 0] + s * chi[..., 1]).astype(np.float32)
+    else:
+        proj = log_chroma(arr, theta_deg)
+        smooth = proj
+        if smoothing == "gaussian":
+            smooth, local = _normalized_blur(proj, w, sigma)
+            keep = local > 0.2  # enough measurable neighbours for the local mean
+    fill, weight = _normalized_blur(proj, w, max(4.0, 4.0 * sigma))
+    fill = np.where(weight > 1e-3, fill, np.float32(np.median(proj[valid])))
+    return np.where(keep, smooth, fill).astype(np.float32), valid
+
+
+def noise_level(img: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Pixel noise of a single-channel image relative to its spread (Immerkaer 1996).
+
+    The noise standard deviation is estimated from the mean absolute response to the
+    difference of two Laplacians (``[[1, -2, 1], [-2, 4, -2], [1, -2, 1]]``), which
+    cancels smooth image structure: ``sigma = sqrt(pi / 2) / 6 * mean |I * N|``. It is
+    divided by the spread of the image (its 5th to 95th percentile range), so a value
+    of 0.05 means the noise is 5 % of the image's working range, whatever its units.
+
+    Parameters
+    ----------
+    img : (H, W) array, any real dtype
+    mask : (H, W) bool array, optional
+        Pixels to count (a pixel counts when its whole 3x3 neighbourhood is inside).
+
+    Returns
+    -------
+    float
+        >= 0; 0 for a constant image or an empty mask.
+    """
+    a = np.asarray(img, np.float32)
+    if a.ndim != 2 or min(a.shape) < 3:
+        raise ValueError(f"img must be a 2-D image of at least 3x3 pixels, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError("img must hold finite values, got NaN or inf")
+    kernel = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+    resp = np.abs(cv2.filter2D(a, cv2.CV_32F, kernel, borderType=cv2.BORDER_REFLECT))
+    inner = np.zeros(a.shape, bool)
+    inner[1:-1, 1:-1] = True
+    if mask is not None:
+        m = np.asarray(mask, bool)
+        if m.shape != a.shape:
+            raise ValueError(f"mask must have the image's shape {a.shape}, got {m.shape}")
+        inner &= cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    if not inner.any():
+        return 0.0
+    lo, hi = np.percentile(a[inner], [5.0, 95.0])
+    if not hi - lo > 1e-9:
+        return 0.0
+    sigma = math.sqrt(math.pi / 2.0) / 6.0 * float(resp[inner].mean())
+    return sigma / float(hi - lo)

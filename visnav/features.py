@@ -34,7 +34,7 @@ provided for the corner comparisons.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Literal, Union
+from typing import Callable, Literal, Sequence, Union
 
 import cv2
 import numpy as np
@@ -52,6 +52,16 @@ __all__ = [
     "corner_peaks",
     "detect_corners",
     "to_space",
+    "clahe",
+    "rootsift",
+    "color_channels",
+    "CLAHE_CLIP_LIMIT",
+    "CLAHE_TILES",
+    "ROBUST_CHROMA",
+    "METHODS",
+    "BEST_METHOD",
+    "resolve_method",
+    "extract",
     "erode_mask",
     "fill_small_holes",
     "detect_and_describe",
@@ -60,7 +70,7 @@ __all__ = [
     "match_correctness",
 ]
 
-Space = Literal["gray", "invariant", "log_chroma"]
+Space = Literal["gray", "clahe", "invariant", "log_chroma", "robust_invariant"]
 #: A prediction of where image-1 points appear in image 2: a (3, 3) homography or a
 #: function mapping an (N, 2) array of (x, y) to an (N, 2) array.
 Expected = Union[np.ndarray, Callable[[np.ndarray], np.ndarray]]
@@ -108,8 +118,13 @@ class Keypoints:
         Main orientation, degrees in [0, 360).
     response : (N,) float32 array
         Detector response (contrast of the scale-space extremum).
-    descriptors : (N, 128) float32 array
-        SIFT descriptors.
+    descriptors : (N, D) float32 array
+        Descriptors: D = 128 for SIFT and RootSIFT, 384 for the colour descriptors,
+        256 for ``"clahe_invariant_concat"``.
+    channel : (N,) int8 array
+        Which image of the method each keypoint was found on (0 for single-image
+        methods; 0 = CLAHE gray, 1 = invariant for ``"clahe+invariant"``).
+        :func:`match` pairs keypoints of the same channel only.
     """
 
     xy: np.ndarray
@@ -117,15 +132,34 @@ class Keypoints:
     angle: np.ndarray
     response: np.ndarray
     descriptors: np.ndarray
+    channel: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.channel is None:
+            object.__setattr__(self, "channel", np.zeros(self.xy.shape[0], np.int8))
 
     def __len__(self) -> int:
         return int(self.xy.shape[0])
 
     @classmethod
-    def empty(cls) -> "Keypoints":
+    def empty(cls, dim: int = 128) -> "Keypoints":
         """No keypoints (a blank frame or an empty mask)."""
         z = np.zeros(0, np.float32)
-        return cls(np.zeros((0, 2), np.float32), z, z.copy(), z.copy(), np.zeros((0, 128), np.float32))
+        return cls(np.zeros((0, 2), np.float32), z, z.copy(), z.copy(), np.zeros((0, dim), np.float32))
+
+    @classmethod
+    def concatenate(cls, parts: "Sequence[Keypoints]") -> "Keypoints":
+        """The keypoints of several images of one frame, part ``k`` labelled channel ``k``."""
+        parts = list(parts)
+        if not parts:
+            raise ValueError("concatenate needs at least one Keypoints, got none")
+        dims = {p.descriptors.shape[1] for p in parts}
+        if len(dims) != 1:
+            raise ValueError(f"descriptors must share one length to be matched together, got {sorted(dims)}")
+        return cls(np.concatenate([p.xy for p in parts]), np.concatenate([p.size for p in parts]),
+                   np.concatenate([p.angle for p in parts]), np.concatenate([p.response for p in parts]),
+                   np.concatenate([p.descriptors for p in parts]),
+                   np.concatenate([np.full(len(p), k, np.int8) for k, p in enumerate(parts)]))
 
     def scaled(self, sx: float, sy: float | None = None) -> "Keypoints":
         """The same keypoints in an image ``sx`` (``sy``) times as wide (tall).
@@ -139,7 +173,7 @@ class Keypoints:
         xy[:, 0] = (self.xy[:, 0] + 0.5) * sx - 0.5
         xy[:, 1] = (self.xy[:, 1] + 0.5) * sy - 0.5
         return Keypoints(xy, (self.size * (sx + sy) / 2).astype(np.float32), self.angle,
-                         self.response, self.descriptors)
+                         self.response, self.descriptors, self.channel)
 
     def to_frame(self):
         """The keypoints as a pandas table: ``x, y, size, angle, response``."""
@@ -431,26 +465,81 @@ def detect_corners(
 # --------------------------------------------------------------------------- SIFT
 
 
+#: OpenCV's CLAHE settings in its tutorial (clip limit 2, 8x8 tiles): the textbook
+#: local-contrast equalisation the gray baseline ``"clahe"`` uses.
+CLAHE_CLIP_LIMIT = 2.0
+CLAHE_TILES = (8, 8)
+
+#: Settings of the robust invariant image (:func:`visnav.color.robust_log_chroma`).
+#: ``dark`` and ``saturated`` are camera limits (4 % of full scale is ten 8-bit levels,
+#: about where JPEG's chroma rounding dominates a dark pixel's ratio; 98 % leaves the
+#: top of the tone curve, where one channel clips first); ``smoothing`` and
+#: ``sigma_px`` are chosen on the training split (``python -m visnav.experiments.features
+#: choose``).
+ROBUST_CHROMA = {"dark": 0.04, "saturated": 0.98, "smoothing": "gaussian", "sigma_px": 1.0}
+
+
+def clahe(gray_u8: np.ndarray, clip_limit: float = CLAHE_CLIP_LIMIT,
+          tiles: tuple[int, int] = CLAHE_TILES) -> np.ndarray:
+    """OpenCV's contrast-limited adaptive histogram equalisation of a uint8 image.
+
+    Parameters
+    ----------
+    gray_u8 : (H, W) uint8 array
+    clip_limit : float
+        Contrast limit per tile (OpenCV's ``clipLimit``).
+    tiles : (int, int)
+        Tile grid (OpenCV's ``tileGridSize``).
+
+    Returns
+    -------
+    (H, W) uint8 array
+    """
+    img = check_gray(gray_u8, "gray_u8")
+    if img.dtype != np.uint8:
+        raise ValueError(f"gray_u8 must have dtype uint8, got {img.dtype}")
+    clip_limit = check_positive(clip_limit, "clip_limit")
+    return cv2.createCLAHE(clipLimit=clip_limit, tileGridSize=tuple(int(t) for t in tiles)).apply(
+        np.ascontiguousarray(img))
+
+
+def _stretch(values: np.ndarray, where: np.ndarray | None, clip_percent: float) -> np.ndarray:
+    """Linear map of ``values`` to uint8, its percentiles (over ``where``) to 0 and 255."""
+    sample = values if where is None or not where.any() else values[where]
+    lo, hi = np.percentile(sample, [clip_percent, 100.0 - clip_percent])
+    if not hi - lo > 1e-6:
+        return np.zeros(values.shape, np.uint8)
+    return cv2.convertScaleAbs(values, alpha=255.0 / (hi - lo), beta=-lo * 255.0 / (hi - lo))
+
+
 def to_space(rgb: np.ndarray, space: Space = "gray", *, theta_deg: float = 43.58,
-             clip_percent: float = 0.5) -> np.ndarray:
+             clip_percent: float = 0.5, chroma: dict | None = None) -> np.ndarray:
     """The single-channel uint8 image features are computed on.
 
     Parameters
     ----------
     rgb : (H, W, 3) uint8 array
         The frame.
-    space : {"gray", "invariant", "log_chroma"}
+    space : {"gray", "clahe", "invariant", "log_chroma", "robust_invariant"}
         ``"gray"``: :func:`visnav.color.grayscale` scaled to 0-255.
+        ``"clahe"``: that gray image equalised by :func:`clahe` (OpenCV's tutorial
+        settings), the textbook answer to a lighting change.
         ``"invariant"``: :func:`visnav.color.invariant_image`, the thesis's viewable
-        invariant (exp of the log-chromaticity projection at ``theta_deg``, scaled over
-        its range, histogram-equalised).
+        invariant (exp of the log-chromaticity projection at ``theta_deg``, histogram-
+        equalised over :data:`visnav.color.EQUALIZE_LEVELS` levels).
         ``"log_chroma"``: the projection :func:`visnav.color.log_chroma` itself,
         stretched linearly so that its ``clip_percent`` and ``100 - clip_percent``
         percentiles map to 0 and 255.
+        ``"robust_invariant"``: :func:`visnav.color.robust_log_chroma` (dark and
+        clipped pixels masked, chromaticity smoothed before the projection), stretched
+        between the percentiles of its measurable pixels, then :func:`clahe`.
     theta_deg : float
-        Invariant direction, degrees (not used for ``"gray"``).
+        Invariant direction, degrees (not used for the gray spaces).
     clip_percent : float
-        Percent of pixels clipped at each end by the ``"log_chroma"`` stretch, in [0, 50).
+        Percent of pixels clipped at each end by the stretches, in [0, 50).
+    chroma : dict, optional
+        Keyword arguments of :func:`visnav.color.robust_log_chroma` (default
+        :data:`ROBUST_CHROMA`).
 
     Returns
     -------
@@ -458,30 +547,34 @@ def to_space(rgb: np.ndarray, space: Space = "gray", *, theta_deg: float = 43.58
 
     Notes
     -----
-    The thesis's invariant image scales ``exp(inv)`` over its full range before
-    equalising. A few very dark or saturated pixels have extreme log ratios; they take
-    most of that range, so the rest of the frame lands in a handful of levels and the
-    equalised image is nearly binary (on Oxford leuven img1, 19 distinct levels). The
-    ``"log_chroma"`` stretch ignores those outliers, keeping the projection's texture.
+    The thesis's invariant image is equalised after scaling ``exp(inv)`` over its full
+    range; quantised to 256 levels, a few very dark or saturated pixels with extreme
+    log ratios would take most of that range. :func:`visnav.color.invariant_image`
+    avoids this by equalising the projection over 4096 levels (rank-equivalent to the
+    thesis's exp + equalise). Dark and clipped pixels still carry chromaticities that
+    are mostly noise and JPEG rounding; ``"robust_invariant"`` does not use them.
     """
     from visnav import color
 
     rgb = check_rgb(rgb, "rgb")
-    if space == "gray":
+    clip_percent = check_positive(clip_percent, "clip_percent", allow_zero=True)
+    if clip_percent >= 50:
+        raise ValueError(f"clip_percent must be in [0, 50), got {clip_percent}")
+    if space in ("gray", "clahe"):
         g = color.grayscale(rgb)
-        return np.clip(np.rint(np.asarray(g, np.float32) * 255.0), 0, 255).astype(np.uint8)
+        g8 = np.clip(np.rint(np.asarray(g, np.float32) * 255.0), 0, 255).astype(np.uint8)
+        return g8 if space == "gray" else clahe(g8)
     if space == "invariant":
         return np.asarray(color.invariant_image(rgb, theta_deg=theta_deg), np.uint8)
     if space == "log_chroma":
-        clip_percent = check_positive(clip_percent, "clip_percent", allow_zero=True)
-        if clip_percent >= 50:
-            raise ValueError(f"clip_percent must be in [0, 50), got {clip_percent}")
         lc = np.asarray(color.log_chroma(rgb, theta_deg=theta_deg), np.float32)
-        lo, hi = np.percentile(lc, [clip_percent, 100.0 - clip_percent])
-        if not hi - lo > 1e-6:
-            return np.zeros(lc.shape, np.uint8)
-        return cv2.convertScaleAbs(lc, alpha=255.0 / (hi - lo), beta=-lo * 255.0 / (hi - lo))
-    raise ValueError(f"space must be 'gray', 'invariant' or 'log_chroma', got {space!r}")
+        return _stretch(lc, None, clip_percent)
+    if space == "robust_invariant":
+        kw = {**ROBUST_CHROMA, **(chroma or {})}
+        proj, valid = color.robust_log_chroma(rgb, theta_deg, **kw)
+        return clahe(_stretch(proj, valid, clip_percent))
+    raise ValueError("space must be 'gray', 'clahe', 'invariant', 'log_chroma' or "
+                     f"'robust_invariant', got {space!r}")
 
 
 def erode_mask(mask: np.ndarray, px: int) -> np.ndarray:
@@ -537,10 +630,37 @@ def fill_small_holes(mask: np.ndarray, max_hole_px: int) -> np.ndarray:
     return m | small[lab]
 
 
+def rootsift(descriptors: np.ndarray) -> np.ndarray:
+    """RootSIFT: L1-normalise each descriptor, then take the square root.
+
+    Euclidean distance between RootSIFT vectors is the Hellinger distance between the
+    SIFT histograms, which weighs many small gradient bins more evenly than a few
+    large ones (Arandjelovic & Zisserman, "Three things everyone should know to
+    improve object retrieval", CVPR 2012). Each 128-long block is normalised on its
+    own, so concatenated colour descriptors keep one unit-length block per channel.
+
+    Parameters
+    ----------
+    descriptors : (N, 128 k) float array, >= 0
+
+    Returns
+    -------
+    (N, 128 k) float32 array
+    """
+    d = np.asarray(descriptors, np.float32)
+    if d.ndim != 2 or d.shape[1] % 128:
+        raise ValueError(f"descriptors must be (N, 128 k), got shape {d.shape}")
+    blocks = d.reshape(d.shape[0], -1, 128)
+    l1 = np.maximum(np.abs(blocks).sum(axis=2, keepdims=True), np.float32(1e-12))
+    return np.sqrt(np.maximum(blocks, 0) / l1).reshape(d.shape).astype(np.float32)
+
+
 def detect_and_describe(
     image_u8: np.ndarray,
     mask: np.ndarray | None = None,
     *,
+    describe_on: Sequence[np.ndarray] | None = None,
+    descriptor: Literal["sift", "rootsift"] = "sift",
     erode_px: int = 4,
     max_hole_px: int = 64,
     n_features: int = 0,
@@ -559,6 +679,13 @@ def detect_and_describe(
         Detect only inside this region (the detected path, thesis Fig 5). It is first
         eroded by ``erode_px`` so that keypoints right at the boundary, whose
         descriptors would straddle it, are not kept.
+    describe_on : sequence of (H, W) uint8 arrays, optional
+        Describe each keypoint found on ``image_u8`` on each of these images instead
+        and concatenate the descriptors (``128 * len(describe_on)`` values), at the
+        same position, scale and orientation: the colour descriptors of van de Sande
+        et al. (:func:`color_channels`).
+    descriptor : {"sift", "rootsift"}
+        Lowe's descriptor, or its square root after L1 normalisation (:func:`rootsift`).
     erode_px : int
         Erosion of ``mask`` in pixels (0 = use it as is).
     max_hole_px : int
@@ -573,10 +700,28 @@ def detect_and_describe(
     -------
     Keypoints
         ``N = 0`` for a blank frame or an empty mask.
+
+    Notes
+    -----
+    The thesis (4.2) finds its keypoints with Noble's harmonic-mean detector (eq 3-4,
+    :func:`noble`) and a normalised-Laplacian scale search, and quantises each main
+    orientation into one of eight bins. OpenCV's SIFT, used here, finds keypoints as
+    extrema of a difference-of-Gaussians pyramid (Lowe's method) and keeps the main
+    orientation continuous (a 36-bin histogram, interpolated).
     """
     img = check_gray(image_u8, "image_u8")
     if img.dtype != np.uint8:
         raise ValueError(f"image_u8 must have dtype uint8, got {img.dtype}")
+    if descriptor not in ("sift", "rootsift"):
+        raise ValueError(f"descriptor must be 'sift' or 'rootsift', got {descriptor!r}")
+    others = []
+    for k, extra in enumerate(describe_on or ()):
+        e = check_gray(extra, f"describe_on[{k}]")
+        if e.dtype != np.uint8 or e.shape != img.shape:
+            raise ValueError(f"describe_on[{k}] must be a uint8 image of shape {img.shape}, "
+                             f"got {e.dtype} {e.shape}")
+        others.append(np.ascontiguousarray(e))
+    dim = 128 * (len(others) or 1)
     erode_px = check_int(erode_px, "erode_px", minimum=0)
     n_features = check_int(n_features, "n_features", minimum=0)
     n_octave_layers = check_int(n_octave_layers, "n_octave_layers", minimum=1)
@@ -587,19 +732,157 @@ def detect_and_describe(
     if mask is not None:
         m = erode_mask(fill_small_holes(check_mask(mask, img.shape), max_hole_px), erode_px)
         if not m.any():
-            return Keypoints.empty()
+            return Keypoints.empty(dim)
         m8 = m.astype(np.uint8) * 255
     sift = cv2.SIFT_create(nfeatures=n_features, nOctaveLayers=n_octave_layers,
                            contrastThreshold=contrast_threshold, edgeThreshold=edge_threshold,
                            sigma=sigma)
     kps, desc = sift.detectAndCompute(np.ascontiguousarray(img), m8)
     if not kps or desc is None:
-        return Keypoints.empty()
+        return Keypoints.empty(dim)
+    if others:
+        parts = []
+        for e in others:
+            kept, d = sift.compute(e, kps)
+            if d is None or len(kept) != len(kps):  # pragma: no cover - SIFT keeps given keypoints
+                raise ValueError("SIFT dropped keypoints while describing another channel")
+            parts.append(np.asarray(d, np.float32))
+        desc = np.hstack(parts)
+    desc = np.asarray(desc, np.float32).reshape(-1, dim)
+    if descriptor == "rootsift":
+        desc = rootsift(desc)
     xy = np.array([kp.pt for kp in kps], np.float32).reshape(-1, 2)
     size = np.array([kp.size for kp in kps], np.float32)
     angle = np.array([kp.angle for kp in kps], np.float32)
     resp = np.array([kp.response for kp in kps], np.float32)
-    return Keypoints(xy, size, angle, resp, np.asarray(desc, np.float32).reshape(-1, 128))
+    return Keypoints(xy, size, angle, resp, desc)
+
+
+# --------------------------------------------------------------------------- methods
+
+
+def color_channels(rgb: np.ndarray, kind: Literal["opponent", "csift"] = "opponent") -> list[np.ndarray]:
+    """The three uint8 images a colour SIFT descriptor is computed on.
+
+    Opponent colour space (van de Sande, Gevers & Snoek 2010, eq 5):
+    ``O1 = (R - G) / sqrt 2``, ``O2 = (R + G - 2B) / sqrt 6``, ``O3 = (R + G + B) / sqrt 3``.
+
+    ``"opponent"`` (OpponentSIFT) describes ``O1``, ``O2`` and ``O3``. ``"csift"``
+    (C-SIFT, after Abdel-Hakim & Farag) describes ``O1 / O3``, ``O2 / O3`` and ``O3``:
+    the chromatic channels divided by intensity, so a change of light intensity
+    cancels from them.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) uint8 array
+    kind : {"opponent", "csift"}
+
+    Returns
+    -------
+    list of three (H, W) uint8 arrays
+        The chromatic channels offset to 128 at grey; ``O3`` scaled to 0..255.
+    """
+    arr = check_rgb(rgb, "rgb")
+    if arr.dtype != np.uint8:
+        raise ValueError(f"rgb must have dtype uint8 for colour descriptors, got {arr.dtype}")
+    if kind not in ("opponent", "csift"):
+        raise ValueError(f"kind must be 'opponent' or 'csift', got {kind!r}")
+    f = arr.astype(np.float32)
+    r, g, b = f[..., 0], f[..., 1], f[..., 2]
+    o3 = (r + g + b) / np.float32(3.0)  # O3 / sqrt 3, in 0..255
+    o1 = (r - g) / np.float32(2.0)  # in -127.5..127.5
+    o2 = (r + g - 2 * b) / np.float32(4.0)
+    if kind == "csift":
+        # The ratios lie in [-0.5, 0.5] x 3 and [-0.75, 1.5] x 3 / 4; 170 maps their
+        # common range onto 0..255 around grey = 128.
+        den = np.maximum(o3, np.float32(1.0))
+        o1, o2 = o1 / den * np.float32(170.0), o2 / den * np.float32(170.0)
+    u8 = [np.clip(np.rint(c + 128.0), 0, 255).astype(np.uint8) for c in (o1, o2)]
+    return u8 + [np.clip(np.rint(o3), 0, 255).astype(np.uint8)]
+
+
+#: The matching methods :func:`extract` knows, and what each is.
+METHODS: dict[str, str] = {
+    "gray": "SIFT on grayscale (the thesis's baseline)",
+    "clahe": "SIFT on CLAHE-equalised grayscale (OpenCV's textbook pipeline)",
+    "rootsift": "RootSIFT on grayscale",
+    "clahe_rootsift": "RootSIFT on CLAHE-equalised grayscale",
+    "invariant": "SIFT on the thesis's invariant image (exp of eq 2, equalised)",
+    "log_chroma": "SIFT on the log-chromaticity projection, percentile stretch",
+    "robust_invariant": "SIFT on the robust invariant (measurable chroma, smoothed, CLAHE)",
+    "opponent": "OpponentSIFT: gray keypoints described on O1, O2, O3 (van de Sande 2010)",
+    "csift": "C-SIFT: gray keypoints described on O1/O3, O2/O3, O3 (van de Sande 2010)",
+    "clahe_invariant_concat": "CLAHE-gray keypoints, RootSIFT on CLAHE gray and on the robust "
+                              "invariant concatenated",
+    "clahe+invariant": "union: RootSIFT keypoints of CLAHE gray and of the robust invariant, "
+                       "each matched within its own image",
+}
+
+#: What ``--space best`` means: the method the project recommends for matching across
+#: lighting, chosen on the training split (synthetic static-camera worlds, see
+#: :mod:`visnav.experiments.features`; re-derive with ``python -m
+#: visnav.experiments.features choose``).
+BEST_METHOD = "clahe+invariant"
+
+
+def resolve_method(method: str) -> str:
+    """The method a name stands for: ``"best"`` is :data:`BEST_METHOD`."""
+    name = BEST_METHOD if method == "best" else method
+    if name not in METHODS:
+        raise ValueError(f"method must be 'best' or one of {', '.join(METHODS)}, got {method!r}")
+    return name
+
+
+def extract(
+    rgb: np.ndarray,
+    method: str = "gray",
+    mask: np.ndarray | None = None,
+    *,
+    theta_deg: float = 43.58,
+    chroma: dict | None = None,
+    **sift,
+) -> Keypoints:
+    """Keypoints and descriptors of one frame by a named method (:data:`METHODS`).
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) uint8 array
+    method : str
+        A key of :data:`METHODS`, or ``"best"`` (:data:`BEST_METHOD`).
+    mask : (H, W) bool array, optional
+        Detect only here (see :func:`detect_and_describe`).
+    theta_deg : float
+        Invariant direction for the chromaticity images, degrees.
+    chroma : dict, optional
+        Settings of the robust invariant (default :data:`ROBUST_CHROMA`).
+    **sift
+        Further keywords of :func:`detect_and_describe` (thresholds, ``erode_px``...).
+
+    Returns
+    -------
+    Keypoints
+        For ``"clahe+invariant"``, the union of two keypoint sets, labelled by
+        ``channel`` (0 = CLAHE gray, 1 = robust invariant).
+    """
+    name = resolve_method(method)
+    for key in ("describe_on", "descriptor"):
+        if key in sift:
+            raise ValueError(f"{key} is set by the method; got {key}={sift[key]!r}")
+    space_kw = dict(theta_deg=theta_deg, chroma=chroma)
+    if name in ("gray", "clahe", "invariant", "log_chroma", "robust_invariant"):
+        return detect_and_describe(to_space(rgb, name, **space_kw), mask, **sift)
+    if name in ("rootsift", "clahe_rootsift"):
+        img = to_space(rgb, "gray" if name == "rootsift" else "clahe")
+        return detect_and_describe(img, mask, descriptor="rootsift", **sift)
+    if name in ("opponent", "csift"):
+        chans = color_channels(check_rgb(rgb, "rgb"), name)
+        return detect_and_describe(to_space(rgb, "gray"), mask, describe_on=chans, **sift)
+    gray = to_space(rgb, "clahe")
+    inv = to_space(rgb, "robust_invariant", **space_kw)
+    if name == "clahe_invariant_concat":
+        return detect_and_describe(gray, mask, describe_on=[gray, inv], descriptor="rootsift", **sift)
+    return Keypoints.concatenate([detect_and_describe(gray, mask, descriptor="rootsift", **sift),
+                                  detect_and_describe(inv, mask, descriptor="rootsift", **sift)])
 
 
 # --------------------------------------------------------------------------- matching
@@ -665,6 +948,7 @@ def match(
     window: float | None = None,
     lone: Literal["global", "accept", "reject"] = "global",
     max_distance: float | None = None,
+    duplicate_px: float = 2.0,
     chunk: int = 1024,
 ) -> Matches:
     """Match descriptors with Lowe's ratio test, optionally inside an expected window.
@@ -700,6 +984,11 @@ def match(
         such a match (otherwise every keypoint of image 1 would match that one).
     max_distance : float, optional
         Reject matches whose descriptor distance exceeds this.
+    duplicate_px : float
+        With keypoints from several channels (``Keypoints.channel``, a union method),
+        keypoints are matched only within their own channel, and a match of a later
+        channel whose two ends both lie within ``duplicate_px`` pixels of those of an
+        earlier channel's match is dropped as the same correspondence found twice.
     chunk : int
         Rows of the distance matrix computed at a time (bounds memory).
 
@@ -734,8 +1023,14 @@ def match(
     if n1 == 0 or n2 == 0:
         return Matches.empty((n1, n2))
 
+    if kp1.descriptors.shape[1] != kp2.descriptors.shape[1]:
+        raise ValueError(f"kp1 and kp2 descriptors must have the same length, got "
+                         f"{kp1.descriptors.shape[1]} and {kp2.descriptors.shape[1]}")
+    duplicate_px = check_positive(duplicate_px, "duplicate_px", allow_zero=True)
     d1 = kp1.descriptors.astype(np.float32, copy=False)
     d2 = kp2.descriptors.astype(np.float32, copy=False)
+    ch1, ch2 = kp1.channel, kp2.channel
+    channels = bool(ch1.any() or ch2.any())
     sq2 = np.einsum("ij,ij->i", d2, d2)
     pred = None
     if window is not None:
@@ -755,6 +1050,8 @@ def match(
         # Squared distances by |a|^2 + |b|^2 - 2ab (one matrix product), then sqrt.
         dd = np.einsum("ij,ij->i", a, a)[:, None] + sq2[None, :] - 2.0 * (a @ d2.T)
         dist = np.sqrt(np.maximum(dd, 0.0))
+        if channels:  # a keypoint of one image of the method never matches another's
+            dist = np.where(ch1[s:e, None] == ch2[None, :], dist, np.float32(np.inf))
         full = dist
         if pred is not None:
             dx = pred[s:e, 0, None] - xy2[None, :, 0]
@@ -793,8 +1090,27 @@ def match(
         return Matches.empty((n1, n2))
     # Report exact distances (the expansion above loses a little precision).
     exact = np.linalg.norm(d1[i].astype(np.float64) - d2[j].astype(np.float64), axis=1)
-    return Matches(np.stack([i, j], axis=1).astype(np.int64), exact.astype(np.float32),
-                   kp1.xy[i].astype(np.float32), kp2.xy[j].astype(np.float32), (n1, n2))
+    out = Matches(np.stack([i, j], axis=1).astype(np.int64), exact.astype(np.float32),
+                  kp1.xy[i].astype(np.float32), kp2.xy[j].astype(np.float32), (n1, n2))
+    if channels and duplicate_px > 0:
+        out = out.subset(~_repeated(out, ch1[i], duplicate_px))
+    return out
+
+
+def _repeated(m: Matches, channel: np.ndarray, radius: float) -> np.ndarray:
+    """Matches whose both ends lie within ``radius`` of an earlier channel's match."""
+    rep = np.zeros(len(m), bool)
+    ends = np.hstack([m.xy1, m.xy2]).astype(np.float32)
+    for c in np.unique(channel)[1:]:
+        later, earlier = np.flatnonzero(channel == c), np.flatnonzero(channel < c)
+        if not earlier.size:
+            continue
+        for s in range(0, later.size, 1024):
+            idx = later[s:s + 1024]
+            d1 = np.sum((ends[idx, None, :2] - ends[None, earlier, :2]) ** 2, axis=2)
+            d2 = np.sum((ends[idx, None, 2:] - ends[None, earlier, 2:]) ** 2, axis=2)
+            rep[idx] = ((d1 <= radius * radius) & (d2 <= radius * radius)).any(axis=1)
+    return rep
 
 
 def match_correctness(matches: Matches, homography: np.ndarray | None = None,

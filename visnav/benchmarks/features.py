@@ -10,7 +10,11 @@ Baselines, each timed in the same run:
   SIFT to the ground plane, thesis 4.2, saves);
 - :func:`visnav.features.match` against OpenCV's ``BFMatcher.knnMatch(k=2)`` with the
   ratio test in Python (the library reference for brute-force matching);
-- windowed matching against matching without a window (the window's cost or saving).
+- windowed matching against matching without a window (the window's cost or saving);
+- ``--space best`` (:data:`visnav.features.BEST_METHOD`) on a full-resolution pair
+  (leuven img1 / img2, 900x600) against plain OpenCV SIFT, on gray and on CLAHE gray
+  (``cvtColor``, ``createCLAHE``, ``SIFT.detectAndCompute``, ``BFMatcher`` with the ratio
+  test): the time per pair the recommended method costs over the textbook pipeline.
 
 Matching is one float32 matrix product per chunk of rows; like OpenCV (which
 ``visnav bench`` pins to one thread), the BLAS behind numpy is limited to one thread
@@ -54,6 +58,25 @@ def bf_ratio_match(kp1: features.Keypoints, kp2: features.Keypoints, ratio: floa
         return []
     knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(kp1.descriptors, kp2.descriptors, k=2)
     return [m for m, n in knn if m.distance < ratio * n.distance]
+
+
+def opencv_sift_pair(a: np.ndarray, b: np.ndarray, equalise: bool = False, ratio: float = 0.8) -> list:
+    """Plain OpenCV: gray (optionally CLAHE), SIFT, brute-force k=2 with the ratio test."""
+    sift = cv2.SIFT_create()
+    clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(8, 8))
+    desc = []
+    for rgb in (a, b):
+        g = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        _, d = sift.detectAndCompute(clahe.apply(g) if equalise else g, None)
+        desc.append(d)
+    if desc[0] is None or desc[1] is None or len(desc[1]) < 2:
+        return []
+    knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(desc[0], desc[1], k=2)
+    return [m for m, n in knn if m.distance < ratio * n.distance]
+
+
+def _best_pair(a, b):
+    return features.match(features.extract(a, "best"), features.extract(b, "best"))
 
 
 def _pipeline(a, b, space, mask, matcher):
@@ -108,4 +131,18 @@ def cases(quick: bool = False) -> list[Case]:
         lambda: ours(g1, g2, window=20.0), lambda: ours(g1, g2),
         "match without a window",
     ))
+    if quick:
+        fa, fb = a, b
+    else:
+        from visnav import datasets
+
+        ds = datasets.load("oxford_leuven")
+        fa, fb = (np.ascontiguousarray(ds[n].rgb) for n in ("img1", "img2"))
+    size = f"{fa.shape[1]}x{fa.shape[0]}"
+    for equalise, what in ((False, "gray"), (True, "CLAHE gray")):
+        out.append(Case(
+            "features", f"best ({features.BEST_METHOD}): one {size} pair vs OpenCV SIFT on {what}",
+            lambda: _best_pair(fa, fb), lambda e=equalise: opencv_sift_pair(fa, fb, e),
+            f"cv2 SIFT on {what} + BFMatcher ratio test",
+        ))
     return out

@@ -1,7 +1,11 @@
-"""``visnav match``: SIFT matches between two images, on grayscale or the invariant image.
+"""``visnav match``: SIFT matches between two images, on grayscale, colour or invariant images.
 
-Keypoints are detected at a working size (the thesis's 240 x 320 by default) and the
-reported coordinates are scaled back to each input image's own pixels.
+``--space`` names a method of :data:`visnav.features.METHODS`; ``best`` is the one the
+project recommends for matching across lighting (:data:`visnav.features.BEST_METHOD`,
+chosen on the training split of experiment 03). Keypoints are detected at a working
+size (the thesis's 240 x 320 by default; ``best`` works at each input's own size unless
+``--working-size`` is given) and the reported coordinates are scaled back to each input
+image's own pixels.
 """
 
 from __future__ import annotations
@@ -24,16 +28,21 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
+    from visnav.features import BEST_METHOD, METHODS
+
     p = sub.add_parser("match", help="match SIFT features between two images",
                        description="Detect and match SIFT features between two images "
-                                   "(Lowe's ratio test), on grayscale or the invariant image.")
+                                   "(Lowe's ratio test), on grayscale, colour or invariant images.",
+                       epilog="methods: " + "; ".join(f"{k}: {v}" for k, v in METHODS.items())
+                              + f". best = {BEST_METHOD} (recommended across lighting).")
     p.add_argument("image1", metavar="IMAGE1", help="first image file")
     p.add_argument("image2", metavar="IMAGE2", help="second image file")
-    p.add_argument("--space", choices=("gray", "invariant", "log_chroma"), default="gray",
-                   help="image features are computed on: grayscale, the thesis invariant image, "
-                        "or the percentile-stretched log-chromaticity projection (default: gray)")
+    p.add_argument("--space", choices=("best",) + tuple(METHODS), default="gray", metavar="METHOD",
+                   help="image / descriptor features are computed on: best (the recommended "
+                        f"method across lighting, now {BEST_METHOD}), "
+                        + ", ".join(METHODS) + " (default: gray)")
     p.add_argument("--theta", type=float, default=43.58, metavar="DEG",
-                   help="invariant direction for --space invariant or log_chroma (default: 43.58)")
+                   help="invariant direction for the chromaticity methods (default: 43.58)")
     p.add_argument("--mask-path", action="store_true",
                    help="keep only keypoints on the detected path (ground plane)")
     p.add_argument("--ratio", type=float, default=0.8, help="Lowe's ratio (default: 0.8)")
@@ -41,8 +50,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--window", type=float, default=None, metavar="PX",
                    help="search only this many working-size pixels around the same position")
     size = p.add_mutually_exclusive_group()
-    size.add_argument("--working-size", type=_size, default=(240, 320), metavar="ROWSxCOLS",
-                      help="size features are detected at (default: 240x320)")
+    size.add_argument("--working-size", type=_size, default=None, metavar="ROWSxCOLS",
+                      help="size features are detected at (default: 240x320; full size for best)")
     size.add_argument("--full-size", action="store_true",
                       help="detect at each input's own size")
     p.add_argument("--json", action="store_true", help="print the matches as JSON")
@@ -60,7 +69,7 @@ def _prepare(path: str, args):
     except ValueError as exc:
         # A gray file is fine for grayscale SIFT (not for the chromaticity spaces or the
         # path detector, which need color): the original error stands otherwise.
-        if args.space != "gray" or args.mask_path:
+        if args.space not in ("gray", "clahe", "rootsift", "clahe_rootsift") or args.mask_path:
             raise
         try:
             g = load_gray(path)
@@ -68,7 +77,7 @@ def _prepare(path: str, args):
             raise exc from None
         rgb = np.dstack([g, g, g])
     h, w = rgb.shape[:2]
-    work = rgb if args.full_size else resize_to_working(rgb, args.working_size)
+    work = rgb if _full_size(args) else resize_to_working(rgb, args.working_size or (240, 320))
     mask = None
     if args.mask_path:
         import warnings
@@ -78,12 +87,16 @@ def _prepare(path: str, args):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             mask = detect_path(work).mask
-        for w in caught:
-            print(f"visnav match: note: {path}: {w.message}", file=sys.stderr)
-    img = features.to_space(work, args.space, theta_deg=args.theta)
-    kp = features.detect_and_describe(img, mask)
+        for warning in caught:
+            print(f"visnav match: note: {path}: {warning.message}", file=sys.stderr)
+    kp = features.extract(work, args.space, mask, theta_deg=args.theta)
     # Scale factors from working-size pixels back to the input's pixels.
     return kp, w / work.shape[1], h / work.shape[0]
+
+
+def _full_size(args) -> bool:
+    """Whether features are detected at the inputs' own size (``best`` chooses it)."""
+    return bool(args.full_size or (args.space == "best" and args.working_size is None))
 
 
 def run(args) -> int:
@@ -121,8 +134,10 @@ def run(args) -> int:
         }
         print(json.dumps(out))
         return 0
-    size = "full size" if args.full_size else "x".join(map(str, args.working_size))
-    print(f"{args.space} SIFT at {size}{', path only' if args.mask_path else ''}: "
+    size = "full size" if _full_size(args) else "x".join(map(str, args.working_size or (240, 320)))
+    name = features.resolve_method(args.space)
+    label = f"best ({name})" if args.space == "best" else name
+    print(f"{label} SIFT at {size}{', path only' if args.mask_path else ''}: "
           f"{len(kp1)} and {len(kp2)} keypoints, {len(m)} matches (ratio {args.ratio})")
     if len(m):
         print(f"median descriptor distance {float(np.median(m.distances)):.1f}")

@@ -48,9 +48,15 @@ from visnav.metrics import match_score, repeatability
 #: Thesis Table 2: (grayscale matches, log-chromaticity matches) for its seven private pairs.
 THESIS_TABLE2: tuple[tuple[int, int], ...] = ((10, 25), (4, 4), (25, 22), (125, 103), (34, 18), (1, 1), (3, 4))
 
-SPACES = ("gray", "invariant", "log_chroma")
+#: Every method Table 2 compares (:data:`visnav.features.METHODS`), baselines first.
+SPACES = tuple(features.METHODS)
 SPACE_LABELS = {"gray": "grayscale", "invariant": "invariant image (thesis: exp + equalise)",
-                "log_chroma": "log-chromaticity (percentile stretch)"}
+                "log_chroma": "log-chromaticity (percentile stretch)",
+                "clahe": "CLAHE gray", "rootsift": "RootSIFT on gray",
+                "clahe_rootsift": "RootSIFT on CLAHE gray",
+                "robust_invariant": "robust invariant image", "opponent": "OpponentSIFT",
+                "csift": "C-SIFT", "clahe_invariant_concat": "CLAHE gray + invariant, concatenated",
+                "clahe+invariant": "CLAHE gray + invariant, union of keypoints"}
 REGIONS = ("full", "path")
 
 
@@ -222,6 +228,210 @@ def synth_pairs(
     return out
 
 
+# --------------------------------------------------------------------------- webcam-like pairs
+
+#: Conditions a static outdoor camera sees: (label, hour or None for night, weather).
+WEBCAM_CONDITIONS: dict[str, tuple[float | None, str]] = {
+    "clear 9h": (9.0, "clear"), "clear 15h": (15.0, "clear"), "overcast 12h": (12.0, "overcast"),
+    "hazy 10h": (10.0, "hazy"), "night": (None, "night"),
+}
+#: The cross-time pairs of each webcam scene and the condition each pair tests.
+WEBCAM_PAIRS: tuple[tuple[str, str, str], ...] = (
+    ("clear 9h", "clear 15h", "daylight"), ("clear 9h", "overcast 12h", "weather"),
+    ("hazy 10h", "clear 15h", "weather"), ("clear 9h", "night", "night"))
+#: The training split: the webcam-like scenes every tuned choice of this experiment
+#: (``features.BEST_METHOD``, ``features.ROBUST_CHROMA``, the angle source) is made on.
+TRAIN_SEEDS: tuple[int, ...] = (500, 501, 502, 503)
+#: Held-out webcam-like scenes (never used for a choice).
+TEST_SEEDS: tuple[int, ...] = (600, 601, 602, 603, 604, 605)
+#: A pole-mounted outdoor webcam: 640x480, 3 m up, pitched 15 degrees down.
+WEBCAM_SIZE = (480, 640)
+WEBCAM_JPEG_QUALITY = 70
+
+
+def night_lighting():
+    """Street-lamp night: no sun, a dim 2700 K sodium-like sky, a noisy high-gain sensor."""
+    from visnav.synth.lighting import Lighting
+    from visnav.synth.render import Capture
+
+    return (Lighting(sun_temperature_k=3000.0, sky_temperature_k=2700.0, sun_irradiance=0.0,
+                     sky_irradiance=0.002, visibility_m=3000.0, weather="custom"),
+            Capture(jpeg_quality=WEBCAM_JPEG_QUALITY, full_well_e=400.0, read_noise_e=8.0))
+
+
+def webcam_pairs(seeds: Sequence[int] = TEST_SEEDS, *, size: tuple[int, int] = WEBCAM_SIZE,
+                 jpeg_quality: int = WEBCAM_JPEG_QUALITY,
+                 pairs: Sequence[tuple[str, str, str]] = WEBCAM_PAIRS, size_m: float = 40.0) -> list[Pair]:
+    """Cross-time pairs of a static outdoor camera, JPEG-compressed, at full resolution.
+
+    Scene ``k`` is ``make_world(seed)`` (layouts in turn, ``size_m`` wide) seen by a fixed
+    camera 3 m above the path's start, pitched 15 degrees down, rendered under each
+    condition of :data:`WEBCAM_CONDITIONS` with independent sensor noise and stored
+    as JPEG at ``jpeg_quality`` (webcam streams are JPEG). The camera does not move:
+    the true homography is the identity.
+
+    Returns
+    -------
+    list of Pair
+        ``source = "webcam"``; ``meta`` holds ``condition`` (``"daylight"``,
+        ``"weather"`` or ``"night"``) and ``seed``.
+    """
+    from visnav import synth
+    from visnav.geometry import default_camera
+    from visnav.synth.lighting import Lighting
+    from visnav.synth.render import Capture, render_frame
+
+    rows, cols = (int(v) for v in size)
+    cam = default_camera(cols, rows, height_m=3.0, pitch_deg=15.0)
+    day_capture = Capture(jpeg_quality=int(jpeg_quality))
+    night, night_capture = night_lighting()
+    night_capture = Capture(jpeg_quality=int(jpeg_quality), full_well_e=night_capture.full_well_e,
+                            read_noise_e=night_capture.read_noise_e)
+    wanted = sorted({c for a, b, _ in pairs for c in (a, b)}, key=list(WEBCAM_CONDITIONS).index)
+    out = []
+    for seed in seeds:
+        world = synth.make_world(int(seed), synth.LAYOUTS[int(seed) % len(synth.LAYOUTS)], size_m=size_m)
+        pose = synth.trajectory(world, 1, start_m=3.0, wobble_m=0.0)[0]
+        noise = np.random.default_rng(np.random.SeedSequence([int(seed), 17])).integers(0, 2 ** 63, len(wanted))
+        frames = {}
+        for k, name in enumerate(wanted):
+            hour, weather = WEBCAM_CONDITIONS[name]
+            light, cap = (night, night_capture) if hour is None else (Lighting.at(hour, weather), day_capture)
+            frames[name] = render_frame(world, pose, cam, light, capture=cap, rng=int(noise[k]),
+                                        keep_linear=False).rgb
+        for a, b, condition in pairs:
+            out.append(Pair(f"webcam {seed} ({a} vs {b})", frames[a], frames[b], np.eye(3),
+                            source="webcam", meta={"condition": condition, "seed": int(seed),
+                                                   "conditions": (a, b)}))
+    return out
+
+
+def camera_angle(pairs: Sequence[Pair], source: str = "thesis", *, rng: int = 0) -> float:
+    """The invariant direction for one camera's images.
+
+    ``"thesis"``: 43.58 degrees. ``"entropy"``: :func:`visnav.color.calibrate_angle`
+    (least-entropy projection) on every image of ``pairs`` (no truth is used, so a
+    held-out camera may be calibrated on its own frames).
+    """
+    if source == "thesis":
+        return color.THESIS_THETA_DEG
+    if source != "entropy":
+        raise ValueError(f"angle source must be 'thesis' or 'entropy', got {source!r}")
+    images = [im for p in pairs for im in (p.rgb1, p.rgb2)]
+    if not images:
+        raise ValueError("camera_angle needs at least one pair, got none")
+    return float(color.calibrate_angle(images, n_bootstrap=0, rng=rng).theta_deg)
+
+
+#: How an invariant direction is found for a camera: chosen on the training split.
+ANGLE_SOURCE = "thesis"
+
+#: The robust-invariant settings tried on the training split by :func:`choose`.
+CHROMA_GRID: tuple[dict, ...] = tuple(
+    {"smoothing": sm, "sigma_px": sg} for sm, sg in
+    (("none", 1.0), ("gaussian", 1.0), ("gaussian", 3.0), ("bilateral", 3.0)))
+
+
+def pooled(table: pd.DataFrame, by: Sequence[str] = ("space",)) -> pd.DataFrame:
+    """Correct matches, matches and pooled precision per group (e.g. per space)."""
+    g = table.groupby(list(by), sort=False)[["correct", "matches"]].sum().reset_index()
+    g["precision"] = np.where(g["matches"] > 0, g["correct"] / g["matches"].clip(lower=1), 0.0).round(4)
+    return g
+
+
+def pick_method(table: pd.DataFrame, min_precision: float = 0.8,
+                candidates: Sequence[str] | None = None) -> str:
+    """The method with the most correct matches among those at pooled precision >= ``min_precision``.
+
+    Falls back to the most precise method when none reaches ``min_precision``.
+    """
+    g = pooled(table)
+    if candidates is not None:
+        g = g[g["space"].isin(list(candidates))]
+    if g.empty:
+        raise ValueError("the table holds none of the candidate methods")
+    ok = g[g["precision"] >= min_precision]
+    row = (ok.sort_values("correct", ascending=False, kind="stable") if len(ok)
+           else g.sort_values("precision", ascending=False, kind="stable")).iloc[0]
+    return str(row["space"])
+
+
+@dataclass(frozen=True)
+class Choice:
+    """What :func:`choose` picked on the training split, and the tables it looked at."""
+
+    method: str
+    chroma: dict
+    angle_source: str
+    chroma_table: pd.DataFrame
+    method_table: pd.DataFrame
+    seeds: tuple[int, ...]
+
+
+def choose(seeds: Sequence[int] = TRAIN_SEEDS, *, size: tuple[int, int] = WEBCAM_SIZE,
+           ratio: float = 0.8, tol_px: float = 3.0, min_precision: float = 0.8) -> Choice:
+    """Re-derive the tuned choices of the feature stage on the training split.
+
+    1. The robust invariant's smoothing (:data:`CHROMA_GRID`) and the angle source
+       (``"thesis"`` or ``"entropy"``): the setting whose ``robust_invariant`` SIFT has
+       the most correct matches over the training pairs.
+    2. The method ``best`` stands for: :func:`pick_method` over every method of
+       :data:`visnav.features.METHODS` with that setting.
+
+    Run as ``python -m visnav.experiments.features choose``.
+    """
+    pairs = webcam_pairs(seeds, size=size)
+    rows = []
+    for source in ("thesis", "entropy"):
+        theta = camera_angle(pairs, source)
+        for kw in CHROMA_GRID:
+            chroma = {**features.ROBUST_CHROMA, **kw}
+            t = results_table(evaluate_pairs(pairs, spaces=("robust_invariant",), regions=("full",),
+                                             ratio=ratio, tol_px=tol_px, theta_deg=theta, chroma=chroma))
+            c, n = int(t["correct"].sum()), int(t["matches"].sum())
+            rows.append({"angle source": source, "theta_deg": round(theta, 2), **kw, "correct": c,
+                         "matches": n, "precision": round(c / n, 4) if n else 0.0})
+    chroma_table = pd.DataFrame(rows)
+    top = chroma_table.sort_values("correct", ascending=False, kind="stable").iloc[0]
+    chroma = {**features.ROBUST_CHROMA, "smoothing": str(top["smoothing"]), "sigma_px": float(top["sigma_px"])}
+    theta = float(top["theta_deg"])
+    t = results_table(evaluate_pairs(pairs, spaces=SPACES, regions=("full",), ratio=ratio, tol_px=tol_px,
+                                     theta_deg=theta, chroma=chroma))
+    t["condition"] = t["pair"].map({p.name: p.meta["condition"] for p in pairs})
+    method = pick_method(t, min_precision)
+    return Choice(method, chroma, str(top["angle source"]), chroma_table, t, tuple(int(x) for x in seeds))
+
+
+def invariant_noise(pairs: Sequence[Pair], theta_deg: float = color.THESIS_THETA_DEG,
+                    chroma: dict | None = None) -> dict[str, float]:
+    """Mean :func:`visnav.color.noise_level` of one set's images, per image SIFT runs on.
+
+    ``gray``: the luma; ``log_chroma``: the raw projection (eq 2); ``robust_invariant``:
+    :func:`visnav.color.robust_log_chroma` over its measurable pixels.
+    """
+    kw = {**features.ROBUST_CHROMA, **(chroma or {})}
+    out: dict[str, list[float]] = {"gray": [], "log_chroma": [], "robust_invariant": []}
+    for p in pairs:
+        for rgb in (p.rgb1, p.rgb2):
+            out["gray"].append(color.noise_level(color.grayscale(rgb)))
+            out["log_chroma"].append(color.noise_level(color.log_chroma(rgb, theta_deg)))
+            proj, valid = color.robust_log_chroma(rgb, theta_deg, **kw)
+            out["robust_invariant"].append(color.noise_level(proj, valid))
+    return {k: float(np.mean(v)) if v else 0.0 for k, v in out.items()}
+
+
+def winners(table: pd.DataFrame, by: str = "condition", min_precision: float = 0.8) -> pd.DataFrame:
+    """Per group: the method with the most correct matches at precision >= ``min_precision``."""
+    rows = []
+    for key, g in table.groupby(by, sort=False):
+        best = pick_method(g, min_precision)
+        pg = pooled(g).set_index("space")
+        rows.append({by: key, "winner": best, "correct": int(pg.loc[best, "correct"]),
+                     "precision": float(pg.loc[best, "precision"]),
+                     "clahe correct": int(pg.loc["clahe", "correct"]) if "clahe" in pg.index else None})
+    return pd.DataFrame(rows)
+
+
 # --------------------------------------------------------------------------- matching
 
 
@@ -266,6 +476,7 @@ def evaluate_pairs(
     erode_px: int = 4,
     max_hole_px: int = 64,
     sift: dict | None = None,
+    chroma: dict | None = None,
 ) -> list[PairResult]:
     """Detect, describe and match every pair in every space and region.
 
@@ -276,8 +487,8 @@ def evaluate_pairs(
     Parameters
     ----------
     pairs : sequence of Pair
-    spaces : sequence of {"gray", "invariant", "log_chroma"}
-        Images SIFT runs on (see :func:`visnav.features.to_space`).
+    spaces : sequence of str
+        Methods (:data:`visnav.features.METHODS`; see :func:`visnav.features.extract`).
     regions : sequence of {"full", "path"}
         Whole frame, or only inside each pair's path masks.
     ratio : float
@@ -294,6 +505,8 @@ def evaluate_pairs(
         Path-mask preparation (see :func:`visnav.features.detect_and_describe`).
     sift : dict, optional
         Further keyword arguments for :func:`visnav.features.detect_and_describe`.
+    chroma : dict, optional
+        Robust-invariant settings (default :data:`visnav.features.ROBUST_CHROMA`).
 
     Returns
     -------
@@ -305,12 +518,11 @@ def evaluate_pairs(
     def kps(rgb: np.ndarray, mask: np.ndarray | None, space: str, region: str) -> features.Keypoints:
         key = (id(rgb), id(mask) if region == "path" else 0, space, region)
         if key not in cache:
-            img = features.to_space(rgb, space, theta_deg=theta_deg)
             m = mask if region == "path" else None
             if region == "path" and m is None:
                 raise ValueError("region 'path' needs pairs with masks, got a pair without mask1/mask2")
-            cache[key] = features.detect_and_describe(img, m, erode_px=erode_px,
-                                                      max_hole_px=max_hole_px, **sift)
+            cache[key] = features.extract(rgb, space, m, theta_deg=theta_deg, chroma=chroma,
+                                          erode_px=erode_px, max_hole_px=max_hole_px, **sift)
         return cache[key]
 
     results = []
@@ -593,6 +805,14 @@ def _draw_pair(ax, img1: np.ndarray, img2: np.ndarray, res: PairResult | None, t
     ax.axis("off")
 
 
+def shown_image(rgb: np.ndarray, method: str, theta_deg: float = color.THESIS_THETA_DEG) -> np.ndarray:
+    """The image a method's keypoints are drawn on: the single image it detects on."""
+    name = features.resolve_method(method)
+    space = {"rootsift": "gray", "opponent": "gray", "csift": "gray", "clahe_rootsift": "clahe",
+             "clahe_invariant_concat": "clahe", "clahe+invariant": "clahe"}.get(name, name)
+    return features.to_space(rgb, space, theta_deg=theta_deg)
+
+
 def plot_matches(pair: Pair, results: Sequence[PairResult], region: str = "path",
                  label: str = "Fig 10", spaces: Sequence[str] = ("gray", "invariant"),
                  theta_deg: float = color.THESIS_THETA_DEG, max_hole_px: int = 64):
@@ -614,7 +834,7 @@ def plot_matches(pair: Pair, results: Sequence[PairResult], region: str = "path"
             axes[0].contour(np.arange(m.shape[1]) + off, np.arange(m.shape[0]), m.astype(float),
                             levels=[0.5], colors="cyan", linewidths=0.7)
     for ax, space in zip(axes[1:], spaces):
-        a, b = (features.to_space(x, space, theta_deg=theta_deg) for x in (pair.rgb1, pair.rgb2))
+        a, b = (shown_image(x, space, theta_deg) for x in (pair.rgb1, pair.rgb2))
         _draw_pair(ax, a, b, by.get((space, region)), f"{SPACE_LABELS.get(space, space)}, {region}")
     fig.suptitle(f"{label}: SIFT matching (green correct, red wrong)", fontsize=10)
     fig.tight_layout()
@@ -641,7 +861,7 @@ def source_figures(table: pd.DataFrame, prefix: str, region: str, *, thesis: boo
     """
     figs: dict[str, dict] = {}
     t = table[table["region"] == region]
-    spaces = list(spaces or [s for s in ("gray", "invariant", "log_chroma") if (t["space"] == s).any()])
+    spaces = list(spaces or [s for s in SPACES if (t["space"] == s).any()])
     where = f"{region} region" if region == "path" else "full frame"
     for space in spaces:
         ts = t[t["space"] == space]
@@ -692,3 +912,165 @@ def fig9_figures(table: pd.DataFrame, prefix: str) -> dict[str, dict]:
         round(float(chance), 4), "fraction", note="mean share of the counted area inside the edge band "
         "(what corners placed at random would score)")
     return figs
+
+
+
+# --------------------------------------------------------------------------- Table 2, every method
+
+
+def table2(table: pd.DataFrame, region: str = "full") -> pd.DataFrame:
+    """Table 2 with every method: one row per method, ``correct / matches`` per pair, pooled.
+
+    Rows follow :data:`SPACES` (baselines first); the last columns are the pooled
+    ``correct``, ``matches`` and ``precision``.
+    """
+    t = table[table["region"] == region]
+    pairs = list(dict.fromkeys(t["pair"]))
+    rows = []
+    for space in [s for s in SPACES if (t["space"] == s).any()]:
+        ts = t[t["space"] == space].set_index("pair")
+        row: dict[str, Any] = {"method": space}
+        for p in pairs:
+            if p in ts.index:
+                row[p] = f"{int(ts.loc[p, 'correct'])} / {int(ts.loc[p, 'matches'])}"
+        c, n = int(ts["correct"].sum()), int(ts["matches"].sum())
+        row.update({"correct": c, "matches": n, "precision": round(c / n, 4) if n else 0.0})
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("method")
+
+
+def titled(df: pd.DataFrame, title: str):
+    """A table with a caption (pandas Styler), so a report's tables say what they are."""
+    return df.style.format(precision=3).set_caption(title).set_table_styles(
+        [{"selector": "caption", "props": "caption-side: top; font-weight: bold; text-align: left;"}])
+
+
+def method_figures(table: pd.DataFrame, prefix: str, region: str = "full", *,
+                   what: str = "", by_condition: bool = False) -> dict[str, dict]:
+    """Key figures of one set: correct matches and precision per method, ``best`` against CLAHE.
+
+    Keys ``<prefix>_correct_<method>``, ``<prefix>_precision_<method>``,
+    ``<prefix>_winner`` (the method with the most correct matches at precision >= 0.8,
+    as a string), ``<prefix>_best_over_clahe`` (correct matches of ``best`` over those
+    of OpenCV SIFT on CLAHE gray) and, with ``by_condition``, the same ratio and the
+    winner per ``condition`` column value.
+    """
+    t = table[table["region"] == region]
+    best = features.BEST_METHOD
+    where = f"{t['pair'].nunique()} pairs{', ' + what if what else ''}, {'full frame' if region == 'full' else region}"
+    figs: dict[str, dict] = {}
+    g = pooled(t).set_index("space")
+    for space in [s for s in SPACES if s in g.index]:
+        c, n = int(g.loc[space, "correct"]), int(g.loc[space, "matches"])
+        figs[f"{prefix}_correct_{space}"] = figure(c, "matches", note=f"{c} of {n} correct, {where}")
+        figs[f"{prefix}_precision_{space}"] = figure(
+            float(g.loc[space, "precision"]), "fraction",
+            note=f"{c} of {n} matches correct, {where}" + ("" if n else "; no matches, taken as 0"))
+    figs[f"{prefix}_winner"] = figure(pick_method(t), "method",
+                                      note=f"most correct matches at pooled precision >= 0.8, {where}")
+
+    def ratio(sub: pd.DataFrame, key: str, label: str) -> None:
+        gg = pooled(sub).set_index("space")
+        if best in gg.index and "clahe" in gg.index:
+            base = int(gg.loc["clahe", "correct"])
+            figs[key] = figure(round(float(gg.loc[best, "correct"]) / base, 4) if base else 0.0, "x",
+                               note=f"correct matches of best ({best}) over OpenCV SIFT on CLAHE gray "
+                                    f"({int(gg.loc[best, 'correct'])} vs {base}), {label}")
+    ratio(t, f"{prefix}_best_over_clahe", where)
+    if by_condition and "condition" in t:
+        for cond, sub in t.groupby("condition", sort=False):
+            label = f"{cond} pairs ({sub['pair'].nunique()}), {what}"
+            ratio(sub, f"{prefix}_{cond}_best_over_clahe", label)
+            figs[f"{prefix}_{cond}_precision_best"] = figure(
+                float(pooled(sub).set_index("space").loc[best, "precision"]) if (sub["space"] == best).any()
+                else 0.0, "fraction", note=f"precision of best ({best}), {label}")
+            figs[f"{prefix}_{cond}_winner"] = figure(
+                pick_method(sub), "method", note=f"most correct matches at precision >= 0.8, {label}")
+    return figs
+
+
+def noise_figures(noise: dict[str, float], prefix: str, what: str) -> dict[str, dict]:
+    """:func:`invariant_noise`'s levels as key figures ``<prefix>_noise_<image>``."""
+    return {f"{prefix}_noise_{k}": figure(round(v, 4), "fraction of spread",
+                                          note=f"pixel noise (Immerkaer) over the 5-95 % range, mean over {what}")
+            for k, v in noise.items()}
+
+
+def _fmt(figs: dict, key: str, digits: int = 2) -> str:
+    v = figs[key]["value"]
+    return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
+
+
+def table2_paragraph(figs: dict[str, dict], *, webcam: str = "webcam", leuven: str = "leuven",
+                     synth: str = "synth_full", target: float = 1.1, min_precision: float = 0.8) -> str:
+    """The result of Table 2 as Markdown, every number and verdict taken from ``figs``."""
+    best = features.BEST_METHOD
+    ratio = figs[f"{webcam}_best_over_clahe"]["value"]
+    prec = figs[f"{webcam}_precision_{best}"]["value"]
+    met = ratio >= target and prec >= min_precision
+    parts = [
+        f"On the held-out webcam-like pairs, `--space best` (`{best}`) finds "
+        f"{figs[f'{webcam}_correct_{best}']['value']} correct matches at precision {prec:.2f}, "
+        f"{ratio:.2f}x the {figs[f'{webcam}_correct_clahe']['value']} of OpenCV SIFT on CLAHE gray "
+        f"(precision {_fmt(figs, f'{webcam}_precision_clahe')}): the target of {target:g}x at "
+        f"precision >= {min_precision:g} is **{'met' if met else 'not met'}**."]
+    conds = [k[len(webcam) + 1:-len('_best_over_clahe')] for k in figs
+             if k.startswith(webcam + "_") and k.endswith("_best_over_clahe") and k != f"{webcam}_best_over_clahe"]
+    if conds:
+        by = {c: figs[f"{webcam}_{c}_best_over_clahe"]["value"] for c in conds}
+        lo, hi = min(by, key=by.get), max(by, key=by.get)
+        parts.append("By condition: " + ", ".join(
+            f"{c} {by[c]:.2f}x (precision {_fmt(figs, f'{webcam}_{c}_precision_best')})" for c in conds)
+            + f"; it gains most in {hi} and least in {lo}"
+            + ("" if by[lo] >= target else f", where it falls short of {target:g}x") + ".")
+        wins = {c: figs[f"{webcam}_{c}_winner"]["value"] for c in conds}
+        parts.append("The method with the most correct matches at precision >= "
+                     f"{min_precision:g} is " + ", ".join(f"`{w}` in {c}" for c, w in wins.items()) + ".")
+    for key, name in ((leuven, "Oxford leuven"), (synth, "the synthetic times-of-day pairs (full frame)")):
+        if f"{key}_best_over_clahe" not in figs:
+            continue
+        r = figs[f"{key}_best_over_clahe"]["value"]
+        parts.append(
+            f"On {name}, best gives {r:.2f}x the correct matches of CLAHE gray "
+            f"({'more' if r > 1 else 'fewer' if r < 1 else 'as many'}), precision "
+            f"{_fmt(figs, f'{key}_precision_{best}')}; the winner there is `{figs[f'{key}_winner']['value']}`; "
+            f"the thesis's invariant image has precision {_fmt(figs, f'{key}_precision_invariant')} "
+            f"against gray's {_fmt(figs, f'{key}_precision_gray')}.")
+    inv, gray = f"{webcam}_correct_robust_invariant", f"{webcam}_correct_clahe"
+    if inv in figs:
+        parts.append(
+            f"Alone, the robust invariant image finds {figs[inv]['value']} correct matches on the webcam pairs "
+            f"(precision {_fmt(figs, f'{webcam}_precision_robust_invariant')}) against CLAHE gray's "
+            f"{figs[gray]['value']}: it {'beats' if figs[inv]['value'] > figs[gray]['value'] else 'does not replace'} "
+            "gray, and its value is in the matches it adds to it.")
+    return " ".join(parts)
+
+
+
+def choice_paragraph(choice: Choice) -> str:
+    """What :func:`choose` found on the training split, against the library's settings, as Markdown."""
+    g = pooled(choice.method_table).set_index("space")
+    m = choice.method
+    agree = (m == features.BEST_METHOD and choice.angle_source == ANGLE_SOURCE
+             and all(choice.chroma.get(k) == features.ROBUST_CHROMA.get(k) for k in ("smoothing", "sigma_px")))
+    base = int(g.loc["clahe", "correct"]) if "clahe" in g.index else 0
+    return (f"On the training scenes {list(choice.seeds)} the method with the most correct matches at "
+            f"pooled precision >= 0.8 is `{m}` ({int(g.loc[m, 'correct'])} correct of "
+            f"{int(g.loc[m, 'matches'])}, precision {g.loc[m, 'precision']:.2f}; CLAHE gray {base}), with "
+            f"the robust invariant smoothed by `{choice.chroma['smoothing']}` at "
+            f"{choice.chroma['sigma_px']:g} px and the `{choice.angle_source}` angle. The library's "
+            f"`best` is `{features.BEST_METHOD}` with `{features.ROBUST_CHROMA['smoothing']}` at "
+            f"{features.ROBUST_CHROMA['sigma_px']:g} px and the `{ANGLE_SOURCE}` angle: "
+            f"**{'the same choice' if agree else 'a different choice; the library setting was not re-derived on this split'}**.")
+
+
+if __name__ == "__main__":  # pragma: no cover - the re-derivation command
+    import sys
+
+    if sys.argv[1:] != ["choose"]:
+        sys.exit("usage: python -m visnav.experiments.features choose")
+    ch = choose()
+    print(ch.chroma_table.to_string(index=False))
+    print(pooled(ch.method_table).to_string(index=False))
+    print(f"training scenes {list(ch.seeds)}: best = {ch.method!r}, robust invariant "
+          f"{ch.chroma}, angle source {ch.angle_source!r}")
