@@ -169,3 +169,14 @@ def test_webcam_pairs_and_the_choice_rules():
     w = E.winners(t).set_index("condition")
     assert w.loc["x", "winner"] == "b" and w.loc["y", "winner"] == "c"
     assert E.pick_method(t, min_precision=0.99) == "a"  # none reaches it: the most precise, 100 / 110
+
+
+@pytest.mark.parametrize("method, equalise", [("gray", False), ("clahe", True)])
+def test_bench_opencv_baseline_agrees_with_our_gray_and_clahe_methods(method, equalise):
+    from visnav.benchmarks.features import opencv_sift_pair
+
+    a = _rgb((200, 240), seed=21)
+    b = np.dstack([shifted(a[..., k], 5, 2) for k in range(3)])
+    ours = F.match(F.extract(a, method), F.extract(b, method))
+    # Our luma rounds in float, OpenCV's in fixed point: a few pixels differ by one level.
+    assert len(opencv_sift_pair(a, b, equalise)) == pytest.approx(len(ours), rel=0.03)

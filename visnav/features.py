@@ -473,10 +473,12 @@ CLAHE_TILES = (8, 8)
 #: Settings of the robust invariant image (:func:`visnav.color.robust_log_chroma`).
 #: ``dark`` and ``saturated`` are camera limits (4 % of full scale is ten 8-bit levels,
 #: about where JPEG's chroma rounding dominates a dark pixel's ratio; 98 % leaves the
-#: top of the tone curve, where one channel clips first); ``smoothing`` and
-#: ``sigma_px`` are chosen on the training split (``python -m visnav.experiments.features
-#: choose``).
-ROBUST_CHROMA = {"dark": 0.04, "saturated": 0.98, "smoothing": "gaussian", "sigma_px": 1.0}
+#: top of the tone curve, where one channel clips first). ``smoothing`` was chosen on
+#: the training split (``python -m visnav.experiments.features choose``): no smoothing
+#: (masked pixels filled from their measurable neighbours) gave the robust invariant the
+#: most correct matches there; Gaussian smoothing at 1 and 3 px and a bilateral filter
+#: at 3 px each gave fewer.
+ROBUST_CHROMA = {"dark": 0.04, "saturated": 0.98, "smoothing": "none", "sigma_px": 1.0}
 
 
 def clahe(gray_u8: np.ndarray, clip_limit: float = CLAHE_CLIP_LIMIT,

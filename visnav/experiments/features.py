@@ -369,7 +369,9 @@ class Choice:
 
 
 def choose(seeds: Sequence[int] = TRAIN_SEEDS, *, size: tuple[int, int] = WEBCAM_SIZE,
-           ratio: float = 0.8, tol_px: float = 3.0, min_precision: float = 0.8) -> Choice:
+           ratio: float = 0.8, tol_px: float = 3.0, min_precision: float = 0.8,
+           chroma_grid: Sequence[dict] = CHROMA_GRID, angle_sources: Sequence[str] = ("thesis", "entropy"),
+           size_m: float = 40.0) -> Choice:
     """Re-derive the tuned choices of the feature stage on the training split.
 
     1. The robust invariant's smoothing (:data:`CHROMA_GRID`) and the angle source
@@ -378,13 +380,14 @@ def choose(seeds: Sequence[int] = TRAIN_SEEDS, *, size: tuple[int, int] = WEBCAM
     2. The method ``best`` stands for: :func:`pick_method` over every method of
        :data:`visnav.features.METHODS` with that setting.
 
-    Run as ``python -m visnav.experiments.features choose``.
+    Run as ``python -m visnav.experiments.features choose``; ``chroma_grid``,
+    ``angle_sources`` and ``size_m`` exist to run a smaller version in tests.
     """
-    pairs = webcam_pairs(seeds, size=size)
+    pairs = webcam_pairs(seeds, size=size, size_m=size_m)
     rows = []
-    for source in ("thesis", "entropy"):
+    for source in angle_sources:
         theta = camera_angle(pairs, source)
-        for kw in CHROMA_GRID:
+        for kw in chroma_grid:
             chroma = {**features.ROBUST_CHROMA, **kw}
             t = results_table(evaluate_pairs(pairs, spaces=("robust_invariant",), regions=("full",),
                                              ratio=ratio, tol_px=tol_px, theta_deg=theta, chroma=chroma))
@@ -1061,7 +1064,7 @@ def choice_paragraph(choice: Choice) -> str:
             f"{choice.chroma['sigma_px']:g} px and the `{choice.angle_source}` angle. The library's "
             f"`best` is `{features.BEST_METHOD}` with `{features.ROBUST_CHROMA['smoothing']}` at "
             f"{features.ROBUST_CHROMA['sigma_px']:g} px and the `{ANGLE_SOURCE}` angle: "
-            f"**{'the same choice' if agree else 'a different choice; the library setting was not re-derived on this split'}**.")
+            f"**{'this run agrees' if agree else 'this run chose differently'}**.")
 
 
 if __name__ == "__main__":  # pragma: no cover - the re-derivation command
