@@ -66,3 +66,25 @@ def check_int(value: Any, name: str, *, minimum: int | None = None) -> int:
     if minimum is not None and v < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {v}")
     return v
+
+
+def check_array(value: Any, name: str, shape: tuple) -> np.ndarray:
+    """``value`` as a finite float64 array of ``shape`` (None = any length)."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numeric, got {type(value).__name__}") from None
+    if arr.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, arr.shape)):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got NaN or inf")
+    return arr
+
+
+def check_nonnegative_vector(value: Any, name: str, n: int) -> np.ndarray:
+    """``value`` as a finite float64 vector of length ``n`` with every component >= 0."""
+    arr = check_array(value, name, (n,))
+    if np.any(arr < 0):
+        raise ValueError(f"{name} must be >= 0 in every component, got {arr.tolist()}")
+    return arr

@@ -32,6 +32,7 @@ import pandas as pd
 from scipy import stats
 
 from visnav import se2, slam
+from visnav.experiments import simulation
 from visnav.experiments._report import figure
 
 PATHS = ("straight", "curved", "loop", "s_curve", "synth_winding")
@@ -90,8 +91,8 @@ class Run:
     path: str
     seed: int
     setting: Setting
-    sim: slam.Simulation
-    result: slam.SimulationResult
+    sim: simulation.Simulation
+    result: simulation.SimulationResult
     seconds: float
 
 
@@ -113,13 +114,13 @@ def _synth_path(layout: str, n_steps: int, step_length: float) -> np.ndarray:
 def true_path(path: str, n_steps: int, step_length: float) -> np.ndarray:
     """A true trajectory (T, 3) by name, starting at the origin heading along x.
 
-    ``"straight"``, ``"curved"``, ``"loop"``, ``"s_curve"``: :func:`visnav.slam.make_path`.
+    ``"straight"``, ``"curved"``, ``"loop"``, ``"s_curve"``: :func:`visnav.experiments.simulation.make_path`.
     ``"synth_<layout>"`` (e.g. ``"synth_winding"``): the centre-line drive of a
     :mod:`visnav.synth` world of that layout (world seed 0), in its start pose's frame.
     """
     if path.startswith("synth_"):
         return _synth_path(path[len("synth_"):], int(n_steps), float(step_length)).copy()
-    return slam.make_path(path, n_steps, step_length)
+    return simulation.make_path(path, n_steps, step_length)
 
 
 def run_one(path: str, seed: int, setting: Setting) -> Run:
@@ -138,13 +139,13 @@ def run_one(path: str, seed: int, setting: Setting) -> Run:
 def _run_one(path: str, seed: int, setting: Setting) -> Run:
     s_world, s_noise, s_filter = np.random.SeedSequence(seed).spawn(3)
     truth = true_path(path, setting.n_steps, setting.step_length)
-    lm = slam.scatter_landmarks(truth, setting.n_landmarks, setting.band, rng=np.random.default_rng(s_world))
+    lm = simulation.scatter_landmarks(truth, setting.n_landmarks, setting.band, rng=np.random.default_rng(s_world))
     model = slam.RangeBearing(setting.range_std, setting.bearing_std)
-    sim = slam.simulate(truth, lm, setting.odometry_std, model, range_std=setting.range_std,
+    sim = simulation.simulate(truth, lm, setting.odometry_std, model, range_std=setting.range_std,
                         sensing_range=setting.sensing_range, fov_deg=setting.fov_deg,
                         seed=np.random.default_rng(s_noise))
     t0 = time.perf_counter()
-    res = slam.run_simulation(sim, setting.n_particles, observation=setting.observation,
+    res = simulation.run_simulation(sim, setting.n_particles, observation=setting.observation,
                               seed=np.random.default_rng(s_filter))
     return Run(path, int(seed), setting, sim, res, time.perf_counter() - t0)
 
