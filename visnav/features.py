@@ -68,6 +68,8 @@ __all__ = [
     "match",
     "project_points",
     "match_correctness",
+    "match_consecutive",
+    "chain_tracks",
 ]
 
 Space = Literal["gray", "clahe", "invariant", "log_chroma", "robust_invariant"]
@@ -1144,3 +1146,80 @@ def match_correctness(matches: Matches, homography: np.ndarray | None = None,
     gap = mapped - matches.xy2.astype(np.float64)
     with np.errstate(invalid="ignore"):
         return np.einsum("ij,ij->i", gap, gap) <= tol_px * tol_px
+
+
+# --------------------------------------------------------------------------- tracks
+
+
+def match_consecutive(keypoints: Sequence[Keypoints], *, ratio: float = 0.8) -> list[Matches]:
+    """Match every frame's keypoints to the next frame's, with a forward-backward check.
+
+    A forward match ``i -> j`` (Lowe's ``ratio`` test, :func:`match`) is kept only when
+    the backward search from ``j`` finds ``i`` again as its nearest descriptor
+    (``mutual=True``), so every match is one-to-one.
+
+    Parameters
+    ----------
+    keypoints : sequence of Keypoints
+        One entry per frame, ``T >= 1``.
+    ratio : float
+        Lowe's ratio, in (0, 1].
+
+    Returns
+    -------
+    list of Matches
+        ``T - 1`` entries, frame ``t`` to frame ``t + 1``.
+    """
+    kps = list(keypoints)
+    if not kps:
+        raise ValueError("keypoints must hold at least one frame, got an empty sequence")
+    return [match(kps[t - 1], kps[t], ratio=ratio, mutual=True) for t in range(1, len(kps))]
+
+
+def chain_tracks(pairs: Sequence[np.ndarray], sizes: Sequence[int], min_length: int = 1) -> list[np.ndarray]:
+    """Chain frame-to-frame matches into tracks: one id per physical point across frames.
+
+    Parameters
+    ----------
+    pairs : sequence of (M_t, 2) int arrays
+        ``T - 1`` entries; row ``(i, j)`` of entry ``t`` links keypoint ``i`` of frame ``t``
+        to keypoint ``j`` of frame ``t + 1``. Each must be one-to-one (as from
+        :func:`match_consecutive`, possibly thinned, e.g. to a rigid fit's inliers).
+    sizes : sequence of int
+        Keypoints per frame, ``T`` entries.
+    min_length : int
+        Tracks seen in fewer frames are dropped (their keypoints get ``-1``).
+
+    Returns
+    -------
+    list of (N_t,) int64 arrays
+        Per frame, each keypoint's track id (``0 .. n_tracks - 1``, numbered in the
+        order the tracks start) or ``-1`` (a keypoint matched in no pair, or on a track
+        shorter than ``min_length``).
+    """
+    n = [check_int(s, "sizes", minimum=0) for s in sizes]
+    links = list(pairs)
+    if len(links) != max(len(n) - 1, 0):
+        raise ValueError(f"pairs must hold one entry per consecutive frame pair ({max(len(n) - 1, 0)}), got {len(links)}")
+    min_length = check_int(min_length, "min_length", minimum=1)
+    track = [np.full(k, -1, dtype=np.int64) for k in n]
+    n_tracks = 0
+    for t, p in enumerate(links):
+        p = np.asarray(p, dtype=np.int64).reshape(-1, 2)
+        i, j = p[:, 0], p[:, 1]
+        if np.any((i < 0) | (i >= n[t]) | (j < 0) | (j >= n[t + 1])):
+            raise ValueError(f"pairs[{t}] indexes keypoints outside frames of {n[t]} and {n[t + 1]} keypoints")
+        if len(np.unique(i)) != len(i) or len(np.unique(j)) != len(j):
+            raise ValueError(f"pairs[{t}] must be one-to-one, got a keypoint matched twice")
+        start = track[t][i] < 0
+        track[t][i[start]] = n_tracks + np.arange(int(start.sum()))
+        n_tracks += int(start.sum())
+        track[t + 1][j] = track[t][i]
+    # Keep the tracks seen in at least min_length frames and renumber them 0..N-1.
+    length = np.zeros(n_tracks, dtype=np.int64)
+    for tr in track:
+        np.add.at(length, tr[tr >= 0], 1)
+    long_enough = length >= min_length
+    relabel = np.full(n_tracks, -1, dtype=np.int64)
+    relabel[long_enough] = np.arange(int(long_enough.sum()))
+    return [np.where(tr >= 0, relabel[np.maximum(tr, 0)], -1) for tr in track]

@@ -388,7 +388,12 @@ class KeypointTracks:
 def track_keypoints(seq, space: str = "gray", contrast_threshold: float = 0.01, ratio: float = 0.8,
                     max_range_m: float = 6.0, ransac_threshold_m: float = 0.05, min_inliers: int = 6,
                     min_track_length: int = 3, seed: int = 0) -> KeypointTracks:
-    """Detect SIFT inside each frame's path mask, match consecutive frames, chain tracks.
+    """Detect SIFT inside each frame's path mask, track it across frames, odometry from the tracks.
+
+    Consecutive frames are matched with a forward-backward check
+    (:func:`visnav.features.match_consecutive`); a RANSAC rigid fit of the matched ground
+    points gives the visual odometry, and only its inliers continue a track
+    (:func:`visnav.features.chain_tracks`).
 
     Parameters
     ----------
@@ -426,15 +431,12 @@ def track_keypoints(seq, space: str = "gray", contrast_threshold: float = 0.01, 
                                       kp.descriptors[keep]))
         ground.append(g[keep])
     T = len(kps)
-    track = [np.full(len(k), -1, dtype=np.int64) for k in kps]
-    n_tracks = 0
     vo = np.zeros((T - 1, 3))
     vo_ok = np.zeros(T - 1, dtype=bool)
-    n_matches = []
     rng = np.random.default_rng(seed)
-    for t in range(1, T):
-        m = features.match(kps[t - 1], kps[t], ratio=ratio, mutual=True)
-        n_matches.append(len(m))
+    matches = features.match_consecutive(kps, ratio=ratio)
+    links = []
+    for t, m in enumerate(matches, start=1):
         inl = np.zeros(len(m), dtype=bool)
         if len(m) >= max(min_inliers, 2):
             p, q = ground[t - 1][m.pairs[:, 0]], ground[t][m.pairs[:, 1]]
@@ -444,21 +446,11 @@ def track_keypoints(seq, space: str = "gray", contrast_threshold: float = 0.01, 
         if not vo_ok[t - 1]:
             inl[:] = False
             vo[t - 1] = vo[t - 2] if t >= 2 else 0.0  # hold the last speed
-        for i, j in m.pairs[inl]:
-            if track[t - 1][i] < 0:
-                track[t - 1][i] = n_tracks
-                n_tracks += 1
-            track[t][j] = track[t - 1][i]
-    # Keep tracks seen in at least min_track_length frames and number them 0..N-1: a
-    # landmark seen twice barely constrains the pose, and each slot costs every particle.
-    length = np.zeros(n_tracks, dtype=np.int64)
-    for tr in track:
-        np.add.at(length, tr[tr >= 0], 1)
-    relabel = np.full(n_tracks, -1, dtype=np.int64)
-    long_enough = length >= min_track_length
-    relabel[long_enough] = np.arange(int(long_enough.sum()))
-    track = [np.where(tr >= 0, relabel[np.maximum(tr, 0)], -1) for tr in track]
-    n_tracks = int(long_enough.sum())
+        links.append(m.pairs[inl])  # only matches that agree with the motion continue a track
+    # A landmark seen twice barely constrains the pose, and each slot costs every particle.
+    track = features.chain_tracks(links, [len(k) for k in kps], min_length=min_track_length)
+    n_tracks = 1 + max(int(tr.max(initial=-1)) for tr in track)
+    n_matches = [len(m) for m in matches]
     truth = se2.relative(seq.poses[0], seq.poses)
     obs, ids = [], []
     sums = np.zeros((n_tracks, 2))
