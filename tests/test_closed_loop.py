@@ -76,3 +76,42 @@ def test_summary_and_figures():
     figs = cl.key_figures(table)
     assert figs["success_rate_invariant"]["value"] == 1.0
     assert "distance_ratio_color" not in figs  # no successful run to measure
+
+
+def test_incremental_costs_equal_a_full_rebuild():
+    """The planning grid refreshed from each frame's dirty rectangle equals a rebuild."""
+    from visnav.geometry import default_camera
+    from visnav.mapping import ViewMap
+
+    cam = default_camera()
+    cfg = cl.LoopConfig(plan_m_per_cell=0.1, margin_m=2.0)
+    pg = cl.PlanningGrid(np.zeros(2), np.array([6.0, 1.0]), cfg)
+    vm = ViewMap(cam, m_per_cell=0.05, kind="cost", chunk_cells=32)  # small chunks: the map grows often
+    rng = np.random.default_rng(0)
+    pose = np.zeros(3)
+    goal = pg.cell(np.array([6.0, 1.0]))
+    for step in range(12):
+        vm.add(rng.random(cam.shape).astype(np.float32), pose)
+        here = pg.cell(pose[:2])
+        cells, costs = pg.refresh(vm, here, goal)
+        full = pg.costs_from(vm)
+        r0, c0 = here
+        block = full[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2]
+        np.minimum(block, cfg.unknown_cost, out=block)
+        full[goal] = min(full[goal], cfg.unknown_cost)
+        np.testing.assert_array_equal(pg.cost, full)
+        assert len(cells) == len(costs) and (step > 0 or len(cells) > 0)
+        pose = pose + np.array([0.45, 0.08 * rng.standard_normal(), 0.05])
+    assert vm.frames == 12 and (pg.cost != cfg.unknown_cost).sum() > 100
+
+
+def test_loop_benchmark_baseline_plans_the_same():
+    from visnav.benchmarks.loop import Drive
+
+    a, b = Drive(30), Drive(30, incremental=False)
+    assert len(a.step().path) == len(b.step().path) == a.horizon + 1  # extracted only as far as needed
+    for _ in range(24):
+        pa, pb = a.step(), b.step()
+        np.testing.assert_array_equal(pa.path, pb.path)
+        assert pa.cost == pytest.approx(pb.cost, rel=1e-12)
+    np.testing.assert_array_equal(a.pg.cost, b.pg.cost)

@@ -71,6 +71,9 @@ class ViewMap:
         World ``(x, y)`` of the centre of cell (0, 0), metres.
     frames : int
         Frames added so far.
+    dirty_m : (x_min, x_max, y_min, y_max) or None
+        World rectangle (metres) holding every cell the last :meth:`add` changed, so a
+        consumer can refresh only what a frame touched; None before the first frame.
 
     Examples
     --------
@@ -103,6 +106,7 @@ class ViewMap:
         self._sum = np.zeros((0, 0), np.float32)  # OR (binary) or summed values (cost)
         self._count = np.zeros((0, 0), np.float32)  # observations per cell
         self.frames = 0
+        self.dirty_m: tuple[float, float, float, float] | None = None
 
     # ------------------------------------------------------------------ coordinates
 
@@ -156,6 +160,36 @@ class ViewMap:
             return self._sum > 0
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(self._count > 0, self._sum / np.maximum(self._count, 1), 0).astype(np.float32)
+
+    def sample(self, xy: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The map at world points, from the nearest cell of each.
+
+        Parameters
+        ----------
+        xy : (N, 2) array_like
+            World points, metres.
+
+        Returns
+        -------
+        values : (N,) float32
+            :attr:`grid`'s value there (1.0 / 0.0 for a binary map; the mean for a cost
+            map), 0 where the cell was never observed or lies outside the map.
+        seen : (N,) bool
+            Whether the cell was observed.
+        """
+        rc = np.rint(self.world_to_cell(np.asarray(xy, float).reshape(-1, 2))).astype(np.int64)
+        rows, cols = self.shape
+        inside = (rc[:, 0] >= 0) & (rc[:, 0] < rows) & (rc[:, 1] >= 0) & (rc[:, 1] < cols)
+        r, c = rc[inside, 0], rc[inside, 1]
+        seen = np.zeros(len(rc), bool)
+        values = np.zeros(len(rc), np.float32)
+        cnt = self._count[r, c]
+        seen[inside] = cnt > 0
+        if self.kind == "binary":
+            values[inside] = self._sum[r, c] > 0
+        else:
+            values[inside] = np.where(cnt > 0, self._sum[r, c] / np.maximum(cnt, 1), 0)
+        return values, seen
 
     def to_uint8(self) -> np.ndarray:
         """The map as 8-bit: 255 = path (binary), or the cost scaled to 0..255."""
@@ -276,6 +310,8 @@ class ViewMap:
             win_sum[seen] += chunk[seen]
         win_cnt[seen] += 1.0
         self.frames += 1
+        (xa, ya), (xb, yb) = self.cell_to_world(np.array([[r1 - 1, c0], [r0, c1 - 1]], float))
+        self.dirty_m = (xa - m / 2, xb + m / 2, ya - m / 2, yb + m / 2)
 
     def add_sequence(self, observations: Any, poses: Any) -> "ViewMap":
         """Add every frame of a sequence (masks and poses in step); returns ``self``."""

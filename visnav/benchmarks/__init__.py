@@ -8,6 +8,7 @@ SUITES = [
     "slam",
     "segment",
     "planning",
+    "loop",
     "synth",
     "io",
 ]

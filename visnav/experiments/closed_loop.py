@@ -217,8 +217,15 @@ def shortest_on_path_m(world: synth.World, a_xy: np.ndarray, b_xy: np.ndarray, t
     return d * world.m_per_cell if math.isfinite(d) else float("inf")
 
 
-class _PlanningGrid:
-    """A fixed grid in the start frame, fed from the growing view map."""
+class PlanningGrid:
+    """A fixed grid in the start frame, fed from the growing view map.
+
+    The grid keeps, per cell, the cost the map implies (``base``) and the cost the
+    planner was last told (``cost``: ``base`` with the robot's 3 x 3 block and the goal
+    cell never dearer than an unseen cell). :meth:`refresh` re-reads only the cells a
+    frame touched (the view map's dirty rectangle) plus the clamped cells, and returns
+    only the cells whose cost changed, so a step's cost does not grow with the map.
+    """
 
     def __init__(self, start_xy: np.ndarray, goal_xy: np.ndarray, cfg: LoopConfig):
         lo = np.minimum(start_xy, goal_xy) - cfg.margin_m
@@ -226,11 +233,10 @@ class _PlanningGrid:
         self.res = cfg.plan_m_per_cell
         self.x0, self.y1 = lo[0], hi[1]
         self.shape = (int(math.ceil((hi[1] - lo[1]) / self.res)), int(math.ceil((hi[0] - lo[0]) / self.res)))
-        rr, cc = np.mgrid[0:self.shape[0], 0:self.shape[1]]
-        self.centres = np.stack([self.x0 + (cc.ravel() + 0.5) * self.res,
-                                 self.y1 - (rr.ravel() + 0.5) * self.res], axis=1)
         self.cfg = cfg
-        self.cost = np.full(self.shape, cfg.unknown_cost)
+        self.base = np.full(self.shape, cfg.unknown_cost)
+        self.cost = self.base.copy()
+        self._clamped = np.zeros((0, 2), np.int64)
 
     def cell(self, xy: np.ndarray) -> tuple[int, int]:
         r = int(math.floor((self.y1 - xy[1]) / self.res))
@@ -241,23 +247,62 @@ class _PlanningGrid:
         cells = np.asarray(cells, float).reshape(-1, 2)
         return np.stack([self.x0 + (cells[:, 1] + 0.5) * self.res, self.y1 - (cells[:, 0] + 0.5) * self.res], 1)
 
-    def costs_from(self, vm: ViewMap) -> np.ndarray:
+    def _map_costs(self, vm: ViewMap, rows: slice, cols: slice) -> np.ndarray:
+        """Costs the map implies for a block of cells (the rule of :class:`LoopConfig`)."""
         cfg = self.cfg
-        out = np.full(self.shape[0] * self.shape[1], cfg.unknown_cost)
-        if vm.frames == 0:
-            return out.reshape(self.shape)
-        rc = np.rint(vm.world_to_cell(self.centres)).astype(np.int64)
-        rows, cols = vm.shape
-        inside = (rc[:, 0] >= 0) & (rc[:, 0] < rows) & (rc[:, 1] >= 0) & (rc[:, 1] < cols)
-        seen = np.zeros_like(inside)
-        belief = np.zeros(len(out))
-        obs, grid = vm.observed, vm.grid
-        r, c = rc[inside, 0], rc[inside, 1]
-        seen[inside] = obs[r, c]
-        belief[inside] = grid[r, c]
-        p = belief[seen]
+        rr, cc = np.mgrid[rows, cols]
+        p, seen = vm.sample(self.xy(np.stack([rr.ravel(), cc.ravel()], axis=1)))
+        out = np.full(rr.size, cfg.unknown_cost)
+        p = p[seen].astype(np.float64)
         out[seen] = np.where(p < cfg.block_below, np.inf, 1.0 + cfg.path_gain * (1.0 - p))
-        return out.reshape(self.shape)
+        return out.reshape(rr.shape)
+
+    def costs_from(self, vm: ViewMap) -> np.ndarray:
+        """The map's costs for the whole grid, rebuilt from scratch (the reference for
+        :meth:`refresh`; O(grid size))."""
+        if vm.frames == 0:
+            return np.full(self.shape, self.cfg.unknown_cost)
+        return self._map_costs(vm, slice(0, self.shape[0]), slice(0, self.shape[1]))
+
+    def _block(self, rect_m) -> tuple[slice, slice]:
+        """Rows and columns of the cells whose centres may fall in a world rectangle."""
+        x0, x1, y0, y1 = rect_m
+        r0 = max(0, int(math.floor((self.y1 - y1) / self.res)) - 1)
+        r1 = min(self.shape[0], int(math.ceil((self.y1 - y0) / self.res)) + 1)
+        c0 = max(0, int(math.floor((x0 - self.x0) / self.res)) - 1)
+        c1 = min(self.shape[1], int(math.ceil((x1 - self.x0) / self.res)) + 1)
+        return slice(r0, max(r0, r1)), slice(c0, max(c0, c1))
+
+    def _clamp_cells(self, here: tuple[int, int], goal: tuple[int, int]) -> np.ndarray:
+        r0, c0 = here
+        rr, cc = np.mgrid[max(r0 - 1, 0):min(r0 + 2, self.shape[0]), max(c0 - 1, 0):min(c0 + 2, self.shape[1])]
+        return np.concatenate([np.stack([rr.ravel(), cc.ravel()], axis=1), np.array([goal])])
+
+    def refresh(self, vm: ViewMap, here: tuple[int, int], goal: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """Fold the view map's last frame in; returns the changed cells (K, 2) and their costs (K,).
+
+        The robot stands on its own cell, so its 3 x 3 block (and the goal cell) is never
+        dearer than an unseen cell: the planner must be able to leave it.
+        """
+        if vm.frames and vm.dirty_m is not None:
+            rows, cols = self._block(vm.dirty_m)
+            if rows.stop > rows.start and cols.stop > cols.start:
+                self.base[rows, cols] = self._map_costs(vm, rows, cols)
+        else:
+            rows = cols = slice(0, 0)
+        clamp = self._clamp_cells(here, goal)
+        w = self.shape[1]
+        region = (np.arange(rows.start, rows.stop)[:, None] * w + np.arange(cols.start, cols.stop)[None, :]).ravel()
+        ckey = clamp[:, 0] * w + clamp[:, 1]
+        touched = np.unique(np.concatenate([region, self._clamped[:, 0] * w + self._clamped[:, 1], ckey]))
+        new = self.base.reshape(-1)[touched]
+        new = np.where(np.isin(touched, ckey), np.minimum(new, self.cfg.unknown_cost), new)
+        self._clamped = clamp
+        flat = self.cost.reshape(-1)
+        diff = new != flat[touched]
+        keys, costs = touched[diff], new[diff]
+        flat[keys] = costs
+        return np.stack(np.divmod(keys, w), axis=1), costs
 
 
 def _command(path_xy: np.ndarray, pose: np.ndarray, cfg: LoopConfig) -> tuple[float, float]:
@@ -329,8 +374,11 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
     space = cfg.odometry_space
     detect = _DETECTORS[pipeline]
     vm = ViewMap(camera, m_per_cell=cfg.plan_m_per_cell / 2, kind="cost")
-    pg = _PlanningGrid(np.zeros(2), goal_xy, cfg)
-    planner = planning.DStarLite(planning.Grid(pg.cost.copy()), pg.cell(np.zeros(2)), pg.cell(goal_xy))
+    pg = PlanningGrid(np.zeros(2), goal_xy, cfg)
+    goal_cell = pg.cell(goal_xy)
+    planner = planning.DStarLite(planning.Grid(pg.cost.copy()), pg.cell(np.zeros(2)), goal_cell)
+    # The controller needs the plan only as far as its lookahead point (and a margin).
+    horizon = int(math.ceil(3 * cfg.lookahead_m / cfg.plan_m_per_cell)) + 4
 
     true_pose = np.zeros(3)  # start frame
     est_pose = np.zeros(3)
@@ -365,20 +413,12 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
             used_camera.append(agree)
             est_pose = se2.compose(est_pose, inc)
         vm.add(mask.astype(np.float32), est_pose)
-        new_cost = pg.costs_from(vm)
         here = pg.cell(est_pose[:2])
-        r0, c0 = here
-        # The robot stands on its own cell: never block it (nor the goal).
-        new_cost[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2] = np.minimum(
-            new_cost[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2], cfg.unknown_cost)
-        g = pg.cell(goal_xy)
-        new_cost[g] = min(new_cost[g], cfg.unknown_cost)
-        changed = np.argwhere(new_cost != pg.cost)
+        changed, costs = pg.refresh(vm, here, goal_cell)
         if len(changed):
-            planner.update_cells(changed, new_cost[changed[:, 0], changed[:, 1]])
-            pg.cost = new_cost
+            planner.update_cells(changed, costs)
         planner.move_start(here)
-        plan = planner.plan()
+        plan = planner.plan(max_cells=horizon)
         pipeline_ms.append((time.perf_counter() - t1) * 1e3)
         if step in strip_at:
             strip.append((frame.rgb, mask))

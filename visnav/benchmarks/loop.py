@@ -1,0 +1,127 @@
+"""Closed-loop benchmarks: the per-step cost of mapping and replanning over a long drive.
+
+A drive of 2,000 steps of 0.2 m (400 m) along a gentle S-bend: at every step the
+robot's path mask (a 1.6 m wide band straight ahead, the same every frame, so only the
+map's growth varies) is added to a cost view map at the pose, the planning grid over
+the whole start-goal box (0.1 m cells, about 2.6 million) takes the cells the frame
+touched (:meth:`visnav.experiments.closed_loop.PlanningGrid.refresh`), D* Lite hears
+of the changed cells only, the start moves, and the plan is extracted as far as the
+controller looks. Rendering, detection and odometry cost the same at every step and
+are left out.
+
+- ``loop step`` times one such step at the end of a drive, beside the same step with
+  the planning cost rebuilt from the whole map and diffed against the planner's
+  (:meth:`~visnav.experiments.closed_loop.PlanningGrid.costs_from`, the way the loop
+  worked before; the tests check both give the same costs);
+- its row also reports the median step (CPU time) of a whole drive's first and last
+  100 steps (targets: last under 25 ms and within 10 % of the first).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from visnav import geometry, planning
+from visnav.bench import Case
+from visnav.experiments.closed_loop import LoopConfig, PlanningGrid
+from visnav.mapping import ViewMap
+
+
+def band_mask(camera, half_width_m: float = 0.8) -> np.ndarray:
+    """(H, W) bool: the pixels whose ground point lies within ``half_width_m`` of the robot's axis."""
+    v, u = np.mgrid[0:camera.height, 0:camera.width]
+    g = np.asarray(geometry.image_to_ground(camera, np.c_[u.ravel(), v.ravel()].astype(float),
+                                            above_horizon="nan")).reshape(camera.height, camera.width, 2)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(g[..., 0]) & (np.abs(g[..., 1]) < half_width_m)
+
+
+def s_bend(n_steps: int, step_m: float = 0.2) -> np.ndarray:
+    """(n_steps + 1, 3) poses along a gentle S-bend starting at the origin heading along x."""
+    s = np.arange(n_steps + 1) * step_m
+    length = max(s[-1], 1.0)
+    heading = 0.35 * np.sin(2 * np.pi * s / length)
+    poses = np.zeros((n_steps + 1, 3))
+    poses[:, 2] = heading
+    poses[1:, 0] = np.cumsum(step_m * np.cos(heading[:-1]))
+    poses[1:, 1] = np.cumsum(step_m * np.sin(heading[:-1]))
+    return poses
+
+
+class Drive:
+    """The mapping and planning half of the closed loop along :func:`s_bend`.
+
+    ``incremental=False`` rebuilds the planning cost from the whole map every step and
+    diffs it against the planner's (the loop's previous way).
+    """
+
+    def __init__(self, n_steps: int = 2000, step_m: float = 0.2, incremental: bool = True) -> None:
+        self.camera = geometry.default_camera()
+        self.mask = band_mask(self.camera).astype(np.float32)
+        self.poses = s_bend(n_steps, step_m)
+        self.cfg = LoopConfig(margin_m=5.0)
+        goal = self.poses[-1, :2]
+        self.pg = PlanningGrid(np.zeros(2), goal, self.cfg)
+        self.goal_cell = self.pg.cell(goal)
+        self.vm = ViewMap(self.camera, m_per_cell=self.cfg.plan_m_per_cell / 2, kind="cost")
+        self.planner = planning.DStarLite(planning.Grid(self.pg.cost.copy()), self.pg.cell(np.zeros(2)),
+                                          self.goal_cell)
+        self.horizon = int(math.ceil(3 * self.cfg.lookahead_m / self.cfg.plan_m_per_cell)) + 4
+        self.incremental = incremental
+        self.t = 0
+
+    def step(self) -> planning.PlanResult:
+        """Map the next frame and replan; returns the plan (raises at the end of the drive)."""
+        pose = self.poses[self.t]
+        self.t += 1
+        self.vm.add(self.mask, pose)
+        here = self.pg.cell(pose[:2])
+        if self.incremental:
+            cells, costs = self.pg.refresh(self.vm, here, self.goal_cell)
+        else:
+            new = self.pg.costs_from(self.vm)
+            r0, c0 = here
+            block = new[max(r0 - 1, 0):r0 + 2, max(c0 - 1, 0):c0 + 2]
+            np.minimum(block, self.cfg.unknown_cost, out=block)
+            new[self.goal_cell] = min(new[self.goal_cell], self.cfg.unknown_cost)
+            cells = np.argwhere(new != self.pg.cost)
+            costs = new[cells[:, 0], cells[:, 1]]
+            self.pg.cost = new
+        if len(cells):
+            self.planner.update_cells(cells, costs)
+        self.planner.move_start(here)
+        return self.planner.plan(max_cells=self.horizon)
+
+    def run(self, steps: int) -> np.ndarray:
+        """Run ``steps`` steps; returns each one's CPU time in milliseconds (CPU, not wall,
+        time: other processes on a shared machine do not inflate single steps)."""
+        out = np.empty(steps)
+        for k in range(steps):
+            t0 = time.process_time()
+            self.step()
+            out[k] = (time.process_time() - t0) * 1e3
+        return out
+
+
+def first_and_last(n_steps: int = 2000, window: int = 100) -> dict[str, float]:
+    """Median step time (ms) over the first and the last ``window`` steps of a whole drive."""
+    ms = Drive(n_steps).run(n_steps)
+    first, last = float(np.median(ms[:window])), float(np.median(ms[-window:]))
+    return {"first_100_ms": first, "last_100_ms": last, "last_over_first": last / first}
+
+
+def cases(quick: bool = False) -> list[Case]:
+    n = 200 if quick else 2000
+    ours, full = Drive(n + 50), Drive(n + 50)
+    ours.run(n - 30)  # near the end of the drive: the map and the planning grid are large
+    full.run(n - 30)
+    full.incremental = False  # the same state, from here on rebuilt from the whole map
+    return [Case(
+        "loop", f"loop step after {n - 30} steps (map + D* Lite; {ours.pg.shape[0]}x{ours.pg.shape[1]} grid)",
+        ours.step, full.step, "planning cost rebuilt from the whole map and diffed", repeats=5,
+        measure=lambda: first_and_last(n, min(100, n // 4)),
+        limits=None if quick else {"last_100_ms": 25.0, "last_over_first": 1.1},
+    )]
