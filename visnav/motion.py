@@ -530,10 +530,11 @@ def _block_search(prev_pad: np.ndarray, pad: int, cur_top: np.ndarray, blocks: n
     """
     ahead, behind, side = reach
     found, index = [], []
-    for k, ((r, c), (er, ec)) in enumerate(zip(blocks, expected)):
+    # Window origins for every block at once (np.rint rounds half to even, as round does);
+    # plain ints in the loop, which indexes and compares them faster than numpy scalars.
+    origins = (np.rint(np.asarray(expected, float)).astype(np.int64) + (pad - ahead, pad - side)).tolist()
+    for k, ((r, c), (r0, c0)) in enumerate(zip(np.asarray(blocks).tolist(), origins)):
         tpl = cur_top[r:r + bs, c:c + bs]
-        r0 = int(round(er)) + pad - ahead
-        c0 = int(round(ec)) + pad - side
         r1 = r0 + ahead + bs + behind
         c1 = c0 + 2 * side + bs
         if r0 < 0 or c0 < 0 or r1 > prev_pad.shape[0] or c1 > prev_pad.shape[1]:

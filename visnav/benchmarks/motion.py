@@ -10,7 +10,9 @@ Baselines, each timed in the same run:
 - block matching (target: at most 5 ms per frame) against the same blocks matched
   directly with OpenCV (:class:`DirectBlockMatcher`: one ``matchTemplate`` pass per block
   over the whole search range, ``estimateAffinePartial2D``), tested to agree within 1 cm
-  and 0.3 degrees on this pair;
+  and 0.3 degrees on this pair; its row also reports both methods' median errors over a
+  20-pair rendered drive (:func:`block_accuracy`), with the target that ours is at
+  least as fast and at least as accurate;
 - phase correlation against one whole-view ``cv2.phaseCorrelate`` (:func:`direct_phase`,
   translation only), tested to agree within 1 cm on a straight pair;
 - DIS dense flow against OpenCV's Farneback flow feeding the same ground fit;
@@ -253,6 +255,38 @@ def _epipolar_frame(a: np.ndarray, b: np.ndarray, cam) -> motion.MotionEstimate:
     return step
 
 
+def block_accuracy(n_frames: int = 21, seed: int = 0) -> dict[str, float]:
+    """Median per-pair errors of :func:`visnav.motion.block_motion` and of
+    :class:`DirectBlockMatcher` over a rendered drive (0.1 m steps), against the truth.
+
+    Returns translation errors in mm and heading errors in degrees for both, and the ratio
+    of our translation error to the direct version's (<= 1: at least as accurate).
+    """
+    from visnav import se2, synth
+
+    seq = synth.render_sequence(n_frames=n_frames, seed=seed)
+    truth = se2.relative(seq.poses[:-1], seq.poses[1:])
+    direct = DirectBlockMatcher(seq.camera)
+    tops = [direct.prepare(f.rgb) for f in seq.frames]
+    ours, theirs = [], []
+    for k in range(n_frames - 1):
+        est = motion.block_motion(seq.frames[k].rgb, seq.frames[k + 1].rgb, seq.camera)
+        got = direct.between(tops[k], tops[k + 1])
+        ours.append(est.increment if est.ok else np.full(3, np.nan))
+        theirs.append(got[0] if got is not None else np.full(3, np.nan))
+    ours, theirs = np.array(ours), np.array(theirs)
+
+    def err(inc):
+        t = np.hypot(*(inc[:, :2] - truth[:, :2]).T) * 1e3
+        h = np.degrees(np.abs(se2.wrap_angle(inc[:, 2] - truth[:, 2])))
+        # a failed pair counts as the worst error of the method's successful ones
+        return float(np.nanmedian(np.where(np.isnan(t), np.nanmax(t), t))), float(np.nanmedian(h))
+
+    (ot, oh), (dt, dh) = err(ours), err(theirs)
+    return {"block_err_mm": ot, "opencv_err_mm": dt, "block_heading_deg": oh, "opencv_heading_deg": dh,
+            "err_ratio": ot / dt}
+
+
 def cases(quick: bool = False) -> list[Case]:
     a, b, cam = _pair()
     out: list[Case] = []
@@ -283,8 +317,12 @@ def cases(quick: bool = False) -> list[Case]:
                         np.clip(motion.prepare_image(a, "gray") * 255 + 0.5, 0, 255).astype(np.uint8))
                     baseline = lambda k=kp, e=est: _full_frame_sift(k, b, e)
                     bname = "SIFT on the whole frame, same fit"
+            accuracy = {}
+            if space == "gray" and method == "block":
+                accuracy = dict(measure=lambda: block_accuracy(6 if quick else 21),
+                                limits=None if quick else {"err_ratio": 1.0}, target_speedup=None if quick else 1.0)
             out.append(Case("motion", f"{method} ({space}), ms per 240x320 frame", func,
-                            baseline, bname, target_ms=target))
+                            baseline, bname, target_ms=target, **accuracy))
     ca, cb, ccam = car_pair()
     w, h = CAR_FRAME
     blk = motion._estimator("block", "gray", ccam, None, {"max_step_m": 2.0})
