@@ -1440,7 +1440,11 @@ class EpipolarGroundOdometry:
             planar = self._planar_pose(Hg)
             if planar is not None:
                 R, t, m = planar
-                return R, t, int(hmask.sum()), float(hmask.mean()), m
+                # The decomposition is a start; the Sampson refinement of the calibrated
+                # pose stays at the right one of the plane's two (they are far apart).
+                hin = hmask.ravel() == 1
+                R, t2 = refine_relative_pose(R, t, x0[hin], x1[hin], f)
+                return R, t2, int(hin.sum()), float(hin.mean()), m * float(np.sign(t2 @ t) or 1.0)
         _, R, t, _ = cv2.recoverPose(E, x0[inl], x1[inl], np.eye(3))
         R, t = refine_relative_pose(R, t.ravel(), x0[inl], x1[inl], f)
         return R, t, int(inl.sum()), float(inl.mean()), None

@@ -27,22 +27,37 @@ import numpy as np
 from visnav.cli._sources import add_source_arguments, open_from_args, progress
 from visnav.io import TimedPoses, associate, format_trajectory, read_trajectory
 
+#: Keys of a camera.json (pitch_deg, width, height and height_m may be left out).
+CAMERA_KEYS = ("fx", "fy", "cx", "cy", "height_m", "pitch_deg", "width", "height")
+
 
 def add_parser(sub) -> argparse.ArgumentParser:
     from visnav.motion import METHODS, SPACES
 
-    p = sub.add_parser("odometry", help="visual odometry of a ground camera from frames, a video or a ROS bag")
+    p = sub.add_parser(
+        "odometry", help="visual odometry of a ground camera from frames, a video or a ROS bag",
+        description="Visual odometry of a ground camera. The camera file is a camera.json with "
+        "the keys " + ", ".join(CAMERA_KEYS) + " (pitch_deg optional: absent, the epipolar method "
+        "estimates the pitch from the frames; width and height optional: the frames' size; "
+        "height_m optional when --height-m is given), or a KITTI calib.txt (fx, fy, cx, cy from "
+        "P0; give --height-m).")
     p.add_argument("frames_dir", metavar="SOURCE",
                    help="folder of frames (or of frames/), a video file, or a ROS bag")
-    p.add_argument("--method", required=True, choices=list(METHODS),
-                   help="block matching, phase correlation, dense flow or SIFT features")
+    p.add_argument("--method", default="epipolar", choices=list(METHODS),
+                   help="epipolar-ground odometry (default: rotation and heading from the essential "
+                   "matrix, scale and pitch from the ground), or the thesis's top-down block matching, "
+                   "phase correlation, dense flow or SIFT features (these need a given pitch)")
     p.add_argument("--space", default="gray", choices=list(SPACES),
                    help="image space the motion is measured on (default gray)")
-    p.add_argument("--camera", metavar="JSON", help="camera file (default SOURCE/camera.json)")
+    p.add_argument("--camera", metavar="FILE",
+                   help="camera.json or KITTI calib.txt (default SOURCE/camera.json)")
     p.add_argument("--height-m", type=float, metavar="M",
-                   help="camera height above the ground, with a bag's CameraInfo intrinsics")
+                   help="camera height above the ground, metres (overrides the camera file's height_m)")
     p.add_argument("--pitch-deg", type=float, metavar="DEG",
-                   help="camera pitch below the horizon, with a bag's CameraInfo intrinsics")
+                   help="camera pitch below the horizon, degrees (overrides the camera file's; "
+                   "without either the epipolar method estimates it)")
+    p.add_argument("--plot", metavar="PNG",
+                   help="draw the trajectory to this PNG (with --truth: the truth too, ATE and drift in the title)")
     p.add_argument("--out", metavar="FILE", help="poses file (default: standard output)")
     fmt = p.add_mutually_exclusive_group()
     fmt.add_argument("--tum", action="store_true", help="write the TUM format instead of CSV")
@@ -67,8 +82,15 @@ def run(args) -> int:
         raise ValueError(f"--m-per-cell must be > 0, got {args.m_per_cell}")
     if args.out and Path(args.out).is_dir():
         raise IsADirectoryError(f"--out {args.out} is a folder; give a file name")
+    if args.plot and not args.plot.lower().endswith(".png"):
+        raise ValueError(f"--plot must name a .png file, got {args.plot}")
     source = open_from_args(root, args, gray=True)
-    camera = _camera(args, root, source)
+    if len(source) == 0:
+        raise ValueError(f"source {root} holds no frames")
+    camera, pitch_given = _camera(args, root, source)
+    if args.method != "epipolar" and not pitch_given:
+        raise ValueError(f"--method {args.method} needs the camera's pitch (pitch_deg in the camera "
+                         "file or --pitch-deg); only the epipolar method estimates it")
 
     masks_dir = root / "masks"
     mask_files = list_images(masks_dir) if source.kind == "folder" and masks_dir.is_dir() else []
@@ -98,7 +120,8 @@ def run(args) -> int:
             indices.append(f.index)
             yield f.image
 
-    traj = estimate_trajectory(frames(), camera, method=args.method, space=args.space)
+    options = {"estimate_pitch": not pitch_given} if args.method == "epipolar" else {}
+    traj = estimate_trajectory(frames(), camera, method=args.method, space=args.space, **options)
     fmt = "tum" if args.tum else "kitti" if args.kitti else "csv"
     text = format_trajectory(traj.poses, fmt, stamps=stamps)
     if args.out:
@@ -116,13 +139,16 @@ def run(args) -> int:
                 raise ValueError(f"mask shape {mask.shape} does not match the camera {camera.shape}")
             vm.add(mask, pose)
         vm.to_png(args.map)
+    paired = None
     if truth is not None:
         est = TimedPoses(traj.poses, np.array(stamps), fmt, np.array(indices))
         print(_score_line(est, truth, args.truth), file=sys.stderr)
-    bad = len(traj.estimates) - sum(e.ok for e in traj.estimates)
-    dest = args.out or "stdout"
-    print(f"{len(traj.poses)} frames, {bad} steps held the pose; poses -> {dest}"
-          + (f", map -> {args.map}" if args.map else ""), file=sys.stderr)
+        paired = associate(est, truth)
+    if args.plot:
+        _plot(traj, paired, args.plot, args.method)
+    print(summary(traj, pitch_given, args.out or "stdout")
+          + (f", map -> {args.map}" if args.map else "")
+          + (f", plot -> {args.plot}" if args.plot else ""), file=sys.stderr)
     return 0
 
 
@@ -136,27 +162,124 @@ def _score_line(est, truth, name: str) -> str:
     s = trajectory_errors(e, t)
     return (f"against {name} ({len(e)} poses paired, {s.length_m:.2f} m): ATE {s.ate_m:.3f} m, "
             f"RPE {s.rpe_m:.4f} m and {s.rpe_deg:.3f} deg per step ({100 * s.rpe_per_m:.2f}% of the distance), "
-            f"end-point drift {s.drift_pct:.2f}%")
+            f"end-point drift {s.drift_pct:.2f}%, KITTI relative error {s.kitti_t_pct:.2f}% and "
+            f"{s.kitti_r_deg_per_m:.4f} deg/m")
+
+
+def summary(traj, pitch_given: bool, dest: str) -> str:
+    """One line: frames, distance, held steps and the pitch (estimated or given)."""
+    from visnav.metrics.trajectory import path_length
+
+    bad = len(traj.estimates) - sum(e.ok for e in traj.estimates)
+    parts = [f"{len(traj.poses)} frames", f"{path_length(traj.poses):.2f} m", f"{bad} steps held the pose"]
+    if np.isfinite(traj.pitch_deg):
+        parts.append(f"pitch {traj.pitch_deg:.2f} deg ({'given' if pitch_given else 'estimated'}), "
+                     f"roll {traj.roll_deg:.2f} deg")
+    return ", ".join(parts) + f"; poses -> {dest}"
+
+
+def _plot(traj, paired, path: str, method: str) -> None:
+    """The trajectory (and, with ``paired`` (estimate, truth) poses, the truth) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from visnav.metrics.trajectory import trajectory_errors
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    p = traj.poses
+    title = f"visnav odometry ({method}): {len(p)} frames"
+    if paired is not None and len(paired[0]) >= 2:
+        e = trajectory_errors(*paired)
+        t = paired[1]
+        ax.plot(t[:, 0], t[:, 1], "-", color="0.5", lw=2, label="truth")
+        title += f"\nATE {e.ate_m:.3f} m, end-point drift {e.drift_pct:.2f} % of {e.length_m:.1f} m"
+    ax.plot(p[:, 0], p[:, 1], "-", color="tab:blue", lw=1.5, label="estimate")
+    ax.plot(*p[0, :2], "o", color="limegreen", label="start")
+    ax.plot(*p[-1, :2], "o", color="red", label="end")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m, forward at the start)")
+    ax.set_ylabel("y (m, left)")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    from visnav._io import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
 
 
 def _camera(args, root: Path, source):
-    """The camera from --camera, SOURCE/camera.json, or a bag's CameraInfo with the mounting."""
+    """(camera, pitch given?) from --camera, SOURCE/camera.json or a bag's CameraInfo.
+
+    The pitch of the returned camera is the given one, or 0 as the starting guess of an
+    estimate; --height-m and --pitch-deg override the file's values.
+    """
     from visnav.geometry import Camera
 
+    d: dict = {}
     if args.camera or source.kind == "folder":
         cam_path = Path(args.camera) if args.camera else root / "camera.json"
         if not cam_path.exists():
             where = f"--camera {cam_path}" if args.camera else f"{cam_path} (or give --camera)"
             raise FileNotFoundError(f"camera file not found: {where}")
-        return Camera.from_json(cam_path)
-    if source.intrinsics is None:
+        d = _read_camera_file(cam_path)
+        what = f"camera file {cam_path}"
+    elif source.intrinsics is None:
         found = "a video carries no calibration" if source.kind == "video" else \
             f"bag {root} has no sensor_msgs/CameraInfo topic"
-        raise ValueError(f"give the camera with --camera JSON: {found}")
-    if args.height_m is None or args.pitch_deg is None:
-        raise ValueError(f"the intrinsics come from {source.info_topic}; give the mounting with "
-                         "--height-m and --pitch-deg (or the whole camera with --camera)")
-    return source.intrinsics.to_camera(height_m=args.height_m, pitch_deg=args.pitch_deg)
+        raise ValueError(f"give the camera with --camera JSON: {found} (a KITTI calib.txt also does)")
+    else:
+        k = source.intrinsics
+        d = dict(fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy, width=k.width, height=k.height)
+        what = f"the intrinsics of {source.info_topic}"
+    if args.height_m is not None:
+        d["height_m"] = args.height_m
+    if args.pitch_deg is not None:
+        d["pitch_deg"] = args.pitch_deg
+    if "height_m" not in d:
+        if source.kind != "folder" and not args.camera:
+            raise ValueError(f"the intrinsics come from {source.info_topic}; give the mounting with --height-m "
+                             "and --pitch-deg (the epipolar method estimates the pitch when it is left out)")
+        raise ValueError(f"{what} gives no height_m; give the camera's height with --height-m")
+    if "width" not in d or "height" not in d:
+        first = next(iter(source)).image
+        d.setdefault("width", int(first.shape[1]))
+        d.setdefault("height", int(first.shape[0]))
+    pitch_given = "pitch_deg" in d
+    d.setdefault("pitch_deg", 0.0)
+    return Camera.from_dict(d), pitch_given
+
+
+def _read_camera_file(path: Path) -> dict:
+    """A camera.json as a dict, or a KITTI calib.txt as fx, fy, cx, cy of its P0."""
+    import json
+
+    text = path.read_text(encoding="utf-8", errors="replace")
+    if text.lstrip().startswith("{"):
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"camera file {path} is not valid JSON: {exc.msg}") from None
+        if not isinstance(d, dict):
+            raise ValueError(f"camera file {path} must hold a JSON object, got {type(d).__name__}")
+        unknown = sorted(set(d) - set(CAMERA_KEYS))
+        if unknown:
+            raise ValueError(f"camera file {path} has unknown key {unknown[0]!r}; "
+                             f"the keys are {', '.join(CAMERA_KEYS)}")
+        missing = [k for k in ("fx", "fy", "cx", "cy") if k not in d]
+        if missing:
+            raise ValueError(f"camera file {path} is missing key {missing[0]!r}")
+        return dict(d)
+    from visnav.datasets import read_kitti_calib
+
+    try:
+        P0 = read_kitti_calib(path)["P0"]
+    except ValueError as exc:
+        raise ValueError(f"camera file {path} is neither a camera.json nor a KITTI calib.txt ({exc})") from None
+    return dict(fx=float(P0[0, 0]), fy=float(P0[1, 1]), cx=float(P0[0, 2]), cy=float(P0[1, 2]))
 
 
 def _detect(rgb: np.ndarray) -> np.ndarray:

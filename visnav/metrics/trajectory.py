@@ -15,6 +15,10 @@ Conventions
   (total relative translation error over total true distance of those segments).
 * **Drift** is the end-point position error over the distance travelled, with both
   trajectories expressed in their own start frame (no alignment), as a percentage.
+* **KITTI relative error** (:func:`kitti_relative_error`) is the KITTI odometry
+  benchmark's measure: over sub-sequences of 100, 200, ..., 800 m (shorter paths: fifths
+  of their length), the mean translation error in percent and rotation error in degrees
+  per metre.
 * **Map IoU** compares two occupancy maps on the world frame of the start pose: both are
   placed on the union of their extents (a cell outside a map's extent is "not path") and
   the IoU of the path cells is taken. No alignment is done, so drift shows in the score.
@@ -45,6 +49,9 @@ __all__ = [
     "end_point_drift",
     "path_length",
     "trajectory_errors",
+    "KITTI_LENGTHS_M",
+    "KittiRelativeError",
+    "kitti_relative_error",
     "map_iou",
     "associate",
     "read_trajectory",
@@ -90,6 +97,9 @@ class TrajectoryErrors:
         End-point position error in the start frame, metres.
     length_m : float
         True path length, metres.
+    kitti_t_pct, kitti_r_deg_per_m : float
+        KITTI-style relative translation (percent) and rotation (degrees per metre)
+        error, :func:`kitti_relative_error` with its default lengths.
     """
 
     ate_m: float
@@ -99,6 +109,8 @@ class TrajectoryErrors:
     drift_pct: float
     end_error_m: float
     length_m: float
+    kitti_t_pct: float = float("nan")
+    kitti_r_deg_per_m: float = float("nan")
 
 
 def path_length(poses: Any) -> float:
@@ -191,6 +203,7 @@ def trajectory_errors(est: Any, truth: Any, delta: int = 1) -> TrajectoryErrors:
     e, t = _check_pair(est, truth)
     rpe_m, rpe_deg, per_m = relative_pose_error(e, t, delta)
     end_m, drift = end_point_drift(e, t)
+    kre = kitti_relative_error(e, t)
     return TrajectoryErrors(
         ate_m=absolute_trajectory_error(e, t),
         rpe_m=rpe_m,
@@ -199,7 +212,97 @@ def trajectory_errors(est: Any, truth: Any, delta: int = 1) -> TrajectoryErrors:
         drift_pct=drift,
         end_error_m=end_m,
         length_m=path_length(t),
+        kitti_t_pct=kre.translation_pct,
+        kitti_r_deg_per_m=kre.rotation_deg_per_m,
     )
+
+
+#: Sub-sequence lengths of the KITTI odometry benchmark, metres.
+KITTI_LENGTHS_M = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
+
+
+@dataclass(frozen=True)
+class KittiRelativeError:
+    """KITTI-style relative error of one estimate.
+
+    Attributes
+    ----------
+    translation_pct : float
+        Mean translation error over the sub-sequences, percent of their length.
+    rotation_deg_per_m : float
+        Mean rotation error over the sub-sequences, degrees per metre.
+    lengths_m : tuple of float
+        The sub-sequence lengths used.
+    segments : int
+        How many sub-sequences were scored (NaN errors when 0).
+    """
+
+    translation_pct: float
+    rotation_deg_per_m: float
+    lengths_m: tuple[float, ...]
+    segments: int
+
+
+def kitti_relative_error(est: Any, truth: Any, lengths_m: Any = None, step: int = 10) -> KittiRelativeError:
+    """Relative error over sub-sequences of fixed length, as the KITTI odometry benchmark.
+
+    From every ``step``-th frame, for each length L, the first later frame at least L
+    metres further along the true path closes a sub-sequence; its error is the relative
+    pose of the estimate over the sub-sequence composed with the inverse of the truth's.
+    The translation error (its length over L) and the rotation error (its angle over L)
+    are averaged over all sub-sequences. This is the devkit's measure in SE(2).
+
+    Parameters
+    ----------
+    est, truth : (T, 3) array_like
+        Poses ``(x, y, theta)``.
+    lengths_m : sequence of float, optional
+        Sub-sequence lengths. By default KITTI's (:data:`KITTI_LENGTHS_M`) that fit in the
+        true path; for a path shorter than 100 m, a fifth, two, three and four fifths of
+        its length.
+    step : int
+        Frames between sub-sequence starts (KITTI: 10).
+
+    Returns
+    -------
+    KittiRelativeError
+    """
+    e, t = _check_pair(est, truth)
+    if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 1:
+        raise ValueError(f"step must be an integer >= 1, got {step!r}")
+    dist = np.r_[0.0, np.cumsum(np.hypot(*np.diff(t[:, :2], axis=0).T))] if len(t) > 1 else np.zeros(1)
+    total = float(dist[-1])
+    if lengths_m is None:
+        fit = tuple(L for L in KITTI_LENGTHS_M if L <= total)
+        lengths = fit or tuple(round(total * k / 5.0, 3) for k in (1, 2, 3, 4))
+    else:
+        lengths = tuple(float(L) for L in np.atleast_1d(np.asarray(lengths_m, dtype=float)))
+        if not lengths or any(not (L > 0 and np.isfinite(L)) for L in lengths):
+            raise ValueError(f"lengths_m must be positive finite lengths, got {lengths_m!r}")
+    t_err, r_err = [], []
+    for first in range(0, len(t), step):
+        for L in lengths:
+            if L <= 0:
+                continue
+            last = int(np.searchsorted(dist, dist[first] + L))
+            if last >= len(t):
+                continue
+            re = _relative_pair(e[first], e[last])
+            rt = _relative_pair(t[first], t[last])
+            # Error pose inv(rt) * re.
+            c, s = np.cos(rt[2]), np.sin(rt[2])
+            d = re[:2] - rt[:2]
+            ex, ey = c * d[0] + s * d[1], -s * d[0] + c * d[1]
+            t_err.append(float(np.hypot(ex, ey)) / L)
+            r_err.append(float(np.degrees(abs(_wrap(re[2] - rt[2])))) / L)
+    if not t_err:
+        return KittiRelativeError(float("nan"), float("nan"), lengths, 0)
+    return KittiRelativeError(100.0 * float(np.mean(t_err)), float(np.mean(r_err)), lengths, len(t_err))
+
+
+def _relative_pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``inv(a) b`` for two SE(2) poses."""
+    return _relative(np.stack([a, b]), 1)[0]
 
 
 def _map_parts(m: Any, name: str) -> tuple[np.ndarray, np.ndarray, float]:
