@@ -1038,10 +1038,16 @@ def estimate_trajectory(
 #   reject holds the pose with the reason and the next frame is compared with the same
 #   keyframe.
 #
-# Tracker: measured with ``visnav.experiments.odometry.compare_trackers`` on the
-# synthetic training drives (seeds listed there), the KLT tracker gives the rotation and
-# direction of travel as well as SIFT or ORB matching at a fraction of the cost per frame
-# (the numbers are in notebook 04); see that function for the command.
+# Tracker, chosen by measurement: ``visnav.experiments.odometry.compare_trackers`` feeds
+# the same pose solver with KLT tracks, ORB matches and SIFT matches on the synthetic
+# training drives (``TRAINING_SEEDS``, 30 frames each). KLT gave every pair a pose with a
+# mean rotation error of 0.01-0.02 deg and direction-of-travel error of 0.1-0.3 deg;
+# ORB and SIFT found too few repeatable keypoints on the smooth synthetic ground to give
+# most pairs a pose at all (ORB 11 and 0 of 29, SIFT 0 and 8 of 29), and SIFT costs
+# several times KLT's time per pair. Notebook 04 shows the table (and KITTI's, held out,
+# where KLT also has the lowest errors). Re-derive with
+#   python -c "from visnav.experiments import odometry as e; print(e.compare_trackers(
+#       [e.synthetic_sequence(30, s) for s in e.TRAINING_SEEDS]))"
 
 #: Options of the epipolar-ground method and their defaults.
 EPIPOLAR_DEFAULTS: dict[str, Any] = dict(
@@ -1405,18 +1411,37 @@ class EpipolarGroundOdometry:
         M = Rrc @ R.T @ Rrc.T
         return np.array([d[0], d[1], math.atan2(M[1, 0], M[0, 0])])
 
-    def _relative_pose(self, key: _Keyframe, img: np.ndarray):
-        """(R, t, inliers, median parallax px) from the keyframe to ``img``, or a reason."""
-        p0 = key.pts
-        if len(p0) < self.min_inliers:
-            return f"only {len(p0)} corners in the keyframe"
-        p1, st, _ = cv2.calcOpticalFlowPyrLK(key.img, img, p0, None, **_LK)
-        pb, st2, _ = cv2.calcOpticalFlowPyrLK(img, key.img, p1, p0.copy(),
+    def tracks(self, key_img: np.ndarray, key_pts: np.ndarray, img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Corners ``key_pts`` (N, 2) of ``key_img`` tracked into ``img`` by pyramidal
+        Lucas-Kanade, kept where the backward track returns within a pixel: (a, b) (M, 2)."""
+        p0 = np.asarray(key_pts, np.float32).reshape(-1, 2)
+        if len(p0) == 0:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(key_img, img, p0, None, **_LK)
+        pb, st2, _ = cv2.calcOpticalFlowPyrLK(img, key_img, p1, p0.copy(),
                                               flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **_LK)
         ok = (st.ravel() == 1) & (st2.ravel() == 1) & (np.linalg.norm(pb - p0, axis=1) < 1.0)
-        if ok.sum() < self.min_inliers:
-            return f"only {int(ok.sum())} corners tracked"
-        a, b = p0[ok].astype(float), p1[ok].astype(float)
+        return p0[ok].astype(float), p1[ok].astype(float)
+
+    def _relative_pose(self, key: _Keyframe, img: np.ndarray):
+        """(R, t, inliers, inlier share, planar m or None) from the keyframe to ``img``, or a reason."""
+        if len(key.pts) < self.min_inliers:
+            return f"only {len(key.pts)} corners in the keyframe"
+        a, b = self.tracks(key.img, key.pts, img)
+        if len(a) < self.min_inliers:
+            return f"only {len(a)} corners tracked"
+        return self.pose_from_tracks(a, b)
+
+    def pose_from_tracks(self, a: np.ndarray, b: np.ndarray):
+        """Relative pose from pixel correspondences ``a`` -> ``b`` (N, 2).
+
+        Returns ``(R, t, inliers, inlier share, m)`` with ``X1 = R X0 + s t`` (``m`` the
+        ground seed of a near-planar scene, else None), or a string saying why not.
+        """
+        a = np.asarray(a, float).reshape(-1, 2)
+        b = np.asarray(b, float).reshape(-1, 2)
+        if len(a) < self.min_inliers:
+            return f"only {len(a)} correspondences"
         K = self.K
         x0 = np.c_[(a[:, 0] - K[0, 2]) / K[0, 0], (a[:, 1] - K[1, 2]) / K[1, 1]]
         x1 = np.c_[(b[:, 0] - K[0, 2]) / K[0, 0], (b[:, 1] - K[1, 2]) / K[1, 1]]

@@ -14,13 +14,27 @@ Here the same pipeline runs where the truth is known:
 * the bundled KITTI odometry frames (sequence 06, 51 gray frames), trajectory only.
 
 Each method runs on the grayscale and on the invariant image of the same frames.
+
+Beside the thesis's top-down family (``block``: our own SE(2) block matcher on the
+top-down view, written after the thesis's description of the RoboRealm module it used;
+``phase``; ``flow``; ``sift``) runs ``epipolar``, the ground-camera odometry of
+:mod:`visnav.motion` that estimates the camera's pitch from the frames, and the textbook
+OpenCV pipeline (SIFT, ``findEssentialMat``, ``recoverPose``), which has no scale and is
+therefore given the true step lengths (labelled so in every table).
+
+Data splits: the settings of the epipolar method were checked on the synthetic drives of
+:data:`TRAINING_SEEDS` (:func:`compare_trackers` re-derives the tracker choice there); the
+notebooks' synthetic drive (seed 0) and the KITTI 06 frames are held out. On KITTI no
+value is chosen on the truth: the top-down methods, which need a pitch, get the one the
+epipolar method estimated from the frames.
 """
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -37,6 +51,13 @@ THESIS_NOTE = ("the thesis shows this only as a picture (Figs 12-16) compared by
 
 #: KITTI's left camera stands about 1.65 m above the road (KITTI setup description).
 KITTI_HEIGHT_M = 1.65
+
+#: Synthetic drives (seeds) the epipolar method's settings were checked on: the training
+#: split. Seed 0 (the notebooks' drive) and KITTI 06 are held out.
+TRAINING_SEEDS = (100, 101)
+
+#: Name of the OpenCV essential-matrix baseline in the tables (it is given the true scale).
+ESSENTIAL_BASELINE = "opencv-essential (true step lengths)"
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,8 +148,26 @@ def kitti_sequence(pitch_deg: float = 1.0, height_m: float = KITTI_HEIGHT_M,
     ds = datasets.load("kitti_odometry")
     cam = ds.camera.to_camera(height_m, pitch_deg)
     n = len(ds) if n_frames is None else min(int(n_frames), len(ds))
-    return Drive(name=f"KITTI 06 (pitch {pitch_deg:g} deg)", frames=[s.image for s in ds][:n],
-                    truth=np.asarray(ds.poses)[:n], camera=cam)
+    return Drive(name=f"KITTI 06 (pitch {pitch_deg:.2f} deg)", frames=[s.image for s in ds][:n],
+                 truth=np.asarray(ds.poses)[:n], camera=cam)
+
+
+def kitti_truth_pitch_deg(n_frames: int | None = None) -> float:
+    """The camera's pitch below the true direction of travel, from KITTI's 3-D poses.
+
+    On a flat road a car moves parallel to it, so the mean angle between the optical axis
+    and each true step (``atan2(-ty, tz)`` of the step in the camera frame) is the
+    camera's pitch against the road: the truth the estimated pitch is compared with.
+    """
+    from visnav import datasets
+
+    ds = datasets.load("kitti_odometry")
+    P = np.asarray(ds.meta["poses_3x4"])
+    n = len(P) if n_frames is None else min(int(n_frames), len(P))
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :] = P[:n]
+    steps = np.array([np.linalg.solve(T[i], T[i + 1])[:3, 3] for i in range(n - 1)])
+    return float(np.degrees(np.mean(np.arctan2(-steps[:, 1], steps[:, 2]))))
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,17 +187,72 @@ def run_method(seq: Drive, method: str, space: str = "gray", *, use_masks: bool 
     """Estimate the trajectory (and, with masks, the view map) of one method.
 
     ``use_masks`` restricts the estimator to the detected path (as the thesis does for
-    SIFT, 4.2); the view map is built from the detected masks when there are any.
+    SIFT, 4.2); the view map is built from the detected masks when there are any. The
+    ``epipolar`` method starts from a level camera (pitch 0) and estimates the pitch
+    (pass ``estimate_pitch=False`` to hold the drive camera's).
     """
     masks = seq.detected_masks if use_masks else None
+    camera = seq.camera
+    if method == "epipolar" and options.get("estimate_pitch", True):
+        camera = replace(seq.camera, pitch_deg=0.0)
     t0 = time.perf_counter()
-    traj = motion.estimate_trajectory(seq.frames, seq.camera, method, space, masks=masks, **options)
+    if method == ESSENTIAL_BASELINE:
+        traj = essential_baseline(seq.frames, seq.camera, seq.truth, space)
+    else:
+        traj = motion.estimate_trajectory(seq.frames, camera, method, space, masks=masks, **options)
     ms = (time.perf_counter() - t0) * 1e3 / len(seq.frames)
     vm = None
     if seq.detected_masks is not None:
         vm = ViewMap(seq.camera, m_per_cell=m_per_cell)
         vm.add_sequence(seq.detected_masks, traj.poses)
     return Run(seq.name, method, space, traj, ms, vm)
+
+
+def essential_baseline(frames: Sequence[np.ndarray], camera: Camera, truth: np.ndarray,
+                       space: str = "gray", ratio: float = 0.8) -> motion.Trajectory:
+    """The textbook OpenCV pipeline, given the true step lengths.
+
+    SIFT on the whole frame, Lowe's ratio test, ``cv2.findEssentialMat`` (RANSAC, 1 px)
+    and ``cv2.recoverPose`` for each frame pair; each unit translation is scaled to the
+    true step length (the pipeline has no scale) and levelled with the camera's pitch.
+    A pair with fewer than 8 matches, or no essential matrix, holds the pose.
+    """
+    import cv2
+
+    sift = cv2.SIFT_create()
+    p = math.radians(camera.pitch_deg)
+    # Robot (x forward, y left, z up) from camera (x right, y down, z forward) axes.
+    Rrc = np.array([[0.0, -math.sin(p), math.cos(p)], [-1.0, 0.0, 0.0], [0.0, -math.cos(p), -math.sin(p)]])
+    feats = []
+    for f in frames:
+        g = (np.clip(motion.prepare_image(f, space) * 255 + 0.5, 0, 255)).astype(np.uint8)
+        feats.append(sift.detectAndCompute(g, None))
+    K = camera.K
+    steps = np.hypot(*np.diff(np.asarray(truth)[:, :2], axis=0).T)
+    ests = []
+    matcher = cv2.BFMatcher(cv2.NORM_L2)
+    for i in range(len(frames) - 1):
+        (k1, d1), (k2, d2) = feats[i], feats[i + 1]
+        good = []
+        if d1 is not None and d2 is not None and len(k1) >= 2 and len(k2) >= 2:
+            good = [m for m, n in (pr for pr in matcher.knnMatch(d1, d2, k=2) if len(pr) == 2)
+                    if m.distance < ratio * n.distance]
+        if len(good) < 8:
+            ests.append(motion.MotionEstimate.failed(f"only {len(good)} SIFT matches"))
+            continue
+        a = np.float64([k1[m.queryIdx].pt for m in good])
+        b = np.float64([k2[m.trainIdx].pt for m in good])
+        E, mask = cv2.findEssentialMat(a, b, K, cv2.RANSAC, 0.999, 1.0)
+        if E is None or E.shape != (3, 3):
+            ests.append(motion.MotionEstimate.failed("no essential matrix"))
+            continue
+        n_in, R, t, _ = cv2.recoverPose(E, a, b, K, mask=mask)
+        c = Rrc @ (-R.T @ t.ravel()) * steps[i]
+        M = Rrc @ R.T @ Rrc.T
+        ests.append(motion.MotionEstimate(float(c[0]), float(c[1]), math.atan2(M[1, 0], M[0, 0]),
+                                          ok=True, inliers=int(n_in)))
+    poses = motion.integrate_increments(np.array([e.increment for e in ests]).reshape(-1, 3))
+    return motion.Trajectory(poses=poses, estimates=tuple(ests), method=ESSENTIAL_BASELINE, space=space)
 
 
 def truth_map(seq: Drive, m_per_cell: float = 0.05) -> ViewMap | None:
@@ -184,6 +278,15 @@ def run_all(seq: Drive, methods: Sequence[str], spaces: Sequence[str] = ("gray",
     return runs
 
 
+def _pitch_source(r: Run) -> str:
+    if r.method == "epipolar":
+        obs = r.trajectory.observations
+        return "held" if obs and all(o.held_normal for o in obs) else "estimated from the frames"
+    if r.method == ESSENTIAL_BASELINE:
+        return "given (levels the camera)"
+    return "given"
+
+
 def score_table(seq: Drive, runs: list[Run], truth: ViewMap | None = None) -> pd.DataFrame:
     """ATE, RPE, drift, share of held steps, time per frame and map IoU of each run."""
     rows = []
@@ -198,6 +301,12 @@ def score_table(seq: Drive, runs: list[Run], truth: ViewMap | None = None) -> pd
             "ate_m": e.ate_m, "rpe_m": e.rpe_m, "rpe_deg": e.rpe_deg,
             "rpe_per_m_pct": 100 * e.rpe_per_m, "drift_pct": e.drift_pct,
             "end_error_m": e.end_error_m, "length_m": e.length_m,
+            "kitti_t_pct": e.kitti_t_pct, "kitti_r_deg_per_m": e.kitti_r_deg_per_m,
+            "heading_error_deg": float(np.degrees(
+                (r.trajectory.poses[-1, 2] - seq.truth[-1, 2] + np.pi) % (2 * np.pi) - np.pi)),
+            "pitch_deg": (r.trajectory.pitch_deg if np.isfinite(r.trajectory.pitch_deg)
+                          else float(seq.camera.pitch_deg)),
+            "pitch_source": _pitch_source(r),
             "held_steps": int(sum(not s.ok for s in r.trajectory.estimates)),
             "ms_per_frame": r.ms_per_frame,
         }
@@ -342,8 +451,10 @@ def _pick(table: pd.DataFrame, method: str, space: str, col: str) -> float | Non
 
 
 def key_figures(synth_table: pd.DataFrame, kitti_table: pd.DataFrame | None,
-                methods: Sequence[str]) -> dict:
-    """Key figures: the best method's ATE / drift / map IoU and each method's ATE per space."""
+                methods: Sequence[str], *, synth_pitch_true_deg: float | None = None,
+                kitti_pitch_truth_deg: float | None = None) -> dict:
+    """Key figures: the best method's ATE / drift / map IoU, each method's ATE per space,
+    and, where the runs hold them, the epipolar method's pitch and the KITTI comparison."""
     best = _best(synth_table)
     figs = {
         "best_method": figure(f"{best.method} ({best.space})", "",
@@ -358,18 +469,301 @@ def key_figures(synth_table: pd.DataFrame, kitti_table: pd.DataFrame | None,
                                       note="IoU of its view map with the true-mask map")
         figs["map_iou_true_poses"] = figure(round(float(best.map_iou_true_poses), 4), "",
                                             note="same masks at the true poses (detector-limited ceiling)")
-    for m in methods:
+    names = list(dict.fromkeys(list(methods) + list(synth_table.method)))
+    for m in names:
+        key = _key(m)
         for space in ("gray", "invariant"):
             v = _pick(synth_table, m, space, "ate_m")
             if v is not None:
-                figs[f"ate_{m}_{space}_m"] = figure(round(v, 4), "m", note=f"synthetic, {m} on {space}")
+                figs[f"ate_{key}_{space}_m"] = figure(round(v, 4), "m", note=f"synthetic, {m} on {space}")
+                figs[f"drift_{key}_{space}_pct"] = figure(
+                    round(_pick(synth_table, m, space, "drift_pct"), 3), "%", note=f"synthetic, {m} on {space}")
+                figs[f"held_{key}_{space}"] = figure(
+                    int(_pick(synth_table, m, space, "held_steps")), "steps", note=f"synthetic, {m} on {space}")
         v = _pick(synth_table, m, "gray", "ms_per_frame")
         if v is not None:
-            figs[f"ms_per_frame_{m}"] = figure(round(v, 2), "ms",
-                                               note="whole pipeline in this run; see visnav bench motion")
+            figs[f"ms_per_frame_{key}"] = figure(round(v, 2), "ms",
+                                                 note="whole pipeline in this run; see visnav bench motion")
+    v = _pick(synth_table, "epipolar", "gray", "pitch_deg")
+    if v is not None:
+        figs["synth_pitch_estimated_deg"] = figure(round(v, 3), "deg", note="epipolar, from a level start")
+        if synth_pitch_true_deg is not None:
+            figs["synth_pitch_true_deg"] = figure(round(float(synth_pitch_true_deg), 3), "deg",
+                                                  note="the synthetic camera's pitch")
     if kitti_table is not None and not kitti_table.empty:
-        kb = _best(kitti_table)
-        figs["kitti_best_method"] = figure(f"{kb.method} ({kb.sequence})", "", note="lowest ATE on KITTI 06")
+        kb = _best(kitti_table[kitti_table.method != ESSENTIAL_BASELINE])
+        figs["kitti_best_method"] = figure(f"{kb.method}", "", note="lowest ATE on KITTI 06 (without the baseline)")
         figs["kitti_ate_best_m"] = figure(round(float(kb.ate_m), 4), "m", note="KITTI 06 frames 0-50")
         figs["kitti_drift_best_pct"] = figure(round(float(kb.drift_pct), 3), "%", note="KITTI 06 frames 0-50")
+        figs["kitti_length_m"] = figure(round(float(kb.length_m), 2), "m", note="KITTI 06 true path length")
+        for m in kitti_table.method.unique():
+            key = _key(m)
+            for col, name, unit, what in (("drift_pct", "drift_pct", "%", "end-point drift"),
+                                          ("ate_m", "ate_m", "m", "ATE"),
+                                          ("heading_error_deg", "heading_error_deg", "deg", "final heading error"),
+                                          ("kitti_t_pct", "rel_t_pct", "%", "KITTI relative translation error"),
+                                          ("ms_per_frame", "ms_per_frame", "ms", "wall time per frame in this run")):
+                figs[f"kitti_{name}_{key}"] = figure(round(_pick(kitti_table, m, "gray", col), 4), unit,
+                                                    note=f"KITTI 06, {m}: {what}")
+        v = _pick(kitti_table, "epipolar", "gray", "pitch_deg")
+        if v is not None:
+            figs["kitti_pitch_estimated_deg"] = figure(round(v, 3), "deg", note="epipolar, from calib.txt and 1.65 m")
+        if kitti_pitch_truth_deg is not None:
+            figs["kitti_pitch_truth_deg"] = figure(round(float(kitti_pitch_truth_deg), 3), "deg",
+                                                   note="optical axis below the true direction of travel")
     return figs
+
+
+def _key(method: str) -> str:
+    return "essential_baseline" if method == ESSENTIAL_BASELINE else method
+
+
+def _v(figs: dict, key: str) -> float | None:
+    f = figs.get(key)
+    return None if f is None else f["value"]
+
+
+def _fmt(x: float | None, digits: int = 2) -> str:
+    return "n/a" if x is None else f"{x:.{digits}f}"
+
+
+def reading_synthetic(figs: dict, methods: Sequence[str]) -> str:
+    """Markdown: what the synthetic drive shows, from the key figures (numbers and verdicts)."""
+    lines = []
+    de, db = _v(figs, "drift_epipolar_gray_pct"), _v(figs, "drift_block_gray_pct")
+    length = _v(figs, "length_m")
+    if de is not None:
+        verdict = "at or under" if de <= 1.0 else "above"
+        lines.append(
+            f"On the held-out synthetic drive ({_fmt(length, 1)} m) the epipolar method drifted "
+            f"**{_fmt(de)} %** ({verdict} the 1 % aimed for)"
+            + (f", the block matcher {_fmt(db)} % (ATE {_fmt(_v(figs, 'ate_epipolar_gray_m'), 3)} m against "
+               f"{_fmt(_v(figs, 'ate_block_gray_m'), 3)} m)" if db is not None else "") + ".")
+        pe, pt = _v(figs, "synth_pitch_estimated_deg"), _v(figs, "synth_pitch_true_deg")
+        if pe is not None and pt is not None:
+            ok = "within" if abs(pe - pt) <= 0.2 else "outside"
+            lines.append(f"Starting from a level guess it estimated the camera's pitch at **{pe:.2f}°** "
+                         f"(true {pt:.2f}°, {abs(pe - pt):.2f}° off: {ok} 0.2°).")
+    ranked = sorted(((m, _v(figs, f"ate_{_key(m)}_gray_m")) for m in methods), key=lambda x: (x[1] is None, x[1]))
+    ranked = [(m, a) for m, a in ranked if a is not None]
+    if ranked:
+        lines.append("By ATE on gray: " + ", ".join(f"{m} {a:.3f} m" for m, a in ranked)
+                     + (f" (the {ESSENTIAL_BASELINE} baseline is given the true scale)"
+                        if any(m == ESSENTIAL_BASELINE for m, _ in ranked) else "") + ".")
+    inv = [(m, _v(figs, f"ate_{_key(m)}_invariant_m"), _v(figs, f"ate_{_key(m)}_gray_m"),
+            _v(figs, f"held_{_key(m)}_invariant")) for m in methods]
+    inv = [x for x in inv if x[1] is not None and x[2] is not None]
+    if inv:
+        worse = [m for m, ai, ag, _ in inv if ai > ag]
+        word = "every" if len(worse) == len(inv) else f"{len(worse)} of {len(inv)}"
+        lines.append(
+            f"On the **invariant** image {word} estimator did worse than on gray ("
+            + ", ".join(f"{m} {ai:.3f} m ATE, {h} held steps" for m, ai, _, h in inv)
+            + "): the invariant image removes the cast shadows *and* the intensity texture the motion is "
+            "measured on; colour invariance helps find the path (notebook 02), the gray image carries the motion.")
+    return " ".join(lines)
+
+
+def reading_sift_kitti(figs: dict) -> str:
+    """Markdown: SIFT on KITTI beside the epipolar method (notebook 05), from the key figures."""
+    ds, de = _v(figs, "kitti_drift_pct_sift"), _v(figs, "kitti_drift_pct_epipolar")
+    if ds is None or de is None:
+        return ""
+    ms, me = _v(figs, "kitti_ms_per_frame_sift"), _v(figs, "kitti_ms_per_frame_epipolar")
+    word = "more" if ds > de else "less"
+    return (f"On KITTI, SIFT on the ground region at the estimated pitch drifts {ds:.2f} %, {word} than the "
+            f"epipolar method's {de:.2f} %, at {ms / me:.1f} times its wall time per frame in this run "
+            f"({ms:.0f} against {me:.0f} ms; `visnav bench motion` has the timing proper).")
+
+
+def reading_kitti(figs: dict, methods: Sequence[str]) -> str:
+    """Markdown: what the KITTI comparison shows, from the key figures."""
+    de = _v(figs, "kitti_drift_pct_epipolar")
+    if de is None:
+        return "KITTI was skipped in this run."
+    he = _v(figs, "kitti_heading_error_deg_epipolar")
+    pe, pt = _v(figs, "kitti_pitch_estimated_deg"), _v(figs, "kitti_pitch_truth_deg")
+    length = _v(figs, "kitti_length_m")
+    meets = de <= 2.0 and abs(he) <= 1.0
+    out = [f"On the KITTI 06 frames ({_fmt(length, 1)} m, held out), given only `calib.txt` and a "
+           f"1.65 m mounting height, the epipolar method estimated the pitch at **{_fmt(pe)}°**"
+           + (f" (the true direction of travel gives {_fmt(pt)}°)" if pt is not None else "")
+           + f", drifted **{_fmt(de)} %** and ended **{_fmt(abs(he))}°** off the true heading: "
+           + ("within" if meets else "outside") + " the 2 % / 1° it was built for."]
+    rows = []
+    for m in methods:
+        if m == "epipolar":
+            continue
+        d = _v(figs, f"kitti_drift_pct_{m}")
+        if d is not None:
+            rows.append(f"{m} {d:.1f} % ({abs(_v(figs, f'kitti_heading_error_deg_{m}')):.2f}°)")
+    if rows:
+        out.append("With that estimated pitch the thesis's top-down methods drift " + ", ".join(rows) + ".")
+    db = _v(figs, "kitti_drift_pct_essential_baseline")
+    if db is not None:
+        hb = abs(_v(figs, "kitti_heading_error_deg_essential_baseline"))
+        word = "closer to the truth than" if de < db else "farther from the truth than"
+        out.append(f"The textbook OpenCV pipeline (SIFT, `findEssentialMat`, `recoverPose`), **given the true "
+                   f"step lengths** because it has no scale of its own, drifts {db:.2f} % ({hb:.2f}° heading): "
+                   f"the epipolar method, which finds its scale and pitch itself, ends {word} it.")
+    return " ".join(out)
+
+
+# --------------------------------------------------------------------------- KITTI, all methods
+
+
+def kitti_comparison(n_frames: int | None, methods: Sequence[str], *, max_step_m: float = 2.0,
+                     options: dict | None = None) -> tuple[Drive, list[Run], pd.DataFrame, float]:
+    """Every method on the same KITTI 06 frames, with the pitch estimated from the frames.
+
+    The epipolar method runs first from a level camera and estimates the pitch; the
+    top-down methods then run with that pitch (clipped at 0: the camera model has no
+    upward tilt), and the OpenCV essential-matrix baseline with the true step lengths. No
+    value is chosen by looking at the truth.
+
+    Returns
+    -------
+    (drive at the estimated pitch, runs, score table, estimated pitch in degrees)
+    """
+    level = kitti_sequence(0.0, n_frames=n_frames)
+    epi = run_method(level, "epipolar")
+    pitch = float(epi.trajectory.pitch_deg)
+    seq = kitti_sequence(max(0.0, pitch), n_frames=n_frames)
+    seq = replace(seq, name=f"KITTI 06 (pitch {pitch:.2f} deg, estimated)")
+    epi = replace(epi, sequence=seq.name)
+    opts = {"block": {"max_step_m": max_step_m}, **(options or {})}
+    others = [m for m in methods if m != "epipolar"] + [ESSENTIAL_BASELINE]
+    runs = [epi] + run_all(seq, others, ["gray"], options=opts)
+    return seq, runs, score_table(seq, runs), pitch
+
+
+# --------------------------------------------------------------------------- thesis Figs 6 and 7
+
+
+def figure_perspective(seq: Drive, index: int = 0, extent_m: tuple = (0.8, 6.0, -2.6, 2.6)):
+    """Thesis Fig 6: a frame's path mask before and after the perspective correction."""
+    import matplotlib.pyplot as plt
+
+    from visnav.geometry import warp_to_ground
+
+    if seq.detected_masks is None:
+        raise ValueError(f"sequence {seq.name!r} has no path masks to warp")
+    frame, mask = seq.frames[index], seq.detected_masks[index]
+    top = warp_to_ground(mask, seq.camera, extent_m=extent_m, m_per_cell=0.02)
+    x0, x1, y0, y1 = extent_m
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), gridspec_kw={"width_ratios": [1.3, 1.3, 1]})
+    axes[0].imshow(frame, cmap="gray" if frame.ndim == 2 else None)
+    axes[0].set_title(f"frame {index}", fontsize=10)
+    axes[1].imshow(mask, cmap="gray")
+    axes[1].set_title("path mask, camera view (before)", fontsize=10)
+    # Row 0 of the raster is the far edge, column 0 the left edge.
+    axes[2].imshow(np.asarray(top.data, float), cmap="gray", extent=(y1, y0, x0, x1))
+    axes[2].set_title("after perspective correction (top-down, eq 9)", fontsize=10)
+    axes[2].set_xlabel("y (m, left)")
+    axes[2].set_ylabel("x (m, forward)")
+    for ax in axes[:2]:
+        ax.axis("off")
+    fig.tight_layout()
+    return fig
+
+
+def figure_accumulation(seq: Drive, poses: np.ndarray, title: str = "", stages: int = 4,
+                        m_per_cell: float = 0.05):
+    """Thesis Fig 7: the view map as the masks of more and more frames are placed in it."""
+    import matplotlib.pyplot as plt
+
+    if seq.detected_masks is None:
+        raise ValueError(f"sequence {seq.name!r} has no path masks to place")
+    n = len(seq.detected_masks)
+    ends = sorted({max(1, int(round(n * k / stages))) for k in range(1, stages + 1)})
+    fig, axes = plt.subplots(1, len(ends), figsize=(3.8 * len(ends), 3.8), squeeze=False)
+    vm = ViewMap(seq.camera, m_per_cell=m_per_cell)
+    done = 0
+    for ax, end in zip(axes[0], ends):
+        vm.add_sequence(seq.detected_masks[done:end], poses[done:end])
+        done = end
+        _show_map(ax, vm, poses[:end], f"{title} after {end} frame{'s' if end > 1 else ''}")
+    fig.tight_layout()
+    return fig
+
+
+def pitch_table(synth: Drive, synth_table: pd.DataFrame, kitti_pitch_deg: float | None = None,
+                kitti_truth_deg: float | None = None) -> pd.DataFrame:
+    """The epipolar method's pitch estimates beside the truth (synthetic; KITTI when given)."""
+    rows = [{"sequence": synth.name, "estimated_deg": _pick(synth_table, "epipolar", "gray", "pitch_deg"),
+             "truth_deg": float(synth.camera.pitch_deg), "truth_from": "the synthetic camera"}]
+    if kitti_pitch_deg is not None:
+        rows.append({"sequence": "KITTI 06", "estimated_deg": float(kitti_pitch_deg),
+                     "truth_deg": kitti_truth_deg, "truth_from": "optical axis vs true direction of travel"})
+    out = pd.DataFrame(rows)
+    out["error_deg"] = out.estimated_deg - out.truth_deg.astype(float)
+    return out
+
+
+# --------------------------------------------------------------------------- tracker choice
+
+#: Trackers :func:`compare_trackers` measures for the epipolar method's relative pose.
+TRACKERS = ("klt", "orb", "sift")
+
+
+def _matches(tracker: str, vo: motion.EpipolarGroundOdometry, a: np.ndarray, b: np.ndarray):
+    import cv2
+
+    if tracker == "klt":
+        return vo.tracks(a, vo._detect(a), b)
+    det = cv2.ORB_create(nfeatures=vo.max_corners) if tracker == "orb" else cv2.SIFT_create(nfeatures=vo.max_corners)
+    norm = cv2.NORM_HAMMING if tracker == "orb" else cv2.NORM_L2
+    k1, d1 = det.detectAndCompute(a, None)
+    k2, d2 = det.detectAndCompute(b, None)
+    if d1 is None or d2 is None or len(k1) < 2 or len(k2) < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    good = [m for m, n in (p for p in cv2.BFMatcher(norm).knnMatch(d1, d2, k=2) if len(p) == 2)
+            if m.distance < 0.8 * n.distance]
+    return (np.float64([k1[m.queryIdx].pt for m in good]).reshape(-1, 2),
+            np.float64([k2[m.trainIdx].pt for m in good]).reshape(-1, 2))
+
+
+def compare_trackers(drives: Sequence[Drive], trackers: Sequence[str] = TRACKERS) -> pd.DataFrame:
+    """Error of the epipolar method's relative pose per frame pair, by tracker.
+
+    Each tracker's correspondences (KLT: Shi-Tomasi corners tracked by pyramidal
+    Lucas-Kanade, forward-backward checked; ORB or SIFT: detected in both frames,
+    ratio-test matched) go through the same pose solver
+    (:meth:`visnav.motion.EpipolarGroundOdometry.pose_from_tracks`), levelled with the
+    drive camera's pitch; the errors are against the true increments. The choice in
+    :mod:`visnav.motion` was made on ``[synthetic_sequence(30, seed) for seed in
+    TRAINING_SEEDS]``.
+
+    Returns
+    -------
+    DataFrame, one row per drive and tracker: ``rotation_error_deg`` and
+    ``direction_error_deg`` (mean absolute, per pair), ``pairs_ok``, ``ms_per_pair``
+    (correspondences only).
+    """
+    from visnav.geometry import se2_relative
+
+    rows = []
+    for d in drives:
+        vo = motion.EpipolarGroundOdometry(d.camera, estimate_pitch=False)
+        grays = [vo._gray(f, "frame") for f in d.frames]
+        true = np.array([se2_relative(d.truth[i], d.truth[i + 1]) for i in range(len(d.frames) - 1)])
+        for tr in trackers:
+            rot, dirs, ms, ok = [], [], [], 0
+            for i in range(len(grays) - 1):
+                t0 = time.perf_counter()
+                a, b = _matches(tr, vo, grays[i], grays[i + 1])
+                ms.append((time.perf_counter() - t0) * 1e3)
+                pose = vo.pose_from_tracks(a, b) if len(a) else "no correspondences"
+                if isinstance(pose, str):
+                    continue
+                R, t = pose[0], pose[1]
+                inc = vo._increment(R, t, 1.0)
+                if inc[0] < 0:  # the sign of t is the ground fit's to settle; the car drives forward
+                    inc = vo._increment(R, -t, 1.0)
+                ok += 1
+                rot.append(abs(np.degrees(inc[2] - true[i, 2])))
+                dirs.append(abs(np.degrees(np.arctan2(inc[1], inc[0]) - np.arctan2(true[i, 1], true[i, 0]))))
+            rows.append({"drive": d.name, "tracker": tr, "rotation_error_deg": float(np.mean(rot)) if rot else np.nan,
+                         "direction_error_deg": float(np.mean(dirs)) if dirs else np.nan,
+                         "pairs_ok": ok, "pairs": len(grays) - 1, "ms_per_pair": float(np.median(ms))})
+    return pd.DataFrame(rows)
