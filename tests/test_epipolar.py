@@ -16,7 +16,8 @@ import pytest
 from test_motion import render
 from visnav import motion
 from visnav.cli import main
-from visnav.geometry import default_camera, integrate
+from visnav.geometry import default_camera
+from visnav.se2 import integrate
 from visnav.metrics import trajectory as tm
 
 INCS = np.array([[0.08, 0.0, 0.015]] * 7)

@@ -740,7 +740,7 @@ def compare_trackers(drives: Sequence[Drive], trackers: Sequence[str] = TRACKERS
     ``direction_error_deg`` (mean absolute, per pair), ``pairs_ok``, ``ms_per_pair``
     (correspondences only).
     """
-    from visnav.geometry import se2_relative
+    from visnav.se2 import relative as se2_relative
 
     rows = []
     for d in drives:

@@ -287,22 +287,14 @@ def kitti_relative_error(est: Any, truth: Any, lengths_m: Any = None, step: int 
             last = int(np.searchsorted(dist, dist[first] + L))
             if last >= len(t):
                 continue
-            re = _relative_pair(e[first], e[last])
-            rt = _relative_pair(t[first], t[last])
-            # Error pose inv(rt) * re.
-            c, s = np.cos(rt[2]), np.sin(rt[2])
-            d = re[:2] - rt[:2]
-            ex, ey = c * d[0] + s * d[1], -s * d[0] + c * d[1]
-            t_err.append(float(np.hypot(ex, ey)) / L)
-            r_err.append(float(np.degrees(abs(_wrap(re[2] - rt[2])))) / L)
+            re = relative_unchecked(e[first], e[last])
+            rt = relative_unchecked(t[first], t[last])
+            err = relative_unchecked(rt, re)  # the error pose inv(rt) re
+            t_err.append(float(np.hypot(err[0], err[1])) / L)
+            r_err.append(float(np.degrees(abs(wrap_angle(err[2])))) / L)
     if not t_err:
         return KittiRelativeError(float("nan"), float("nan"), lengths, 0)
     return KittiRelativeError(100.0 * float(np.mean(t_err)), float(np.mean(r_err)), lengths, len(t_err))
-
-
-def _relative_pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``inv(a) b`` for two SE(2) poses."""
-    return _relative(np.stack([a, b]), 1)[0]
 
 
 def _map_parts(m: Any, name: str) -> tuple[np.ndarray, np.ndarray, float]:
