@@ -1058,28 +1058,42 @@ EPIPOLAR_DEFAULTS: dict[str, Any] = dict(
 
 # Resolutions of the ground fit, coarse to fine (the frame is halved between them).
 _LEVEL_SCALES = (0.25, 0.5, 1.0)
+#: Largest number of Gauss-Newton steps of the ground fit at each level.
+_LEVEL_ITERATIONS = (8, 5, 3)
+
+
+@dataclass(frozen=True, eq=False)
+class _Level:
+    """One level of a frame's pyramid: the blurred image, its derivatives, textured pixels."""
+
+    img: np.ndarray
+    gx: np.ndarray
+    gy: np.ndarray
+    textured: np.ndarray
+
+    @staticmethod
+    def of(img: np.ndarray) -> "_Level":
+        gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+        gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+        return _Level(img, gx, gy, (gx * gx + gy * gy) > np.float32((1.0 / 255.0) ** 2))
 
 
 class _GroundWarp:
     """Textured corridor pixels of one pyramid level and the warp of the next frame onto them."""
 
-    def __init__(self, A: np.ndarray, B: np.ndarray, K: np.ndarray, roi: np.ndarray,
+    def __init__(self, A: "_Level", B: "_Level", K: np.ndarray, roi: np.ndarray,
                  R: np.ndarray, t: np.ndarray, max_pixels: int) -> None:
-        gx = cv2.Sobel(A, cv2.CV_32F, 1, 0, ksize=3)
-        gy = cv2.Sobel(A, cv2.CV_32F, 0, 1, ksize=3)
-        # One grey level per pixel (Sobel's 3x3 kernel is eight times the derivative).
-        sel = roi & (np.hypot(gx, gy) > 8.0 / 255.0)
+        # One grey level per pixel.
+        sel = roi & A.textured
         vv, uu = np.nonzero(sel)
         if len(uu) > max_pixels:
             keep = np.linspace(0, len(uu) - 1, max_pixels).astype(int)
             vv, uu = vv[keep], uu[keep]
         self.size = len(uu)
-        self.B = B
-        self.Bx = cv2.Sobel(B, cv2.CV_32F, 1, 0, ksize=3) / np.float32(8.0)
-        self.By = cv2.Sobel(B, cv2.CV_32F, 0, 1, ksize=3) / np.float32(8.0)
-        self.ia = A[vv, uu].astype(float)
+        self.B, self.Bx, self.By = B.img, B.gx, B.gy
+        self.ia = A.img[vv, uu].astype(float)
         self.K = K
-        self.y = np.c_[(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones(len(uu))]
+        self.y = np.column_stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones(len(uu))])
         self.Ry = self.y @ np.asarray(R, float).T
         self.t = np.asarray(t, float)
 
@@ -1108,7 +1122,7 @@ class _GroundWarp:
         g = ((gx * fx * t[0] + gy * fy * t[1]) / q2
              - (gx * fx * q[:, 0] + gy * fy * q[:, 1]) * t[2] / q2 ** 2)
         Jm = (g * (y @ n_fixed))[:, None] if n_fixed is not None else g[:, None] * y
-        J = np.c_[Jm, -ia, -np.ones_like(ia)]
+        J = np.column_stack([Jm, -ia, -np.ones_like(ia)])
         a = np.abs(res)
         c = huber if huber is not None else 1.345 * (1.4826 * float(np.median(a)) + 1e-6)
         w = np.where(a <= c, 1.0, c / np.maximum(a, 1e-12))
@@ -1356,10 +1370,10 @@ class EpipolarGroundOdometry:
         for _ in range(len(_LEVEL_SCALES) - 1):
             g = levels[0]
             levels.insert(0, cv2.resize(g, (g.shape[1] // 2, g.shape[0] // 2), interpolation=cv2.INTER_AREA))
-        return tuple(cv2.GaussianBlur(x, (0, 0), 1.0) for x in levels)
+        return tuple(_Level.of(cv2.GaussianBlur(x, (0, 0), 1.0)) for x in levels)
 
-    def _keyframe(self, img: np.ndarray, index: int) -> _Keyframe:
-        return _Keyframe(img, self._detect(img), self._pyramid(img), index)
+    def _keyframe(self, img: np.ndarray, index: int, pyr: tuple | None = None) -> _Keyframe:
+        return _Keyframe(img, self._detect(img), self._pyramid(img) if pyr is None else pyr, index)
 
     def _corridor(self) -> np.ndarray:
         """(H, W) bool: pixels whose ray meets the ground inside the corridor ahead.
@@ -1506,7 +1520,8 @@ class EpipolarGroundOdometry:
             if warp.size < 50:
                 raise _Held(f"only {warp.size} textured ground pixels in the corridor")
             cost, res, J, w, c = warp.evaluate(m, gain_bias, n_fixed if hold else None)
-            for _ in range(8):
+            # Fewer steps at the finer levels: the coarse ones have brought m close.
+            for _ in range(_LEVEL_ITERATIONS[lv]):
                 if res is None:
                     raise _Held("the ground corridor leaves the next frame")
                 H_ = J.T @ (J * w[:, None])
@@ -1522,7 +1537,7 @@ class EpipolarGroundOdometry:
                 m, gain_bias = m + dm, gain_bias + d[-2:]
                 cost, res, J, w, c = trial
                 used = warp.size
-                if np.abs(dm).max() < 1e-5 * np.linalg.norm(m):
+                if np.abs(dm).max() < 1e-4 * np.linalg.norm(m):
                     break
         if not np.all(np.isfinite(m)) or float(np.linalg.norm(m)) == 0.0:
             raise _Held("the ground fit did not converge")
@@ -1607,7 +1622,7 @@ class EpipolarGroundOdometry:
             self._set_corridor()
         inc = self._increment(R, t, s)
         self._m_prev = m
-        self._key = self._keyframe(img, index)
+        self._key = self._keyframe(img, index, pyr)
         return MotionEstimate(float(inc[0]), float(inc[1]), float(inc[2]), ok=True,
                               confidence=frac, inliers=inliers)
 

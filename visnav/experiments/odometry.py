@@ -484,12 +484,8 @@ def key_figures(synth_table: pd.DataFrame, kitti_table: pd.DataFrame | None,
         if v is not None:
             figs[f"ms_per_frame_{key}"] = figure(round(v, 2), "ms",
                                                  note="whole pipeline in this run; see visnav bench motion")
-    v = _pick(synth_table, "epipolar", "gray", "pitch_deg")
-    if v is not None:
-        figs["synth_pitch_estimated_deg"] = figure(round(v, 3), "deg", note="epipolar, from a level start")
-        if synth_pitch_true_deg is not None:
-            figs["synth_pitch_true_deg"] = figure(round(float(synth_pitch_true_deg), 3), "deg",
-                                                  note="the synthetic camera's pitch")
+    _pitch_figures(figs, "synth", synth_table, synth_pitch_true_deg,
+                   "epipolar, from a level start", "the synthetic camera's pitch")
     if kitti_table is not None and not kitti_table.empty:
         kb = _best(kitti_table[kitti_table.method != ESSENTIAL_BASELINE])
         figs["kitti_best_method"] = figure(f"{kb.method}", "", note="lowest ATE on KITTI 06 (without the baseline)")
@@ -505,13 +501,19 @@ def key_figures(synth_table: pd.DataFrame, kitti_table: pd.DataFrame | None,
                                           ("ms_per_frame", "ms_per_frame", "ms", "wall time per frame in this run")):
                 figs[f"kitti_{name}_{key}"] = figure(round(_pick(kitti_table, m, "gray", col), 4), unit,
                                                     note=f"KITTI 06, {m}: {what}")
-        v = _pick(kitti_table, "epipolar", "gray", "pitch_deg")
-        if v is not None:
-            figs["kitti_pitch_estimated_deg"] = figure(round(v, 3), "deg", note="epipolar, from calib.txt and 1.65 m")
-        if kitti_pitch_truth_deg is not None:
-            figs["kitti_pitch_truth_deg"] = figure(round(float(kitti_pitch_truth_deg), 3), "deg",
-                                                   note="optical axis below the true direction of travel")
+        _pitch_figures(figs, "kitti", kitti_table, kitti_pitch_truth_deg, "epipolar, from calib.txt and 1.65 m",
+                       "optical axis below the true direction of travel")
     return figs
+
+
+def _pitch_figures(figs: dict, prefix: str, table: pd.DataFrame, truth_deg: float | None,
+                   note: str, truth_note: str) -> None:
+    """Add ``<prefix>_pitch_estimated_deg`` (the epipolar run's) and ``<prefix>_pitch_truth_deg``."""
+    v = _pick(table, "epipolar", "gray", "pitch_deg")
+    if v is not None:
+        figs[f"{prefix}_pitch_estimated_deg"] = figure(round(v, 3), "deg", note=note)
+    if v is not None and truth_deg is not None:
+        figs[f"{prefix}_pitch_truth_deg"] = figure(round(float(truth_deg), 3), "deg", note=truth_note)
 
 
 def _key(method: str) -> str:
@@ -539,7 +541,7 @@ def reading_synthetic(figs: dict, methods: Sequence[str]) -> str:
             f"**{_fmt(de)} %** ({verdict} the 1 % aimed for)"
             + (f", the block matcher {_fmt(db)} % (ATE {_fmt(_v(figs, 'ate_epipolar_gray_m'), 3)} m against "
                f"{_fmt(_v(figs, 'ate_block_gray_m'), 3)} m)" if db is not None else "") + ".")
-        pe, pt = _v(figs, "synth_pitch_estimated_deg"), _v(figs, "synth_pitch_true_deg")
+        pe, pt = _v(figs, "synth_pitch_estimated_deg"), _v(figs, "synth_pitch_truth_deg")
         if pe is not None and pt is not None:
             ok = "within" if abs(pe - pt) <= 0.2 else "outside"
             lines.append(f"Starting from a level guess it estimated the camera's pitch at **{pe:.2f}°** "
