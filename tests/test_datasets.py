@@ -11,7 +11,7 @@ import pytest
 
 from visnav import datasets as D
 
-ALL = ["camvid_shadows", "kitti_road", "diplodoc", "shadow_ground", "oxford_leuven", "kitti_odometry"]
+ALL = ["camvid_shadows", "camvid_train", "kitti_road", "diplodoc", "shadow_ground", "oxford_leuven", "kitti_odometry"]
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def test_names_lists_every_set():
 
 
 def test_load_unknown_name_lists_valid_ones():
-    with pytest.raises(ValueError, match="unknown data set 'kitti'.*camvid_shadows, kitti_road"):
+    with pytest.raises(ValueError, match="unknown data set 'kitti'.*camvid_shadows, camvid_train, kitti_road"):
         D.load("kitti")
 
 
@@ -124,7 +124,7 @@ def test_camvid_classes_bad():
 
 
 def test_classes_for_other_set():
-    with pytest.raises(ValueError, match="classes applies to camvid_shadows only"):
+    with pytest.raises(ValueError, match="classes applies to the CamVid sets"):
         D.load("kitti_road", classes=(3,))
 
 
@@ -436,7 +436,7 @@ def test_experiment_key_figures(sets):
     table = exp.summary_table(sets)
     assert list(table.index) == ALL
     assert table.loc["kitti_odometry", "samples"] == 51 and table.loc["diplodoc", "files"] == 7
-    assert 20 < table["size_mb"].sum() < 40
+    assert 30 < table["size_mb"].sum() < 50
     figs = exp.key_figures(sets, table)
     assert figs["diplodoc_polygon_vs_raster_iou"]["value"] > 0.95
     assert abs(figs["kitti_odometry_path_length"]["value"] - 59.85) < 0.05
@@ -472,3 +472,12 @@ def test_kitti_intrinsics_to_ground_camera():
                                                        ds.camera.height)
     assert cam.height_m == 1.65 and cam.pitch_deg == 1.0
     assert np.all(np.isfinite(ground_homography(cam)))
+
+
+def test_camvid_train_is_disjoint_from_camvid_shadows(sets):
+    train = sets["camvid_train"]
+    assert len(train) == 57
+    assert {s.meta["sequence"] for s in train} == {"0016E5", "0001TP"}
+    assert not {s.name for s in train} & {s.name for s in sets["camvid_shadows"]}
+    for s in train:
+        assert s.truth_mask.shape == s.rgb.shape[:2] and s.truth_mask.any()

@@ -11,7 +11,7 @@ import pytest
 import visnav.cli
 from visnav import segment as sg
 from visnav.color import l2_normalize, log_chroma
-from visnav.image import load_gray, save_png
+from visnav.image import load_gray, resize_mask, save_png
 from visnav.metrics import iou
 
 PATH_RGB = np.array([150, 120, 90], np.float64)  # warm grey-brown path
@@ -264,7 +264,7 @@ def test_detect_dispatch():
     rgb, _ = scene()
     for method in sg.METHODS:
         kw = {"k": 2} if method == "kmeans" else {}
-        assert sg.detect(rgb, method, theta_deg=40.0, **kw).method == method
+        assert sg.detect(rgb, method, theta_deg=40.0, **kw).method == (sg.BEST_METHOD if method == "best" else method)
     with pytest.raises(ValueError, match="method must be one of"):
         sg.detect(rgb, "otsu")
 
@@ -287,7 +287,7 @@ def test_cli_writes_mask_at_input_size(cli, tmp_path, capsys):
     rgb, truth = scene()
     save_png(tmp_path / "in" / "a.png", rgb)
     assert cli(["detect", str(tmp_path / "in" / "a.png"), "--out", str(tmp_path / "out"), "--cost",
-                "--working-size", "60x80"]) == 0
+                "--working-size", "60x80", "--method", "invariant"]) == 0
     mask = load_gray(tmp_path / "out" / "a_mask.png")
     assert mask.shape == (120, 160) and set(np.unique(mask)) <= {0, 255}
     assert iou(mask > 0, truth) > 0.9
@@ -321,3 +321,90 @@ def test_cli_bad_working_size(cli, tmp_path, capsys):
     save_png(tmp_path / "k.png", scene()[0])
     assert cli(["detect", str(tmp_path / "k.png"), "--out", str(tmp_path), "--working-size", "big"]) == 1
     assert "--working-size must look like" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------- baselines, ablation, learned
+
+
+def test_bands_ablation_masks_are_the_parts_of_the_and():
+    rgb, _ = scene()
+    both = sg.detect_path(rgb)
+    l2 = sg.detect_path(rgb, bands="l2")
+    ch = sg.detect_path(rgb, bands="chroma")
+    assert np.array_equal(l2.combined, both.l2_mask) and np.array_equal(ch.combined, both.chroma_mask)
+    assert np.array_equal(both.combined, l2.combined & ch.combined)
+    with pytest.raises(ValueError, match="bands must be one of and, l2, chroma, got 'or'"):
+        sg.detect_path(rgb, bands="or")
+
+
+def test_trapezoid_mask_shape_and_checks():
+    m = sg.trapezoid_mask((100, 200), top=0.5, top_width=0.2, bottom_width=1.0)
+    assert m.shape == (100, 200) and not m[:49].any() and m[99, 1:-1].all()
+    assert 15 <= m[50].sum() <= 45 and m[50, 100]
+    assert abs(m.mean() - 0.5 * (0.2 + 1.0) / 2) < 0.02
+    with pytest.raises(ValueError, match="top must be a fraction in \\[0, 1\\), got 1.5"):
+        sg.trapezoid_mask((10, 10), top=1.5)
+    det = sg.detect_path_trapezoid(scene()[0])
+    assert det.found and det.method == "trapezoid" and det.mask.shape == (120, 160)
+
+
+def test_random_walker_follows_the_path():
+    rgb, truth = scene()
+    det = sg.detect_path_random_walker(rgb)
+    # The toy path runs to the top row, where the non-road seeds are: only its lower part is found.
+    assert det.method == "random_walker" and iou(det.mask, truth) > 0.5
+    assert det.mask[100:, 70:90].all() and not det.mask[100:, :5].any()
+    with pytest.raises(ValueError, match="top_rows must be a fraction in \\(0, 0.8\\], got 0.9"):
+        sg.detect_path_random_walker(rgb, top_rows=0.9)
+
+
+def test_road_features_shape_and_order():
+    rgb, _ = scene()
+    f = sg.road_features(rgb)
+    assert f.shape == (30, 40, len(sg.ROAD_FEATURES)) and f.dtype == np.float32
+    row = f[..., sg.ROAD_FEATURES.index("row")]
+    assert row[0, 0] < row[-1, 0]
+    # The seed-relative lightness is about zero at the seed region (bottom centre).
+    assert abs(f[-1, 20, sg.ROAD_FEATURES.index("dL_seed")]) < 0.05
+
+
+def test_fit_and_learned_detector_on_a_toy_scene(tmp_path):
+    frames = [scene(rng=i) for i in range(3)]
+    feats = [sg.road_features(rgb) for rgb, _ in frames]
+    labels = [(resize_mask(t, (30, 40))).astype(float) for _, t in frames]
+    model = sg.fit_road_model(feats, labels, max_iter=30, max_cells=3000, seed=1)
+    rgb, truth = scene(rng=7)
+    det = sg.detect_path_learned(rgb, model=model)
+    assert det.method == "learned" and iou(det.mask, truth) > 0.85
+    model.save(tmp_path / "m.npz")
+    back = sg.RoadModel.load(tmp_path / "m.npz")
+    X = feats[0].reshape(-1, len(sg.ROAD_FEATURES))
+    assert np.allclose(back.predict(X), model.predict(X))
+    with pytest.raises(FileNotFoundError, match="road model file .*nope.npz does not exist"):
+        sg.RoadModel.load(tmp_path / "nope.npz")
+    (tmp_path / "bad.npz").write_bytes(b"junk")
+    with pytest.raises(ValueError, match="is not a visnav road model"):
+        sg.RoadModel.load(tmp_path / "bad.npz")
+    with pytest.raises(ValueError, match="threshold must be in \\(0, 1\\)"):
+        sg.detect_path_learned(rgb, model=model, threshold=1.0)
+
+
+def test_best_is_the_shipped_learned_model_on_a_real_frame():
+    from visnav import datasets
+    from visnav.image import resize_to_working
+
+    s = datasets.load("camvid_shadows")["0016E5_02070"]  # a training frame
+    rgb = resize_to_working(s.rgb)
+    best = sg.detect(rgb)  # the default method
+    assert best.method == sg.BEST_METHOD == "learned"
+    assert iou(best.mask, resize_mask(s.truth_mask, (240, 320))) > 0.8
+    assert sg.default_road_model().info["command"] == "python -m visnav.experiments.path_detection train"
+
+
+def test_cli_default_is_best(cli, tmp_path, capsys):
+    rgb, _ = scene()
+    save_png(tmp_path / "a.png", rgb)
+    assert cli(["detect", str(tmp_path / "a.png"), "--out", str(tmp_path / "o")]) == 0
+    assert load_gray(tmp_path / "o" / "a_mask.png").shape == (120, 160)
+    assert cli(["detect", str(tmp_path / "a.png"), "--out", str(tmp_path / "o"), "--theta", "40"]) == 1
+    assert "--theta applies to --method invariant" in capsys.readouterr().err

@@ -66,7 +66,19 @@ from visnav.color import THESIS_THETA_DEG, l2_normalize, log_chroma
 from visnav.image import to_uint8
 
 __all__ = [
+    "BEST_METHOD",
     "METHODS",
+    "ROAD_FEATURES",
+    "ROAD_MODEL_PATH",
+    "RoadModel",
+    "c1c2c3",
+    "default_road_model",
+    "detect_path_learned",
+    "detect_path_random_walker",
+    "detect_path_trapezoid",
+    "fit_road_model",
+    "road_features",
+    "trapezoid_mask",
     "PathDetection",
     "PathNotFoundWarning",
     "SeedRegion",
@@ -82,7 +94,12 @@ __all__ = [
 ]
 
 #: Names accepted by :func:`detect` (and ``visnav detect --method``).
-METHODS = ("invariant", "color", "kmeans", "likelihood")
+METHODS = ("best", "learned", "invariant", "color", "kmeans", "likelihood", "trapezoid", "random_walker")
+
+#: The project's recommended detector: ``detect(rgb, "best")`` runs this one. It is the
+#: learned road model (:func:`detect_path_learned`), the detector with the highest mean
+#: IoU on the held-out real sets of notebook 02.
+BEST_METHOD = "learned"
 
 
 class PathNotFoundWarning(UserWarning):
@@ -337,6 +354,9 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
     return m | (flood[1:-1, 1:-1] == 0)
 
 
+_fill_holes = fill_holes  # for detectors whose ``fill_holes`` argument hides the function
+
+
 def _finish(combined: np.ndarray, box, roi, holes: bool, method: str,
             l2m: np.ndarray | None, chm: np.ndarray | None) -> PathDetection:
     if not combined.any():
@@ -394,6 +414,7 @@ def detect_path(
     fill_holes: bool = False,
     dark_level: int = 8,
     min_lit_fraction: float = 0.25,
+    bands: str = "and",
 ) -> PathDetection:
     """The thesis's colour-invariant path detector (4.1.3).
 
@@ -421,12 +442,15 @@ def detect_path(
         colour and are left out of the statistics.
     min_lit_fraction : float
         Least fraction of the seed region that must be brighter than ``dark_level``.
+    bands : {"and", "l2", "chroma"}
+        Which binary images make ``combined``: their AND (the thesis's), the L2 band
+        alone, or the log-chromaticity band alone (the ablation of notebook 02).
 
     Returns
     -------
     PathDetection
-        With ``l2_mask``, ``chroma_mask``, ``combined = l2_mask & chroma_mask`` and the kept
-        ``mask``; see the module notes for when it warns.
+        With ``l2_mask``, ``chroma_mask``, ``combined`` (``l2_mask & chroma_mask`` for
+        ``bands="and"``) and the kept ``mask``; see the module notes for when it warns.
 
     Raises
     ------
@@ -436,7 +460,9 @@ def detect_path(
     Notes
     -----
     The thesis gives no threshold; ``k = 3`` had the best mean IoU of k in {1.5, 2, 2.5,
-    3, 4} on the training split (CamVid 0016E5). uint16 and float input is converted to
+    3, 4} on CamVid 0016E5 alone. On the current training split (both CamVid sequences and
+    synthetic seed 0) ``python -m visnav.experiments.path_detection tune --only invariant``
+    picks 2.5; the default is kept at 3 so that every experiment built on it is unchanged. uint16 and float input is converted to
     uint8 first (:func:`visnav.image.to_uint8`), so every input takes the same path.
     At 240 x 320 one call takes about 1-2 ms on one core (``visnav bench segment``).
 
@@ -451,6 +477,8 @@ def detect_path(
     (True, False)
     """
     _check_common(k, std_floor, dark_level, min_lit_fraction)
+    if bands not in _BANDS:
+        raise ValueError(f"bands must be one of {', '.join(_BANDS)}, got {bands!r}")
     kc = k if k_chroma is None else check_positive(k_chroma, "k_chroma")
     check_positive(chroma_std_floor, "chroma_std_floor", allow_zero=True)
     arr, box, roi = _prepare(rgb, seed_region)
@@ -470,7 +498,13 @@ def detect_path(
         arr, m1.ravel() - k * s1, m1.ravel() + k * s1,
         float(m2[0, 0] - kc * s2[0]), float(m2[0, 0] + kc * s2[0]), theta_deg,
     )
+    if bands != "and":
+        combined = l2m if bands == "l2" else chm
     return _finish(combined, box, roi, fill_holes, "invariant", l2m, chm)
+
+
+#: Values of :func:`detect_path`'s ``bands``.
+_BANDS = ("and", "l2", "chroma")
 
 
 def detect_path_color(
@@ -681,9 +715,11 @@ def detect_path_likelihood(
        also sunlit path when the robot itself stands in shadow (None disables it).
 
     Morphological opening (``open_px``) and closing (``close_px``), the seed-connected
-    blob step and hole filling follow. The defaults were tuned on a training split
-    (synthetic scenes of seed 0 and CamVid sequence 0016E5); see
-    :mod:`visnav.experiments.path_detection`.
+    blob step and hole filling follow. The defaults were tuned on synthetic scenes of
+    seed 0 and CamVid sequence 0016E5; on the current training split
+    ``python -m visnav.experiments.path_detection tune --only likelihood`` keeps ``k = 2``
+    and picks ``illuminant_span = 0.1`` (default 0.2, kept so that the experiments built on
+    it are unchanged).
 
     Parameters
     ----------
@@ -783,15 +819,505 @@ def detect_path_likelihood(
 
 
 # ----------------------------------------------------------------------------------------
+# Baselines: a fixed trapezoid prior and a seeded random walker
 
 
-def detect(rgb: np.ndarray, method: str = "invariant", **kwargs) -> PathDetection:
+def trapezoid_mask(
+    image_shape: Sequence[int],
+    *,
+    top: float = 0.5,
+    top_width: float = 0.2,
+    bottom_width: float = 1.0,
+    center_x: float = 0.5,
+) -> np.ndarray:
+    """A fixed trapezoid standing on the frame's bottom edge: the path as a prior shape.
+
+    Parameters
+    ----------
+    image_shape : (H, W, ...) sequence of int
+    top : float
+        Row of the trapezoid's top edge as a fraction of the height from the top, in [0, 1).
+    top_width, bottom_width : float
+        Widths of the top and bottom edges as fractions of the frame's width, in (0, 2]
+        (a bottom wider than the frame is cut by the frame's sides).
+    center_x : float
+        Column of both edges' centres as a fraction of the width.
+
+    Returns
+    -------
+    (H, W) bool ndarray
+    """
+    rows, cols = int(image_shape[0]), int(image_shape[1])
+    if rows < 1 or cols < 1:
+        raise ValueError(f"image_shape must have at least one row and column, got {tuple(image_shape)!r}")
+    t = check_positive(top, "top", allow_zero=True)
+    if t >= 1.0:
+        raise ValueError(f"top must be a fraction in [0, 1), got {top!r}")
+    for v, name in ((top_width, "top_width"), (bottom_width, "bottom_width")):
+        if check_positive(v, name) > 2.0:
+            raise ValueError(f"{name} must be a fraction of the width in (0, 2], got {v!r}")
+    cx = check_positive(center_x, "center_x", allow_zero=True) * cols
+    y0, y1 = t * rows, float(rows)
+    pts = np.array([[cx - top_width * cols / 2, y0], [cx + top_width * cols / 2, y0],
+                    [cx + bottom_width * cols / 2, y1], [cx - bottom_width * cols / 2, y1]])
+    out = np.zeros((rows, cols), np.uint8)
+    # fillPoly takes fixed-point vertices: 4 fractional bits, pixel centres at integers.
+    cv2.fillPoly(out, [np.round((pts - 0.5) * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
+    return out.view(bool)
+
+
+def detect_path_trapezoid(
+    rgb: np.ndarray,
+    *,
+    top: float = 0.55,
+    top_width: float = 0.2,
+    bottom_width: float = 1.5,
+    seed_region: SeedRegion = SeedRegion(),
+) -> PathDetection:
+    """The trivial prior: a fixed trapezoid (:func:`trapezoid_mask`) whatever the image shows.
+
+    Any detector that looks at the image should beat it. The defaults are the best
+    mean IoU of a grid on the training split of notebook 02
+    (``python -m visnav.experiments.path_detection tune``).
+
+    Returns
+    -------
+    PathDetection
+        ``mask`` = ``combined`` = the trapezoid; ``found`` is always True.
+    """
+    arr, box, _ = _prepare(rgb, seed_region)
+    m = trapezoid_mask(arr.shape, top=top, top_width=top_width, bottom_width=bottom_width)
+    return PathDetection(m, m.copy(), None, None, box, True, "trapezoid")
+
+
+def c1c2c3(rgb: np.ndarray) -> np.ndarray:
+    """The c1c2c3 colour space (Gevers & Smeulders 1999): ``c1 = arctan(R / max(G, B))`` etc.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) uint8 ndarray
+
+    Returns
+    -------
+    (H, W, 3) float32 ndarray in [0, pi/2] (radians)
+    """
+    f = rgb.astype(np.float32) + np.float32(1.0)
+    r, g, b = f[..., 0], f[..., 1], f[..., 2]
+    return np.stack([np.arctan(r / np.maximum(g, b)), np.arctan(g / np.maximum(r, b)),
+                     np.arctan(b / np.maximum(r, g))], axis=-1)
+
+
+def detect_path_random_walker(
+    rgb: np.ndarray,
+    *,
+    seed_region: SeedRegion = SeedRegion(),
+    top_rows: float = 0.2,
+    beta: float = 90.0,
+    scale: float = 0.375,
+    tol: float = 1e-3,
+    dark_level: int = 8,
+    min_lit_fraction: float = 0.25,
+) -> PathDetection:
+    """Random-walker road detection (scikit-image), seeded after Siogkas & Dermatas 2013 [1]_.
+
+    Single-frame form of their method: the road seeds are the seed region at the
+    bottom centre (their temporal seeds from the previous frame's road need a video),
+    the non-road seeds are the top ``top_rows`` of the frame (above the horizon), and
+    the walker runs on the illuminant-invariant c1c2c3 space (:func:`c1c2c3`) that they
+    use, at ``scale`` times the input size. The road is the region the walker gives
+    to the road seeds, upsampled, then the seed-connected blob.
+
+    Parameters
+    ----------
+    top_rows : float
+        Fraction of the rows, from the top, labelled non-road, in (0, 0.8].
+    beta : float
+        Edge penalty of :func:`skimage.segmentation.random_walker` (> 0).
+    scale : float
+        Resize factor before the walk, in (0, 1] (the default, 90 x 120 at the working
+        size, keeps one walk near 0.15 s; the solver slows sharply on larger grids).
+    tol : float
+        Tolerance of the conjugate-gradient solver.
+
+    Returns
+    -------
+    PathDetection
+
+    References
+    ----------
+    .. [1] Siogkas, Dermatas, "Random-walker monocular road detection in adverse
+       conditions using automated spatiotemporal seed selection", IEEE T-ITS 14(2), 2013.
+    """
+    f = check_positive(top_rows, "top_rows")
+    if f > 0.8:
+        raise ValueError(f"top_rows must be a fraction in (0, 0.8], got {top_rows!r}")
+    check_positive(beta, "beta")
+    sc = check_positive(scale, "scale")
+    if sc > 1.0:
+        raise ValueError(f"scale must be in (0, 1], got {scale!r}")
+    check_positive(tol, "tol")
+    _check_common(1.0, 0.0, dark_level, min_lit_fraction)
+    arr, box, roi = _prepare(rgb, seed_region)
+    r0, r1, c0, c1 = box
+    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
+    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
+        return _empty(arr.shape, box, "random_walker", False,
+                      "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
+    from skimage.segmentation import random_walker  # imported here: slow to import
+
+    h, w = arr.shape[:2]
+    sh, sw = max(8, int(round(h * sc))), max(8, int(round(w * sc)))
+    small = cv2.resize(arr, (sw, sh), interpolation=cv2.INTER_AREA)
+    labels = np.zeros((sh, sw), np.int32)
+    labels[: max(1, int(round(f * sh)))] = 2
+    seed_small = cv2.resize(seed_mask(arr.shape, seed_region).view(np.uint8), (sw, sh),
+                            interpolation=cv2.INTER_NEAREST) > 0
+    labels[seed_small] = 1
+    if not seed_small.any():
+        labels[sh - 1, sw // 2] = 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # scipy/pyamg solver notes on tiny systems
+        seg = random_walker(c1c2c3(small), labels, beta=float(beta), mode="cg_j", tol=float(tol),
+                            channel_axis=-1)
+    road = cv2.resize((seg == 1).view(np.uint8) if seg.dtype == bool else (seg == 1).astype(np.uint8),
+                      (w, h), interpolation=cv2.INTER_NEAREST) > 0
+    return _finish(road, box, roi, False, "random_walker", None, None)
+
+
+# ----------------------------------------------------------------------------------------
+# The recommended detector: a road classifier learned from labelled frames
+
+
+#: Per-cell features of :func:`road_features`, in column order.
+ROAD_FEATURES = (
+    "r", "g", "b", "L", "a", "b*", "saturation", "invariant", "l2_r", "l2_g", "l2_b",
+    "gradient", "local_std", "gradient_context", "L_context", "a_context", "b*_context",
+    "row", "col", "abs_col", "dL_seed", "da_seed", "db_seed", "dinv_seed", "dgrad_seed",
+    "row_L_mean",
+)
+
+
+def road_features(rgb: np.ndarray, *, cell: int = 4, seed_region: SeedRegion = SeedRegion(),
+                  theta_deg: float = THESIS_THETA_DEG) -> np.ndarray:
+    """Features of every ``cell`` x ``cell`` block of a frame, for :func:`detect_path_learned`.
+
+    Colour (RGB, CIE Lab, saturation, the log-chromaticity invariant at ``theta_deg``,
+    L2-normalised RGB), texture (mean Sobel gradient magnitude and the gray-level
+    standard deviation inside the cell; gradient and Lab averaged over the 5 x 5 / 7 x 7
+    cells around it), position (row and column as fractions, distance from the centre
+    column), the difference of Lab, invariant and gradient from their medians over the
+    seed region (an online appearance cue), and the mean lightness of the cell's row.
+    Names and order: :data:`ROAD_FEATURES`.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) ndarray
+        At the working size (240 x 320); uint8, uint16 or float in [0, 1].
+    cell : int
+        Block size in pixels (>= 1).
+
+    Returns
+    -------
+    (H // cell, W // cell, len(ROAD_FEATURES)) float32 ndarray
+    """
+    cell = check_int(cell, "cell", minimum=1)
+    arr, box, _ = _prepare(rgb, seed_region)
+    h, w = arr.shape[:2]
+    gh, gw = max(1, h // cell), max(1, w // cell)
+    small = cv2.resize(arr, (gw, gh), interpolation=cv2.INTER_AREA)
+    f = small.astype(np.float32) * np.float32(1.0 / 255.0)
+    lab = cv2.cvtColor(f, cv2.COLOR_RGB2Lab) * np.float32(0.01)
+    sat = cv2.cvtColor(f, cv2.COLOR_RGB2HSV)[..., 1]
+    inv = log_chroma(small, theta_deg).astype(np.float32)
+    l2 = l2_normalize(small).astype(np.float32)
+    gray = cv2.cvtColor(arr, cv2.COLOR_RGB2GRAY).astype(np.float32) * np.float32(1.0 / 255.0)
+    mag = cv2.magnitude(cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3))
+    grad = cv2.resize(mag, (gw, gh), interpolation=cv2.INTER_AREA)
+    gmean = cv2.resize(gray, (gw, gh), interpolation=cv2.INTER_AREA)
+    gsq = cv2.resize(gray * gray, (gw, gh), interpolation=cv2.INTER_AREA)
+    lstd = np.sqrt(np.maximum(gsq - gmean * gmean, 0.0))
+    grad_ctx = cv2.blur(grad, (5, 5))
+    lab_ctx = cv2.blur(lab, (7, 7))
+    yy = np.broadcast_to(((np.arange(gh, dtype=np.float32) + 0.5) / gh)[:, None], (gh, gw))
+    xx = np.broadcast_to(((np.arange(gw, dtype=np.float32) + 0.5) / gw)[None, :], (gh, gw))
+    r0, r1, c0, c1 = box
+    sr0, sr1 = min(gh - 1, r0 // cell), max(r0 // cell + 1, min(gh, -(-r1 // cell)))
+    sc0, sc1 = min(gw - 1, c0 // cell), max(c0 // cell + 1, min(gw, -(-c1 // cell)))
+    seed_lab = np.median(lab[sr0:sr1, sc0:sc1].reshape(-1, 3), axis=0)
+    seed_inv = float(np.median(inv[sr0:sr1, sc0:sc1]))
+    seed_grad = float(np.median(grad[sr0:sr1, sc0:sc1]))
+    row_l = np.broadcast_to(lab[..., 0].mean(axis=1, keepdims=True), (gh, gw))
+    chans = [f, lab, sat[..., None], inv[..., None], l2, grad[..., None], lstd[..., None],
+             grad_ctx[..., None], lab_ctx, yy[..., None], xx[..., None], np.abs(xx - 0.5)[..., None],
+             (lab - seed_lab.astype(np.float32)), (inv - seed_inv)[..., None], (grad - seed_grad)[..., None],
+             row_l[..., None]]
+    return np.concatenate(chans, axis=-1).astype(np.float32, copy=False)
+
+
+@dataclass(frozen=True, eq=False)
+class RoadModel:
+    """A small multilayer perceptron over :func:`road_features` (weights as plain arrays).
+
+    Attributes
+    ----------
+    mean, scale : (F,) float32 ndarray
+        Feature standardisation: ``(x - mean) / scale``.
+    weights, biases : tuple of ndarray
+        Layer ``i`` maps ``x @ weights[i] + biases[i]``; ReLU between layers, a logistic
+        output (the probability that a cell is road).
+    features : tuple of str
+        Feature names (must equal :data:`ROAD_FEATURES`).
+    cell : int
+        Cell size the model was trained with.
+    info : dict
+        How it was built (training frames, command, scores), stored with the weights.
+    """
+
+    mean: np.ndarray
+    scale: np.ndarray
+    weights: tuple
+    biases: tuple
+    features: tuple
+    cell: int
+    info: dict
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """Road probability of each row of ``X`` ((N, F) float) as an (N,) float32 array."""
+        X = np.asarray(X, dtype=np.float32)
+        if X.ndim != 2 or X.shape[1] != self.mean.shape[0]:
+            raise ValueError(f"X must be (N, {self.mean.shape[0]}) features, got shape {X.shape}")
+        # The standardisation is folded into the first layer, and rows go through in
+        # blocks of 256: small products stay single-threaded in BLAS, which on a busy
+        # machine is many times faster than one threaded product over the whole frame.
+        W0 = self.weights[0] / self.scale[:, None]
+        b0 = self.biases[0] - (self.mean / self.scale) @ self.weights[0]
+        layers = [(W0.astype(np.float32), b0.astype(np.float32))] + list(zip(self.weights[1:], self.biases[1:]))
+        out = np.empty(X.shape[0], np.float32)
+        for r in range(0, X.shape[0], 256):
+            a = X[r:r + 256]
+            for i, (W, b) in enumerate(layers):
+                a = a @ W + b
+                if i < len(layers) - 1:
+                    np.maximum(a, 0.0, out=a)
+            out[r:r + 256] = a[:, 0]
+        return (1.0 / (1.0 + np.exp(-np.clip(out, -30.0, 30.0)))).astype(np.float32)
+
+    def save(self, path) -> None:
+        """Write the model as a NumPy ``.npz`` (no pickled objects)."""
+        import json as _json
+
+        from visnav._io import atomic_path
+
+        arrays = {"mean": self.mean, "scale": self.scale, "cell": np.array(self.cell),
+                  "features": np.array(self.features), "info": np.array(_json.dumps(self.info))}
+        for i, (W, b) in enumerate(zip(self.weights, self.biases)):
+            arrays[f"W{i}"], arrays[f"b{i}"] = W, b
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+
+    @classmethod
+    def load(cls, path) -> "RoadModel":
+        """Read a model written by :meth:`save`.
+
+        Raises
+        ------
+        FileNotFoundError
+            If ``path`` does not exist.
+        ValueError
+            If the file is not such a model or was built for other features.
+        """
+        import json as _json
+        from pathlib import Path
+
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"road model file {p} does not exist")
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                n = sum(1 for k in z.files if k.startswith("W"))
+                model = cls(z["mean"].astype(np.float32), z["scale"].astype(np.float32),
+                            tuple(z[f"W{i}"].astype(np.float32) for i in range(n)),
+                            tuple(z[f"b{i}"].astype(np.float32) for i in range(n)),
+                            tuple(str(v) for v in z["features"]), int(z["cell"]), _json.loads(str(z["info"])))
+        except (KeyError, OSError, ValueError) as exc:
+            raise ValueError(f"road model file {p} is not a visnav road model: {exc}") from None
+        if model.features != ROAD_FEATURES or n < 1:
+            raise ValueError(f"road model file {p} was built for other features ({len(model.features)}); "
+                             "rebuild it with python -m visnav.experiments.path_detection train")
+        return model
+
+
+#: The shipped model, built by ``python -m visnav.experiments.path_detection train``.
+ROAD_MODEL_PATH = __import__("pathlib").Path(__file__).resolve().parent / "models" / "road_mlp.npz"
+_MODEL_CACHE: dict = {}
+
+
+def default_road_model() -> RoadModel:
+    """The shipped :class:`RoadModel` (:data:`ROAD_MODEL_PATH`), read once per process."""
+    if "default" not in _MODEL_CACHE:
+        _MODEL_CACHE["default"] = RoadModel.load(ROAD_MODEL_PATH)
+    return _MODEL_CACHE["default"]
+
+
+def fit_road_model(features: Sequence[np.ndarray], labels: Sequence[np.ndarray],
+                   *, hidden: Sequence[int] = (32, 16), max_cells: int = 120000, max_iter: int = 40,
+                   alpha: float = 1e-4, seed: int = 0, cell: int = 4, info: dict | None = None) -> RoadModel:
+    """Fit a :class:`RoadModel` (scikit-learn ``MLPClassifier``, Adam) on labelled cells.
+
+    Parameters
+    ----------
+    features : sequence of (h, w, F) float32 ndarray
+        :func:`road_features` of each training frame.
+    labels : sequence of (h, w) float ndarray
+        Per cell: 1 = road, 0 = not road, NaN = no truth (left out).
+    hidden : sequence of int
+        Hidden layer sizes.
+    max_cells : int
+        Cells drawn for fitting (each frame contributes equally; seeded by ``seed``).
+    max_iter, alpha, seed
+        Epochs, L2 penalty and ``random_state`` of the classifier.
+
+    Returns
+    -------
+    RoadModel
+    """
+    if len(features) != len(labels) or not features:
+        raise ValueError(f"features and labels must be equal-length, non-empty lists, "
+                         f"got {len(features)} and {len(labels)}")
+    rng = np.random.default_rng(seed)
+    per = max(1, check_int(max_cells, "max_cells", minimum=100) // len(features))
+    xs, ys = [], []
+    for F, y in zip(features, labels):
+        F = np.asarray(F, np.float32).reshape(-1, len(ROAD_FEATURES))
+        y = np.asarray(y, np.float64).ravel()
+        if F.shape[0] != y.shape[0]:
+            raise ValueError(f"a frame has {F.shape[0]} feature cells but {y.shape[0]} labels")
+        ok = np.flatnonzero(np.isfinite(y))
+        pick = ok if ok.size <= per else rng.choice(ok, per, replace=False)
+        xs.append(F[pick])
+        ys.append(y[pick] > 0.5)
+    X, Y = np.concatenate(xs), np.concatenate(ys)
+    if Y.all() or not Y.any():
+        raise ValueError("the training cells must hold both road and non-road")
+    from sklearn.neural_network import MLPClassifier  # imported here: slow to import
+
+    mean = X.mean(axis=0)
+    scale = np.maximum(X.std(axis=0), 1e-6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # ConvergenceWarning at the fixed epoch budget
+        clf = MLPClassifier(hidden_layer_sizes=tuple(int(v) for v in hidden), alpha=float(alpha),
+                            batch_size=256, learning_rate_init=2e-3, max_iter=int(max_iter),
+                            random_state=int(seed), early_stopping=False, tol=0.0,
+                            n_iter_no_change=max_iter + 1).fit((X - mean) / scale, Y)
+    return RoadModel(mean.astype(np.float32), scale.astype(np.float32),
+                     tuple(W.astype(np.float32) for W in clf.coefs_),
+                     tuple(b.astype(np.float32) for b in clf.intercepts_),
+                     ROAD_FEATURES, int(cell), dict(info or {}, cells=int(len(Y)),
+                                                    road_share=float(Y.mean())))
+
+
+def detect_path_learned(
+    rgb: np.ndarray,
+    *,
+    model: RoadModel | None = None,
+    threshold: float = 0.5,
+    seed_region: SeedRegion = SeedRegion(),
+    min_blob: float = 0.01,
+    fill_holes: bool = False,
+    dark_level: int = 8,
+    min_lit_fraction: float = 0.25,
+) -> PathDetection:
+    """The project's recommended detector (``visnav detect --method best``): a learned road model.
+
+    A small neural network (:class:`RoadModel`, built by ``python -m
+    visnav.experiments.path_detection train`` from the labelled frames of the training
+    split only) gives each 4 x 4 cell of the frame a road probability from its colour,
+    invariant, texture and position and from how it differs from the seed region
+    (:func:`road_features`). The probabilities are upsampled bilinearly to the frame
+    and thresholded; every blob of at least ``min_blob`` of the frame that reaches the
+    lower half of the frame is kept (the road need not touch the seed region: a car may
+    stand there).
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) ndarray
+        At the working size (240 x 320); uint8 (fast path), uint16 or float in [0, 1].
+    model : RoadModel, optional
+        Default: :func:`default_road_model`.
+    threshold : float
+        Probability above which a pixel is road, in (0, 1).
+    min_blob : float
+        Least blob area kept, as a fraction of the frame, in [0, 1).
+
+    Returns
+    -------
+    PathDetection
+        ``combined`` is the thresholded probability before the blob step.
+    """
+    t = check_positive(threshold, "threshold")
+    if t >= 1.0:
+        raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
+    mb = check_positive(min_blob, "min_blob", allow_zero=True)
+    if mb >= 1.0:
+        raise ValueError(f"min_blob must be in [0, 1), got {min_blob!r}")
+    _check_common(1.0, 0.0, dark_level, min_lit_fraction)
+    if model is not None and not isinstance(model, RoadModel):
+        raise ValueError(f"model must be a RoadModel, got {type(model).__name__}")
+    arr, box, roi = _prepare(rgb, seed_region)
+    r0, r1, c0, c1 = box
+    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
+    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
+        return _empty(arr.shape, box, "learned", False,
+                      "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
+    m = default_road_model() if model is None else model
+    feats = road_features(arr, cell=m.cell, seed_region=seed_region)
+    gh, gw = feats.shape[:2]
+    prob = m.predict(feats.reshape(gh * gw, -1)).reshape(gh, gw)
+    h, w = arr.shape[:2]
+    full = cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)
+    combined = full > np.float32(t)
+    if not combined.any():
+        warnings.warn("learned path detection found no road pixel; the mask is empty",
+                      PathNotFoundWarning, stacklevel=2)
+        return PathDetection(combined, combined, None, None, box, False, "learned")
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+        combined.view(np.uint8), 8, cv2.CV_32S, cv2.CCL_BBDT)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    bottoms = stats[1:, cv2.CC_STAT_TOP] + stats[1:, cv2.CC_STAT_HEIGHT]
+    keep = np.flatnonzero((areas >= mb * h * w) & (bottoms > h // 2)) + 1
+    found = keep.size > 0
+    if not found:
+        warnings.warn("learned path detection: no road blob reaches the lower half of the frame; "
+                      "kept the largest blob instead", PathNotFoundWarning, stacklevel=2)
+        keep = np.array([int(np.argmax(areas)) + 1])
+    lut = np.zeros(n, np.uint8)
+    lut[keep] = 1
+    mask = lut[labels].view(bool)
+    if fill_holes:
+        mask = _fill_holes(mask)
+    return PathDetection(mask, combined, None, None, box, found, "learned")
+
+
+# ----------------------------------------------------------------------------------------
+
+
+def detect(rgb: np.ndarray, method: str = "best", **kwargs) -> PathDetection:
     """Run the detector named ``method`` (one of :data:`METHODS`) with its keyword arguments.
 
-    ``theta_deg`` is ignored by ``"color"``, which has no projection.
+    ``"best"`` is an alias of :data:`BEST_METHOD` (the project's recommendation);
+    ``"invariant"`` is the thesis's detector. ``theta_deg`` is ignored by the detectors
+    without a projection (``color``, ``trapezoid``, ``random_walker``, ``learned``).
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if method == "best":
+        method = BEST_METHOD
+    if method in ("learned", "trapezoid", "random_walker"):
+        kwargs.pop("theta_deg", None)
+        fn = {"learned": detect_path_learned, "trapezoid": detect_path_trapezoid,
+              "random_walker": detect_path_random_walker}[method]
+        return fn(rgb, **kwargs)
     if method == "invariant":
         return detect_path(rgb, **kwargs)
     if method == "color":

@@ -91,6 +91,8 @@ def cases(quick: bool = False) -> list[Case]:
              "thesis detector"),
         Case(g, "detect_path_likelihood (ours)", lambda: segment.detect_path_likelihood(rgb), thesis,
              "thesis detector"),
+        Case(g, "detect(best) = detect_path_learned (recommended)", lambda: segment.detect(rgb, "best"), thesis,
+             "thesis detector", target_ms=None if quick else 20.0),
         Case(g, "detect_path_kmeans (k=4, rgb)", lambda: segment.detect_path_kmeans(rgb, k=4), thesis,
              "thesis detector"),
         Case(g, "cost_map (sigma 6)", lambda: segment.cost_map(mask), lambda: opencv_cost_map(mask),

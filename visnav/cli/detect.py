@@ -14,6 +14,10 @@ instead.
 An input that cannot be read is reported on stderr (one line naming it) and skipped;
 the exit status is then 1 once every other image is done. A frame where no path is
 found still gets its (empty) mask, a warning line on stderr, and exit status 0.
+
+``--method best`` (the default) is an alias of the project's recommended detector,
+currently ``learned`` (:func:`visnav.segment.detect_path_learned`, a road model learned
+on the training split of notebook 02); ``--method invariant`` is the thesis's detector.
 """
 
 from __future__ import annotations
@@ -29,6 +33,10 @@ import numpy as np
 from visnav.cli import CommandError
 from visnav.cli._sources import add_source_arguments, open_from_args, progress
 
+# The names only (segment imports OpenCV and numba lazily enough to keep --help quick).
+METHODS = ("best", "learned", "invariant", "color", "kmeans", "likelihood", "trapezoid", "random_walker")
+BEST_METHOD = "learned"
+
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("detect", help="detect the traversable path in images (thesis 4.1.3)")
@@ -37,9 +45,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="folder for <stem>_mask.png files")
     p.add_argument("--overlay", metavar="VIDEO",
                    help="for one video or bag input: write the frames with the path tinted as a video")
-    p.add_argument("--method", default="invariant",
-                   choices=["invariant", "color", "kmeans", "likelihood"],
-                   help="detector (default: invariant, the thesis's)")
+    p.add_argument("--method", default="best", choices=list(METHODS),
+                   help="detector (default: best, the project's recommendation, now an alias of "
+                        f"{BEST_METHOD}; invariant is the thesis's)")
     p.add_argument("--theta", type=float, default=None, metavar="DEG",
                    help="log-chromaticity projection angle in degrees (default 43.58)")
     p.add_argument("--cost", action="store_true", help="also write <stem>_cost.png")
@@ -82,6 +90,8 @@ def run(args) -> int:
     size = _parse_size(args.working_size)
     if args.theta is not None and not np.isfinite(args.theta):
         raise ValueError(f"--theta must be a finite angle in degrees, got {args.theta}")
+    if args.theta is not None and args.method not in ("invariant", "kmeans", "likelihood"):
+        raise ValueError(f"--theta applies to --method invariant, kmeans or likelihood, not {args.method}")
     streams = [Path(i) for i in args.images if _is_stream(Path(i))]
     if args.overlay:
         if len(streams) != 1 or len(args.images) != 1:
@@ -125,8 +135,8 @@ def _detect_one(args, rgb: np.ndarray, size: tuple[int, int], name: str):
     from visnav import segment
     from visnav.image import resize_mask, resize_to_working
 
-    kwargs = {} if args.theta is None or args.method == "color" else {"theta_deg": args.theta}
     small = resize_to_working(rgb, size)
+    kwargs = {} if args.theta is None else {"theta_deg": args.theta}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", segment.PathNotFoundWarning)
         det = segment.detect(small, args.method, **kwargs)

@@ -196,12 +196,12 @@ def gallery(ds: datasets.Dataset, n: int = 4):
         return _odometry_gallery(ds, n)
     cells: list[tuple[np.ndarray, str]] = []
     ncols = 2 if name in ("kitti_road",) else min(n, 4)
-    if name == "camvid_shadows":
+    if name in ("camvid_shadows", "camvid_train"):
         for s in _pick(ds, n):
             img = overlay_mask(s.rgb, s.truth_mask)
             img = _tint_only(img, s.meta["pavement_mask"], LANE_TINT, 0.35)
             cells.append((img, f"{s.name} ({s.meta['lighting']}), road {s.truth_mask.mean():.0%}"))
-        title = "camvid_shadows: road (label 3) blue, pavement (4) green, rest red"
+        title = f"{name}: road (label 3) blue, pavement (4) green, rest red"
     elif name == "kitti_road":
         for s in _pick(ds, n):
             cells.append((s.rgb, s.name))

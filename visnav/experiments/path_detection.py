@@ -15,11 +15,17 @@ and without colour invariance (Table 1). Its photos are not public, so this expe
 3. draws Figs 3 (overlay, blue = path, red = non-path), 4 (cost map) and 8 (method grid),
    and times each method per 240 x 320 frame.
 
-Splits. Our detector's defaults were tuned on a TRAIN split: the synthetic scenes of
-seed 0 and CamVid sequence 0016E5 (daylight, hard shadows). Everything else is held out:
-synthetic scenes of ``synth_seed`` (1 by default), CamVid 0001TP (dusk), KITTI road and
-DIPLODOC. The thesis detector and the colour baseline have their own defaults (``k = 3``),
-chosen on the same TRAIN split.
+Splits. :data:`TRAIN_CAMVID_SEQUENCES` and :data:`TRAIN_SYNTH_SEED` define the training
+split once: every CamVid frame of sequences 0016E5 (daylight) and 0001TP (dusk) and the
+synthetic scenes of seed 0. Everything else is held out: KITTI road, DIPLODOC and the
+synthetic scenes of ``synth_seed`` (1 by default). The learned road model (``train``)
+and every default chosen on data (``tune``) use the training split alone::
+
+    python -m visnav.experiments.path_detection train   # visnav/models/road_mlp.npz
+    python -m visnav.experiments.path_detection tune    # prints each default's choice
+
+Because both bundled CamVid sequences are training data, :func:`sequence_holdout`
+also scores the learned model across sequences (trained on one, scored on the other).
 """
 
 from __future__ import annotations
@@ -59,6 +65,28 @@ __all__ = [
     "figure4",
     "figure8",
     "key_figures",
+    "BASELINES",
+    "CAMVID_SETS",
+    "REAL_SETS",
+    "SWEPT_THETA_DEG",
+    "TARGET_IOU",
+    "TRAIN_CAMVID_SEQUENCES",
+    "TRAIN_SYNTH_SEED",
+    "TUNE_GRIDS",
+    "KMEANS_REF_GRID",
+    "ablation_table",
+    "kmeans_references",
+    "build_road_model",
+    "camera_angles",
+    "cell_labels",
+    "invariance_paragraph",
+    "results_paragraph",
+    "sequence_holdout",
+    "split_of",
+    "split_table",
+    "train_items",
+    "truth_valid",
+    "tune",
 ]
 
 #: Thesis Table 1: E_SAD against k-means, with and without colour invariance; in row 10
@@ -75,11 +103,23 @@ THESIS_TABLE1 = pd.DataFrame(
 THESIS_COLOR_STAGE_S = 0.0156
 
 #: Methods compared against truth (k-means is scored separately: it is tuned per image).
+#: ``best`` is :data:`visnav.segment.BEST_METHOD`; ``trapezoid`` (no image at all) and
+#: ``random_walker`` are the baselines shown beside every method.
 METHODS: dict[str, Callable[[np.ndarray], segment.PathDetection]] = {
     "invariant": lambda rgb: segment.detect_path(rgb),
     "color": lambda rgb: segment.detect_path_color(rgb),
     "likelihood": lambda rgb: segment.detect_path_likelihood(rgb),
+    "best": lambda rgb: segment.detect(rgb, "best"),
+    "trapezoid": lambda rgb: segment.detect_path_trapezoid(rgb),
+    "random_walker": lambda rgb: segment.detect_path_random_walker(rgb),
 }
+#: The baselines (every table shows them).
+BASELINES = ("trapezoid", "random_walker")
+
+#: The log-chromaticity angle of the best mean IoU of the thesis detector on the training
+#: split (``python -m visnav.experiments.path_detection tune --only theta``; grid
+#: :data:`TUNE_GRIDS` ``["theta"]``).
+SWEPT_THETA_DEG = 165.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,19 +148,12 @@ class Item:
     split: str
 
 
-def _item(set_name: str, sample: datasets.Sample, split: str,
-          size: tuple[int, int] = WORKING_SIZE) -> Item:
-    truth = None if sample.truth_mask is None else resize_mask(sample.truth_mask, size)
-    valid = sample.meta.get("valid_mask")
-    valid = None if valid is None else resize_mask(valid, size)
-    return Item(set_name, sample.name, resize_to_working(sample.rgb, size), truth, valid, split)
-
-
 # ----------------------------------------------------------------------------- data
 
 
 def load_kmeans_settings(path: str | Path | None = None) -> dict[str, Any]:
-    """The hand-tuned k-means settings of the Table 1 images (``data/kmeans_settings.json``).
+    """The k-means reference settings of the Table 1 images (``data/kmeans_settings.json``,
+    written by ``python -m visnav.experiments.path_detection kmeans-refs``).
 
     Returns
     -------
@@ -137,41 +170,125 @@ def load_kmeans_settings(path: str | Path | None = None) -> dict[str, Any]:
     return data
 
 
+def _table1_item(row: dict, cache: dict) -> Item:
+    ds = cache.setdefault(row["dataset"], datasets.load(row["dataset"]))
+    smp = ds[row["name"]]
+    label = f"camvid_{smp.meta['sequence']}" if row["dataset"] in CAMVID_SETS else row["dataset"]
+    return _item(label, row["dataset"], smp, split_of(label))
+
+
 def table1_items(settings: dict[str, Any], fast: bool = False) -> list[tuple[dict, Item]]:
-    """The Table 1 images with their k-means settings, in row order (fast: the first 3)."""
+    """The Table 1 images with their k-means settings, in row order (fast: the first 3).
+    Each item's ``split`` says whether its frame belongs to the training split."""
     rows = settings["images"][:3] if fast else settings["images"]
     cache: dict[str, datasets.Dataset] = {}
-    out = []
-    for row in rows:
-        ds = cache.setdefault(row["dataset"], datasets.load(row["dataset"]))
-        out.append((row, _item(row["dataset"], ds[row["name"]], "table1")))
+    return [(row, _table1_item(row, cache)) for row in rows]
+
+
+#: The path-detection split, defined here once. Training data: every CamVid frame of these
+#: sequences (``camvid_shadows`` and ``camvid_train``; the only two CamVid sequences
+#: bundled) and the synthetic scenes of this seed. Everything else is held out: KITTI
+#: road, DIPLODOC (other cameras, other cities) and synthetic scenes of any other seed. Every default chosen on data
+#: (``python -m visnav.experiments.path_detection tune``) and the learned road model
+#: (``... train``) use the training split alone.
+TRAIN_CAMVID_SEQUENCES: tuple[str, ...] = ("0016E5", "0001TP")
+TRAIN_SYNTH_SEED = 0
+#: Synthetic training scenes rendered for tuning and training.
+TRAIN_SYNTH_SCENES = 24
+#: The bundled CamVid sets (same sequences, disjoint frames).
+CAMVID_SETS: tuple[str, ...] = ("camvid_shadows", "camvid_train")
+#: Real sets with a path truth, in report order (CamVid split by sequence).
+REAL_SETS: tuple[str, ...] = ("camvid_0016E5", "camvid_0001TP", "kitti_road", "diplodoc")
+
+
+def truth_valid(dataset: str, sample: datasets.Sample) -> np.ndarray:
+    """Which pixels of a sample carry a path truth: the one validity rule of every experiment.
+
+    CamVid "Unlabelled" pixels (class 11) and KITTI's black border (not evaluated by the
+    benchmark) carry none and are left out of every score; every other pixel counts.
+
+    Returns
+    -------
+    (H, W) bool ndarray at the sample's size
+    """
+    if dataset in CAMVID_SETS:
+        return np.asarray(sample.meta["labels"]) != datasets.CAMVID_CLASSES.index("Unlabelled")
+    if "valid_mask" in sample.meta:
+        return np.asarray(sample.meta["valid_mask"], dtype=bool)
+    return np.ones(sample.shape, dtype=bool)
+
+
+def _item(set_name: str, dataset: str, sample: datasets.Sample, split: str,
+          size: tuple[int, int] = WORKING_SIZE) -> Item:
+    truth = None if sample.truth_mask is None else resize_mask(sample.truth_mask, size)
+    valid = None if sample.truth_mask is None else resize_mask(truth_valid(dataset, sample), size)
+    return Item(set_name, sample.name, resize_to_working(sample.rgb, size), truth, valid, split)
+
+
+def split_of(set_name: str) -> str:
+    """``"train"`` or ``"test"`` (held out) for a set label of :func:`real_items` / :func:`synth_items`."""
+    if set_name.startswith("camvid_"):
+        return "train" if set_name[len("camvid_"):] in TRAIN_CAMVID_SEQUENCES else "test"
+    if set_name.startswith("synth"):
+        return "train" if set_name == "synth_train" else "test"
+    return "test"
+
+
+def real_items(fast: bool = False, split: str = "all", size: tuple[int, int] = WORKING_SIZE) -> list[Item]:
+    """Real frames with a true path mask, labelled by set and split (:data:`REAL_SETS`).
+
+    CamVid frames of both bundled CamVid sets are grouped by sequence (``camvid_0016E5``,
+    ``camvid_0001TP``; split by :data:`TRAIN_CAMVID_SEQUENCES`); KITTI road and DIPLODOC
+    are held out. ``split`` keeps ``"train"``, ``"test"`` or ``"all"`` items.
+    Fast: two frames of each CamVid sequence.
+    """
+    if split not in ("all", "train", "test"):
+        raise ValueError(f"split must be 'all', 'train' or 'test', got {split!r}")
+    items: list[Item] = []
+    cam = [(n, s) for n in CAMVID_SETS for s in datasets.load(n)]
+    for seq in sorted({s.meta["sequence"] for _, s in cam}, key=lambda q: (q not in TRAIN_CAMVID_SEQUENCES, q)):
+        chosen = sorted((pair for pair in cam if pair[1].meta["sequence"] == seq), key=lambda p: p[1].name)
+        if fast:
+            chosen = chosen[:2]
+        label = f"camvid_{seq}"
+        items += [_item(label, n, smp, split_of(label), size) for n, smp in chosen]
+    for n in ("kitti_road", "diplodoc"):
+        items += [_item(n, n, smp, "test", size) for smp in datasets.load(n) if smp.truth_mask is not None]
+    return [it for it in items if split == "all" or it.split == split]
+
+
+def train_items(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False) -> list[Item]:
+    """The whole training split: CamVid frames of :data:`TRAIN_CAMVID_SEQUENCES` and
+    ``n_synth`` synthetic scenes of :data:`TRAIN_SYNTH_SEED`."""
+    return real_items(fast=fast, split="train") + synth_items(n_synth, TRAIN_SYNTH_SEED)
+
+
+def split_table(items: list[Item]) -> pd.DataFrame:
+    """Per set: its split (train / held out), frame count and where the frames come from."""
+    recs = {}
+    for it in items:
+        r = recs.setdefault(it.set, {"set": it.set, "split": "train" if it.split == "train" else "held out",
+                                     "frames": 0})
+        r["frames"] += 1
+    src = {"synth": "visnav.synth.render_scenes", "synth_train": "visnav.synth.render_scenes",
+           "kitti_road": "data/kitti_road", "diplodoc": "data/diplodoc"}
+    out = pd.DataFrame(list(recs.values())).set_index("set")
+    out["source"] = [src.get(s, "data/camvid_shadows + data/camvid_train") for s in out.index]
     return out
 
 
-def real_items(fast: bool = False) -> list[Item]:
-    """Real frames with a true path mask: CamVid (0016E5 = train, 0001TP = test), KITTI road
-    and DIPLODOC (test). Fast: two frames of each."""
-    items: list[Item] = []
-    cam = datasets.load("camvid_shadows")
-    train = [s for s in cam if s.name.startswith("0016E5")]
-    test = [s for s in cam if s.name.startswith("0001TP")]
-    if fast:
-        train, test = train[:2], test[:2]
-    items += [_item("camvid_0016E5", s, "train") for s in train]
-    items += [_item("camvid_0001TP", s, "test") for s in test]
-    items += [_item("kitti_road", s, "test") for s in datasets.load("kitti_road")]
-    items += [_item("diplodoc", s, "test") for s in datasets.load("diplodoc") if s.truth_mask is not None]
-    return items
-
-
-def synth_items(n: int, seed: int, split: str = "test") -> list[Item]:
+def synth_items(n: int, seed: int, split: str | None = None) -> list[Item]:
     """``n`` synthetic scenes (independent worlds, times of day and weather, cast shadows)
-    from :func:`visnav.synth.render_scenes` with ``seed``; truth = the rendered path mask."""
+    from :func:`visnav.synth.render_scenes` with ``seed``; truth = the rendered path mask.
+    Scenes of :data:`TRAIN_SYNTH_SEED` are the training split (set ``"synth_train"``),
+    any other seed is held out (``"synth"``)."""
     from visnav import synth
 
     frames = synth.render_scenes(n, seed=seed)
-    label = "synth" if split == "test" else "synth_train"
-    return [Item(label, f"seed{seed}_{i:02d}", f.rgb, f.path_mask, None, split) for i, f in enumerate(frames)]
+    is_train = seed == TRAIN_SYNTH_SEED
+    label = "synth_train" if is_train else "synth"
+    sp = ("train" if is_train else "test") if split is None else split
+    return [Item(label, f"seed{seed}_{i:02d}", f.rgb, f.path_mask, None, sp) for i, f in enumerate(frames)]
 
 
 # ----------------------------------------------------------------------------- running
@@ -214,8 +331,11 @@ def table1(rows: list[tuple[dict, Item]], masks: dict | None = None) -> tuple[pd
         km = kmeans_mask(row, it.rgb)
         masks[(it.name, "kmeans")] = km
         rec = {"row": int(row["row"]), "image": f"{it.set}/{it.name}",
+               "split": "train" if it.split == "train" else "held out",
                "kmeans": f"k={row['k']} {'+'.join(row['features'])} w={row['weights']}"}
         for m, fn in METHODS.items():
+            if m in BASELINES:
+                continue
             if (it.name, m) not in masks:
                 masks[(it.name, m)] = _quiet(fn, it.rgb).mask
             rec[f"sad_{m}"] = sad(km, masks[(it.name, m)])
@@ -254,19 +374,22 @@ def summary_table(scores: pd.DataFrame) -> pd.DataFrame:
 
 
 def margin_table(scores: pd.DataFrame) -> pd.DataFrame:
-    """Per data set: mean IoU of each method, invariant - color and likelihood - invariant,
-    and on how many frames the difference is positive."""
+    """Per data set: mean IoU of each method, invariant - color (what colour invariance
+    buys), best - invariant and best - trapezoid, with the number of frames on which
+    each difference is positive."""
     piv = scores.pivot_table(index=["set", "frame"], columns="method", values="iou")
+    split = scores.groupby("set")["split"].first()
     recs = []
-    for s, grp in piv.groupby(level="set"):
-        d1 = grp["invariant"] - grp["color"]
-        d2 = grp["likelihood"] - grp["invariant"]
-        recs.append({"set": s, "frames": len(grp),
-                     "iou_invariant": grp["invariant"].mean(), "iou_color": grp["color"].mean(),
-                     "iou_likelihood": grp["likelihood"].mean(),
-                     "invariant_minus_color": d1.mean(), "frames_invariant_better": int((d1 > 0).sum()),
-                     "likelihood_minus_invariant": d2.mean(),
-                     "frames_likelihood_better": int((d2 > 0).sum())})
+    for s_, grp in piv.groupby(level="set"):
+        rec = {"set": s_, "split": "train" if split[s_] == "train" else "held out", "frames": len(grp)}
+        for m in grp.columns:
+            rec[f"iou_{m}"] = grp[m].mean()
+        for a, b in (("invariant", "color"), ("best", "invariant"), ("best", "trapezoid")):
+            if a in grp and b in grp:
+                d = grp[a] - grp[b]
+                rec[f"{a}_minus_{b}"] = d.mean()
+                rec[f"frames_{a}_better_than_{b}"] = int((d > 0).sum())
+        recs.append(rec)
     return pd.DataFrame(recs).set_index("set")
 
 
@@ -282,15 +405,18 @@ def timing_table(rgb: np.ndarray, repeats: int = 15, include_kmeans: bool = True
         mask = segment.detect_path(rgb).mask
     fns = {"invariant": lambda: segment.detect_path(rgb), "color": lambda: segment.detect_path_color(rgb),
            "likelihood": lambda: segment.detect_path_likelihood(rgb),
+           "best": lambda: segment.detect(rgb, "best"),
+           "trapezoid": lambda: segment.detect_path_trapezoid(rgb),
+           "random_walker": lambda: segment.detect_path_random_walker(rgb),
            "cost_map": lambda: segment.cost_map(mask)}
     if include_kmeans:
         fns["kmeans (k=4, rgb)"] = lambda: segment.detect_path_kmeans(rgb, k=4)
     recs = []
     for name, fn in fns.items():
-        reps = 3 if name.startswith("kmeans") else repeats
+        reps = 3 if name.startswith(("kmeans", "random_walker")) else repeats
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", segment.PathNotFoundWarning)
-            ms = time_call(fn, repeats=reps, number=1 if name.startswith("kmeans") else None)
+            ms = time_call(fn, repeats=reps, number=1 if name.startswith(("kmeans", "random_walker")) else None)
         recs.append({"method": name, "ms_per_frame": ms, "fps": 1000.0 / ms,
                      "thesis_ms": THESIS_COLOR_STAGE_S * 1e3 if name == "invariant" else None})
     return pd.DataFrame(recs).set_index("method")
@@ -338,13 +464,13 @@ def figure4(item: Item, method: str = "invariant", sigma: float = 6.0):
 
 
 def figure8(rows: list[tuple[dict, Item]], masks: dict):
-    """Fig 8: per Table 1 image, k-means | invariant | color | likelihood (ours) | truth."""
+    """Fig 8: per Table 1 image, k-means | invariant | color | likelihood | best | truth."""
     from visnav.plots import image_grid, overlay_mask
 
     grid, titles = [], []
     for row, it in rows:
         cells, tt = [], []
-        for m in ("kmeans", "invariant", "color", "likelihood"):
+        for m in ("kmeans", "invariant", "color", "likelihood", "best"):
             cells.append(overlay_mask(it.rgb, masks[(it.name, m)]))
             tt.append(f"{row['row']}: {m}" + ("" if m == "kmeans" else
                                                f" (SAD {sad(masks[(it.name, 'kmeans')], masks[(it.name, m)])})"))
@@ -358,45 +484,72 @@ def figure8(rows: list[tuple[dict, Item]], masks: dict):
 # ----------------------------------------------------------------------------- key figures
 
 
+#: Real held-out sets on which notebook 02 states its targets for ``best``.
+TARGET_IOU = 0.80
+TARGET_MARGIN_OVER_TRAPEZOID = 0.15
+
+
 def key_figures(t1: pd.DataFrame, margins: pd.DataFrame, timing: pd.DataFrame,
-                synth_seed: int, scores: pd.DataFrame | None = None) -> dict[str, dict]:
+                synth_seed: int, scores: pd.DataFrame | None = None,
+                ablation: pd.DataFrame | None = None, holdout: pd.DataFrame | None = None) -> dict[str, dict]:
     """The key figures for ``02_path_detection.json`` (``scores`` adds SAD against truth
-    on the synthetic scenes: Table 1's measure with the truth as the reference)."""
+    on the synthetic scenes: Table 1's measure with the truth as the reference).
+
+    Every IoU figure names its set's split; the Table 1 means are over the held-out rows
+    only (``sad_*_mean``), with the all-rows means beside them (``sad_*_mean_all_rows``)."""
     figs: dict[str, dict] = {}
     if scores is not None and (scores["set"] == "synth").any():
         syn = scores[scores["set"] == "synth"].groupby("method")["sad"].mean()
-        for m, label in (("invariant", "invariant"), ("color", "color"), ("likelihood", "ours")):
+        for m in ("invariant", "color", "likelihood", "best"):
             if m in syn:
-                figs[f"sad_{label}_synth_vs_truth"] = figure(
+                figs[f"sad_{m}_synth_vs_truth"] = figure(
                     float(syn[m]), "pixels", None,
                     f"mean SAD against the true path mask on the synthetic scenes, seed {synth_seed}")
-    short = {"synth": "synth", "camvid_0016E5": "camvid_train", "camvid_0001TP": "camvid",
-             "kitti_road": "kitti", "diplodoc": "diplodoc"}
-    for s, row in margins.iterrows():
-        key = short.get(str(s), str(s))
-        split = "TRAIN split (used for tuning)" if s == "camvid_0016E5" else "held out"
-        what = (f"synthetic scenes with cast shadows, seed {synth_seed}" if s == "synth" else str(s))
-        for m, label in (("invariant", "invariant"), ("color", "color"), ("likelihood", "ours")):
-            figs[f"iou_{label}_{key}"] = figure(float(row[f"iou_{m}"]), "IoU", None,
-                                                f"mean IoU of the {m} detector on {what} ({int(row['frames'])} frames, {split})")
-        figs[f"iou_margin_invariant_minus_color_{key}"] = figure(
-            float(row["invariant_minus_color"]), "IoU", None,
-            f"invariant minus color, mean over {what}; invariant better on "
-            f"{int(row['frames_invariant_better'])}/{int(row['frames'])} frames")
-        figs[f"iou_margin_ours_minus_invariant_{key}"] = figure(
-            float(row["likelihood_minus_invariant"]), "IoU", None,
-            f"ours (likelihood) minus invariant, mean over {what}; ours better on "
-            f"{int(row['frames_likelihood_better'])}/{int(row['frames'])} frames")
+    for s_, row in margins.iterrows():
+        split = row["split"]
+        what = (f"synthetic scenes with cast shadows, seed {synth_seed}" if s_ == "synth" else str(s_))
+        for col in row.index:
+            if col.startswith("iou_"):
+                m = col[4:]
+                figs[f"iou_{m}_{s_}"] = figure(float(row[col]), "IoU", None,
+                                               f"mean IoU of {m} on {what} ({int(row['frames'])} frames, {split})")
+        for a, b in (("invariant", "color"), ("best", "invariant"), ("best", "trapezoid")):
+            if f"{a}_minus_{b}" in row:
+                figs[f"iou_margin_{a}_minus_{b}_{s_}"] = figure(
+                    float(row[f"{a}_minus_{b}"]), "IoU", None,
+                    f"{a} minus {b}, mean over {what} ({split}); {a} better on "
+                    f"{int(row[f'frames_{a}_better_than_{b}'])}/{int(row['frames'])} frames")
+    real_test = margins[(margins["split"] == "held out") & (margins.index != "synth")]
+    if len(real_test) and "iou_best" in real_test:
+        frames = real_test["frames"].astype(float)
+        figs["iou_best_real_held_out"] = figure(
+            float((real_test["iou_best"] * frames).sum() / frames.sum()), "IoU", TARGET_IOU,
+            f"mean IoU of best over the {int(frames.sum())} held-out real frames ({', '.join(real_test.index)}); "
+            f"target {TARGET_IOU}")
+    if holdout is not None and len(holdout):
+        for s_, row in holdout.iterrows():
+            figs[f"iou_best_sequence_holdout_{s_}"] = figure(
+                float(row["iou_best"]), "IoU", TARGET_IOU,
+                f"mean IoU on CamVid {s_} of the learned model trained without that sequence")
+    if ablation is not None:
+        for s_, row in ablation.iterrows():
+            for col in ablation.columns:
+                if col != "verdict":
+                    figs[f"ablation_{col}_{s_}"] = figure(float(row[col]), "IoU", None,
+                                                          f"ablation on {s_}: {col}")
     thesis_inv = float(np.nanmean(THESIS_TABLE1["thesis_sad_invariant"].astype(float)))
     thesis_col = float(np.nanmean(THESIS_TABLE1["thesis_sad_color"].astype(float)))
-    n = len(t1)
-    for m, th in (("invariant", thesis_inv), ("color", thesis_col), ("likelihood", None)):
-        figs[f"sad_{m}_mean"] = figure(float(t1[f"sad_{m}"].mean()), "pixels", th,
-                                       f"mean SAD against hand-tuned k-means over our {n} Table 1 images "
-                                       "(different images from the thesis's; thesis: mean of its rows 1-9)")
+    held = t1[t1["split"] == "held out"]
+    for m, th in (("invariant", thesis_inv), ("color", thesis_col), ("likelihood", None), ("best", None)):
+        if len(held):
+            figs[f"sad_{m}_mean"] = figure(float(held[f"sad_{m}"].mean()), "pixels", th,
+                                       f"mean SAD against the k-means references over our {len(held)} held-out "
+                                       "Table 1 images (different images from the thesis's; thesis: its rows 1-9)")
+        figs[f"sad_{m}_mean_all_rows"] = figure(float(t1[f"sad_{m}"].mean()), "pixels", th,
+                                                f"the same over all {len(t1)} rows, training-split rows included")
     figs["table1_rows_invariant_below_color"] = figure(
-        int((t1["sad_invariant"] < t1["sad_color"]).sum()), "rows", 9,
-        f"Table 1 rows (of {n}) where the invariant detector is closer to k-means than the color one")
+        int((held["sad_invariant"] < held["sad_color"]).sum()), "rows", 9,
+        f"held-out Table 1 rows (of {len(held)}) where the invariant detector is closer to k-means than the color one")
     for m in timing.index:
         key = "ms_per_frame_" + m.split(" ")[0]
         th = THESIS_COLOR_STAGE_S * 1e3 if m == "invariant" else None
@@ -404,3 +557,332 @@ def key_figures(t1: pd.DataFrame, margins: pd.DataFrame, timing: pd.DataFrame,
                            f"median time per 240x320 frame, one core: {m}"
                            + (" (thesis: its colour stage in MATLAB, 15.6 ms)" if th else ""))
     return figs
+
+
+# ----------------------------------------------------------------------------- ablation and prose
+
+
+def camera_angles(items: list[Item]) -> dict[str, float]:
+    """The invariant angle of each set from its own frames, by entropy minimisation
+    (:func:`visnav.color.calibrate_angle`, as Alvarez & Lopez calibrate a camera): no truth used."""
+    from visnav.color import calibrate_angle
+
+    by_set: dict[str, list[np.ndarray]] = {}
+    for it in items:
+        by_set.setdefault(it.set, []).append(it.rgb)
+    return {s_: float(calibrate_angle(frames, n_bootstrap=0, rng=0).theta_deg) for s_, frames in by_set.items()}
+
+
+def ablation_table(items: list[Item], angles: dict[str, float] | None = None,
+                   swept_theta: float = SWEPT_THETA_DEG) -> pd.DataFrame:
+    """The ablation the thesis never ran: mean IoU per set of the thesis detector with the
+    L2 band only, the log-chromaticity band only and their AND (at 43.58 degrees), the AND
+    at each set's camera angle (:func:`camera_angles`) and at the angle swept on the
+    training split, beside the same procedure on RGB (no invariance) and the trapezoid.
+
+    ``verdict`` says whether invariance helped on the set: the thesis detector (AND at
+    43.58) against RGB, "helped" / "hurt" beyond 0.02 IoU, else "no clear difference".
+    """
+    angles = camera_angles(items) if angles is None else angles
+    variants: dict[str, Callable[[Item], np.ndarray]] = {
+        "and_43.58": lambda it: segment.detect_path(it.rgb),
+        "l2_only": lambda it: segment.detect_path(it.rgb, bands="l2"),
+        "chroma_only_43.58": lambda it: segment.detect_path(it.rgb, bands="chroma"),
+        "and_camera": lambda it: segment.detect_path(it.rgb, theta_deg=angles[it.set]),
+        "chroma_only_camera": lambda it: segment.detect_path(it.rgb, bands="chroma", theta_deg=angles[it.set]),
+        f"and_swept": lambda it: segment.detect_path(it.rgb, theta_deg=swept_theta),
+        "rgb (no invariance)": lambda it: segment.detect_path_color(it.rgb),
+        "trapezoid": lambda it: segment.detect_path_trapezoid(it.rgb),
+    }
+    recs = {}
+    for it in items:
+        if it.truth is None:
+            continue
+        r = recs.setdefault(it.set, {v: [] for v in variants})
+        for v, fn in variants.items():
+            r[v].append(mask_scores(_quiet(lambda x, fn=fn, it=it: fn(it), it.rgb).mask, it.truth, it.valid)["iou"])
+    out = pd.DataFrame({s_: {v: float(np.mean(x)) for v, x in r.items()} for s_, r in recs.items()}).T
+    out.insert(0, "camera_theta_deg", [angles[s_] for s_ in out.index])
+    d = out["and_43.58"] - out["rgb (no invariance)"]
+    out["verdict"] = np.where(d > 0.02, "helped", np.where(d < -0.02, "hurt", "no clear difference"))
+    out.index.name = "set"
+    return out
+
+
+def invariance_paragraph(ablation: pd.DataFrame, splits: dict[str, str] | None = None) -> str:
+    """Markdown: per set, whether colour invariance helped, from :func:`ablation_table`."""
+    splits = splits or {}
+    parts = []
+    for s_, row in ablation.iterrows():
+        best_var = max(("and_43.58", "l2_only", "chroma_only_43.58", "and_camera", "chroma_only_camera", "and_swept"),
+                       key=lambda v: row[v])
+        parts.append(
+            f"- **{s_}** ({splits.get(s_, 'held out')}): invariance **{row['verdict']}**: the thesis detector "
+            f"{row['and_43.58']:.3f} against {row['rgb (no invariance)']:.3f} on RGB; L2 alone "
+            f"{row['l2_only']:.3f}, log-chroma alone {row['chroma_only_43.58']:.3f}; the camera's angle "
+            f"({row['camera_theta_deg']:.0f} deg) gives {row['and_camera']:.3f}, the swept one {row['and_swept']:.3f}; "
+            f"best variant `{best_var}` ({row[best_var]:.3f}), the trapezoid {row['trapezoid']:.3f}.")
+    n_help = int((ablation["verdict"] == "helped").sum())
+    head = (f"Colour invariance helped the thesis's procedure on {n_help} of {len(ablation)} sets "
+            "(against the same procedure on RGB, margin 0.02 IoU):")
+    return head + "\n\n" + "\n".join(parts)
+
+
+def results_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> str:
+    """Markdown: how ``best`` did against the trapezoid and the thesis detector per set,
+    and whether the targets were met (each verdict chosen by a comparison here)."""
+    lines = []
+    for s_, row in margins.iterrows():
+        if "iou_best" not in row:
+            continue
+        d = row["iou_best"] - row["iou_trapezoid"]
+        word = "above" if d > 0 else "below"
+        lines.append(f"- **{s_}** ({row['split']}, {int(row['frames'])} frames): best {row['iou_best']:.3f}, "
+                     f"{abs(d):.3f} {word} the trapezoid ({row['iou_trapezoid']:.3f}); thesis detector "
+                     f"{row['iou_invariant']:.3f}, random walker {row['iou_random_walker']:.3f}.")
+    out = "\n".join(lines)
+    real = margins[(margins["split"] == "held out") & (margins.index != "synth")]
+    if "iou_best_real_held_out" in figs and len(real):
+        v = figs["iou_best_real_held_out"]["value"]
+        met = v >= TARGET_IOU
+        margin_ok = bool(((real["iou_best"] - real["iou_trapezoid"]) >= TARGET_MARGIN_OVER_TRAPEZOID).all())
+        out += (f"\n\nOn the held-out real frames the mean IoU of `best` is {v:.3f}: the target of "
+                f"{TARGET_IOU:.2f} is **{'met' if met else 'not met'}**, and the target of "
+                f"{TARGET_MARGIN_OVER_TRAPEZOID:.2f} above the trapezoid on each real held-out set is "
+                f"**{'met' if margin_ok else 'not met'}**.")
+    if "synth" in margins.index:
+        r = margins.loc["synth"]
+        word = "at least" if r["iou_best"] >= r["iou_invariant"] else "below"
+        out += (f" On the held-out synthetic shadow scenes `best` scores {r['iou_best']:.3f}, {word} "
+                f"the thesis detector's {r['iou_invariant']:.3f}.")
+    return out
+
+
+def sequence_holdout(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False) -> pd.DataFrame:
+    """Cross-sequence check of the learned model: for each CamVid training sequence,
+    train on the rest of the training split and score on that sequence (mean IoU),
+    beside the trapezoid and the thesis detector on the same frames."""
+    cam = real_items(fast=fast, split="train")
+    syn = synth_items(4 if fast else n_synth, TRAIN_SYNTH_SEED)
+    recs = []
+    for seq in TRAIN_CAMVID_SEQUENCES:
+        held = [it for it in cam if it.set == f"camvid_{seq}"]
+        rest = [it for it in cam if it.set != f"camvid_{seq}"] + syn
+        model = _fit(rest, fast=fast)
+        sc = {"best": [], "trapezoid": [], "invariant": []}
+        for it in held:
+            for m, fn in (("best", lambda x: segment.detect_path_learned(x, model=model)),
+                          ("trapezoid", METHODS["trapezoid"]), ("invariant", METHODS["invariant"])):
+                sc[m].append(mask_scores(_quiet(fn, it.rgb).mask, it.truth, it.valid)["iou"])
+        recs.append({"held_out_sequence": seq, "frames": len(held), "trained_on": ", ".join(sorted({i.set for i in rest})),
+                     **{f"iou_{m}": float(np.mean(v)) for m, v in sc.items()}})
+    return pd.DataFrame(recs).set_index("held_out_sequence")
+
+
+# ----------------------------------------------------------------------------- the learned road model
+
+
+def cell_labels(item: Item, cell: int = 4) -> np.ndarray:
+    """Per ``cell`` x ``cell`` block of an item: 1.0 road, 0.0 not road, NaN where under
+    half of the block has a truth (by :func:`truth_valid`); majority vote within the block."""
+    import cv2
+
+    h, w = item.truth.shape
+    gh, gw = max(1, h // cell), max(1, w // cell)
+    valid = np.ones_like(item.truth) if item.valid is None else item.valid
+    road = cv2.resize((item.truth & valid).astype(np.float32), (gw, gh), interpolation=cv2.INTER_AREA)
+    vf = cv2.resize(valid.astype(np.float32), (gw, gh), interpolation=cv2.INTER_AREA)
+    out = np.where(vf >= 0.5, (road / np.maximum(vf, 1e-6) > 0.5).astype(np.float64), np.nan)
+    return out
+
+
+def _fit(items: list[Item], seed: int = 0, fast: bool = False) -> segment.RoadModel:
+    cell = 4
+    feats = [segment.road_features(it.rgb, cell=cell) for it in items]
+    labels = [cell_labels(it, cell) for it in items]
+    info = {"command": "python -m visnav.experiments.path_detection train",
+            "train_sets": sorted({it.set for it in items}), "train_frames": len(items),
+            "camvid_sequences": list(TRAIN_CAMVID_SEQUENCES), "synth_seed": TRAIN_SYNTH_SEED,
+            "seed": int(seed)}
+    return segment.fit_road_model(feats, labels, seed=seed, cell=cell, max_iter=5 if fast else 40, info=info)
+
+
+def build_road_model(out: str | Path | None = None, *, n_synth: int = TRAIN_SYNTH_SCENES, seed: int = 0,
+                     fast: bool = False) -> segment.RoadModel:
+    """Train the road model of :func:`visnav.segment.detect_path_learned` on the training split.
+
+    Command: ``python -m visnav.experiments.path_detection train`` (writes
+    :data:`visnav.segment.ROAD_MODEL_PATH`; ``--out FILE`` elsewhere). Uses only
+    :func:`train_items` (the CamVid sequences of :data:`TRAIN_CAMVID_SEQUENCES` and the
+    synthetic scenes of :data:`TRAIN_SYNTH_SEED`); about 30 s on one core.
+
+    Returns
+    -------
+    RoadModel
+    """
+    items = train_items(n_synth=4 if fast else n_synth, fast=fast)
+    model = _fit(items, seed=seed, fast=fast)
+    if out is not None:
+        model.save(out)
+    return model
+
+
+#: The balanced grid the k-means references are chosen from: every feature family (RGB, L2,
+#: log-chromaticity) alone and with position, equally often, k = 2..6.
+KMEANS_REF_GRID = {"k": [2, 3, 4, 5, 6],
+                   "features": [["rgb"], ["l2"], ["chroma"], ["rgb", "xy"], ["l2", "xy"], ["chroma", "xy"]]}
+#: Features of the reference for images without a truth: all families, equal weights.
+KMEANS_REF_NO_TRUTH_FEATURES = ["rgb", "l2", "chroma", "xy"]
+
+
+def kmeans_references(settings: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Choose the Table 1 k-means references by a rule that favours no method's features.
+
+    For an image with a truth: the setting of :data:`KMEANS_REF_GRID` (every colour
+    family alone and with position, equally represented) with the highest IoU against
+    the truth; never a method's SAD. For an image without one: all four feature groups
+    with equal weights (:data:`KMEANS_REF_NO_TRUTH_FEATURES`) and the median k of the
+    truth-chosen references. Command: ``python -m visnav.experiments.path_detection
+    kmeans-refs`` (rewrites ``data/kmeans_settings.json``).
+    """
+    settings = load_kmeans_settings() if settings is None else settings
+    cache: dict = {}
+    rows, ks = [], []
+    for row in settings["images"]:
+        it = _table1_item(row, cache)
+        base = {k: row[k] for k in ("row", "dataset", "name")}
+        if it.truth is None:
+            rows.append((base, it))
+            continue
+        best, best_iou = None, -1.0
+        for p in _grid_points(KMEANS_REF_GRID):
+            m = _quiet(lambda x: segment.detect_path_kmeans(x, k=p["k"], features=tuple(p["features"])), it.rgb).mask
+            v = mask_scores(m, it.truth, it.valid)["iou"]
+            if v > best_iou + 1e-12:
+                best, best_iou = p, v
+        ks.append(best["k"])
+        rows.append((dict(base, k=best["k"], features=best["features"], weights=[1] * len(best["features"]),
+                          seed=0, note=f"highest truth IoU of the grid: {best_iou:.3f}"), it))
+    k_free = int(np.median(ks)) if ks else 3
+    images = []
+    for rec, it in rows:
+        if "k" not in rec:
+            rec = dict(rec, k=k_free, features=KMEANS_REF_NO_TRUTH_FEATURES,
+                       weights=[1] * len(KMEANS_REF_NO_TRUTH_FEATURES), seed=0,
+                       note="no truth: all feature groups, equal weights, the median k of the truth-chosen rows")
+        images.append(rec)
+    desc = ("k-means references of the Table 1 images (thesis 5.1), chosen by a rule that favours no "
+            "method's features: where the image has a true path mask, the setting with the highest IoU "
+            "against it from a balanced grid (k = 2..6; RGB, L2 or log-chromaticity features, each alone "
+            "and with xy position, equal weights); otherwise all four feature groups with equal weights "
+            "and the median k of the truth-chosen rows. Written by "
+            "python -m visnav.experiments.path_detection kmeans-refs. KMeans runs with n_init = 4 and "
+            "random_state = seed on a seeded subset of 20000 pixels at 240 x 320; the path cluster is the "
+            "one most of the seed region falls in, then the seed-connected blob is kept.")
+    return {"description": desc, "images": images}
+
+
+def _main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m visnav.experiments.path_detection",
+                                description="re-derive the path detectors' data-chosen settings on the training split")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    t = sub.add_parser("train", help="build the learned road model (visnav/models/road_mlp.npz)")
+    t.add_argument("--out", default=str(segment.ROAD_MODEL_PATH), help="model file to write")
+    t.add_argument("--seed", type=int, default=0)
+    u = sub.add_parser("tune", help="re-derive the data-chosen defaults on the training split")
+    u.add_argument("--only", nargs="*", default=list(TUNE_GRIDS), choices=list(TUNE_GRIDS))
+    r = sub.add_parser("kmeans-refs", help="re-choose the Table 1 k-means references (data/kmeans_settings.json)")
+    r.add_argument("--out", default=None, help="file to write (default: data/kmeans_settings.json)")
+    args = p.parse_args(argv)
+    if args.cmd == "kmeans-refs":
+        refs = kmeans_references()
+        out = Path(args.out) if args.out else datasets.data_dir() / "kmeans_settings.json"
+        out.write_text(json.dumps(refs, indent=1) + "\n", encoding="utf-8")
+        for rec in refs["images"]:
+            print(rec["row"], rec["name"], rec["k"], "+".join(rec["features"]), rec["note"])
+    if args.cmd == "tune":
+        with pd.option_context("display.width", 200, "display.max_colwidth", 120):
+            print(tune(which=tuple(args.only)))
+    if args.cmd == "train":
+        m = build_road_model(args.out, seed=args.seed)
+        print(f"road model: {m.info['train_frames']} training frames, {m.info['cells']} cells -> {args.out}")
+    return 0
+
+
+
+# ----------------------------------------------------------------------------- tuning on the training split
+
+#: The grids that chose each data-chosen default (``python -m visnav.experiments.path_detection tune``).
+TUNE_GRIDS: dict[str, dict[str, list]] = {
+    "invariant": {"k": [1.5, 2.0, 2.5, 3.0, 4.0]},
+    "theta": {"theta_deg": [0.0, 15.0, 30.0, 43.58, 60.0, 75.0, 90.0, 105.0, 120.0, 135.0, 150.0, 165.0]},
+    "trapezoid": {"top": [0.4, 0.45, 0.5, 0.55, 0.6], "top_width": [0.05, 0.1, 0.2, 0.3],
+                  "bottom_width": [0.8, 1.0, 1.2, 1.5]},
+    "likelihood": {"k": [1.5, 2.0, 2.5, 3.0], "illuminant_span": [0.1, 0.2, 0.3]},
+    "kmeans": {"k": [2, 3, 4, 5, 6], "features": [["rgb"], ["l2"], ["chroma"], ["rgb", "xy"],
+                                                   ["l2", "xy"], ["chroma", "xy"]]},
+}
+
+#: Training frames used for the k-means grid (k-means is slow): every n-th CamVid training frame.
+KMEANS_TUNE_STRIDE = 5
+
+
+def _grid_points(grid: dict[str, list]) -> list[dict]:
+    import itertools
+
+    keys = list(grid)
+    return [dict(zip(keys, vals)) for vals in itertools.product(*(grid[k] for k in keys))]
+
+
+def _mean_iou(fn: Callable[[np.ndarray], segment.PathDetection], items: list[Item]) -> float:
+    return float(np.mean([mask_scores(_quiet(fn, it.rgb).mask, it.truth, it.valid)["iou"] for it in items]))
+
+
+def tune(items: list[Item] | None = None, which: tuple[str, ...] = tuple(TUNE_GRIDS)) -> pd.DataFrame:
+    """Re-derive the data-chosen defaults on the training split: best mean IoU on each grid.
+
+    Each set counts once (the mean of per-set mean IoUs over the CamVid and synthetic
+    training sets). ``items`` defaults to :func:`train_items`; only training items may
+    be passed.
+
+    Returns
+    -------
+    DataFrame indexed by detector
+        ``chosen`` (the best grid point), ``iou`` (its score), ``points`` (grid size).
+    """
+    items = train_items() if items is None else items
+    if any(it.split != "train" for it in items):
+        raise ValueError("tune must only see training items; got held-out ones: "
+                         + ", ".join(sorted({it.set for it in items if it.split != "train"})))
+    by_set: dict[str, list[Item]] = {}
+    for it in items:
+        by_set.setdefault(it.set, []).append(it)
+    makers: dict[str, Callable[[dict], Callable]] = {
+        "invariant": lambda p: (lambda x: segment.detect_path(x, **p)),
+        "theta": lambda p: (lambda x: segment.detect_path(x, **p)),
+        "trapezoid": lambda p: (lambda x: segment.detect_path_trapezoid(x, **p)),
+        "likelihood": lambda p: (lambda x: segment.detect_path_likelihood(x, **p)),
+        "kmeans": lambda p: (lambda x: segment.detect_path_kmeans(x, k=p["k"], features=tuple(p["features"]))),
+    }
+    recs = []
+    for name in which:
+        if name not in TUNE_GRIDS:
+            raise ValueError(f"which must be drawn from {', '.join(TUNE_GRIDS)}, got {name!r}")
+        sets = by_set
+        if name == "kmeans":
+            sets = {s: v[::KMEANS_TUNE_STRIDE] for s, v in by_set.items() if s.startswith("camvid")}
+        best, best_iou = None, -1.0
+        for p in _grid_points(TUNE_GRIDS[name]):
+            fn = makers[name](p)
+            score = float(np.mean([_mean_iou(fn, v) for v in sets.values()]))
+            if score > best_iou + 1e-12:
+                best, best_iou = p, score
+        recs.append({"detector": name, "chosen": best, "iou": best_iou,
+                     "points": len(_grid_points(TUNE_GRIDS[name]))})
+    return pd.DataFrame(recs).set_index("detector")
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())

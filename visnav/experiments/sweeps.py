@@ -43,21 +43,18 @@ def truth_frames(name: str, size: tuple[int, int] = WORKING_SIZE) -> tuple[tuple
     -------
     tuple of (rgb, truth, valid)
         ``rgb`` (rows, cols, 3) uint8; ``truth`` and ``valid`` (rows, cols) bool, where
-        ``valid`` is False on pixels the truth does not label (CamVid "Unlabelled",
-        KITTI's invalid border) and True elsewhere.
+        ``valid`` is :func:`visnav.experiments.path_detection.truth_valid` (False on
+        CamVid "Unlabelled" and KITTI's invalid border), the rule every experiment uses.
     """
     if name not in PATH_SETS:
         raise ValueError(f"set must be one of {', '.join(PATH_SETS)}, got {name!r}")
+    from visnav.experiments.path_detection import truth_valid  # the one validity rule
+
     out = []
     for s in datasets.load(name):
         if s.truth_mask is None:
             continue
-        if name == "kitti_road":
-            valid = np.asarray(s.meta["valid_mask"], dtype=bool)
-        elif name == "camvid_shadows":
-            valid = np.asarray(s.meta["labels"]) != datasets.CAMVID_CLASSES.index("Unlabelled")
-        else:
-            valid = np.ones(s.shape, dtype=bool)
+        valid = truth_valid(name, s)
         frame = (resize_to_working(s.rgb, size), resize_mask(s.truth_mask, size), resize_mask(valid, size))
         for a in frame:
             a.setflags(write=False)
