@@ -233,5 +233,21 @@ def test_cli_odometry_one_frame_and_odd_size(drive_dir, tmp_path, capsys):
     save_png(one / "0001.png", np.zeros((100, 100), np.uint8))
     assert main(["odometry", str(one), "--camera", str(drive_dir / "camera.json")]) == 1
     lines = capsys.readouterr().err.strip().splitlines()
-    assert "every frame must have the camera's size" in lines[-1] or "size" in lines[-1]
-    assert not any("Traceback" in ln for ln in lines)
+    assert lines == ["visnav odometry: frame 1 is 100x100 but the camera is 240x320; "
+                     "every frame must have the camera's size"]
+
+
+def test_cli_odometry_reasons_for_held_steps(drive_dir, tmp_path, capsys):
+    import shutil
+
+    from visnav.image import save_png
+
+    d = tmp_path / "held"
+    d.mkdir()
+    shutil.copy(drive_dir / "frames" / "0000.png", d / "0000.png")
+    shutil.copy(drive_dir / "frames" / "0000.png", d / "0001.png")  # the car stands
+    save_png(d / "0002.png", np.full((240, 320), 90, np.uint8))  # a blank frame
+    assert main(["odometry", str(d), "--camera", str(drive_dir / "camera.json")]) == 0
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line.startswith("3 frames, 0.00 m, 2 steps held the pose (1 standing still, 1 blank frame), "
+                           "pitch not estimated")

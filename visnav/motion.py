@@ -146,7 +146,8 @@ class Trajectory:
         How the estimates were made.
     pitch_deg, roll_deg : float
         The camera's pitch and roll the ``epipolar`` method ended with (estimated, or the
-        camera's pitch when it was held); NaN for the top-down methods.
+        camera's pitch when it was held); NaN for the top-down methods, and for an
+        estimate that no frame pair could make.
     observations : tuple of GroundObservation
         Per-step ground fits of the ``epipolar`` method (empty for the others).
     """
@@ -1336,6 +1337,11 @@ class EpipolarGroundOdometry:
         return math.degrees(_angles_from_normal(self._n)[0])
 
     @property
+    def pitch_known(self) -> bool:
+        """Whether :attr:`pitch_deg` is given, or estimated from at least one frame pair."""
+        return not self.estimate_pitch or bool(self._normals)
+
+    @property
     def roll_deg(self) -> float:
         """Running estimate of the camera's roll, degrees."""
         return math.degrees(_angles_from_normal(self._n)[1])
@@ -1658,5 +1664,8 @@ def _epipolar_trajectory(frames: Iterable[np.ndarray], camera: Any, space: str,
     if n == 0:
         raise ValueError("frames must hold at least one frame, got none")
     poses = integrate_increments(np.array([e.increment for e in estimates]).reshape(-1, 3))
+    # An estimate that never saw a step long enough to tilt the ground has no pitch to give.
+    seen = vo.pitch_known
     return Trajectory(poses=poses, estimates=tuple(estimates), method="epipolar", space=space,
-                      pitch_deg=vo.pitch_deg, roll_deg=vo.roll_deg, observations=tuple(vo.observations))
+                      pitch_deg=vo.pitch_deg if seen else math.nan, roll_deg=vo.roll_deg if seen else math.nan,
+                      observations=tuple(vo.observations))

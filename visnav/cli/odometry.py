@@ -18,7 +18,9 @@ else the masks the thesis's detector finds in each (RGB) frame.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+from collections import Counter
 import warnings
 from pathlib import Path
 
@@ -170,11 +172,17 @@ def summary(traj, pitch_given: bool, dest: str) -> str:
     """One line: frames, distance, held steps and the pitch (estimated or given)."""
     from visnav.metrics.trajectory import path_length
 
-    bad = len(traj.estimates) - sum(e.ok for e in traj.estimates)
-    parts = [f"{len(traj.poses)} frames", f"{path_length(traj.poses):.2f} m", f"{bad} steps held the pose"]
+    held = [e.reason for e in traj.estimates if not e.ok]
+    parts = [f"{len(traj.poses)} frames", f"{path_length(traj.poses):.2f} m", f"{len(held)} steps held the pose"]
+    if held:
+        # The reasons by kind ("standing still", "blank frame", ...), numbers left out.
+        kinds = Counter(re.sub(r"\s*\(.*\)|\d+(\.\d+)?\s*", "", r).strip() for r in held)
+        parts[-1] += " (" + ", ".join(f"{n} {k}" for k, n in kinds.most_common()) + ")"
     if np.isfinite(traj.pitch_deg):
         parts.append(f"pitch {traj.pitch_deg:.2f} deg ({'given' if pitch_given else 'estimated'}), "
                      f"roll {traj.roll_deg:.2f} deg")
+    elif traj.method == "epipolar":
+        parts.append("pitch not estimated (no frame pair moved enough)")
     return ", ".join(parts) + f"; poses -> {dest}"
 
 

@@ -630,6 +630,8 @@ def kitti_comparison(n_frames: int | None, methods: Sequence[str], *, max_step_m
     level = kitti_sequence(0.0, n_frames=n_frames)
     epi = run_method(level, "epipolar")
     pitch = float(epi.trajectory.pitch_deg)
+    if not np.isfinite(pitch):
+        raise ValueError(f"the epipolar method found no pitch on {n_frames} KITTI frames; give more frames")
     seq = kitti_sequence(max(0.0, pitch), n_frames=n_frames)
     seq = replace(seq, name=f"KITTI 06 (pitch {pitch:.2f} deg, estimated)")
     epi = replace(epi, sequence=seq.name)
