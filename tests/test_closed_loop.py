@@ -115,3 +115,17 @@ def test_loop_benchmark_baseline_plans_the_same():
         np.testing.assert_array_equal(pa.path, pb.path)
         assert pa.cost == pytest.approx(pb.cost, rel=1e-12)
     np.testing.assert_array_equal(a.pg.cost, b.pg.cost)
+
+
+def test_wilson_interval():
+    lo, hi = cl.wilson_interval(13, 20)  # 0.65
+    assert abs(lo - 0.433) < 0.005 and abs(hi - 0.819) < 0.005
+    assert cl.wilson_interval(20, 20)[1] == 1.0 and cl.wilson_interval(20, 20)[0] > 0.8
+    assert cl.wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def test_best_pipeline_runs():
+    assert "best" in cl.PIPELINES
+    cfg = cl.LoopConfig(goal_distance_m=2.0)
+    run = cl.run_loop(1, "best", "straight", cfg, rng=5)
+    assert run.steps > 0 and len(run.pipeline_ms) == run.steps

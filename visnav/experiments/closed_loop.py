@@ -12,7 +12,10 @@ compared on the same worlds and lighting:
     the same detector on plain RGB (color classification, Table 1's third column);
 ``likelihood``
     our detector of experiment 02 (noise-aware log-chromaticity bands with a shadow
-    allowance, :func:`visnav.segment.detect_path_likelihood`).
+    allowance, :func:`visnav.segment.detect_path_likelihood`);
+``best``
+    the project's recommended detector (``visnav detect --method best``: the learned road
+    model of :func:`visnav.segment.detect_path_learned`).
 
 Both use the same odometry (block matching on the ground inside the detected path,
 gated against the commanded motion), mapping and planner, so the difference between
@@ -42,8 +45,9 @@ from visnav._checks import check_int, check_positive
 from visnav.experiments._report import figure
 from visnav.mapping import ViewMap
 
-PIPELINES = ("invariant", "color", "likelihood")
+PIPELINES = ("invariant", "color", "likelihood", "best")
 _DETECTORS = {"invariant": segment.detect_path, "color": segment.detect_path_color,
+              "best": lambda rgb, **kw: segment.detect(rgb, "best", **kw),
               "likelihood": segment.detect_path_likelihood}
 
 
@@ -488,12 +492,29 @@ def run_many(n_worlds: int = 20, seed: int = 0, config: LoopConfig | None = None
     return pd.DataFrame(rows), runs
 
 
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (95% for the default ``z``).
+
+    Returns ``(low, high)`` in [0, 1]; ``(0, 1)`` when ``n`` is 0.
+    """
+    if n <= 0:
+        return 0.0, 1.0
+    p = successes / n
+    d = 1.0 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return max(0.0, c - h), min(1.0, c + h)
+
+
 def summary(table: pd.DataFrame) -> pd.DataFrame:
-    """Success rate, distance ratio (successful runs) and time per step, per pipeline."""
+    """Success rate (with its 95% Wilson interval), distance ratio (successful runs) and
+    time per step, per pipeline."""
     out = []
     for pipe, t in table.groupby("pipeline", sort=False):
         ok = t[t["success"]]
+        lo, hi = wilson_interval(int(t["success"].sum()), len(t))
         out.append({"pipeline": pipe, "runs": len(t), "success_rate": float(t["success"].mean()),
+                    "success_ci95_low": lo, "success_ci95_high": hi,
                     "distance_ratio_median": float(ok["distance_ratio"].median()) if len(ok) else np.nan,
                     "final_error_m_median": float(t["final_error_m"].median()),
                     "ms_per_step_median": float(t["ms_per_step"].median()),
@@ -509,6 +530,10 @@ def key_figures(table: pd.DataFrame) -> dict:
     for pipe in s.index:
         figs[f"success_rate_{pipe}"] = figure(float(s.loc[pipe, "success_rate"]), "fraction",
                                               note="goal reached without leaving the path")
+        figs[f"success_ci95_low_{pipe}"] = figure(float(s.loc[pipe, "success_ci95_low"]), "fraction",
+                                                  note="95% Wilson interval of the success rate, lower end")
+        figs[f"success_ci95_high_{pipe}"] = figure(float(s.loc[pipe, "success_ci95_high"]), "fraction",
+                                                   note="95% Wilson interval of the success rate, upper end")
         ratio = s.loc[pipe, "distance_ratio_median"]
         if ratio == ratio:
             figs[f"distance_ratio_{pipe}"] = figure(float(ratio), "x shortest",
