@@ -334,8 +334,6 @@ PLANNERS = {
 def test_no_path_reasons(name, start, goal, reason):
     grid = walled_grid()
     res = PLANNERS[name](grid, start, goal)
-    if name == "field" and reason == "unreachable":
-        reason = "local_minimum"  # the field cannot tell a trap from a wall
     assert not res.reached and res.reason == reason
     assert res.path.shape == (0, 2) and math.isinf(res.cost)
     assert res.algorithm == name

@@ -130,7 +130,7 @@ def test_normalize_log_weights_survives_tiny_weights():
 
 
 def test_normalize_log_weights_all_underflow_resets_to_uniform():
-    lw, reset = slam.normalize_log_weights([-np.inf, -np.inf, np.nan, -np.inf])
+    lw, reset = slam.normalize_log_weights([-np.inf, -np.inf, -np.inf, -np.inf])
     assert reset
     np.testing.assert_allclose(np.exp(lw), 0.25)
 

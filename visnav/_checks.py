@@ -10,6 +10,59 @@ from typing import Any
 
 import numpy as np
 
+__all__ = [
+    "SizeLimitError",
+    "check_cells",
+    "check_finite",
+    "check_gray",
+    "check_int",
+    "check_mask",
+    "check_positive",
+    "check_rgb",
+]
+
+
+class SizeLimitError(ValueError):
+    """An input larger than a stated limit (pixels, grid cells, map cells).
+
+    A ``ValueError``, so library callers handle it like any other bad input; the command
+    line gives it its own exit status.
+    """
+
+
+def check_cells(rows: Any, cols: Any, limit: int, what: str, unit: str = "cells") -> tuple[int, int]:
+    """Return ``(rows, cols)`` as ints after checking ``rows * cols <= limit``.
+
+    Call it before allocating, so an oversized request fails at once with a sentence that
+    names the size, instead of running out of memory part way through.
+
+    Raises
+    ------
+    SizeLimitError
+        When the product exceeds ``limit`` (also for non-finite sizes).
+    """
+    try:
+        r, c = float(rows), float(cols)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what}: size must be numbers, got {rows!r} x {cols!r}") from None
+    n = r * c
+    if not np.isfinite(n) or n > limit:
+        total = f"{n:,.0f}" if np.isfinite(n) and n < 1e15 else f"{n:.3g}"
+        raise SizeLimitError(f"{what} is {r:g} x {c:g} = {total} {unit}, "
+                             f"more than the limit of {limit:,} {unit}")
+    return int(r), int(c)
+
+
+def check_finite(value: Any, name: str) -> float:
+    """Return ``value`` as a float after checking it is a finite number (not NaN or inf)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return v
+
 
 def check_rgb(image: Any, name: str = "image") -> np.ndarray:
     """Return ``image`` as an array after checking it is (H, W, 3) and non-empty."""

@@ -84,15 +84,20 @@ class Camera:
     def __post_init__(self) -> None:
         for name in ("fx", "fy", "height_m"):
             check_positive(getattr(self, name), name)
-        for name in ("cx", "cy"):
+        check_int(self.width, "width", minimum=1)
+        check_int(self.height, "height", minimum=1)
+        for name, size in (("cx", self.width), ("cy", self.height)):
             v = getattr(self, name)
-            if not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(v):
                 raise ValueError(f"{name} must be a finite number, got {v!r}")
+            # The principal point lies on the image (pixel centres 0..size-1, edges +-0.5).
+            if not -0.5 <= v <= size - 0.5:
+                raise ValueError(f"{name} must lie inside the image, -0.5 to {size - 0.5:g} "
+                                 f"pixels for a size of {size}, got {v!r}")
         p = self.pitch_deg
         if not isinstance(p, (int, float, np.integer, np.floating)) or not (0.0 <= p < 90.0):
             raise ValueError(f"pitch_deg must be a number in [0, 90), got {p!r}")
-        check_int(self.width, "width", minimum=1)
-        check_int(self.height, "height", minimum=1)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -122,10 +127,13 @@ class Camera:
         missing = [k for k in required if k not in d]
         if missing:
             raise ValueError(f"camera description is missing key {missing[0]!r}")
-        kwargs: dict[str, Any] = {k: float(d[k]) for k in required}
-        for k in ("width", "height"):
-            if k in d:
-                kwargs[k] = check_int(d[k], k, minimum=1)
+        kwargs: dict[str, Any] = {}
+        for k in required + tuple(k for k in ("width", "height") if k in d):
+            v = d[k]
+            # A JSON number, not a string, bool or null: "fx": "277" is as wrong as "width": "320".
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"camera {k!r} must be a number, got {v!r}")
+            kwargs[k] = float(v) if k in required else check_int(v, k, minimum=1)
         return cls(**kwargs)
 
     @classmethod

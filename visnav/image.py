@@ -1,23 +1,32 @@
 """Reading, validating, resizing and writing images: the one place that touches image files.
 
 Every reader returns arrays in RGB order (never OpenCV's BGR) and 8 bits per channel:
-16-bit files are scaled to 8 bits, an alpha channel is dropped. Every writer is atomic
-(temporary name, then rename), so a failed write leaves nothing half-written behind.
+16-bit files are scaled to 8 bits, an alpha channel is dropped. A file's size is read
+from its header before it is decoded, and one of more than :data:`MAX_IMAGE_PIXELS`
+pixels is refused (:class:`visnav._checks.SizeLimitError`) before any memory is spent on
+it. Every writer is atomic (temporary name, then rename), so a failed write leaves
+nothing half-written behind.
 """
 
 from __future__ import annotations
 
 import os
+import re
+import sys
+import tempfile
+import threading
+import warnings
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from visnav._checks import check_gray, check_rgb
+from visnav._checks import SizeLimitError, check_cells, check_gray, check_rgb
 from visnav._io import write_bytes
 
 __all__ = [
     "IMAGE_SUFFIXES",
+    "MAX_IMAGE_PIXELS",
     "WORKING_SIZE",
     "decode_image",
     "from_bgr",
@@ -38,21 +47,95 @@ WORKING_SIZE: tuple[int, int] = (240, 320)
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".ppm", ".pgm", ".pnm", ".tif", ".tiff", ".bmp")
 
 
+#: Largest image file read, in pixels (8192 x 8192); larger files are refused unread.
+MAX_IMAGE_PIXELS = 8192 * 8192
+
+_STDERR_LOCK = threading.Lock()
+
+
+def _header_shape(p: Path) -> tuple[int, int, str] | None:
+    """(rows, cols, Pillow mode) from the file's header without decoding it; None if unknown."""
+    from PIL import Image
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # Pillow's own decompression-bomb warning
+            with Image.open(p) as im:
+                cols, rows = im.size
+                mode = im.mode
+    except Image.DecompressionBombError as exc:
+        found = re.search(r"\((\d+) pixels\)", str(exc))
+        n = f"{int(found.group(1)):,} pixels" if found else "too many pixels"
+        raise SizeLimitError(f"image file {p} holds {n}, more than the limit of "
+                             f"{MAX_IMAGE_PIXELS:,} pixels") from None
+    except Exception:  # noqa: BLE001 - not a format Pillow knows: OpenCV decides below
+        return None
+    return rows, cols, mode
+
+
+def _decode_quietly(data: np.ndarray, flags: int) -> tuple[np.ndarray | None, str]:
+    """``cv2.imdecode`` with the codecs' own stderr lines (libpng, libjpeg) captured.
+
+    Returns the image (None when it cannot be decoded) and the captured text, so the
+    codec's complaint about a damaged file becomes part of one error message instead of
+    stray lines on the terminal.
+    """
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):
+        fd = None
+    if fd is None:
+        return cv2.imdecode(data, flags), ""
+    with _STDERR_LOCK, tempfile.TemporaryFile() as sink:
+        sys.stderr.flush()
+        saved = os.dup(fd)
+        os.dup2(sink.fileno(), fd)
+        try:
+            img = cv2.imdecode(data, flags)
+        except cv2.error:
+            img = None
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+        sink.seek(0)
+        text = sink.read().decode("utf-8", "replace")
+    # OpenCV's own log prefix ("[ WARN:0@0.2] global grfmt_png.cpp:793 readFrom...") says
+    # nothing to a user; the codec's sentence after it does.
+    text = re.sub(r"\[\s*\w+:[\d@.]+\]\s*global\s+\S+:\d+\s+\w+\s*", "", text)
+    return img, " ".join(text.split())
+
+
+#: Pillow modes of files that hold one gray channel (with or without alpha).
+_GRAY_MODES = ("1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "F")
+
+
 def _read_raw(path: str | os.PathLike) -> np.ndarray:
-    """Decode ``path`` with OpenCV, unchanged depth and channels (BGR order)."""
+    """Decode ``path`` with OpenCV, unchanged depth and channels (BGR order).
+
+    A gray file with an alpha channel, which OpenCV expands to four channels, comes back
+    as one channel, like any other gray file.
+    """
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"image file {p} does not exist")
     if p.is_dir():
         raise ValueError(f"image path {p} is a directory, not an image file")
+    header = _header_shape(p)
+    if header is not None:
+        check_cells(header[0], header[1], MAX_IMAGE_PIXELS, f"image file {p}", unit="pixels")
     data = np.fromfile(str(p), dtype=np.uint8)
     if data.size == 0:
         raise ValueError(f"image file {p} is empty (0 bytes)")
-    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED | cv2.IMREAD_IGNORE_ORIENTATION)
+    img, said = _decode_quietly(data, cv2.IMREAD_UNCHANGED | cv2.IMREAD_IGNORE_ORIENTATION)
     if img is None:
         raise ValueError(
             f"image file {p} could not be decoded as PNG, JPEG, PPM or TIFF ({data.size} bytes)"
+            + (f": {said}" if said else "")
         )
+    # A decoded file's codec notes (an odd colour profile, say) do not change its pixels.
+    check_cells(img.shape[0], img.shape[1], MAX_IMAGE_PIXELS, f"image file {p}", unit="pixels")
+    if header is not None and header[2] in _GRAY_MODES and img.ndim == 3 and img.shape[2] == 4:
+        img = img[:, :, 0]  # gray + alpha: the three colour channels are equal copies
     if img.size == 0 or img.shape[0] == 0 or img.shape[1] == 0:
         raise ValueError(f"image file {p} holds a zero-sized image, shape {img.shape}")
     return img

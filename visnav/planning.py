@@ -93,6 +93,10 @@ __all__ = [
 REASONS = ("start_blocked", "goal_blocked", "unreachable", "out_of_bounds", "local_minimum")
 
 INF = math.inf
+
+#: Largest ``gain`` of :func:`grid_from_cost` and ``slope`` of :func:`tilted_potential`:
+#: beyond it, cell costs and path sums lose precision and then overflow to ``inf``.
+MAX_COST_FACTOR = 1e6
 SQRT2 = math.sqrt(2.0)
 
 # The 8 neighbour steps (drow, dcol): 4 straight ones first, then the diagonals.
@@ -317,6 +321,8 @@ def grid_from_cost(
     """
     c = _cost_of_cell_image(cost)
     g = check_positive(gain, "gain", allow_zero=True)
+    if g > MAX_COST_FACTOR:
+        raise ValueError(f"gain must be at most {MAX_COST_FACTOR:g} (larger costs overflow), got {gain!r}")
     t = check_positive(threshold, "threshold")
     blocked = inflate(c >= t, inflate_radius)
     return Grid(np.where(blocked, np.inf, 1.0 + g * c))
@@ -377,6 +383,13 @@ def _check_cell(cell: Any, name: str) -> tuple[int, int]:
     if np.issubdtype(arr.dtype, np.floating) and not (np.isfinite(arr).all() and (arr == np.round(arr)).all()):
         raise ValueError(f"{name} must be a (row, col) pair of integers, got {cell!r}")
     return int(arr[0]), int(arr[1])
+
+
+def _check_slope(slope: Any) -> float:
+    k = check_positive(slope, "slope")
+    if k > MAX_COST_FACTOR:
+        raise ValueError(f"slope must be at most {MAX_COST_FACTOR:g} (larger tilts overflow), got {slope!r}")
+    return k
 
 
 def _check_grid(grid: Any) -> Grid:
@@ -726,7 +739,7 @@ def tilted_potential(grid: Grid, goal: Sequence[int], slope: float = 1.0) -> np.
     goal = _check_cell(goal, "goal")
     if not grid.contains(goal):
         raise ValueError(f"goal must lie inside the {grid.shape[0]}x{grid.shape[1]} grid, got {goal}")
-    k = check_positive(slope, "slope")
+    k = _check_slope(slope)
     rr, cc = np.indices(grid.shape, dtype=np.float64)
     u = grid.cost + k * np.hypot(rr - goal[0], cc - goal[1])
     finite = np.isfinite(u)
@@ -815,7 +828,7 @@ def potential_field(
     grid = _check_grid(grid)
     start = _check_cell(start, "start")
     goal = _check_cell(goal, "goal")
-    k = check_positive(slope, "slope")
+    k = _check_slope(slope)
     problem = _endpoint_problem(grid, start, goal)
     if problem:
         return _failure(problem, "field")
@@ -823,6 +836,8 @@ def potential_field(
     steps = len(trace) - 1
     if reached:
         return PlanResult(trace, path_cost(grid, trace), steps, True, None, "field")
+    if not reachable(grid, start)[goal]:
+        return _failure("unreachable", "field", steps)  # no descent could have got there
     if not fallback:
         return _failure("local_minimum", "field", steps)
     rest = astar(grid, tuple(trace[-1]), goal)
@@ -925,13 +940,20 @@ def reachable(grid: Grid, start: Sequence[int]) -> np.ndarray:
     Returns
     -------
     (H, W) ndarray of bool
-        All False when ``start`` is outside the grid or blocked.
+        All False when ``start`` is blocked.
+
+    Raises
+    ------
+    ValueError
+        When ``start`` lies outside the grid.
     """
     from scipy import ndimage
 
     grid = _check_grid(grid)
     start = _check_cell(start, "start")
-    if not grid.contains(start) or np.isinf(grid.cost[start]):
+    if not grid.contains(start):
+        raise ValueError(f"start must lie inside the {grid.shape[0]}x{grid.shape[1]} grid, got {start}")
+    if np.isinf(grid.cost[start]):
         return np.zeros(grid.shape, bool)
     labels, _ = ndimage.label(grid.free)
     return labels == labels[start]

@@ -1348,6 +1348,8 @@ def cost_map(mask: np.ndarray, sigma: float = 6.0) -> np.ndarray:
         0 = surely path, 1 = surely not.
     """
     m = check_mask(mask, name="mask")
+    if m.size == 0:
+        raise ValueError(f"mask must not be empty, got shape {m.shape}")
     sg = check_positive(sigma, "sigma")
     ksize = 2 * int(math.ceil(3.0 * sg)) + 1
     density = cv2.GaussianBlur(m.astype(np.float32), (ksize, ksize), sg)

@@ -474,7 +474,8 @@ def normalize_log_weights(log_weights: Any) -> tuple[np.ndarray, bool]:
     Parameters
     ----------
     log_weights : (P,) array_like
-        Unnormalised log weights; ``-inf`` is a zero weight, NaN is treated as ``-inf``.
+        Unnormalised log weights; ``-inf`` is a zero weight. NaN is refused: it means a
+        likelihood went wrong upstream, and treating it as any weight would hide that.
 
     Returns
     -------
@@ -485,7 +486,8 @@ def normalize_log_weights(log_weights: Any) -> tuple[np.ndarray, bool]:
         reset to uniform, ``-log P`` each.
     """
     lw = np.asarray(log_weights, dtype=np.float64)
-    lw = np.where(np.isnan(lw), -np.inf, lw)
+    if np.isnan(lw).any():
+        raise ValueError(f"log_weights must not hold NaN, got {int(np.isnan(lw).sum())} NaN of {lw.size}")
     top = np.max(lw) if lw.size else -np.inf
     if not np.isfinite(top):
         # -inf everywhere (or +inf, an overflow): nothing to tell particles apart by.
@@ -520,6 +522,8 @@ def systematic_resample(log_weights: Any, rng: Any = None) -> np.ndarray:
     rng = np.random.default_rng(rng)
     lw, _ = normalize_log_weights(log_weights)
     n = lw.size
+    if n == 0:
+        raise ValueError("log_weights must hold at least one particle, got none")
     cdf = np.cumsum(np.exp(lw))
     cdf[-1] = 1.0  # guard the last pointer against round-off
     pointers = (rng.random() + np.arange(n)) / n

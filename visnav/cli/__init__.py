@@ -7,14 +7,20 @@ Each sub-command lives in its own module under ``visnav.cli`` and provides two f
 ``run(args) -> int``
     does the work and returns the exit status.
 
-A user's mistake raised as ``ValueError`` / ``FileNotFoundError`` becomes one line on
-stderr and exit status 1; no traceback reaches the terminal.
+Every error ends the same way, in :func:`main`: one line on stderr naming the file or
+the size, and an exit status that says what kind of failure it was (``EXIT_STATUSES``);
+no traceback reaches the terminal. A command that works through a batch catches each
+item's error with :func:`describe_error`, goes on with the rest and reports the failed
+ones at the end. SIGTERM ends a command the same tidy way as Ctrl-C.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import os
+import signal
 import sys
 
 # Sub-command modules, in the order ``visnav --help`` lists them.
@@ -30,6 +36,26 @@ COMMANDS = [
 ]
 
 
+#: Exit statuses, as ``visnav --help`` lists them.
+EXIT_INPUT = 1  # bad input: an option value, a file that is missing or cannot be decoded
+EXIT_NO_RESULT = 2  # the input was fine but holds no answer (plan: no path); also usage errors
+EXIT_TOO_LARGE = 3  # over a stated size limit, or out of memory
+EXIT_SYSTEM = 4  # the system refused a read or write: permission, read-only, disk full, ...
+EXIT_LOCKED = 5  # another run holds the output folder
+EXIT_BROKEN_PIPE = 141  # standard output was closed early (128 + SIGPIPE)
+EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT); SIGTERM gives 143 (128 + SIGTERM)
+
+EXIT_STATUSES = f"""exit status:
+  0    success
+  {EXIT_INPUT}    bad input (an option value, a file that is missing or cannot be decoded)
+  {EXIT_NO_RESULT}    usage error, or no result for good input (plan: no path)
+  {EXIT_TOO_LARGE}    over a size limit (see each command's --help) or out of memory
+  {EXIT_SYSTEM}    the system refused a read or write (permission, read-only, disk full, ...)
+  {EXIT_LOCKED}    another run is using the output folder
+  {EXIT_INTERRUPTED}  interrupted (Ctrl-C); 143 terminated (SIGTERM)
+  {EXIT_BROKEN_PIPE}  standard output was closed early (broken pipe)"""
+
+
 class CommandError(Exception):
     """An error whose message is shown as-is, with the given exit status."""
 
@@ -38,10 +64,80 @@ class CommandError(Exception):
         self.status = status
 
 
+class Interrupted(KeyboardInterrupt):
+    """Raised in the main thread by SIGTERM (or SIGHUP), so it ends like Ctrl-C."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _os_message(exc: OSError) -> str:
+    if exc.errno is None or not exc.strerror:
+        return str(exc)
+    what = exc.strerror[:1].lower() + exc.strerror[1:]
+    if exc.filename is not None:
+        names = os.fsdecode(exc.filename)
+        if getattr(exc, "filename2", None) is not None:
+            names += f" -> {os.fsdecode(exc.filename2)}"
+        return f"{names}: {what}"
+    return what
+
+
+def describe_error(exc: BaseException) -> tuple[int, str] | None:
+    """The exit status and one-line message for an error a user can act on.
+
+    ``None`` for an error that is a bug (the traceback is then worth seeing).
+    """
+    from visnav._checks import SizeLimitError
+
+    if isinstance(exc, CommandError):
+        return exc.status, str(exc)
+    if isinstance(exc, SizeLimitError):
+        return EXIT_TOO_LARGE, str(exc)
+    if isinstance(exc, MemoryError):
+        detail = str(exc)
+        return EXIT_TOO_LARGE, f"out of memory: {detail}" if detail else "out of memory"
+    if isinstance(exc, BrokenPipeError) or (isinstance(exc, OSError) and exc.errno == errno.EPIPE):
+        return EXIT_BROKEN_PIPE, "standard output was closed early (broken pipe)"
+    if isinstance(exc, (ValueError, FileNotFoundError)):
+        return EXIT_INPUT, str(exc) if not isinstance(exc, OSError) else _os_message(exc)
+    if isinstance(exc, (IsADirectoryError, NotADirectoryError)) and exc.errno is None:
+        return EXIT_INPUT, str(exc)  # our own message: a path of the wrong kind was given
+    if isinstance(exc, OSError):
+        if exc.errno == errno.ENOMEM:
+            return EXIT_TOO_LARGE, _os_message(exc)
+        return EXIT_SYSTEM, _os_message(exc)
+    import cv2
+
+    if isinstance(exc, cv2.error):
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+        return EXIT_INPUT, f"OpenCV could not process the input: {lines[-1] if lines else exc}"
+    if isinstance(exc, OverflowError):
+        return EXIT_INPUT, f"a value is too large to compute with: {exc}"
+    return None
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe, point stdout at /dev/null so the exit flush stays silent."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def _on_signal(signum, frame):  # noqa: ARG001 - the signal-handler signature
+    raise Interrupted(signum)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="visnav",
         description="Color-invariant visual navigation: experiments, tools and benchmarks.",
+        epilog=EXIT_STATUSES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -52,20 +148,42 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _say(command: str, message: str) -> None:
+    try:
+        print(f"visnav {command}: {message}", file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass  # stderr itself is gone: the exit status still tells
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = {}
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None:
+            try:
+                previous[sig] = signal.signal(sig, _on_signal)
+            except ValueError:  # not the main thread (tests may call main from a thread)
+                pass
     try:
         status = args._run(args)
-    except CommandError as exc:
-        print(f"visnav {args.command}: {exc}", file=sys.stderr)
-        return exc.status
-    except (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError) as exc:
-        print(f"visnav {args.command}: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"visnav {args.command}: interrupted", file=sys.stderr)
-        return 130
+        sys.stdout.flush()
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        _say(args.command, "terminated" if signum != signal.SIGINT else "interrupted")
+        return 128 + int(signum)
+    except Exception as exc:  # noqa: BLE001 - the one place errors become exit statuses
+        described = describe_error(exc)
+        if described is None:
+            raise
+        status, message = described
+        if status == EXIT_BROKEN_PIPE:
+            _quiet_stdout()
+        _say(args.command, message)
+        return status
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return int(status or 0)
 
 

@@ -21,6 +21,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args) -> int:
     if args.repeats < 1:
         raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
+    if args.json:
+        from visnav._io import check_writable
+
+        check_writable(args.json)  # before the benchmarks run, not after
     bench.single_thread()
     cases = bench.collect(args.groups or None, quick=args.quick)
     table = bench.run_cases(cases, repeats=args.repeats,

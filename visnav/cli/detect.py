@@ -11,9 +11,17 @@ A video file or a ROS bag (``--topic``, ``--stride``, ``--start``, ``--end`` as 
 FILE.mp4``, the frames with the path tinted blue and the rest red go into one video
 instead.
 
-An input that cannot be read is reported on stderr (one line naming it) and skipped;
-the exit status is then 1 once every other image is done. A frame where no path is
-found still gets its (empty) mask, a warning line on stderr, and exit status 0.
+Before any work, the inputs are checked so that no output can overwrite another or an
+input: two inputs with one stem (``img.jpg``, ``img.png``) are refused, and so is an
+input that is itself one of the outputs (``x_mask.png`` beside ``x.png`` with
+``--out .``). A folder given as input skips the ``*_mask.png`` / ``*_cost.png`` files this
+command writes when it is also the ``--out`` folder.
+
+An input image that cannot be read, decoded, detected or written is reported on stderr
+(one line naming it) and skipped; once every other image is done a last line lists the
+failed ones and the exit status is that of the failure (see ``visnav --help``). A frame
+where no path is found still gets its (empty) mask, a warning line on stderr, and exit
+status 0.
 
 ``--method best`` (the default) is an alias of the project's recommended detector,
 currently ``learned`` (:func:`visnav.segment.detect_path_learned`, a road model learned
@@ -30,16 +38,30 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from visnav.cli import CommandError
+from visnav.cli import EXIT_STATUSES, CommandError, describe_error
 from visnav.cli._sources import add_source_arguments, open_from_args, progress
 
 # The names only (segment imports OpenCV and numba lazily enough to keep --help quick).
 METHODS = ("best", "learned", "invariant", "color", "kmeans", "likelihood", "trapezoid", "random_walker")
 BEST_METHOD = "learned"
 
+#: Largest --working-size, in pixels (2048 x 2048): detection memory grows with it.
+MAX_WORKING_PIXELS = 2048 * 2048
+
+_OUTPUT_SUFFIXES = ("_mask", "_cost")
+
 
 def add_parser(sub) -> argparse.ArgumentParser:
-    p = sub.add_parser("detect", help="detect the traversable path in images (thesis 4.1.3)")
+    from visnav.image import MAX_IMAGE_PIXELS
+
+    p = sub.add_parser(
+        "detect", help="detect the traversable path in images (thesis 4.1.3)",
+        description="Detect the traversable path in images, videos or bags; writes "
+                    "<stem>_mask.png (and <stem>_cost.png) per image into --out.",
+        epilog=f"size limits: input images up to {MAX_IMAGE_PIXELS:,} pixels, "
+               f"--working-size up to {MAX_WORKING_PIXELS:,} pixels.\n\n{EXIT_STATUSES}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("images", nargs="+", metavar="IMAGE",
                    help="image files, folders of images, video files or ROS bags")
     p.add_argument("--out", metavar="DIR", help="folder for <stem>_mask.png files")
@@ -49,7 +71,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="detector (default: best, the project's recommendation, now an alias of "
                         f"{BEST_METHOD}; invariant is the thesis's)")
     p.add_argument("--theta", type=float, default=None, metavar="DEG",
-                   help="log-chromaticity projection angle in degrees (default 43.58)")
+                   help="log-chromaticity projection angle in degrees (default 43.58); "
+                        "only for --method invariant, kmeans or likelihood")
     p.add_argument("--cost", action="store_true", help="also write <stem>_cost.png")
     p.add_argument("--working-size", default="240x320", metavar="RxC",
                    help="rows x columns at which to detect (default 240x320)")
@@ -65,23 +88,57 @@ def _parse_size(text: str) -> tuple[int, int]:
         raise ValueError(f"--working-size must look like 240x320 (rows x columns), got {text!r}") from None
     if rows < 8 or cols < 8:
         raise ValueError(f"--working-size must be at least 8x8, got {text!r}")
-    return rows, cols
+    from visnav._checks import check_cells
+
+    return check_cells(rows, cols, MAX_WORKING_PIXELS, "--working-size", unit="pixels")
 
 
-def _inputs(items: list[str]) -> list[Path]:
+def _inputs(items: list[str], out: Path) -> list[Path]:
     from visnav.image import list_images
 
-    out: list[Path] = []
+    found_all: list[Path] = []
     for item in items:
         p = Path(item)
         if p.is_dir():
             found = list_images(p)
+            if _same_folder(p, out):  # our own outputs from an earlier run are not inputs
+                found = [f for f in found if not f.stem.endswith(_OUTPUT_SUFFIXES)]
             if not found:
                 raise ValueError(f"folder {p} holds no image files")
-            out.extend(found)
+            found_all.extend(found)
         else:
-            out.append(p)
-    return out
+            found_all.append(p)
+    return found_all
+
+
+def _same_folder(a: Path, b: Path) -> bool:
+    try:
+        return b.exists() and a.resolve() == b.resolve()
+    except OSError:
+        return False
+
+
+def _outputs(paths: list[Path], out: Path, cost: bool) -> list[dict[str, Path]]:
+    """Each input's output files, after checking none collides with another or an input."""
+    kinds = ("mask", "cost") if cost else ("mask",)
+    plans = [{k: out / f"{p.stem}_{k}.png" for k in kinds} for p in paths]
+    inputs = {_key(p): p for p in paths}
+    owner: dict[str, Path] = {}
+    for src, plan in zip(paths, plans):
+        for target in plan.values():
+            k = _key(target)
+            if k in owner and owner[k] != src:
+                raise ValueError(f"{owner[k]} and {src} would both write {target}; "
+                                 "rename one or run them separately")
+            if k in inputs:
+                raise ValueError(f"the output {target} (for {src}) would overwrite the input "
+                                 f"{inputs[k]}; choose another --out")
+            owner[k] = src
+    return plans
+
+
+def _key(p: Path) -> str:
+    return str(p.resolve()) if p.parent.exists() else str(p.absolute())
 
 
 def run(args) -> int:
@@ -100,26 +157,35 @@ def run(args) -> int:
         return _run_overlay(args, streams[0], size)
     if not args.out:
         raise ValueError("give --out DIR for the masks (or --overlay VIDEO for a video or bag input)")
-    paths = _inputs([i for i in args.images if not _is_stream(Path(i))])
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CommandError(f"--out {out} exists and is not a folder")
+    paths = _inputs([i for i in args.images if not _is_stream(Path(i))], out)
+    _outputs(paths + [s.with_name(f"{s.stem}_000000{s.suffix}") for s in streams], out, args.cost)
+    from visnav._io import check_writable
 
-    status = 0
+    check_writable(out, folder=True)
+
+    failed: list[tuple[Path, int, str]] = []
     for path in paths:
         try:
-            rgb = load_rgb(path)
-        except (ValueError, FileNotFoundError, OSError) as exc:
-            print(f"visnav detect: skipped {path}: {exc}", file=sys.stderr)
-            status = 1
-            continue
-        _detect_and_save(args, rgb, size, str(path), out, path.stem)
+            _detect_and_save(args, load_rgb(path), size, str(path), out, path.stem)
+        except Exception as exc:  # noqa: BLE001 - one bad image must not stop the batch
+            described = describe_error(exc)
+            if described is None or isinstance(exc, BrokenPipeError):
+                raise
+            print(f"visnav detect: skipped {path}: {described[1]}", file=sys.stderr)
+            failed.append((path, *described))
     for path in streams:
         source = open_from_args(path, args)
         for f in progress(source, len(source), f"visnav detect {path}"):
             _detect_and_save(args, f.image, size, f"{path} frame {f.index}", out,
                              f"{path.stem}_{f.index:06d}")
-    return status
+    if failed:
+        names = ", ".join(str(p) for p, _, _ in failed)
+        raise CommandError(f"{len(failed)} of {len(paths)} image(s) failed: {names}",
+                           max(s for _, s, _ in failed))
+    return 0
 
 
 def _is_stream(p: Path) -> bool:
@@ -153,13 +219,14 @@ def _detect_and_save(args, rgb: np.ndarray, size: tuple[int, int], name: str, ou
     from visnav.image import save_png
 
     det, mask = _detect_one(args, rgb, size, name)
+    cost = None
+    if args.cost:  # both images are computed before either is written
+        c = cv2.resize(segment.cost_map(det.mask), (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_LINEAR)
+        cost = np.round(np.clip(c, 0, 1) * 255).astype(np.uint8)
     save_png(out / f"{stem}_mask.png", mask)
-    line = f"{name}: {100.0 * det.fraction:.1f}% path -> {out / (stem + '_mask.png')}"
-    if args.cost:
-        cost = segment.cost_map(det.mask)
-        cost = cv2.resize(cost, (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_LINEAR)
-        save_png(out / f"{stem}_cost.png", np.round(np.clip(cost, 0, 1) * 255).astype(np.uint8))
-    print(line)
+    if cost is not None:
+        save_png(out / f"{stem}_cost.png", cost)
+    print(f"{name}: {100.0 * det.fraction:.1f}% path -> {out / (stem + '_mask.png')}")
 
 
 def _run_overlay(args, path: Path, size: tuple[int, int]) -> int:

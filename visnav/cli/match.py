@@ -14,7 +14,11 @@ import argparse
 import json
 import sys
 
-from visnav.cli import CommandError
+from visnav.cli import EXIT_STATUSES, CommandError
+
+#: Largest image features are detected on, in pixels (2048 x 2048): SIFT needs about
+#: 100 bytes of memory per pixel.
+MAX_FEATURE_PIXELS = 2048 * 2048
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -24,17 +28,25 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected ROWSxCOLS such as 240x320, got {text!r}") from None
     if rows < 8 or cols < 8:
         raise argparse.ArgumentTypeError(f"working size must be at least 8x8, got {text!r}")
+    if rows * cols > MAX_FEATURE_PIXELS:
+        raise argparse.ArgumentTypeError(f"working size {rows}x{cols} is more than the limit of "
+                                         f"{MAX_FEATURE_PIXELS:,} pixels")
     return rows, cols
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
     from visnav.features import BEST_METHOD, METHODS
+    from visnav.image import MAX_IMAGE_PIXELS
 
     p = sub.add_parser("match", help="match SIFT features between two images",
                        description="Detect and match SIFT features between two images "
                                    "(Lowe's ratio test), on grayscale, colour or invariant images.",
                        epilog="methods: " + "; ".join(f"{k}: {v}" for k, v in METHODS.items())
-                              + f". best = {BEST_METHOD} (recommended across lighting).")
+                              + f". best = {BEST_METHOD} (recommended across lighting).\n\n"
+                              f"size limits: input images up to {MAX_IMAGE_PIXELS:,} pixels; "
+                              f"features are detected on at most {MAX_FEATURE_PIXELS:,} pixels "
+                              f"(--working-size, or each image with --full-size).\n\n{EXIT_STATUSES}",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("image1", metavar="IMAGE1", help="first image file")
     p.add_argument("image2", metavar="IMAGE2", help="second image file")
     p.add_argument("--space", choices=("best",) + tuple(METHODS), default="gray", metavar="METHOD",
@@ -77,6 +89,11 @@ def _prepare(path: str, args):
             raise exc from None
         rgb = np.dstack([g, g, g])
     h, w = rgb.shape[:2]
+    if _full_size(args) and h * w > MAX_FEATURE_PIXELS:
+        from visnav._checks import SizeLimitError
+
+        raise SizeLimitError(f"features at full size: image {path} is {h} x {w} = {h * w:,} pixels, more "
+                             f"than the limit of {MAX_FEATURE_PIXELS:,}; give --working-size ROWSxCOLS")
     work = rgb if _full_size(args) else resize_to_working(rgb, args.working_size or (240, 320))
     mask = None
     if args.mask_path:
@@ -108,11 +125,10 @@ def run(args) -> int:
         raise ValueError(f"--ratio must be in (0, 1], got {args.ratio}")
     if args.window is not None and not args.window > 0:
         raise ValueError(f"--window must be > 0 pixels, got {args.window}")
-    try:
-        kp1, sx1, sy1 = _prepare(args.image1, args)
-        kp2, sx2, sy2 = _prepare(args.image2, args)
-    except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        raise CommandError(str(exc)) from None
+    if not np.isfinite(args.theta):
+        raise ValueError(f"--theta must be a finite angle in degrees, got {args.theta}")
+    kp1, sx1, sy1 = _prepare(args.image1, args)
+    kp2, sx2, sy2 = _prepare(args.image2, args)
     m = features.match(kp1, kp2, ratio=args.ratio, mutual=args.mutual, window=args.window)
     for name, kp in ((args.image1, kp1), (args.image2, kp2)):
         if len(kp) == 0:

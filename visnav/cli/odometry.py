@@ -28,6 +28,10 @@ import numpy as np
 
 from visnav.cli._sources import add_source_arguments, open_from_args, progress
 from visnav.io import TimedPoses, associate, format_trajectory, read_trajectory
+from visnav.cli import EXIT_STATUSES
+
+#: Largest view map, in cells (8192 x 8192 float32 sums and counts: 512 MiB).
+MAX_MAP_CELLS = 8192 * 8192
 
 #: Keys of a camera.json (pitch_deg, width, height and height_m may be left out).
 CAMERA_KEYS = ("fx", "fy", "cx", "cy", "height_m", "pitch_deg", "width", "height")
@@ -36,13 +40,20 @@ CAMERA_KEYS = ("fx", "fy", "cx", "cy", "height_m", "pitch_deg", "width", "height
 def add_parser(sub) -> argparse.ArgumentParser:
     from visnav.motion import METHODS, SPACES
 
+    from visnav.image import MAX_IMAGE_PIXELS
+
     p = sub.add_parser(
         "odometry", help="visual odometry of a ground camera from frames, a video or a ROS bag",
         description="Visual odometry of a ground camera. The camera file is a camera.json with "
         "the keys " + ", ".join(CAMERA_KEYS) + " (pitch_deg optional: absent, the epipolar method "
         "estimates the pitch from the frames; width and height optional: the frames' size; "
         "height_m optional when --height-m is given), or a KITTI calib.txt (fx, fy, cx, cy from "
-        "P0; give --height-m).")
+        "P0; give --height-m).",
+        epilog=f"size limits: frames up to {MAX_IMAGE_PIXELS:,} pixels; --map up to "
+               f"{MAX_MAP_CELLS:,} cells (the drive's extent over --m-per-cell squared; one "
+               f"frame's footprint is checked before any work when the pitch is given, the "
+               f"whole map before any file is written).\n\n{EXIT_STATUSES}",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("frames_dir", metavar="SOURCE",
                    help="folder of frames (or of frames/), a video file, or a ROS bag")
     p.add_argument("--method", default="epipolar", choices=list(METHODS),
@@ -80,10 +91,15 @@ def run(args) -> int:
     root = Path(args.frames_dir)
     if not root.exists():
         raise FileNotFoundError(f"source {root} does not exist")
-    if args.m_per_cell <= 0:
-        raise ValueError(f"--m-per-cell must be > 0, got {args.m_per_cell}")
     if args.out and Path(args.out).is_dir():
         raise IsADirectoryError(f"--out {args.out} is a folder; give a file name")
+    from visnav._io import check_writable
+
+    for target in (args.out, args.map, args.plot):
+        if target:
+            check_writable(target)
+    if args.map and not args.map.lower().endswith(".png"):
+        raise ValueError(f"--map writes a PNG image, so its name must end in .png, got {args.map!r}")
     if args.plot and not args.plot.lower().endswith(".png"):
         raise ValueError(f"--plot must name a .png file, got {args.plot}")
     source = open_from_args(root, args, gray=True)
@@ -93,6 +109,8 @@ def run(args) -> int:
     if args.method != "epipolar" and not pitch_given:
         raise ValueError(f"--method {args.method} needs the camera's pitch (pitch_deg in the camera "
                          "file or --pitch-deg); only the epipolar method estimates it")
+    if args.map and pitch_given:
+        _map_cells(camera, args.m_per_cell, np.zeros((1, 3)))  # one frame's footprint
 
     masks_dir = root / "masks"
     mask_files = list_images(masks_dir) if source.kind == "folder" and masks_dir.is_dir() else []
@@ -124,6 +142,8 @@ def run(args) -> int:
 
     options = {"estimate_pitch": not pitch_given} if args.method == "epipolar" else {}
     traj = estimate_trajectory(frames(), camera, method=args.method, space=args.space, **options)
+    if args.map:
+        _map_cells(camera, args.m_per_cell, traj.poses)  # the whole drive, before any file
     fmt = "tum" if args.tum else "kitti" if args.kitti else "csv"
     text = format_trajectory(traj.poses, fmt, stamps=stamps)
     if args.out:
@@ -288,6 +308,25 @@ def _read_camera_file(path: Path) -> dict:
     except ValueError as exc:
         raise ValueError(f"camera file {path} is neither a camera.json nor a KITTI calib.txt ({exc})") from None
     return dict(fx=float(P0[0, 0]), fy=float(P0[1, 1]), cx=float(P0[0, 2]), cy=float(P0[1, 2]))
+
+
+def _map_cells(camera, m_per_cell: float, poses: np.ndarray) -> tuple[int, int]:
+    """Rows and columns of the view map of ``poses``, refused over :data:`MAX_MAP_CELLS`."""
+    from visnav._checks import check_cells, check_positive
+    from visnav.mapping import view_extent
+
+    m = check_positive(m_per_cell, "--m-per-cell")
+    x0, x1, y0, y1 = view_extent(camera)
+    if m > min(x1 - x0, y1 - y0):
+        raise ValueError(f"--m-per-cell {m_per_cell:g} is coarser than one frame's view of the ground "
+                         f"({x1 - x0:.2f} x {y1 - y0:.2f} m); choose a smaller cell")
+    corners = np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]])
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    wx = poses[:, None, 0] + corners[None, :, 0] * c[:, None] - corners[None, :, 1] * s[:, None]
+    wy = poses[:, None, 1] + corners[None, :, 0] * s[:, None] + corners[None, :, 1] * c[:, None]
+    rows = (wy.max() - wy.min()) / m + 3
+    cols = (wx.max() - wx.min()) / m + 3
+    return check_cells(rows, cols, MAX_MAP_CELLS, f"the view map at --m-per-cell {m_per_cell:g}")
 
 
 def _detect(rgb: np.ndarray) -> np.ndarray:

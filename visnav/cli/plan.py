@@ -7,7 +7,8 @@ value >= 128 counts as free. With ``--cost`` it is a cost image: 0 = free and ch
 ``value / 255 >= threshold`` (see :func:`visnav.planning.grid_from_cost`).
 
 Exit status: 0 with a path, 2 when there is none (one line on stderr saying why),
-1 for bad input (unreadable map, malformed ``ROW,COL``, a point outside the map).
+1 for bad input (unreadable map, malformed ``ROW,COL``, a point outside the map), 3 for
+a map of more than :data:`MAX_PLAN_CELLS` cells (refused before planning starts).
 """
 
 from __future__ import annotations
@@ -17,7 +18,10 @@ import json
 
 import numpy as np
 
-from visnav.cli import CommandError
+from visnav.cli import EXIT_STATUSES, CommandError
+
+#: Largest map planned on, in cells (2048 x 2048): memory and time grow with the cells.
+MAX_PLAN_CELLS = 2048 * 2048
 
 _WHY = {
     "start_blocked": "the start cell is blocked",
@@ -33,6 +37,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
         description="Plan a least-cost 8-connected path across a traversability mask "
                     "(0 = blocked, 255 = free) or, with --cost, a cost image (0 = free, "
                     "255 = worst). Exit status 2 when there is no path.",
+        epilog=f"size limit: maps of up to {MAX_PLAN_CELLS:,} cells (pixels).\n\n{EXIT_STATUSES}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("map", metavar="MAP", help="grayscale map image (PNG, ...)")
     p.add_argument("--start", required=True, metavar="ROW,COL", help="start cell, e.g. 239,160")
@@ -72,9 +78,12 @@ def _cell(text: str, name: str, shape: tuple[int, int]) -> tuple[int, int]:
 
 def _number(text: str, name: str) -> float:
     try:
-        return float(text)
+        v = float(text)
     except ValueError:
         raise ValueError(f"{name} must be a number, got {text!r}") from None
+    if not np.isfinite(v):
+        raise ValueError(f"{name} must be a finite number, got {text!r}")
+    return v
 
 
 def _draw(gray: np.ndarray, path: np.ndarray) -> np.ndarray:
@@ -91,7 +100,16 @@ def run(args) -> int:
     from visnav import planning
     from visnav.image import load_gray, save_png
 
+    from visnav._checks import check_cells
+
+    if args.out and not args.out.lower().endswith(".png"):
+        raise ValueError(f"--out writes a PNG image, so its name must end in .png, got {args.out!r}")
+    if args.out:
+        from visnav._io import check_writable
+
+        check_writable(args.out)
     gray = load_gray(args.map)
+    check_cells(*gray.shape, MAX_PLAN_CELLS, f"map {args.map}")
     start = _cell(args.start, "--start", gray.shape)
     goal = _cell(args.goal, "--goal", gray.shape)
     inflate = _number(args.inflate, "--inflate")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from visnav.cli import CommandError
@@ -31,8 +32,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args) -> int:
     from visnav import reproduce as rp
 
-    if args.timeout <= 0:
-        raise ValueError(f"--timeout must be > 0 seconds, got {args.timeout}")
+    if not (args.timeout > 0 and math.isfinite(args.timeout)):  # NaN fails every comparison
+        raise ValueError(f"--timeout must be a finite number of seconds > 0, got {args.timeout}")
     if args.list:
         for nb in rp.find_notebooks(args.names):
             print(nb.stem)

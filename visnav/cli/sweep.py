@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from visnav.cli import CommandError
@@ -40,8 +41,8 @@ def run(args) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    if args.timeout is not None and args.timeout <= 0:
-        raise ValueError(f"--timeout must be > 0 seconds, got {args.timeout}")
+    if args.timeout is not None and not (args.timeout > 0 and math.isfinite(args.timeout)):
+        raise ValueError(f"--timeout must be a finite number of seconds > 0, got {args.timeout}")
     if args.scheduler is not None and args.workers is not None:
         raise ValueError("--workers applies to the local cluster only; drop it or --scheduler")
     out = Path(args.out) if args.out else Path("reports") / "sweeps" / Path(args.grid).stem

@@ -15,12 +15,30 @@ Output layout::
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
 
-from visnav._io import write_json, write_text
+from visnav._io import check_writable, write_json, write_text
+
+# The files a run writes into frames/ and masks/ (see the layout above).
+_OWN_FILES = {"frames": re.compile(r"\d{6}\.png"), "masks": re.compile(r"\d{6}_(path|shadow)\.png")}
+
+
+def _remove_old_run(out: Path) -> int:
+    """Remove the frames and masks an earlier run wrote into ``out``; returns how many."""
+    n = 0
+    for sub, pattern in _OWN_FILES.items():
+        d = out / sub
+        if d.is_dir():
+            for f in d.iterdir():
+                if f.is_file() and pattern.fullmatch(f.name):
+                    f.unlink()
+                    n += 1
+    return n
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -41,7 +59,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--layout", choices=("straight", "curved", "winding", "fork"), default="curved",
                    help="path layout for --kind sequence and times")
     p.add_argument("--step", type=float, default=0.1, help="metres travelled per frame (--kind sequence)")
-    p.add_argument("--force", action="store_true", help="write into a non-empty DIR")
+    p.add_argument("--force", action="store_true",
+                   help="write into a non-empty DIR; the frames and masks of an earlier run "
+                        "there are removed first, so none outlives the new set")
     return p
 
 
@@ -61,8 +81,11 @@ def run(args) -> int:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
     if args.jpeg is not None and not (1 <= args.jpeg <= 100):
         raise ValueError(f"--jpeg must be within 1..100, got {args.jpeg}")
-    if args.step <= 0:
-        raise ValueError(f"--step must be > 0, got {args.step}")
+    if not (args.step > 0 and math.isfinite(args.step)):
+        raise ValueError(f"--step must be a finite number of metres > 0, got {args.step}")
+    if not (0.0 <= args.time <= 24.0):
+        raise ValueError(f"--time must be an hour of the day within 0..24, got {args.time}")
+    check_writable(out, folder=True)
 
     sensor = synth.Sensor.named(args.sensor)
     capture = synth.Capture(jpeg_quality=args.jpeg)
@@ -104,6 +127,7 @@ def run(args) -> int:
         meta["poses_note"] = "each scene's pose in its own world frame"
 
     out.mkdir(parents=True, exist_ok=True)
+    _remove_old_run(out)  # only reached with --force when out held files
     for i, f in enumerate(frames):
         save_png(out / "frames" / f"{i:06d}.png", f.rgb)
         save_png(out / "masks" / f"{i:06d}_path.png", f.path_mask)
