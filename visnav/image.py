@@ -123,21 +123,26 @@ def _read_raw(path: str | os.PathLike) -> np.ndarray:
     header = _header_shape(p)
     if header is not None:
         check_cells(header[0], header[1], MAX_IMAGE_PIXELS, f"image file {p}", unit="pixels")
-    data = np.fromfile(str(p), dtype=np.uint8)
+    img = _decode(np.fromfile(str(p), dtype=np.uint8), f"image file {p}")
+    if header is not None and header[2] in _GRAY_MODES and img.ndim == 3 and img.shape[2] == 4:
+        img = img[:, :, 0]  # gray + alpha: the three colour channels are equal copies
+    return img
+
+
+def _decode(data: np.ndarray, what: str) -> np.ndarray:
+    """Decode encoded bytes (unchanged depth and channels, BGR order) or raise ValueError."""
     if data.size == 0:
-        raise ValueError(f"image file {p} is empty (0 bytes)")
+        raise ValueError(f"{what} is empty (0 bytes)")
     img, said = _decode_quietly(data, cv2.IMREAD_UNCHANGED | cv2.IMREAD_IGNORE_ORIENTATION)
     if img is None:
         raise ValueError(
-            f"image file {p} could not be decoded as PNG, JPEG, PPM or TIFF ({data.size} bytes)"
+            f"{what} could not be decoded as PNG, JPEG, PPM or TIFF ({data.size} bytes)"
             + (f": {said}" if said else "")
         )
     # A decoded file's codec notes (an odd colour profile, say) do not change its pixels.
-    check_cells(img.shape[0], img.shape[1], MAX_IMAGE_PIXELS, f"image file {p}", unit="pixels")
-    if header is not None and header[2] in _GRAY_MODES and img.ndim == 3 and img.shape[2] == 4:
-        img = img[:, :, 0]  # gray + alpha: the three colour channels are equal copies
+    check_cells(img.shape[0], img.shape[1], MAX_IMAGE_PIXELS, what, unit="pixels")
     if img.size == 0 or img.shape[0] == 0 or img.shape[1] == 0:
-        raise ValueError(f"image file {p} holds a zero-sized image, shape {img.shape}")
+        raise ValueError(f"{what} holds a zero-sized image, shape {img.shape}")
     return img
 
 
@@ -222,13 +227,7 @@ def decode_image(data: bytes, what: str = "image data", gray: bool = False) -> n
     ValueError
         When ``data`` is empty or not an image OpenCV can decode.
     """
-    buf = np.frombuffer(bytes(data), dtype=np.uint8)
-    if buf.size == 0:
-        raise ValueError(f"{what} is empty (0 bytes)")
-    img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED | cv2.IMREAD_IGNORE_ORIENTATION)
-    if img is None or img.size == 0:
-        raise ValueError(f"{what} could not be decoded as PNG, JPEG, PPM or TIFF ({buf.size} bytes)")
-    return from_bgr(img, what, gray)
+    return from_bgr(_decode(np.frombuffer(bytes(data), dtype=np.uint8), what), what, gray)
 
 
 def load_rgb(path: str | os.PathLike) -> np.ndarray:
