@@ -12,15 +12,19 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import time
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
 __all__ = [
+    "FolderBusyError",
     "atomic_path",
     "check_writable",
     "current_umask",
     "file_mode",
+    "folder_lock",
+    "json_safe",
     "write_bytes",
     "write_json",
     "write_text",
@@ -131,8 +135,76 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> Path:
-    """Write ``obj`` as indented JSON to ``path`` atomically and return the path."""
-    return write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+    """Write ``obj`` as indented JSON to ``path`` atomically and return the path.
+
+    The file is always valid JSON: NaN and infinities are written as ``null``
+    (see :func:`json_safe`).
+    """
+    text = json.dumps(json_safe(obj), indent=2, sort_keys=False, allow_nan=False, default=_json_default)
+    return write_text(path, text + "\n")
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` with numpy values made plain and NaN / infinities replaced by None.
+
+    JSON has no NaN: Python's ``json`` would write the token ``NaN``, which other readers
+    (browsers, ``jq``) refuse.
+    """
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, np.ndarray):
+        obj = obj.tolist()
+    elif isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
+class FolderBusyError(RuntimeError):
+    """Another process holds the lock of an output folder (see :func:`folder_lock`)."""
+
+
+@contextmanager
+def folder_lock(folder: str | os.PathLike, what: str) -> Iterator[Path]:
+    """Hold an exclusive lock on ``folder`` (created if needed) for the ``with`` block.
+
+    The lock is an ``flock`` on ``folder/.visnav.lock``, so it ends with the process that
+    holds it, however that process ends; the file stays (removing it would race with a
+    waiting run) and says who held the lock last.
+
+    Raises
+    ------
+    FolderBusyError
+        At once, when another process holds the lock: one sentence naming the folder and
+        the run that holds it.
+    """
+    import fcntl
+
+    d = Path(folder)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        fd = os.open(d / ".visnav.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError as exc:
+        raise _naming(exc, d) from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
+            raise FolderBusyError(f"{d} is in use by {holder}; wait for it to finish or choose "
+                                  "another output folder") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{what} (pid {os.getpid()}, started {time.strftime('%Y-%m-%d %H:%M:%S')})".encode(), 0)
+        yield d
+    finally:
+        os.close(fd)
 
 
 def _json_default(obj: Any) -> Any:

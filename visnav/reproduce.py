@@ -8,13 +8,20 @@ thesis's. A notebook that fails or times out does not stop the others: its repor
 renders with the error shown, and the index marks it failed.
 
 Every file is produced in a private staging folder inside ``<out>`` and moved into place
-only when complete, so ``<out>`` never holds a half-written report.
+only when complete, so ``<out>`` never holds a half-written report; a staging folder left
+by a run that was killed is removed by the next run. Each notebook's run is recorded in
+``<out>/<name>.run.json`` (checked before it is saved), and ``runs.json`` and
+``index.html`` are rebuilt from those records after every notebook, so one damaged
+record shows as one damaged row and cannot stop a later run. A run holds a lock on
+``<out>`` (:func:`visnav._io.folder_lock`): a second run into the same folder stops at
+once with a sentence saying which run holds it.
 """
 
 from __future__ import annotations
 
 import html
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -23,7 +30,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from visnav._io import write_json, write_text
+from visnav._io import folder_lock, json_safe, write_json, write_text
 
 __all__ = [
     "RunResult",
@@ -32,6 +39,7 @@ __all__ = [
     "notebook_parameters",
     "notebooks_dir",
     "parse_value",
+    "read_figures",
     "run_notebook",
     "reproduce",
 ]
@@ -40,6 +48,8 @@ __all__ = [
 DEFAULT_CELL_TIMEOUT = 1200
 
 _MANIFEST = "runs.json"
+_RECORD = ".run.json"  # <out>/<name>.run.json: one notebook's RunResult
+_SCALARS = (bool, int, float, str, type(None))
 
 
 def notebooks_dir() -> Path:
@@ -115,6 +125,73 @@ def parse_value(text: str) -> Any:
         except json.JSONDecodeError:
             raise ValueError(f"parameter value {text!r} looks like JSON but does not parse") from None
     return t
+
+
+def read_figures(path: str | os.PathLike) -> dict[str, dict]:
+    """The ``figures`` of a notebook's key-figures JSON, after checking their layout.
+
+    Each figure must be an object with a ``value`` (number, string, bool or null, finite);
+    ``unit``, ``thesis`` and ``note`` likewise scalars when given.
+
+    Raises
+    ------
+    ValueError
+        One sentence naming the file and what is wrong with it.
+    """
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"key-figures file {p.name} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"key-figures file {p.name} is not UTF-8 text") from None
+    if not isinstance(data, dict) or not isinstance(data.get("figures", {}), dict):
+        got = type(data).__name__ if not isinstance(data, dict) else f"'figures' as {type(data['figures']).__name__}"
+        raise ValueError(f"key-figures file {p.name} must be an object with 'figures' an object, got {got}")
+    figures = data.get("figures", {})
+    for key, fig in figures.items():
+        if not isinstance(fig, dict) or "value" not in fig:
+            raise ValueError(f"key figure {key!r} in {p.name} must be an object with a 'value', got {fig!r:.80}")
+        for field_name in ("value", "unit", "thesis", "note"):
+            v = fig.get(field_name)
+            if not isinstance(v, _SCALARS):
+                raise ValueError(f"key figure {key!r} in {p.name}: {field_name!r} must be a number, "
+                                 f"string, bool or null, got {type(v).__name__}")
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"key figure {key!r} in {p.name}: {field_name!r} is not finite ({v!r})")
+    return figures
+
+
+def _check_record(rec: Any, where: str) -> dict:
+    """A run record (a :class:`RunResult` as a dict) after checking its fields' types."""
+    if not isinstance(rec, dict):
+        raise ValueError(f"{where} must be an object, got {type(rec).__name__}")
+    kinds = {"name": str, "status": str, "seconds": (int, float), "parameters": dict, "error": str,
+             "figures": dict, "html": str, "ipynb": str, "json": str, "finished": str}
+    for k, kind in kinds.items():
+        if k in ("name", "status") and k not in rec:
+            raise ValueError(f"{where} has no {k!r}")
+        if k in rec and (not isinstance(rec[k], kind) or isinstance(rec[k], bool)):
+            raise ValueError(f"{where}: {k!r} must be {getattr(kind, '__name__', 'a number')}, "
+                             f"got {type(rec[k]).__name__}")
+    for key, fig in rec.get("figures", {}).items():
+        if not isinstance(fig, dict):
+            raise ValueError(f"{where}: key figure {key!r} must be an object, got {type(fig).__name__}")
+    json.dumps(rec, allow_nan=False)  # ValueError on NaN; TypeError on what JSON cannot hold
+    return rec
+
+
+def _load_records(out: Path) -> list[dict]:
+    """Every notebook's run record in ``out``; a damaged one becomes a failed row naming it."""
+    runs = []
+    for p in sorted(out.glob(f"*{_RECORD}")):
+        name = p.name[: -len(_RECORD)]
+        try:
+            runs.append(_check_record(json.loads(p.read_text(encoding="utf-8")), f"run record {p.name}"))
+        except (ValueError, TypeError, UnicodeDecodeError) as exc:
+            runs.append({"name": name, "status": "failed", "seconds": 0.0,
+                         "error": f"the run record {p.name} is damaged ({exc}); run the notebook again"})
+    return runs
 
 
 @dataclass
@@ -230,7 +307,11 @@ def run_notebook(
             if not staged_json.exists():
                 status, error = "failed", "the notebook finished without writing its key-figures JSON"
             else:
-                figures = json.loads(staged_json.read_text(encoding="utf-8")).get("figures", {})
+                try:
+                    figures = read_figures(staged_json)
+                except ValueError as exc:
+                    status, error = "failed", str(exc)
+                    staged_json.unlink()  # a damaged record is not published
         result_params = {k: v for k, v in params.items() if k != "figures_path"}
         # Publish: each file replaces its old version only now that it is complete.
         published = {}
@@ -247,16 +328,6 @@ def run_notebook(
     finally:
         if own_staging:
             shutil.rmtree(stage, ignore_errors=True)
-
-
-def _load_manifest(out: Path) -> dict[str, dict]:
-    p = out / _MANIFEST
-    if not p.exists():
-        return {}
-    try:
-        return {r["name"]: r for r in json.loads(p.read_text(encoding="utf-8"))["runs"]}
-    except (json.JSONDecodeError, KeyError, TypeError):
-        return {}
 
 
 def _fmt(v: Any) -> str:
@@ -337,29 +408,66 @@ def reproduce(
     """
     notebooks = find_notebooks(names, folder)
     overrides = dict(overrides or {})
-    declared = {nb: notebook_parameters(nb) for nb in notebooks}
+    declared: dict[Path, dict] = {}
+    unreadable: dict[Path, str] = {}
+    for nb in notebooks:
+        try:
+            declared[nb] = notebook_parameters(nb)
+        except Exception as exc:  # noqa: BLE001 - a damaged notebook is reported, the others run
+            unreadable[nb] = f"the notebook cannot be read: {type(exc).__name__}: {exc}"
     for key in overrides:
         if key == "figures_path":
             raise ValueError("figures_path is set by the runner and cannot be overridden")
         if not any(key in d for d in declared.values()):
             known = sorted({k for d in declared.values() for k in d} - {"figures_path"})
             raise ValueError(f"unknown parameter {key!r}; the chosen notebooks take: {', '.join(known)}")
+        for nb, d in declared.items():
+            if key in d:
+                _check_type(key, overrides[key], d[key], nb.stem)
     out = Path(out_dir).resolve()
-    out.mkdir(parents=True, exist_ok=True)
-    manifest = _load_manifest(out)
     results = []
-    for i, nb in enumerate(notebooks):
-        if progress:
-            progress(nb.stem, i, len(notebooks))
-        params = {k: v for k, v in overrides.items() if k in declared[nb]}
-        if fast and "fast" in declared[nb]:
-            params["fast"] = True
-        res = run_notebook(nb, out, params, show_code=show_code, cell_timeout=cell_timeout)
-        results.append(res)
-        manifest[res.name] = asdict(res)
-        # Keep the index current after every notebook, so a stopped run still shows its rows.
-        write_json(out / _MANIFEST, {"runs": list(manifest.values())})
-        build_index(out, list(manifest.values()))
+    with folder_lock(out, "visnav reproduce"):
+        _remove_stale_staging(out)
+        for i, nb in enumerate(notebooks):
+            if progress:
+                progress(nb.stem, i, len(notebooks))
+            if nb in unreadable:
+                res = RunResult(nb.stem, "failed", 0.0, error=unreadable[nb],
+                                finished=time.strftime("%Y-%m-%d %H:%M:%S"))
+            else:
+                params = {k: v for k, v in overrides.items() if k in declared[nb]}
+                if fast and "fast" in declared[nb]:
+                    params["fast"] = True
+                res = run_notebook(nb, out, params, show_code=show_code, cell_timeout=cell_timeout)
+            results.append(res)
+            record = json_safe(asdict(res))
+            _check_record(record, f"the run record of {res.name}")
+            write_json(out / f"{res.name}{_RECORD}", record)
+            # Keep the index current after every notebook, so a stopped run still shows its rows.
+            runs = _load_records(out)
+            write_json(out / _MANIFEST, {"runs": runs})
+            build_index(out, runs)
     if progress:
         progress("", len(notebooks), len(notebooks))
     return results
+
+
+def _check_type(key: str, value: Any, spec: dict, notebook: str) -> None:
+    """Refuse an override the notebook's parameter cannot take (``k = 1`` given ``1.5``)."""
+    declared = (spec.get("inferred_type_name") or "").lower()
+    shown = f"parameter {key!r} of {notebook} is declared {declared or 'untyped'}"
+    if declared == "int" and not (isinstance(value, int) and not isinstance(value, bool)):
+        raise ValueError(f"{shown} (default {spec.get('default')}), so it needs an integer, got {value!r}")
+    if declared == "float" and (isinstance(value, bool) or not isinstance(value, (int, float))):
+        raise ValueError(f"{shown} (default {spec.get('default')}), so it needs a number, got {value!r}")
+    if declared == "bool" and not isinstance(value, bool):
+        raise ValueError(f"{shown} (default {spec.get('default')}), so it needs true or false, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"parameter {key!r} must be a finite number, got {value!r}")
+
+
+def _remove_stale_staging(out: Path) -> None:
+    """Remove staging folders a killed run left behind (the caller holds the folder's lock)."""
+    for d in out.glob(".staging-*"):
+        if d.is_dir():
+            shutil.rmtree(d, ignore_errors=True)

@@ -41,7 +41,12 @@ Output folder
     <out>/sweep.csv, <out>/sweep.html # one row per point, written atomically
 
 ``<id>`` is a short hash of the point's sorted parameters, so it is the same in every run
-of the same grid. A sweep started again in the same folder skips every point whose
+of the same grid. A point's status in the table is ``ok``, ``failed`` or ``timeout`` when
+it ran; ``pending`` when it has not been started; ``interrupted`` when a run started it
+but stopped (Ctrl-C, SIGTERM, a killed process) before it finished. A sweep holds a lock
+on ``<out>`` while it runs (:func:`visnav._io.folder_lock`): a second sweep into the same
+folder stops at once with a sentence saying which run holds it. On Ctrl-C or SIGTERM
+the sweep stops its workers and still writes ``sweep.csv`` and ``sweep.html``. A sweep started again in the same folder skips every point whose
 ``status.json`` says ``ok`` for the same target and setting, and runs the others again
 (failed ones too, unless ``retry_failed=False``). A point that raises or whose notebook
 fails is recorded as failed with its error; the other points go on.
@@ -71,7 +76,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from visnav._io import write_json, write_text
+from visnav._io import folder_lock, write_json, write_text
 
 __all__ = [
     "Grid",
@@ -547,6 +552,10 @@ def sweep_table(out_dir: str | os.PathLike, points: list[dict[str, Any]]):
     for p in points:
         pid = point_id(p)
         st = read_status(out / "points" / pid) or {}
+        if st.get("status") == "running":
+            # Only the run holding the folder's lock starts points, and it is done with them:
+            # this one was stopped before it finished.
+            st = {**st, "status": "interrupted", "error": st.get("error") or "stopped before it finished"}
         figs = st.get("figures") or {}
         figure_names += [k for k in figs if k not in figure_names]
         report = f"points/{pid}/{st['report']}" if st.get("report") else ""
@@ -678,24 +687,23 @@ def run_sweep(
         raise ValueError(f"cell_timeout must be > 0 seconds, got {cell_timeout}")
     points = g.points()
     out = Path(out_dir).resolve()
-    (out / "points").mkdir(parents=True, exist_ok=True)
-
-    todo = []
-    for p in points:
-        st = read_status(out / "points" / point_id(p))
-        if _is_done(st, tgt, fast):
-            continue
-        if not retry_failed and _same_run(st, tgt, fast) and st.get("status") in ("failed", "timeout"):
-            continue
-        todo.append(p)
-
-    try:
-        if todo:
-            _run_on_dask(tgt, todo, out, scheduler=scheduler, workers=workers, fast=fast,
-                         progress=progress, cell_timeout=cell_timeout)
-    finally:
-        # Also after an interruption: the table shows what is done so far.
-        table = sweep_table(out, points)
+    with folder_lock(out, f"visnav sweep {tgt.spec}"):
+        (out / "points").mkdir(parents=True, exist_ok=True)
+        todo = []
+        for p in points:
+            st = read_status(out / "points" / point_id(p))
+            if _is_done(st, tgt, fast):
+                continue
+            if not retry_failed and _same_run(st, tgt, fast) and st.get("status") in ("failed", "timeout"):
+                continue
+            todo.append(p)
+        try:
+            if todo:
+                _run_on_dask(tgt, todo, out, scheduler=scheduler, workers=workers, fast=fast,
+                             progress=progress, cell_timeout=cell_timeout)
+        finally:
+            # Also after an interruption: the table shows what is done so far.
+            table = sweep_table(out, points)
     return table
 
 
@@ -716,10 +724,12 @@ def _run_on_dask(tgt: Target, todo: list[dict], out: Path, *, scheduler: str | N
         # Worker warnings (e.g. a nanny killing a slow-to-exit worker at close) would
         # clutter the progress bar; a point's own failure is recorded in its status.json.
         cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=":0", silence_logs=logging.ERROR)
+                                           dashboard_address=":0", silence_logs=logging.CRITICAL)
         client = distributed.Client(cluster)
     try:
         futures = {}
+        attempts = {point_id(p): int((read_status(out / "points" / point_id(p)) or {}).get("attempts", 0) or 0)
+                    for p in todo}
         for p in todo:
             pid = point_id(p)
             fut = client.submit(run_point, tgt, p, str(out / "points" / pid), fast=fast,
@@ -738,8 +748,8 @@ def _run_on_dask(tgt: Target, todo: list[dict], out: Path, *, scheduler: str | N
                         exc = fut.exception()
                     except Exception as lost:  # noqa: BLE001 - e.g. a cancelled future
                         exc = lost
-                    _record_lost(out / "points" / pid, tgt, p, fast, exc)
-                    failed += 1
+                    if not _record_lost(out / "points" / pid, tgt, p, fast, exc, attempts[pid]):
+                        failed += 1
                 elif fut.result().get("status") != "ok":
                     failed += 1
                 bar.update(1)
@@ -752,12 +762,29 @@ def _run_on_dask(tgt: Target, todo: list[dict], out: Path, *, scheduler: str | N
             cluster.close()
 
 
-def _record_lost(folder: Path, tgt: Target, p: dict, fast: bool, exc: BaseException | None) -> None:
+def _lost_reason(exc: BaseException | None) -> str:
+    if exc is None:
+        return "the task was lost"
+    if type(exc).__name__ == "KilledWorker":
+        return "every worker that ran this point died (KilledWorker): it crashes its process"
+    return f"{type(exc).__name__}: {exc}"
+
+
+def _record_lost(folder: Path, tgt: Target, p: dict, fast: bool, exc: BaseException | None,
+                 attempts_before: int) -> bool:
+    """Record a point whose task was lost; True when the point had finished ok regardless.
+
+    A worker may die after the point wrote its final ``status.json`` (and its report): that
+    record, of this attempt, stands.
+    """
     st = read_status(folder) or {}
+    if int(st.get("attempts") or 0) > attempts_before and st.get("status") in ("ok", "failed", "timeout"):
+        return st["status"] == "ok"
     st.update(id=point_id(p), target=tgt.spec, target_key=tgt.key, kind=tgt.kind, parameters=p, fast=bool(fast),
-              status="failed", error=f"{type(exc).__name__}: {exc}" if exc else "the task was lost",
+              status="failed", error=_lost_reason(exc),
               figures={}, finished=time.strftime("%Y-%m-%d %H:%M:%S"))
     st.setdefault("seconds", 0.0)
     st.setdefault("attempts", 1)
     st.setdefault("report", "")
     write_json(folder / "status.json", st)
+    return False

@@ -90,9 +90,12 @@ def describe_error(exc: BaseException) -> tuple[int, str] | None:
     ``None`` for an error that is a bug (the traceback is then worth seeing).
     """
     from visnav._checks import SizeLimitError
+    from visnav._io import FolderBusyError
 
     if isinstance(exc, CommandError):
         return exc.status, str(exc)
+    if isinstance(exc, FolderBusyError):
+        return EXIT_LOCKED, str(exc)
     if isinstance(exc, SizeLimitError):
         return EXIT_TOO_LARGE, str(exc)
     if isinstance(exc, MemoryError):
