@@ -229,6 +229,50 @@ def _export_html(nb_path: Path, html_path: Path, show_code: bool, banner: str = 
     html_path.write_text(body, encoding="utf-8")
 
 
+def _quiet_kernel_manager():
+    """A kernel manager whose kernel's own log lines (its warning about plain TCP, its
+    "parent appears to have exited") stay off the terminal.
+
+    The notebook's output still reaches the notebook: it travels over the kernel's
+    messages, not its stderr. A kernel that dies is still reported, as a failed run.
+    """
+    import subprocess
+
+    from jupyter_client import AsyncKernelManager
+
+    class QuietKernelManager(AsyncKernelManager):
+        async def _async_launch_kernel(self, kernel_cmd, **kw):
+            kw.setdefault("stderr", subprocess.DEVNULL)
+            return await super()._async_launch_kernel(kernel_cmd, **kw)
+
+    return QuietKernelManager
+
+
+def _execute(src: Path, staged_nb: Path, params: dict, cell_timeout: float) -> tuple[str, str, float]:
+    """Run the notebook with papermill: (status, error, seconds); never raises for a failure."""
+    import papermill
+    from nbclient.exceptions import CellTimeoutError, DeadKernelError
+    from papermill.exceptions import PapermillExecutionError
+
+    status, error = "ok", ""
+    t0 = time.perf_counter()
+    try:
+        papermill.execute_notebook(
+            str(src), str(staged_nb), parameters=params, kernel_name="python3",
+            progress_bar=False, log_output=False, execution_timeout=cell_timeout,
+            request_save_on_cell_execute=True, kernel_manager_class=_quiet_kernel_manager(),
+        )
+    except PapermillExecutionError as exc:
+        status, error = "failed", f"{exc.ename}: {exc.evalue}"
+    except CellTimeoutError:
+        status, error = "timeout", f"a cell ran longer than {cell_timeout:g} s"
+    except DeadKernelError as exc:
+        status, error = "failed", f"the kernel died: {exc}"
+    except Exception as exc:  # noqa: BLE001 - any failure is recorded, the others go on
+        status, error = "failed", f"{type(exc).__name__}: {exc}"
+    return status, error, time.perf_counter() - t0
+
+
 def run_notebook(
     path: str | os.PathLike,
     out_dir: str | os.PathLike,
@@ -262,10 +306,6 @@ def run_notebook(
         ``status`` is ``"ok"``, ``"failed"`` or ``"timeout"``; never raises for a notebook
         that fails.
     """
-    import papermill
-    from nbclient.exceptions import CellTimeoutError, DeadKernelError
-    from papermill.exceptions import PapermillExecutionError
-
     src = Path(path).resolve()
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -277,31 +317,11 @@ def run_notebook(
     params["figures_path"] = str(staged_json)
     staged_nb = stage / f"{name}.ipynb"
     staged_html = stage / f"{name}.html"
-    status, error = "ok", ""
-    t0 = time.perf_counter()
-    try:
-        papermill.execute_notebook(
-            str(src), str(staged_nb), parameters=params, kernel_name="python3",
-            progress_bar=False, log_output=False, execution_timeout=cell_timeout,
-            request_save_on_cell_execute=True,
-        )
-    except PapermillExecutionError as exc:
-        status, error = "failed", f"{exc.ename}: {exc.evalue}"
-    except CellTimeoutError:
-        status, error = "timeout", f"a cell ran longer than {cell_timeout:g} s"
-    except DeadKernelError as exc:
-        status, error = "failed", f"the kernel died: {exc}"
-    except Exception as exc:  # noqa: BLE001 - any failure is recorded, the others go on
-        status, error = "failed", f"{type(exc).__name__}: {exc}"
-    seconds = time.perf_counter() - t0
-    try:
+    try:  # the staging folder goes on every way out, an interrupt (Ctrl-C, SIGTERM) too
+        status, error, seconds = _execute(src, staged_nb, params, cell_timeout)
         if not staged_nb.exists():
             # The kernel never started or the notebook could not be read: publish the source.
             shutil.copyfile(src, staged_nb)
-        banner = "" if status == "ok" else (
-            f"**This notebook did not finish ({status}).** {html.escape(error)}"
-        )
-        _export_html(staged_nb, staged_html, show_code, banner)
         figures: dict = {}
         if status == "ok":
             if not staged_json.exists():
@@ -312,6 +332,10 @@ def run_notebook(
                 except ValueError as exc:
                     status, error = "failed", str(exc)
                     staged_json.unlink()  # a damaged record is not published
+        banner = "" if status == "ok" else (
+            f"**This notebook did not finish ({status}).** {html.escape(error)}"
+        )
+        _export_html(staged_nb, staged_html, show_code, banner)
         result_params = {k: v for k, v in params.items() if k != "figures_path"}
         # Publish: each file replaces its old version only now that it is complete.
         published = {}
@@ -455,6 +479,13 @@ def reproduce(
 def _check_type(key: str, value: Any, spec: dict, notebook: str) -> None:
     """Refuse an override the notebook's parameter cannot take (``k = 1`` given ``1.5``)."""
     declared = (spec.get("inferred_type_name") or "").lower()
+    if declared in ("", "none"):  # no annotation: the type of the default's literal
+        import ast
+
+        try:
+            declared = type(ast.literal_eval(str(spec.get("default")))).__name__
+        except (ValueError, SyntaxError):
+            declared = ""
     shown = f"parameter {key!r} of {notebook} is declared {declared or 'untyped'}"
     if declared == "int" and not (isinstance(value, int) and not isinstance(value, bool)):
         raise ValueError(f"{shown} (default {spec.get('default')}), so it needs an integer, got {value!r}")

@@ -548,6 +548,9 @@ def sweep_table(out_dir: str | os.PathLike, points: list[dict[str, Any]]):
     names: list[str] = []
     for p in points:
         names += [k for k in p if k not in names]
+    # A parameter named like a column of its own ("seconds", "status") is "parameter_<name>".
+    own = ("id", "status", "seconds", "attempts", "error", "report")
+    param_cols = {n: (f"parameter_{n}" if n in own else n) for n in names}
     rows, figure_names = [], []
     for p in points:
         pid = point_id(p)
@@ -559,10 +562,10 @@ def sweep_table(out_dir: str | os.PathLike, points: list[dict[str, Any]]):
         figs = st.get("figures") or {}
         figure_names += [k for k in figs if k not in figure_names]
         report = f"points/{pid}/{st['report']}" if st.get("report") else ""
-        rows.append({"id": pid, **{n: p.get(n) for n in names}, "status": st.get("status", "pending"),
+        rows.append({"id": pid, **{param_cols[n]: p.get(n) for n in names}, "status": st.get("status", "pending"),
                      "seconds": st.get("seconds"), "attempts": st.get("attempts", 0),
                      "error": st.get("error", ""), "_figures": figs, "report": report})
-    fixed_cols = ["id", *names, "status", "seconds", "attempts", "error"]
+    fixed_cols = ["id", *param_cols.values(), "status", "seconds", "attempts", "error"]
     # A key figure named like a parameter or a column keeps its value under "figure_<name>".
     fig_cols = {f: (f"figure_{f}" if f in fixed_cols or f == "report" else f) for f in figure_names}
     for r in rows:

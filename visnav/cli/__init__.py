@@ -65,7 +65,7 @@ class CommandError(Exception):
 
 
 class Interrupted(KeyboardInterrupt):
-    """Raised in the main thread by SIGTERM (or SIGHUP), so it ends like Ctrl-C."""
+    """Raised in the main thread by SIGINT, SIGTERM or SIGHUP, so all three end alike."""
 
     def __init__(self, signum: int):
         super().__init__(signal.Signals(signum).name)
@@ -132,6 +132,10 @@ def _quiet_stdout() -> None:
 
 
 def _on_signal(signum, frame):  # noqa: ARG001 - the signal-handler signature
+    # Once: a second signal (``timeout`` passes SIGTERM on, a user presses Ctrl-C twice)
+    # must not cut short the clean-up the first one started.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
     raise Interrupted(signum)
 
 
@@ -162,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     previous = {}
-    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+    for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
         if sig is not None:
             try:
                 previous[sig] = signal.signal(sig, _on_signal)

@@ -1,0 +1,304 @@
+"""Fault injection: real read-only and full file systems, signals mid-run, two runs at once.
+
+The file-system cases mount a tiny tmpfs (a read-only one, and one of 64 KiB that fills
+up); where the platform does not allow mounting they are skipped with the reason. The
+signal and concurrency cases run ``visnav`` as a child process on a tiny notebook or a
+tiny experiment function, so each takes seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import nbformat
+import numpy as np
+import pytest
+
+from visnav import cli
+
+VISNAV = [sys.executable, "-m", "visnav.cli"]
+
+
+def _mount_tmpfs(where: Path, options: str) -> None:
+    where.mkdir(parents=True, exist_ok=True)
+    try:
+        proc = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)],
+                              capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        pytest.skip(f"cannot mount a tmpfs here: {exc}")
+    if proc.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({proc.stderr.strip() or 'mount failed'}); "
+                    "mounting needs root or CAP_SYS_ADMIN")
+
+
+@pytest.fixture
+def tiny_fs(tmp_path):
+    """A mounted tmpfs of 64 KiB: (mount point, remount read-only callable)."""
+    where = tmp_path / "mnt"
+    _mount_tmpfs(where, "size=64k,mode=0777")
+
+    def read_only():
+        subprocess.run(["mount", "-o", "remount,ro", str(where)], check=True, timeout=30)
+
+    try:
+        yield where, read_only
+    finally:
+        subprocess.run(["umount", "-l", str(where)], capture_output=True, timeout=30)
+
+
+def _image(path: Path, seed: int = 0, size=(120, 160)) -> Path:
+    rng = np.random.default_rng(seed)
+    cv2.imwrite(str(path), rng.integers(0, 256, (*size, 3), dtype=np.uint8))
+    return path
+
+
+def _visnav(*argv, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([*VISNAV, *map(str, argv)], capture_output=True, text=True, timeout=300, **kw)
+
+
+def _one_line(err: str) -> str:
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert "Traceback" not in err and len(lines) == 1, err
+    return lines[0]
+
+
+# ------------------------------------------------------------------------ file systems
+
+
+def test_read_only_folder_is_one_line_and_leaves_nothing(tiny_fs, tmp_path):
+    where, read_only = tiny_fs
+    (where / "out").mkdir()
+    read_only()
+    a = _image(tmp_path / "a.png")
+    proc = _visnav("detect", a, "--out", where / "out")
+    assert proc.returncode == cli.EXIT_SYSTEM
+    assert "read-only file system" in _one_line(proc.stderr) and str(where / "out") in proc.stderr
+    proc = _visnav("synth", "--out", where / "seq", "--frames", "1")
+    assert proc.returncode == cli.EXIT_SYSTEM and "read-only" in _one_line(proc.stderr)
+    assert list((where / "out").iterdir()) == []
+
+
+@pytest.fixture
+def open_dir():
+    """A folder every user may enter (pytest's own tmp_path is private to its owner)."""
+    import shutil
+    import tempfile
+
+    d = Path(tempfile.mkdtemp(prefix="visnav-faults-"))
+    d.chmod(0o755)
+    yield d
+    shutil.rmtree(d, ignore_errors=True)
+
+
+def test_permission_denied_is_one_line(open_dir):
+    out = open_dir / "locked"
+    out.mkdir()
+    a = _image(open_dir / "a.png")
+    a.chmod(0o644)
+    kw = {}
+    if os.geteuid() == 0:
+        # root ignores permission bits: run the command as an unprivileged user instead.
+        kw = {"user": 65534, "group": 65534, "env": {**os.environ, "HOME": str(open_dir)}}
+    out.chmod(0o555)
+    try:
+        proc = _visnav("detect", a, "--out", out, **kw)
+    except PermissionError as exc:
+        pytest.skip(f"cannot run a command as another user: {exc}")
+    finally:
+        out.chmod(0o755)
+    if "No module named" in proc.stderr or "Permission denied: '" in proc.stderr:
+        pytest.skip("the virtual environment is not readable by an unprivileged user")
+    assert proc.returncode == cli.EXIT_SYSTEM, proc.stderr
+    assert "permission denied" in _one_line(proc.stderr)
+    assert list(out.iterdir()) == []
+
+
+def test_full_disk_is_one_line_and_leaves_no_partial_file(tiny_fs, tmp_path):
+    where, _ = tiny_fs
+    filler = where / "filler"  # fill the file system to the last byte
+    with open(filler, "wb", buffering=0) as fh:
+        try:
+            while True:
+                fh.write(b"\0" * 4096)
+        except OSError:
+            pass
+    images = [_image(tmp_path / f"{k}.png", seed=k, size=(240, 320)) for k in range(3)]
+    proc = _visnav("detect", *images, "--out", where / "out", "--cost")
+    assert proc.returncode == cli.EXIT_SYSTEM
+    lines = proc.stderr.splitlines()
+    assert "Traceback" not in proc.stderr and "no space left on device" in lines[0]
+    assert lines[-1].startswith("visnav detect: ") and "image(s) failed" in lines[-1]
+    leftovers = [p.name for p in (where / "out").iterdir()] if (where / "out").exists() else []
+    assert not [n for n in leftovers if n.startswith(".")]  # no temporary file
+    for name in leftovers:  # whatever was written is complete
+        assert cv2.imread(str(where / "out" / name)) is not None
+    bench = _visnav("bench", "color", "--quick", "--repeats", "1", "--json", where / "b" / "bench.json")
+    assert bench.returncode in (0, cli.EXIT_SYSTEM)
+    if bench.returncode:
+        assert "no space left on device" in bench.stderr.splitlines()[-1]
+
+
+# ------------------------------------------------------------------------ signals
+
+
+def _notebook(path: Path, body: str) -> Path:
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    params = nbformat.v4.new_code_cell("fast = False\nfigures_path = ''\n")
+    params.metadata["tags"] = ["parameters"]
+    nb.cells = [params, nbformat.v4.new_code_cell(body)]
+    nbformat.write(nb, str(path))
+    return path
+
+
+_FIGURES = ("from visnav.experiments import figure, write_figures\n"
+            "write_figures('{name}', {{}}, {{'n': figure(1)}}, figures_path or None)\n")
+
+
+@pytest.fixture
+def notebooks(tmp_path, monkeypatch):
+    nbs = tmp_path / "nbs"
+    nbs.mkdir()
+    _notebook(nbs / "a_quick.ipynb", _FIGURES.format(name="a_quick"))
+    _notebook(nbs / "b_sleep.ipynb", "import time\ntime.sleep(120)")
+    monkeypatch.setenv("VISNAV_NOTEBOOKS", str(nbs))
+    return nbs
+
+
+def _wait_for(condition, what: str, timeout: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while not condition():
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.2)
+
+
+def _finish(proc: subprocess.Popen) -> None:
+    """Kill a child if it still runs and close its pipes."""
+    if proc.poll() is None:
+        proc.kill()
+    proc.communicate(timeout=60)
+
+
+def _start(*argv) -> subprocess.Popen:
+    return subprocess.Popen([*VISNAV, *map(str, argv)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+@pytest.mark.parametrize("sig, status, word", [(signal.SIGTERM, 143, "terminated"),
+                                               (signal.SIGINT, 130, "interrupted")])
+def test_signal_mid_reproduce_ends_tidily(sig, status, word, notebooks, tmp_path):
+    out = tmp_path / "reports"
+    proc = _start("reproduce", "--out", out)
+    try:
+        _wait_for(lambda: (out / "a_quick.run.json").exists() and list(out.glob(".staging-*/b_sleep.ipynb")),
+                  "the second notebook to start")
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        _finish(proc)
+    assert proc.returncode == status
+    lines = [ln for ln in err.replace("\r", "\n").splitlines()  # less the progress bar
+             if ln.strip() and not ("notebook/s" in ln or "s/notebook" in ln)]
+    assert lines == [f"visnav reproduce: {word}"], err
+    assert not list(out.glob(".staging-*"))
+    runs = json.loads((out / "runs.json").read_text())["runs"]
+    assert [r["name"] for r in runs] == ["a_quick"]  # the finished notebook stays indexed
+    assert "a_quick" in (out / "index.html").read_text()
+
+
+def test_staging_left_by_a_killed_run_is_removed_by_the_next(notebooks, tmp_path):
+    out = tmp_path / "reports"
+    proc = _start("reproduce", "b_sleep", "--out", out)
+    try:
+        _wait_for(lambda: list(out.glob(".staging-*/b_sleep.ipynb")), "the notebook to start")
+        proc.send_signal(signal.SIGKILL)  # no chance to clean up
+        proc.wait(timeout=60)
+    finally:
+        _finish(proc)
+    assert list(out.glob(".staging-*"))
+    done = _visnav("reproduce", "a_quick", "--out", out)
+    assert done.returncode == 0, done.stderr
+    assert not list(out.glob(".staging-*"))
+
+
+def test_sigterm_mid_sweep_writes_the_table(tmp_path):
+    pytest.importorskip("distributed")
+    grid = tmp_path / "grid.yaml"
+    grid.write_text("parameters:\n  seconds: [0.0, 120.0]\n")
+    out = tmp_path / "sweep"
+    # A point function that sleeps, importable by the workers.
+    mod = tmp_path / "slowpoint.py"
+    mod.write_text("import time\n\ndef nap(seconds: float = 0.0):\n    time.sleep(seconds)\n"
+                   "    return {'slept': seconds}\n")
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    proc = subprocess.Popen([*VISNAV, "sweep", "slowpoint:nap", str(grid), "--out", str(out),
+                             "--workers", "2", "--no-progress"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        def started():
+            st = [json.loads(p.read_text()) for p in out.glob("points/*/status.json")]
+            return any(s["status"] == "ok" for s in st) and any(s["status"] == "running" for s in st)
+        _wait_for(started, "one point done and one running")
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        _finish(proc)
+    assert proc.returncode == 143
+    assert _one_line(err) == "visnav sweep: terminated"
+    table = (out / "sweep.csv").read_text()
+    assert ",ok," in table and ",interrupted," in table
+    assert table.startswith("id,parameter_seconds,status,")  # a parameter named like a column
+    assert (out / "sweep.html").exists()
+
+
+# ------------------------------------------------------------------------ two runs at once
+
+
+def test_second_reproduce_into_the_same_folder_refuses(notebooks, tmp_path):
+    out = tmp_path / "reports"
+    first = _start("reproduce", "b_sleep", "--out", out, "--timeout", "3")
+    try:
+        _wait_for(lambda: list(out.glob(".staging-*/b_sleep.ipynb")), "the first run to start")
+        second = _visnav("reproduce", "a_quick", "--out", out)
+        assert second.returncode == cli.EXIT_LOCKED
+        line = _one_line(second.stderr)
+        assert str(out) in line and "visnav reproduce" in line and f"pid {first.pid}" in line
+        first.communicate(timeout=120)
+    finally:
+        _finish(first)
+    assert first.returncode == 1  # its notebook timed out, as asked
+    again = _visnav("reproduce", "a_quick", "--out", out)  # the lock went with the first run
+    assert again.returncode == 0, again.stderr
+    names = {r["name"] for r in json.loads((out / "runs.json").read_text())["runs"]}
+    assert names == {"a_quick", "b_sleep"}  # neither run's notebook vanished from the index
+
+
+def test_second_sweep_into_the_same_folder_refuses(tmp_path):
+    pytest.importorskip("distributed")
+    from visnav._io import folder_lock
+    from visnav import sweep
+
+    grid = {"parameters": {"x": [1.0]}}
+    out = tmp_path / "sweep"
+    holder = subprocess.Popen([sys.executable, "-c",
+                               "import sys, time\nfrom visnav._io import folder_lock\n"
+                               f"with folder_lock({str(out)!r}, 'visnav sweep demo'):\n"
+                               "    print('held', flush=True)\n    time.sleep(60)\n"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(Exception, match="in use by visnav sweep demo"):
+            sweep.run_sweep("visnav.sweep:demo_point", grid, out, progress=False)
+        assert not (out / "points").exists()  # nothing ran
+    finally:
+        _finish(holder)
+    with folder_lock(out, "check"):
+        pass  # free again once the holder is gone
