@@ -17,11 +17,12 @@ import time
 from pathlib import Path
 
 import cv2
-import nbformat
 import numpy as np
 import pytest
 
 from visnav import cli
+
+from conftest import write_notebook as _notebook
 
 VISNAV = [sys.executable, "-m", "visnav.cli"]
 
@@ -146,16 +147,6 @@ def test_full_disk_is_one_line_and_leaves_no_partial_file(tiny_fs, tmp_path):
 
 
 # ------------------------------------------------------------------------ signals
-
-
-def _notebook(path: Path, body: str) -> Path:
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    params = nbformat.v4.new_code_cell("fast = False\nfigures_path = ''\n")
-    params.metadata["tags"] = ["parameters"]
-    nb.cells = [params, nbformat.v4.new_code_cell(body)]
-    nbformat.write(nb, str(path))
-    return path
 
 
 _FIGURES = ("from visnav.experiments import figure, write_figures\n"

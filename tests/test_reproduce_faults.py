@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import nbformat
 import pytest
 
 from visnav import reproduce as rp
@@ -13,22 +12,14 @@ from visnav import sweep
 from visnav._io import write_json
 from visnav.cli import main
 
+from conftest import write_notebook as _nb
+
 
 def _strict(text: str):
     """json.loads that refuses NaN / Infinity, as browsers and jq do."""
     def bad(token):
         raise ValueError(f"not JSON: {token}")
     return json.loads(text, parse_constant=bad)
-
-
-def _nb(path: Path, body: str, params: str = "fast = False\nfigures_path = ''\n") -> Path:
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    cell = nbformat.v4.new_code_cell(params)
-    cell.metadata["tags"] = ["parameters"]
-    nb.cells = [cell, nbformat.v4.new_code_cell(body)]
-    nbformat.write(nb, str(path))
-    return path
 
 
 _GOOD = ("from visnav.experiments import figure, write_figures\n"
