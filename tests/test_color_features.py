@@ -180,3 +180,42 @@ def test_bench_opencv_baseline_agrees_with_our_gray_and_clahe_methods(method, eq
     ours = F.match(F.extract(a, method), F.extract(b, method))
     # Our luma rounds in float, OpenCV's in fixed point: a few pixels differ by one level.
     assert len(opencv_sift_pair(a, b, equalise)) == pytest.approx(len(ours), rel=0.03)
+
+
+def test_table2_paragraph_numbers_and_verdict_come_from_the_figures():
+    from visnav.experiments import features as E
+    from visnav.experiments import figure
+
+    best = F.BEST_METHOD
+
+    def figs(best_correct, precision):
+        f = {"webcam_correct_clahe": figure(1000, "matches"), "webcam_precision_clahe": figure(0.9, "fraction"),
+             f"webcam_correct_{best}": figure(best_correct, "matches"),
+             f"webcam_precision_{best}": figure(precision, "fraction"),
+             "webcam_best_over_clahe": figure(best_correct / 1000, "x")}
+        for cond, r in (("daylight", 1.4), ("night", 1.02)):
+            f[f"webcam_{cond}_best_over_clahe"] = figure(r, "x")
+            f[f"webcam_{cond}_precision_best"] = figure(0.91, "fraction")
+            f[f"webcam_{cond}_winner"] = figure(best if r > 1.1 else "clahe", "method")
+        return f
+
+    text = E.table2_paragraph(figs(1234, 0.88))
+    assert "1234 correct matches at precision 0.88" in text and "1.23x the 1000" in text
+    assert "**met**" in text and "most in daylight and least in night" in text
+    assert "falls short of 1.1x" in text and "`clahe` in night" in text
+    assert "**not met**" in E.table2_paragraph(figs(1234, 0.7))  # precision below 0.8
+    assert "**not met**" in E.table2_paragraph(figs(1050, 0.95))  # 1.05x
+
+
+def test_cli_theta_auto_calibrates_and_bad_theta_is_one_line(tmp_path, capsys):
+    from visnav.cli import main
+    from visnav.image import save_png
+
+    a = _rgb((120, 160), seed=31)
+    save_png(tmp_path / "a.png", a)
+    assert main(["match", str(tmp_path / "a.png"), str(tmp_path / "a.png"), "--space",
+                 "robust_invariant", "--theta", "auto"]) == 0
+    assert "calibrated on the inputs" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["match", str(tmp_path / "a.png"), str(tmp_path / "a.png"), "--theta", "north"])
+    assert exc.value.code != 0 and "degrees or 'auto'" in capsys.readouterr().err

@@ -34,6 +34,18 @@ def _size(text: str) -> tuple[int, int]:
     return rows, cols
 
 
+def _theta(text: str):
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an angle in degrees or 'auto', got {text!r}") from None
+    if value != value or value in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite angle in degrees, got {text!r}")
+    return value
+
+
 def add_parser(sub) -> argparse.ArgumentParser:
     from visnav.features import BEST_METHOD, METHODS
     from visnav.image import MAX_IMAGE_PIXELS
@@ -53,8 +65,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="image / descriptor features are computed on: best (the recommended "
                         f"method across lighting, now {BEST_METHOD}), "
                         + ", ".join(METHODS) + " (default: gray)")
-    p.add_argument("--theta", type=float, default=43.58, metavar="DEG",
-                   help="invariant direction for the chromaticity methods (default: 43.58)")
+    p.add_argument("--theta", type=_theta, default=43.58, metavar="DEG|auto",
+                   help="invariant direction for the chromaticity methods, degrees, or auto: "
+                        "calibrated on the two inputs by least entropy (default: 43.58, which "
+                        "beat the entropy calibration on the training scenes)")
     p.add_argument("--mask-path", action="store_true",
                    help="keep only keypoints on the detected path (ground plane)")
     p.add_argument("--ratio", type=float, default=0.8, help="Lowe's ratio (default: 0.8)")
@@ -125,6 +139,14 @@ def run(args) -> int:
         raise ValueError(f"--ratio must be in (0, 1], got {args.ratio}")
     if args.window is not None and not args.window > 0:
         raise ValueError(f"--window must be > 0 pixels, got {args.window}")
+    if args.theta == "auto":
+        from visnav.color import calibrate_angle
+        from visnav.image import load_rgb
+
+        est = calibrate_angle([load_rgb(args.image1), load_rgb(args.image2)], n_bootstrap=0, rng=0)
+        args.theta = est.theta_deg
+        print(f"visnav match: note: invariant direction calibrated on the inputs: "
+              f"{est.theta_deg:.1f} degrees", file=sys.stderr)
     if not np.isfinite(args.theta):
         raise ValueError(f"--theta must be a finite angle in degrees, got {args.theta}")
     kp1, sx1, sy1 = _prepare(args.image1, args)
