@@ -74,6 +74,8 @@ __all__ = [
     "TRAIN_SYNTH_SEED",
     "TUNE_GRIDS",
     "KMEANS_REF_GRID",
+    "TRAIN_AUGMENTATIONS",
+    "augment_item",
     "ablation_table",
     "kmeans_references",
     "build_road_model",
@@ -696,12 +698,47 @@ def cell_labels(item: Item, cell: int = 4) -> np.ndarray:
     return out
 
 
-def _fit(items: list[Item], seed: int = 0, fast: bool = False) -> segment.RoadModel:
+#: Augmented copies of each training frame (chosen by :func:`sequence_holdout` on the
+#: training split: 2 copies raised the cross-sequence IoU on 0016E5 from 0.73 to 0.77 and
+#: left 0001TP at 0.66).
+TRAIN_AUGMENTATIONS = 2
+
+
+def augment_item(item: Item, rng: np.random.Generator) -> Item:
+    """A training frame as another camera might see it: mirrored (half the time), a lower
+    strip stretched to the frame (half the time: a wider field of view, aspect 1.8-3.3),
+    per-channel gains of 0.75-1.3 times an exposure of 0.6-1.5 and a gamma of 0.7-1.4.
+    Truth and validity follow the same geometry."""
+    import cv2
+
+    rgb, t = item.rgb, item.truth
+    v = np.ones_like(t) if item.valid is None else item.valid
+    h, w = t.shape
+    if rng.random() < 0.5:
+        rgb, t, v = rgb[:, ::-1], t[:, ::-1], v[:, ::-1]
+    if rng.random() < 0.5:
+        sh = max(h // 4, min(h, int(round(w / rng.uniform(1.8, 3.3)))))
+        r0 = h - sh - int(rng.integers(0, max(1, (h - sh) // 3 + 1)))
+        rgb, t, v = (cv2.resize(np.ascontiguousarray(a[r0:r0 + sh]), (w, h), interpolation=interp)
+                     for a, interp in ((rgb, cv2.INTER_LINEAR), (t.view(np.uint8), cv2.INTER_NEAREST),
+                                       (v.view(np.uint8), cv2.INTER_NEAREST)))
+        t, v = t > 0, v > 0
+    gain = rng.uniform(0.75, 1.3, 3) * rng.uniform(0.6, 1.5)
+    f = np.clip((rgb.astype(np.float32) / 255.0) ** rng.uniform(0.7, 1.4) * gain.astype(np.float32), 0.0, 1.0)
+    return Item(item.set, item.name + "_aug", np.round(f * 255).astype(np.uint8),
+                np.ascontiguousarray(t), np.ascontiguousarray(v), item.split)
+
+
+def _fit(items: list[Item], seed: int = 0, fast: bool = False,
+         n_aug: int = TRAIN_AUGMENTATIONS) -> segment.RoadModel:
     cell = 4
-    feats = [segment.road_features(it.rgb, cell=cell) for it in items]
-    labels = [cell_labels(it, cell) for it in items]
+    rng = np.random.default_rng(seed)
+    everything = list(items) + [augment_item(it, rng) for it in items for _ in range(n_aug)]
+    feats = [segment.road_features(it.rgb, cell=cell) for it in everything]
+    labels = [cell_labels(it, cell) for it in everything]
     info = {"command": "python -m visnav.experiments.path_detection train",
             "train_sets": sorted({it.set for it in items}), "train_frames": len(items),
+            "augmented_copies": int(n_aug),
             "camvid_sequences": list(TRAIN_CAMVID_SEQUENCES), "synth_seed": TRAIN_SYNTH_SEED,
             "seed": int(seed)}
     return segment.fit_road_model(feats, labels, seed=seed, cell=cell, max_iter=5 if fast else 40, info=info)
