@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from visnav import color, motion, segment
-from visnav.benchmarks import color as bcolor
+from visnav import baselines as bcolor
 from visnav.benchmarks import motion as bmotion
 from visnav.benchmarks import segment as bsegment
 

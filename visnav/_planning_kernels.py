@@ -24,6 +24,25 @@ import math
 import numpy as np
 from numba import njit
 
+__all__ = [
+    "SQRT2",
+    "ASTAR_BYTES_PER_CELL",
+    "INF",
+    "DROW",
+    "DCOL",
+    "HALF_LENGTH",
+    "step_cost",
+    "octile",
+    "grow",
+    "astar",
+    "dstar_update_vertex",
+    "dstar_compute",
+    "best_rhs",
+    "dstar_cells_changed",
+    "dstar_rekey",
+    "dstar_extract",
+]
+
 SQRT2 = math.sqrt(2.0)
 
 #: Bytes of A* search state per cell: g (float64), heap position (int32), parent step (uint8).

@@ -18,6 +18,15 @@ from typing import Any, Callable
 
 import numpy as np
 
+__all__ = [
+    "Case",
+    "rss_mb",
+    "time_call",
+    "run_cases",
+    "collect",
+    "single_thread",
+]
+
 
 @dataclass(frozen=True)
 class Case:

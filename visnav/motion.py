@@ -66,6 +66,8 @@ __all__ = [
     "phase_motion",
     "flow_motion",
     "feature_motion",
+    "Estimator",
+    "estimator",
     "estimate_motion",
     "estimate_trajectory",
     "integrate_increments",
@@ -802,8 +804,13 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
 
 
 @dataclass
-class _Estimator:
-    """Per-sequence state: each frame is prepared once and compared with the last."""
+class Estimator:
+    """One motion estimator on one camera, from :func:`estimator`.
+
+    Each frame is prepared once (:meth:`prepare`: the image in the chosen space, its
+    top-down view or keypoints) and two prepared frames are compared (:meth:`between`),
+    so a sequence pays each frame's preparation once.
+    """
 
     method: str
     space: str
@@ -832,8 +839,26 @@ class _Estimator:
         return _feature_between(a, b, self.ctx, **{k: v for k, v in o.items() if k != "contrast_threshold"})
 
 
-def _estimator(method: str, space: str, camera: Any, grid: GroundGrid | None,
-               options: dict[str, Any]) -> _Estimator:
+def estimator(method: str, space: str, camera: Any, grid: GroundGrid | None,
+               options: dict[str, Any]) -> Estimator:
+    """The estimator :func:`estimate_motion` and :func:`estimate_trajectory` use.
+
+    Parameters
+    ----------
+    method : str
+        One of :data:`METHODS`.
+    space : str
+        Image space the frames are compared in (see :func:`prepare_image`).
+    camera : visnav.geometry.Camera
+    grid : GroundGrid, optional
+        Ground region (default :func:`visnav.geometry.ground_grid`).
+    options : dict
+        The method's keyword options.
+
+    Returns
+    -------
+    Estimator
+    """
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     if space not in SPACES:
@@ -859,7 +884,7 @@ def _estimator(method: str, space: str, camera: Any, grid: GroundGrid | None,
         if opts["preset"] not in _DIS_PRESETS:
             raise ValueError(f"preset must be one of {', '.join(_DIS_PRESETS)}, got {opts['preset']!r}")
         opts["step_px"] = check_int(opts["step_px"], "step_px", minimum=1)
-    return _Estimator(method, space, ctx, opts)
+    return Estimator(method, space, ctx, opts)
 
 
 def _pair(method: str, prev: np.ndarray, curr: np.ndarray, camera: Any, space: str,
@@ -868,7 +893,7 @@ def _pair(method: str, prev: np.ndarray, curr: np.ndarray, camera: Any, space: s
     if method == "epipolar":
         traj = estimate_trajectory([prev, curr], camera, "epipolar", space, **options)
         return traj.estimates[0]
-    est = _estimator(method, space, camera, grid, options)
+    est = estimator(method, space, camera, grid, options)
     a = est.prepare(prev, mask_prev, "prev")
     b = est.prepare(curr, mask_curr, "curr")
     return est.between(a, b)
@@ -986,7 +1011,7 @@ def estimate_trajectory(
     """
     if method == "epipolar":
         return _epipolar_trajectory(frames, camera, space, progress, options)
-    est = _estimator(method, space, camera, grid, options)
+    est = estimator(method, space, camera, grid, options)
     mask_iter = iter(masks) if masks is not None else None
     estimates: list[MotionEstimate] = []
     prev_state = None

@@ -29,6 +29,13 @@ import numpy as np
 from visnav import features
 from visnav.bench import Case
 
+__all__ = [
+    "trapezoid",
+    "bf_ratio_match",
+    "opencv_sift_pair",
+    "cases",
+]
+
 
 def _pair(quick: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from visnav import datasets

@@ -20,6 +20,16 @@ import numpy as np
 from visnav.bench import Case, rss_mb
 from visnav.io import open_source, write_video
 
+__all__ = [
+    "SHAPE",
+    "moving_texture",
+    "opencv_read_all",
+    "opencv_count",
+    "stream_count",
+    "stream_rss",
+    "cases",
+]
+
 #: Size of the generated frames (rows, cols): small, so a 10,000-frame video writes in a second.
 SHAPE = (48, 64)
 

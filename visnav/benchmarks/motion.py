@@ -36,6 +36,16 @@ import numpy as np
 from visnav import geometry, motion
 from visnav.bench import Case
 
+__all__ = [
+    "naive_sad_blocks",
+    "DirectBlockMatcher",
+    "direct_phase",
+    "CAR_FRAME",
+    "car_pair",
+    "opencv_essential_step",
+    "cases",
+]
+
 
 def _pair() -> tuple[np.ndarray, np.ndarray, object]:
     from visnav import synth
@@ -174,8 +184,8 @@ def _farneback_frame(est, prev_img, frame):
     vv, uu = vv * 8 + 4, uu * 8 + 4
     uv0 = np.c_[uu, vv].astype(float)
     uv1 = uv0 + flow[vv, uu]
-    p = motion._pixels_to_ground(est.ctx.H, uv0)
-    q = motion._pixels_to_ground(est.ctx.H, uv1)
+    p = geometry.apply_homography(est.ctx.H, uv0)[0]
+    q = geometry.apply_homography(est.ctx.H, uv1)[0]
     return motion.fit_se2_ransac(p, q, threshold_m=2 * est.ctx.grid.m_per_cell)
 
 
@@ -185,8 +195,8 @@ def _full_frame_sift(prev_kp, frame, est):
     img = motion.prepare_image(frame, "gray")
     kp = features.detect_and_describe(np.clip(img * 255 + 0.5, 0, 255).astype(np.uint8))
     mt = features.match(prev_kp, kp, ratio=0.8)
-    p = motion._pixels_to_ground(est.ctx.H, np.asarray(mt.xy1, float))
-    q = motion._pixels_to_ground(est.ctx.H, np.asarray(mt.xy2, float))
+    p = geometry.apply_homography(est.ctx.H, np.asarray(mt.xy1, float))[0]
+    q = geometry.apply_homography(est.ctx.H, np.asarray(mt.xy2, float))[0]
     ok = np.all(np.isfinite(p), 1) & np.all(np.isfinite(q), 1)
     if ok.sum() < 2:
         return None
@@ -293,7 +303,7 @@ def cases(quick: bool = False) -> list[Case]:
     spaces = ("gray",) if quick else ("gray", "invariant")
     for space in spaces:
         for method in motion.TOPDOWN_METHODS:
-            est = motion._estimator(method, space, cam, None, {})
+            est = motion.estimator(method, space, cam, None, {})
             prev = est.prepare(a, None, "prev")
             func = (lambda e=est, p=prev: _per_frame(e, p, b))
             baseline, bname, target = None, "", None
@@ -325,7 +335,7 @@ def cases(quick: bool = False) -> list[Case]:
                             baseline, bname, target_ms=target, **accuracy))
     ca, cb, ccam = car_pair()
     w, h = CAR_FRAME
-    blk = motion._estimator("block", "gray", ccam, None, {"max_step_m": 2.0})
+    blk = motion.estimator("block", "gray", ccam, None, {"max_step_m": 2.0})
     prev = blk.prepare(ca, None, "prev")
     out.append(Case("motion", f"block (gray), ms per {w}x{h} frame, one core",
                     _one_core(lambda: _per_frame(blk, prev, cb))))

@@ -32,6 +32,13 @@ import numpy as np
 from visnav import planning
 from visnav.bench import Case
 
+__all__ = [
+    "BLOCK_AHEAD",
+    "scene",
+    "random_grid",
+    "cases",
+]
+
 #: Steps along the current path at which the benchmark's 5x5 block appears.
 BLOCK_AHEAD = 25
 

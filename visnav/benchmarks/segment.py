@@ -16,8 +16,14 @@ import numpy as np
 
 from visnav import segment
 from visnav.bench import Case
-from visnav.benchmarks.color import numpy_l2, numpy_log_chroma
+from visnav.baselines import numpy_l2, numpy_log_chroma
 from visnav.color import THESIS_THETA_DEG
+
+__all__ = [
+    "plain_detect_path",
+    "opencv_cost_map",
+    "cases",
+]
 
 
 def _frame(quick: bool) -> np.ndarray:
@@ -43,7 +49,7 @@ def plain_detect_path(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG, k: f
     """The thesis detector as a user would write it with numpy and OpenCV: the baseline.
 
     float32 L2 and log-chromaticity images from 256-entry lookup tables
-    (:mod:`visnav.benchmarks.color`), seed statistics by ``cv2.meanStdDev``, the two band
+    (:mod:`visnav.baselines`), seed statistics by ``cv2.meanStdDev``, the two band
     tests by ``cv2.inRange``, the blob by ``cv2.connectedComponentsWithStats``
     (8-connected). Returns the (H, W) bool path mask of a uint8 frame; same seed region
     (bottom-centre rectangle) and rules as :func:`visnav.segment.detect_path` with its

@@ -24,6 +24,17 @@ import numpy as np
 from visnav import se2, slam
 from visnav.bench import Case
 
+__all__ = [
+    "N_LANDMARKS",
+    "LoopParticle",
+    "particles_from",
+    "loop_step",
+    "dense_step",
+    "dense_state",
+    "big_map",
+    "cases",
+]
+
 N_LANDMARKS = 50
 
 

@@ -17,6 +17,11 @@ from visnav.geometry import default_camera
 from visnav.synth import Lighting, Sensor, make_world, reflectance, render_frame, render_sequence, trajectory
 from visnav.synth.render import _camera_rays, _cell_maps
 
+__all__ = [
+    "per_pixel_spectral",
+    "cases",
+]
+
 
 def per_pixel_spectral(world, pose, camera, lighting, sensor, chunk: int = 8192) -> np.ndarray:
     """Direct spectral rendering of the ground pixels: the slow reference, (H, W, 3) float32."""

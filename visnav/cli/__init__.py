@@ -23,6 +23,13 @@ import os
 import signal
 import sys
 
+__all__ = [
+    "COMMANDS",
+    "CommandError",
+    "build_parser",
+    "main",
+]
+
 # Sub-command modules, in the order ``visnav --help`` lists them.
 COMMANDS = [
     "reproduce",

@@ -12,6 +12,13 @@ import argparse
 import sys
 from typing import Iterable, Iterator, TypeVar
 
+__all__ = [
+    "PROGRESS_MIN_FRAMES",
+    "add_source_arguments",
+    "open_from_args",
+    "progress",
+]
+
 T = TypeVar("T")
 
 #: Inputs with at least this many frames get a progress display.

@@ -8,6 +8,12 @@ import sys
 from visnav import bench
 from visnav._io import write_json
 
+__all__ = [
+    "add_parser",
+    "run",
+    "with_pd_opts",
+]
+
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="time each stage against a same-run baseline")

@@ -41,6 +41,13 @@ import numpy as np
 from visnav.cli import EXIT_STATUSES, CommandError, describe_error
 from visnav.cli._sources import add_source_arguments, open_from_args, progress
 
+__all__ = [
+    "BEST_METHOD",
+    "METHODS",
+    "add_parser",
+    "run",
+]
+
 # The names only (segment imports OpenCV and numba lazily enough to keep --help quick).
 METHODS = ("best", "learned", "invariant", "color", "kmeans", "likelihood", "trapezoid", "random_walker")
 BEST_METHOD = "learned"

@@ -20,6 +20,11 @@ from visnav.cli import EXIT_STATUSES, CommandError
 #: 100 bytes of memory per pixel.
 MAX_FEATURE_PIXELS = 2048 * 2048
 
+__all__ = [
+    "add_parser",
+    "run",
+]
+
 
 def _size(text: str) -> tuple[int, int]:
     try:

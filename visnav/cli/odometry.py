@@ -33,6 +33,12 @@ from visnav.cli import EXIT_STATUSES
 #: Largest view map, in cells (8192 x 8192 float32 sums and counts: 512 MiB).
 MAX_MAP_CELLS = 8192 * 8192
 
+__all__ = [
+    "CAMERA_KEYS",
+    "add_parser",
+    "run",
+]
+
 #: Keys of a camera.json (pitch_deg, width, height and height_m may be left out).
 CAMERA_KEYS = ("fx", "fy", "cx", "cy", "height_m", "pitch_deg", "width", "height")
 

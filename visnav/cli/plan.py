@@ -23,6 +23,11 @@ from visnav.cli import EXIT_STATUSES, CommandError
 #: Largest map planned on, in cells (2048 x 2048): memory and time grow with the cells.
 MAX_PLAN_CELLS = 2048 * 2048
 
+__all__ = [
+    "add_parser",
+    "run",
+]
+
 _WHY = {
     "start_blocked": "the start cell is blocked",
     "goal_blocked": "the goal cell is blocked",

@@ -8,6 +8,11 @@ import sys
 
 from visnav.cli import CommandError
 
+__all__ = [
+    "add_parser",
+    "run",
+]
+
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(

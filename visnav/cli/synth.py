@@ -40,6 +40,11 @@ def _remove_old_run(out: Path) -> int:
                     n += 1
     return n
 
+__all__ = [
+    "add_parser",
+    "run",
+]
+
 
 def add_parser(sub) -> argparse.ArgumentParser:
     """Register ``visnav synth`` and its options."""

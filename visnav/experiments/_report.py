@@ -16,6 +16,11 @@ from typing import Any
 
 from visnav._io import write_json
 
+__all__ = [
+    "figure",
+    "write_figures",
+]
+
 
 def figure(value: Any, unit: str = "", thesis: Any = None, note: str = "") -> dict:
     """One key figure: the measured ``value``, its ``unit``, the thesis's number or None."""

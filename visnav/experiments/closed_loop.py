@@ -45,6 +45,22 @@ from visnav._checks import check_int, check_positive
 from visnav.experiments._report import figure
 from visnav.mapping import ViewMap
 
+__all__ = [
+    "PIPELINES",
+    "LoopConfig",
+    "LoopRun",
+    "point_along",
+    "shortest_on_path_m",
+    "PlanningGrid",
+    "run_loop",
+    "worlds",
+    "run_many",
+    "wilson_interval",
+    "summary",
+    "key_figures",
+    "plot_run",
+]
+
 PIPELINES = ("invariant", "color", "likelihood", "best")
 _DETECTORS = {"invariant": segment.detect_path, "color": segment.detect_path_color,
               "best": lambda rgb, **kw: segment.detect(rgb, "best", **kw),

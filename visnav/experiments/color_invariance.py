@@ -19,6 +19,19 @@ from visnav.bench import time_call
 from visnav.experiments._report import figure
 from visnav.image import resize_to_working
 
+__all__ = [
+    "THESIS_MS_PER_FRAME",
+    "ShadowBands",
+    "shadow_bands",
+    "shadow_contrast",
+    "load_shadow_photos",
+    "figure_models",
+    "contrast_table",
+    "calibration_table",
+    "timing_table",
+    "key_figures",
+]
+
 THESIS_MS_PER_FRAME = 15.6  # thesis 3.2: 0.0156 s per 240x320 frame for color invariance
 
 
@@ -140,7 +153,7 @@ def calibration_table(samples, band_px: int = 8, gap_px: int = 2, n_bootstrap: i
 def timing_table(samples, theta_deg: float, repeats: int = 15) -> pd.DataFrame:
     """Median time per 240x320 frame of each model and of the whole stage, beside the
     same formulas in float32 numpy with lookup tables, timed in the same run."""
-    from visnav.benchmarks.color import numpy_l2, numpy_log_chroma, numpy_stage
+    from visnav.baselines import numpy_l2, numpy_log_chroma, numpy_stage
 
     frame = resize_to_working(samples[0].image)
     cv2.setNumThreads(1)

@@ -46,6 +46,26 @@ from visnav.geometry import Camera
 from visnav.mapping import ViewMap
 from visnav.metrics.trajectory import map_iou, trajectory_errors
 
+__all__ = [
+    "THESIS_NOTE",
+    "KITTI_HEIGHT_M",
+    "Drive",
+    "detect_masks",
+    "synthetic_sequence",
+    "kitti_sequence",
+    "Run",
+    "run_method",
+    "truth_map",
+    "run_all",
+    "score_table",
+    "figure_paths",
+    "figure_maps",
+    "figure_frames",
+    "cost_view_map",
+    "figure_cost_map",
+    "key_figures",
+]
+
 THESIS_NOTE = ("the thesis shows this only as a picture (Figs 12-16) compared by eye with "
                "Google Earth, and gives no number")
 

@@ -35,6 +35,30 @@ from visnav import se2, slam
 from visnav.experiments import simulation
 from visnav.experiments._report import figure
 
+__all__ = [
+    "PATHS",
+    "OBSERVATIONS",
+    "Setting",
+    "Run",
+    "true_path",
+    "run_one",
+    "seed_table",
+    "mean_ci",
+    "summary_table",
+    "particle_sweep",
+    "noise_sweep",
+    "figure_paths",
+    "figure_sweeps",
+    "key_figures",
+    "KeypointTracks",
+    "track_keypoints",
+    "keypoint_slam",
+    "keypoint_runs",
+    "keypoint_table",
+    "figure_keypoints",
+    "keypoint_figures",
+]
+
 PATHS = ("straight", "curved", "loop", "s_curve", "synth_winding")
 OBSERVATIONS = ("multilateration", "landmarks")
 

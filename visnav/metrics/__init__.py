@@ -1,5 +1,59 @@
 """Scores against truth: masks (SAD, IoU, F1, Q), matches, trajectories and maps."""
 
-from visnav.metrics.masks import *  # noqa: F401,F403
-from visnav.metrics.matches import *  # noqa: F401,F403
-from visnav.metrics.trajectory import *  # noqa: F401,F403
+from visnav.metrics.masks import (
+    Confusion,
+    sad,
+    confusion,
+    iou,
+    precision,
+    recall,
+    f1,
+    quality,
+    mask_scores,
+)
+from visnav.metrics.matches import (
+    MatchScore,
+    match_precision,
+    match_score,
+    repeatability,
+)
+from visnav.metrics.trajectory import (
+    TimedPoses,
+    TrajectoryErrors,
+    align_se2,
+    absolute_trajectory_error,
+    relative_pose_error,
+    end_point_drift,
+    path_length,
+    trajectory_errors,
+    map_iou,
+    associate,
+    read_trajectory,
+)
+
+__all__ = [
+    "Confusion",
+    "sad",
+    "confusion",
+    "iou",
+    "precision",
+    "recall",
+    "f1",
+    "quality",
+    "mask_scores",
+    "MatchScore",
+    "match_precision",
+    "match_score",
+    "repeatability",
+    "TimedPoses",
+    "TrajectoryErrors",
+    "align_se2",
+    "absolute_trajectory_error",
+    "relative_pose_error",
+    "end_point_drift",
+    "path_length",
+    "trajectory_errors",
+    "map_iou",
+    "associate",
+    "read_trajectory",
+]
