@@ -89,10 +89,10 @@ def test_incremental_costs_equal_a_full_rebuild():
     vm = ViewMap(cam, m_per_cell=0.05, kind="cost", chunk_cells=32)  # small chunks: the map grows often
     rng = np.random.default_rng(0)
     pose = np.zeros(3)
-    goal = pg.cell(np.array([6.0, 1.0]))
+    goal = pg.grid.cell(np.array([6.0, 1.0]))
     for step in range(12):
         vm.add(rng.random(cam.shape).astype(np.float32), pose)
-        here = pg.cell(pose[:2])
+        here = pg.grid.cell(pose[:2])
         cells, costs = pg.refresh(vm, here, goal)
         full = pg.costs_from(vm)
         r0, c0 = here

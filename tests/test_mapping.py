@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from visnav.geometry import default_camera, ground_to_image
-from visnav.mapping import ViewMap, view_extent
+from visnav.mapping import ViewMap, WorldGrid, view_extent
 from visnav.metrics.trajectory import map_iou
 
 CAM = default_camera()
@@ -170,3 +170,45 @@ def test_map_iou_error_resolution():
 def test_map_iou_error_not_a_map():
     with pytest.raises(ValueError, match="must be a map"):
         map_iou(np.zeros((3, 3)), np.zeros((3, 3)))
+
+
+@pytest.mark.parametrize("kind", ["binary", "cost"])
+def test_world_grid_resample_is_the_nearest_view_map_cell(kind):
+    vm = ViewMap(CAM, m_per_cell=0.05, kind=kind)
+    vm.add(_strip_mask(), (0.0, 0.0, 0.3))
+    vm.add(_strip_mask().astype(np.float32) * 0.7, (0.4, 0.1, 0.5))
+    # A coarser grid, offset so that no cell centre is equidistant from two map cells.
+    grid = WorldGrid((-0.987, 6.013, -2.991, 3.009), 0.1)
+    values, seen = grid.resample(vm)
+    assert values.shape == seen.shape == grid.shape == (60, 70)
+    # Reference: brute-force nearest view-map cell centre of every grid cell centre.
+    rows, cols = vm.shape
+    rc = np.stack(np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij"), -1).reshape(-1, 2)
+    centres_vm = vm.cell_to_world(rc)
+    pts = grid.xy(np.stack(np.meshgrid(np.arange(60), np.arange(70), indexing="ij"), -1).reshape(-1, 2))
+    d = np.abs(pts[:, None, 0] - centres_vm[None, :, 0]) + np.abs(pts[:, None, 1] - centres_vm[None, :, 1])
+    near = rc[np.argmin(d, axis=1)]
+    x0, x1, y0, y1 = vm.bounds_m
+    inside = (pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 1] > y0) & (pts[:, 1] < y1)
+    want_seen = np.where(inside, vm.observed[near[:, 0], near[:, 1]], False)
+    want = np.where(want_seen, vm.grid[near[:, 0], near[:, 1]], 0).astype(np.float32)
+    assert 50 < want_seen.sum() < want_seen.size
+    np.testing.assert_array_equal(seen.ravel(), want_seen)
+    np.testing.assert_allclose(values.ravel(), want, atol=1e-6)
+    # A block of the grid samples the same as the whole grid there.
+    bv, bs = grid.resample(vm, slice(10, 20), slice(5, 9))
+    np.testing.assert_array_equal(bs, seen[10:20, 5:9])
+
+
+def test_world_grid_cells_and_errors():
+    grid = WorldGrid((0.0, 2.0, -1.0, 1.0), 0.5)
+    assert grid.shape == (4, 4)
+    assert grid.cell((0.1, 0.9)) == (0, 0) and grid.cell((1.9, -0.9)) == (3, 3)
+    assert grid.cell((-5.0, 5.0)) == (0, 0)  # clamped
+    np.testing.assert_allclose(grid.xy([[0, 0], [3, 3]]), [[0.25, 0.75], [1.75, -0.75]])
+    rows, cols = grid.cells_in((0.6, 1.1, -0.2, 0.2))
+    assert rows.start <= 1 and rows.stop >= 3 and cols.start <= 1 and cols.stop >= 3
+    with pytest.raises(ValueError, match="x_max > x_min"):
+        WorldGrid((1.0, 0.0, 0.0, 1.0), 0.1)
+    with pytest.raises(ValueError, match="m_per_cell"):
+        WorldGrid((0.0, 1.0, 0.0, 1.0), 0.0)

@@ -27,7 +27,7 @@ import numpy as np
 from visnav._checks import check_int, check_positive
 from visnav.geometry import Camera, GroundGrid, ground_grid, horizon_row, image_to_ground, warp_to_ground
 
-__all__ = ["ViewMap", "view_extent"]
+__all__ = ["ViewMap", "WorldGrid", "view_extent"]
 
 
 def view_extent(camera: Camera, max_range_m: float | None = None) -> tuple[float, float, float, float]:
@@ -327,3 +327,75 @@ class ViewMap:
         if n != len(P):
             raise ValueError(f"got {n} observations for {len(P)} poses")
         return self
+
+
+class WorldGrid:
+    """A fixed grid of cells in the world frame, onto which a :class:`ViewMap` is resampled
+    for planning.
+
+    Row 0 lies at the largest ``y`` and column 0 at the smallest ``x`` (north-up, as the
+    view map), so cell ``(r, c)`` has its centre at ``x = x_min + (c + 0.5) m`` and
+    ``y = y_max - (r + 0.5) m``. Unlike the view map the grid never grows: a planner's
+    cells keep their meaning for a whole drive.
+
+    Parameters
+    ----------
+    extent_m : (x_min, x_max, y_min, y_max)
+        World rectangle to cover, metres; the grid may overhang it by less than a cell.
+    m_per_cell : float
+        Cell size, metres.
+    """
+
+    def __init__(self, extent_m: tuple[float, float, float, float], m_per_cell: float):
+        x0, x1, y0, y1 = (float(v) for v in extent_m)
+        if not all(math.isfinite(v) for v in (x0, x1, y0, y1)) or not (x1 > x0 and y1 > y0):
+            raise ValueError(f"extent_m must be finite with x_max > x_min and y_max > y_min, got {extent_m!r}")
+        self.m_per_cell = check_positive(m_per_cell, "m_per_cell")
+        self.x0, self.y1 = x0, y1
+        self.shape = (int(math.ceil((y1 - y0) / self.m_per_cell)), int(math.ceil((x1 - x0) / self.m_per_cell)))
+
+    def cell(self, xy: Any) -> tuple[int, int]:
+        """The ``(row, col)`` of the cell holding world point ``xy``, clamped to the grid."""
+        m = self.m_per_cell
+        r = int(math.floor((self.y1 - float(xy[1])) / m))
+        c = int(math.floor((float(xy[0]) - self.x0) / m))
+        return (min(max(r, 0), self.shape[0] - 1), min(max(c, 0), self.shape[1] - 1))
+
+    def xy(self, cells: Any) -> np.ndarray:
+        """World ``(x, y)`` (K, 2) of the centres of cells ``(row, col)`` (K, 2)."""
+        cells = np.asarray(cells, float).reshape(-1, 2)
+        m = self.m_per_cell
+        return np.stack([self.x0 + (cells[:, 1] + 0.5) * m, self.y1 - (cells[:, 0] + 0.5) * m], 1)
+
+    def cells_in(self, rect_m: tuple[float, float, float, float]) -> tuple[slice, slice]:
+        """Rows and columns of the cells whose centres may fall in a world rectangle
+        ``(x_min, x_max, y_min, y_max)`` (one cell of slack on each side)."""
+        x0, x1, y0, y1 = rect_m
+        m = self.m_per_cell
+        r0 = max(0, int(math.floor((self.y1 - y1) / m)) - 1)
+        r1 = min(self.shape[0], int(math.ceil((self.y1 - y0) / m)) + 1)
+        c0 = max(0, int(math.floor((x0 - self.x0) / m)) - 1)
+        c1 = min(self.shape[1], int(math.ceil((x1 - self.x0) / m)) + 1)
+        return slice(r0, max(r0, r1)), slice(c0, max(c0, c1))
+
+    def resample(self, view_map: ViewMap, rows: slice = slice(None), cols: slice = slice(None)
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """The view map at the centres of a block of cells (nearest view-map cell).
+
+        Parameters
+        ----------
+        view_map : ViewMap
+        rows, cols : slice
+            The block (default: the whole grid).
+
+        Returns
+        -------
+        values : (R, C) float32
+            The map there (1 / 0 for a binary map, the mean for a cost map), 0 where unseen.
+        seen : (R, C) bool
+            Whether that view-map cell was observed.
+        """
+        rr, cc = np.meshgrid(np.arange(*rows.indices(self.shape[0])), np.arange(*cols.indices(self.shape[1])),
+                             indexing="ij")
+        values, seen = view_map.sample(self.xy(np.stack([rr.ravel(), cc.ravel()], axis=1)))
+        return values.reshape(rr.shape), seen.reshape(rr.shape)

@@ -29,6 +29,14 @@ from visnav.bench import Case
 from visnav.experiments.closed_loop import LoopConfig, PlanningGrid
 from visnav.mapping import ViewMap
 
+__all__ = [
+    "band_mask",
+    "s_bend",
+    "Drive",
+    "first_and_last",
+    "cases",
+]
+
 
 def band_mask(camera, half_width_m: float = 0.8) -> np.ndarray:
     """(H, W) bool: the pixels whose ground point lies within ``half_width_m`` of the robot's axis."""
@@ -65,9 +73,9 @@ class Drive:
         self.cfg = LoopConfig(margin_m=5.0)
         goal = self.poses[-1, :2]
         self.pg = PlanningGrid(np.zeros(2), goal, self.cfg)
-        self.goal_cell = self.pg.cell(goal)
+        self.goal_cell = self.pg.grid.cell(goal)
         self.vm = ViewMap(self.camera, m_per_cell=self.cfg.plan_m_per_cell / 2, kind="cost")
-        self.planner = planning.DStarLite(planning.Grid(self.pg.cost.copy()), self.pg.cell(np.zeros(2)),
+        self.planner = planning.DStarLite(planning.Grid(self.pg.cost.copy()), self.pg.grid.cell(np.zeros(2)),
                                           self.goal_cell)
         self.horizon = int(math.ceil(3 * self.cfg.lookahead_m / self.cfg.plan_m_per_cell)) + 4
         self.incremental = incremental
@@ -78,7 +86,7 @@ class Drive:
         pose = self.poses[self.t]
         self.t += 1
         self.vm.add(self.mask, pose)
-        here = self.pg.cell(pose[:2])
+        here = self.pg.grid.cell(pose[:2])
         if self.incremental:
             cells, costs = self.pg.refresh(self.vm, here, self.goal_cell)
         else:
@@ -120,7 +128,7 @@ def cases(quick: bool = False) -> list[Case]:
     full.run(n - 30)
     full.incremental = False  # the same state, from here on rebuilt from the whole map
     return [Case(
-        "loop", f"loop step after {n - 30} steps (map + D* Lite; {ours.pg.shape[0]}x{ours.pg.shape[1]} grid)",
+        "loop", f"loop step after {n - 30} steps (map + D* Lite; {ours.pg.grid.shape[0]}x{ours.pg.grid.shape[1]} grid)",
         ours.step, full.step, "planning cost rebuilt from the whole map and diffed", repeats=5,
         measure=lambda: first_and_last(n, min(100, n // 4)),
         limits=None if quick else {"last_100_ms": 25.0, "last_over_first": 1.1},

@@ -43,7 +43,7 @@ import pandas as pd
 from visnav import geometry, motion, planning, se2, segment, synth
 from visnav._checks import check_int, check_positive
 from visnav.experiments._report import figure
-from visnav.mapping import ViewMap
+from visnav.mapping import ViewMap, WorldGrid
 
 __all__ = [
     "PIPELINES",
@@ -238,7 +238,8 @@ def shortest_on_path_m(world: synth.World, a_xy: np.ndarray, b_xy: np.ndarray, t
 
 
 class PlanningGrid:
-    """A fixed grid in the start frame, fed from the growing view map.
+    """The planner's costs on a fixed :class:`visnav.mapping.WorldGrid` in the start frame,
+    fed from the growing view map.
 
     The grid keeps, per cell, the cost the map implies (``base``) and the cost the
     planner was last told (``cost``: ``base`` with the robot's 3 x 3 block and the goal
@@ -250,52 +251,31 @@ class PlanningGrid:
     def __init__(self, start_xy: np.ndarray, goal_xy: np.ndarray, cfg: LoopConfig):
         lo = np.minimum(start_xy, goal_xy) - cfg.margin_m
         hi = np.maximum(start_xy, goal_xy) + cfg.margin_m
-        self.res = cfg.plan_m_per_cell
-        self.x0, self.y1 = lo[0], hi[1]
-        self.shape = (int(math.ceil((hi[1] - lo[1]) / self.res)), int(math.ceil((hi[0] - lo[0]) / self.res)))
+        self.grid = WorldGrid((lo[0], hi[0], lo[1], hi[1]), cfg.plan_m_per_cell)
         self.cfg = cfg
-        self.base = np.full(self.shape, cfg.unknown_cost)
+        self.base = np.full(self.grid.shape, cfg.unknown_cost)
         self.cost = self.base.copy()
         self._clamped = np.zeros((0, 2), np.int64)
-
-    def cell(self, xy: np.ndarray) -> tuple[int, int]:
-        r = int(math.floor((self.y1 - xy[1]) / self.res))
-        c = int(math.floor((xy[0] - self.x0) / self.res))
-        return (min(max(r, 0), self.shape[0] - 1), min(max(c, 0), self.shape[1] - 1))
-
-    def xy(self, cells: np.ndarray) -> np.ndarray:
-        cells = np.asarray(cells, float).reshape(-1, 2)
-        return np.stack([self.x0 + (cells[:, 1] + 0.5) * self.res, self.y1 - (cells[:, 0] + 0.5) * self.res], 1)
 
     def _map_costs(self, vm: ViewMap, rows: slice, cols: slice) -> np.ndarray:
         """Costs the map implies for a block of cells (the rule of :class:`LoopConfig`)."""
         cfg = self.cfg
-        rr, cc = np.mgrid[rows, cols]
-        p, seen = vm.sample(self.xy(np.stack([rr.ravel(), cc.ravel()], axis=1)))
-        out = np.full(rr.size, cfg.unknown_cost)
-        p = p[seen].astype(np.float64)
-        out[seen] = np.where(p < cfg.block_below, np.inf, 1.0 + cfg.path_gain * (1.0 - p))
-        return out.reshape(rr.shape)
+        p, seen = self.grid.resample(vm, rows, cols)
+        out = np.full(p.shape, cfg.unknown_cost)
+        q = p[seen].astype(np.float64)
+        out[seen] = np.where(q < cfg.block_below, np.inf, 1.0 + cfg.path_gain * (1.0 - q))
+        return out
 
     def costs_from(self, vm: ViewMap) -> np.ndarray:
         """The map's costs for the whole grid, rebuilt from scratch (the reference for
         :meth:`refresh`; O(grid size))."""
         if vm.frames == 0:
-            return np.full(self.shape, self.cfg.unknown_cost)
-        return self._map_costs(vm, slice(0, self.shape[0]), slice(0, self.shape[1]))
-
-    def _block(self, rect_m) -> tuple[slice, slice]:
-        """Rows and columns of the cells whose centres may fall in a world rectangle."""
-        x0, x1, y0, y1 = rect_m
-        r0 = max(0, int(math.floor((self.y1 - y1) / self.res)) - 1)
-        r1 = min(self.shape[0], int(math.ceil((self.y1 - y0) / self.res)) + 1)
-        c0 = max(0, int(math.floor((x0 - self.x0) / self.res)) - 1)
-        c1 = min(self.shape[1], int(math.ceil((x1 - self.x0) / self.res)) + 1)
-        return slice(r0, max(r0, r1)), slice(c0, max(c0, c1))
+            return np.full(self.grid.shape, self.cfg.unknown_cost)
+        return self._map_costs(vm, slice(0, self.grid.shape[0]), slice(0, self.grid.shape[1]))
 
     def _clamp_cells(self, here: tuple[int, int], goal: tuple[int, int]) -> np.ndarray:
         r0, c0 = here
-        rr, cc = np.mgrid[max(r0 - 1, 0):min(r0 + 2, self.shape[0]), max(c0 - 1, 0):min(c0 + 2, self.shape[1])]
+        rr, cc = np.mgrid[max(r0 - 1, 0):min(r0 + 2, self.grid.shape[0]), max(c0 - 1, 0):min(c0 + 2, self.grid.shape[1])]
         return np.concatenate([np.stack([rr.ravel(), cc.ravel()], axis=1), np.array([goal])])
 
     def refresh(self, vm: ViewMap, here: tuple[int, int], goal: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -305,13 +285,13 @@ class PlanningGrid:
         dearer than an unseen cell: the planner must be able to leave it.
         """
         if vm.frames and vm.dirty_m is not None:
-            rows, cols = self._block(vm.dirty_m)
+            rows, cols = self.grid.cells_in(vm.dirty_m)
             if rows.stop > rows.start and cols.stop > cols.start:
                 self.base[rows, cols] = self._map_costs(vm, rows, cols)
         else:
             rows = cols = slice(0, 0)
         clamp = self._clamp_cells(here, goal)
-        w = self.shape[1]
+        w = self.grid.shape[1]
         region = (np.arange(rows.start, rows.stop)[:, None] * w + np.arange(cols.start, cols.stop)[None, :]).ravel()
         ckey = clamp[:, 0] * w + clamp[:, 1]
         touched = np.unique(np.concatenate([region, self._clamped[:, 0] * w + self._clamped[:, 1], ckey]))
@@ -395,8 +375,8 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
     detect = _DETECTORS[pipeline]
     vm = ViewMap(camera, m_per_cell=cfg.plan_m_per_cell / 2, kind="cost")
     pg = PlanningGrid(np.zeros(2), goal_xy, cfg)
-    goal_cell = pg.cell(goal_xy)
-    planner = planning.DStarLite(planning.Grid(pg.cost.copy()), pg.cell(np.zeros(2)), goal_cell)
+    goal_cell = pg.grid.cell(goal_xy)
+    planner = planning.DStarLite(planning.Grid(pg.cost.copy()), pg.grid.cell(np.zeros(2)), goal_cell)
     # The controller needs the plan only as far as its lookahead point (and a margin).
     horizon = int(math.ceil(3 * cfg.lookahead_m / cfg.plan_m_per_cell)) + 4
 
@@ -433,7 +413,7 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
             used_camera.append(agree)
             est_pose = se2.compose(est_pose, inc)
         vm.add(mask.astype(np.float32), est_pose)
-        here = pg.cell(est_pose[:2])
+        here = pg.grid.cell(est_pose[:2])
         changed, costs = pg.refresh(vm, here, goal_cell)
         if len(changed):
             planner.update_cells(changed, costs)
@@ -448,7 +428,7 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
         if len(plan.path) <= 2 or np.hypot(*(est_pose[:2] - goal_xy)) <= cfg.goal_tol_m / 2:
             reason = "believed_arrived"
             break
-        command = _command(pg.xy(plan.path), est_pose, cfg)
+        command = _command(pg.grid.xy(plan.path), est_pose, cfg)
         dist, turn = command
         noisy = _arc(dist * (1.0 + cfg.noise_forward * rng.standard_normal()),
                      turn + math.radians(cfg.noise_turn_deg) * rng.standard_normal())

@@ -275,7 +275,7 @@ def drive(n_frames: int = 60, step_m: float = 0.2, m_per_cell: float = 0.05, see
         Step 0 is the first plan (D* Lite construction included).
     """
     from visnav import segment, synth
-    from visnav.mapping import ViewMap, view_extent
+    from visnav.mapping import ViewMap, WorldGrid, view_extent
 
     if masks not in ("detected", "truth"):
         raise ValueError(f"masks must be 'detected' or 'truth', got {masks!r}")
@@ -287,14 +287,11 @@ def drive(n_frames: int = 60, step_m: float = 0.2, m_per_cell: float = 0.05, see
     x0, x1 = rel[:, 0].min() - 1.0, rel[:, 0].max() + far + 1.0
     y0, y1 = rel[:, 1].min() - far, rel[:, 1].max() + far
     m = float(m_per_cell)
-    rows, cols = int(np.ceil((y1 - y0) / m)), int(np.ceil((x1 - x0) / m))
+    grid = WorldGrid((x0, x1, y0, y1), m)
+    rows, cols = grid.shape
     cy, cx = np.indices((rows, cols), dtype=np.float64)
-    centres = np.column_stack([(x0 + (cx + 0.5) * m).ravel(), (y1 - (cy + 0.5) * m).ravel()])
 
-    def cell_of(xy) -> tuple[int, int]:
-        return (int(np.clip((y1 - xy[1]) / m, 0, rows - 1)), int(np.clip((xy[0] - x0) / m, 0, cols - 1)))
-
-    goal = cell_of(rel[-1])
+    goal = grid.cell(rel[-1])
     near_goal = np.hypot(cy - goal[0], cx - goal[1]) * m <= robot_radius_m
     vm = ViewMap(seq.camera, m_per_cell=m)
     n_warn = 0
@@ -311,21 +308,15 @@ def drive(n_frames: int = 60, step_m: float = 0.2, m_per_cell: float = 0.05, see
                 mask = segment.detect_path(frame.rgb).mask
             n_warn += sum(issubclass(w.category, segment.PathNotFoundWarning) for w in caught)
         vm.add(mask, rel[k])
-        rc = np.floor(vm.world_to_cell(centres) + 0.5).astype(np.int64)
-        vr, vc = vm.shape
-        inside = (rc[:, 0] >= 0) & (rc[:, 0] < vr) & (rc[:, 1] >= 0) & (rc[:, 1] < vc)
-        seen = np.zeros(len(rc), bool)
-        path = np.zeros(len(rc), bool)
-        seen[inside] = vm.observed[rc[inside, 0], rc[inside, 1]]
-        path[inside] = vm.grid[rc[inside, 0], rc[inside, 1]]
-        cost = np.where(seen, np.where(path, 1.0, np.inf), unknown_cost).reshape(rows, cols)
-        robot = cell_of(rel[k])
+        path, seen = grid.resample(vm)
+        cost = np.where(seen, np.where(path > 0, 1.0, np.inf), unknown_cost)
+        robot = grid.cell(rel[k])
         free = near_goal | (np.hypot(cy - robot[0], cx - robot[1]) * m <= robot_radius_m)
         cost[free] = np.minimum(cost[free], 1.0)
         costs.append(cost)
         track.append(robot)
         if k == snap:
-            snap_seen = seen.reshape(rows, cols)
+            snap_seen = seen
 
     runs = [_replay(costs, track, goal) for _ in range(repeats)]
     table = runs[0].copy()
