@@ -1,4 +1,5 @@
-"""Matplotlib helpers shared by the experiments: image grids, mask overlays, trajectories."""
+"""The figure vocabulary the experiments share: mask overlays, image grids, paths against
+the truth, start / end marks, view maps, particle-cloud spread, panel grids."""
 
 from __future__ import annotations
 
@@ -7,7 +8,17 @@ from typing import Sequence
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["image_grid", "overlay_mask", "show_l2"]
+__all__ = [
+    "cloud_spread",
+    "ground_axes",
+    "image_grid",
+    "overlay_mask",
+    "panel_grid",
+    "show_l2",
+    "start_end",
+    "trajectories",
+    "view_map",
+]
 
 
 def overlay_mask(rgb: np.ndarray, mask: np.ndarray, alpha: float = 0.45,
@@ -38,6 +49,99 @@ def overlay_mask(rgb: np.ndarray, mask: np.ndarray, alpha: float = 0.45,
 def show_l2(l2: np.ndarray) -> np.ndarray:
     """An L2-normalised image (unit-norm pixels) scaled to uint8 for display."""
     return np.clip(l2 / max(float(l2.max()), 1e-6) * 255.0, 0, 255).astype(np.uint8)
+
+
+def start_end(ax, start_xy, end_xy, *, ms: float = 8, start_color: str = "green", end_color: str = "red",
+              labels: tuple[str, str] | None = None) -> None:
+    """Mark a drive's start (green dot) and end (red dot) on ``ax``, the thesis's colours."""
+    s_lab, e_lab = labels if labels is not None else (None, None)
+    ax.plot(*np.asarray(start_xy, float)[:2], "o", color=start_color, ms=ms, label=s_lab)
+    ax.plot(*np.asarray(end_xy, float)[:2], "o", color=end_color, ms=ms, label=e_lab)
+
+
+def ground_axes(ax, xlabel: str = "x (m)", ylabel: str = "y (m)") -> None:
+    """Equal scales on both axes, in metres: a top-down view of the ground."""
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+
+
+def trajectories(ax, truth: np.ndarray | None, estimates: Sequence[tuple[str, np.ndarray, dict]] = (), *,
+                 truth_style: dict | None = None) -> None:
+    """Estimated paths over the true one on a top-down ``ax``.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    truth : (T, 2+) array or None
+        True poses (only ``x, y`` are drawn), or None for no truth.
+    estimates : sequence of (label, (T, 2+) array, style dict)
+        Each estimate with its matplotlib line style (e.g. ``{"color": "r", "lw": 1.2}``).
+    truth_style : dict, optional
+        Line style of the truth (default a black dotted line).
+    """
+    if truth is not None:
+        style = {"color": "k", "ls": ":", "lw": 1.0} if truth_style is None else truth_style
+        ax.plot(truth[:, 0], truth[:, 1], label=style.pop("label", "truth"), **style)
+    for label, poses, style in estimates:
+        ax.plot(poses[:, 0], poses[:, 1], label=label, **style)
+
+
+def cloud_spread(ax, std: np.ndarray, xlabel: str = "step",
+                 title: str = "particle cloud standard deviation") -> None:
+    """The particle cloud's standard deviation in x and y (metres) over time."""
+    t = np.arange(std.shape[0])
+    ax.plot(t, std[:, 0], label="std x")
+    ax.plot(t, std[:, 1], label="std y")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("m")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+
+
+def view_map(ax, vm, poses: np.ndarray | None = None, title: str = "", *, image: np.ndarray | None = None,
+             cmap: str = "gray", vmin: float | None = None, vmax: float | None = None, track: bool = True,
+             background: str | None = "black", margin_m: float = 1.0):
+    """A :class:`visnav.mapping.ViewMap` in world coordinates, with the drive over it.
+
+    The poses are drawn in orange (``track``) from a green start to a red end, and the
+    axes are limited to the observed cells and the poses (the map's own extent grows in
+    chunks). ``image`` replaces the map's grid (e.g. costs with NaN where unseen);
+    ``background`` colours the ground no cell covers. Returns the ``AxesImage``.
+    """
+    x0, x1, y0, y1 = vm.bounds_m
+    if background is not None:
+        ax.set_facecolor(background)  # beyond the map's cells nothing was seen either
+    im = ax.imshow(vm.grid if image is None else image, cmap=cmap, extent=(x0, x1, y0, y1),
+                   vmin=vmin, vmax=vmax, interpolation="nearest")
+    pts = np.zeros((0, 2))
+    if poses is not None:
+        if track:
+            ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:orange", lw=1)
+        start_end(ax, poses[0], poses[-1], start_color="limegreen")
+        pts = poses[:, :2]
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    rc = np.argwhere(vm.observed)
+    if len(rc):
+        pts = np.vstack([pts, vm.cell_to_world(rc[[rc[:, 0].argmin(), rc[:, 0].argmax(),
+                                                   rc[:, 1].argmin(), rc[:, 1].argmax()]])])
+    if len(pts):
+        lo, hi = pts.min(axis=0) - margin_m, pts.max(axis=0) + margin_m
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+    return im
+
+
+def panel_grid(n: int, cols: int, cell: tuple[float, float]):
+    """A figure of ``n`` panels, ``cols`` to a row, the unused cells blank; returns (fig, axes[:n])."""
+    cols = max(1, min(n, cols))
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(cell[0] * cols, cell[1] * rows), squeeze=False)
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    return fig, list(axes.ravel()[:n])
 
 
 def image_grid(rows: Sequence[Sequence[np.ndarray]], titles: Sequence[Sequence[str]] | None = None,

@@ -37,10 +37,11 @@ import warnings
 from dataclasses import dataclass, replace
 from typing import Iterable, Sequence
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from visnav import motion
+from visnav import motion, plots
 from visnav.experiments._report import figure
 from visnav.geometry import Camera
 from visnav.mapping import ViewMap
@@ -342,22 +343,14 @@ def score_table(seq: Drive, runs: list[Run], truth: ViewMap | None = None) -> pd
 
 def figure_paths(seq: Drive, runs: list[Run], title: str = ""):
     """Estimated paths against the truth, start (green) and end (red) marked (Figs 12, 15)."""
-    import matplotlib.pyplot as plt
-
     spaces = sorted({r.space for r in runs}, key=["gray", "invariant"].index)
     fig, axes = plt.subplots(1, len(spaces), figsize=(5.5 * len(spaces), 4.6), squeeze=False)
     for ax, space in zip(axes[0], spaces):
         t = seq.truth
-        ax.plot(t[:, 0], t[:, 1], "k-", lw=2.5, alpha=0.6, label="truth")
-        for r in runs:
-            if r.space == space:
-                p = r.trajectory.poses
-                ax.plot(p[:, 0], p[:, 1], lw=1.4, label=r.method)
-        ax.plot(*t[0, :2], "o", color="green", ms=9, label="start")
-        ax.plot(*t[-1, :2], "o", color="red", ms=9, label="end (truth)")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("x (m, forward at start)")
-        ax.set_ylabel("y (m, left at start)")
+        plots.trajectories(ax, t, [(r.method, r.trajectory.poses, {"lw": 1.4}) for r in runs if r.space == space],
+                           truth_style={"color": "k", "lw": 2.5, "alpha": 0.6})
+        plots.start_end(ax, t[0], t[-1], ms=9, labels=("start", "end (truth)"))
+        plots.ground_axes(ax, "x (m, forward at start)", "y (m, left at start)")
         ax.set_title(f"{title or seq.name}: {space}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -365,54 +358,20 @@ def figure_paths(seq: Drive, runs: list[Run], title: str = ""):
     return fig
 
 
-def _crop(ax, vm: ViewMap, poses: np.ndarray, margin_m: float = 1.0) -> None:
-    """Limit the axes to the observed cells and the poses (the map itself grows in chunks)."""
-    rc = np.argwhere(vm.observed)
-    pts = poses[:, :2]
-    if len(rc):
-        pts = np.vstack([pts, vm.cell_to_world(rc[[rc[:, 0].argmin(), rc[:, 0].argmax(),
-                                                   rc[:, 1].argmin(), rc[:, 1].argmax()]])])
-    lo, hi = pts.min(axis=0) - margin_m, pts.max(axis=0) + margin_m
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-
-
-def _show_map(ax, vm: ViewMap, poses: np.ndarray, title: str) -> None:
-    x0, x1, y0, y1 = vm.bounds_m
-    ax.set_facecolor("black")  # beyond the map's cells nothing was seen either
-    ax.imshow(vm.grid, cmap="gray", extent=(x0, x1, y0, y1), interpolation="nearest")
-    ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:orange", lw=1)
-    ax.plot(*poses[0, :2], "o", color="limegreen", ms=8)
-    ax.plot(*poses[-1, :2], "o", color="red", ms=8)
-    ax.set_title(title, fontsize=10)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    _crop(ax, vm, poses)
-
-
 def figure_maps(seq: Drive, runs: list[Run], truth: ViewMap | None):
     """View maps of each run beside the true map; green = start, red = end (Figs 13, 16)."""
-    import matplotlib.pyplot as plt
-
     panels = [(truth, seq.truth, "true masks at true poses")] if truth is not None else []
     panels += [(r.view_map, r.trajectory.poses, f"{r.method} ({r.space})") for r in runs
                if r.view_map is not None]
-    n = len(panels)
-    cols = min(n, 4)
-    rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.0 * rows), squeeze=False)
-    for ax in axes.ravel()[n:]:
-        ax.axis("off")
-    for ax, (vm, poses, title) in zip(axes.ravel(), panels):
-        _show_map(ax, vm, poses, title)
+    fig, axes = plots.panel_grid(len(panels), 4, (4.2, 4.0))
+    for ax, (vm, poses, title) in zip(axes, panels):
+        plots.view_map(ax, vm, poses, title)
     fig.tight_layout()
     return fig
 
 
 def figure_frames(seq: Drive, n: int = 4):
     """A few frames of the sequence with their detected path outlined."""
-    import matplotlib.pyplot as plt
-
     idx = np.linspace(0, len(seq.frames) - 1, n).round().astype(int)
     fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 2.6))
     for ax, i in zip(np.atleast_1d(axes), idx):
@@ -440,19 +399,11 @@ def cost_view_map(seq: Drive, poses: np.ndarray, m_per_cell: float = 0.05,
 
 def figure_cost_map(binary: ViewMap, cost: ViewMap, poses: np.ndarray, title: str = ""):
     """Binary view map beside the cost view map of the same run (0 = surely path)."""
-    import matplotlib.pyplot as plt
-
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
-    _show_map(axes[0], binary, poses, f"binary (OR) {title}")
-    x0, x1, y0, y1 = cost.bounds_m
-    shown = np.where(cost.observed, cost.grid, np.nan)
-    im = axes[1].imshow(shown, cmap="viridis", extent=(x0, x1, y0, y1), vmin=0, vmax=1,
-                        interpolation="nearest")
-    axes[1].plot(*poses[0, :2], "o", color="limegreen", ms=8)
-    axes[1].plot(*poses[-1, :2], "o", color="red", ms=8)
-    _crop(axes[1], cost, poses)
-    axes[1].set_title(f"cost (mean of observations) {title}", fontsize=10)
-    axes[1].set_xlabel("x (m)")
+    plots.view_map(axes[0], binary, poses, f"binary (OR) {title}")
+    im = plots.view_map(axes[1], cost, poses, f"cost (mean of observations) {title}",
+                        image=np.where(cost.observed, cost.grid, np.nan), cmap="viridis", vmin=0, vmax=1,
+                        track=False, background=None)
     fig.colorbar(im, ax=axes[1], fraction=0.04, label="cost")
     fig.tight_layout()
     return fig
@@ -666,8 +617,6 @@ def kitti_comparison(n_frames: int | None, methods: Sequence[str], *, max_step_m
 
 def figure_perspective(seq: Drive, index: int = 0, extent_m: tuple = (0.8, 6.0, -2.6, 2.6)):
     """Thesis Fig 6: a frame's path mask before and after the perspective correction."""
-    import matplotlib.pyplot as plt
-
     from visnav.geometry import warp_to_ground
 
     if seq.detected_masks is None:
@@ -694,8 +643,6 @@ def figure_perspective(seq: Drive, index: int = 0, extent_m: tuple = (0.8, 6.0, 
 def figure_accumulation(seq: Drive, poses: np.ndarray, title: str = "", stages: int = 4,
                         m_per_cell: float = 0.05):
     """Thesis Fig 7: the view map as the masks of more and more frames are placed in it."""
-    import matplotlib.pyplot as plt
-
     if seq.detected_masks is None:
         raise ValueError(f"sequence {seq.name!r} has no path masks to place")
     n = len(seq.detected_masks)
@@ -706,7 +653,7 @@ def figure_accumulation(seq: Drive, poses: np.ndarray, title: str = "", stages: 
     for ax, end in zip(axes[0], ends):
         vm.add_sequence(seq.detected_masks[done:end], poses[done:end])
         done = end
-        _show_map(ax, vm, poses[:end], f"{title} after {end} frame{'s' if end > 1 else ''}")
+        plots.view_map(ax, vm, poses[:end], f"{title} after {end} frame{'s' if end > 1 else ''}")
     fig.tight_layout()
     return fig
 

@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from visnav import se2, slam
+from visnav import plots, se2, slam
 from visnav.experiments import simulation
 from visnav.experiments._report import figure
 
@@ -278,31 +278,22 @@ def figure_paths(runs: list[Run]):
     for i, run in enumerate(runs):
         sim, r = run.sim, run.result
         a, b, c = axes[i]
-        a.plot(sim.truth[:, 0], sim.truth[:, 1], "k-", lw=1.5)
-        a.plot(*sim.truth[0, :2], "o", color="green")
-        a.plot(*sim.truth[-1, :2], "o", color="red")
+        plots.trajectories(a, sim.truth, truth_style={"color": "k", "lw": 1.5, "label": None})
+        plots.start_end(a, sim.truth[0], sim.truth[-1], ms=6)
         a.set_title(f"a) true path: {run.path}", fontsize=9)
         b.plot(sim.landmarks[:, 0], sim.landmarks[:, 1], "k+", ms=5, label="landmarks (true)")
         seen = r.landmark_seen
         b.plot(r.landmarks[seen, 0], r.landmarks[seen, 1], "x", color="orange", ms=4, label="landmarks (filter)")
-        b.plot(r.odometry[:, 0], r.odometry[:, 1], "b-", lw=1.2, label="odometry")
-        b.plot(r.filtered[:, 0], r.filtered[:, 1], "r-", lw=1.2, label="particle filter")
-        b.plot(sim.truth[:, 0], sim.truth[:, 1], "k:", lw=1.0, label="truth")
+        plots.trajectories(b, None, [("odometry", r.odometry, {"color": "b", "lw": 1.2}),
+                                     ("particle filter", r.filtered, {"color": "r", "lw": 1.2})])
+        plots.trajectories(b, sim.truth)
         b.set_title(f"b) odometry RMSE {r.pose_rmse_odometry:.2f} m, filter {r.pose_rmse_filter:.2f} m "
                     f"({run.setting.observation})", fontsize=9)
         if i == 0:
             b.legend(fontsize=7, loc="best")
-        t = np.arange(r.cloud_std.shape[0])
-        c.plot(t, r.cloud_std[:, 0], label="std x")
-        c.plot(t, r.cloud_std[:, 1], label="std y")
-        c.set_xlabel("step")
-        c.set_ylabel("m")
-        c.set_title("c) particle cloud standard deviation", fontsize=9)
-        c.legend(fontsize=7)
+        plots.cloud_spread(c, r.cloud_std, "step", "c) particle cloud standard deviation")
         for ax in (a, b):
-            ax.set_aspect("equal", adjustable="datalim")
-            ax.set_xlabel("x (m)")
-            ax.set_ylabel("y (m)")
+            plots.ground_axes(ax)
     fig.tight_layout()
     return fig
 
@@ -584,23 +575,15 @@ def figure_keypoints(runs: list[tuple[KeypointTracks, dict]]):
         a, c = axes[i]
         a.plot(tr.landmarks_true[:, 0], tr.landmarks_true[:, 1], ".", color="0.7", ms=2, label="keypoints (true)")
         a.plot(r["landmarks"][:, 0], r["landmarks"][:, 1], ".", color="orange", ms=2, label="keypoints (filter)")
-        a.plot(tr.truth[:, 0], tr.truth[:, 1], "k:", lw=1.2, label="truth")
-        a.plot(r["odometry"][:, 0], r["odometry"][:, 1], "b-", lw=1.2, label="visual odometry")
-        a.plot(r["filtered"][:, 0], r["filtered"][:, 1], "r-", lw=1.2, label="particle filter")
-        a.set_aspect("equal", adjustable="datalim")
-        a.set_xlabel("x (m)")
-        a.set_ylabel("y (m)")
+        plots.trajectories(a, tr.truth, [("visual odometry", r["odometry"], {"color": "b", "lw": 1.2}),
+                                         ("particle filter", r["filtered"], {"color": "r", "lw": 1.2})],
+                           truth_style={"color": "k", "ls": ":", "lw": 1.2})
+        plots.ground_axes(a)
         a.set_title(f"VO RMSE {r['pose_rmse_odometry_m']:.3f} m, filter {r['pose_rmse_filter_m']:.3f} m, "
                     f"{r['n_tracks']} tracks", fontsize=9)
         if i == 0:
             a.legend(fontsize=7, markerscale=4)
-        t = np.arange(r["cloud_std"].shape[0])
-        c.plot(t, r["cloud_std"][:, 0], label="std x")
-        c.plot(t, r["cloud_std"][:, 1], label="std y")
-        c.set_xlabel("frame")
-        c.set_ylabel("m")
-        c.set_title("particle cloud standard deviation", fontsize=9)
-        c.legend(fontsize=7)
+        plots.cloud_spread(c, r["cloud_std"], "frame")
     fig.tight_layout()
     return fig
 
