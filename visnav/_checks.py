@@ -19,6 +19,8 @@ __all__ = [
     "check_mask",
     "check_positive",
     "check_rgb",
+    "check_array",
+    "check_nonnegative_vector",
 ]
 
 

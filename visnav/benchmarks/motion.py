@@ -44,6 +44,7 @@ __all__ = [
     "car_pair",
     "opencv_essential_step",
     "cases",
+    "block_accuracy",
 ]
 
 

@@ -28,6 +28,8 @@ __all__ = [
     "CommandError",
     "build_parser",
     "main",
+    "Interrupted",
+    "describe_error",
 ]
 
 # Sub-command modules, in the order ``visnav --help`` lists them.

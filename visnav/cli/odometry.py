@@ -37,6 +37,7 @@ __all__ = [
     "CAMERA_KEYS",
     "add_parser",
     "run",
+    "summary",
 ]
 
 #: Keys of a camera.json (pitch_deg, width, height and height_m may be left out).

@@ -65,6 +65,16 @@ __all__ = [
     "cost_view_map",
     "figure_cost_map",
     "key_figures",
+    "kitti_truth_pitch_deg",
+    "essential_baseline",
+    "reading_synthetic",
+    "reading_sift_kitti",
+    "reading_kitti",
+    "kitti_comparison",
+    "figure_perspective",
+    "figure_accumulation",
+    "pitch_table",
+    "compare_trackers",
 ]
 
 THESIS_NOTE = ("the thesis shows this only as a picture (Figs 12-16) compared by eye with "

@@ -89,6 +89,7 @@ __all__ = [
     "train_items",
     "truth_valid",
     "tune",
+    "kmeans_mask",
 ]
 
 #: Thesis Table 1: E_SAD against k-means, with and without colour invariance; in row 10
