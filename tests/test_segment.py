@@ -162,11 +162,11 @@ def test_fill_holes():
     assert not sg.fill_holes(open_u)[4, 3]
 
 
-def test_detect_path_fill_holes_option():
+def test_detect_path_close_holes_option():
     rgb, truth = scene(shadow=1.0)
     rgb[50:56, 75:85] = (255, 0, 255)  # an obstacle inside the path
     assert not sg.detect_path(rgb).mask[52, 80]
-    assert sg.detect_path(rgb, fill_holes=True).mask[52, 80]
+    assert sg.detect_path(rgb, close_holes=True).mask[52, 80]
 
 
 # ---------------------------------------------------------------------------- cost map

@@ -354,9 +354,6 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
     return m | (flood[1:-1, 1:-1] == 0)
 
 
-_fill_holes = fill_holes  # for detectors whose ``fill_holes`` argument hides the function
-
-
 def _finish(combined: np.ndarray, box, roi, holes: bool, method: str,
             l2m: np.ndarray | None, chm: np.ndarray | None) -> PathDetection:
     if not combined.any():
@@ -411,7 +408,7 @@ def detect_path(
     k_chroma: float | None = None,
     std_floor: float = 0.01,
     chroma_std_floor: float = 0.02,
-    fill_holes: bool = False,
+    close_holes: bool = False,
     dark_level: int = 8,
     min_lit_fraction: float = 0.25,
     bands: str = "and",
@@ -434,7 +431,7 @@ def detect_path(
         Least standard deviation used for the L2 components (unitless, in [0, 1]) and for
         the log-chromaticity (natural-log units), so a uniform seed does not give a band
         of zero width.
-    fill_holes : bool
+    close_holes : bool
         Fill holes of the kept blob (the thesis does not: obstacles inside the path stay
         visible; use :func:`cost_map` instead).
     dark_level : int
@@ -500,7 +497,7 @@ def detect_path(
     )
     if bands != "and":
         combined = l2m if bands == "l2" else chm
-    return _finish(combined, box, roi, fill_holes, "invariant", l2m, chm)
+    return _finish(combined, box, roi, close_holes, "invariant", l2m, chm)
 
 
 #: Values of :func:`detect_path`'s ``bands``.
@@ -513,7 +510,7 @@ def detect_path_color(
     seed_region: SeedRegion = SeedRegion(),
     k: float = 3.0,
     std_floor: float = 0.02,
-    fill_holes: bool = False,
+    close_holes: bool = False,
     dark_level: int = 8,
     min_lit_fraction: float = 0.25,
 ) -> PathDetection:
@@ -537,7 +534,7 @@ def detect_path_color(
                       "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
     m, s = _seed_stats(arr, box, sel, std_floor * 255.0)
     combined = _in_band(arr, m, s, k)
-    return _finish(combined > 0, box, roi, fill_holes, "color", None, None)
+    return _finish(combined > 0, box, roi, close_holes, "color", None, None)
 
 
 # ----------------------------------------------------------------------------------------
@@ -578,7 +575,7 @@ def detect_path_kmeans(
     theta_deg: float = THESIS_THETA_DEG,
     n_init: int = 4,
     fit_pixels: int = 20000,
-    fill_holes: bool = False,
+    close_holes: bool = False,
     dark_level: int = 8,
     min_lit_fraction: float = 0.25,
 ) -> PathDetection:
@@ -650,7 +647,7 @@ def detect_path_kmeans(
     labels = labels.reshape(arr.shape[:2])
     counts = np.bincount(labels[r0:r1, c0:c1][sel], minlength=n_clusters)
     combined = labels == int(np.argmax(counts))
-    return _finish(combined, box, roi, fill_holes, "kmeans", None, None)
+    return _finish(combined, box, roi, close_holes, "kmeans", None, None)
 
 
 # ----------------------------------------------------------------------------------------
@@ -682,7 +679,7 @@ def detect_path_likelihood(
     chroma_std_floor: float = 0.02,
     open_px: int = 3,
     close_px: int = 7,
-    fill_holes: bool = True,
+    close_holes: bool = True,
     dark_level: int = 8,
     min_lit_fraction: float = 0.25,
 ) -> PathDetection:
@@ -739,7 +736,7 @@ def detect_path_likelihood(
         Brightness gate relative to the seed.
     open_px, close_px : int
         Sizes of the elliptical structuring elements (0 skips the step).
-    fill_holes : bool
+    close_holes : bool
         Fill holes of the kept blob.
 
     Returns
@@ -815,7 +812,7 @@ def detect_path_likelihood(
     if close_px > 0:
         combined = cv2.morphologyEx(combined, cv2.MORPH_CLOSE,
                                     cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close_px, close_px)))
-    return _finish(combined > 0, box, roi, fill_holes, "likelihood", gate > 0, chm > 0)
+    return _finish(combined > 0, box, roi, close_holes, "likelihood", gate > 0, chm > 0)
 
 
 # ----------------------------------------------------------------------------------------
@@ -1224,7 +1221,7 @@ def detect_path_learned(
     threshold: float = 0.5,
     seed_region: SeedRegion = SeedRegion(),
     min_blob: float = 0.01,
-    fill_holes: bool = False,
+    close_holes: bool = False,
     dark_level: int = 8,
     min_lit_fraction: float = 0.25,
 ) -> PathDetection:
@@ -1294,8 +1291,8 @@ def detect_path_learned(
     lut = np.zeros(n, np.uint8)
     lut[keep] = 1
     mask = lut[labels].view(bool)
-    if fill_holes:
-        mask = _fill_holes(mask)
+    if close_holes:
+        mask = fill_holes(mask)
     return PathDetection(mask, combined, None, None, box, found, "learned")
 
 

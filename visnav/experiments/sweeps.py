@@ -68,7 +68,7 @@ def path_detection_point(
     theta_deg: float = THESIS_THETA_DEG,
     k: float = 3.0,
     k_chroma: float | None = None,
-    fill_holes: bool = False,
+    close_holes: bool = False,
     sets: Sequence[str] = PATH_SETS,
     fast: bool = False,
 ) -> dict[str, dict]:
@@ -83,7 +83,7 @@ def path_detection_point(
         model unless ``k_chroma`` is given).
     k_chroma : float, optional
         Band half-width of the log-chromaticity model.
-    fill_holes : bool
+    close_holes : bool
         Fill holes of the kept blob before scoring.
     sets : sequence of str
         Which of :data:`PATH_SETS` to score.
@@ -113,7 +113,7 @@ def path_detection_point(
                 warnings.simplefilter("always", PathNotFoundWarning)
                 det = detect_path(rgb, theta_deg=float(theta_deg), k=float(k),
                                   k_chroma=None if k_chroma is None else float(k_chroma),
-                                  fill_holes=bool(fill_holes))
+                                  close_holes=bool(close_holes))
             not_found += any(issubclass(w.category, PathNotFoundWarning) for w in caught)
             scores.append(iou(det.mask, truth, valid))
         frames += len(scores)
