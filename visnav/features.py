@@ -149,6 +149,11 @@ class Keypoints:
         z = np.zeros(0, np.float32)
         return cls(np.zeros((0, 2), np.float32), z, z.copy(), z.copy(), np.zeros((0, dim), np.float32))
 
+    def take(self, index: np.ndarray) -> "Keypoints":
+        """The keypoints at ``index`` (an index or boolean array), all labelled channel 0."""
+        return Keypoints(self.xy[index], self.size[index], self.angle[index], self.response[index],
+                         self.descriptors[index])
+
     @classmethod
     def concatenate(cls, parts: "Sequence[Keypoints]") -> "Keypoints":
         """The keypoints of several images of one frame, part ``k`` labelled channel ``k``."""
@@ -1031,10 +1036,26 @@ def match(
         raise ValueError(f"kp1 and kp2 descriptors must have the same length, got "
                          f"{kp1.descriptors.shape[1]} and {kp2.descriptors.shape[1]}")
     duplicate_px = check_positive(duplicate_px, "duplicate_px", allow_zero=True)
+    ch1, ch2 = kp1.channel, kp2.channel
+    if ch1.any() or ch2.any():
+        # Several images per frame: match each channel on its own (a keypoint of one image
+        # never matches another's), then drop correspondences found twice.
+        kw = dict(ratio=ratio, mutual=mutual, expected=expected, window=window, lone=lone,
+                  max_distance=max_distance, chunk=chunk)
+        parts = []
+        for c in np.union1d(ch1, ch2):
+            i1, i2 = np.flatnonzero(ch1 == c), np.flatnonzero(ch2 == c)
+            sub = match(kp1.take(i1), kp2.take(i2), **kw)
+            parts.append((np.full(len(sub), c, np.int8), i1[sub.pairs[:, 0]], i2[sub.pairs[:, 1]], sub))
+        chan = np.concatenate([p[0] for p in parts])
+        out = Matches(np.stack([np.concatenate([p[1] for p in parts]),
+                                np.concatenate([p[2] for p in parts])], axis=1).astype(np.int64),
+                      np.concatenate([p[3].distances for p in parts]),
+                      np.concatenate([p[3].xy1 for p in parts]), np.concatenate([p[3].xy2 for p in parts]),
+                      (n1, n2))
+        return out.subset(~_repeated(out, chan, duplicate_px)) if duplicate_px > 0 else out
     d1 = kp1.descriptors.astype(np.float32, copy=False)
     d2 = kp2.descriptors.astype(np.float32, copy=False)
-    ch1, ch2 = kp1.channel, kp2.channel
-    channels = bool(ch1.any() or ch2.any())
     sq2 = np.einsum("ij,ij->i", d2, d2)
     pred = None
     if window is not None:
@@ -1054,8 +1075,6 @@ def match(
         # Squared distances by |a|^2 + |b|^2 - 2ab (one matrix product), then sqrt.
         dd = np.einsum("ij,ij->i", a, a)[:, None] + sq2[None, :] - 2.0 * (a @ d2.T)
         dist = np.sqrt(np.maximum(dd, 0.0))
-        if channels:  # a keypoint of one image of the method never matches another's
-            dist = np.where(ch1[s:e, None] == ch2[None, :], dist, np.float32(np.inf))
         full = dist
         if pred is not None:
             dx = pred[s:e, 0, None] - xy2[None, :, 0]
@@ -1094,11 +1113,8 @@ def match(
         return Matches.empty((n1, n2))
     # Report exact distances (the expansion above loses a little precision).
     exact = np.linalg.norm(d1[i].astype(np.float64) - d2[j].astype(np.float64), axis=1)
-    out = Matches(np.stack([i, j], axis=1).astype(np.int64), exact.astype(np.float32),
-                  kp1.xy[i].astype(np.float32), kp2.xy[j].astype(np.float32), (n1, n2))
-    if channels and duplicate_px > 0:
-        out = out.subset(~_repeated(out, ch1[i], duplicate_px))
-    return out
+    return Matches(np.stack([i, j], axis=1).astype(np.int64), exact.astype(np.float32),
+                   kp1.xy[i].astype(np.float32), kp2.xy[j].astype(np.float32), (n1, n2))
 
 
 def _repeated(m: Matches, channel: np.ndarray, radius: float) -> np.ndarray:

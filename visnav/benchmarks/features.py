@@ -150,6 +150,6 @@ def cases(quick: bool = False) -> list[Case]:
         out.append(Case(
             "features", f"best ({features.BEST_METHOD}): one {size} pair vs OpenCV SIFT on {what}",
             lambda: _best_pair(fa, fb), lambda e=equalise: opencv_sift_pair(fa, fb, e),
-            f"cv2 SIFT on {what} + BFMatcher ratio test",
+            f"cv2 SIFT on {what} + BFMatcher ratio test", repeats=None if quick else 5,
         ))
     return out
