@@ -36,6 +36,7 @@ __all__ = [
 ]
 
 _TWO_PI = 2.0 * np.pi
+_SAME_LENGTH = "a and b must be stacks of the same length or single poses"
 
 
 def wrap_angle(theta: Any) -> Any:
@@ -113,13 +114,11 @@ def _as_poses(p: Any, name: str, width: int = 3) -> np.ndarray:
     return arr
 
 
-def _check_broadcast(a: np.ndarray, b: np.ndarray, names: str) -> None:
+def _check_broadcast(a: np.ndarray, b: np.ndarray, message: str) -> None:
     try:
         np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
     except ValueError:
-        raise ValueError(
-            f"{names} must be stacks of the same length or single poses, got shapes {a.shape} and {b.shape}"
-        ) from None
+        raise ValueError(f"{message}, got shapes {a.shape} and {b.shape}") from None
 
 
 def compose(a: Any, b: Any) -> np.ndarray:
@@ -147,7 +146,7 @@ def compose(a: Any, b: Any) -> np.ndarray:
     array([1.        , 1.        , 1.57079633])
     """
     A, B = _as_poses(a, "a"), _as_poses(b, "b")
-    _check_broadcast(A, B, "a and b")
+    _check_broadcast(A, B, _SAME_LENGTH)
     return compose_unchecked(A, B)
 
 
@@ -179,7 +178,7 @@ def relative(a: Any, b: Any) -> np.ndarray:
     (..., 3) float64
     """
     A, B = _as_poses(a, "a"), _as_poses(b, "b")
-    _check_broadcast(A, B, "a and b")
+    _check_broadcast(A, B, _SAME_LENGTH)
     return relative_unchecked(A, B)
 
 
@@ -199,12 +198,7 @@ def transform_points(pose: Any, xy: Any) -> np.ndarray:
         Points in the world frame.
     """
     P, Q = _as_poses(pose, "pose"), _as_poses(xy, "xy", width=2)
-    try:
-        np.broadcast_shapes(P.shape[:-1], Q.shape[:-1])
-    except ValueError:
-        raise ValueError(
-            f"pose must be a single pose or one per point, got shapes {P.shape} for points {Q.shape}"
-        ) from None
+    _check_broadcast(P, Q, "pose must be a single pose or one per point")
     return transform_points_unchecked(P, Q)
 
 

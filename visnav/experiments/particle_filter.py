@@ -400,6 +400,26 @@ class KeypointTracks:
     matches_per_pair: float
 
 
+def _ground_keypoints(seq, space: str, contrast_threshold: float, max_range_m: float) -> tuple[list, list]:
+    """SIFT keypoints inside each frame's path mask whose ground point lies within
+    ``max_range_m``, and those ground points (N_t, 2), per frame."""
+    from visnav import features, geometry
+
+    cam = seq.camera
+    kps, ground = [], []
+    for fr in seq.frames:
+        kp = features.detect_and_describe(features.to_space(fr.rgb, space), fr.path_mask,
+                                          contrast_threshold=contrast_threshold)
+        g = geometry.image_to_ground(cam, kp.xy.astype(np.float64), above_horizon="nan") if len(kp) else np.zeros((0, 2))
+        g = np.asarray(g).reshape(-1, 2)
+        ok = np.all(np.isfinite(g), axis=1) & (np.hypot(g[:, 0], g[:, 1]) <= max_range_m)
+        keep = np.flatnonzero(ok)
+        kps.append(features.Keypoints(kp.xy[keep], kp.size[keep], kp.angle[keep], kp.response[keep],
+                                      kp.descriptors[keep]))
+        ground.append(g[keep])
+    return kps, ground
+
+
 def track_keypoints(seq, space: str = "gray", contrast_threshold: float = 0.01, ratio: float = 0.8,
                     max_range_m: float = 6.0, ransac_threshold_m: float = 0.05, min_inliers: int = 6,
                     min_track_length: int = 3, seed: int = 0) -> KeypointTracks:
@@ -431,20 +451,9 @@ def track_keypoints(seq, space: str = "gray", contrast_threshold: float = 0.01, 
     seed : int
         Seeds RANSAC.
     """
-    from visnav import features, geometry, motion
+    from visnav import features, motion
 
-    cam = seq.camera
-    kps, ground = [], []
-    for fr in seq.frames:
-        kp = features.detect_and_describe(features.to_space(fr.rgb, space), fr.path_mask,
-                                          contrast_threshold=contrast_threshold)
-        g = geometry.image_to_ground(cam, kp.xy.astype(np.float64), above_horizon="nan") if len(kp) else np.zeros((0, 2))
-        g = np.asarray(g).reshape(-1, 2)
-        ok = np.all(np.isfinite(g), axis=1) & (np.hypot(g[:, 0], g[:, 1]) <= max_range_m)
-        keep = np.flatnonzero(ok)
-        kps.append(features.Keypoints(kp.xy[keep], kp.size[keep], kp.angle[keep], kp.response[keep],
-                                      kp.descriptors[keep]))
-        ground.append(g[keep])
+    kps, ground = _ground_keypoints(seq, space, contrast_threshold, max_range_m)
     T = len(kps)
     vo = np.zeros((T - 1, 3))
     vo_ok = np.zeros(T - 1, dtype=bool)

@@ -308,48 +308,15 @@ def run_simulation(
     for t in range(T):
         if t > 0:
             f.predict(sim.odometry[t - 1])
-        z, ids = sim.observations[t], sim.ids[t]
-        if observation == "landmarks":
-            d = f.update(z, ids=ids)
-        else:
-            f.update(z, ids=ids, reweight=False)
-            d = slam.StepDiagnostics()
-            if ids.size >= 3:
-                try:
-                    fix = mlat.inverse(sim.landmarks[ids], sim.ranges[t])
-                except ValueError:
-                    fix = None  # collinear anchors: no fix this step
-                if fix is not None:
-                    d = f.update_position(fix.position, fix.covariance)
+        d = _observe(f, sim, t, observation, mlat)
         n_res += d.resampled
         n_reset += d.weights_reset
         e = f.estimate()
         est[t], std[t] = e.pose, e.std
     odo = integrate(sim.odometry, sim.truth[0])
-    e = f.estimate("best")
-    if association == "known":
-        lm, seen = e.landmarks, e.seen
-    else:
-        # Match each true landmark to the nearest estimated one.
-        # Match each true landmark that was ever observed to the nearest estimated one.
-        lm = np.zeros((N, 2))
-        seen = np.zeros(N, dtype=bool)
-        have = e.landmarks[e.seen]
-        if have.shape[0]:
-            d = np.linalg.norm(sim.landmarks[:, None, :] - have[None], axis=2)
-            lm = have[np.argmin(d, axis=1)]
-            seen[np.concatenate(sim.ids)] = True
+    lm, seen = _matched_landmarks(sim, f.estimate("best"), association)
     err_lm = np.linalg.norm(lm - sim.landmarks, axis=1)[seen]
-    # Dead-reckoned map: each landmark placed from its first sighting with the odometry pose.
-    first = {}
-    for t in range(T):
-        for row, k in enumerate(sim.ids[t]):
-            first.setdefault(int(k), (t, row))
-    odo_lm = np.zeros((N, 2))
-    for k, (t, row) in first.items():
-        odo_lm[k] = sim.model.inverse(odo[t], sim.observations[t][row])
-    ever = np.zeros(N, dtype=bool)
-    ever[list(first)] = True
+    odo_lm, ever = _dead_reckoned_landmarks(sim, odo)
     err_odo_lm = np.linalg.norm(odo_lm - sim.landmarks, axis=1)[ever]
     return SimulationResult(
         filtered=est,
@@ -364,6 +331,55 @@ def run_simulation(
         n_resampled=int(n_res),
         n_weight_resets=int(n_reset),
     )
+
+
+def _observe(f: slam.FastSLAM, sim: Simulation, t: int, observation: str,
+             mlat: slam.Multilateration) -> slam.StepDiagnostics:
+    """Step ``t``'s update: FastSLAM on the landmarks, or (multilateration) the landmark
+    EKFs without reweighting and the weights from a position fix on three or more ranges."""
+    z, ids = sim.observations[t], sim.ids[t]
+    if observation == "landmarks":
+        return f.update(z, ids=ids)
+    f.update(z, ids=ids, reweight=False)
+    if ids.size < 3:
+        return slam.StepDiagnostics()
+    try:
+        fix = mlat.inverse(sim.landmarks[ids], sim.ranges[t])
+    except ValueError:
+        return slam.StepDiagnostics()  # collinear anchors: no fix this step
+    return f.update_position(fix.position, fix.covariance)
+
+
+def _matched_landmarks(sim: Simulation, e: slam.Estimate, association: str) -> tuple[np.ndarray, np.ndarray]:
+    """The filter's landmarks in the rows of the true ones (N, 2), and which were seen (N,)."""
+    if association == "known":
+        return e.landmarks, e.seen
+    # Match each true landmark that was ever observed to the nearest estimated one.
+    N = sim.landmarks.shape[0]
+    lm = np.zeros((N, 2))
+    seen = np.zeros(N, dtype=bool)
+    have = e.landmarks[e.seen]
+    if have.shape[0]:
+        d = np.linalg.norm(sim.landmarks[:, None, :] - have[None], axis=2)
+        lm = have[np.argmin(d, axis=1)]
+        seen[np.concatenate(sim.ids)] = True
+    return lm, seen
+
+
+def _dead_reckoned_landmarks(sim: Simulation, odo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each landmark placed from its first sighting with the dead-reckoned pose (N, 2), and
+    which landmarks were ever seen (N,)."""
+    N = sim.landmarks.shape[0]
+    first = {}
+    for t in range(len(sim.ids)):
+        for row, k in enumerate(sim.ids[t]):
+            first.setdefault(int(k), (t, row))
+    odo_lm = np.zeros((N, 2))
+    for k, (t, row) in first.items():
+        odo_lm[k] = sim.model.inverse(odo[t], sim.observations[t][row])
+    ever = np.zeros(N, dtype=bool)
+    ever[list(first)] = True
+    return odo_lm, ever
 
 
 def _rmse(e: np.ndarray) -> float:

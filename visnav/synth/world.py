@@ -284,6 +284,89 @@ def _point_at(line: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
     return p, t / max(np.hypot(*t), 1e-12)
 
 
+def _place_obstacles(material: np.ndarray, path_area: np.ndarray, grid: GroundGrid, main: np.ndarray,
+                     sl: np.ndarray, width: float, materials: tuple, per_10m: float,
+                     rng: np.random.Generator) -> np.ndarray:
+    """Rocks and puddles on the path, never in the first 4 m (where the robot starts).
+
+    Writes their materials into ``material``; returns the (rows, cols) uint8 obstacle map.
+    """
+    shape = grid.shape
+    obstacle = np.zeros(shape, np.uint8)
+    n_obst = int(rng.poisson(per_10m * sl[-1] / 10.0))
+    for _ in range(n_obst):
+        s = rng.uniform(4.0, sl[-1])
+        p, t = _point_at(main, s)
+        nrm = np.array([-t[1], t[0]])
+        is_rock = rng.random() < 0.5
+        radius = rng.uniform(0.12, 0.3) if is_rock else rng.uniform(0.25, 0.6)
+        p = p + nrm * rng.uniform(-0.3, 0.3) * width
+        canvas = np.zeros(shape, np.uint8)
+        _blob(canvas, grid, p, radius, rng)
+        hit = (canvas > 0) & path_area
+        obstacle[hit] = 1
+        material[hit] = materials.index("rock" if is_rock else "water")
+    return obstacle
+
+
+def _textures(material: np.ndarray, grid: GroundGrid, materials: tuple,
+              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Albedo at several scales (per-material contrast and grain), chroma mix and canopy."""
+    shape, res = grid.shape, grid.m_per_cell
+    coarse = fractal_noise(shape, res, (2.0, 0.8, 0.3), rng)
+    fine = fractal_noise(shape, res, (0.12, 0.06, max(0.03, 1.5 * res)), rng)
+    contrast = np.array([MATERIALS[m].contrast for m in materials], np.float32)[material]
+    grain = np.array([MATERIALS[m].grain_m for m in materials], np.float32)[material]
+    fine_w = np.clip(0.08 / grain, 0.5, 2.5) / 2.5  # finer-grained materials: more fine texture
+    log_alb = contrast * (0.6 * coarse + 0.8 * fine_w * fine)
+    albedo = np.exp(log_alb - 0.5 * contrast ** 2).astype(np.float32)
+    mixn = fractal_noise(shape, res, (1.5, 0.5, 0.15), rng)
+    mix_amt = np.array([MATERIALS[m].mix for m in materials], np.float32)[material]
+    mix = np.clip(0.5 + 0.35 * mixn, 0.0, 1.0) * mix_amt
+    canopy = np.clip(0.5 + 0.4 * fractal_noise(shape, res, (0.6, 0.25, 0.1), rng), 0.0, 1.0)
+    return albedo, mix, canopy
+
+
+def _place_casters(main: np.ndarray, lines: list, sl: np.ndarray, width: float, per_10m: float,
+                   rng: np.random.Generator) -> list[Caster]:
+    """Trees, poles and buildings beside the path, their bases clear of every path."""
+    casters: list[Caster] = []
+    n_cast = int(rng.poisson(per_10m * sl[-1] / 10.0))
+    tries = 0
+    while len(casters) < n_cast and tries < 20 * max(n_cast, 1):
+        tries += 1
+        s = rng.uniform(0.0, sl[-1])
+        p, t = _point_at(main, s)
+        nrm = np.array([-t[1], t[0]]) * rng.choice([-1.0, 1.0])
+        u = rng.random()
+        if u < 0.55:
+            canopy_r = rng.uniform(1.2, 2.8)
+            off = 0.5 * width + rng.uniform(1.0, 5.0)
+            c = p + nrm * off
+            cand = Caster("tree", float(c[0]), float(c[1]), height_m=float(rng.uniform(4.0, 9.0)),
+                          radius_m=float(rng.uniform(0.12, 0.3)), canopy_m=float(canopy_r))
+            clear = 0.4
+        elif u < 0.85:
+            off = 0.5 * width + rng.uniform(0.4, 2.0)
+            c = p + nrm * off
+            cand = Caster("pole", float(c[0]), float(c[1]), height_m=float(rng.uniform(2.5, 6.0)),
+                          radius_m=float(rng.uniform(0.04, 0.1)))
+            clear = 0.2
+        else:
+            half_l, half_w = rng.uniform(2.0, 5.0), rng.uniform(1.5, 3.0)
+            off = 0.5 * width + half_w + rng.uniform(2.0, 5.0)
+            c = p + nrm * off
+            cand = Caster("building", float(c[0]), float(c[1]), height_m=float(rng.uniform(3.0, 8.0)),
+                          radius_m=float(half_l), canopy_m=float(half_w),
+                          angle=float(math.atan2(t[1], t[0]) + rng.normal(0, 0.15)))
+            clear = math.hypot(half_l, half_w)
+        # Keep the caster's base off every path.
+        if np.min(np.hypot(*(np.vstack(lines) - c).T)) < 0.5 * width + clear:
+            continue
+        casters.append(cand)
+    return casters
+
+
 def make_world(seed: int = 0, layout: Layout = "curved", size_m: float = 40.0,
                m_per_cell: float = 0.03, path_material: str | None = None,
                verge_material: str | None = None, path_width_m: float | None = None,
@@ -361,71 +444,10 @@ def make_world(seed: int = 0, layout: Layout = "curved", size_m: float = 40.0,
     patches = fractal_noise(shape, res, (3.0, 1.2, 0.4), r_tex)
     material[(~path_area) & (patches > 1.1)] = 2
 
-    # Obstacles on the path, never in the first 4 m (where the robot starts).
-    obstacle = np.zeros(shape, np.uint8)
     sl = _arclength(main)
-    n_obst = int(r_obst.poisson(obstacles_per_10m * sl[-1] / 10.0))
-    for _ in range(n_obst):
-        s = r_obst.uniform(4.0, sl[-1])
-        p, t = _point_at(main, s)
-        nrm = np.array([-t[1], t[0]])
-        is_rock = r_obst.random() < 0.5
-        radius = r_obst.uniform(0.12, 0.3) if is_rock else r_obst.uniform(0.25, 0.6)
-        p = p + nrm * r_obst.uniform(-0.3, 0.3) * width
-        canvas = np.zeros(shape, np.uint8)
-        _blob(canvas, grid, p, radius, r_obst)
-        hit = (canvas > 0) & path_area
-        obstacle[hit] = 1
-        material[hit] = materials.index("rock" if is_rock else "water")
-
-    # Textures: albedo at several scales (per-material contrast and grain), chroma mix.
-    coarse = fractal_noise(shape, res, (2.0, 0.8, 0.3), r_tex)
-    fine = fractal_noise(shape, res, (0.12, 0.06, max(0.03, 1.5 * res)), r_tex)
-    contrast = np.array([MATERIALS[m].contrast for m in materials], np.float32)[material]
-    grain = np.array([MATERIALS[m].grain_m for m in materials], np.float32)[material]
-    fine_w = np.clip(0.08 / grain, 0.5, 2.5) / 2.5  # finer-grained materials: more fine texture
-    log_alb = contrast * (0.6 * coarse + 0.8 * fine_w * fine)
-    albedo = np.exp(log_alb - 0.5 * contrast ** 2).astype(np.float32)
-    mixn = fractal_noise(shape, res, (1.5, 0.5, 0.15), r_tex)
-    mix_amt = np.array([MATERIALS[m].mix for m in materials], np.float32)[material]
-    mix = np.clip(0.5 + 0.35 * mixn, 0.0, 1.0) * mix_amt
-    canopy = np.clip(0.5 + 0.4 * fractal_noise(shape, res, (0.6, 0.25, 0.1), r_tex), 0.0, 1.0)
-
-    # Shadow casters beside the path.
-    casters: list[Caster] = []
-    n_cast = int(r_cast.poisson(casters_per_10m * sl[-1] / 10.0))
-    tries = 0
-    while len(casters) < n_cast and tries < 20 * max(n_cast, 1):
-        tries += 1
-        s = r_cast.uniform(0.0, sl[-1])
-        p, t = _point_at(main, s)
-        nrm = np.array([-t[1], t[0]]) * r_cast.choice([-1.0, 1.0])
-        u = r_cast.random()
-        if u < 0.55:
-            canopy_r = r_cast.uniform(1.2, 2.8)
-            off = 0.5 * width + r_cast.uniform(1.0, 5.0)
-            c = p + nrm * off
-            cand = Caster("tree", float(c[0]), float(c[1]), height_m=float(r_cast.uniform(4.0, 9.0)),
-                          radius_m=float(r_cast.uniform(0.12, 0.3)), canopy_m=float(canopy_r))
-            clear = 0.4
-        elif u < 0.85:
-            off = 0.5 * width + r_cast.uniform(0.4, 2.0)
-            c = p + nrm * off
-            cand = Caster("pole", float(c[0]), float(c[1]), height_m=float(r_cast.uniform(2.5, 6.0)),
-                          radius_m=float(r_cast.uniform(0.04, 0.1)))
-            clear = 0.2
-        else:
-            half_l, half_w = r_cast.uniform(2.0, 5.0), r_cast.uniform(1.5, 3.0)
-            off = 0.5 * width + half_w + r_cast.uniform(2.0, 5.0)
-            c = p + nrm * off
-            cand = Caster("building", float(c[0]), float(c[1]), height_m=float(r_cast.uniform(3.0, 8.0)),
-                          radius_m=float(half_l), canopy_m=float(half_w),
-                          angle=float(math.atan2(t[1], t[0]) + r_cast.normal(0, 0.15)))
-            clear = math.hypot(half_l, half_w)
-        # Keep the caster's base off every path.
-        if np.min(np.hypot(*(np.vstack(lines) - c).T)) < 0.5 * width + clear:
-            continue
-        casters.append(cand)
+    obstacle = _place_obstacles(material, path_area, grid, main, sl, width, materials, obstacles_per_10m, r_obst)
+    albedo, mix, canopy = _textures(material, grid, materials, r_tex)
+    casters = _place_casters(main, lines, sl, width, casters_per_10m, r_cast)
 
     path = path_area & (obstacle == 0)
     for a in (material, albedo, mix, path, obstacle, canopy, main):
