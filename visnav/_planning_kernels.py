@@ -130,6 +130,43 @@ def grow(hv, k1, k2):  # pragma: no cover - compiled
     return nv, n1, n2
 
 
+@njit(cache=True, inline="always")
+def _queue(hv, k1, k2, pos, size, v, a, b):  # pragma: no cover - compiled
+    """Insert v with key (a, b) or change its key; returns (hv, k1, k2, size)."""
+    p = pos[v]
+    if p < 0:
+        if size == hv.size:
+            hv, k1, k2 = grow(hv, k1, k2)
+        p = size
+        size += 1
+        hv[p] = v
+        pos[v] = p
+        k1[p], k2[p] = a, b
+        _sift_up(hv, k1, k2, pos, p)
+    else:
+        up = a < k1[p] or (a == k1[p] and b < k2[p])
+        k1[p], k2[p] = a, b
+        if up:
+            _sift_up(hv, k1, k2, pos, p)
+        else:
+            _sift_down(hv, k1, k2, pos, p, size)
+    return hv, k1, k2, size
+
+
+@njit(cache=True, inline="always")
+def _dequeue(hv, k1, k2, pos, size, v):  # pragma: no cover - compiled
+    """Remove v (queued) from the heap; returns the new size."""
+    p = pos[v]
+    size -= 1
+    pos[v] = -1
+    if p != size:
+        hv[p], k1[p], k2[p] = hv[size], k1[size], k2[size]
+        pos[hv[p]] = p
+        _sift_up(hv, k1, k2, pos, p)
+        _sift_down(hv, k1, k2, pos, pos[hv[p]], size)
+    return size
+
+
 # ----------------------------------------------------------------- A*
 
 
@@ -168,20 +205,12 @@ def astar(pc, wp, s, t, hscale):  # pragma: no cover - compiled
                 continue
             j = i + DROW[k] * wp + DCOL[k]
             ng = gi + w
-            if ng < g[j]:  # a closed cell never improves: the heuristic is consistent
+            if ng < g[j]:  # never true for a closed cell (consistent heuristic); else it reopens
                 g[j] = ng
                 parent[j] = k
                 hj = octile(j, tr, tc, wp, hscale)
-                p = pos[j]
-                if p < 0:
-                    if size == hv.size:
-                        hv, k1, k2 = grow(hv, k1, k2)
-                    p = size
-                    size += 1
-                    hv[p] = j
-                    pos[j] = p
-                k1[p], k2[p] = ng + hj, hj  # ties in f go to the smaller h (deeper cells)
-                _sift_up(hv, k1, k2, pos, p)
+                # ties in f go to the smaller h (deeper cells)
+                hv, k1, k2, size = _queue(hv, k1, k2, pos, size, j, ng + hj, hj)
     if pos[t] != -2:
         return INF, expanded, np.empty(0, np.int64)
     m = 1
@@ -201,43 +230,6 @@ def astar(pc, wp, s, t, hscale):  # pragma: no cover - compiled
 
 
 # ----------------------------------------------------------------- D* Lite
-
-
-@njit(cache=True, inline="always")
-def _queue(hv, k1, k2, pos, size, v, a, b):  # pragma: no cover - compiled
-    """Insert v with key (a, b) or change its key; returns (hv, k1, k2, size)."""
-    p = pos[v]
-    if p < 0:
-        if size == hv.size:
-            hv, k1, k2 = grow(hv, k1, k2)
-        p = size
-        size += 1
-        hv[p] = v
-        pos[v] = p
-        k1[p], k2[p] = a, b
-        _sift_up(hv, k1, k2, pos, p)
-    else:
-        up = a < k1[p] or (a == k1[p] and b < k2[p])
-        k1[p], k2[p] = a, b
-        if up:
-            _sift_up(hv, k1, k2, pos, p)
-        else:
-            _sift_down(hv, k1, k2, pos, p, size)
-    return hv, k1, k2, size
-
-
-@njit(cache=True, inline="always")
-def _dequeue(hv, k1, k2, pos, size, v):  # pragma: no cover - compiled
-    """Remove v (queued) from the heap; returns the new size."""
-    p = pos[v]
-    size -= 1
-    pos[v] = -1
-    if p != size:
-        hv[p], k1[p], k2[p] = hv[size], k1[size], k2[size]
-        pos[hv[p]] = p
-        _sift_up(hv, k1, k2, pos, p)
-        _sift_down(hv, k1, k2, pos, pos[hv[p]], size)
-    return size
 
 
 @njit(cache=True)
