@@ -268,11 +268,25 @@ def _lit(rgb_roi: np.ndarray, roi: np.ndarray, dark_level: int) -> np.ndarray:
     return (rgb_roi.max(axis=2) > dark_level) & roi
 
 
-def _empty(shape, box, method: str, with_models: bool, why: str) -> PathDetection:
-    warnings.warn(why, PathNotFoundWarning, stacklevel=3)
+def _empty(shape, box, method: str, with_models: bool, why: str, stacklevel: int = 3) -> PathDetection:
+    warnings.warn(why, PathNotFoundWarning, stacklevel=stacklevel)
     z = np.zeros(shape[:2], bool)
     return PathDetection(z, z.copy(), z.copy() if with_models else None,
                          z.copy() if with_models else None, box, False, method)
+
+
+def _seeded(rgb, seed_region: SeedRegion, dark_level: int, min_lit_fraction: float, method: str,
+            with_models: bool) -> tuple[np.ndarray, tuple, np.ndarray, np.ndarray, PathDetection | None]:
+    """The checked frame, seed box and region, its lit pixels, and the empty result (with
+    its warning) when too few seed pixels are lit, else None."""
+    arr, box, roi = _prepare(rgb, seed_region)
+    r0, r1, c0, c1 = box
+    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
+    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
+        return arr, box, roi, sel, _empty(arr.shape, box, method, with_models,
+                                          "the seed region is too dark to detect a path (all-black frame?); "
+                                          "the mask is empty", stacklevel=4)
+    return arr, box, roi, sel, None
 
 
 def _seed_stats(img: np.ndarray, box, sel: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
@@ -478,12 +492,10 @@ def detect_path(
         raise ValueError(f"bands must be one of {', '.join(_BANDS)}, got {bands!r}")
     kc = k if k_chroma is None else check_positive(k_chroma, "k_chroma")
     check_positive(chroma_std_floor, "chroma_std_floor", allow_zero=True)
-    arr, box, roi = _prepare(rgb, seed_region)
+    arr, box, roi, sel, dark = _seeded(rgb, seed_region, dark_level, min_lit_fraction, "invariant", True)
+    if dark is not None:
+        return dark
     r0, r1, c0, c1 = box
-    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
-    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
-        return _empty(arr.shape, box, "invariant", True,
-                      "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
     # Statistics from the seed region alone; the band tests over the frame are fused.
     seed_rgb = np.ascontiguousarray(arr[r0:r1, c0:c1])
     sel8 = sel.view(np.uint8)
@@ -526,12 +538,10 @@ def detect_path_color(
         ``l2_mask`` and ``chroma_mask`` are None; ``combined`` is the RGB band mask.
     """
     _check_common(k, std_floor, dark_level, min_lit_fraction)
-    arr, box, roi = _prepare(rgb, seed_region)
+    arr, box, roi, sel, dark = _seeded(rgb, seed_region, dark_level, min_lit_fraction, "color", False)
+    if dark is not None:
+        return dark
     r0, r1, c0, c1 = box
-    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
-    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
-        return _empty(arr.shape, box, "color", False,
-                      "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
     m, s = _seed_stats(arr, box, sel, std_floor * 255.0)
     combined = _in_band(arr, m, s, k)
     return _finish(combined > 0, box, roi, close_holes, "color", None, None)
@@ -626,12 +636,10 @@ def detect_path_kmeans(
     for wt in weights:
         check_positive(wt, "weights", allow_zero=True)
     _check_common(1.0, 0.0, dark_level, min_lit_fraction)
-    arr, box, roi = _prepare(rgb, seed_region)
+    arr, box, roi, sel, dark = _seeded(rgb, seed_region, dark_level, min_lit_fraction, "kmeans", False)
+    if dark is not None:
+        return dark
     r0, r1, c0, c1 = box
-    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
-    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
-        return _empty(arr.shape, box, "kmeans", False,
-                      "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
 
     from sklearn.cluster import KMeans  # imported here: scikit-learn is slow to import
 
@@ -759,12 +767,10 @@ def detect_path_likelihood(
         raise ValueError(f"shadow_ratio must be > 1, got {shadow_ratio!r}")
     open_px = check_int(open_px, "open_px", minimum=0)
     close_px = check_int(close_px, "close_px", minimum=0)
-    arr, box, roi = _prepare(rgb, seed_region)
+    arr, box, roi, sel, dark = _seeded(rgb, seed_region, dark_level, min_lit_fraction, "likelihood", True)
+    if dark is not None:
+        return dark
     r0, r1, c0, c1 = box
-    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
-    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
-        return _empty(arr.shape, box, "likelihood", True,
-                      "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
 
     t = math.radians(float(theta_deg))
     c, s = math.cos(t), math.sin(t)
@@ -954,12 +960,10 @@ def detect_path_random_walker(
         raise ValueError(f"scale must be in (0, 1], got {scale!r}")
     check_positive(tol, "tol")
     _check_common(1.0, 0.0, dark_level, min_lit_fraction)
-    arr, box, roi = _prepare(rgb, seed_region)
+    arr, box, roi, sel, dark = _seeded(rgb, seed_region, dark_level, min_lit_fraction, "random_walker", False)
+    if dark is not None:
+        return dark
     r0, r1, c0, c1 = box
-    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
-    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
-        return _empty(arr.shape, box, "random_walker", False,
-                      "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
     from skimage.segmentation import random_walker  # imported here: slow to import
 
     h, w = arr.shape[:2]
@@ -1261,12 +1265,10 @@ def detect_path_learned(
     _check_common(1.0, 0.0, dark_level, min_lit_fraction)
     if model is not None and not isinstance(model, RoadModel):
         raise ValueError(f"model must be a RoadModel, got {type(model).__name__}")
-    arr, box, roi = _prepare(rgb, seed_region)
+    arr, box, roi, sel, dark = _seeded(rgb, seed_region, dark_level, min_lit_fraction, "learned", False)
+    if dark is not None:
+        return dark
     r0, r1, c0, c1 = box
-    sel = _lit(arr[r0:r1, c0:c1], roi, dark_level)
-    if sel.sum() < max(1.0, min_lit_fraction * roi.sum()):
-        return _empty(arr.shape, box, "learned", False,
-                      "the seed region is too dark to detect a path (all-black frame?); the mask is empty")
     m = default_road_model() if model is None else model
     feats = road_features(arr, cell=m.cell, seed_region=seed_region)
     gh, gw = feats.shape[:2]
