@@ -361,7 +361,8 @@ def score_table(items: list[Item], masks: dict) -> pd.DataFrame:
             if (it.name, m) not in masks:
                 continue
             s = mask_scores(masks[(it.name, m)], it.truth, it.valid)
-            recs.append({"set": it.set, "split": it.split, "frame": it.name, "method": m,
+            recs.append({"set": it.set, "split": "train" if it.split == "train" else "held out",
+                         "frame": it.name, "method": m,
                          **{k: s[k] for k in ("iou", "precision", "recall", "f1", "quality", "sad")}})
     return pd.DataFrame(recs)
 
