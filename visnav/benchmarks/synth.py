@@ -15,7 +15,7 @@ import numpy as np
 from visnav.bench import Case
 from visnav.geometry import default_camera
 from visnav.synth import Lighting, Sensor, make_world, reflectance, render_frame, render_sequence, trajectory
-from visnav.synth.render import _camera_rays, _cell_maps
+from visnav.synth.render import camera_rays, world_cells
 
 __all__ = [
     "per_pixel_spectral",
@@ -25,8 +25,8 @@ __all__ = [
 
 def per_pixel_spectral(world, pose, camera, lighting, sensor, chunk: int = 8192) -> np.ndarray:
     """Direct spectral rendering of the ground pixels: the slow reference, (H, W, 3) float32."""
-    rays = _camera_rays(camera)
-    r, c = _cell_maps(rays, np.asarray(pose, dtype=np.float64), world)
+    rays = camera_rays(camera)
+    r, c = world_cells(rays, np.asarray(pose, dtype=np.float64), world)
     ground = rays["ground"]
     ri = np.clip(np.floor(r + 0.5).astype(np.int64), 0, world.grid.shape[0] - 1)[ground]
     ci = np.clip(np.floor(c + 0.5).astype(np.int64), 0, world.grid.shape[1] - 1)[ground]

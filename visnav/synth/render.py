@@ -38,13 +38,13 @@ import numpy as np
 
 from visnav._checks import check_int, check_positive
 from visnav.geometry import Camera, default_camera, ground_homography, horizon_row
-from visnav.se2 import relative
+from visnav.se2 import relative, transform_points_unchecked
 from visnav.synth.lighting import Lighting
 from visnav.synth.spectra import MATERIALS, Sensor, linear_to_srgb, planck, reflectance
 from visnav.synth.world import World
 
 __all__ = ["Capture", "Frame", "render_frame", "material_responses", "ground_radiance",
-           "invariant_angle"]
+           "invariant_angle", "camera_rays", "world_cells"]
 
 _LEVELS = 6  # pyramid levels: 3 cm cells up to ~1 m cells
 
@@ -267,7 +267,17 @@ def ground_radiance(world: World, lighting: Lighting, sensor: Sensor) -> np.ndar
 
 
 @lru_cache(maxsize=16)
-def _camera_rays(camera: Camera) -> dict:
+def camera_rays(camera: Camera) -> dict:
+    """Where each pixel's ray meets the ground, and what the renderer needs of it (cached).
+
+    Returns
+    -------
+    dict of (H, W) arrays
+        ``ground`` (bool, below the horizon), ``x, y`` (robot-frame ground point, metres;
+        0 for sky), ``foot`` (ground footprint of the pixel, metres), ``dist`` (camera to
+        ground point, metres), ``elev`` (ray elevation above the horizontal, radians), and
+        ``H`` the (3, 3) pixel-to-ground homography.
+    """
     H, W = camera.shape
     Hg = ground_homography(camera)
     hz = horizon_row(camera)
@@ -301,10 +311,10 @@ def _camera_rays(camera: Camera) -> dict:
             "foot": foot, "dist": np.where(ground, dist, 1e6), "elev": elev, "H": Hg}
 
 
-def _cell_maps(rays: dict, pose: np.ndarray, world: World) -> tuple[np.ndarray, np.ndarray]:
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    X = pose[0] + c * rays["x"] - s * rays["y"]
-    Y = pose[1] + s * rays["x"] + c * rays["y"]
+def world_cells(rays: dict, pose: np.ndarray, world: World) -> tuple[np.ndarray, np.ndarray]:
+    """Fractional ``(row, col)`` (H, W each) of the world raster cell each pixel sees from ``pose``."""
+    XY = transform_points_unchecked(pose, np.stack([rays["x"], rays["y"]], axis=-1))
+    X, Y = XY[..., 0], XY[..., 1]
     g = world.grid
     r = (g.extent_m[1] - X) / g.m_per_cell - 0.5
     col = (g.extent_m[3] - Y) / g.m_per_cell - 0.5
@@ -333,7 +343,7 @@ def _detail_tile(seed: int) -> np.ndarray:
 
 @lru_cache(maxsize=16)
 def _frame_plan(camera: Camera, m_per_cell: float) -> dict:
-    rays = _camera_rays(camera)
+    rays = camera_rays(camera)
     ground = rays["ground"]
     foot = rays["foot"]
     level = np.clip(np.log2(np.maximum(foot, 1e-9) / m_per_cell) - 0.5, 0, _LEVELS - 1)
@@ -394,7 +404,7 @@ def _sky_terms(camera: Camera, lighting: Lighting, sensor_key: tuple,
     hit = _SKY_CACHE.get(key)
     if hit is not None:
         return hit
-    elev = np.maximum(_camera_rays(camera)["elev"], 0.0)
+    elev = np.maximum(camera_rays(camera)["elev"], 0.0)
     if lighting.has_sun:
         grad = 0.7 + 0.8 * np.exp(-np.degrees(elev) / 10.0)
         air = sky_rgb * np.float32(1.5)  # the horizon sky
@@ -412,7 +422,7 @@ def _sky_terms(camera: Camera, lighting: Lighting, sensor_key: tuple,
 
 @lru_cache(maxsize=32)
 def _haze(camera: Camera, visibility_m: float) -> np.ndarray:
-    d = _camera_rays(camera)["dist"]
+    d = camera_rays(camera)["dist"]
     return np.exp(-3.0 * d / visibility_m).astype(np.float32)[..., None]
 
 
@@ -467,9 +477,9 @@ def render_frame(world: World, pose: Any, camera: Camera | None = None,
     capture = capture or Capture()
 
     prep = _prepared(world, lighting, sensor)
-    rays = _camera_rays(camera)
+    rays = camera_rays(camera)
     ground = rays["ground"]
-    r, c = _cell_maps(rays, pose, world)
+    r, c = world_cells(rays, pose, world)
 
     plan = _frame_plan(camera, world.m_per_cell)
     ri = np.floor(r + 0.5).astype(np.int64)
