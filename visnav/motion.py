@@ -13,7 +13,8 @@ one in the robot frame of the previous pose:
     in the previous one (``cv2.matchTemplate``): a coarse pass at half resolution over the
     whole motion range, a robust rigid fit (RANSAC), then a fine pass a few cells around
     the predicted place with parabola sub-cell refinement and a least-squares refit. This
-    is the global-motion block matcher the thesis ran in RoboRealm.
+    is our own top-down SE(2) block matcher, written after the thesis's description of the
+    global-motion module it ran in RoboRealm (4.3); it is not RoboRealm's code.
 ``phase``
     Phase correlation (``cv2.phaseCorrelate``, Hanning window) of the two top-down views:
     tiles along the view's depth give shifts whose rigid fit is the rotation (a turn moves
@@ -26,6 +27,13 @@ one in the robot frame of the previous pose:
 ``sift``
     SIFT keypoints inside the ground region and the path mask (:mod:`visnav.features`),
     ratio-test matched, mapped to the ground, rigid fit with RANSAC (thesis 4.2 and 5.4).
+
+``epipolar`` (:class:`EpipolarGroundOdometry`, at the end of this module)
+    The odometry of a real car camera, which needs no given pitch: rotation and direction
+    of travel from the essential matrix of corners tracked over the whole frame, the step
+    length and the camera's pitch and roll from a direct fit of the ground's homography
+    on a lane-wide corridor ahead, the mounting height the only metric input; it keeps a
+    keyframe, so a standing car or a bad frame holds the pose with its reason.
 
 Each runs on ``space="gray"`` (:func:`visnav.color.grayscale`) or ``space="invariant"``
 (:func:`visnav.color.invariant_image`). A frame pair that gives no usable evidence (blank,
