@@ -251,3 +251,13 @@ def test_cli_odometry_reasons_for_held_steps(drive_dir, tmp_path, capsys):
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert line.startswith("3 frames, 0.00 m, 2 steps held the pose (1 standing still, 1 blank frame), "
                            "pitch not estimated")
+
+
+def test_epipolar_bridges_a_blank_frame_from_the_keyframe(texture):
+    cam = default_camera()
+    frames, truth = _drive(texture, cam, INCS[:4])
+    frames[3] = np.full_like(frames[3], 90)  # frame 3 is lost; frame 4 is measured from frame 2
+    traj = motion.estimate_trajectory(frames, cam, "epipolar")
+    assert [e.ok for e in traj.estimates] == [True, True, False, True]
+    np.testing.assert_array_equal(traj.poses[3], traj.poses[2])
+    assert np.hypot(*(traj.poses[4, :2] - truth[4, :2])) < 0.01

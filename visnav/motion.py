@@ -1353,6 +1353,7 @@ class EpipolarGroundOdometry:
         self._n = _normal_from_angles(math.radians(float(camera.pitch_deg)), 0.0)
         self._key: _Keyframe | None = None
         self._m_prev: np.ndarray | None = None
+        self._gap_prev = 1
         self._frames = 0
         self._fails = 0
         self._corridor_mask = np.zeros(self.shape, bool)
@@ -1629,7 +1630,8 @@ class EpipolarGroundOdometry:
             if m_planar is not None:
                 m0 = m_planar
             elif self._m_prev is not None:
-                m0 = self._m_prev
+                # Constant speed: a keyframe held for k frames is k steps behind.
+                m0 = self._m_prev * ((index - key.index) / self._gap_prev)
             else:
                 m0 = self._initial_m(key, pyr, R, t)
             if hold:
@@ -1660,7 +1662,7 @@ class EpipolarGroundOdometry:
             self._update_normal(n)
             self._set_corridor()
         inc = self._increment(R, t, s)
-        self._m_prev = m
+        self._m_prev, self._gap_prev = m, index - key.index
         self._key = self._keyframe(img, index, pyr)
         return MotionEstimate(float(inc[0]), float(inc[1]), float(inc[2]), ok=True,
                               confidence=frac, inliers=inliers)

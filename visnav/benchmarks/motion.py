@@ -261,6 +261,7 @@ def _epipolar_frame(a: np.ndarray, b: np.ndarray, cam) -> motion.MotionEstimate:
     def step():
         vo._key, vo._corridor_mask, vo._corridor_levels = state
         vo._m_prev = 0.73 * vo.normal  # a previous step of 1.2 m (what a running sequence has)
+        vo._frames, vo._gap_prev = 1, 1  # b is the frame right after the keyframe, every time
         vo._normals = []
         return vo.step(b)
     return step
