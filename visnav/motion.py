@@ -1101,15 +1101,14 @@ class _Level:
     """One level of a frame's pyramid: the blurred image, its derivatives, textured pixels."""
 
     img: np.ndarray
-    gx: np.ndarray
-    gy: np.ndarray
+    stack: np.ndarray  # (H, W, 3) float32: image, d/du, d/dv (one remap samples all three)
     textured: np.ndarray
 
     @staticmethod
     def of(img: np.ndarray) -> "_Level":
         gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
         gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-        return _Level(img, gx, gy, (gx * gx + gy * gy) > np.float32((1.0 / 255.0) ** 2))
+        return _Level(img, cv2.merge([img, gx, gy]), (gx * gx + gy * gy) > np.float32((1.0 / 255.0) ** 2))
 
 
 class _GroundWarp:
@@ -1124,7 +1123,7 @@ class _GroundWarp:
             keep = np.linspace(0, len(uu) - 1, max_pixels).astype(int)
             vv, uu = vv[keep], uu[keep]
         self.size = len(uu)
-        self.B, self.Bx, self.By = B.img, B.gx, B.gy
+        self.B, self.S = B.img, B.stack
         self.ia = A.img[vv, uu].astype(float)
         self.K = K
         self.y = np.column_stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones(len(uu))])
@@ -1143,13 +1142,14 @@ class _GroundWarp:
         with np.errstate(divide="ignore", invalid="ignore"):
             u = (fx * q[:, 0] / q2 + cx).astype(np.float32).reshape(-1, 1)
             v = (fy * q[:, 1] / q2 + cy).astype(np.float32).reshape(-1, 1)
-        ib = cv2.remap(self.B, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                       borderValue=float("nan")).ravel().astype(float)
+        nan = float("nan")
+        out = cv2.remap(self.S, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=(nan, nan, nan)).reshape(-1, 3)
+        ib = out[:, 0].astype(float)
         ok = np.isfinite(ib) & (q2 > 0)
         if ok.sum() < 50:
             return math.inf, None, None, None, huber
-        gx = cv2.remap(self.Bx, u, v, cv2.INTER_LINEAR).ravel()[ok]
-        gy = cv2.remap(self.By, u, v, cv2.INTER_LINEAR).ravel()[ok]
+        gx, gy = out[ok, 1], out[ok, 2]
         q, q2, y, ia = q[ok], q2[ok], self.y[ok], self.ia[ok]
         res = ib[ok] - (gain_bias[0] * ia + gain_bias[1])
         # d(pixel)/dq times dq/dm = t y^T: one scalar per pixel times y.
