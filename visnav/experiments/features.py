@@ -1097,6 +1097,13 @@ def table2_paragraph(figs: dict[str, dict], *, webcam: str = "webcam", leuven: s
             f"{_fmt(figs, f'{key}_precision_{best}')}; the winner there is `{figs[f'{key}_winner']['value']}`; "
             f"the thesis's invariant image has precision {_fmt(figs, f'{key}_precision_invariant')} "
             f"against gray's {_fmt(figs, f'{key}_precision_gray')}.")
+    root = f"{webcam}_correct_clahe_rootsift"
+    if root in figs and figs[root]["value"]:
+        r_root = figs[root]["value"] / max(figs[f"{webcam}_correct_clahe"]["value"], 1)
+        parts.insert(1,
+            f"Of that gain, RootSIFT on CLAHE gray alone gives {r_root:.2f}x ({figs[root]['value']} correct); "
+            f"the invariant image's own keypoints add the rest, "
+            f"{figs[f'{webcam}_correct_{best}']['value'] / figs[root]['value']:.2f}x over it.")
     inv, gray = f"{webcam}_correct_robust_invariant", f"{webcam}_correct_clahe"
     if inv in figs:
         parts.append(
