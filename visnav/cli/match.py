@@ -46,9 +46,7 @@ def _theta(text: str):
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected an angle in degrees or 'auto', got {text!r}") from None
-    if value != value or value in (float("inf"), float("-inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite angle in degrees, got {text!r}")
-    return value
+    return value  # a non-finite angle is refused by run(), as every number option is
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
