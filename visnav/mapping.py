@@ -26,6 +26,7 @@ import numpy as np
 
 from visnav._checks import check_int, check_positive
 from visnav.geometry import Camera, GroundGrid, ground_grid, horizon_row, image_to_ground, warp_to_ground
+from visnav.se2 import transform_points_unchecked
 
 __all__ = ["ViewMap", "WorldGrid", "view_extent"]
 
@@ -274,9 +275,8 @@ class ViewMap:
         valid = raster.valid.astype(np.float32)
         # Step 2: the raster's footprint in the world, so the map can grow to hold it.
         x0, x1, y0, y1 = self.extent_m
+        world = transform_points_unchecked(p, np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]]))
         c, s = math.cos(p[2]), math.sin(p[2])
-        corners = np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]])
-        world = corners @ np.array([[c, s], [-s, c]]) + p[:2]
         # Cells are addressed at their centres; an outer margin of one cell covers edges.
         rc = self.world_to_cell(world)
         self._ensure((rc[:, 0].min(), rc[:, 0].max()), (rc[:, 1].min(), rc[:, 1].max()))

@@ -28,6 +28,7 @@ import numpy as np
 
 from visnav.cli._sources import add_source_arguments, open_from_args, progress
 from visnav.io import TimedPoses, associate, format_trajectory, read_trajectory
+from visnav.se2 import transform_points_unchecked
 from visnav.cli import EXIT_STATUSES
 
 #: Largest view map, in cells (8192 x 8192 float32 sums and counts: 512 MiB).
@@ -328,9 +329,8 @@ def _map_cells(camera, m_per_cell: float, poses: np.ndarray) -> tuple[int, int]:
         raise ValueError(f"--m-per-cell {m_per_cell:g} is coarser than one frame's view of the ground "
                          f"({x1 - x0:.2f} x {y1 - y0:.2f} m); choose a smaller cell")
     corners = np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]])
-    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    wx = poses[:, None, 0] + corners[None, :, 0] * c[:, None] - corners[None, :, 1] * s[:, None]
-    wy = poses[:, None, 1] + corners[None, :, 0] * s[:, None] + corners[None, :, 1] * c[:, None]
+    world = transform_points_unchecked(poses[:, None, :], corners[None, :, :])
+    wx, wy = world[..., 0], world[..., 1]
     rows = (wy.max() - wy.min()) / m + 3
     cols = (wx.max() - wx.min()) / m + 3
     return check_cells(rows, cols, MAX_MAP_CELLS, f"the view map at --m-per-cell {m_per_cell:g}")

@@ -507,8 +507,8 @@ def render_frame(world: World, pose: Any, camera: Camera | None = None,
     if b > a:
         tile = _detail_tile(world.seed)
         n = tile.shape[0]
-        X = pose[0] + math.cos(pose[2]) * rays["x"][a:b] - math.sin(pose[2]) * rays["y"][a:b]
-        Y = pose[1] + math.sin(pose[2]) * rays["x"][a:b] + math.cos(pose[2]) * rays["y"][a:b]
+        XY = transform_points_unchecked(pose, np.stack([rays["x"][a:b], rays["y"][a:b]], axis=-1))
+        X, Y = XY[..., 0], XY[..., 1]
         dx = np.mod(-Y / _DETAIL_TEXEL_M, n).astype(np.float32)
         dy = np.mod(-X / _DETAIL_TEXEL_M, n).astype(np.float32)
         det = cv2.remap(tile, dx, dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
