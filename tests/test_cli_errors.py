@@ -421,3 +421,20 @@ def test_reachable_refuses_a_start_outside_the_grid():
     with pytest.raises(ValueError, match="inside the 5x5 grid"):
         planning.reachable(grid, (7, 1))
     assert planning.reachable(grid, (0, 0)).all()
+
+
+def test_a_library_warning_is_one_line(monkeypatch, capsys):
+    import warnings
+
+    import visnav.cli.synth
+
+    def warn(args):
+        warnings.warn("overflow encountered in multiply", RuntimeWarning)
+        return 0
+
+    monkeypatch.setattr(visnav.cli.synth, "run", warn)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        status, _, err = run(capsys, "synth", "--out", "unused")
+    assert status == 0
+    assert one_line(err) == "visnav synth: warning: overflow encountered in multiply (RuntimeWarning)"

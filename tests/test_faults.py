@@ -293,3 +293,20 @@ def test_second_sweep_into_the_same_folder_refuses(tmp_path):
         _finish(holder)
     with folder_lock(out, "check"):
         pass  # free again once the holder is gone
+
+
+def test_a_point_that_kills_its_worker_is_one_row_and_no_log_lines(tmp_path):
+    pytest.importorskip("distributed")
+    (tmp_path / "crashpoint.py").write_text(
+        "import os\n\ndef crash(x: float = 0.0):\n    if x > 0:\n        os._exit(3)\n    return {'x': x}\n")
+    grid = tmp_path / "grid.yaml"
+    grid.write_text("parameters:\n  x: [0.0, 1.0]\n")
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+           "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"}  # give up at the first crash
+    proc = subprocess.run([*VISNAV, "sweep", "crashpoint:crash", str(grid), "--out", str(tmp_path / "s"),
+                           "--workers", "1", "--no-progress"], capture_output=True, text=True,
+                          timeout=300, env=env)
+    assert proc.returncode == 1
+    assert "ERROR" not in proc.stderr and "Traceback" not in proc.stderr
+    assert _one_line(proc.stderr) == "visnav sweep: 1 of 2 point(s) did not finish"
+    assert "worker that ran this point died" in proc.stdout

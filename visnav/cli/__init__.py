@@ -140,6 +140,17 @@ def _quiet_stdout() -> None:
         pass
 
 
+def _one_line_warnings(command: str):
+    """A ``warnings.showwarning`` that prints one line, ``visnav CMD: warning: ...``."""
+
+    def show(message, category, filename, lineno, file=None, line=None):  # noqa: ARG001
+        text = " ".join(str(message).split())
+        _say(command, f"warning: {text}" if category is UserWarning else
+             f"warning: {text} ({category.__name__})")
+
+    return show
+
+
 def _on_signal(signum, frame):  # noqa: ARG001 - the signal-handler signature
     # Once: a second signal (``timeout`` passes SIGTERM on, a user presses Ctrl-C twice)
     # must not cut short the clean-up the first one started.
@@ -181,6 +192,10 @@ def main(argv: list[str] | None = None) -> int:
                 previous[sig] = signal.signal(sig, _on_signal)
             except ValueError:  # not the main thread (tests may call main from a thread)
                 pass
+    import warnings
+
+    shown = warnings.showwarning
+    warnings.showwarning = _one_line_warnings(args.command)  # a library warning is one line too
     try:
         status = args._run(args)
         sys.stdout.flush()
@@ -198,6 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         _say(args.command, message)
         return status
     finally:
+        warnings.showwarning = shown
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return int(status or 0)
