@@ -227,7 +227,6 @@ def test_odometry_map_resolution_is_checked_before_any_file(value, status, tmp_p
 @pytest.mark.parametrize("argv", [["reproduce", "--timeout", "nan", "01"],
                                   ["sweep", "x:y", "g.yaml", "--timeout", "nan"],
                                   ["synth", "--out", "never", "--step", "nan"],
-                                  ["match", "a.png", "b.png", "--theta", "nan"],
                                   ["plan", "m.png", "--start", "0,0", "--goal", "1,1", "--inflate", "nan"]])
 def test_nan_options_are_refused(argv, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

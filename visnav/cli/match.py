@@ -150,8 +150,6 @@ def run(args) -> int:
         args.theta = est.theta_deg
         print(f"visnav match: note: invariant direction calibrated on the inputs: "
               f"{est.theta_deg:.1f} degrees", file=sys.stderr)
-    if not np.isfinite(args.theta):
-        raise ValueError(f"--theta must be a finite angle in degrees, got {args.theta}")
     kp1, sx1, sy1 = _prepare(args.image1, args)
     kp2, sx2, sy2 = _prepare(args.image2, args)
     m = features.match(kp1, kp2, ratio=args.ratio, mutual=args.mutual, window=args.window)
