@@ -108,7 +108,18 @@ def test_detect_goes_on_past_an_oversized_image(frames, tmp_path, capsys):
     lines = err.splitlines()
     assert "Traceback" not in err and len(lines) == 2
     assert "huge.png" in lines[0] and "limit" in lines[0]
-    assert lines[1].endswith("1 of 3 image(s) failed: " + str(huge))
+    assert lines[1].endswith("1 of 3 input(s) failed: " + str(huge))
+
+
+def test_detect_goes_on_past_a_video_it_cannot_read(frames, tmp_path, capsys):
+    bad = tmp_path / "bad.mp4"
+    bad.write_text("garbage")
+    out = tmp_path / "out"
+    status, _, err = run(capsys, "detect", bad, frames["a"], "--out", out)
+    assert status == EXIT["input"] and (out / "a_mask.png").exists()
+    lines = err.splitlines()
+    assert len(lines) == 2 and lines[0].startswith(f"visnav detect: stopped {bad}")
+    assert lines[1].endswith(f"1 of 2 input(s) failed: {bad}")
 
 
 @pytest.mark.parametrize("command", ["plan", "match"])

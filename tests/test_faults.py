@@ -86,38 +86,31 @@ def test_read_only_folder_is_one_line_and_leaves_nothing(tiny_fs, tmp_path):
     assert list((where / "out").iterdir()) == []
 
 
-@pytest.fixture
-def open_dir():
-    """A folder every user may enter (pytest's own tmp_path is private to its owner)."""
+def test_permission_denied_is_one_line(tmp_path):
     import shutil
-    import tempfile
 
-    d = Path(tempfile.mkdtemp(prefix="visnav-faults-"))
-    d.chmod(0o755)
-    yield d
-    shutil.rmtree(d, ignore_errors=True)
-
-
-def test_permission_denied_is_one_line(open_dir):
-    out = open_dir / "locked"
+    out = tmp_path / "locked"
     out.mkdir()
-    a = _image(open_dir / "a.png")
-    a.chmod(0o644)
-    kw = {}
+    a = _image(tmp_path / "a.png")
+    prefix: list[str] = []
     if os.geteuid() == 0:
-        # root ignores permission bits: run the command as an unprivileged user instead.
-        kw = {"user": 65534, "group": 65534, "env": {**os.environ, "HOME": str(open_dir)}}
+        # root passes permission bits by its capabilities: run the command without them.
+        setpriv = shutil.which("setpriv")
+        if setpriv is None:
+            pytest.skip("running as root and setpriv (util-linux) is not installed to drop "
+                        "CAP_DAC_OVERRIDE, so a permission bit cannot deny a write")
+        caps = "-dac_override,-dac_read_search"
+        prefix = [setpriv, f"--inh-caps={caps}", f"--bounding-set={caps}", "--"]
     out.chmod(0o555)
     try:
-        proc = _visnav("detect", a, "--out", out, **kw)
-    except PermissionError as exc:
-        pytest.skip(f"cannot run a command as another user: {exc}")
+        proc = subprocess.run([*prefix, *VISNAV, "detect", str(a), "--out", str(out)],
+                              capture_output=True, text=True, timeout=300)
     finally:
         out.chmod(0o755)
-    if "No module named" in proc.stderr or "Permission denied: '" in proc.stderr:
-        pytest.skip("the virtual environment is not readable by an unprivileged user")
+    if prefix and "setpriv:" in proc.stderr:
+        pytest.skip(f"cannot drop capabilities here: {proc.stderr.strip()}")
     assert proc.returncode == cli.EXIT_SYSTEM, proc.stderr
-    assert "permission denied" in _one_line(proc.stderr)
+    assert "permission denied" in _one_line(proc.stderr) and str(out) in proc.stderr
     assert list(out.iterdir()) == []
 
 
@@ -135,7 +128,7 @@ def test_full_disk_is_one_line_and_leaves_no_partial_file(tiny_fs, tmp_path):
     assert proc.returncode == cli.EXIT_SYSTEM
     lines = proc.stderr.splitlines()
     assert "Traceback" not in proc.stderr and "no space left on device" in lines[0]
-    assert lines[-1].startswith("visnav detect: ") and "image(s) failed" in lines[-1]
+    assert lines[-1].startswith("visnav detect: ") and "input(s) failed" in lines[-1]
     leftovers = [p.name for p in (where / "out").iterdir()] if (where / "out").exists() else []
     assert not [n for n in leftovers if n.startswith(".")]  # no temporary file
     for name in leftovers:  # whatever was written is complete

@@ -178,21 +178,29 @@ def run(args) -> int:
         try:
             _detect_and_save(args, load_rgb(path), size, str(path), out, path.stem)
         except Exception as exc:  # noqa: BLE001 - one bad image must not stop the batch
-            described = describe_error(exc)
-            if described is None or isinstance(exc, BrokenPipeError):
-                raise
-            print(f"visnav detect: skipped {path}: {described[1]}", file=sys.stderr)
-            failed.append((path, *described))
-    for path in streams:
-        source = open_from_args(path, args)
-        for f in progress(source, len(source), f"visnav detect {path}"):
-            _detect_and_save(args, f.image, size, f"{path} frame {f.index}", out,
-                             f"{path.stem}_{f.index:06d}")
+            failed.append(_failed(path, exc, "skipped"))
+    for path in streams:  # a video or bag is one item: it stops at its first bad frame
+        try:
+            source = open_from_args(path, args)
+            for f in progress(source, len(source), f"visnav detect {path}"):
+                _detect_and_save(args, f.image, size, f"{path} frame {f.index}", out,
+                                 f"{path.stem}_{f.index:06d}")
+        except Exception as exc:  # noqa: BLE001 - one bad input must not stop the others
+            failed.append(_failed(path, exc, "stopped"))
     if failed:
         names = ", ".join(str(p) for p, _, _ in failed)
-        raise CommandError(f"{len(failed)} of {len(paths)} image(s) failed: {names}",
+        raise CommandError(f"{len(failed)} of {len(paths) + len(streams)} input(s) failed: {names}",
                            max(s for _, s, _ in failed))
     return 0
+
+
+def _failed(path: Path, exc: Exception, verb: str) -> tuple[Path, int, str]:
+    """Report one failed input in one line; a bug or a closed stdout goes on up."""
+    described = describe_error(exc)
+    if described is None or isinstance(exc, BrokenPipeError):
+        raise exc
+    print(f"visnav detect: {verb} {path}: {described[1]}", file=sys.stderr)
+    return (path, *described)
 
 
 def _is_stream(p: Path) -> bool:
