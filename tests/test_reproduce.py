@@ -12,6 +12,8 @@ import pytest
 from visnav import reproduce as rp
 from visnav.cli import main
 
+from conftest import write_notebook as _write_nb
+
 NOTEBOOKS = rp.find_notebooks()
 
 
@@ -112,15 +114,6 @@ def test_unknown_notebook_name(tmp_path):
                                          ("None", None), ("abc", "abc"), ("[1, 2]", [1, 2])])
 def test_parse_value(text, value):
     assert rp.parse_value(text) == value
-
-
-def _write_nb(path: Path, body: str, params: str = "fast = False\nfigures_path = ''\n") -> None:
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    p = nbformat.v4.new_code_cell(params)
-    p.metadata["tags"] = ["parameters"]
-    nb.cells = [p, nbformat.v4.new_code_cell(body)]
-    nbformat.write(nb, str(path))
 
 
 _GOOD = """
