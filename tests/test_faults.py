@@ -171,9 +171,18 @@ def _finish(proc: subprocess.Popen) -> None:
     proc.communicate(timeout=60)
 
 
-def _start(*argv) -> subprocess.Popen:
+def _start(*argv, env=None) -> subprocess.Popen:
+    """``visnav ARGV`` as a child in its own process group, as a shell job would be."""
     return subprocess.Popen([*VISNAV, *map(str, argv)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, env=env, start_new_session=True)
+
+
+def _send(proc: subprocess.Popen, sig: int) -> None:
+    """SIGTERM to the command, as ``kill`` does; SIGINT to its whole group, as Ctrl-C does."""
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
 
 
 @pytest.mark.parametrize("sig, status, word", [(signal.SIGTERM, 143, "terminated"),
@@ -184,7 +193,7 @@ def test_signal_mid_reproduce_ends_tidily(sig, status, word, notebooks, tmp_path
     try:
         _wait_for(lambda: (out / "a_quick.run.json").exists() and list(out.glob(".staging-*/b_sleep.ipynb")),
                   "the second notebook to start")
-        proc.send_signal(sig)
+        _send(proc, sig)
         _, err = proc.communicate(timeout=120)
     finally:
         _finish(proc)
@@ -213,7 +222,9 @@ def test_staging_left_by_a_killed_run_is_removed_by_the_next(notebooks, tmp_path
     assert not list(out.glob(".staging-*"))
 
 
-def test_sigterm_mid_sweep_writes_the_table(tmp_path):
+@pytest.mark.parametrize("sig, status, word", [(signal.SIGTERM, 143, "terminated"),
+                                               (signal.SIGINT, 130, "interrupted")])
+def test_signal_mid_sweep_writes_the_table(sig, status, word, tmp_path):
     pytest.importorskip("distributed")
     grid = tmp_path / "grid.yaml"
     grid.write_text("parameters:\n  seconds: [0.0, 120.0]\n")
@@ -223,20 +234,18 @@ def test_sigterm_mid_sweep_writes_the_table(tmp_path):
     mod.write_text("import time\n\ndef nap(seconds: float = 0.0):\n    time.sleep(seconds)\n"
                    "    return {'slept': seconds}\n")
     env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    proc = subprocess.Popen([*VISNAV, "sweep", "slowpoint:nap", str(grid), "--out", str(out),
-                             "--workers", "2", "--no-progress"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
+    proc = _start("sweep", "slowpoint:nap", grid, "--out", out, "--workers", "2", "--no-progress", env=env)
     try:
         def started():
             st = [json.loads(p.read_text()) for p in out.glob("points/*/status.json")]
             return any(s["status"] == "ok" for s in st) and any(s["status"] == "running" for s in st)
         _wait_for(started, "one point done and one running")
-        proc.send_signal(signal.SIGTERM)
+        _send(proc, sig)
         _, err = proc.communicate(timeout=120)
     finally:
         _finish(proc)
-    assert proc.returncode == 143
-    assert _one_line(err) == "visnav sweep: terminated"
+    assert proc.returncode == status
+    assert _one_line(err) == f"visnav sweep: {word}"  # no worker tracebacks, no dask logs
     table = (out / "sweep.csv").read_text()
     assert ",ok," in table and ",interrupted," in table
     assert table.startswith("id,parameter_seconds,status,")  # a parameter named like a column

@@ -59,6 +59,7 @@ where they run.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import html
 import importlib
@@ -68,6 +69,7 @@ import json
 import logging
 import math
 import os
+import signal
 import socket
 import sys
 import time
@@ -726,8 +728,9 @@ def _run_on_dask(tgt: Target, todo: list[dict], out: Path, *, scheduler: str | N
         n = workers or min(len(todo), os.cpu_count() or 1)
         # Worker warnings (e.g. a nanny killing a slow-to-exit worker at close) would
         # clutter the progress bar; a point's own failure is recorded in its status.json.
-        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=":0", silence_logs=logging.CRITICAL)
+        with _workers_ignore_ctrl_c():
+            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                               dashboard_address=":0", silence_logs=logging.CRITICAL)
         client = distributed.Client(cluster)
     try:
         futures = {}
@@ -763,6 +766,25 @@ def _run_on_dask(tgt: Target, todo: list[dict], out: Path, *, scheduler: str | N
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+@contextlib.contextmanager
+def _workers_ignore_ctrl_c():
+    """Start worker processes with SIGINT ignored (the disposition survives their start-up).
+
+    Ctrl-C at a terminal reaches every process of the foreground group: the workers would
+    each print a KeyboardInterrupt traceback. This process alone handles it, stops the
+    cluster and writes the table.
+    """
+    try:
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread: nothing to change
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _lost_reason(exc: BaseException | None) -> str:
