@@ -17,6 +17,15 @@ settings are run:
 ``"landmarks"`` (FastSLAM proper, beyond the thesis)
     weights from the landmark observations against each particle's own map; no
     landmark position is known in advance.
+``"eq6"`` (the thesis's 4.4 placement)
+    as ``"landmarks"``, but each landmark is observed in image polar coordinates and
+    placed with the thesis's eq 6, ground distance ``scale * r ** (6/5)``
+    (:class:`visnav.slam.GroundPlane`), with pixel noise matched to the range sensor
+    (:func:`eq6_model`).
+
+:func:`variant_table` runs the filter as the thesis's 5.4 describes it (resampling at
+every step, motion noise in world x / y) beside our defaults (resampling when the
+effective sample size halves, noise on the odometry increments), with each observation.
 """
 
 from __future__ import annotations
@@ -47,6 +56,14 @@ __all__ = [
     "summary_table",
     "particle_sweep",
     "noise_sweep",
+    "RESAMPLING",
+    "FILTER_VARIANTS",
+    "MOTION_NOISE",
+    "eq6_model",
+    "variant_table",
+    "variant_summary",
+    "variant_figures",
+    "variant_paragraph",
     "figure_paths",
     "figure_sweeps",
     "key_figures",
@@ -61,6 +78,12 @@ __all__ = [
 
 PATHS = ("straight", "curved", "loop", "s_curve", "synth_winding")
 OBSERVATIONS = ("multilateration", "landmarks")
+#: Resampling rules: ``"ess"`` (ours: when ESS < P / 2) or ``"every_step"`` (thesis 4.4).
+RESAMPLING = {"ess": 0.5, "every_step": 1.0}
+#: Where the filter's motion noise goes (:func:`visnav.experiments.simulation.run_simulation`).
+MOTION_NOISE = ("increment", "xy")
+#: Image radius (pixels) of a ground point at the sensing range, for eq 6's pixel scale.
+EQ6_RADIUS_AT_RANGE_PX = 240.0
 
 
 @dataclass(frozen=True)
@@ -89,7 +112,11 @@ class Setting:
         Full field of view, degrees.
     n_particles : int
     observation : str
-        ``"multilateration"`` or ``"landmarks"``.
+        ``"multilateration"``, ``"landmarks"`` or ``"eq6"``.
+    resampling : str
+        A key of :data:`RESAMPLING`.
+    motion_noise : str
+        One of :data:`MOTION_NOISE`.
     """
 
     n_steps: int = 200
@@ -103,6 +130,16 @@ class Setting:
     fov_deg: float = 120.0
     n_particles: int = 100
     observation: str = "multilateration"
+    resampling: str = "ess"
+    motion_noise: str = "increment"
+
+    def __post_init__(self) -> None:
+        if self.observation not in OBSERVATIONS + ("eq6",):
+            raise ValueError(f"observation must be one of {OBSERVATIONS + ('eq6',)}, got {self.observation!r}")
+        if self.resampling not in RESAMPLING:
+            raise ValueError(f"resampling must be one of {tuple(RESAMPLING)}, got {self.resampling!r}")
+        if self.motion_noise not in MOTION_NOISE:
+            raise ValueError(f"motion_noise must be one of {MOTION_NOISE}, got {self.motion_noise!r}")
 
     def replace(self, **changes) -> "Setting":
         return Setting(**{**self.__dict__, **changes})
@@ -147,6 +184,22 @@ def true_path(path: str, n_steps: int, step_length: float) -> np.ndarray:
     return simulation.make_path(path, n_steps, step_length)
 
 
+def eq6_model(setting: Setting) -> slam.GroundPlane:
+    """The thesis's eq 6 placement as an observation model matched to ``setting``'s sensor.
+
+    A ground point at the sensing range lies :data:`EQ6_RADIUS_AT_RANGE_PX` pixels from the
+    bottom-centre pixel (``scale = range / radius ** 1.2``); the radial pixel noise is the
+    one that gives ``setting.range_std`` of ground distance at half the sensing range, and
+    the angle noise is ``setting.bearing_std``.
+    """
+    k = 1.2
+    scale = setting.sensing_range / EQ6_RADIUS_AT_RANGE_PX**k
+    rho = setting.sensing_range / 2.0
+    r = (rho / scale) ** (1.0 / k)
+    r_std = setting.range_std * r / (k * rho)  # d rho = k rho / r * d r
+    return slam.GroundPlane(r_std=r_std, theta_std=setting.bearing_std, exponent=k, scale=scale)
+
+
 def run_one(path: str, seed: int, setting: Setting) -> Run:
     """Simulate ``path`` with ``seed`` and run the filter and dead reckoning on it.
 
@@ -164,13 +217,18 @@ def _run_one(path: str, seed: int, setting: Setting) -> Run:
     s_world, s_noise, s_filter = np.random.SeedSequence(seed).spawn(3)
     truth = true_path(path, setting.n_steps, setting.step_length)
     lm = simulation.scatter_landmarks(truth, setting.n_landmarks, setting.band, rng=np.random.default_rng(s_world))
-    model = slam.RangeBearing(setting.range_std, setting.bearing_std)
+    if setting.observation == "eq6":
+        model = eq6_model(setting)
+    else:
+        model = slam.RangeBearing(setting.range_std, setting.bearing_std)
     sim = simulation.simulate(truth, lm, setting.odometry_std, model, range_std=setting.range_std,
                         sensing_range=setting.sensing_range, fov_deg=setting.fov_deg,
                         seed=np.random.default_rng(s_noise))
     t0 = time.perf_counter()
-    res = simulation.run_simulation(sim, setting.n_particles, observation=setting.observation,
-                              seed=np.random.default_rng(s_filter))
+    observation = "landmarks" if setting.observation == "eq6" else setting.observation
+    res = simulation.run_simulation(sim, setting.n_particles, observation=observation,
+                                    resample_threshold=RESAMPLING[setting.resampling],
+                                    motion_noise=setting.motion_noise, seed=np.random.default_rng(s_filter))
     return Run(path, int(seed), setting, sim, res, time.perf_counter() - t0)
 
 
@@ -179,6 +237,8 @@ def _row(run: Run) -> dict:
     return {
         "path": run.path,
         "observation": run.setting.observation,
+        "resampling": run.setting.resampling,
+        "motion_noise": run.setting.motion_noise,
         "seed": run.seed,
         "n_particles": run.setting.n_particles,
         "pose_rmse_filter_m": r.pose_rmse_filter,
@@ -266,6 +326,131 @@ def noise_sweep(scales=(0.25, 0.5, 1.0, 2.0, 4.0), path: str = "loop", seeds=ran
                          "pose_rmse_filter_m": mf, "pose_rmse_filter_ci95_m": hf,
                          "pose_rmse_odometry_m": mo, "pose_rmse_odometry_ci95_m": ho})
     return pd.DataFrame(rows)
+
+
+#: The filter settings of :func:`variant_table`: name -> (resampling, motion noise).
+FILTER_VARIANTS = {
+    "ours": ("ess", "increment"),
+    "thesis 5.4": ("every_step", "xy"),
+    "every-step resampling only": ("every_step", "increment"),
+    "x / y noise only": ("ess", "xy"),
+}
+
+
+def variant_table(path: str = "loop", seeds=range(20), setting: Setting = Setting(),
+                  observations=("multilateration", "eq6"), variants=tuple(FILTER_VARIANTS)) -> pd.DataFrame:
+    """One row per (observation, filter variant, seed): the filter as the thesis's 5.4 runs
+    it beside our defaults, with the multilateration fix and with eq 6 placement.
+
+    Every variant of one seed shares that seed's true path, landmarks and sensor noise
+    (the observation model aside), so differences between variants are paired.
+    """
+    rows = []
+    for o in observations:
+        for v in variants:
+            res, mn = FILTER_VARIANTS[v]
+            st = setting.replace(observation=o, resampling=res, motion_noise=mn)
+            for s in seeds:
+                rows.append({"variant": v, **_row(run_one(path, s, st))})
+    return pd.DataFrame(rows)
+
+
+def _paired(table: pd.DataFrame, o: str, v: str) -> pd.Series:
+    g = table[(table["observation"] == o) & (table["variant"] == v)]
+    if g.empty:
+        raise ValueError(f"setting ({o!r}, {v!r}) is not in the table")
+    return g.set_index("seed")["pose_rmse_filter_m"]
+
+
+def variant_summary(table: pd.DataFrame, reference: tuple = ("multilateration", "ours")) -> pd.DataFrame:
+    """Per (observation, variant): mean pose RMSE with its 95 % CI, and the paired (same
+    seed) difference from the ``reference`` setting and from the setting with the lowest
+    mean, each with its 95 % CI (positive: worse). The reference is the first row."""
+    ref = _paired(table, *reference)
+    keys = list(table.groupby(["observation", "variant"], sort=False).groups)
+    keys = [tuple(reference)] + [k for k in keys if k != tuple(reference)]
+    means = {k: float(_paired(table, *k).mean()) for k in keys}
+    best = min(keys, key=means.get)
+    best_s = _paired(table, *best)
+    out = []
+    for o, v in keys:
+        g = table[(table["observation"] == o) & (table["variant"] == v)]
+        x = _paired(table, o, v)
+        m, h = mean_ci(x)
+        d, dh = mean_ci(x - ref.reindex(x.index))
+        db, dbh = mean_ci(x - best_s.reindex(x.index))
+        out.append({"observation": o, "variant": v, "resampling": g["resampling"].iloc[0],
+                    "motion_noise": g["motion_noise"].iloc[0], "n_seeds": int(x.size),
+                    "pose_rmse_filter_m": m, "pose_rmse_filter_ci95_m": h,
+                    "pose_rmse_odometry_m": float(g["pose_rmse_odometry_m"].mean()),
+                    "vs_reference_m": d, "vs_reference_ci95_m": dh,
+                    "vs_best_m": db, "vs_best_ci95_m": dbh,
+                    "resampled_steps": float(g["resampled_steps"].mean())})
+    return pd.DataFrame(out)
+
+
+def _slug(observation: str, variant: str) -> str:
+    return f"{observation}_{variant}".replace(" / ", "").replace(" ", "_").replace(".", "").replace("-", "_")
+
+
+def variant_figures(summary: pd.DataFrame) -> dict:
+    """Key figures of :func:`variant_summary`: each setting's pose RMSE and paired
+    difference from the reference, and which setting has the lowest mean."""
+    figs = {}
+    for r in summary.itertuples(index=False):
+        k = _slug(r.observation, r.variant)
+        figs[f"variant_{k}_pose_rmse_m"] = figure(float(r.pose_rmse_filter_m), "m",
+                                                  note=f"{r.observation}, {r.variant}, {r.n_seeds} seeds")
+        figs[f"variant_{k}_pose_rmse_ci95_m"] = figure(float(r.pose_rmse_filter_ci95_m), "m",
+                                                       note="half-width of the 95% t interval")
+        figs[f"variant_{k}_vs_reference_m"] = figure(float(r.vs_reference_m), "m",
+                                                     note="paired difference from the reference, positive is worse")
+        figs[f"variant_{k}_vs_reference_ci95_m"] = figure(float(r.vs_reference_ci95_m), "m",
+                                                          note="half-width of the 95% t interval")
+    return figs
+
+
+def _differs(d: float, half: float) -> int:
+    """+1 / -1 when the interval ``d +/- half`` lies above / below zero, else 0."""
+    return 1 if d - half > 0 else -1 if d + half < 0 else 0
+
+
+def variant_paragraph(summary: pd.DataFrame) -> str:
+    """Markdown: which filter setting wins, every number and verdict from ``summary``
+    (:func:`variant_summary`; its first row is the reference).
+
+    A setting is better or worse than another only when the 95 % interval of their
+    paired difference excludes zero; otherwise the two are not distinguishable.
+    """
+    if summary.empty:
+        raise ValueError("the variant summary is empty")
+    f = lambda v: f"{v + 0.0:.3f}"  # noqa: E731  (+ 0.0: no "-0.000")
+    d = lambda v: f"{round(v, 3) + 0.0:+.3f}"  # noqa: E731
+    name = lambda r: f"{r.observation} with {r.variant}"  # noqa: E731
+    rows = list(summary.itertuples(index=False))
+    ref = rows[0]
+    words = {1: "worse than", -1: "better than", 0: "not distinguishable from"}
+
+    def vs_ref(r) -> str:
+        return (f"{name(r)}: {f(r.pose_rmse_filter_m)} ± {f(r.pose_rmse_filter_ci95_m)} m, "
+                f"{words[_differs(r.vs_reference_m, r.vs_reference_ci95_m)]} the default "
+                f"(paired {d(r.vs_reference_m)} ± {f(r.vs_reference_ci95_m)} m)")
+
+    text = (f"**Result.** Our default ({name(ref)}) has pose RMSE {f(ref.pose_rmse_filter_m)} ± "
+            f"{f(ref.pose_rmse_filter_ci95_m)} m over {ref.n_seeds} seeds (odometry alone "
+            f"{f(ref.pose_rmse_odometry_m)} m). ")
+    key = [r for r in rows[1:] if r.variant in ("ours", "thesis 5.4")]
+    if key:
+        text += "Paired by seed, " + "; ".join(vs_ref(r) for r in key) + ". "
+    best = min(rows, key=lambda r: r.pose_rmse_filter_m)
+    ties = [r for r in rows if r is not best and _differs(r.vs_best_m, r.vs_best_ci95_m) == 0]
+    text += f"The lowest mean is {name(best)} ({f(best.pose_rmse_filter_m)} m)"
+    if ties:
+        text += (f", but it is not distinguishable from {len(ties)} of the other {len(rows) - 1} settings "
+                 f"({', '.join(name(r) for r in ties)}): no single setting wins outright.")
+    else:
+        text += ", better than every other setting (each paired 95 % interval excludes zero): it wins."
+    return text
 
 
 # ------------------------------------------------------------------------ figures

@@ -265,6 +265,7 @@ def run_simulation(
     association: Literal["known", "nearest"] = "known",
     motion_std: Any = None,
     resample_threshold: float = 0.5,
+    motion_noise: Literal["increment", "xy"] = "increment",
     seed: Any = None,
 ) -> SimulationResult:
     """Run :class:`visnav.slam.FastSLAM` and dead reckoning over a :class:`Simulation`.
@@ -283,6 +284,14 @@ def run_simulation(
     motion_std : (3,) array_like, optional
         The filter's motion noise; defaults to the simulation's odometry noise.
     resample_threshold : float
+        Resample when the effective sample size falls below this share of the particles;
+        ``1.0`` resamples at every step whose weights are not uniform (the thesis's 4.4).
+    motion_noise : {"increment", "xy"}
+        Where the filter's motion noise goes. ``"increment"``: on each robot-frame odometry
+        increment (dx, dy, dtheta), our default. ``"xy"`` (the thesis's 5.4, noise "in x and
+        y directions"): the increment's translation noise is added to each particle's
+        world ``x`` and ``y`` instead, each axis with std ``hypot(sdx, sdy) / sqrt(2)`` (the
+        same positional variance), the heading noise staying on the increment.
     seed : int or numpy.random.Generator, optional
         Seeds the filter.
 
@@ -292,9 +301,15 @@ def run_simulation(
     """
     if observation not in ("landmarks", "multilateration"):
         raise ValueError(f"observation must be 'landmarks' or 'multilateration', got {observation!r}")
+    if motion_noise not in ("increment", "xy"):
+        raise ValueError(f"motion_noise must be 'increment' or 'xy', got {motion_noise!r}")
     N = sim.landmarks.shape[0]
     T = sim.truth.shape[0]
-    ms = sim.odometry_std if motion_std is None else motion_std
+    ms = check_nonnegative_vector(sim.odometry_std if motion_std is None else motion_std, "motion_std", 3)
+    xy_std = 0.0
+    if motion_noise == "xy":
+        xy_std = float(np.hypot(ms[0], ms[1]) / np.sqrt(2.0))
+        ms = np.array([0.0, 0.0, ms[2]])
     # The nearest-neighbour filter may create a few spurious landmarks; give it headroom.
     cap = N if association == "known" else 2 * N + 16
     f = slam.FastSLAM(
@@ -308,6 +323,8 @@ def run_simulation(
     for t in range(T):
         if t > 0:
             f.predict(sim.odometry[t - 1])
+            if xy_std > 0:
+                f.poses[:, :2] += f.rng.standard_normal((f.n_particles, 2)) * xy_std
         d = _observe(f, sim, t, observation, mlat)
         n_res += d.resampled
         n_reset += d.weights_reset
