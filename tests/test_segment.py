@@ -408,3 +408,9 @@ def test_cli_default_is_best(cli, tmp_path, capsys):
     assert load_gray(tmp_path / "o" / "a_mask.png").shape == (120, 160)
     assert cli(["detect", str(tmp_path / "a.png"), "--out", str(tmp_path / "o"), "--theta", "40"]) == 1
     assert "--theta applies to --method invariant" in capsys.readouterr().err
+
+
+def test_cli_method_names_match_the_library():
+    from visnav.cli import detect as cli_detect
+
+    assert cli_detect.METHODS == sg.METHODS and cli_detect.BEST_METHOD == sg.BEST_METHOD
