@@ -99,3 +99,20 @@ def test_variant_paragraph_verdict_follows_the_intervals():
     assert "not distinguishable from the default" in text and "no single setting wins" in text
     with pytest.raises(ValueError, match="empty"):
         exp.variant_paragraph(clear.iloc[:0])
+
+
+def test_keypoints_on_detected_masks():
+    from visnav import synth
+
+    seq = synth.render_sequence(n_frames=6, step_m=0.1, seed=0)
+    det = exp.track_keypoints(seq, masks="best")
+    truth = exp.track_keypoints(seq, masks="truth")
+    assert det.masks == "best" and truth.masks == "truth" and truth.mask_iou == 1.0
+    assert 0.5 < det.mask_iou < 1.0
+    # Different masks, different keypoints: the detector's masks are really used.
+    assert det.keypoints_per_frame != truth.keypoints_per_frame
+    t = exp.keypoint_table([(det, {"seed": 0, "odometry_input": "vo", **exp.keypoint_slam(det, 20)})])
+    assert t["masks"].tolist() == ["best"]
+    assert exp.keypoint_figures(t)["keypoints_mask_iou"]["value"] == pytest.approx(det.mask_iou)
+    with pytest.raises(ValueError, match="masks must be 'truth' or one of"):
+        exp.track_keypoints(seq, masks="oracle")

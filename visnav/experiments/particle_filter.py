@@ -573,6 +573,10 @@ class KeypointTracks:
         error remains).
     keypoints_per_frame : float
     matches_per_pair : float
+    masks : str
+        The path masks the keypoints were found in: ``"truth"`` or a detector's name.
+    mask_iou : float
+        Mean IoU of those masks with the rendered truth (1.0 for the truth).
     """
 
     truth: np.ndarray
@@ -583,17 +587,39 @@ class KeypointTracks:
     landmarks_true: np.ndarray
     keypoints_per_frame: float
     matches_per_pair: float
+    masks: str = "truth"
+    mask_iou: float = 1.0
 
 
-def _ground_keypoints(seq, space: str, contrast_threshold: float, max_range_m: float) -> tuple[list, list]:
+def _path_masks(seq, masks: str) -> tuple[list, float]:
+    """Each frame's path mask: the rendered truth (``"truth"``) or a :mod:`visnav.segment`
+    detector's (a name of :data:`visnav.segment.METHODS`); and the masks' mean IoU with
+    the truth (1.0 for the truth)."""
+    from visnav import segment
+
+    if masks == "truth":
+        return [fr.path_mask for fr in seq.frames], 1.0
+    if masks not in segment.METHODS:
+        raise ValueError(f"masks must be 'truth' or one of {', '.join(segment.METHODS)}, got {masks!r}")
+    out, iou = [], []
+    for fr in seq.frames:
+        m = segment.detect(fr.rgb, masks).mask
+        out.append(m)
+        union = np.logical_or(m, fr.path_mask).sum()
+        iou.append(np.logical_and(m, fr.path_mask).sum() / union if union else 1.0)
+    return out, float(np.mean(iou))
+
+
+def _ground_keypoints(seq, space: str, contrast_threshold: float, max_range_m: float,
+                      path_masks: list) -> tuple[list, list]:
     """SIFT keypoints inside each frame's path mask whose ground point lies within
     ``max_range_m``, and those ground points (N_t, 2), per frame."""
     from visnav import features, geometry
 
     cam = seq.camera
     kps, ground = [], []
-    for fr in seq.frames:
-        kp = features.detect_and_describe(features.to_space(fr.rgb, space), fr.path_mask,
+    for fr, mask in zip(seq.frames, path_masks):
+        kp = features.detect_and_describe(features.to_space(fr.rgb, space), mask,
                                           contrast_threshold=contrast_threshold)
         g = geometry.image_to_ground(cam, kp.xy.astype(np.float64), above_horizon="nan") if len(kp) else np.zeros((0, 2))
         g = np.asarray(g).reshape(-1, 2)
@@ -607,7 +633,7 @@ def _ground_keypoints(seq, space: str, contrast_threshold: float, max_range_m: f
 
 def track_keypoints(seq, space: str = "gray", contrast_threshold: float = 0.01, ratio: float = 0.8,
                     max_range_m: float = 6.0, ransac_threshold_m: float = 0.05, min_inliers: int = 6,
-                    min_track_length: int = 3, seed: int = 0) -> KeypointTracks:
+                    min_track_length: int = 3, seed: int = 0, masks: str = "truth") -> KeypointTracks:
     """Detect SIFT inside each frame's path mask, track it across frames, odometry from the tracks.
 
     Consecutive frames are matched with a forward-backward check
@@ -635,10 +661,15 @@ def track_keypoints(seq, space: str = "gray", contrast_threshold: float = 0.01, 
         Tracks seen in fewer frames are not used as landmarks.
     seed : int
         Seeds RANSAC.
+    masks : str
+        Where keypoints are looked for: ``"truth"`` (the rendered path masks) or the name
+        of a :mod:`visnav.segment` detector run on each frame (e.g. ``"best"``, or
+        ``"invariant"``, the thesis's ``detect_path``).
     """
     from visnav import features, motion
 
-    kps, ground = _ground_keypoints(seq, space, contrast_threshold, max_range_m)
+    path_masks, mask_iou = _path_masks(seq, masks)
+    kps, ground = _ground_keypoints(seq, space, contrast_threshold, max_range_m, path_masks)
     T = len(kps)
     vo = np.zeros((T - 1, 3))
     vo_ok = np.zeros(T - 1, dtype=bool)
@@ -674,7 +705,7 @@ def track_keypoints(seq, space: str = "gray", contrast_threshold: float = 0.01, 
         np.add.at(counts, track[t][k], 1.0)
     lm_true = sums / np.maximum(counts, 1.0)[:, None]
     return KeypointTracks(truth, vo, vo_ok, obs, ids, lm_true, float(np.mean([len(k) for k in kps])),
-                          float(np.mean(n_matches)) if n_matches else 0.0)
+                          float(np.mean(n_matches)) if n_matches else 0.0, masks, mask_iou)
 
 
 def keypoint_slam(tracks: KeypointTracks, n_particles: int = 100, motion_std=(0.003, 0.003, 0.002),
@@ -729,8 +760,11 @@ def keypoint_slam(tracks: KeypointTracks, n_particles: int = 100, motion_std=(0.
 
 def keypoint_runs(seeds=range(3), n_frames: int = 60, step_m: float = 0.1, n_particles: int = 100,
                   motion_std=(0.003, 0.003, 0.002), space: str = "gray",
-                  extra_odometry_std=(0.0, 0.0, 0.0)) -> list[tuple[KeypointTracks, dict]]:
+                  extra_odometry_std=(0.0, 0.0, 0.0), masks: str = "truth") -> list[tuple[KeypointTracks, dict]]:
     """Render a sequence per seed, track its keypoints and run the filter on them.
+
+    ``masks`` is where keypoints are looked for (:func:`track_keypoints`): the rendered
+    truth or a detector's masks.
 
     Each seed gives two runs on the same tracks: visual odometry as measured
     (``odometry="vo"``) and with ``extra_odometry_std`` noise added (``"vo+noise"``),
@@ -742,7 +776,7 @@ def keypoint_runs(seeds=range(3), n_frames: int = 60, step_m: float = 0.1, n_par
     noisy = bool(np.any(np.asarray(extra_odometry_std, dtype=np.float64) > 0))
     for s in seeds:
         seq = synth.render_sequence(n_frames=n_frames, step_m=step_m, seed=int(s))
-        tr = track_keypoints(seq, space=space, seed=int(s))
+        tr = track_keypoints(seq, space=space, seed=int(s), masks=masks)
         out.append((tr, {"seed": int(s), "odometry_input": "vo", **keypoint_slam(tr, n_particles, motion_std, seed=int(s))}))
         if noisy:
             r = keypoint_slam(tr, n_particles, motion_std, extra_odometry_std=extra_odometry_std, seed=int(s))
@@ -754,7 +788,8 @@ def keypoint_table(runs: list[tuple[KeypointTracks, dict]]) -> pd.DataFrame:
     """Filter against visual odometry alone, one row per run of :func:`keypoint_runs`."""
     rows = []
     for tr, r in runs:
-        rows.append({"seed": r["seed"], "odometry_input": r["odometry_input"], "keypoints_per_frame": tr.keypoints_per_frame,
+        rows.append({"seed": r["seed"], "masks": tr.masks, "mask_iou": tr.mask_iou,
+                     "odometry_input": r["odometry_input"], "keypoints_per_frame": tr.keypoints_per_frame,
                      "matches_per_pair": tr.matches_per_pair, "vo_ok_share": float(tr.vo_ok.mean()),
                      "n_tracks": r["n_tracks"],
                      **{key: r[key] for key in ("pose_rmse_filter_m", "pose_rmse_odometry_m",
@@ -794,4 +829,8 @@ def keypoint_figures(table: pd.DataFrame) -> dict:
                                                                note=f"{name} alone, {n} seeds")
         figs[f"keypoints_{tag}_landmark_rmse_filter_m"] = figure(float(g["landmark_rmse_filter_m"].mean()), "m",
                                                                  note=f"tracked keypoints' ground positions, {name} input")
+    if "masks" in table and len(table):
+        figs["keypoints_mask_iou"] = figure(float(table["mask_iou"].mean()), "IoU",
+                                            note=f"keypoints found in {', '.join(table['masks'].unique())} path masks; "
+                                                 "mean IoU of those masks with the rendered truth")
     return figs
