@@ -1,10 +1,10 @@
-# The README's two commands: `make reproduce` and `make test`.
+# The README's commands: `make reproduce`, `make test`, `make lab` and `make strip`.
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup reproduce reproduce-fast test bench clean
+.PHONY: setup reproduce reproduce-fast test bench lab strip clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -18,10 +18,19 @@ $(STAMP): pyproject.toml | $(BIN)/python
 setup: $(STAMP)
 
 reproduce: $(STAMP)
-	$(BIN)/visnav reproduce --out reports
+	$(BIN)/visnav reproduce
 
 reproduce-fast: $(STAMP)
-	$(BIN)/visnav reproduce --out reports --fast
+	$(BIN)/visnav reproduce --fast
+
+# JupyterLab on the notebooks, with this environment's kernel first on the kernel path.
+lab: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[lab]"
+	JUPYTER_PATH=$(CURDIR)/$(VENV)/share/jupyter $(BIN)/jupyter lab notebooks
+
+# Remove outputs and execution counts from the notebooks (they are committed clean).
+strip: $(STAMP)
+	$(BIN)/python -c "from visnav.reproduce import strip_notebooks; strip_notebooks('notebooks')"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
@@ -30,4 +39,4 @@ bench: $(STAMP)
 	$(BIN)/visnav bench --json reports/bench.json
 
 clean:
-	rm -rf reports .pytest_cache
+	rm -rf reports .pytest_cache .visnav

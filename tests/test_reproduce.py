@@ -64,7 +64,8 @@ def test_notebooks_are_clean_and_parametrised():
         nb = nbformat.read(str(nb_path), as_version=4)
         code = [c for c in nb.cells if c.cell_type == "code"]
         assert "parameters" in code[0].metadata.get("tags", []), nb_path.name
-        assert all(not c.outputs and c.execution_count is None for c in code), nb_path.name
+        assert all(not c.outputs and c.execution_count is None for c in code), (
+            f"{nb_path.name} has outputs or execution counts; run `make strip` before committing")
         params = rp.notebook_parameters(nb_path)
         assert {"fast", "figures_path"} <= set(params), nb_path.name
 
@@ -78,6 +79,7 @@ def test_notebook_runs_fast_and_writes_figures(fast_reports, nb_path):
     data = json.loads((out / f"{r.name}.json").read_text())
     assert data["name"] == r.name
     assert data["parameters"]["fast"] is True
+    assert r.parameters == {k: v for k, v in data["parameters"].items() if k != "figures_path"}
     assert data["figures"], "no key figures"
     for key, fig in data["figures"].items():
         assert set(fig) >= {"value", "unit", "thesis", "note"}, key
@@ -179,3 +181,101 @@ def test_papermill_direct_with_parameter(tmp_path):
                                kernel_name="python3", progress_bar=False)
     data = json.loads((tmp_path / "f.json").read_text())
     assert data["parameters"]["theta_deg"] == 40.0
+
+
+@pytest.mark.slow
+def test_notebook_run_without_figures_path_writes_where_git_ignores(tmp_path, monkeypatch):
+    """A notebook run in JupyterLab (no figures_path) leaves its JSON in an ignored folder."""
+    nbs = tmp_path / "nbs"
+    nbs.mkdir()
+    _write_nb(nbs / "g.ipynb", _GOOD.format(name="g"))
+    import papermill
+
+    papermill.execute_notebook(str(nbs / "g.ipynb"), str(tmp_path / "out.ipynb"), kernel_name="python3",
+                               progress_bar=False, cwd=str(nbs))
+    assert (nbs / ".visnav" / "g.json").exists()
+    ignore = (Path(rp.__file__).resolve().parents[1] / ".gitignore").read_text().split()
+    assert ".visnav/" in ignore
+
+
+def test_variant_run_never_clobbers_the_reference(tmp_path, monkeypatch):
+    """`reproduce 01 -p theta_deg 40` goes to its own folder; the reference 01 is untouched."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["reproduce", "01", "--fast", "--jobs", "1"]) == 0
+    ref = tmp_path / "reports"
+    before = {p.name: p.read_bytes() for p in ref.glob("01_color_invariance.*")}
+    assert set(before) == {"01_color_invariance.html", "01_color_invariance.ipynb", "01_color_invariance.json"}
+    assert main(["reproduce", "01", "--fast", "-p", "theta_deg", "40"]) == 0
+    assert {p.name: p.read_bytes() for p in ref.glob("01_color_invariance.*")} == before
+    params = {"theta_deg": 40.0, "fast": True}
+    folder = rp.run_folder(ref, "01_color_invariance", params)
+    assert folder.parent == ref / "runs" and folder.name.startswith("01_color_invariance-")
+    variant = json.loads((folder / "01_color_invariance.json").read_text())
+    assert variant["parameters"]["theta_deg"] == 40.0
+    reference = json.loads(before["01_color_invariance.json"])
+    assert reference["parameters"]["theta_deg"] == 43.58
+    # The JSON records the parameters actually run: fast's smaller bootstrap, not the default.
+    assert variant["parameters"]["n_bootstrap"] < 20
+    runs = json.loads((ref / "runs.json").read_text())["runs"]
+    assert len(runs) == 2 and sorted(bool(r["overrides"]) for r in runs) == [False, True]
+    index = (ref / "index.html").read_text()
+    assert index.index("Thesis claim vs measured") < index.index("<h2>Notebooks") < index.index("Variant runs")
+    assert f'href="runs/{folder.name}/01_color_invariance.html"' in index
+    _check_links(ref / "index.html")
+    # No stray files beside the reports.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["reports"]
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("theta_deg", "abc", "parameter 'theta_deg' of 01_color_invariance takes a float, got 'abc'"),
+    ("seed", "1.5", "parameter 'seed' of 01_color_invariance takes an int, got 1.5"),
+    ("fast", "3", "parameter 'fast' of 01_color_invariance takes a bool, got 3"),
+])
+def test_parameter_of_the_wrong_type_is_refused_before_running(tmp_path, capsys, key, value, message):
+    out = tmp_path / "r"
+    assert main(["reproduce", "01", "--out", str(out), "-p", key, value]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"visnav reproduce: {message}"]
+    assert not out.exists()
+
+
+def test_coerce_value_keeps_strings_for_string_parameters():
+    assert rp.coerce_value("n", "spaces", "01", "str") == "01"
+    assert rp.coerce_value("n", "k", 3, "float") == 3.0 and isinstance(rp.coerce_value("n", "k", 3, "float"), float)
+    assert rp.coerce_value("n", "k", "[1, 2]", "None") == [1, 2]
+    with pytest.raises(ValueError, match="takes an int, got True"):
+        rp.coerce_value("n", "k", True, "int")
+
+
+def test_strip_notebooks_removes_outputs(tmp_path):
+    _write_nb(tmp_path / "a.ipynb", "print(1)")
+    nb = nbformat.read(str(tmp_path / "a.ipynb"), as_version=4)
+    nb.cells[1].outputs = [nbformat.v4.new_output("stream", name="stdout", text="1\n")]
+    nb.cells[1].execution_count = 3
+    nbformat.write(nb, str(tmp_path / "a.ipynb"))
+    assert rp.strip_notebooks(tmp_path) == [tmp_path / "a.ipynb"]
+    clean = nbformat.read(str(tmp_path / "a.ipynb"), as_version=4)
+    assert clean.cells[1].outputs == [] and clean.cells[1].execution_count is None
+    assert rp.strip_notebooks(tmp_path) == []
+
+
+@pytest.mark.slow
+def test_jobs_run_notebooks_in_parallel(tmp_path, monkeypatch, capsys):
+    nbs = tmp_path / "nbs"
+    nbs.mkdir()
+    for name in ("a", "b", "c"):
+        _write_nb(nbs / f"{name}.ipynb", "import time\ntime.sleep(3)\n" + _GOOD.format(name=name))
+    monkeypatch.setenv("VISNAV_NOTEBOOKS", str(nbs))
+    out = tmp_path / "r"
+    import time
+
+    t0 = time.perf_counter()
+    assert main(["reproduce", "--out", str(out), "--jobs", "3"]) == 0
+    wall = time.perf_counter() - t0
+    runs = json.loads((out / "runs.json").read_text())["runs"]
+    assert sorted(r["name"] for r in runs) == ["a", "b", "c"] and all(r["status"] == "ok" for r in runs)
+    # Three 3-second notebooks in parallel take well under the 9 s they take in a row.
+    assert wall < sum(r["seconds"] for r in runs)
+    err = capsys.readouterr().err
+    assert "[3/3]" in err and "\r" not in err  # plain lines when stderr is not a terminal
+    assert "without encryption" not in err and "KeyboardInterrupt" not in err

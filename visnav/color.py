@@ -31,6 +31,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from visnav import thesis as _thesis
 from visnav._checks import check_int, check_rgb
 from visnav._color_kernels import (
     FLOORED_U8,
@@ -66,7 +67,7 @@ __all__ = [
 ]
 
 #: The projection direction the thesis uses (degrees), after Li et al.
-THESIS_THETA_DEG = 43.58
+THESIS_THETA_DEG = _thesis.value("theta_deg")
 
 #: Floor applied to float channel values before division or logarithm.
 FLOAT_FLOOR = 0.5 / 255.0

@@ -12,6 +12,7 @@ __all__ = [
     "cloud_spread",
     "ground_axes",
     "image_grid",
+    "log_axis",
     "overlay_mask",
     "panel_grid",
     "show_l2",
@@ -164,3 +165,21 @@ def image_grid(rows: Sequence[Sequence[np.ndarray]], titles: Sequence[Sequence[s
                 ax.set_title(col_titles[j], fontsize=9)
     fig.tight_layout()
     return fig
+
+
+def log_axis(ax, axis: str = "x", ticks: Sequence[float] | None = None) -> None:
+    """Put ``axis`` of ``ax`` on a log scale with readable, non-overlapping labels.
+
+    Major ticks at ``ticks`` (e.g. the swept values) or at powers of ten, labelled as plain
+    numbers (``0.25``, ``100``), and no labels on the minor ticks.
+    """
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
+
+    if axis not in ("x", "y"):
+        raise ValueError(f"axis must be 'x' or 'y', got {axis!r}")
+    (ax.set_xscale if axis == "x" else ax.set_yscale)("log")
+    a = ax.xaxis if axis == "x" else ax.yaxis
+    if ticks is not None:
+        a.set_major_locator(FixedLocator(sorted({float(t) for t in ticks})))
+    a.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    a.set_minor_formatter(NullFormatter())

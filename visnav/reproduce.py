@@ -15,10 +15,16 @@ by a run that was killed is removed by the next run. Each notebook's run is reco
 record shows as one damaged row and cannot stop a later run. A run holds a lock on
 ``<out>`` (:func:`visnav._io.folder_lock`): a second run into the same folder stops at
 once with a sentence saying which run holds it.
+
+A run with ``-p`` overrides never replaces the reference report: unless ``out_dir`` is
+given, it goes to its own folder ``reports/runs/<name>-<hash of its parameters>/`` (its
+record ``reports/<name>-<hash>.run.json``), and the index lists reference runs and variant
+runs apart. Notebooks run in parallel (``jobs``), each in its own kernel.
 """
 
 from __future__ import annotations
 
+import hashlib
 import html
 import json
 import math
@@ -26,6 +32,7 @@ import os
 import shutil
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -33,15 +40,20 @@ from typing import Any, Callable, Iterable
 from visnav._io import folder_lock, json_safe, write_json, write_text
 
 __all__ = [
+    "DEFAULT_OUT",
     "RunResult",
     "build_index",
+    "coerce_value",
     "find_notebooks",
     "notebook_parameters",
     "notebooks_dir",
+    "parameters_hash",
     "parse_value",
     "read_figures",
+    "run_folder",
     "run_notebook",
     "reproduce",
+    "strip_notebooks",
 ]
 
 #: Seconds one cell may run before the notebook counts as timed out.
@@ -50,6 +62,12 @@ DEFAULT_CELL_TIMEOUT = 1200
 _MANIFEST = "runs.json"
 _RECORD = ".run.json"  # <out>/<name>.run.json: one notebook's RunResult
 _SCALARS = (bool, int, float, str, type(None))
+
+#: Where reports go when no ``out_dir`` is given (relative to the working folder).
+DEFAULT_OUT = "reports"
+
+#: Subfolder of the reports folder that holds one folder per variant run.
+RUNS_SUBDIR = "runs"
 
 
 def notebooks_dir() -> Path:
@@ -127,6 +145,99 @@ def parse_value(text: str) -> Any:
     return t
 
 
+_TYPES: dict[str, tuple[type, ...]] = {"int": (int,), "float": (int, float), "bool": (bool,), "str": (str,)}
+
+
+def coerce_value(notebook: str, key: str, value: Any, type_name: str | None) -> Any:
+    """Check an override against the type its notebook declares, converting where safe.
+
+    Parameters
+    ----------
+    notebook : str
+        The notebook's name (for the message).
+    key : str
+        The parameter's name.
+    value : Any
+        The value given: a Python value, or the text of a ``-p KEY VALUE`` (parsed with
+        :func:`parse_value` unless the parameter takes a string).
+    type_name : str or None
+        papermill's ``inferred_type_name`` (``"int"``, ``"float"``, ``"bool"``, ``"str"``,
+        or ``"None"`` when the cell gives no annotation).
+
+    Returns
+    -------
+    Any
+        The value to inject (an int given for a float parameter becomes a float).
+
+    Raises
+    ------
+    ValueError
+        If the value does not have the declared type.
+
+    Examples
+    --------
+    >>> coerce_value("01_color_invariance", "theta_deg", "40", "float")
+    40.0
+    >>> coerce_value("01_color_invariance", "seed", "x", "int")
+    Traceback (most recent call last):
+    ...
+    ValueError: parameter 'seed' of 01_color_invariance takes an int, got 'x'
+    """
+    kinds = _TYPES.get(str(type_name))
+    if isinstance(value, str) and kinds != (str,):
+        value = parse_value(value)
+    if kinds is None:
+        return value
+    ok = isinstance(value, kinds) and (bool in kinds or not isinstance(value, bool))
+    if not ok:
+        article = "an" if type_name == "int" else "a"
+        raise ValueError(f"parameter {key!r} of {notebook} takes {article} {type_name}, got {value!r}")
+    return float(value) if type_name == "float" else value
+
+
+def parameters_hash(parameters: dict) -> str:
+    """A short, stable hash of a parameter dict (8 hex digits), for a variant run's folder.
+
+    >>> parameters_hash({"theta_deg": 40.0}) == parameters_hash({"theta_deg": 40.0})
+    True
+    >>> len(parameters_hash({}))
+    8
+    """
+    text = json.dumps(parameters, sort_keys=True, default=str)
+    return hashlib.sha1(text.encode("utf-8")).hexdigest()[:8]
+
+
+def run_folder(base: str | os.PathLike, name: str, parameters: dict) -> Path:
+    """The folder of a variant run: ``<base>/runs/<name>-<parameters_hash>``."""
+    return Path(base) / RUNS_SUBDIR / f"{name}-{parameters_hash(parameters)}"
+
+
+def strip_notebooks(folder: str | os.PathLike | None = None) -> list[Path]:
+    """Remove outputs, execution counts and run metadata from every notebook in ``folder``.
+
+    Notebooks are committed without outputs (``make strip`` runs this on ``notebooks/``).
+    Returns the notebooks that changed; the others are left untouched.
+    """
+    import nbformat
+
+    changed = []
+    for path in find_notebooks((), folder):
+        nb = nbformat.read(str(path), as_version=4)
+        before = nbformat.writes(nb)
+        for cell in nb.cells:
+            if cell.cell_type == "code":
+                cell.outputs = []
+                cell.execution_count = None
+            for key in ("execution", "papermill", "collapsed", "scrolled"):
+                cell.metadata.pop(key, None)
+        for key in ("papermill", "widgets"):
+            nb.metadata.pop(key, None)
+        if nbformat.writes(nb) != before:
+            write_text(path, nbformat.writes(nb))
+            changed.append(path)
+    return changed
+
+
 def read_figures(path: str | os.PathLike) -> dict[str, dict]:
     """The ``figures`` of a notebook's key-figures JSON, after checking their layout.
 
@@ -167,7 +278,8 @@ def _check_record(rec: Any, where: str) -> dict:
     if not isinstance(rec, dict):
         raise ValueError(f"{where} must be an object, got {type(rec).__name__}")
     kinds = {"name": str, "status": str, "seconds": (int, float), "parameters": dict, "error": str,
-             "figures": dict, "html": str, "ipynb": str, "json": str, "finished": str}
+             "figures": dict, "html": str, "ipynb": str, "json": str, "finished": str,
+             "overrides": dict, "folder": str}
     for k, kind in kinds.items():
         if k in ("name", "status") and k not in rec:
             raise ValueError(f"{where} has no {k!r}")
@@ -201,6 +313,8 @@ class RunResult:
     name: str
     status: str  # "ok", "failed" or "timeout"
     seconds: float
+    #: The parameters the notebook ran with, as it recorded them (after ``fast``), else
+    #: the ones it was given.
     parameters: dict = field(default_factory=dict)
     error: str = ""
     figures: dict = field(default_factory=dict)
@@ -208,6 +322,10 @@ class RunResult:
     ipynb: str = ""
     json: str = ""
     finished: str = ""
+    #: The ``-p`` overrides the run was given (empty: a reference run).
+    overrides: dict = field(default_factory=dict)
+    #: The folder of the files, relative to the index ("" for the index's own folder).
+    folder: str = ""
 
     @property
     def ok(self) -> bool:
@@ -337,6 +455,11 @@ def run_notebook(
         )
         _export_html(staged_nb, staged_html, show_code, banner)
         result_params = {k: v for k, v in params.items() if k != "figures_path"}
+        if status == "ok" and staged_json.exists():
+            # The parameters as the notebook ran them (after its fast setting).
+            ran = json.loads(staged_json.read_text(encoding="utf-8")).get("parameters")
+            if isinstance(ran, dict):
+                result_params = {k: v for k, v in ran.items() if k != "figures_path"}
         # Publish: each file replaces its old version only now that it is complete.
         published = {}
         for kind, staged in (("ipynb", staged_nb), ("html", staged_html), ("json", staged_json)):
@@ -354,68 +477,45 @@ def run_notebook(
             shutil.rmtree(stage, ignore_errors=True)
 
 
-def _fmt(v: Any) -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return html.escape(str(v))
-
-
 def build_index(out_dir: str | os.PathLike, runs: list[dict]) -> Path:
-    """Write ``index.html``: one row per experiment, key figures beside the thesis's."""
-    out = Path(out_dir)
-    rows = []
-    for r in sorted(runs, key=lambda r: r["name"]):
-        status = r["status"]
-        link = (f'<a href="{html.escape(r["html"])}">{html.escape(r["name"])}</a>'
-                if r.get("html") else html.escape(r["name"]))
-        extra = []
-        if r.get("ipynb"):
-            extra.append(f'<a href="{html.escape(r["ipynb"])}">ipynb</a>')
-        if r.get("json"):
-            extra.append(f'<a href="{html.escape(r["json"])}">json</a>')
-        params = ", ".join(f"{html.escape(str(k))}={_fmt(v)}" for k, v in r.get("parameters", {}).items())
-        figs = "".join(
-            f"<tr><td>{html.escape(k)}</td><td>{_fmt(f.get('value'))} {html.escape(str(f.get('unit') or ''))}</td>"
-            f"<td>{_fmt(f.get('thesis'))}</td><td>{html.escape(str(f.get('note') or ''))}</td></tr>"
-            for k, f in r.get("figures", {}).items()
-        )
-        fig_table = (f'<table class="figs"><tr><th>figure</th><th>measured</th><th>thesis</th>'
-                     f"<th>note</th></tr>{figs}</table>") if figs else ""
-        err = f'<div class="err">{html.escape(r.get("error", ""))}</div>' if r.get("error") else ""
-        rows.append(
-            f'<tr class="{html.escape(status)}"><td>{link}<br><small>{" · ".join(extra)}</small></td>'
-            f'<td class="status">{html.escape(status)}</td><td>{r.get("seconds", 0):.1f} s<br>'
-            f'<small>{html.escape(r.get("finished", ""))}</small></td>'
-            f"<td><small>{params or 'defaults'}</small></td><td>{err}{fig_table}</td></tr>"
-        )
-    n_ok = sum(r["status"] == "ok" for r in runs)
-    page = f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>visnav reports</title>
-<style>
-body {{ font-family: system-ui, sans-serif; margin: 2em; }}
-table {{ border-collapse: collapse; }}
-td, th {{ border: 1px solid #ccc; padding: 4px 8px; vertical-align: top; text-align: left; }}
-table.figs td, table.figs th {{ border: none; border-bottom: 1px solid #eee; font-size: 90%; }}
-tr.ok td.status {{ color: #176117; font-weight: bold; }}
-tr.failed td.status, tr.timeout td.status {{ color: #a11; font-weight: bold; }}
-.err {{ color: #a11; font-family: monospace; white-space: pre-wrap; }}
-</style></head><body>
-<h1>visnav: reproduced experiments</h1>
-<p>West (2014), <em>Enhanced Visual Navigation for Mobile Robots</em>, reproduced on public
-data and a physically lit synthetic world. {n_ok} of {len(runs)} experiments ran.
-Each row links to its report; "thesis" gives the thesis's number where it reports one.</p>
-<table><tr><th>experiment</th><th>status</th><th>run time</th><th>parameters</th><th>key figures</th></tr>
-{''.join(rows)}
-</table></body></html>
-"""
-    return write_text(out / "index.html", page)
+    """Write ``index.html``: the thesis claims against our measurements, each notebook's
+    status and run time (reference runs, then variant runs), then the key figures."""
+    from visnav.report_index import index_page
+
+    return write_text(Path(out_dir) / "index.html", index_page(runs))
+
+
+def _relative(result: RunResult, folder: str) -> RunResult:
+    """``result`` with its file names made relative to the index folder."""
+    if not folder:
+        return result
+    for kind in ("html", "ipynb", "json"):
+        name = getattr(result, kind)
+        if name:
+            setattr(result, kind, f"{folder}/{name}")
+    result.folder = folder
+    return result
+
+
+def _close_thread_loop() -> None:
+    """Close the event loop the notebook client opened in this worker thread (it would
+    otherwise leak its socket pair when the thread ends)."""
+    import asyncio
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            loop = asyncio.get_event_loop_policy().get_event_loop()
+        except RuntimeError:
+            return
+    if not loop.is_running() and not loop.is_closed():
+        loop.close()
 
 
 def reproduce(
     names: Iterable[str] = (),
-    out_dir: str | os.PathLike = "reports",
+    out_dir: str | os.PathLike | None = None,
     overrides: dict[str, Any] | None = None,
     *,
     fast: bool = False,
@@ -423,13 +523,33 @@ def reproduce(
     cell_timeout: float = DEFAULT_CELL_TIMEOUT,
     folder: str | os.PathLike | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    jobs: int = 1,
 ) -> list[RunResult]:
-    """Run notebooks into ``out_dir`` and rebuild its index; returns one result per notebook.
+    """Run notebooks and rebuild the index; returns one result per notebook, in name order.
 
-    ``overrides`` are checked against each notebook's parameters first: a name no chosen
-    notebook declares is a ValueError, and nothing runs. A name is passed to the
-    notebooks that declare it.
+    Parameters
+    ----------
+    names : iterable of str
+        Notebooks to run (see :func:`find_notebooks`); none means all.
+    out_dir : path-like, optional
+        Where every report goes. Without it, reference runs go to ``reports/`` and a
+        notebook given any override goes to its own ``reports/runs/<name>-<hash>/``, so it
+        never replaces the reference report; the index in ``reports/`` lists both.
+    overrides : dict, optional
+        Parameter overrides, checked against each notebook's parameters first: a name no
+        chosen notebook declares, or a value of the wrong type, is a ValueError and nothing
+        runs. A name is passed to the notebooks that declare it. Strings are parsed as on
+        the command line (:func:`coerce_value`).
+    fast : bool
+        Run each notebook in its small setting.
+    progress : callable, optional
+        Called as ``progress(name, done, total)``: once with ``("", 0, total)`` before the
+        first notebook, then after each notebook finishes.
+    jobs : int
+        Notebooks run at the same time (each in its own kernel).
     """
+    if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
+        raise ValueError(f"jobs must be a whole number >= 1, got {jobs!r}")
     notebooks = find_notebooks(names, folder)
     overrides = dict(overrides or {})
     declared: dict[Path, dict] = {}
@@ -445,35 +565,65 @@ def reproduce(
         if not any(key in d for d in declared.values()):
             known = sorted({k for d in declared.values() for k in d} - {"figures_path"})
             raise ValueError(f"unknown parameter {key!r}; the chosen notebooks take: {', '.join(known)}")
-        for nb, d in declared.items():
-            if key in d:
-                _check_type(key, overrides[key], d[key], nb.stem)
-    out = Path(out_dir).resolve()
-    results = []
-    with folder_lock(out, "visnav reproduce"):
-        _remove_stale_staging(out)
-        for i, nb in enumerate(notebooks):
-            if progress:
-                progress(nb.stem, i, len(notebooks))
-            if nb in unreadable:
-                res = RunResult(nb.stem, "failed", 0.0, error=unreadable[nb],
-                                finished=time.strftime("%Y-%m-%d %H:%M:%S"))
-            else:
-                params = {k: v for k, v in overrides.items() if k in declared[nb]}
-                if fast and "fast" in declared[nb]:
-                    params["fast"] = True
-                res = run_notebook(nb, out, params, show_code=show_code, cell_timeout=cell_timeout)
-            results.append(res)
-            record = json_safe(asdict(res))
-            _check_record(record, f"the run record of {res.name}")
-            write_json(out / f"{res.name}{_RECORD}", record)
-            # Keep the index current after every notebook, so a stopped run still shows its rows.
-            runs = _load_records(out)
-            write_json(out / _MANIFEST, {"runs": runs})
-            build_index(out, runs)
-    if progress:
-        progress("", len(notebooks), len(notebooks))
-    return results
+    plan = []  # (notebook, parameters, user overrides, folder relative to the index)
+    for nb in notebooks:
+        given = {}
+        for key, value in overrides.items():
+            if nb in declared and key in declared[nb]:
+                spec = declared[nb][key]
+                given[key] = coerce_value(nb.stem, key, value, spec.get("inferred_type_name"))
+                _check_type(key, given[key], spec, nb.stem)
+        params = dict(given)
+        if fast and "fast" in declared.get(nb, {}):
+            params["fast"] = True
+        sub = run_folder("", nb.stem, params).as_posix() if given and out_dir is None else ""
+        plan.append((nb, params, given, sub))
+    base = Path(out_dir if out_dir is not None else DEFAULT_OUT).resolve()
+    results: dict[Path, RunResult] = {}
+
+    def one(nb: Path, params: dict, given: dict, sub: str) -> RunResult:
+        if nb in unreadable:
+            return RunResult(nb.stem, "failed", 0.0, error=unreadable[nb],
+                             finished=time.strftime("%Y-%m-%d %H:%M:%S"))
+        res = run_notebook(nb, base / sub if sub else base, params, show_code=show_code,
+                           cell_timeout=cell_timeout)
+        res.overrides = dict(given)
+        return _relative(res, sub)
+
+    def in_thread(*item) -> RunResult:
+        try:
+            return one(*item)
+        finally:
+            _close_thread_loop()
+
+    def publish(res: RunResult, sub: str) -> None:
+        record = json_safe(asdict(res))
+        _check_record(record, f"the run record of {res.name}")
+        write_json(base / f"{Path(sub).name if sub else res.name}{_RECORD}", record)
+        # Keep the index current after every notebook, so a stopped run still shows its rows.
+        runs = _load_records(base)
+        write_json(base / _MANIFEST, {"runs": runs})
+        build_index(base, runs)
+        if progress:
+            progress(res.name, len(results), len(plan))
+
+    with folder_lock(base, "visnav reproduce"):
+        _remove_stale_staging(base)
+        if progress:
+            progress("", 0, len(plan))
+        if jobs == 1 or len(plan) == 1:
+            for item in plan:
+                res = one(*item)
+                results[item[0]] = res
+                publish(res, item[3])
+        else:
+            with ThreadPoolExecutor(max_workers=min(jobs, len(plan))) as pool:
+                futures = {pool.submit(in_thread, *item): item for item in plan}
+                for fut in as_completed(futures):
+                    item = futures[fut]
+                    results[item[0]] = fut.result()
+                    publish(results[item[0]], item[3])
+    return [results[nb] for nb in notebooks]
 
 
 def _check_type(key: str, value: Any, spec: dict, notebook: str) -> None:

@@ -4,6 +4,8 @@ Each experiment module offers a ``run(...)`` function (or a few) returning panda
 matplotlib figures and a dict of key figures made with :func:`figure`.
 """
 
-from visnav.experiments._report import figure, write_figures
+from visnav.experiments._report import (figure, figures_table, fmt, paragraph, settings_table,
+                                        show_table, table_html, write_figures)
 
-__all__ = ["figure", "write_figures"]
+__all__ = ["figure", "figures_table", "fmt", "paragraph", "settings_table", "show_table", "table_html",
+           "write_figures"]

@@ -17,9 +17,24 @@ from typing import Any
 from visnav._io import write_json
 
 __all__ = [
+    "SCRATCH_DIR",
+    "TABLE_CSS",
+    "Prose",
+    "Table",
     "figure",
+    "figures_frame",
+    "figures_table",
+    "fmt",
+    "paragraph",
+    "render_value",
+    "settings_table",
+    "show_table",
+    "table_html",
     "write_figures",
 ]
+
+#: Where a notebook run outside ``visnav reproduce`` writes its key figures.
+SCRATCH_DIR = ".visnav"
 
 
 def figure(value: Any, unit: str = "", thesis: Any = None, note: str = "") -> dict:
@@ -50,10 +65,265 @@ def write_figures(
     figures : dict of str to dict
         Each value made by :func:`figure`.
     path : path-like, optional
-        Where to write; defaults to ``<name>.json`` in the current folder.
+        Where to write; defaults to ``.visnav/<name>.json`` in the current folder (a
+        folder git ignores, so a notebook run in JupyterLab or with papermill leaves no
+        untracked file beside the notebooks).
     """
     for key, fig in figures.items():
         if not isinstance(fig, dict) or "value" not in fig:
             raise ValueError(f"figure {key!r} must be made by figure(), got {fig!r}")
-    target = Path(path) if path else Path(f"{name}.json")
+    target = Path(path) if path else Path(SCRATCH_DIR) / f"{name}.json"
     return write_json(target, {"name": name, "parameters": parameters, "figures": figures})
+
+
+# ------------------------------------------------------------------ report style helpers
+
+import html as _html
+import re as _re
+import string as _string
+
+
+def fmt(value: Any, sig: int = 3, sign: bool = False) -> str:
+    """A number as a reader wants it: ``sig`` significant figures, thousands grouped.
+
+    Integers print whole; floats of 1000 or more print without decimals; others with ``sig``
+    significant figures and no exponent (very small or large values excepted). None and NaN
+    print as an empty string; text prints as is.
+
+    Examples
+    --------
+    >>> fmt(3102.333333), fmt(0.046767), fmt(12), fmt(None), fmt(0.0), fmt(0.25, sign=True)
+    ('3,102', '0.0468', '12', '', '0', '+0.25')
+    >>> fmt(1.0), fmt(-0.0), fmt(2.5e-7)
+    ('1', '0', '2.5e-07')
+    """
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if hasattr(value, "item") and not isinstance(value, (list, tuple, dict)):
+        value = value.item()
+    if isinstance(value, int):
+        text = f"{value:,}"
+        return ("+" + text) if sign and value > 0 else text
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return "" if math.isnan(value) else ("∞" if value > 0 else "−∞")
+        if value == 0:
+            return "0"
+        a = abs(value)
+        if a >= 1000:
+            text = f"{value:,.0f}"
+        elif a < 1e-4 or a >= 1e7:
+            text = f"{value:.{sig - 1}e}"
+            mant, exp = text.split("e")
+            text = mant.rstrip("0").rstrip(".") + "e" + exp
+        else:
+            decimals = max(sig - 1 - int(math.floor(math.log10(a))), 0)
+            text = f"{value:.{decimals}f}"
+            if "." in text:
+                text = text.rstrip("0").rstrip(".")
+        if text in ("-0", "0"):
+            return "0"
+        return ("+" + text) if sign and value > 0 else text
+    if isinstance(value, (list, tuple)):
+        return ", ".join(fmt(v, sig) for v in value)
+    return str(value)
+
+
+def _cell_text(v: Any, sig: int) -> str:
+    if isinstance(v, float) and math.isnan(v):
+        return ""
+    return fmt(v, sig)
+
+
+#: CSS shared by the index page and the tables the notebooks show: wide tables scroll
+#: inside their box, numbers align right, notes wrap.
+TABLE_CSS = """
+.vn-table { overflow-x: auto; max-width: 100%; margin: 0.4em 0 1em; }
+.vn-table table { border-collapse: collapse; font-size: 13px; }
+.vn-table th, .vn-table td { border-bottom: 1px solid #ddd; padding: 3px 8px; text-align: left !important;
+  vertical-align: top; }
+.vn-table td.num { text-align: right !important; font-variant-numeric: tabular-nums; white-space: nowrap; }
+.vn-table th { background: #f4f4f4; }
+.vn-table caption { caption-side: top; text-align: left; font-weight: 600; padding: 2px 0 4px; }
+.vn-table td.note { min-width: 18em; max-width: 40em; white-space: normal; }
+.vn-table details summary { cursor: pointer; color: #245; margin: 4px 0; }
+"""
+
+
+def table_html(df, caption: str = "", *, sig: int = 3, max_rows: int = 15, summary=None,
+               index: bool = True) -> str:
+    """A DataFrame as a styled HTML table (``.vn-table``), long ones collapsed.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        The table. NaN and None cells are left blank.
+    caption : str
+        A title above the table (say what it shows and on which sets).
+    sig : int
+        Significant figures for floats (see :func:`fmt`).
+    max_rows : int
+        A table with more rows shows ``summary`` (or its first ``max_rows`` rows) and the
+        full table inside a collapsed ``<details>``.
+    summary : pandas.DataFrame, optional
+        A short table shown in place of a long one (e.g. a pivot or a group mean).
+    index : bool
+        Show the index as the first column(s).
+    """
+    def render(d, cap: str) -> str:
+        d = d.reset_index() if index and not _plain_index(d) else d
+        head = "".join(f"<th>{_html.escape(str(c))}</th>" for c in d.columns)
+        rows = []
+        for rec in d.itertuples(index=False):
+            cells = []
+            for c, v in zip(d.columns, rec):
+                num = isinstance(v, (int, float)) and not isinstance(v, bool)
+                cls = ' class="num"' if num else (' class="note"' if str(c) == "note" else "")
+                cells.append(f"<td{cls}>{_html.escape(_cell_text(v, sig))}</td>")
+            rows.append("<tr>" + "".join(cells) + "</tr>")
+        cap_html = f"<caption>{_html.escape(cap)}</caption>" if cap else ""
+        return f"<table>{cap_html}<thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+
+    if len(df) <= max_rows:
+        body = render(df, caption)
+    else:
+        short = summary if summary is not None else df.head(max_rows)
+        label = "summary" if summary is not None else f"first {max_rows} rows"
+        body = (render(short, f"{caption} ({label}; {len(df)} rows in all)" if caption else "")
+                + f"<details><summary>show all {len(df)} rows</summary>{render(df, '')}</details>")
+    return f'<div class="vn-table"><style>{TABLE_CSS}</style>{body}</div>'
+
+
+def _plain_index(df) -> bool:
+    import pandas as pd
+
+    return isinstance(df.index, pd.RangeIndex) and df.index.name is None
+
+
+class Table:
+    """A table for a notebook cell: renders as :func:`table_html` (``_repr_html_``)."""
+
+    def __init__(self, df, caption: str = "", **kwargs):
+        self.df, self.caption, self.kwargs = df, caption, kwargs
+
+    def _repr_html_(self) -> str:
+        return table_html(self.df, self.caption, **self.kwargs)
+
+    def __repr__(self) -> str:
+        return f"Table({self.caption!r}, {len(self.df)} rows)"
+
+
+def show_table(df, caption: str = "", **kwargs) -> Table:
+    """Show ``df`` in a notebook with the shared report style (see :func:`table_html`)."""
+    return Table(df, caption, **kwargs)
+
+
+def figures_frame(figures: dict[str, dict]):
+    """The key figures as a DataFrame: figure, measured (with unit), thesis, note.
+
+    The thesis column is blank where the thesis gives no number.
+    """
+    import pandas as pd
+
+    rows = []
+    for key, f in figures.items():
+        unit = f.get("unit") or ""
+        rows.append({"figure": key, "measured": f"{fmt(f.get('value'))} {unit}".strip(),
+                     "thesis": (f"{fmt(f.get('thesis'), sig=4)} {unit}".strip() if f.get("thesis") is not None else ""),
+                     "note": f.get("note") or ""})
+    return pd.DataFrame(rows, columns=["figure", "measured", "thesis", "note"])
+
+
+def figures_table(figures: dict[str, dict], caption: str = "Key figures (written to this notebook's JSON)") -> Table:
+    """The key figures as a styled table, collapsed when long."""
+    return show_table(figures_frame(figures), caption, index=False, max_rows=25)
+
+
+class Prose:
+    """A result paragraph rendered from key figures (Markdown in the notebook).
+
+    The output carries metadata ``visnav_prose`` naming each figure it quotes and the text
+    it printed, so a test can check the paragraph against the notebook's JSON.
+    """
+
+    def __init__(self, text: str, values: dict[str, dict]):
+        self.text, self.values = text, values
+
+    def _repr_markdown_(self) -> str:
+        return self.text
+
+    def _repr_mimebundle_(self, include=None, exclude=None):
+        return ({"text/markdown": self.text, "text/plain": self.text},
+                {"visnav_prose": {"values": self.values}})
+
+    def __str__(self) -> str:
+        return self.text
+
+
+def render_value(value: Any, spec: str = "") -> str:
+    """A figure's value as :func:`paragraph` prints it: ``spec`` is ``""`` (:func:`fmt`),
+    ``"pct"`` (times 100, with %), ``"sign"`` (with + for positive) or ``"abs"``
+    (magnitude)."""
+    if spec == "pct":
+        return fmt(value * 100) + " %"
+    if spec == "sign":
+        return fmt(value, sign=True)
+    if spec == "abs":
+        return fmt(abs(value))
+    if spec == "":
+        return fmt(value)
+    raise ValueError(f"unknown format {spec!r} in a paragraph template; use '', 'pct', 'sign' or 'abs'")
+
+
+def paragraph(template: str, figures: dict[str, dict], **words: str) -> Prose:
+    """Render a result paragraph: ``{key}`` fields take the figure's value, formatted.
+
+    Parameters
+    ----------
+    template : str
+        Markdown with ``{figure_key}`` or ``{figure_key:spec}`` fields (specs of
+        :func:`render_value`) and ``{word}`` fields for the ``words``.
+    figures : dict
+        The key figures (made by :func:`figure`).
+    **words : str
+        Verdict words and names chosen by code (``holds`` / ``does not hold``); they may not
+        contain digits: every number must come from a figure.
+
+    Examples
+    --------
+    >>> figs = {"gain_m": figure(0.2241, "m")}
+    >>> str(paragraph("The filter gains {gain_m} m: the claim {v}.", figs, v="holds"))
+    'The filter gains 0.224 m: the claim holds.'
+    """
+    values: dict[str, dict] = {}
+    out = []
+    for literal, field, spec, _ in _string.Formatter().parse(template):
+        out.append(literal)
+        if field is None:
+            continue
+        if field in words:
+            w = str(words[field])
+            if _re.search(r"\d", w):
+                raise ValueError(f"word {field!r} = {w!r} contains a number; pass numbers as figures")
+            out.append(w)
+        elif field in figures:
+            text = render_value(figures[field]["value"], spec or "")
+            values[f"{field}:{spec or ''}"] = {"key": field, "spec": spec or "", "text": text}
+            out.append(text)
+        else:
+            raise ValueError(f"paragraph field {field!r} is neither a key figure nor a word; "
+                             f"figures: {', '.join(figures)}")
+    return Prose("".join(out), values)
+
+
+def settings_table(obj, caption: str = "Settings") -> Table:
+    """A dataclass or dict of settings as a two-column table (name, value): no raw repr."""
+    import dataclasses
+
+    import pandas as pd
+
+    items = dataclasses.asdict(obj) if dataclasses.is_dataclass(obj) else dict(obj)
+    rows = [{"setting": k, "value": fmt(v) if not isinstance(v, str) else v} for k, v in items.items()]
+    return show_table(pd.DataFrame(rows), caption, index=False, max_rows=40)

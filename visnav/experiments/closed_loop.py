@@ -42,8 +42,9 @@ import pandas as pd
 
 from visnav import geometry, motion, planning, se2, segment, synth
 from visnav._checks import check_int, check_positive
-from visnav.experiments._report import figure
+from visnav.experiments._report import figure, paragraph
 from visnav.mapping import ViewMap, WorldGrid
+from visnav.metrics.stats import proportions_differ, wilson_interval
 
 __all__ = [
     "PIPELINES",
@@ -58,6 +59,8 @@ __all__ = [
     "wilson_interval",
     "summary",
     "key_figures",
+    "result_paragraph",
+    "pick_runs",
     "plot_run",
 ]
 
@@ -488,28 +491,15 @@ def run_many(n_worlds: int = 20, seed: int = 0, config: LoopConfig | None = None
     return pd.DataFrame(rows), runs
 
 
-def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """The Wilson score interval of a binomial proportion (95% for the default ``z``).
-
-    Returns ``(low, high)`` in [0, 1]; ``(0, 1)`` when ``n`` is 0.
-    """
-    if n <= 0:
-        return 0.0, 1.0
-    p = successes / n
-    d = 1.0 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, c - h), min(1.0, c + h)
-
-
 def summary(table: pd.DataFrame) -> pd.DataFrame:
     """Success rate (with its 95% Wilson interval), distance ratio (successful runs) and
     time per step, per pipeline."""
     out = []
     for pipe, t in table.groupby("pipeline", sort=False):
         ok = t[t["success"]]
-        lo, hi = wilson_interval(int(t["success"].sum()), len(t))
-        out.append({"pipeline": pipe, "runs": len(t), "success_rate": float(t["success"].mean()),
+        k = int(t["success"].sum())
+        lo, hi = wilson_interval(k, len(t))
+        out.append({"pipeline": pipe, "runs": len(t), "successes": k, "success_rate": float(t["success"].mean()),
                     "success_ci95_low": lo, "success_ci95_high": hi,
                     "distance_ratio_median": float(ok["distance_ratio"].median()) if len(ok) else np.nan,
                     "final_error_m_median": float(t["final_error_m"].median()),
@@ -526,10 +516,12 @@ def key_figures(table: pd.DataFrame) -> dict:
     for pipe in s.index:
         figs[f"success_rate_{pipe}"] = figure(float(s.loc[pipe, "success_rate"]), "fraction",
                                               note="goal reached without leaving the path")
-        figs[f"success_ci95_low_{pipe}"] = figure(float(s.loc[pipe, "success_ci95_low"]), "fraction",
-                                                  note="95% Wilson interval of the success rate, lower end")
-        figs[f"success_ci95_high_{pipe}"] = figure(float(s.loc[pipe, "success_ci95_high"]), "fraction",
-                                                   note="95% Wilson interval of the success rate, upper end")
+        figs[f"successes_{pipe}"] = figure(int(s.loc[pipe, "successes"]), "runs",
+                                           note=f"successful runs of {int(s.loc[pipe, 'runs'])}")
+        for end in ("low", "high"):
+            figs[f"success_ci95_{end}_{pipe}"] = figure(
+                float(s.loc[pipe, f"success_ci95_{end}"]), "fraction",
+                note=f"{end} end of the 95% Wilson interval of the success rate")
         ratio = s.loc[pipe, "distance_ratio_median"]
         if ratio == ratio:
             figs[f"distance_ratio_{pipe}"] = figure(float(ratio), "x shortest",
@@ -537,6 +529,39 @@ def key_figures(table: pd.DataFrame) -> dict:
         figs[f"ms_per_step_{pipe}"] = figure(float(s.loc[pipe, "ms_per_step_median"]), "ms",
                                              note="detect + odometry + map + D* Lite replan; rendering excluded")
     return figs
+
+
+def result_paragraph(figs: dict) -> object:
+    """The result paragraph of notebook 08: success rates with their 95 % intervals, and
+    whether the ranking of the pipelines is significant."""
+    pipes = [k[len("success_rate_"):] for k in figs if k.startswith("success_rate_")]
+    n = int(figs["n_worlds"]["value"])
+    ranked = sorted(pipes, key=lambda p: -figs[f"success_rate_{p}"]["value"])
+    parts = [f"{{successes_{p}}} of {{n_worlds}} for **{p}** ({{success_ci95_low_{p}}}–{{success_ci95_high_{p}}})"
+             for p in ranked]
+    best, second = ranked[0], ranked[1] if len(ranked) > 1 else ranked[0]
+    kb, ks = figs[f"successes_{best}"]["value"], figs[f"successes_{second}"]["value"]
+    if kb == ks:
+        words = {"ranking": f"{best} and {second} tie, so there is no ranking to test"}
+    elif proportions_differ(kb, n, ks, n):
+        words = {"ranking": f"{best} is ahead of {second}, and their intervals do not overlap: the ranking is significant"}
+    else:
+        words = {"ranking": (f"{best} is ahead of {second}, but their intervals overlap: on this many worlds "
+                             "the ranking is not significant")}
+    text = ("**Result.** Goal reached (95 % Wilson interval of the success rate): " + "; ".join(parts)
+            + ". {ranking}.")
+    return paragraph(text, figs, **words)
+
+
+def pick_runs(runs: list[LoopRun]) -> list[list[LoopRun]]:
+    """Worlds to show: the first where every pipeline succeeded and the first where one or
+    more failed (each as its list of runs, one per pipeline); fewer if there is none."""
+    by_world: dict[int, list[LoopRun]] = {}
+    for r in runs:
+        by_world.setdefault(r.world_seed, []).append(r)
+    good = next((rs for rs in by_world.values() if all(r.success for r in rs)), None)
+    bad = next((rs for rs in by_world.values() if not all(r.success for r in rs)), None)
+    return [rs for rs in (good, bad) if rs is not None]
 
 
 def plot_run(run: LoopRun):
@@ -551,19 +576,26 @@ def plot_run(run: LoopRun):
     vm = run.view_map
     if vm is not None and vm.frames:
         x0, x1, y0, y1 = vm.bounds_m
-        ax.imshow(np.where(vm.observed, vm.grid, np.nan), extent=(x0, x1, y0, y1), cmap="viridis",
-                  vmin=0, vmax=1, origin="upper", alpha=0.8)
-    ax.plot(run.true_poses[:, 0], run.true_poses[:, 1], "w-", lw=2, label="true")
-    ax.plot(run.est_poses[:, 0], run.est_poses[:, 1], "r--", lw=1.5, label="estimated")
-    ax.plot(0, 0, "o", color="lime", ms=8, label="start")
-    ax.plot(*run.goal_xy, "*", color="red", ms=12, label="goal")
+        im = ax.imshow(np.where(vm.observed, vm.grid, np.nan), extent=(x0, x1, y0, y1), cmap="viridis",
+                       vmin=0, vmax=1, origin="upper", alpha=0.8)
+        fig.colorbar(im, ax=ax, fraction=0.03, pad=0.01, label="mean over views (1 = path)")
+    ax.plot(run.true_poses[:, 0], run.true_poses[:, 1], "-", color="black", lw=2.2, label="true path")
+    ax.plot(run.est_poses[:, 0], run.est_poses[:, 1], "--", color="#e0301e", lw=1.6, label="estimated path")
+    ax.plot(0, 0, "o", color="lime", mec="black", ms=8, label="start")
+    ax.plot(*run.goal_xy, "*", color="red", mec="black", ms=13, label="goal")
     ax.set_aspect("equal")
-    ax.legend(loc="best", fontsize=7)
-    ax.set_title(f"world {run.world_seed} ({run.layout}), {run.pipeline}: {run.reason}, "
-                 f"{run.driven_m:.1f} m driven / {run.shortest_m:.1f} m shortest", fontsize=9)
+    ax.set_xlabel("x (m, start frame)")
+    ax.set_ylabel("y (m)")
+    ax.set_facecolor("#d9d9d9")  # unseen cells: grey, so every line and marker shows
+    ax.legend(loc="best", fontsize=7, facecolor="white", framealpha=0.9)
+    outcome = "SUCCESS" if run.success else "FAILURE"
+    ax.set_title(f"{outcome} — world {run.world_seed} ({run.layout}), {run.pipeline}: {run.reason}, "
+                 f"{run.driven_m:.1f} m driven / {run.shortest_m:.1f} m shortest", fontsize=9,
+                 color="#176117" if run.success else "#a11")
     for i, (rgb, mask) in enumerate(run.strip):
         a = fig.add_subplot(2, max(n, 1), max(n, 1) + i + 1)
         a.imshow(overlay_mask(rgb, mask))
+        a.set_title(f"frame {i + 1} of the strip", fontsize=7)
         a.axis("off")
     fig.tight_layout()
     return fig

@@ -14,9 +14,9 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from visnav import color, datasets
+from visnav import color, datasets, segment, thesis
 from visnav.bench import time_call
-from visnav.experiments._report import figure
+from visnav.experiments._report import figure, paragraph
 from visnav.image import resize_to_working
 
 __all__ = [
@@ -30,9 +30,12 @@ __all__ = [
     "calibration_table",
     "timing_table",
     "key_figures",
+    "and_table",
+    "and_summary",
+    "result_paragraph",
 ]
 
-THESIS_MS_PER_FRAME = 15.6  # thesis 3.2: 0.0156 s per 240x320 frame for color invariance
+THESIS_MS_PER_FRAME = thesis.value("color_stage_ms")
 
 
 @dataclass(frozen=True)
@@ -172,8 +175,78 @@ def timing_table(samples, theta_deg: float, repeats: int = 15) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+def and_table(n_scenes: int = 12, seed: int = 3, theta_deg: float = color.THESIS_THETA_DEG) -> pd.DataFrame:
+    """What the AND of the two models (thesis 4.1.3) removes, on synthetic scenes with truth.
+
+    For each scene of :func:`visnav.synth.render_scenes` (``seed``; no setting is chosen on
+    these scenes), the thesis detector's per-model masks (L2 alone, log-chroma alone) and
+    their AND are scored before the largest-blob step: ``false_path_share`` is the share of
+    the true non-path pixels called path (the noise), ``path_recall`` the share of the true
+    path kept, ``blobs`` the number of separate regions.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (scene, model), models ``l2``, ``log_chroma`` and ``and``.
+    """
+    import warnings
+
+    import cv2 as _cv2
+
+    from visnav import synth
+
+    rows = []
+    for i, f in enumerate(synth.render_scenes(n_scenes, seed=seed)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", segment.PathNotFoundWarning)
+            det = segment.detect_path(f.rgb, theta_deg=theta_deg)
+        if det.l2_mask is None:
+            continue
+        truth = f.path_mask.astype(bool)
+        for model, m in (("l2", det.l2_mask), ("log_chroma", det.chroma_mask), ("and", det.combined)):
+            m = m.astype(bool)
+            n_blobs = _cv2.connectedComponents(m.astype(np.uint8), connectivity=8)[0] - 1
+            rows.append({"scene": i, "model": model,
+                         "false_path_share": float(m[~truth].mean()) if (~truth).any() else 0.0,
+                         "path_recall": float(m[truth].mean()) if truth.any() else 0.0,
+                         "blobs": int(n_blobs)})
+    return pd.DataFrame(rows)
+
+
+def and_summary(table: pd.DataFrame) -> pd.DataFrame:
+    """Mean false-path share, recall and blob count per model (rows l2, log_chroma, and)."""
+    return (table.groupby("model")[["false_path_share", "path_recall", "blobs"]].mean()
+            .reindex(["l2", "log_chroma", "and"]))
+
+
+def result_paragraph(figs: dict) -> object:
+    """The result paragraph of notebook 01, rendered from its key figures."""
+    gray, lc = figs["shadow_contrast_grayscale"]["value"], figs["shadow_contrast_log_chroma"]["value"]
+    cal = figs["shadow_contrast_log_chroma_calibrated"]["value"]
+    left = "far less" if lc <= 0.5 * gray else ("less" if lc < gray else "no less")
+    close = "about as much shadow as" if lc <= 1.25 * cal else "more shadow than"
+    ms = figs["ms_per_frame_color_stage"]["value"]
+    fast = "within" if ms <= 1000.0 / thesis.value("frames_per_second") else "outside"
+    text = ("**Result.** The log-chroma image leaves {left} shadow than grayscale: a shadow contrast of "
+            "{shadow_contrast_log_chroma} against {shadow_contrast_grayscale} pooled standard deviations "
+            "(L2: {shadow_contrast_l2}). At the thesis's 43.58° it leaves {close} the angle calibrated on "
+            "each photo's own shadow edge ({shadow_contrast_log_chroma_calibrated}). The colour stage takes "
+            "{ms_per_frame_color_stage} ms per 240×320 frame, {fast} the thesis's 60 frames per second, "
+            "{speedup_vs_numpy} times faster than the same formulas in float64 numpy.")
+    words = dict(left=left, close=close, fast=fast)
+    if "false_path_share_and" in figs:
+        fa, fl, fc = (figs[f"false_path_share_{m}"]["value"] for m in ("and", "l2", "log_chroma"))
+        words["and_verdict"] = ("removes most of" if fa <= 0.5 * min(fl, fc) else
+                                "reduces" if fa < min(fl, fc) else "does not reduce")
+        text += (" On {and_scenes} synthetic scenes the AND of the two models {and_verdict} the noise: "
+                 "{false_path_share_and:pct} of the true non-path pixels are called path, against "
+                 "{false_path_share_l2:pct} for L2 alone and {false_path_share_log_chroma:pct} for "
+                 "log-chroma alone, while it keeps {path_recall_and:pct} of the path.")
+    return paragraph(text, figs, **words)
+
+
 def key_figures(contrast: pd.DataFrame, calib: pd.DataFrame, timing: pd.DataFrame,
-                theta_deg: float) -> dict:
+                theta_deg: float, and_scores: pd.DataFrame | None = None) -> dict:
     stage = timing.iloc[-1]
     figs = {
         "shadow_contrast_grayscale": figure(float(contrast["grayscale"].mean()), "pooled sd",
@@ -197,4 +270,15 @@ def key_figures(contrast: pd.DataFrame, calib: pd.DataFrame, timing: pd.DataFram
         figs["theta_shadow_median_deg"] = figure(float(calib["shadow_theta_deg"].dropna().median()), "deg",
                                                  thesis=color.THESIS_THETA_DEG,
                                                  note="from lit/shadow bands of masked photos")
+    if and_scores is not None and len(and_scores):
+        summ = and_summary(and_scores)
+        n = int(and_scores["scene"].nunique())
+        figs["and_scenes"] = figure(n, "scenes", note="synthetic scenes with truth for the AND check")
+        for m, label in (("l2", "L2 alone"), ("log_chroma", "log-chroma alone"), ("and", "L2 AND log-chroma")):
+            figs[f"false_path_share_{m}"] = figure(
+                float(summ.loc[m, "false_path_share"]), "fraction",
+                note=f"{label}: share of true non-path pixels called path, before the blob step, mean over {n} scenes")
+            figs[f"path_recall_{m}"] = figure(
+                float(summ.loc[m, "path_recall"]), "fraction",
+                note=f"{label}: share of the true path kept, mean over {n} scenes")
     return figs

@@ -41,7 +41,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from visnav import color, datasets, features
+from visnav import color, datasets, features, thesis
 from visnav.experiments._report import figure
 from visnav.metrics import match_score, repeatability
 
@@ -104,7 +104,7 @@ __all__ = [
 ]
 
 #: Thesis Table 2: (grayscale matches, log-chromaticity matches) for its seven private pairs.
-THESIS_TABLE2: tuple[tuple[int, int], ...] = ((10, 25), (4, 4), (25, 22), (125, 103), (34, 18), (1, 1), (3, 4))
+THESIS_TABLE2: tuple[tuple[int, int], ...] = thesis.value("table2_matches")
 
 #: Every method Table 2 compares (:data:`visnav.features.METHODS`), baselines first.
 SPACES = tuple(features.METHODS)

@@ -43,6 +43,7 @@ from scipy import stats
 from visnav import plots, se2, slam
 from visnav.experiments import simulation
 from visnav.experiments._report import figure
+from visnav.plots import log_axis
 
 __all__ = [
     "PATHS",
@@ -490,7 +491,7 @@ def figure_sweeps(particles: pd.DataFrame, noise: pd.DataFrame):
         a.errorbar(g["n_particles"], g["pose_rmse_filter_m"], yerr=g["pose_rmse_ci95_m"], marker="o", capsize=3, label=o)
     if len(particles):
         a.axhline(particles["pose_rmse_odometry_m"].mean(), color="b", ls="--", lw=1, label="odometry")
-    a.set_xscale("log")
+    log_axis(a, "x", particles["n_particles"].unique() if len(particles) else None)
     a.set_xlabel("particles")
     a.set_ylabel("pose RMSE (m)")
     a.set_title("particle count (95 % CI)", fontsize=9)
@@ -501,8 +502,8 @@ def figure_sweeps(particles: pd.DataFrame, noise: pd.DataFrame):
     g = noise.drop_duplicates("noise_scale")
     b.errorbar(g["noise_scale"], g["pose_rmse_odometry_m"], yerr=g["pose_rmse_odometry_ci95_m"], marker="s",
                color="b", capsize=3, ls="--", label="odometry")
-    b.set_xscale("log")
-    b.set_yscale("log")
+    log_axis(b, "x", noise["noise_scale"].unique() if len(noise) else None)
+    log_axis(b, "y")
     b.set_xlabel("odometry noise scale")
     b.set_ylabel("pose RMSE (m)")
     b.set_title("odometry noise (95 % CI)", fontsize=9)
@@ -528,6 +529,8 @@ def key_figures(summary_all: pd.DataFrame, observation: str, particles: pd.DataF
                                            note="landmarks placed from dead reckoning at first sighting"),
         "pose_gain_m": figure(float(row["pose_gain_m"]), "m",
                               note=f"odometry minus filter pose RMSE, paired, 95% CI +/- {row['pose_gain_ci95_m']:.3f}"),
+        "pose_gain_ci95_m": figure(float(row["pose_gain_ci95_m"]), "m",
+                                   note="half-width of the 95% t interval of the paired pose gain"),
         "filter_better_share": figure(float(row["filter_better_share"]), "fraction",
                                       note="share of (path, seed) runs where the filter beats odometry"),
     }
@@ -727,10 +730,12 @@ def keypoint_slam(tracks: KeypointTracks, n_particles: int = 100, motion_std=(0.
                       model=slam.RangeBearing(range_std, bearing_std), rng=rng)
     T = tracks.truth.shape[0]
     est, std = np.empty((T, 3)), np.empty((T, 3))
+    resampled, ess = np.zeros(T, dtype=bool), np.zeros(T)
     for t in range(T):
         if t:
             f.predict(vo[t - 1])
-        f.update(tracks.observations[t], ids=tracks.ids[t])
+        d = f.update(tracks.observations[t], ids=tracks.ids[t])
+        resampled[t], ess[t] = d.resampled, d.ess
         e = f.estimate()
         est[t], std[t] = e.pose, e.std
     odo = se2.integrate(vo)
@@ -755,6 +760,9 @@ def keypoint_slam(tracks: KeypointTracks, n_particles: int = 100, motion_std=(0.
         "landmark_rmse_filter_m": float(np.sqrt(np.mean(lm_err**2))) if lm_err.size else 0.0,
         "landmark_rmse_odometry_m": float(np.sqrt(np.mean(odo_err**2))) if odo_err.size else 0.0,
         "n_tracks": int(tracks.landmarks_true.shape[0]),
+        "resampled_share": float(resampled.mean()),
+        "ess_median_share": float(np.median(ess) / n_particles),
+        "drive_length_m": float(np.sum(np.linalg.norm(np.diff(tracks.truth[:, :2], axis=0), axis=1))),
     }
 
 
@@ -793,7 +801,8 @@ def keypoint_table(runs: list[tuple[KeypointTracks, dict]]) -> pd.DataFrame:
                      "matches_per_pair": tr.matches_per_pair, "vo_ok_share": float(tr.vo_ok.mean()),
                      "n_tracks": r["n_tracks"],
                      **{key: r[key] for key in ("pose_rmse_filter_m", "pose_rmse_odometry_m",
-                                          "landmark_rmse_filter_m", "landmark_rmse_odometry_m")}})
+                                          "landmark_rmse_filter_m", "landmark_rmse_odometry_m",
+                                          "resampled_share", "ess_median_share", "drive_length_m")}})
     return pd.DataFrame(rows)
 
 
@@ -829,8 +838,49 @@ def keypoint_figures(table: pd.DataFrame) -> dict:
                                                                note=f"{name} alone, {n} seeds")
         figs[f"keypoints_{tag}_landmark_rmse_filter_m"] = figure(float(g["landmark_rmse_filter_m"].mean()), "m",
                                                                  note=f"tracked keypoints' ground positions, {name} input")
+        if "resampled_share" in g:
+            figs[f"keypoints_{tag}_resampled_share"] = figure(
+                float(g["resampled_share"].mean()), "fraction", note=f"frames where the filter resampled, {name} input")
+            figs[f"keypoints_{tag}_ess_median_share"] = figure(
+                float(g["ess_median_share"].mean()), "fraction of particles",
+                note=f"median effective sample size per frame over the particle count, {name} input")
+    if "drive_length_m" in table:
+        figs["keypoints_drive_length_m"] = figure(float(table["drive_length_m"].mean()), "m",
+                                                  note="length of each rendered drive (true path)")
     if "masks" in table and len(table):
         figs["keypoints_mask_iou"] = figure(float(table["mask_iou"].mean()), "IoU",
                                             note=f"keypoints found in {', '.join(table['masks'].unique())} path masks; "
                                                  "mean IoU of those masks with the rendered truth")
     return figs
+
+
+def result_paragraph(figs: dict) -> object:
+    """The result paragraph of notebook 06 (simulation and tracked keypoints), from its key figures."""
+    from visnav.experiments._report import paragraph
+
+    gain, ci = figs["pose_gain_m"]["value"], figs.get("pose_gain_ci95_m", {"value": 0.0})["value"]
+    verdict = ("holds: the filter is closer to the truth, and the whole confidence interval of the gain is above zero"
+               if gain - ci > 0 else "holds only on average: the interval of the gain includes zero"
+               if gain > 0 else "does not hold: the filter is not closer to the truth than odometry")
+    text = ("**Result.** In simulation the filter's pose RMSE is {pose_rmse_filter_m} m against "
+            "{pose_rmse_odometry_m} m for odometry alone (paired gain {pose_gain_m} ± {pose_gain_ci95_m} m, "
+            "the filter better in {filter_better_share:pct} of runs): the thesis's claim {verdict}.")
+    words = {"verdict": verdict}
+    if "keypoints_vo_pose_rmse_filter_m" in figs:
+        vo_f, vo_o = figs["keypoints_vo_pose_rmse_filter_m"]["value"], figs["keypoints_vo_pose_rmse_odometry_m"]["value"]
+        words["vo_cmp"] = "beats" if vo_f < vo_o else "does not beat"
+        text += (" On the tracked keypoints of drives {keypoints_drive_length_m} m long, with the visual "
+                 "odometry as measured the filter ({keypoints_vo_pose_rmse_filter_m} m) {vo_cmp} the "
+                 "odometry alone ({keypoints_vo_pose_rmse_odometry_m} m): FastSLAM 1.0 samples poses from the "
+                 "motion model alone, which sets a floor of the order of the motion noise.")
+        if "keypoints_vo_resampled_share" in figs:
+            text += (" With many precise keypoint observations per frame the weights collapse: the filter "
+                     "resampled in {keypoints_vo_resampled_share:pct} of frames, the median effective sample "
+                     "size {keypoints_vo_ess_median_share:pct} of the particles (FastSLAM 2.0's proposal, which "
+                     "folds the observation into the sampling, is the known remedy).")
+    if "keypoints_noisy_vo_pose_rmse_filter_m" in figs:
+        nf, no = (figs[f"keypoints_noisy_vo_pose_rmse_{w}_m"]["value"] for w in ("filter", "odometry"))
+        words["noisy_cmp"] = "holds the path closer to the truth than" if nf < no else "does no better than"
+        text += (" With a worse odometer the keypoint map {noisy_cmp} dead reckoning: "
+                 "{keypoints_noisy_vo_pose_rmse_filter_m} m against {keypoints_noisy_vo_pose_rmse_odometry_m} m.")
+    return paragraph(text, figs, **words)

@@ -40,7 +40,7 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
-from visnav import datasets, segment
+from visnav import datasets, segment, thesis
 from visnav.bench import time_call
 from visnav.experiments._report import figure
 from visnav.image import WORKING_SIZE, resize_mask, resize_to_working
@@ -96,14 +96,14 @@ __all__ = [
 #: the invariant detector "outperformed k-means" (no number given).
 THESIS_TABLE1 = pd.DataFrame(
     {
-        "thesis_sad_invariant": [1764, 6716, 8775, 415, 5403, 1208, 4518, 4925, 11775, None],
-        "thesis_sad_color": [19341, 15637, 19218, 8129, 10165, 11746, 18027, 17318, 24049, None],
+        "thesis_sad_invariant": [*thesis.value("table1_sad_invariant"), None],
+        "thesis_sad_color": [*thesis.value("table1_sad_color"), None],
     },
     index=pd.RangeIndex(1, 11, name="row"),
 )
 
 #: Thesis 3.2: seconds per 240 x 320 frame for the colour-invariance stage (MATLAB).
-THESIS_COLOR_STAGE_S = 0.0156
+THESIS_COLOR_STAGE_S = thesis.value("color_stage_s")
 
 #: Methods compared against truth (k-means is scored separately: it is tuned per image).
 #: ``best`` is :data:`visnav.segment.BEST_METHOD`; ``trapezoid`` (no image at all) and

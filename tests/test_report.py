@@ -1,0 +1,108 @@
+"""Report helpers: thesis numbers, the claim verdicts, number formatting, prose, tables."""
+
+import math
+
+import pandas as pd
+import pytest
+
+from visnav import thesis
+from visnav.experiments import claims, figure, fmt, paragraph, table_html
+from visnav.metrics import clopper_pearson_interval, wilson_interval
+
+
+def test_thesis_numbers_match_their_tables():
+    assert thesis.value("theta_deg") == 43.58
+    assert thesis.value("color_stage_ms") == pytest.approx(thesis.value("color_stage_s") * 1000)
+    t2 = thesis.value("table2_matches")
+    assert thesis.value("table2_gray_total") == 202 and thesis.value("table2_invariant_total") == 177
+    assert thesis.value("table2_meets_or_exceeds") == pytest.approx(4 / 7)
+    assert len(t2) == 7
+    inv, col = thesis.value("table1_sad_invariant"), thesis.value("table1_sad_color")
+    assert sum(a < b for a, b in zip(inv, col)) == thesis.value("table1_rows_invariant_below_color") == 9
+    for n in thesis.NUMBERS.values():
+        assert n.where and n.quote, n.key
+    with pytest.raises(KeyError, match="no thesis number named 'nope'"):
+        thesis.value("nope")
+
+
+def test_every_claim_has_a_test_and_a_quote():
+    for c in thesis.CLAIMS:
+        assert c.quote and c.where and c.notebook.isdigit()
+        assert claims.assess(c.key, {}).verdict == "not run"
+    with pytest.raises(KeyError):
+        claims.assess("no_such_claim", {})
+
+
+def _f(**values):
+    return {k: figure(v) for k, v in values.items()}
+
+
+def test_claim_verdicts_follow_the_numbers():
+    good = {"06": _f(pose_gain_m=0.2, pose_gain_ci95_m=0.03, pose_rmse_filter_m=0.05, pose_rmse_odometry_m=0.25)}
+    assert claims.assess("filter_beats_odometry", good).verdict == "holds"
+    weak = {"06": _f(pose_gain_m=0.02, pose_gain_ci95_m=0.03, pose_rmse_filter_m=0.23, pose_rmse_odometry_m=0.25)}
+    assert claims.assess("filter_beats_odometry", weak).verdict == "partly"
+    bad = {"06": _f(pose_gain_m=-0.1, pose_gain_ci95_m=0.03, pose_rmse_filter_m=0.35, pose_rmse_odometry_m=0.25)}
+    assert claims.assess("filter_beats_odometry", bad).verdict == "does not hold"
+    # 13/20 vs 11/20 overlaps: better but not significant.
+    nav = {"08": _f(n_worlds=20, success_rate_invariant=0.65, success_rate_color=0.55)}
+    f = claims.assess("navigation_improves", nav)
+    assert f.verdict == "partly" and "not significant" in f.measured
+    nav = {"08": _f(n_worlds=200, success_rate_invariant=0.9, success_rate_color=0.5)}
+    assert claims.assess("navigation_improves", nav).verdict == "holds"
+    det = {"02": _f(iou_margin_invariant_minus_color_a=0.1, iou_margin_invariant_minus_color_b=-0.1,
+                    iou_margin_invariant_minus_color_camvid_train=0.5)}
+    f = claims.assess("invariance_improves_detection", det)
+    assert f.verdict == "partly" and "1 of 2" in f.measured and "train" not in f.measured
+
+
+def test_claim_table_reads_only_finished_reference_runs():
+    runs = [{"name": "06_particle_filter", "status": "ok", "overrides": {}, "figures":
+             _f(pose_gain_m=0.2, pose_gain_ci95_m=0.03, pose_rmse_filter_m=0.05, pose_rmse_odometry_m=0.25)},
+            {"name": "06_particle_filter", "status": "ok", "overrides": {"n_seeds": 3}, "figures":
+             _f(pose_gain_m=-1.0, pose_gain_ci95_m=0.0, pose_rmse_filter_m=1, pose_rmse_odometry_m=0)},
+            {"name": "01_color_invariance", "status": "failed", "figures": {}}]
+    rows = {r["key"]: r for r in claims.claim_table(claims.figures_by_notebook(runs))}
+    assert rows["filter_beats_odometry"]["verdict"] == "holds"
+    assert rows["real_time"]["verdict"] == "not run" and "01" in rows["real_time"]["measured"]
+    assert list(rows) == [c.key for c in thesis.CLAIMS]
+
+
+@pytest.mark.parametrize("value, text", [(3102.333333, "3,102"), (0.046767, "0.0468"), (12, "12"),
+                                         (None, ""), (float("nan"), ""), (-0.0, "0"), (1.0, "1"),
+                                         (0.5396, "0.54"), (43.58, "43.6"), (2.5e-7, "2.5e-07"),
+                                         ("flow (gray)", "flow (gray)"), (True, "yes")])
+def test_fmt(value, text):
+    assert fmt(value) == text
+
+
+def test_table_html_blanks_missing_values_and_collapses_long_tables():
+    df = pd.DataFrame({"a": [1.23456, math.nan], "thesis": [None, 5.0], "note": ["a long note " * 20, ""]})
+    html = table_html(df, "caption")
+    assert "None" not in html and "nan" not in html.lower() and "1.23" in html and "1.23456" not in html
+    assert "a long note " * 20 in html.replace("&#x27;", "'")  # notes are never cut
+    long = pd.DataFrame({"x": range(40)})
+    html = table_html(long, "long", max_rows=10, summary=long.describe())
+    assert "<details>" in html and "show all 40 rows" in html and "summary" in html
+
+
+def test_paragraph_renders_figures_and_refuses_typed_numbers():
+    figs = {"gain_m": figure(0.2241, "m"), "rate": figure(0.65)}
+    p = paragraph("Gain {gain_m} m, success {rate:pct}; the claim {verdict}.", figs, verdict="holds")
+    assert str(p) == "Gain 0.224 m, success 65 %; the claim holds."
+    data, meta = p._repr_mimebundle_()
+    assert meta["visnav_prose"]["values"]["gain_m:"]["text"] == "0.224"
+    with pytest.raises(ValueError, match="contains a number"):
+        paragraph("{w}", figs, w="3 of 4")
+    with pytest.raises(ValueError, match="neither a key figure nor a word"):
+        paragraph("{missing}", figs)
+
+
+def test_binomial_intervals():
+    lo, hi = wilson_interval(13, 20)
+    assert lo < 0.65 < hi and hi - lo > 0.35  # 20 worlds: about +-0.2
+    clo, chi = clopper_pearson_interval(13, 20)
+    assert clo < lo and chi > hi  # the exact interval is the wider one
+    assert clopper_pearson_interval(0, 10)[0] == 0.0 and clopper_pearson_interval(10, 10)[1] == 1.0
+    with pytest.raises(ValueError, match="need 0 <= k <= n"):
+        wilson_interval(5, 3)  # more successes than trials
