@@ -54,6 +54,22 @@ def test_short_run_is_consistent(short_run):
     assert len(run.strip) <= 2
 
 
+def test_easy_world_is_reached(short_run):
+    """A straight path, 3 m, midday light: the thesis pipeline must get there."""
+    cfg, run = short_run
+    assert run.success and run.reason == "reached", run.reason
+    assert run.final_error_m <= cfg.goal_tol_m
+    assert run.distance_ratio == pytest.approx(1.0, abs=0.25)
+
+
+def test_too_few_steps_must_fail():
+    """With steps for half the distance the robot cannot arrive, whatever it sees."""
+    cfg = cl.LoopConfig(goal_distance_m=3.0, max_steps_factor=0.5)
+    run = cl.run_loop(1, "invariant", "straight", cfg, rng=5, keep_strip=0)
+    assert not run.success and run.reason == "max_steps"
+    assert run.steps <= 0.5 * 3.0 / cfg.step_m + 1
+
+
 def test_short_run_is_deterministic(short_run):
     cfg, run = short_run
     again = cl.run_loop(1, "invariant", "straight", cfg, rng=5, keep_strip=2)
@@ -75,6 +91,9 @@ def test_summary_and_figures():
     assert s.loc["color", "failures"] == "left_path: 1"
     figs = cl.key_figures(table)
     assert figs["success_rate_invariant"]["value"] == 1.0
+    assert figs["successes_color"]["value"] == 0 and figs["success_ci95_high_color"]["value"] > 0.5
+    text = str(cl.result_paragraph(figs))
+    assert "1 of 1 for **invariant**" in text and "not significant" in text
     assert "distance_ratio_color" not in figs  # no successful run to measure
 
 

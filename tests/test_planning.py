@@ -565,7 +565,7 @@ def test_cli_plan_json(map_png, capsys, algo):
         argv.append("--fallback")
     assert main(argv) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"cost", "path", "expanded"}
+    assert set(out) == {"cost", "path", "expanded", "goal"}
     assert out["path"][0] == [19, 15] and out["path"][-1] == [0, 15]
     grid = P.grid_from_mask(_wall_map() == 255)
     assert P.is_valid_path(grid, np.array(out["path"]))
@@ -647,3 +647,19 @@ def test_cli_plan_unreadable_map_exits_1(tmp_path, capsys):
     assert main(["plan", str(bad), "--start", "0,0", "--goal", "1,1"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "missing.png" in err[0] and "bad.png" in err[1]
+
+
+def test_cli_plan_goal_auto_is_the_farthest_reachable_cell_ahead(tmp_path, capsys):
+    from visnav.cli import main
+
+    gray = np.zeros((20, 30), np.uint8)
+    gray[8:, 10:20] = 255   # a corridor up from the start ...
+    gray[3:8, 16:20] = 255  # ... that narrows to the right and ends at row 3
+    gray[0:2, :] = 255      # a free strip at the top that the corridor does not reach
+    src = _write_map(tmp_path, gray)
+    assert main(["plan", src, "--start", "19,15", "--goal", "auto", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["goal"] == [3, 16] and out["path"][-1] == [3, 16]
+    assert P.farthest_reachable(P.grid_from_mask(gray == 255), (19, 15)) == (3, 16)
+    with pytest.raises(ValueError, match="blocked"):
+        P.farthest_reachable(P.grid_from_mask(gray == 255), (0, 0) if gray[0, 0] == 0 else (5, 0))

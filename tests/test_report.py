@@ -106,3 +106,14 @@ def test_binomial_intervals():
     assert clopper_pearson_interval(0, 10)[0] == 0.0 and clopper_pearson_interval(10, 10)[1] == 1.0
     with pytest.raises(ValueError, match="need 0 <= k <= n"):
         wilson_interval(5, 3)  # more successes than trials
+
+
+def test_bench_help_lists_every_group(capsys):
+    from visnav.benchmarks import SUITES
+    from visnav.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["bench", "--help"])
+    out = capsys.readouterr().out
+    for g in SUITES:
+        assert f"\n  {g} " in out

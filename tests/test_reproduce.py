@@ -55,7 +55,7 @@ def _check_links(page: Path) -> int:
 @pytest.fixture(scope="module")
 def fast_reports(tmp_path_factory):
     out = tmp_path_factory.mktemp("reports")
-    results = rp.reproduce(out_dir=out, fast=True)
+    results = rp.reproduce(out_dir=out, fast=True, jobs=2)
     return out, {r.name: r for r in results}
 
 
@@ -279,3 +279,39 @@ def test_jobs_run_notebooks_in_parallel(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert "[3/3]" in err and "\r" not in err  # plain lines when stderr is not a terminal
     assert "without encryption" not in err and "KeyboardInterrupt" not in err
+
+
+#: Notebooks whose result prose is rendered from their key figures.
+PROSE_NOTEBOOKS = ("00_datasets", "01_color_invariance", "06_particle_filter", "07_path_planning",
+                   "08_closed_loop")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", PROSE_NOTEBOOKS)
+def test_result_paragraphs_quote_the_json(fast_reports, name):
+    """Every number in a result paragraph is a key figure, printed as the JSON has it."""
+    from visnav.experiments._report import render_value
+
+    out, results = fast_reports
+    assert results[name].status == "ok", results[name].error
+    figures = json.loads((out / f"{name}.json").read_text())["figures"]
+    nb = nbformat.read(str(out / f"{name}.ipynb"), as_version=4)
+    quoted = []
+    for cell in nb.cells:
+        for o in cell.get("outputs", []):
+            meta = o.get("metadata", {}).get("visnav_prose")
+            if meta is None:
+                continue
+            text = o["data"]["text/markdown"]
+            for v in meta["values"].values():
+                assert v["key"] in figures, v["key"]
+                assert render_value(figures[v["key"]]["value"], v["spec"]) == v["text"], v
+                assert v["text"] in text
+                quoted.append(v["key"])
+            # No number in the paragraph that did not come from a figure (thesis constants aside).
+            rest = text
+            for v in sorted(meta["values"].values(), key=lambda v: -len(v["text"])):
+                rest = rest.replace(v["text"], "")
+            stray = re.findall(r"(?<![\w.])\d[\d,.]*", re.sub(r"43\.58|240×320|\b60\b|95 %|FastSLAM \d\.\d", "", rest))
+            assert not stray, f"{name}: numbers typed into the prose: {stray}"
+    assert len(quoted) >= 3, f"{name} has no result paragraph rendered from its figures"

@@ -319,3 +319,23 @@ def test_path_detection_point_error_set():
         path_detection_point(sets=["leuven"])
     with pytest.raises(ValueError, match="sets must name at least one data set"):
         path_detection_point(sets=[])
+
+
+def test_sweep_html_is_sorted_by_the_headline_and_has_a_pivot(tmp_path):
+    import json as _json
+
+    points = [{"a": a, "b": b} for a in (1, 2) for b in (10, 20, 30)]
+    out = tmp_path / "sw"
+    for p in points:
+        d = out / "points" / sweep.point_id(p)
+        d.mkdir(parents=True)
+        (d / "status.json").write_text(_json.dumps({"status": "ok", "seconds": 1.0, "attempts": 1,
+                                                    "figures": {"n": 1, "score_mean": p["a"] * 100 + p["b"]}}))
+    table = sweep.sweep_table(out, points)
+    assert sweep.headline_figure(table, ["n", "score_mean"]) == "score_mean"
+    pivot = sweep.summary_pivot(table, ["a", "b"], "score_mean")
+    assert pivot.loc[2, 30] == 230 and pivot.shape == (2, 3)
+    page = (out / "sweep.html").read_text()
+    assert "score_mean by a and b" in page
+    rows = page.split("<summary>every point")[1]
+    assert rows.index(">230<") < rows.index(">110<")  # best first

@@ -72,6 +72,7 @@ from visnav._checks import check_gray, check_int, check_mask, check_positive
 __all__ = [
     "REASONS",
     "Grid",
+    "farthest_reachable",
     "PlanResult",
     "grid_from_mask",
     "grid_from_cost",
@@ -981,3 +982,48 @@ def auto_goal(grid: Grid, start: Sequence[int]) -> tuple[int, int] | None:
     mid = 0.5 * (cols[0] + cols[-1])
     col = int(cols[np.argmin(np.abs(cols - mid))])
     return top, col
+
+
+def farthest_reachable(grid: Grid, start) -> tuple[int, int]:
+    """The reachable cell farthest ahead of ``start``: an automatic goal.
+
+    "Ahead" is up the image (the robot stands at the bottom and looks toward row 0, as
+    the thesis places it). Among the free cells 8-connected to ``start``, the one with the
+    smallest row wins; ties go to the column nearest the start's.
+
+    Parameters
+    ----------
+    grid : Grid
+        The map.
+    start : (row, col)
+        A free cell.
+
+    Returns
+    -------
+    (row, col) : tuple of int
+
+    Raises
+    ------
+    ValueError
+        If ``start`` is outside the grid or blocked.
+
+    Examples
+    --------
+    >>> free = np.ones((5, 5), bool); free[:2, :2] = False; free[1, 2:] = False
+    >>> farthest_reachable(grid_from_mask(free), (4, 2))
+    (2, 2)
+    """
+    from scipy import ndimage
+
+    r, c = (int(v) for v in start)
+    h, w = grid.shape
+    if not (0 <= r < h and 0 <= c < w):
+        raise ValueError(f"start {r},{c} lies outside the {h}x{w} grid")
+    free = ~grid.blocked
+    if not free[r, c]:
+        raise ValueError(f"start {r},{c} is a blocked cell")
+    labels, _ = ndimage.label(free, structure=np.ones((3, 3), dtype=bool))
+    rows, cols = np.nonzero(labels == labels[r, c])
+    top = rows.min()
+    on_top = cols[rows == top]
+    return int(top), int(on_top[np.argmin(np.abs(on_top - c))])

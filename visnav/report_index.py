@@ -75,7 +75,7 @@ def _runs_table(runs: list[dict], variant: bool) -> str:
             cells.append(_params(r.get("overrides") or {}) + f'<br><small>{_e(r.get("folder", ""))}</small>')
         cells += [f"<small>{_params(r.get('parameters') or {})}</small>",
                   f"{len(figs)}" + (f" ({n_thesis} with a thesis number)" if n_thesis else "")]
-        body.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+        body.append(f'<tr class="{_e(r.get("status", ""))}">' + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
     return f'<div class="vn-table"><table><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table></div>'
 
 

@@ -84,12 +84,14 @@ __all__ = [
     "Grid",
     "Target",
     "demo_point",
+    "headline_figure",
     "load_grid",
     "point_id",
     "read_status",
     "resolve_target",
     "run_point",
     "run_sweep",
+    "summary_pivot",
     "sweep_table",
 ]
 
@@ -576,8 +578,31 @@ def sweep_table(out_dir: str | os.PathLike, points: list[dict[str, Any]]):
             r[col] = figs.get(f)
     table = pd.DataFrame(rows, columns=[*fixed_cols, *fig_cols.values(), "report"])
     write_text(out / "sweep.csv", table.to_csv(index=False))
-    write_text(out / "sweep.html", _table_html(table, out))
+    write_text(out / "sweep.html", _table_html(table, out, names, list(fig_cols.values())))
     return table
+
+
+def headline_figure(table, figure_cols: list[str]) -> str | None:
+    """The key figure a sweep is ranked by: the first numeric one named ``*_mean``, else the
+    first numeric one; None when no figure is numeric."""
+    import pandas as pd
+
+    numeric = [c for c in figure_cols if pd.api.types.is_numeric_dtype(table[c])
+               and not pd.api.types.is_bool_dtype(table[c]) and table[c].notna().any()]
+    means = [c for c in numeric if c.endswith("_mean")]
+    return (means or numeric or [None])[0]
+
+
+def summary_pivot(table, names: list[str], headline: str):
+    """The headline figure over the first two parameters that vary (mean over the rest):
+    rows = the first, columns = the second; one column when only one parameter varies."""
+    varying = [n for n in names if table[n].nunique(dropna=False) > 1]
+    if not varying:
+        return None
+    ok = table[table["status"] == "ok"]
+    if len(varying) == 1:
+        return ok.groupby(varying[0])[headline].mean().to_frame(headline)
+    return ok.pivot_table(index=varying[0], columns=varying[1], values=headline, aggfunc="mean")
 
 
 def _cell(v: Any) -> str:
@@ -588,7 +613,19 @@ def _cell(v: Any) -> str:
     return html.escape(str(v))
 
 
-def _table_html(table, out: Path) -> str:
+def _table_html(table, out: Path, names: list[str] | None = None, figure_cols: list[str] | None = None) -> str:
+    from visnav.experiments._report import table_html
+
+    names, figure_cols = list(names or []), list(figure_cols or [])
+    headline = headline_figure(table, figure_cols) if figure_cols else None
+    summary = ""
+    if headline is not None:
+        # Best first; points without the figure (failed, pending) last.
+        table = table.sort_values(headline, ascending=False, na_position="last", kind="stable")
+        pivot = summary_pivot(table, names, headline)
+        if pivot is not None and len(pivot):
+            by = " and ".join(str(n) for n in (pivot.index.name, pivot.columns.name) if n)
+            summary = table_html(pivot, f"{headline} by {by} (mean over finished points)")
     cols = [c for c in table.columns if c != "report"]
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in cols) + "<th>report</th>"
     body = []
@@ -610,10 +647,12 @@ tr.failed td.status, tr.timeout td.status, tr.pending td.status {{ color: #a11; 
 td.err {{ color: #a11; font-family: monospace; }}
 </style></head><body>
 <h1>Sweep {html.escape(out.name)}</h1>
-<p>{n_ok} of {len(table)} points ran to the end. Each row links to its point's report.</p>
-<table><tr>{head}</tr>
+<p>{n_ok} of {len(table)} points ran to the end. {"Rows are sorted by " + html.escape(headline) + ", best first; " if headline else ""}each row links to its point's report.</p>
+{summary}
+<details{" open" if len(table) <= 20 else ""}><summary>every point ({len(table)})</summary>
+<div style="overflow-x: auto"><table><tr>{head}</tr>
 {chr(10).join(body)}
-</table></body></html>
+</table></div></details></body></html>
 """
 
 

@@ -15,9 +15,34 @@ __all__ = [
 ]
 
 
+def _groups_epilog() -> str:
+    """One line per benchmark group, from the first line of its module docstring (read
+    without importing the module, so ``--help`` stays fast)."""
+    import ast
+    import importlib.util
+
+    from visnav.benchmarks import SUITES
+
+    lines = ["groups:"]
+    for g in SUITES:
+        spec = importlib.util.find_spec(f"visnav.benchmarks.{g}")
+        first: list[str] = []
+        if spec and spec.origin:
+            with open(spec.origin, encoding="utf-8") as fh:
+                first = (ast.get_docstring(ast.parse(fh.read())) or "").strip().splitlines()[:1]
+        doc = first[0] if first else ""
+        lines.append(f"  {g:<10} {doc}".rstrip())
+    return "\n".join(lines)
+
+
 def add_parser(sub) -> argparse.ArgumentParser:
-    p = sub.add_parser("bench", help="time each stage against a same-run baseline")
-    p.add_argument("groups", nargs="*", help="suites to run (default: all)")
+    from visnav.benchmarks import SUITES
+
+    p = sub.add_parser("bench", help="time each stage against a same-run baseline",
+                       description="Median time per call of each stage beside a same-run baseline.",
+                       epilog=_groups_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("groups", nargs="*", metavar="GROUP",
+                   help=f"suites to run: {', '.join(SUITES)} (default: all)")
     p.add_argument("--json", metavar="FILE", help="also write the table as JSON")
     p.add_argument("--repeats", type=int, default=7, help="timed runs per case (median taken)")
     p.add_argument("--quick", action="store_true", help="fewer, smaller cases (for tests)")

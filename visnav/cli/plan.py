@@ -47,7 +47,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     p.add_argument("map", metavar="MAP", help="grayscale map image (PNG, ...)")
     p.add_argument("--start", required=True, metavar="ROW,COL", help="start cell, e.g. 239,160")
-    p.add_argument("--goal", required=True, metavar="ROW,COL", help="goal cell, e.g. 0,160")
+    p.add_argument("--goal", required=True, metavar="ROW,COL|auto",
+                   help="goal cell, e.g. 0,160, or 'auto': the reachable cell farthest ahead "
+                   "(smallest row connected to the start, nearest the start's column)")
     p.add_argument("--algo", choices=("astar", "dstar-lite", "field"), default="astar",
                    help="planner (default: astar)")
     p.add_argument("--cost", action="store_true",
@@ -116,7 +118,8 @@ def run(args) -> int:
     gray = load_gray(args.map)
     check_cells(*gray.shape, MAX_PLAN_CELLS, f"map {args.map}")
     start = _cell(args.start, "--start", gray.shape)
-    goal = _cell(args.goal, "--goal", gray.shape)
+    auto = args.goal.strip().lower() == "auto"
+    goal = None if auto else _cell(args.goal, "--goal", gray.shape)
     inflate = _number(args.inflate, "--inflate")
     if inflate < 0:
         raise ValueError(f"--inflate must be >= 0 cells, got {args.inflate}")
@@ -126,6 +129,12 @@ def run(args) -> int:
                                        inflate_radius=inflate)
     else:
         grid = planning.grid_from_mask(gray >= 128, inflate_radius=inflate)
+    if auto:
+        if grid.blocked[start]:
+            raise CommandError(f"no path from {start[0]},{start[1]}: {_WHY['start_blocked']}", 2)
+        goal = planning.farthest_reachable(grid, start)
+        if not args.json:
+            print(f"goal (auto): {goal[0]},{goal[1]}")
     if args.algo == "astar":
         res = planning.astar(grid, start, goal)
     elif args.algo == "dstar-lite":
@@ -139,7 +148,8 @@ def run(args) -> int:
     if args.out:
         save_png(args.out, _draw(gray, res.path))
     if args.json:
-        print(json.dumps({"cost": res.cost, "path": res.path.tolist(), "expanded": res.expanded}))
+        print(json.dumps({"cost": res.cost, "path": res.path.tolist(), "expanded": res.expanded,
+                          "goal": list(goal)}))
     else:
         print(f"{res.algorithm}: cost {res.cost:.3f} over {len(res.path)} cells "
               f"({res.expanded} expanded)")

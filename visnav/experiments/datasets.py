@@ -161,20 +161,30 @@ def _pick(ds: datasets.Dataset, n: int, prefer=None) -> list[datasets.Sample]:
     return [pool[i] for i in idx]
 
 
+def _num(v: float, spec: str) -> str:
+    """``format(v, spec)`` without a negative zero ("-0.0" prints as "0.0")."""
+    text = format(float(v), spec)
+    return format(0.0, spec) if float(text) == 0 else text
+
+
 def _grid(cells: list[tuple[np.ndarray, str]], title: str, ncols: int, cell_w: float = 3.6):
+    import textwrap
+
     n = len(cells)
     ncols = max(1, min(ncols, n))
     nrows = int(np.ceil(n / ncols))
     aspect = max(c[0].shape[0] / c[0].shape[1] for c in cells)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(cell_w * ncols, cell_w * aspect * nrows + 0.6),
-                             squeeze=False)
+    # Constrained layout leaves room for the suptitle and each (wrapped) cell title, so no
+    # title runs into the image above it or into its neighbour.
+    fig, axes = plt.subplots(nrows, ncols, figsize=(cell_w * ncols, (cell_w * aspect + 0.45) * nrows + 0.5),
+                             squeeze=False, layout="constrained")
     for ax in axes.ravel():
         ax.axis("off")
+    width = max(int(cell_w * 12), 20)
     for ax, (img, label) in zip(axes.ravel(), cells):
         ax.imshow(img, cmap=None if img.ndim == 3 else "gray", interpolation="antialiased")
-        ax.set_title(label, fontsize=8)
+        ax.set_title("\n".join(textwrap.wrap(label, width)) or label, fontsize=8)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
     return fig
 
 
@@ -251,13 +261,13 @@ def gallery(ds: datasets.Dataset, n: int = 4):
 
 def _odometry_gallery(ds: datasets.Dataset, n: int):
     frames = _pick(ds, max(n - 1, 1))
-    fig = plt.figure(figsize=(12, 2.2 * len(frames) / 2 + 3.2))
+    fig = plt.figure(figsize=(12, 2.2 * len(frames) / 2 + 3.2), layout="constrained")
     gs = fig.add_gridspec(len(frames), 2, width_ratios=(2.2, 1))
     for i, s in enumerate(frames):
         ax = fig.add_subplot(gs[i, 0])
         ax.imshow(s.gray, cmap="gray")
-        ax.set_title(f"frame {s.name}: x {s.pose[0]:.1f} m, y {s.pose[1]:.2f} m, "
-                     f"theta {np.degrees(s.pose[2]):.2f} deg", fontsize=8)
+        ax.set_title(f"frame {s.name}: x {_num(s.pose[0], '.1f')} m, y {_num(s.pose[1], '.2f')} m, "
+                     f"theta {_num(np.degrees(s.pose[2]), '.2f')} deg", fontsize=8)
         ax.axis("off")
     ax = fig.add_subplot(gs[:, 1])
     p = ds.poses
@@ -270,7 +280,6 @@ def _odometry_gallery(ds: datasets.Dataset, n: int):
     ax.grid(True, lw=0.3)
     cam = ds.camera
     fig.suptitle(f"kitti_odometry: sequence 06, fx {cam.fx:.1f} px, cx {cam.cx:.1f}, cy {cam.cy:.1f}", fontsize=10)
-    fig.tight_layout()
     return fig
 
 
@@ -299,6 +308,20 @@ def key_figures(sets: dict[str, datasets.Dataset], table: pd.DataFrame | None = 
         "camvid_road_fraction": figure(
             float(np.mean([s.truth_mask.mean() for s in camvid])), "fraction", note="mean road share per frame"),
     }
+
+
+def result_paragraph(figs: dict) -> object:
+    """The summary paragraph of notebook 00, from its key figures."""
+    from visnav.experiments._report import paragraph
+
+    iou = figs["diplodoc_polygon_vs_raster_iou"]["value"]
+    words = {"agree": "agrees closely with" if iou >= 0.95 else "differs from"}
+    return paragraph(
+        "**Checks.** {bundled_samples} samples in {bundled_size} MB. The DIPLODOC truth rasterised from "
+        "its polygons {agree} the raster that ships with it (IoU {diplodoc_polygon_vs_raster_iou}); the "
+        "KITTI odometry truth covers {kitti_odometry_path_length} m on the ground plane; the leuven "
+        "homographies move img1's corners by up to {leuven_corner_excursion} px; the road is "
+        "{camvid_road_fraction:pct} of a CamVid frame on average.", figs, **words)
 
 
 def run(n_per_set: int = 4) -> tuple[pd.DataFrame, dict[str, Any], dict[str, dict]]:
@@ -394,8 +417,7 @@ def synth_gallery(seed: int = 0, fast: bool = False) -> dict[str, Any]:
     figs["times_of_day"] = _grid([(synth_overlay(f), _synth_label(f)) for f in tod],
                                  "synthetic world: one pose through a clear day", min(len(tod), 5))
     rel = seq.relative_poses
-    rel = rel + 0.0  # no "-0.00" in the titles
-    cells = [(synth_overlay(f), f"frame {i}: x {rel[i, 0]:.1f} m, y {rel[i, 1]:+.2f} m, "
+    cells = [(synth_overlay(f), f"frame {i}: x {_num(rel[i, 0], '.1f')} m, y {_num(rel[i, 1], '+.2f')} m, "
                                 f"shadow {f.shadow_mask.mean():.0%}")
              for i, f in enumerate(seq.frames)]
     figs["sequence"] = _grid(cells, f"synthetic drive, {len(seq)} frames 0.5 m apart, 10 h clear "

@@ -448,3 +448,33 @@ def key_figures(fig20: pd.DataFrame, drive_result: DriveResult) -> dict:
         "drive_mask_warnings": figure(int(drive_result.warnings), "",
                                       note="drive frames where the detector found no path"),
     }
+
+
+def fig20_summary(table: pd.DataFrame) -> pd.DataFrame:
+    """Per map and planner over the Figure 20 scenes: plans, share reached, median cost,
+    length, share of path pixels and time (the short form of :func:`fig20_table`)."""
+    g = table.groupby(["map", "algorithm"], sort=False)
+    return pd.DataFrame({"plans": g.size(), "reached_share": g["reached"].mean(),
+                         "cost_median": g["cost"].median(), "length_px_median": g["length_px"].median(),
+                         "path_fraction_mean": g["path_fraction"].mean(), "ms_median": g["ms"].median()})
+
+
+def result_paragraph(figs: dict) -> object:
+    """The result paragraph of notebook 07, from its key figures."""
+    from visnav.experiments._report import paragraph
+
+    speed = figs["replan_speedup"]["value"]
+    words = {
+        "agree": ("always" if figs["fig20_dstar_equals_astar_fraction"]["value"] == 1
+                  and figs["plans_equal_cost_fraction"]["value"] == 1 else "not always"),
+        "faster": ("faster than" if speed > 1 else "no faster than"),
+    }
+    text = ("**Result.** On the detected masks of {fig20_scenes} frames, D* Lite's binary and density "
+            "plans reach the goal in {fig20_reached_fraction:pct} of cases, and its costs {agree} equal A*'s "
+            "(Figure 20: {fig20_dstar_equals_astar_fraction:pct}; drive: {plans_equal_cost_fraction:pct}). "
+            "The density plans keep to cells the detector called path ({fig20_density_on_path_fraction:pct} "
+            "of their cells). The tilted potential field alone stops in a local minimum in "
+            "{field_local_minimum_fraction:pct} of runs, the thesis's stated risk. On the replanning drive "
+            "D* Lite's repair takes {dstar_replan_ms_median} ms per step against {astar_scratch_ms_median} ms "
+            "for A* from scratch: {faster} replanning from scratch (ratio {replan_speedup}).")
+    return paragraph(text, figs, **words)
