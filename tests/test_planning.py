@@ -654,12 +654,11 @@ def test_cli_plan_goal_auto_is_the_farthest_reachable_cell_ahead(tmp_path, capsy
 
     gray = np.zeros((20, 30), np.uint8)
     gray[8:, 10:20] = 255   # a corridor up from the start ...
-    gray[3:8, 16:20] = 255  # ... that narrows to the right and ends at row 3
+    gray[3:8, 16:20] = 255  # ... that narrows to the right and ends at row 3 (columns 16-19)
     gray[0:2, :] = 255      # a free strip at the top that the corridor does not reach
     src = _write_map(tmp_path, gray)
     assert main(["plan", src, "--start", "19,15", "--goal", "auto", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["goal"] == [3, 16] and out["path"][-1] == [3, 16]
-    assert P.farthest_reachable(P.grid_from_mask(gray == 255), (19, 15)) == (3, 16)
-    with pytest.raises(ValueError, match="blocked"):
-        P.farthest_reachable(P.grid_from_mask(gray == 255), (0, 0) if gray[0, 0] == 0 else (5, 0))
+    assert out["goal"] == [3, 17] and out["path"][-1] == [3, 17]  # top reachable row, mid-way across
+    assert main(["plan", src, "--start", "5,0", "--goal", "auto"]) == 2
+    assert "start cell is blocked" in capsys.readouterr().err

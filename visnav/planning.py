@@ -72,7 +72,6 @@ from visnav._checks import check_gray, check_int, check_mask, check_positive
 __all__ = [
     "REASONS",
     "Grid",
-    "farthest_reachable",
     "PlanResult",
     "grid_from_mask",
     "grid_from_cost",
@@ -80,6 +79,7 @@ __all__ = [
     "astar",
     "DStarLite",
     "dstar_lite",
+    "TILTS",
     "tilted_potential",
     "steepest_descent",
     "potential_field",
@@ -719,15 +719,25 @@ def dstar_lite(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanRes
 # --------------------------------------------------------------------------- field
 
 
-def tilted_potential(grid: Grid, goal: Sequence[int], slope: float = 1.0) -> np.ndarray:
-    """The cost map tilted toward the goal (thesis 4.6): ``cost + slope * distance``.
+#: The two tilts of thesis 4.6: toward the target, or a linear rise from top to bottom.
+TILTS = ("goal", "linear")
+
+
+def tilted_potential(grid: Grid, goal: Sequence[int], slope: float = 1.0, tilt: str = "goal") -> np.ndarray:
+    """The cost map tilted into a potential field (thesis 4.6).
+
+    ``tilt="goal"``: ``cost + slope * distance to the goal`` ("tilting towards the target
+    location"). ``tilt="linear"``: ``cost + slope * row``, the map tilted "by raising the
+    bottom ... according to a linear function", so the descent runs up the frame whatever
+    the goal's column.
 
     Parameters
     ----------
     grid : Grid
     goal : (row, col) pair of int, inside the grid
     slope : float, optional
-        Rise of the potential per cell of Euclidean distance from the goal, > 0.
+        Rise of the potential per cell (of distance from the goal, or of rows), > 0.
+    tilt : {"goal", "linear"}
 
     Returns
     -------
@@ -741,8 +751,10 @@ def tilted_potential(grid: Grid, goal: Sequence[int], slope: float = 1.0) -> np.
     if not grid.contains(goal):
         raise ValueError(f"goal must lie inside the {grid.shape[0]}x{grid.shape[1]} grid, got {goal}")
     k = _check_slope(slope)
+    if tilt not in TILTS:
+        raise ValueError(f"tilt must be one of {', '.join(TILTS)}, got {tilt!r}")
     rr, cc = np.indices(grid.shape, dtype=np.float64)
-    u = grid.cost + k * np.hypot(rr - goal[0], cc - goal[1])
+    u = grid.cost + k * (np.hypot(rr - goal[0], cc - goal[1]) if tilt == "goal" else rr)
     finite = np.isfinite(u)
     low = float(u[finite].min()) if finite.any() else 0.0
     u[goal] = low - k
@@ -805,6 +817,7 @@ def potential_field(
     goal: Sequence[int],
     slope: float = 1.0,
     fallback: bool = False,
+    tilt: str = "goal",
 ) -> PlanResult:
     """Plan by steepest descent on the tilted cost map (thesis 4.6).
 
@@ -817,6 +830,8 @@ def potential_field(
     fallback : bool, optional
         If the descent stops in a local minimum, finish with A* from the cell where it
         stopped; the result then has ``algorithm="field+astar"``.
+    tilt : {"goal", "linear"}, optional
+        How the cost map is tilted (see :func:`tilted_potential`).
 
     Returns
     -------
@@ -833,7 +848,7 @@ def potential_field(
     problem = _endpoint_problem(grid, start, goal)
     if problem:
         return _failure(problem, "field")
-    trace, reached = steepest_descent(grid, tilted_potential(grid, goal, k), start, goal)
+    trace, reached = steepest_descent(grid, tilted_potential(grid, goal, k, tilt), start, goal)
     steps = len(trace) - 1
     if reached:
         return PlanResult(trace, path_cost(grid, trace), steps, True, None, "field")
@@ -983,47 +998,3 @@ def auto_goal(grid: Grid, start: Sequence[int]) -> tuple[int, int] | None:
     col = int(cols[np.argmin(np.abs(cols - mid))])
     return top, col
 
-
-def farthest_reachable(grid: Grid, start) -> tuple[int, int]:
-    """The reachable cell farthest ahead of ``start``: an automatic goal.
-
-    "Ahead" is up the image (the robot stands at the bottom and looks toward row 0, as
-    the thesis places it). Among the free cells 8-connected to ``start``, the one with the
-    smallest row wins; ties go to the column nearest the start's.
-
-    Parameters
-    ----------
-    grid : Grid
-        The map.
-    start : (row, col)
-        A free cell.
-
-    Returns
-    -------
-    (row, col) : tuple of int
-
-    Raises
-    ------
-    ValueError
-        If ``start`` is outside the grid or blocked.
-
-    Examples
-    --------
-    >>> free = np.ones((5, 5), bool); free[:2, :2] = False; free[1, 2:] = False
-    >>> farthest_reachable(grid_from_mask(free), (4, 2))
-    (2, 2)
-    """
-    from scipy import ndimage
-
-    r, c = (int(v) for v in start)
-    h, w = grid.shape
-    if not (0 <= r < h and 0 <= c < w):
-        raise ValueError(f"start {r},{c} lies outside the {h}x{w} grid")
-    free = ~grid.blocked
-    if not free[r, c]:
-        raise ValueError(f"start {r},{c} is a blocked cell")
-    labels, _ = ndimage.label(free, structure=np.ones((3, 3), dtype=bool))
-    rows, cols = np.nonzero(labels == labels[r, c])
-    top = rows.min()
-    on_top = cols[rows == top]
-    return int(top), int(on_top[np.argmin(np.abs(on_top - c))])

@@ -49,7 +49,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--start", required=True, metavar="ROW,COL", help="start cell, e.g. 239,160")
     p.add_argument("--goal", required=True, metavar="ROW,COL|auto",
                    help="goal cell, e.g. 0,160, or 'auto': the reachable cell farthest ahead "
-                   "(smallest row connected to the start, nearest the start's column)")
+                   "(the topmost row reachable from the start, mid-way across its reachable cells)")
     p.add_argument("--algo", choices=("astar", "dstar-lite", "field"), default="astar",
                    help="planner (default: astar)")
     p.add_argument("--cost", action="store_true",
@@ -132,7 +132,9 @@ def run(args) -> int:
     if auto:
         if grid.blocked[start]:
             raise CommandError(f"no path from {start[0]},{start[1]}: {_WHY['start_blocked']}", 2)
-        goal = planning.farthest_reachable(grid, start)
+        goal = planning.auto_goal(grid, start)
+        if goal is None:
+            raise CommandError(f"no goal ahead of {start[0]},{start[1]}: the start reaches no other cell", 2)
         if not args.json:
             print(f"goal (auto): {goal[0]},{goal[1]}")
     if args.algo == "astar":

@@ -42,6 +42,8 @@ __all__ = [
     "drive",
     "drive_figure",
     "key_figures",
+    "fig20_summary",
+    "result_paragraph",
 ]
 
 WORKING = (240, 320)
@@ -155,6 +157,7 @@ def plan_scene(scene: Scene, gain: float = 10.0, threshold: float = 0.5, inflate
             ("dstar-lite", lambda g=grid: planning.dstar_lite(planning.Grid(g.cost), start, goal)),
             ("astar", lambda g=grid: planning.astar(planning.Grid(g.cost), start, goal)),
             ("field", lambda g=grid: planning.potential_field(g, start, goal, slope=slope)),
+            ("field-linear", lambda g=grid: planning.potential_field(g, start, goal, slope=slope, tilt="linear")),
             ("field+astar", lambda g=grid: planning.potential_field(g, start, goal, slope=slope, fallback=True)),
         ):
             res, ms = _timed(fn)
@@ -420,6 +423,7 @@ def key_figures(fig20: pd.DataFrame, drive_result: DriveResult) -> dict:
     amed = float(rep.astar_ms.median())
     dl = fig20[fig20.algorithm == "dstar-lite"]
     field = fig20[fig20.algorithm == "field"]
+    linear = fig20[fig20.algorithm == "field-linear"]
     both = fig20.pivot_table(index="scene", columns=["map", "algorithm"], values="cost", aggfunc="first")
     agree = []
     for mp in ("binary", "density"):
@@ -445,6 +449,10 @@ def key_figures(fig20: pd.DataFrame, drive_result: DriveResult) -> dict:
             note="share of the density plans' cells the detector called path"),
         "field_local_minimum_fraction": figure(float((field.reason == "local_minimum").mean()), "",
                                                note="potential-field runs stuck in a local minimum (no fallback)"),
+        **({"field_linear_local_minimum_fraction": figure(
+            float((linear.reason == "local_minimum").mean()), "",
+            note="the same with the linear tilt (bottom raised, thesis 4.6) instead of the goal tilt")}
+           if len(linear) else {}),
         "drive_mask_warnings": figure(int(drive_result.warnings), "",
                                       note="drive frames where the detector found no path"),
     }
@@ -474,7 +482,14 @@ def result_paragraph(figs: dict) -> object:
             "(Figure 20: {fig20_dstar_equals_astar_fraction:pct}; drive: {plans_equal_cost_fraction:pct}). "
             "The density plans keep to cells the detector called path ({fig20_density_on_path_fraction:pct} "
             "of their cells). The tilted potential field alone stops in a local minimum in "
-            "{field_local_minimum_fraction:pct} of runs, the thesis's stated risk. On the replanning drive "
+            "{field_local_minimum_fraction:pct} of runs, the thesis's stated risk.{linear} On the replanning drive "
             "D* Lite's repair takes {dstar_replan_ms_median} ms per step against {astar_scratch_ms_median} ms "
             "for A* from scratch: {faster} replanning from scratch (ratio {replan_speedup}).")
+    if "field_linear_local_minimum_fraction" in figs:
+        a, b = figs["field_local_minimum_fraction"]["value"], figs["field_linear_local_minimum_fraction"]["value"]
+        words["lin_cmp"] = "more often" if b > a else ("less often" if b < a else "as often")
+        text = text.replace("{linear}", " Tilted linearly (the bottom raised) instead of toward the goal, it "
+                            "stops {lin_cmp}: in {field_linear_local_minimum_fraction:pct} of runs.")
+    else:
+        text = text.replace("{linear}", "")
     return paragraph(text, figs, **words)
