@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -198,8 +199,9 @@ def test_signal_mid_reproduce_ends_tidily(sig, status, word, notebooks, tmp_path
     finally:
         _finish(proc)
     assert proc.returncode == status
-    lines = [ln for ln in err.replace("\r", "\n").splitlines()  # less the progress bar
-             if ln.strip() and not ("notebook/s" in ln or "s/notebook" in ln)]
+    lines = [ln for ln in err.replace("\r", "\n").splitlines()  # less the progress lines
+             if ln.strip() and not ("notebook/s" in ln or "s/notebook" in ln)
+             and not re.match(r"running \d+ notebook|\[\d+/\d+\] ", ln)]
     assert lines == [f"visnav reproduce: {word}"], err
     assert not list(out.glob(".staging-*"))
     runs = json.loads((out / "runs.json").read_text())["runs"]

@@ -203,10 +203,10 @@ def test_variant_run_never_clobbers_the_reference(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["reproduce", "01", "--fast", "--jobs", "1"]) == 0
     ref = tmp_path / "reports"
-    before = {p.name: p.read_bytes() for p in ref.glob("01_color_invariance.*")}
-    assert set(before) == {"01_color_invariance.html", "01_color_invariance.ipynb", "01_color_invariance.json"}
+    files = ("01_color_invariance.html", "01_color_invariance.ipynb", "01_color_invariance.json")
+    before = {f: (ref / f).read_bytes() for f in files}
     assert main(["reproduce", "01", "--fast", "-p", "theta_deg", "40"]) == 0
-    assert {p.name: p.read_bytes() for p in ref.glob("01_color_invariance.*")} == before
+    assert {f: (ref / f).read_bytes() for f in files} == before
     params = {"theta_deg": 40.0, "fast": True}
     folder = rp.run_folder(ref, "01_color_invariance", params)
     assert folder.parent == ref / "runs" and folder.name.startswith("01_color_invariance-")

@@ -28,7 +28,8 @@ def _e(v: Any) -> str:
 
 
 def _params(p: dict) -> str:
-    return ", ".join(f"{_e(k)}={_e(fmt(v))}" for k, v in sorted(p.items())) or "defaults"
+    # Parameters print in full (43.58, not 43.6): they are settings, not measurements.
+    return ", ".join(f"{_e(k)}={_e(fmt(v, sig=8))}" for k, v in sorted(p.items())) or "defaults"
 
 
 def _links(r: dict) -> str:
@@ -70,7 +71,8 @@ def _runs_table(runs: list[dict], variant: bool) -> str:
         figs = r.get("figures") or {}
         n_thesis = sum(1 for f in figs.values() if isinstance(f, dict) and f.get("thesis") is not None)
         cells = [_links(r), _status(r),
-                 f'{fmt(float(r.get("seconds", 0)))} s<br><small>{_e(r.get("finished", ""))}</small>']
+                 f'<span style="white-space: nowrap">{fmt(float(r.get("seconds", 0)))} s<br>'
+                 f'<small>{_e(r.get("finished", ""))}</small></span>']
         if variant:
             cells.append(_params(r.get("overrides") or {}) + f'<br><small>{_e(r.get("folder", ""))}</small>')
         cells += [f"<small>{_params(r.get('parameters') or {})}</small>",

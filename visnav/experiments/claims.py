@@ -70,8 +70,13 @@ def _count(pos: int, n: int) -> str:
 
 def _detection(figs: Figures) -> Finding:
     prefix = "iou_margin_invariant_minus_color_"
-    sets = sorted(k[len(prefix):] for k in figs.get("02", {}) if k.startswith(prefix)
-                  and not k.endswith("_train"))
+    nb = figs.get("02", {})
+
+    def held_out(key: str) -> bool:  # sets the detectors were tuned on do not count
+        note = str(nb[key].get("note", "")).lower()
+        return not key.endswith("_train") and "(train)" not in note and "train split" not in note
+
+    sets = sorted(k[len(prefix):] for k in nb if k.startswith(prefix) and held_out(k))
     if not sets:
         raise _Missing("02", prefix + "*")
     margins = {s: _v(figs, "02", prefix + s) for s in sets}
@@ -86,11 +91,15 @@ def _table1(figs: Figures) -> Finding:
     note = figs["02"]["table1_rows_invariant_below_color"].get("note", "")
     m = re.search(r"of (\d+)", note)
     n = int(m.group(1)) if m else rows
-    inv, col = _v(figs, "02", "sad_invariant_mean"), _v(figs, "02", "sad_color_mean")
+    if n == 0:
+        return Finding("no held-out Table 1 row in this run (the fast setting keeps only training rows)",
+                       "not run")
+    suffix = "" if _has(figs, "02", "sad_invariant_mean") else "_all_rows"
+    inv, col = _v(figs, "02", f"sad_invariant_mean{suffix}"), _v(figs, "02", f"sad_color_mean{suffix}")
     th = thesis.NUMBERS
-    text = (f"invariant closer to k-means in {rows} of {n} rows (thesis: 9 of 9); mean SAD "
-            f"{fmt(inv)} vs {fmt(col)} px (thesis: {fmt(th['table1_sad_invariant_mean'].value)} vs "
-            f"{fmt(th['table1_sad_color_mean'].value)})")
+    text = (f"invariant closer to k-means in {rows} of {n} held-out rows (thesis: 9 of 9); mean SAD "
+            f"{fmt(inv)} vs {fmt(col)} px{' over all rows' if suffix else ''} (thesis: "
+            f"{fmt(th['table1_sad_invariant_mean'].value)} vs {fmt(th['table1_sad_color_mean'].value)})")
     if n and rows == n and inv < col:
         verdict = "holds"
     elif inv >= col and rows * 2 <= n:
