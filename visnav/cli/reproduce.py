@@ -11,6 +11,7 @@ import time
 from visnav.cli import CommandError
 
 __all__ = [
+    "Progress",
     "add_parser",
     "run",
 ]

@@ -21,6 +21,7 @@ from visnav.experiments._report import figure
 from visnav.plots import overlay_mask
 
 __all__ = [
+    "result_paragraph",
     "diplodoc_agreement",
     "gallery",
     "key_figures",

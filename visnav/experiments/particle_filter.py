@@ -46,6 +46,7 @@ from visnav.experiments._report import figure
 from visnav.plots import log_axis
 
 __all__ = [
+    "result_paragraph",
     "PATHS",
     "OBSERVATIONS",
     "Setting",
