@@ -39,3 +39,35 @@ def test_experiments_do_not_import_benchmarks():
         if name.startswith("visnav.experiments"):
             src = inspect.getsource(importlib.import_module(name))
             assert "visnav.benchmarks" not in src, f"{name} imports visnav.benchmarks"
+
+
+def _private_uses(tree: ast.AST) -> list[str]:
+    """Private visnav names a module imports, and private attributes it reads off other objects."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "visnav":
+            parts = node.module.split(".") + [a.name for a in node.names]
+            found += [f"from {node.module} import {a.name}" for a in node.names
+                      if any(p.startswith("_") for p in parts)]
+        elif isinstance(node, ast.Import):
+            found += [f"import {a.name}" for a in node.names
+                      if a.name.split(".")[0] == "visnav" and any(p.startswith("_") for p in a.name.split("."))]
+        elif isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+            if not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")):
+                found.append(f"{ast.unparse(node)}")
+    return found
+
+
+@pytest.mark.parametrize("name", [m for m in MODULES if m.startswith("visnav.benchmarks")])
+def test_benchmarks_use_only_public_names(name):
+    tree = ast.parse(inspect.getsource(importlib.import_module(name)))
+    assert not _private_uses(tree), f"{name} reaches into private names: {_private_uses(tree)}"
+
+
+def test_private_use_check_catches_each_form():
+    src = ("from visnav import _planning_kernels\nfrom visnav._planning_kernels import X\n"
+           "from visnav.motion import _Held\nimport visnav._io\nvo._key = 1\nself._ok = 2\n"
+           "from visnav import motion\nfrom os import _exit\n")
+    assert _private_uses(ast.parse(src)) == [
+        "from visnav import _planning_kernels", "from visnav._planning_kernels import X",
+        "from visnav.motion import _Held", "import visnav._io", "vo._key"]

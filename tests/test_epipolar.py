@@ -261,3 +261,30 @@ def test_epipolar_bridges_a_blank_frame_from_the_keyframe(texture):
     assert [e.ok for e in traj.estimates] == [True, True, False, True]
     np.testing.assert_array_equal(traj.poses[3], traj.poses[2])
     assert np.hypot(*(traj.poses[4, :2] - truth[4, :2])) < 0.01
+
+
+def test_epipolar_start_with_previous_step_and_restore(texture):
+    cam = default_camera()
+    frames, truth = _drive(texture, cam, INCS[:2])
+    # start(a) is what the first step(a) does; a restored checkpoint repeats a step exactly.
+    vo = motion.EpipolarGroundOdometry(cam)
+    vo.start(frames[0])
+    ref = motion.EpipolarGroundOdometry(cam)
+    assert ref.step(frames[0]) is None
+    state = vo.checkpoint()
+    first = vo.step(frames[1])
+    np.testing.assert_array_equal(first.increment, ref.step(frames[1]).increment)
+    vo.restore(state)
+    np.testing.assert_array_equal(vo.step(frames[1]).increment, first.increment)
+    assert len(vo.observations) == 1
+    # A previous step of the true length seeds the ground fit; the step is still the truth.
+    seeded = motion.EpipolarGroundOdometry(cam)
+    seeded.start(frames[0], previous_step_m=0.08)
+    inc = seeded.step(frames[1]).increment
+    assert abs(inc[0] - INCS[0, 0]) < 0.004 and abs(inc[2] - INCS[0, 2]) < 0.005
+    with pytest.raises(ValueError, match="blank"):
+        seeded.start(np.full_like(frames[0], 90))
+    with pytest.raises(ValueError, match="previous_step_m"):
+        seeded.start(frames[0], previous_step_m=-1.0)
+    with pytest.raises(ValueError, match="checkpoint must come from"):
+        seeded.restore("x")

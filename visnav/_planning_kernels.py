@@ -26,7 +26,6 @@ from numba import njit
 
 __all__ = [
     "SQRT2",
-    "ASTAR_BYTES_PER_CELL",
     "INF",
     "DROW",
     "DCOL",
@@ -45,8 +44,6 @@ __all__ = [
 
 SQRT2 = math.sqrt(2.0)
 
-#: Bytes of A* search state per cell: g (float64), heap position (int32), parent step (uint8).
-ASTAR_BYTES_PER_CELL = 8 + 4 + 1
 INF = np.inf
 
 # The neighbour table: 8 steps (drow, dcol), straight ones first, and their lengths.

@@ -1320,7 +1320,9 @@ class EpipolarGroundOdometry:
     Notes
     -----
     :meth:`step` takes one frame and returns the increment from the previous frame;
-    :attr:`pitch_deg` and :attr:`roll_deg` are the running estimates.
+    :attr:`pitch_deg` and :attr:`roll_deg` are the running estimates. :meth:`start`
+    holds a frame as the keyframe with a given previous step (resuming a sequence), and
+    :meth:`checkpoint` / :meth:`restore` save and return to the running state.
     """
 
     def __init__(self, camera: Any, space: str = "gray", **options: Any) -> None:
@@ -1357,6 +1359,7 @@ class EpipolarGroundOdometry:
         self._frames = 0
         self._fails = 0
         self._corridor_mask = np.zeros(self.shape, bool)
+        self._corridor_levels: list[np.ndarray] = []
         self.observations: list[GroundObservation] = []
 
     # ----------------------------------------------------------------- running ground
@@ -1591,6 +1594,54 @@ class EpipolarGroundOdometry:
         K[0, 2] = (self.K[0, 2] + 0.5) * s - 0.5
         K[1, 2] = (self.K[1, 2] + 0.5) * s - 0.5
         return K
+
+    # ----------------------------------------------------------------- resuming
+    def start(self, frame: np.ndarray, previous_step_m: float | None = None, name: str = "frame") -> None:
+        """Hold ``frame`` as the keyframe, as a running sequence would after a good step.
+
+        Parameters
+        ----------
+        frame : (H, W, 3) or (H, W) array
+            The keyframe, the camera's size.
+        previous_step_m : float, optional
+            Length of the step that ended at ``frame``, metres; it seeds the
+            constant-speed guess of the next ground fit (None: no previous step, as at
+            the start of a sequence).
+        name : str
+            What to call ``frame`` in an error message.
+        """
+        step_m = None if previous_step_m is None else check_positive(previous_step_m, "previous_step_m")
+        img = self._gray(frame, name)
+        if _blank(img):
+            raise ValueError(f"{name} is blank (no texture), so it cannot be a keyframe")
+        index = self._frames
+        self._frames += 1
+        self._key = self._keyframe(img, index)
+        self._set_corridor()
+        self._fails = 0
+        self._gap_prev = 1
+        self._m_prev = None if step_m is None else (step_m / float(self.camera.height_m)) * self._n
+
+    def checkpoint(self) -> object:
+        """The odometry's running state (keyframe, ground estimate, counters), to :meth:`restore`.
+
+        The returned object is opaque; restoring it makes the next :meth:`step` repeat
+        exactly what it would have done at the checkpoint (the random stream included).
+        """
+        return (self._key, self._corridor_mask, list(self._corridor_levels), self._m_prev, self._gap_prev,
+                self._frames, self._fails, list(self._normals), self._n.copy(), len(self.observations),
+                self.rng.bit_generator.state)
+
+    def restore(self, checkpoint: object) -> None:
+        """Return to a state taken by :meth:`checkpoint` (the observations since are dropped)."""
+        if not isinstance(checkpoint, tuple) or len(checkpoint) != 11:
+            raise ValueError(f"checkpoint must come from EpipolarGroundOdometry.checkpoint(), "
+                             f"got {type(checkpoint).__name__}")
+        (self._key, self._corridor_mask, levels, self._m_prev, self._gap_prev, self._frames, self._fails,
+         normals, n, n_obs, rng_state) = checkpoint
+        self._corridor_levels, self._normals, self._n = list(levels), list(normals), n.copy()
+        del self.observations[n_obs:]
+        self.rng.bit_generator.state = rng_state
 
     # ----------------------------------------------------------------- one frame
     def step(self, frame: np.ndarray, name: str = "frame") -> MotionEstimate | None:

@@ -70,6 +70,7 @@ import numpy as np
 from visnav._checks import check_gray, check_int, check_mask, check_positive
 
 __all__ = [
+    "ASTAR_BYTES_PER_CELL",
     "REASONS",
     "Grid",
     "PlanResult",
@@ -98,6 +99,10 @@ INF = math.inf
 #: Largest ``gain`` of :func:`grid_from_cost` and ``slope`` of :func:`tilted_potential`:
 #: beyond it, cell costs and path sums lose precision and then overflow to ``inf``.
 MAX_COST_FACTOR = 1e6
+
+#: Bytes of search state :func:`astar` keeps per grid cell beside the grid's padded
+#: costs: g (float64), heap position (int32), parent step (uint8).
+ASTAR_BYTES_PER_CELL = 8 + 4 + 1
 SQRT2 = math.sqrt(2.0)
 
 # The 8 neighbour steps (drow, dcol): 4 straight ones first, then the diagonals.
@@ -442,8 +447,8 @@ def astar(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:
     The search is a compiled loop (:mod:`visnav._planning_kernels`) over the 8-step
     neighbour table, on flat indices of the padded grid, with an indexed binary heap
     as the open list; step costs and the heuristic are computed as they are needed,
-    so it keeps 13 bytes per cell (g, heap position, parent direction) beside the
-    grid's padded costs.
+    so it keeps :data:`ASTAR_BYTES_PER_CELL` (13) bytes per cell (g, heap position,
+    parent direction) beside the grid's padded costs.
     """
     grid = _check_grid(grid)
     start = _check_cell(start, "start")

@@ -255,14 +255,13 @@ def _one_core(func):
 def _epipolar_frame(a: np.ndarray, b: np.ndarray, cam) -> motion.MotionEstimate:
     """One new frame: the odometry holds frame ``a`` as its keyframe and takes ``b``."""
     vo = motion.EpipolarGroundOdometry(cam)
-    vo.step(a)
-    state = (vo._key, vo._corridor_mask, vo._corridor_levels)
+    # A previous step of 0.73 camera heights (1.2 m, what a running sequence has), and b is
+    # the frame right after the keyframe, every time.
+    vo.start(a, previous_step_m=0.73 * float(cam.height_m))
+    state = vo.checkpoint()
 
     def step():
-        vo._key, vo._corridor_mask, vo._corridor_levels = state
-        vo._m_prev = 0.73 * vo.normal  # a previous step of 1.2 m (what a running sequence has)
-        vo._frames, vo._gap_prev = 1, 1  # b is the frame right after the keyframe, every time
-        vo._normals = []
+        vo.restore(state)
         return vo.step(b)
     return step
 

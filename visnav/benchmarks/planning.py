@@ -145,8 +145,6 @@ def random_grid(shape: tuple[int, int], blocked: float = 0.25, seed: int = 0):
 
 
 def cases(quick: bool = False) -> list[Case]:
-    from visnav._planning_kernels import ASTAR_BYTES_PER_CELL
-
     shape = (60, 80) if quick else (240, 320)
     size = f"{shape[0]}x{shape[1]}"
     out: list[Case] = []
@@ -187,7 +185,8 @@ def cases(quick: bool = False) -> list[Case]:
         grid = planning.Grid(cost)
         mcp = lambda cost=cost, start=start, goal=goal: _mcp(cost, start, goal)  # noqa: E731
         out.append(Case(
-            "planning", f"A* first plan, random 25% blocked {n}x{n} ({ASTAR_BYTES_PER_CELL} B/cell search state "
+            "planning",
+            f"A* first plan, random 25% blocked {n}x{n} ({planning.ASTAR_BYTES_PER_CELL} B/cell search state "
             f"+ 8 B/cell padded costs)",
             lambda grid=grid, start=start, goal=goal: planning.astar(grid, start, goal),
             mcp, "skimage MCP_Geometric", target_speedup=None if quick else 2.0, repeats=rep,
