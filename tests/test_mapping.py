@@ -212,3 +212,100 @@ def test_world_grid_cells_and_errors():
         WorldGrid((1.0, 0.0, 0.0, 1.0), 0.1)
     with pytest.raises(ValueError, match="m_per_cell"):
         WorldGrid((0.0, 1.0, 0.0, 1.0), 0.0)
+
+
+# --------------------------------------------------------------------------- render_map
+
+
+def _drive_map(m_per_cell: float = 0.05):
+    from visnav.se2 import integrate
+
+    poses = integrate(np.array([[0.1, 0.0, 0.04]] * 12))
+    vm = ViewMap(CAM, m_per_cell=m_per_cell)
+    for p in poses:
+        vm.add(_strip_mask(), p)
+    return vm, poses
+
+
+def _longest_run(mask_rows: np.ndarray) -> int:
+    best = 0
+    for row in mask_rows:
+        d = np.diff(np.r_[0, row.astype(np.int8), 0])
+        starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+        if len(starts):
+            best = max(best, int((ends - starts).max()))
+    return best
+
+
+def test_render_map_draws_the_track_along_the_poses():
+    from visnav.mapping import RENDER_COLORS, render_map
+
+    vm, poses = _drive_map()
+    k = 3
+    img = render_map(vm, poses, px_per_cell=k, scale_bar_m=1.0)
+    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
+    m = vm.m_per_cell
+    # The end disc's centre anchors the world -> pixel mapping (x right, y up, k px per cell).
+    red = np.all(img[:-44] == RENDER_COLORS["end"], axis=2)
+    end_px = np.array(np.nonzero(red))[::-1].mean(axis=1)
+    # Track pixels: the track colour, or within the anti-aliased blend of it.
+    track = np.abs(img.astype(int) - RENDER_COLORS["track"]).sum(axis=2) < 90
+    expect = end_px + (poses[:, :2] - poses[-1, :2]) * np.array([1, -1]) / m * k
+    for (u, v) in expect[3:-3]:  # away from the start and end discs
+        r, c = int(round(v)), int(round(u))
+        assert track[r - 1:r + 2, c - 1:c + 2].any(), (u, v)
+    # Cells stay readable: a path cell is white, a seen non-path cell gray, the corner dark.
+    x0, x1, _, _ = view_extent(CAM)
+    th = poses[-1, 2]
+    for side, colour in ((0.0, "path"), (0.6, "seen")):
+        ahead = poses[-1, :2] + (x0 + x1) / 2 * np.array([np.cos(th), np.sin(th)]) \
+            + side * np.array([-np.sin(th), np.cos(th)])
+        values, seen = vm.sample(ahead[None])
+        assert seen[0] and values[0] == (colour == "path")
+        u, v = np.round(end_px + (ahead - poses[-1, :2]) * np.array([1, -1]) / m * k).astype(int)
+        assert tuple(img[v, u]) == RENDER_COLORS[colour]
+    assert tuple(img[0, 0]) == RENDER_COLORS["unseen"]
+    assert np.all(img == RENDER_COLORS["track"], axis=2).sum() > np.linalg.norm(np.diff(expect, axis=0), axis=1).sum()
+
+
+@pytest.mark.parametrize("k, bar_m", [(2, 1.0), (4, 0.5), (1, 2.0)])
+def test_render_map_scale_bar_matches_its_metres(k, bar_m):
+    from visnav.mapping import RENDER_COLORS, render_map
+
+    vm, poses = _drive_map()
+    img = render_map(vm, poses, px_per_cell=k, scale_bar_m=bar_m)
+    band = np.all(img[-44:] == RENDER_COLORS["ink"], axis=2)
+    assert _longest_run(band) == round(bar_m / vm.m_per_cell * k)
+
+
+def test_render_map_default_scale_bar_is_a_quarter_of_the_width_at_most():
+    from visnav.mapping import RENDER_COLORS, render_map, scale_bar_length
+
+    vm, poses = _drive_map(0.02)
+    img = render_map(vm, poses, px_per_cell=1)
+    bar_px = _longest_run(np.all(img[-44:] == RENDER_COLORS["ink"], axis=2))
+    bar_m = bar_px * vm.m_per_cell
+    assert bar_m == pytest.approx(scale_bar_length(img.shape[1] * vm.m_per_cell), abs=vm.m_per_cell)
+    assert [scale_bar_length(w) for w in (10.0, 4.0, 0.3, 20.0, 3.9)] == [2.0, 1.0, 0.05, 5.0, 0.5]
+
+
+@pytest.mark.parametrize("poses, match", [(np.zeros((5, 2)), r"poses must have shape \(N, 3\), got \(5, 2\)"),
+                                          (np.zeros(3), r"poses must have shape \(N, 3\), got \(3,\)"),
+                                          (np.zeros((0, 3)), "at least one"),
+                                          (np.full((2, 3), np.nan), "finite")])
+def test_render_map_refuses_bad_poses(poses, match):
+    from visnav.mapping import render_map
+
+    vm, _ = _drive_map()
+    with pytest.raises(ValueError, match=match):
+        render_map(vm, poses)
+
+
+def test_render_map_refuses_an_empty_map_and_a_bar_too_long():
+    from visnav.mapping import render_map
+
+    with pytest.raises(ValueError, match="empty"):
+        render_map(ViewMap(CAM), np.zeros((1, 3)))
+    vm, poses = _drive_map()
+    with pytest.raises(ValueError, match="scale_bar_m 100 m"):
+        render_map(vm, poses, scale_bar_m=100.0)

@@ -24,11 +24,11 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from visnav._checks import check_int, check_positive
+from visnav._checks import check_array, check_int, check_positive
 from visnav.geometry import Camera, GroundGrid, ground_grid, horizon_row, image_to_ground, warp_to_ground
 from visnav.se2 import transform_points_unchecked
 
-__all__ = ["ViewMap", "WorldGrid", "view_extent"]
+__all__ = ["ViewMap", "WorldGrid", "render_map", "scale_bar_length", "view_extent"]
 
 
 def view_extent(camera: Camera, max_range_m: float | None = None) -> tuple[float, float, float, float]:
@@ -327,6 +327,170 @@ class ViewMap:
         if n != len(P):
             raise ValueError(f"got {n} observations for {len(P)} poses")
         return self
+
+
+# ---------------------------------------------------------------------- rendering
+
+#: Colours (RGB) of :func:`render_map`.
+RENDER_COLORS = {
+    "path": (255, 255, 255), "seen": (96, 96, 96), "unseen": (24, 24, 24),
+    "track": (30, 120, 255), "start": (0, 200, 0), "end": (230, 0, 0),
+    "band": (235, 235, 235), "ink": (0, 0, 0),
+}
+_BAND_PX = 44       # height of the legend strip under the map
+_MIN_WIDTH_PX = 480  # the legend needs this much width
+_MARGIN_PX = 10
+
+
+def scale_bar_length(width_m: float) -> float:
+    """The scale bar's length for a map ``width_m`` metres wide: the largest 1-2-5 length
+    (..., 0.5, 1, 2, 5, 10, ... m) not over a quarter of the width.
+
+    Parameters
+    ----------
+    width_m : float
+        Width of the drawn map, metres (> 0).
+
+    Returns
+    -------
+    float
+        Metres.
+    """
+    w = check_positive(width_m, "width_m") / 4.0
+    exp = math.floor(math.log10(w))
+    best = 10.0 ** exp
+    for f in (2.0, 5.0, 10.0):
+        if f * 10.0 ** exp <= w * (1 + 1e-9):
+            best = f * 10.0 ** exp
+    return best
+
+
+def _metres(v: float) -> str:
+    return f"{v:g} m" if v >= 0.01 else f"{v * 1000:g} mm"
+
+
+def render_map(
+    view_map: ViewMap,
+    poses: Any,
+    *,
+    px_per_cell: int | None = None,
+    scale_bar_m: float | None = None,
+) -> np.ndarray:
+    """An RGB picture of a view map with the track, its start and end, and a scale bar.
+
+    The map keeps the layout of :class:`ViewMap` (x forward at the start points right,
+    +y up), cropped to the observed cells and the poses with a 4-cell margin. Cells:
+    path white, observed non-path gray (a cost map's mean cost from gray to white),
+    never observed dark. The track is a blue line through the poses'
+    positions, the start (the world origin when the poses start at ``(0, 0, 0)``) a
+    green disc with an arrow along its heading, the end a red disc. A light strip under
+    the map holds a black scale bar with its length in metres, the resolution and a
+    legend.
+
+    Parameters
+    ----------
+    view_map : ViewMap
+        A map with at least one frame added.
+    poses : (T, 3) array_like
+        The robot's ``(x, y, theta)`` per frame, metres and radians, in the map's world
+        frame; T >= 1.
+    px_per_cell : int, optional
+        Pixels per map cell (nearest-neighbour enlargement). Default: the smallest
+        factor (at most 8) making the picture's longer side at least 480 pixels.
+    scale_bar_m : float, optional
+        Length of the scale bar, metres. Default :func:`scale_bar_length` of the
+        drawn width. The bar spans ``round(scale_bar_m / m_per_cell * px_per_cell)``
+        pixels.
+
+    Returns
+    -------
+    (H, W, 3) uint8 ndarray
+        RGB; ``H`` is the drawn map's height plus a 44-pixel legend strip.
+
+    Raises
+    ------
+    ValueError
+        When ``view_map`` is not a non-empty :class:`ViewMap`, ``poses`` is not a finite
+        (T, 3) array, or the scale bar would not fit in the picture.
+    """
+    if not isinstance(view_map, ViewMap):
+        raise ValueError(f"view_map must be a ViewMap, got {type(view_map).__name__}")
+    if view_map.frames == 0:
+        raise ValueError("the view map is empty: add at least one frame before rendering it")
+    P = check_array(poses, "poses", (None, 3))
+    if len(P) == 0:
+        raise ValueError("poses must hold at least one (x, y, theta) row, got shape (0, 3)")
+    m = view_map.m_per_cell
+    rows, cols = view_map.shape
+    # Canvas in cells: the observed cells and every pose, with a margin of a few cells.
+    rc = view_map.world_to_cell(P[:, :2])
+    obs = view_map.observed
+    seen_r, seen_c = np.flatnonzero(obs.any(axis=1)), np.flatnonzero(obs.any(axis=0))
+    pad = 4
+    r0 = min(int(seen_r[0]), math.floor(rc[:, 0].min())) - pad
+    r1 = max(int(seen_r[-1]), math.ceil(rc[:, 0].max())) + pad + 1
+    c0 = min(int(seen_c[0]), math.floor(rc[:, 1].min())) - pad
+    c1 = max(int(seen_c[-1]), math.ceil(rc[:, 1].max())) + pad + 1
+    R, C = r1 - r0, c1 - c0
+    if px_per_cell is None:
+        k = int(min(8, max(1, math.ceil(480 / max(R, C)))))
+    else:
+        k = check_int(px_per_cell, "px_per_cell", minimum=1)
+    c = RENDER_COLORS
+    shade = np.full(obs.shape, -1.0, np.float32)  # -1 unseen, else 0 (seen) .. 1 (path)
+    shade[obs] = view_map.grid.astype(np.float32)[obs]
+    # The map's cells inside the canvas (the canvas may reach past the map's edges).
+    win = np.full((R, C), -1.0, np.float32)
+    sr0, sr1, sc0, sc1 = max(r0, 0), min(r1, rows), max(c0, 0), min(c1, cols)
+    win[sr0 - r0:sr1 - r0, sc0 - c0:sc1 - c0] = shade[sr0:sr1, sc0:sc1]
+    cells = np.empty((R, C, 3), np.uint8)
+    cells[:] = c["unseen"]
+    seen, path = np.asarray(c["seen"], np.float32), np.asarray(c["path"], np.float32)
+    inside = win >= 0
+    cells[inside] = np.round(seen + win[inside][:, None] * (path - seen)).astype(np.uint8)
+    img = cv2.resize(cells, (C * k, R * k), interpolation=cv2.INTER_NEAREST)
+    W = max(C * k, _MIN_WIDTH_PX)
+    if W > C * k:
+        img = np.concatenate([img, np.full((R * k, W - C * k, 3), c["unseen"], np.uint8)], axis=1)
+    img = np.ascontiguousarray(img)
+    top, left = -r0, -c0
+
+    # The track, in pixels (cell centres at (i + 0.5) k - 0.5), drawn with 4 fractional bits.
+    px = np.stack([(rc[:, 1] + left + 0.5) * k - 0.5, (rc[:, 0] + top + 0.5) * k - 0.5], axis=1)
+    fixed = np.round(px * 16).astype(np.int32)
+    thick = max(3, k)
+    if len(P) > 1:
+        cv2.polylines(img, [fixed.reshape(-1, 1, 2)], False, c["track"], thick, cv2.LINE_AA, shift=4)
+    radius = max(5, 2 * thick)
+    cv2.circle(img, tuple(fixed[-1]), radius * 16, c["end"], -1, cv2.LINE_AA, shift=4)
+    cv2.circle(img, tuple(fixed[0]), radius * 16, c["start"], -1, cv2.LINE_AA, shift=4)
+    heading = np.array([math.cos(P[0, 2]), -math.sin(P[0, 2])]) * 4 * radius
+    cv2.arrowedLine(img, tuple(int(v) for v in np.round(px[0])),
+                    tuple(int(v) for v in np.round(px[0] + heading)), c["start"], 2, cv2.LINE_AA,
+                    tipLength=0.3)
+
+    # Legend strip: scale bar, resolution, marker key.
+    band = np.empty((_BAND_PX, W, 3), np.uint8)
+    band[:] = c["band"]
+    bar_m = scale_bar_length(W / k * m) if scale_bar_m is None else check_positive(scale_bar_m, "scale_bar_m")
+    bar_px = int(round(bar_m / m * k))
+    if bar_px < 1 or bar_px > W - 2 * _MARGIN_PX:
+        raise ValueError(f"scale_bar_m {bar_m:g} m is {bar_px} pixels at {m:g} m per cell and {k} pixels "
+                         f"per cell; it must fit in the {W}-pixel-wide picture")
+    font, ink = cv2.FONT_HERSHEY_SIMPLEX, c["ink"]
+    x0, y0 = _MARGIN_PX, 8
+    band[y0:y0 + 6, x0:x0 + bar_px] = ink
+    cv2.putText(band, f"{_metres(bar_m)}  ({_metres(m)}/cell)", (x0, 34), font, 0.45, ink, 1, cv2.LINE_AA)
+    x = max(x0 + bar_px + 20, 200)
+    if x + 240 <= W:
+        cv2.circle(band, (x, 15), 5, c["start"], -1, cv2.LINE_AA)
+        cv2.putText(band, "start (origin)", (x + 9, 20), font, 0.45, ink, 1, cv2.LINE_AA)
+        cv2.circle(band, (x + 130, 15), 5, c["end"], -1, cv2.LINE_AA)
+        cv2.putText(band, "end", (x + 139, 20), font, 0.45, ink, 1, cv2.LINE_AA)
+        cv2.line(band, (x + 175, 15), (x + 195, 15), c["track"], 3, cv2.LINE_AA)
+        cv2.putText(band, "track", (x + 201, 20), font, 0.45, ink, 1, cv2.LINE_AA)
+        cv2.putText(band, "white: path, gray: seen, dark: unseen", (x, 37), font, 0.38, ink, 1, cv2.LINE_AA)
+    return np.concatenate([img, band], axis=0)
 
 
 class WorldGrid:

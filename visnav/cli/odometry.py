@@ -12,7 +12,10 @@ header stamps, a folder's frame index), or with ``--kitti`` as KITTI's 12 number
 Without ``--out`` the poses go to standard output. ``--map FILE.png`` also writes the
 binary view map (thesis 4.5.2) of the path masks: ``SOURCE/masks`` when it holds one mask
 per frame (``*_path.png`` when there are such files, as ``visnav synth`` writes them),
-else the masks the thesis's detector finds in each (RGB) frame.
+else the masks the thesis's detector finds in each RGB frame, else (gray frames, which
+that colour detector cannot read) the fixed trapezoid prior. The PNG is drawn by
+:func:`visnav.mapping.render_map`: the cells, the estimated track, its start and end,
+and a scale bar in metres.
 """
 
 from __future__ import annotations
@@ -36,10 +39,15 @@ MAX_MAP_CELLS = 8192 * 8192
 
 __all__ = [
     "CAMERA_KEYS",
+    "MAP_MASKS",
     "add_parser",
     "run",
     "summary",
 ]
+
+#: Where ``--map`` takes its path masks from, as the summary line names it.
+MAP_MASKS = {"files": "masks from SOURCE/masks", "thesis": "masks by the thesis's detector",
+             "trapezoid": "gray frames: masks are the fixed trapezoid prior"}
 
 #: Keys of a camera.json (pitch_deg, width, height and height_m may be left out).
 CAMERA_KEYS = ("fx", "fy", "cx", "cy", "height_m", "pitch_deg", "width", "height")
@@ -85,7 +93,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
     fmt.add_argument("--kitti", action="store_true", help="write the KITTI format (12 numbers a line)")
     p.add_argument("--truth", metavar="FILE",
                    help="score the poses against a TUM, KITTI or CSV trajectory (ATE, RPE, drift on stderr)")
-    p.add_argument("--map", metavar="PNG", help="also write the binary view map")
+    p.add_argument("--map", metavar="PNG",
+                   help="also write the binary view map (path white, seen gray, unseen dark) with the "
+                   "track, start, end and a scale bar; its masks come from SOURCE/masks, else the "
+                   "thesis's detector on RGB frames, else (gray frames) the fixed trapezoid prior of "
+                   "visnav.segment.detect_path_trapezoid")
     p.add_argument("--m-per-cell", type=float, default=0.05, metavar="M",
                    help="view-map resolution in metres per cell (default 0.05)")
     add_source_arguments(p)
@@ -126,14 +138,20 @@ def run(args) -> int:
     path_files = [f for f in mask_files if f.stem.endswith("_path")]
     mask_files = path_files or mask_files
     use_mask_files = bool(args.map) and len(mask_files) == len(source)
-    need_rgb = args.space == "invariant" or (bool(args.map) and not use_mask_files)
-    if need_rgb:
-        why = "--space invariant" if args.space == "invariant" else "detecting path masks for --map"
-        source = open_from_args(root, args, gray=False)
+    detector = None  # how --map gets its masks: None (mask files), "thesis" or "trapezoid"
+    if args.map and not use_mask_files:
+        detector = "thesis"
+    if args.space == "invariant" or detector:
+        rgb_source = open_from_args(root, args, gray=False)
         try:
-            next(iter(source))
+            next(iter(rgb_source))
+            source = rgb_source
         except ValueError as exc:
-            raise ValueError(f"{why} needs RGB frames, but {exc}") from None
+            if args.space == "invariant":
+                raise ValueError(f"--space invariant needs RGB frames, but {exc}") from None
+            # Frames that read as gray but not as RGB: the colour detector cannot run, the
+            # fixed trapezoid prior (which ignores the pixels) can.
+            detector = "trapezoid"
 
     truth = read_trajectory(args.truth) if args.truth else None
     masks: list[np.ndarray] = []
@@ -143,7 +161,7 @@ def run(args) -> int:
     def frames():
         for f in progress(source, len(source), "visnav odometry"):
             if args.map:
-                masks.append(load_mask(mask_files[f.index]) if use_mask_files else _detect(f.image))
+                masks.append(load_mask(mask_files[f.index]) if use_mask_files else _detect(f.image, detector))
             stamps.append(f.time_s)
             indices.append(f.index)
             yield f.image
@@ -161,14 +179,15 @@ def run(args) -> int:
     else:
         sys.stdout.write(text)
     if args.map:
-        from visnav.mapping import ViewMap
+        from visnav.image import save_png
+        from visnav.mapping import ViewMap, render_map
 
         vm = ViewMap(camera, m_per_cell=args.m_per_cell)
         for mask, pose in zip(masks, traj.poses):
             if mask.shape != camera.shape:
                 raise ValueError(f"mask shape {mask.shape} does not match the camera {camera.shape}")
             vm.add(mask, pose)
-        vm.to_png(args.map)
+        save_png(args.map, render_map(vm, traj.poses))
     paired = None
     if truth is not None:
         est = TimedPoses(traj.poses, np.array(stamps), fmt, np.array(indices))
@@ -177,7 +196,7 @@ def run(args) -> int:
     if args.plot:
         _plot(traj, paired, args.plot, args.method)
     print(summary(traj, pitch_given, args.out or "stdout")
-          + (f", map -> {args.map}" if args.map else "")
+          + (f", map ({MAP_MASKS[detector or 'files']}) -> {args.map}" if args.map else "")
           + (f", plot -> {args.plot}" if args.plot else ""), file=sys.stderr)
     return 0
 
@@ -336,10 +355,14 @@ def _map_cells(camera, m_per_cell: float, poses: np.ndarray) -> tuple[int, int]:
     return check_cells(rows, cols, MAX_MAP_CELLS, f"the view map at --m-per-cell {m_per_cell:g}")
 
 
-def _detect(rgb: np.ndarray) -> np.ndarray:
-    from visnav.segment import detect_path
+def _detect(image: np.ndarray, detector: str) -> np.ndarray:
+    """The path mask of one frame: the thesis's detector (RGB) or the trapezoid prior (gray)."""
+    from visnav.segment import detect_path, detect_path_trapezoid
 
+    if detector == "trapezoid":
+        # The prior ignores the pixels, so the gray channel stands in for all three.
+        return detect_path_trapezoid(np.broadcast_to(image[:, :, None], image.shape[:2] + (3,))).mask
     with warnings.catch_warnings():
         # A frame without a path gives an empty mask, which the map simply does not add.
         warnings.simplefilter("ignore")
-        return detect_path(rgb).mask
+        return detect_path(image).mask
