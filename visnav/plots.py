@@ -15,6 +15,7 @@ __all__ = [
     "log_axis",
     "overlay_mask",
     "panel_grid",
+    "show_image",
     "show_l2",
     "start_end",
     "trajectories",
@@ -52,17 +53,35 @@ def show_l2(l2: np.ndarray) -> np.ndarray:
     return np.clip(l2 / max(float(l2.max()), 1e-6) * 255.0, 0, 255).astype(np.uint8)
 
 
+def show_image(ax, img: np.ndarray, title: str = "", *, cmap: str = "gray", vmin: float | None = None,
+               vmax: float | None = None, fontsize: float | None = 9, interpolation: str | None = None):
+    """One image on ``ax`` with its title and no axes; returns the ``AxesImage``.
+
+    ``img`` is (H, W, 3) RGB (``cmap`` unused) or (H, W) shown through ``cmap`` between
+    ``vmin`` and ``vmax``; ``fontsize`` None is matplotlib's title size.
+    """
+    im = ax.imshow(img, cmap=None if img.ndim == 3 else cmap, vmin=vmin, vmax=vmax, interpolation=interpolation)
+    if title:
+        ax.set_title(title, **({} if fontsize is None else {"fontsize": fontsize}))
+    ax.axis("off")
+    return im
+
+
 def start_end(ax, start_xy, end_xy, *, ms: float = 8, start_color: str = "green", end_color: str = "red",
-              labels: tuple[str, str] | None = None) -> None:
-    """Mark a drive's start (green dot) and end (red dot) on ``ax``, the thesis's colours."""
+              labels: tuple[str, str] | None = None, end_marker: str = "o", end_ms: float | None = None,
+              edge: str | None = None) -> None:
+    """Mark a drive's start (green dot) and end (red dot, or ``end_marker`` of size
+    ``end_ms``, e.g. a goal star) on ``ax``, the thesis's colours; ``edge`` outlines both."""
     s_lab, e_lab = labels if labels is not None else (None, None)
-    ax.plot(*np.asarray(start_xy, float)[:2], "o", color=start_color, ms=ms, label=s_lab)
-    ax.plot(*np.asarray(end_xy, float)[:2], "o", color=end_color, ms=ms, label=e_lab)
+    ax.plot(*np.asarray(start_xy, float)[:2], "o", color=start_color, ms=ms, mec=edge, label=s_lab)
+    ax.plot(*np.asarray(end_xy, float)[:2], end_marker, color=end_color, ms=ms if end_ms is None else end_ms,
+            mec=edge, label=e_lab)
 
 
-def ground_axes(ax, xlabel: str = "x (m)", ylabel: str = "y (m)") -> None:
-    """Equal scales on both axes, in metres: a top-down view of the ground."""
-    ax.set_aspect("equal", adjustable="datalim")
+def ground_axes(ax, xlabel: str = "x (m)", ylabel: str = "y (m)", adjustable: str = "datalim") -> None:
+    """Equal scales on both axes, in metres: a top-down view of the ground (``adjustable``
+    "box" keeps the data limits and shapes the axes instead)."""
+    ax.set_aspect("equal", adjustable=adjustable)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
 
@@ -82,7 +101,7 @@ def trajectories(ax, truth: np.ndarray | None, estimates: Sequence[tuple[str, np
         Line style of the truth (default a black dotted line).
     """
     if truth is not None:
-        style = {"color": "k", "ls": ":", "lw": 1.0} if truth_style is None else truth_style
+        style = {"color": "k", "ls": ":", "lw": 1.0} if truth_style is None else dict(truth_style)
         ax.plot(truth[:, 0], truth[:, 1], label=style.pop("label", "truth"), **style)
     for label, poses, style in estimates:
         ax.plot(poses[:, 0], poses[:, 1], label=label, **style)
@@ -102,19 +121,21 @@ def cloud_spread(ax, std: np.ndarray, xlabel: str = "step",
 
 def view_map(ax, vm, poses: np.ndarray | None = None, title: str = "", *, image: np.ndarray | None = None,
              cmap: str = "gray", vmin: float | None = None, vmax: float | None = None, track: bool = True,
-             background: str | None = "black", margin_m: float = 1.0):
+             background: str | None = "black", margin_m: float | None = 1.0, alpha: float | None = None,
+             interpolation: str | None = "nearest"):
     """A :class:`visnav.mapping.ViewMap` in world coordinates, with the drive over it.
 
     The poses are drawn in orange (``track``) from a green start to a red end, and the
     axes are limited to the observed cells and the poses (the map's own extent grows in
-    chunks). ``image`` replaces the map's grid (e.g. costs with NaN where unseen);
-    ``background`` colours the ground no cell covers. Returns the ``AxesImage``.
+    chunks; ``margin_m`` None keeps the axes' own limits). ``image`` replaces the map's
+    grid (e.g. costs with NaN where unseen); ``background`` colours the ground no cell
+    covers. Returns the ``AxesImage``.
     """
     x0, x1, y0, y1 = vm.bounds_m
     if background is not None:
         ax.set_facecolor(background)  # beyond the map's cells nothing was seen either
     im = ax.imshow(vm.grid if image is None else image, cmap=cmap, extent=(x0, x1, y0, y1),
-                   vmin=vmin, vmax=vmax, interpolation="nearest")
+                   vmin=vmin, vmax=vmax, interpolation=interpolation, alpha=alpha)
     pts = np.zeros((0, 2))
     if poses is not None:
         if track:
@@ -124,6 +145,8 @@ def view_map(ax, vm, poses: np.ndarray | None = None, title: str = "", *, image:
     ax.set_title(title, fontsize=10)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
+    if margin_m is None:
+        return im
     rc = np.argwhere(vm.observed)
     if len(rc):
         pts = np.vstack([pts, vm.cell_to_world(rc[[rc[:, 0].argmin(), rc[:, 0].argmax(),
@@ -157,12 +180,13 @@ def image_grid(rows: Sequence[Sequence[np.ndarray]], titles: Sequence[Sequence[s
             ax.axis("off")
             if j >= len(row) or row[j] is None:
                 continue
-            img = row[j]
-            ax.imshow(img, cmap=None if img.ndim == 3 else cmap, interpolation="nearest")
             if titles is not None and titles[i][j]:
-                ax.set_title(titles[i][j], fontsize=8)
+                title, size = titles[i][j], 8
             elif i == 0 and col_titles is not None and j < len(col_titles):
-                ax.set_title(col_titles[j], fontsize=9)
+                title, size = col_titles[j], 9
+            else:
+                title, size = "", 8
+            show_image(ax, row[j], title, cmap=cmap, fontsize=size, interpolation="nearest")
     fig.tight_layout()
     return fig
 

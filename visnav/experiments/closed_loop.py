@@ -568,34 +568,31 @@ def plot_run(run: LoopRun):
     """The run's true and estimated paths over its view map, and a strip of frames."""
     import matplotlib.pyplot as plt
 
-    from visnav.plots import overlay_mask
+    from visnav import plots
 
     n = len(run.strip)
     fig = plt.figure(figsize=(2.6 * max(n, 3), 6.5))
     ax = fig.add_subplot(2, 1, 1)
     vm = run.view_map
+    # Unseen cells: grey, so every line and marker shows.
+    ax.set_facecolor("#d9d9d9")
     if vm is not None and vm.frames:
-        x0, x1, y0, y1 = vm.bounds_m
-        im = ax.imshow(np.where(vm.observed, vm.grid, np.nan), extent=(x0, x1, y0, y1), cmap="viridis",
-                       vmin=0, vmax=1, origin="upper", alpha=0.8)
+        im = plots.view_map(ax, vm, image=np.where(vm.observed, vm.grid, np.nan), cmap="viridis", vmin=0, vmax=1,
+                            alpha=0.8, interpolation=None, background=None, margin_m=None)
         fig.colorbar(im, ax=ax, fraction=0.03, pad=0.01, label="mean over views (1 = path)")
-    ax.plot(run.true_poses[:, 0], run.true_poses[:, 1], "-", color="black", lw=2.2, label="true path")
-    ax.plot(run.est_poses[:, 0], run.est_poses[:, 1], "--", color="#e0301e", lw=1.6, label="estimated path")
-    ax.plot(0, 0, "o", color="lime", mec="black", ms=8, label="start")
-    ax.plot(*run.goal_xy, "*", color="red", mec="black", ms=13, label="goal")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m, start frame)")
-    ax.set_ylabel("y (m)")
-    ax.set_facecolor("#d9d9d9")  # unseen cells: grey, so every line and marker shows
+    plots.trajectories(ax, run.true_poses, [("estimated path", run.est_poses, {"ls": "--", "color": "#e0301e",
+                                                                                "lw": 1.6})],
+                       truth_style={"ls": "-", "color": "black", "lw": 2.2, "label": "true path"})
+    plots.start_end(ax, (0, 0), run.goal_xy, start_color="lime", end_color="red", end_marker="*", end_ms=13,
+                    edge="black", labels=("start", "goal"))
+    plots.ground_axes(ax, "x (m, start frame)", "y (m)", adjustable="box")
     ax.legend(loc="best", fontsize=7, facecolor="white", framealpha=0.9)
     outcome = "SUCCESS" if run.success else "FAILURE"
     ax.set_title(f"{outcome} — world {run.world_seed} ({run.layout}), {run.pipeline}: {run.reason}, "
                  f"{run.driven_m:.1f} m driven / {run.shortest_m:.1f} m shortest", fontsize=9,
                  color="#176117" if run.success else "#a11")
     for i, (rgb, mask) in enumerate(run.strip):
-        a = fig.add_subplot(2, max(n, 1), max(n, 1) + i + 1)
-        a.imshow(overlay_mask(rgb, mask))
-        a.set_title(f"frame {i + 1} of the strip", fontsize=7)
-        a.axis("off")
+        plots.show_image(fig.add_subplot(2, max(n, 1), max(n, 1) + i + 1), plots.overlay_mask(rgb, mask),
+                         f"frame {i + 1} of the strip", fontsize=7)
     fig.tight_layout()
     return fig

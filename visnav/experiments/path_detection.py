@@ -433,18 +433,14 @@ def figure3(item: Item, method: str = "invariant"):
     """Fig 3: the detected path over the frame, blue = path, red = non-path."""
     import matplotlib.pyplot as plt
 
-    from visnav.plots import overlay_mask
+    from visnav.plots import overlay_mask, show_image
 
     det = _quiet(METHODS[method], item.rgb)
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
-    axes[0].imshow(item.rgb)
-    axes[0].set_title(f"{item.set}/{item.name}", fontsize=9)
-    axes[1].imshow(overlay_mask(item.rgb, det.mask))
+    show_image(axes[0], item.rgb, f"{item.set}/{item.name}")
+    show_image(axes[1], overlay_mask(item.rgb, det.mask), f"{method} detector (seed region in yellow)")
     r0, r1, c0, c1 = det.seed_box
     axes[1].add_patch(plt.Rectangle((c0 - 0.5, r0 - 0.5), c1 - c0, r1 - r0, fill=False, ec="yellow", lw=1))
-    axes[1].set_title(f"{method} detector (seed region in yellow)", fontsize=9)
-    for ax in axes:
-        ax.axis("off")
     fig.tight_layout()
     return fig
 
@@ -453,15 +449,13 @@ def figure4(item: Item, method: str = "invariant", sigma: float = 6.0):
     """Fig 4: the pixel-density cost map ``1 - GaussianBlur(mask)``, blue = low, red = high."""
     import matplotlib.pyplot as plt
 
+    from visnav.plots import show_image
+
     det = _quiet(METHODS[method], item.rgb)
     cost = segment.cost_map(det.mask, sigma=sigma)
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
-    axes[0].imshow(det.mask, cmap="gray")
-    axes[0].set_title("path mask", fontsize=9)
-    im = axes[1].imshow(cost, cmap="jet", vmin=0, vmax=1)
-    axes[1].set_title(f"cost map (sigma = {sigma:g} px)", fontsize=9)
-    for ax in axes:
-        ax.axis("off")
+    show_image(axes[0], det.mask, "path mask")
+    im = show_image(axes[1], cost, f"cost map (sigma = {sigma:g} px)", cmap="jet", vmin=0, vmax=1)
     fig.colorbar(im, ax=axes[1], fraction=0.035)
     fig.tight_layout()
     return fig

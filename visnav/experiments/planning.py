@@ -28,7 +28,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from visnav import planning
+from visnav import planning, plots
 from visnav.experiments import figure
 
 __all__ = [
@@ -214,8 +214,6 @@ def _result(p: dict, map_name: str, algo: str) -> planning.PlanResult:
 def fig20_figure(planned: list[dict]):
     """Figure 20: original image (top), D* Lite on the binary mask (middle) and on the
     pixel-density cost map (bottom), one column per scene."""
-    from visnav.plots import image_grid
-
     top, mid, bot, titles = [], [], [], []
     for p in planned:
         sc = p["scene"]
@@ -228,7 +226,7 @@ def fig20_figure(planned: list[dict]):
                        "binary: " + (f"cost {b.cost:.0f}" if b.reached else str(b.reason)),
                        "density: " + (f"cost {d.cost:.0f}" if d.reached else str(d.reason))])
     rows = [top, mid, bot]
-    return image_grid(rows, titles=[[t[i] for t in titles] for i in range(3)])
+    return plots.image_grid(rows, titles=[[t[i] for t in titles] for i in range(3)])
 
 
 # --------------------------------------------------------------------------- drive
@@ -398,19 +396,18 @@ def drive_figure(result: DriveResult):
     img = np.full(cost.shape, 0.55)
     img[np.isinf(cost)] = 0.0
     k = result.snapshot_step
-    ax1.imshow(img, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+    plots.show_image(ax1, img, f"planning grid at step {k}, {result.m_per_cell:g} m per cell", vmin=0, vmax=1,
+                     fontsize=None, interpolation="nearest")
     seen_free = np.isfinite(cost) & result.known
     ax1.imshow(np.ma.masked_where(~seen_free, np.ones(cost.shape)), cmap="gray", vmin=0, vmax=1,
                interpolation="nearest")
-    tr = result.track[: k + 1]
-    ax1.plot(tr[:, 1], tr[:, 0], "g-", lw=2, label="robot track")
+    # Cells are (row, col): drawn as (x, y) = (col, row) over the image.
+    paths = [("robot track", result.track[: k + 1, ::-1], {"color": "g", "lw": 2})]
     if result.snapshot_path is not None and len(result.snapshot_path):
-        ax1.plot(result.snapshot_path[:, 1], result.snapshot_path[:, 0], "r-", lw=1.5,
-                 label=f"D* Lite plan at step {k}")
+        paths.append((f"D* Lite plan at step {k}", result.snapshot_path[:, ::-1], {"color": "r", "lw": 1.5}))
+    plots.trajectories(ax1, None, paths)
     ax1.plot(result.goal[1], result.goal[0], "bo", label="goal")
-    ax1.set_title(f"planning grid at step {k}, {result.m_per_cell:g} m per cell")
     ax1.legend(loc="lower right", fontsize=8)
-    ax1.axis("off")
     fig.tight_layout()
     return fig
 
