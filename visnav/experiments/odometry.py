@@ -385,12 +385,9 @@ def figure_frames(seq: Drive, n: int = 4):
     idx = np.linspace(0, len(seq.frames) - 1, n).round().astype(int)
     fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 2.6))
     for ax, i in zip(np.atleast_1d(axes), idx):
-        f = seq.frames[i]
-        ax.imshow(f, cmap="gray" if f.ndim == 2 else None)
+        plots.show_image(ax, seq.frames[i], f"frame {i}")
         if seq.detected_masks is not None:
             ax.contour(seq.detected_masks[i], levels=[0.5], colors="yellow", linewidths=0.8)
-        ax.set_title(f"frame {i}", fontsize=9)
-        ax.axis("off")
     fig.tight_layout()
     return fig
 
@@ -635,17 +632,13 @@ def figure_perspective(seq: Drive, index: int = 0, extent_m: tuple = (0.8, 6.0, 
     top = warp_to_ground(mask, seq.camera, extent_m=extent_m, m_per_cell=0.02)
     x0, x1, y0, y1 = extent_m
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), gridspec_kw={"width_ratios": [1.3, 1.3, 1]})
-    axes[0].imshow(frame, cmap="gray" if frame.ndim == 2 else None)
-    axes[0].set_title(f"frame {index}", fontsize=10)
-    axes[1].imshow(mask, cmap="gray")
-    axes[1].set_title("path mask, camera view (before)", fontsize=10)
+    plots.show_image(axes[0], frame, f"frame {index}", fontsize=10)
+    plots.show_image(axes[1], mask, "path mask, camera view (before)", fontsize=10)
     # Row 0 of the raster is the far edge, column 0 the left edge.
     axes[2].imshow(np.asarray(top.data, float), cmap="gray", extent=(y1, y0, x0, x1))
     axes[2].set_title("after perspective correction (top-down, eq 9)", fontsize=10)
     axes[2].set_xlabel("y (m, left)")
     axes[2].set_ylabel("x (m, forward)")
-    for ax in axes[:2]:
-        ax.axis("off")
     fig.tight_layout()
     return fig
 
