@@ -81,6 +81,10 @@ def test_table_html_blanks_missing_values_and_collapses_long_tables():
     html = table_html(df, "caption")
     assert "None" not in html and "nan" not in html.lower() and "1.23" in html and "1.23456" not in html
     assert "a long note " * 20 in html.replace("&#x27;", "'")  # notes are never cut
+    assert html.count('class="note"') == 2  # notes wrap
+    labels = table_html(pd.DataFrame({"sequence": ["synthetic (seed 0)", "x" * 60]}))
+    assert '<td class="short">synthetic (seed 0)</td>' in labels  # short labels stay on one line
+    assert "<td>" + "x" * 60 + "</td>" in labels  # long text may wrap
     long = pd.DataFrame({"x": range(40)})
     html = table_html(long, "long", max_rows=10, summary=long.describe())
     assert "<details>" in html and "show all 40 rows" in html and "summary" in html

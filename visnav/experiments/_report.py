@@ -137,13 +137,17 @@ def _cell_text(v: Any, sig: int) -> str:
     return fmt(v, sig)
 
 
+#: Text cells up to this many characters never wrap (a label such as "KITTI 06 (pitch 1.07 deg, estimated)").
+SHORT_CELL = 40
+
 #: CSS shared by the index page and the tables the notebooks show: wide tables scroll
-#: inside their box, numbers align right, notes wrap.
+#: inside their box, numbers align right, short labels stay on one line, notes wrap.
 TABLE_CSS = """
 .vn-table { overflow-x: auto; max-width: 100%; margin: 0.4em 0 1em; }
 .vn-table table { border-collapse: collapse; font-size: 13px; }
 .vn-table th, .vn-table td { border-bottom: 1px solid #ddd; padding: 3px 8px; text-align: left !important;
   vertical-align: top; }
+.vn-table td.short { white-space: nowrap; }
 .vn-table td.num { text-align: right !important; font-variant-numeric: tabular-nums; white-space: nowrap; }
 .vn-table th { background: #f4f4f4; }
 .vn-table caption { caption-side: top; text-align: left; font-weight: 600; padding: 2px 0 4px; }
@@ -180,8 +184,10 @@ def table_html(df, caption: str = "", *, sig: int = 3, max_rows: int = 15, summa
             cells = []
             for c, v in zip(d.columns, rec):
                 num = isinstance(v, (int, float)) and not isinstance(v, bool)
-                cls = ' class="num"' if num else (' class="note"' if str(c) == "note" else "")
-                cells.append(f"<td{cls}>{_html.escape(_cell_text(v, sig))}</td>")
+                text = _cell_text(v, sig)
+                cls = (' class="num"' if num else ' class="note"' if str(c) == "note"
+                       else ' class="short"' if len(text) <= SHORT_CELL else "")
+                cells.append(f"<td{cls}>{_html.escape(text)}</td>")
             rows.append("<tr>" + "".join(cells) + "</tr>")
         cap_html = f"<caption>{_html.escape(cap)}</caption>" if cap else ""
         return f"<table>{cap_html}<thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"

@@ -42,7 +42,7 @@ import numpy as np
 import pandas as pd
 
 from visnav import color, datasets, features, thesis
-from visnav.experiments._report import figure
+from visnav.experiments._report import Table, figure, show_table
 from visnav.metrics import match_score, repeatability
 
 __all__ = [
@@ -1000,10 +1000,24 @@ def table2(table: pd.DataFrame, region: str = "full") -> pd.DataFrame:
     return pd.DataFrame(rows).set_index("method")
 
 
-def titled(df: pd.DataFrame, title: str):
-    """A table with a caption (pandas Styler), so a report's tables say what they are."""
-    return df.style.format(precision=3).set_caption(title).set_table_styles(
-        [{"selector": "caption", "props": "caption-side: top; font-weight: bold; text-align: left;"}])
+def titled(df: pd.DataFrame, title: str) -> Table:
+    """A table with a caption in the shared report style (:func:`show_table`).
+
+    Column levels are joined into one header (``correct daylight``); unnamed index levels
+    get a header (``group`` for the outer level of a concatenation, whose unnamed integer
+    row numbers are dropped), so no cell is headed ``level_0``.
+    """
+    d = df.copy()
+    if isinstance(d.columns, pd.MultiIndex):
+        d.columns = [" ".join(str(x) for x in col if str(x)) for col in d.columns]
+    concatenated = d.index.nlevels > 1
+    for i in reversed(range(1, d.index.nlevels)):  # a concatenation's row numbers
+        if d.index.names[i] is None and pd.api.types.is_integer_dtype(d.index.levels[i]):
+            d.index = d.index.droplevel(i)
+    if not (isinstance(d.index, pd.RangeIndex) and d.index.name is None):
+        d.index = d.index.set_names([name if name is not None else ("group" if concatenated and i == 0 else "item")
+                                     for i, name in enumerate(d.index.names)])
+    return show_table(d, title)
 
 
 def method_figures(table: pd.DataFrame, prefix: str, region: str = "full", *,
