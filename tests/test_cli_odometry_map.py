@@ -61,3 +61,16 @@ def test_help_names_the_gray_fallback(capsys):
     with pytest.raises(SystemExit):
         main(["odometry", "--help"])
     assert "trapezoid" in capsys.readouterr().out
+
+
+def test_map_cells_writes_the_bare_mask_alone(gray_drive, tmp_path, capsys):
+    cells, out = tmp_path / "cells.png", tmp_path / "p.csv"
+    assert main(["odometry", str(gray_drive / "gray"), "--method", "block", "--map-cells", str(cells),
+                 "--out", str(out)]) == 0
+    assert "trapezoid" in capsys.readouterr().err
+    raw = cv2.imread(str(cells), cv2.IMREAD_UNCHANGED)
+    assert raw.ndim == 2 and set(np.unique(raw)) == {0, 255}
+    assert not (tmp_path / "map.png").exists()
+    assert main(["odometry", str(gray_drive / "gray"), "--method", "block", "--map-cells", str(tmp_path / "c.jpg"),
+                 "--out", str(out)]) != 0
+    assert "--map-cells writes a PNG" in capsys.readouterr().err

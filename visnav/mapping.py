@@ -28,7 +28,7 @@ from visnav._checks import check_array, check_int, check_positive
 from visnav.geometry import Camera, GroundGrid, ground_grid, horizon_row, image_to_ground, warp_to_ground
 from visnav.se2 import transform_points_unchecked
 
-__all__ = ["ViewMap", "WorldGrid", "render_map", "scale_bar_length", "view_extent"]
+__all__ = ["RENDER_COLORS", "ViewMap", "WorldGrid", "render_map", "scale_bar_length", "view_extent"]
 
 
 def view_extent(camera: Camera, max_range_m: float | None = None) -> tuple[float, float, float, float]:

@@ -15,7 +15,8 @@ per frame (``*_path.png`` when there are such files, as ``visnav synth`` writes 
 else the masks the thesis's detector finds in each RGB frame, else (gray frames, which
 that colour detector cannot read) the fixed trapezoid prior. The PNG is drawn by
 :func:`visnav.mapping.render_map`: the cells, the estimated track, its start and end,
-and a scale bar in metres.
+and a scale bar in metres; ``--map-cells FILE.png`` writes the bare cells (255 path,
+one pixel a cell), the mask ``visnav plan`` reads.
 """
 
 from __future__ import annotations
@@ -98,6 +99,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    "track, start, end and a scale bar; its masks come from SOURCE/masks, else the "
                    "thesis's detector on RGB frames, else (gray frames) the fixed trapezoid prior of "
                    "visnav.segment.detect_path_trapezoid")
+    p.add_argument("--map-cells", metavar="PNG",
+                   help="also write the bare view map, one pixel a cell (255 path, 0 not path or unseen; "
+                   "row 0 at +y), as visnav plan reads a mask")
     p.add_argument("--m-per-cell", type=float, default=0.05, metavar="M",
                    help="view-map resolution in metres per cell (default 0.05)")
     add_source_arguments(p)
@@ -115,11 +119,13 @@ def run(args) -> int:
         raise IsADirectoryError(f"--out {args.out} is a folder; give a file name")
     from visnav._io import check_writable
 
-    for target in (args.out, args.map, args.plot):
+    for target in (args.out, args.map, args.map_cells, args.plot):
         if target:
             check_writable(target)
-    if args.map and not args.map.lower().endswith(".png"):
-        raise ValueError(f"--map writes a PNG image, so its name must end in .png, got {args.map!r}")
+    for name, target in (("--map", args.map), ("--map-cells", args.map_cells)):
+        if target and not target.lower().endswith(".png"):
+            raise ValueError(f"{name} writes a PNG image, so its name must end in .png, got {target!r}")
+    want_map = args.map or args.map_cells
     if args.plot and not args.plot.lower().endswith(".png"):
         raise ValueError(f"--plot must name a .png file, got {args.plot}")
     source = open_from_args(root, args, gray=True)
@@ -129,7 +135,7 @@ def run(args) -> int:
     if args.method != "epipolar" and not pitch_given:
         raise ValueError(f"--method {args.method} needs the camera's pitch (pitch_deg in the camera "
                          "file or --pitch-deg); only the epipolar method estimates it")
-    if args.map and pitch_given:
+    if want_map and pitch_given:
         _map_cells(camera, args.m_per_cell, np.zeros((1, 3)))  # one frame's footprint
 
     masks_dir = root / "masks"
@@ -137,9 +143,9 @@ def run(args) -> int:
     # ``visnav synth`` writes <frame>_path.png and <frame>_shadow.png side by side.
     path_files = [f for f in mask_files if f.stem.endswith("_path")]
     mask_files = path_files or mask_files
-    use_mask_files = bool(args.map) and len(mask_files) == len(source)
+    use_mask_files = bool(want_map) and len(mask_files) == len(source)
     detector = None  # how --map gets its masks: None (mask files), "thesis" or "trapezoid"
-    if args.map and not use_mask_files:
+    if want_map and not use_mask_files:
         detector = "thesis"
     if args.space == "invariant" or detector:
         rgb_source = open_from_args(root, args, gray=False)
@@ -160,7 +166,7 @@ def run(args) -> int:
 
     def frames():
         for f in progress(source, len(source), "visnav odometry"):
-            if args.map:
+            if want_map:
                 masks.append(load_mask(mask_files[f.index]) if use_mask_files else _detect(f.image, detector))
             stamps.append(f.time_s)
             indices.append(f.index)
@@ -168,7 +174,7 @@ def run(args) -> int:
 
     options = {"estimate_pitch": not pitch_given} if args.method == "epipolar" else {}
     traj = estimate_trajectory(frames(), camera, method=args.method, space=args.space, **options)
-    if args.map:
+    if want_map:
         _map_cells(camera, args.m_per_cell, traj.poses)  # the whole drive, before any file
     fmt = "tum" if args.tum else "kitti" if args.kitti else "csv"
     text = format_trajectory(traj.poses, fmt, stamps=stamps)
@@ -178,7 +184,7 @@ def run(args) -> int:
         write_text(args.out, text)
     else:
         sys.stdout.write(text)
-    if args.map:
+    if want_map:
         from visnav.image import save_png
         from visnav.mapping import ViewMap, render_map
 
@@ -187,7 +193,10 @@ def run(args) -> int:
             if mask.shape != camera.shape:
                 raise ValueError(f"mask shape {mask.shape} does not match the camera {camera.shape}")
             vm.add(mask, pose)
-        save_png(args.map, render_map(vm, traj.poses))
+        if args.map:
+            save_png(args.map, render_map(vm, traj.poses))
+        if args.map_cells:
+            vm.to_png(args.map_cells)
     paired = None
     if truth is not None:
         est = TimedPoses(traj.poses, np.array(stamps), fmt, np.array(indices))
@@ -196,7 +205,8 @@ def run(args) -> int:
     if args.plot:
         _plot(traj, paired, args.plot, args.method)
     print(summary(traj, pitch_given, args.out or "stdout")
-          + (f", map ({MAP_MASKS[detector or 'files']}) -> {args.map}" if args.map else "")
+          + (f", map ({MAP_MASKS[detector or 'files']}) -> "
+             + " and ".join(t for t in (args.map, args.map_cells) if t) if want_map else "")
           + (f", plot -> {args.plot}" if args.plot else ""), file=sys.stderr)
     return 0
 
