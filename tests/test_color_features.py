@@ -207,6 +207,24 @@ def test_table2_paragraph_numbers_and_verdict_come_from_the_figures():
     assert "**not met**" in E.table2_paragraph(figs(1050, 0.95))  # 1.05x
 
 
+def test_headline_precisions_carry_a_wilson_interval_into_table2_and_the_prose():
+    from visnav.experiments import features as E
+    from visnav.metrics import wilson_interval
+
+    best = F.BEST_METHOD
+    t = pd.DataFrame({"region": "full", "pair": ["p1", "p2"] * 2, "space": [best, best, "clahe", "clahe"],
+                      "correct": [60, 20, 40, 17], "matches": [70, 30, 45, 24]})
+    figs = E.method_figures(t, "webcam")
+    lo, hi = wilson_interval(80, 100)
+    assert figs[f"webcam_wilson_lo_{best}"]["value"] == pytest.approx(lo, abs=1e-4)
+    assert lo < figs[f"webcam_precision_{best}"]["value"] < figs[f"webcam_wilson_hi_{best}"]["value"]
+    text = E.table2_paragraph(figs)
+    assert f"precision 0.80 (95 % Wilson interval {lo:.2f} to {hi:.2f})" in text
+    assert "95 % Wilson interval" in text.split("CLAHE gray", 1)[1]
+    tab = E.table2(t)
+    assert tab.loc["clahe", "precision_lo95"] == pytest.approx(wilson_interval(57, 69)[0])
+
+
 def test_cli_theta_auto_calibrates_and_bad_theta_is_one_line(tmp_path, capsys):
     from visnav.cli import main
     from visnav.image import save_png

@@ -7,7 +7,7 @@ import pytest
 
 from visnav import thesis
 from visnav.experiments import claims, figure, fmt, paragraph, table_html
-from visnav.metrics import clopper_pearson_interval, wilson_interval
+from visnav.metrics import bootstrap_mean_interval, clopper_pearson_interval, wilson_interval
 
 
 def test_thesis_numbers_match_their_tables():
@@ -121,3 +121,13 @@ def test_bench_help_lists_every_group(capsys):
     out = capsys.readouterr().out
     for g in SUITES:
         assert f"\n  {g} " in out
+
+
+def test_bootstrap_mean_interval_is_seeded_and_brackets_the_mean():
+    d = [0.05, 0.2, -0.1, 0.3, 0.15, 0.0, 0.25]
+    lo, hi = bootstrap_mean_interval(d, seed=3)
+    assert lo < sum(d) / len(d) < hi and (lo, hi) == bootstrap_mean_interval(d, seed=3)
+    assert min(d) <= lo and hi <= max(d)
+    assert bootstrap_mean_interval([0.4]) == (0.4, 0.4)
+    with pytest.raises(ValueError, match="finite"):
+        bootstrap_mean_interval([0.1, math.nan])

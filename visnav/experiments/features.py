@@ -43,7 +43,7 @@ import pandas as pd
 
 from visnav import color, datasets, features, thesis
 from visnav.experiments._report import Table, figure, show_table
-from visnav.metrics import match_score, repeatability
+from visnav.metrics import match_score, repeatability, wilson_interval
 
 __all__ = [
     "THESIS_TABLE2",
@@ -983,7 +983,8 @@ def table2(table: pd.DataFrame, region: str = "full") -> pd.DataFrame:
     """Table 2 with every method: one row per method, ``correct / matches`` per pair, pooled.
 
     Rows follow :data:`SPACES` (baselines first); the last columns are the pooled
-    ``correct``, ``matches`` and ``precision``.
+    ``correct``, ``matches`` and ``precision``, with its 95 % Wilson interval
+    (``precision_lo95``, ``precision_hi95``; blank without matches).
     """
     t = table[table["region"] == region]
     pairs = list(dict.fromkeys(t["pair"]))
@@ -995,7 +996,9 @@ def table2(table: pd.DataFrame, region: str = "full") -> pd.DataFrame:
             if p in ts.index:
                 row[p] = f"{int(ts.loc[p, 'correct'])} / {int(ts.loc[p, 'matches'])}"
         c, n = int(ts["correct"].sum()), int(ts["matches"].sum())
-        row.update({"correct": c, "matches": n, "precision": round(c / n, 4) if n else 0.0})
+        lo, hi = wilson_interval(c, n) if n else (None, None)
+        row.update({"correct": c, "matches": n, "precision": round(c / n, 4) if n else 0.0,
+                    "precision_lo95": lo, "precision_hi95": hi})
         rows.append(row)
     return pd.DataFrame(rows).set_index("method")
 
@@ -1041,6 +1044,11 @@ def method_figures(table: pd.DataFrame, prefix: str, region: str = "full", *,
         figs[f"{prefix}_precision_{space}"] = figure(
             float(g.loc[space, "precision"]), "fraction",
             note=f"{c} of {n} matches correct, {where}" + ("" if n else "; no matches, taken as 0"))
+        if n and space in (best, "clahe"):  # the headline comparison: a 95 % Wilson interval
+            for end, v in zip(("lo", "hi"), wilson_interval(c, n)):
+                figs[f"{prefix}_wilson_{end}_{space}"] = figure(
+                    round(v, 4), "fraction", note=f"95 % Wilson interval of the precision of {space} "
+                    f"({'lower' if end == 'lo' else 'upper'} end), {c} of {n}, {where}")
     figs[f"{prefix}_winner"] = figure(pick_method(t), "method",
                                       note=f"most correct matches at pooled precision >= 0.8, {where}")
 
@@ -1076,6 +1084,16 @@ def _fmt(figs: dict, key: str, digits: int = 2) -> str:
     return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
 
 
+def _wilson(figs: dict, prefix: str, space: str, inside: bool = False) -> str:
+    """`` (95 % Wilson interval lo to hi)`` of a precision figure (``; ...`` when already
+    inside parentheses), or nothing without one."""
+    lo, hi = figs.get(f"{prefix}_wilson_lo_{space}"), figs.get(f"{prefix}_wilson_hi_{space}")
+    if not (lo and hi):
+        return ""
+    text = f"95 % Wilson interval {lo['value']:.2f} to {hi['value']:.2f}"
+    return f"; {text}" if inside else f" ({text})"
+
+
 def table2_paragraph(figs: dict[str, dict], *, webcam: str = "webcam", leuven: str = "leuven",
                      synth: str = "synth_full", target: float = 1.1, min_precision: float = 0.8) -> str:
     """The result of Table 2 as Markdown, every number and verdict taken from ``figs``."""
@@ -1085,9 +1103,10 @@ def table2_paragraph(figs: dict[str, dict], *, webcam: str = "webcam", leuven: s
     met = ratio >= target and prec >= min_precision
     parts = [
         f"On the held-out webcam-like pairs, `--space best` (`{best}`) finds "
-        f"{figs[f'{webcam}_correct_{best}']['value']} correct matches at precision {prec:.2f}, "
+        f"{figs[f'{webcam}_correct_{best}']['value']} correct matches at precision {prec:.2f}"
+        f"{_wilson(figs, webcam, best)}, "
         f"{ratio:.2f}x the {figs[f'{webcam}_correct_clahe']['value']} of OpenCV SIFT on CLAHE gray "
-        f"(precision {_fmt(figs, f'{webcam}_precision_clahe')}): the target of {target:g}x at "
+        f"(precision {_fmt(figs, f'{webcam}_precision_clahe')}{_wilson(figs, webcam, 'clahe', inside=True)}): the target of {target:g}x at "
         f"precision >= {min_precision:g} is **{'met' if met else 'not met'}**."]
     conds = [k[len(webcam) + 1:-len('_best_over_clahe')] for k in figs
              if k.startswith(webcam + "_") and k.endswith("_best_over_clahe") and k != f"{webcam}_best_over_clahe"]

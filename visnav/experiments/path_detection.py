@@ -44,7 +44,7 @@ from visnav import datasets, segment, thesis
 from visnav.bench import time_call
 from visnav.experiments._report import figure
 from visnav.image import WORKING_SIZE, resize_mask, resize_to_working
-from visnav.metrics import mask_scores, sad
+from visnav.metrics import bootstrap_mean_interval, mask_scores, sad
 
 __all__ = [
     "THESIS_TABLE1",
@@ -377,10 +377,11 @@ def summary_table(scores: pd.DataFrame) -> pd.DataFrame:
     return wide
 
 
-def margin_table(scores: pd.DataFrame) -> pd.DataFrame:
+def margin_table(scores: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     """Per data set: mean IoU of each method, invariant - color (what colour invariance
     buys), best - invariant and best - trapezoid, with the number of frames on which
-    each difference is positive."""
+    each difference is positive, and a 95 % bootstrap interval over frames (seeded by
+    ``seed``) of best - trapezoid (``best_minus_trapezoid_lo95`` / ``_hi95``)."""
     piv = scores.pivot_table(index=["set", "frame"], columns="method", values="iou")
     split = scores.groupby("set")["split"].first()
     recs = []
@@ -393,6 +394,9 @@ def margin_table(scores: pd.DataFrame) -> pd.DataFrame:
                 d = grp[a] - grp[b]
                 rec[f"{a}_minus_{b}"] = d.mean()
                 rec[f"frames_{a}_better_than_{b}"] = int((d > 0).sum())
+                if (a, b) == ("best", "trapezoid"):  # the headline: a 95 % bootstrap over frames
+                    rec["best_minus_trapezoid_lo95"], rec["best_minus_trapezoid_hi95"] = \
+                        bootstrap_mean_interval(d.to_numpy(), seed=seed)
         recs.append(rec)
     return pd.DataFrame(recs).set_index("set")
 
@@ -516,7 +520,10 @@ def key_figures(t1: pd.DataFrame, margins: pd.DataFrame, timing: pd.DataFrame,
                 figs[f"iou_margin_{a}_minus_{b}_{s_}"] = figure(
                     float(row[f"{a}_minus_{b}"]), "IoU", None,
                     f"{a} minus {b}, mean over {what} ({split}); {a} better on "
-                    f"{int(row[f'frames_{a}_better_than_{b}'])}/{int(row['frames'])} frames")
+                    f"{int(row[f'frames_{a}_better_than_{b}'])}/{int(row['frames'])} frames"
+                    + (f"; 95 % bootstrap interval over frames {row['best_minus_trapezoid_lo95']:+.3f} to "
+                       f"{row['best_minus_trapezoid_hi95']:+.3f}"
+                       if (a, b) == ("best", "trapezoid") and "best_minus_trapezoid_lo95" in row else ""))
     real_test = margins[(margins["split"] == "held out") & (margins.index != "synth")]
     if len(real_test) and "iou_best" in real_test:
         frames = real_test["frames"].astype(float)
@@ -635,8 +642,13 @@ def results_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> str:
             continue
         d = row["iou_best"] - row["iou_trapezoid"]
         word = "above" if d > 0 else "below"
+        ci = ""
+        if "best_minus_trapezoid_lo95" in row and pd.notna(row["best_minus_trapezoid_lo95"]):
+            lo, hi = row["best_minus_trapezoid_lo95"], row["best_minus_trapezoid_hi95"]
+            ci = (f"; 95 % bootstrap interval of the margin over frames {lo:+.3f} to {hi:+.3f}"
+                  f"{', from one frame only' if int(row['frames']) == 1 else ''}")
         lines.append(f"- **{s_}** ({row['split']}, {int(row['frames'])} frames): best {row['iou_best']:.3f}, "
-                     f"{abs(d):.3f} {word} the trapezoid ({row['iou_trapezoid']:.3f}); thesis detector "
+                     f"{abs(d):.3f} {word} the trapezoid ({row['iou_trapezoid']:.3f}{ci}); thesis detector "
                      f"{row['iou_invariant']:.3f}, random walker {row['iou_random_walker']:.3f}.")
     out = "\n".join(lines)
     real = margins[(margins["split"] == "held out") & (margins.index != "synth")]

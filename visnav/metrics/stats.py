@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["wilson_interval", "clopper_pearson_interval", "proportions_differ"]
+__all__ = ["wilson_interval", "clopper_pearson_interval", "proportions_differ", "bootstrap_mean_interval"]
 
 
 def _check_counts(k: int, n: int) -> None:
@@ -74,3 +74,39 @@ def proportions_differ(k1: int, n1: int, k2: int, n2: int, level: float = 0.95) 
     lo1, hi1 = wilson_interval(k1, n1, level)
     lo2, hi2 = wilson_interval(k2, n2, level)
     return lo1 > hi2 or lo2 > hi1
+
+
+def bootstrap_mean_interval(values, level: float = 0.95, n_resamples: int = 2000,
+                            seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval for the mean of ``values`` (resampled with replacement).
+
+    Parameters
+    ----------
+    values : array_like, shape (n,)
+        One number per unit resampled (e.g. a per-frame IoU difference); NaN not allowed.
+    level : float
+        Coverage, in (0, 1).
+    n_resamples : int
+        Bootstrap resamples.
+    seed : int
+        Seed of the resampling (``numpy.random.default_rng``).
+
+    Returns
+    -------
+    (low, high) : tuple of float
+        Equal to the single value when ``n == 1``.
+    """
+    import numpy as np
+
+    v = np.asarray(values, dtype=float).ravel()
+    if v.size == 0 or not np.isfinite(v).all():
+        raise ValueError(f"bootstrap_mean_interval needs at least one finite value, got {v.size} "
+                         f"values of which {int((~np.isfinite(v)).sum())} are not finite")
+    if not 0 < level < 1:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    if n_resamples < 1:
+        raise ValueError(f"n_resamples must be at least 1, got {n_resamples!r}")
+    rng = np.random.default_rng(seed)
+    means = v[rng.integers(0, v.size, size=(n_resamples, v.size))].mean(axis=1)
+    a = (1 - level) / 2
+    return float(np.quantile(means, a)), float(np.quantile(means, 1 - a))
