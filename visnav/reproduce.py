@@ -617,12 +617,20 @@ def reproduce(
                 results[item[0]] = res
                 publish(res, item[3])
         else:
-            with ThreadPoolExecutor(max_workers=min(jobs, len(plan))) as pool:
+            pool = ThreadPoolExecutor(max_workers=min(jobs, len(plan)))
+            try:
                 futures = {pool.submit(in_thread, *item): item for item in plan}
                 for fut in as_completed(futures):
                     item = futures[fut]
                     results[item[0]] = fut.result()
                     publish(results[item[0]], item[3])
+            except BaseException:
+                # Ctrl-C / SIGTERM: do not wait for the notebooks still running (the command
+                # line ends the process; their kernels exit with their parent); drop their staging.
+                pool.shutdown(wait=False, cancel_futures=True)
+                _remove_stale_staging(base)
+                raise
+            pool.shutdown(wait=True)
     return [results[nb] for nb in notebooks]
 
 

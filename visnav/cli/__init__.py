@@ -21,6 +21,7 @@ import errno
 import importlib
 import os
 import signal
+import threading
 import sys
 
 __all__ = [
@@ -202,6 +203,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
         _say(args.command, "terminated" if signum != signal.SIGINT else "interrupted")
+        if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
+            # Worker threads (parallel notebooks) would hold the exit until they finish;
+            # every clean-up of this call stack has run, so end the process now.
+            sys.stderr.flush()
+            os._exit(128 + int(signum))
         return 128 + int(signum)
     except Exception as exc:  # noqa: BLE001 - the one place errors become exit statuses
         described = describe_error(exc)
