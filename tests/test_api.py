@@ -64,6 +64,15 @@ def test_benchmarks_use_only_public_names(name):
     assert not _private_uses(tree), f"{name} reaches into private names: {_private_uses(tree)}"
 
 
+@pytest.mark.parametrize("name", [m for m in MODULES if m.startswith("visnav.experiments")])
+def test_experiments_read_no_private_attributes(name):
+    """Experiments drive the library through its public methods (they may import the
+    package's private helper modules, such as ``_report`` and ``_checks``)."""
+    tree = ast.parse(inspect.getsource(importlib.import_module(name)))
+    reads = [u for u in _private_uses(tree) if not u.startswith(("from ", "import "))]
+    assert not reads, f"{name} reads private attributes: {reads}"
+
+
 def test_private_use_check_catches_each_form():
     src = ("from visnav import _planning_kernels\nfrom visnav._planning_kernels import X\n"
            "from visnav.motion import _Held\nimport visnav._io\nvo._key = 1\nself._ok = 2\n"

@@ -88,6 +88,28 @@ def test_epipolar_one_frame_and_wrong_size(texture):
         motion.EpipolarGroundOdometry(cam, pitch=3)
 
 
+def test_epipolar_frame_pair_steps_are_public(texture):
+    """The steps a diagnostic swaps (tracking image, corners, tracks, pose, increment)
+    compose to the step the odometry itself takes."""
+    cam = default_camera(pitch_deg=0.0)
+    vo = motion.EpipolarGroundOdometry(cam, estimate_pitch=False)
+    a = render(texture, (0.0, 0.0, 0.0), cam)
+    img = vo.tracking_image(a)
+    assert img.shape == (240, 320) and img.dtype == np.uint8
+    with pytest.raises(ValueError, match="is 120x160 but the camera is 240x320"):
+        vo.tracking_image(a[::2, ::2], "frame 3")
+    pts = vo.corners(img)
+    assert pts.dtype == np.float32 and pts.shape[1] == 2 and 30 <= len(pts) <= vo.max_corners
+    # A level camera moving 2 units along its optical axis (X1 = X0 - 2 z): 2 m forward.
+    inc = vo.robot_increment(np.eye(3), np.array([0.0, 0.0, -1.0]), 2.0)
+    np.testing.assert_allclose(inc, [2.0, 0.0, 0.0], atol=1e-12)
+    # Turning left by 0.1 rad: a point ahead moves right in the camera (x right, y down, z ahead).
+    c, s = np.cos(0.1), np.sin(0.1)
+    R = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    assert (R @ [0.0, 0.0, 1.0])[0] > 0
+    assert vo.robot_increment(R, np.zeros(3))[2] == pytest.approx(0.1)
+
+
 def test_epipolar_gray_frames(texture):
     import cv2
 

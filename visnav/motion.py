@@ -1021,22 +1021,40 @@ def estimate_trajectory(
         return _epipolar_trajectory(frames, camera, space, progress, options)
     est = estimator(method, space, camera, grid, options)
     mask_iter = iter(masks) if masks is not None else None
-    estimates: list[MotionEstimate] = []
     prev_state = None
-    n = 0
-    for i, frame in enumerate(frames):
+
+    def pair_step(i: int, frame: np.ndarray) -> MotionEstimate | None:
+        nonlocal prev_state
         mask = next(mask_iter, None) if mask_iter is not None else None
         state = est.prepare(frame, mask, f"frame {i}")
-        if prev_state is not None:
-            estimates.append(est.between(prev_state, state))
+        e = est.between(prev_state, state) if prev_state is not None else None
         prev_state = state
+        return e
+
+    estimates = _run_frames(frames, pair_step, progress)
+    return Trajectory(poses=_poses(estimates), estimates=tuple(estimates), method=method, space=space)
+
+
+def _run_frames(frames: Iterable[np.ndarray], step: Callable[[int, np.ndarray], MotionEstimate | None],
+                progress: Callable[[int], None] | None) -> list[MotionEstimate]:
+    """Feed the frames in order to ``step(i, frame)``; the estimates it returns (None skipped)."""
+    estimates: list[MotionEstimate] = []
+    n = 0
+    for i, frame in enumerate(frames):
+        e = step(i, frame)
+        if e is not None:
+            estimates.append(e)
         n += 1
         if progress is not None:
             progress(i)
     if n == 0:
         raise ValueError("frames must hold at least one frame, got none")
-    poses = integrate_increments(np.array([e.increment for e in estimates]).reshape(-1, 3))
-    return Trajectory(poses=poses, estimates=tuple(estimates), method=method, space=space)
+    return estimates
+
+
+def _poses(estimates: list[MotionEstimate]) -> np.ndarray:
+    """(T, 3) poses from ``(0, 0, 0)`` integrating the estimates' increments."""
+    return integrate_increments(np.array([e.increment for e in estimates]).reshape(-1, 3))
 
 
 # --------------------------------------------------------------------------- epipolar-ground odometry
@@ -1323,6 +1341,9 @@ class EpipolarGroundOdometry:
     :attr:`pitch_deg` and :attr:`roll_deg` are the running estimates. :meth:`start`
     holds a frame as the keyframe with a given previous step (resuming a sequence), and
     :meth:`checkpoint` / :meth:`restore` save and return to the running state.
+    :meth:`tracking_image`, :meth:`corners`, :meth:`tracks`, :meth:`pose_from_tracks`
+    and :meth:`robot_increment` are the steps of one frame pair, for diagnostics that
+    swap one of them (another tracker, say) and keep the rest.
     """
 
     def __init__(self, camera: Any, space: str = "gray", **options: Any) -> None:
@@ -1391,7 +1412,27 @@ class EpipolarGroundOdometry:
         self._n = med / np.linalg.norm(med)
 
     # ----------------------------------------------------------------- pieces
-    def _gray(self, frame: np.ndarray, name: str) -> np.ndarray:
+    def tracking_image(self, frame: np.ndarray, name: str = "frame") -> np.ndarray:
+        """The (H, W) uint8 image of ``frame`` that corners are found and tracked on.
+
+        Parameters
+        ----------
+        frame : (H, W, 3) uint8 RGB or (H, W) gray
+            One frame of the camera's size.
+        name : str
+            Names the frame in the error message.
+
+        Returns
+        -------
+        (H, W) uint8
+            ``frame`` in the odometry's ``space`` (itself for a uint8 gray frame in
+            ``"gray"``).
+
+        Raises
+        ------
+        ValueError
+            If the frame is not of the camera's size.
+        """
         arr = np.asarray(frame)
         if self.space == "gray" and arr.dtype == np.uint8 and arr.ndim == 2:
             img = arr  # already what the trackers take
@@ -1402,7 +1443,20 @@ class EpipolarGroundOdometry:
                              f"{self.shape[0]}x{self.shape[1]}; every frame must have the camera's size")
         return img if img.dtype == np.uint8 else _to_u8(img)
 
-    def _detect(self, img: np.ndarray) -> np.ndarray:
+    def corners(self, img: np.ndarray) -> np.ndarray:
+        """Shi-Tomasi corners of a tracking image, as the keyframe holds them.
+
+        Parameters
+        ----------
+        img : (H, W) uint8
+            From :meth:`tracking_image`.
+
+        Returns
+        -------
+        (N, 2) float32
+            Pixel ``(x, y)`` of at most ``max_corners`` corners with quality
+            ``corner_quality``, at least ``max(3, W / 120)`` px apart.
+        """
         min_dist = max(3.0, self.shape[1] / 120.0)
         p = cv2.goodFeaturesToTrack(img, self.max_corners, self.corner_quality, min_dist, blockSize=5)
         return np.zeros((0, 2), np.float32) if p is None else p.reshape(-1, 2).astype(np.float32)
@@ -1416,7 +1470,7 @@ class EpipolarGroundOdometry:
         return tuple(_Level.of(cv2.GaussianBlur(x, (0, 0), 1.0)) for x in levels)
 
     def _keyframe(self, img: np.ndarray, index: int, pyr: tuple | None = None) -> _Keyframe:
-        return _Keyframe(img, self._detect(img), self._pyramid(img) if pyr is None else pyr, index)
+        return _Keyframe(img, self.corners(img), self._pyramid(img) if pyr is None else pyr, index)
 
     def _corridor(self) -> np.ndarray:
         """(H, W) bool: pixels whose ray meets the ground inside the corridor ahead.
@@ -1461,7 +1515,24 @@ class EpipolarGroundOdometry:
         fwd /= np.linalg.norm(fwd)
         return fwd, np.cross(up, fwd), up
 
-    def _increment(self, R: np.ndarray, t: np.ndarray, s: float) -> np.ndarray:
+    def robot_increment(self, R: np.ndarray, t: np.ndarray, s: float = 1.0) -> np.ndarray:
+        """The planar robot increment of a camera motion ``X1 = R X0 + s t``.
+
+        Parameters
+        ----------
+        R : (3, 3) float
+            Rotation from the first camera frame to the second.
+        t : (3,) float
+            Translation direction (camera frame).
+        s : float
+            Scale of ``t`` (metres per unit of ``t``).
+
+        Returns
+        -------
+        (3,) float
+            ``(dx, dy, dtheta)``: metres forward and left and radians counter-clockwise,
+            in the robot frame that the running ground normal (:attr:`normal`) defines.
+        """
         fwd, left, up = self._robot_axes()
         Rrc = np.vstack([fwd, left, up])
         d = Rrc @ (-R.T @ (s * t))
@@ -1611,7 +1682,7 @@ class EpipolarGroundOdometry:
             What to call ``frame`` in an error message.
         """
         step_m = None if previous_step_m is None else check_positive(previous_step_m, "previous_step_m")
-        img = self._gray(frame, name)
+        img = self.tracking_image(frame, name)
         if _blank(img):
             raise ValueError(f"{name} is blank (no texture), so it cannot be a keyframe")
         index = self._frames
@@ -1650,7 +1721,7 @@ class EpipolarGroundOdometry:
         A held step returns ``MotionEstimate.failed(reason)`` (zero increment) and keeps
         the keyframe, so the next frame is measured from the last good one.
         """
-        img = self._gray(frame, name)
+        img = self.tracking_image(frame, name)
         index = self._frames
         self._frames += 1
         if self._key is None:
@@ -1712,7 +1783,7 @@ class EpipolarGroundOdometry:
         if not hold and s > 0.03 * float(self.camera.height_m):
             self._update_normal(n)
             self._set_corridor()
-        inc = self._increment(R, t, s)
+        inc = self.robot_increment(R, t, s)
         self._m_prev, self._gap_prev = m, index - key.index
         self._key = self._keyframe(img, index, pyr)
         return MotionEstimate(float(inc[0]), float(inc[1]), float(inc[2]), ok=True,
@@ -1738,18 +1809,8 @@ class _Held(Exception):
 def _epipolar_trajectory(frames: Iterable[np.ndarray], camera: Any, space: str,
                          progress: Callable[[int], None] | None, options: dict[str, Any]) -> Trajectory:
     vo = EpipolarGroundOdometry(camera, space, **options)
-    estimates: list[MotionEstimate] = []
-    n = 0
-    for i, frame in enumerate(frames):
-        e = vo.step(frame, f"frame {i}")
-        if e is not None:
-            estimates.append(e)
-        n += 1
-        if progress is not None:
-            progress(i)
-    if n == 0:
-        raise ValueError("frames must hold at least one frame, got none")
-    poses = integrate_increments(np.array([e.increment for e in estimates]).reshape(-1, 3))
+    estimates = _run_frames(frames, lambda i, frame: vo.step(frame, f"frame {i}"), progress)
+    poses = _poses(estimates)
     # An estimate that never saw a step long enough to tilt the ground has no pitch to give.
     seen = vo.pitch_known
     return Trajectory(poses=poses, estimates=tuple(estimates), method="epipolar", space=space,

@@ -684,7 +684,7 @@ def _matches(tracker: str, vo: motion.EpipolarGroundOdometry, a: np.ndarray, b: 
     import cv2
 
     if tracker == "klt":
-        return vo.tracks(a, vo._detect(a), b)
+        return vo.tracks(a, vo.corners(a), b)
     det = cv2.ORB_create(nfeatures=vo.max_corners) if tracker == "orb" else cv2.SIFT_create(nfeatures=vo.max_corners)
     norm = cv2.NORM_HAMMING if tracker == "orb" else cv2.NORM_L2
     k1, d1 = det.detectAndCompute(a, None)
@@ -719,7 +719,7 @@ def compare_trackers(drives: Sequence[Drive], trackers: Sequence[str] = TRACKERS
     rows = []
     for d in drives:
         vo = motion.EpipolarGroundOdometry(d.camera, estimate_pitch=False)
-        grays = [vo._gray(f, "frame") for f in d.frames]
+        grays = [vo.tracking_image(f) for f in d.frames]
         true = np.array([se2_relative(d.truth[i], d.truth[i + 1]) for i in range(len(d.frames) - 1)])
         for tr in trackers:
             rot, dirs, ms, ok = [], [], [], 0
@@ -731,9 +731,9 @@ def compare_trackers(drives: Sequence[Drive], trackers: Sequence[str] = TRACKERS
                 if isinstance(pose, str):
                     continue
                 R, t = pose[0], pose[1]
-                inc = vo._increment(R, t, 1.0)
+                inc = vo.robot_increment(R, t)
                 if inc[0] < 0:  # the sign of t is the ground fit's to settle; the car drives forward
-                    inc = vo._increment(R, -t, 1.0)
+                    inc = vo.robot_increment(R, -t)
                 ok += 1
                 rot.append(abs(np.degrees(inc[2] - true[i, 2])))
                 dirs.append(abs(np.degrees(np.arctan2(inc[1], inc[0]) - np.arctan2(true[i, 1], true[i, 0]))))
