@@ -414,3 +414,19 @@ def test_cli_method_names_match_the_library():
     from visnav.cli import detect as cli_detect
 
     assert cli_detect.METHODS == sg.METHODS and cli_detect.BEST_METHOD == sg.BEST_METHOD
+
+
+def test_detector_table_names_functions_and_their_theta():
+    """Each name of the one detector table runs its segment function, which takes
+    ``theta_deg`` exactly when the table says so."""
+    import inspect
+
+    from visnav import _detectors
+
+    assert sg.METHODS == ("best",) + tuple(_detectors.DETECTORS)
+    assert _detectors.BEST_METHOD in _detectors.DETECTORS
+    for name, (fn_name, takes_theta) in _detectors.DETECTORS.items():
+        fn = getattr(sg, fn_name)
+        assert fn_name in sg.__all__
+        assert ("theta_deg" in inspect.signature(fn).parameters) == takes_theta, name
+    assert _detectors.THETA_METHODS == ("invariant", "kmeans", "likelihood")

@@ -60,6 +60,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from visnav import _detectors
 from visnav._checks import check_int, check_mask, check_positive, check_rgb
 from visnav._color_kernels import FLOORED_U8, INV_SQUARED_U8, LN_U8, chroma_tables, path_bands_u8
 from visnav.color import THESIS_THETA_DEG, l2_normalize, log_chroma
@@ -93,13 +94,14 @@ __all__ = [
     "seed_mask",
 ]
 
-#: Names accepted by :func:`detect` (and ``visnav detect --method``).
-METHODS = ("best", "learned", "invariant", "color", "kmeans", "likelihood", "trapezoid", "random_walker")
+#: Names accepted by :func:`detect` (and ``visnav detect --method``), from
+#: :data:`visnav._detectors.DETECTORS`, the one table of names and functions.
+METHODS = _detectors.METHODS
 
 #: The project's recommended detector: ``detect(rgb, "best")`` runs this one. It is the
 #: learned road model (:func:`detect_path_learned`), the detector with the highest mean
 #: IoU on the held-out real sets of notebook 02.
-BEST_METHOD = "learned"
+BEST_METHOD = _detectors.BEST_METHOD
 
 
 class PathNotFoundWarning(UserWarning):
@@ -674,6 +676,86 @@ def _noise_var(inv_sq: np.ndarray, w: tuple[float, float, float]) -> np.ndarray:
     return out.reshape(inv_sq.shape[:2])
 
 
+@dataclass(frozen=True)
+class _NoiseBands:
+    """The noise-aware bands of :func:`detect_path_likelihood` around one seed.
+
+    ``inv_sq`` is the (H, W, 3) float32 ``1 / v^2`` of each channel, ``box`` the seed
+    window, ``sel8`` its (uint8) seed pixels, ``sigma_n`` the sensor noise in uint8
+    levels, ``floor`` the smallest surface standard deviation and ``k`` the band's
+    half-width in standard deviations.
+    """
+
+    inv_sq: np.ndarray
+    box: tuple[int, int, int, int]
+    sel8: np.ndarray
+    sigma_n: float
+    floor: float
+    k: float
+
+    def band(self, values: np.ndarray, weights: tuple[float, float, float],
+             allow_lo: np.ndarray | None = None, allow_hi: np.ndarray | None = None) -> np.ndarray:
+        """(H, W) uint8, 255 where ``|values - seed mean| <= k sqrt(surface_var + noise_var)``.
+
+        ``weights`` are the coordinate's coefficients on ``ln r, ln g, ln b`` (they set
+        the propagated noise variance); with ``allow_lo`` / ``allow_hi`` (H, W) only the
+        excess beyond the allowed shift ``[-allow_lo, allow_hi]`` counts.
+        """
+        r0, r1, c0, c1 = self.box
+        nv = _noise_var(self.inv_sq, weights) * np.float32(self.sigma_n**2)
+        mean, std = cv2.meanStdDev(values[r0:r1, c0:c1], mask=self.sel8)
+        noise_seed = cv2.mean(nv[r0:r1, c0:c1], mask=self.sel8)[0]
+        surf = max(float(std[0, 0]) ** 2 - noise_seed, self.floor**2)
+        d = cv2.subtract(values, float(mean[0, 0]))
+        if allow_lo is not None:
+            d = d - np.clip(d, -allow_lo, allow_hi)
+        kk = self.k
+        # |d| <= kk sqrt(surf + nv)  <=>  d^2 - kk^2 nv <= kk^2 surf
+        lhs = cv2.subtract(cv2.multiply(d, d), nv * np.float32(kk * kk))
+        return cv2.compare(lhs, kk * kk * surf, cv2.CMP_LE)
+
+
+def _illuminant_allowance(arr: np.ndarray, box: tuple[int, int, int, int], sel: np.ndarray,
+                          illuminant_span: float, shadow_ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """Allowed shift (H, W) float32 down and up the illuminant coordinate, per pixel.
+
+    A darker pixel than the seed may be the path in shadow (lit by bluer skylight: the
+    illuminant coordinate grows), a brighter one the path in sun (it shrinks). The shift
+    grows with the brightness ratio to the seed's median gray, reaching
+    ``illuminant_span`` at a factor of ``shadow_ratio``.
+    """
+    r0, r1, c0, c1 = box
+    gray = cv2.cvtColor(arr, cv2.COLOR_RGB2GRAY)
+    ref = max(float(np.median(gray[r0:r1, c0:c1][sel])), 0.5)
+    ln_ratio = _LN_U8_F32[gray] - np.float32(math.log(ref / 255.0))
+    allow = np.clip(np.abs(ln_ratio) * np.float32(illuminant_span / math.log(shadow_ratio)),
+                    0.0, np.float32(illuminant_span))
+    zero = np.zeros_like(allow)
+    return np.where(ln_ratio > 0, allow, zero), np.where(ln_ratio < 0, allow, zero)
+
+
+def _brightness_gate(arr: np.ndarray, box: tuple[int, int, int, int], sel: np.ndarray,
+                     max_brightness: float) -> np.ndarray:
+    """(H, W) uint8, 255 where the largest channel is at most ``max_brightness`` times the
+    seed's 95th percentile of it."""
+    r0, r1, c0, c1 = box
+    rr, gg, bb = cv2.split(arr)
+    bright = cv2.max(cv2.max(rr, gg), bb)
+    ref = float(np.percentile(bright[r0:r1, c0:c1][sel], 95))
+    return cv2.compare(bright, max_brightness * ref, cv2.CMP_LE)
+
+
+def _open_close(mask_u8: np.ndarray, open_px: int, close_px: int) -> np.ndarray:
+    """Morphological opening then closing with elliptical elements (a size of 0 skips it)."""
+    if open_px > 0:
+        mask_u8 = cv2.morphologyEx(mask_u8, cv2.MORPH_OPEN,
+                                   cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px)))
+    if close_px > 0:
+        mask_u8 = cv2.morphologyEx(mask_u8, cv2.MORPH_CLOSE,
+                                   cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close_px, close_px)))
+    return mask_u8
+
+
 def detect_path_likelihood(
     rgb: np.ndarray,
     *,
@@ -770,54 +852,17 @@ def detect_path_likelihood(
     arr, box, roi, sel, dark = _seeded(rgb, seed_region, dark_level, min_lit_fraction, "likelihood", True)
     if dark is not None:
         return dark
-    r0, r1, c0, c1 = box
-
     t = math.radians(float(theta_deg))
     c, s = math.cos(t), math.sin(t)
-    inv_sq = cv2.LUT(arr, _INV_SQ_RGB)
-    sel8 = sel.view(np.uint8)
-
-    def band(values: np.ndarray, weights: tuple[float, float, float], kk: float,
-             allow_lo: np.ndarray | None = None, allow_hi: np.ndarray | None = None) -> np.ndarray:
-        nv = _noise_var(inv_sq, weights) * np.float32(sigma_n**2)
-        mean, std = cv2.meanStdDev(values[r0:r1, c0:c1], mask=sel8)
-        noise_seed = cv2.mean(nv[r0:r1, c0:c1], mask=sel8)[0]
-        surf = max(float(std[0, 0]) ** 2 - noise_seed, chroma_std_floor**2)
-        d = cv2.subtract(values, float(mean[0, 0]))
-        if allow_lo is not None:
-            # Only the excess beyond the allowed shift [-allow_lo, allow_hi] counts.
-            d = d - np.clip(d, -allow_lo, allow_hi)
-        # |d| <= kk sqrt(surf + nv)  <=>  d^2 - kk^2 nv <= kk^2 surf
-        lhs = cv2.subtract(cv2.multiply(d, d), nv * np.float32(kk * kk))
-        return cv2.compare(lhs, kk * kk * surf, cv2.CMP_LE)
-
-    chm = band(log_chroma(arr, theta_deg), (c, -(c + s), s), float(k))
+    bands = _NoiseBands(cv2.LUT(arr, _INV_SQ_RGB), box, sel.view(np.uint8), sigma_n, chroma_std_floor, float(k))
+    chm = bands.band(log_chroma(arr, theta_deg), (c, -(c + s), s))
     gate = np.full(arr.shape[:2], 255, np.uint8)
     if illuminant_span is not None:
-        # A darker pixel may be the path in shadow (lit by bluer skylight: the
-        # illuminant coordinate grows); a brighter one the path in sun (it shrinks).
-        # The allowed shift grows with the brightness ratio to the seed, reaching
-        # illuminant_span at a factor of shadow_ratio.
-        gray = cv2.cvtColor(arr, cv2.COLOR_RGB2GRAY)
-        ref = max(float(np.median(gray[r0:r1, c0:c1][sel])), 0.5)
-        ln_ratio = _LN_U8_F32[gray] - np.float32(math.log(ref / 255.0))
-        allow = np.clip(np.abs(ln_ratio) * np.float32(illuminant_span / math.log(shadow_ratio)),
-                        0.0, np.float32(illuminant_span))
-        zero = np.zeros_like(allow)
-        gate = band(log_chroma(arr, float(theta_deg) + 90.0), (-s, s - c, c), float(k),
-                    np.where(ln_ratio > 0, allow, zero), np.where(ln_ratio < 0, allow, zero))
+        allow_lo, allow_hi = _illuminant_allowance(arr, box, sel, illuminant_span, shadow_ratio)
+        gate = bands.band(log_chroma(arr, float(theta_deg) + 90.0), (-s, s - c, c), allow_lo, allow_hi)
     if max_brightness is not None:
-        rr, gg, bb = cv2.split(arr)
-        bright = cv2.max(cv2.max(rr, gg), bb)
-        ref = float(np.percentile(bright[r0:r1, c0:c1][sel], 95))
-        gate = cv2.bitwise_and(gate, cv2.compare(bright, max_brightness * ref, cv2.CMP_LE))
-    combined = cv2.bitwise_and(chm, gate)
-    if open_px > 0:
-        combined = cv2.morphologyEx(combined, cv2.MORPH_OPEN,
-                                    cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px)))
-    if close_px > 0:
-        combined = cv2.morphologyEx(combined, cv2.MORPH_CLOSE,
-                                    cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close_px, close_px)))
+        gate = cv2.bitwise_and(gate, _brightness_gate(arr, box, sel, max_brightness))
+    combined = _open_close(cv2.bitwise_and(chm, gate), open_px, close_px)
     return _finish(combined > 0, box, roi, close_holes, "likelihood", gate > 0, chm > 0)
 
 
@@ -1312,19 +1357,10 @@ def detect(rgb: np.ndarray, method: str = "best", **kwargs) -> PathDetection:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     if method == "best":
         method = BEST_METHOD
-    if method in ("learned", "trapezoid", "random_walker"):
+    name, takes_theta = _detectors.DETECTORS[method]
+    if not takes_theta:
         kwargs.pop("theta_deg", None)
-        fn = {"learned": detect_path_learned, "trapezoid": detect_path_trapezoid,
-              "random_walker": detect_path_random_walker}[method]
-        return fn(rgb, **kwargs)
-    if method == "invariant":
-        return detect_path(rgb, **kwargs)
-    if method == "color":
-        kwargs.pop("theta_deg", None)
-        return detect_path_color(rgb, **kwargs)
-    if method == "kmeans":
-        return detect_path_kmeans(rgb, **kwargs)
-    return detect_path_likelihood(rgb, **kwargs)
+    return globals()[name](rgb, **kwargs)
 
 
 def cost_map(mask: np.ndarray, sigma: float = 6.0) -> np.ndarray:

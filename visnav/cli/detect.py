@@ -38,6 +38,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+# The detector names come from the table segment runs them by (segment itself loads numba,
+# so it is imported only when a detection runs: --help stays quick).
+from visnav._detectors import BEST_METHOD, METHODS, THETA_METHODS
 from visnav.cli import EXIT_STATUSES, CommandError, describe_error
 from visnav.cli._sources import add_source_arguments, open_from_args, progress
 
@@ -47,10 +50,6 @@ __all__ = [
     "add_parser",
     "run",
 ]
-
-# The names only (segment imports OpenCV and numba lazily enough to keep --help quick).
-METHODS = ("best", "learned", "invariant", "color", "kmeans", "likelihood", "trapezoid", "random_walker")
-BEST_METHOD = "learned"
 
 #: Largest --working-size, in pixels (2048 x 2048): detection memory grows with it.
 MAX_WORKING_PIXELS = 2048 * 2048
@@ -79,12 +78,17 @@ def add_parser(sub) -> argparse.ArgumentParser:
                         f"{BEST_METHOD}; invariant is the thesis's)")
     p.add_argument("--theta", type=float, default=None, metavar="DEG",
                    help="log-chromaticity projection angle in degrees (default 43.58); "
-                        "only for --method invariant, kmeans or likelihood")
+                        f"only for --method {_or(THETA_METHODS)}")
     p.add_argument("--cost", action="store_true", help="also write <stem>_cost.png")
     p.add_argument("--working-size", default="240x320", metavar="RxC",
                    help="rows x columns at which to detect (default 240x320)")
     add_source_arguments(p)
     return p
+
+
+def _or(names: tuple[str, ...]) -> str:
+    """``"a, b or c"``."""
+    return ", ".join(names[:-1]) + " or " + names[-1] if len(names) > 1 else names[0]
 
 
 def _parse_size(text: str) -> tuple[int, int]:
@@ -154,8 +158,8 @@ def run(args) -> int:
     size = _parse_size(args.working_size)
     if args.theta is not None and not np.isfinite(args.theta):
         raise ValueError(f"--theta must be a finite angle in degrees, got {args.theta}")
-    if args.theta is not None and args.method not in ("invariant", "kmeans", "likelihood"):
-        raise ValueError(f"--theta applies to --method invariant, kmeans or likelihood, not {args.method}")
+    if args.theta is not None and args.method not in THETA_METHODS:
+        raise ValueError(f"--theta applies to --method {_or(THETA_METHODS)}, not {args.method}")
     streams = [Path(i) for i in args.images if _is_stream(Path(i))]
     if args.overlay:
         if len(streams) != 1 or len(args.images) != 1:
