@@ -34,7 +34,7 @@ provided for the corner comparisons.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Literal, Sequence, Union
+from typing import Any, Callable, Literal, Sequence, Union
 
 import cv2
 import numpy as np
@@ -1013,6 +1013,35 @@ def match(
     matches are recomputed exactly. Without a window this gives the same matches as
     OpenCV's ``BFMatcher.knnMatch(k=2)`` with the ratio test.
     """
+    ratio, window, max_distance, chunk, duplicate_px = _match_options(
+        kp1, kp2, ratio, expected, window, lone, max_distance, chunk, duplicate_px)
+    n1, n2 = len(kp1), len(kp2)
+    if n1 == 0 or n2 == 0:
+        return Matches.empty((n1, n2))
+    if kp1.channel.any() or kp2.channel.any():
+        return _match_by_channel(kp1, kp2, duplicate_px, ratio=ratio, mutual=mutual, expected=expected,
+                                 window=window, lone=lone, max_distance=max_distance, chunk=chunk)
+    d1 = kp1.descriptors.astype(np.float32, copy=False)
+    d2 = kp2.descriptors.astype(np.float32, copy=False)
+    pred = None
+    if window is not None:
+        with np.errstate(over="ignore", invalid="ignore"):
+            pred = _predict(expected, kp1.xy).astype(np.float32)
+    best_j, best_d, second_d, col_best_i = _nearest_two(d1, d2, pred, kp2.xy.astype(np.float32), window,
+                                                        lone, mutual, chunk)
+    i, j = _ratio_accepted(best_j, best_d, second_d, col_best_i, ratio, max_distance)
+    if i.size == 0:
+        return Matches.empty((n1, n2))
+    # Report exact distances (the expansion in _nearest_two loses a little precision).
+    exact = np.linalg.norm(d1[i].astype(np.float64) - d2[j].astype(np.float64), axis=1)
+    return Matches(np.stack([i, j], axis=1).astype(np.int64), exact.astype(np.float32),
+                   kp1.xy[i].astype(np.float32), kp2.xy[j].astype(np.float32), (n1, n2))
+
+
+def _match_options(kp1: Keypoints, kp2: Keypoints, ratio: float, expected: Expected | None,
+                   window: float | None, lone: str, max_distance: float | None, chunk: int,
+                   duplicate_px: float) -> tuple[float, float | None, float | None, int, float]:
+    """:func:`match`'s checks: ``(ratio, window, max_distance, chunk, duplicate_px)`` validated."""
     ratio = check_positive(ratio, "ratio")
     if ratio > 1:
         raise ValueError(f"ratio must be in (0, 1], got {ratio}")
@@ -1028,47 +1057,66 @@ def match(
     for name, kp in (("kp1", kp1), ("kp2", kp2)):
         if not isinstance(kp, Keypoints):
             raise ValueError(f"{name} must be a Keypoints, got {type(kp).__name__}")
-    n1, n2 = len(kp1), len(kp2)
-    if n1 == 0 or n2 == 0:
-        return Matches.empty((n1, n2))
+    if len(kp1) and len(kp2):
+        if kp1.descriptors.shape[1] != kp2.descriptors.shape[1]:
+            raise ValueError(f"kp1 and kp2 descriptors must have the same length, got "
+                             f"{kp1.descriptors.shape[1]} and {kp2.descriptors.shape[1]}")
+        duplicate_px = check_positive(duplicate_px, "duplicate_px", allow_zero=True)
+    return ratio, window, max_distance, chunk, duplicate_px
 
-    if kp1.descriptors.shape[1] != kp2.descriptors.shape[1]:
-        raise ValueError(f"kp1 and kp2 descriptors must have the same length, got "
-                         f"{kp1.descriptors.shape[1]} and {kp2.descriptors.shape[1]}")
-    duplicate_px = check_positive(duplicate_px, "duplicate_px", allow_zero=True)
+
+def _match_by_channel(kp1: Keypoints, kp2: Keypoints, duplicate_px: float, **kw: Any) -> Matches:
+    """:func:`match` of keypoints from several images per frame (``Keypoints.channel``).
+
+    Each channel is matched on its own (a keypoint of one image never matches another's),
+    then a later channel's match that repeats an earlier one within ``duplicate_px`` is dropped.
+    """
     ch1, ch2 = kp1.channel, kp2.channel
-    if ch1.any() or ch2.any():
-        # Several images per frame: match each channel on its own (a keypoint of one image
-        # never matches another's), then drop correspondences found twice.
-        kw = dict(ratio=ratio, mutual=mutual, expected=expected, window=window, lone=lone,
-                  max_distance=max_distance, chunk=chunk)
-        parts = []
-        for c in np.union1d(ch1, ch2):
-            i1, i2 = np.flatnonzero(ch1 == c), np.flatnonzero(ch2 == c)
-            sub = match(kp1.take(i1), kp2.take(i2), **kw)
-            parts.append((np.full(len(sub), c, np.int8), i1[sub.pairs[:, 0]], i2[sub.pairs[:, 1]], sub))
-        chan = np.concatenate([p[0] for p in parts])
-        out = Matches(np.stack([np.concatenate([p[1] for p in parts]),
-                                np.concatenate([p[2] for p in parts])], axis=1).astype(np.int64),
-                      np.concatenate([p[3].distances for p in parts]),
-                      np.concatenate([p[3].xy1 for p in parts]), np.concatenate([p[3].xy2 for p in parts]),
-                      (n1, n2))
-        return out.subset(~_repeated(out, chan, duplicate_px)) if duplicate_px > 0 else out
-    d1 = kp1.descriptors.astype(np.float32, copy=False)
-    d2 = kp2.descriptors.astype(np.float32, copy=False)
-    sq2 = np.einsum("ij,ij->i", d2, d2)
-    pred = None
-    if window is not None:
-        with np.errstate(over="ignore", invalid="ignore"):
-            pred = _predict(expected, kp1.xy).astype(np.float32)
-    xy2 = kp2.xy.astype(np.float32)
+    parts = []
+    for c in np.union1d(ch1, ch2):
+        i1, i2 = np.flatnonzero(ch1 == c), np.flatnonzero(ch2 == c)
+        sub = match(kp1.take(i1), kp2.take(i2), **kw)  # one channel each: no recursion
+        parts.append((np.full(len(sub), c, np.int8), i1[sub.pairs[:, 0]], i2[sub.pairs[:, 1]], sub))
+    chan = np.concatenate([p[0] for p in parts])
+    out = Matches(np.stack([np.concatenate([p[1] for p in parts]),
+                            np.concatenate([p[2] for p in parts])], axis=1).astype(np.int64),
+                  np.concatenate([p[3].distances for p in parts]),
+                  np.concatenate([p[3].xy1 for p in parts]), np.concatenate([p[3].xy2 for p in parts]),
+                  (len(kp1), len(kp2)))
+    return out.subset(~_repeated(out, chan, duplicate_px)) if duplicate_px > 0 else out
 
+
+def _nearest_two(d1: np.ndarray, d2: np.ndarray, pred: np.ndarray | None, xy2: np.ndarray,
+                 window: float | None, lone: str, mutual: bool, chunk: int):
+    """Nearest and second-nearest candidate of every descriptor of image 1, by chunks of rows.
+
+    Parameters
+    ----------
+    d1, d2 : (N1, D), (N2, D) float32
+        Descriptors of image 1 and image 2.
+    pred : (N1, 2) float32 or None
+        Predicted position in image 2 of each keypoint of image 1 (None: no window).
+    xy2 : (N2, 2) float32
+        Keypoint positions of image 2.
+    window, lone, mutual, chunk
+        As for :func:`match`.
+
+    Returns
+    -------
+    best_j : (N1,) int64
+        Nearest candidate.
+    best_d, second_d : (N1,) float64
+        Its distance (inf where ``lone`` rejects a lone candidate) and the second distance.
+    col_best_i : (N2,) int64
+        With ``mutual``, the nearest row of every column (-1 where none; else all -1).
+    """
+    n1, n2 = len(d1), len(d2)
+    sq2 = np.einsum("ij,ij->i", d2, d2)
     best_j = np.empty(n1, np.int64)
     best_d = np.empty(n1, np.float64)
     second_d = np.empty(n1, np.float64)
     col_best_i = np.full(n2, -1, np.int64)
     col_best_d = np.full(n2, np.inf)
-    rows = np.arange(n1)
     for s in range(0, n1, chunk):
         e = min(s + chunk, n1)
         a = d1[s:e]
@@ -1099,22 +1147,23 @@ def match(
             better = cd < col_best_d
             col_best_d[better] = cd[better]
             col_best_i[better] = ci[better] + s
+    return best_j, best_d, second_d, col_best_i if mutual else None
 
+
+def _ratio_accepted(best_j: np.ndarray, best_d: np.ndarray, second_d: np.ndarray,
+                    col_best_i: np.ndarray | None, ratio: float,
+                    max_distance: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``i`` and columns ``j`` of the matches that pass the ratio test (and the
+    distance cap and, when ``col_best_i`` is given, the cross check)."""
+    rows = np.arange(len(best_j))
     ok = np.isfinite(best_d)
     with np.errstate(invalid="ignore"):
         ok &= ~(best_d >= ratio * second_d)  # an infinite second distance passes (lone="accept")
     if max_distance is not None:
         ok &= best_d <= max_distance
-    if mutual:
+    if col_best_i is not None:
         ok &= col_best_i[best_j] == rows
-    i = rows[ok]
-    j = best_j[ok]
-    if i.size == 0:
-        return Matches.empty((n1, n2))
-    # Report exact distances (the expansion above loses a little precision).
-    exact = np.linalg.norm(d1[i].astype(np.float64) - d2[j].astype(np.float64), axis=1)
-    return Matches(np.stack([i, j], axis=1).astype(np.int64), exact.astype(np.float32),
-                   kp1.xy[i].astype(np.float32), kp2.xy[j].astype(np.float32), (n1, n2))
+    return rows[ok], best_j[ok]
 
 
 def _repeated(m: Matches, channel: np.ndarray, radius: float) -> np.ndarray:
