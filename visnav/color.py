@@ -483,45 +483,57 @@ def calibrate_angle(
     n_bootstrap = check_int(n_bootstrap, "n_bootstrap", minimum=0)
     if method not in ("entropy", "shadow"):
         raise ValueError(f"method must be 'entropy' or 'shadow', got {method!r}")
+    chi = _chromaticity_sample(images_or_pixels, max_pixels, rng)
+    if method == "shadow":
+        if shadow_pixels is None:
+            raise ValueError("method='shadow' needs shadow_pixels: the same surfaces in shadow")
+        return _calibrate_shadow(chi, _chromaticity_sample(shadow_pixels, max_pixels, rng), n_bootstrap, rng)
+    step = float(step_deg)
+    if not (0 < step <= 45):
+        raise ValueError(f"step_deg must be in (0, 45], got {step_deg!r}")
+    return _calibrate_entropy(chi, np.arange(0.0, 180.0, step), n_bootstrap, rng)
+
+
+def _chromaticity_sample(images_or_pixels, max_pixels: int, rng: np.random.Generator) -> np.ndarray:
+    """(N, 2) float64 ``(ln R/G, ln B/G)`` of at most ``max_pixels`` pixels drawn without
+    replacement (all of them when there are fewer)."""
     px = _as_pixels(images_or_pixels)
     if px.shape[0] > max_pixels:
         px = px[rng.choice(px.shape[0], max_pixels, replace=False)]
     lp = np.log(px)
-    chi = np.stack([lp[:, 0] - lp[:, 1], lp[:, 2] - lp[:, 1]], axis=1).astype(np.float64)
+    return np.stack([lp[:, 0] - lp[:, 1], lp[:, 2] - lp[:, 1]], axis=1).astype(np.float64)
 
-    if method == "shadow":
-        if shadow_pixels is None:
-            raise ValueError("method='shadow' needs shadow_pixels: the same surfaces in shadow")
-        sp = _as_pixels(shadow_pixels)
-        if sp.shape[0] > max_pixels:
-            sp = sp[rng.choice(sp.shape[0], max_pixels, replace=False)]
-        ls = np.log(sp)
-        chi_s = np.stack([ls[:, 0] - ls[:, 1], ls[:, 2] - ls[:, 1]], axis=1).astype(np.float64)
 
-        def estimate(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-            d = b.mean(axis=0) - a.mean(axis=0)
-            length = float(np.hypot(*d))
-            if length < 1e-9:
-                raise ValueError("lit and shadow pixels have the same mean log-chromaticity; "
-                                 "no illuminant direction can be found")
-            # The invariant direction is orthogonal to the illuminant shift d.
-            theta = math.degrees(math.atan2(d[0], -d[1])) % 180.0
-            spread = float(np.hypot(*(a.std(axis=0) / math.sqrt(len(a)) + b.std(axis=0) / math.sqrt(len(b)))))
-            return theta, max(0.0, 1.0 - spread / length)
+def _shadow_angle(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Invariant angle (degrees) orthogonal to the mean shift from lit ``a`` to shadowed
+    ``b`` chromaticities, and the confidence ``1 - spread / shift`` (floored at 0)."""
+    d = b.mean(axis=0) - a.mean(axis=0)
+    length = float(np.hypot(*d))
+    if length < 1e-9:
+        raise ValueError("lit and shadow pixels have the same mean log-chromaticity; "
+                         "no illuminant direction can be found")
+    # The invariant direction is orthogonal to the illuminant shift d.
+    theta = math.degrees(math.atan2(d[0], -d[1])) % 180.0
+    spread = float(np.hypot(*(a.std(axis=0) / math.sqrt(len(a)) + b.std(axis=0) / math.sqrt(len(b)))))
+    return theta, max(0.0, 1.0 - spread / length)
 
-        theta, conf = estimate(chi, chi_s)
-        boots = []
-        for _ in range(n_bootstrap):
-            ia = rng.integers(0, len(chi), len(chi))
-            # Equal-length sets are taken as pairs (pixel i lit and in shadow): resample pairs.
-            ib = ia if len(chi_s) == len(chi) else rng.integers(0, len(chi_s), len(chi_s))
-            boots.append(estimate(chi[ia], chi_s[ib])[0])
-        return AngleEstimate(theta, _circular_std_deg(boots, theta), conf, "shadow")
 
-    step = float(step_deg)
-    if not (0 < step <= 45):
-        raise ValueError(f"step_deg must be in (0, 45], got {step_deg!r}")
-    angles = np.arange(0.0, 180.0, step)
+def _calibrate_shadow(chi: np.ndarray, chi_s: np.ndarray, n_bootstrap: int,
+                      rng: np.random.Generator) -> AngleEstimate:
+    """:func:`calibrate_angle` by ``method="shadow"``, with its bootstrap spread."""
+    theta, conf = _shadow_angle(chi, chi_s)
+    boots = []
+    for _ in range(n_bootstrap):
+        ia = rng.integers(0, len(chi), len(chi))
+        # Equal-length sets are taken as pairs (pixel i lit and in shadow): resample pairs.
+        ib = ia if len(chi_s) == len(chi) else rng.integers(0, len(chi_s), len(chi_s))
+        boots.append(_shadow_angle(chi[ia], chi_s[ib])[0])
+    return AngleEstimate(theta, _circular_std_deg(boots, theta), conf, "shadow")
+
+
+def _calibrate_entropy(chi: np.ndarray, angles: np.ndarray, n_bootstrap: int,
+                       rng: np.random.Generator) -> AngleEstimate:
+    """:func:`calibrate_angle` by ``method="entropy"`` over ``angles``, with its bootstrap spread."""
 
     def best(c: np.ndarray) -> tuple[float, np.ndarray]:
         h = _entropy_curve(c, angles)

@@ -468,6 +468,22 @@ def fit_homography(src: Any, dst: Any, method: Literal["lsq", "ransac"] = "lsq",
     if not (0.0 < conf < 1.0):
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
 
+    H, done = _ransac_search(s, d, thr, max_iters, batch, conf, rng)
+    H, inl = _refit_on_inliers(H, s, d, thr)
+    err = _transfer_error(H, s, d)
+    rms = float(np.sqrt(np.mean(err[inl] ** 2))) if inl.any() else float("inf")
+    return HomographyFit(H=H, inliers=inl, rms=rms, iterations=done)
+
+
+def _ransac_search(s: np.ndarray, d: np.ndarray, thr: float, max_iters: int, batch: int, conf: float,
+                   rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    """RANSAC over minimal 4-point samples in batches: the best homography and the samples drawn.
+
+    The best sample has the most inliers (transfer error below ``thr``), ties broken by
+    the truncated squared error (MSAC-style); the number of samples needed for
+    confidence ``conf`` is updated from the best inlier ratio.
+    """
+    n = len(s)
     best_count, best_H, best_score = -1, None, np.inf
     needed, done = max_iters, 0
     while done < min(needed, max_iters):
@@ -490,7 +506,11 @@ def fit_homography(src: Any, dst: Any, method: Literal["lsq", "ransac"] = "lsq",
                 needed = int(math.ceil(math.log(1 - conf) / math.log(max(1 - ratio ** 4, 1e-12))))
         done += k
     assert best_H is not None
-    H = best_H
+    return best_H, done
+
+
+def _refit_on_inliers(H: np.ndarray, s: np.ndarray, d: np.ndarray, thr: float) -> tuple[np.ndarray, np.ndarray]:
+    """Refit ``H`` by DLT on its inliers (up to twice, while the inlier set does not shrink)."""
     inl = _transfer_error(H, s, d) < thr
     for _ in range(2):
         if inl.sum() < 4:
@@ -500,9 +520,7 @@ def fit_homography(src: Any, dst: Any, method: Literal["lsq", "ransac"] = "lsq",
         if inl_ref.sum() < inl.sum():
             break
         H, inl = H_ref, inl_ref
-    err = _transfer_error(H, s, d)
-    rms = float(np.sqrt(np.mean(err[inl] ** 2))) if inl.any() else float("inf")
-    return HomographyFit(H=H, inliers=inl, rms=rms, iterations=done)
+    return H, inl
 
 
 # --------------------------------------------------------------------------- top-down

@@ -613,10 +613,7 @@ def write_bag(path: str | os.PathLike, frames: Iterable[np.ndarray], *, fps: flo
     kind = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
     ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
     tmp = target.with_name(f".{target.name}.partial")
-    if tmp.exists():
-        import shutil
-
-        shutil.rmtree(tmp) if tmp.is_dir() else tmp.unlink()
+    _remove_partial(tmp)
 
     def header(i: int):
         ns = int(round((start_s + i / fps) * 1e9))
@@ -642,14 +639,7 @@ def write_bag(path: str | os.PathLike, frames: Iterable[np.ndarray], *, fps: flo
             for rgb in frames:
                 check_rgb(rgb, f"frame {n}")
                 h, ns = header(n)
-                rows, cols = rgb.shape[:2]
-                if compressed:
-                    ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-                    msg = T[kind](header=h, format="rgb8; png compressed bgr8", data=buf.ravel())
-                else:
-                    msg = T[kind](header=h, height=rows, width=cols, encoding="rgb8", is_bigendian=0,
-                                  step=cols * 3, data=np.ascontiguousarray(rgb, dtype=np.uint8).ravel())
-                w.write(conn, ns, ser(msg, kind))
+                w.write(conn, ns, ser(_image_msg(T[kind], h, rgb, compressed), kind))
                 if info is not None:
                     w.write(info, ns, ser(_camera_info_msg(T, h, intrinsics, ros1), _INFO_TYPE))
                 n += 1
@@ -657,11 +647,26 @@ def write_bag(path: str | os.PathLike, frames: Iterable[np.ndarray], *, fps: flo
             raise ValueError("frames must hold at least one frame, got none")
         os.replace(tmp, target)
     finally:
-        if tmp.exists():
-            import shutil
-
-            shutil.rmtree(tmp) if tmp.is_dir() else tmp.unlink()
+        _remove_partial(tmp)
     return target
+
+
+def _remove_partial(tmp: Path) -> None:
+    """Remove a half-written bag (a ROS 2 bag is a folder, a ROS 1 bag a file), if any."""
+    if tmp.exists():
+        import shutil
+
+        shutil.rmtree(tmp) if tmp.is_dir() else tmp.unlink()
+
+
+def _image_msg(msg_type, header, rgb: np.ndarray, compressed: bool):
+    """A ``sensor_msgs`` Image (raw rgb8) or CompressedImage (PNG) message of one frame."""
+    if compressed:
+        ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        return msg_type(header=header, format="rgb8; png compressed bgr8", data=buf.ravel())
+    rows, cols = rgb.shape[:2]
+    return msg_type(header=header, height=rows, width=cols, encoding="rgb8", is_bigendian=0,
+                    step=cols * 3, data=np.ascontiguousarray(rgb, dtype=np.uint8).ravel())
 
 
 def _camera_info_msg(T, header, cam, ros1: bool):

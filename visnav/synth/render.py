@@ -488,42 +488,9 @@ def render_frame(world: World, pose: Any, camera: Camera | None = None,
     inside = ground & (ri >= 0) & (ri < rows) & (ci >= 0) & (ci < cols)
     ri, ci = ri[inside], ci[inside]
 
-    # Trilinear mip-mapped sampling of the radiance pyramid, each level only over the
-    # band of rows whose footprint needs it.
-    lin = np.zeros(camera.shape + (3,), np.float32)
-    border = tuple(float(v) for v in prep["mean"])
-    for lv, (a, b, w) in plan["levels"].items():
-        f = 2.0 ** lv
-        mx = ((c[a:b] + 0.5) / f - 0.5).astype(np.float32)
-        my = ((r[a:b] + 0.5) / f - 0.5).astype(np.float32)
-        samp = cv2.remap(prep["pyramid"][lv], mx, my, cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=border)
-        lin[a:b] += w * samp
-
-    # Sub-cell detail: a periodic fine albedo texture in world coordinates, faded out
-    # where the pixel footprint grows past the world's cell size (the pyramid then
-    # carries the texture).
-    a, b, wd = plan["detail"]
-    if b > a:
-        tile = _detail_tile(world.seed)
-        n = tile.shape[0]
-        XY = transform_points_unchecked(pose, np.stack([rays["x"][a:b], rays["y"][a:b]], axis=-1))
-        X, Y = XY[..., 0], XY[..., 1]
-        dx = np.mod(-Y / _DETAIL_TEXEL_M, n).astype(np.float32)
-        dy = np.mod(-X / _DETAIL_TEXEL_M, n).astype(np.float32)
-        det = cv2.remap(tile, dx, dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-        amp = np.zeros(camera.shape, np.float32)
-        amp[inside] = prep["detail_amp"][world.material[ri, ci]]
-        lin[a:b] *= np.exp(wd[..., 0] * amp[a:b] * det)[..., None]
-
-    # Sky: the sky illuminant's colour, brighter toward the horizon (clear / hazy) or
-    # toward the zenith (overcast, CIE overcast sky 1 + 2 sin(elevation)); distant
-    # ground fades into the horizon sky (haze).
-    t, air_term, sky_img = _sky_terms(camera, lighting, sensor.key, prep["sky"])
-    lin *= t
-    lin += air_term
-    np.copyto(lin, sky_img, where=~plan["ground3"])
-    _draw_treeline(lin, rays, camera, pose, world.seed, prep["trees"])
+    lin = _sample_pyramid(prep, plan, r, c, camera.shape)
+    _add_detail(lin, plan, prep, world, pose, rays, inside, ri, ci)
+    _add_sky(lin, plan, prep, camera, lighting, sensor, rays, pose, world.seed)
 
     path_mask = np.zeros(camera.shape, bool)
     path_mask[inside] = world.path[ri, ci]
@@ -536,6 +503,54 @@ def render_frame(world: World, pose: Any, camera: Camera | None = None,
                  shadow_mask=shadow_mask, ground_mask=ground.copy(), pose=pose, start_pose=start,
                  homography=rays["H"].copy(), camera=camera, lighting=lighting, sensor=sensor.name,
                  exposure=k, wb_gains=gains, world=world)
+
+
+def _sample_pyramid(prep: dict, plan: dict, r: np.ndarray, c: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W, 3) float32 linear radiance: trilinear mip-mapped sampling of the radiance
+    pyramid at world cells ``(r, c)``, each level only over the band of rows whose
+    footprint needs it."""
+    lin = np.zeros(shape + (3,), np.float32)
+    border = tuple(float(v) for v in prep["mean"])
+    for lv, (a, b, w) in plan["levels"].items():
+        f = 2.0 ** lv
+        mx = ((c[a:b] + 0.5) / f - 0.5).astype(np.float32)
+        my = ((r[a:b] + 0.5) / f - 0.5).astype(np.float32)
+        samp = cv2.remap(prep["pyramid"][lv], mx, my, cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=border)
+        lin[a:b] += w * samp
+    return lin
+
+
+def _add_detail(lin: np.ndarray, plan: dict, prep: dict, world: World, pose: np.ndarray, rays: dict,
+                inside: np.ndarray, ri: np.ndarray, ci: np.ndarray) -> None:
+    """Sub-cell detail, in place: a periodic fine albedo texture in world coordinates,
+    faded out where the pixel footprint grows past the world's cell size (the pyramid
+    then carries the texture)."""
+    a, b, wd = plan["detail"]
+    if b <= a:
+        return
+    tile = _detail_tile(world.seed)
+    n = tile.shape[0]
+    XY = transform_points_unchecked(pose, np.stack([rays["x"][a:b], rays["y"][a:b]], axis=-1))
+    X, Y = XY[..., 0], XY[..., 1]
+    dx = np.mod(-Y / _DETAIL_TEXEL_M, n).astype(np.float32)
+    dy = np.mod(-X / _DETAIL_TEXEL_M, n).astype(np.float32)
+    det = cv2.remap(tile, dx, dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    amp = np.zeros(lin.shape[:2], np.float32)
+    amp[inside] = prep["detail_amp"][world.material[ri, ci]]
+    lin[a:b] *= np.exp(wd[..., 0] * amp[a:b] * det)[..., None]
+
+
+def _add_sky(lin: np.ndarray, plan: dict, prep: dict, camera: Camera, lighting: Lighting, sensor: Sensor,
+             rays: dict, pose: np.ndarray, seed: int) -> None:
+    """Sky and haze, in place: the sky illuminant's colour, brighter toward the horizon
+    (clear / hazy) or toward the zenith (overcast, CIE overcast sky 1 + 2 sin(elevation));
+    distant ground fades into the horizon sky; then the treeline."""
+    t, air_term, sky_img = _sky_terms(camera, lighting, sensor.key, prep["sky"])
+    lin *= t
+    lin += air_term
+    np.copyto(lin, sky_img, where=~plan["ground3"])
+    _draw_treeline(lin, rays, camera, pose, seed, prep["trees"])
 
 
 _SRGB_LUT = np.round(linear_to_srgb(np.arange(65536) / 65535.0) * 255.0).astype(np.uint8)
