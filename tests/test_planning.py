@@ -184,6 +184,34 @@ def test_astar_and_dstar_match_dijkstra(seed):
     assert a.reached == math.isfinite(want)
 
 
+def test_astar_searches_from_the_narrow_end_and_stays_optimal():
+    # A wide open bottom and a narrow corridor to the goal: the search runs from the goal.
+    cost = np.full((60, 80), np.inf)
+    cost[30:, :] = 1.0
+    cost[:31, 38:42] = 1.0
+    cost[40:45, 10:70] = 3.0
+    start, goal = (59, 40), (0, 40)
+    grid = P.Grid(cost)
+    assert P._search_from_goal(grid, start, goal) and not P._search_from_goal(grid, goal, start)
+    there, back = P.astar(grid, start, goal), P.astar(grid, goal, start)
+    want = oracle_cost(cost, start, goal)
+    assert same_cost(there.cost, want) and same_cost(back.cost, want)
+    check_result(grid, there, start, goal)
+    check_result(grid, back, goal, start)
+
+
+def test_astar_on_a_large_maze_matches_dijkstra():
+    # Two walls make the search front large, so the open list and stack must grow.
+    from visnav.benchmarks.planning import two_walls
+
+    cost, start, goal = two_walls(150)
+    cost[75:, 30] = np.inf
+    res = P.astar(P.Grid(cost), start, goal)
+    assert same_cost(res.cost, oracle_cost(cost, start, goal))
+    check_result(P.Grid(cost), res, start, goal)
+    assert res.expanded > 5000
+
+
 @settings(max_examples=60, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
 @given(

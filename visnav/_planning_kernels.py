@@ -8,13 +8,13 @@ cost when they need it, from the neighbour table below and the module convention
 cell or diagonally past a blocked corner. The heuristic (octile distance times the
 least cell cost) is also computed on demand, so per-cell state is a few flat arrays:
 
-- A*: g (float64), heap position (int32), parent direction (uint8): 13 bytes per cell
-  beside the padded costs (8 bytes);
+- A*: g (float64) and one byte (parent direction, closed flag): 9 bytes per cell
+  beside the padded costs (8 bytes), with a heap of open entries (lazy deletion);
 - D* Lite: g and rhs (float64), heap position (int32): 20 bytes per cell beside the
   padded costs.
 
-The open list is an indexed binary heap (decrease-key, no stale entries) over the open
-cells only, with keys compared lexicographically.
+D* Lite's open list is an indexed binary heap (decrease-key, no stale entries; it must
+remove cells) over the open cells only, with keys compared lexicographically.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ __all__ = [
     "step_cost",
     "octile",
     "grow",
+    "CLOSED",
     "astar",
     "dstar_update_vertex",
     "dstar_compute",
@@ -167,53 +168,147 @@ def _dequeue(hv, k1, k2, pos, size, v):  # pragma: no cover - compiled
 # ----------------------------------------------------------------- A*
 
 
+#: Flag bit of A*'s per-cell byte: the cell has been expanded (the low 3 bits hold the
+#: direction of the step that reached it).
+CLOSED = 16
+
+
+@njit(cache=True, inline="always")
+def _before(fa, ha, fb, hb):  # pragma: no cover - compiled
+    return fa < fb or (fa == fb and ha < hb)
+
+
 @njit(cache=True)
-def astar(pc, wp, s, t, hscale):  # pragma: no cover - compiled
-    """A* from flat index s to t. Returns (cost, expanded, path as flat indices from s)."""
-    n = pc.size
-    g = np.full(n, INF)
-    pos = np.full(n, -1, np.int32)  # -1: never queued; -2: closed; else heap position
-    parent = np.zeros(n, np.uint8)
+def _astar_run(pc, wp, t, hscale, g, par, hf, hh, hv, size, st, ns, expanded):  # pragma: no cover - compiled
+    """The loop of :func:`astar`; returns (full, size, ns, expanded), full when an array needs room."""
     tr, tc = t // wp, t % wp
-    cap = 1024
-    hv = np.empty(cap, np.int64)
-    k1 = np.empty(cap, np.float64)
-    k2 = np.empty(cap, np.float64)
-    g[s] = 0.0
-    hs = octile(s, tr, tc, wp, hscale)
-    hv[0], k1[0], k2[0] = s, hs, hs
-    pos[s] = 0
-    size = 1
-    expanded = 0
-    while size > 0:
-        i = hv[0]
-        size -= 1
-        if size > 0:
-            _swap(hv, k1, k2, pos, 0, size)
-            _sift_down(hv, k1, k2, pos, 0, size)
-        pos[i] = -2
+    c1 = SQRT2 - 1.0
+    cap, scap = hf.size - 8, st.size - 8
+    while ns > 0 or size > 0:
+        if size > cap or ns > scap:
+            return True, size, ns, expanded
+        if ns > 0:
+            ns -= 1
+            i = st[ns]
+        else:
+            i = hv[0]
+            size -= 1
+            if size > 0:  # pop: sift the last entry down from the hole at the root
+                lf = hf[size]
+                lh = hh[size]
+                lv = hv[size]
+                p = 0
+                while True:
+                    a = 2 * p + 1
+                    if a >= size:
+                        break
+                    b = a + 1
+                    if b < size and _before(hf[b], hh[b], hf[a], hh[a]):
+                        a = b
+                    if not _before(hf[a], hh[a], lf, lh):
+                        break
+                    hf[p] = hf[a]
+                    hh[p] = hh[a]
+                    hv[p] = hv[a]
+                    p = a
+                hf[p] = lf
+                hh[p] = lh
+                hv[p] = lv
+        if par[i] & CLOSED:
+            continue  # an older entry of a cell already expanded
+        par[i] |= CLOSED
         expanded += 1
         if i == t:
             break
-        gi = g[i]
+        gi, ci = g[i], pc[i]
+        r = i // wp
+        c = i - r * wp
+        ar, ac = abs(r - tr), abs(c - tc)
+        fi = gi + hscale * (ar + c1 * ac if ar >= ac else ac + c1 * ar)
         for k in range(8):
-            w = step_cost(pc, i, k, wp)
-            if w == INF:
+            dr, dc = DROW[k], DCOL[k]
+            j = i + dr * wp + dc
+            cj = pc[j]
+            if cj == INF or (k >= 4 and (pc[i + dr * wp] == INF or pc[i + dc] == INF)):
                 continue
-            j = i + DROW[k] * wp + DCOL[k]
-            ng = gi + w
+            ng = gi + (ci + cj) * HALF_LENGTH[k]
             if ng < g[j]:  # never true for a closed cell (consistent heuristic); else it reopens
                 g[j] = ng
-                parent[j] = k
-                hj = octile(j, tr, tc, wp, hscale)
-                # ties in f go to the smaller h (deeper cells)
-                hv, k1, k2, size = _queue(hv, k1, k2, pos, size, j, ng + hj, hj)
-    if pos[t] != -2:
+                par[j] = k
+                ar, ac = abs(r + dr - tr), abs(c + dc - tc)
+                hj = hscale * (ar + c1 * ac if ar >= ac else ac + c1 * ar)
+                fj = ng + hj
+                if fj <= fi:
+                    st[ns] = j
+                    ns += 1
+                    continue
+                p = size  # push: sift up from a hole at the end
+                size += 1
+                while p > 0:
+                    q = (p - 1) >> 1
+                    if not _before(fj, hj, hf[q], hh[q]):
+                        break
+                    hf[p] = hf[q]
+                    hh[p] = hh[q]
+                    hv[p] = hv[q]
+                    p = q
+                hf[p] = fj
+                hh[p] = hj
+                hv[p] = j
+    return False, size, ns, expanded
+
+
+@njit(cache=True)
+def astar(pc, wp, s, t, hscale):  # pragma: no cover - compiled
+    """A* from flat index s to t. Returns (cost, expanded, path as flat indices from s).
+
+    The open list is a binary heap of (f, h, cell) entries with lazy deletion: a cell
+    whose g improves is pushed again and its older entry is skipped when it surfaces
+    (the cell is closed by then). Ties in f go to the smaller h (the deeper cell).
+    A neighbour whose f is no more than that of the cell being expanded is itself a
+    least-f cell (the heuristic is consistent, so f never falls along a step), so it
+    goes on a stack that is expanded before the heap is touched again: on uniform
+    ground, where f stays level along the way to the goal, many cells never enter the
+    heap. Per-cell state: g (float64) and one byte (parent step | CLOSED).
+    """
+    n = pc.size
+    g = np.full(n, INF)
+    par = np.zeros(n, np.uint8)
+    cap = 1024
+    hf = np.empty(cap, np.float64)
+    hh = np.empty(cap, np.float64)
+    hv = np.empty(cap, np.int64)
+    st = np.empty(cap, np.int64)
+    st[0] = s
+    g[s] = 0.0
+    size, ns, expanded = 0, 1, 0
+    while True:
+        # The search runs in a loop whose arrays are never reassigned (that keeps it
+        # fast); it returns when the heap or the stack may not hold another expansion.
+        full, size, ns, expanded = _astar_run(pc, wp, t, hscale, g, par, hf, hh, hv, size, st, ns, expanded)
+        if not full:
+            break
+        if size + 8 > hf.size:
+            cap = 2 * hf.size
+            nf = np.empty(cap, np.float64)
+            nf[:size] = hf[:size]
+            hf = nf
+            nh = np.empty(cap, np.float64)
+            nh[:size] = hh[:size]
+            hh = nh
+            nv = np.empty(cap, np.int64)
+            nv[:size] = hv[:size]
+            hv = nv
+        if ns + 8 > st.size:
+            nst = np.empty(2 * st.size, np.int64)
+            nst[:ns] = st[:ns]
+            st = nst
+    if not par[t] & CLOSED:
         return INF, expanded, np.empty(0, np.int64)
     m = 1
     j = t
     while j != s:
-        k = parent[j]
+        k = par[j] & 7
         j -= DROW[k] * wp + DCOL[k]
         m += 1
     path = np.empty(m, np.int64)
@@ -221,7 +316,7 @@ def astar(pc, wp, s, t, hscale):  # pragma: no cover - compiled
     for q in range(m - 1, -1, -1):
         path[q] = j
         if q:
-            k = parent[j]
+            k = par[j] & 7
             j -= DROW[k] * wp + DCOL[k]
     return g[t], expanded, path
 

@@ -22,6 +22,7 @@ __all__ = [
     "Case",
     "rss_mb",
     "time_call",
+    "time_call_cpu",
     "run_cases",
     "collect",
     "single_thread",
@@ -89,6 +90,17 @@ def time_call(func: Callable[[], Any], repeats: int = 7, number: int | None = No
     ``number`` calls are timed together in each of ``repeats`` runs; by default
     ``number`` is chosen so one run lasts about 20 ms (1 without a warm-up call).
     """
+    return time_call_cpu(func, repeats, number, warmup)[0]
+
+
+def time_call_cpu(func: Callable[[], Any], repeats: int = 7, number: int | None = None,
+                  warmup: bool = True) -> tuple[float, float]:
+    """Median wall time and median CPU time (this process) of one call, in milliseconds.
+
+    As :func:`time_call`; the CPU time is what other processes on a shared machine do
+    not inflate (it counts every thread of this process, so it can exceed the wall time
+    of a multi-threaded call).
+    """
     if warmup:
         func()  # warm-up: caches, lazy imports, JIT-free first-call costs
     if number is None and not warmup:
@@ -98,13 +110,14 @@ def time_call(func: Callable[[], Any], repeats: int = 7, number: int | None = No
         func()
         one = max(time.perf_counter() - t0, 1e-7)
         number = int(min(max(1, 0.02 / one), 10_000))
-    runs = []
+    runs, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(number):
             func()
+        cpu.append((time.process_time() - c0) / number)
         runs.append((time.perf_counter() - t0) / number)
-    return float(np.median(runs) * 1e3)
+    return float(np.median(runs) * 1e3), float(np.median(cpu) * 1e3)
 
 
 def run_cases(cases: list[Case], repeats: int = 7, progress: Callable[[str], None] | None = None):
@@ -116,8 +129,9 @@ def run_cases(cases: list[Case], repeats: int = 7, progress: Callable[[str], Non
         if progress:
             progress(f"{case.group}/{case.name}")
         reps, warm = (repeats, True) if case.repeats is None else (case.repeats, False)
-        ms = time_call(case.func, repeats=reps, warmup=warm)
-        base_ms = time_call(case.baseline, repeats=reps, warmup=warm) if case.baseline else None
+        ms, cpu_ms = time_call_cpu(case.func, repeats=reps, warmup=warm)
+        base_ms, base_cpu = (time_call_cpu(case.baseline, repeats=reps, warmup=warm) if case.baseline
+                             else (None, None))
         speedup = (base_ms / ms) if base_ms else None
         ok = True
         if case.target_ms is not None and ms > case.target_ms:
@@ -137,6 +151,8 @@ def run_cases(cases: list[Case], repeats: int = 7, progress: Callable[[str], Non
                 "baseline": case.baseline_name or None,
                 "baseline_ms": None if base_ms is None else round(base_ms, 4),
                 "speedup": None if speedup is None else round(speedup, 2),
+                "cpu_ms": round(cpu_ms, 4),
+                "cpu_speedup": round(base_cpu / cpu_ms, 2) if base_cpu and cpu_ms > 0 else None,
                 "target_ms": case.target_ms,
                 "target_speedup": case.target_speedup,
                 "meets_target": ok if has_target else None,

@@ -101,8 +101,9 @@ INF = math.inf
 MAX_COST_FACTOR = 1e6
 
 #: Bytes of search state :func:`astar` keeps per grid cell beside the grid's padded
-#: costs: g (float64), heap position (int32), parent step (uint8).
-ASTAR_BYTES_PER_CELL = 8 + 4 + 1
+#: costs: g (float64) and one byte (parent step and a closed flag). The open list (a
+#: heap of the search front, lazy deletion) grows with the front, not the grid.
+ASTAR_BYTES_PER_CELL = 8 + 1
 SQRT2 = math.sqrt(2.0)
 
 # The 8 neighbour steps (drow, dcol): 4 straight ones first, then the diagonals.
@@ -134,13 +135,21 @@ class Grid:
         arr = check_gray(self.cost, "cost")
         if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
             raise ValueError(f"cost must hold numbers, got dtype {arr.dtype}")
-        arr = np.array(arr, dtype=np.float64)  # private copy, so it can be made read-only
-        if np.isnan(arr).any():
+        # The private copy is the padded array the searches read (a one-cell blocked
+        # border); ``cost`` is a read-only view of its interior, so a grid holds its
+        # costs once.
+        h, w = arr.shape
+        cp = np.full((h + 2, w + 2), np.inf)
+        inner = cp[1:-1, 1:-1]
+        inner[...] = arr
+        if np.isnan(inner).any():
             raise ValueError("cost must not contain NaN (use inf for blocked cells)")
-        if (arr <= 0).any():
-            raise ValueError(f"cost must be > 0 in every cell (inf = blocked), got minimum {arr.min()!r}")
-        arr.setflags(write=False)
-        object.__setattr__(self, "cost", arr)
+        if (inner <= 0).any():
+            raise ValueError(f"cost must be > 0 in every cell (inf = blocked), got minimum {inner.min()!r}")
+        cp.setflags(write=False)
+        inner.setflags(write=False)
+        object.__setattr__(self, "cost", inner)
+        object.__setattr__(self, "_cp", cp)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -170,7 +179,7 @@ class Grid:
 
     @cached_property
     def _padded(self) -> "_Padded":
-        return _Padded.build(self.cost)
+        return _Padded(self._cp)  # type: ignore[attr-defined]
 
 
 class _Padded:
@@ -183,19 +192,11 @@ class _Padded:
     from i in direction k (inf if forbidden), for the potential-field descent.
     """
 
-    def __init__(self, cost: np.ndarray) -> None:
-        h, w = cost.shape
-        self.wp = w + 2
-        cp = np.full((h + 2, self.wp), np.inf)
-        cp[1:-1, 1:-1] = cost
+    def __init__(self, cp: np.ndarray) -> None:
+        self.wp = cp.shape[1]
         self.offsets = tuple(dr * self.wp + dc for dr, dc in _STEPS)
         self._cp = cp
-        self.cost = cp.ravel()
-        self.cost.setflags(write=False)
-
-    @staticmethod
-    def build(cost: np.ndarray) -> "_Padded":
-        return _Padded(cost)
+        self.cost = cp.reshape(-1)  # a view: the padded array is contiguous and read-only
 
     @cached_property
     def weights(self) -> tuple[memoryview, ...]:
@@ -444,11 +445,16 @@ def astar(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:
     a lower bound of every step's cost (see the module docstring), so it is admissible
     and consistent and the path is optimal. Ties in f are broken toward the smaller
     heuristic (deeper nodes), which on uniform grids avoids expanding whole plateaus.
+    Step costs are symmetric, so the search may run from either end; it starts from the
+    less open one (the less cheap free space around it), which on a camera frame's map
+    is the far, narrow end: the search then avoids flooding the wide ground at the
+    robot's feet. The path is returned from ``start`` either way; among equally cheap
+    paths, the two directions may pick different ones.
     The search is a compiled loop (:mod:`visnav._planning_kernels`) over the 8-step
-    neighbour table, on flat indices of the padded grid, with an indexed binary heap
-    as the open list; step costs and the heuristic are computed as they are needed,
-    so it keeps :data:`ASTAR_BYTES_PER_CELL` (13) bytes per cell (g, heap position,
-    parent direction) beside the grid's padded costs.
+    neighbour table, on flat indices of the padded grid, with a binary heap of the
+    search front as the open list; step costs and the heuristic are computed as they
+    are needed, so it keeps :data:`ASTAR_BYTES_PER_CELL` (9) bytes per cell (g, parent
+    direction and a closed flag) beside the grid's padded costs.
     """
     grid = _check_grid(grid)
     start = _check_cell(start, "start")
@@ -461,10 +467,34 @@ def astar(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:
     from visnav import _planning_kernels as K
 
     pad = grid._padded
-    cost, expanded, path = K.astar(pad.cost, pad.wp, pad.index(start), pad.index(goal), grid.min_cost)
+    s, t = pad.index(start), pad.index(goal)
+    backward = _search_from_goal(grid, start, goal)
+    if backward:
+        s, t = t, s
+    cost, expanded, path = K.astar(pad.cost, pad.wp, s, t, grid.min_cost)
     if not path.size:
         return _failure("unreachable", "astar", int(expanded))
-    return PlanResult(pad.cells(path), float(cost), int(expanded), True, None, "astar")
+    return PlanResult(pad.cells(path[::-1] if backward else path), float(cost), int(expanded), True, None,
+                      "astar")
+
+
+def _openness(grid: Grid, cell: tuple[int, int], radius: int) -> float:
+    """Sum of 1 / cost over the free cells within ``radius`` (Chebyshev) of ``cell``."""
+    r, c = cell
+    window = grid.cost[max(r - radius, 0) : r + radius + 1, max(c - radius, 0) : c + radius + 1]
+    return float(np.reciprocal(window).sum())  # blocked cells add 1 / inf = 0
+
+
+def _search_from_goal(grid: Grid, start: tuple[int, int], goal: tuple[int, int]) -> bool:
+    """Whether A* should search from the goal back to the start (step costs are symmetric,
+    so either way finds an optimal path): from whichever end is the less open, measured
+    as the cheap free space around it (:func:`_openness` within an eighth of their octile
+    distance, 8 to 256 cells). A search that starts in a narrow place stays narrow for
+    longer; one that starts in a wide, cheap place (the bottom of a camera frame, where a
+    path is widest) floods it before the heuristic pulls it on.
+    """
+    radius = int(min(max(8.0, octile_distance(start, goal) / 8.0), 256.0))
+    return _openness(grid, goal, radius) < _openness(grid, start, radius)
 
 
 # --------------------------------------------------------------------------- D* Lite

@@ -17,12 +17,19 @@ Cases, each on the binary grid (``grid_from_mask``) and the pixel-density grid
   ``MCP_Geometric`` from scratch). Target 10 ms. Every call toggles the block (appears,
   then clears), so the time is the mean of both kinds of local change.
 
-Then random grids with 25 % of the cells blocked (:func:`random_grid`), 1000x1000 and
-4000x4000 (one timed run at 4000x4000): A* first plans beside ``MCP_Geometric`` (target
-2x faster), the bytes of search state per cell in the case names, and at 1000x1000 the
-D* Lite first plan and its repairs for a 5x5 block ahead of the robot, half way along
-the path and near the goal (the backward search must redo most of its tree for a change
-near the goal), and after the robot moves 10 cells with no change.
+Then a 200x200 grid with two walls (:func:`two_walls`: the path must wind round both,
+so A* expands most of the grid) and random grids with 25 % of the cells blocked
+(:func:`random_grid`), 1000x1000 and 4000x4000 (one timed run at 4000x4000): A* first
+plans beside ``MCP_Geometric`` (target 2x faster at every size), beside pyastar2d (a
+compiled C++ A*, when installed: it has its own cost convention, a step costs the
+entered cell's weight and diagonals may cut blocked corners, so the case name gives how
+much dearer its path is under ours), the bytes of search state per cell in the case
+names, and at 1000x1000 the D* Lite first plan and its repairs for a 5x5 block ahead of
+the robot, half way along the path and near the goal (the backward search must redo
+most of its tree for a change near the goal), and after the robot moves 10 cells with
+no change. Last, :func:`large_plan` plans on a 5000x5000 random grid in a fresh
+process and reports its CPU seconds and peak memory (target under 1 GB):
+``python -m visnav.benchmarks.planning 5000``.
 """
 
 from __future__ import annotations
@@ -36,6 +43,8 @@ __all__ = [
     "BLOCK_AHEAD",
     "scene",
     "random_grid",
+    "two_walls",
+    "large_plan",
     "cases",
 ]
 
@@ -134,6 +143,75 @@ class _Toggle:
         return self.planner.plan()
 
 
+def _pyastar2d():
+    """The pyastar2d module, or None when it is not installed."""
+    try:
+        import pyastar2d
+    except ImportError:  # pragma: no cover - it is in the test extra
+        return None
+    return pyastar2d
+
+
+def _pyastar(weights: np.ndarray, start, goal) -> np.ndarray:
+    return _pyastar2d().astar_path(weights, start, goal, allow_diagonal=True)
+
+
+def _pyastar_excess(cost: np.ndarray, start, goal) -> str:
+    """How much dearer pyastar2d's path is under the module's convention than A*'s."""
+    path = _pyastar(cost.astype(np.float32), start, goal)
+    grid = planning.Grid(cost)
+    theirs, ours = planning.path_cost(grid, path), planning.astar(grid, start, goal).cost
+    if not np.isfinite(theirs):
+        return "its path cuts a blocked corner"
+    return f"its path {100 * (theirs / ours - 1):.1f} % dearer under our step costs"
+
+
+def two_walls(n: int = 200):
+    """An n x n free grid (cost 1) with two walls the path must wind round: one from the
+    left edge at a third of the height, one from the right edge at two thirds, each
+    leaving a fifth of the width open; start bottom centre, goal top centre."""
+    cost = np.ones((n, n))
+    cost[n // 3, : n - n // 5] = np.inf
+    cost[2 * n // 3, n // 5 :] = np.inf
+    return cost, (n - 1, n // 2), (0, n // 2)
+
+
+def large_plan(n: int = 5000, seed: int = 1) -> dict[str, float]:
+    """A* on an n x n random grid (25 % blocked) in this process: CPU seconds of the plan
+    (grid set-up included) and the process's peak resident memory, MB."""
+    import resource
+    import time
+
+    cost, start, goal = random_grid((n, n), seed=seed)
+    t0 = time.process_time()
+    res = planning.astar(planning.Grid(cost), start, goal)
+    cpu = time.process_time() - t0
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
+    return {"cpu_s": cpu, "peak_rss_mb": peak, "reached": float(res.reached), "expanded": float(res.expanded)}
+
+
+def _large_plan_subprocess(n: int) -> dict[str, float]:
+    """:func:`large_plan` in a fresh interpreter, so its peak memory is its own."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "visnav.benchmarks.planning", str(n)], check=True,
+                         capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+class _Large:
+    """Runs :func:`large_plan` in a subprocess per call; keeps the last figures."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.figures: dict[str, float] = {}
+
+    def __call__(self) -> None:
+        self.figures = _large_plan_subprocess(self.n)
+
+
 def random_grid(shape: tuple[int, int], blocked: float = 0.25, seed: int = 0):
     """A seeded grid with a share of cells blocked at random (cost 1 elsewhere), and the
     bottom-centre start and top-centre goal (both free)."""
@@ -176,21 +254,33 @@ def cases(quick: bool = False) -> list[Case]:
             lambda changed=changed, start=start, goal=goal: _mcp(changed, start, goal),
             "skimage MCP_Geometric from scratch", target_ms=10.0,
         ))
-    # Large random grids (25 % blocked): first plans against MCP, and D* Lite repairs
-    # for a block ahead of the robot, half way along the path and near the goal.
-    for n in ((100,) if quick else (1000, 4000)):
-        cost, start, goal = random_grid((n, n))
+    # A grid with two walls, and large random grids (25 % blocked): first plans against
+    # MCP and pyastar2d, and D* Lite repairs for a block ahead of the robot, half way
+    # along the path and near the goal.
+    walls = (60,) if quick else (200,)
+    sizes = [("two walls", w, two_walls(w)) for w in walls]
+    sizes += [("random 25% blocked", n, random_grid((n, n))) for n in ((100,) if quick else (1000, 4000))]
+    for what, n, (cost, start, goal) in sizes:
         big = n >= 4000
         rep = 1 if big else None
         grid = planning.Grid(cost)
         mcp = lambda cost=cost, start=start, goal=goal: _mcp(cost, start, goal)  # noqa: E731
+        ours = lambda grid=grid, start=start, goal=goal: planning.astar(grid, start, goal)  # noqa: E731
         out.append(Case(
             "planning",
-            f"A* first plan, random 25% blocked {n}x{n} ({planning.ASTAR_BYTES_PER_CELL} B/cell search state "
-            f"+ 8 B/cell padded costs)",
-            lambda grid=grid, start=start, goal=goal: planning.astar(grid, start, goal),
+            f"A* first plan, {what} {n}x{n} ({planning.ASTAR_BYTES_PER_CELL} B/cell search state "
+            f"+ 8 B/cell padded costs)", ours,
             mcp, "skimage MCP_Geometric", target_speedup=None if quick else 2.0, repeats=rep,
         ))
+        if _pyastar2d() is not None and not big:
+            w32 = cost.astype(np.float32)
+            out.append(Case(
+                "planning", f"A* first plan vs pyastar2d, {what} {n}x{n} ({_pyastar_excess(cost, start, goal)})",
+                ours, lambda w32=w32, start=start, goal=goal: _pyastar(w32, start, goal),
+                "pyastar2d (C++ A*, corner cutting)", repeats=rep,
+            ))
+        if what == "two walls":
+            continue
         if big:
             continue
         dstar = planning.DStarLite(grid, start, goal)
@@ -215,6 +305,12 @@ def cases(quick: bool = False) -> list[Case]:
             lambda grid=grid, mover=mover, goal=goal: planning.astar(grid, mover.planner.start, goal),
             "A* from scratch", repeats=rep,
         ))
+    if not quick:
+        large = _Large(5000)
+        out.append(Case(
+            "planning", "A* first plan, random 25% blocked 5000x5000, fresh process (CPU s, peak MB)", large,
+            repeats=1, measure=lambda: dict(large.figures), limits={"peak_rss_mb": 1000.0},
+        ))
     return out
 
 
@@ -231,3 +327,13 @@ class _Mover:
         self.k ^= 1
         self.planner.move_start(self.cells[self.k])
         return self.planner.plan()
+
+
+if __name__ == "__main__":  # python -m visnav.benchmarks.planning N: large_plan(N) as JSON
+    import json
+    import sys
+
+    arg = sys.argv[1] if len(sys.argv) > 1 else "5000"
+    if not arg.isdigit() or int(arg) < 2:
+        sys.exit(f"grid size must be an integer >= 2, got {arg!r}")
+    print(json.dumps(large_plan(int(arg))))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from visnav import bench
@@ -58,11 +59,15 @@ def run(args) -> int:
         check_writable(args.json)  # before the benchmarks run, not after
     bench.single_thread()
     cases = bench.collect(args.groups or None, quick=args.quick)
+    load = [round(x, 2) for x in os.getloadavg()]
     table = bench.run_cases(cases, repeats=args.repeats,
                             progress=lambda s: print(f"  timing {s}", file=sys.stderr))
+    # wall times on a loaded machine are inflated; cpu_ms (this process only) is not
+    print(f"load average before the run (1, 5, 15 min): {load[0]}, {load[1]}, {load[2]}")
     with_pd_opts(lambda: print(table.to_string(index=False)))
     if args.json:
-        write_json(args.json, {"repeats": args.repeats, "cases": table.to_dict(orient="records")})
+        write_json(args.json, {"repeats": args.repeats, "load_average": load,
+                               "cases": table.to_dict(orient="records")})
         print(f"wrote {args.json}")
     return 0
 
