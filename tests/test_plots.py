@@ -37,3 +37,29 @@ def test_start_end_goal_marker_and_trajectory_style_kept():
     assert lines[3].get_marker() == "*" and lines[3].get_markersize() == 13 and lines[2].get_markersize() == 8
     assert lines[3].get_markeredgecolor() == "black"
     plt.close(fig)
+
+
+def test_panel_grid_sizes_blank_cells_and_layout():
+    fig, axes = plots.panel_grid(5, 3, (2.0, 1.5), extra_height=0.5, layout="constrained")
+    assert len(axes) == 5 and tuple(fig.get_size_inches()) == (6.0, 3.5)
+    assert [ax.axison for ax in fig.axes] == [True] * 5 + [False]
+    assert fig.get_layout_engine() is not None
+    plt.close(fig)
+    fig, axes = plots.panel_grid(2, 4, (5.0, 4.0))
+    assert len(fig.axes) == 2 and tuple(fig.get_size_inches()) == (10.0, 4.0) and fig.get_layout_engine() is None
+    plt.close(fig)
+
+
+def test_outline_traces_the_mask_boundary_and_shifts_it():
+    mask = np.zeros((20, 30), bool)
+    mask[5:15, 10:20] = True
+    fig, (a, b) = plt.subplots(1, 2)
+    plots.outline(a, mask, "cyan")
+    plots.outline(b, mask, "yellow", lw=0.6, ls="dashed", x_offset=30)
+    pa = np.vstack([p.vertices for p in a.collections[-1].get_paths()])
+    pb = np.vstack([p.vertices for p in b.collections[-1].get_paths()])
+    # The 0.5 level lies half a pixel outside the true cells, on every side.
+    assert pa[:, 0].min() == 9.5 and pa[:, 0].max() == 19.5 and pa[:, 1].min() == 4.5 and pa[:, 1].max() == 14.5
+    np.testing.assert_allclose(pb, pa + [30.0, 0.0])
+    assert b.collections[-1].get_linestyle() != a.collections[-1].get_linestyle()
+    plt.close(fig)

@@ -13,6 +13,7 @@ __all__ = [
     "ground_axes",
     "image_grid",
     "log_axis",
+    "outline",
     "overlay_mask",
     "panel_grid",
     "show_image",
@@ -51,6 +52,15 @@ def overlay_mask(rgb: np.ndarray, mask: np.ndarray, alpha: float = 0.45,
 def show_l2(l2: np.ndarray) -> np.ndarray:
     """An L2-normalised image (unit-norm pixels) scaled to uint8 for display."""
     return np.clip(l2 / max(float(l2.max()), 1e-6) * 255.0, 0, 255).astype(np.uint8)
+
+
+def outline(ax, mask: np.ndarray, color: str, *, lw: float = 0.7, ls: str | None = None,
+            x_offset: float = 0.0) -> None:
+    """Draw the boundary of a (H, W) mask on ``ax`` (its 0.5 contour), shifted right by
+    ``x_offset`` pixels (a mask of the right-hand image of a side-by-side pair)."""
+    z = np.asarray(mask).astype(float)
+    xy = (np.arange(z.shape[1]) + x_offset, np.arange(z.shape[0])) if x_offset else ()
+    ax.contour(*xy, z, levels=[0.5], colors=color, linewidths=lw, linestyles=ls)
 
 
 def show_image(ax, img: np.ndarray, title: str = "", *, cmap: str = "gray", vmin: float | None = None,
@@ -158,11 +168,18 @@ def view_map(ax, vm, poses: np.ndarray | None = None, title: str = "", *, image:
     return im
 
 
-def panel_grid(n: int, cols: int, cell: tuple[float, float]):
-    """A figure of ``n`` panels, ``cols`` to a row, the unused cells blank; returns (fig, axes[:n])."""
+def panel_grid(n: int, cols: int, cell: tuple[float, float], *, extra_height: float = 0.0,
+               layout: str | None = None):
+    """A figure of ``n`` panels, ``cols`` to a row, the unused cells blank; returns (fig, axes[:n]).
+
+    ``cell`` is one panel's (width, height) in inches; ``extra_height`` inches are added
+    to the figure (room for a suptitle) and ``layout`` is matplotlib's (e.g.
+    ``"constrained"``).
+    """
     cols = max(1, min(n, cols))
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(cell[0] * cols, cell[1] * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(cell[0] * cols, cell[1] * rows + extra_height), squeeze=False,
+                             **({} if layout is None else {"layout": layout}))
     for ax in axes.ravel()[n:]:
         ax.axis("off")
     return fig, list(axes.ravel()[:n])

@@ -18,7 +18,7 @@ import pandas as pd
 
 from visnav import datasets
 from visnav.experiments._report import figure
-from visnav.plots import overlay_mask
+from visnav.plots import ground_axes, overlay_mask, panel_grid, show_image
 
 __all__ = [
     "result_paragraph",
@@ -171,20 +171,14 @@ def _num(v: float, spec: str) -> str:
 def _grid(cells: list[tuple[np.ndarray, str]], title: str, ncols: int, cell_w: float = 3.6):
     import textwrap
 
-    n = len(cells)
-    ncols = max(1, min(ncols, n))
-    nrows = int(np.ceil(n / ncols))
     aspect = max(c[0].shape[0] / c[0].shape[1] for c in cells)
     # Constrained layout leaves room for the suptitle and each (wrapped) cell title, so no
     # title runs into the image above it or into its neighbour.
-    fig, axes = plt.subplots(nrows, ncols, figsize=(cell_w * ncols, (cell_w * aspect + 0.45) * nrows + 0.5),
-                             squeeze=False, layout="constrained")
-    for ax in axes.ravel():
-        ax.axis("off")
+    fig, axes = panel_grid(len(cells), ncols, (cell_w, cell_w * aspect + 0.45), extra_height=0.5,
+                           layout="constrained")
     width = max(int(cell_w * 12), 20)
-    for ax, (img, label) in zip(axes.ravel(), cells):
-        ax.imshow(img, cmap=None if img.ndim == 3 else "gray", interpolation="antialiased")
-        ax.set_title("\n".join(textwrap.wrap(label, width)) or label, fontsize=8)
+    for ax, (img, label) in zip(axes, cells):
+        show_image(ax, img, "\n".join(textwrap.wrap(label, width)) or label, fontsize=8, interpolation="antialiased")
     fig.suptitle(title, fontsize=10)
     return fig
 
@@ -265,19 +259,15 @@ def _odometry_gallery(ds: datasets.Dataset, n: int):
     fig = plt.figure(figsize=(12, 2.2 * len(frames) / 2 + 3.2), layout="constrained")
     gs = fig.add_gridspec(len(frames), 2, width_ratios=(2.2, 1))
     for i, s in enumerate(frames):
-        ax = fig.add_subplot(gs[i, 0])
-        ax.imshow(s.gray, cmap="gray")
-        ax.set_title(f"frame {s.name}: x {_num(s.pose[0], '.1f')} m, y {_num(s.pose[1], '.2f')} m, "
-                     f"theta {_num(np.degrees(s.pose[2]), '.2f')} deg", fontsize=8)
-        ax.axis("off")
+        show_image(fig.add_subplot(gs[i, 0]), s.gray,
+                   f"frame {s.name}: x {_num(s.pose[0], '.1f')} m, y {_num(s.pose[1], '.2f')} m, "
+                   f"theta {_num(np.degrees(s.pose[2]), '.2f')} deg", fontsize=8)
     ax = fig.add_subplot(gs[:, 1])
     p = ds.poses
     ax.plot(-p[:, 1], p[:, 0], ".-", lw=1, ms=3)  # left to the left, forward up
     ax.plot(-p[[s.meta["frame"] for s in frames], 1], p[[s.meta["frame"] for s in frames], 0], "o", mfc="none")
-    ax.set_xlabel("-y (m, right)")
-    ax.set_ylabel("x (m, forward)")
+    ground_axes(ax, "-y (m, right)", "x (m, forward)")
     ax.set_title(f"ground truth, {odometry_path_length(ds):.1f} m in {len(p)} poses", fontsize=9)
-    ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, lw=0.3)
     cam = ds.camera
     fig.suptitle(f"kitti_odometry: sequence 06, fx {cam.fx:.1f} px, cx {cam.cx:.1f}, cy {cam.cy:.1f}", fontsize=10)

@@ -37,13 +37,13 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import cv2
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
 from visnav import color, datasets, features, thesis
 from visnav.experiments._report import Table, figure, show_table
 from visnav.metrics import match_score, repeatability, wilson_interval
+from visnav.plots import outline, panel_grid, show_image
 
 __all__ = [
     "THESIS_TABLE2",
@@ -672,16 +672,14 @@ def plot_fig5(rgb: np.ndarray, mask: np.ndarray, space: str = "gray", *, erode_p
     full = features.detect_and_describe(img)
     on = features.detect_and_describe(img, mask, erode_px=erode_px, max_hole_px=max_hole_px)
     used = features.erode_mask(features.fill_small_holes(mask, max_hole_px), erode_px)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = panel_grid(2, 2, (5, 4))
     for ax, kp, title in ((axes[0], full, "full frame"), (axes[1], on, "ground plane (path mask)")):
-        ax.imshow(rgb)
+        show_image(ax, rgb, f"{title}: {len(kp)} keypoints")
         if kp is on:
-            ax.contour(used.astype(float), levels=[0.5], colors="cyan", linewidths=0.7)
+            outline(ax, used, "cyan")
         if len(kp):
             ax.scatter(kp.xy[:, 0], kp.xy[:, 1], s=np.clip(kp.size, 2, 40) * 2, facecolors="none",
                        edgecolors="yellow", linewidths=0.7)
-        ax.set_title(f"{title}: {len(kp)} keypoints", fontsize=9)
-        ax.axis("off")
     fig.suptitle(f"Fig 5: SIFT keypoints ({SPACE_LABELS.get(space, space)}) on the full frame "
                  "vs on the detected path", fontsize=10)
     fig.tight_layout()
@@ -813,23 +811,22 @@ def plot_fig9(frame: tuple, corners: dict, table: pd.DataFrame,
     """
     name, rgb, shadow, valid = frame
     imgs = corner_images(rgb, theta_deg)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    detectors = (("harris", "red", "Harris"), ("shi_tomasi", "blue", "Shi-Tomasi"))
+    fig, axes = panel_grid(2, 2, (5, 4))
     for ax, (image, img) in zip(axes, imgs.items()):
-        ax.imshow(img, cmap="gray")
-        ax.contour(shadow.astype(float), levels=[0.5], colors="yellow", linewidths=0.6)
-        if valid is not None:
-            ax.contour(valid.astype(float), levels=[0.5], colors="cyan", linewidths=0.6,
-                       linestyles="dashed")
         counts = []
-        for det, col, label in (("harris", "red", "Harris"), ("shi_tomasi", "blue", "Shi-Tomasi")):
-            xy = corners[(name, image, det)]
-            if len(xy):
-                ax.plot(xy[:, 0], xy[:, 1], "*", color=col, ms=5, label=label)
+        for det, _, label in detectors:
             r = table[(table["frame"] == name) & (table["image"] == image) & (table["detector"] == det)]
             if len(r):
                 counts.append(f"{label} {int(r['on_shadow_edge'].iloc[0])}/{int(r['corners'].iloc[0])}")
-        ax.set_title(f"{image}: on shadow edges " + ", ".join(counts), fontsize=9)
-        ax.axis("off")
+        show_image(ax, img, f"{image}: on shadow edges " + ", ".join(counts))
+        outline(ax, shadow, "yellow", lw=0.6)
+        if valid is not None:
+            outline(ax, valid, "cyan", lw=0.6, ls="dashed")
+        for det, col, label in detectors:
+            xy = corners[(name, image, det)]
+            if len(xy):
+                ax.plot(xy[:, 0], xy[:, 1], "*", color=col, ms=5, label=label)
     axes[0].legend(loc="lower right", fontsize=7)
     fig.suptitle(f"Fig 9: corners on grayscale vs log-chromaticity, {name} "
                  "(yellow: shadow boundary)", fontsize=10)
@@ -847,7 +844,12 @@ def _draw_pair(ax, img1: np.ndarray, img2: np.ndarray, res: PairResult | None, t
     canvas = np.zeros((h, a.shape[1] + b.shape[1], 3), np.uint8)
     canvas[:a.shape[0], :a.shape[1]] = a
     canvas[:b.shape[0], a.shape[1]:] = b
-    ax.imshow(canvas)
+    if res is not None and len(res.matches):
+        sc = match_score(res.correct)
+        title += f": {sc.n_matches} matches, {sc.n_correct} correct"
+    elif res is not None:
+        title += ": 0 matches"
+    show_image(ax, canvas, title)
     if res is not None and len(res.matches):
         m = res.matches
         from matplotlib.collections import LineCollection
@@ -858,12 +860,6 @@ def _draw_pair(ax, img1: np.ndarray, img2: np.ndarray, res: PairResult | None, t
                 p2 = m.xy2[sel] + np.float32([a.shape[1], 0])
                 segs = np.stack([m.xy1[sel], p2], axis=1)
                 ax.add_collection(LineCollection(segs, colors=col, linewidths=0.6, alpha=0.8))
-        s = match_score(res.correct)
-        title += f": {s.n_matches} matches, {s.n_correct} correct"
-    elif res is not None:
-        title += ": 0 matches"
-    ax.set_title(title, fontsize=9)
-    ax.axis("off")
 
 
 def shown_image(rgb: np.ndarray, method: str, theta_deg: float = color.THESIS_THETA_DEG) -> np.ndarray:
@@ -886,14 +882,11 @@ def plot_matches(pair: Pair, results: Sequence[PairResult], region: str = "path"
     w = pair.rgb1.shape[1] + pair.rgb2.shape[1]
     h = max(pair.rgb1.shape[0], pair.rgb2.shape[0])
     height = 8.0 * h / w
-    fig, axes = plt.subplots(1 + len(spaces), 1, figsize=(8, (height + 0.4) * (1 + len(spaces))))
+    fig, axes = panel_grid(1 + len(spaces), 1, (8, height + 0.4))
     _draw_pair(axes[0], pair.rgb1, pair.rgb2, None, f"{pair.name}: originals")
     if region == "path" and pair.mask1 is not None:
         for k, m in ((0, pair.mask1), (1, pair.mask2)):
-            m = features.fill_small_holes(m, max_hole_px)
-            off = k * pair.rgb1.shape[1]
-            axes[0].contour(np.arange(m.shape[1]) + off, np.arange(m.shape[0]), m.astype(float),
-                            levels=[0.5], colors="cyan", linewidths=0.7)
+            outline(axes[0], features.fill_small_holes(m, max_hole_px), "cyan", x_offset=k * pair.rgb1.shape[1])
     for ax, space in zip(axes[1:], spaces):
         a, b = (shown_image(x, space, theta_deg) for x in (pair.rgb1, pair.rgb2))
         _draw_pair(ax, a, b, by.get((space, region)), f"{SPACE_LABELS.get(space, space)}, {region}")
