@@ -264,7 +264,8 @@ def test_detect_dispatch():
     rgb, _ = scene()
     for method in sg.METHODS:
         kw = {"k": 2} if method == "kmeans" else {}
-        assert sg.detect(rgb, method, theta_deg=40.0, **kw).method == (sg.BEST_METHOD if method == "best" else method)
+        expected = {"best": sg.BEST_METHOD, "thesis": "invariant"}.get(method, method)
+        assert sg.detect(rgb, method, theta_deg=40.0, **kw).method == expected
     with pytest.raises(ValueError, match="method must be one of"):
         sg.detect(rgb, "otsu")
 
@@ -410,6 +411,16 @@ def test_cli_default_is_best(cli, tmp_path, capsys):
     assert "--theta applies to --method invariant" in capsys.readouterr().err
 
 
+def test_cli_thesis_is_the_invariant_detector(cli, tmp_path):
+    rgb, _ = scene()
+    save_png(tmp_path / "a.png", rgb)
+    for method in ("invariant", "thesis"):
+        assert cli(["detect", str(tmp_path / "a.png"), "--out", str(tmp_path / method),
+                    "--method", method, "--theta", "40", "--cost"]) == 0
+    for name in ("a_mask.png", "a_cost.png"):
+        assert (tmp_path / "thesis" / name).read_bytes() == (tmp_path / "invariant" / name).read_bytes()
+
+
 def test_cli_method_names_match_the_library():
     from visnav.cli import detect as cli_detect
 
@@ -423,7 +434,8 @@ def test_detector_table_names_functions_and_their_theta():
 
     from visnav import _detectors
 
-    assert sg.METHODS == ("best",) + tuple(_detectors.DETECTORS)
+    assert sg.METHODS == ("best",) + tuple(_detectors.DETECTORS) + ("thesis",)
+    assert {_detectors.resolve(m) for m in sg.METHODS} == set(_detectors.DETECTORS)
     assert _detectors.BEST_METHOD in _detectors.DETECTORS
     for name, (fn_name, takes_theta) in _detectors.DETECTORS.items():
         fn = getattr(sg, fn_name)

@@ -7,10 +7,12 @@ OpenCV or numba); :func:`visnav.segment.detect` looks each function up here.
 from __future__ import annotations
 
 __all__ = [
+    "ALIASES",
     "BEST_METHOD",
     "DETECTORS",
     "METHODS",
     "THETA_METHODS",
+    "resolve",
 ]
 
 #: Each detector's name -> (the :mod:`visnav.segment` function that runs it, whether it
@@ -28,8 +30,17 @@ DETECTORS: dict[str, tuple[str, bool]] = {
 #: The project's recommended detector, which the name ``best`` runs.
 BEST_METHOD = "learned"
 
-#: Names accepted by :func:`visnav.segment.detect` and ``visnav detect --method``.
-METHODS: tuple[str, ...] = ("best",) + tuple(DETECTORS)
+#: Other names of a detector: ``best`` (the recommendation) and ``thesis`` (the thesis's
+#: detector, whose name ``invariant`` is the colour-invariant procedure, not an image).
+ALIASES: dict[str, str] = {"best": BEST_METHOD, "thesis": "invariant"}
 
-#: The detectors that take ``theta_deg`` (``visnav detect --theta``).
+#: Names accepted by :func:`visnav.segment.detect` and ``visnav detect --method``.
+METHODS: tuple[str, ...] = ("best",) + tuple(DETECTORS) + ("thesis",)
+
+#: The detectors that take ``theta_deg`` (``visnav detect --theta``), by their own names.
 THETA_METHODS: tuple[str, ...] = tuple(m for m, (_, theta) in DETECTORS.items() if theta)
+
+
+def resolve(method: str) -> str:
+    """The detector a name runs: an alias replaced by its detector, any other name itself."""
+    return ALIASES.get(method, method)

@@ -12,6 +12,12 @@ Conventions
   log-chromaticity is 0. No function here returns NaN or inf for finite input.
 * Angles are in degrees; ``theta_deg = 43.58`` (Li et al., the thesis's choice) is the
   default invariant direction.
+* **Names.** :func:`log_chroma` is the float projection of eq 2; :func:`invariant_image`
+  is the *invariant image* (that projection, exp and equalised), which the image space
+  ``"invariant"`` of :mod:`visnav.features` and :mod:`visnav.motion` means. The detector
+  named ``"invariant"`` (:func:`visnav.segment.detect_path`, also ``"thesis"``) is
+  another thing: the thesis's colour-invariant path detector (README, "What
+  "invariant" names").
 
 References
 ----------

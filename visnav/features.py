@@ -13,8 +13,9 @@ structure_tensor, harris, shi_tomasi, noble
 corner_peaks, detect_corners
     Non-maximum suppression of a response map into corner locations.
 to_space
-    The single-channel uint8 image SIFT runs on: ``"gray"``, ``"invariant"`` or
-    ``"log_chroma"``.
+    The single-channel uint8 image SIFT runs on: ``"gray"``, ``"clahe"``, ``"invariant"``
+    (the invariant image, :func:`visnav.color.invariant_image`; not the path detector
+    of that name), ``"log_chroma"`` or ``"robust_invariant"``.
 fill_small_holes, erode_mask, detect_and_describe
     OpenCV SIFT, optionally restricted to a path mask (speckle filled, then eroded).
 match

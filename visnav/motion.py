@@ -36,10 +36,12 @@ one in the robot frame of the previous pose:
     keyframe, so a standing car or a bad frame holds the pose with its reason.
 
 Each runs on ``space="gray"`` (:func:`visnav.color.grayscale`) or ``space="invariant"``
-(:func:`visnav.color.invariant_image`). A frame pair that gives no usable evidence (blank,
-saturated, all shadow, no path, too few matches) yields a zero increment with
-``ok=False`` and a ``reason``; the estimators never raise on image content (they do
-raise ``ValueError`` on a wrong argument: a frame of the wrong size, an unknown option).
+(the invariant image, :func:`visnav.color.invariant_image`; path masks come from a
+detector of :mod:`visnav.segment`, whatever the space). A frame pair that gives no
+usable evidence (blank, saturated, all shadow, no path, too few matches) yields a zero
+increment with ``ok=False`` and a ``reason``; the estimators never raise on image
+content (they do raise ``ValueError`` on a wrong argument: a frame of the wrong size, an
+unknown option).
 
 Geometry of the fit: a ground point seen at ``q`` in the current robot frame lies at
 ``p = R(dtheta) q + (dx, dy)`` in the previous one, so the rigid transform that carries

@@ -6,7 +6,10 @@ region*) is path by assumption. Its colour statistics decide what else is path.
 Detectors
 ---------
 :func:`detect_path`
-    The thesis detector. One binary image per colour model (L2-normalised RGB, eq 1, and
+    The thesis detector, named ``"invariant"`` (or ``"thesis"``) in :func:`detect` and
+    ``visnav detect --method``; not to be confused with the invariant *image*
+    (:func:`visnav.color.invariant_image`, the ``"invariant"`` space of
+    :mod:`visnav.features` and :mod:`visnav.motion`). One binary image per colour model (L2-normalised RGB, eq 1, and
     the log-chromaticity projection, eq 2): a pixel passes a model when every channel
     lies within ``k`` standard deviations of the seed region's mean (the deviation
     floored at ``std_floor``). The two binary images are ANDed, the largest blob that
@@ -1350,14 +1353,13 @@ def detect(rgb: np.ndarray, method: str = "best", **kwargs) -> PathDetection:
     """Run the detector named ``method`` (one of :data:`METHODS`) with its keyword arguments.
 
     ``"best"`` is an alias of :data:`BEST_METHOD` (the project's recommendation);
-    ``"invariant"`` is the thesis's detector. ``theta_deg`` is ignored by the detectors
-    without a projection (``color``, ``trapezoid``, ``random_walker``, ``learned``).
+    ``"invariant"`` is the thesis's detector (:func:`detect_path`), also named
+    ``"thesis"``. ``theta_deg`` is ignored by the detectors without a projection
+    (``color``, ``trapezoid``, ``random_walker``, ``learned``).
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
-    if method == "best":
-        method = BEST_METHOD
-    name, takes_theta = _detectors.DETECTORS[method]
+    name, takes_theta = _detectors.DETECTORS[_detectors.resolve(method)]
     if not takes_theta:
         kwargs.pop("theta_deg", None)
     return globals()[name](rgb, **kwargs)

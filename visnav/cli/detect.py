@@ -25,7 +25,9 @@ status 0.
 
 ``--method best`` (the default) is an alias of the project's recommended detector,
 currently ``learned`` (:func:`visnav.segment.detect_path_learned`, a road model learned
-on the training split of notebook 02); ``--method invariant`` is the thesis's detector.
+on the training split of notebook 02); ``--method invariant`` is the thesis's detector
+(``--method thesis`` is the same detector under a name that cannot be mistaken for the
+invariant image of ``visnav match`` / ``visnav odometry --space invariant``).
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ import numpy as np
 
 # The detector names come from the table segment runs them by (segment itself loads numba,
 # so it is imported only when a detection runs: --help stays quick).
-from visnav._detectors import BEST_METHOD, METHODS, THETA_METHODS
+from visnav._detectors import BEST_METHOD, METHODS, THETA_METHODS, resolve
 from visnav.cli import EXIT_STATUSES, CommandError, describe_error
 from visnav.cli._sources import add_source_arguments, open_from_args, progress
 
@@ -75,7 +77,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="for one video or bag input: write the frames with the path tinted as a video")
     p.add_argument("--method", default="best", choices=list(METHODS),
                    help="detector (default: best, the project's recommendation, now an alias of "
-                        f"{BEST_METHOD}; invariant is the thesis's)")
+                        f"{BEST_METHOD}; invariant is the thesis's colour-invariant detector, also "
+                        "named thesis)")
     p.add_argument("--theta", type=float, default=None, metavar="DEG",
                    help="log-chromaticity projection angle in degrees (default 43.58); "
                         f"only for --method {_or(THETA_METHODS)}")
@@ -158,7 +161,7 @@ def run(args) -> int:
     size = _parse_size(args.working_size)
     if args.theta is not None and not np.isfinite(args.theta):
         raise ValueError(f"--theta must be a finite angle in degrees, got {args.theta}")
-    if args.theta is not None and args.method not in THETA_METHODS:
+    if args.theta is not None and resolve(args.method) not in THETA_METHODS:
         raise ValueError(f"--theta applies to --method {_or(THETA_METHODS)}, not {args.method}")
     streams = [Path(i) for i in args.images if _is_stream(Path(i))]
     if args.overlay:

@@ -78,7 +78,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    "matrix, scale and pitch from the ground), or the thesis's top-down block matching, "
                    "phase correlation, dense flow or SIFT features (these need a given pitch)")
     p.add_argument("--space", default="gray", choices=list(SPACES),
-                   help="image space the motion is measured on (default gray)")
+                   help="image the motion is measured on: gray, or invariant (the invariant image "
+                        "of eq 2, not the detector of that name) (default gray)")
     p.add_argument("--camera", metavar="FILE",
                    help="camera.json or KITTI calib.txt (default SOURCE/camera.json)")
     p.add_argument("--height-m", type=float, metavar="M",
