@@ -552,32 +552,9 @@ def reproduce(
         raise ValueError(f"jobs must be a whole number >= 1, got {jobs!r}")
     notebooks = find_notebooks(names, folder)
     overrides = dict(overrides or {})
-    declared: dict[Path, dict] = {}
-    unreadable: dict[Path, str] = {}
-    for nb in notebooks:
-        try:
-            declared[nb] = notebook_parameters(nb)
-        except Exception as exc:  # noqa: BLE001 - a damaged notebook is reported, the others run
-            unreadable[nb] = f"the notebook cannot be read: {type(exc).__name__}: {exc}"
-    for key in overrides:
-        if key == "figures_path":
-            raise ValueError("figures_path is set by the runner and cannot be overridden")
-        if not any(key in d for d in declared.values()):
-            known = sorted({k for d in declared.values() for k in d} - {"figures_path"})
-            raise ValueError(f"unknown parameter {key!r}; the chosen notebooks take: {', '.join(known)}")
-    plan = []  # (notebook, parameters, user overrides, folder relative to the index)
-    for nb in notebooks:
-        given = {}
-        for key, value in overrides.items():
-            if nb in declared and key in declared[nb]:
-                spec = declared[nb][key]
-                given[key] = coerce_value(nb.stem, key, value, spec.get("inferred_type_name"))
-                _check_type(key, given[key], spec, nb.stem)
-        params = dict(given)
-        if fast and "fast" in declared.get(nb, {}):
-            params["fast"] = True
-        sub = run_folder("", nb.stem, params).as_posix() if given and out_dir is None else ""
-        plan.append((nb, params, given, sub))
+    declared, unreadable = _declared_parameters(notebooks)
+    _check_overrides(overrides, declared)
+    plan = _plan(notebooks, declared, overrides, fast, separate_folders=out_dir is None)
     base = Path(out_dir if out_dir is not None else DEFAULT_OUT).resolve()
     results: dict[Path, RunResult] = {}
 
@@ -632,6 +609,52 @@ def reproduce(
                 raise
             pool.shutdown(wait=True)
     return [results[nb] for nb in notebooks]
+
+
+def _declared_parameters(notebooks: list[Path]) -> tuple[dict[Path, dict], dict[Path, str]]:
+    """Each notebook's declared parameters, and why each unreadable notebook cannot be read."""
+    declared: dict[Path, dict] = {}
+    unreadable: dict[Path, str] = {}
+    for nb in notebooks:
+        try:
+            declared[nb] = notebook_parameters(nb)
+        except Exception as exc:  # noqa: BLE001 - a damaged notebook is reported, the others run
+            unreadable[nb] = f"the notebook cannot be read: {type(exc).__name__}: {exc}"
+    return declared, unreadable
+
+
+def _check_overrides(overrides: dict[str, Any], declared: dict[Path, dict]) -> None:
+    """Refuse an override of ``figures_path`` or of a parameter no chosen notebook declares."""
+    for key in overrides:
+        if key == "figures_path":
+            raise ValueError("figures_path is set by the runner and cannot be overridden")
+        if not any(key in d for d in declared.values()):
+            known = sorted({k for d in declared.values() for k in d} - {"figures_path"})
+            raise ValueError(f"unknown parameter {key!r}; the chosen notebooks take: {', '.join(known)}")
+
+
+def _plan(notebooks: list[Path], declared: dict[Path, dict], overrides: dict[str, Any], fast: bool,
+          separate_folders: bool) -> list[tuple[Path, dict, dict, str]]:
+    """One ``(notebook, parameters, user overrides, folder relative to the index)`` per run.
+
+    Each notebook gets the overrides it declares (coerced to and checked against their
+    declared types) and ``fast=True`` when asked and declared; with ``separate_folders``
+    a run with overrides goes to its own folder (:func:`run_folder`).
+    """
+    plan = []
+    for nb in notebooks:
+        given = {}
+        for key, value in overrides.items():
+            if nb in declared and key in declared[nb]:
+                spec = declared[nb][key]
+                given[key] = coerce_value(nb.stem, key, value, spec.get("inferred_type_name"))
+                _check_type(key, given[key], spec, nb.stem)
+        params = dict(given)
+        if fast and "fast" in declared.get(nb, {}):
+            params["fast"] = True
+        sub = run_folder("", nb.stem, params).as_posix() if given and separate_folders else ""
+        plan.append((nb, params, given, sub))
+    return plan
 
 
 def _check_type(key: str, value: Any, spec: dict, notebook: str) -> None:
