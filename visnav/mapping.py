@@ -499,8 +499,10 @@ class WorldGrid:
 
     Row 0 lies at the largest ``y`` and column 0 at the smallest ``x`` (north-up, as the
     view map), so cell ``(r, c)`` has its centre at ``x = x_min + (c + 0.5) m`` and
-    ``y = y_max - (r + 0.5) m``. Unlike the view map the grid never grows: a planner's
-    cells keep their meaning for a whole drive.
+    ``y = y_max - (r + 0.5) m``. Unlike the view map the grid does not grow by itself: a
+    planner's cells keep their meaning until :meth:`grown` extends the grid on request
+    (when the robot nears its edge; see :meth:`growth_to_hold`), which shifts every
+    cell by the rows and columns added above and to the left.
 
     Parameters
     ----------
@@ -517,6 +519,49 @@ class WorldGrid:
         self.m_per_cell = check_positive(m_per_cell, "m_per_cell")
         self.x0, self.y1 = x0, y1
         self.shape = (int(math.ceil((y1 - y0) / self.m_per_cell)), int(math.ceil((x1 - x0) / self.m_per_cell)))
+
+    def grown(self, top: int = 0, bottom: int = 0, left: int = 0, right: int = 0) -> "WorldGrid":
+        """This grid extended by rows (above: larger y; below) and columns (left: smaller
+        x; right), same cell size; cell ``(r, c)`` of this grid is ``(r + top, c + left)``
+        of the new one."""
+        counts = [check_int(v, name, minimum=0) for v, name in
+                  ((top, "top"), (bottom, "bottom"), (left, "left"), (right, "right"))]
+        out = object.__new__(WorldGrid)
+        out.m_per_cell = self.m_per_cell
+        out.x0 = self.x0 - counts[2] * self.m_per_cell
+        out.y1 = self.y1 + counts[0] * self.m_per_cell
+        out.shape = (self.shape[0] + counts[0] + counts[1], self.shape[1] + counts[2] + counts[3])
+        return out
+
+    def growth_to_hold(self, xy: Any, margin_m: float, step_m: float = 0.0) -> tuple[int, int, int, int]:
+        """Rows and columns to add (top, bottom, left, right) so that every point lies at
+        least ``margin_m`` inside the grid.
+
+        Parameters
+        ----------
+        xy : (K, 2) or (2,) array_like
+            World points, metres.
+        margin_m : float
+            Least distance from a point to the grid's edge, metres (>= 0).
+        step_m : float, optional
+            Grow a side by at least this much once it must grow (>= 0), so a robot
+            driving out of the grid makes it grow now and then rather than every step.
+
+        Returns
+        -------
+        (top, bottom, left, right) : tuple of int
+            All zero when the points are already inside with the margin.
+        """
+        pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if not np.isfinite(pts).all():
+            raise ValueError("xy must be finite")
+        margin = check_positive(margin_m, "margin_m", allow_zero=True)
+        step = check_positive(step_m, "step_m", allow_zero=True)
+        m = self.m_per_cell
+        x1, y0 = self.x0 + self.shape[1] * m, self.y1 - self.shape[0] * m
+        need = (pts[:, 1].max() + margin - self.y1, y0 - (pts[:, 1].min() - margin),
+                self.x0 - (pts[:, 0].min() - margin), pts[:, 0].max() + margin - x1)
+        return tuple(int(math.ceil(max(d, step) / m - 1e-9)) if d > 0 else 0 for d in need)  # type: ignore
 
     def cell(self, xy: Any) -> tuple[int, int]:
         """The ``(row, col)`` of the cell holding world point ``xy``, clamped to the grid."""

@@ -680,6 +680,98 @@ class DStarLite:
             self._pc, wp, self._g, self._rhs, self._pos, self._hv, self._k1, self._k2, self._size,
             affected, self._t, self._s, self._hscale, self._km)
 
+    def grow(self, top: int = 0, bottom: int = 0, left: int = 0, right: int = 0, cost: Any = 1.0) -> None:
+        """Extend the grid by rows and columns on its sides, keeping the search state.
+
+        Cell ``(r, c)`` becomes ``(r + top, c + left)`` (so do :attr:`start` and
+        :attr:`goal`); the new cells start unsearched, and the next :meth:`plan` carries
+        the search into them only as far as they can offer a cheaper path. The plan is
+        then the one a planner built on the grown grid would find (same cost; the same
+        path unless several are equally cheap). The arrays are copied once per call
+        (O(cells)), the search is not redone.
+
+        Parameters
+        ----------
+        top, bottom, left, right : int
+            Rows added above and below, columns added left and right (>= 0).
+        cost : float or (H', W') array_like
+            Cost of the new cells: one number, or the whole grown grid's costs of which
+            only the new cells are read (> 0, or ``inf`` for blocked).
+
+        Raises
+        ------
+        ValueError
+            If a count is negative or not an integer, or a new cost is NaN or <= 0, or
+            the array has not the grown shape.
+        """
+        top, bottom = check_int(top, "top", minimum=0), check_int(bottom, "bottom", minimum=0)
+        left, right = check_int(left, "left", minimum=0), check_int(right, "right", minimum=0)
+        h, w = self._shape
+        hn, wn = h + top + bottom, w + left + right
+        if (hn, wn) == (h, w):
+            return
+        arr = np.asarray(cost, dtype=np.float64)
+        if arr.ndim != 0 and arr.shape != (hn, wn):
+            raise ValueError(f"cost must be one number or the grown grid's {hn}x{wn} costs, got shape {arr.shape}")
+        # the new cells: strips above, below, left and right of the old block
+        strips = [(slice(0, top), slice(0, wn)), (slice(top + h, hn), slice(0, wn)),
+                  (slice(top, top + h), slice(0, left)), (slice(top, top + h), slice(left + w, wn))]
+        wp, wpn = self._wp, wn + 2
+        pc = np.full((hn + 2, wpn), np.inf)
+        cheapest = INF
+        for rows, cols in strips:
+            part = arr if arr.ndim == 0 else arr[rows, cols]
+            if np.size(part) == 0:
+                continue
+            if np.isnan(part).any() or (part <= 0).any():
+                raise ValueError("cost of the new cells must be > 0 or inf (blocked), got NaN or a value <= 0")
+            pc[1 + rows.start : 1 + rows.stop, 1 + cols.start : 1 + cols.stop] = part
+            cheapest = min(cheapest, float(np.min(part)))
+        old = (slice(1 + top, 1 + top + h), slice(1 + left, 1 + left + w))
+
+        def embed(flat: np.ndarray, fill: float, dtype=np.float64) -> np.ndarray:
+            out = np.full((hn + 2, wpn), fill, dtype)
+            out[old] = flat.reshape(h + 2, wp)[1:-1, 1:-1]
+            return out.reshape(-1)
+
+        pc[old] = self._pc.reshape(h + 2, wp)[1:-1, 1:-1]
+        self._pc = pc.reshape(-1)
+        self._shape, self._wp = (hn, wn), wpn
+        self._start = (self._start[0] + top, self._start[1] + left)
+        self._goal = (self._goal[0] + top, self._goal[1] + left)
+        if not self._initialised:
+            self._hscale = min(self._hscale, cheapest)
+            return
+
+        def remap(i):
+            r, c = np.divmod(i, wp)
+            return (r + top) * wpn + c + left
+
+        self._g, self._rhs = embed(self._g, np.inf), embed(self._rhs, np.inf)
+        self._pos = embed(self._pos, -1, np.int32)
+        self._hv[: self._size] = remap(self._hv[: self._size])
+        self._t, self._s = int(remap(self._t)), int(remap(self._s))
+        # Only the new cells next to the old grid can have a finite rhs (the rest see
+        # nothing but unsearched cells), and no old cell's rhs changes (its new
+        # neighbours have g = inf).
+        r0, r1, c0, c1 = top - 1, top + h, left - 1, left + w  # the ring just outside the old block
+        ring = [(np.full(w + 2, r), np.arange(c0, c1 + 1)) for r, grew in ((r0, top), (r1, bottom)) if grew]
+        ring += [(np.arange(r0, r1 + 1), np.full(h + 2, c)) for c, grew in ((c0, left), (c1, right)) if grew]
+        rr, cc = np.concatenate([r for r, _ in ring]), np.concatenate([c for _, c in ring])
+        keep = (rr >= 0) & (rr < hn) & (cc >= 0) & (cc < wn)
+        flat = np.unique((rr[keep] + 1) * wpn + cc[keep] + 1)
+        from visnav import _planning_kernels as K
+
+        self._sync_start()
+        if cheapest < self._hscale:
+            self._hscale = cheapest
+            self._km = 0.0
+            K.dstar_rekey(wpn, self._g, self._rhs, self._pos, self._hv, self._k1, self._k2, self._size,
+                          self._s, self._hscale)
+        self._hv, self._k1, self._k2, self._size = K.dstar_cells_changed(
+            self._pc, wpn, self._g, self._rhs, self._pos, self._hv, self._k1, self._k2, self._size,
+            flat, self._t, self._s, self._hscale, self._km)
+
     def _compute(self, full: bool = False) -> int:
         from visnav import _planning_kernels as K
 

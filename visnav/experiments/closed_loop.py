@@ -307,6 +307,39 @@ class PlanningGrid:
         flat[keys] = costs
         return np.stack(np.divmod(keys, w), axis=1), costs
 
+    def grow_to_hold(self, vm: ViewMap, xy: np.ndarray, margin_m: float, step_m: float = 0.0
+                     ) -> tuple[int, int, int, int]:
+        """Grow the grid (no rebuild) so the points ``xy`` lie ``margin_m`` inside it.
+
+        Returns the rows and columns added (top, bottom, left, right; all zero when none
+        were needed, see :meth:`visnav.mapping.WorldGrid.growth_to_hold`). Old cells keep
+        their costs and move by (top, left); the new cells take the map's costs. Pass the
+        same counts and :attr:`cost` to :meth:`visnav.planning.DStarLite.grow` (and shift
+        any cell kept, such as the goal's), and the planner plans as on a grid built at
+        the grown extent from the start.
+        """
+        counts = self.grid.growth_to_hold(xy, margin_m, step_m)
+        if not any(counts):
+            return counts
+        top, bottom, left, right = counts
+        old_h, old_w = self.grid.shape
+        self.grid = self.grid.grown(*counts)
+        fill = ((top, bottom), (left, right))
+        self.base = np.pad(self.base, fill, constant_values=self.cfg.unknown_cost)
+        self.cost = np.pad(self.cost, fill, constant_values=self.cfg.unknown_cost)
+        self._clamped = self._clamped + np.array([top, left])
+        if vm.frames:  # the new strips, as far as the map reaches (beyond it all is unseen)
+            h, w = self.grid.shape
+            mr, mc = self.grid.cells_in(vm.bounds_m)
+            strips = [(0, top, 0, w), (top + old_h, h, 0, w), (top, top + old_h, 0, left),
+                      (top, top + old_h, left + old_w, w)]
+            for r0, r1, c0, c1 in strips:
+                rows = slice(max(r0, mr.start), min(r1, mr.stop))
+                cols = slice(max(c0, mc.start), min(c1, mc.stop))
+                if rows.stop > rows.start and cols.stop > cols.start:
+                    self.base[rows, cols] = self.cost[rows, cols] = self._map_costs(vm, rows, cols)
+        return counts
+
 
 def _command(path_xy: np.ndarray, pose: np.ndarray, cfg: LoopConfig) -> tuple[float, float]:
     """(distance, heading change) toward the plan point ``lookahead_m`` ahead."""
