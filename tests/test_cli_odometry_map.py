@@ -36,7 +36,7 @@ def test_gray_frames_give_a_map_from_the_trapezoid_prior(gray_drive, tmp_path, c
     assert np.all(img == RENDER_COLORS["start"], axis=2).any() and np.all(img == RENDER_COLORS["end"], axis=2).any()
 
 
-def test_rgb_frames_keep_the_thesis_detector(gray_drive, tmp_path, capsys):
+def test_rgb_frames_use_the_best_detector(gray_drive, tmp_path, capsys):
     rgb = tmp_path / "rgb"
     (rgb / "frames").mkdir(parents=True)
     (rgb / "camera.json").write_text((gray_drive / "rgb" / "camera.json").read_text())
@@ -45,8 +45,22 @@ def test_rgb_frames_keep_the_thesis_detector(gray_drive, tmp_path, capsys):
     png = tmp_path / "map.png"
     assert main(["odometry", str(rgb), "--method", "block", "--map", str(png), "--out", str(tmp_path / "p.csv")]) == 0
     err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert "thesis's detector" in err and "trapezoid" not in err
+    assert "best detector" in err and "trapezoid" not in err
     assert np.all(load_rgb(png) == RENDER_COLORS["path"], axis=2).any()
+
+
+def test_map_masks_are_the_best_detectors_at_the_frames_size(gray_drive):
+    from visnav import segment
+    from visnav.cli.odometry import _detect
+
+    frame = load_rgb(sorted((gray_drive / "rgb" / "frames").glob("*.png"))[0])
+    assert frame.shape[:2] == (240, 320)
+    np.testing.assert_array_equal(_detect(frame, "best"), segment.detect(frame, "best").mask)
+    big = cv2.resize(frame, (640, 480), interpolation=cv2.INTER_NEAREST)
+    mask = _detect(big, "best")
+    assert mask.shape == (480, 640) and mask.dtype == bool
+    small = cv2.resize(mask.view(np.uint8), (320, 240), interpolation=cv2.INTER_NEAREST).astype(bool)
+    assert (small == segment.detect(frame, "best").mask).mean() > 0.97
 
 
 def test_gray_frames_still_refused_for_the_invariant_space(gray_drive, tmp_path, capsys):

@@ -97,13 +97,14 @@ def test_summary_and_figures():
     assert "distance_ratio_color" not in figs  # no successful run to measure
 
 
-def test_incremental_costs_equal_a_full_rebuild():
+@pytest.mark.parametrize("clearance_m", [0.0, 0.3])
+def test_incremental_costs_equal_a_full_rebuild(clearance_m):
     """The planning grid refreshed from each frame's dirty rectangle equals a rebuild."""
     from visnav.geometry import default_camera
     from visnav.mapping import ViewMap
 
     cam = default_camera()
-    cfg = cl.LoopConfig(plan_m_per_cell=0.1, margin_m=2.0)
+    cfg = cl.LoopConfig(plan_m_per_cell=0.1, margin_m=2.0, clearance_m=clearance_m)
     pg = cl.PlanningGrid(np.zeros(2), np.array([6.0, 1.0]), cfg)
     vm = ViewMap(cam, m_per_cell=0.05, kind="cost", chunk_cells=32)  # small chunks: the map grows often
     rng = np.random.default_rng(0)
@@ -148,3 +149,26 @@ def test_best_pipeline_runs():
     cfg = cl.LoopConfig(goal_distance_m=2.0)
     run = cl.run_loop(1, "best", "straight", cfg, rng=5)
     assert run.steps > 0 and len(run.pipeline_ms) == run.steps
+
+
+def test_clearance_keeps_the_plan_off_the_verge():
+    """With a clearance, seen path cells within it of a non-path cell cost more, the rest the same."""
+    from visnav.geometry import default_camera
+    from visnav.mapping import ViewMap
+
+    cam = default_camera()
+    mask = np.zeros(cam.shape, np.float32)
+    mask[:, : cam.shape[1] // 2] = 1.0  # path on the left half of the view only
+    vm = ViewMap(cam, m_per_cell=0.05, kind="cost")
+    vm.add(mask, (0.0, 0.0, 0.0))
+    costs = {c: cl.PlanningGrid(np.zeros(2), np.array([6.0, 0.0]), cl.LoopConfig(clearance_m=c)).costs_from(vm)
+             for c in (0.0, 0.3)}
+    plain, clear = costs[0.0], costs[0.3]
+    assert (plain == 1.0).sum() > 200
+    assert (clear == 1.0).sum() < (plain == 1.0).sum()  # the verge of the path is dearer
+    assert np.all(clear >= plain) and np.all(clear[plain == 6.0] == 6.0)  # unseen cells untouched
+    # A cheap cell with clearance has no non-path cell within 0.3 m (3 cells) in the plain costs.
+    r, c = np.argwhere(clear == 1.0).T
+    for i in range(0, len(r), 25):
+        block = plain[max(r[i] - 3, 0):r[i] + 4, max(c[i] - 3, 0):c[i] + 4]
+        assert not np.any((block > 1.0) & (block != 6.0))

@@ -12,7 +12,8 @@ header stamps, a folder's frame index), or with ``--kitti`` as KITTI's 12 number
 Without ``--out`` the poses go to standard output. ``--map FILE.png`` also writes the
 binary view map (thesis 4.5.2) of the path masks: ``SOURCE/masks`` when it holds one mask
 per frame (``*_path.png`` when there are such files, as ``visnav synth`` writes them),
-else the masks the thesis's detector finds in each RGB frame, else (gray frames, which
+else the masks the project's recommended detector (``visnav detect --method best``) finds
+in each RGB frame at the working size (240 x 320, resized back), else (gray frames, which
 that colour detector cannot read) the fixed trapezoid prior. The PNG is drawn by
 :func:`visnav.mapping.render_map`: the cells, the estimated track, its start and end,
 and a scale bar in metres; ``--map-cells FILE.png`` writes the bare cells (255 path,
@@ -47,7 +48,7 @@ __all__ = [
 ]
 
 #: Where ``--map`` takes its path masks from, as the summary line names it.
-MAP_MASKS = {"files": "masks from SOURCE/masks", "thesis": "masks by the thesis's detector",
+MAP_MASKS = {"files": "masks from SOURCE/masks", "best": "masks by the best detector",
              "trapezoid": "gray frames: masks are the fixed trapezoid prior"}
 
 #: Keys of a camera.json (pitch_deg, width, height and height_m may be left out).
@@ -98,7 +99,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--map", metavar="PNG",
                    help="also write the binary view map (path white, seen gray, unseen dark) with the "
                    "track, start, end and a scale bar; its masks come from SOURCE/masks, else the "
-                   "thesis's detector on RGB frames, else (gray frames) the fixed trapezoid prior of "
+                   "best detector (visnav detect --method best) on RGB frames, else (gray frames) the fixed trapezoid prior of "
                    "visnav.segment.detect_path_trapezoid")
     p.add_argument("--map-cells", metavar="PNG",
                    help="also write the bare view map, one pixel a cell (255 path, 0 not path or unseen; "
@@ -145,9 +146,9 @@ def run(args) -> int:
     path_files = [f for f in mask_files if f.stem.endswith("_path")]
     mask_files = path_files or mask_files
     use_mask_files = bool(want_map) and len(mask_files) == len(source)
-    detector = None  # how --map gets its masks: None (mask files), "thesis" or "trapezoid"
+    detector = None  # how --map gets its masks: None (mask files), "best" or "trapezoid"
     if want_map and not use_mask_files:
-        detector = "thesis"
+        detector = "best"
     if args.space == "invariant" or detector:
         rgb_source = open_from_args(root, args, gray=False)
         try:
@@ -367,8 +368,10 @@ def _map_cells(camera, m_per_cell: float, poses: np.ndarray) -> tuple[int, int]:
 
 
 def _detect(image: np.ndarray, detector: str) -> np.ndarray:
-    """The path mask of one frame: the thesis's detector (RGB) or the trapezoid prior (gray)."""
-    from visnav.segment import detect_path, detect_path_trapezoid
+    """The path mask of one frame at its own size: the best detector (RGB, run at the
+    working size) or the trapezoid prior (gray)."""
+    from visnav.image import resize_mask, resize_to_working
+    from visnav.segment import detect, detect_path_trapezoid
 
     if detector == "trapezoid":
         # The prior ignores the pixels, so the gray channel stands in for all three.
@@ -376,4 +379,4 @@ def _detect(image: np.ndarray, detector: str) -> np.ndarray:
     with warnings.catch_warnings():
         # A frame without a path gives an empty mask, which the map simply does not add.
         warnings.simplefilter("ignore")
-        return detect_path(image).mask
+        return resize_mask(detect(resize_to_working(image), "best").mask, image.shape[:2])

@@ -3,8 +3,8 @@
 The thesis ran each stage offline. Here a robot drives: at every step it renders its
 camera frame at the true pose, detects the path, estimates its motion from the previous
 frame, paints the path into a growing top-down map, replans with D* Lite on that map's
-cost and moves (with motion noise) along the first part of the plan. Two pipelines are
-compared on the same worlds and lighting:
+cost and moves (with motion noise) along the first part of the plan. Four pipelines
+are compared on the same worlds and lighting:
 
 ``invariant``
     the thesis detector (L2 AND log-chroma around the seed statistics);
@@ -17,7 +17,7 @@ compared on the same worlds and lighting:
     the project's recommended detector (``visnav detect --method best``: the learned road
     model of :func:`visnav.segment.detect_path_learned`).
 
-Both use the same odometry (block matching on the ground inside the detected path,
+All use the same odometry (block matching on the ground inside the detected path,
 gated against the commanded motion), mapping and planner, so the difference between
 them is the path detection.
 
@@ -35,8 +35,10 @@ from __future__ import annotations
 import functools
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 import pandas as pd
 
@@ -95,6 +97,9 @@ class LoopConfig:
         masks that covered it) costs ``1 + path_gain (1 - p)``, and is blocked when p is
         below ``block_below`` (0: never; a drifting map with hard walls can shut the goal
         off, so by default seen verge is only expensive).
+    clearance_m : float
+        A seen cell's path belief is the least of the seen cells within this radius, so
+        the plan keeps this far from the verge and from obstacles (0: the cell's own).
     goal_tol_m : float
         Success radius around the goal (true position).
     off_path_limit : int
@@ -125,6 +130,7 @@ class LoopConfig:
     unknown_cost: float = 6.0
     path_gain: float = 12.0
     block_below: float = 0.0
+    clearance_m: float = 0.0
     goal_tol_m: float = 0.75
     off_path_limit: int = 3
     max_steps_factor: float = 2.0
@@ -143,7 +149,7 @@ class LoopConfig:
         for name in ("goal_distance_m", "step_m", "max_turn_deg", "lookahead_m", "plan_m_per_cell",
                      "unknown_cost", "goal_tol_m", "max_steps_factor"):
             check_positive(getattr(self, name), name)
-        for name in ("margin_m", "path_gain", "block_below", "noise_forward", "noise_lateral_m",
+        for name in ("margin_m", "path_gain", "block_below", "clearance_m", "noise_forward", "noise_lateral_m",
                      "noise_turn_deg", "start_m"):
             check_positive(getattr(self, name), name, allow_zero=True)
         check_int(self.off_path_limit, "off_path_limit", minimum=1)
@@ -172,7 +178,8 @@ class LoopRun:
     render_ms : float
         Median time to render one frame.
     true_poses, est_poses : (steps + 1, 3) float ndarray
-        In the start frame.
+        In the start frame; ``est_poses[i]`` is the robot's estimate of ``true_poses[i]``
+        (the last one dead-reckoned from the command when the run ended after a move).
     goal_xy : (2,) float ndarray
         In the start frame.
     strip : list of (rgb, mask) pairs
@@ -259,11 +266,27 @@ class PlanningGrid:
         self.base = np.full(self.grid.shape, cfg.unknown_cost)
         self.cost = self.base.copy()
         self._clamped = np.zeros((0, 2), np.int64)
+        self._clear_cells = int(round(cfg.clearance_m / cfg.plan_m_per_cell))
+        d = 2 * self._clear_cells + 1
+        self._disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
 
     def _map_costs(self, vm: ViewMap, rows: slice, cols: slice) -> np.ndarray:
-        """Costs the map implies for a block of cells (the rule of :class:`LoopConfig`)."""
-        cfg = self.cfg
-        p, seen = self.grid.resample(vm, rows, cols)
+        """Costs the map implies for a block of cells (the rule of :class:`LoopConfig`).
+
+        A seen cell is costed by the least path belief of the seen cells within
+        ``clearance_m`` (so the plan keeps the robot's half width off the verge and off
+        obstacles); the block is read with that margin so its edge cells are exact.
+        """
+        cfg, r = self.cfg, self._clear_cells
+        (r0, r1, _), (c0, c1, _) = rows.indices(self.grid.shape[0]), cols.indices(self.grid.shape[1])
+        a0, a1 = max(r0 - r, 0), min(r1 + r, self.grid.shape[0])
+        b0, b1 = max(c0 - r, 0), min(c1 + r, self.grid.shape[1])
+        p, seen = self.grid.resample(vm, slice(a0, a1), slice(b0, b1))
+        p = np.where(seen, p, np.float32(1.0))  # unseen cells do not narrow the clearance
+        if r:
+            p = cv2.erode(p, self._disc, borderType=cv2.BORDER_REPLICATE)
+        inner = (slice(r0 - a0, r1 - a0), slice(c0 - b0, c1 - b0))
+        p, seen = p[inner], seen[inner]
         out = np.full(p.shape, cfg.unknown_cost)
         q = p[seen].astype(np.float64)
         out[seen] = np.where(q < cfg.block_below, np.inf, 1.0 + cfg.path_gain * (1.0 - q))
@@ -290,6 +313,9 @@ class PlanningGrid:
         if vm.frames and vm.dirty_m is not None:
             rows, cols = self.grid.cells_in(vm.dirty_m)
             if rows.stop > rows.start and cols.stop > cols.start:
+                r, (h, w) = self._clear_cells, self.grid.shape  # and the cells whose clearance changed
+                rows = slice(max(rows.start - r, 0), min(rows.stop + r, h))
+                cols = slice(max(cols.start - r, 0), min(cols.stop + r, w))
                 self.base[rows, cols] = self._map_costs(vm, rows, cols)
         else:
             rows = cols = slice(0, 0)
@@ -374,16 +400,118 @@ def _scene(world_seed: int, layout: str, world_size_m: float, start_m: float, go
     return world, start_world, goal_world, shortest_on_path_m(world, start_world[:2], goal_world, goal_tol_m)
 
 
+class _Navigator:
+    """The robot's map and planner: the view map grown from each mask at the estimated
+    pose, the planning grid fed from it, and D* Lite replanned from the robot's cell."""
+
+    def __init__(self, camera, goal_xy: np.ndarray, cfg: LoopConfig):
+        self.cfg = cfg
+        self.view_map = ViewMap(camera, m_per_cell=cfg.plan_m_per_cell / 2, kind="cost")
+        self.costs = PlanningGrid(np.zeros(2), goal_xy, cfg)
+        self.goal_cell = self.costs.grid.cell(goal_xy)
+        self.planner = planning.DStarLite(planning.Grid(self.costs.cost.copy()),
+                                          self.costs.grid.cell(np.zeros(2)), self.goal_cell)
+        # The controller needs the plan only as far as its lookahead point (and a margin).
+        self.horizon = int(math.ceil(3 * cfg.lookahead_m / cfg.plan_m_per_cell)) + 4
+
+    def replan(self, mask: np.ndarray, est_pose: np.ndarray) -> planning.PlanResult:
+        """Paint ``mask`` into the map at ``est_pose``, pass the changed costs to the
+        planner and plan from the robot's cell (as far as :attr:`horizon`)."""
+        self.view_map.add(mask.astype(np.float32), est_pose)
+        here = self.costs.grid.cell(est_pose[:2])
+        changed, costs = self.costs.refresh(self.view_map, here, self.goal_cell)
+        if len(changed):
+            self.planner.update_cells(changed, costs)
+        self.planner.move_start(here)
+        return self.planner.plan(max_cells=self.horizon)
+
+    def command(self, plan: planning.PlanResult, est_pose: np.ndarray) -> tuple[float, float]:
+        """(distance, heading change) toward the plan's point ``lookahead_m`` ahead."""
+        return _command(self.costs.grid.xy(plan.path), est_pose, self.cfg)
+
+
+def _detect_mask(detect, rgb: np.ndarray) -> np.ndarray:
+    """The detector's path mask (an empty mask, without a warning, when it finds none)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", segment.PathNotFoundWarning)
+        return detect(rgb).mask
+
+
+def _odometry_increment(prev: tuple[np.ndarray, np.ndarray], rgb: np.ndarray, mask: np.ndarray,
+                        command: tuple[float, float], camera, cfg: LoopConfig) -> tuple[np.ndarray, bool]:
+    """The motion since the previous frame, and whether it came from the camera.
+
+    The block matcher's estimate is trusted when it agrees with the commanded motion
+    within ``gate_m`` / ``gate_deg``; without one (or far from it) the robot
+    dead-reckons its own command.
+    """
+    est = motion.block_motion(prev[0], rgb, camera, space=cfg.odometry_space, mask_prev=prev[1],
+                              mask_curr=mask, max_turn_deg=8.0)
+    cmd = _arc(*command)
+    agree = (est.ok and np.hypot(*(est.increment[:2] - cmd[:2])) <= cfg.gate_m
+             and abs(float(se2.wrap_angle(est.dtheta - cmd[2]))) <= math.radians(cfg.gate_deg))
+    return (est.increment if agree else cmd), bool(agree)
+
+
+def _drive(command: tuple[float, float], cfg: LoopConfig, rng: np.random.Generator) -> np.ndarray:
+    """The increment the robot really makes for ``command``: the arc with motion noise."""
+    dist, turn = command
+    noisy = _arc(dist * (1.0 + cfg.noise_forward * rng.standard_normal()),
+                 turn + math.radians(cfg.noise_turn_deg) * rng.standard_normal())
+    noisy[1] += cfg.noise_lateral_m * rng.standard_normal()
+    return noisy
+
+
+def _believes_arrived(plan: planning.PlanResult, est_pose: np.ndarray, goal_xy: np.ndarray,
+                      cfg: LoopConfig) -> bool:
+    """Whether the robot thinks it is at the goal (the plan is a cell or two, or its
+    estimate is within half the goal radius)."""
+    return len(plan.path) <= 2 or float(np.hypot(*(est_pose[:2] - goal_xy))) <= cfg.goal_tol_m / 2
+
+
+def _judge(world: synth.World, world_pose: np.ndarray, true_pose: np.ndarray, goal_xy: np.ndarray,
+           off_path: int, cfg: LoopConfig) -> tuple[int, str | None]:
+    """The count of consecutive steps off the true path (or on an obstacle), and how
+    the run ends here: ``"left_path"``, ``"reached"`` (true position within
+    ``goal_tol_m`` of the goal) or None (it goes on)."""
+    off_path = 0 if bool(world.sample_path(world_pose[:2][None])[0]) else off_path + 1
+    if off_path >= cfg.off_path_limit:
+        return off_path, "left_path"
+    if np.hypot(*(true_pose[:2] - goal_xy)) <= cfg.goal_tol_m:
+        return off_path, "reached"
+    return off_path, None
+
+
+@dataclass
+class _Trace:
+    """What a run records as it goes: poses (true and estimated, start frame), times,
+    the frames kept for a figure, and which steps used the camera's motion."""
+
+    true_poses: list = field(default_factory=lambda: [np.zeros(3)])
+    est_poses: list = field(default_factory=lambda: [np.zeros(3)])
+    pipeline_ms: list = field(default_factory=list)
+    render_ms: list = field(default_factory=list)
+    strip: list = field(default_factory=list)
+    used_camera: list = field(default_factory=list)
+    driven_m: float = 0.0
+
+
 def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved",
              config: LoopConfig | None = None, *, rng=None, keep_strip: int = 6,
              world_size_m: float = 40.0) -> LoopRun:
     """Drive one robot from the start to the goal in a generated world.
 
+    Each step: render the frame at the true pose, detect the path, estimate the motion
+    since the previous frame (:func:`_odometry_increment`), map and replan
+    (:class:`_Navigator`), stop if the robot believes it has arrived, else command a
+    move toward the plan and make it with noise (:func:`_drive`); the run ends when
+    the true position reaches the goal, leaves the path, or the steps run out.
+
     Parameters
     ----------
     world_seed : int
         Seed of :func:`visnav.synth.make_world`.
-    pipeline : {"invariant", "color", "likelihood"}
+    pipeline : {"invariant", "color", "likelihood", "best"}
     layout : str
         One of :data:`visnav.synth.LAYOUTS`.
     config : LoopConfig, optional
@@ -406,89 +534,64 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
     lighting = synth.Lighting.at(cfg.time_of_day, cfg.weather)
     sensor = synth.Sensor.broadband()
     goal_xy = se2.transform_points(se2.inverse(start_world), goal_world)
-
-    space = cfg.odometry_space
     detect = _DETECTORS[pipeline]
-    vm = ViewMap(camera, m_per_cell=cfg.plan_m_per_cell / 2, kind="cost")
-    pg = PlanningGrid(np.zeros(2), goal_xy, cfg)
-    goal_cell = pg.grid.cell(goal_xy)
-    planner = planning.DStarLite(planning.Grid(pg.cost.copy()), pg.grid.cell(np.zeros(2)), goal_cell)
-    # The controller needs the plan only as far as its lookahead point (and a margin).
-    horizon = int(math.ceil(3 * cfg.lookahead_m / cfg.plan_m_per_cell)) + 4
-
-    true_pose = np.zeros(3)  # start frame
-    est_pose = np.zeros(3)
-    true_poses, est_poses = [true_pose.copy()], [est_pose.copy()]
+    nav = _Navigator(camera, goal_xy, cfg)
     max_steps = int(math.ceil(cfg.max_steps_factor * cfg.goal_distance_m / cfg.step_m))
     strip_at = set(np.linspace(0, max_steps - 1, keep_strip).astype(int).tolist()) if keep_strip else set()
-    strip, pipeline_ms, render_ms, used_camera = [], [], [], []
-    prev_frame = prev_mask = None
-    off_path, driven, reason = 0, 0.0, "max_steps"
-    command = (0.0, 0.0)
 
-    import warnings
-
+    trace = _Trace()
+    true_pose, est_pose = np.zeros(3), np.zeros(3)
+    prev, command, off_path, reason = None, (0.0, 0.0), 0, "max_steps"
     for step in range(max_steps):
         t0 = time.perf_counter()
-        world_pose = se2.compose(start_world, true_pose)
-        frame = synth.render_frame(world, world_pose, camera, lighting, sensor, rng=rng, keep_linear=False)
+        rgb = synth.render_frame(world, se2.compose(start_world, true_pose), camera, lighting, sensor,
+                                 rng=rng, keep_linear=False).rgb
         t1 = time.perf_counter()
-        render_ms.append((t1 - t0) * 1e3)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", segment.PathNotFoundWarning)
-            mask = detect(frame.rgb).mask
-        if prev_frame is not None:
-            est = motion.block_motion(prev_frame, frame.rgb, camera, space=space,
-                                      mask_prev=prev_mask, mask_curr=mask, max_turn_deg=8.0)
-            # The camera's estimate is trusted when it agrees with the command; without
-            # one (or far from it) the robot dead-reckons its own command.
-            cmd = _arc(*command)
-            agree = (est.ok and np.hypot(*(est.increment[:2] - cmd[:2])) <= cfg.gate_m
-                     and abs(float(se2.wrap_angle(est.dtheta - cmd[2]))) <= math.radians(cfg.gate_deg))
-            inc = est.increment if agree else cmd
-            used_camera.append(agree)
+        mask = _detect_mask(detect, rgb)
+        if prev is not None:
+            inc, used = _odometry_increment(prev, rgb, mask, command, camera, cfg)
             est_pose = se2.compose(est_pose, inc)
-        vm.add(mask.astype(np.float32), est_pose)
-        here = pg.grid.cell(est_pose[:2])
-        changed, costs = pg.refresh(vm, here, goal_cell)
-        if len(changed):
-            planner.update_cells(changed, costs)
-        planner.move_start(here)
-        plan = planner.plan(max_cells=horizon)
-        pipeline_ms.append((time.perf_counter() - t1) * 1e3)
+            trace.used_camera.append(used)
+            trace.est_poses.append(est_pose.copy())
+        plan = nav.replan(mask, est_pose)
+        trace.render_ms.append((t1 - t0) * 1e3)
+        trace.pipeline_ms.append((time.perf_counter() - t1) * 1e3)
         if step in strip_at:
-            strip.append((frame.rgb, mask))
+            trace.strip.append((rgb, mask))
         if not plan.reached:
             reason = "no_plan"
             break
-        if len(plan.path) <= 2 or np.hypot(*(est_pose[:2] - goal_xy)) <= cfg.goal_tol_m / 2:
+        if _believes_arrived(plan, est_pose, goal_xy, cfg):
             reason = "believed_arrived"
             break
-        command = _command(pg.grid.xy(plan.path), est_pose, cfg)
-        dist, turn = command
-        noisy = _arc(dist * (1.0 + cfg.noise_forward * rng.standard_normal()),
-                     turn + math.radians(cfg.noise_turn_deg) * rng.standard_normal())
-        noisy[1] += cfg.noise_lateral_m * rng.standard_normal()
-        true_pose = se2.compose(true_pose, noisy)
-        driven += float(np.hypot(noisy[0], noisy[1]))
-        prev_frame, prev_mask = frame.rgb, mask
-        true_poses.append(true_pose.copy())
-        est_poses.append(est_pose.copy())
-        on_path = bool(world.sample_path(se2.compose(start_world, true_pose)[:2][None])[0])
-        off_path = 0 if on_path else off_path + 1
-        if off_path >= cfg.off_path_limit:
-            reason = "left_path"
+        command = nav.command(plan, est_pose)
+        step_inc = _drive(command, cfg, rng)
+        true_pose = se2.compose(true_pose, step_inc)
+        trace.driven_m += float(np.hypot(step_inc[0], step_inc[1]))
+        trace.true_poses.append(true_pose.copy())
+        prev = (rgb, mask)
+        off_path, ended = _judge(world, se2.compose(start_world, true_pose), true_pose, goal_xy, off_path, cfg)
+        if ended:
+            reason = ended
             break
-        if np.hypot(*(true_pose[:2] - goal_xy)) <= cfg.goal_tol_m:
-            reason = "reached"
-            break
+    if len(trace.est_poses) < len(trace.true_poses):
+        # The last move was never seen by the camera: its estimate is the command.
+        trace.est_poses.append(se2.compose(est_pose, _arc(*command)))
+    return _finish(trace, world_seed, layout, pipeline, reason, true_pose, goal_xy, shortest, nav, cfg)
+
+
+def _finish(trace: _Trace, world_seed: int, layout: str, pipeline: str, reason: str, true_pose: np.ndarray,
+            goal_xy: np.ndarray, shortest: float, nav: _Navigator, cfg: LoopConfig) -> LoopRun:
+    """The :class:`LoopRun` of a finished drive (a believed arrival within the goal radius
+    counts as reached)."""
     final_err = float(np.hypot(*(true_pose[:2] - goal_xy)))
     if reason == "believed_arrived" and final_err <= cfg.goal_tol_m:
         reason = "reached"
-    return LoopRun(world_seed, layout, pipeline, reason == "reached", reason, len(true_poses) - 1,
-                   driven, shortest, final_err, np.asarray(pipeline_ms), float(np.median(render_ms)),
-                   np.asarray(true_poses), np.asarray(est_poses), goal_xy, strip, vm,
-                   float(np.mean(used_camera)) if used_camera else 0.0)
+    return LoopRun(world_seed, layout, pipeline, reason == "reached", reason, len(trace.true_poses) - 1,
+                   trace.driven_m, shortest, final_err, np.asarray(trace.pipeline_ms),
+                   float(np.median(trace.render_ms)), np.asarray(trace.true_poses), np.asarray(trace.est_poses),
+                   goal_xy, trace.strip, nav.view_map,
+                   float(np.mean(trace.used_camera)) if trace.used_camera else 0.0)
 
 
 def worlds(n: int, seed: int = 0) -> list[dict]:
@@ -522,6 +625,7 @@ def run_many(n_worlds: int = 20, seed: int = 0, config: LoopConfig | None = None
         if progress:
             progress(k + 1, len(settings))
     return pd.DataFrame(rows), runs
+
 
 
 def summary(table: pd.DataFrame) -> pd.DataFrame:

@@ -105,7 +105,7 @@ class Drive:
     true_masks : list of (H, W) bool, or None
         True path masks (synthetic only).
     detected_masks : list of (H, W) bool, or None
-        Masks from the thesis's colour-invariant detector (RGB sequences only).
+        Masks from the project's recommended detector, ``best`` (RGB sequences only).
     shadow_fraction : float
         Mean share of ground pixels in cast shadow (NaN when unknown).
     """
@@ -120,14 +120,15 @@ class Drive:
 
 
 def detect_masks(frames: Iterable[np.ndarray]) -> list[np.ndarray]:
-    """Path masks from :func:`visnav.segment.detect_path` (empty where none is found)."""
-    from visnav.segment import detect_path
+    """Path masks from ``visnav.segment.detect(frame, "best")``, the project's recommended
+    detector (empty where none is found)."""
+    from visnav.segment import detect
 
     out = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "no path found" frames simply add nothing
         for f in frames:
-            out.append(np.asarray(detect_path(f).mask, bool))
+            out.append(np.asarray(detect(f, "best").mask, bool))
     return out
 
 
