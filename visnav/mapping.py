@@ -421,21 +421,39 @@ def render_map(
     if len(P) == 0:
         raise ValueError("poses must hold at least one (x, y, theta) row, got shape (0, 3)")
     m = view_map.m_per_cell
-    rows, cols = view_map.shape
-    # Canvas in cells: the observed cells and every pose, with a margin of a few cells.
     rc = view_map.world_to_cell(P[:, :2])
-    obs = view_map.observed
-    seen_r, seen_c = np.flatnonzero(obs.any(axis=1)), np.flatnonzero(obs.any(axis=0))
-    pad = 4
-    r0 = min(int(seen_r[0]), math.floor(rc[:, 0].min())) - pad
-    r1 = max(int(seen_r[-1]), math.ceil(rc[:, 0].max())) + pad + 1
-    c0 = min(int(seen_c[0]), math.floor(rc[:, 1].min())) - pad
-    c1 = max(int(seen_c[-1]), math.ceil(rc[:, 1].max())) + pad + 1
+    r0, r1, c0, c1 = _canvas_bounds(view_map.observed, rc)
     R, C = r1 - r0, c1 - c0
     if px_per_cell is None:
         k = int(min(8, max(1, math.ceil(480 / max(R, C)))))
     else:
         k = check_int(px_per_cell, "px_per_cell", minimum=1)
+    img = _map_picture(view_map, (r0, r1, c0, c1), k)
+    # The track, in pixels (cell centres at (i + 0.5) k - 0.5).
+    px = np.stack([(rc[:, 1] - c0 + 0.5) * k - 0.5, (rc[:, 0] - r0 + 0.5) * k - 0.5], axis=1)
+    _draw_track(img, px, P[0, 2], k)
+    bar_m = scale_bar_length(img.shape[1] / k * m) if scale_bar_m is None else check_positive(scale_bar_m, "scale_bar_m")
+    return np.concatenate([img, _legend(img.shape[1], k, m, bar_m)], axis=0)
+
+
+def _canvas_bounds(observed: np.ndarray, rc: np.ndarray, pad: int = 4) -> tuple[int, int, int, int]:
+    """Cell rows ``r0:r1`` and columns ``c0:c1`` of the canvas: the observed cells and every
+    pose (``rc`` (T, 2) fractional cells), with a margin of ``pad`` cells."""
+    seen_r, seen_c = np.flatnonzero(observed.any(axis=1)), np.flatnonzero(observed.any(axis=0))
+    r0 = min(int(seen_r[0]), math.floor(rc[:, 0].min())) - pad
+    r1 = max(int(seen_r[-1]), math.ceil(rc[:, 0].max())) + pad + 1
+    c0 = min(int(seen_c[0]), math.floor(rc[:, 1].min())) - pad
+    c1 = max(int(seen_c[-1]), math.ceil(rc[:, 1].max())) + pad + 1
+    return r0, r1, c0, c1
+
+
+def _map_picture(view_map: ViewMap, bounds: tuple[int, int, int, int], k: int) -> np.ndarray:
+    """(R k, max(C k, 480), 3) uint8: the canvas's cells drawn ``k`` pixels each, unseen
+    dark, seen gray to path white (:data:`RENDER_COLORS`), padded right to the legend's width."""
+    r0, r1, c0, c1 = bounds
+    R, C = r1 - r0, c1 - c0
+    rows, cols = view_map.shape
+    obs = view_map.observed
     c = RENDER_COLORS
     shade = np.full(obs.shape, -1.0, np.float32)  # -1 unseen, else 0 (seen) .. 1 (path)
     shade[obs] = view_map.grid.astype(np.float32)[obs]
@@ -452,27 +470,32 @@ def render_map(
     W = max(C * k, _MIN_WIDTH_PX)
     if W > C * k:
         img = np.concatenate([img, np.full((R * k, W - C * k, 3), c["unseen"], np.uint8)], axis=1)
-    img = np.ascontiguousarray(img)
-    top, left = -r0, -c0
+    return np.ascontiguousarray(img)
 
-    # The track, in pixels (cell centres at (i + 0.5) k - 0.5), drawn with 4 fractional bits.
-    px = np.stack([(rc[:, 1] + left + 0.5) * k - 0.5, (rc[:, 0] + top + 0.5) * k - 0.5], axis=1)
+
+def _draw_track(img: np.ndarray, px: np.ndarray, heading0: float, k: int) -> None:
+    """Draw the track through pixels ``px`` (T, 2) on ``img`` in place (4 fractional bits),
+    with the end dot, the start dot and an arrow along the start heading ``heading0`` (rad)."""
+    c = RENDER_COLORS
     fixed = np.round(px * 16).astype(np.int32)
     thick = max(3, k)
-    if len(P) > 1:
+    if len(px) > 1:
         cv2.polylines(img, [fixed.reshape(-1, 1, 2)], False, c["track"], thick, cv2.LINE_AA, shift=4)
     radius = max(5, 2 * thick)
     cv2.circle(img, tuple(fixed[-1]), radius * 16, c["end"], -1, cv2.LINE_AA, shift=4)
     cv2.circle(img, tuple(fixed[0]), radius * 16, c["start"], -1, cv2.LINE_AA, shift=4)
-    heading = np.array([math.cos(P[0, 2]), -math.sin(P[0, 2])]) * 4 * radius
+    heading = np.array([math.cos(heading0), -math.sin(heading0)]) * 4 * radius
     cv2.arrowedLine(img, tuple(int(v) for v in np.round(px[0])),
                     tuple(int(v) for v in np.round(px[0] + heading)), c["start"], 2, cv2.LINE_AA,
                     tipLength=0.3)
 
-    # Legend strip: scale bar, resolution, marker key.
+
+def _legend(W: int, k: int, m: float, bar_m: float) -> np.ndarray:
+    """(44, W, 3) uint8 legend strip: a scale bar of ``bar_m`` metres, the resolution and
+    the marker key (when it fits); ``ValueError`` when the bar does not fit."""
+    c = RENDER_COLORS
     band = np.empty((_BAND_PX, W, 3), np.uint8)
     band[:] = c["band"]
-    bar_m = scale_bar_length(W / k * m) if scale_bar_m is None else check_positive(scale_bar_m, "scale_bar_m")
     bar_px = int(round(bar_m / m * k))
     if bar_px < 1 or bar_px > W - 2 * _MARGIN_PX:
         raise ValueError(f"scale_bar_m {bar_m:g} m is {bar_px} pixels at {m:g} m per cell and {k} pixels "
@@ -490,7 +513,7 @@ def render_map(
         cv2.line(band, (x + 175, 15), (x + 195, 15), c["track"], 3, cv2.LINE_AA)
         cv2.putText(band, "track", (x + 201, 20), font, 0.45, ink, 1, cv2.LINE_AA)
         cv2.putText(band, "white: path, gray: seen, dark: unseen", (x, 37), font, 0.38, ink, 1, cv2.LINE_AA)
-    return np.concatenate([img, band], axis=0)
+    return band
 
 
 class WorldGrid:
