@@ -8,8 +8,8 @@ cost when they need it, from the neighbour table below and the module convention
 cell or diagonally past a blocked corner. The heuristic (octile distance times the
 least cell cost) is also computed on demand, so per-cell state is a few flat arrays:
 
-- A*: g (float64) and one byte (parent direction, closed flag): 9 bytes per cell
-  beside the padded costs (8 bytes), with a heap of open entries (lazy deletion);
+- A*: g (float64), heap position (int32) and one byte (parent direction, closed
+  flag): 13 bytes per cell beside the padded costs (8 bytes);
 - D* Lite: g and rhs (float64), heap position (int32): 20 bytes per cell beside the
   padded costs.
 
@@ -85,35 +85,37 @@ def _less(k1, k2, a, b):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _sift_up(hv, k1, k2, pos, p):  # pragma: no cover - compiled
+    """Move entry p up to its place (the entry is carried in a hole, not swapped)."""
+    v, a, b = hv[p], k1[p], k2[p]
     while p > 0:
         q = (p - 1) >> 1
-        if not _less(k1, k2, p, q):
+        if not (a < k1[q] or (a == k1[q] and b < k2[q])):
             break
-        _swap(hv, k1, k2, pos, p, q)
+        hv[p], k1[p], k2[p] = hv[q], k1[q], k2[q]
+        pos[hv[p]] = p
         p = q
+    hv[p], k1[p], k2[p] = v, a, b
+    pos[v] = p
 
 
 @njit(cache=True)
 def _sift_down(hv, k1, k2, pos, p, size):  # pragma: no cover - compiled
+    """Move entry p down to its place (the entry is carried in a hole, not swapped)."""
+    v, a, b = hv[p], k1[p], k2[p]
     while True:
-        a = 2 * p + 1
-        if a >= size:
+        c = 2 * p + 1
+        if c >= size:
             break
-        b = a + 1
-        m = b if b < size and _less(k1, k2, b, a) else a
-        if not _less(k1, k2, m, p):
+        d = c + 1
+        if d < size and _less(k1, k2, d, c):
+            c = d
+        if not (k1[c] < a or (k1[c] == a and k2[c] < b)):
             break
-        _swap(hv, k1, k2, pos, p, m)
-        p = m
-
-
-@njit(cache=True, inline="always")
-def _swap(hv, k1, k2, pos, a, b):  # pragma: no cover - compiled
-    hv[a], hv[b] = hv[b], hv[a]
-    k1[a], k1[b] = k1[b], k1[a]
-    k2[a], k2[b] = k2[b], k2[a]
-    pos[hv[a]] = a
-    pos[hv[b]] = b
+        hv[p], k1[p], k2[p] = hv[c], k1[c], k2[c]
+        pos[hv[p]] = p
+        p = c
+    hv[p], k1[p], k2[p] = v, a, b
+    pos[v] = p
 
 
 @njit(cache=True)
@@ -130,11 +132,13 @@ def grow(hv, k1, k2):  # pragma: no cover - compiled
 
 @njit(cache=True, inline="always")
 def _queue(hv, k1, k2, pos, size, v, a, b):  # pragma: no cover - compiled
-    """Insert v with key (a, b) or change its key; returns (hv, k1, k2, size)."""
+    """Insert v with key (a, b) or change its key; returns the new size.
+
+    The caller makes sure the heap has room (the loops below never reassign their
+    arrays, which keeps them fast; they return to have them grown instead).
+    """
     p = pos[v]
     if p < 0:
-        if size == hv.size:
-            hv, k1, k2 = grow(hv, k1, k2)
         p = size
         size += 1
         hv[p] = v
@@ -148,7 +152,7 @@ def _queue(hv, k1, k2, pos, size, v, a, b):  # pragma: no cover - compiled
             _sift_up(hv, k1, k2, pos, p)
         else:
             _sift_down(hv, k1, k2, pos, p, size)
-    return hv, k1, k2, size
+    return size
 
 
 @njit(cache=True, inline="always")
@@ -179,8 +183,12 @@ def _before(fa, ha, fb, hb):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _astar_run(pc, wp, t, hscale, g, par, hf, hh, hv, size, st, ns, expanded):  # pragma: no cover - compiled
-    """The loop of :func:`astar`; returns (full, size, ns, expanded), full when an array needs room."""
+def _astar_run(pc, wp, t, hscale, g, par, hf, hh, hv, size, st, ns, expanded, pos):  # pragma: no cover - compiled
+    """The loop of :func:`astar`; returns (full, size, ns, expanded), full when an array needs room.
+
+    ``pos`` holds each cell's place in the heap (-1: not there), so an improved cell's
+    entry moves up instead of being pushed again.
+    """
     tr, tc = t // wp, t % wp
     c1 = SQRT2 - 1.0
     cap, scap = hf.size - 8, st.size - 8
@@ -210,10 +218,13 @@ def _astar_run(pc, wp, t, hscale, g, par, hf, hh, hv, size, st, ns, expanded):  
                     hf[p] = hf[a]
                     hh[p] = hh[a]
                     hv[p] = hv[a]
+                    pos[hv[p]] = p
                     p = a
                 hf[p] = lf
                 hh[p] = lh
                 hv[p] = lv
+                pos[lv] = p
+            pos[i] = -1
         if par[i] & CLOSED:
             continue  # an older entry of a cell already expanded
         par[i] |= CLOSED
@@ -242,8 +253,10 @@ def _astar_run(pc, wp, t, hscale, g, par, hf, hh, hv, size, st, ns, expanded):  
                     st[ns] = j
                     ns += 1
                     continue
-                p = size  # push: sift up from a hole at the end
-                size += 1
+                p = pos[j]
+                if p < 0:
+                    p = size  # push: sift up from a hole at the end
+                    size += 1
                 while p > 0:
                     q = (p - 1) >> 1
                     if not _before(fj, hj, hf[q], hh[q]):
@@ -251,29 +264,34 @@ def _astar_run(pc, wp, t, hscale, g, par, hf, hh, hv, size, st, ns, expanded):  
                     hf[p] = hf[q]
                     hh[p] = hh[q]
                     hv[p] = hv[q]
+                    pos[hv[p]] = p
                     p = q
                 hf[p] = fj
                 hh[p] = hj
                 hv[p] = j
+                pos[j] = p
     return False, size, ns, expanded
+
 
 
 @njit(cache=True)
 def astar(pc, wp, s, t, hscale):  # pragma: no cover - compiled
     """A* from flat index s to t. Returns (cost, expanded, path as flat indices from s).
 
-    The open list is a binary heap of (f, h, cell) entries with lazy deletion: a cell
-    whose g improves is pushed again and its older entry is skipped when it surfaces
-    (the cell is closed by then). Ties in f go to the smaller h (the deeper cell).
+    The open list is an indexed binary heap of (f, h, cell) entries: a cell whose g
+    improves moves up in place. Ties in f go to the smaller h (the deeper cell).
     A neighbour whose f is no more than that of the cell being expanded is itself a
     least-f cell (the heuristic is consistent, so f never falls along a step), so it
     goes on a stack that is expanded before the heap is touched again: on uniform
     ground, where f stays level along the way to the goal, many cells never enter the
-    heap. Per-cell state: g (float64) and one byte (parent step | CLOSED).
+    heap (a cell expanded from the stack may leave an entry in the heap, skipped when
+    it surfaces). Per-cell state: g (float64), heap position (int32) and one byte
+    (parent step | CLOSED).
     """
     n = pc.size
     g = np.full(n, INF)
     par = np.zeros(n, np.uint8)
+    pos = np.full(n, -1, np.int32)
     cap = 1024
     hf = np.empty(cap, np.float64)
     hh = np.empty(cap, np.float64)
@@ -285,7 +303,7 @@ def astar(pc, wp, s, t, hscale):  # pragma: no cover - compiled
     while True:
         # The search runs in a loop whose arrays are never reassigned (that keeps it
         # fast); it returns when the heap or the stack may not hold another expansion.
-        full, size, ns, expanded = _astar_run(pc, wp, t, hscale, g, par, hf, hh, hv, size, st, ns, expanded)
+        full, size, ns, expanded = _astar_run(pc, wp, t, hscale, g, par, hf, hh, hv, size, st, ns, expanded, pos)
         if not full:
             break
         if size + 8 > hf.size:
@@ -326,29 +344,46 @@ def astar(pc, wp, s, t, hscale):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, v, sr, sc, hscale, km):  # pragma: no cover
+    """Queue v with its key if inconsistent (g != rhs), else take it off; returns the size."""
     gv, rv = g[v], rhs[v]
     if gv != rv:
         m = gv if gv < rv else rv
         a = m + octile(v, sr, sc, wp, hscale) + km
         p = pos[v]
         if p < 0 or k1[p] != a or k2[p] != m:
-            hv, k1, k2, size = _queue(hv, k1, k2, pos, size, v, a, m)
+            size = _queue(hv, k1, k2, pos, size, v, a, m)
     elif pos[v] >= 0:
         size = _dequeue(hv, k1, k2, pos, size, v)
-    return hv, k1, k2, size
+    return size
 
 
 @njit(cache=True)
 def dstar_compute(pc, wp, g, rhs, pos, hv, k1, k2, size, s, t, hscale, km, full):  # pragma: no cover
     """ComputeShortestPath of the optimised D* Lite [Koenig & Likhachev 2002, Fig. 4].
 
-    Returns (hv, k1, k2, size, expanded). Keys are compared with a relative 1e-9
-    allowance in the stopping test, so that two keys equal in exact arithmetic but an
-    ulp apart are still processed (processing more vertices is always safe).
+    Returns (hv, k1, k2, size, expanded): the heap arrays are new when they had to grow.
+    Keys are compared with a relative 1e-9 allowance in the stopping test, so that two
+    keys equal in exact arithmetic but an ulp apart are still processed (processing
+    more vertices is always safe).
     """
-    sr, sc = s // wp, s % wp
     expanded = 0
+    while True:
+        more, size, expanded = _dstar_run(pc, wp, g, rhs, pos, hv, k1, k2, size, s, t, hscale, km, full,
+                                          expanded)
+        if not more:
+            return hv, k1, k2, size, expanded
+        hv, k1, k2 = grow(hv, k1, k2)
+
+
+@njit(cache=True)
+def _dstar_run(pc, wp, g, rhs, pos, hv, k1, k2, size, s, t, hscale, km, full, expanded):  # pragma: no cover
+    """The loop of :func:`dstar_compute`; returns (more, size, expanded), more when the
+    heap may not hold another step's insertions (at most 9)."""
+    sr, sc = s // wp, s % wp
+    room = hv.size - 9
     while size > 0:
+        if size > room:
+            return True, size, expanded
         u = hv[0]
         a, b = k1[0], k2[0]
         gs, rs = g[s], rhs[s]
@@ -359,7 +394,7 @@ def dstar_compute(pc, wp, g, rhs, pos, hv, k1, k2, size, s, t, hscale, km, full)
         m = gu if gu < ru else ru
         na = m + octile(u, sr, sc, wp, hscale) + km
         if a < na or (a == na and b < m):
-            hv, k1, k2, size = _queue(hv, k1, k2, pos, size, u, na, m)
+            size = _queue(hv, k1, k2, pos, size, u, na, m)
             continue
         expanded += 1
         if gu > ru:  # overconsistent: settle u, offer it to its neighbours
@@ -373,8 +408,7 @@ def dstar_compute(pc, wp, g, rhs, pos, hv, k1, k2, size, s, t, hscale, km, full)
                 x = w + ru
                 if x < rhs[v] and v != t:
                     rhs[v] = x
-                    hv, k1, k2, size = dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, v, sr, sc,
-                                                           hscale, km)
+                    size = dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, v, sr, sc, hscale, km)
         else:  # underconsistent: raise u, re-derive whoever leaned on it
             g[u] = INF
             for k in range(8):
@@ -385,11 +419,9 @@ def dstar_compute(pc, wp, g, rhs, pos, hv, k1, k2, size, s, t, hscale, km, full)
                 if v == t or rhs[v] != w + gu:
                     continue  # v's rhs did not come through u
                 rhs[v] = best_rhs(pc, wp, g, v)
-                hv, k1, k2, size = dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, v, sr, sc,
-                                                       hscale, km)
-            hv, k1, k2, size = dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, u, sr, sc,
-                                                   hscale, km)
-    return hv, k1, k2, size, expanded
+                size = dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, v, sr, sc, hscale, km)
+            size = dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, u, sr, sc, hscale, km)
+    return False, size, expanded
 
 
 @njit(cache=True)
@@ -406,14 +438,25 @@ def best_rhs(pc, wp, g, v):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def dstar_cells_changed(pc, wp, g, rhs, pos, hv, k1, k2, size, cells, t, s, hscale, km):  # pragma: no cover
-    """Re-derive rhs of ``cells`` (flat indices whose outgoing steps changed) and requeue."""
+    """Re-derive rhs of ``cells`` (flat indices whose outgoing steps changed) and requeue.
+
+    Returns (hv, k1, k2, size); the heap arrays are new when they had to grow.
+    """
+    while hv.size < size + cells.size:
+        hv, k1, k2 = grow(hv, k1, k2)
+    size = _cells_changed(pc, wp, g, rhs, pos, hv, k1, k2, size, cells, t, s, hscale, km)
+    return hv, k1, k2, size
+
+
+@njit(cache=True)
+def _cells_changed(pc, wp, g, rhs, pos, hv, k1, k2, size, cells, t, s, hscale, km):  # pragma: no cover
     sr, sc = s // wp, s % wp
     for q in range(cells.size):
         u = cells[q]
         if u != t:
             rhs[u] = best_rhs(pc, wp, g, u)
-        hv, k1, k2, size = dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, u, sr, sc, hscale, km)
-    return hv, k1, k2, size
+        size = dstar_update_vertex(pc, wp, g, rhs, pos, hv, k1, k2, size, u, sr, sc, hscale, km)
+    return size
 
 
 @njit(cache=True)

@@ -101,9 +101,9 @@ INF = math.inf
 MAX_COST_FACTOR = 1e6
 
 #: Bytes of search state :func:`astar` keeps per grid cell beside the grid's padded
-#: costs: g (float64) and one byte (parent step and a closed flag). The open list (a
-#: heap of the search front, lazy deletion) grows with the front, not the grid.
-ASTAR_BYTES_PER_CELL = 8 + 1
+#: costs: g (float64), heap position (int32) and one byte (parent step and a closed
+#: flag). The open list (a heap of the search front) grows with the front, not the grid.
+ASTAR_BYTES_PER_CELL = 8 + 4 + 1
 SQRT2 = math.sqrt(2.0)
 
 # The 8 neighbour steps (drow, dcol): 4 straight ones first, then the diagonals.
@@ -451,10 +451,10 @@ def astar(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:
     robot's feet. The path is returned from ``start`` either way; among equally cheap
     paths, the two directions may pick different ones.
     The search is a compiled loop (:mod:`visnav._planning_kernels`) over the 8-step
-    neighbour table, on flat indices of the padded grid, with a binary heap of the
-    search front as the open list; step costs and the heuristic are computed as they
-    are needed, so it keeps :data:`ASTAR_BYTES_PER_CELL` (9) bytes per cell (g, parent
-    direction and a closed flag) beside the grid's padded costs.
+    neighbour table, on flat indices of the padded grid, with an indexed binary heap of
+    the search front as the open list; step costs and the heuristic are computed as
+    they are needed, so it keeps :data:`ASTAR_BYTES_PER_CELL` (13) bytes per cell (g,
+    heap position, parent direction and a closed flag) beside the grid's padded costs.
     """
     grid = _check_grid(grid)
     start = _check_cell(start, "start")
