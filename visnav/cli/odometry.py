@@ -111,25 +111,14 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from visnav.image import list_images, load_mask
+    from visnav.image import load_mask
     from visnav.motion import estimate_trajectory
 
     root = Path(args.frames_dir)
     if not root.exists():
         raise FileNotFoundError(f"source {root} does not exist")
-    if args.out and Path(args.out).is_dir():
-        raise IsADirectoryError(f"--out {args.out} is a folder; give a file name")
-    from visnav._io import check_writable
-
-    for target in (args.out, args.map, args.map_cells, args.plot):
-        if target:
-            check_writable(target)
-    for name, target in (("--map", args.map), ("--map-cells", args.map_cells)):
-        if target and not target.lower().endswith(".png"):
-            raise ValueError(f"{name} writes a PNG image, so its name must end in .png, got {target!r}")
+    _check_outputs(args)
     want_map = args.map or args.map_cells
-    if args.plot and not args.plot.lower().endswith(".png"):
-        raise ValueError(f"--plot must name a .png file, got {args.plot}")
     source = open_from_args(root, args, gray=True)
     if len(source) == 0:
         raise ValueError(f"source {root} holds no frames")
@@ -140,12 +129,8 @@ def run(args) -> int:
     if want_map and pitch_given:
         _map_cells(camera, args.m_per_cell, np.zeros((1, 3)))  # one frame's footprint
 
-    masks_dir = root / "masks"
-    mask_files = list_images(masks_dir) if source.kind == "folder" and masks_dir.is_dir() else []
-    # ``visnav synth`` writes <frame>_path.png and <frame>_shadow.png side by side.
-    path_files = [f for f in mask_files if f.stem.endswith("_path")]
-    mask_files = path_files or mask_files
-    use_mask_files = bool(want_map) and len(mask_files) == len(source)
+    mask_files = _mask_files(root, source) if want_map else []
+    use_mask_files = bool(mask_files)
     detector = None  # how --map gets its masks: None (mask files), "best" or "trapezoid"
     if want_map and not use_mask_files:
         detector = "best"
@@ -187,18 +172,7 @@ def run(args) -> int:
     else:
         sys.stdout.write(text)
     if want_map:
-        from visnav.image import save_png
-        from visnav.mapping import ViewMap, render_map
-
-        vm = ViewMap(camera, m_per_cell=args.m_per_cell)
-        for mask, pose in zip(masks, traj.poses):
-            if mask.shape != camera.shape:
-                raise ValueError(f"mask shape {mask.shape} does not match the camera {camera.shape}")
-            vm.add(mask, pose)
-        if args.map:
-            save_png(args.map, render_map(vm, traj.poses))
-        if args.map_cells:
-            vm.to_png(args.map_cells)
+        _write_maps(args, camera, masks, traj.poses)
     paired = None
     if truth is not None:
         est = TimedPoses(traj.poses, np.array(stamps), fmt, np.array(indices))
@@ -211,6 +185,51 @@ def run(args) -> int:
              + " and ".join(t for t in (args.map, args.map_cells) if t) if want_map else "")
           + (f", plot -> {args.plot}" if args.plot else ""), file=sys.stderr)
     return 0
+
+
+def _check_outputs(args) -> None:
+    """Every output file can be written and is named as what it holds, before any work."""
+    if args.out and Path(args.out).is_dir():
+        raise IsADirectoryError(f"--out {args.out} is a folder; give a file name")
+    from visnav._io import check_writable
+
+    for target in (args.out, args.map, args.map_cells, args.plot):
+        if target:
+            check_writable(target)
+    for name, target in (("--map", args.map), ("--map-cells", args.map_cells)):
+        if target and not target.lower().endswith(".png"):
+            raise ValueError(f"{name} writes a PNG image, so its name must end in .png, got {target!r}")
+    if args.plot and not args.plot.lower().endswith(".png"):
+        raise ValueError(f"--plot must name a .png file, got {args.plot}")
+
+
+def _mask_files(root: Path, source) -> list[Path]:
+    """The path masks of a frame folder (``masks/``, one per frame; ``<frame>_path.png``
+    where ``visnav synth`` wrote path and shadow masks side by side), or [] when there
+    is not one per frame."""
+    from visnav.image import list_images
+
+    masks_dir = root / "masks"
+    mask_files = list_images(masks_dir) if source.kind == "folder" and masks_dir.is_dir() else []
+    path_files = [f for f in mask_files if f.stem.endswith("_path")]
+    mask_files = path_files or mask_files
+    return mask_files if len(mask_files) == len(source) else []
+
+
+def _write_maps(args, camera, masks: list[np.ndarray], poses: np.ndarray) -> None:
+    """The view map of the drive: ``--map`` drawn with its track, ``--map-cells`` bare."""
+    from visnav.image import save_png
+    from visnav.mapping import ViewMap, render_map
+
+    vm = ViewMap(camera, m_per_cell=args.m_per_cell)
+    for mask, pose in zip(masks, poses):
+        if mask.shape != camera.shape:
+            raise ValueError(f"mask shape {mask.shape} does not match the camera {camera.shape}")
+        vm.add(mask, pose)
+    if args.map:
+        save_png(args.map, render_map(vm, poses))
+    if args.map_cells:
+        vm.to_png(args.map_cells)
 
 
 def _score_line(est, truth, name: str) -> str:
