@@ -388,7 +388,7 @@ def figure_frames(seq: Drive, n: int = 4):
     for ax, i in zip(np.atleast_1d(axes), idx):
         plots.show_image(ax, seq.frames[i], f"frame {i}")
         if seq.detected_masks is not None:
-            ax.contour(seq.detected_masks[i], levels=[0.5], colors="yellow", linewidths=0.8)
+            plots.outline(ax, seq.detected_masks[i], "yellow", lw=0.8)
     fig.tight_layout()
     return fig
 
