@@ -690,3 +690,30 @@ def test_cli_plan_goal_auto_is_the_farthest_reachable_cell_ahead(tmp_path, capsy
     assert out["goal"] == [3, 17] and out["path"][-1] == [3, 17]  # top reachable row, mid-way across
     assert main(["plan", src, "--start", "5,0", "--goal", "auto"]) == 2
     assert "start cell is blocked" in capsys.readouterr().err
+
+
+def test_planning_bench_quick_cases_run_and_baselines_agree():
+    from visnav.benchmarks import planning as bp
+
+    cases = bp.cases(quick=True)
+    names = [c.name for c in cases]
+    assert any("two walls" in n for n in names) and any("pyastar2d" in n for n in names)
+    for case in cases:
+        case.func()
+    # MCP (corner cutting allowed) can only be cheaper than our optimum, never dearer
+    cost, start, goal = bp.two_walls(60)
+    ours = P.astar(P.Grid(cost), start, goal).cost
+    assert bp._mcp(cost, start, goal) <= ours + 1e-9
+    assert same_cost(ours, oracle_cost(cost, start, goal))
+
+
+def test_planning_bench_large_plan_command(capsys):
+    import subprocess
+    import sys
+
+    bad = subprocess.run([sys.executable, "-m", "visnav.benchmarks.planning", "x"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "integer" in bad.stderr and "Traceback" not in bad.stderr
+    from visnav.benchmarks.planning import _large_plan_subprocess
+
+    figs = _large_plan_subprocess(300)
+    assert figs["reached"] == 1.0 and 0 < figs["peak_rss_mb"] < 1000 and figs["cpu_s"] > 0

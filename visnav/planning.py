@@ -667,18 +667,23 @@ class DStarLite:
         ring = np.array([-wp - 1, -wp, -wp + 1, -1, 0, 1, wp - 1, wp, wp + 1])
         near = np.unique((flat[:, None] + ring[None, :]).ravel())
         r, c = np.divmod(near, wp)
-        affected = near[(r >= 1) & (r <= h) & (c >= 1) & (c <= w)]
+        self._requeue(near[(r >= 1) & (r <= h) & (c >= 1) & (c <= w)], cheapest)
+
+    def _requeue(self, flat: np.ndarray, cheapest: float) -> None:
+        """Re-derive the rhs of cells whose outgoing steps changed (flat indices) and
+        requeue them; first, if a cell now costs less than the heuristic's scale
+        (``cheapest``), lower the scale and recompute every queued key."""
         from visnav import _planning_kernels as K
 
         self._sync_start()
         if cheapest < self._hscale:
             self._hscale = cheapest
             self._km = 0.0
-            K.dstar_rekey(wp, self._g, self._rhs, self._pos, self._hv, self._k1, self._k2, self._size,
+            K.dstar_rekey(self._wp, self._g, self._rhs, self._pos, self._hv, self._k1, self._k2, self._size,
                           self._s, self._hscale)
         self._hv, self._k1, self._k2, self._size = K.dstar_cells_changed(
-            self._pc, wp, self._g, self._rhs, self._pos, self._hv, self._k1, self._k2, self._size,
-            affected, self._t, self._s, self._hscale, self._km)
+            self._pc, self._wp, self._g, self._rhs, self._pos, self._hv, self._k1, self._k2, self._size,
+            flat, self._t, self._s, self._hscale, self._km)
 
     def grow(self, top: int = 0, bottom: int = 0, left: int = 0, right: int = 0, cost: Any = 1.0) -> None:
         """Extend the grid by rows and columns on its sides, keeping the search state.
@@ -759,18 +764,7 @@ class DStarLite:
         ring += [(np.arange(r0, r1 + 1), np.full(h + 2, c)) for c, grew in ((c0, left), (c1, right)) if grew]
         rr, cc = np.concatenate([r for r, _ in ring]), np.concatenate([c for _, c in ring])
         keep = (rr >= 0) & (rr < hn) & (cc >= 0) & (cc < wn)
-        flat = np.unique((rr[keep] + 1) * wpn + cc[keep] + 1)
-        from visnav import _planning_kernels as K
-
-        self._sync_start()
-        if cheapest < self._hscale:
-            self._hscale = cheapest
-            self._km = 0.0
-            K.dstar_rekey(wpn, self._g, self._rhs, self._pos, self._hv, self._k1, self._k2, self._size,
-                          self._s, self._hscale)
-        self._hv, self._k1, self._k2, self._size = K.dstar_cells_changed(
-            self._pc, wpn, self._g, self._rhs, self._pos, self._hv, self._k1, self._k2, self._size,
-            flat, self._t, self._s, self._hscale, self._km)
+        self._requeue(np.unique((rr[keep] + 1) * wpn + cc[keep] + 1), cheapest)
 
     def _compute(self, full: bool = False) -> int:
         from visnav import _planning_kernels as K

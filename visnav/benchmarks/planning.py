@@ -166,6 +166,22 @@ def _pyastar_excess(cost: np.ndarray, start, goal) -> str:
     return f"its path {100 * (theirs / ours - 1):.1f} % dearer under our step costs"
 
 
+def _first_plans(what: str, cost: np.ndarray, start, goal, quick: bool, target_ms: float | None = None,
+                 repeats: int | None = None) -> list[Case]:
+    """A* first plans (grid set-up included) beside MCP_Geometric (target 2x) and, when
+    installed, pyastar2d."""
+    ours = lambda: planning.astar(planning.Grid(cost), start, goal)  # noqa: E731
+    out = [Case("planning", f"A* first plan, {what}", ours, lambda: _mcp(cost, start, goal),
+                "skimage MCP_Geometric", target_ms=target_ms, target_speedup=None if quick else 2.0,
+                repeats=repeats)]
+    if _pyastar2d() is not None:
+        w32 = cost.astype(np.float32)
+        out.append(Case("planning", f"A* first plan vs pyastar2d, {what.split(' (')[0]} "
+                        f"({_pyastar_excess(cost, start, goal)})", ours, lambda: _pyastar(w32, start, goal),
+                        "pyastar2d (C++ A*, corner cutting)", repeats=repeats))
+    return out
+
+
 def two_walls(n: int = 200):
     """An n x n free grid (cost 1) with two walls the path must wind round: one from the
     left edge at a third of the height, one from the right edge at two thirds, each
@@ -179,15 +195,29 @@ def two_walls(n: int = 200):
 def large_plan(n: int = 5000, seed: int = 1) -> dict[str, float]:
     """A* on an n x n random grid (25 % blocked) in this process: CPU seconds of the plan
     (grid set-up included) and the process's peak resident memory, MB."""
-    import resource
     import time
 
     cost, start, goal = random_grid((n, n), seed=seed)
     t0 = time.process_time()
     res = planning.astar(planning.Grid(cost), start, goal)
     cpu = time.process_time() - t0
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
-    return {"cpu_s": cpu, "peak_rss_mb": peak, "reached": float(res.reached), "expanded": float(res.expanded)}
+    return {"cpu_s": cpu, "peak_rss_mb": _peak_rss_mb(), "reached": float(res.reached),
+            "expanded": float(res.expanded)}
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident memory of this process, MB: ``VmHWM`` of /proc/self/status (reset by
+    exec, unlike ``ru_maxrss``, which a process started from a large one inherits)."""
+    import resource
+
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1e3
+    except OSError:  # pragma: no cover - not Linux
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3  # pragma: no cover
 
 
 def _large_plan_subprocess(n: int) -> dict[str, float]:
@@ -230,11 +260,7 @@ def cases(quick: bool = False) -> list[Case]:
         cost, start, goal = _setup(shape, kind)
         label = "binary mask" if kind == "mask" else "pixel-density cost map"
         mcp = lambda cost=cost, start=start, goal=goal: _mcp(cost, start, goal)  # noqa: E731
-        out.append(Case(
-            "planning", f"A* first plan, {label} {size}",
-            lambda cost=cost, start=start, goal=goal: planning.astar(planning.Grid(cost), start, goal),
-            mcp, "skimage MCP_Geometric", target_ms=100.0,
-        ))
+        out += _first_plans(f"{label} {size}", cost, start, goal, quick, target_ms=100.0)
         out.append(Case(
             "planning", f"D* Lite first plan, {label} {size}",
             lambda cost=cost, start=start, goal=goal: planning.DStarLite(planning.Grid(cost), start, goal).plan(),
@@ -265,20 +291,8 @@ def cases(quick: bool = False) -> list[Case]:
         rep = 1 if big else None
         grid = planning.Grid(cost)
         mcp = lambda cost=cost, start=start, goal=goal: _mcp(cost, start, goal)  # noqa: E731
-        ours = lambda grid=grid, start=start, goal=goal: planning.astar(grid, start, goal)  # noqa: E731
-        out.append(Case(
-            "planning",
-            f"A* first plan, {what} {n}x{n} ({planning.ASTAR_BYTES_PER_CELL} B/cell search state "
-            f"+ 8 B/cell padded costs)", ours,
-            mcp, "skimage MCP_Geometric", target_speedup=None if quick else 2.0, repeats=rep,
-        ))
-        if _pyastar2d() is not None and not big:
-            w32 = cost.astype(np.float32)
-            out.append(Case(
-                "planning", f"A* first plan vs pyastar2d, {what} {n}x{n} ({_pyastar_excess(cost, start, goal)})",
-                ours, lambda w32=w32, start=start, goal=goal: _pyastar(w32, start, goal),
-                "pyastar2d (C++ A*, corner cutting)", repeats=rep,
-            ))
+        out += _first_plans(f"{what} {n}x{n} ({planning.ASTAR_BYTES_PER_CELL} B/cell search state + 8 B/cell "
+                            f"padded costs)", cost, start, goal, quick, repeats=rep)
         if what == "two walls":
             continue
         if big:
