@@ -199,12 +199,12 @@ def test_table2_paragraph_numbers_and_verdict_come_from_the_figures():
             f[f"webcam_{cond}_winner"] = figure(best if r > 1.1 else "clahe", "method")
         return f
 
-    text = E.table2_paragraph(figs(1234, 0.88))
-    assert "1234 correct matches at precision 0.88" in text and "1.23x the 1000" in text
+    text = str(E.table2_paragraph(figs(1234, 0.88)))
+    assert "1,234 correct matches at precision 0.88" in text and "1.23x the 1,000" in text
     assert "**met**" in text and "most in daylight and least in night" in text
     assert "falls short of 1.1x" in text and "`clahe` in night" in text
-    assert "**not met**" in E.table2_paragraph(figs(1234, 0.7))  # precision below 0.8
-    assert "**not met**" in E.table2_paragraph(figs(1050, 0.95))  # 1.05x
+    assert "**not met**" in str(E.table2_paragraph(figs(1234, 0.7)))  # precision below 0.8
+    assert "**not met**" in str(E.table2_paragraph(figs(1050, 0.95)))  # 1.05x
 
 
 def test_headline_precisions_carry_a_wilson_interval_into_table2_and_the_prose():
@@ -218,8 +218,8 @@ def test_headline_precisions_carry_a_wilson_interval_into_table2_and_the_prose()
     lo, hi = wilson_interval(80, 100)
     assert figs[f"webcam_wilson_lo_{best}"]["value"] == pytest.approx(lo, abs=1e-4)
     assert lo < figs[f"webcam_precision_{best}"]["value"] < figs[f"webcam_wilson_hi_{best}"]["value"]
-    text = E.table2_paragraph(figs)
-    assert f"precision 0.80 (95 % Wilson interval {lo:.2f} to {hi:.2f})" in text
+    text = str(E.table2_paragraph(figs))
+    assert f"precision 0.8 (95 % Wilson interval {lo:.3f} to {hi:.3f})" in text
     assert "95 % Wilson interval" in text.split("CLAHE gray", 1)[1]
     tab = E.table2(t)
     assert tab.loc["clahe", "precision_lo95"] == pytest.approx(wilson_interval(57, 69)[0])

@@ -282,8 +282,8 @@ def test_jobs_run_notebooks_in_parallel(tmp_path, monkeypatch, capsys):
 
 
 #: Notebooks whose result prose is rendered from their key figures.
-PROSE_NOTEBOOKS = ("00_datasets", "01_color_invariance", "06_particle_filter", "07_path_planning",
-                   "08_closed_loop")
+PROSE_NOTEBOOKS = ("00_datasets", "01_color_invariance", "03_features", "04_optical_flow_map", "05_sift_odometry_map",
+                   "06_particle_filter", "07_path_planning", "08_closed_loop")
 
 
 @pytest.mark.slow
@@ -310,7 +310,7 @@ def test_result_paragraphs_quote_the_json(fast_reports, name):
                 quoted.append(v["key"])
             # No number in the paragraph that did not come from a figure (thesis constants aside).
             allowed = {v["text"].replace(" %", "").lstrip("+") for v in meta["values"].values()}
-            bare = re.sub(r"43\.58|240×320|\b60\b|95 %|FastSLAM \d\.\d|(?:Figure|Table|Fig) \d+", "", text)
+            bare = re.sub(r"43\.58|240×320|\b60\b|95 %|FastSLAM \d\.\d|(?:Figure|Table|Fig|notebooks?|KITTI) \d+(?: and \d+)?", "", text)
             tokens = [t.rstrip(".,").lstrip("+") for t in re.findall(r"(?<![\w.])[-+]?\d[\d,.]*", bare)]
             stray = [t for t in tokens if t not in allowed]
             assert not stray, f"{name}: numbers typed into the prose: {stray}"

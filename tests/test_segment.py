@@ -52,7 +52,7 @@ def test_invariant_detector_sees_through_shadow_where_color_fails():
     rgb, truth = scene()
     inv = iou(sg.detect_path(rgb).mask, truth)
     col = iou(sg.detect_path_color(rgb).mask, truth)
-    assert inv > 0.95
+    assert inv > 0.9  # k = 2.5 (the training split's choice) trims a little of the noisy edge
     assert col < 0.85  # the shaded band is lost (and everything beyond it)
     assert inv - col > 0.1
 
@@ -75,7 +75,7 @@ def test_ellipse_seed_region():
     region = sg.SeedRegion(shape="ellipse", height=20, width=40)
     d = sg.detect_path(rgb, seed_region=region)
     assert d.seed_box == (100, 120, 60, 100)
-    assert iou(d.mask, truth) > 0.95
+    assert iou(d.mask, truth) > 0.9
     m = sg.seed_mask(rgb.shape, region)
     assert m.sum() == pytest.approx(np.pi / 4 * 20 * 40, rel=0.05)
     assert not m[100, 60] and m[110, 80]

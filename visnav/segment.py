@@ -423,7 +423,7 @@ def detect_path(
     *,
     seed_region: SeedRegion = SeedRegion(),
     theta_deg: float = THESIS_THETA_DEG,
-    k: float = 3.0,
+    k: float = 2.5,
     k_chroma: float | None = None,
     std_floor: float = 0.01,
     chroma_std_floor: float = 0.02,
@@ -475,10 +475,12 @@ def detect_path(
 
     Notes
     -----
-    The thesis gives no threshold; ``k = 3`` had the best mean IoU of k in {1.5, 2, 2.5,
-    3, 4} on CamVid 0016E5 alone. On the current training split (both CamVid sequences and
-    synthetic seed 0) ``python -m visnav.experiments.path_detection tune --only invariant``
-    picks 2.5; the default is kept at 3 so that every experiment built on it is unchanged. uint16 and float input is converted to
+    The thesis thresholds the two images but gives no threshold ("creating two binary
+    images from the two models presented using thresholding", 4.1.3), so ``k`` is a project
+    choice: the best mean IoU on the training split,
+    ``python -m visnav.experiments.path_detection tune --only invariant`` (recorded in
+    ``data/tuned_defaults.json``). ``theta_deg`` is the thesis's own value, not chosen on
+    data (the same command reports the training split's best angle beside it). uint16 and float input is converted to
     uint8 first (:func:`visnav.image.to_uint8`), so every input takes the same path.
     At 240 x 320 one call takes about 1-2 ms on one core (``visnav bench segment``).
 
@@ -582,8 +584,8 @@ def _feature_stack(arr: np.ndarray, features: Sequence[str], weights: Sequence[f
 def detect_path_kmeans(
     rgb: np.ndarray,
     *,
-    k: int = 4,
-    features: Sequence[str] = ("rgb",),
+    k: int = 3,
+    features: Sequence[str] = ("l2", "xy"),
     weights: Sequence[float] | None = None,
     seed: int = 0,
     seed_region: SeedRegion = SeedRegion(),
@@ -598,7 +600,10 @@ def detect_path_kmeans(
 
     Pixels are clustered (scikit-learn ``KMeans``, ``n_init`` restarts, ``random_state =
     seed``) on the chosen features; the path is the cluster holding most of the seed
-    region; then the blob step of :func:`detect_path`.
+    region; then the blob step of :func:`detect_path`. The thesis hand-tunes k-means per
+    picture; the defaults (``k = 3`` on L2 + position) are the best mean IoU on the
+    training split's CamVid frames (``python -m visnav.experiments.path_detection tune
+    --only kmeans``, recorded in ``data/tuned_defaults.json``).
 
     Parameters
     ----------
@@ -766,7 +771,7 @@ def detect_path_likelihood(
     theta_deg: float = THESIS_THETA_DEG,
     k: float = 2.0,
     noise_sigma: float = 0.5,
-    illuminant_span: float | None = 0.2,
+    illuminant_span: float | None = 0.1,
     shadow_ratio: float = 4.0,
     max_brightness: float | None = 1.3,
     chroma_std_floor: float = 0.02,
@@ -805,11 +810,9 @@ def detect_path_likelihood(
        also sunlit path when the robot itself stands in shadow (None disables it).
 
     Morphological opening (``open_px``) and closing (``close_px``), the seed-connected
-    blob step and hole filling follow. The defaults were tuned on synthetic scenes of
-    seed 0 and CamVid sequence 0016E5; on the current training split
-    ``python -m visnav.experiments.path_detection tune --only likelihood`` keeps ``k = 2``
-    and picks ``illuminant_span = 0.1`` (default 0.2, kept so that the experiments built on
-    it are unchanged).
+    blob step and hole filling follow. ``k`` and ``illuminant_span`` are the best
+    mean IoU on the training split (``python -m visnav.experiments.path_detection tune
+    --only likelihood``, recorded in ``data/tuned_defaults.json``).
 
     Parameters
     ----------

@@ -28,6 +28,7 @@ __all__ = [
     "Number",
     "CLAIMS",
     "NUMBERS",
+    "cite",
     "claim",
     "value",
 ]
@@ -149,6 +150,21 @@ def value(key: str) -> Any:
         return NUMBERS[key].value
     except KeyError:
         raise KeyError(f"no thesis number named {key!r}; known: {', '.join(NUMBERS)}") from None
+
+
+def cite(key: str) -> str:
+    """The thesis's number ``key`` with its unit, where it is stated and the quote, for a
+    report's prose, e.g. ``'15.6 ms (thesis 3.2: "one frame is processed ...")'``.
+
+    Examples
+    --------
+    >>> cite("cpu_ghz")
+    '3.6 GHz (thesis 3.2: "a desktop machine equipped with a 3.6 GHz i7 processor")'
+    """
+    n = NUMBERS[key] if key in NUMBERS else value(key)  # value() raises the KeyError with the names
+    v = n.value
+    text = "×".join(f"{x:g}" for x in v) if isinstance(v, tuple) else f"{v:g}"
+    return f'{text}{" " + n.unit if n.unit else ""} (thesis {n.where}: "{n.quote}")'
 
 
 #: The claims the reports test, in the order the index lists them.

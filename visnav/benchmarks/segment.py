@@ -43,7 +43,7 @@ def _frame(quick: bool) -> np.ndarray:
     return resize_to_working(sample.image, (240, 320))
 
 
-def plain_detect_path(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG, k: float = 3.0,
+def plain_detect_path(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG, k: float = 2.5,
                       std_floor: float = 0.01, chroma_std_floor: float = 0.02,
                       height: float = 0.15, width: float = 0.3) -> np.ndarray:
     """The thesis detector as a user would write it with numpy and OpenCV: the baseline.
@@ -99,7 +99,7 @@ def cases(quick: bool = False) -> list[Case]:
              "thesis detector"),
         Case(g, "detect(best) = detect_path_learned (recommended)", lambda: segment.detect(rgb, "best"), thesis,
              "thesis detector", target_ms=None if quick else 20.0),
-        Case(g, "detect_path_kmeans (k=4, rgb)", lambda: segment.detect_path_kmeans(rgb, k=4), thesis,
+        Case(g, "detect_path_kmeans (k=3, l2+xy)", lambda: segment.detect_path_kmeans(rgb), thesis,
              "thesis detector"),
         Case(g, "cost_map (sigma 6)", lambda: segment.cost_map(mask), lambda: opencv_cost_map(mask),
              "float32 cv2.GaussianBlur"),

@@ -232,7 +232,7 @@ def result_paragraph(figs: dict) -> object:
             "(L2: {shadow_contrast_l2}). At the thesis's 43.58° it leaves {close} the angle calibrated on "
             "each photo's own shadow edge ({shadow_contrast_log_chroma_calibrated}). The colour stage takes "
             "{ms_per_frame_color_stage} ms per 240×320 frame, {fast} the thesis's 60 frames per second, "
-            "{speedup_vs_numpy} times faster than the same formulas in float64 numpy.")
+            "{speedup_vs_numpy} times faster than the same formulas in float32 numpy with lookup tables.")
     words = dict(left=left, close=close, fast=fast)
     if "false_path_share_and" in figs:
         fa, fl, fc = (figs[f"false_path_share_{m}"]["value"] for m in ("and", "l2", "log_chroma"))

@@ -100,6 +100,7 @@ __all__ = [
     "method_figures",
     "noise_figures",
     "table2_paragraph",
+    "table2_figures",
     "choice_paragraph",
 ]
 
@@ -1072,73 +1073,95 @@ def noise_figures(noise: dict[str, float], prefix: str, what: str) -> dict[str, 
             for k, v in noise.items()}
 
 
-def _fmt(figs: dict, key: str, digits: int = 2) -> str:
-    v = figs[key]["value"]
-    return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
-
-
 def _wilson(figs: dict, prefix: str, space: str, inside: bool = False) -> str:
-    """`` (95 % Wilson interval lo to hi)`` of a precision figure (``; ...`` when already
-    inside parentheses), or nothing without one."""
-    lo, hi = figs.get(f"{prefix}_wilson_lo_{space}"), figs.get(f"{prefix}_wilson_hi_{space}")
-    if not (lo and hi):
+    """`` (95 % Wilson interval {lo} to {hi})`` template of a precision figure (``; ...``
+    when already inside parentheses), or nothing without one."""
+    lo, hi = f"{prefix}_wilson_lo_{space}", f"{prefix}_wilson_hi_{space}"
+    if not (figs.get(lo) and figs.get(hi)):
         return ""
-    text = f"95 % Wilson interval {lo['value']:.2f} to {hi['value']:.2f}"
+    text = f"95 % Wilson interval {{{lo}}} to {{{hi}}}"
     return f"; {text}" if inside else f" ({text})"
 
 
-def table2_paragraph(figs: dict[str, dict], *, webcam: str = "webcam", leuven: str = "leuven",
-                     synth: str = "synth_full", target: float = 1.1, min_precision: float = 0.8) -> str:
-    """The result of Table 2 as Markdown, every number and verdict taken from ``figs``."""
+#: What ``--space best`` was built for on the webcam-like pairs: this many times the correct
+#: matches of OpenCV SIFT on CLAHE gray, at least this pooled precision.
+TARGET_RATIO = 1.1
+MIN_PRECISION = 0.8
+
+
+def table2_figures(figs: dict[str, dict], *, webcam: str = "webcam", target: float = TARGET_RATIO,
+                   min_precision: float = MIN_PRECISION) -> dict[str, dict]:
+    """The figures :func:`table2_paragraph` quotes beyond the measured ones: the target and
+    the precision floor it compares with, and the RootSIFT share of the gain."""
     best = features.BEST_METHOD
+    out = {"table2_target_ratio": figure(float(target), "x", note="correct matches of best over CLAHE gray aimed for"),
+           "table2_min_precision": figure(float(min_precision), "fraction", note="least pooled precision aimed for")}
+    root, base = f"{webcam}_correct_clahe_rootsift", f"{webcam}_correct_clahe"
+    if root in figs and figs[root]["value"] and base in figs:
+        out[f"{webcam}_rootsift_over_clahe"] = figure(
+            round(figs[root]["value"] / max(figs[base]["value"], 1), 4), "x",
+            note="correct matches of RootSIFT on CLAHE gray over CLAHE gray")
+        out[f"{webcam}_best_over_rootsift"] = figure(
+            round(figs[f"{webcam}_correct_{best}"]["value"] / figs[root]["value"], 4), "x",
+            note="correct matches of best over RootSIFT on CLAHE gray")
+    return out
+
+
+def table2_paragraph(figs: dict[str, dict], *, webcam: str = "webcam", leuven: str = "leuven",
+                     synth: str = "synth_full"):
+    """The result of Table 2, rendered from ``figs`` (:func:`visnav.experiments.paragraph`):
+    every number is a key figure (the targets of :func:`table2_figures` included, added
+    here when ``figs`` lacks them), every verdict word is chosen by a comparison."""
+    from visnav.experiments._report import paragraph
+
+    figs = {**table2_figures(figs, webcam=webcam), **figs}
+    best = features.BEST_METHOD
+    target, min_precision = figs["table2_target_ratio"]["value"], figs["table2_min_precision"]["value"]
     ratio = figs[f"{webcam}_best_over_clahe"]["value"]
     prec = figs[f"{webcam}_precision_{best}"]["value"]
-    met = ratio >= target and prec >= min_precision
+    words = {"met": "met" if ratio >= target and prec >= min_precision else "not met"}
     parts = [
         f"On the held-out webcam-like pairs, `--space best` (`{best}`) finds "
-        f"{figs[f'{webcam}_correct_{best}']['value']} correct matches at precision {prec:.2f}"
+        f"{{{webcam}_correct_{best}}} correct matches at precision {{{webcam}_precision_{best}}}"
         f"{_wilson(figs, webcam, best)}, "
-        f"{ratio:.2f}x the {figs[f'{webcam}_correct_clahe']['value']} of OpenCV SIFT on CLAHE gray "
-        f"(precision {_fmt(figs, f'{webcam}_precision_clahe')}{_wilson(figs, webcam, 'clahe', inside=True)}): the target of {target:g}x at "
-        f"precision >= {min_precision:g} is **{'met' if met else 'not met'}**."]
+        f"{{{webcam}_best_over_clahe}}x the {{{webcam}_correct_clahe}} of OpenCV SIFT on CLAHE gray "
+        f"(precision {{{webcam}_precision_clahe}}{_wilson(figs, webcam, 'clahe', inside=True)}): the target of "
+        "{table2_target_ratio}x at precision >= {table2_min_precision} is **{met}**."]
     conds = [k[len(webcam) + 1:-len('_best_over_clahe')] for k in figs
              if k.startswith(webcam + "_") and k.endswith("_best_over_clahe") and k != f"{webcam}_best_over_clahe"]
     if conds:
         by = {c: figs[f"{webcam}_{c}_best_over_clahe"]["value"] for c in conds}
         lo, hi = min(by, key=by.get), max(by, key=by.get)
         parts.append("By condition: " + ", ".join(
-            f"{c} {by[c]:.2f}x (precision {_fmt(figs, f'{webcam}_{c}_precision_best')})" for c in conds)
+            f"{c} {{{webcam}_{c}_best_over_clahe}}x (precision {{{webcam}_{c}_precision_best}})" for c in conds)
             + f"; it gains most in {hi} and least in {lo}"
-            + ("" if by[lo] >= target else f", where it falls short of {target:g}x") + ".")
+            + ("" if by[lo] >= target else ", where it falls short of {table2_target_ratio}x") + ".")
         wins = {c: figs[f"{webcam}_{c}_winner"]["value"] for c in conds}
-        parts.append("The method with the most correct matches at precision >= "
-                     f"{min_precision:g} is " + ", ".join(f"`{w}` in {c}" for c, w in wins.items()) + ".")
+        parts.append("The method with the most correct matches at precision >= {table2_min_precision} is "
+                     + ", ".join(f"`{w}` in {c}" for c, w in wins.items()) + ".")
     for key, name in ((leuven, "Oxford leuven"), (synth, "the synthetic times-of-day pairs (full frame)")):
         if f"{key}_best_over_clahe" not in figs:
             continue
         r = figs[f"{key}_best_over_clahe"]["value"]
         parts.append(
-            f"On {name}, best gives {r:.2f}x the correct matches of CLAHE gray "
+            f"On {name}, best gives {{{key}_best_over_clahe}}x the correct matches of CLAHE gray "
             f"({'more' if r > 1 else 'fewer' if r < 1 else 'as many'}), precision "
-            f"{_fmt(figs, f'{key}_precision_{best}')}; the winner there is `{figs[f'{key}_winner']['value']}`; "
-            f"the thesis's invariant image has precision {_fmt(figs, f'{key}_precision_invariant')} "
-            f"against gray's {_fmt(figs, f'{key}_precision_gray')}.")
-    root = f"{webcam}_correct_clahe_rootsift"
-    if root in figs and figs[root]["value"]:
-        r_root = figs[root]["value"] / max(figs[f"{webcam}_correct_clahe"]["value"], 1)
+            f"{{{key}_precision_{best}}}; the winner there is `{figs[f'{key}_winner']['value']}`; "
+            f"the thesis's invariant image has precision {{{key}_precision_invariant}} "
+            f"against gray's {{{key}_precision_gray}}.")
+    if f"{webcam}_rootsift_over_clahe" in figs:
         parts.insert(1,
-            f"Of that gain, RootSIFT on CLAHE gray alone gives {r_root:.2f}x ({figs[root]['value']} correct); "
-            f"the invariant image's own keypoints add the rest, "
-            f"{figs[f'{webcam}_correct_{best}']['value'] / figs[root]['value']:.2f}x over it.")
+            f"Of that gain, RootSIFT on CLAHE gray alone gives {{{webcam}_rootsift_over_clahe}}x "
+            f"({{{webcam}_correct_clahe_rootsift}} correct); the invariant image's own keypoints add the rest, "
+            f"{{{webcam}_best_over_rootsift}}x over it.")
     inv, gray = f"{webcam}_correct_robust_invariant", f"{webcam}_correct_clahe"
     if inv in figs:
+        words["inv_verdict"] = "beats" if figs[inv]["value"] > figs[gray]["value"] else "does not replace"
         parts.append(
-            f"Alone, the robust invariant image finds {figs[inv]['value']} correct matches on the webcam pairs "
-            f"(precision {_fmt(figs, f'{webcam}_precision_robust_invariant')}) against CLAHE gray's "
-            f"{figs[gray]['value']}: it {'beats' if figs[inv]['value'] > figs[gray]['value'] else 'does not replace'} "
+            f"Alone, the robust invariant image finds {{{inv}}} correct matches on the webcam pairs "
+            f"(precision {{{webcam}_precision_robust_invariant}}) against CLAHE gray's {{{gray}}}: it {{inv_verdict}} "
             "gray, and its value is in the matches it adds to it.")
-    return " ".join(parts)
-
+    return paragraph(" ".join(parts), figs, **words)
 
 
 def choice_paragraph(choice: Choice) -> str:

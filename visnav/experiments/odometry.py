@@ -70,6 +70,8 @@ __all__ = [
     "reading_synthetic",
     "reading_sift_kitti",
     "reading_kitti",
+    "reading",
+    "kitti_camera_line",
     "kitti_comparison",
     "figure_perspective",
     "figure_accumulation",
@@ -82,6 +84,14 @@ THESIS_NOTE = ("the thesis shows this only as a picture (Figs 12-16) compared by
 
 #: KITTI's left camera stands about 1.65 m above the road (KITTI setup description).
 KITTI_HEIGHT_M = 1.65
+
+#: What the epipolar method was built for (the aims the reading paragraphs compare with):
+#: end-point drift on the synthetic drive, pitch error there, and drift and final heading
+#: error on KITTI.
+DRIFT_AIM_PCT = 1.0
+PITCH_TOLERANCE_DEG = 0.2
+KITTI_DRIFT_AIM_PCT = 2.0
+KITTI_HEADING_AIM_DEG = 1.0
 
 #: Synthetic drives (seeds) the epipolar method's settings were checked on: the training
 #: split. Seed 0 (the notebooks' drive) and KITTI 06 are held out.
@@ -463,8 +473,21 @@ def key_figures(synth_table: pd.DataFrame, kitti_table: pd.DataFrame | None,
         if v is not None:
             figs[f"ms_per_frame_{key}"] = figure(round(v, 2), "ms",
                                                  note="whole pipeline in this run; see visnav bench motion")
+    inv = [m for m in names if _pick(synth_table, m, "invariant", "ate_m") is not None
+           and _pick(synth_table, m, "gray", "ate_m") is not None]
+    if inv:
+        figs["invariant_worse_count"] = figure(
+            sum(_pick(synth_table, m, "invariant", "ate_m") > _pick(synth_table, m, "gray", "ate_m") for m in inv),
+            "methods", note="estimators with a higher ATE on the invariant image than on gray")
+        figs["invariant_compared_count"] = figure(len(inv), "methods", note="estimators run on both images")
+    figs["drift_aim_pct"] = figure(DRIFT_AIM_PCT, "%", note="the epipolar method's aim on the synthetic drive")
     _pitch_figures(figs, "synth", synth_table, synth_pitch_true_deg,
                    "epipolar, from a level start", "the synthetic camera's pitch")
+    if "synth_pitch_truth_deg" in figs:
+        figs["synth_pitch_error_deg"] = figure(
+            round(abs(figs["synth_pitch_estimated_deg"]["value"] - figs["synth_pitch_truth_deg"]["value"]), 3),
+            "deg", note="estimated minus true pitch, magnitude")
+        figs["pitch_tolerance_deg"] = figure(PITCH_TOLERANCE_DEG, "deg", note="the pitch error aimed for")
     if kitti_table is not None and not kitti_table.empty:
         kb = _best(kitti_table[kitti_table.method != ESSENTIAL_BASELINE])
         figs["kitti_best_method"] = figure(f"{kb.method}", "", note="lowest ATE on KITTI 06 (without the baseline)")
@@ -480,8 +503,17 @@ def key_figures(synth_table: pd.DataFrame, kitti_table: pd.DataFrame | None,
                                           ("ms_per_frame", "ms_per_frame", "ms", "wall time per frame in this run")):
                 figs[f"kitti_{name}_{key}"] = figure(round(_pick(kitti_table, m, "gray", col), 4), unit,
                                                     note=f"KITTI 06, {m}: {what}")
-        _pitch_figures(figs, "kitti", kitti_table, kitti_pitch_truth_deg, "epipolar, from calib.txt and 1.65 m",
+        _pitch_figures(figs, "kitti", kitti_table, kitti_pitch_truth_deg,
+                       f"epipolar, from calib.txt and {KITTI_HEIGHT_M:g} m",
                        "optical axis below the true direction of travel")
+        figs["kitti_camera_height_m"] = figure(KITTI_HEIGHT_M, "m", note="KITTI setup: the only metric input")
+        figs["kitti_drift_aim_pct"] = figure(KITTI_DRIFT_AIM_PCT, "%", note="the epipolar method's aim on KITTI")
+        figs["kitti_heading_aim_deg"] = figure(KITTI_HEADING_AIM_DEG, "deg",
+                                               note="the final heading error aimed for on KITTI")
+        if "kitti_ms_per_frame_sift" in figs and figs["kitti_ms_per_frame_epipolar"]["value"] > 0:
+            figs["kitti_sift_time_ratio"] = figure(
+                round(figs["kitti_ms_per_frame_sift"]["value"] / figs["kitti_ms_per_frame_epipolar"]["value"], 2),
+                "", note="SIFT's wall time per frame over the epipolar method's, this run")
     return figs
 
 
@@ -504,90 +536,121 @@ def _v(figs: dict, key: str) -> float | None:
     return None if f is None else f["value"]
 
 
-def _fmt(x: float | None, digits: int = 2) -> str:
-    return "n/a" if x is None else f"{x:.{digits}f}"
+def kitti_camera_line(pitch_deg: float | None) -> str:
+    """One line for the KITTI section: the camera height used and the pitch estimated."""
+    pitch = "not estimated" if pitch_deg is None else f"{pitch_deg:.2f} deg, estimated by the epipolar method"
+    return (f"KITTI camera: {KITTI_HEIGHT_M:g} m above the road (the KITTI setup; the only metric input), "
+            f"pitch {pitch}")
 
 
-def reading_synthetic(figs: dict, methods: Sequence[str]) -> str:
-    """Markdown: what the synthetic drive shows, from the key figures (numbers and verdicts)."""
-    lines = []
+def _synthetic_template(figs: dict, methods: Sequence[str]) -> tuple[list[str], dict]:
+    lines: list[str] = []
+    words: dict[str, str] = {}
     de, db = _v(figs, "drift_epipolar_gray_pct"), _v(figs, "drift_block_gray_pct")
-    length = _v(figs, "length_m")
     if de is not None:
-        verdict = "at or under" if de <= 1.0 else "above"
+        words["drift_verdict"] = "at or under" if de <= _v(figs, "drift_aim_pct") else "above"
         lines.append(
-            f"On the held-out synthetic drive ({_fmt(length, 1)} m) the epipolar method drifted "
-            f"**{_fmt(de)} %** ({verdict} the 1 % aimed for)"
-            + (f", the block matcher {_fmt(db)} % (ATE {_fmt(_v(figs, 'ate_epipolar_gray_m'), 3)} m against "
-               f"{_fmt(_v(figs, 'ate_block_gray_m'), 3)} m)" if db is not None else "") + ".")
-        pe, pt = _v(figs, "synth_pitch_estimated_deg"), _v(figs, "synth_pitch_truth_deg")
-        if pe is not None and pt is not None:
-            ok = "within" if abs(pe - pt) <= 0.2 else "outside"
-            lines.append(f"Starting from a level guess it estimated the camera's pitch at **{pe:.2f}°** "
-                         f"(true {pt:.2f}°, {abs(pe - pt):.2f}° off: {ok} 0.2°).")
+            "On the held-out synthetic drive ({length_m} m) the epipolar method drifted "
+            "**{drift_epipolar_gray_pct} %** ({drift_verdict} the {drift_aim_pct} % aimed for)"
+            + (", the block matcher {drift_block_gray_pct} % (ATE {ate_epipolar_gray_m} m against "
+               "{ate_block_gray_m} m)" if db is not None else "") + ".")
+        if "synth_pitch_error_deg" in figs:
+            words["pitch_verdict"] = ("within" if _v(figs, "synth_pitch_error_deg") <= _v(figs, "pitch_tolerance_deg")
+                                      else "outside")
+            lines.append("Starting from a level guess it estimated the camera's pitch at "
+                         "**{synth_pitch_estimated_deg}°** (true {synth_pitch_truth_deg}°, "
+                         "{synth_pitch_error_deg}° off: {pitch_verdict} {pitch_tolerance_deg}°).")
     ranked = sorted(((m, _v(figs, f"ate_{_key(m)}_gray_m")) for m in methods), key=lambda x: (x[1] is None, x[1]))
-    ranked = [(m, a) for m, a in ranked if a is not None]
+    ranked = [m for m, a in ranked if a is not None]
     if ranked:
-        lines.append("By ATE on gray: " + ", ".join(f"{m} {a:.3f} m" for m, a in ranked)
-                     + (f" (the {ESSENTIAL_BASELINE} baseline is given the true scale)"
-                        if any(m == ESSENTIAL_BASELINE for m, _ in ranked) else "") + ".")
-    inv = [(m, _v(figs, f"ate_{_key(m)}_invariant_m"), _v(figs, f"ate_{_key(m)}_gray_m"),
-            _v(figs, f"held_{_key(m)}_invariant")) for m in methods]
-    inv = [x for x in inv if x[1] is not None and x[2] is not None]
-    if inv:
-        worse = [m for m, ai, ag, _ in inv if ai > ag]
-        word = "every" if len(worse) == len(inv) else f"{len(worse)} of {len(inv)}"
+        lines.append("By ATE on gray: " + ", ".join(f"{m} {{ate_{_key(m)}_gray_m}} m" for m in ranked)
+                     + (" (the OpenCV baseline is given the true scale)"
+                        if ESSENTIAL_BASELINE in ranked else "") + ".")
+    inv = [m for m in methods if f"ate_{_key(m)}_invariant_m" in figs and f"ate_{_key(m)}_gray_m" in figs]
+    if inv and "invariant_worse_count" in figs:
+        worse, n = _v(figs, "invariant_worse_count"), _v(figs, "invariant_compared_count")
+        words["inv_word"] = "every" if worse == n else "no" if worse == 0 else ""
+        head = "{inv_word}" if words["inv_word"] else "{invariant_worse_count} of {invariant_compared_count}"
         lines.append(
-            f"On the **invariant** image {word} estimator did worse than on gray ("
-            + ", ".join(f"{m} {ai:.3f} m ATE, {h} held steps" for m, ai, _, h in inv)
+            "On the **invariant** image " + head + " estimator did worse than on gray ("
+            + "; ".join(f"{m} {{ate_{_key(m)}_invariant_m}} m ATE, {{held_{_key(m)}_invariant}} held steps"
+                        for m in inv)
             + "): the invariant image removes the cast shadows *and* the intensity texture the motion is "
             "measured on; colour invariance helps find the path (notebook 02), the gray image carries the motion.")
-    return " ".join(lines)
+    return lines, words
 
 
-def reading_sift_kitti(figs: dict) -> str:
-    """Markdown: SIFT on KITTI beside the epipolar method (notebook 05), from the key figures."""
-    ds, de = _v(figs, "kitti_drift_pct_sift"), _v(figs, "kitti_drift_pct_epipolar")
-    if ds is None or de is None:
-        return ""
-    ms, me = _v(figs, "kitti_ms_per_frame_sift"), _v(figs, "kitti_ms_per_frame_epipolar")
-    word = "more" if ds > de else "less"
-    return (f"On KITTI, SIFT on the ground region at the estimated pitch drifts {ds:.2f} %, {word} than the "
-            f"epipolar method's {de:.2f} %, at {ms / me:.1f} times its wall time per frame in this run "
-            f"({ms:.0f} against {me:.0f} ms; `visnav bench motion` has the timing proper).")
-
-
-def reading_kitti(figs: dict, methods: Sequence[str]) -> str:
-    """Markdown: what the KITTI comparison shows, from the key figures."""
-    de = _v(figs, "kitti_drift_pct_epipolar")
-    if de is None:
-        return "KITTI was skipped in this run."
-    he = _v(figs, "kitti_heading_error_deg_epipolar")
-    pe, pt = _v(figs, "kitti_pitch_estimated_deg"), _v(figs, "kitti_pitch_truth_deg")
-    length = _v(figs, "kitti_length_m")
-    meets = de <= 2.0 and abs(he) <= 1.0
-    out = [f"On the KITTI 06 frames ({_fmt(length, 1)} m, held out), given only `calib.txt` and a "
-           f"1.65 m mounting height, the epipolar method estimated the pitch at **{_fmt(pe)}°**"
-           + (f" (the true direction of travel gives {_fmt(pt)}°)" if pt is not None else "")
-           + f", drifted **{_fmt(de)} %** and ended **{_fmt(abs(he))}°** off the true heading: "
-           + ("within" if meets else "outside") + " the 2 % / 1° it was built for."]
-    rows = []
-    for m in methods:
-        if m == "epipolar":
-            continue
-        d = _v(figs, f"kitti_drift_pct_{m}")
-        if d is not None:
-            rows.append(f"{m} {d:.1f} % ({abs(_v(figs, f'kitti_heading_error_deg_{m}')):.2f}°)")
+def _kitti_template(figs: dict, methods: Sequence[str]) -> tuple[list[str], dict]:
+    if _v(figs, "kitti_drift_pct_epipolar") is None:
+        return ["KITTI was skipped in this run."], {}
+    de, he = _v(figs, "kitti_drift_pct_epipolar"), _v(figs, "kitti_heading_error_deg_epipolar")
+    words = {"aim_verdict": ("within" if de <= _v(figs, "kitti_drift_aim_pct")
+                             and abs(he) <= _v(figs, "kitti_heading_aim_deg") else "outside")}
+    out = ["On the KITTI 06 frames ({kitti_length_m} m, held out), given only `calib.txt` and a "
+           "{kitti_camera_height_m} m mounting height, the epipolar method estimated the pitch at "
+           "**{kitti_pitch_estimated_deg}°**"
+           + (" (the true direction of travel gives {kitti_pitch_truth_deg}°)" if "kitti_pitch_truth_deg" in figs else "")
+           + ", drifted **{kitti_drift_pct_epipolar} %** and ended **{kitti_heading_error_deg_epipolar:abs}°** off "
+           "the true heading: {aim_verdict} the {kitti_drift_aim_pct} % / {kitti_heading_aim_deg}° it was built for."]
+    rows = [f"{m} {{kitti_drift_pct_{m}}} % ({{kitti_heading_error_deg_{m}:abs}}°)" for m in methods
+            if m != "epipolar" and f"kitti_drift_pct_{m}" in figs]
     if rows:
         out.append("With that estimated pitch the thesis's top-down methods drift " + ", ".join(rows) + ".")
     db = _v(figs, "kitti_drift_pct_essential_baseline")
     if db is not None:
-        hb = abs(_v(figs, "kitti_heading_error_deg_essential_baseline"))
-        word = "closer to the truth than" if de < db else "farther from the truth than"
-        out.append(f"The textbook OpenCV pipeline (SIFT, `findEssentialMat`, `recoverPose`), **given the true "
-                   f"step lengths** because it has no scale of its own, drifts {db:.2f} % ({hb:.2f}° heading): "
-                   f"the epipolar method, which finds its scale and pitch itself, ends {word} it.")
-    return " ".join(out)
+        words["baseline_cmp"] = "closer to the truth than" if de < db else "farther from the truth than"
+        out.append("The textbook OpenCV pipeline (SIFT, `findEssentialMat`, `recoverPose`), **given the true "
+                   "step lengths** because it has no scale of its own, drifts {kitti_drift_pct_essential_baseline} % "
+                   "({kitti_heading_error_deg_essential_baseline:abs}° heading): the epipolar method, which finds "
+                   "its scale and pitch itself, ends {baseline_cmp} it.")
+    return out, words
+
+
+def _sift_kitti_template(figs: dict) -> tuple[list[str], dict]:
+    ds, de = _v(figs, "kitti_drift_pct_sift"), _v(figs, "kitti_drift_pct_epipolar")
+    if ds is None or de is None or "kitti_sift_time_ratio" not in figs:
+        return [], {}
+    return (["On KITTI, SIFT on the ground region at the estimated pitch drifts {kitti_drift_pct_sift} %, "
+             "{sift_cmp} than the epipolar method's {kitti_drift_pct_epipolar} %, at {kitti_sift_time_ratio} "
+             "times its wall time per frame in this run ({kitti_ms_per_frame_sift} against "
+             "{kitti_ms_per_frame_epipolar} ms; `visnav bench motion` has the timing proper)."],
+            {"sift_cmp": "more" if ds > de else "less"})
+
+
+def _reading(parts: list[tuple[list[str], dict]], figs: dict, sep: str = " "):
+    from visnav.experiments._report import paragraph
+
+    words: dict[str, str] = {}
+    for _, w in parts:
+        words.update(w)
+    return paragraph("\n\n".join(sep.join(lines) for lines, _ in parts if lines), figs, **words)
+
+
+def reading_synthetic(figs: dict, methods: Sequence[str]):
+    """What the synthetic drive shows, rendered from the key figures (numbers and verdicts)."""
+    return _reading([_synthetic_template(figs, methods)], figs)
+
+
+def reading_kitti(figs: dict, methods: Sequence[str]):
+    """What the KITTI comparison shows, rendered from the key figures."""
+    return _reading([_kitti_template(figs, methods)], figs)
+
+
+def reading_sift_kitti(figs: dict):
+    """SIFT on KITTI beside the epipolar method (notebook 05), rendered from the key figures."""
+    return _reading([_sift_kitti_template(figs)], figs)
+
+
+def reading(figs: dict, methods: Sequence[str], kitti_methods: Sequence[str] | None = None,
+            sift_kitti: bool = False):
+    """The "Reading the results" paragraphs of notebooks 04 and 05 in one rendered Markdown:
+    the synthetic drive, KITTI (``kitti_methods``, default ``methods``) and, for 05, SIFT
+    on KITTI. Every number is a key figure; every verdict word is chosen by a comparison."""
+    parts = [_synthetic_template(figs, methods),
+             _kitti_template(figs, list(methods if kitti_methods is None else kitti_methods))]
+    if sift_kitti:
+        parts.append(_sift_kitti_template(figs))
+    return _reading(parts, figs)
 
 
 # --------------------------------------------------------------------------- KITTI, all methods

@@ -33,6 +33,7 @@ from __future__ import annotations
 import functools
 import math
 import time
+import warnings
 from dataclasses import dataclass
 
 import matplotlib.pyplot as plt
@@ -66,6 +67,15 @@ __all__ = [
     "variant_summary",
     "variant_figures",
     "variant_paragraph",
+    "VO_METHODS",
+    "VO_INPUTS",
+    "VODrive",
+    "vo_error_std",
+    "vo_drive",
+    "vo_table",
+    "vo_summary",
+    "vo_figures",
+    "vo_paragraph",
     "figure_paths",
     "figure_sweeps",
     "key_figures",
@@ -453,6 +463,250 @@ def variant_paragraph(summary: pd.DataFrame) -> str:
     else:
         text += ", better than every other setting (each paired 95 % interval excludes zero): it wins."
     return text
+
+
+# --------------------------------------------- the filter driven by visual odometry (5.4)
+
+#: The visual-odometry methods of notebooks 04 and 05 (:mod:`visnav.motion`) that drive
+#: the filter in :func:`vo_drive`, with the options those notebooks run them with.
+VO_METHODS: dict[str, dict] = {
+    "block": {},
+    "flow": {},
+    "sift": {"contrast_threshold": 0.01, "use_masks": True},
+    "epipolar": {},
+}
+#: The two odometry inputs of :func:`vo_table` for each method.
+VO_INPUTS = ("visual odometry", "white noise, same size")
+#: Least per-step motion noise the filter is told (m, m, rad): a method that matched the
+#: training drive perfectly still gets a cloud of non-zero width.
+VO_MIN_STD = (1e-3, 1e-3, 1e-3)
+#: Steps over which :func:`vo_error_std` measures the drift (1 m at the drives' 0.1 m steps).
+VO_NOISE_WINDOW = 10
+
+
+@dataclass(frozen=True, eq=False)
+class VODrive:
+    """A rendered drive with each visual-odometry method's increments on it.
+
+    Attributes
+    ----------
+    truth : (T, 3) float64
+        True poses, in the first pose's frame.
+    increments : dict of str to (T-1, 3) float64
+        Each method's estimated robot-frame increments (dx [m], dy [m], dtheta [rad]).
+    motion_std : dict of str to (3,) float64
+        Each method's per-step noise on the training drive (:func:`vo_error_std`): the
+        motion noise the filter is told.
+    step_m : float
+        Metres between frames.
+    train_seed : int
+        Seed of the training drive ``motion_std`` was measured on.
+    """
+
+    truth: np.ndarray
+    increments: dict
+    motion_std: dict
+    step_m: float
+    train_seed: int
+
+
+def _vo_increments(drive, method: str) -> np.ndarray:
+    from visnav.experiments import odometry
+
+    opts = dict(VO_METHODS[method])
+    use_masks = bool(opts.pop("use_masks", False))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        poses = odometry.run_method(drive, method, "gray", use_masks=use_masks, **opts).trajectory.poses
+    return se2.relative(poses[:-1], poses[1:])
+
+
+def vo_error_std(increments: np.ndarray, truth: np.ndarray, window: int = VO_NOISE_WINDOW) -> np.ndarray:
+    """The per-step motion noise (3,) that explains odometry ``increments`` (T-1, 3)
+    against the true poses ``truth`` (T, 3).
+
+    The RMS error of the relative motion over ``window`` steps (dx, dy in the window's
+    start frame, dtheta), divided by ``sqrt(window)``: the per-step noise of a random walk
+    that drifts as far over the window. An error that repeats from step to step (a scale
+    or heading bias) drifts faster than white noise, and so is told to the filter as
+    larger noise than the per-step error alone. Floored at :data:`VO_MIN_STD`; the window
+    is cut to the drive's length.
+    """
+    inc = np.asarray(increments, dtype=np.float64)
+    truth = np.asarray(truth, dtype=np.float64)
+    if inc.ndim != 2 or inc.shape != (truth.shape[0] - 1, 3):
+        raise ValueError(f"increments must be ({truth.shape[0] - 1}, 3) for {truth.shape[0]} poses, got {inc.shape}")
+    w = max(1, min(int(window), inc.shape[0]))
+    est = se2.integrate(inc, truth[0])
+    rel_est = se2.relative(est[:-w], est[w:])
+    rel_true = se2.relative(truth[:-w], truth[w:])
+    err = rel_est - rel_true
+    err[:, 2] = se2.wrap_angle(err[:, 2])
+    return np.maximum(np.sqrt(np.mean(err * err, axis=0) / w), VO_MIN_STD)
+
+
+def vo_drive(n_frames: int = 200, seed: int = 0, step_m: float = 0.1, methods=tuple(VO_METHODS),
+             train_frames: int = 60) -> VODrive:
+    """Run the visual-odometry methods of notebooks 04 / 05 on their synthetic drive.
+
+    The drive is :func:`visnav.experiments.odometry.synthetic_sequence` (seed ``seed``,
+    held out in 04 / 05). Each method's error per step is measured on the first
+    training drive of :data:`visnav.experiments.odometry.TRAINING_SEEDS` (``train_frames``
+    frames), never on the drive it is then scored on; the filter is told that error as
+    its motion noise.
+    """
+    from visnav.experiments import odometry
+
+    unknown = [m for m in methods if m not in VO_METHODS]
+    if unknown:
+        raise ValueError(f"methods must be drawn from {', '.join(VO_METHODS)}, got {unknown}")
+    if int(train_frames) < 2:
+        raise ValueError(f"train_frames must be at least 2, got {train_frames!r}")
+    drive = odometry.synthetic_sequence(n_frames=n_frames, seed=seed, step_m=step_m)
+    train_seed = odometry.TRAINING_SEEDS[0]
+    train = odometry.synthetic_sequence(n_frames=int(train_frames), seed=train_seed, step_m=step_m)
+    inc = {m: _vo_increments(drive, m) for m in methods}
+    std = {m: vo_error_std(_vo_increments(train, m), train.truth) for m in methods}
+    return VODrive(np.asarray(drive.truth, dtype=np.float64), inc, std, float(step_m), int(train_seed))
+
+
+def vo_table(drive: VODrive, seeds=range(10), setting: Setting = Setting()) -> pd.DataFrame:
+    """The filter on the drive with each method's visual odometry as its motion input,
+    beside the same filter on white odometry noise of the same size.
+
+    Per seed, landmarks are scattered along the true path at the density of ``setting``
+    (``n_landmarks`` per ``(n_steps - 1) * step_length`` metres) and observed with its
+    sensor; both inputs of one (method, seed) share the landmarks, the observations and
+    the filter's random stream, so their difference is paired. ``"visual odometry"``: the
+    method's increments as estimated; ``"white noise, same size"``: the true increments
+    plus Gaussian noise with the method's training-drive error
+    (:attr:`VODrive.motion_std`), the idealised odometry the simulations assume. The
+    filter is told that error as its motion noise in both.
+
+    Returns
+    -------
+    DataFrame
+        One row per (method, odometry input, seed): pose RMSE of the filter and of the
+        odometry alone (metres), their paired difference, the motion noise told.
+    """
+    import dataclasses
+
+    T = drive.truth.shape[0]
+    length = float(np.sum(np.linalg.norm(np.diff(drive.truth[:, :2], axis=0), axis=1)))
+    density = setting.n_landmarks / max((setting.n_steps - 1) * setting.step_length, 1e-9)
+    n_lm = max(3, int(round(density * length)))
+    if setting.observation == "eq6":
+        raise ValueError("vo_table runs the 'multilateration' or 'landmarks' observation, got 'eq6'")
+    rows = []
+    for s in seeds:
+        s_world, s_noise, s_filter = np.random.SeedSequence(int(s)).spawn(3)
+        lm = simulation.scatter_landmarks(drive.truth, n_lm, setting.band, rng=np.random.default_rng(s_world))
+        for m, inc in drive.increments.items():
+            std = drive.motion_std[m]
+            sim = simulation.simulate(drive.truth, lm, std, slam.RangeBearing(setting.range_std, setting.bearing_std),
+                                      range_std=setting.range_std, sensing_range=setting.sensing_range,
+                                      fov_deg=setting.fov_deg, seed=np.random.default_rng(s_noise))
+            for name, sm in ((VO_INPUTS[0], dataclasses.replace(sim, odometry=np.asarray(inc, np.float64))),
+                             (VO_INPUTS[1], sim)):
+                t0 = time.perf_counter()
+                r = simulation.run_simulation(sm, setting.n_particles, observation=setting.observation,
+                                              resample_threshold=RESAMPLING[setting.resampling],
+                                              motion_noise=setting.motion_noise,
+                                              seed=np.random.default_rng(s_filter))
+                rows.append({"method": m, "odometry_input": name, "seed": int(s), "steps": T, "landmarks": n_lm,
+                             "pose_rmse_filter_m": r.pose_rmse_filter, "pose_rmse_odometry_m": r.pose_rmse_odometry,
+                             "pose_gain_m": r.pose_rmse_odometry - r.pose_rmse_filter,
+                             "motion_std_dx_m": float(std[0]), "motion_std_dtheta_rad": float(std[2]),
+                             "ms_per_step": 1e3 * (time.perf_counter() - t0) / T})
+    return pd.DataFrame(rows)
+
+
+def vo_summary(table: pd.DataFrame) -> pd.DataFrame:
+    """Per (method, odometry input): mean pose RMSE of filter and odometry with 95 % t
+    intervals, the paired gain (odometry minus filter) and the share of seeds the filter
+    wins."""
+    if table.empty:
+        raise ValueError("the visual-odometry table is empty")
+    out = []
+    for (m, name), g in table.groupby(["method", "odometry_input"], sort=False):
+        f, fh = mean_ci(g["pose_rmse_filter_m"])
+        o, oh = mean_ci(g["pose_rmse_odometry_m"])
+        d, dh = mean_ci(g["pose_gain_m"])
+        out.append({"method": m, "odometry_input": name, "n_seeds": int(g["seed"].nunique()),
+                    "pose_rmse_filter_m": f, "pose_rmse_filter_ci95_m": fh,
+                    "pose_rmse_odometry_m": o, "pose_rmse_odometry_ci95_m": oh,
+                    "pose_gain_m": d, "pose_gain_ci95_m": dh,
+                    "filter_better_share": float(np.mean(g["pose_gain_m"] > 0)),
+                    "motion_std_dx_m": float(g["motion_std_dx_m"].iloc[0]),
+                    "motion_std_dtheta_rad": float(g["motion_std_dtheta_rad"].iloc[0])})
+    return pd.DataFrame(out)
+
+
+def _vo_tag(name: str) -> str:
+    return "vo" if name == VO_INPUTS[0] else "white"
+
+
+def vo_figures(summary: pd.DataFrame, drive: VODrive | None = None) -> dict:
+    """Key figures of :func:`vo_summary`: per method and input, the filter's and the
+    odometry's pose RMSE and the paired gain with its interval."""
+    figs = {}
+    for r in summary.itertuples(index=False):
+        k = f"vo_{r.method}_{_vo_tag(r.odometry_input)}"
+        note = f"{r.method}, {r.odometry_input}, {r.n_seeds} seeds"
+        figs[f"{k}_pose_rmse_filter_m"] = figure(float(r.pose_rmse_filter_m), "m", note=f"filter; {note}")
+        figs[f"{k}_pose_rmse_odometry_m"] = figure(float(r.pose_rmse_odometry_m), "m", note=f"odometry alone; {note}")
+        figs[f"{k}_pose_gain_m"] = figure(float(r.pose_gain_m), "m",
+                                          note=f"odometry minus filter pose RMSE, paired; {note}")
+        figs[f"{k}_pose_gain_ci95_m"] = figure(float(r.pose_gain_ci95_m), "m", note="half-width of the 95% t interval")
+    vo_rows = summary[summary["odometry_input"] == VO_INPUTS[0]]
+    if len(vo_rows):
+        figs["vo_filter_wins"] = figure(
+            int(sum(_differs(r.pose_gain_m, r.pose_gain_ci95_m) > 0 for r in vo_rows.itertuples())), "methods",
+            note="visual-odometry methods the filter beats (paired 95% interval of the gain above zero)")
+        figs["vo_methods"] = figure(int(len(vo_rows)), "methods", note="visual-odometry methods run")
+    if drive is not None:
+        figs["vo_drive_length_m"] = figure(
+            float(np.sum(np.linalg.norm(np.diff(drive.truth[:, :2], axis=0), axis=1))), "m",
+            note="the synthetic drive of notebooks 04 / 05 the filter runs on")
+    return figs
+
+
+def vo_paragraph(figs: dict, methods) -> object:
+    """The result of the visual-odometry runs, rendered from :func:`vo_figures`'s key
+    figures: per method, whether the filter beats the visual odometry it is driven by
+    (the paired 95 % interval of the gain above zero, below zero, or neither), and how
+    the filter fares on white noise of the same size."""
+    from visnav.experiments._report import paragraph
+
+    def verdict(k: str) -> str:
+        g, h = figs[f"{k}_pose_gain_m"]["value"], figs[f"{k}_pose_gain_ci95_m"]["value"]
+        return {1: "beats", -1: "is worse than", 0: "cannot be told apart from"}[_differs(g, h)]
+
+    words, parts = {}, []
+    for m in methods:
+        k, w = f"vo_{m}_vo", f"vo_{m}_white"
+        if f"{k}_pose_gain_m" not in figs:
+            continue
+        words[f"{m}_vo"], words[f"{m}_white"] = verdict(k), verdict(w)
+        parts.append(f"driven by `{m}` the filter ({{{k}_pose_rmse_filter_m}} m) {{{m}_vo}} the odometry alone "
+                     f"({{{k}_pose_rmse_odometry_m}} m; paired gain {{{k}_pose_gain_m}} ± {{{k}_pose_gain_ci95_m}} m), "
+                     f"and on white noise of the same size it {{{m}_white}} it ({{{w}_pose_rmse_filter_m}} m against "
+                     f"{{{w}_pose_rmse_odometry_m}} m)")
+    if not parts:
+        raise ValueError("no visual-odometry figures to report")
+    text = ("**Visual odometry as the motion input.** On the synthetic drive of notebooks 04 and 05 "
+            "({vo_drive_length_m} m), with landmarks simulated along it, ")
+    if "vo_filter_wins" in figs:
+        wins, n = figs["vo_filter_wins"]["value"], figs["vo_methods"]["value"]
+        words["wins"] = ("the filter beats every visual odometry it is driven by" if wins == n else
+                         "the filter beats none of the visual odometries it is driven by" if wins == 0 else "")
+        text += ("{wins}" if words["wins"] else
+                 "the filter beats {vo_filter_wins} of the {vo_methods} visual odometries it is driven by")
+        text += (": the thesis's claim that the filter improves on odometry "
+                 + ("holds" if wins == n else "does not hold" if wins == 0 else "holds only in part")
+                 + " with real visual odometry as the motion input. In detail, ")
+    text += "; ".join(parts) + "."
+    return paragraph(text, figs, **words)
 
 
 # ------------------------------------------------------------------------ figures
@@ -855,8 +1109,11 @@ def keypoint_figures(table: pd.DataFrame) -> dict:
     return figs
 
 
-def result_paragraph(figs: dict) -> object:
-    """The result paragraph of notebook 06 (simulation and tracked keypoints), from its key figures."""
+def result_paragraph(figs: dict, masks: str | None = None) -> object:
+    """The result paragraph of notebook 06 (simulation and tracked keypoints), from its key figures.
+
+    ``masks`` names the path masks the keypoints were found in (``"truth"`` or a
+    :mod:`visnav.segment` detector), said beside their mean IoU with the truth."""
     from visnav.experiments._report import paragraph
 
     gain, ci = figs["pose_gain_m"]["value"], figs.get("pose_gain_ci95_m", {"value": 0.0})["value"]
@@ -870,7 +1127,11 @@ def result_paragraph(figs: dict) -> object:
     if "keypoints_vo_pose_rmse_filter_m" in figs:
         vo_f, vo_o = figs["keypoints_vo_pose_rmse_filter_m"]["value"], figs["keypoints_vo_pose_rmse_odometry_m"]["value"]
         words["vo_cmp"] = "beats" if vo_f < vo_o else "does not beat"
-        text += (" On the tracked keypoints of drives {keypoints_drive_length_m} m long, with the visual "
+        where = ""
+        if masks is not None and "keypoints_mask_iou" in figs:
+            words["masks"] = "the rendered truth's" if masks == "truth" else f"the `{masks}` detector's"
+            where = " (found in {masks} path masks, mean IoU {keypoints_mask_iou} with the truth)"
+        text += (" On the tracked keypoints" + where + " of drives {keypoints_drive_length_m} m long, with the visual "
                  "odometry as measured the filter ({keypoints_vo_pose_rmse_filter_m} m) {vo_cmp} the "
                  "odometry alone ({keypoints_vo_pose_rmse_odometry_m} m): FastSLAM 1.0 samples poses from the "
                  "motion model alone, which sets a floor of the order of the motion noise.")

@@ -89,6 +89,7 @@ __all__ = [
     "train_items",
     "truth_valid",
     "tune",
+    "tune_sets",
     "kmeans_mask",
 ]
 
@@ -122,7 +123,7 @@ BASELINES = ("trapezoid", "random_walker")
 #: The log-chromaticity angle of the best mean IoU of the thesis detector on the training
 #: split (``python -m visnav.experiments.path_detection tune --only theta``; grid
 #: :data:`TUNE_GRIDS` ``["theta"]``).
-SWEPT_THETA_DEG = 165.0
+SWEPT_THETA_DEG = 135.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -418,7 +419,7 @@ def timing_table(rgb: np.ndarray, repeats: int = 15, include_kmeans: bool = True
            "random_walker": lambda: segment.detect_path_random_walker(rgb),
            "cost_map": lambda: segment.cost_map(mask)}
     if include_kmeans:
-        fns["kmeans (k=4, rgb)"] = lambda: segment.detect_path_kmeans(rgb, k=4)
+        fns["kmeans (k=3, l2+xy)"] = lambda: segment.detect_path_kmeans(rgb)
     recs = []
     for name, fn in fns.items():
         reps = 3 if name.startswith(("kmeans", "random_walker")) else repeats
@@ -838,6 +839,8 @@ def _main(argv: list[str] | None = None) -> int:
     t.add_argument("--seed", type=int, default=0)
     u = sub.add_parser("tune", help="re-derive the data-chosen defaults on the training split")
     u.add_argument("--only", nargs="*", default=list(TUNE_GRIDS), choices=list(TUNE_GRIDS))
+    u.add_argument("--record", default=None,
+                   help="tuning record to write (default: data/tuned_defaults.json; grids not run are kept)")
     r = sub.add_parser("kmeans-refs", help="re-choose the Table 1 k-means references (data/kmeans_settings.json)")
     r.add_argument("--out", default=None, help="file to write (default: data/kmeans_settings.json)")
     args = p.parse_args(argv)
@@ -848,8 +851,12 @@ def _main(argv: list[str] | None = None) -> int:
         for rec in refs["images"]:
             print(rec["row"], rec["name"], rec["k"], "+".join(rec["features"]), rec["note"])
     if args.cmd == "tune":
-        with pd.option_context("display.width", 200, "display.max_colwidth", 120):
-            print(tune(which=tuple(args.only)))
+        from visnav.experiments import tuning
+
+        table = tuning.run_tune(which=tuple(args.only), path=args.record)
+        with pd.option_context("display.width", 200, "display.max_colwidth", 60):
+            print(table.to_string(index=False))
+        print(f"record written to {args.record or tuning.record_path()}")
     if args.cmd == "train":
         m = build_road_model(args.out, seed=args.seed)
         print(f"road model: {m.info['train_frames']} training frames, {m.info['cells']} cells -> {args.out}")
@@ -862,6 +869,7 @@ def _main(argv: list[str] | None = None) -> int:
 #: The grids that chose each data-chosen default (``python -m visnav.experiments.path_detection tune``).
 TUNE_GRIDS: dict[str, dict[str, list]] = {
     "invariant": {"k": [1.5, 2.0, 2.5, 3.0, 4.0]},
+    "color": {"k": [1.5, 2.0, 2.5, 3.0, 4.0]},
     "theta": {"theta_deg": [0.0, 15.0, 30.0, 43.58, 60.0, 75.0, 90.0, 105.0, 120.0, 135.0, 150.0, 165.0]},
     "trapezoid": {"top": [0.4, 0.45, 0.5, 0.55, 0.6], "top_width": [0.05, 0.1, 0.2, 0.3],
                   "bottom_width": [0.8, 1.0, 1.2, 1.5]},
@@ -885,6 +893,17 @@ def _mean_iou(fn: Callable[[np.ndarray], segment.PathDetection], items: list[Ite
     return float(np.mean([mask_scores(_quiet(fn, it.rgb).mask, it.truth, it.valid)["iou"] for it in items]))
 
 
+def tune_sets(items: list[Item], name: str) -> dict[str, list[Item]]:
+    """The training items grid ``name`` of :data:`TUNE_GRIDS` scores, by set (k-means, which
+    is slow, sees every :data:`KMEANS_TUNE_STRIDE`-th CamVid frame)."""
+    by_set: dict[str, list[Item]] = {}
+    for it in items:
+        by_set.setdefault(it.set, []).append(it)
+    if name == "kmeans":
+        return {s: v[::KMEANS_TUNE_STRIDE] for s, v in by_set.items() if s.startswith("camvid")}
+    return by_set
+
+
 def tune(items: list[Item] | None = None, which: tuple[str, ...] = tuple(TUNE_GRIDS)) -> pd.DataFrame:
     """Re-derive the data-chosen defaults on the training split: best mean IoU on each grid.
 
@@ -901,12 +920,10 @@ def tune(items: list[Item] | None = None, which: tuple[str, ...] = tuple(TUNE_GR
     if any(it.split != "train" for it in items):
         raise ValueError("tune must only see training items; got held-out ones: "
                          + ", ".join(sorted({it.set for it in items if it.split != "train"})))
-    by_set: dict[str, list[Item]] = {}
-    for it in items:
-        by_set.setdefault(it.set, []).append(it)
     makers: dict[str, Callable[[dict], Callable]] = {
         "invariant": lambda p: (lambda x: segment.detect_path(x, **p)),
         "theta": lambda p: (lambda x: segment.detect_path(x, **p)),
+        "color": lambda p: (lambda x: segment.detect_path_color(x, **p)),
         "trapezoid": lambda p: (lambda x: segment.detect_path_trapezoid(x, **p)),
         "likelihood": lambda p: (lambda x: segment.detect_path_likelihood(x, **p)),
         "kmeans": lambda p: (lambda x: segment.detect_path_kmeans(x, k=p["k"], features=tuple(p["features"]))),
@@ -915,9 +932,7 @@ def tune(items: list[Item] | None = None, which: tuple[str, ...] = tuple(TUNE_GR
     for name in which:
         if name not in TUNE_GRIDS:
             raise ValueError(f"which must be drawn from {', '.join(TUNE_GRIDS)}, got {name!r}")
-        sets = by_set
-        if name == "kmeans":
-            sets = {s: v[::KMEANS_TUNE_STRIDE] for s, v in by_set.items() if s.startswith("camvid")}
+        sets = tune_sets(items, name)
         best, best_iou = None, -1.0
         for p in _grid_points(TUNE_GRIDS[name]):
             fn = makers[name](p)
