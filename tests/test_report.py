@@ -40,6 +40,11 @@ def _f(**values):
 def test_claim_verdicts_follow_the_numbers():
     good = {"06": _f(pose_gain_m=0.2, pose_gain_ci95_m=0.03, pose_rmse_filter_m=0.05, pose_rmse_odometry_m=0.25)}
     assert claims.assess("filter_beats_odometry", good).verdict == "holds"
+    with_vo = {"06": {**good["06"], **_f(vo_filter_wins=1, vo_methods=4)}}
+    f = claims.assess("filter_beats_odometry", with_vo)
+    assert f.verdict == "partly" and "beats 1 of 4 methods" in f.measured
+    with_vo["06"].update(_f(vo_filter_wins=4))
+    assert claims.assess("filter_beats_odometry", with_vo).verdict == "holds"
     weak = {"06": _f(pose_gain_m=0.02, pose_gain_ci95_m=0.03, pose_rmse_filter_m=0.23, pose_rmse_odometry_m=0.25)}
     assert claims.assess("filter_beats_odometry", weak).verdict == "partly"
     bad = {"06": _f(pose_gain_m=-0.1, pose_gain_ci95_m=0.03, pose_rmse_filter_m=0.35, pose_rmse_odometry_m=0.25)}

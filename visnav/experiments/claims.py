@@ -194,6 +194,13 @@ def _filter(figs: Figures) -> Finding:
         text += (f"; on tracked keypoints {fmt(_v(figs, '06', 'keypoints_noisy_vo_pose_rmse_filter_m'))} vs "
                  f"{fmt(_v(figs, '06', 'keypoints_noisy_vo_pose_rmse_odometry_m'))} m")
     verdict = "holds" if gain - ci > 0 else ("partly" if gain > 0 else "does not hold")
+    if _has(figs, "06", "vo_filter_wins"):
+        # The thesis filters visual odometry: driven by real visual odometry, the filter must
+        # beat it too for the claim to hold in full.
+        wins, n = int(_v(figs, "06", "vo_filter_wins")), int(_v(figs, "06", "vo_methods"))
+        text += f"; driven by real visual odometry it beats {wins} of {n} methods"
+        if wins < n and verdict == "holds":
+            verdict = "partly"
     return Finding(text, verdict)
 
 

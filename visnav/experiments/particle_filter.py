@@ -277,8 +277,8 @@ def mean_ci(values, level: float = 0.95) -> tuple[float, float]:
     """Mean and half-width of its ``level`` Student-t confidence interval (0 for one value)."""
     v = np.asarray(values, dtype=np.float64)
     m = float(v.mean())
-    if v.size < 2:
-        return m, 0.0
+    if v.size < 2 or np.all(v == v[0]):
+        return m, 0.0  # one value, or the same value every time (no rounding residue)
     half = float(stats.t.ppf(0.5 + level / 2, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
     return m, half
 
