@@ -53,6 +53,8 @@ def test_vo_table_pairs_the_inputs_and_scores_the_odometry_it_was_given():
     text = str(pf.vo_paragraph(figs, ["exact", "biased", "missing"]))
     assert "driven by `exact`" in text and "`missing`" not in text
     assert "the thesis's claim that the filter improves on odometry" in text
+    fig = pf.figure_vo(drive, 0, pf.Setting(n_particles=30))
+    assert len(fig.axes) == 2 and fig.axes[1].get_title().startswith("biased: odometry")
 
 
 def _figs(gain: float, half: float) -> dict:

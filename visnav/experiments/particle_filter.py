@@ -76,6 +76,7 @@ __all__ = [
     "vo_summary",
     "vo_figures",
     "vo_paragraph",
+    "figure_vo",
     "figure_paths",
     "figure_sweeps",
     "key_figures",
@@ -589,23 +590,36 @@ def vo_table(drive: VODrive, seeds=range(10), setting: Setting = Setting()) -> p
         One row per (method, odometry input, seed): pose RMSE of the filter and of the
         odometry alone (metres), their paired difference, the motion noise told.
     """
+    T = drive.truth.shape[0]
+    rows = []
+    for s, m, name, n_lm, sim, r, seconds in _vo_runs(drive, seeds, setting):
+        std = drive.motion_std[m]
+        rows.append({"method": m, "odometry_input": name, "seed": int(s), "steps": T, "landmarks": n_lm,
+                     "pose_rmse_filter_m": r.pose_rmse_filter, "pose_rmse_odometry_m": r.pose_rmse_odometry,
+                     "pose_gain_m": r.pose_rmse_odometry - r.pose_rmse_filter,
+                     "motion_std_dx_m": float(std[0]), "motion_std_dtheta_rad": float(std[2]),
+                     "ms_per_step": 1e3 * seconds / T})
+    return pd.DataFrame(rows)
+
+
+def _vo_runs(drive: VODrive, seeds, setting: Setting):
+    """Yield ``(seed, method, input, landmarks, simulation, result, seconds)`` for every run
+    of :func:`vo_table`."""
     import dataclasses
 
-    T = drive.truth.shape[0]
     length = float(np.sum(np.linalg.norm(np.diff(drive.truth[:, :2], axis=0), axis=1)))
     density = setting.n_landmarks / max((setting.n_steps - 1) * setting.step_length, 1e-9)
     n_lm = max(3, int(round(density * length)))
     if setting.observation == "eq6":
         raise ValueError("vo_table runs the 'multilateration' or 'landmarks' observation, got 'eq6'")
-    rows = []
+    model = slam.RangeBearing(setting.range_std, setting.bearing_std)
     for s in seeds:
         s_world, s_noise, s_filter = np.random.SeedSequence(int(s)).spawn(3)
         lm = simulation.scatter_landmarks(drive.truth, n_lm, setting.band, rng=np.random.default_rng(s_world))
         for m, inc in drive.increments.items():
-            std = drive.motion_std[m]
-            sim = simulation.simulate(drive.truth, lm, std, slam.RangeBearing(setting.range_std, setting.bearing_std),
-                                      range_std=setting.range_std, sensing_range=setting.sensing_range,
-                                      fov_deg=setting.fov_deg, seed=np.random.default_rng(s_noise))
+            sim = simulation.simulate(drive.truth, lm, drive.motion_std[m], model, range_std=setting.range_std,
+                                      sensing_range=setting.sensing_range, fov_deg=setting.fov_deg,
+                                      seed=np.random.default_rng(s_noise))
             for name, sm in ((VO_INPUTS[0], dataclasses.replace(sim, odometry=np.asarray(inc, np.float64))),
                              (VO_INPUTS[1], sim)):
                 t0 = time.perf_counter()
@@ -613,12 +627,24 @@ def vo_table(drive: VODrive, seeds=range(10), setting: Setting = Setting()) -> p
                                               resample_threshold=RESAMPLING[setting.resampling],
                                               motion_noise=setting.motion_noise,
                                               seed=np.random.default_rng(s_filter))
-                rows.append({"method": m, "odometry_input": name, "seed": int(s), "steps": T, "landmarks": n_lm,
-                             "pose_rmse_filter_m": r.pose_rmse_filter, "pose_rmse_odometry_m": r.pose_rmse_odometry,
-                             "pose_gain_m": r.pose_rmse_odometry - r.pose_rmse_filter,
-                             "motion_std_dx_m": float(std[0]), "motion_std_dtheta_rad": float(std[2]),
-                             "ms_per_step": 1e3 * (time.perf_counter() - t0) / T})
-    return pd.DataFrame(rows)
+                yield int(s), m, name, n_lm, sm, r, time.perf_counter() - t0
+
+
+def figure_vo(drive: VODrive, seed: int = 0, setting: Setting = Setting()):
+    """Fig 18 with real visual odometry: per method (one panel each), the true path, the
+    method's visual-odometry path (blue) and the filter's path driven by it (red), with the
+    simulated landmarks, for one seed."""
+    runs = [(m, sim, r) for _, m, name, _, sim, r, _ in _vo_runs(drive, [seed], setting) if name == VO_INPUTS[0]]
+    fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs), 3.8), squeeze=False)
+    for ax, (m, sim, r) in zip(axes[0], runs):
+        ax.plot(sim.landmarks[:, 0], sim.landmarks[:, 1], "k+", ms=4, label="landmarks")
+        plots.trajectories(ax, sim.truth, [("visual odometry", r.odometry, {"color": "b", "lw": 1.2}),
+                                           ("particle filter", r.filtered, {"color": "r", "lw": 1.2})])
+        plots.ground_axes(ax)
+        ax.set_title(f"{m}: odometry {r.pose_rmse_odometry:.3f} m, filter {r.pose_rmse_filter:.3f} m", fontsize=9)
+    axes[0][0].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return fig
 
 
 def vo_summary(table: pd.DataFrame) -> pd.DataFrame:
