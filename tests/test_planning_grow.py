@@ -106,12 +106,14 @@ def test_world_grid_grown_keeps_cell_centres():
         g.growth_to_hold([0, 0], -1.0)
 
 
-def test_loop_grid_grows_and_equals_a_grid_of_the_final_extent():
+@pytest.mark.parametrize("clearance_m", [0.0, 0.3])
+def test_loop_grid_grows_and_equals_a_grid_of_the_final_extent(clearance_m):
     """The benchmark drive's grid grows as the S-bend leaves it; after it, the costs equal
     a rebuild over the final extent and the plan equals a fresh planner's on them."""
     from visnav.benchmarks.loop import Drive
+    from visnav.experiments.closed_loop import LoopConfig
 
-    drive = Drive(120)
+    drive = Drive(120, cfg=LoopConfig(margin_m=5.0, clearance_m=clearance_m))
     first_shape = drive.pg.grid.shape
     for _ in range(100):
         res = drive.step()
@@ -122,3 +124,32 @@ def test_loop_grid_grows_and_equals_a_grid_of_the_final_extent():
     assert res.cost == pytest.approx(fresh.cost, rel=1e-9)
     np.testing.assert_array_equal(res.path, fresh.path)
     assert drive.goal_cell == drive.pg.grid.cell(drive.poses[-1, :2])
+
+
+@pytest.mark.parametrize("clearance_m", [0.0, 0.3])
+def test_grow_recosts_old_cells_whose_clearance_reaches_past_the_old_edge(clearance_m):
+    from visnav.experiments import closed_loop as cl
+    from visnav.geometry import default_camera
+    from visnav.mapping import ViewMap
+
+    cam = default_camera()
+    cfg = cl.LoopConfig(plan_m_per_cell=0.1, margin_m=0.5, clearance_m=clearance_m)
+    pg = cl.PlanningGrid(np.zeros(2), np.array([3.0, 0.0]), cfg)  # 1 m wide: the frame sees past it
+    vm = ViewMap(cam, m_per_cell=0.05, kind="cost")
+    rng = np.random.default_rng(0)
+    goal = pg.grid.cell(np.array([3.0, 0.0]))
+    vm.add(rng.random(cam.shape).astype(np.float32), np.zeros(3))
+    pg.refresh(vm, pg.grid.cell(np.zeros(2)), goal)
+    top, bottom, left, right = pg.grow_to_hold(vm, np.zeros(2), margin_m=2.0)
+    assert top > 0 and bottom > 0 and left > 0
+    goal = (goal[0] + top, goal[1] + left)
+    here = pg.grid.cell(np.zeros(2))
+    vm.dirty_m = None  # no new frame: only what the growth owes is refreshed
+    cells, costs = pg.refresh(vm, here, goal)
+    want = pg.costs_from(vm)
+    np.testing.assert_array_equal(pg.base, want)
+    r0, c0 = here
+    np.minimum(want[r0 - 1 : r0 + 2, c0 - 1 : c0 + 2], cfg.unknown_cost, out=want[r0 - 1 : r0 + 2, c0 - 1 : c0 + 2])
+    want[goal] = min(want[goal], cfg.unknown_cost)
+    np.testing.assert_array_equal(pg.cost, want)
+    assert (len(cells) > 0) == (clearance_m > 0)  # old cells re-costed only under a clearance

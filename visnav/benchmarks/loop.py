@@ -82,11 +82,11 @@ class Drive:
     """
 
     def __init__(self, n_steps: int = 2000, step_m: float = 0.2, incremental: bool = True,
-                 grow: bool = True) -> None:
+                 grow: bool = True, cfg: LoopConfig | None = None) -> None:
         self.camera = geometry.default_camera()
         self.mask = band_mask(self.camera).astype(np.float32)
         self.poses = s_bend(n_steps, step_m)
-        self.cfg = LoopConfig(margin_m=5.0)
+        self.cfg = cfg or LoopConfig(margin_m=5.0)
         goal = self.poses[-1, :2]
         self.pg = PlanningGrid(np.zeros(2), goal, self.cfg)
         self.goal_cell = self.pg.grid.cell(goal)

@@ -266,6 +266,7 @@ class PlanningGrid:
         self.base = np.full(self.grid.shape, cfg.unknown_cost)
         self.cost = self.base.copy()
         self._clamped = np.zeros((0, 2), np.int64)
+        self._stale = np.zeros(0, np.int64)  # cells (flat) a growth re-costed, for the next refresh
         self._clear_cells = int(round(cfg.clearance_m / cfg.plan_m_per_cell))
         d = 2 * self._clear_cells + 1
         self._disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
@@ -323,7 +324,9 @@ class PlanningGrid:
         w = self.grid.shape[1]
         region = (np.arange(rows.start, rows.stop)[:, None] * w + np.arange(cols.start, cols.stop)[None, :]).ravel()
         ckey = clamp[:, 0] * w + clamp[:, 1]
-        touched = np.unique(np.concatenate([region, self._clamped[:, 0] * w + self._clamped[:, 1], ckey]))
+        touched = np.unique(np.concatenate([region, self._clamped[:, 0] * w + self._clamped[:, 1], ckey,
+                                            self._stale]))
+        self._stale = np.zeros(0, np.int64)
         new = self.base.reshape(-1)[touched]
         new = np.where(np.isin(touched, ckey), np.minimum(new, self.cfg.unknown_cost), new)
         self._clamped = clamp
@@ -341,8 +344,10 @@ class PlanningGrid:
         were needed, see :meth:`visnav.mapping.WorldGrid.growth_to_hold`). Old cells keep
         their costs and move by (top, left); the new cells take the map's costs. Pass the
         same counts and :attr:`cost` to :meth:`visnav.planning.DStarLite.grow` (and shift
-        any cell kept, such as the goal's), and the planner plans as on a grid built at
-        the grown extent from the start.
+        any cell kept, such as the goal's), and after the next :meth:`refresh` the
+        planner plans as on a grid built at the grown extent from the start. (With a
+        clearance, the old cells within it of a grown side see map cells beyond the old
+        edge now: they are re-costed here and reported by that refresh.)
         """
         counts = self.grid.growth_to_hold(xy, margin_m, step_m)
         if not any(counts):
@@ -355,15 +360,27 @@ class PlanningGrid:
         self.cost = np.pad(self.cost, fill, constant_values=self.cfg.unknown_cost)
         self._clamped = self._clamped + np.array([top, left])
         if vm.frames:  # the new strips, as far as the map reaches (beyond it all is unseen)
-            h, w = self.grid.shape
+            h, w, r = *self.grid.shape, self._clear_cells
             mr, mc = self.grid.cells_in(vm.bounds_m)
-            strips = [(0, top, 0, w), (top + old_h, h, 0, w), (top, top + old_h, 0, left),
-                      (top, top + old_h, left + old_w, w)]
-            for r0, r1, c0, c1 in strips:
-                rows = slice(max(r0, mr.start), min(r1, mr.stop))
-                cols = slice(max(c0, mc.start), min(c1, mc.stop))
-                if rows.stop > rows.start and cols.stop > cols.start:
-                    self.base[rows, cols] = self.cost[rows, cols] = self._map_costs(vm, rows, cols)
+            old = np.zeros((h, w), bool)
+            old[top : top + old_h, left : left + old_w] = True
+            # each grown side's strip, and the old cells within the clearance of it
+            strips = [(0, top + r, 0, w, top), (top + old_h - r, h, 0, w, bottom),
+                      (0, h, 0, left + r, left), (0, h, left + old_w - r, w, right)]
+            stale = []
+            for r0, r1, c0, c1, grew in strips:
+                rows = slice(max(r0, mr.start, 0), min(r1, mr.stop))
+                cols = slice(max(c0, mc.start, 0), min(c1, mc.stop))
+                if not grew or rows.stop <= rows.start or cols.stop <= cols.start:
+                    continue
+                costs = self._map_costs(vm, rows, cols)
+                self.base[rows, cols] = costs
+                keep = old[rows, cols]
+                self.cost[rows, cols] = np.where(keep, self.cost[rows, cols], costs)
+                rr, cc = np.nonzero(keep)
+                stale.append((rr + rows.start) * w + cc + cols.start)
+            pending = np.divmod(self._stale, old_w)  # cells still owed to a refresh, moved
+            self._stale = np.concatenate([(pending[0] + top) * w + pending[1] + left, *stale])
         return counts
 
 
