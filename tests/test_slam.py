@@ -496,3 +496,48 @@ def test_landmark_covariances_stay_symmetric_positive_definite():
     est = f.estimate().landmarks
     dist = lambda m: np.linalg.norm(m[:, None] - m[None], axis=2)  # noqa: E731
     np.testing.assert_allclose(dist(est), dist(world), atol=0.05)
+
+
+def test_ground_plane_ekf_update_matches_hand_kalman_step():
+    model = slam.GroundPlane(r_std=1.5, theta_std=0.03, exponent=1.2, scale=0.01)
+    f = slam.FastSLAM(1, 1, motion_std=(0, 0, 0), model=model, rng=0)
+    f.poses[0] = [0.4, -0.2, 0.3]
+    f.update([[120.0, 0.2]], ids=[0])
+    mu0, sig0 = f.means[0, 0].copy(), f.covs[0, 0].copy()
+    np.testing.assert_allclose(mu0, slam.ground_plane_inverse(f.poses[0], [120.0, 0.2], 1.2, 0.01))
+    G = slam.ground_plane_jacobian(f.poses[0], mu0, 1.2, 0.01)
+    Gi = np.linalg.inv(G)
+    np.testing.assert_allclose(sig0, Gi @ model.noise_cov @ Gi.T, rtol=1e-10)
+    z = np.array([123.0, 0.17])
+    f.update([z], ids=[0])
+    S = G @ sig0 @ G.T + model.noise_cov
+    K = sig0 @ G.T @ np.linalg.inv(S)
+    nu = z - slam.ground_plane_predict(f.poses[0], mu0, 1.2, 0.01)
+    np.testing.assert_allclose(f.means[0, 0], mu0 + K @ nu, rtol=1e-10)
+    np.testing.assert_allclose(f.covs[0, 0], (np.eye(2) - K @ G) @ sig0, rtol=1e-8, atol=1e-14)
+
+
+def test_landmark_store_growth_and_compaction_leave_results_unchanged():
+    """A pool that runs out of free blocks mid-update grows and resumes where it stopped;
+    a pool mostly freed by resampling shrinks; neither changes a single number."""
+    world = np.random.default_rng(3).uniform(-5, 5, (40, 2))
+    runs = []
+    for spare in (0, 5000):
+        f = slam.FastSLAM(30, 40, motion_std=(0.02, 0.02, 0.01), resample_threshold=1.0, rng=7)
+        if spare:
+            f._store.grow(spare)
+        sizes = []
+        for t in range(6):
+            ids = np.arange(40) if t == 0 else np.arange(t, 40, 3)
+            f.predict([0.1, 0.0, 0.01])
+            f.update(slam.range_bearing_predict([0.1 * t, 0.0, 0.01 * t], world[ids]) + 0.01, ids=ids)
+            sizes.append(len(f._store.ref))
+        runs.append((f, sizes))
+    (a, grown), (b, big) = runs
+    assert grown[0] > 1 and grown[0] < big[0]  # grew while writing
+    assert big[-1] < big[0]  # shrank once resampling freed most of the pool
+    for k in ("means", "covs", "seen"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+    np.testing.assert_array_equal(a.log_weights, b.log_weights)
+    st = a._store
+    assert st.ref.sum() == a.n_particles * st.nb and (st.ref[st.free] == 0).all()

@@ -20,7 +20,9 @@ A :class:`FastSLAM` filter holds its particles as arrays, never as Python object
 ``seen``         (P, L) bool, whether landmark slot ``j`` of particle ``p`` is in use;
 ``log_weights``  (P,) float64, normalised so that ``logsumexp(log_weights) == 0``.
 
-Every step is vectorised over particles and over the landmarks observed in the step.
+Every step is vectorised over particles and over the landmarks observed in the step;
+the landmark EKFs live in copy-on-write blocks shared between particles, updated by the
+compiled loops of :mod:`visnav._slam_kernels`.
 
 Observation models
 ------------------
@@ -722,6 +724,16 @@ class FastSLAM:
         return self._store.nbytes
 
     @property
+    def memory_allocated_bytes(self) -> int:
+        """Bytes allocated for the landmark store, free pool blocks included."""
+        return self._store.capacity_bytes
+
+    @property
+    def copied_bytes(self) -> int:
+        """Bytes of landmark blocks written afresh so far (copies of shared blocks)."""
+        return self._store.blocks_copied * self._store.block_bytes
+
+    @property
     def weights(self) -> np.ndarray:
         """(P,) normalised linear weights."""
         return np.exp(self.log_weights)
@@ -752,6 +764,12 @@ class FastSLAM:
     ) -> StepDiagnostics:
         """Fold one step's landmark observations into every particle, then maybe resample.
 
+        The step's parts: associate the observations with landmarks (known ids, or
+        :meth:`_associate_nearest`), update the landmarks (an EKF update of each
+        associated landmark, an initialisation of each new one, both giving each
+        particle's log likelihood), weight the particles and resample them
+        (:meth:`_weight`).
+
         Parameters
         ----------
         z : (M, 2) array_like
@@ -770,70 +788,98 @@ class FastSLAM:
         -------
         StepDiagnostics
         """
-        zz = np.asarray(z, dtype=np.float64) if _is_empty(z) else z
-        zz = np.zeros((0, 2)) if _is_empty(zz) else check_array(zz, "z", (None, 2))
+        zz = self._check_observations(z)
         M = zz.shape[0]
-        self.model.validate(zz)
         if M == 0:
-            return self._finish(np.zeros(self.n_particles), 0, 0, 0, 0, reweight=False)
-        desc = None
-        if descriptors is not None:
-            desc = np.asarray(descriptors, dtype=np.float32)
-            if desc.ndim != 2 or desc.shape[0] != M:
-                raise ValueError(f"descriptors must have shape ({M}, D) to match z, got {desc.shape}")
-            if not np.all(np.isfinite(desc)):
-                raise ValueError("descriptors must be finite, got NaN or inf")
-            if self._bank is not None and self._bank.shape[1] != desc.shape[1]:
-                raise ValueError(f"descriptors must have {self._bank.shape[1]} columns like earlier steps, got {desc.shape[1]}")
-
+            return self._weight(np.zeros(self.n_particles), 0, 0, 0, 0, reweight=False)
+        desc = self._check_descriptors(descriptors, M)
         if self.association == "known":
-            if ids is None:
-                raise ValueError("ids must be given for known data association, got None")
-            idv = np.asarray(ids)
-            if idv.shape != (M,) or not (idv.size == 0 or np.issubdtype(idv.dtype, np.integer)):
-                raise ValueError(f"ids must be {M} integers matching z, got shape {idv.shape} and dtype {idv.dtype}")
-            if idv.size and (idv.min() < 0 or idv.max() >= self.max_landmarks):
-                raise ValueError(f"ids must lie in [0, {self.max_landmarks}), got values from {idv.min()} to {idv.max()}")
-            if np.unique(idv).size != M:
-                raise ValueError("ids must be distinct within one step, got a repeated id")
-            P = self.n_particles
-            pidx = np.repeat(np.arange(P), M)
-            midx = np.tile(np.arange(M), P)
-            jidx = np.tile(idv.astype(np.int64), P)
-            blk, off = self._store.locate(pidx, jidx)
-            old = self._store.pool["seen"][blk, off]
-            pa, ma, ja = pidx[old], midx[old], jidx[old]
-            pn, mn, jn = pidx[~old], midx[~old], jidx[~old]
+            idv = self._check_ids(ids, M)
+            loglik, na, nn = self._update_landmarks_known(zz, idv)
             dropped = 0
         else:
             pa, ma, ja, pn, mn, jn, dropped = self._associate_nearest(zz, desc)
-
-        R = self.model.noise_cov
-        loglik = np.zeros(self.n_particles)
-        # Existing landmarks: EKF update of (P*M) 2-D Gaussians at once.
-        if pa.size:
-            pose = self.poses[pa]
-            if self.association == "known":
-                est = self._store.pool["est"][blk[old], off[old]]
-            else:
-                est = self._store.pool["est"][self._store.locate(pa, ja)]
-            mu, sig = est[:, :2], est[:, 2:].reshape(-1, 2, 2)
-            zhat = self.model.predict(pose, mu)
-            H = self.model.jacobian(pose, mu)
-            nu = self.model.residual(zz[ma], zhat)
-            new_mu, new_sig, ll = _ekf_update(mu, sig, nu, H, R)
-            self._store.write(pa, ja, est=_pack(new_mu, new_sig))
-            loglik += np.bincount(pa, weights=ll, minlength=self.n_particles)
-        # New landmarks: invert the observation, covariance G^-1 R G^-T.
-        if pn.size:
-            mu = self.model.inverse(self.poses[pn], zz[mn])
-            Ginv = _inv2(self.model.jacobian(self.poses[pn], mu))
-            sig = _mm(_mm(Ginv, np.broadcast_to(R, Ginv.shape)), _T(Ginv))
-            self._store.write(pn, jn, est=_pack(mu, 0.5 * (sig + _T(sig))), seen=True)
-            if desc is not None:
+            loglik, na, nn = self._update_landmarks(zz, pa, ma, ja, pn, mn, jn)
+            if desc is not None and pn.size:
                 self._store_descriptors(pn, mn, jn, desc)
-            loglik += self.new_landmark_log_likelihood * np.bincount(pn, minlength=self.n_particles)
-        return self._finish(loglik, M, int(pa.size), int(pn.size), dropped, reweight=reweight)
+        return self._weight(loglik, M, na, nn, dropped, reweight=reweight)
+
+    def _check_observations(self, z: Any) -> np.ndarray:
+        zz = np.asarray(z, dtype=np.float64) if _is_empty(z) else z
+        zz = np.zeros((0, 2)) if _is_empty(zz) else check_array(zz, "z", (None, 2))
+        self.model.validate(zz)
+        return zz
+
+    def _check_descriptors(self, descriptors: Any, M: int) -> np.ndarray | None:
+        if descriptors is None:
+            return None
+        desc = np.asarray(descriptors, dtype=np.float32)
+        if desc.ndim != 2 or desc.shape[0] != M:
+            raise ValueError(f"descriptors must have shape ({M}, D) to match z, got {desc.shape}")
+        if not np.all(np.isfinite(desc)):
+            raise ValueError("descriptors must be finite, got NaN or inf")
+        if self._bank is not None and self._bank.shape[1] != desc.shape[1]:
+            raise ValueError(f"descriptors must have {self._bank.shape[1]} columns like earlier steps, got {desc.shape[1]}")
+        return desc
+
+    def _check_ids(self, ids: Any, M: int) -> np.ndarray:
+        if ids is None:
+            raise ValueError("ids must be given for known data association, got None")
+        idv = np.asarray(ids)
+        if idv.shape != (M,) or not (idv.size == 0 or np.issubdtype(idv.dtype, np.integer)):
+            raise ValueError(f"ids must be {M} integers matching z, got shape {idv.shape} and dtype {idv.dtype}")
+        if idv.size and (idv.min() < 0 or idv.max() >= self.max_landmarks):
+            raise ValueError(f"ids must lie in [0, {self.max_landmarks}), got values from {idv.min()} to {idv.max()}")
+        if np.unique(idv).size != M:
+            raise ValueError("ids must be distinct within one step, got a repeated id")
+        return idv.astype(np.int64)
+
+    def _model_args(self) -> tuple:
+        """The observation model as the compiled landmark update takes it."""
+        from visnav import _slam_kernels as K
+
+        R = np.ascontiguousarray(self.model.noise_cov, dtype=np.float64)
+        if isinstance(self.model, GroundPlane):
+            return K.GROUND_PLANE, float(self.model.exponent), float(self.model.scale), R
+        return K.RANGE_BEARING, 1.0, 1.0, R
+
+    def _update_landmarks_known(self, z: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, int, int]:
+        """Update landmarks ``ids`` in every particle: EKF where seen, initialised where not.
+
+        Returns each particle's log likelihood (P,), the associated and the new pair counts.
+        """
+        from visnav import _slam_kernels as K
+
+        st, P = self._store, self.n_particles
+        poses, zc, model = np.ascontiguousarray(self.poses, dtype=np.float64), np.ascontiguousarray(z), self._model_args()
+        ll, n_new = np.zeros(P), np.zeros(P, np.int64)
+        st.until_done(lambda n_free, k: K.update_known(poses, zc, ids, st.table, st.ref, *st.kernel_pool(), n_free,
+                                                        st.count, st.B, *model, ll, n_new, k), P * ids.size)
+        nn = int(n_new.sum())
+        if nn:
+            ll += self.new_landmark_log_likelihood * n_new
+        return ll, P * ids.size - nn, nn
+
+    def _update_landmarks(self, z: np.ndarray, pa: np.ndarray, ma: np.ndarray, ja: np.ndarray,
+                          pn: np.ndarray, mn: np.ndarray, jn: np.ndarray) -> tuple[np.ndarray, int, int]:
+        """EKF update of the associated pairs (pa, ma, ja), initialisation of the new (pn, mn, jn).
+
+        Returns each particle's log likelihood (P,), the associated and the new pair counts.
+        """
+        from visnav import _slam_kernels as K
+
+        st = self._store
+        ll = np.zeros(self.n_particles)
+        poses, zc, model = np.ascontiguousarray(self.poses, dtype=np.float64), np.ascontiguousarray(z), self._model_args()
+        pa, ma, ja, pn, mn, jn = (np.ascontiguousarray(a, dtype=np.int64) for a in (pa, ma, ja, pn, mn, jn))
+        if pa.size:
+            st.until_done(lambda n_free, k: K.update_pairs(poses, zc, pa, ma, ja, st.table, st.ref, *st.kernel_pool(),
+                                                            n_free, st.B, *model, ll, k), pa.size)
+        if pn.size:
+            st.until_done(lambda n_free, k: K.init_pairs(poses, zc, pn, mn, jn, st.table, st.ref, *st.kernel_pool(),
+                                                          n_free, st.count, st.B, *model, k), pn.size)
+            ll += self.new_landmark_log_likelihood * np.bincount(pn, minlength=self.n_particles)
+        return ll, int(pa.size), int(pn.size)
 
     def _associate_nearest(self, z: np.ndarray, desc: np.ndarray | None):
         """Per-particle nearest-neighbour association by Mahalanobis distance."""
@@ -917,11 +963,12 @@ class FastSLAM:
         Cinv = _inv2(C)
         ll = (-0.5 * (Cinv[0, 0] * nu[:, 0] ** 2 + (Cinv[0, 1] + Cinv[1, 0]) * nu[:, 0] * nu[:, 1]
                       + Cinv[1, 1] * nu[:, 1] ** 2) - 0.5 * np.log(det) - _LOG_TWO_PI)
-        return self._finish(ll, 1, 0, 0, 0, reweight=True)
+        return self._weight(ll, 1, 0, 0, 0, reweight=True)
 
     # -- weights and resampling ------------------------------------------------------------
 
-    def _finish(self, loglik: np.ndarray, M: int, na: int, nn: int, nd: int, reweight: bool) -> StepDiagnostics:
+    def _weight(self, loglik: np.ndarray, M: int, na: int, nn: int, nd: int, reweight: bool) -> StepDiagnostics:
+        """Weight the particles by their step log likelihoods, then resample when the ESS is low."""
         reset = False
         if reweight:
             self.log_weights, reset = normalize_log_weights(self.log_weights + loglik)
@@ -1011,10 +1058,14 @@ class _LandmarkStore:
     seen flag and, once descriptors are used, its descriptor row); a ``(P, n_blocks)``
     table says which pool block each particle's block is, and a reference count per pool
     block says how many particles share it. Resampling only reindexes the table; writing
-    to a shared block first gives the writer its own copy of that block. A step that
-    updates ``M`` landmarks in ``P`` particles thus costs O(P x M) (plus O(P x L / BLOCK)
-    table indexing on a resample) however large the map. Initially every block of every
-    particle is the one empty block.
+    to a shared block first gives the writer its own copy of that block (the last sharer
+    to write keeps the original). A step that updates ``M`` landmarks in ``P`` particles
+    thus costs O(P x M) (plus O(P x L / BLOCK) table indexing on a resample) however
+    large the map. Initially every block of every particle is the one empty block.
+
+    Writes run in the compiled loops of :mod:`visnav._slam_kernels`; ``free[:n_free]``
+    lists the pool blocks nobody uses, and :meth:`reserve` grows the pool before a write
+    that may need more.
     """
 
     BLOCK = 8
@@ -1023,21 +1074,40 @@ class _LandmarkStore:
         self.n_landmarks = int(n_landmarks)
         self.B = min(self.BLOCK, self.n_landmarks)
         self.nb = -(-self.n_landmarks // self.B)
-        self.table = np.zeros((n_particles, self.nb), dtype=np.intp)
+        self.table = np.zeros((n_particles, self.nb), dtype=np.int64)
         self.count = np.zeros(n_particles, dtype=np.int64)  # slots initialised per particle
         self.pool = {"est": np.zeros((1, self.B, 6)), "seen": np.zeros((1, self.B), dtype=bool)}
         self.ref = np.array([n_particles * self.nb], dtype=np.int64)
-        self.free = np.zeros(0, dtype=np.intp)
+        self._free = np.zeros(0, dtype=np.int64)
+        self.n_free = 0
+        self.blocks_copied = 0  # pool blocks taken for writes so far (copies and first writes)
+        self._no_desc = np.zeros((0, self.B), dtype=np.int64)
+
+    @property
+    def free(self) -> np.ndarray:
+        """Pool blocks nobody uses (a view)."""
+        return self._free[:self.n_free]
 
     @property
     def nbytes(self) -> int:
-        used = len(self.ref) - len(self.free)
-        per_block = sum(a[0].nbytes for a in self.pool.values())
-        return int(used * per_block + self.table.nbytes + self.ref.nbytes)
+        """Bytes of the blocks in use, the table and the reference counts."""
+        used = len(self.ref) - self.n_free
+        return int(used * self.block_bytes + self.table.nbytes + self.ref.nbytes)
 
-    def locate(self, p: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pool block and offset of (particle p[k], landmark j[k]) for reading."""
-        return self.table[p, j // self.B], j % self.B
+    @property
+    def block_bytes(self) -> int:
+        """Bytes of one pool block (all its fields)."""
+        return int(sum(a[0].nbytes for a in self.pool.values()))
+
+    @property
+    def capacity_bytes(self) -> int:
+        """Bytes allocated for the pool (free blocks included), the table and the counts."""
+        return int(sum(a.nbytes for a in self.pool.values()) + self.table.nbytes + self.ref.nbytes
+                   + self._free.nbytes)
+
+    def kernel_pool(self) -> tuple[np.ndarray, ...]:
+        """``(est, seen, desc, free)`` as the compiled loops take them."""
+        return self.pool["est"], self.pool["seen"], self.pool.get("desc", self._no_desc), self._free
 
     def gather(self, field: str, n: int | None = None, rows: np.ndarray | None = None) -> np.ndarray:
         """``means`` (.., 2), ``covs`` (.., 2, 2), ``seen`` or ``desc`` of the first ``n``
@@ -1058,72 +1128,74 @@ class _LandmarkStore:
     def write(self, p: np.ndarray, j: np.ndarray, **values) -> None:
         """Set fields (``est`` (N, 6), ``seen``, ``desc``) at (p[k], j[k]), copying any
         block the writer shares with others first. Pairs must be distinct."""
+        from visnav import _slam_kernels as K
+
         if p.size == 0:
             return
         if "desc" in values and "desc" not in self.pool:
             self.pool["desc"] = np.full(self.pool["seen"].shape, -1, dtype=np.int64)
-        key = p * self.nb + j // self.B
-        if key.size < 2 or bool((key[1:] >= key[:-1]).all()):  # sorted (known ids in order)
-            first = np.r_[True, key[1:] != key[:-1]]
-            uk, inv = key[first], np.cumsum(first) - 1
-        else:
-            uk, inv = np.unique(key, return_inverse=True)
-        flat = self.table.reshape(-1)
-        slots = flat[uk]
-        shared = self.ref[slots] > 1
-        if shared.any():
-            # When every particle sharing a block writes to it in this call, one of them
-            # keeps the original block; only the others need copies.
-            cand = np.flatnonzero(shared)
-            cs = slots[cand]
-            writers = np.bincount(cs, minlength=len(self.ref))
-            owner = np.empty(len(self.ref), dtype=np.intp)
-            owner[cs] = cand  # one writer per block (the last one listed)
-            full = np.flatnonzero((writers == self.ref) & (writers > 0))
-            shared[owner[full]] = False
-        if shared.any():
-            src = slots[shared]
-            new = self._alloc(src.size)
-            for a in self.pool.values():
-                a[new] = a[src]
-            np.subtract.at(self.ref, src, 1)
-            self.ref[new] = 1
-            slots[shared] = new
-            flat[uk[shared]] = new
-            gone = np.unique(src[self.ref[src] == 0])
-            if gone.size:
-                self.free = np.concatenate([self.free, gone])
-        s, o = slots[inv.reshape(-1)], j % self.B
+        p = np.ascontiguousarray(p, dtype=np.int64)
+        j = np.ascontiguousarray(j, dtype=np.int64)
+        s = np.empty(p.size, np.int64)
+        self.until_done(lambda n_free, k: K.claim_pairs(self.table, self.ref, *self.kernel_pool(), n_free, p, j,
+                                                         self.B, s, k), p.size)
+        o = j % self.B
         if values.get("seen") is True:
             fresh = ~self.pool["seen"][s, o]
             self.count += np.bincount(p[fresh], minlength=self.count.size)
         for name, v in values.items():
             self.pool[name][s, o] = v
 
-    def _alloc(self, n: int) -> np.ndarray:
-        if self.free.size < n:
-            cap = len(self.ref)
-            grow = max(n - self.free.size, cap)
-            for name, a in self.pool.items():
-                self.pool[name] = np.concatenate([a, np.full((grow,) + a.shape[1:], -1 if name == "desc" else 0,
-                                                             a.dtype)])
-            self.ref = np.concatenate([self.ref, np.zeros(grow, np.int64)])
-            self.free = np.concatenate([self.free, np.arange(cap, cap + grow)])
-        k = self.free.size - n
-        out, self.free = self.free[k:], self.free[:k]
-        return out
+    def until_done(self, call, total: int) -> None:
+        """Run a compiled write loop ``call(n_free, start) -> (stop, n_free)`` over ``total``
+        pairs, growing the pool whenever it stops for want of free blocks."""
+        k = 0
+        while True:
+            before = self.n_free
+            k, self.n_free = call(self.n_free, k)
+            self.blocks_copied += before - self.n_free
+            if k >= total:
+                return
+            self.grow()
+
+    def grow(self, n: int | None = None) -> None:
+        """Add ``n`` free pool blocks (default: a quarter of the pool, at least 64)."""
+        cap = len(self.ref)
+        n = max(cap // 4, 64) if n is None else int(n)
+        for name, a in self.pool.items():
+            self.pool[name] = np.concatenate([a, np.full((n,) + a.shape[1:], -1 if name == "desc" else 0, a.dtype)])
+        self.ref = np.concatenate([self.ref, np.zeros(n, np.int64)])
+        self._free = np.concatenate([self._free[:self.n_free], np.arange(cap, cap + n, dtype=np.int64)])
+        self.n_free = self._free.size
 
     def resample(self, idx: np.ndarray) -> None:
-        """Particle k becomes a copy of particle idx[k]: shares its blocks, copies nothing."""
+        """Particle k becomes a copy of particle idx[k]: shares its blocks, copies nothing.
+
+        When more than half the pool is then free, the blocks in use are moved to the
+        front and the pool shrinks to them plus half as many free blocks (a map filled
+        before the particles shared anything no longer holds its peak size).
+        """
+        from visnav import _slam_kernels as K
+
         self.table = self.table[idx]
         self.count = self.count[idx]
-        self.ref = np.bincount(self.table.reshape(-1), minlength=len(self.ref))
-        self.free = np.flatnonzero(self.ref == 0)
-
-
-def _pack(mu: np.ndarray, sig: np.ndarray) -> np.ndarray:
-    """(N, 6) rows of mean (2) and covariance (4) for the landmark store."""
-    return np.concatenate([mu, sig.reshape(-1, 4)], axis=1)
+        self.ref = K.recount(self.table, len(self.ref))
+        used = self.ref > 0
+        n_used = int(used.sum())
+        if len(self.ref) - n_used > max(n_used, 1024):
+            keep = np.flatnonzero(used)
+            spare = max(n_used // 2, 64)
+            new = np.zeros(len(self.ref), dtype=np.int64)
+            new[keep] = np.arange(n_used)
+            self.table = new[self.table]
+            for name, a in self.pool.items():
+                self.pool[name] = np.concatenate([a[keep], np.full((spare,) + a.shape[1:], -1 if name == "desc" else 0,
+                                                                  a.dtype)])
+            self.ref = np.concatenate([self.ref[keep], np.zeros(spare, np.int64)])
+            self._free = np.arange(n_used, n_used + spare, dtype=np.int64)
+        else:
+            self._free = np.flatnonzero(~used)
+        self.n_free = self._free.size
 
 
 # ------------------------------------------------------------------------ helpers
@@ -1152,57 +1224,6 @@ def _mv(a: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Stacks of 2x2 matrices times stacks of 2-vectors; (..., 2)."""
     return np.stack([a[..., 0, 0] * v[..., 0] + a[..., 0, 1] * v[..., 1],
                      a[..., 1, 0] * v[..., 0] + a[..., 1, 1] * v[..., 1]], axis=-1)
-
-
-def _ekf_update(mu: np.ndarray, sig: np.ndarray, nu: np.ndarray, H: np.ndarray, R: np.ndarray):
-    """Kalman update of N 2-D landmark Gaussians; returns new means, covariances, log likelihoods.
-
-    ``mu`` (N, 2), ``sig`` (N, 2, 2) symmetric, innovation ``nu`` (N, 2), Jacobian ``H``
-    (N, 2, 2), noise ``R`` (2, 2). Written out component by component on contiguous
-    (N,) arrays, which is several times faster than stacked 2x2 products. The
-    covariance uses the Joseph form, ``(I - KH) sig (I - KH)^T + K R K^T``, which stays
-    symmetric positive semi-definite under round-off.
-    """
-    a, b, d = sig[:, 0, 0].copy(), sig[:, 0, 1].copy(), sig[:, 1, 1].copy()
-    h00, h01, h10, h11 = (H[:, i, j].copy() for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))
-    r00, r01, r11 = float(R[0, 0]), float(R[0, 1]), float(R[1, 1])
-    # P = H sig; sig H^T = P^T.
-    p00, p01 = h00 * a + h01 * b, h00 * b + h01 * d
-    p10, p11 = h10 * a + h11 * b, h10 * b + h11 * d
-    s00 = p00 * h00 + p01 * h01 + r00
-    s01 = p00 * h10 + p01 * h11 + r01
-    s11 = p10 * h10 + p11 * h11 + r11
-    det = s00 * s11 - s01 * s01
-    inv = 1.0 / det
-    # K = sig H^T S^-1.
-    k00 = (p00 * s11 - p10 * s01) * inv
-    k01 = (p10 * s00 - p00 * s01) * inv
-    k10 = (p01 * s11 - p11 * s01) * inv
-    k11 = (p11 * s00 - p01 * s01) * inv
-    n0, n1 = nu[:, 0], nu[:, 1]
-    new_mu = np.empty_like(mu)
-    new_mu[:, 0] = mu[:, 0] + k00 * n0 + k01 * n1
-    new_mu[:, 1] = mu[:, 1] + k10 * n0 + k11 * n1
-    # A = I - K H.
-    a00 = 1.0 - (k00 * h00 + k01 * h10)
-    a01 = -(k00 * h01 + k01 * h11)
-    a10 = -(k10 * h00 + k11 * h10)
-    a11 = 1.0 - (k10 * h01 + k11 * h11)
-    # A sig, then (A sig) A^T + K R K^T, keeping the three distinct entries.
-    q00, q01 = a00 * a + a01 * b, a00 * b + a01 * d
-    q10, q11 = a10 * a + a11 * b, a10 * b + a11 * d
-    kr00, kr01 = k00 * r00 + k01 * r01, k00 * r01 + k01 * r11
-    kr10, kr11 = k10 * r00 + k11 * r01, k10 * r01 + k11 * r11
-    c00 = q00 * a00 + q01 * a01 + kr00 * k00 + kr01 * k01
-    c11 = q10 * a10 + q11 * a11 + kr10 * k10 + kr11 * k11
-    c01 = 0.5 * (q00 * a10 + q01 * a11 + kr00 * k10 + kr01 * k11
-                 + q10 * a00 + q11 * a01 + kr10 * k00 + kr11 * k01)
-    new_sig = np.empty_like(sig)
-    new_sig[:, 0, 0], new_sig[:, 1, 1] = c00, c11
-    new_sig[:, 0, 1] = new_sig[:, 1, 0] = c01
-    d2 = (n0 * (s11 * n0 - s01 * n1) + n1 * (s00 * n1 - s01 * n0)) * inv
-    ll = -0.5 * d2 - 0.5 * np.log(det) - _LOG_TWO_PI
-    return new_mu, new_sig, ll
 
 
 def _T(a: np.ndarray) -> np.ndarray:

@@ -10,9 +10,9 @@ order, so from the same state it produces the same particles (the tests check th
 A third case holds a large map (1,000 particles x 5,000 landmarks, 50 observed per step,
 forced resampling; target 40 ms per step) beside :func:`dense_step`, the same filter on
 dense (P, L) arrays vectorised with numpy, whose resampling copies every map (also
-tested to give the same particles). Its name reports the landmark store's size and its
-growth per step (copy-on-write blocks: only blocks a particle writes after a resample
-are copied).
+tested to give the same particles). Its row reports the landmark store's memory
+(:func:`store_memory`: in use, allocated, growth and blocks copied per step; only blocks
+a particle writes after a resample are copied) beside the dense arrays' size.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ __all__ = [
     "dense_step",
     "dense_state",
     "big_map",
+    "store_memory",
     "cases",
 ]
 
@@ -239,12 +240,9 @@ def cases(quick: bool = False) -> list[Case]:
     f, step, world = big_map(P, L)
     for _ in range(3):
         step()
-    before = f.memory_bytes
-    for _ in range(5):
-        step()
-    per_step = (f.memory_bytes - before) / 5
     dense = {"state": dense_state(f)}
     dense_rng = np.random.default_rng(2)
+    dense_mb = sum(v.nbytes for v in dense["state"].values()) / 1e6
 
     def dense_baseline(dense=dense, f=f):
         ids = np.sort(dense_rng.choice(L, 50, replace=False))
@@ -252,14 +250,29 @@ def cases(quick: bool = False) -> list[Case]:
         dense["state"] = dense_step(dense["state"], np.zeros(3), z, ids, f.model, f.motion_std, dense_rng,
                                     f.new_landmark_log_likelihood, 1.0)
 
-    dense_mb = sum(v.nbytes for v in dense["state"].values()) / 1e6
     out.append(Case(
         group="slam",
-        name=(f"fastslam_step_{P}p_{L}lm, 50 observed (landmark store {f.memory_bytes / 1e6:.0f} MB, "
-              f"{per_step / 1e6:+.1f} MB per step; dense {dense_mb:.0f} MB)"),
+        name=f"fastslam_step_{P}p_{L}lm, 50 observed",
         func=step,
         baseline=dense_baseline,
         baseline_name="dense numpy arrays, map copied on resample",
         target_ms=None if quick else 40.0,
+        measure=lambda f=f, step=step, dense_mb=dense_mb: store_memory(f, step) | {"dense_mb": dense_mb},
     ))
     return out
+
+
+def store_memory(f: slam.FastSLAM, step, n_steps: int = 10) -> dict[str, float]:
+    """Memory of the landmark store over ``n_steps`` more calls of ``step``, in MB.
+
+    ``store_mb``: blocks in use (shared ones once) with the block table, after the
+    steps; ``allocated_mb``: the pool as allocated (free blocks too); ``step_growth_mb``:
+    mean change of ``store_mb`` per step; ``copied_mb_per_step``: pool blocks written
+    afresh per step (copies of shared blocks), which a resample later frees again.
+    """
+    before, copied = f.memory_bytes, f.copied_bytes
+    for _ in range(n_steps):
+        step()
+    return {"store_mb": f.memory_bytes / 1e6, "allocated_mb": f.memory_allocated_bytes / 1e6,
+            "step_growth_mb": (f.memory_bytes - before) / n_steps / 1e6,
+            "copied_mb_per_step": (f.copied_bytes - copied) / n_steps / 1e6}
