@@ -192,7 +192,10 @@ def test_signal_mid_reproduce_ends_tidily(sig, status, word, notebooks, tmp_path
     out = tmp_path / "reports"
     proc = _start("reproduce", "--out", out)
     try:
-        _wait_for(lambda: (out / "a_quick.run.json").exists() and list(out.glob(".staging-*/b_sleep.ipynb")),
+        # The first notebook is published (its record, the manifest, then the index) and the
+        # second has started: a signal between the record and the index would leave no index.
+        _wait_for(lambda: (out / "index.html").exists() and "a_quick" in (out / "index.html").read_text()
+                  and list(out.glob(".staging-*/b_sleep.ipynb")),
                   "the second notebook to start")
         _send(proc, sig)
         _, err = proc.communicate(timeout=120)
