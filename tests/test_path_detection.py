@@ -65,6 +65,19 @@ def test_results_paragraph_verdicts_follow_the_numbers():
         assert f"best {v:.3f}" in text and "at least the thesis detector's 0.850" in text
 
 
+def test_results_paragraph_states_the_cross_sequence_verdicts():
+    figs = {"iou_best_sequence_holdout_A": {"value": 0.9}, "iou_trapezoid_sequence_holdout_A": {"value": 0.7},
+            "iou_best_sequence_holdout_B": {"value": 0.6}, "iou_trapezoid_sequence_holdout_B": {"value": 0.55},
+            "iou_wide_best_sequence_holdout_B": {"value": 0.5}, "iou_wide_trapezoid_sequence_holdout_B": {"value": 0.4}}
+    text = exp.results_paragraph(_margins(0.9), figs)
+    assert "A 0.900 (0.200 above the trapezoid's 0.700: margin target met)" in text
+    assert "B 0.600 (0.050 above the trapezoid's 0.550: margin target not met)" in text
+    assert "3.3:1 camera 0.500 against the trapezoid's 0.400" in text
+    assert "Their mean, 0.750, is **below** the 0.80 target" in text
+    figs["iou_best_sequence_holdout_B"]["value"] = 0.8
+    assert "Their mean, 0.850, is **at or above**" in exp.results_paragraph(_margins(0.9), figs)
+
+
 def test_invariance_verdict_from_the_ablation():
     ab = pd.DataFrame([{"set": "a", "camera_theta_deg": 40.0, "and_43.58": 0.7, "l2_only": 0.6,
                         "chroma_only_43.58": 0.5, "and_camera": 0.65, "chroma_only_camera": 0.4,
@@ -72,3 +85,53 @@ def test_invariance_verdict_from_the_ablation():
                       ).set_index("set")
     text = exp.invariance_paragraph(ab)
     assert "helped the thesis's procedure on 1 of 1 sets" in text and "**helped**" in text
+
+
+def _toy_item(h: int = 60, w: int = 80) -> exp.Item:
+    yy, xx = np.mgrid[0:h, 0:w]
+    truth = (yy >= h // 2) & (np.abs(xx - w / 2) <= (yy - h / 2) * 1.2 + 2)
+    rgb = np.where(truth[..., None], [120, 120, 120], [60, 140, 40]).astype(np.uint8)
+    return exp.Item("toy", "t", rgb, truth, None, "train")
+
+
+def test_camera_view_keeps_the_far_end_of_the_road_where_asked():
+    it = _toy_item()
+    wide = exp.camera_view(it, 3.3, horizon_at=0.45)
+    assert wide.rgb.shape == it.rgb.shape and wide.truth.shape == it.truth.shape and wide.valid.all()
+    top = np.flatnonzero(wide.truth.any(axis=1))[0]
+    assert abs(top / it.truth.shape[0] - 0.45) < 0.06
+    # Colour and truth move together: road pixels are road-gray (but for the blended edge).
+    assert (wide.rgb[wide.truth] == 120).all(axis=1).mean() > 0.8
+    assert (wide.rgb[~wide.truth] == 120).all(axis=1).mean() < 0.05
+    m = exp.camera_view(it, 4 / 3, mirror=True, horizon_at=0.5)
+    assert np.array_equal(m.truth, exp.camera_view(it, 4 / 3, horizon_at=0.5).truth[:, ::-1])
+    with pytest.raises(ValueError, match="aspect must be in \\[1, 10\\]"):
+        exp.camera_view(it, 0.5)
+
+
+def test_augment_item_is_seeded_and_keeps_truth_and_colour_aligned():
+    it = _toy_item()
+    a = exp.augment_item(it, np.random.default_rng(3))
+    b = exp.augment_item(it, np.random.default_rng(3))
+    assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.truth, b.truth)
+    outs = [exp.augment_item(it, np.random.default_rng(s)) for s in range(12)]
+    assert len({o.rgb.tobytes() for o in outs}) == 12
+    for o in outs:
+        assert o.rgb.dtype == np.uint8 and o.truth.shape == it.truth.shape and o.valid.all()
+        # Road and grass stay told apart by their green-minus-red (gains, gamma and shadows move both).
+        gr = o.rgb[..., 1].astype(int) - o.rgb[..., 0].astype(int)
+        assert np.median(gr[~o.truth]) > np.median(gr[o.truth]) + 20
+
+
+def test_shipped_road_model_has_the_structure_the_train_command_builds():
+    from visnav import segment as sg
+
+    shipped = sg.default_road_model()
+    built = exp.build_road_model(fast=True)  # the train command's code path on a small split
+    assert shipped.features == built.features == sg.ROAD_FEATURES
+    assert shipped.cell == built.cell and shipped.balanced is built.balanced is True
+    assert [W.shape for W in shipped.weights] == [W.shape for W in built.weights]
+    assert set(built.info) <= set(shipped.info)
+    assert shipped.info["command"] == "python -m visnav.experiments.path_detection train"
+    assert shipped.info["augmented_copies"] == exp.TRAIN_AUGMENTATIONS
+    assert shipped.info["train_frames"] == len(exp.train_items())

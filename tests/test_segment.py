@@ -380,7 +380,9 @@ def test_fit_and_learned_detector_on_a_toy_scene(tmp_path):
     model.save(tmp_path / "m.npz")
     back = sg.RoadModel.load(tmp_path / "m.npz")
     X = feats[0].reshape(-1, len(sg.ROAD_FEATURES))
-    assert np.allclose(back.predict(X), model.predict(X))
+    assert np.allclose(back.predict(X), model.predict(X)) and back.balanced is False
+    sg.RoadModel(**{**model.__dict__, "balanced": True}).save(tmp_path / "b.npz")
+    assert sg.RoadModel.load(tmp_path / "b.npz").balanced is True
     with pytest.raises(FileNotFoundError, match="road model file .*nope.npz does not exist"):
         sg.RoadModel.load(tmp_path / "nope.npz")
     (tmp_path / "bad.npz").write_bytes(b"junk")
@@ -388,6 +390,24 @@ def test_fit_and_learned_detector_on_a_toy_scene(tmp_path):
         sg.RoadModel.load(tmp_path / "bad.npz")
     with pytest.raises(ValueError, match="threshold must be in \\(0, 1\\)"):
         sg.detect_path_learned(rgb, model=model, threshold=1.0)
+
+
+def test_balance_image_takes_out_colour_cast_and_exposure():
+    rgb, _ = scene()
+    cast = np.clip(rgb * np.array([0.5, 0.8, 1.2]), 0, 255).astype(np.uint8)
+    a, b = sg.balance_image(rgb), sg.balance_image(cast)
+    assert a.dtype == np.uint8 and a.shape == rgb.shape
+    means = b.reshape(-1, 3).mean(axis=0)
+    assert np.ptp(means) < 0.05 * means.mean()  # gray world: equal channel means
+    assert abs(np.median(b.mean(axis=-1)) - sg.BALANCE_GRAY) < 8
+    # The same scene under another white balance and exposure balances to nearly the same frame.
+    assert np.abs(a.astype(int) - b.astype(int)).mean() < 6
+    assert not sg.balance_image(np.zeros((8, 8, 3), np.uint8)).any()
+    with pytest.raises(ValueError, match="gray must be in \\(0, 255\\], got 300"):
+        sg.balance_image(rgb, gray=300)
+    # A model's features remember whether they were balanced.
+    f = sg.road_features(cast, balance=True)
+    assert np.allclose(f, sg.road_features(b)) and not np.allclose(f, sg.road_features(cast))
 
 
 def test_best_is_the_shipped_learned_model_on_a_real_frame():

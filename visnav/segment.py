@@ -76,6 +76,8 @@ __all__ = [
     "ROAD_MODEL_PATH",
     "RoadModel",
     "c1c2c3",
+    "BALANCE_GRAY",
+    "balance_image",
     "default_road_model",
     "detect_path_learned",
     "detect_path_random_walker",
@@ -1049,8 +1051,60 @@ ROAD_FEATURES = (
 )
 
 
+#: Median gray level :func:`balance_image` brings every frame to (of 255).
+BALANCE_GRAY = 110.0
+
+
+def balance_image(rgb: np.ndarray, gray: float = BALANCE_GRAY) -> np.ndarray:
+    """A frame with its camera's colour cast and exposure taken out, for :func:`road_features`.
+
+    Per-channel gains make the three channel means equal (the gray-world assumption), then
+    one gain brings the median gray level to ``gray``; values saturate at 255. Features of
+    the balanced frame are relative to the frame's own statistics, so a model learned on
+    one camera's white balance and exposure (CamVid day or dusk) transfers to another's.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) ndarray
+        uint8, uint16 or float in [0, 1] (converted to uint8 first).
+    gray : float
+        Target median gray level, in (0, 255].
+
+    Returns
+    -------
+    (H, W, 3) uint8 ndarray
+        An all-black frame is returned unchanged.
+    """
+    arr = to_uint8(check_rgb(rgb, "rgb"))
+    g = check_positive(gray, "gray")
+    if g > 255.0:
+        raise ValueError(f"gray must be in (0, 255], got {gray!r}")
+    sub = arr[::4, ::4].reshape(-1, 3).astype(np.float32)
+    means = sub.mean(axis=0)
+    if float(means.max()) <= 0.0:
+        return arr.copy()
+    gains = means.mean() / np.maximum(means, 1.0)
+    med = float(np.median(sub @ (gains / 3.0)))
+    gains = gains * (g / max(med, 1.0))
+    return cv2.transform(arr, np.diag(gains.astype(np.float32)).astype(np.float32))
+
+
+def _gradient_cells(gray_u8: np.ndarray, gh: int, gw: int, cell: int) -> np.ndarray:
+    """Mean Sobel gradient magnitude (gray levels / 255) of each cell, the same bits in every
+    process: integer Sobel, an IEEE square root and a float64 block mean (OpenCV's float
+    paths round differently with the buffers' memory alignment, which made the trained
+    model differ from run to run)."""
+    gx = cv2.Sobel(gray_u8, cv2.CV_16S, 1, 0, ksize=3).astype(np.float32)
+    gy = cv2.Sobel(gray_u8, cv2.CV_16S, 0, 1, ksize=3).astype(np.float32)
+    mag = np.sqrt(gx * gx + gy * gy) * np.float32(1.0 / 255.0)
+    h, w = mag.shape
+    if (h, w) == (gh * cell, gw * cell):
+        return mag.reshape(gh, cell, gw, cell).astype(np.float64).mean(axis=(1, 3)).astype(np.float32)
+    return cv2.resize(mag, (gw, gh), interpolation=cv2.INTER_AREA)
+
+
 def road_features(rgb: np.ndarray, *, cell: int = 4, seed_region: SeedRegion = SeedRegion(),
-                  theta_deg: float = THESIS_THETA_DEG) -> np.ndarray:
+                  theta_deg: float = THESIS_THETA_DEG, balance: bool = False) -> np.ndarray:
     """Features of every ``cell`` x ``cell`` block of a frame, for :func:`detect_path_learned`.
 
     Colour (RGB, CIE Lab, saturation, the log-chromaticity invariant at ``theta_deg``,
@@ -1067,6 +1121,9 @@ def road_features(rgb: np.ndarray, *, cell: int = 4, seed_region: SeedRegion = S
         At the working size (240 x 320); uint8, uint16 or float in [0, 1].
     cell : int
         Block size in pixels (>= 1).
+    balance : bool
+        Compute the features of :func:`balance_image` of the frame (colour cast and
+        exposure taken out) instead of the frame itself.
 
     Returns
     -------
@@ -1074,6 +1131,8 @@ def road_features(rgb: np.ndarray, *, cell: int = 4, seed_region: SeedRegion = S
     """
     cell = check_int(cell, "cell", minimum=1)
     arr, box, _ = _prepare(rgb, seed_region)
+    if balance:
+        arr = balance_image(arr)
     h, w = arr.shape[:2]
     gh, gw = max(1, h // cell), max(1, w // cell)
     small = cv2.resize(arr, (gw, gh), interpolation=cv2.INTER_AREA)
@@ -1082,9 +1141,9 @@ def road_features(rgb: np.ndarray, *, cell: int = 4, seed_region: SeedRegion = S
     sat = cv2.cvtColor(f, cv2.COLOR_RGB2HSV)[..., 1]
     inv = log_chroma(small, theta_deg).astype(np.float32)
     l2 = l2_normalize(small).astype(np.float32)
-    gray = cv2.cvtColor(arr, cv2.COLOR_RGB2GRAY).astype(np.float32) * np.float32(1.0 / 255.0)
-    mag = cv2.magnitude(cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3))
-    grad = cv2.resize(mag, (gw, gh), interpolation=cv2.INTER_AREA)
+    g8 = cv2.cvtColor(arr, cv2.COLOR_RGB2GRAY)
+    gray = g8.astype(np.float32) * np.float32(1.0 / 255.0)
+    grad = _gradient_cells(g8, gh, gw, cell)
     gmean = cv2.resize(gray, (gw, gh), interpolation=cv2.INTER_AREA)
     gsq = cv2.resize(gray * gray, (gw, gh), interpolation=cv2.INTER_AREA)
     lstd = np.sqrt(np.maximum(gsq - gmean * gmean, 0.0))
@@ -1123,6 +1182,9 @@ class RoadModel:
         Cell size the model was trained with.
     info : dict
         How it was built (training frames, command, scores), stored with the weights.
+    balanced : bool
+        Whether its features are of :func:`balance_image` of the frame
+        (``road_features(..., balance=True)``).
     """
 
     mean: np.ndarray
@@ -1132,6 +1194,7 @@ class RoadModel:
     features: tuple
     cell: int
     info: dict
+    balanced: bool = False
 
     def predict(self, X: np.ndarray) -> np.ndarray:
         """Road probability of each row of ``X`` ((N, F) float) as an (N,) float32 array."""
@@ -1161,6 +1224,7 @@ class RoadModel:
         from visnav._io import atomic_path
 
         arrays = {"mean": self.mean, "scale": self.scale, "cell": np.array(self.cell),
+                  "balanced": np.array(bool(self.balanced)),
                   "features": np.array(self.features), "info": np.array(_json.dumps(self.info))}
         for i, (W, b) in enumerate(zip(self.weights, self.biases)):
             arrays[f"W{i}"], arrays[f"b{i}"] = W, b
@@ -1191,7 +1255,8 @@ class RoadModel:
                 model = cls(z["mean"].astype(np.float32), z["scale"].astype(np.float32),
                             tuple(z[f"W{i}"].astype(np.float32) for i in range(n)),
                             tuple(z[f"b{i}"].astype(np.float32) for i in range(n)),
-                            tuple(str(v) for v in z["features"]), int(z["cell"]), _json.loads(str(z["info"])))
+                            tuple(str(v) for v in z["features"]), int(z["cell"]), _json.loads(str(z["info"])),
+                            bool(z["balanced"]) if "balanced" in z.files else False)
         except (KeyError, OSError, ValueError) as exc:
             raise ValueError(f"road model file {p} is not a visnav road model: {exc}") from None
         if model.features != ROAD_FEATURES or n < 1:
@@ -1214,7 +1279,8 @@ def default_road_model() -> RoadModel:
 
 def fit_road_model(features: Sequence[np.ndarray], labels: Sequence[np.ndarray],
                    *, hidden: Sequence[int] = (32, 16), max_cells: int = 120000, max_iter: int = 40,
-                   alpha: float = 1e-4, seed: int = 0, cell: int = 4, info: dict | None = None) -> RoadModel:
+                   alpha: float = 1e-4, seed: int = 0, cell: int = 4, info: dict | None = None,
+                   balanced: bool = False) -> RoadModel:
     """Fit a :class:`RoadModel` (scikit-learn ``MLPClassifier``, Adam) on labelled cells.
 
     Parameters
@@ -1229,6 +1295,8 @@ def fit_road_model(features: Sequence[np.ndarray], labels: Sequence[np.ndarray],
         Cells drawn for fitting (each frame contributes equally; seeded by ``seed``).
     max_iter, alpha, seed
         Epochs, L2 penalty and ``random_state`` of the classifier.
+    balanced : bool
+        Whether ``features`` were computed with ``balance=True`` (stored in the model).
 
     Returns
     -------
@@ -1256,7 +1324,11 @@ def fit_road_model(features: Sequence[np.ndarray], labels: Sequence[np.ndarray],
 
     mean = X.mean(axis=0)
     scale = np.maximum(X.std(axis=0), 1e-6)
-    with warnings.catch_warnings():
+    from threadpoolctl import threadpool_limits
+
+    # One BLAS thread: a threaded product sums in a varying order, and Adam carries the
+    # rounding differences into different weights; single-threaded, a seed gives one model.
+    with warnings.catch_warnings(), threadpool_limits(1):
         warnings.simplefilter("ignore")  # ConvergenceWarning at the fixed epoch budget
         clf = MLPClassifier(hidden_layer_sizes=tuple(int(v) for v in hidden), alpha=float(alpha),
                             batch_size=256, learning_rate_init=2e-3, max_iter=int(max_iter),
@@ -1266,7 +1338,7 @@ def fit_road_model(features: Sequence[np.ndarray], labels: Sequence[np.ndarray],
                      tuple(W.astype(np.float32) for W in clf.coefs_),
                      tuple(b.astype(np.float32) for b in clf.intercepts_),
                      ROAD_FEATURES, int(cell), dict(info or {}, cells=int(len(Y)),
-                                                    road_share=float(Y.mean())))
+                                                    road_share=float(Y.mean())), bool(balanced))
 
 
 def detect_path_learned(
@@ -1274,6 +1346,7 @@ def detect_path_learned(
     *,
     model: RoadModel | None = None,
     threshold: float = 0.5,
+    smooth: float = 3.0,
     seed_region: SeedRegion = SeedRegion(),
     min_blob: float = 0.01,
     close_holes: bool = False,
@@ -1286,8 +1359,11 @@ def detect_path_learned(
     visnav.experiments.path_detection train`` from the labelled frames of the training
     split only) gives each 4 x 4 cell of the frame a road probability from its colour,
     invariant, texture and position and from how it differs from the seed region
-    (:func:`road_features`). The probabilities are upsampled bilinearly to the frame
-    and thresholded; every blob of at least ``min_blob`` of the frame that reaches the
+    (:func:`road_features`, of the frame balanced by :func:`balance_image` when the
+    model was trained so). The cell probabilities are smoothed (a Gaussian of ``smooth``
+    cells: a cell's neighbours vote; chosen by the cross-sequence check of
+    :func:`visnav.experiments.path_detection.sequence_holdout`), upsampled bilinearly to
+    the frame and thresholded; every blob of at least ``min_blob`` of the frame that reaches the
     lower half of the frame is kept (the road need not touch the seed region: a car may
     stand there).
 
@@ -1299,6 +1375,8 @@ def detect_path_learned(
         Default: :func:`default_road_model`.
     threshold : float
         Probability above which a pixel is road, in (0, 1).
+    smooth : float
+        Standard deviation of the Gaussian over the cell probabilities, in cells (0 = none).
     min_blob : float
         Least blob area kept, as a fraction of the frame, in [0, 1).
 
@@ -1310,6 +1388,7 @@ def detect_path_learned(
     t = check_positive(threshold, "threshold")
     if t >= 1.0:
         raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
+    sm = check_positive(smooth, "smooth", allow_zero=True)
     mb = check_positive(min_blob, "min_blob", allow_zero=True)
     if mb >= 1.0:
         raise ValueError(f"min_blob must be in [0, 1), got {min_blob!r}")
@@ -1321,9 +1400,11 @@ def detect_path_learned(
         return dark
     r0, r1, c0, c1 = box
     m = default_road_model() if model is None else model
-    feats = road_features(arr, cell=m.cell, seed_region=seed_region)
+    feats = road_features(arr, cell=m.cell, seed_region=seed_region, balance=m.balanced)
     gh, gw = feats.shape[:2]
     prob = m.predict(feats.reshape(gh * gw, -1)).reshape(gh, gw)
+    if sm > 0:
+        prob = cv2.GaussianBlur(prob, (0, 0), sm, borderType=cv2.BORDER_REPLICATE)
     h, w = arr.shape[:2]
     full = cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)
     combined = full > np.float32(t)

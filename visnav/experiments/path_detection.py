@@ -76,6 +76,8 @@ __all__ = [
     "KMEANS_REF_GRID",
     "TRAIN_AUGMENTATIONS",
     "augment_item",
+    "AUGMENT_ASPECTS",
+    "camera_view",
     "ablation_table",
     "kmeans_references",
     "build_road_model",
@@ -83,7 +85,9 @@ __all__ = [
     "cell_labels",
     "invariance_paragraph",
     "results_paragraph",
+    "timing_intro",
     "sequence_holdout",
+    "WIDE_VIEW_ASPECT",
     "split_of",
     "split_table",
     "train_items",
@@ -394,17 +398,18 @@ def margin_table(scores: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
             if a in grp and b in grp:
                 d = grp[a] - grp[b]
                 rec[f"{a}_minus_{b}"] = d.mean()
-                rec[f"frames_{a}_better_than_{b}"] = int((d > 0).sum())
-                if (a, b) == ("best", "trapezoid"):  # the headline: a 95 % bootstrap over frames
+                if (a, b) == ("best", "trapezoid"):  # the headline: a 95 % bootstrap over frames,
+                    # its interval right beside the margin it belongs to
                     rec["best_minus_trapezoid_lo95"], rec["best_minus_trapezoid_hi95"] = \
                         bootstrap_mean_interval(d.to_numpy(), seed=seed)
+                rec[f"frames_{a}_better_than_{b}"] = int((d > 0).sum())
         recs.append(rec)
     return pd.DataFrame(recs).set_index("set")
 
 
 def timing_table(rgb: np.ndarray, repeats: int = 15, include_kmeans: bool = True) -> pd.DataFrame:
-    """Median ms per 240 x 320 frame of each method on one core, beside the thesis's 15.6 ms
-    colour stage (the thesis gives no per-method time beyond that). ``cost_map`` is the
+    """Median ms per 240 x 320 frame of each method on one core, beside the thesis's
+    colour stage (:data:`THESIS_COLOR_STAGE_S`) (the thesis gives no per-method time beyond that). ``cost_map`` is the
     cost map alone, from a ready mask."""
     from visnav.bench import single_thread
 
@@ -537,6 +542,14 @@ def key_figures(t1: pd.DataFrame, margins: pd.DataFrame, timing: pd.DataFrame,
             figs[f"iou_best_sequence_holdout_{s_}"] = figure(
                 float(row["iou_best"]), "IoU", TARGET_IOU,
                 f"mean IoU on CamVid {s_} of the learned model trained without that sequence")
+            for col, what in (("iou_trapezoid", "the trapezoid on the same frames"),
+                              ("iou_wide_best", "the same model on the same frames seen as a KITTI-like "
+                                                f"{WIDE_VIEW_ASPECT}:1 camera"),
+                              ("iou_wide_trapezoid", f"the trapezoid on the {WIDE_VIEW_ASPECT}:1 view")):
+                if col in row:
+                    figs[f"{col}_sequence_holdout_{s_}"] = figure(
+                        float(row[col]), "IoU", TARGET_IOU if col == "iou_wide_best" else None,
+                        f"cross-sequence check on CamVid {s_}: {what}")
     if ablation is not None:
         for s_, row in ablation.iterrows():
             for col in ablation.columns:
@@ -561,7 +574,7 @@ def key_figures(t1: pd.DataFrame, margins: pd.DataFrame, timing: pd.DataFrame,
         th = THESIS_COLOR_STAGE_S * 1e3 if m == "invariant" else None
         figs[key] = figure(float(timing.loc[m, "ms_per_frame"]), "ms", th,
                            f"median time per 240x320 frame, one core: {m}"
-                           + (" (thesis: its colour stage in MATLAB, 15.6 ms)" if th else ""))
+                           + (f" (thesis: its colour stage in MATLAB, {th:.1f} ms)" if th else ""))
     return figs
 
 
@@ -634,6 +647,14 @@ def invariance_paragraph(ablation: pd.DataFrame, splits: dict[str, str] | None =
     return head + "\n\n" + "\n".join(parts)
 
 
+def timing_intro(thesis_ms: float = THESIS_COLOR_STAGE_S * 1e3) -> str:
+    """Markdown introducing the timing table, with the thesis's time per frame from
+    :mod:`visnav.thesis` (never typed into the notebook)."""
+    return (f"Median of repeated runs on one core. The thesis gives {thesis_ms:.1f} ms per frame for its "
+            "colour stage in MATLAB (3.2) and no per-method times beyond that. k-means is timed once per "
+            "run (it is the slow reference the thesis sets out to replace).")
+
+
 def results_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> str:
     """Markdown: how ``best`` did against the trapezoid and the thesis detector per set,
     and whether the targets were met (each verdict chosen by a comparison here)."""
@@ -666,13 +687,44 @@ def results_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> str:
         word = "at least" if r["iou_best"] >= r["iou_invariant"] else "below"
         out += (f" On the held-out synthetic shadow scenes `best` scores {r['iou_best']:.3f}, {word} "
                 f"the thesis detector's {r['iou_invariant']:.3f}.")
-    return out
+    return out + _holdout_sentences(figs)
+
+
+def _holdout_sentences(figs: dict[str, dict]) -> str:
+    """The cross-sequence part of :func:`results_paragraph`, from the ``*_sequence_holdout_*`` figures."""
+    seqs = [k[len("iou_best_sequence_holdout_"):] for k in figs if k.startswith("iou_best_sequence_holdout_")]
+    if not seqs:
+        return ""
+    parts = []
+    for q in seqs:
+        b = figs[f"iou_best_sequence_holdout_{q}"]["value"]
+        t = figs.get(f"iou_trapezoid_sequence_holdout_{q}", {}).get("value")
+        txt = f"{q} {b:.3f}"
+        if t is not None:
+            d = b - t
+            txt += (f" ({abs(d):.3f} {'above' if d >= 0 else 'below'} the trapezoid's {t:.3f}: margin target "
+                    f"{'met' if d >= TARGET_MARGIN_OVER_TRAPEZOID else 'not met'})")
+        wb = figs.get(f"iou_wide_best_sequence_holdout_{q}", {}).get("value")
+        wt = figs.get(f"iou_wide_trapezoid_sequence_holdout_{q}", {}).get("value")
+        if wb is not None and wt is not None:
+            txt += f", as a KITTI-like {WIDE_VIEW_ASPECT}:1 camera {wb:.3f} against the trapezoid's {wt:.3f}"
+        parts.append(txt)
+    mean = float(np.mean([figs[f"iou_best_sequence_holdout_{q}"]["value"] for q in seqs]))
+    return (f"\n\nAcross CamVid sequences (the model trained without the sequence it is scored on): "
+            + "; ".join(parts) + f". Their mean, {mean:.3f}, is **{'at or above' if mean >= TARGET_IOU else 'below'}** "
+            f"the {TARGET_IOU:.2f} target.")
+
+
+#: The KITTI-like view of the cross-sequence check: KITTI's 3.3:1 frames stretched to 4:3.
+WIDE_VIEW_ASPECT = 3.3
 
 
 def sequence_holdout(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False) -> pd.DataFrame:
     """Cross-sequence check of the learned model: for each CamVid training sequence,
     train on the rest of the training split and score on that sequence (mean IoU),
-    beside the trapezoid and the thesis detector on the same frames."""
+    beside the trapezoid and the thesis detector on the same frames; the ``wide_``
+    columns score the same frames seen as a KITTI-like camera (:func:`camera_view` at
+    aspect :data:`WIDE_VIEW_ASPECT`, full width, the road's far end 45 % down)."""
     cam = real_items(fast=fast, split="train")
     syn = synth_items(4 if fast else n_synth, TRAIN_SYNTH_SEED)
     recs = []
@@ -680,11 +732,11 @@ def sequence_holdout(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False) -> p
         held = [it for it in cam if it.set == f"camvid_{seq}"]
         rest = [it for it in cam if it.set != f"camvid_{seq}"] + syn
         model = _fit(rest, fast=fast)
-        sc = {"best": [], "trapezoid": [], "invariant": []}
-        for it in held:
-            for m, fn in (("best", lambda x: segment.detect_path_learned(x, model=model)),
-                          ("trapezoid", METHODS["trapezoid"]), ("invariant", METHODS["invariant"])):
-                sc[m].append(mask_scores(_quiet(fn, it.rgb).mask, it.truth, it.valid)["iou"])
+        fns = {"best": lambda x: segment.detect_path_learned(x, model=model),
+               "trapezoid": METHODS["trapezoid"], "invariant": METHODS["invariant"]}
+        views = {"": held, "wide_": [camera_view(it, WIDE_VIEW_ASPECT) for it in held]}
+        sc = {f"{v}{m}": [mask_scores(_quiet(fn, it.rgb).mask, it.truth, it.valid)["iou"] for it in items]
+              for v, items in views.items() for m, fn in fns.items() if not (v and m == "invariant")}
         recs.append({"held_out_sequence": seq, "frames": len(held), "trained_on": ", ".join(sorted({i.set for i in rest})),
                      **{f"iou_{m}": float(np.mean(v)) for m, v in sc.items()}})
     return pd.DataFrame(recs).set_index("held_out_sequence")
@@ -708,34 +760,91 @@ def cell_labels(item: Item, cell: int = 4) -> np.ndarray:
 
 
 #: Augmented copies of each training frame (chosen by :func:`sequence_holdout` on the
-#: training split: 2 copies raised the cross-sequence IoU on 0016E5 from 0.73 to 0.77 and
-#: left 0001TP at 0.66).
-TRAIN_AUGMENTATIONS = 2
+#: training split: 3 copies scored higher than 2 on both held-out sequences).
+TRAIN_AUGMENTATIONS = 3
+#: Aspect ratios (width / height) of the cameras :func:`augment_item` mimics: CamVid's
+#: 4:3 up to KITTI's 3.3:1, every view stretched to the working size as a user's frame is.
+AUGMENT_ASPECTS = (4.0 / 3.0, 3.4)
+
+
+def _horizon_row(truth: np.ndarray) -> int:
+    """The highest row holding road in a truth mask (the road's vanishing end), or the middle row."""
+    rows = np.flatnonzero(truth.any(axis=1))
+    return int(rows[0]) if rows.size else truth.shape[0] // 2
+
+
+def camera_view(item: Item, aspect: float, width: float = 1.0, horizon_at: float = 0.45,
+                left: float = 0.5, mirror: bool = False) -> Item:
+    """An item as a camera of another shape would see it, stretched back to the item's size.
+
+    A window ``width`` times the frame's width and ``width * W / aspect`` rows tall is cut
+    so that the road's far end (:func:`_horizon_row` of the truth) lies ``horizon_at`` of
+    the way down it (clipped to the frame), ``left`` sets its horizontal place (0 = left
+    edge, 1 = right edge), and it is resized to the item's size. ``aspect`` 3.3 with
+    ``width`` 1 is a KITTI-like view of a CamVid frame. Truth and validity follow.
+    """
+    import cv2
+
+    h, w = item.truth.shape
+    if not (1.0 <= aspect <= 10.0) or not (0.1 <= width <= 1.0) or not (0.0 <= horizon_at <= 1.0) \
+            or not (0.0 <= left <= 1.0):
+        raise ValueError(f"aspect must be in [1, 10], width in [0.1, 1], horizon_at and left in [0, 1]; got "
+                         f"{aspect!r}, {width!r}, {horizon_at!r}, {left!r}")
+    rgb, t = item.rgb, item.truth
+    v = np.ones_like(t) if item.valid is None else item.valid
+    if mirror:
+        rgb, t, v = rgb[:, ::-1], t[:, ::-1], v[:, ::-1]
+    cw = max(8, int(round(w * width)))
+    ch = max(8, min(h, int(round(cw / aspect))))
+    r0 = int(np.clip(round(_horizon_row(t) - horizon_at * ch), 0, h - ch))
+    c0 = int(round(left * (w - cw)))
+    rgb, t, v = (cv2.resize(np.ascontiguousarray(x[r0:r0 + ch, c0:c0 + cw]), (w, h), interpolation=ip)
+                 for x, ip in ((rgb, cv2.INTER_LINEAR), (t.view(np.uint8), cv2.INTER_NEAREST),
+                               (v.view(np.uint8), cv2.INTER_NEAREST)))
+    return Item(item.set, item.name, rgb, t > 0, v > 0, item.split)
+
+
+def _photometric(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Another camera's colour response: per-channel gains 0.7-1.4 (white balance) times an
+    exposure of 0.4-1.6 and a gamma of 0.6-1.6; float32 in [0, 1]."""
+    gain = (rng.uniform(0.7, 1.4, 3) * rng.uniform(0.4, 1.6)).astype(np.float32)
+    return np.clip((rgb.astype(np.float32) / 255.0) ** np.float32(rng.uniform(0.6, 1.6)) * gain, 0.0, 1.0)
+
+
+def _cast_shadow(f: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A soft-edged shadow (a random quadrilateral in the lower 70 % of the frame) darkened to
+    30-70 % and tinted blue (skylight), as a building or tree casts on the road."""
+    import cv2
+
+    h, w = f.shape[:2]
+    pts = np.stack([rng.uniform(0, w, 4), rng.uniform(0.3 * h, h, 4)], axis=1).astype(np.int32)
+    m = np.zeros((h, w), np.float32)
+    cv2.fillConvexPoly(m, cv2.convexHull(pts), 1.0)
+    m = cv2.blur(m, (7, 7))[..., None]
+    k = np.float32(rng.uniform(0.3, 0.7)) * np.array([0.9, 1.0, 1.15], np.float32)
+    return np.clip(f * (1.0 - m) + f * k * m, 0.0, 1.0)
 
 
 def augment_item(item: Item, rng: np.random.Generator) -> Item:
-    """A training frame as another camera might see it: mirrored (half the time), a lower
-    strip stretched to the frame (half the time: a wider field of view, aspect 1.8-3.3),
-    per-channel gains of 0.75-1.3 times an exposure of 0.6-1.5 and a gamma of 0.7-1.4.
-    Truth and validity follow the same geometry."""
-    import cv2
-
-    rgb, t = item.rgb, item.truth
-    v = np.ones_like(t) if item.valid is None else item.valid
-    h, w = t.shape
+    """A training frame as another camera might see it: mirrored half the time; half the
+    time a :func:`camera_view` of aspect :data:`AUGMENT_ASPECTS` (uniform), 75-100 % of the
+    width, the road's far end 25-60 % down the view (cameras of other shapes, fields of view
+    and pitch); then another colour response (:func:`_photometric`) and, 30 % of the time,
+    a cast shadow (:func:`_cast_shadow`). Truth and validity follow the same geometry."""
+    mirror = bool(rng.random() < 0.5)
     if rng.random() < 0.5:
-        rgb, t, v = rgb[:, ::-1], t[:, ::-1], v[:, ::-1]
-    if rng.random() < 0.5:
-        sh = max(h // 4, min(h, int(round(w / rng.uniform(1.8, 3.3)))))
-        r0 = h - sh - int(rng.integers(0, max(1, (h - sh) // 3 + 1)))
-        rgb, t, v = (cv2.resize(np.ascontiguousarray(a[r0:r0 + sh]), (w, h), interpolation=interp)
-                     for a, interp in ((rgb, cv2.INTER_LINEAR), (t.view(np.uint8), cv2.INTER_NEAREST),
-                                       (v.view(np.uint8), cv2.INTER_NEAREST)))
-        t, v = t > 0, v > 0
-    gain = rng.uniform(0.75, 1.3, 3) * rng.uniform(0.6, 1.5)
-    f = np.clip((rgb.astype(np.float32) / 255.0) ** rng.uniform(0.7, 1.4) * gain.astype(np.float32), 0.0, 1.0)
+        it = camera_view(item, float(rng.uniform(*AUGMENT_ASPECTS)), float(rng.uniform(0.75, 1.0)),
+                         float(rng.uniform(0.25, 0.6)), float(rng.random()), mirror)
+    else:
+        v = np.ones_like(item.truth) if item.valid is None else item.valid
+        it = Item(item.set, item.name, item.rgb, item.truth, v, item.split)
+        if mirror:
+            it = Item(it.set, it.name, it.rgb[:, ::-1], it.truth[:, ::-1], it.valid[:, ::-1], it.split)
+    f = _photometric(it.rgb, rng)
+    if rng.random() < 0.3:
+        f = _cast_shadow(f, rng)
     return Item(item.set, item.name + "_aug", np.round(f * 255).astype(np.uint8),
-                np.ascontiguousarray(t), np.ascontiguousarray(v), item.split)
+                np.ascontiguousarray(it.truth), np.ascontiguousarray(it.valid), item.split)
 
 
 def _fit(items: list[Item], seed: int = 0, fast: bool = False,
@@ -743,14 +852,15 @@ def _fit(items: list[Item], seed: int = 0, fast: bool = False,
     cell = 4
     rng = np.random.default_rng(seed)
     everything = list(items) + [augment_item(it, rng) for it in items for _ in range(n_aug)]
-    feats = [segment.road_features(it.rgb, cell=cell) for it in everything]
+    feats = [segment.road_features(it.rgb, cell=cell, balance=True) for it in everything]
     labels = [cell_labels(it, cell) for it in everything]
     info = {"command": "python -m visnav.experiments.path_detection train",
             "train_sets": sorted({it.set for it in items}), "train_frames": len(items),
             "augmented_copies": int(n_aug),
             "camvid_sequences": list(TRAIN_CAMVID_SEQUENCES), "synth_seed": TRAIN_SYNTH_SEED,
             "seed": int(seed)}
-    return segment.fit_road_model(feats, labels, seed=seed, cell=cell, max_iter=5 if fast else 40, info=info)
+    return segment.fit_road_model(feats, labels, seed=seed, cell=cell, max_iter=5 if fast else 40, info=info,
+                                  balanced=True)
 
 
 def build_road_model(out: str | Path | None = None, *, n_synth: int = TRAIN_SYNTH_SCENES, seed: int = 0,
