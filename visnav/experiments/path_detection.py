@@ -75,6 +75,7 @@ __all__ = [
     "TUNE_GRIDS",
     "KMEANS_REF_GRID",
     "TRAIN_AUGMENTATIONS",
+    "TRAIN_BALANCE",
     "augment_item",
     "AUGMENT_ASPECTS",
     "camera_view",
@@ -847,12 +848,18 @@ def augment_item(item: Item, rng: np.random.Generator) -> Item:
                 np.ascontiguousarray(it.truth), np.ascontiguousarray(it.valid), item.split)
 
 
-def _fit(items: list[Item], seed: int = 0, fast: bool = False,
-         n_aug: int = TRAIN_AUGMENTATIONS) -> segment.RoadModel:
+#: Whether the road model sees :func:`visnav.segment.balance_image` of each frame.
+TRAIN_BALANCE = True
+
+
+def _fit(items: list[Item], seed: int = 0, fast: bool = False, n_aug: int = TRAIN_AUGMENTATIONS,
+         augment: Callable[[Item, np.random.Generator], Item] | None = None,
+         balance: bool = TRAIN_BALANCE) -> segment.RoadModel:
     cell = 4
+    augment = augment_item if augment is None else augment
     rng = np.random.default_rng(seed)
-    everything = list(items) + [augment_item(it, rng) for it in items for _ in range(n_aug)]
-    feats = [segment.road_features(it.rgb, cell=cell, balance=True) for it in everything]
+    everything = list(items) + [augment(it, rng) for it in items for _ in range(n_aug)]
+    feats = [segment.road_features(it.rgb, cell=cell, balance=balance) for it in everything]
     labels = [cell_labels(it, cell) for it in everything]
     info = {"command": "python -m visnav.experiments.path_detection train",
             "train_sets": sorted({it.set for it in items}), "train_frames": len(items),
@@ -860,7 +867,7 @@ def _fit(items: list[Item], seed: int = 0, fast: bool = False,
             "camvid_sequences": list(TRAIN_CAMVID_SEQUENCES), "synth_seed": TRAIN_SYNTH_SEED,
             "seed": int(seed)}
     return segment.fit_road_model(feats, labels, seed=seed, cell=cell, max_iter=5 if fast else 40, info=info,
-                                  balanced=True)
+                                  balanced=balance)
 
 
 def build_road_model(out: str | Path | None = None, *, n_synth: int = TRAIN_SYNTH_SCENES, seed: int = 0,
