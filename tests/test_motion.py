@@ -404,3 +404,34 @@ def test_error_flow_preset(texture):
     a = render(texture, (0, 0, 0))
     with pytest.raises(ValueError, match="preset must be one of"):
         motion.flow_motion(a, a, CAM, preset="slow")
+
+
+@pytest.mark.parametrize("bs, reach", [(8, (7, 2, 10)), (16, (3, 3, 3))])
+def test_block_search_finds_the_ssd_minimum_of_a_brute_force_search(bs, reach):
+    """Both loop orders of the compiled search (wide and narrow windows) against numpy."""
+    from visnav import _motion_kernels
+
+    rng = np.random.default_rng(1)
+    prev = rng.random((80, 90)).astype(np.float32)
+    ahead, behind, side = reach
+    blocks = np.array([[20, 20], [30, 44], [40, 30]], np.int64)
+    shift = np.array([[2, -1], [-1, 3], [0, 0]])
+    cur = np.zeros_like(prev)
+    for (r, c), (dr, dc) in zip(blocks, shift):  # each block cut from prev at its shift
+        cur[r:r + bs, c:c + bs] = prev[r + dr:r + dr + bs, c + dc:c + dc + bs]
+    origins = blocks + (-ahead, -side)
+    n_rows, n_cols = ahead + behind + 1, 2 * side + 1
+    found, ok = _motion_kernels.block_search(prev, cur, blocks, origins, n_rows, n_cols, bs,
+                                             np.zeros((3, 2)), np.zeros(3, bool))
+    assert ok.all()
+    np.testing.assert_array_equal(np.rint(found) + origins, blocks + shift)
+    for k, ((r, c), (r0, c0)) in enumerate(zip(blocks, origins)):
+        tpl = cur[r:r + bs, c:c + bs].astype(np.float64)
+        ssd = np.array([[np.sum((prev[r0 + i:r0 + i + bs, c0 + j:c0 + j + bs] - tpl) ** 2) for j in range(n_cols)]
+                        for i in range(n_rows)])
+        mr, mc = np.unravel_index(np.argmin(ssd), ssd.shape)
+        assert (mr, mc) == tuple(np.rint(found[k]).astype(int))
+    # a window reaching past the searched view is skipped
+    found, ok = _motion_kernels.block_search(prev, cur, blocks, origins - (30, 0), n_rows, n_cols, bs,
+                                             np.zeros((3, 2)), np.zeros(3, bool))
+    assert not ok[0]

@@ -343,6 +343,22 @@ def _residuals(inc: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.hypot(px - p[:, 0], py - p[:, 1])
 
 
+def _draw_pairs(rng: np.random.Generator, n: int, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices ``(i, j)``, ``j != i``, of the two pairs behind each RANSAC hypothesis."""
+    i = rng.integers(0, n, iterations)
+    return i, (i + rng.integers(1, n, iterations)) % n
+
+
+@functools.lru_cache(maxsize=256)
+def _ransac_pairs(seed: int, n: int, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    # The draws of a fixed seed depend only on (n, iterations): a sequence matching a
+    # similar number of blocks every frame draws them once.
+    i, j = _draw_pairs(np.random.default_rng(seed), n, iterations)
+    i.setflags(write=False)
+    j.setflags(write=False)
+    return i, j
+
+
 def fit_se2_ransac(
     p_prev: np.ndarray,
     q_curr: np.ndarray,
@@ -370,7 +386,6 @@ def fit_se2_ransac(
         ``(tx, ty, theta)`` refitted on the inliers.
     inliers : (N,) bool ndarray
     """
-    rng = np.random.default_rng(rng)
     thr = check_positive(threshold_m, "threshold_m")
     iterations = check_int(iterations, "iterations", minimum=1)
     p = np.asarray(p_prev, dtype=float).reshape(-1, 2)
@@ -380,8 +395,10 @@ def fit_se2_ransac(
         raise ValueError(f"p_prev and q_curr must have the same shape, got {p.shape} and {q.shape}")
     if n < 2:
         raise ValueError(f"fit_se2_ransac needs at least 2 point pairs, got {n}")
-    i = rng.integers(0, n, iterations)
-    j = (i + rng.integers(1, n, iterations)) % n  # j != i
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
+        i, j = _ransac_pairs(int(rng), n, iterations)
+    else:
+        i, j = _draw_pairs(np.random.default_rng(rng), n, iterations)
     dp, dq = p[j] - p[i], q[j] - q[i]
     theta = np.arctan2(dp[:, 1], dp[:, 0]) - np.arctan2(dq[:, 1], dq[:, 0])
     c, s = np.cos(theta), np.sin(theta)
@@ -541,27 +558,17 @@ def _block_search(prev_pad: np.ndarray, pad: int, cur_top: np.ndarray, blocks: n
     index : (K,) int
         Which blocks were found (distinct minimum of the SSD surface).
     """
+    from visnav import _motion_kernels
+
     ahead, behind, side = reach
-    found, index = [], []
-    # Window origins for every block at once (np.rint rounds half to even, as round does);
-    # plain ints in the loop, which indexes and compares them faster than numpy scalars.
-    origins = (np.rint(np.asarray(expected, float)).astype(np.int64) + (pad - ahead, pad - side)).tolist()
-    for k, ((r, c), (r0, c0)) in enumerate(zip(np.asarray(blocks).tolist(), origins)):
-        tpl = cur_top[r:r + bs, c:c + bs]
-        r1 = r0 + ahead + bs + behind
-        c1 = c0 + 2 * side + bs
-        if r0 < 0 or c0 < 0 or r1 > prev_pad.shape[0] or c1 > prev_pad.shape[1]:
-            continue
-        ssd = cv2.matchTemplate(prev_pad[r0:r1, c0:c1], tpl, cv2.TM_SQDIFF)
-        lo, _, (mc, mr), _ = cv2.minMaxLoc(ssd)
-        # Distinct: the minimum well below the surface's mean (not a flat or ambiguous one).
-        if not lo < 0.5 * cv2.mean(ssd)[0]:
-            continue
-        sr = _parabola(ssd[mr - 1, mc], lo, ssd[mr + 1, mc]) if 0 < mr < ssd.shape[0] - 1 else 0.0
-        sc = _parabola(ssd[mr, mc - 1], lo, ssd[mr, mc + 1]) if 0 < mc < ssd.shape[1] - 1 else 0.0
-        found.append((r0 - pad + mr + sr, c0 - pad + mc + sc))
-        index.append(k)
-    return np.array(found, float).reshape(-1, 2), np.array(index, int)
+    # Window origins for every block at once (np.rint rounds half to even, as round does).
+    origins = np.rint(np.asarray(expected, float)).astype(np.int64) + (pad - ahead, pad - side)
+    n = len(origins)
+    found, ok = _motion_kernels.block_search(prev_pad, cur_top, np.asarray(blocks, np.int64).reshape(n, 2),
+                                             origins, ahead + behind + 1, 2 * side + 1, int(bs),
+                                             np.zeros((n, 2)), np.zeros(n, bool))
+    index = np.flatnonzero(ok)
+    return found[index] + (origins[index] - pad), index
 
 
 def _block_between(a: _BlockState, b: _BlockState, ctx: _Context, *, block_cells: int,
@@ -583,7 +590,9 @@ def _block_between(a: _BlockState, b: _BlockState, ctx: _Context, *, block_cells
     def tiles(arr: np.ndarray) -> np.ndarray:
         return arr[region].reshape(nr, bs, nc, bs)
 
-    keep = tiles(ctx.valid).all(axis=(1, 3)) & (tiles(b.top).std(axis=(1, 3)) >= _MIN_STD)
+    # Each tile's cells made contiguous first: a std over the last axis is twice as fast.
+    tile_std = np.ascontiguousarray(tiles(b.top).transpose(0, 2, 1, 3)).reshape(nr, nc, bs * bs).std(axis=2)
+    keep = tiles(ctx.valid).all(axis=(1, 3)) & (tile_std >= _MIN_STD)
     if b.mask_top is not None:
         keep &= tiles(b.mask_top).mean(axis=(1, 3)) >= 0.5
     cand = [(int(i) * bs, c_start + int(j) * bs) for i, j in np.argwhere(keep)]
