@@ -325,7 +325,13 @@ def fit_se2(p_prev: np.ndarray, q_curr: np.ndarray, weights: np.ndarray | None =
     w = np.ones(len(p)) if weights is None else np.asarray(weights, dtype=float).reshape(-1)
     if w.shape != (len(p),) or np.any(w < 0) or w.sum() <= 0:
         raise ValueError(f"weights must be {len(p)} non-negative numbers with a positive sum")
-    w = w / w.sum()
+    return _fit_se2(p, q, w / w.sum())
+
+
+def _fit_se2(p: np.ndarray, q: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+    """:func:`fit_se2` on checked (N, 2) float arrays; ``w`` sums to one (default equal)."""
+    if w is None:
+        w = np.ones(len(p)) / len(p)
     mp, mq = w @ p, w @ q
     a, b = q - mq, p - mp
     cross = float(np.sum(w * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])))
@@ -415,14 +421,14 @@ def fit_se2_ransac(
     if mask.sum() < 2:
         mask = np.ones(n, bool) if n == 2 else mask
         if mask.sum() < 2:
-            return fit_se2(p, q), np.ones(n, bool)
-    inc = fit_se2(p[mask], q[mask])
+            return _fit_se2(p, q), np.ones(n, bool)
+    inc = _fit_se2(p[mask], q[mask])
     for _ in range(2):  # refit on the refined inlier set
         new = _residuals(inc, p, q) <= thr
         if new.sum() < 2 or np.array_equal(new, mask):
             break
         mask = new
-        inc = fit_se2(p[mask], q[mask])
+        inc = _fit_se2(p[mask], q[mask])
     return inc, mask
 
 
@@ -521,8 +527,9 @@ class _BlockState:
 
 def _block_prepare(img: np.ndarray, ctx: _Context, mask: np.ndarray | None) -> _BlockState:
     top = _warp(img, ctx)
-    vals = top[ctx.valid]
-    std = float(vals.std()) if vals.size else 0.0
+    # Spread of the view's cells inside the image (cv2.meanStdDev under the valid mask:
+    # no gathered copy of the cells).
+    std = float(cv2.meanStdDev(top, mask=ctx.valid.view(np.uint8))[1][0, 0]) if ctx.valid.any() else 0.0
     mtop = None if mask is None else _warp(mask.astype(np.uint8), ctx, nearest=True).astype(bool)
     return _BlockState(top, std >= _MIN_STD, mtop)
 
@@ -595,12 +602,11 @@ def _block_between(a: _BlockState, b: _BlockState, ctx: _Context, *, block_cells
     keep = tiles(ctx.valid).all(axis=(1, 3)) & (tile_std >= _MIN_STD)
     if b.mask_top is not None:
         keep &= tiles(b.mask_top).mean(axis=(1, 3)) >= 0.5
-    cand = [(int(i) * bs, c_start + int(j) * bs) for i, j in np.argwhere(keep)]
-    if len(cand) < 3:
-        return MotionEstimate.failed(f"only {len(cand)} textured ground blocks")
-    if len(cand) > max_blocks:
-        cand = [cand[i] for i in np.linspace(0, len(cand) - 1, max_blocks).round().astype(int)]
-    blocks = np.array(cand, int)
+    blocks = np.argwhere(keep) * bs + (0, c_start)
+    if len(blocks) < 3:
+        return MotionEstimate.failed(f"only {len(blocks)} textured ground blocks")
+    if len(blocks) > max_blocks:
+        blocks = blocks[np.linspace(0, len(blocks) - 1, max_blocks).round().astype(int)]
     half = (bs - 1) / 2.0
     q = g.to_ground(blocks + half)  # block centres, current robot frame
 
@@ -635,10 +641,10 @@ def _block_between(a: _BlockState, b: _BlockState, ctx: _Context, *, block_cells
         # Within the few cells searched, a least-squares fit with one round of outlier
         # rejection is as robust as RANSAC and cheaper.
         pf, qf = g.to_ground(found + half), q[idx]
-        inc2 = fit_se2(pf, qf)
+        inc2 = _fit_se2(pf, qf)
         keep = _residuals(inc2, pf, qf) <= 1.0 * m
         if keep.sum() >= _MIN_BLOCKS:
-            inc, inl = fit_se2(pf[keep], qf[keep]), keep
+            inc, inl = _fit_se2(pf[keep], qf[keep]), keep
     return MotionEstimate(float(inc[0]), float(inc[1]), float(inc[2]), ok=True,
                           confidence=float(inl.sum() / len(blocks)), inliers=int(inl.sum()))
 
