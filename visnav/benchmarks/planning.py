@@ -21,10 +21,11 @@ Then a 200x200 grid with two walls (:func:`two_walls`: the path must wind round 
 so A* expands most of the grid) and random grids with 25 % of the cells blocked
 (:func:`random_grid`), 1000x1000 and 4000x4000 (one timed run at 4000x4000): A* first
 plans beside ``MCP_Geometric`` (target 2x faster at every size), beside pyastar2d (a
-compiled C++ A*, when installed: it has its own cost convention, a step costs the
-entered cell's weight and diagonals may cut blocked corners, so the case name gives how
-much dearer its path is under ours), the bytes of search state per cell in the case
-names, and at 1000x1000 the D* Lite first plan and its repairs for a 5x5 block ahead of
+compiled C++ A*, when installed; the 240x320 scenes have this row too: it has its own
+cost convention, a step costs the entered cell's weight and diagonals may cut blocked
+corners, and its search is not optimal, so the case name gives how much dearer its path
+is than the corner-cutting optimum and whether it cuts corners), the bytes of search
+state per cell in the case names, and at 1000x1000 the D* Lite first plan and its repairs for a 5x5 block ahead of
 the robot, half way along the path and near the goal (the backward search must redo
 most of its tree for a change near the goal), and after the robot moves 10 cells with
 no change. Last, :func:`large_plan` plans on a 5000x5000 random grid in a fresh
@@ -157,13 +158,17 @@ def _pyastar(weights: np.ndarray, start, goal) -> np.ndarray:
 
 
 def _pyastar_excess(cost: np.ndarray, start, goal) -> str:
-    """How much dearer pyastar2d's path is under the module's convention than A*'s."""
-    path = _pyastar(cost.astype(np.float32), start, goal)
-    grid = planning.Grid(cost)
-    theirs, ours = planning.path_cost(grid, path), planning.astar(grid, start, goal).cost
-    if not np.isfinite(theirs):
-        return "its path cuts a blocked corner"
-    return f"its path {100 * (theirs / ours - 1):.1f} % dearer under our step costs"
+    """How good pyastar2d's path is: its cost with corner cutting allowed against the
+    corner-cutting optimum (MCP_Geometric's; the same mean-of-two-cells step costs), and
+    whether it cuts a blocked corner (a path our planners may not take)."""
+    path = np.asarray(_pyastar(cost.astype(np.float32), start, goal))
+    a, b = path[:-1], path[1:]
+    length = np.where((a != b).all(axis=1), np.sqrt(2.0), 1.0)
+    theirs = float((0.5 * length * (cost[a[:, 0], a[:, 1]] + cost[b[:, 0], b[:, 1]])).sum())
+    best = _mcp(cost, start, goal)
+    cuts = not np.isfinite(planning.path_cost(planning.Grid(cost), path))
+    return (f"its path {100 * (theirs / best - 1):.1f} % dearer than the corner-cutting optimum"
+            + (", and cuts blocked corners" if cuts else ""))
 
 
 def _first_plans(what: str, cost: np.ndarray, start, goal, quick: bool, target_ms: float | None = None,
