@@ -186,8 +186,15 @@ def test_world_grid_resample_is_the_nearest_view_map_cell(kind):
     rc = np.stack(np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij"), -1).reshape(-1, 2)
     centres_vm = vm.cell_to_world(rc)
     pts = grid.xy(np.stack(np.meshgrid(np.arange(60), np.arange(70), indexing="ij"), -1).reshape(-1, 2))
-    d = np.abs(pts[:, None, 0] - centres_vm[None, :, 0]) + np.abs(pts[:, None, 1] - centres_vm[None, :, 1])
-    near = rc[np.argmin(d, axis=1)]
+    # Candidates: the map cells whose centres lie within 0.2 m of the grid's points (the
+    # nearest centre is within half a 0.05 m cell), compared in blocks of points so the
+    # distance table stays small.
+    lo, hi = pts.min(axis=0) - 0.2, pts.max(axis=0) + 0.2
+    cand = ((centres_vm >= lo) & (centres_vm <= hi)).all(axis=1)
+    rc, centres_vm = rc[cand], centres_vm[cand]
+    near = np.concatenate([
+        rc[np.argmin(np.abs(p[:, None, 0] - centres_vm[None, :, 0]) + np.abs(p[:, None, 1] - centres_vm[None, :, 1]),
+                     axis=1)] for p in np.array_split(pts, 10)])
     x0, x1, y0, y1 = vm.bounds_m
     inside = (pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 1] > y0) & (pts[:, 1] < y1)
     want_seen = np.where(inside, vm.observed[near[:, 0], near[:, 1]], False)

@@ -67,6 +67,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from visnav._arrays import unique_sorted
 from visnav._checks import check_gray, check_int, check_mask, check_positive
 
 __all__ = [
@@ -665,7 +666,7 @@ class DStarLite:
         # Every cell of the 3x3 block around a changed cell has a changed outgoing step
         # (into the cell, or diagonally past its corner).
         ring = np.array([-wp - 1, -wp, -wp + 1, -1, 0, 1, wp - 1, wp, wp + 1])
-        near = np.unique((flat[:, None] + ring[None, :]).ravel())
+        near = unique_sorted(flat[:, None] + ring[None, :])
         r, c = np.divmod(near, wp)
         self._requeue(near[(r >= 1) & (r <= h) & (c >= 1) & (c <= w)], cheapest)
 
@@ -764,7 +765,7 @@ class DStarLite:
         ring += [(np.arange(r0, r1 + 1), np.full(h + 2, c)) for c, grew in ((c0, left), (c1, right)) if grew]
         rr, cc = np.concatenate([r for r, _ in ring]), np.concatenate([c for _, c in ring])
         keep = (rr >= 0) & (rr < hn) & (cc >= 0) & (cc < wn)
-        self._requeue(np.unique((rr[keep] + 1) * wpn + cc[keep] + 1), cheapest)
+        self._requeue(unique_sorted((rr[keep] + 1) * wpn + cc[keep] + 1), cheapest)
 
     def _compute(self, full: bool = False) -> int:
         from visnav import _planning_kernels as K

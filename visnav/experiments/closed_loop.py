@@ -43,6 +43,7 @@ import numpy as np
 import pandas as pd
 
 from visnav import geometry, motion, planning, se2, segment, synth
+from visnav._arrays import unique_sorted
 from visnav._checks import check_int, check_positive
 from visnav.experiments._report import figure, paragraph
 from visnav.mapping import ViewMap, WorldGrid
@@ -324,8 +325,8 @@ class PlanningGrid:
         w = self.grid.shape[1]
         region = (np.arange(rows.start, rows.stop)[:, None] * w + np.arange(cols.start, cols.stop)[None, :]).ravel()
         ckey = clamp[:, 0] * w + clamp[:, 1]
-        touched = np.unique(np.concatenate([region, self._clamped[:, 0] * w + self._clamped[:, 1], ckey,
-                                            self._stale]))
+        touched = unique_sorted(np.concatenate([region, self._clamped[:, 0] * w + self._clamped[:, 1], ckey,
+                                                self._stale]))
         self._stale = np.zeros(0, np.int64)
         new = self.base.reshape(-1)[touched]
         new = np.where(np.isin(touched, ckey), np.minimum(new, self.cfg.unknown_cost), new)
