@@ -26,6 +26,11 @@ settings are run:
 :func:`variant_table` runs the filter as the thesis's 5.4 describes it (resampling at
 every step, motion noise in world x / y) beside our defaults (resampling when the
 effective sample size halves, noise on the odometry increments), with each observation.
+
+:func:`vo_table` drives the filter with real visual odometry: the estimators of
+notebooks 04 / 05 on their synthetic drive give the motion input (the thesis took its
+visual-odometry path as the "actual" path instead), beside white odometry noise of the
+same size; each method's noise is measured on a training drive (:func:`vo_drive`).
 """
 
 from __future__ import annotations
