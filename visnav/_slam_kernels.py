@@ -183,6 +183,25 @@ def _put(est, s, o, m0, m1, c00, c01, c11):  # pragma: no cover - compiled
     est[s, o, 5] = c11
 
 
+@njit(cache=True, inline="always")
+def _touch(table, ref, est, seen, ids, B, p):  # pragma: no cover - compiled
+    """Read what particle ``p``'s update will read, so its cache misses overlap.
+
+    The update of one pair chains three dependent reads (table, reference count,
+    landmark slot), each likely a cache miss in a large map; these reads have no
+    dependants, so the processor issues many at once, and the update that follows
+    finds the lines in cache. Returns a sum of what was read.
+    """
+    acc = 0.0
+    for m in range(ids.size):
+        j = ids[m]
+        b = j // B
+        s = table[p, b]
+        o = j - b * B
+        acc += est[s, o, 0] + ref[s] + seen[s, o]
+    return acc
+
+
 @njit(cache=True)
 def update_known(poses, z, ids, table, ref, est, seen, desc, free, n_free, count, B, kind, exponent, scale,
                  R, loglik, n_new, start):  # pragma: no cover - compiled
@@ -192,12 +211,17 @@ def update_known(poses, z, ids, table, ref, est, seen, desc, free, n_free, count
     landmark the particle has seen gets an EKF update and adds its log likelihood to
     ``loglik[p]`` (in observation order); an unseen one is initialised from the
     observation, marked seen and counted in ``n_new[p]`` and ``count[p]``. Returns
-    ``(stop, n_free)``: ``stop < P * M`` when the free blocks ran out at pair ``stop``
-    (grow the pool and call again from there).
+    ``(stop, n_free, sink)``: ``stop < P * M`` when the free blocks ran out at pair
+    ``stop`` (grow the pool and call again from there); ``sink`` is the sum the reads
+    ahead (:func:`_touch`) computed, returned only so they are not optimised away.
     """
     r00, r01, r10, r11 = R[0, 0], R[0, 1], R[1, 0], R[1, 1]
     M = ids.size
-    for p in range(start // M, poses.shape[0]):
+    P = poses.shape[0]
+    sink = _touch(table, ref, est, seen, ids, B, start // M) if start // M < P else 0.0
+    for p in range(start // M, P):
+        if p + 1 < P:
+            sink += _touch(table, ref, est, seen, ids, B, p + 1)
         px, py, th = poses[p, 0], poses[p, 1], poses[p, 2]
         c, sn = math.cos(th), math.sin(th)
         for m in range(start % M if p == start // M else 0, M):
@@ -205,7 +229,7 @@ def update_known(poses, z, ids, table, ref, est, seen, desc, free, n_free, count
             b = j // B
             o = j - b * B
             if short(table, ref, n_free, p, b):
-                return p * M + m, n_free
+                return p * M + m, n_free, sink
             s = table[p, b]
             if seen[s, o]:
                 m0, m1, c00, c01, c11, ll = _ekf(est, s, o, z[m, 0], z[m, 1], kind, exponent, scale,
@@ -219,7 +243,7 @@ def update_known(poses, z, ids, table, ref, est, seen, desc, free, n_free, count
             s, n_free = claim(table, ref, est, seen, desc, free, n_free, p, b)
             _put(est, s, o, m0, m1, c00, c01, c11)
             seen[s, o] = True
-    return poses.shape[0] * M, n_free
+    return P * M, n_free, sink
 
 
 @njit(cache=True)

@@ -854,7 +854,7 @@ class FastSLAM:
         poses, zc, model = np.ascontiguousarray(self.poses, dtype=np.float64), np.ascontiguousarray(z), self._model_args()
         ll, n_new = np.zeros(P), np.zeros(P, np.int64)
         st.until_done(lambda n_free, k: K.update_known(poses, zc, ids, st.table, st.ref, *st.kernel_pool(), n_free,
-                                                        st.count, st.B, *model, ll, n_new, k), P * ids.size)
+                                                        st.count, st.B, *model, ll, n_new, k)[:2], P * ids.size)
         nn = int(n_new.sum())
         if nn:
             ll += self.new_landmark_log_likelihood * n_new
