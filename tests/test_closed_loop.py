@@ -95,6 +95,21 @@ def test_summary_and_figures():
     text = str(cl.result_paragraph(figs))
     assert "1 of 1 for **invariant**" in text and "not significant" in text
     assert "distance_ratio_color" not in figs  # no successful run to measure
+    assert "training (not held out" in text  # world 0 is a training world
+
+
+@pytest.mark.parametrize("wins, verdict", [(19, "meets the aim"), (17, "falls short of the aim")])
+def test_result_paragraph_verdict_against_the_aim(wins, verdict):
+    import pandas as pd
+
+    rows = [{"world": 100 + i, "pipeline": p, "success": i < (wins if p == "best" else 5), "reason": "reached",
+             "distance_ratio": 1.0, "final_error_m": 0.5, "ms_per_step": 20.0, "render_ms": 10.0}
+            for i in range(20) for p in ("best", "invariant")]
+    figs = cl.key_figures(pd.DataFrame(rows))
+    text = str(cl.result_paragraph(figs))
+    assert f"**best** (success rate {figs['success_rate_best']['value']:.2f}) {verdict}" in text
+    assert "held-out worlds 100–119" in text and "chosen on worlds 0–19" in text
+    assert "difference is significant" in text and f"{wins} of 20 for **best**" in text
 
 
 @pytest.mark.parametrize("clearance_m", [0.0, 0.3])
@@ -172,3 +187,32 @@ def test_clearance_keeps_the_plan_off_the_verge():
     for i in range(0, len(r), 25):
         block = plain[max(r[i] - 3, 0):r[i] + 4, max(c[i] - 3, 0):c[i] + 4]
         assert not np.any((block > 1.0) & (block != 6.0))
+
+
+def test_tuned_defaults_are_in_the_grid_and_are_the_recorded_choice():
+    import ast
+    from pathlib import Path
+
+    defaults = cl.tuned_defaults()
+    assert set(defaults) == set(cl.TUNE_GRID)
+    assert all(defaults[k] in cl.TUNE_GRID[k] for k in defaults)
+    record = Path(__file__).resolve().parents[1] / "docs" / "closed_loop_tune.txt"
+    lines = record.read_text().splitlines()
+    choice = ast.literal_eval(next(ln for ln in lines if ln.startswith("choice: "))[len("choice: "):])
+    assert choice == defaults
+    lo, n = cl.TRAIN_WORLDS
+    assert any(ln.startswith(f"training worlds {lo}-{lo + n - 1}, pipeline {cl.TUNE_PIPELINE}") for ln in lines)
+    assert not set(range(lo, lo + n)) & set(range(cl.HELD_OUT_WORLDS[0], sum(cl.HELD_OUT_WORLDS)))
+
+
+def test_tiny_tune_runs_and_refuses_held_out_worlds():
+    table, choice = cl.tune({"clearance_m": (0.0, 0.3)}, seed=0, n_worlds=1,
+                            config=cl.LoopConfig(goal_distance_m=2.0))
+    assert list(table["clearance_m"]) == [0.0, 0.3] and table["runs"].tolist() == [1, 1]
+    assert choice["clearance_m"] in (0.0, 0.3)
+    best = table.sort_values(["successes"], ascending=False, kind="stable").iloc[0]
+    assert table.loc[table["clearance_m"] == choice["clearance_m"], "successes"].iloc[0] == best["successes"]
+    with pytest.raises(ValueError, match="held-out worlds 100-119"):
+        cl.tune({"clearance_m": (0.0,)}, seed=110, n_worlds=2)
+    with pytest.raises(ValueError, match="LoopConfig fields"):
+        cl.tune({"no_such": (1,)}, seed=0, n_worlds=1)

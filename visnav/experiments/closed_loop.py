@@ -59,8 +59,17 @@ __all__ = [
     "run_loop",
     "worlds",
     "run_many",
+    "TRAIN_WORLDS",
+    "HELD_OUT_WORLDS",
+    "TUNE_GRID",
+    "TUNE_PIPELINE",
+    "tune",
+    "tuned_defaults",
     "wilson_interval",
     "summary",
+    "AIM_SUCCESS_RATE",
+    "held_out",
+    "split_caption",
     "key_figures",
     "result_paragraph",
     "pick_runs",
@@ -125,7 +134,7 @@ class LoopConfig:
     start_m: float = 2.0
     step_m: float = 0.2
     max_turn_deg: float = 6.0
-    lookahead_m: float = 1.2
+    lookahead_m: float = 0.8
     plan_m_per_cell: float = 0.1
     margin_m: float = 5.0
     unknown_cost: float = 6.0
@@ -142,7 +151,7 @@ class LoopConfig:
     weather: str = "clear"
     odometry_space: str = "gray"
     gate_m: float = 0.08
-    gate_deg: float = 3.0
+    gate_deg: float = 1.5
 
     def __post_init__(self) -> None:
         if self.odometry_space not in ("gray", "invariant"):
@@ -646,6 +655,144 @@ def run_many(n_worlds: int = 20, seed: int = 0, config: LoopConfig | None = None
 
 
 
+
+#: The worlds the loop's settings are chosen on: ``(first seed, count)``.
+TRAIN_WORLDS = (0, 20)
+#: The worlds notebook 08 scores (no setting is chosen on them).
+HELD_OUT_WORLDS = (100, 20)
+#: The loop settings :func:`tune` chooses, and the values it tries (every combination).
+#: The defaults of :class:`LoopConfig` are the choice ``python -m
+#: visnav.experiments.closed_loop tune`` prints (docs/closed_loop_tune.txt holds its output).
+TUNE_GRID = {
+    "clearance_m": (0.0, 0.2, 0.3),
+    "gate_deg": (1.5, 3.0),
+    "lookahead_m": (0.8, 1.2),
+}
+#: The pipeline whose success :func:`tune` maximises (the project's recommended detector).
+TUNE_PIPELINE = "best"
+
+
+def _grid_points(grid: dict) -> list[dict]:
+    """Every combination of a grid's values, in the grid's order (the first name varies slowest)."""
+    import itertools
+
+    names = list(grid)
+    return [dict(zip(names, vals)) for vals in itertools.product(*(grid[k] for k in names))]
+
+
+def _check_training(seed: int, n_worlds: int) -> None:
+    lo, n = HELD_OUT_WORLDS
+    if seed < lo + n and lo < seed + n_worlds:
+        raise ValueError(f"tune must not see the held-out worlds {lo}-{lo + n - 1}; "
+                         f"got worlds {seed}-{seed + n_worlds - 1}")
+
+
+def _tune_point(point: dict, seed: int, n_worlds: int, base: LoopConfig, pipeline: str) -> dict:
+    """One grid point of :func:`tune`: its successes and median distance ratio."""
+    from dataclasses import replace
+
+    table, _ = run_many(n_worlds, seed, replace(base, **point), pipelines=(pipeline,))
+    s = summary(table).iloc[0]
+    return {**point, "successes": int(s["successes"]), "runs": int(s["runs"]),
+            "success_rate": float(s["success_rate"]),
+            "distance_ratio_median": float(s["distance_ratio_median"]), "failures": s["failures"]}
+
+
+def tune(grid: dict | None = None, seed: int = TRAIN_WORLDS[0], n_worlds: int = TRAIN_WORLDS[1],
+         config: LoopConfig | None = None, pipeline: str = TUNE_PIPELINE, jobs: int = 1,
+         progress=None) -> tuple[pd.DataFrame, dict]:
+    """Run the loop at every point of ``grid`` on the training worlds; returns one row per
+    point and the choice.
+
+    The choice is the point with the most successful runs of ``pipeline``; ties go to
+    the lower median distance ratio, then to the earlier point of the grid.
+
+    Parameters
+    ----------
+    grid : dict of name -> sequence, optional
+        :class:`LoopConfig` fields and the values to try (default :data:`TUNE_GRID`).
+    seed, n_worlds : int
+        The worlds (default :data:`TRAIN_WORLDS`); they may not overlap
+        :data:`HELD_OUT_WORLDS`.
+    config : LoopConfig, optional
+        The other settings (default: :class:`LoopConfig`'s).
+    pipeline : str
+        One of :data:`PIPELINES`.
+    jobs : int
+        Grid points run at once (worker processes); the result does not depend on it.
+
+    Returns
+    -------
+    table : pandas.DataFrame
+        Per point: its values, ``successes``, ``runs``, ``success_rate``,
+        ``distance_ratio_median`` and ``failures``.
+    choice : dict
+        The chosen point.
+    """
+    from dataclasses import fields
+
+    grid = TUNE_GRID if grid is None else grid
+    names = {f.name for f in fields(LoopConfig)}
+    bad = [k for k in grid if k not in names]
+    if bad or not grid:
+        raise ValueError(f"grid must name LoopConfig fields, got {sorted(grid) if not bad else bad}")
+    if any(len(v) == 0 for v in grid.values()):
+        raise ValueError(f"every grid entry needs at least one value, got {grid!r}")
+    if pipeline not in PIPELINES:
+        raise ValueError(f"pipeline must be one of {PIPELINES}, got {pipeline!r}")
+    _check_training(int(seed), check_int(n_worlds, "n_worlds", minimum=1))
+    jobs = check_int(jobs, "jobs", minimum=1)
+    base = config or LoopConfig()
+    points = _grid_points(grid)
+    if jobs == 1:
+        rows = []
+        for i, point in enumerate(points):
+            rows.append(_tune_point(point, seed, n_worlds, base, pipeline))
+            if progress:
+                progress(i + 1, len(points))
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(jobs) as pool:
+            futures = [pool.submit(_tune_point, p, seed, n_worlds, base, pipeline) for p in points]
+            rows = []
+            for i, f in enumerate(futures):
+                rows.append(f.result())
+                if progress:
+                    progress(i + 1, len(points))
+    out = pd.DataFrame(rows)
+    ratio = out["distance_ratio_median"].fillna(np.inf)
+    order = sorted(range(len(out)), key=lambda i: (-out["successes"][i], ratio[i], i))
+    return out, dict(points[order[0]])
+
+
+def tuned_defaults(grid: dict | None = None) -> dict:
+    """The defaults of :class:`LoopConfig` for the names of ``grid`` (default :data:`TUNE_GRID`)."""
+    d = LoopConfig()
+    return {k: getattr(d, k) for k in (TUNE_GRID if grid is None else grid)}
+
+
+def _main(argv: list[str] | None = None) -> int:
+    """``python -m visnav.experiments.closed_loop tune``: re-derive the loop's settings."""
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    jobs = 1
+    if len(args) == 3 and args[1] == "--jobs" and args[2].isdigit() and int(args[2]) >= 1:
+        jobs, args = int(args[2]), args[:1]
+    if args != ["tune"]:
+        print("usage: python -m visnav.experiments.closed_loop tune [--jobs N]", file=sys.stderr)
+        return 1
+    lo, n = TRAIN_WORLDS
+    table, choice = tune(jobs=jobs, progress=lambda k, m: print(f"point {k} of {m}", file=sys.stderr, flush=True))
+    print(f"training worlds {lo}-{lo + n - 1}, pipeline {TUNE_PIPELINE}, {len(table)} points:")
+    print(table.to_string(index=False))
+    print(f"choice: {choice}")
+    defaults = tuned_defaults()
+    print(f"LoopConfig defaults: {defaults} ({'the same' if defaults == choice else 'DIFFERENT'})")
+    return 0
+
+
 def summary(table: pd.DataFrame) -> pd.DataFrame:
     """Success rate (with its 95% Wilson interval), distance ratio (successful runs) and
     time per step, per pipeline."""
@@ -665,9 +812,37 @@ def summary(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+#: The success rate the loop aims for with the recommended detector on held-out worlds.
+AIM_SUCCESS_RATE = 0.95
+
+
+def held_out(first_world: int, n_worlds: int) -> bool:
+    """Whether worlds ``first_world .. first_world + n_worlds - 1`` miss the training worlds."""
+    lo, n = TRAIN_WORLDS
+    return first_world >= lo + n or first_world + n_worlds <= lo
+
+
+def split_caption(first_world: int, n_worlds: int) -> str:
+    """Which worlds a table covers, and whether they are held out or training worlds."""
+    lo, n = TRAIN_WORLDS
+    last = first_world + n_worlds - 1
+    what = "held out" if held_out(first_world, n_worlds) else "NOT held out: they overlap"
+    return (f"worlds {first_world}-{last} ({what}; the loop's settings were chosen on the training "
+            f"worlds {lo}-{lo + n - 1} by python -m visnav.experiments.closed_loop tune)")
+
+
 def key_figures(table: pd.DataFrame) -> dict:
+    """The notebook's key figures: which worlds, and per pipeline the success rate with its
+    95 % Wilson interval, distance ratio and time per step."""
     s = summary(table).set_index("pipeline")
-    figs = {"n_worlds": figure(int(table["world"].nunique()), "worlds")}
+    lo, n = TRAIN_WORLDS
+    figs = {"n_worlds": figure(int(table["world"].nunique()), "worlds"),
+            "first_world": figure(int(table["world"].min()), "seed", note="first world scored"),
+            "last_world": figure(int(table["world"].max()), "seed", note="last world scored"),
+            "first_train_world": figure(lo, "seed", note="first world the loop's settings were chosen on"),
+            "last_train_world": figure(lo + n - 1, "seed", note="last world the loop's settings were chosen on"),
+            "aim_success_rate": figure(AIM_SUCCESS_RATE, "fraction",
+                                       note=f"aim for the {TUNE_PIPELINE} pipeline on held-out worlds")}
     for pipe in s.index:
         figs[f"success_rate_{pipe}"] = figure(float(s.loc[pipe, "success_rate"]), "fraction",
                                               note="goal reached without leaving the path")
@@ -687,24 +862,38 @@ def key_figures(table: pd.DataFrame) -> dict:
 
 
 def result_paragraph(figs: dict) -> object:
-    """The result paragraph of notebook 08: success rates with their 95 % intervals, and
+    """The result paragraph of notebook 08: which worlds, the success rates with their 95 %
+    intervals, whether the recommended pipeline meets :data:`AIM_SUCCESS_RATE`, and
     whether the ranking of the pipelines is significant."""
     pipes = [k[len("success_rate_"):] for k in figs if k.startswith("success_rate_")]
     n = int(figs["n_worlds"]["value"])
     ranked = sorted(pipes, key=lambda p: -figs[f"success_rate_{p}"]["value"])
     parts = [f"{{successes_{p}}} of {{n_worlds}} for **{p}** ({{success_ci95_low_{p}}}–{{success_ci95_high_{p}}})"
              for p in ranked]
-    best, second = ranked[0], ranked[1] if len(ranked) > 1 else ranked[0]
-    kb, ks = figs[f"successes_{best}"]["value"], figs[f"successes_{second}"]["value"]
+    top, second = ranked[0], ranked[1] if len(ranked) > 1 else ranked[0]
+    kb, ks = figs[f"successes_{top}"]["value"], figs[f"successes_{second}"]["value"]
     if kb == ks:
-        words = {"ranking": f"{best} and {second} tie, so there is no ranking to test"}
+        words = {"ranking": f"{top} and {second} tie, so there is no ranking to test"}
     elif proportions_differ(kb, n, ks, n):
-        words = {"ranking": f"{best} is ahead of {second}, and their intervals do not overlap: the ranking is significant"}
+        words = {"ranking": f"{top} is ahead of {second}, and the difference is significant"}
     else:
-        words = {"ranking": (f"{best} is ahead of {second}, but their intervals overlap: on this many worlds "
-                             "the ranking is not significant")}
-    text = ("**Result.** Goal reached (95 % Wilson interval of the success rate): " + "; ".join(parts)
-            + ". {ranking}.")
+        words = {"ranking": (f"{top} is ahead of {second}, but on this many worlds "
+                             "the difference is not significant")}
+    first, count = int(figs["first_world"]["value"]), int(figs["last_world"]["value"]) - int(figs["first_world"]["value"]) + 1
+    words["split"] = ("held-out" if held_out(first, count)
+                      else "training (not held out, so this is no test of the settings)")
+    text = ("**Result.** On the {split} worlds {first_world}–{last_world} (the loop's settings were chosen "
+            "on worlds {first_train_world}–{last_train_world}), goal reached (95 % Wilson interval of the "
+            "success rate): " + "; ".join(parts) + ". {ranking}.")
+    if f"success_rate_{TUNE_PIPELINE}" in figs:
+        rate, aim = figs[f"success_rate_{TUNE_PIPELINE}"]["value"], figs["aim_success_rate"]["value"]
+        low = figs[f"success_ci95_low_{TUNE_PIPELINE}"]["value"]
+        words["aim"] = ("meets the aim" if rate >= aim else "falls short of the aim")
+        words["sure"] = ("and even the low end of its interval is above it" if low >= aim
+                         else "though the interval is too wide to show it is reached in general"
+                         if rate >= aim else "")
+        text += (f" **{TUNE_PIPELINE}** (success rate {{success_rate_{TUNE_PIPELINE}}}) {{aim}} of "
+                 "{aim_success_rate}" + (", {sure}" if words["sure"] else "") + ".")
     return paragraph(text, figs, **words)
 
 
@@ -751,3 +940,7 @@ def plot_run(run: LoopRun):
                          f"frame {i + 1} of the strip", fontsize=7)
     fig.tight_layout()
     return fig
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())
