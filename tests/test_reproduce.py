@@ -311,7 +311,7 @@ def test_result_paragraphs_quote_the_json(fast_reports, name):
             # No number in the paragraph that did not come from a figure (thesis constants aside).
             allowed = {v["text"].replace(" %", "").lstrip("+") for v in meta["values"].values()}
             bare = re.sub(r"43\.58|240×320|\b60\b|95 %|FastSLAM \d\.\d|(?:Figure|Table|Fig|notebooks?|KITTI) \d+(?: and \d+)?", "", text)
-            tokens = [t.rstrip(".,").lstrip("+") for t in re.findall(r"(?<![\w.])[-+]?\d[\d,.]*", bare)]
+            tokens = [t.rstrip(".,").lstrip("+") for t in re.findall(r"(?<![\w.])[-+]?\d[\d,.]*(?:e[-+]?\d+)?", bare)]
             stray = [t for t in tokens if t not in allowed]
             assert not stray, f"{name}: numbers typed into the prose: {stray}"
     assert len(quoted) >= 3, f"{name} has no result paragraph rendered from its figures"
