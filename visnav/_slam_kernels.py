@@ -36,7 +36,6 @@ __all__ = [
     "short",
     "update_known",
     "update_pairs",
-    "init_pairs",
     "recount",
 ]
 
@@ -247,52 +246,37 @@ def update_known(poses, z, ids, table, ref, est, seen, desc, free, n_free, count
 
 
 @njit(cache=True)
-def update_pairs(poses, z, pa, ma, ja, table, ref, est, seen, desc, free, n_free, B, kind, exponent, scale,
-                 R, loglik, start):  # pragma: no cover - compiled
-    """EKF update of landmark ``ja[k]`` of particle ``pa[k]`` by observation ``z[ma[k]]``.
+def update_pairs(poses, z, pp, mm, jj, table, ref, est, seen, desc, free, n_free, count, B, kind, exponent, scale,
+                 R, loglik, new, start):  # pragma: no cover - compiled
+    """Landmark ``jj[k]`` of particle ``pp[k]`` and observation ``z[mm[k]]``, from pair ``start`` on.
 
-    Adds each log likelihood to ``loglik[pa[k]]`` in the order of the pairs, from pair
-    ``start`` on. Returns ``(stop, n_free)`` as :func:`update_known`.
-    """
-    r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
-    for k in range(start, pa.size):
-        p, m, j = pa[k], ma[k], ja[k]
-        b = j // B
-        o = j - b * B
-        if short(table, ref, n_free, p, b):
-            return k, n_free
-        th = poses[p, 2]
-        m0, m1, c00, c01, c11, ll = _ekf(est, table[p, b], o, z[m, 0], z[m, 1], kind, exponent, scale,
-                                         poses[p, 0], poses[p, 1], math.cos(th), math.sin(th), r00, r01, r11)
-        loglik[p] += ll
-        s, n_free = claim(table, ref, est, seen, desc, free, n_free, p, b)
-        _put(est, s, o, m0, m1, c00, c01, c11)
-    return pa.size, n_free
-
-
-@njit(cache=True)
-def init_pairs(poses, z, pn, mn, jn, table, ref, est, seen, desc, free, n_free, count, B, kind, exponent,
-               scale, R, start):  # pragma: no cover - compiled
-    """Initialise landmark ``jn[k]`` of particle ``pn[k]`` from observation ``z[mn[k]]``.
-
-    From pair ``start`` on; returns ``(stop, n_free)`` as :func:`update_known`.
+    ``new=False``: an EKF update, adding each log likelihood to ``loglik[pp[k]]`` in the
+    order of the pairs. ``new=True``: an initialisation from the observation, marking
+    the slot seen and counting it in ``count``. Returns ``(stop, n_free)`` as
+    :func:`update_known`.
     """
     r00, r01, r10, r11 = R[0, 0], R[0, 1], R[1, 0], R[1, 1]
-    for k in range(start, pn.size):
-        p, m, j = pn[k], mn[k], jn[k]
+    for k in range(start, pp.size):
+        p, m, j = pp[k], mm[k], jj[k]
         b = j // B
         o = j - b * B
         if short(table, ref, n_free, p, b):
             return k, n_free
-        th = poses[p, 2]
-        m0, m1, c00, c01, c11 = _initial(z[m, 0], z[m, 1], kind, exponent, scale, poses[p, 0], poses[p, 1], th,
-                                         math.cos(th), math.sin(th), r00, r01, r10, r11)
+        px, py, th = poses[p, 0], poses[p, 1], poses[p, 2]
+        c, sn = math.cos(th), math.sin(th)
+        if new:
+            m0, m1, c00, c01, c11 = _initial(z[m, 0], z[m, 1], kind, exponent, scale, px, py, th, c, sn,
+                                             r00, r01, r10, r11)
+        else:
+            m0, m1, c00, c01, c11, ll = _ekf(est, table[p, b], o, z[m, 0], z[m, 1], kind, exponent, scale,
+                                             px, py, c, sn, r00, r01, r11)
+            loglik[p] += ll
         s, n_free = claim(table, ref, est, seen, desc, free, n_free, p, b)
         _put(est, s, o, m0, m1, c00, c01, c11)
-        if not seen[s, o]:
+        if new and not seen[s, o]:
             seen[s, o] = True
             count[p] += 1
-    return pn.size, n_free
+    return pp.size, n_free
 
 
 @njit(cache=True)

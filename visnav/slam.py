@@ -843,6 +843,10 @@ class FastSLAM:
             return K.GROUND_PLANE, float(self.model.exponent), float(self.model.scale), R
         return K.RANGE_BEARING, 1.0, 1.0, R
 
+    def _kernel_inputs(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """Poses and observations as contiguous float64 arrays, and the model's arguments."""
+        return np.ascontiguousarray(self.poses, dtype=np.float64), np.ascontiguousarray(z), self._model_args()
+
     def _update_landmarks_known(self, z: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, int, int]:
         """Update landmarks ``ids`` in every particle: EKF where seen, initialised where not.
 
@@ -851,7 +855,7 @@ class FastSLAM:
         from visnav import _slam_kernels as K
 
         st, P = self._store, self.n_particles
-        poses, zc, model = np.ascontiguousarray(self.poses, dtype=np.float64), np.ascontiguousarray(z), self._model_args()
+        poses, zc, model = self._kernel_inputs(z)
         ll, n_new = np.zeros(P), np.zeros(P, np.int64)
         st.until_done(lambda n_free, k: K.update_known(poses, zc, ids, st.table, st.ref, *st.kernel_pool(), n_free,
                                                         st.count, st.B, *model, ll, n_new, k)[:2], P * ids.size)
@@ -870,14 +874,15 @@ class FastSLAM:
 
         st = self._store
         ll = np.zeros(self.n_particles)
-        poses, zc, model = np.ascontiguousarray(self.poses, dtype=np.float64), np.ascontiguousarray(z), self._model_args()
+        poses, zc, model = self._kernel_inputs(z)
         pa, ma, ja, pn, mn, jn = (np.ascontiguousarray(a, dtype=np.int64) for a in (pa, ma, ja, pn, mn, jn))
-        if pa.size:
-            st.until_done(lambda n_free, k: K.update_pairs(poses, zc, pa, ma, ja, st.table, st.ref, *st.kernel_pool(),
-                                                            n_free, st.B, *model, ll, k), pa.size)
+        for p, m, j, new in ((pa, ma, ja, False), (pn, mn, jn, True)):
+            if p.size:
+                def call(n_free, k, p=p, m=m, j=j, new=new):
+                    return K.update_pairs(poses, zc, p, m, j, st.table, st.ref, *st.kernel_pool(), n_free, st.count,
+                                          st.B, *model, ll, new, k)
+                st.until_done(call, p.size)
         if pn.size:
-            st.until_done(lambda n_free, k: K.init_pairs(poses, zc, pn, mn, jn, st.table, st.ref, *st.kernel_pool(),
-                                                          n_free, st.count, st.B, *model, k), pn.size)
             ll += self.new_landmark_log_likelihood * np.bincount(pn, minlength=self.n_particles)
         return ll, int(pa.size), int(pn.size)
 
