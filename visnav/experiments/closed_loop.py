@@ -134,13 +134,13 @@ class LoopConfig:
     start_m: float = 2.0
     step_m: float = 0.2
     max_turn_deg: float = 6.0
-    lookahead_m: float = 0.8
+    lookahead_m: float = 1.2
     plan_m_per_cell: float = 0.1
     margin_m: float = 5.0
     unknown_cost: float = 6.0
     path_gain: float = 12.0
     block_below: float = 0.0
-    clearance_m: float = 0.0
+    clearance_m: float = 0.3
     goal_tol_m: float = 0.75
     off_path_limit: int = 3
     max_steps_factor: float = 2.0
