@@ -50,32 +50,61 @@ def test_tune_picks_the_best_grid_point_on_training_items():
 def _margins(best_kitti: float) -> pd.DataFrame:
     return pd.DataFrame([
         {"set": "kitti_road", "split": "held out", "frames": 2, "iou_best": best_kitti, "iou_trapezoid": 0.5,
-         "iou_invariant": 0.4, "iou_random_walker": 0.3},
+         "iou_invariant": 0.4, "iou_random_walker": 0.3, "best_minus_trapezoid": best_kitti - 0.5,
+         "frames_best_better_than_trapezoid": 2, "best_minus_trapezoid_lo95": best_kitti - 0.6,
+         "best_minus_trapezoid_hi95": best_kitti - 0.4},
         {"set": "synth", "split": "held out", "frames": 4, "iou_best": 0.9, "iou_trapezoid": 0.5,
-         "iou_invariant": 0.85, "iou_random_walker": 0.6},
+         "iou_invariant": 0.85, "iou_random_walker": 0.6, "best_minus_trapezoid": 0.4,
+         "frames_best_better_than_trapezoid": 4, "best_minus_trapezoid_lo95": 0.3, "best_minus_trapezoid_hi95": 0.5},
     ]).set_index("set")
+
+
+def _holdout(best_b: float) -> pd.DataFrame:
+    return pd.DataFrame([
+        {"held_out_sequence": "A", "iou_best": 0.9, "iou_trapezoid": 0.7, "iou_wide_best": 0.5,
+         "iou_wide_trapezoid": 0.4},
+        {"held_out_sequence": "B", "iou_best": best_b, "iou_trapezoid": 0.55, "iou_wide_best": 0.5,
+         "iou_wide_trapezoid": 0.4},
+    ]).set_index("held_out_sequence")
+
+
+def _quotes_only_figures(prose, figs) -> None:
+    """Every field the paragraph printed is a figure, printed as render_value prints it."""
+    from visnav.experiments._report import render_value
+
+    assert prose.values
+    for q in prose.values.values():
+        assert render_value(figs[q["key"]]["value"], q["spec"]) == q["text"] and q["text"] in str(prose)
 
 
 def test_results_paragraph_verdicts_follow_the_numbers():
     for v, word in ((0.9, "met"), (0.6, "not met")):
         m = _margins(v)
-        figs = {"iou_best_real_held_out": {"value": v}}
-        text = exp.results_paragraph(m, figs)
-        assert f"target of 0.80 is **{word}**" in text
-        assert f"best {v:.3f}" in text and "at least the thesis detector's 0.850" in text
+        figs = exp.margin_figures(m, synth_seed=1)
+        prose = exp.results_paragraph(m, figs)
+        text = str(prose)
+        assert f"target of 0.8 is **{word}**" in text
+        assert f"best {v:g}" in text and "at least the thesis detector's 0.85" in text
+        assert f"{abs(v - 0.5):g} above the trapezoid (0.5; 95 % bootstrap interval" in text
+        _quotes_only_figures(prose, figs)
+    # The margin target: 0.9 - 0.5 clears 0.15 on the one real held-out set, 0.6 - 0.5 does not.
+    assert "above the trapezoid on each real held-out set is **met**" in str(
+        exp.results_paragraph(_margins(0.9), exp.margin_figures(_margins(0.9), 1)))
+    assert "above the trapezoid on each real held-out set is **not met**" in str(
+        exp.results_paragraph(_margins(0.6), exp.margin_figures(_margins(0.6), 1)))
 
 
 def test_results_paragraph_states_the_cross_sequence_verdicts():
-    figs = {"iou_best_sequence_holdout_A": {"value": 0.9}, "iou_trapezoid_sequence_holdout_A": {"value": 0.7},
-            "iou_best_sequence_holdout_B": {"value": 0.6}, "iou_trapezoid_sequence_holdout_B": {"value": 0.55},
-            "iou_wide_best_sequence_holdout_B": {"value": 0.5}, "iou_wide_trapezoid_sequence_holdout_B": {"value": 0.4}}
-    text = exp.results_paragraph(_margins(0.9), figs)
-    assert "A 0.900 (0.200 above the trapezoid's 0.700: margin target met)" in text
-    assert "B 0.600 (0.050 above the trapezoid's 0.550: margin target not met)" in text
-    assert "3.3:1 camera 0.500 against the trapezoid's 0.400" in text
-    assert "Their mean, 0.750, is **below** the 0.80 target" in text
-    figs["iou_best_sequence_holdout_B"]["value"] = 0.8
-    assert "Their mean, 0.850, is **at or above**" in exp.results_paragraph(_margins(0.9), figs)
+    figs = {**exp.margin_figures(_margins(0.9), 1), **exp.holdout_figures(_holdout(0.6))}
+    prose = exp.results_paragraph(_margins(0.9), figs)
+    text = str(prose)
+    assert "camvid_A 0.9 (0.2 above the trapezoid's 0.7: margin target met)" in text
+    assert "camvid_B 0.6 (0.05 above the trapezoid's 0.55: margin target not met)" in text
+    assert "3.3:1 camera 0.5 against the trapezoid's 0.4" in text
+    assert "Their mean, 0.75, is **below** the 0.8 target" in text
+    _quotes_only_figures(prose, figs)
+    figs.update(exp.holdout_figures(_holdout(0.8)))
+    assert "Their mean, 0.85, is **at or above**" in str(exp.results_paragraph(_margins(0.9), figs))
 
 
 def test_invariance_verdict_from_the_ablation():
@@ -83,8 +112,12 @@ def test_invariance_verdict_from_the_ablation():
                         "chroma_only_43.58": 0.5, "and_camera": 0.65, "chroma_only_camera": 0.4,
                         "and_swept": 0.7, "rgb (no invariance)": 0.5, "trapezoid": 0.6, "verdict": "helped"}]
                       ).set_index("set")
-    text = exp.invariance_paragraph(ab)
+    prose = exp.invariance_paragraph(ab)
+    text = str(prose)
     assert "helped the thesis's procedure on 1 of 1 sets" in text and "**helped**" in text
+    assert "margin 0.02 IoU" in text and "the thesis detector 0.7 against 0.5 on RGB" in text
+    assert "the camera's angle (40 deg) gives 0.65" in text
+    _quotes_only_figures(prose, exp.ablation_figures(ab))
 
 
 def _toy_item(h: int = 60, w: int = 80) -> exp.Item:

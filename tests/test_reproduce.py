@@ -282,8 +282,8 @@ def test_jobs_run_notebooks_in_parallel(tmp_path, monkeypatch, capsys):
 
 
 #: Notebooks whose result prose is rendered from their key figures.
-PROSE_NOTEBOOKS = ("00_datasets", "01_color_invariance", "03_features", "04_optical_flow_map", "05_sift_odometry_map",
-                   "06_particle_filter", "07_path_planning", "08_closed_loop")
+PROSE_NOTEBOOKS = ("00_datasets", "01_color_invariance", "02_path_detection", "03_features", "04_optical_flow_map",
+                   "05_sift_odometry_map", "06_particle_filter", "07_path_planning", "08_closed_loop")
 
 
 @pytest.mark.slow

@@ -42,7 +42,7 @@ import pandas as pd
 
 from visnav import datasets, segment, thesis
 from visnav.bench import time_call
-from visnav.experiments._report import figure
+from visnav.experiments._report import Prose, figure, paragraph
 from visnav.image import WORKING_SIZE, resize_mask, resize_to_working
 from visnav.metrics import bootstrap_mean_interval, mask_scores, sad
 
@@ -65,6 +65,11 @@ __all__ = [
     "figure4",
     "figure8",
     "key_figures",
+    "margin_figures",
+    "holdout_figures",
+    "ablation_figures",
+    "INVARIANCE_MARGIN",
+    "TARGET_MARGIN_OVER_TRAPEZOID",
     "BASELINES",
     "CAMVID_SETS",
     "REAL_SETS",
@@ -496,27 +501,20 @@ def figure8(rows: list[tuple[dict, Item]], masks: dict):
 #: Real held-out sets on which notebook 02 states its targets for ``best``.
 TARGET_IOU = 0.80
 TARGET_MARGIN_OVER_TRAPEZOID = 0.15
+#: Difference in mean IoU beyond which the ablation says colour invariance helped (or hurt).
+INVARIANCE_MARGIN = 0.02
 
 
-def key_figures(t1: pd.DataFrame, margins: pd.DataFrame, timing: pd.DataFrame,
-                synth_seed: int, scores: pd.DataFrame | None = None,
-                ablation: pd.DataFrame | None = None, holdout: pd.DataFrame | None = None) -> dict[str, dict]:
-    """The key figures for ``02_path_detection.json`` (``scores`` adds SAD against truth
-    on the synthetic scenes: Table 1's measure with the truth as the reference).
-
-    Every IoU figure names its set's split; the Table 1 means are over the held-out rows
-    only (``sad_*_mean``), with the all-rows means beside them (``sad_*_mean_all_rows``)."""
+def margin_figures(margins: pd.DataFrame, synth_seed: int) -> dict[str, dict]:
+    """The per-set figures of :func:`margin_table` (mean IoU per method, the margins, the
+    frames, the bootstrap interval of best minus trapezoid), the mean IoU of ``best`` over
+    the held-out real frames and the targets it is held to: every number
+    :func:`results_paragraph` quotes about the sets."""
     figs: dict[str, dict] = {}
-    if scores is not None and (scores["set"] == "synth").any():
-        syn = scores[scores["set"] == "synth"].groupby("method")["sad"].mean()
-        for m in ("invariant", "color", "likelihood", "best"):
-            if m in syn:
-                figs[f"sad_{m}_synth_vs_truth"] = figure(
-                    float(syn[m]), "pixels", None,
-                    f"mean SAD against the true path mask on the synthetic scenes, seed {synth_seed}")
     for s_, row in margins.iterrows():
         split = row["split"]
         what = (f"synthetic scenes with cast shadows, seed {synth_seed}" if s_ == "synth" else str(s_))
+        figs[f"frames_{s_}"] = figure(int(row["frames"]), "frames", None, f"frames scored on {what} ({split})")
         for col in row.index:
             if col.startswith("iou_"):
                 m = col[4:]
@@ -527,10 +525,14 @@ def key_figures(t1: pd.DataFrame, margins: pd.DataFrame, timing: pd.DataFrame,
                 figs[f"iou_margin_{a}_minus_{b}_{s_}"] = figure(
                     float(row[f"{a}_minus_{b}"]), "IoU", None,
                     f"{a} minus {b}, mean over {what} ({split}); {a} better on "
-                    f"{int(row[f'frames_{a}_better_than_{b}'])}/{int(row['frames'])} frames"
-                    + (f"; 95 % bootstrap interval over frames {row['best_minus_trapezoid_lo95']:+.3f} to "
-                       f"{row['best_minus_trapezoid_hi95']:+.3f}"
-                       if (a, b) == ("best", "trapezoid") and "best_minus_trapezoid_lo95" in row else ""))
+                    f"{int(row[f'frames_{a}_better_than_{b}'])}/{int(row['frames'])} frames")
+        for end in ("lo95", "hi95"):
+            col = f"best_minus_trapezoid_{end}"
+            if col in row and np.isfinite(row[col]):
+                figs[f"iou_margin_best_minus_trapezoid_{end}_{s_}"] = figure(
+                    float(row[col]), "IoU", None,
+                    f"{'low' if end == 'lo95' else 'high'} end of the 95 % bootstrap interval over frames "
+                    f"of best minus trapezoid on {what} ({split})")
     real_test = margins[(margins["split"] == "held out") & (margins.index != "synth")]
     if len(real_test) and "iou_best" in real_test:
         frames = real_test["frames"].astype(float)
@@ -538,25 +540,84 @@ def key_figures(t1: pd.DataFrame, margins: pd.DataFrame, timing: pd.DataFrame,
             float((real_test["iou_best"] * frames).sum() / frames.sum()), "IoU", TARGET_IOU,
             f"mean IoU of best over the {int(frames.sum())} held-out real frames ({', '.join(real_test.index)}); "
             f"target {TARGET_IOU}")
+    figs["target_iou"] = figure(TARGET_IOU, "IoU", None, "mean IoU aimed for by best on the held-out real frames")
+    figs["target_margin_over_trapezoid"] = figure(
+        TARGET_MARGIN_OVER_TRAPEZOID, "IoU", None, "margin of best over the trapezoid aimed for on each real set")
+    return figs
+
+
+def holdout_figures(holdout: pd.DataFrame) -> dict[str, dict]:
+    """The figures of :func:`sequence_holdout`: per CamVid sequence the learned model trained
+    without it, the trapezoid and the KITTI-like view, the margin over the trapezoid, and the
+    mean over the sequences (what the cross-sequence part of :func:`results_paragraph` quotes)."""
+    figs: dict[str, dict] = {}
+    for s_, row in holdout.iterrows():
+        figs[f"iou_best_sequence_holdout_{s_}"] = figure(
+            float(row["iou_best"]), "IoU", TARGET_IOU,
+            f"mean IoU on CamVid {s_} of the learned model trained without that sequence")
+        for col, what in (("iou_trapezoid", "the trapezoid on the same frames"),
+                          ("iou_wide_best", "the same model on the same frames seen as a KITTI-like "
+                                            f"{WIDE_VIEW_ASPECT}:1 camera"),
+                          ("iou_wide_trapezoid", f"the trapezoid on the {WIDE_VIEW_ASPECT}:1 view")):
+            if col in row:
+                figs[f"{col}_sequence_holdout_{s_}"] = figure(
+                    float(row[col]), "IoU", TARGET_IOU if col == "iou_wide_best" else None,
+                    f"cross-sequence check on CamVid {s_}: {what}")
+        if "iou_trapezoid" in row:
+            figs[f"iou_margin_best_minus_trapezoid_sequence_holdout_{s_}"] = figure(
+                float(row["iou_best"] - row["iou_trapezoid"]), "IoU", None,
+                f"cross-sequence check on CamVid {s_}: best minus the trapezoid")
+    if len(holdout):
+        figs["iou_best_sequence_holdout_mean"] = figure(
+            float(holdout["iou_best"].mean()), "IoU", None,
+            f"mean over the {len(holdout)} CamVid sequences of the model trained without each")
+    if "iou_wide_best" in holdout:
+        figs["wide_view_aspect"] = figure(WIDE_VIEW_ASPECT, ":1", None,
+                                          "width over height of the KITTI-like view of the cross-sequence check")
+    return figs
+
+
+def ablation_figures(ablation: pd.DataFrame) -> dict[str, dict]:
+    """The figures of :func:`ablation_table` (mean IoU per variant and set, each set's camera
+    angle) and the count of sets on which invariance helped: what :func:`invariance_paragraph`
+    quotes."""
+    figs: dict[str, dict] = {}
+    for s_, row in ablation.iterrows():
+        for col in ablation.columns:
+            if col != "verdict":
+                figs[f"ablation_{col}_{s_}"] = figure(float(row[col]), "deg" if col == "camera_theta_deg" else "IoU",
+                                                      None, f"ablation on {s_}: {col}")
+    figs["ablation_sets_helped"] = figure(int((ablation["verdict"] == "helped").sum()), "sets", None,
+                                          "sets on which the thesis detector beats the same procedure on RGB")
+    figs["ablation_sets"] = figure(len(ablation), "sets", None, "sets of the ablation")
+    figs["ablation_margin"] = figure(INVARIANCE_MARGIN, "IoU", None,
+                                     "difference in mean IoU beyond which invariance is said to help or hurt")
+    return figs
+
+
+def key_figures(t1: pd.DataFrame, margins: pd.DataFrame, timing: pd.DataFrame,
+                synth_seed: int, scores: pd.DataFrame | None = None,
+                ablation: pd.DataFrame | None = None, holdout: pd.DataFrame | None = None) -> dict[str, dict]:
+    """The key figures for ``02_path_detection.json`` (``scores`` adds SAD against truth
+    on the synthetic scenes: Table 1's measure with the truth as the reference).
+
+    Every IoU figure names its set's split; the Table 1 means are over the held-out rows
+    only (``sad_*_mean``), with the all-rows means beside them (``sad_*_mean_all_rows``).
+    The figures of :func:`margin_figures`, :func:`holdout_figures` and
+    :func:`ablation_figures` are among them."""
+    figs: dict[str, dict] = {}
+    if scores is not None and (scores["set"] == "synth").any():
+        syn = scores[scores["set"] == "synth"].groupby("method")["sad"].mean()
+        for m in ("invariant", "color", "likelihood", "best"):
+            if m in syn:
+                figs[f"sad_{m}_synth_vs_truth"] = figure(
+                    float(syn[m]), "pixels", None,
+                    f"mean SAD against the true path mask on the synthetic scenes, seed {synth_seed}")
+    figs.update(margin_figures(margins, synth_seed))
     if holdout is not None and len(holdout):
-        for s_, row in holdout.iterrows():
-            figs[f"iou_best_sequence_holdout_{s_}"] = figure(
-                float(row["iou_best"]), "IoU", TARGET_IOU,
-                f"mean IoU on CamVid {s_} of the learned model trained without that sequence")
-            for col, what in (("iou_trapezoid", "the trapezoid on the same frames"),
-                              ("iou_wide_best", "the same model on the same frames seen as a KITTI-like "
-                                                f"{WIDE_VIEW_ASPECT}:1 camera"),
-                              ("iou_wide_trapezoid", f"the trapezoid on the {WIDE_VIEW_ASPECT}:1 view")):
-                if col in row:
-                    figs[f"{col}_sequence_holdout_{s_}"] = figure(
-                        float(row[col]), "IoU", TARGET_IOU if col == "iou_wide_best" else None,
-                        f"cross-sequence check on CamVid {s_}: {what}")
+        figs.update(holdout_figures(holdout))
     if ablation is not None:
-        for s_, row in ablation.iterrows():
-            for col in ablation.columns:
-                if col != "verdict":
-                    figs[f"ablation_{col}_{s_}"] = figure(float(row[col]), "IoU", None,
-                                                          f"ablation on {s_}: {col}")
+        figs.update(ablation_figures(ablation))
     thesis_inv = float(np.nanmean(THESIS_TABLE1["thesis_sad_invariant"].astype(float)))
     thesis_col = float(np.nanmean(THESIS_TABLE1["thesis_sad_color"].astype(float)))
     held = t1[t1["split"] == "held out"]
@@ -601,7 +662,8 @@ def ablation_table(items: list[Item], angles: dict[str, float] | None = None,
     training split, beside the same procedure on RGB (no invariance) and the trapezoid.
 
     ``verdict`` says whether invariance helped on the set: the thesis detector (AND at
-    43.58) against RGB, "helped" / "hurt" beyond 0.02 IoU, else "no clear difference".
+    43.58) against RGB, "helped" / "hurt" beyond :data:`INVARIANCE_MARGIN` IoU, else
+    "no clear difference".
     """
     angles = camera_angles(items) if angles is None else angles
     variants: dict[str, Callable[[Item], np.ndarray]] = {
@@ -624,28 +686,31 @@ def ablation_table(items: list[Item], angles: dict[str, float] | None = None,
     out = pd.DataFrame({s_: {v: float(np.mean(x)) for v, x in r.items()} for s_, r in recs.items()}).T
     out.insert(0, "camera_theta_deg", [angles[s_] for s_ in out.index])
     d = out["and_43.58"] - out["rgb (no invariance)"]
-    out["verdict"] = np.where(d > 0.02, "helped", np.where(d < -0.02, "hurt", "no clear difference"))
+    out["verdict"] = np.where(d > INVARIANCE_MARGIN, "helped",
+                              np.where(d < -INVARIANCE_MARGIN, "hurt", "no clear difference"))
     out.index.name = "set"
     return out
 
 
-def invariance_paragraph(ablation: pd.DataFrame, splits: dict[str, str] | None = None) -> str:
-    """Markdown: per set, whether colour invariance helped, from :func:`ablation_table`."""
+def invariance_paragraph(ablation: pd.DataFrame, splits: dict[str, str] | None = None) -> Prose:
+    """Markdown: per set, whether colour invariance helped, from :func:`ablation_table`,
+    its numbers the figures of :func:`ablation_figures` (which the key figures record)."""
     splits = splits or {}
+    figs = ablation_figures(ablation)
     parts = []
     for s_, row in ablation.iterrows():
         best_var = max(("and_43.58", "l2_only", "chroma_only_43.58", "and_camera", "chroma_only_camera", "and_swept"),
                        key=lambda v: row[v])
+        a = f"ablation_{{}}_{s_}".format
         parts.append(
             f"- **{s_}** ({splits.get(s_, 'held out')}): invariance **{row['verdict']}**: the thesis detector "
-            f"{row['and_43.58']:.3f} against {row['rgb (no invariance)']:.3f} on RGB; L2 alone "
-            f"{row['l2_only']:.3f}, log-chroma alone {row['chroma_only_43.58']:.3f}; the camera's angle "
-            f"({row['camera_theta_deg']:.0f} deg) gives {row['and_camera']:.3f}, the swept one {row['and_swept']:.3f}; "
-            f"best variant `{best_var}` ({row[best_var]:.3f}), the trapezoid {row['trapezoid']:.3f}.")
-    n_help = int((ablation["verdict"] == "helped").sum())
-    head = (f"Colour invariance helped the thesis's procedure on {n_help} of {len(ablation)} sets "
-            "(against the same procedure on RGB, margin 0.02 IoU):")
-    return head + "\n\n" + "\n".join(parts)
+            f"{{{a('and_43.58')}}} against {{{a('rgb (no invariance)')}}} on RGB; L2 alone "
+            f"{{{a('l2_only')}}}, log-chroma alone {{{a('chroma_only_43.58')}}}; the camera's angle "
+            f"({{{a('camera_theta_deg')}}} deg) gives {{{a('and_camera')}}}, the swept one {{{a('and_swept')}}}; "
+            f"best variant `{best_var}` ({{{a(best_var)}}}), the trapezoid {{{a('trapezoid')}}}.")
+    head = ("Colour invariance helped the thesis's procedure on {ablation_sets_helped} of {ablation_sets} sets "
+            "(against the same procedure on RGB, margin {ablation_margin} IoU):")
+    return paragraph(head + "\n\n" + "\n".join(parts), figs)
 
 
 def timing_intro(thesis_ms: float = THESIS_COLOR_STAGE_S * 1e3) -> str:
@@ -656,64 +721,75 @@ def timing_intro(thesis_ms: float = THESIS_COLOR_STAGE_S * 1e3) -> str:
             "run (it is the slow reference the thesis sets out to replace).")
 
 
-def results_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> str:
+def results_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> Prose:
     """Markdown: how ``best`` did against the trapezoid and the thesis detector per set,
-    and whether the targets were met (each verdict chosen by a comparison here)."""
+    and whether the targets were met (each verdict chosen by a comparison here).
+
+    ``margins`` (:func:`margin_table`) gives the sets and their splits; every number is a
+    figure of ``figs``, the key figures (:func:`margin_figures`, :func:`holdout_figures`)."""
+    def v(key: str):
+        return figs[key]["value"]
+
+    words: dict[str, str] = {}
     lines = []
     for s_, row in margins.iterrows():
-        if "iou_best" not in row:
+        if f"iou_best_{s_}" not in figs:
             continue
-        d = row["iou_best"] - row["iou_trapezoid"]
-        word = "above" if d > 0 else "below"
+        words[f"side_{s_}"] = "above" if v(f"iou_margin_best_minus_trapezoid_{s_}") > 0 else "below"
         ci = ""
-        if "best_minus_trapezoid_lo95" in row and pd.notna(row["best_minus_trapezoid_lo95"]):
-            lo, hi = row["best_minus_trapezoid_lo95"], row["best_minus_trapezoid_hi95"]
-            ci = (f"; 95 % bootstrap interval of the margin over frames {lo:+.3f} to {hi:+.3f}"
-                  f"{', from one frame only' if int(row['frames']) == 1 else ''}")
-        lines.append(f"- **{s_}** ({row['split']}, {int(row['frames'])} frames): best {row['iou_best']:.3f}, "
-                     f"{abs(d):.3f} {word} the trapezoid ({row['iou_trapezoid']:.3f}{ci}); thesis detector "
-                     f"{row['iou_invariant']:.3f}, random walker {row['iou_random_walker']:.3f}.")
-    out = "\n".join(lines)
-    real = margins[(margins["split"] == "held out") & (margins.index != "synth")]
-    if "iou_best_real_held_out" in figs and len(real):
-        v = figs["iou_best_real_held_out"]["value"]
-        met = v >= TARGET_IOU
-        margin_ok = bool(((real["iou_best"] - real["iou_trapezoid"]) >= TARGET_MARGIN_OVER_TRAPEZOID).all())
-        out += (f"\n\nOn the held-out real frames the mean IoU of `best` is {v:.3f}: the target of "
-                f"{TARGET_IOU:.2f} is **{'met' if met else 'not met'}**, and the target of "
-                f"{TARGET_MARGIN_OVER_TRAPEZOID:.2f} above the trapezoid on each real held-out set is "
-                f"**{'met' if margin_ok else 'not met'}**.")
-    if "synth" in margins.index:
-        r = margins.loc["synth"]
-        word = "at least" if r["iou_best"] >= r["iou_invariant"] else "below"
-        out += (f" On the held-out synthetic shadow scenes `best` scores {r['iou_best']:.3f}, {word} "
-                f"the thesis detector's {r['iou_invariant']:.3f}.")
-    return out + _holdout_sentences(figs)
+        if f"iou_margin_best_minus_trapezoid_lo95_{s_}" in figs:
+            ci = (f"; 95 % bootstrap interval of the margin over frames {{iou_margin_best_minus_trapezoid_lo95_{s_}:sign}}"
+                  f" to {{iou_margin_best_minus_trapezoid_hi95_{s_}:sign}}"
+                  f"{', from one frame only' if v(f'frames_{s_}') == 1 else ''}")
+        words[f"frames_word_{s_}"] = "frame" if v(f"frames_{s_}") == 1 else "frames"
+        lines.append(f"- **{s_}** ({row['split']}, {{frames_{s_}}} {{frames_word_{s_}}}): best {{iou_best_{s_}}}, "
+                     f"{{iou_margin_best_minus_trapezoid_{s_}:abs}} {{side_{s_}}} the trapezoid "
+                     f"({{iou_trapezoid_{s_}}}{ci}); thesis detector "
+                     f"{{iou_invariant_{s_}}}, random walker {{iou_random_walker_{s_}}}.")
+    text = "\n".join(lines)
+    real = [s_ for s_ in margins.index[(margins["split"] == "held out") & (margins.index != "synth")]
+            if f"iou_best_{s_}" in figs]
+    if "iou_best_real_held_out" in figs and real:
+        words["met"] = "met" if v("iou_best_real_held_out") >= TARGET_IOU else "not met"
+        words["margin_met"] = ("met" if all(v(f"iou_margin_best_minus_trapezoid_{s_}") >= TARGET_MARGIN_OVER_TRAPEZOID
+                                            for s_ in real) else "not met")
+        text += ("\n\nOn the held-out real frames the mean IoU of `best` is {iou_best_real_held_out}: the target of "
+                 "{target_iou} is **{met}**, and the target of {target_margin_over_trapezoid} above the trapezoid "
+                 "on each real held-out set is **{margin_met}**.")
+    if "iou_best_synth" in figs:
+        words["synth_side"] = "at least" if v("iou_best_synth") >= v("iou_invariant_synth") else "below"
+        text += (" On the held-out synthetic shadow scenes `best` scores {iou_best_synth}, {synth_side} "
+                 "the thesis detector's {iou_invariant_synth}.")
+    holdout_text, holdout_words = _holdout_sentences(figs)
+    return paragraph(text + holdout_text, figs, **{**words, **holdout_words})
 
 
-def _holdout_sentences(figs: dict[str, dict]) -> str:
-    """The cross-sequence part of :func:`results_paragraph`, from the ``*_sequence_holdout_*`` figures."""
-    seqs = [k[len("iou_best_sequence_holdout_"):] for k in figs if k.startswith("iou_best_sequence_holdout_")]
+def _holdout_sentences(figs: dict[str, dict]) -> tuple[str, dict[str, str]]:
+    """The cross-sequence part of :func:`results_paragraph` (a template and its verdict
+    words), from the ``*_sequence_holdout_*`` figures of :func:`holdout_figures`."""
+    pre = "iou_best_sequence_holdout_"
+    seqs = [k[len(pre):] for k in figs if k.startswith(pre) and k != pre + "mean"]
     if not seqs:
-        return ""
-    parts = []
+        return "", {}
+    def v(key: str):
+        return figs[key]["value"]
+
+    words, parts = {}, []
     for q in seqs:
-        b = figs[f"iou_best_sequence_holdout_{q}"]["value"]
-        t = figs.get(f"iou_trapezoid_sequence_holdout_{q}", {}).get("value")
-        txt = f"{q} {b:.3f}"
-        if t is not None:
-            d = b - t
-            txt += (f" ({abs(d):.3f} {'above' if d >= 0 else 'below'} the trapezoid's {t:.3f}: margin target "
-                    f"{'met' if d >= TARGET_MARGIN_OVER_TRAPEZOID else 'not met'})")
-        wb = figs.get(f"iou_wide_best_sequence_holdout_{q}", {}).get("value")
-        wt = figs.get(f"iou_wide_trapezoid_sequence_holdout_{q}", {}).get("value")
-        if wb is not None and wt is not None:
-            txt += f", as a KITTI-like {WIDE_VIEW_ASPECT}:1 camera {wb:.3f} against the trapezoid's {wt:.3f}"
+        txt = f"camvid_{q} {{{pre}{q}}}"
+        if f"iou_trapezoid_sequence_holdout_{q}" in figs:
+            d = v(f"iou_margin_best_minus_trapezoid_sequence_holdout_{q}")
+            words[f"seq_side_{q}"] = "above" if d >= 0 else "below"
+            words[f"seq_target_{q}"] = "met" if d >= TARGET_MARGIN_OVER_TRAPEZOID else "not met"
+            txt += (f" ({{iou_margin_best_minus_trapezoid_sequence_holdout_{q}:abs}} {{seq_side_{q}}} the trapezoid's "
+                    f"{{iou_trapezoid_sequence_holdout_{q}}}: margin target {{seq_target_{q}}})")
+        if f"iou_wide_best_sequence_holdout_{q}" in figs and f"iou_wide_trapezoid_sequence_holdout_{q}" in figs:
+            txt += (f", as a KITTI-like {{wide_view_aspect}}:1 camera {{iou_wide_best_sequence_holdout_{q}}} "
+                    f"against the trapezoid's {{iou_wide_trapezoid_sequence_holdout_{q}}}")
         parts.append(txt)
-    mean = float(np.mean([figs[f"iou_best_sequence_holdout_{q}"]["value"] for q in seqs]))
-    return (f"\n\nAcross CamVid sequences (the model trained without the sequence it is scored on): "
-            + "; ".join(parts) + f". Their mean, {mean:.3f}, is **{'at or above' if mean >= TARGET_IOU else 'below'}** "
-            f"the {TARGET_IOU:.2f} target.")
+    words["seq_mean_side"] = "at or above" if v(pre + "mean") >= TARGET_IOU else "below"
+    return ("\n\nAcross CamVid sequences (the model trained without the sequence it is scored on): "
+            + "; ".join(parts) + ". Their mean, {" + pre + "mean}, is **{seq_mean_side}** the {target_iou} target."), words
 
 
 #: The KITTI-like view of the cross-sequence check: KITTI's 3.3:1 frames stretched to 4:3.
