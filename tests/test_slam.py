@@ -541,3 +541,17 @@ def test_landmark_store_growth_and_compaction_leave_results_unchanged():
     np.testing.assert_array_equal(a.log_weights, b.log_weights)
     st = a._store
     assert st.ref.sum() == a.n_particles * st.nb and (st.ref[st.free] == 0).all()
+
+
+def test_multilaterate_nearly_collinear_anchors_is_a_clear_error():
+    """Three anchors that pass the start check but leave the normal matrix singular."""
+    import warnings
+
+    anchors = np.array([[32.50217542563223, 30.757411700264278],
+                        [30.68997877842467, 28.590330761820454],
+                        [31.81655245713399, 29.936743230317777]])
+    ranges = np.array([3.7456344169678673, 1.488090028329577, 2.6111277413316003])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        with pytest.raises(ValueError, match="not determined"):
+            slam.multilaterate(anchors, ranges, 0.1)

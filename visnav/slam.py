@@ -341,8 +341,14 @@ def multilaterate(anchors: Any, ranges: Any, range_std: float, iterations: int =
 
 
 def _solve2(M: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Solve the 2x2 system ``M x = v`` by Cramer's rule (M well conditioned)."""
+    """Solve the 2x2 system ``M x = v`` by Cramer's rule.
+
+    Raises ValueError when ``M`` is singular (or not finite): for multilateration that means
+    the anchors are collinear as seen from the estimate, so the position is not determined.
+    """
     det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+    if not (np.isfinite(det) and det != 0.0):
+        raise ValueError("the anchors are collinear as seen from the position estimate, so the position fix is not determined")
     return np.array([M[1, 1] * v[0] - M[0, 1] * v[1], M[0, 0] * v[1] - M[1, 0] * v[0]]) / det
 
 
