@@ -19,6 +19,7 @@ __all__ = [
 #: takes the log-chromaticity angle ``theta_deg``). ``invariant`` is the thesis's detector.
 DETECTORS: dict[str, tuple[str, bool]] = {
     "learned": ("detect_path_learned", False),
+    "geometric": ("detect_path_geometric", False),
     "invariant": ("detect_path", True),
     "color": ("detect_path_color", False),
     "kmeans": ("detect_path_kmeans", True),

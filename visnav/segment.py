@@ -63,7 +63,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from visnav import _detectors
+from visnav import _detectors, road_geometry
 from visnav._checks import check_int, check_mask, check_positive, check_rgb
 from visnav._color_kernels import FLOORED_U8, INV_SQUARED_U8, LN_U8, chroma_tables, path_bands_u8
 from visnav.color import THESIS_THETA_DEG, l2_normalize, log_chroma
@@ -79,7 +79,10 @@ __all__ = [
     "BALANCE_GRAY",
     "balance_image",
     "default_road_model",
+    "detect_path_geometric",
     "detect_path_learned",
+    "path_from_probability",
+    "road_probability",
     "detect_path_random_walker",
     "detect_path_trapezoid",
     "fit_road_model",
@@ -236,6 +239,10 @@ class PathDetection:
         False when a :class:`PathNotFoundWarning` was emitted for this frame.
     method : str
         Which detector produced this (one of :data:`METHODS`).
+    refined : bool or None
+        For detectors with a geometric refinement (``geometric``): True when the road
+        geometry was found and applied, False when the unrefined mask was returned
+        instead; None for the other detectors.
     """
 
     mask: np.ndarray
@@ -245,6 +252,7 @@ class PathDetection:
     seed_box: tuple[int, int, int, int]
     found: bool
     method: str
+    refined: bool | None = None
 
     @property
     def fraction(self) -> float:
@@ -1398,20 +1406,97 @@ def detect_path_learned(
     arr, box, roi, sel, dark = _seeded(rgb, seed_region, dark_level, min_lit_fraction, "learned", False)
     if dark is not None:
         return dark
-    r0, r1, c0, c1 = box
-    m = default_road_model() if model is None else model
+    full = _road_probability(arr, default_road_model() if model is None else model, sm, seed_region)
+    return path_from_probability(full, threshold=t, min_blob=mb, close_holes=close_holes,
+                                 seed_region=seed_region, method="learned")
+
+
+def _road_probability(arr: np.ndarray, m: RoadModel, sm: float, seed_region: SeedRegion) -> np.ndarray:
     feats = road_features(arr, cell=m.cell, seed_region=seed_region, balance=m.balanced)
     gh, gw = feats.shape[:2]
     prob = m.predict(feats.reshape(gh * gw, -1)).reshape(gh, gw)
     if sm > 0:
         prob = cv2.GaussianBlur(prob, (0, 0), sm, borderType=cv2.BORDER_REPLICATE)
     h, w = arr.shape[:2]
-    full = cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)
-    combined = full > np.float32(t)
+    return cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def road_probability(rgb: np.ndarray, *, model: RoadModel | None = None, smooth: float = 3.0,
+                     seed_region: SeedRegion = SeedRegion()) -> np.ndarray:
+    """The per-pixel road probability that :func:`detect_path_learned` thresholds.
+
+    The cell probabilities of ``model`` (default :func:`default_road_model`), smoothed by a
+    Gaussian of ``smooth`` cells and upsampled bilinearly to the frame: exactly the map
+    :func:`detect_path_learned` compares with its ``threshold`` (the same arguments give
+    the same mask through :func:`path_from_probability`).
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) ndarray
+        At the working size (240 x 320); uint8, uint16 or float in [0, 1].
+    model : RoadModel, optional
+    smooth : float
+        Standard deviation of the Gaussian over the cell probabilities, in cells (0 = none).
+
+    Returns
+    -------
+    (H, W) float32 ndarray in [0, 1]
+    """
+    sm = check_positive(smooth, "smooth", allow_zero=True)
+    if model is not None and not isinstance(model, RoadModel):
+        raise ValueError(f"model must be a RoadModel, got {type(model).__name__}")
+    arr, _, _ = _prepare(rgb, seed_region)
+    return _road_probability(arr, default_road_model() if model is None else model, sm, seed_region)
+
+
+def path_from_probability(prob: np.ndarray, *, threshold: float = 0.5, min_blob: float = 0.01,
+                          close_holes: bool = False, seed_region: SeedRegion = SeedRegion(),
+                          method: str = "learned") -> PathDetection:
+    """The blob step of :func:`detect_path_learned` on any road probability map.
+
+    Pixels above ``threshold`` are road; every 8-connected blob of at least ``min_blob``
+    of the frame whose lowest row lies in the lower half of the frame is kept (when none
+    does, the largest blob, with a :class:`PathNotFoundWarning` and ``found`` False).
+
+    Parameters
+    ----------
+    prob : (H, W) float ndarray
+        Road probability per pixel, in [0, 1].
+    threshold : float
+        In (0, 1).
+    min_blob : float
+        Least blob area kept, as a fraction of the frame, in [0, 1).
+    close_holes : bool
+        Fill the holes of the kept blobs.
+    seed_region : SeedRegion
+        Only its box is recorded in the result.
+    method : str
+        Recorded in the result.
+
+    Returns
+    -------
+    PathDetection
+        ``combined`` is the thresholded probability before the blob step.
+    """
+    prob = np.asarray(prob)
+    if prob.ndim != 2 or prob.size == 0 or not np.issubdtype(prob.dtype, np.floating):
+        raise ValueError(f"prob must be a non-empty (H, W) float array, got shape {prob.shape} "
+                         f"and dtype {prob.dtype}")
+    t = check_positive(threshold, "threshold")
+    if t >= 1.0:
+        raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
+    mb = check_positive(min_blob, "min_blob", allow_zero=True)
+    if mb >= 1.0:
+        raise ValueError(f"min_blob must be in [0, 1), got {min_blob!r}")
+    if not isinstance(seed_region, SeedRegion):
+        raise ValueError(f"seed_region must be a SeedRegion, got {type(seed_region).__name__}")
+    box = seed_region.box(prob.shape)
+    h, w = prob.shape
+    combined = np.ascontiguousarray(prob > prob.dtype.type(t))
     if not combined.any():
-        warnings.warn("learned path detection found no road pixel; the mask is empty",
-                      PathNotFoundWarning, stacklevel=2)
-        return PathDetection(combined, combined, None, None, box, False, "learned")
+        warnings.warn(f"{method} path detection found no road pixel; the mask is empty",
+                      PathNotFoundWarning, stacklevel=3)
+        return PathDetection(combined, combined, None, None, box, False, method)
     n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
         combined.view(np.uint8), 8, cv2.CV_32S, cv2.CCL_BBDT)
     areas = stats[1:, cv2.CC_STAT_AREA]
@@ -1419,15 +1504,83 @@ def detect_path_learned(
     keep = np.flatnonzero((areas >= mb * h * w) & (bottoms > h // 2)) + 1
     found = keep.size > 0
     if not found:
-        warnings.warn("learned path detection: no road blob reaches the lower half of the frame; "
-                      "kept the largest blob instead", PathNotFoundWarning, stacklevel=2)
+        warnings.warn(f"{method} path detection: no road blob reaches the lower half of the frame; "
+                      "kept the largest blob instead", PathNotFoundWarning, stacklevel=3)
         keep = np.array([int(np.argmax(areas)) + 1])
     lut = np.zeros(n, np.uint8)
     lut[keep] = 1
     mask = lut[labels].view(bool)
     if close_holes:
         mask = fill_holes(mask)
-    return PathDetection(mask, combined, None, None, box, found, "learned")
+    return PathDetection(mask, combined, None, None, box, found, method)
+
+
+def detect_path_geometric(
+    rgb: np.ndarray,
+    *,
+    model: RoadModel | None = None,
+    prob: np.ndarray | None = None,
+    min_support: float = 0.5,
+    edge_weight: float = 0.02,
+    level: float = 0.5,
+    weight: float = 0.3,
+    threshold: float = 0.5,
+    smooth: float = 3.0,
+    seed_region: SeedRegion = SeedRegion(),
+    min_blob: float = 0.01,
+    dark_level: int = 8,
+    min_lit_fraction: float = 0.25,
+) -> PathDetection:
+    """The learned road probability refined by the frame's road geometry (``geometric``).
+
+    :func:`road_probability` (or the given ``prob`` of any detector) is mixed with the
+    wedge between the two road borders below the vanishing point, ``(1 - weight) * prob
+    + weight * wedge`` (:func:`visnav.road_geometry.refine_probability`), then thresholded with the blob
+    step of :func:`detect_path_learned` (:func:`path_from_probability`). Without a
+    confident vanishing point the unrefined map is thresholded, so the mask is
+    :func:`detect_path_learned`'s, and ``refined`` is False.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) ndarray
+        At the working size (240 x 320); uint8, uint16 or float in [0, 1].
+    model : RoadModel, optional
+        The road model of :func:`road_probability` (default :func:`default_road_model`).
+    prob : (H, W) float ndarray, optional
+        A road probability map in [0, 1] to refine instead of the model's.
+    min_support, edge_weight, level
+        Of :func:`visnav.road_geometry.find_road_geometry`.
+    weight : float
+        Weight of the road wedge, in [0, 1] (:func:`visnav.road_geometry.refine_probability`).
+    threshold, smooth, min_blob, dark_level, min_lit_fraction
+        As in :func:`detect_path_learned`.
+
+    Returns
+    -------
+    PathDetection
+        ``refined`` says whether the geometry was applied.
+    """
+    from dataclasses import replace
+
+    t = check_positive(threshold, "threshold")
+    if t >= 1.0:
+        raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
+    sm = check_positive(smooth, "smooth", allow_zero=True)
+    _check_common(1.0, 0.0, dark_level, min_lit_fraction)
+    if model is not None and not isinstance(model, RoadModel):
+        raise ValueError(f"model must be a RoadModel, got {type(model).__name__}")
+    arr, box, roi, sel, dark = _seeded(rgb, seed_region, dark_level, min_lit_fraction, "geometric", False)
+    if dark is not None:
+        return replace(dark, refined=False)
+    if prob is None:
+        prob = _road_probability(arr, default_road_model() if model is None else model, sm, seed_region)
+    elif np.shape(prob) != arr.shape[:2]:
+        raise ValueError(f"prob must have the frame's shape {arr.shape[:2]}, got {np.shape(prob)}")
+    refined, geo = road_geometry.refine_probability(prob, arr, min_support=min_support,
+                                                    edge_weight=edge_weight, level=level, weight=weight)
+    det = path_from_probability(refined, threshold=t, min_blob=min_blob, seed_region=seed_region,
+                                method="geometric")
+    return replace(det, refined=geo is not None)
 
 
 # ----------------------------------------------------------------------------------------

@@ -2,8 +2,9 @@
 
 The thesis detector (target <= 2 ms per frame) is timed beside the same procedure written
 plainly with float32 numpy lookup tables and OpenCV (:func:`plain_detect_path`, tested to
-give the same mask). The other detectors are timed beside the thesis detector, and the
-cost map beside a float32 ``cv2.GaussianBlur`` (the same call our cost map makes, so the
+give the same mask). The other detectors are timed beside the thesis detector; the road
+geometry refinement (target <= 8 ms per frame added to ``best``) beside the road probability
+it refines, and ``geometric`` beside ``best``; the cost map beside a float32 ``cv2.GaussianBlur`` (the same call our cost map makes, so the
 ratio shows only the wrapper's overhead).
 """
 
@@ -14,7 +15,7 @@ import math
 import cv2
 import numpy as np
 
-from visnav import segment
+from visnav import road_geometry, segment
 from visnav.bench import Case
 from visnav.baselines import numpy_l2, numpy_log_chroma
 from visnav.color import THESIS_THETA_DEG
@@ -89,6 +90,7 @@ def cases(quick: bool = False) -> list[Case]:
     rgb = _frame(quick)
     mask = segment.detect_path(rgb).mask
     thesis = lambda: segment.detect_path(rgb)  # noqa: E731
+    prob = segment.road_probability(rgb)
     g = "segment"
     return [
         Case(g, "detect_path (thesis, 240x320)", thesis, lambda: plain_detect_path(rgb),
@@ -99,6 +101,11 @@ def cases(quick: bool = False) -> list[Case]:
              "thesis detector"),
         Case(g, "detect(best) = detect_path_learned (recommended)", lambda: segment.detect(rgb, "best"), thesis,
              "thesis detector", target_ms=None if quick else 20.0),
+        Case(g, "road_geometry.refine_probability (what geometric adds to best)",
+             lambda: road_geometry.refine_probability(prob, rgb), lambda: segment.road_probability(rgb),
+             "segment.road_probability (the map it refines)", target_ms=None if quick else 8.0),
+        Case(g, "detect(geometric) = best refined by the road geometry", lambda: segment.detect(rgb, "geometric"),
+             lambda: segment.detect(rgb, "best"), "detect(best)"),
         Case(g, "detect_path_kmeans (k=3, l2+xy)", lambda: segment.detect_path_kmeans(rgb), thesis,
              "thesis detector"),
         Case(g, "cost_map (sigma 6)", lambda: segment.cost_map(mask), lambda: opencv_cost_map(mask),

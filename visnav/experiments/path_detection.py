@@ -100,6 +100,10 @@ __all__ = [
     "truth_valid",
     "tune",
     "tune_sets",
+    "geometry_paragraph",
+    "figure_geometry",
+    "MARGIN_PAIRS",
+    "geometric_tune_sets",
     "kmeans_mask",
 ]
 
@@ -124,6 +128,7 @@ METHODS: dict[str, Callable[[np.ndarray], segment.PathDetection]] = {
     "color": lambda rgb: segment.detect_path_color(rgb),
     "likelihood": lambda rgb: segment.detect_path_likelihood(rgb),
     "best": lambda rgb: segment.detect(rgb, "best"),
+    "geometric": lambda rgb: segment.detect(rgb, "geometric"),
     "trapezoid": lambda rgb: segment.detect_path_trapezoid(rgb),
     "random_walker": lambda rgb: segment.detect_path_random_walker(rgb),
 }
@@ -388,10 +393,16 @@ def summary_table(scores: pd.DataFrame) -> pd.DataFrame:
     return wide
 
 
+#: The differences of :func:`margin_table`: what colour invariance buys, what ``best`` adds
+#: to the thesis detector and to the trapezoid, and what the road geometry adds to ``best``.
+MARGIN_PAIRS = (("invariant", "color"), ("best", "invariant"), ("best", "trapezoid"), ("geometric", "best"))
+
+
 def margin_table(scores: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     """Per data set: mean IoU of each method, invariant - color (what colour invariance
     buys), best - invariant and best - trapezoid, with the number of frames on which
-    each difference is positive, and a 95 % bootstrap interval over frames (seeded by
+    each difference is positive (also geometric - best: what the road geometry adds),
+    and a 95 % bootstrap interval over frames (seeded by
     ``seed``) of best - trapezoid (``best_minus_trapezoid_lo95`` / ``_hi95``)."""
     piv = scores.pivot_table(index=["set", "frame"], columns="method", values="iou")
     split = scores.groupby("set")["split"].first()
@@ -400,7 +411,7 @@ def margin_table(scores: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
         rec = {"set": s_, "split": "train" if split[s_] == "train" else "held out", "frames": len(grp)}
         for m in grp.columns:
             rec[f"iou_{m}"] = grp[m].mean()
-        for a, b in (("invariant", "color"), ("best", "invariant"), ("best", "trapezoid")):
+        for a, b in MARGIN_PAIRS:
             if a in grp and b in grp:
                 d = grp[a] - grp[b]
                 rec[f"{a}_minus_{b}"] = d.mean()
@@ -426,6 +437,7 @@ def timing_table(rgb: np.ndarray, repeats: int = 15, include_kmeans: bool = True
     fns = {"invariant": lambda: segment.detect_path(rgb), "color": lambda: segment.detect_path_color(rgb),
            "likelihood": lambda: segment.detect_path_likelihood(rgb),
            "best": lambda: segment.detect(rgb, "best"),
+           "geometric": lambda: segment.detect(rgb, "geometric"),
            "trapezoid": lambda: segment.detect_path_trapezoid(rgb),
            "random_walker": lambda: segment.detect_path_random_walker(rgb),
            "cost_map": lambda: segment.cost_map(mask)}
@@ -495,6 +507,40 @@ def figure8(rows: list[tuple[dict, Item]], masks: dict):
     return image_grid(grid, titles=titles, cell=2.0)
 
 
+def figure_geometry(items: list[Item], per_set: int = 1):
+    """The road geometry on the first ``per_set`` frames of each set: ``best`` | ``geometric``
+    with the vanishing point and the two borders drawn (magenta) | truth. A frame without a
+    confident vanishing point says so in its title."""
+    import matplotlib.pyplot as plt
+
+    from visnav import road_geometry
+    from visnav.plots import overlay_mask, show_image
+
+    chosen, seen = [], {}
+    for it in items:
+        if it.truth is not None and seen.get(it.set, 0) < per_set:
+            chosen.append(it)
+            seen[it.set] = seen.get(it.set, 0) + 1
+    fig, axes = plt.subplots(len(chosen), 3, figsize=(9, 2.4 * len(chosen)), squeeze=False)
+    for ax, it in zip(axes, chosen):
+        prob = segment.road_probability(it.rgb)
+        geo = road_geometry.find_road_geometry(prob, it.rgb)
+        show_image(ax[0], overlay_mask(it.rgb, _quiet(METHODS["best"], it.rgb).mask), f"{it.set}: best")
+        show_image(ax[1], overlay_mask(it.rgb, _quiet(METHODS["geometric"], it.rgb).mask),
+                   "geometric" + ("" if geo else " (no vanishing point: unrefined)"))
+        if geo is not None:
+            (x, y), far = geo.vp, float(np.hypot(*it.rgb.shape[:2]))
+            for a in (geo.left, geo.right):
+                r = np.radians(a)
+                ax[1].plot([x, x + far * np.sin(r)], [y, y + far * np.cos(r)], color="magenta", lw=1.5)
+            ax[1].plot([x], [y], "o", color="magenta", ms=4)
+            ax[1].set_xlim(-0.5, it.rgb.shape[1] - 0.5)
+            ax[1].set_ylim(it.rgb.shape[0] - 0.5, -0.5)
+        show_image(ax[2], overlay_mask(it.rgb, it.truth, valid=it.valid), "truth")
+    fig.tight_layout()
+    return fig
+
+
 # ----------------------------------------------------------------------------- key figures
 
 
@@ -520,7 +566,7 @@ def margin_figures(margins: pd.DataFrame, synth_seed: int) -> dict[str, dict]:
                 m = col[4:]
                 figs[f"iou_{m}_{s_}"] = figure(float(row[col]), "IoU", None,
                                                f"mean IoU of {m} on {what} ({int(row['frames'])} frames, {split})")
-        for a, b in (("invariant", "color"), ("best", "invariant"), ("best", "trapezoid")):
+        for a, b in MARGIN_PAIRS:
             if f"{a}_minus_{b}" in row:
                 figs[f"iou_margin_{a}_minus_{b}_{s_}"] = figure(
                     float(row[f"{a}_minus_{b}"]), "IoU", None,
@@ -555,7 +601,9 @@ def holdout_figures(holdout: pd.DataFrame) -> dict[str, dict]:
         figs[f"iou_best_sequence_holdout_{s_}"] = figure(
             float(row["iou_best"]), "IoU", TARGET_IOU,
             f"mean IoU on CamVid {s_} of the learned model trained without that sequence")
-        for col, what in (("iou_trapezoid", "the trapezoid on the same frames"),
+        for col, what in (("iou_geometric", "the same model's probabilities refined by the road geometry"),
+                          ("iou_wide_geometric", "the geometric refinement on the KITTI-like view"),
+                          ("iou_trapezoid", "the trapezoid on the same frames"),
                           ("iou_wide_best", "the same model on the same frames seen as a KITTI-like "
                                             f"{WIDE_VIEW_ASPECT}:1 camera"),
                           ("iou_wide_trapezoid", f"the trapezoid on the {WIDE_VIEW_ASPECT}:1 view")):
@@ -571,6 +619,11 @@ def holdout_figures(holdout: pd.DataFrame) -> dict[str, dict]:
         figs["iou_best_sequence_holdout_mean"] = figure(
             float(holdout["iou_best"].mean()), "IoU", None,
             f"mean over the {len(holdout)} CamVid sequences of the model trained without each")
+    for m in ("geometric", "wide_best", "wide_geometric"):
+        if len(holdout) and f"iou_{m}" in holdout:
+            figs[f"iou_{m}_sequence_holdout_mean"] = figure(
+                float(holdout[f"iou_{m}"].mean()), "IoU", None,
+                f"cross-sequence check, mean over the {len(holdout)} CamVid sequences: {m}")
     if "iou_wide_best" in holdout:
         figs["wide_view_aspect"] = figure(WIDE_VIEW_ASPECT, ":1", None,
                                           "width over height of the KITTI-like view of the cross-sequence check")
@@ -792,14 +845,55 @@ def _holdout_sentences(figs: dict[str, dict]) -> tuple[str, dict[str, str]]:
             + "; ".join(parts) + ". Their mean, {" + pre + "mean}, is **{seq_mean_side}** the {target_iou} target."), words
 
 
+def geometry_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> Prose:
+    """Markdown: what the road geometry (``geometric``) adds to ``best``, first on the
+    training protocol (the cross-sequence check, both views: what it was tuned on), then on
+    the held-out sets as they fall; each verdict chosen by a comparison here. Every number is
+    a figure of ``figs`` (:func:`holdout_figures`, :func:`margin_figures`)."""
+    def v(key: str):
+        return figs[key]["value"]
+
+    def side(d: float) -> str:
+        return "adds" if d > 0 else ("costs" if d < 0 else "changes nothing")
+
+    words: dict[str, str] = {}
+    parts = []
+    for view, label in (("", "the frames themselves"), ("wide_", "the KITTI-like view")):
+        g, b = f"iou_{view}geometric_sequence_holdout_mean", f"iou_{view}best_sequence_holdout_mean"
+        if g not in figs or (b not in figs and view):
+            continue
+        b = b if b in figs else "iou_best_sequence_holdout_mean"
+        words[f"{view}verdict"] = side(v(g) - v(b))
+        parts.append(f"on {label} `geometric` scores {{{g}}} against `best`'s {{{b}}} (the geometry "
+                     f"**{{{view}verdict}}**)")
+    text = ""
+    if parts:
+        text = ("On the training protocol (the cross-sequence check: each CamVid sequence scored with the model "
+                "trained without it; the geometry's settings were chosen on these frames and the synthetic "
+                "training scenes), " + "; ".join(parts) + ".")
+    held = []
+    for s_, row in margins.iterrows():
+        if row["split"] != "held out" or f"iou_margin_geometric_minus_best_{s_}" not in figs:
+            continue
+        d = v(f"iou_margin_geometric_minus_best_{s_}")
+        words[f"held_{s_}"] = "better" if d > 0 else ("worse" if d < 0 else "the same")
+        held.append(f"{s_} {{iou_geometric_{s_}}} against {{iou_best_{s_}}} ({{held_{s_}}})")
+    if held:
+        text += (" On the held-out sets (never used to choose anything), `geometric` against `best`: "
+                 + "; ".join(held) + ".")
+    return paragraph(text, figs, **words)
+
+
 #: The KITTI-like view of the cross-sequence check: KITTI's 3.3:1 frames stretched to 4:3.
 WIDE_VIEW_ASPECT = 3.3
 
 
 def sequence_holdout(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False) -> pd.DataFrame:
     """Cross-sequence check of the learned model: for each CamVid training sequence,
-    train on the rest of the training split and score on that sequence (mean IoU),
-    beside the trapezoid and the thesis detector on the same frames; the ``wide_``
+    train on the rest of the training split and score on that sequence (mean IoU), the
+    same model's probabilities refined by the road geometry (``geometric``,
+    :func:`visnav.segment.detect_path_geometric`) beside it, and the trapezoid and the
+    thesis detector on the same frames; the ``wide_``
     columns score the same frames seen as a KITTI-like camera (:func:`camera_view` at
     aspect :data:`WIDE_VIEW_ASPECT`, full width, the road's far end 45 % down)."""
     cam = real_items(fast=fast, split="train")
@@ -810,6 +904,7 @@ def sequence_holdout(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False) -> p
         rest = [it for it in cam if it.set != f"camvid_{seq}"] + syn
         model = _fit(rest, fast=fast)
         fns = {"best": lambda x: segment.detect_path_learned(x, model=model),
+               "geometric": lambda x: segment.detect_path_geometric(x, model=model),
                "trapezoid": METHODS["trapezoid"], "invariant": METHODS["invariant"]}
         views = {"": held, "wide_": [camera_view(it, WIDE_VIEW_ASPECT) for it in held]}
         sc = {f"{v}{m}": [mask_scores(_quiet(fn, it.rgb).mask, it.truth, it.valid)["iou"] for it in items]
@@ -1069,6 +1164,10 @@ TUNE_GRIDS: dict[str, dict[str, list]] = {
     "likelihood": {"k": [1.5, 2.0, 2.5, 3.0], "illuminant_span": [0.1, 0.2, 0.3]},
     "kmeans": {"k": [2, 3, 4, 5, 6], "features": [["rgb"], ["l2"], ["chroma"], ["rgb", "xy"],
                                                    ["l2", "xy"], ["chroma", "xy"]]},
+    # Scored on cross-sequence probabilities (:func:`geometric_tune_sets`), not the shipped
+    # model's on its own training frames.
+    "geometric": {"min_support": [0.25, 0.5, 1.0], "edge_weight": [0.0, 0.02, 0.05],
+                  "level": [0.5, 0.6], "weight": [0.2, 0.3, 0.4]},
 }
 
 #: Training frames used for the k-means grid (k-means is slow): every n-th CamVid training frame.
@@ -1088,13 +1187,33 @@ def _mean_iou(fn: Callable[[np.ndarray], segment.PathDetection], items: list[Ite
 
 def tune_sets(items: list[Item], name: str) -> dict[str, list[Item]]:
     """The training items grid ``name`` of :data:`TUNE_GRIDS` scores, by set (k-means, which
-    is slow, sees every :data:`KMEANS_TUNE_STRIDE`-th CamVid frame)."""
+    is slow, sees every :data:`KMEANS_TUNE_STRIDE`-th CamVid frame; the geometric grid sees
+    each CamVid sequence also as the KITTI-like view, set ``<set>_wide``)."""
     by_set: dict[str, list[Item]] = {}
     for it in items:
         by_set.setdefault(it.set, []).append(it)
     if name == "kmeans":
         return {s: v[::KMEANS_TUNE_STRIDE] for s, v in by_set.items() if s.startswith("camvid")}
+    if name == "geometric":
+        for s_ in [s_ for s_ in by_set if s_.startswith("camvid")]:
+            by_set[f"{s_}_wide"] = [camera_view(it, WIDE_VIEW_ASPECT) for it in by_set[s_]]
     return by_set
+
+
+def geometric_tune_sets(items: list[Item], fast: bool = False) -> dict[str, list[tuple[Item, np.ndarray]]]:
+    """The sets of the geometric grid, each frame with the road probability
+    (:func:`visnav.segment.road_probability`) of a model that never saw it: a CamVid
+    sequence (and its KITTI-like view) by the model trained on the rest of ``items``
+    (as in :func:`sequence_holdout`), the synthetic scenes by the model trained on the
+    CamVid frames alone."""
+    sets = tune_sets(items, "geometric")
+    out: dict[str, list[tuple[Item, np.ndarray]]] = {}
+    for s_ in sorted({it.set for it in items}):
+        model = _fit([it for it in items if it.set != s_], fast=fast)
+        for name in (s_, f"{s_}_wide"):
+            if name in sets:
+                out[name] = [(it, segment.road_probability(it.rgb, model=model)) for it in sets[name]]
+    return out
 
 
 def tune(items: list[Item] | None = None, which: tuple[str, ...] = tuple(TUNE_GRIDS)) -> pd.DataFrame:
@@ -1125,11 +1244,19 @@ def tune(items: list[Item] | None = None, which: tuple[str, ...] = tuple(TUNE_GR
     for name in which:
         if name not in TUNE_GRIDS:
             raise ValueError(f"which must be drawn from {', '.join(TUNE_GRIDS)}, got {name!r}")
-        sets = tune_sets(items, name)
+        if name == "geometric":
+            held = geometric_tune_sets(items)
+        else:
+            sets = tune_sets(items, name)
         best, best_iou = None, -1.0
         for p in _grid_points(TUNE_GRIDS[name]):
-            fn = makers[name](p)
-            score = float(np.mean([_mean_iou(fn, v) for v in sets.values()]))
+            if name == "geometric":
+                score = float(np.mean([np.mean([mask_scores(
+                    _quiet(lambda x: segment.detect_path_geometric(x, prob=prob, **p), it.rgb).mask,
+                    it.truth, it.valid)["iou"] for it, prob in v]) for v in held.values()]))
+            else:
+                fn = makers[name](p)
+                score = float(np.mean([_mean_iou(fn, v) for v in sets.values()]))
             if score > best_iou + 1e-12:
                 best, best_iou = p, score
         recs.append({"detector": name, "chosen": best, "iou": best_iou,

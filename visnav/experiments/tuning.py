@@ -38,6 +38,7 @@ TARGETS: dict[str, str] = {
     "trapezoid": "detect_path_trapezoid",
     "likelihood": "detect_path_likelihood",
     "kmeans": "detect_path_kmeans",
+    "geometric": "detect_path_geometric",
 }
 
 #: Tuned parameters whose default is the thesis's own value (``(grid, parameter)`` ->
