@@ -44,7 +44,8 @@ def test_short_run_is_consistent(short_run):
     cfg, run = short_run
     assert run.steps == len(run.true_poses) - 1 == len(run.est_poses) - 1
     assert run.reason in ("reached", "left_path", "believed_arrived", "no_plan", "max_steps")
-    assert run.success == (run.reason == "reached")
+    assert run.success == (run.reason == "reached") == (run.cause == "none") and run.cause in cl.CAUSES
+    assert run.pose_error_m == np.hypot(*(run.true_poses[-1, :2] - run.est_poses[-1, :2]))
     if run.success:
         assert run.final_error_m <= cfg.goal_tol_m
     # The shortest on-path distance is at least the straight-line distance to the goal radius.
@@ -85,7 +86,7 @@ def test_summary_and_figures():
          "final_error_m": 0.3, "ms_per_step": 20.0, "render_ms": 10.0},
         {"world": 0, "pipeline": "color", "success": False, "reason": "left_path", "distance_ratio": 0.4,
          "final_error_m": 5.0, "ms_per_step": 22.0, "render_ms": 10.0},
-    ])
+    ]).assign(cause=["none", "verge taken as path"])
     s = cl.summary(table).set_index("pipeline")
     assert s.loc["invariant", "success_rate"] == 1.0 and s.loc["color", "success_rate"] == 0.0
     assert s.loc["color", "failures"] == "left_path: 1"
@@ -103,13 +104,41 @@ def test_result_paragraph_verdict_against_the_aim(wins, verdict):
     import pandas as pd
 
     rows = [{"world": 100 + i, "pipeline": p, "success": i < (wins if p == "best" else 5), "reason": "reached",
-             "distance_ratio": 1.0, "final_error_m": 0.5, "ms_per_step": 20.0, "render_ms": 10.0}
+             "distance_ratio": 1.0, "final_error_m": 0.5, "ms_per_step": 20.0, "render_ms": 10.0,
+             "cause": "none" if i < (wins if p == "best" else 5) else "obstacle taken as path"}
             for i in range(20) for p in ("best", "invariant")]
     figs = cl.key_figures(pd.DataFrame(rows))
     text = str(cl.result_paragraph(figs))
     assert f"**best** (success rate {figs['success_rate_best']['value']:.2f}) {verdict}" in text
     assert "held-out worlds 100–119" in text and "chosen on worlds 0–19" in text
     assert "difference is significant" in text and f"{wins} of 20 for **best**" in text
+    assert figs["failures_best"]["value"] == figs["failures_obstacle_as_path_best"]["value"] == 20 - wins
+    assert f"Of its {20 - wins} failed runs most were the detector's" in text
+
+
+def test_failure_causes_from_the_truth():
+    """A failure is blamed on the detector only where the robot's own map called the spot path."""
+    from visnav import synth
+
+    world = synth.make_world(seed=7, layout="fork", size_m=40.0)
+    rock = np.argwhere(world.obstacle)[0]
+    verge = np.argwhere(~world.path & ~world.obstacle)[0]
+    at = {name: world.grid.to_ground(rc.astype(float)) for name, rc in (("rock", rock), ("verge", verge))}
+    assert cl.failure_cause("left_path", world, at["rock"], 1.0, True) == "obstacle taken as path"
+    assert cl.failure_cause("left_path", world, at["verge"], 0.9, True) == "verge taken as path"
+    assert cl.failure_cause("left_path", world, at["rock"], 0.2, True) == "drove off mapped non-path"
+    assert cl.failure_cause("left_path", world, at["verge"], 1.0, False) == "drove off mapped non-path"
+    assert cl.failure_cause("reached", world, at["rock"], 1.0, True) == "none"
+    assert cl.failure_cause("believed_arrived", world, at["rock"], 1.0, True) == "believed arrived"
+    assert cl.failure_cause("max_steps", world, at["rock"], 1.0, True) == "no plan or out of steps"
+    assert set(cl.CAUSES) >= {"none", "obstacle taken as path", "verge taken as path"}
+    import pandas as pd
+
+    table = pd.DataFrame({"pipeline": ["best", "best", "invariant"], "success": [False, True, False],
+                          "cause": ["obstacle taken as path", "none", "verge taken as path"]})
+    counts = cl.failure_causes(table)
+    assert counts.loc["best", "obstacle taken as path"] == 1 and counts.loc["best", "verge taken as path"] == 0
+    assert counts.loc["invariant"].sum() == 1 and "none" not in counts.columns
 
 
 @pytest.mark.parametrize("clearance_m", [0.0, 0.3])

@@ -56,6 +56,9 @@ __all__ = [
     "point_along",
     "shortest_on_path_m",
     "PlanningGrid",
+    "CAUSES",
+    "failure_cause",
+    "failure_causes",
     "run_loop",
     "worlds",
     "run_many",
@@ -197,6 +200,11 @@ class LoopRun:
     view_map : ViewMap
     camera_fraction : float
         Share of steps whose motion came from the camera (the rest: dead-reckoning).
+    cause : str
+        Why a run failed, judged after the run from the world's truth (one of
+        :data:`CAUSES`; ``"none"`` for a success); see :func:`failure_cause`.
+    pose_error_m : float
+        Distance between the true and the estimated position at the end.
     """
 
     world_seed: int
@@ -216,6 +224,8 @@ class LoopRun:
     strip: list = field(default_factory=list, repr=False)
     view_map: ViewMap | None = field(default=None, repr=False)
     camera_fraction: float = 0.0
+    cause: str = "none"
+    pose_error_m: float = 0.0
 
     @property
     def distance_ratio(self) -> float:
@@ -604,21 +614,62 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
     if len(trace.est_poses) < len(trace.true_poses):
         # The last move was never seen by the camera: its estimate is the command.
         trace.est_poses.append(se2.compose(est_pose, _arc(*command)))
-    return _finish(trace, world_seed, layout, pipeline, reason, true_pose, goal_xy, shortest, nav, cfg)
+    return _finish(trace, world_seed, layout, pipeline, reason, true_pose, goal_xy, shortest, nav, cfg, world,
+                   start_world, off_path)
+
+
+#: Why a run failed (:func:`failure_cause`), judged after the run from the world's truth.
+CAUSES = {
+    "none": "the run succeeded",
+    "obstacle taken as path": "it left the path on a rock or puddle that its map called path",
+    "verge taken as path": "it left the path onto verge that its map called path",
+    "drove off mapped non-path": "it left the path where its map said non-path (planning, control or pose error)",
+    "believed arrived": "its estimate reached the goal, its true position did not",
+    "no plan or out of steps": "no plan to the goal, or the steps ran out",
+}
+
+
+def failure_cause(reason: str, world: synth.World, world_xy: np.ndarray, map_belief: float,
+                  map_seen: bool) -> str:
+    """Why a run ended as it did (one of :data:`CAUSES`).
+
+    For a run that left the path, ``world_xy`` (world frame) is where its true position first
+    went off the path, and ``map_belief`` / ``map_seen`` are its own map's path belief at
+    the position it believed it had there. This uses the world's truth and is for reporting
+    only: the robot never sees it.
+    """
+    if reason == "reached":
+        return "none"
+    if reason == "believed_arrived":
+        return "believed arrived"
+    if reason != "left_path":
+        return "no plan or out of steps"
+    if not (map_seen and map_belief >= 0.5):
+        return "drove off mapped non-path"
+    rc = np.floor(world.grid.to_cell(np.asarray(world_xy, float).reshape(1, 2))[0] + 0.5).astype(int)
+    inside = 0 <= rc[0] < world.grid.shape[0] and 0 <= rc[1] < world.grid.shape[1]
+    return ("obstacle taken as path" if inside and world.obstacle[rc[0], rc[1]] else "verge taken as path")
 
 
 def _finish(trace: _Trace, world_seed: int, layout: str, pipeline: str, reason: str, true_pose: np.ndarray,
-            goal_xy: np.ndarray, shortest: float, nav: _Navigator, cfg: LoopConfig) -> LoopRun:
+            goal_xy: np.ndarray, shortest: float, nav: _Navigator, cfg: LoopConfig, world: synth.World,
+            start_world: np.ndarray, off_path: int) -> LoopRun:
     """The :class:`LoopRun` of a finished drive (a believed arrival within the goal radius
-    counts as reached)."""
+    counts as reached), with the cause of a failure."""
     final_err = float(np.hypot(*(true_pose[:2] - goal_xy)))
     if reason == "believed_arrived" and final_err <= cfg.goal_tol_m:
         reason = "reached"
+    true_poses, est_poses = np.asarray(trace.true_poses), np.asarray(trace.est_poses)
+    first_off = len(true_poses) - max(off_path, 1)  # the first of the steps off the path
+    belief, seen = nav.view_map.sample(est_poses[first_off, :2][None])
+    cause = failure_cause(reason, world, se2.compose(start_world, true_poses[first_off])[:2], float(belief[0]),
+                          bool(seen[0]))
     return LoopRun(world_seed, layout, pipeline, reason == "reached", reason, len(trace.true_poses) - 1,
                    trace.driven_m, shortest, final_err, np.asarray(trace.pipeline_ms),
-                   float(np.median(trace.render_ms)), np.asarray(trace.true_poses), np.asarray(trace.est_poses),
+                   float(np.median(trace.render_ms)), true_poses, est_poses,
                    goal_xy, trace.strip, nav.view_map,
-                   float(np.mean(trace.used_camera)) if trace.used_camera else 0.0)
+                   float(np.mean(trace.used_camera)) if trace.used_camera else 0.0, cause,
+                   float(np.hypot(*(true_poses[-1, :2] - est_poses[-1, :2]))))
 
 
 def worlds(n: int, seed: int = 0) -> list[dict]:
@@ -648,7 +699,8 @@ def run_many(n_worlds: int = 20, seed: int = 0, config: LoopConfig | None = None
                          "driven_m": run.driven_m, "shortest_m": run.shortest_m,
                          "distance_ratio": run.distance_ratio, "final_error_m": run.final_error_m,
                          "ms_per_step": float(np.median(run.pipeline_ms)) if len(run.pipeline_ms) else np.nan,
-                         "render_ms": run.render_ms, "camera_fraction": run.camera_fraction})
+                         "render_ms": run.render_ms, "camera_fraction": run.camera_fraction,
+                         "cause": run.cause, "pose_error_m": run.pose_error_m})
         if progress:
             progress(k + 1, len(settings))
     return pd.DataFrame(rows), runs
@@ -812,6 +864,16 @@ def summary(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+def failure_causes(table: pd.DataFrame) -> pd.DataFrame:
+    """Failed runs per pipeline (rows) and cause (columns, those of :data:`CAUSES` that occur)."""
+    failed = table[~table["success"].astype(bool)]
+    pipes = list(dict.fromkeys(table["pipeline"]))
+    causes = [c for c in CAUSES if c != "none" and c in set(failed["cause"])]
+    counts = failed.groupby(["pipeline", "cause"]).size()
+    return pd.DataFrame([[int(counts.get((p, c), 0)) for c in causes] for p in pipes], index=pd.Index(pipes, name="pipeline"),
+                        columns=causes)
+
+
 #: The success rate the loop aims for with the recommended detector on held-out worlds.
 AIM_SUCCESS_RATE = 0.95
 
@@ -858,7 +920,18 @@ def key_figures(table: pd.DataFrame) -> dict:
                                                     note="median over successful runs")
         figs[f"ms_per_step_{pipe}"] = figure(float(s.loc[pipe, "ms_per_step_median"]), "ms",
                                              note="detect + odometry + map + D* Lite replan; rendering excluded")
+    if TUNE_PIPELINE in s.index and "cause" in table:
+        causes = failure_causes(table).reindex(columns=list(CAUSES)[1:], fill_value=0).loc[TUNE_PIPELINE]
+        figs[f"failures_{TUNE_PIPELINE}"] = figure(int(causes.sum()), "runs", note="failed runs")
+        for key, name in _CAUSE_KEYS.items():
+            figs[f"failures_{key}_{TUNE_PIPELINE}"] = figure(int(causes[name]), "runs", note=f"failed runs: {CAUSES[name]}")
     return figs
+
+
+#: Short names of the causes of :data:`CAUSES` in the key figures.
+_CAUSE_KEYS = {"obstacle_as_path": "obstacle taken as path", "verge_as_path": "verge taken as path",
+               "off_mapped_non_path": "drove off mapped non-path", "believed_arrived": "believed arrived",
+               "no_plan_or_steps": "no plan or out of steps"}
 
 
 def result_paragraph(figs: dict) -> object:
@@ -894,6 +967,18 @@ def result_paragraph(figs: dict) -> object:
                          if rate >= aim else "")
         text += (f" **{TUNE_PIPELINE}** (success rate {{success_rate_{TUNE_PIPELINE}}}) {{aim}} of "
                  "{aim_success_rate}" + (", {sure}" if words["sure"] else "") + ".")
+    key = f"failures_{TUNE_PIPELINE}"
+    if figs.get(key, {}).get("value"):
+        detector = (figs[f"failures_obstacle_as_path_{TUNE_PIPELINE}"]["value"]
+                    + figs[f"failures_verge_as_path_{TUNE_PIPELINE}"]["value"])
+        words["cause_verdict"] = ("most were the detector's" if 2 * detector > figs[key]["value"]
+                                  else "most were not the detector's")
+        text += (f" Of its {{{key}}} failed runs {{cause_verdict}}: the robot left the path where its own map "
+                 f"called it path on a rock or puddle in {{failures_obstacle_as_path_{TUNE_PIPELINE}}} and on "
+                 f"verge in {{failures_verge_as_path_{TUNE_PIPELINE}}}; it drove off where its map said "
+                 f"non-path in {{failures_off_mapped_non_path_{TUNE_PIPELINE}}}, believed it had arrived in "
+                 f"{{failures_believed_arrived_{TUNE_PIPELINE}}}, and had no plan or ran out of steps in "
+                 f"{{failures_no_plan_or_steps_{TUNE_PIPELINE}}}.")
     return paragraph(text, figs, **words)
 
 
