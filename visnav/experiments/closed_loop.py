@@ -865,10 +865,10 @@ def summary(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def failure_causes(table: pd.DataFrame) -> pd.DataFrame:
-    """Failed runs per pipeline (rows) and cause (columns, those of :data:`CAUSES` that occur)."""
+    """Failed runs per pipeline (rows) and cause (columns: every cause of :data:`CAUSES` but ``"none"``)."""
     failed = table[~table["success"].astype(bool)]
     pipes = list(dict.fromkeys(table["pipeline"]))
-    causes = [c for c in CAUSES if c != "none" and c in set(failed["cause"])]
+    causes = [c for c in CAUSES if c != "none"]
     counts = failed.groupby(["pipeline", "cause"]).size()
     return pd.DataFrame([[int(counts.get((p, c), 0)) for c in causes] for p in pipes], index=pd.Index(pipes, name="pipeline"),
                         columns=causes)
@@ -921,7 +921,7 @@ def key_figures(table: pd.DataFrame) -> dict:
         figs[f"ms_per_step_{pipe}"] = figure(float(s.loc[pipe, "ms_per_step_median"]), "ms",
                                              note="detect + odometry + map + D* Lite replan; rendering excluded")
     if TUNE_PIPELINE in s.index and "cause" in table:
-        causes = failure_causes(table).reindex(columns=list(CAUSES)[1:], fill_value=0).loc[TUNE_PIPELINE]
+        causes = failure_causes(table).loc[TUNE_PIPELINE]
         figs[f"failures_{TUNE_PIPELINE}"] = figure(int(causes.sum()), "runs", note="failed runs")
         for key, name in _CAUSE_KEYS.items():
             figs[f"failures_{key}_{TUNE_PIPELINE}"] = figure(int(causes[name]), "runs", note=f"failed runs: {CAUSES[name]}")
