@@ -245,3 +245,23 @@ def test_tiny_tune_runs_and_refuses_held_out_worlds():
         cl.tune({"clearance_m": (0.0,)}, seed=110, n_worlds=2)
     with pytest.raises(ValueError, match="LoopConfig fields"):
         cl.tune({"no_such": (1,)}, seed=0, n_worlds=1)
+
+
+def test_fused_pipeline_maps_the_mean_of_its_detectors():
+    """The fused map observation is the mean of the best and thesis masks; odometry gets best's."""
+    from visnav import geometry, segment, synth
+
+    world = synth.make_world(seed=7, layout="fork", size_m=40.0)
+    pose = np.array([*cl.point_along(world.centreline, 2.5), 0.0])
+    ahead = cl.point_along(world.centreline, 2.6)
+    pose[2] = np.arctan2(ahead[1] - pose[1], ahead[0] - pose[0])
+    rgb = synth.render_frame(world, pose, geometry.default_camera(), synth.Lighting.at(10.0, "clear"),
+                             synth.Sensor.broadband(), rng=0, keep_linear=False).rgb
+    mask, obs = cl._perceive("fused", rgb)
+    best, thesis = segment.detect(rgb, "best").mask, segment.detect_path(rgb).mask
+    np.testing.assert_array_equal(mask, best)
+    np.testing.assert_array_equal(obs, (best.astype(np.float32) + thesis) / 2)
+    assert obs.dtype == np.float32 and (obs == 0.5).any()  # they disagree somewhere in this frame
+    only, plain = cl._perceive("best", rgb)
+    np.testing.assert_array_equal(plain, best.astype(np.float32))
+    np.testing.assert_array_equal(only, best)

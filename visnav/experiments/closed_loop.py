@@ -15,7 +15,14 @@ are compared on the same worlds and lighting:
     allowance, :func:`visnav.segment.detect_path_likelihood`);
 ``best``
     the project's recommended detector (``visnav detect --method best``: the learned road
-    model of :func:`visnav.segment.detect_path_learned`).
+    model of :func:`visnav.segment.detect_path_learned`);
+``fused``
+    two cues in one map: each frame's map observation is the mean of the ``best`` and the
+    ``invariant`` masks, so ground that only one of them calls path gets a belief of 0.5,
+    which costs the planner more than unseen ground (the odometry uses ``best``'s mask).
+    The two detectors fail differently (the learned model takes many puddles and rocks
+    for road, the thesis detector loses the road in some lights), and a place where they
+    disagree is one to go around.
 
 All use the same odometry (block matching on the ground inside the detected path,
 gated against the commanded motion), mapping and planner, so the difference between
@@ -79,7 +86,9 @@ __all__ = [
     "plot_run",
 ]
 
-PIPELINES = ("invariant", "color", "likelihood", "best")
+PIPELINES = ("invariant", "color", "likelihood", "best", "fused")
+#: The detectors whose masks a pipeline's map averages (the first one's mask is the odometry's).
+_FUSED = {"fused": ("best", "invariant")}
 _DETECTORS = {"invariant": segment.detect_path, "color": segment.detect_path_color,
               "best": lambda rgb, **kw: segment.detect(rgb, "best", **kw),
               "likelihood": segment.detect_path_likelihood}
@@ -451,10 +460,11 @@ class _Navigator:
         # The controller needs the plan only as far as its lookahead point (and a margin).
         self.horizon = int(math.ceil(3 * cfg.lookahead_m / cfg.plan_m_per_cell)) + 4
 
-    def replan(self, mask: np.ndarray, est_pose: np.ndarray) -> planning.PlanResult:
-        """Paint ``mask`` into the map at ``est_pose``, pass the changed costs to the
-        planner and plan from the robot's cell (as far as :attr:`horizon`)."""
-        self.view_map.add(mask.astype(np.float32), est_pose)
+    def replan(self, observation: np.ndarray, est_pose: np.ndarray) -> planning.PlanResult:
+        """Paint ``observation`` (path belief per pixel, in [0, 1]) into the map at ``est_pose``,
+        pass the changed costs to the planner and plan from the robot's cell (as far as
+        :attr:`horizon`)."""
+        self.view_map.add(observation.astype(np.float32), est_pose)
         here = self.costs.grid.cell(est_pose[:2])
         changed, costs = self.costs.refresh(self.view_map, here, self.goal_cell)
         if len(changed):
@@ -472,6 +482,17 @@ def _detect_mask(detect, rgb: np.ndarray) -> np.ndarray:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", segment.PathNotFoundWarning)
         return detect(rgb).mask
+
+
+def _perceive(pipeline: str, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A pipeline's path mask (for the odometry) and its map observation (float32 path
+    belief per pixel: the mask, or for a fused pipeline the mean of its detectors' masks)."""
+    names = _FUSED.get(pipeline, (pipeline,))
+    masks = [_detect_mask(_DETECTORS[n], rgb) for n in names]
+    obs = masks[0].astype(np.float32)
+    for m in masks[1:]:
+        obs += m
+    return masks[0], obs / np.float32(len(masks)) if len(masks) > 1 else obs
 
 
 def _odometry_increment(prev: tuple[np.ndarray, np.ndarray], rgb: np.ndarray, mask: np.ndarray,
@@ -548,7 +569,7 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
     ----------
     world_seed : int
         Seed of :func:`visnav.synth.make_world`.
-    pipeline : {"invariant", "color", "likelihood", "best"}
+    pipeline : {"invariant", "color", "likelihood", "best", "fused"}
     layout : str
         One of :data:`visnav.synth.LAYOUTS`.
     config : LoopConfig, optional
@@ -571,7 +592,6 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
     lighting = synth.Lighting.at(cfg.time_of_day, cfg.weather)
     sensor = synth.Sensor.broadband()
     goal_xy = se2.transform_points(se2.inverse(start_world), goal_world)
-    detect = _DETECTORS[pipeline]
     nav = _Navigator(camera, goal_xy, cfg)
     max_steps = int(math.ceil(cfg.max_steps_factor * cfg.goal_distance_m / cfg.step_m))
     strip_at = set(np.linspace(0, max_steps - 1, keep_strip).astype(int).tolist()) if keep_strip else set()
@@ -584,13 +604,13 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
         rgb = synth.render_frame(world, se2.compose(start_world, true_pose), camera, lighting, sensor,
                                  rng=rng, keep_linear=False).rgb
         t1 = time.perf_counter()
-        mask = _detect_mask(detect, rgb)
+        mask, observation = _perceive(pipeline, rgb)
         if prev is not None:
             inc, used = _odometry_increment(prev, rgb, mask, command, camera, cfg)
             est_pose = se2.compose(est_pose, inc)
             trace.used_camera.append(used)
             trace.est_poses.append(est_pose.copy())
-        plan = nav.replan(mask, est_pose)
+        plan = nav.replan(observation, est_pose)
         trace.render_ms.append((t1 - t0) * 1e3)
         trace.pipeline_ms.append((time.perf_counter() - t1) * 1e3)
         if step in strip_at:
