@@ -265,3 +265,13 @@ def test_fused_pipeline_maps_the_mean_of_its_detectors():
     only, plain = cl._perceive("best", rgb)
     np.testing.assert_array_equal(plain, best.astype(np.float32))
     np.testing.assert_array_equal(only, best)
+
+
+def test_failures_command_refuses_held_out_worlds_and_reports_causes(capsys):
+    assert cl._main(["failures", "105", "3"]) == 1
+    assert "must not see the held-out worlds 100-119" in capsys.readouterr().err
+    assert cl._main(["failures", "0", "1", "sonar"]) == 1
+    assert "PIPELINE is one of" in capsys.readouterr().err
+    stats, causes = cl.failures(1, 1, ("invariant",), cl.LoopConfig(goal_distance_m=2.0))
+    assert stats["runs"].tolist() == [1] and list(causes.index) == ["invariant"]
+    assert list(causes.columns) == [c for c in cl.CAUSES if c != "none"]

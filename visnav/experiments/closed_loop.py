@@ -75,6 +75,7 @@ __all__ = [
     "TUNE_PIPELINE",
     "tune",
     "tuned_defaults",
+    "failures",
     "wilson_interval",
     "summary",
     "AIM_SUCCESS_RATE",
@@ -752,10 +753,10 @@ def _grid_points(grid: dict) -> list[dict]:
     return [dict(zip(names, vals)) for vals in itertools.product(*(grid[k] for k in names))]
 
 
-def _check_training(seed: int, n_worlds: int) -> None:
+def _check_training(seed: int, n_worlds: int, what: str = "tune") -> None:
     lo, n = HELD_OUT_WORLDS
     if seed < lo + n and lo < seed + n_worlds:
-        raise ValueError(f"tune must not see the held-out worlds {lo}-{lo + n - 1}; "
+        raise ValueError(f"{what} must not see the held-out worlds {lo}-{lo + n - 1}; "
                          f"got worlds {seed}-{seed + n_worlds - 1}")
 
 
@@ -844,16 +845,54 @@ def tuned_defaults(grid: dict | None = None) -> dict:
     return {k: getattr(d, k) for k in (TUNE_GRID if grid is None else grid)}
 
 
+def failures(first_world: int, n_worlds: int, pipelines=PIPELINES, config: LoopConfig | None = None
+             ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Success and failure causes of ``pipelines`` on worlds that are not held out.
+
+    Returns :func:`summary`'s table and :func:`failure_causes`' table of
+    :func:`run_many` on worlds ``first_world .. first_world + n_worlds - 1``, which may not
+    overlap :data:`HELD_OUT_WORLDS` (no world a result is reported on is looked into).
+    """
+    _check_training(int(first_world), check_int(n_worlds, "n_worlds", minimum=1), "failures")
+    bad = [p for p in pipelines if p not in PIPELINES]
+    if bad or not len(pipelines):
+        raise ValueError(f"pipelines must be some of {PIPELINES}, got {list(pipelines)}")
+    table, _ = run_many(n_worlds, int(first_world), config, pipelines=tuple(pipelines))
+    return summary(table), failure_causes(table)
+
+
+_USAGE = ("usage: python -m visnav.experiments.closed_loop tune [--jobs N]\n"
+          "       python -m visnav.experiments.closed_loop failures FIRST_WORLD N_WORLDS [PIPELINE ...]")
+
+
 def _main(argv: list[str] | None = None) -> int:
-    """``python -m visnav.experiments.closed_loop tune``: re-derive the loop's settings."""
+    """``python -m visnav.experiments.closed_loop tune``: re-derive the loop's settings;
+    ``... failures FIRST N [PIPELINE ...]``: why runs fail on worlds that are not held out."""
     import sys
 
     args = sys.argv[1:] if argv is None else argv
+    if args[:1] == ["failures"]:
+        ok = len(args) >= 3 and args[1].isdigit() and args[2].isdigit() and int(args[2]) >= 1
+        if not ok or any(p not in PIPELINES for p in args[3:]):
+            print(f"{_USAGE}\n(PIPELINE is one of {', '.join(PIPELINES)})", file=sys.stderr)
+            return 1
+        first, n = int(args[1]), int(args[2])
+        try:
+            stats, causes = failures(first, n, tuple(args[3:]) or PIPELINES)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+        print(f"worlds {first}-{first + n - 1} (not held out):")
+        print(stats[["pipeline", "runs", "successes", "success_rate", "success_ci95_low", "success_ci95_high",
+                     "failures"]].to_string(index=False))
+        print("failed runs by cause:")
+        print(causes.to_string())
+        return 0
     jobs = 1
     if len(args) == 3 and args[1] == "--jobs" and args[2].isdigit() and int(args[2]) >= 1:
         jobs, args = int(args[2]), args[:1]
     if args != ["tune"]:
-        print("usage: python -m visnav.experiments.closed_loop tune [--jobs N]", file=sys.stderr)
+        print(_USAGE, file=sys.stderr)
         return 1
     lo, n = TRAIN_WORLDS
     table, choice = tune(jobs=jobs, progress=lambda k, m: print(f"point {k} of {m}", file=sys.stderr, flush=True))
