@@ -171,14 +171,18 @@ def test_shipped_road_model_has_the_structure_the_train_command_builds():
 
 
 def test_geometry_paragraph_verdicts_follow_the_numbers():
-    m = _margins(0.6).assign(iou_geometric=[0.7, 0.85], geometric_minus_best=[0.1, -0.05],
-                             frames_geometric_better_than_best=[2, 1])
+    b = exp.GEOMETRIC_BASE  # the map geometric refines: the road MLP, best or not
+    m = _margins(0.6).assign(iou_geometric=[0.7, 0.85], **{f"geometric_minus_{b}": [0.1, -0.05],
+                                                           f"frames_geometric_better_than_{b}": [2, 1]})
     h = _holdout(0.6).assign(iou_geometric=[0.95, 0.55], iou_wide_geometric=[0.45, 0.45])
+    if b != "best":  # the MLP's columns, with best's numbers
+        m = m.assign(**{f"iou_{b}": m["iou_best"]})
+        h = h.assign(**{f"iou_{b}": h["iou_best"], f"iou_wide_{b}": h["iou_wide_best"]})
     figs = {**exp.margin_figures(m, 1), **exp.holdout_figures(h)}
     prose = exp.geometry_paragraph(m, figs)
     text = str(prose)
-    assert "on the frames themselves `geometric` scores 0.75 against `best`'s 0.75 (the geometry **changes nothing**)" in text
-    assert "on the KITTI-like view `geometric` scores 0.45 against `best`'s 0.5 (the geometry **costs**)" in text
+    assert f"on the frames themselves `geometric` scores 0.75 against `{b}`'s 0.75 (the geometry **changes nothing**)" in text
+    assert f"on the KITTI-like view `geometric` scores 0.45 against `{b}`'s 0.5 (the geometry **costs**)" in text
     assert "kitti_road 0.7 against 0.6 (better)" in text and "synth 0.85 against 0.9 (worse)" in text
     _quotes_only_figures(prose, figs)
     h2 = h.assign(iou_geometric=[0.95, 0.65])

@@ -410,16 +410,18 @@ def test_balance_image_takes_out_colour_cast_and_exposure():
     assert np.allclose(f, sg.road_features(b)) and not np.allclose(f, sg.road_features(cast))
 
 
-def test_best_is_the_shipped_learned_model_on_a_real_frame():
+def test_best_is_the_shipped_road_network_on_a_real_frame():
     from visnav import datasets
     from visnav.image import resize_to_working
 
     s = datasets.load("camvid_shadows")["0016E5_02070"]  # a training frame
     rgb = resize_to_working(s.rgb)
     best = sg.detect(rgb)  # the default method
-    assert best.method == sg.BEST_METHOD == "learned"
+    assert best.method == sg.BEST_METHOD == "cnn"
     assert iou(best.mask, resize_mask(s.truth_mask, (240, 320))) > 0.8
-    assert sg.default_road_model().info["command"] == "python -m visnav.experiments.path_detection train"
+    assert sg.default_road_net().info["command"] == "python -m visnav.experiments.path_detection train-cnn"
+    learned = sg.detect(rgb, "learned")  # the previous best stays selectable
+    assert learned.method == "learned" and iou(learned.mask, resize_mask(s.truth_mask, (240, 320))) > 0.8
 
 
 def test_cli_default_is_best(cli, tmp_path, capsys):

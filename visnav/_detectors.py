@@ -19,6 +19,7 @@ __all__ = [
 #: takes the log-chromaticity angle ``theta_deg``). ``invariant`` is the thesis's detector.
 DETECTORS: dict[str, tuple[str, bool]] = {
     "learned": ("detect_path_learned", False),
+    "cnn": ("detect_path_cnn", False),
     "geometric": ("detect_path_geometric", False),
     "invariant": ("detect_path", True),
     "color": ("detect_path_color", False),
@@ -29,7 +30,7 @@ DETECTORS: dict[str, tuple[str, bool]] = {
 }
 
 #: The project's recommended detector, which the name ``best`` runs.
-BEST_METHOD = "learned"
+BEST_METHOD = "cnn"
 
 #: Other names of a detector: ``best`` (the recommendation) and ``thesis`` (the thesis's
 #: detector, whose name ``invariant`` is the colour-invariant procedure, not an image).

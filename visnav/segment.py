@@ -63,7 +63,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from visnav import _detectors, road_geometry
+from visnav import _detectors, _road_net, road_geometry
 from visnav._checks import check_int, check_mask, check_positive, check_rgb
 from visnav._color_kernels import FLOORED_U8, INV_SQUARED_U8, LN_U8, chroma_tables, path_bands_u8
 from visnav.color import THESIS_THETA_DEG, l2_normalize, log_chroma
@@ -74,11 +74,16 @@ __all__ = [
     "METHODS",
     "ROAD_FEATURES",
     "ROAD_MODEL_PATH",
+    "ROAD_NET_PATH",
     "RoadModel",
+    "RoadNet",
     "c1c2c3",
     "BALANCE_GRAY",
     "balance_image",
     "default_road_model",
+    "default_road_net",
+    "detect_path_cnn",
+    "road_net_probability",
     "detect_path_geometric",
     "detect_path_learned",
     "path_from_probability",
@@ -107,8 +112,9 @@ __all__ = [
 METHODS = _detectors.METHODS
 
 #: The project's recommended detector: ``detect(rgb, "best")`` runs this one. It is the
-#: learned road model (:func:`detect_path_learned`), the detector with the highest mean
-#: IoU on the held-out real sets of notebook 02.
+#: convolutional road network (:func:`detect_path_cnn`), which beat the road MLP
+#: (:func:`detect_path_learned`, the previous ``best``) on the cross-sequence check of
+#: notebook 02 (:func:`visnav.experiments.path_detection.sequence_holdout`, training split only).
 BEST_METHOD = _detectors.BEST_METHOD
 
 
@@ -1581,6 +1587,173 @@ def detect_path_geometric(
     det = path_from_probability(refined, threshold=t, min_blob=min_blob, seed_region=seed_region,
                                 method="geometric")
     return replace(det, refined=geo is not None)
+
+
+# ----------------------------------------------------------------------------------------
+# A convolutional road network: the road's context and shape, not one cell's appearance
+
+
+@dataclass(frozen=True, eq=False)
+class RoadNet:
+    """The weights of the convolutional road network of :func:`detect_path_cnn`.
+
+    Attributes
+    ----------
+    params : dict of str -> float32 ndarray
+        ``"<layer>.weight"`` ``(out, in, k, k)`` and ``"<layer>.bias"`` ``(out,)`` for
+        every layer of :data:`visnav._road_net.LAYERS`.
+    widths : tuple of 4 int
+        Channel widths (:func:`visnav._road_net.layer_shapes`).
+    info : dict
+        How it was built (command, training sets and frames, passes, seed).
+    """
+
+    params: dict
+    widths: tuple
+    info: dict
+
+    def __post_init__(self):
+        shapes = _road_net.layer_shapes(self.widths)
+        for name, shape in shapes.items():
+            for key, want in ((f"{name}.weight", shape), (f"{name}.bias", shape[:1])):
+                got = None if key not in self.params else tuple(np.shape(self.params[key]))
+                if got != want:
+                    raise ValueError(f"road network parameter {key} must have shape {want}, got {got}")
+
+    def logits(self, rgb_u8: np.ndarray, seed_box: tuple[int, int, int, int]) -> np.ndarray:
+        """Road logits, (30, 40) float32, of a uint8 frame (balanced by :func:`balance_image`
+        here) whose seed region has the bounding box ``seed_box`` (:meth:`SeedRegion.box`)."""
+        return _road_net.forward(self.params, _road_net.net_input(balance_image(rgb_u8), seed_box))
+
+    def save(self, path) -> None:
+        """Write the network as a NumPy ``.npz`` (no pickled objects)."""
+        import json as _json
+
+        from visnav._io import atomic_path
+
+        arrays = {k: np.asarray(v, np.float32) for k, v in self.params.items()}
+        arrays["widths"] = np.array(self.widths, np.int64)
+        arrays["info"] = np.array(_json.dumps(self.info, sort_keys=True))
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+
+    @classmethod
+    def load(cls, path) -> "RoadNet":
+        """Read a network written by :meth:`save`.
+
+        Raises
+        ------
+        FileNotFoundError
+            If ``path`` does not exist.
+        ValueError
+            If the file is not such a network.
+        """
+        import json as _json
+        from pathlib import Path
+
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"road network file {p} does not exist")
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                params = {k: z[k].astype(np.float32) for k in z.files if k not in ("widths", "info")}
+                return cls(params, tuple(int(v) for v in z["widths"]), _json.loads(str(z["info"])))
+        except (KeyError, OSError, ValueError) as exc:
+            raise ValueError(f"road network file {p} is not a visnav road network: {exc}") from None
+
+
+#: The shipped network, built by ``python -m visnav.experiments.path_detection train-cnn``.
+ROAD_NET_PATH = ROAD_MODEL_PATH.with_name("road_cnn.npz")
+
+
+def default_road_net() -> RoadNet:
+    """The shipped :class:`RoadNet` (:data:`ROAD_NET_PATH`), read once per process."""
+    if "net" not in _MODEL_CACHE:
+        _MODEL_CACHE["net"] = RoadNet.load(ROAD_NET_PATH)
+    return _MODEL_CACHE["net"]
+
+
+def road_net_probability(rgb: np.ndarray, *, model: RoadNet | None = None,
+                         seed_region: SeedRegion = SeedRegion()) -> np.ndarray:
+    """The per-pixel road probability that :func:`detect_path_cnn` thresholds.
+
+    The logits of ``model`` (default :func:`default_road_net`) upsampled bilinearly to the
+    frame, through the logistic function: the map to give
+    :func:`path_from_probability` or :func:`detect_path_geometric` (``prob=``).
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) ndarray
+        Any size (the working size is 240 x 320); uint8, uint16 or float in [0, 1].
+
+    Returns
+    -------
+    (H, W) float32 ndarray in [0, 1]
+    """
+    if model is not None and not isinstance(model, RoadNet):
+        raise ValueError(f"model must be a RoadNet, got {type(model).__name__}")
+    arr, box, _ = _prepare(rgb, seed_region)
+    return _road_net_probability(arr, default_road_net() if model is None else model, box)
+
+
+def _road_net_probability(arr: np.ndarray, net: RoadNet, box) -> np.ndarray:
+    h, w = arr.shape[:2]
+    logit = cv2.resize(net.logits(arr, box), (w, h), interpolation=cv2.INTER_LINEAR)
+    return (1.0 / (1.0 + np.exp(-np.clip(logit, -30.0, 30.0)))).astype(np.float32)
+
+
+def detect_path_cnn(
+    rgb: np.ndarray,
+    *,
+    model: RoadNet | None = None,
+    threshold: float = 0.5,
+    seed_region: SeedRegion = SeedRegion(),
+    min_blob: float = 0.01,
+    close_holes: bool = False,
+    dark_level: int = 8,
+    min_lit_fraction: float = 0.25,
+) -> PathDetection:
+    """A convolutional road network that sees the road's context (``visnav detect --method cnn``).
+
+    The frame, balanced by :func:`balance_image`, is reduced to 120 x 160 with two
+    coordinate channels; a small fully convolutional network (:class:`RoadNet`, array
+    code in :mod:`visnav._road_net`, about 60 000 weights; built by ``python -m
+    visnav.experiments.path_detection train-cnn`` from the training split only) whose
+    dilated layers see most of the frame gives a road logit per 4 x 4 input cell; the
+    logits are upsampled bilinearly to the frame (:func:`road_net_probability`),
+    thresholded, and the blob step of :func:`detect_path_learned`
+    (:func:`path_from_probability`) keeps every blob of at least ``min_blob`` of the
+    frame that reaches its lower half. numpy and OpenCV only.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) ndarray
+        Any size (the working size is 240 x 320); uint8, uint16 or float in [0, 1].
+    model : RoadNet, optional
+        Default: :func:`default_road_net`.
+    threshold : float
+        Probability above which a pixel is road, in (0, 1).
+    min_blob : float
+        Least blob area kept, as a fraction of the frame, in [0, 1).
+
+    Returns
+    -------
+    PathDetection
+        ``combined`` is the thresholded probability before the blob step.
+    """
+    t = check_positive(threshold, "threshold")
+    if t >= 1.0:
+        raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
+    _check_common(1.0, 0.0, dark_level, min_lit_fraction)
+    if model is not None and not isinstance(model, RoadNet):
+        raise ValueError(f"model must be a RoadNet, got {type(model).__name__}")
+    arr, box, roi, sel, dark = _seeded(rgb, seed_region, dark_level, min_lit_fraction, "cnn", False)
+    if dark is not None:
+        return dark
+    prob = _road_net_probability(arr, default_road_net() if model is None else model, box)
+    return path_from_probability(prob, threshold=t, min_blob=min_blob, close_holes=close_holes,
+                                 seed_region=seed_region, method="cnn")
 
 
 # ----------------------------------------------------------------------------------------

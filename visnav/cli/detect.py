@@ -24,8 +24,8 @@ where no path is found still gets its (empty) mask, a warning line on stderr, an
 status 0.
 
 ``--method best`` (the default) is an alias of the project's recommended detector,
-currently ``learned`` (:func:`visnav.segment.detect_path_learned`, a road model learned
-on the training split of notebook 02); ``--method invariant`` is the thesis's detector
+currently ``cnn`` (:func:`visnav.segment.detect_path_cnn`, a convolutional road network
+learned on the training split of notebook 02; ``--method learned`` is the road MLP before it); ``--method invariant`` is the thesis's detector
 (``--method thesis`` is the same detector under a name that cannot be mistaken for the
 invariant image of ``visnav match`` / ``visnav odometry --space invariant``).
 """

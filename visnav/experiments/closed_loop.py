@@ -14,8 +14,8 @@ are compared on the same worlds and lighting:
     our detector of experiment 02 (noise-aware log-chromaticity bands with a shadow
     allowance, :func:`visnav.segment.detect_path_likelihood`);
 ``best``
-    the project's recommended detector (``visnav detect --method best``: the learned road
-    model of :func:`visnav.segment.detect_path_learned`);
+    the project's recommended detector (``visnav detect --method best``: the convolutional
+    road network of :func:`visnav.segment.detect_path_cnn`);
 ``fused``
     two cues in one map: each frame's map observation is the mean of the ``best`` and the
     ``invariant`` masks, so ground that only one of them calls path gets a belief of 0.5,

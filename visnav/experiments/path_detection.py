@@ -71,6 +71,17 @@ __all__ = [
     "INVARIANCE_MARGIN",
     "TARGET_MARGIN_OVER_TRAPEZOID",
     "BASELINES",
+    "LEARNED_METHODS",
+    "CNN_WIDTHS",
+    "CNN_EPOCHS",
+    "CNN_BATCH",
+    "CNN_PLAIN_SHARE",
+    "CNN_LR",
+    "CNN_WEIGHT_DECAY",
+    "CNN_COMMAND",
+    "build_road_nets",
+    "cnn_fold_path",
+    "fit_road_net",
     "CAMVID_SETS",
     "REAL_SETS",
     "SWEPT_THETA_DEG",
@@ -103,6 +114,7 @@ __all__ = [
     "geometry_paragraph",
     "figure_geometry",
     "MARGIN_PAIRS",
+    "GEOMETRIC_BASE",
     "geometric_tune_sets",
     "kmeans_mask",
 ]
@@ -120,15 +132,20 @@ THESIS_TABLE1 = pd.DataFrame(
 #: Thesis 3.2: seconds per 240 x 320 frame for the colour-invariance stage (MATLAB).
 THESIS_COLOR_STAGE_S = thesis.value("color_stage_s")
 
+#: The project's learned detectors; the one that is not ``best`` is shown by its own name.
+LEARNED_METHODS: tuple[str, ...] = ("learned", "cnn")
 #: Methods compared against truth (k-means is scored separately: it is tuned per image).
-#: ``best`` is :data:`visnav.segment.BEST_METHOD`; ``trapezoid`` (no image at all) and
-#: ``random_walker`` are the baselines shown beside every method.
+#: ``best`` is :data:`visnav.segment.BEST_METHOD`; the other learned detector of
+#: :data:`LEARNED_METHODS` (the road MLP ``learned`` or the road network ``cnn``) is shown
+#: by its own name; ``trapezoid`` (no image at all) and ``random_walker`` are the
+#: baselines shown beside every method.
 METHODS: dict[str, Callable[[np.ndarray], segment.PathDetection]] = {
     "invariant": lambda rgb: segment.detect_path(rgb),
     "color": lambda rgb: segment.detect_path_color(rgb),
     "likelihood": lambda rgb: segment.detect_path_likelihood(rgb),
     "best": lambda rgb: segment.detect(rgb, "best"),
     "geometric": lambda rgb: segment.detect(rgb, "geometric"),
+    **{m: (lambda rgb, m=m: segment.detect(rgb, m)) for m in LEARNED_METHODS if m != segment.BEST_METHOD},
     "trapezoid": lambda rgb: segment.detect_path_trapezoid(rgb),
     "random_walker": lambda rgb: segment.detect_path_random_walker(rgb),
 }
@@ -393,15 +410,19 @@ def summary_table(scores: pd.DataFrame) -> pd.DataFrame:
     return wide
 
 
+#: The column of the detector whose probabilities ``geometric`` refines (the road MLP,
+#: :func:`visnav.segment.road_probability`): ``best`` while the MLP is best, else ``learned``.
+GEOMETRIC_BASE = "best" if segment.BEST_METHOD == "learned" else "learned"
 #: The differences of :func:`margin_table`: what colour invariance buys, what ``best`` adds
-#: to the thesis detector and to the trapezoid, and what the road geometry adds to ``best``.
-MARGIN_PAIRS = (("invariant", "color"), ("best", "invariant"), ("best", "trapezoid"), ("geometric", "best"))
+#: to the thesis detector and to the trapezoid, and what the road geometry adds to the map it
+#: refines (:data:`GEOMETRIC_BASE`).
+MARGIN_PAIRS = (("invariant", "color"), ("best", "invariant"), ("best", "trapezoid"), ("geometric", GEOMETRIC_BASE))
 
 
 def margin_table(scores: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     """Per data set: mean IoU of each method, invariant - color (what colour invariance
     buys), best - invariant and best - trapezoid, with the number of frames on which
-    each difference is positive (also geometric - best: what the road geometry adds),
+    each difference is positive (also geometric - :data:`GEOMETRIC_BASE`: what the road geometry adds),
     and a 95 % bootstrap interval over frames (seeded by
     ``seed``) of best - trapezoid (``best_minus_trapezoid_lo95`` / ``_hi95``)."""
     piv = scores.pivot_table(index=["set", "frame"], columns="method", values="iou")
@@ -438,6 +459,7 @@ def timing_table(rgb: np.ndarray, repeats: int = 15, include_kmeans: bool = True
            "likelihood": lambda: segment.detect_path_likelihood(rgb),
            "best": lambda: segment.detect(rgb, "best"),
            "geometric": lambda: segment.detect(rgb, "geometric"),
+           **{m: (lambda m=m: segment.detect(rgb, m)) for m in LEARNED_METHODS if m != segment.BEST_METHOD},
            "trapezoid": lambda: segment.detect_path_trapezoid(rgb),
            "random_walker": lambda: segment.detect_path_random_walker(rgb),
            "cost_map": lambda: segment.cost_map(mask)}
@@ -508,7 +530,8 @@ def figure8(rows: list[tuple[dict, Item]], masks: dict):
 
 
 def figure_geometry(items: list[Item], per_set: int = 1):
-    """The road geometry on the first ``per_set`` frames of each set: ``best`` | ``geometric``
+    """The road geometry on the first ``per_set`` frames of each set: the map it refines
+    (:data:`GEOMETRIC_BASE`) | ``geometric``
     with the vanishing point and the two borders drawn (magenta) | truth. A frame without a
     confident vanishing point says so in its title."""
     import matplotlib.pyplot as plt
@@ -525,7 +548,8 @@ def figure_geometry(items: list[Item], per_set: int = 1):
     for ax, it in zip(axes, chosen):
         prob = segment.road_probability(it.rgb)
         geo = road_geometry.find_road_geometry(prob, it.rgb)
-        show_image(ax[0], overlay_mask(it.rgb, _quiet(METHODS["best"], it.rgb).mask), f"{it.set}: best")
+        show_image(ax[0], overlay_mask(it.rgb, _quiet(METHODS[GEOMETRIC_BASE], it.rgb).mask),
+                   f"{it.set}: {GEOMETRIC_BASE}")
         show_image(ax[1], overlay_mask(it.rgb, _quiet(METHODS["geometric"], it.rgb).mask),
                    "geometric" + ("" if geo else " (no vanishing point: unrefined)"))
         if geo is not None:
@@ -601,7 +625,7 @@ def holdout_figures(holdout: pd.DataFrame) -> dict[str, dict]:
         figs[f"iou_best_sequence_holdout_{s_}"] = figure(
             float(row["iou_best"]), "IoU", TARGET_IOU,
             f"mean IoU on CamVid {s_} of the learned model trained without that sequence")
-        for col, what in (("iou_geometric", "the same model's probabilities refined by the road geometry"),
+        for col, what in (("iou_geometric", "the road MLP's probabilities (trained without it) refined by the road geometry"),
                           ("iou_wide_geometric", "the geometric refinement on the KITTI-like view"),
                           ("iou_trapezoid", "the trapezoid on the same frames"),
                           ("iou_wide_best", "the same model on the same frames seen as a KITTI-like "
@@ -611,6 +635,13 @@ def holdout_figures(holdout: pd.DataFrame) -> dict[str, dict]:
                 figs[f"{col}_sequence_holdout_{s_}"] = figure(
                     float(row[col]), "IoU", TARGET_IOU if col == "iou_wide_best" else None,
                     f"cross-sequence check on CamVid {s_}: {what}")
+        for m in LEARNED_METHODS:
+            for view, what in (("", ""), ("wide_", f" seen as a KITTI-like {WIDE_VIEW_ASPECT}:1 camera")):
+                if f"iou_{view}{m}" in row:
+                    figs[f"iou_{view}{m}_sequence_holdout_{s_}"] = figure(
+                        float(row[f"iou_{view}{m}"]), "IoU", None,
+                        f"cross-sequence check on CamVid {s_}{what}: the {m} detector trained without that sequence "
+                        "(not best)")
         if "iou_trapezoid" in row:
             figs[f"iou_margin_best_minus_trapezoid_sequence_holdout_{s_}"] = figure(
                 float(row["iou_best"] - row["iou_trapezoid"]), "IoU", None,
@@ -619,7 +650,8 @@ def holdout_figures(holdout: pd.DataFrame) -> dict[str, dict]:
         figs["iou_best_sequence_holdout_mean"] = figure(
             float(holdout["iou_best"].mean()), "IoU", None,
             f"mean over the {len(holdout)} CamVid sequences of the model trained without each")
-    for m in ("geometric", "wide_best", "wide_geometric"):
+    for m in ("geometric", "wide_best", "wide_geometric",
+              *(f"{v}{lm}" for lm in LEARNED_METHODS for v in ("", "wide_"))):
         if len(holdout) and f"iou_{m}" in holdout:
             figs[f"iou_{m}_sequence_holdout_mean"] = figure(
                 float(holdout[f"iou_{m}"].mean()), "IoU", None,
@@ -841,12 +873,21 @@ def _holdout_sentences(figs: dict[str, dict]) -> tuple[str, dict[str, str]]:
                     f"against the trapezoid's {{iou_wide_trapezoid_sequence_holdout_{q}}}")
         parts.append(txt)
     words["seq_mean_side"] = "at or above" if v(pre + "mean") >= TARGET_IOU else "below"
-    return ("\n\nAcross CamVid sequences (the model trained without the sequence it is scored on): "
-            + "; ".join(parts) + ". Their mean, {" + pre + "mean}, is **{seq_mean_side}** the {target_iou} target."), words
+    text = ("\n\nAcross CamVid sequences (the model trained without the sequence it is scored on): "
+            + "; ".join(parts) + ". Their mean, {" + pre + "mean}, is **{seq_mean_side}** the {target_iou} target.")
+    for m in LEARNED_METHODS:
+        if f"iou_{m}_sequence_holdout_mean" in figs:
+            words[f"seq_other_side_{m}"] = "above" if v(f"iou_{m}_sequence_holdout_mean") > v(pre + "mean") else \
+                "at or below"
+            text += (f" The `{m}` detector, trained the same way, averages {{iou_{m}_sequence_holdout_mean}} "
+                     f"({', '.join(f'camvid_{q} {{iou_{m}_sequence_holdout_{q}}}' for q in seqs)}): "
+                     f"**{{seq_other_side_{m}}}** `best`.")
+    return text, words
 
 
 def geometry_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> Prose:
-    """Markdown: what the road geometry (``geometric``) adds to ``best``, first on the
+    """Markdown: what the road geometry (``geometric``) adds to the map it refines
+    (:data:`GEOMETRIC_BASE`), first on the
     training protocol (the cross-sequence check, both views: what it was tuned on), then on
     the held-out sets as they fall; each verdict chosen by a comparison here. Every number is
     a figure of ``figs`` (:func:`holdout_figures`, :func:`margin_figures`)."""
@@ -859,12 +900,12 @@ def geometry_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> Prose:
     words: dict[str, str] = {}
     parts = []
     for view, label in (("", "the frames themselves"), ("wide_", "the KITTI-like view")):
-        g, b = f"iou_{view}geometric_sequence_holdout_mean", f"iou_{view}best_sequence_holdout_mean"
+        g, b = f"iou_{view}geometric_sequence_holdout_mean", f"iou_{view}{GEOMETRIC_BASE}_sequence_holdout_mean"
         if g not in figs or (b not in figs and view):
             continue
-        b = b if b in figs else "iou_best_sequence_holdout_mean"
+        b = b if b in figs else f"iou_{GEOMETRIC_BASE}_sequence_holdout_mean"
         words[f"{view}verdict"] = side(v(g) - v(b))
-        parts.append(f"on {label} `geometric` scores {{{g}}} against `best`'s {{{b}}} (the geometry "
+        parts.append(f"on {label} `geometric` scores {{{g}}} against `{GEOMETRIC_BASE}`'s {{{b}}} (the geometry "
                      f"**{{{view}verdict}}**)")
     text = ""
     if parts:
@@ -873,13 +914,13 @@ def geometry_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> Prose:
                 "training scenes), " + "; ".join(parts) + ".")
     held = []
     for s_, row in margins.iterrows():
-        if row["split"] != "held out" or f"iou_margin_geometric_minus_best_{s_}" not in figs:
+        if row["split"] != "held out" or f"iou_margin_geometric_minus_{GEOMETRIC_BASE}_{s_}" not in figs:
             continue
-        d = v(f"iou_margin_geometric_minus_best_{s_}")
+        d = v(f"iou_margin_geometric_minus_{GEOMETRIC_BASE}_{s_}")
         words[f"held_{s_}"] = "better" if d > 0 else ("worse" if d < 0 else "the same")
-        held.append(f"{s_} {{iou_geometric_{s_}}} against {{iou_best_{s_}}} ({{held_{s_}}})")
+        held.append(f"{s_} {{iou_geometric_{s_}}} against {{iou_{GEOMETRIC_BASE}_{s_}}} ({{held_{s_}}})")
     if held:
-        text += (" On the held-out sets (never used to choose anything), `geometric` against `best`: "
+        text += (f" On the held-out sets (never used to choose anything), `geometric` against `{GEOMETRIC_BASE}`: "
                  + "; ".join(held) + ".")
     return paragraph(text, figs, **words)
 
@@ -888,23 +929,50 @@ def geometry_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> Prose:
 WIDE_VIEW_ASPECT = 3.3
 
 
-def sequence_holdout(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False) -> pd.DataFrame:
-    """Cross-sequence check of the learned model: for each CamVid training sequence,
-    train on the rest of the training split and score on that sequence (mean IoU), the
-    same model's probabilities refined by the road geometry (``geometric``,
-    :func:`visnav.segment.detect_path_geometric`) beside it, and the trapezoid and the
-    thesis detector on the same frames; the ``wide_``
+def cnn_fold_path(sequence: str, folder: str | Path | None = None) -> Path:
+    """The road network trained without CamVid ``sequence`` (for :func:`sequence_holdout`),
+    in ``folder`` (default: the shipped one, beside :data:`visnav.segment.ROAD_NET_PATH`)."""
+    base = segment.ROAD_NET_PATH.parent if folder is None else Path(folder)
+    return base / f"road_cnn_without_{sequence}.npz"
+
+
+def _fold_net(sequence: str, folder: str | Path | None = None) -> segment.RoadNet:
+    path = cnn_fold_path(sequence, folder)
+    net = segment.RoadNet.load(path)
+    if net.info.get("held_out_sequence") != sequence:
+        raise ValueError(f"{path} was not trained without CamVid {sequence} "
+                         f"(its info: {net.info.get('held_out_sequence')!r}); rebuild it with {CNN_COMMAND}")
+    return net
+
+
+def sequence_holdout(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False,
+                     cnn_dir: str | Path | None = None) -> pd.DataFrame:
+    """Cross-sequence check of the learned detectors: for each CamVid training sequence,
+    the models built on the rest of the training split, scored on that sequence (mean IoU),
+    the road MLP's fold probabilities refined by the road geometry (``geometric``,
+    :func:`visnav.segment.detect_path_geometric`), and the trapezoid and the thesis
+    detector on the same frames; the ``wide_``
     columns score the same frames seen as a KITTI-like camera (:func:`camera_view` at
-    aspect :data:`WIDE_VIEW_ASPECT`, full width, the road's far end 45 % down)."""
+    aspect :data:`WIDE_VIEW_ASPECT`, full width, the road's far end 45 % down).
+
+    The road MLP (``learned``) is trained here per sequence; the road network (``cnn``)
+    of each sequence is the shipped one built without it by the same command as the
+    shipped network (:func:`cnn_fold_path`, ``train-cnn``; training it takes minutes), or
+    the one in ``cnn_dir``. Command: ``python -m visnav.experiments.path_detection holdout``.
+    ``iou_best`` is :data:`visnav.segment.BEST_METHOD`'s, the other learned detector is
+    named."""
     cam = real_items(fast=fast, split="train")
     syn = synth_items(4 if fast else n_synth, TRAIN_SYNTH_SEED)
     recs = []
     for seq in TRAIN_CAMVID_SEQUENCES:
         held = [it for it in cam if it.set == f"camvid_{seq}"]
         rest = [it for it in cam if it.set != f"camvid_{seq}"] + syn
-        model = _fit(rest, fast=fast)
-        fns = {"best": lambda x: segment.detect_path_learned(x, model=model),
-               "geometric": lambda x: segment.detect_path_geometric(x, model=model),
+        mlp, net = _fit(rest, fast=fast), _fold_net(seq, cnn_dir)
+        learned = {"learned": lambda x: segment.detect_path_learned(x, model=mlp),
+                   "cnn": lambda x: segment.detect_path_cnn(x, model=net)}
+        fns = {"best": learned[segment.BEST_METHOD],
+               **{m: fn for m, fn in learned.items() if m != segment.BEST_METHOD},
+               "geometric": lambda x: segment.detect_path_geometric(x, model=mlp),
                "trapezoid": METHODS["trapezoid"], "invariant": METHODS["invariant"]}
         views = {"": held, "wide_": [camera_view(it, WIDE_VIEW_ASPECT) for it in held]}
         sc = {f"{v}{m}": [mask_scores(_quiet(fn, it.rgb).mask, it.truth, it.valid)["iou"] for it in items]
@@ -1061,6 +1129,192 @@ def build_road_model(out: str | Path | None = None, *, n_synth: int = TRAIN_SYNT
     return model
 
 
+# ----------------------------------------------------------------------------- the convolutional road network
+
+#: Channel widths of the road network's layers ``e1``, ``e2``, ``e3`` (and the context
+#: stack) and ``d1`` (:mod:`visnav._road_net`).
+CNN_WIDTHS: tuple[int, int, int, int] = (16, 32, 48, 24)
+#: Passes over the training frames, each with fresh augmentations (:func:`augment_item`).
+CNN_EPOCHS = 120
+#: Frames per gradient step.
+CNN_BATCH = 8
+#: Share of each pass's frames used as they are, without augmentation. Chosen with the
+#: weight decay below by the cross-sequence mean of :func:`sequence_holdout` (training
+#: split only): a quarter plain frames and a decay of 1e-4 came first; every frame
+#: augmented and a decay of 1e-3 each raised the score on 0001TP (the sequence the network
+#: transferred to worst) and together raised the mean over both sequences. ``train-cnn
+#: --only 0016E5 0001TP --plain-share S --weight-decay D --out-dir DIR`` then
+#: ``holdout --cnn-dir DIR`` re-run the comparison.
+CNN_PLAIN_SHARE = 0.0
+#: Adam's starting learning rate (cosine-annealed to zero over the passes) and weight decay.
+CNN_LR = 3e-3
+CNN_WEIGHT_DECAY = 1e-3
+#: The command that builds the shipped road networks.
+CNN_COMMAND = "python -m visnav.experiments.path_detection train-cnn"
+
+
+def _torch_net(widths: tuple[int, int, int, int]):
+    """The road network of :mod:`visnav._road_net` as a ``torch.nn.Module`` (training only)."""
+    import torch
+    import torch.nn.functional as F
+
+    from visnav import _road_net
+
+    class RoadNet(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.convs = torch.nn.ModuleDict({
+                name: torch.nn.Conv2d(s[1], s[0], s[2]) for name, s in _road_net.layer_shapes(widths).items()})
+
+        def _conv(self, name, a, stride=1, dilation=1):
+            c = self.convs[name]
+            pad = dilation * (c.kernel_size[0] // 2)
+            return F.conv2d(a, c.weight, c.bias, stride=stride, padding=pad, dilation=dilation)
+
+        def forward(self, x):
+            a = F.relu(self._conv("e1", x, 2))
+            skip = F.relu(self._conv("e2", a, 2))
+            a = F.relu(self._conv("e3", skip, 2))
+            for name, d in zip(("c1", "c2", "c3"), _road_net.DILATIONS):
+                a = a + F.relu(self._conv(name, a, 1, d))
+            up = F.interpolate(a, scale_factor=2, mode="nearest")
+            a = F.relu(self._conv("d1", torch.cat([up, skip], dim=1)))
+            return self._conv("head", a)[:, 0]
+
+        def params(self) -> dict[str, np.ndarray]:
+            return {f"{n}.{k}": getattr(c, k).detach().numpy().astype(np.float32).copy()
+                    for n, c in self.convs.items() for k in ("weight", "bias")}
+
+    return RoadNet()
+
+
+def _net_arrays(items: list[Item]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inputs (N, 11, h, w), road share of each input pixel's valid area (N, h, w) and
+    whether at least half of it has a truth (N, h, w), at :data:`visnav._road_net.INPUT_SIZE`."""
+    import cv2
+
+    from visnav import _road_net
+
+    h, w = _road_net.INPUT_SIZE
+    xs, ys, vs = [], [], []
+    for it in items:
+        box = segment.SeedRegion().box(it.rgb.shape)
+        xs.append(_road_net.net_input(segment.balance_image(it.rgb), box).transpose(2, 0, 1))
+        valid = np.ones_like(it.truth) if it.valid is None else it.valid
+        road = cv2.resize((it.truth & valid).astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+        vf = cv2.resize(valid.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+        ys.append(np.clip(road / np.maximum(vf, 1e-6), 0.0, 1.0))
+        vs.append(vf >= 0.5)
+    return np.stack(xs), np.stack(ys).astype(np.float32), np.stack(vs).astype(np.float32)
+
+
+def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, batch: int = CNN_BATCH,
+                 widths: tuple[int, int, int, int] = CNN_WIDTHS, lr: float = CNN_LR,
+                 weight_decay: float = CNN_WEIGHT_DECAY, plain_share: float = CNN_PLAIN_SHARE,
+                 info: dict | None = None, log: list | None = None) -> segment.RoadNet:
+    """Train the road network of :func:`visnav.segment.detect_path_cnn` on labelled frames.
+
+    PyTorch (the ``train`` extra) on one thread with deterministic algorithms and a fixed
+    data order: a seed gives one model, bit for bit. Each pass draws, for every frame,
+    either the frame itself (``plain_share`` of the time) or :func:`augment_item` of it
+    (other camera shapes, white balance, exposure, gamma, shadows, mirror), balances it
+    (:func:`visnav.segment.balance_image`) and reduces it to the network's input; the
+    loss is the binary cross-entropy of the logits upsampled bilinearly to the input size
+    against the share of road in each input pixel, over pixels with a truth. Adam,
+    cosine-annealed learning rate.
+
+    Parameters
+    ----------
+    items : list of Item
+        Training frames with truth.
+    seed : int
+        Seeds the weights' initialisation, the augmentations and the data order.
+    epochs, batch : int
+        Passes over ``items`` and frames per step.
+    log : list, optional
+        Receives the mean loss of each pass.
+
+    Returns
+    -------
+    RoadNet
+    """
+    import torch
+    import torch.nn.functional as F
+
+    from visnav import _road_net
+
+    if not items or any(it.truth is None for it in items):
+        raise ValueError(f"items must be a non-empty list of frames with a truth, got {len(items)} items")
+    epochs = int(epochs)
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(True)
+    torch.manual_seed(int(seed))
+    rng = np.random.default_rng(seed)
+    net = _torch_net(tuple(int(v) for v in widths))
+    opt = torch.optim.Adam(net.parameters(), lr=float(lr), weight_decay=float(weight_decay))
+    steps = epochs * -(-len(items) // int(batch))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: 0.5 * (1.0 + math.cos(math.pi * min(k, steps) / steps)))
+    size = _road_net.INPUT_SIZE
+    for _ in range(epochs):
+        drawn = [it if rng.random() < plain_share else augment_item(it, rng) for it in items]
+        X, Y, V = (torch.from_numpy(a) for a in _net_arrays(drawn))
+        order = rng.permutation(len(items))
+        total = 0.0
+        for b in range(0, len(order), int(batch)):
+            idx = torch.from_numpy(order[b:b + int(batch)])
+            logits = F.interpolate(net(X[idx])[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]
+            v = V[idx]
+            loss = (F.binary_cross_entropy_with_logits(logits, Y[idx], reduction="none") * v).sum() / v.sum().clamp(min=1.0)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += float(loss.detach()) * len(idx)
+        if log is not None:
+            log.append(total / len(items))
+    meta = {"command": CNN_COMMAND, "train_sets": sorted({it.set for it in items}), "train_frames": len(items),
+            "epochs": epochs, "batch": int(batch), "seed": int(seed), "lr": float(lr),
+            "plain_share": float(plain_share), **(info or {})}
+    return segment.RoadNet(net.params(), tuple(int(v) for v in widths), meta)
+
+
+def build_road_nets(out_dir: str | Path | None = None, *, which: tuple[str, ...] = ("full", *TRAIN_CAMVID_SEQUENCES),
+                    seed: int = 0, fast: bool = False, epochs: int = CNN_EPOCHS,
+                    plain_share: float = CNN_PLAIN_SHARE,
+                    weight_decay: float = CNN_WEIGHT_DECAY) -> dict[str, segment.RoadNet]:
+    """Train the road networks of :func:`visnav.segment.detect_path_cnn` on the training split.
+
+    Command: ``python -m visnav.experiments.path_detection train-cnn`` (about 2 min per
+    network on one core). ``"full"`` is the shipped network (:data:`visnav.segment.ROAD_NET_PATH`),
+    trained on :func:`train_items`; a CamVid sequence of :data:`TRAIN_CAMVID_SEQUENCES`
+    names the network trained on the rest of the training split, without it
+    (:func:`cnn_fold_path`), which :func:`sequence_holdout` scores on it. Files are
+    written into ``out_dir`` (default ``visnav/models``) when it is given or by the
+    command; ``fast``: a few frames and two passes (the tests).
+
+    Returns
+    -------
+    dict of str -> RoadNet
+        By the names of ``which``.
+    """
+    bad = [w for w in which if w != "full" and w not in TRAIN_CAMVID_SEQUENCES]
+    if bad or not which:
+        raise ValueError(f"which must name 'full' or CamVid sequences of {TRAIN_CAMVID_SEQUENCES}, got {which!r}")
+    items = train_items(n_synth=4 if fast else TRAIN_SYNTH_SCENES, fast=fast)
+    out: dict[str, segment.RoadNet] = {}
+    for w in which:
+        rest = items if w == "full" else [it for it in items if it.set != f"camvid_{w}"]
+        net = fit_road_net(rest, seed=seed, epochs=2 if fast else epochs, plain_share=plain_share,
+                           weight_decay=weight_decay,
+                           info={"held_out_sequence": None if w == "full" else w,
+                                 "camvid_sequences": list(TRAIN_CAMVID_SEQUENCES), "synth_seed": TRAIN_SYNTH_SEED})
+        if out_dir is not None:
+            name = segment.ROAD_NET_PATH.name if w == "full" else cnn_fold_path(w).name
+            net.save(Path(out_dir) / name)
+        out[w] = net
+    return out
+
+
 #: The balanced grid the k-means references are chosen from: every feature family (RGB, L2,
 #: log-chromaticity) alone and with position, equally often, k = 2..6.
 KMEANS_REF_GRID = {"k": [2, 3, 4, 5, 6],
@@ -1125,6 +1379,18 @@ def _main(argv: list[str] | None = None) -> int:
     t = sub.add_parser("train", help="build the learned road model (visnav/models/road_mlp.npz)")
     t.add_argument("--out", default=str(segment.ROAD_MODEL_PATH), help="model file to write")
     t.add_argument("--seed", type=int, default=0)
+    c = sub.add_parser("train-cnn", help="build the road networks (visnav/models/road_cnn*.npz)")
+    c.add_argument("--out-dir", default=str(segment.ROAD_NET_PATH.parent), help="folder to write the networks into")
+    c.add_argument("--only", nargs="*", default=["full", *TRAIN_CAMVID_SEQUENCES],
+                   choices=["full", *TRAIN_CAMVID_SEQUENCES],
+                   help="full: the shipped network; a CamVid sequence: the network trained without it")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--epochs", type=int, default=CNN_EPOCHS)
+    c.add_argument("--plain-share", type=float, default=CNN_PLAIN_SHARE)
+    c.add_argument("--weight-decay", type=float, default=CNN_WEIGHT_DECAY)
+    h = sub.add_parser("holdout", help="print the cross-sequence check of the learned detectors")
+    h.add_argument("--cnn-dir", default=str(segment.ROAD_NET_PATH.parent),
+                   help="folder holding the road networks trained without each CamVid sequence")
     u = sub.add_parser("tune", help="re-derive the data-chosen defaults on the training split")
     u.add_argument("--only", nargs="*", default=list(TUNE_GRIDS), choices=list(TUNE_GRIDS))
     u.add_argument("--record", default=None,
@@ -1145,6 +1411,15 @@ def _main(argv: list[str] | None = None) -> int:
         with pd.option_context("display.width", 200, "display.max_colwidth", 60):
             print(table.to_string(index=False))
         print(f"record written to {args.record or tuning.record_path()}")
+    if args.cmd == "train-cnn":
+        nets = build_road_nets(args.out_dir, which=tuple(args.only), seed=args.seed, epochs=args.epochs,
+                               plain_share=args.plain_share, weight_decay=args.weight_decay)
+        for w, net in nets.items():
+            print(f"road network {w}: {net.info['train_frames']} training frames, {net.info['epochs']} passes "
+                  f"-> {args.out_dir}")
+    if args.cmd == "holdout":
+        with pd.option_context("display.width", 200, "display.max_columns", 30):
+            print(sequence_holdout(cnn_dir=args.cnn_dir).to_string())
     if args.cmd == "train":
         m = build_road_model(args.out, seed=args.seed)
         print(f"road model: {m.info['train_frames']} training frames, {m.info['cells']} cells -> {args.out}")
