@@ -123,6 +123,19 @@ def _relu(a: np.ndarray) -> np.ndarray:
     return np.maximum(a, 0.0, out=a)
 
 
+_BLAS: list = []
+
+
+def _one_blas_thread():
+    """A context with BLAS on one thread: these products are small, and a threaded BLAS
+    on a busy machine makes them many times slower (its threads wait for cores)."""
+    if not _BLAS:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0].limit(limits=1, user_api="blas")
+
+
 def forward(params: dict[str, np.ndarray], x: np.ndarray) -> np.ndarray:
     """Road logits of one input.
 
@@ -142,11 +155,12 @@ def forward(params: dict[str, np.ndarray], x: np.ndarray) -> np.ndarray:
     def conv(name, a, stride=1, dilation=1):
         return conv2d(a, params[name + ".weight"], params[name + ".bias"], stride, dilation)
 
-    a = _relu(conv("e1", x, 2))
-    skip = _relu(conv("e2", a, 2))
-    a = _relu(conv("e3", skip, 2))
-    for name, d in zip(("c1", "c2", "c3"), DILATIONS):
-        a = a + _relu(conv(name, a, 1, d))
-    up = np.repeat(np.repeat(a, 2, axis=0), 2, axis=1)
-    a = _relu(conv("d1", np.concatenate([up, skip], axis=2)))
-    return conv("head", a)[..., 0]
+    with _one_blas_thread():
+        a = _relu(conv("e1", x, 2))
+        skip = _relu(conv("e2", a, 2))
+        a = _relu(conv("e3", skip, 2))
+        for name, d in zip(("c1", "c2", "c3"), DILATIONS):
+            a = a + _relu(conv(name, a, 1, d))
+        up = np.repeat(np.repeat(a, 2, axis=0), 2, axis=1)
+        a = _relu(conv("d1", np.concatenate([up, skip], axis=2)))
+        return conv("head", a)[..., 0]
