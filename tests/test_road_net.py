@@ -105,6 +105,12 @@ def test_cnn_detector_shapes_dtypes_and_bad_input():
         assert det.method == "cnn" and det.mask.shape == shape[:2] and det.mask.dtype == bool
         assert det.combined.shape == shape[:2]
     assert sg.detect(rgb.astype(np.float64) / 255.0, "cnn").mask.shape == rgb.shape[:2]
+    geo = sg.detect_path_cnn(rgb, geometry=True)  # refined by the road geometry
+    assert geo.method == "cnn" and geo.mask.shape == rgb.shape[:2] and geo.refined in (True, False)
+    plain = sg.detect_path_cnn(rgb)
+    assert plain.refined is None
+    if not geo.refined:  # no vanishing point: the unrefined map, thresholded the same way
+        assert np.array_equal(geo.mask, plain.mask)
     with pytest.warns(sg.PathNotFoundWarning, match="too dark"):
         assert not sg.detect_path_cnn(np.zeros((240, 320, 3), np.uint8)).mask.any()
     with pytest.raises(ValueError, match="threshold must be in \\(0, 1\\), got 1.0"):

@@ -1708,6 +1708,7 @@ def detect_path_cnn(
     *,
     model: RoadNet | None = None,
     threshold: float = 0.5,
+    geometry: bool = False,
     seed_region: SeedRegion = SeedRegion(),
     min_blob: float = 0.01,
     close_holes: bool = False,
@@ -1724,7 +1725,12 @@ def detect_path_cnn(
     logits are upsampled bilinearly to the frame (:func:`road_net_probability`),
     thresholded, and the blob step of :func:`detect_path_learned`
     (:func:`path_from_probability`) keeps every blob of at least ``min_blob`` of the
-    frame that reaches its lower half. numpy and OpenCV only.
+    frame that reaches its lower half. With ``geometry`` the probabilities are first
+    refined by the frame's road geometry as :func:`detect_path_geometric` refines the road
+    MLP's (its defaults): more accurate on the cross-sequence check (``python -m
+    visnav.experiments.path_detection holdout``, column ``cnn_geometry``) but about twice
+    the time per frame, over the 20 ms per frame aimed for on a busy machine, so not the
+    default. numpy and OpenCV only.
 
     Parameters
     ----------
@@ -1734,14 +1740,19 @@ def detect_path_cnn(
         Default: :func:`default_road_net`.
     threshold : float
         Probability above which a pixel is road, in (0, 1).
+    geometry : bool
+        Refine the probabilities by the road geometry (:func:`detect_path_geometric`).
     min_blob : float
         Least blob area kept, as a fraction of the frame, in [0, 1).
 
     Returns
     -------
     PathDetection
-        ``combined`` is the thresholded probability before the blob step.
+        ``combined`` is the thresholded probability before the blob step; ``refined``
+        says whether the geometry was applied (None without ``geometry``).
     """
+    from dataclasses import replace
+
     t = check_positive(threshold, "threshold")
     if t >= 1.0:
         raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
@@ -1752,8 +1763,12 @@ def detect_path_cnn(
     if dark is not None:
         return dark
     prob = _road_net_probability(arr, default_road_net() if model is None else model, box)
-    return path_from_probability(prob, threshold=t, min_blob=min_blob, close_holes=close_holes,
-                                 seed_region=seed_region, method="cnn")
+    if not geometry:
+        return path_from_probability(prob, threshold=t, min_blob=min_blob, close_holes=close_holes,
+                                     seed_region=seed_region, method="cnn")
+    det = detect_path_geometric(arr, prob=prob, threshold=t, min_blob=min_blob, seed_region=seed_region,
+                                dark_level=dark_level, min_lit_fraction=min_lit_fraction)
+    return replace(det, mask=fill_holes(det.mask) if close_holes else det.mask, method="cnn")
 
 
 # ----------------------------------------------------------------------------------------

@@ -958,7 +958,8 @@ def sequence_holdout(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False,
     The road MLP (``learned``) is trained here per sequence; the road network (``cnn``)
     of each sequence is the shipped one built without it by the same command as the
     shipped network (:func:`cnn_fold_path`, ``train-cnn``; training it takes minutes), or
-    the one in ``cnn_dir``. Command: ``python -m visnav.experiments.path_detection holdout``.
+    the one in ``cnn_dir``; ``cnn_geometry`` is it with the road-geometry refinement.
+    Command: ``python -m visnav.experiments.path_detection holdout``.
     ``iou_best`` is :data:`visnav.segment.BEST_METHOD`'s, the other learned detector is
     named."""
     cam = real_items(fast=fast, split="train")
@@ -970,9 +971,10 @@ def sequence_holdout(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False,
         mlp, net = _fit(rest, fast=fast), _fold_net(seq, cnn_dir)
         learned = {"learned": lambda x: segment.detect_path_learned(x, model=mlp),
                    "cnn": lambda x: segment.detect_path_cnn(x, model=net)}
+        refined = {"cnn_geometry": lambda x: segment.detect_path_cnn(x, model=net, geometry=True)}
         fns = {"best": learned[segment.BEST_METHOD],
                **{m: fn for m, fn in learned.items() if m != segment.BEST_METHOD},
-               "geometric": lambda x: segment.detect_path_geometric(x, model=mlp),
+               "geometric": lambda x: segment.detect_path_geometric(x, model=mlp), **refined,
                "trapezoid": METHODS["trapezoid"], "invariant": METHODS["invariant"]}
         views = {"": held, "wide_": [camera_view(it, WIDE_VIEW_ASPECT) for it in held]}
         sc = {f"{v}{m}": [mask_scores(_quiet(fn, it.rgb).mask, it.truth, it.valid)["iou"] for it in items]
