@@ -20,7 +20,7 @@ LEFT, RIGHT = -38.0, 33.0  # road borders, degrees from straight down
 
 def _wedge(vp, lo, hi, shape=(H, W)):
     yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
-    dy, dx = yy + 0.5 - vp[1], xx + 0.5 - vp[0]
+    dy, dx = yy - vp[1], xx - vp[0]
     ang = np.degrees(np.arctan2(dx, np.maximum(dy, 1e-3)))
     return (dy > 0) & (ang >= lo) & (ang <= hi)
 
@@ -31,7 +31,7 @@ def road_scene(rng=0):
     two lane lines towards the same point. Returns (rgb uint8, road truth)."""
     rng = np.random.default_rng(rng)
     road = _wedge(VP, LEFT, RIGHT)
-    below = np.mgrid[0:H, 0:W][0] + 0.5 > VP[1]
+    below = np.mgrid[0:H, 0:W][0] > VP[1]
     img = np.where(below[..., None], np.array([150.0, 150, 150]), np.array([120.0, 170, 230]))
     img = np.where(road[..., None], np.array([95.0, 95, 98]), img)
     lanes = _wedge(VP, -15.0, -14.0) | _wedge(VP, 11.0, 12.0)
@@ -43,7 +43,7 @@ def road_scene(rng=0):
 def confused_prob(truth):
     """Road probability of a classifier that cannot tell sidewalk from road: 0.9 on the
     road, 0.7 on the sidewalks, 0.05 above the horizon."""
-    below = np.mgrid[0:H, 0:W][0] + 0.5 > VP[1]
+    below = np.mgrid[0:H, 0:W][0] > VP[1]
     return np.where(truth, 0.9, np.where(below, 0.7, 0.05)).astype(np.float32)
 
 
@@ -179,3 +179,16 @@ def test_the_geometry_defaults_are_the_detectors_tuned_ones():
         for name, par in inspect.signature(fn).parameters.items():
             if name in det and par.default is not inspect.Parameter.empty:
                 assert par.default == det[name].default, (fn.__name__, name)
+
+
+def test_cli_detect_method_geometric(monkeypatch, tmp_path):
+    import visnav.cli
+    from visnav.image import load_gray, save_png
+
+    monkeypatch.setattr(visnav.cli, "COMMANDS", ["detect"])
+    rgb, truth = road_scene()
+    save_png(tmp_path / "road.png", rgb)
+    assert visnav.cli.main(["detect", str(tmp_path / "road.png"), "--out", str(tmp_path / "o"),
+                            "--method", "geometric"]) == 0
+    mask = load_gray(tmp_path / "o" / "road_mask.png") > 0
+    assert mask.shape == (H, W) and mask.any()

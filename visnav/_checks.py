@@ -18,6 +18,7 @@ __all__ = [
     "check_int",
     "check_mask",
     "check_positive",
+    "check_unit",
     "check_rgb",
     "check_array",
     "check_nonnegative_vector",
@@ -107,6 +108,19 @@ def check_positive(value: Any, name: str, *, allow_zero: bool = False) -> float:
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
+    return v
+
+
+def check_unit(value: Any, name: str, *, zero: bool = False, one: bool = False) -> float:
+    """Return ``value`` as a float after checking it lies in the unit interval: (0, 1) by
+    default, 0 allowed with ``zero``, 1 with ``one``."""
+    lo, hi = "[" if zero else "(", "]" if one else ")"
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (np.isfinite(v) and (0 <= v if zero else 0 < v) and (v <= 1 if one else v < 1)):
+        raise ValueError(f"{name} must be in {lo}0, 1{hi}, got {value!r}")
     return v
 
 

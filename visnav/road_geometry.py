@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from visnav._checks import check_positive
+from visnav._checks import check_positive, check_unit
 from visnav.image import to_uint8
 
 __all__ = [
@@ -191,6 +191,14 @@ def _vanishing_point(segs: np.ndarray, shape: tuple[int, int]) -> tuple[tuple[fl
     sup_r = votes[:, side > 0].sum(axis=1)
     score = np.minimum(sup_l, sup_r)
     k = int(np.argmax(score))
+    # Refined by least squares over the lines of the segments that point at it (each
+    # weighted by its length): the point nearest to all of them.
+    wts = votes[k]
+    A = (n * wts[:, None]).T @ n
+    if np.linalg.cond(A) < 1e6:
+        x, y = np.linalg.solve(A, (n * (wts * c)[:, None]).sum(axis=0))
+        if np.hypot(x - cand[k, 0], y - cand[k, 1]) <= 0.05 * h:
+            return (float(x), float(y)), float(score[k]) / h
     return (float(cand[k, 0]), float(cand[k, 1])), float(score[k]) / h
 
 
@@ -203,7 +211,9 @@ def vanishing_point(gray: np.ndarray, *, min_support: float = 0.5) -> tuple[floa
     candidate; its support on each side is the total length of that side's segments (of the 120
     longest) whose
     line passes within 2.5 deg of it, beyond their upper end. The candidate with the most
-    support on its weaker side wins.
+    support on its weaker side wins, and is refined to the least-squares point of the
+    lines of the segments that point at it (weighted by length; kept only within 5 % of the
+    frame height of the candidate).
 
     Parameters
     ----------
@@ -297,17 +307,18 @@ def _check_prob(prob: np.ndarray) -> np.ndarray:
     return p.astype(np.float32, copy=False)
 
 
-def _angle_map(vp: tuple[float, float], shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Per pixel: the angle from ``vp`` (degrees from straight down) and whether it lies below."""
+def _angle_map(vp: tuple[float, float], shape: tuple[int, int], stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """At every ``stride``-th pixel (pixel centres at integer coordinates): the angle from
+    ``vp`` in degrees from straight down, and whether the pixel lies below ``vp``."""
     h, w = shape
-    ys = np.arange(h, dtype=np.float32)[:, None] + np.float32(0.5) - np.float32(vp[1])
-    xs = np.arange(w, dtype=np.float32)[None, :] + np.float32(0.5) - np.float32(vp[0])
-    below = np.broadcast_to(ys > 0, (h, w))
+    ys = np.arange(0, h, stride, dtype=np.float32)[:, None] - np.float32(vp[1])
+    xs = np.arange(0, w, stride, dtype=np.float32)[None, :] - np.float32(vp[0])
+    below = np.broadcast_to(ys > 0, (ys.shape[0], xs.shape[1]))
     return np.degrees(np.arctan2(xs, np.maximum(ys, np.float32(1e-3)))).astype(np.float32), below
 
 
 def road_borders(rgb: np.ndarray, prob: np.ndarray, vp: tuple[float, float], *,
-                 edge_weight: float = 0.02, level: float = 0.5,
+                 edge_weight: float = 0.05, level: float = 0.5,
                  min_width_deg: float = 10.0) -> tuple[float, float]:
     """The two road borders: the pair of rays from ``vp`` that best bounds the road.
 
@@ -345,20 +356,20 @@ def road_borders(rgb: np.ndarray, prob: np.ndarray, vp: tuple[float, float], *,
         raise ValueError(f"prob must have the frame's shape {rgb_f.shape[:2]}, got {p.shape}")
     x0, y0 = _check_vp(vp)
     ew = check_positive(edge_weight, "edge_weight", allow_zero=True)
-    lv = check_positive(level, "level")
-    if lv >= 1:
-        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    lv = check_unit(level, "level")
     mw = check_positive(min_width_deg, "min_width_deg")
     if mw < 1:
         raise ValueError(f"min_width_deg must be >= 1, got {min_width_deg!r}")
     h, w = p.shape
     angles = RAY_ANGLES_DEG
-    # Wedge term: prob - level summed per 1-degree angular bin, then cumulated.
-    ang, below = _angle_map((x0, y0), (h, w))
+    # Wedge term: prob - level summed per 1-degree angular bin (over every other pixel of
+    # every other row), then cumulated.
+    ang, below = _angle_map((x0, y0), (h, w), stride=2)
     sel = below & (ang >= angles[0] - 0.5) & (ang < angles[-1] + 0.5)
     n_below = max(1, int(np.count_nonzero(below)))
     bins = np.clip(np.rint(ang[sel] - angles[0]).astype(np.int64), 0, angles.size - 1)
-    mass = np.bincount(bins, weights=(p[sel] - np.float32(lv)).astype(np.float64), minlength=angles.size)
+    mass = np.bincount(bins, weights=(p[::2, ::2][sel] - np.float32(lv)).astype(np.float64),
+                       minlength=angles.size)
     cum = np.concatenate([[0.0], np.cumsum(mass)]) / n_below
     edge = _side_contrast(rgb_f, (x0, y0), angles)
     # Pairs: left ray i, right ray j > i; the wedge holds bins i .. j.
@@ -400,13 +411,17 @@ def border_prior(shape: tuple[int, int], vp: tuple[float, float], borders: tuple
         raise ValueError(f"borders must be a (left, right) pair of angles, got {borders!r}") from None
     if not (-90 <= lo < hi <= 90):
         raise ValueError(f"borders must satisfy -90 <= left < right <= 90 degrees, got {borders!r}")
-    ang, below = _angle_map((x0, y0), (h, w))
-    inside = below & (ang >= np.float32(lo - 0.5)) & (ang <= np.float32(hi + 0.5))
+    # Angle phi of (x, y), y > 0, is >= a exactly when x cos a - y sin a >= 0.
+    ys = np.arange(h, dtype=np.float32)[:, None] - np.float32(y0)
+    xs = np.arange(w, dtype=np.float32)[None, :] - np.float32(x0)
+    a, b = np.radians(lo - 0.5), np.radians(hi + 0.5)
+    inside = ((xs * np.float32(np.cos(a)) - ys * np.float32(np.sin(a))) >= 0) \
+        & ((xs * np.float32(np.cos(b)) - ys * np.float32(np.sin(b))) <= 0) & (ys > 0)
     return inside.astype(np.float32)
 
 
 def find_road_geometry(prob: np.ndarray, rgb: np.ndarray, *, min_support: float = 0.5,
-                       edge_weight: float = 0.02, level: float = 0.5) -> RoadGeometry | None:
+                       edge_weight: float = 0.05, level: float = 0.5) -> RoadGeometry | None:
     """The vanishing point and road borders of a frame, or None when no confident
     vanishing point is found (:func:`vanishing_point`, then :func:`road_borders`).
 
@@ -436,7 +451,7 @@ def find_road_geometry(prob: np.ndarray, rgb: np.ndarray, *, min_support: float 
 
 
 def refine_probability(prob: np.ndarray, rgb: np.ndarray, *, min_support: float = 0.5,
-                       edge_weight: float = 0.02, level: float = 0.5,
+                       edge_weight: float = 0.05, level: float = 0.5,
                        weight: float = 0.3) -> tuple[np.ndarray, RoadGeometry | None]:
     """A road probability map refined by the frame's road geometry.
 
@@ -462,9 +477,7 @@ def refine_probability(prob: np.ndarray, rgb: np.ndarray, *, min_support: float 
     geometry : RoadGeometry or None
         None when the map was returned unrefined.
     """
-    wt = check_positive(weight, "weight", allow_zero=True)
-    if wt > 1:
-        raise ValueError(f"weight must be in [0, 1], got {weight!r}")
+    wt = check_unit(weight, "weight", zero=True, one=True)
     geo = find_road_geometry(prob, rgb, min_support=min_support, edge_weight=edge_weight, level=level)
     p = _check_prob(prob)
     if geo is None:
@@ -492,8 +505,6 @@ def refine_road(prob: np.ndarray, rgb: np.ndarray, *, threshold: float = 0.5, **
     -------
     (H, W) bool ndarray
     """
-    t = check_positive(threshold, "threshold")
-    if t >= 1:
-        raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
+    t = check_unit(threshold, "threshold")
     refined, _ = refine_probability(prob, rgb, **kwargs)
     return refined > np.float32(t)

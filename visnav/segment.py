@@ -64,7 +64,7 @@ import cv2
 import numpy as np
 
 from visnav import _detectors, _road_net, road_geometry
-from visnav._checks import check_int, check_mask, check_positive, check_rgb
+from visnav._checks import check_int, check_mask, check_positive, check_rgb, check_unit
 from visnav._color_kernels import FLOORED_U8, INV_SQUARED_U8, LN_U8, chroma_tables, path_bands_u8
 from visnav.color import THESIS_THETA_DEG, l2_normalize, log_chroma
 from visnav.image import to_uint8
@@ -1399,13 +1399,9 @@ def detect_path_learned(
     PathDetection
         ``combined`` is the thresholded probability before the blob step.
     """
-    t = check_positive(threshold, "threshold")
-    if t >= 1.0:
-        raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
+    t = check_unit(threshold, "threshold")
     sm = check_positive(smooth, "smooth", allow_zero=True)
-    mb = check_positive(min_blob, "min_blob", allow_zero=True)
-    if mb >= 1.0:
-        raise ValueError(f"min_blob must be in [0, 1), got {min_blob!r}")
+    mb = check_unit(min_blob, "min_blob", zero=True)
     _check_common(1.0, 0.0, dark_level, min_lit_fraction)
     if model is not None and not isinstance(model, RoadModel):
         raise ValueError(f"model must be a RoadModel, got {type(model).__name__}")
@@ -1488,12 +1484,8 @@ def path_from_probability(prob: np.ndarray, *, threshold: float = 0.5, min_blob:
     if prob.ndim != 2 or prob.size == 0 or not np.issubdtype(prob.dtype, np.floating):
         raise ValueError(f"prob must be a non-empty (H, W) float array, got shape {prob.shape} "
                          f"and dtype {prob.dtype}")
-    t = check_positive(threshold, "threshold")
-    if t >= 1.0:
-        raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
-    mb = check_positive(min_blob, "min_blob", allow_zero=True)
-    if mb >= 1.0:
-        raise ValueError(f"min_blob must be in [0, 1), got {min_blob!r}")
+    t = check_unit(threshold, "threshold")
+    mb = check_unit(min_blob, "min_blob", zero=True)
     if not isinstance(seed_region, SeedRegion):
         raise ValueError(f"seed_region must be a SeedRegion, got {type(seed_region).__name__}")
     box = seed_region.box(prob.shape)
@@ -1527,7 +1519,7 @@ def detect_path_geometric(
     model: RoadModel | None = None,
     prob: np.ndarray | None = None,
     min_support: float = 0.5,
-    edge_weight: float = 0.02,
+    edge_weight: float = 0.05,
     level: float = 0.5,
     weight: float = 0.3,
     threshold: float = 0.5,
@@ -1568,9 +1560,7 @@ def detect_path_geometric(
     """
     from dataclasses import replace
 
-    t = check_positive(threshold, "threshold")
-    if t >= 1.0:
-        raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
+    t = check_unit(threshold, "threshold")
     sm = check_positive(smooth, "smooth", allow_zero=True)
     _check_common(1.0, 0.0, dark_level, min_lit_fraction)
     if model is not None and not isinstance(model, RoadModel):
