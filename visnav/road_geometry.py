@@ -44,6 +44,7 @@ from visnav.image import to_uint8
 
 __all__ = [
     "EDGE_PERCENTILE",
+    "MIN_EDGE",
     "RAY_ANGLES_DEG",
     "SIDE_WEDGE_DEG",
     "RoadGeometry",
@@ -63,6 +64,9 @@ RAY_ANGLES_DEG = np.arange(-85.0, 86.0, 1.0)
 #: Canny's upper threshold is this percentile of the frame's gradient magnitude (the lower
 #: is half of it): the strongest edges of the frame, whatever its exposure.
 EDGE_PERCENTILE = 85.0
+#: The least upper Canny threshold: the L1 Sobel response (4 x the step) of a step of 6 grey
+#: levels, so that the noise of a featureless frame makes no edges.
+MIN_EDGE = 24.0
 
 # Segments steeper than this from the horizontal (poles, building edges) or flatter than
 # _MIN_TILT_DEG (the horizon, crossing lines) do not vote for the vanishing point.
@@ -114,8 +118,9 @@ def _gray(img: np.ndarray, name: str) -> np.ndarray:
 def line_segments(gray: np.ndarray) -> np.ndarray:
     """Straight segments of a frame: Canny edges of the frame smoothed by a 3 x 3 Gaussian
     (upper threshold the :data:`EDGE_PERCENTILE` percentile of the L1 Sobel gradient
-    magnitude, at least 8; lower threshold half of it) and the probabilistic Hough
-    transform (at least 1/20 of the frame height long, gaps of up to 3 pixels bridged).
+    magnitude, at least :data:`MIN_EDGE`; lower threshold half of it) and the probabilistic Hough
+    transform (1 pixel and 2 degree bins; at least 1/20 of the frame height long, gaps of
+    up to 3 pixels bridged).
 
     Parameters
     ----------
@@ -131,10 +136,10 @@ def line_segments(gray: np.ndarray) -> np.ndarray:
     gx = cv2.Sobel(g, cv2.CV_16S, 1, 0, ksize=3)
     gy = cv2.Sobel(g, cv2.CV_16S, 0, 1, ksize=3)
     mag = np.abs(gx.astype(np.int32)) + np.abs(gy.astype(np.int32))
-    high = max(float(np.percentile(mag[::2, ::2], EDGE_PERCENTILE)), 8.0)  # every 4th pixel
+    high = max(float(np.percentile(mag[::2, ::2], EDGE_PERCENTILE)), MIN_EDGE)  # every 4th pixel
     edges = cv2.Canny(gx, gy, 0.5 * high, high)
     min_len = max(8, g.shape[0] // 20)
-    lines = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=min_len, minLineLength=min_len, maxLineGap=3)
+    lines = cv2.HoughLinesP(edges, 1, np.pi / 90, threshold=min_len, minLineLength=min_len, maxLineGap=3)
     if lines is None:
         return np.zeros((0, 4))
     return lines.reshape(-1, 4).astype(np.float64)
@@ -318,7 +323,7 @@ def _angle_map(vp: tuple[float, float], shape: tuple[int, int], stride: int = 1)
 
 
 def road_borders(rgb: np.ndarray, prob: np.ndarray, vp: tuple[float, float], *,
-                 edge_weight: float = 0.05, level: float = 0.5,
+                 edge_weight: float = 0.02, level: float = 0.6,
                  min_width_deg: float = 10.0) -> tuple[float, float]:
     """The two road borders: the pair of rays from ``vp`` that best bounds the road.
 
@@ -421,7 +426,7 @@ def border_prior(shape: tuple[int, int], vp: tuple[float, float], borders: tuple
 
 
 def find_road_geometry(prob: np.ndarray, rgb: np.ndarray, *, min_support: float = 0.5,
-                       edge_weight: float = 0.05, level: float = 0.5) -> RoadGeometry | None:
+                       edge_weight: float = 0.02, level: float = 0.6) -> RoadGeometry | None:
     """The vanishing point and road borders of a frame, or None when no confident
     vanishing point is found (:func:`vanishing_point`, then :func:`road_borders`).
 
@@ -451,8 +456,8 @@ def find_road_geometry(prob: np.ndarray, rgb: np.ndarray, *, min_support: float 
 
 
 def refine_probability(prob: np.ndarray, rgb: np.ndarray, *, min_support: float = 0.5,
-                       edge_weight: float = 0.05, level: float = 0.5,
-                       weight: float = 0.3) -> tuple[np.ndarray, RoadGeometry | None]:
+                       edge_weight: float = 0.02, level: float = 0.6,
+                       weight: float = 0.4) -> tuple[np.ndarray, RoadGeometry | None]:
     """A road probability map refined by the frame's road geometry.
 
     ``(1 - weight) * prob + weight * border_prior(...)`` of :func:`find_road_geometry`'s
