@@ -127,7 +127,8 @@ def test_full_disk_is_one_line_and_leaves_no_partial_file(tiny_fs, tmp_path):
     images = [_image(tmp_path / f"{k}.png", seed=k, size=(240, 320)) for k in range(3)]
     proc = _visnav("detect", *images, "--out", where / "out", "--cost")
     assert proc.returncode == cli.EXIT_SYSTEM
-    lines = proc.stderr.splitlines()
+    # A frame's detector warnings may come before the error line.
+    lines = [ln for ln in proc.stderr.splitlines() if ": warning: " not in ln]
     assert "Traceback" not in proc.stderr and "no space left on device" in lines[0]
     assert lines[-1].startswith("visnav detect: ") and "input(s) failed" in lines[-1]
     leftovers = [p.name for p in (where / "out").iterdir()] if (where / "out").exists() else []
