@@ -1235,16 +1235,12 @@ class RoadModel:
         """Write the model as a NumPy ``.npz`` (no pickled objects)."""
         import json as _json
 
-        from visnav._io import atomic_path
-
         arrays = {"mean": self.mean, "scale": self.scale, "cell": np.array(self.cell),
                   "balanced": np.array(bool(self.balanced)),
                   "features": np.array(self.features), "info": np.array(_json.dumps(self.info))}
         for i, (W, b) in enumerate(zip(self.weights, self.biases)):
             arrays[f"W{i}"], arrays[f"b{i}"] = W, b
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
+        _save_npz(path, arrays)
 
     @classmethod
     def load(cls, path) -> "RoadModel":
@@ -1258,25 +1254,44 @@ class RoadModel:
             If the file is not such a model or was built for other features.
         """
         import json as _json
-        from pathlib import Path
 
-        p = Path(path)
-        if not p.is_file():
-            raise FileNotFoundError(f"road model file {p} does not exist")
-        try:
-            with np.load(p, allow_pickle=False) as z:
-                n = sum(1 for k in z.files if k.startswith("W"))
-                model = cls(z["mean"].astype(np.float32), z["scale"].astype(np.float32),
-                            tuple(z[f"W{i}"].astype(np.float32) for i in range(n)),
-                            tuple(z[f"b{i}"].astype(np.float32) for i in range(n)),
-                            tuple(str(v) for v in z["features"]), int(z["cell"]), _json.loads(str(z["info"])),
-                            bool(z["balanced"]) if "balanced" in z.files else False)
-        except (KeyError, OSError, ValueError) as exc:
-            raise ValueError(f"road model file {p} is not a visnav road model: {exc}") from None
+        def read(z):
+            n = sum(1 for k in z.files if k.startswith("W"))
+            return n, cls(z["mean"].astype(np.float32), z["scale"].astype(np.float32),
+                          tuple(z[f"W{i}"].astype(np.float32) for i in range(n)),
+                          tuple(z[f"b{i}"].astype(np.float32) for i in range(n)),
+                          tuple(str(v) for v in z["features"]), int(z["cell"]), _json.loads(str(z["info"])),
+                          bool(z["balanced"]) if "balanced" in z.files else False)
+
+        p, (n, model) = _load_npz(path, "road model", read)
         if model.features != ROAD_FEATURES or n < 1:
             raise ValueError(f"road model file {p} was built for other features ({len(model.features)}); "
                              "rebuild it with python -m visnav.experiments.path_detection train")
         return model
+
+
+def _save_npz(path, arrays: dict) -> None:
+    """Write ``arrays`` as a compressed NumPy ``.npz`` at ``path``, atomically."""
+    from visnav._io import atomic_path
+
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+
+
+def _load_npz(path, what: str, read):
+    """``(path, read(z))`` for the ``.npz`` ``z`` at ``path``: a missing file is a
+    FileNotFoundError, one ``read`` cannot use a ValueError, both naming ``what`` and the file."""
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{what} file {p} does not exist")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            return p, read(z)
+    except (KeyError, OSError, ValueError) as exc:
+        raise ValueError(f"{what} file {p} is not a visnav {what}: {exc}") from None
 
 
 #: The shipped model, built by ``python -m visnav.experiments.path_detection train``.
@@ -1619,14 +1634,10 @@ class RoadNet:
         """Write the network as a NumPy ``.npz`` (no pickled objects)."""
         import json as _json
 
-        from visnav._io import atomic_path
-
         arrays = {k: np.asarray(v, np.float32) for k, v in self.params.items()}
         arrays["widths"] = np.array(self.widths, np.int64)
         arrays["info"] = np.array(_json.dumps(self.info, sort_keys=True))
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
+        _save_npz(path, arrays)
 
     @classmethod
     def load(cls, path) -> "RoadNet":
@@ -1640,17 +1651,12 @@ class RoadNet:
             If the file is not such a network.
         """
         import json as _json
-        from pathlib import Path
 
-        p = Path(path)
-        if not p.is_file():
-            raise FileNotFoundError(f"road network file {p} does not exist")
-        try:
-            with np.load(p, allow_pickle=False) as z:
-                params = {k: z[k].astype(np.float32) for k in z.files if k not in ("widths", "info")}
-                return cls(params, tuple(int(v) for v in z["widths"]), _json.loads(str(z["info"])))
-        except (KeyError, OSError, ValueError) as exc:
-            raise ValueError(f"road network file {p} is not a visnav road network: {exc}") from None
+        def read(z):
+            params = {k: z[k].astype(np.float32) for k in z.files if k not in ("widths", "info")}
+            return cls(params, tuple(int(v) for v in z["widths"]), _json.loads(str(z["info"])))
+
+        return _load_npz(path, "road network", read)[1]
 
 
 #: The shipped network, built by ``python -m visnav.experiments.path_detection train-cnn``.
@@ -1709,7 +1715,7 @@ def detect_path_cnn(
 
     The frame, balanced by :func:`balance_image`, is reduced to 120 x 160 with two
     coordinate channels; a small fully convolutional network (:class:`RoadNet`, array
-    code in :mod:`visnav._road_net`, about 60 000 weights; built by ``python -m
+    code in :mod:`visnav._road_net`, about 100 000 weights; built by ``python -m
     visnav.experiments.path_detection train-cnn`` from the training split only) whose
     dilated layers see most of the frame gives a road logit per 4 x 4 input cell; the
     logits are upsampled bilinearly to the frame (:func:`road_net_probability`),
