@@ -1723,10 +1723,9 @@ def detect_path_cnn(
     (:func:`path_from_probability`) keeps every blob of at least ``min_blob`` of the
     frame that reaches its lower half. With ``geometry`` the probabilities are first
     refined by the frame's road geometry as :func:`detect_path_geometric` refines the road
-    MLP's (its defaults): more accurate on the cross-sequence check (``python -m
-    visnav.experiments.path_detection holdout``, column ``cnn_geometry``) but about twice
-    the time per frame, over the 20 ms per frame aimed for on a busy machine, so not the
-    default. numpy and OpenCV only.
+    MLP's (its defaults). It is not the default: on the cross-sequence check (``python -m
+    visnav.experiments.path_detection holdout``, column ``cnn_geometry``) it did not score
+    higher on every view (the KITTI-like view of 0001TP fell). numpy and OpenCV only.
 
     Parameters
     ----------
