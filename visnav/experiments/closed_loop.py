@@ -153,7 +153,7 @@ class LoopConfig:
     unknown_cost: float = 6.0
     path_gain: float = 12.0
     block_below: float = 0.0
-    clearance_m: float = 0.3
+    clearance_m: float = 0.0
     goal_tol_m: float = 0.75
     off_path_limit: int = 3
     max_steps_factor: float = 2.0
