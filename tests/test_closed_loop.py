@@ -275,3 +275,7 @@ def test_failures_command_refuses_held_out_worlds_and_reports_causes(capsys):
     stats, causes = cl.failures(1, 1, ("invariant",), cl.LoopConfig(goal_distance_m=2.0))
     assert stats["runs"].tolist() == [1] and list(causes.index) == ["invariant"]
     assert list(causes.columns) == [c for c in cl.CAUSES if c != "none"]
+
+
+def test_report_pipelines_are_pipelines_with_best():
+    assert set(cl.REPORT_PIPELINES) <= set(cl.PIPELINES) and cl.TUNE_PIPELINE in cl.REPORT_PIPELINES

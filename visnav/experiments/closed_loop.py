@@ -58,6 +58,7 @@ from visnav.metrics.stats import proportions_differ, wilson_interval
 
 __all__ = [
     "PIPELINES",
+    "REPORT_PIPELINES",
     "LoopConfig",
     "LoopRun",
     "point_along",
@@ -88,6 +89,10 @@ __all__ = [
 ]
 
 PIPELINES = ("invariant", "color", "likelihood", "best", "fused")
+#: The pipelines notebook 08 runs by default. ``fused`` is left out: with the cnn road detector
+#: as ``best`` it did not beat ``best`` on worlds 0-39 (``python -m
+#: visnav.experiments.closed_loop failures 0 40 best fused``), and it adds a fifth to the run's time.
+REPORT_PIPELINES = ("invariant", "color", "likelihood", "best")
 #: The detectors whose masks a pipeline's map averages (the first one's mask is the odometry's).
 _FUSED = {"fused": ("best", "invariant")}
 _DETECTORS = {"invariant": segment.detect_path, "color": segment.detect_path_color,
