@@ -55,7 +55,7 @@ from typing import Any, Literal
 import numpy as np
 
 from visnav._checks import check_array, check_int, check_nonnegative_vector, check_positive
-from visnav.se2 import compose_unchecked, integrate, relative_unchecked, wrap_angle
+from visnav.se2 import compose_unchecked, wrap_angle
 
 __all__ = [
     "range_bearing_predict",
