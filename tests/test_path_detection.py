@@ -187,3 +187,73 @@ def test_geometry_paragraph_verdicts_follow_the_numbers():
     _quotes_only_figures(prose, figs)
     h2 = h.assign(iou_geometric=[0.95, 0.65])
     assert "(the geometry **adds**)" in str(exp.geometry_paragraph(m, {**figs, **exp.holdout_figures(h2)}))
+
+
+def test_geometry_paragraph_decides_the_network_by_every_protocol_number():
+    ref, pla = exp.CNN_GEOMETRY_PAIR  # (refined, plain): one of them is best
+    m = _margins(0.6).assign(**{f"iou_{exp.CNN_OTHER}": [0.65, 0.9],
+                                f"{ref}_minus_{pla}": [0.05, 0.0] if ref == "best" else [-0.05, 0.0],
+                                f"frames_{ref}_better_than_{pla}": [1, 0]})
+
+    def run(refined, plain):
+        h = _holdout(0.6)
+        cols = {f"iou_{ref}": [refined[0], refined[1]], f"iou_wide_{ref}": [refined[2], refined[3]],
+                f"iou_{pla}": [plain[0], plain[1]], f"iou_wide_{pla}": [plain[2], plain[3]]}
+        h = h.assign(**cols)
+        figs = {**exp.margin_figures(m, 1), **exp.holdout_figures(h)}
+        prose = exp.geometry_paragraph(m, figs)
+        _quotes_only_figures(prose, figs)
+        return str(prose)
+
+    # Better on three numbers, the same on the fourth, better on the mean: the rule holds.
+    text = run([0.8, 0.7, 0.6, 0.5], [0.7, 0.7, 0.55, 0.45])
+    assert "at least as good on 4 of the 4 numbers, with a mean of 0.65 against 0.6" in text
+    assert "**holds**" in text and "camvid_A: on the frames themselves 0.8 against 0.7 (**adds**)" in text
+    assert "on the KITTI-like view 0.6 against 0.55 (**adds**)" in text
+    assert ("as the rule asks" in text) is exp.CNN_REFINES
+    # Much better on the mean, but it costs one number: the rule does not hold.
+    text = run([0.9, 0.69, 0.7, 0.6], [0.7, 0.7, 0.55, 0.45])
+    assert "at least as good on 3 of the 4 numbers" in text and "**does not hold**" in text
+    assert "camvid_B: on the frames themselves 0.69 against 0.7 (**costs**)" in text
+    assert ("as the rule asks" in text) is (not exp.CNN_REFINES)
+    assert "kitti_road" in text and "(never used to choose anything)" in text
+
+
+def test_geometry_grid_scores_are_the_detectors_masks():
+    from visnav import segment as sg
+    from visnav.metrics import mask_scores
+
+    frames = exp.real_items(fast=True, split="train")[:3]
+    held = {"a": [(it, sg.road_net_probability(it.rgb)) for it in frames]}
+    grid = {"min_support": [0.0, 5.0], "edge_weight": [0.02], "level": [0.4, 0.6], "weight": [0.3]}
+    table = exp.geometry_grid_scores(held, grid)
+    assert len(table) == 4 and list(table.columns) == [*grid, "a"]
+    for _, row in table.iterrows():
+        p = {k: row[k] for k in grid}
+        want = np.mean([mask_scores(sg.detect_path_cnn(it.rgb, geometry=True, **p).mask, it.truth, it.valid)["iou"]
+                        for it in frames])
+        assert row["a"] == pytest.approx(want, abs=1e-12)
+    plain = exp.unrefined_scores(held)["a"]  # min_support 5: no frame's vanishing point is trusted
+    assert (table.loc[table["min_support"] == 5.0, "a"] == plain).all()
+    assert plain == pytest.approx(np.mean([mask_scores(sg.detect_path_cnn(it.rgb, geometry=False).mask, it.truth,
+                                                       it.valid)["iou"] for it in frames]))
+    with pytest.raises(ValueError, match="grid must vary exactly"):
+        exp.geometry_grid_scores(held, {"weight": [0.2]})
+
+
+def test_guarded_geometry_choice_never_costs_a_set():
+    from visnav import segment as sg
+
+    frames = exp.real_items(fast=True, split="train")
+    held = {s: [(it, sg.road_net_probability(it.rgb)) for it in frames if it.set == s]
+            for s in ("camvid_0016E5", "camvid_0001TP")}
+    grid = {"min_support": [0.0], "edge_weight": [0.0, 0.05], "level": [0.3, 0.7], "weight": [0.2, 0.5]}
+    out = exp._choose_geometry(held, grid, guarded=True)
+    table = exp.geometry_grid_scores(held, grid)
+    plain = out["unrefined_iou"]
+    ok = (table[list(held)] >= pd.Series({s: plain[s] for s in held}) - 1e-12).all(axis=1)
+    if ok.any():
+        assert all(out["set_iou"][s] >= plain[s] - 1e-12 for s in held)
+        assert out["iou"] == pytest.approx(table[ok][list(held)].mean(axis=1).max())
+    assert out["adopted"] == (bool(ok.any()) and out["iou"] > plain["mean"] + 1e-12)
+    assert set(out["chosen"]) == set(grid)

@@ -87,6 +87,27 @@ def test_refinement_cuts_the_sidewalks_the_classifier_keeps():
     assert rg.refine_probability(thesis_prob, rgb)[1] is not None
 
 
+def test_a_vanishing_point_found_once_serves_every_setting():
+    rgb, truth = road_scene()
+    prob = confused_prob(truth)
+    vp, support = rg.vanishing_point_support(rgb)
+    assert vp == rg.vanishing_point(rgb) and support > 0.5
+    for kw in ({}, {"edge_weight": 0.0, "level": 0.4}, {"min_support": support + 1.0}):
+        assert rg.find_road_geometry(prob, rgb, vanishing=(vp, support), **kw) == rg.find_road_geometry(prob, rgb, **kw)
+    assert rg.find_road_geometry(prob, rgb, vanishing=(None, 0.0)) is None
+    geo = rg.find_road_geometry(prob, rgb)
+    refined, geo2 = rg.refine_probability(prob, rgb, weight=0.3)
+    assert geo2 == geo and np.array_equal(rg.apply_geometry(prob, geo, weight=0.3), refined)
+    same = rg.apply_geometry(prob, None)
+    assert np.array_equal(same, prob) and same is not prob and same.dtype == np.float32
+    with pytest.raises(ValueError, match="vanishing must be a \\(vp or None, support\\) pair, got 3"):
+        rg.find_road_geometry(prob, rgb, vanishing=3)
+    with pytest.raises(ValueError, match="geometry must be a RoadGeometry or None, got tuple"):
+        rg.apply_geometry(prob, (1, 2))
+    with pytest.raises(ValueError, match="weight"):
+        rg.apply_geometry(prob, geo, weight=1.5)
+
+
 def test_no_structure_falls_back_to_the_unrefined_mask():
     rng = np.random.default_rng(1)
     flat = np.clip(rng.normal(128, 3, (H, W, 3)), 0, 255).astype(np.uint8)

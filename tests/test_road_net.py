@@ -107,7 +107,7 @@ def test_cnn_detector_shapes_dtypes_and_bad_input():
     assert sg.detect(rgb.astype(np.float64) / 255.0, "cnn").mask.shape == rgb.shape[:2]
     geo = sg.detect_path_cnn(rgb, geometry=True)  # refined by the road geometry
     assert geo.method == "cnn" and geo.mask.shape == rgb.shape[:2] and geo.refined in (True, False)
-    plain = sg.detect_path_cnn(rgb)
+    plain = sg.detect_path_cnn(rgb, geometry=False)
     assert plain.refined is None
     if not geo.refined:  # no vanishing point: the unrefined map, thresholded the same way
         assert np.array_equal(geo.mask, plain.mask)

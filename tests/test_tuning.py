@@ -40,6 +40,21 @@ def test_code_defaults_equal_the_recorded_choices(record):
     assert pd_exp.SWEPT_THETA_DEG == record["grids"]["theta"]["chosen"]["theta_deg"]
 
 
+def test_the_network_refines_by_default_exactly_when_the_tune_adopted_it(record):
+    import inspect
+
+    entry = record["grids"]["cnn_geometric"]
+    default = inspect.signature(segment.detect_path_cnn).parameters[tuning.ADOPTION["cnn_geometric"]].default
+    assert default is entry["adopted"] is pd_exp.CNN_REFINES, "rerun tune --only cnn_geometric and follow it"
+    # The rule, re-read from the record: no set below the plain network, and a higher mean.
+    sets = set(entry["sets"])
+    assert sets == set(entry["set_iou"]) == set(entry["unrefined_iou"]) - {"mean"}
+    assert not any(s.startswith("synth") for s in sets)  # every shipped network saw those scenes
+    plain = entry["unrefined_iou"]
+    assert entry["adopted"] == (all(entry["set_iou"][s] >= plain[s] for s in sets) and entry["iou"] > plain["mean"])
+    assert abs(entry["iou"] - sum(entry["set_iou"].values()) / len(sets)) < 1e-5
+
+
 def test_a_drifted_default_is_caught(record):
     drifted = json.loads(json.dumps(record))
     drifted["grids"]["invariant"]["chosen"]["k"] = 9.0

@@ -50,9 +50,11 @@ __all__ = [
     "RoadGeometry",
     "line_segments",
     "vanishing_point",
+    "vanishing_point_support",
     "road_borders",
     "border_prior",
     "find_road_geometry",
+    "apply_geometry",
     "refine_probability",
     "refine_road",
 ]
@@ -232,9 +234,30 @@ def vanishing_point(gray: np.ndarray, *, min_support: float = 0.5) -> tuple[floa
     (x, y) tuple of float in pixels, or None
     """
     ms = check_positive(min_support, "min_support", allow_zero=True)
-    g = _gray(gray, "gray")
-    vp, support = _vanishing_point(line_segments(g), g.shape)
+    vp, support = vanishing_point_support(gray)
     return vp if vp is not None and support >= ms and support > 0 else None
+
+
+def vanishing_point_support(gray: np.ndarray) -> tuple[tuple[float, float] | None, float]:
+    """The best vanishing-point candidate of :func:`vanishing_point` and its support, with
+    no confidence test: what :func:`find_road_geometry` compares with ``min_support``
+    (computed once per frame, it serves every ``min_support``).
+
+    Parameters
+    ----------
+    gray : (H, W) or (H, W, 3) ndarray
+        uint8, uint16 or float in [0, 1].
+
+    Returns
+    -------
+    vp : (x, y) tuple of float in pixels, or None
+        None when no left- and right-falling segments intersect in the plausible region.
+    support : float
+        Segment length pointing at ``vp`` on its weaker side, as a fraction of the frame
+        height (0 without a candidate).
+    """
+    g = _gray(gray, "gray")
+    return _vanishing_point(line_segments(g), g.shape)
 
 
 def _color(img: np.ndarray, name: str) -> np.ndarray:
@@ -426,7 +449,8 @@ def border_prior(shape: tuple[int, int], vp: tuple[float, float], borders: tuple
 
 
 def find_road_geometry(prob: np.ndarray, rgb: np.ndarray, *, min_support: float = 0.5,
-                       edge_weight: float = 0.02, level: float = 0.6) -> RoadGeometry | None:
+                       edge_weight: float = 0.02, level: float = 0.6,
+                       vanishing: tuple[tuple[float, float] | None, float] | None = None) -> RoadGeometry | None:
     """The vanishing point and road borders of a frame, or None when no confident
     vanishing point is found (:func:`vanishing_point`, then :func:`road_borders`).
 
@@ -438,6 +462,9 @@ def find_road_geometry(prob: np.ndarray, rgb: np.ndarray, *, min_support: float 
         The frame (uint8, uint16 or float in [0, 1]).
     min_support, edge_weight, level
         As in :func:`vanishing_point` and :func:`road_borders`.
+    vanishing : ((x, y) or None, float), optional
+        :func:`vanishing_point_support` of ``rgb``, when already computed (it depends on
+        the frame alone, not on ``prob`` or the other settings).
 
     Returns
     -------
@@ -448,7 +475,15 @@ def find_road_geometry(prob: np.ndarray, rgb: np.ndarray, *, min_support: float 
     p = _check_prob(prob)
     if p.shape != g.shape:
         raise ValueError(f"prob must have the frame's shape {g.shape}, got {p.shape}")
-    vp, support = _vanishing_point(line_segments(g), g.shape)
+    if vanishing is None:
+        vp, support = _vanishing_point(line_segments(g), g.shape)
+    else:
+        try:
+            vp, support = vanishing
+            vp = None if vp is None else _check_vp(vp)
+            support = float(support)
+        except (TypeError, ValueError):
+            raise ValueError(f"vanishing must be a (vp or None, support) pair, got {vanishing!r}") from None
     if vp is None or support < ms or support <= 0:
         return None
     left, right = road_borders(rgb, p, vp, edge_weight=edge_weight, level=level)
@@ -482,13 +517,37 @@ def refine_probability(prob: np.ndarray, rgb: np.ndarray, *, min_support: float 
     geometry : RoadGeometry or None
         None when the map was returned unrefined.
     """
-    wt = check_unit(weight, "weight", zero=True, one=True)
+    check_unit(weight, "weight", zero=True, one=True)
     geo = find_road_geometry(prob, rgb, min_support=min_support, edge_weight=edge_weight, level=level)
+    return apply_geometry(prob, geo, weight=weight), geo
+
+
+def apply_geometry(prob: np.ndarray, geometry: RoadGeometry | None, *, weight: float = 0.4) -> np.ndarray:
+    """``(1 - weight) * prob + weight * border_prior(...)`` of a found geometry; ``prob``
+    itself (a float32 copy) when ``geometry`` is None (the mixing step of
+    :func:`refine_probability`).
+
+    Parameters
+    ----------
+    prob : (H, W) float ndarray
+        Road probability per pixel, in [0, 1].
+    geometry : RoadGeometry or None
+        Of :func:`find_road_geometry` on the same frame.
+    weight : float
+        Weight of the geometric prior, in [0, 1].
+
+    Returns
+    -------
+    (H, W) float32 ndarray in [0, 1]
+    """
+    wt = check_unit(weight, "weight", zero=True, one=True)
     p = _check_prob(prob)
-    if geo is None:
-        return p.copy(), None
-    prior = border_prior(p.shape, geo.vp, (geo.left, geo.right))
-    return (np.float32(1.0 - wt) * p + np.float32(wt) * prior).astype(np.float32, copy=False), geo
+    if geometry is None:
+        return p.copy()
+    if not isinstance(geometry, RoadGeometry):
+        raise ValueError(f"geometry must be a RoadGeometry or None, got {type(geometry).__name__}")
+    prior = border_prior(p.shape, geometry.vp, (geometry.left, geometry.right))
+    return (np.float32(1.0 - wt) * p + np.float32(wt) * prior).astype(np.float32, copy=False)
 
 
 def refine_road(prob: np.ndarray, rgb: np.ndarray, *, threshold: float = 0.5, **kwargs) -> np.ndarray:

@@ -1704,7 +1704,11 @@ def detect_path_cnn(
     *,
     model: RoadNet | None = None,
     threshold: float = 0.5,
-    geometry: bool = False,
+    geometry: bool = True,
+    min_support: float = 0.0,
+    edge_weight: float = 0.02,
+    level: float = 0.5,
+    weight: float = 0.2,
     seed_region: SeedRegion = SeedRegion(),
     min_blob: float = 0.01,
     close_holes: bool = False,
@@ -1721,11 +1725,15 @@ def detect_path_cnn(
     logits are upsampled bilinearly to the frame (:func:`road_net_probability`),
     thresholded, and the blob step of :func:`detect_path_learned`
     (:func:`path_from_probability`) keeps every blob of at least ``min_blob`` of the
-    frame that reaches its lower half. With ``geometry`` the probabilities are first
-    refined by the frame's road geometry as :func:`detect_path_geometric` refines the road
-    MLP's (its defaults). It is not the default: on the cross-sequence check (``python -m
-    visnav.experiments.path_detection holdout``, column ``cnn_geometry``) it did not score
-    higher on every view (the KITTI-like view of 0001TP fell). numpy and OpenCV only.
+    frame that reaches its lower half. With ``geometry`` (the default) the probabilities
+    are first refined by the frame's road geometry as :func:`detect_path_geometric` refines
+    the road MLP's, with settings chosen for this network's probabilities: the
+    ``cnn_geometric`` grid of ``python -m visnav.experiments.path_detection tune``, scored
+    on the probabilities of the networks trained without each CamVid sequence, which also
+    decides the default (the refinement is the default only while it scores no sequence
+    or view of that cross-sequence check below the plain network, and their mean above
+    it; ``tests/test_tuning.py`` holds the default to the record). ``geometry=False`` is
+    the plain network. numpy and OpenCV only.
 
     Parameters
     ----------
@@ -1736,7 +1744,13 @@ def detect_path_cnn(
     threshold : float
         Probability above which a pixel is road, in (0, 1).
     geometry : bool
-        Refine the probabilities by the road geometry (:func:`detect_path_geometric`).
+        Refine the probabilities by the road geometry (:func:`detect_path_geometric`);
+        False: the plain network.
+    min_support, edge_weight, level, weight
+        The road geometry's settings (:func:`detect_path_geometric`), used with
+        ``geometry``; their defaults were chosen for this network's probabilities (the
+        ``cnn_geometric`` grid of ``python -m visnav.experiments.path_detection tune``),
+        not the road MLP's that :func:`detect_path_geometric`'s defaults were chosen on.
     min_blob : float
         Least blob area kept, as a fraction of the frame, in [0, 1).
 
@@ -1761,7 +1775,8 @@ def detect_path_cnn(
     if not geometry:
         return path_from_probability(prob, threshold=t, min_blob=min_blob, close_holes=close_holes,
                                      seed_region=seed_region, method="cnn")
-    det = detect_path_geometric(arr, prob=prob, threshold=t, min_blob=min_blob, seed_region=seed_region,
+    det = detect_path_geometric(arr, prob=prob, min_support=min_support, edge_weight=edge_weight, level=level,
+                                weight=weight, threshold=t, min_blob=min_blob, seed_region=seed_region,
                                 dark_level=dark_level, min_lit_fraction=min_lit_fraction)
     return replace(det, mask=fill_holes(det.mask) if close_holes else det.mask, method="cnn")
 

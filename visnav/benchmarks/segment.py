@@ -3,8 +3,9 @@
 The thesis detector (target <= 2 ms per frame) is timed beside the same procedure written
 plainly with float32 numpy lookup tables and OpenCV (:func:`plain_detect_path`, tested to
 give the same mask). The other detectors are timed beside the thesis detector; the road
-geometry refinement (target <= 8 ms per frame added to ``best``) beside the road probability
-it refines, and ``geometric`` beside ``best``; the cost map beside a float32 ``cv2.GaussianBlur`` (the same call our cost map makes, so the
+geometry refinement (target <= 8 ms per frame added to the map it refines) beside the road
+probability it refines, the road network with it (``cnn``'s default) beside the plain network,
+and ``geometric`` beside ``learned``; the cost map beside a float32 ``cv2.GaussianBlur`` (the same call our cost map makes, so the
 ratio shows only the wrapper's overhead).
 """
 
@@ -104,6 +105,9 @@ def cases(quick: bool = False) -> list[Case]:
         *(Case(g, f"detect({m})", (lambda m=m: segment.detect(rgb, m)), thesis,
                "thesis detector", target_ms=None if quick else 20.0)
           for m in ("learned", "cnn") if m != segment.BEST_METHOD),
+        Case(g, "detect(cnn) = the road network refined by the road geometry (its default)",
+             lambda: segment.detect_path_cnn(rgb, geometry=True), lambda: segment.detect_path_cnn(rgb, geometry=False),
+             "detect_path_cnn(geometry=False), the plain network"),
         Case(g, "road_geometry.refine_probability (what geometric adds to learned)",
              lambda: road_geometry.refine_probability(prob, rgb), lambda: segment.road_probability(rgb),
              "segment.road_probability (the map it refines)", target_ms=None if quick else 8.0),

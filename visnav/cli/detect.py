@@ -25,7 +25,8 @@ status 0.
 
 ``--method best`` (the default) is an alias of the project's recommended detector,
 currently ``cnn`` (:func:`visnav.segment.detect_path_cnn`, a convolutional road network
-learned on the training split of notebook 02; ``--method learned`` is the road MLP before it); ``--method invariant`` is the thesis's detector
+learned on the training split of notebook 02, its probabilities refined by the frame's road
+geometry; ``--method learned`` is the road MLP before it); ``--method invariant`` is the thesis's detector
 (``--method thesis`` is the same detector under a name that cannot be mistaken for the
 invariant image of ``visnav match`` / ``visnav odometry --space invariant``).
 """

@@ -30,6 +30,7 @@ also scores the learned model across sequences (trained on one, scored on the ot
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 import warnings
@@ -115,7 +116,15 @@ __all__ = [
     "figure_geometry",
     "MARGIN_PAIRS",
     "GEOMETRIC_BASE",
+    "CNN_REFINES",
+    "CNN_OTHER",
+    "CNN_NAME",
+    "CNN_GEOMETRY_PAIR",
+    "cnn_geometry_settings",
     "geometric_tune_sets",
+    "cnn_geometric_tune_sets",
+    "geometry_grid_scores",
+    "unrefined_scores",
     "kmeans_mask",
 ]
 
@@ -134,6 +143,18 @@ THESIS_COLOR_STAGE_S = thesis.value("color_stage_s")
 
 #: The project's learned detectors; the one that is not ``best`` is shown by its own name.
 LEARNED_METHODS: tuple[str, ...] = ("learned", "cnn")
+#: Whether the road network's detector refines its probabilities by the road geometry by
+#: default (:func:`visnav.segment.detect_path_cnn`'s ``geometry``, adopted by the
+#: ``cnn_geometric`` grid of :func:`tune` when the refinement cost no set of the
+#: cross-sequence check anything and raised their mean).
+CNN_REFINES: bool = inspect.signature(segment.detect_path_cnn).parameters["geometry"].default
+#: The road network the other way round from its default, shown by this name beside it:
+#: ``cnn_plain`` (no geometry) when the default refines, else ``cnn_geometry``.
+CNN_OTHER = "cnn_plain" if CNN_REFINES else "cnn_geometry"
+#: The name the tables give the network at its defaults (``best`` while it is best).
+CNN_NAME = "best" if segment.BEST_METHOD == "cnn" else "cnn"
+#: The network's (refined, plain) columns: what the road geometry adds to it.
+CNN_GEOMETRY_PAIR: tuple[str, str] = (CNN_NAME, CNN_OTHER) if CNN_REFINES else (CNN_OTHER, CNN_NAME)
 #: Methods compared against truth (k-means is scored separately: it is tuned per image).
 #: ``best`` is :data:`visnav.segment.BEST_METHOD`; the other learned detector of
 #: :data:`LEARNED_METHODS` (the road MLP ``learned`` or the road network ``cnn``) is shown
@@ -146,6 +167,7 @@ METHODS: dict[str, Callable[[np.ndarray], segment.PathDetection]] = {
     "best": lambda rgb: segment.detect(rgb, "best"),
     "geometric": lambda rgb: segment.detect(rgb, "geometric"),
     **{m: (lambda rgb, m=m: segment.detect(rgb, m)) for m in LEARNED_METHODS if m != segment.BEST_METHOD},
+    CNN_OTHER: lambda rgb: segment.detect_path_cnn(rgb, geometry=not CNN_REFINES),
     "trapezoid": lambda rgb: segment.detect_path_trapezoid(rgb),
     "random_walker": lambda rgb: segment.detect_path_random_walker(rgb),
 }
@@ -415,8 +437,9 @@ def summary_table(scores: pd.DataFrame) -> pd.DataFrame:
 GEOMETRIC_BASE = "best" if segment.BEST_METHOD == "learned" else "learned"
 #: The differences of :func:`margin_table`: what colour invariance buys, what ``best`` adds
 #: to the thesis detector and to the trapezoid, and what the road geometry adds to the map it
-#: refines (:data:`GEOMETRIC_BASE`).
-MARGIN_PAIRS = (("invariant", "color"), ("best", "invariant"), ("best", "trapezoid"), ("geometric", GEOMETRIC_BASE))
+#: refines: the road MLP's (:data:`GEOMETRIC_BASE`) and the road network's (:data:`CNN_GEOMETRY_PAIR`).
+MARGIN_PAIRS = (("invariant", "color"), ("best", "invariant"), ("best", "trapezoid"), ("geometric", GEOMETRIC_BASE),
+                CNN_GEOMETRY_PAIR)
 
 
 def margin_table(scores: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
@@ -460,6 +483,7 @@ def timing_table(rgb: np.ndarray, repeats: int = 15, include_kmeans: bool = True
            "best": lambda: segment.detect(rgb, "best"),
            "geometric": lambda: segment.detect(rgb, "geometric"),
            **{m: (lambda m=m: segment.detect(rgb, m)) for m in LEARNED_METHODS if m != segment.BEST_METHOD},
+           CNN_OTHER: lambda: METHODS[CNN_OTHER](rgb),
            "trapezoid": lambda: segment.detect_path_trapezoid(rgb),
            "random_walker": lambda: segment.detect_path_random_walker(rgb),
            "cost_map": lambda: segment.cost_map(mask)}
@@ -529,11 +553,19 @@ def figure8(rows: list[tuple[dict, Item]], masks: dict):
     return image_grid(grid, titles=titles, cell=2.0)
 
 
+def cnn_geometry_settings() -> dict[str, float]:
+    """The road geometry's settings of :func:`visnav.segment.detect_path_cnn` (its defaults:
+    ``min_support``, ``edge_weight``, ``level``, ``weight``; the ``cnn_geometric`` tune's choice)."""
+    pars = inspect.signature(segment.detect_path_cnn).parameters
+    return {k: float(pars[k].default) for k in ("min_support", "edge_weight", "level", "weight")}
+
+
 def figure_geometry(items: list[Item], per_set: int = 1):
-    """The road geometry on the first ``per_set`` frames of each set: the map it refines
-    (:data:`GEOMETRIC_BASE`) | ``geometric``
-    with the vanishing point and the two borders drawn (magenta) | truth. A frame without a
-    confident vanishing point says so in its title."""
+    """The road geometry on the road network's probabilities, on the first ``per_set``
+    frames of each set: the plain network | the network refined by the geometry
+    (:func:`visnav.segment.detect_path_cnn` with ``geometry=True`` and its settings,
+    :func:`cnn_geometry_settings`) with the vanishing point and the two borders drawn
+    (magenta) | truth. A frame without a confident vanishing point says so in its title."""
     import matplotlib.pyplot as plt
 
     from visnav import road_geometry
@@ -544,14 +576,17 @@ def figure_geometry(items: list[Item], per_set: int = 1):
         if it.truth is not None and seen.get(it.set, 0) < per_set:
             chosen.append(it)
             seen[it.set] = seen.get(it.set, 0) + 1
+    settings = cnn_geometry_settings()
     fig, axes = plt.subplots(len(chosen), 3, figsize=(9, 2.4 * len(chosen)), squeeze=False)
     for ax, it in zip(axes, chosen):
-        prob = segment.road_probability(it.rgb)
-        geo = road_geometry.find_road_geometry(prob, it.rgb)
-        show_image(ax[0], overlay_mask(it.rgb, _quiet(METHODS[GEOMETRIC_BASE], it.rgb).mask),
-                   f"{it.set}: {GEOMETRIC_BASE}")
-        show_image(ax[1], overlay_mask(it.rgb, _quiet(METHODS["geometric"], it.rgb).mask),
-                   "geometric" + ("" if geo else " (no vanishing point: unrefined)"))
+        prob = segment.road_net_probability(it.rgb)
+        geo = road_geometry.find_road_geometry(prob, it.rgb, min_support=settings["min_support"],
+                                               edge_weight=settings["edge_weight"], level=settings["level"])
+        plain = _quiet(lambda x: segment.detect_path_cnn(x, geometry=False), it.rgb).mask
+        refined = _quiet(lambda x: segment.detect_path_cnn(x, geometry=True), it.rgb).mask
+        show_image(ax[0], overlay_mask(it.rgb, plain), f"{it.set}: cnn, no geometry")
+        show_image(ax[1], overlay_mask(it.rgb, refined),
+                   "cnn + geometry" + ("" if geo else " (no vanishing point: unrefined)"))
         if geo is not None:
             (x, y), far = geo.vp, float(np.hypot(*it.rgb.shape[:2]))
             for a in (geo.left, geo.right):
@@ -635,7 +670,7 @@ def holdout_figures(holdout: pd.DataFrame) -> dict[str, dict]:
                 figs[f"{col}_sequence_holdout_{s_}"] = figure(
                     float(row[col]), "IoU", TARGET_IOU if col == "iou_wide_best" else None,
                     f"cross-sequence check on CamVid {s_}: {what}")
-        for m in LEARNED_METHODS:
+        for m in (*LEARNED_METHODS, CNN_OTHER):
             for view, what in (("", ""), ("wide_", f" seen as a KITTI-like {WIDE_VIEW_ASPECT}:1 camera")):
                 if f"iou_{view}{m}" in row:
                     figs[f"iou_{view}{m}_sequence_holdout_{s_}"] = figure(
@@ -651,7 +686,7 @@ def holdout_figures(holdout: pd.DataFrame) -> dict[str, dict]:
             float(holdout["iou_best"].mean()), "IoU", None,
             f"mean over the {len(holdout)} CamVid sequences of the model trained without each")
     for m in ("geometric", "wide_best", "wide_geometric",
-              *(f"{v}{lm}" for lm in LEARNED_METHODS for v in ("", "wide_"))):
+              *(f"{v}{lm}" for lm in (*LEARNED_METHODS, CNN_OTHER) for v in ("", "wide_"))):
         if len(holdout) and f"iou_{m}" in holdout:
             figs[f"iou_{m}_sequence_holdout_mean"] = figure(
                 float(holdout[f"iou_{m}"].mean()), "IoU", None,
@@ -659,6 +694,22 @@ def holdout_figures(holdout: pd.DataFrame) -> dict[str, dict]:
     if "iou_wide_best" in holdout:
         figs["wide_view_aspect"] = figure(WIDE_VIEW_ASPECT, ":1", None,
                                           "width over height of the KITTI-like view of the cross-sequence check")
+    ref, pla = CNN_GEOMETRY_PAIR
+    cols = [f"iou_{view}{m}" for view in ("", "wide_") for m in (ref, pla)]
+    if len(holdout) and all(c in holdout for c in cols):
+        r = holdout[[f"iou_{ref}", f"iou_wide_{ref}"]].to_numpy()
+        q = holdout[[f"iou_{pla}", f"iou_wide_{pla}"]].to_numpy()
+        n = r.size
+        figs["iou_cnn_refined_protocol_mean"] = figure(
+            float(r.mean()), "IoU", None, f"cross-sequence check, mean of its {n} numbers (each sequence, both views): "
+                                          "the road network refined by the road geometry")
+        figs["iou_cnn_plain_protocol_mean"] = figure(
+            float(q.mean()), "IoU", None, f"cross-sequence check, mean of its {n} numbers: the plain road network")
+        figs["cnn_geometry_protocol_not_worse"] = figure(
+            int((r >= q).sum()), "numbers", None,
+            f"of the {n} numbers of the cross-sequence check, those on which the road geometry costs the network nothing")
+        figs["cnn_geometry_protocol_numbers"] = figure(n, "numbers", None,
+                                                       "numbers of the cross-sequence check (sequences x views)")
     return figs
 
 
@@ -885,31 +936,86 @@ def _holdout_sentences(figs: dict[str, dict]) -> tuple[str, dict[str, str]]:
     return text, words
 
 
-def geometry_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> Prose:
-    """Markdown: what the road geometry (``geometric``) adds to the map it refines
-    (:data:`GEOMETRIC_BASE`), first on the
-    training protocol (the cross-sequence check, both views: what it was tuned on), then on
-    the held-out sets as they fall; each verdict chosen by a comparison here. Every number is
-    a figure of ``figs`` (:func:`holdout_figures`, :func:`margin_figures`)."""
+def _geometry_side(d: float) -> str:
+    return "adds" if d > 0 else ("costs" if d < 0 else "changes nothing")
+
+
+def _cnn_geometry_sentences(margins: pd.DataFrame, figs: dict[str, dict]) -> tuple[str, dict[str, str]]:
+    """The road network's part of :func:`geometry_paragraph`: refined against plain per
+    sequence and view of the cross-sequence check (the four numbers the default is decided
+    on), the verdict, then the held-out sets."""
     def v(key: str):
         return figs[key]["value"]
 
-    def side(d: float) -> str:
-        return "adds" if d > 0 else ("costs" if d < 0 else "changes nothing")
-
+    ref, pla = CNN_GEOMETRY_PAIR
+    views = (("", "on the frames themselves"), ("wide_", "on the KITTI-like view"))
+    pre = "iou_best_sequence_holdout_"
+    seqs = [k[len(pre):] for k in figs if k.startswith(pre) and k != pre + "mean"]
+    keys = [(q, view) for q in seqs for view, _ in views]
+    if not seqs or "cnn_geometry_protocol_numbers" not in figs \
+            or not all(f"iou_{view}{m}_sequence_holdout_{q}" in figs for q, view in keys for m in (ref, pla)):
+        return "", {}
     words: dict[str, str] = {}
+    parts = []
+    for q in seqs:
+        bits = []
+        for view, label in views:
+            r, p = f"iou_{view}{ref}_sequence_holdout_{q}", f"iou_{view}{pla}_sequence_holdout_{q}"
+            words[f"cnn_{view}side_{q}"] = _geometry_side(v(r) - v(p))
+            bits.append(f"{label} {{{r}}} against {{{p}}} (**{{cnn_{view}side_{q}}}**)")
+        parts.append(f"camvid_{q}: " + ", ".join(bits))
+    passes = (v("cnn_geometry_protocol_not_worse") == v("cnn_geometry_protocol_numbers")
+              and v("iou_cnn_refined_protocol_mean") > v("iou_cnn_plain_protocol_mean"))
+    words.update(cnn_rule="holds" if passes else "does not hold",
+                 cnn_default=("refines by the road geometry" if CNN_REFINES else "runs the plain network"),
+                 cnn_agree=("as the rule asks" if passes == CNN_REFINES else
+                            "against what the rule asks of these networks: rerun the tune"))
+    text = ("**The road network.** Refined by the road geometry with the settings chosen for its own "
+            "probabilities (`python -m visnav.experiments.path_detection tune --only cnn_geometric`, on the "
+            "fold networks' probabilities of the CamVid sequences and their KITTI-like views; the synthetic "
+            "training scenes are left out, since every shipped network saw them), the network against the "
+            f"plain network (`{ref}` against `{pla}`) on the cross-sequence check: " + "; ".join(parts)
+            + ". The geometry is at least as good on {cnn_geometry_protocol_not_worse} of the "
+            "{cnn_geometry_protocol_numbers} numbers, with a mean of {iou_cnn_refined_protocol_mean} against "
+            "{iou_cnn_plain_protocol_mean}: the rule for making it the default (at least as good on "
+            "every one and better on the mean) **{cnn_rule}**, and `best` **{cnn_default}**, {cnn_agree}.")
+    held = []
+    for s_, row in margins.iterrows():
+        key = f"iou_margin_{ref}_minus_{pla}_{s_}"
+        if row["split"] != "held out" or key not in figs:
+            continue
+        words[f"cnn_held_{s_}"] = "better" if v(key) > 0 else ("worse" if v(key) < 0 else "the same")
+        held.append(f"{s_} {{iou_{ref}_{s_}}} against {{iou_{pla}_{s_}}} ({{cnn_held_{s_}}})")
+    if held:
+        text += (f" On the held-out sets (never used to choose anything), `{ref}` against `{pla}`: "
+                 + "; ".join(held) + ".")
+    return text, words
+
+
+def geometry_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> Prose:
+    """Markdown: what the road geometry adds to the road network (:data:`CNN_GEOMETRY_PAIR`,
+    and whether that makes it ``best``'s default) and to the road MLP (``geometric``
+    against :data:`GEOMETRIC_BASE`), first on the training protocol (the cross-sequence
+    check, both views: what each was tuned on), then on the held-out sets as they fall;
+    each verdict chosen by a comparison here. Every number is a figure of ``figs``
+    (:func:`holdout_figures`, :func:`margin_figures`)."""
+    def v(key: str):
+        return figs[key]["value"]
+
+    cnn_text, words = _cnn_geometry_sentences(margins, figs)
     parts = []
     for view, label in (("", "the frames themselves"), ("wide_", "the KITTI-like view")):
         g, b = f"iou_{view}geometric_sequence_holdout_mean", f"iou_{view}{GEOMETRIC_BASE}_sequence_holdout_mean"
         if g not in figs or (b not in figs and view):
             continue
         b = b if b in figs else f"iou_{GEOMETRIC_BASE}_sequence_holdout_mean"
-        words[f"{view}verdict"] = side(v(g) - v(b))
+        words[f"{view}verdict"] = _geometry_side(v(g) - v(b))
         parts.append(f"on {label} `geometric` scores {{{g}}} against `{GEOMETRIC_BASE}`'s {{{b}}} (the geometry "
                      f"**{{{view}verdict}}**)")
     text = ""
     if parts:
-        text = ("On the training protocol (the cross-sequence check: each CamVid sequence scored with the model "
+        text = ("**The road MLP** (`geometric`, its own settings: `tune --only geometric`). On the training "
+                "protocol (the cross-sequence check: each CamVid sequence scored with the model "
                 "trained without it; the geometry's settings were chosen on these frames and the synthetic "
                 "training scenes), " + "; ".join(parts) + ".")
     held = []
@@ -922,7 +1028,7 @@ def geometry_paragraph(margins: pd.DataFrame, figs: dict[str, dict]) -> Prose:
     if held:
         text += (f" On the held-out sets (never used to choose anything), `geometric` against `{GEOMETRIC_BASE}`: "
                  + "; ".join(held) + ".")
-    return paragraph(text, figs, **words)
+    return paragraph("\n\n".join(t for t in (cnn_text, text) if t), figs, **words)
 
 
 #: The KITTI-like view of the cross-sequence check: KITTI's 3.3:1 frames stretched to 4:3.
@@ -958,7 +1064,8 @@ def sequence_holdout(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False,
     The road MLP (``learned``) is trained here per sequence; the road network (``cnn``)
     of each sequence is the shipped one built without it by the same command as the
     shipped network (:func:`cnn_fold_path`, ``train-cnn``; training it takes minutes), or
-    the one in ``cnn_dir``; ``cnn_geometry`` is it with the road-geometry refinement.
+    the one in ``cnn_dir``; :data:`CNN_OTHER` is it the other way round from its default
+    (``cnn_plain`` without the road geometry when the default refines, else ``cnn_geometry``).
     Command: ``python -m visnav.experiments.path_detection holdout``.
     ``iou_best`` is :data:`visnav.segment.BEST_METHOD`'s, the other learned detector is
     named."""
@@ -971,7 +1078,7 @@ def sequence_holdout(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False,
         mlp, net = _fit(rest, fast=fast), _fold_net(seq, cnn_dir)
         learned = {"learned": lambda x: segment.detect_path_learned(x, model=mlp),
                    "cnn": lambda x: segment.detect_path_cnn(x, model=net)}
-        refined = {"cnn_geometry": lambda x: segment.detect_path_cnn(x, model=net, geometry=True)}
+        refined = {CNN_OTHER: lambda x: segment.detect_path_cnn(x, model=net, geometry=not CNN_REFINES)}
         fns = {"best": learned[segment.BEST_METHOD],
                **{m: fn for m, fn in learned.items() if m != segment.BEST_METHOD},
                "geometric": lambda x: segment.detect_path_geometric(x, model=mlp), **refined,
@@ -1445,6 +1552,12 @@ TUNE_GRIDS: dict[str, dict[str, list]] = {
     # model's on its own training frames.
     "geometric": {"min_support": [0.25, 0.5, 1.0], "edge_weight": [0.0, 0.02, 0.05],
                   "level": [0.5, 0.6], "weight": [0.2, 0.3, 0.4]},
+    # The same refinement of the road network's probabilities (``detect_path_cnn(geometry=True)``),
+    # scored on the fold networks' probabilities (:func:`cnn_geometric_tune_sets`); wider than
+    # ``geometric``'s grid, whose choice sat on its edges (level, weight), and down to a
+    # min_support of 0 (every frame's best vanishing point trusted).
+    "cnn_geometric": {"min_support": [0.0, 0.25, 0.5, 1.0], "edge_weight": [0.0, 0.02, 0.05, 0.1],
+                      "level": [0.3, 0.4, 0.5, 0.6, 0.7], "weight": [0.1, 0.2, 0.3, 0.4, 0.5]},
 }
 
 #: Training frames used for the k-means grid (k-means is slow): every n-th CamVid training frame.
@@ -1471,9 +1584,11 @@ def tune_sets(items: list[Item], name: str) -> dict[str, list[Item]]:
         by_set.setdefault(it.set, []).append(it)
     if name == "kmeans":
         return {s: v[::KMEANS_TUNE_STRIDE] for s, v in by_set.items() if s.startswith("camvid")}
-    if name == "geometric":
+    if name in ("geometric", "cnn_geometric"):
         for s_ in [s_ for s_ in by_set if s_.startswith("camvid")]:
             by_set[f"{s_}_wide"] = [camera_view(it, WIDE_VIEW_ASPECT) for it in by_set[s_]]
+    if name == "cnn_geometric":  # no shipped network never saw the synthetic training scenes
+        by_set = {s_: v for s_, v in by_set.items() if s_.startswith("camvid")}
     return by_set
 
 
@@ -1493,6 +1608,93 @@ def geometric_tune_sets(items: list[Item], fast: bool = False) -> dict[str, list
     return out
 
 
+def cnn_geometric_tune_sets(items: list[Item], cnn_dir: str | Path | None = None
+                            ) -> dict[str, list[tuple[Item, np.ndarray]]]:
+    """The sets of the ``cnn_geometric`` grid, each frame with the road probability
+    (:func:`visnav.segment.road_net_probability`) of the network that never saw its
+    sequence: each CamVid sequence of ``items`` and its KITTI-like view (set
+    ``<set>_wide``) by the fold network trained without it (:func:`cnn_fold_path`, in
+    ``cnn_dir`` or the shipped folder), as :func:`sequence_holdout` scores them. The
+    synthetic training scenes are left out: every shipped network saw them (the fold
+    networks too), so their probabilities there would reward a geometry that does nothing."""
+    sets = tune_sets(items, "cnn_geometric")
+    out: dict[str, list[tuple[Item, np.ndarray]]] = {}
+    for seq in TRAIN_CAMVID_SEQUENCES:
+        names = [n for n in (f"camvid_{seq}", f"camvid_{seq}_wide") if n in sets]
+        if not names:
+            continue
+        net = _fold_net(seq, cnn_dir)
+        for name in names:
+            out[name] = [(it, segment.road_net_probability(it.rgb, model=net)) for it in sets[name]]
+    return out
+
+
+def _iou(mask: np.ndarray, it: Item) -> float:
+    return mask_scores(mask, it.truth, it.valid)["iou"]
+
+
+def geometry_grid_scores(held: dict[str, list[tuple[Item, np.ndarray]]], grid: dict[str, list]) -> pd.DataFrame:
+    """Mean IoU per set of the road-geometry refinement at every point of ``grid``.
+
+    Each frame's mask is :func:`visnav.segment.path_from_probability` of its probability
+    refined by :func:`visnav.road_geometry.refine_probability` with the point's
+    ``min_support``, ``edge_weight``, ``level`` and ``weight``: the mask of
+    ``detect_path_geometric(rgb, prob=prob, **point)`` and of ``detect_path_cnn(rgb,
+    geometry=True, **point)`` on the network that gave ``prob``. The vanishing point is
+    found once per frame and the borders once per (``edge_weight``, ``level``), so a grid
+    of hundreds of points takes about a minute.
+
+    Parameters
+    ----------
+    held : dict
+        Set name -> ``[(item, prob), ...]`` (:func:`geometric_tune_sets`,
+        :func:`cnn_geometric_tune_sets`).
+    grid : dict
+        ``{"min_support": [...], "edge_weight": [...], "level": [...], "weight": [...]}``.
+
+    Returns
+    -------
+    DataFrame
+        One row per grid point (in :func:`_grid_points` order), the four parameters and one
+        column per set; ``unrefined`` rows are not included (see :func:`unrefined_scores`).
+    """
+    from visnav import road_geometry
+
+    keys = ("min_support", "edge_weight", "level", "weight")
+    if sorted(grid) != sorted(keys):
+        raise ValueError(f"grid must vary exactly {', '.join(keys)}, got {sorted(grid)}")
+    points = _grid_points(grid)
+    cols: dict[str, list[float]] = {}
+    for s_, frames in held.items():
+        per_point = np.zeros((len(points), len(frames)))
+        for j, (it, prob) in enumerate(frames):
+            plain = _iou(_quiet(segment.path_from_probability, prob).mask, it)
+            vanishing = road_geometry.vanishing_point_support(it.rgb)
+            geos = {(ew, lv): road_geometry.find_road_geometry(prob, it.rgb, min_support=0.0, edge_weight=ew,
+                                                               level=lv, vanishing=vanishing)
+                    for ew in grid["edge_weight"] for lv in grid["level"]}
+            seen: dict[tuple, float] = {}
+            for i, p in enumerate(points):
+                geo = geos[(p["edge_weight"], p["level"])]
+                if geo is None or geo.support < p["min_support"]:
+                    per_point[i, j] = plain
+                    continue
+                key = (p["edge_weight"], p["level"], p["weight"])
+                if key not in seen:
+                    refined = road_geometry.apply_geometry(prob, geo, weight=p["weight"])
+                    seen[key] = _iou(_quiet(segment.path_from_probability, refined).mask, it)
+                per_point[i, j] = seen[key]
+        cols[s_] = per_point.mean(axis=1).tolist()
+    return pd.concat([pd.DataFrame(points), pd.DataFrame(cols)], axis=1)
+
+
+def unrefined_scores(held: dict[str, list[tuple[Item, np.ndarray]]]) -> dict[str, float]:
+    """Mean IoU per set of the probabilities thresholded as they are (no geometry): the
+    plain detector the refinement is compared with."""
+    return {s_: float(np.mean([_iou(_quiet(segment.path_from_probability, prob).mask, it) for it, prob in v]))
+            for s_, v in held.items()}
+
+
 def tune(items: list[Item] | None = None, which: tuple[str, ...] = tuple(TUNE_GRIDS)) -> pd.DataFrame:
     """Re-derive the data-chosen defaults on the training split: best mean IoU on each grid.
 
@@ -1500,10 +1702,17 @@ def tune(items: list[Item] | None = None, which: tuple[str, ...] = tuple(TUNE_GR
     training sets). ``items`` defaults to :func:`train_items`; only training items may
     be passed.
 
+    ``cnn_geometric`` keeps, of the points that score no set below the unrefined network
+    (:func:`unrefined_scores`), the one of the highest mean (the highest mean of all when
+    none does); its ``adopted`` is whether that point also beats the unrefined network's
+    mean, the condition for ``detect_path_cnn(geometry=True)`` to be the default.
+
     Returns
     -------
     DataFrame indexed by detector
-        ``chosen`` (the best grid point), ``iou`` (its score), ``points`` (grid size).
+        ``chosen`` (the best grid point), ``iou`` (its score), ``points`` (grid size);
+        for ``cnn_geometric`` also ``set_iou`` (the chosen point per set), ``unrefined_iou``
+        (per set and ``mean``) and ``adopted``.
     """
     items = train_items() if items is None else items
     if any(it.split != "train" for it in items):
@@ -1521,24 +1730,50 @@ def tune(items: list[Item] | None = None, which: tuple[str, ...] = tuple(TUNE_GR
     for name in which:
         if name not in TUNE_GRIDS:
             raise ValueError(f"which must be drawn from {', '.join(TUNE_GRIDS)}, got {name!r}")
-        if name == "geometric":
-            held = geometric_tune_sets(items)
+        rec = {"detector": name, "points": len(_grid_points(TUNE_GRIDS[name]))}
+        if name in ("geometric", "cnn_geometric"):
+            held = geometric_tune_sets(items) if name == "geometric" else cnn_geometric_tune_sets(items)
+            rec.update(_choose_geometry(held, TUNE_GRIDS[name], guarded=name == "cnn_geometric"))
         else:
             sets = tune_sets(items, name)
-        best, best_iou = None, -1.0
-        for p in _grid_points(TUNE_GRIDS[name]):
-            if name == "geometric":
-                score = float(np.mean([np.mean([mask_scores(
-                    _quiet(lambda x: segment.detect_path_geometric(x, prob=prob, **p), it.rgb).mask,
-                    it.truth, it.valid)["iou"] for it, prob in v]) for v in held.values()]))
-            else:
+            best, best_iou = None, -1.0
+            for p in _grid_points(TUNE_GRIDS[name]):
                 fn = makers[name](p)
                 score = float(np.mean([_mean_iou(fn, v) for v in sets.values()]))
-            if score > best_iou + 1e-12:
-                best, best_iou = p, score
-        recs.append({"detector": name, "chosen": best, "iou": best_iou,
-                     "points": len(_grid_points(TUNE_GRIDS[name]))})
+                if score > best_iou + 1e-12:
+                    best, best_iou = p, score
+            rec.update(chosen=best, iou=best_iou)
+        recs.append(rec)
     return pd.DataFrame(recs).set_index("detector")
+
+
+def _choose_geometry(held: dict[str, list[tuple[Item, np.ndarray]]], grid: dict[str, list],
+                     guarded: bool) -> dict[str, Any]:
+    """The grid point of :func:`tune` for a road-geometry grid: the highest mean over the
+    sets (the first such point in grid order); ``guarded``: among the points that cost no
+    set anything against the unrefined map, when there are any, with the per-set scores
+    and whether it is adopted."""
+    table = geometry_grid_scores(held, grid)
+    sets = list(held)
+    mean = table[sets].mean(axis=1).to_numpy()
+    pick = np.ones(len(table), bool)
+    out: dict[str, Any] = {}
+    if guarded:
+        plain = unrefined_scores(held)
+        pick = (table[sets].to_numpy() >= np.array([plain[s_] for s_ in sets]) - 1e-12).all(axis=1)
+        if not pick.any():
+            pick[:] = True
+    i = int(np.flatnonzero(pick)[np.argmax(mean[pick])])
+    row = table.iloc[i]
+    chosen = {k: float(row[k]) for k in grid}
+    out.update(chosen=chosen, iou=float(mean[i]))
+    if guarded:
+        plain_mean = float(np.mean(list(plain.values())))
+        set_iou = {s_: float(row[s_]) for s_ in sets}
+        out.update(set_iou=set_iou, unrefined_iou={**plain, "mean": plain_mean},
+                   adopted=bool(all(set_iou[s_] >= plain[s_] - 1e-12 for s_ in sets)
+                                and mean[i] > plain_mean + 1e-12))
+    return out
 
 
 if __name__ == "__main__":

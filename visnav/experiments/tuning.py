@@ -24,7 +24,7 @@ import pandas as pd
 
 from visnav import datasets, segment, thesis
 
-__all__ = ["COMMAND", "TARGETS", "THESIS_VALUES", "defaults_table", "load_record", "record_path",
+__all__ = ["ADOPTION", "COMMAND", "TARGETS", "THESIS_VALUES", "defaults_table", "load_record", "record_path",
            "run_tune", "tune_record"]
 
 #: The command that writes the record.
@@ -39,7 +39,12 @@ TARGETS: dict[str, str] = {
     "likelihood": "detect_path_likelihood",
     "kmeans": "detect_path_kmeans",
     "geometric": "detect_path_geometric",
+    "cnn_geometric": "detect_path_cnn",
 }
+
+#: Grids whose record also says whether the refinement they tune is adopted as the
+#: detector's default (``adopted``), and the keyword that switches it on.
+ADOPTION: dict[str, str] = {"cnn_geometric": "geometry"}
 
 #: Tuned parameters whose default is the thesis's own value (``(grid, parameter)`` ->
 #: :data:`visnav.thesis.NUMBERS` key): the default is the thesis's, not chosen on data.
@@ -99,7 +104,8 @@ def tune_record(table: pd.DataFrame, set_frames: dict[str, dict[str, int]],
     -------
     dict
         ``{"description", "command", "split", "score", "grids": {name: {"function", "grid",
-        "points", "sets", "chosen", "iou", "written"}}}``.
+        "points", "sets", "chosen", "iou", "written"}}}``; a grid of :data:`ADOPTION` also
+        records ``set_iou``, ``unrefined_iou`` and ``adopted``.
     """
     from visnav.experiments import path_detection as pd_exp
 
@@ -110,6 +116,14 @@ def tune_record(table: pd.DataFrame, set_frames: dict[str, dict[str, int]],
                        "grid": _jsonable(pd_exp.TUNE_GRIDS[name]), "points": int(row["points"]),
                        "sets": set_frames[name], "chosen": _jsonable(row["chosen"]),
                        "iou": round(float(row["iou"]), 6), "written": now}
+        for key in ("set_iou", "unrefined_iou"):
+            if isinstance(row.get(key), dict):
+                grids[name][key] = {s: round(float(v), 6) for s, v in row[key].items()}
+        if name in ADOPTION:
+            grids[name]["rule"] = ("the highest mean of the points that score no set below the unrefined "
+                                   "probabilities (unrefined_iou); adopted as the default when it also beats "
+                                   "their mean")
+            grids[name]["adopted"] = bool(row["adopted"])
     order = [g for g in pd_exp.TUNE_GRIDS if g in grids]
     return {
         "description": ("Defaults of the path detectors chosen on the training split: each grid varies "
