@@ -208,13 +208,14 @@ def test_geometry_paragraph_decides_the_network_by_every_protocol_number():
     # Better on three numbers, the same on the fourth, better on the mean: the rule holds.
     text = run([0.8, 0.7, 0.6, 0.5], [0.7, 0.7, 0.55, 0.45])
     assert "at least as good on 4 of the 4 numbers, with a mean of 0.65 against 0.6" in text
-    assert "**holds**" in text and "camvid_A: on the frames themselves 0.8 against 0.7 (**adds**)" in text
-    assert "on the KITTI-like view 0.6 against 0.55 (**adds**)" in text
+    assert "**holds**" in text and "camvid_A: on the frames themselves 0.8 against 0.7 (**adds** +0.1)" in text
+    assert "on the KITTI-like view 0.6 against 0.55 (**adds** +0.05)" in text
+    assert "camvid_B: on the frames themselves 0.7 against 0.7 (**changes nothing** 0)" in text
     assert ("as the rule asks" in text) is exp.CNN_REFINES
     # Much better on the mean, but it costs one number: the rule does not hold.
     text = run([0.9, 0.69, 0.7, 0.6], [0.7, 0.7, 0.55, 0.45])
     assert "at least as good on 3 of the 4 numbers" in text and "**does not hold**" in text
-    assert "camvid_B: on the frames themselves 0.69 against 0.7 (**costs**)" in text
+    assert "camvid_B: on the frames themselves 0.69 against 0.7 (**costs** -0.01)" in text
     assert ("as the rule asks" in text) is (not exp.CNN_REFINES)
     assert "kitti_road" in text and "(never used to choose anything)" in text
 
@@ -257,3 +258,47 @@ def test_guarded_geometry_choice_never_costs_a_set():
         assert out["iou"] == pytest.approx(table[ok][list(held)].mean(axis=1).max())
     assert out["adopted"] == (bool(ok.any()) and out["iou"] > plain["mean"] + 1e-12)
     assert set(out["chosen"]) == set(grid)
+
+
+def test_synth_half_split_trains_on_the_other_half_and_round_trips(tmp_path):
+    table = exp.synth_half_split(fast=True)  # 4 scenes, two passes: the command's code path, small
+    assert list(table.index) == ["first", "second"] and list(table["scenes"]) == ["0-1", "2-3"]
+    assert (table["frames"] == 2).all()
+    cols = [c for c in table if c.startswith("iou_")]
+    assert {"iou_best", "iou_learned", f"iou_{exp.CNN_OTHER}", "iou_trapezoid", "iou_invariant"} <= set(cols)
+    assert ((table[cols] >= 0) & (table[cols] <= 1)).all().all()
+    path = exp.write_half_split(table, tmp_path / "hs.csv", minutes=0.1)
+    back, settings = exp.load_half_split(path)
+    assert settings == exp.half_split_settings() and not list(tmp_path.glob("*.tmp"))
+    assert np.allclose(back[cols].to_numpy(), table[cols].to_numpy(), atol=1e-6)
+    with pytest.raises(FileNotFoundError, match="write it with python -m visnav.experiments.path_detection half-split"):
+        exp.load_half_split(tmp_path / "none.csv")
+    (tmp_path / "bad.csv").write_text("held_out_half,iou_best\nfirst,0.5\n")
+    with pytest.raises(ValueError, match="has no '# settings: ' line"):
+        exp.load_half_split(tmp_path / "bad.csv")
+    (tmp_path / "one.csv").write_text('# settings: {}\nheld_out_half,iou_best\nfirst,0.5\n')
+    with pytest.raises(ValueError, match="must hold two halves with an iou_best column, got 1 rows"):
+        exp.load_half_split(tmp_path / "one.csv")
+
+
+def test_the_recorded_half_split_is_of_the_current_settings():
+    table, settings = exp.load_half_split()  # docs/synth_half_split.csv, written by its command
+    assert settings == exp.half_split_settings(), f"stale record: rerun {exp.HALF_SPLIT_COMMAND}"
+    assert list(table.index) == ["first", "second"]
+    assert table["frames"].sum() == exp.TRAIN_SYNTH_SCENES
+    assert ((table.filter(like="iou_") > 0) & (table.filter(like="iou_") <= 1)).all().all()
+
+
+def test_half_split_paragraph_verdicts_follow_the_numbers():
+    half = pd.DataFrame([{"held_out_half": "first", "frames": 12, "iou_best": 0.9, "iou_learned": 0.8,
+                          f"iou_{exp.CNN_OTHER}": 0.95, "iou_trapezoid": 0.5, "iou_invariant": 0.7},
+                         {"held_out_half": "second", "frames": 12, "iou_best": 0.7, "iou_learned": 0.8,
+                          f"iou_{exp.CNN_OTHER}": 0.75, "iou_trapezoid": 0.5, "iou_invariant": 0.7}]
+                        ).set_index("held_out_half")
+    figs = exp.half_split_figures(half)
+    prose = exp.half_split_paragraph(figs)
+    text = str(prose)
+    assert "`best` scores 0.9 and 0.7 on the two halves, a mean of 0.8" in text
+    assert "`learned` 0.8 (`best` **level with**)" in text and "the trapezoid 0.5 (`best` **above**)" in text
+    assert f"`{exp.CNN_OTHER}` 0.85 (`best` **below**)" in text and "seed-0 scenes" in text
+    _quotes_only_figures(prose, figs)

@@ -49,10 +49,13 @@ def test_the_network_refines_by_default_exactly_when_the_tune_adopted_it(record)
     # The rule, re-read from the record: no set below the plain network, and a higher mean.
     sets = set(entry["sets"])
     assert sets == set(entry["set_iou"]) == set(entry["unrefined_iou"]) - {"mean"}
-    assert not any(s.startswith("synth") for s in sets)  # every shipped network saw those scenes
+    # Every shipped network saw the synthetic training scenes: they guard, they are not averaged.
+    assert entry["guard_only"] == list(pd_exp.CNN_GEOMETRIC_GUARD_ONLY) == ["synth_train"]
+    scored = sets - set(entry["guard_only"])
     plain = entry["unrefined_iou"]
     assert entry["adopted"] == (all(entry["set_iou"][s] >= plain[s] for s in sets) and entry["iou"] > plain["mean"])
-    assert abs(entry["iou"] - sum(entry["set_iou"].values()) / len(sets)) < 1e-5
+    assert abs(entry["iou"] - sum(entry["set_iou"][s] for s in scored) / len(scored)) < 1e-5
+    assert abs(plain["mean"] - sum(plain[s] for s in scored) / len(scored)) < 1e-5
 
 
 def test_a_drifted_default_is_caught(record):

@@ -1705,10 +1705,10 @@ def detect_path_cnn(
     model: RoadNet | None = None,
     threshold: float = 0.5,
     geometry: bool = True,
-    min_support: float = 0.0,
-    edge_weight: float = 0.02,
-    level: float = 0.5,
-    weight: float = 0.2,
+    min_support: float = 0.5,
+    edge_weight: float = 0.05,
+    level: float = 0.4,
+    weight: float = 0.3,
     seed_region: SeedRegion = SeedRegion(),
     min_blob: float = 0.01,
     close_holes: bool = False,
@@ -1731,8 +1731,9 @@ def detect_path_cnn(
     ``cnn_geometric`` grid of ``python -m visnav.experiments.path_detection tune``, scored
     on the probabilities of the networks trained without each CamVid sequence, which also
     decides the default (the refinement is the default only while it scores no sequence
-    or view of that cross-sequence check below the plain network, and their mean above
-    it; ``tests/test_tuning.py`` holds the default to the record). ``geometry=False`` is
+    or view of that cross-sequence check, nor the synthetic training scenes, below the
+    plain network, and the mean of the four above it; ``tests/test_tuning.py`` holds the
+    default to the record). ``geometry=False`` is
     the plain network. numpy and OpenCV only.
 
     Parameters

@@ -68,6 +68,8 @@ __all__ = [
     "key_figures",
     "margin_figures",
     "holdout_figures",
+    "half_split_figures",
+    "half_split_paragraph",
     "ablation_figures",
     "INVARIANCE_MARGIN",
     "TARGET_MARGIN_OVER_TRAPEZOID",
@@ -105,6 +107,12 @@ __all__ = [
     "results_paragraph",
     "timing_intro",
     "sequence_holdout",
+    "synth_half_split",
+    "half_split_settings",
+    "write_half_split",
+    "load_half_split",
+    "HALF_SPLIT_COMMAND",
+    "HALF_SPLIT_RECORD",
     "WIDE_VIEW_ASPECT",
     "split_of",
     "split_table",
@@ -123,6 +131,7 @@ __all__ = [
     "cnn_geometry_settings",
     "geometric_tune_sets",
     "cnn_geometric_tune_sets",
+    "CNN_GEOMETRIC_GUARD_ONLY",
     "geometry_grid_scores",
     "unrefined_scores",
     "kmeans_mask",
@@ -710,7 +719,56 @@ def holdout_figures(holdout: pd.DataFrame) -> dict[str, dict]:
             f"of the {n} numbers of the cross-sequence check, those on which the road geometry costs the network nothing")
         figs["cnn_geometry_protocol_numbers"] = figure(n, "numbers", None,
                                                        "numbers of the cross-sequence check (sequences x views)")
+        for s_, row in holdout.iterrows():
+            for view in ("", "wide_"):
+                figs[f"iou_margin_{view}cnn_geometry_sequence_holdout_{s_}"] = figure(
+                    float(row[f"iou_{view}{ref}"] - row[f"iou_{view}{pla}"]), "IoU", None,
+                    f"cross-sequence check on CamVid {s_}{' (KITTI-like view)' if view else ''}: the road network "
+                    "refined by the road geometry minus the plain network")
     return figs
+
+
+def half_split_figures(half: pd.DataFrame) -> dict[str, dict]:
+    """The figures of :func:`synth_half_split` (its record, :func:`load_half_split`): per
+    half and method the mean IoU, and per method the mean over the two halves (what
+    :func:`half_split_paragraph` quotes)."""
+    figs: dict[str, dict] = {}
+    cols = [c for c in half.columns if c.startswith("iou_")]
+    for h, row in half.iterrows():
+        for c in cols:
+            figs[f"{c}_half_split_{h}"] = figure(
+                float(row[c]), "IoU", None, f"synthetic half split, the {h} half of the seed-{TRAIN_SYNTH_SEED} "
+                                            f"scenes ({int(row['frames'])} scenes, train) held out: {c[4:]}")
+    for c in cols:
+        figs[f"{c}_half_split_mean"] = figure(float(half[c].mean()), "IoU", None,
+                                              f"synthetic half split, mean over the two halves: {c[4:]}")
+    figs["half_split_seed"] = figure(TRAIN_SYNTH_SEED, "", None, "seed of the synthetic training scenes the half split cuts")
+    return figs
+
+
+def half_split_paragraph(figs: dict[str, dict]) -> Prose:
+    """Markdown: the synthetic half-split check (figures of :func:`half_split_figures`):
+    ``best`` on each half beside the other learned detector, the network the other way
+    round (:data:`CNN_OTHER`), the trapezoid and the thesis detector; verdicts by comparison."""
+    def v(key: str):
+        return figs[key]["value"]
+
+    if "iou_best_half_split_mean" not in figs:
+        return paragraph("", figs)
+    words = {}
+    others = [m for m in ("learned", "cnn", CNN_OTHER, "trapezoid", "invariant") if f"iou_{m}_half_split_mean" in figs]
+    bits = []
+    for m in others:
+        d = v("iou_best_half_split_mean") - v(f"iou_{m}_half_split_mean")
+        words[f"hs_{m}"] = "above" if d > 0 else ("below" if d < 0 else "level with")
+        name = {"invariant": "the thesis detector", "trapezoid": "the trapezoid"}.get(m, f"`{m}`")
+        bits.append(f"{name} {{iou_{m}_half_split_mean}} (`best` **{{hs_{m}}}**)")
+    text = (f"On the synthetic half split (a second training-split check: the seed-{{half_split_seed}} scenes cut in "
+            "two, each half scored by a road MLP and a road network trained on the CamVid training frames and the "
+            f"other half; recorded by `{HALF_SPLIT_COMMAND}` in `docs/synth_half_split.csv`), `best` scores "
+            "{iou_best_half_split_first} and {iou_best_half_split_second} on the two halves, a mean of "
+            "{iou_best_half_split_mean}, against " + ", ".join(bits) + ".")
+    return paragraph(text, figs, **words)
 
 
 def ablation_figures(ablation: pd.DataFrame) -> dict[str, dict]:
@@ -733,13 +791,15 @@ def ablation_figures(ablation: pd.DataFrame) -> dict[str, dict]:
 
 def key_figures(t1: pd.DataFrame, margins: pd.DataFrame, timing: pd.DataFrame,
                 synth_seed: int, scores: pd.DataFrame | None = None,
-                ablation: pd.DataFrame | None = None, holdout: pd.DataFrame | None = None) -> dict[str, dict]:
+                ablation: pd.DataFrame | None = None, holdout: pd.DataFrame | None = None,
+                half: pd.DataFrame | None = None) -> dict[str, dict]:
     """The key figures for ``02_path_detection.json`` (``scores`` adds SAD against truth
     on the synthetic scenes: Table 1's measure with the truth as the reference).
 
     Every IoU figure names its set's split; the Table 1 means are over the held-out rows
     only (``sad_*_mean``), with the all-rows means beside them (``sad_*_mean_all_rows``).
-    The figures of :func:`margin_figures`, :func:`holdout_figures` and
+    The figures of :func:`margin_figures`, :func:`holdout_figures`,
+    :func:`half_split_figures` (``half``, the record of :func:`synth_half_split`) and
     :func:`ablation_figures` are among them."""
     figs: dict[str, dict] = {}
     if scores is not None and (scores["set"] == "synth").any():
@@ -752,6 +812,8 @@ def key_figures(t1: pd.DataFrame, margins: pd.DataFrame, timing: pd.DataFrame,
     figs.update(margin_figures(margins, synth_seed))
     if holdout is not None and len(holdout):
         figs.update(holdout_figures(holdout))
+    if half is not None and len(half):
+        figs.update(half_split_figures(half))
     if ablation is not None:
         figs.update(ablation_figures(ablation))
     thesis_inv = float(np.nanmean(THESIS_TABLE1["thesis_sad_invariant"].astype(float)))
@@ -962,7 +1024,8 @@ def _cnn_geometry_sentences(margins: pd.DataFrame, figs: dict[str, dict]) -> tup
         for view, label in views:
             r, p = f"iou_{view}{ref}_sequence_holdout_{q}", f"iou_{view}{pla}_sequence_holdout_{q}"
             words[f"cnn_{view}side_{q}"] = _geometry_side(v(r) - v(p))
-            bits.append(f"{label} {{{r}}} against {{{p}}} (**{{cnn_{view}side_{q}}}**)")
+            bits.append(f"{label} {{{r}}} against {{{p}}} (**{{cnn_{view}side_{q}}}** "
+                        f"{{iou_margin_{view}cnn_geometry_sequence_holdout_{q}:sign}})")
         parts.append(f"camvid_{q}: " + ", ".join(bits))
     passes = (v("cnn_geometry_protocol_not_worse") == v("cnn_geometry_protocol_numbers")
               and v("iou_cnn_refined_protocol_mean") > v("iou_cnn_plain_protocol_mean"))
@@ -972,8 +1035,9 @@ def _cnn_geometry_sentences(margins: pd.DataFrame, figs: dict[str, dict]) -> tup
                             "against what the rule asks of these networks: rerun the tune"))
     text = ("**The road network.** Refined by the road geometry with the settings chosen for its own "
             "probabilities (`python -m visnav.experiments.path_detection tune --only cnn_geometric`, on the "
-            "fold networks' probabilities of the CamVid sequences and their KITTI-like views; the synthetic "
-            "training scenes are left out, since every shipped network saw them), the network against the "
+            "fold networks' probabilities of the CamVid sequences and their KITTI-like views, averaged; the "
+            "synthetic training scenes, which every shipped network saw, only guard the choice: no setting "
+            "that scores them below the plain network is kept), the network against the "
             f"plain network (`{ref}` against `{pla}`) on the cross-sequence check: " + "; ".join(parts)
             + ". The geometry is at least as good on {cnn_geometry_protocol_not_worse} of the "
             "{cnn_geometry_protocol_numbers} numbers, with a mean of {iou_cnn_refined_protocol_mean} against "
@@ -1075,20 +1139,131 @@ def sequence_holdout(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False,
     for seq in TRAIN_CAMVID_SEQUENCES:
         held = [it for it in cam if it.set == f"camvid_{seq}"]
         rest = [it for it in cam if it.set != f"camvid_{seq}"] + syn
-        mlp, net = _fit(rest, fast=fast), _fold_net(seq, cnn_dir)
-        learned = {"learned": lambda x: segment.detect_path_learned(x, model=mlp),
-                   "cnn": lambda x: segment.detect_path_cnn(x, model=net)}
-        refined = {CNN_OTHER: lambda x: segment.detect_path_cnn(x, model=net, geometry=not CNN_REFINES)}
-        fns = {"best": learned[segment.BEST_METHOD],
-               **{m: fn for m, fn in learned.items() if m != segment.BEST_METHOD},
-               "geometric": lambda x: segment.detect_path_geometric(x, model=mlp), **refined,
-               "trapezoid": METHODS["trapezoid"], "invariant": METHODS["invariant"]}
+        fns = _fold_methods(_fit(rest, fast=fast), _fold_net(seq, cnn_dir))
         views = {"": held, "wide_": [camera_view(it, WIDE_VIEW_ASPECT) for it in held]}
-        sc = {f"{v}{m}": [mask_scores(_quiet(fn, it.rgb).mask, it.truth, it.valid)["iou"] for it in items]
+        sc = {f"{v}{m}": [_iou(_quiet(fn, it.rgb).mask, it) for it in items]
               for v, items in views.items() for m, fn in fns.items() if not (v and m == "invariant")}
         recs.append({"held_out_sequence": seq, "frames": len(held), "trained_on": ", ".join(sorted({i.set for i in rest})),
                      **{f"iou_{m}": float(np.mean(v)) for m, v in sc.items()}})
     return pd.DataFrame(recs).set_index("held_out_sequence")
+
+
+def _fold_methods(mlp: segment.RoadModel, net: segment.RoadNet) -> dict[str, Callable[[np.ndarray], segment.PathDetection]]:
+    """The detectors a training-split check scores with one fold's road MLP and road
+    network: ``best`` (:data:`visnav.segment.BEST_METHOD` at its defaults), the other
+    learned detector, ``geometric`` (the MLP refined by the road geometry),
+    :data:`CNN_OTHER`, the trapezoid and the thesis detector."""
+    learned = {"learned": lambda x: segment.detect_path_learned(x, model=mlp),
+               "cnn": lambda x: segment.detect_path_cnn(x, model=net)}
+    return {"best": learned[segment.BEST_METHOD],
+            **{m: fn for m, fn in learned.items() if m != segment.BEST_METHOD},
+            "geometric": lambda x: segment.detect_path_geometric(x, model=mlp),
+            CNN_OTHER: lambda x: segment.detect_path_cnn(x, model=net, geometry=not CNN_REFINES),
+            "trapezoid": METHODS["trapezoid"], "invariant": METHODS["invariant"]}
+
+
+#: The command of :func:`synth_half_split` and the file it records its output in.
+HALF_SPLIT_COMMAND = "python -m visnav.experiments.path_detection half-split"
+HALF_SPLIT_RECORD = Path(__file__).resolve().parents[2] / "docs" / "synth_half_split.csv"
+
+
+def half_split_settings() -> dict[str, Any]:
+    """What :func:`synth_half_split`'s numbers depend on besides the data: the training
+    settings of both learned detectors and the road network's geometry settings. The
+    record stores them; a record whose settings differ from these is stale."""
+    pars = inspect.signature(segment.detect_path_cnn).parameters
+    return {"train_synth_scenes": TRAIN_SYNTH_SCENES, "train_augmentations": TRAIN_AUGMENTATIONS,
+            "cnn_epochs": CNN_EPOCHS, "cnn_widths": list(CNN_WIDTHS), "cnn_batch": CNN_BATCH, "cnn_lr": CNN_LR,
+            "cnn_weight_decay": CNN_WEIGHT_DECAY, "cnn_plain_share": CNN_PLAIN_SHARE,
+            "best": segment.BEST_METHOD, "cnn_other": CNN_OTHER,
+            **{f"cnn_{k}": pars[k].default for k in ("geometry", "min_support", "edge_weight", "level", "weight")}}
+
+
+def synth_half_split(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False, seed: int = 0) -> pd.DataFrame:
+    """A second training-split check of the learned detectors, beside :func:`sequence_holdout`:
+    the synthetic training scenes (seed :data:`TRAIN_SYNTH_SEED`) cut into two halves by
+    index; for each half, a road MLP and a road network trained as the shipped ones are
+    (:func:`_fit`, :func:`fit_road_net` with their defaults) on the CamVid training
+    frames and the other half, scored on that half (mean IoU), with the detectors of
+    :func:`_fold_methods`. The networks are trained here (about 2 min each on one core;
+    ``fast``: 4 scenes, the fast CamVid frames and two passes) and not kept.
+
+    Command: :data:`HALF_SPLIT_COMMAND` (writes :data:`HALF_SPLIT_RECORD`, which notebook
+    02 shows: :func:`load_half_split`).
+
+    Returns
+    -------
+    DataFrame indexed by ``held_out_half`` (``"first"``, ``"second"``)
+        ``frames``, ``scenes`` (the indices held out), ``trained_on``, ``iou_<method>``.
+    """
+    cam = real_items(fast=fast, split="train")
+    syn = synth_items(4 if fast else n_synth, TRAIN_SYNTH_SEED)
+    k = len(syn) // 2
+    if k < 1:
+        raise ValueError(f"n_synth must be at least 2 to cut the synthetic scenes in halves, got {n_synth!r}")
+    recs = []
+    for name, idx in (("first", range(0, k)), ("second", range(k, len(syn)))):
+        held = [syn[i] for i in idx]
+        rest = cam + [it for i, it in enumerate(syn) if i not in idx]
+        net = fit_road_net(rest, seed=seed, epochs=2 if fast else CNN_EPOCHS,
+                           info={"held_out_half": name, "synth_seed": TRAIN_SYNTH_SEED})
+        fns = _fold_methods(_fit(rest, seed=seed, fast=fast), net)
+        recs.append({"held_out_half": name, "frames": len(held), "scenes": f"{idx[0]}-{idx[-1]}",
+                     "trained_on": f"{', '.join(sorted({i.set for i in cam}))}, the other synth_train half",
+                     **{f"iou_{m}": float(np.mean([_iou(_quiet(fn, it.rgb).mask, it) for it in held]))
+                        for m, fn in fns.items()}})
+    return pd.DataFrame(recs).set_index("held_out_half")
+
+
+def write_half_split(table: pd.DataFrame, path: str | Path | None = None, minutes: float | None = None) -> Path:
+    """Write :func:`synth_half_split`'s table as the record :func:`load_half_split` reads:
+    ``#`` lines (the command, the settings of :func:`half_split_settings` as JSON) then CSV;
+    written to a temporary name and renamed."""
+    p = Path(path) if path is not None else HALF_SPLIT_RECORD
+    took = f" (about {minutes:.1f} min on one core)" if minutes is not None else ""
+    head = (f"# Output of `{HALF_SPLIT_COMMAND}`{took}: the synthetic half-split check of notebook 02.\n"
+            f"# settings: {json.dumps(half_split_settings(), sort_keys=True)}\n")
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_text(head + table.to_csv(float_format="%.6f"), encoding="utf-8")
+    tmp.replace(p)
+    return p
+
+
+def load_half_split(path: str | Path | None = None) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Read the record of :func:`synth_half_split` (default :data:`HALF_SPLIT_RECORD`).
+
+    Returns
+    -------
+    table : DataFrame
+        As :func:`synth_half_split` returned it.
+    settings : dict
+        :func:`half_split_settings` when it was written.
+
+    Raises
+    ------
+    FileNotFoundError
+        If there is no record (run :data:`HALF_SPLIT_COMMAND`).
+    ValueError
+        If the file is not such a record.
+    """
+    import io
+
+    p = Path(path) if path is not None else HALF_SPLIT_RECORD
+    if not p.exists():
+        raise FileNotFoundError(f"half-split record {p} does not exist; write it with {HALF_SPLIT_COMMAND}")
+    text = p.read_text(encoding="utf-8")
+    line = next((ln for ln in text.splitlines() if ln.startswith("# settings: ")), None)
+    if line is None:
+        raise ValueError(f"half-split record {p} has no '# settings: ' line; rewrite it with {HALF_SPLIT_COMMAND}")
+    try:
+        settings = json.loads(line[len("# settings: "):])
+        table = pd.read_csv(io.StringIO(text), comment="#", index_col="held_out_half")
+    except (ValueError, KeyError) as e:
+        raise ValueError(f"half-split record {p} cannot be read ({e}); rewrite it with {HALF_SPLIT_COMMAND}") from None
+    if "iou_best" not in table or len(table) != 2:
+        raise ValueError(f"half-split record {p} must hold two halves with an iou_best column, got "
+                         f"{len(table)} rows and columns {list(table.columns)}")
+    return table, settings
 
 
 # ----------------------------------------------------------------------------- the learned road model
@@ -1497,6 +1672,9 @@ def _main(argv: list[str] | None = None) -> int:
     c.add_argument("--epochs", type=int, default=CNN_EPOCHS)
     c.add_argument("--plain-share", type=float, default=CNN_PLAIN_SHARE)
     c.add_argument("--weight-decay", type=float, default=CNN_WEIGHT_DECAY)
+    hs = sub.add_parser("half-split", help="the synthetic half-split check of the learned detectors "
+                                           "(trains two road networks, minutes; writes docs/synth_half_split.csv)")
+    hs.add_argument("--out", default=str(HALF_SPLIT_RECORD), help="record to write")
     h = sub.add_parser("holdout", help="print the cross-sequence check of the learned detectors")
     h.add_argument("--cnn-dir", default=str(segment.ROAD_NET_PATH.parent),
                    help="folder holding the road networks trained without each CamVid sequence")
@@ -1526,6 +1704,15 @@ def _main(argv: list[str] | None = None) -> int:
         for w, net in nets.items():
             print(f"road network {w}: {net.info['train_frames']} training frames, {net.info['epochs']} passes "
                   f"-> {args.out_dir}")
+    if args.cmd == "half-split":
+        import time
+
+        t0 = time.perf_counter()
+        table = synth_half_split()
+        out = write_half_split(table, args.out, minutes=(time.perf_counter() - t0) / 60.0)
+        with pd.option_context("display.width", 200, "display.max_columns", 30):
+            print(table.to_string())
+        print(f"record written to {out}")
     if args.cmd == "holdout":
         with pd.option_context("display.width", 200, "display.max_columns", 30):
             print(sequence_holdout(cnn_dir=args.cnn_dir).to_string())
@@ -1587,9 +1774,13 @@ def tune_sets(items: list[Item], name: str) -> dict[str, list[Item]]:
     if name in ("geometric", "cnn_geometric"):
         for s_ in [s_ for s_ in by_set if s_.startswith("camvid")]:
             by_set[f"{s_}_wide"] = [camera_view(it, WIDE_VIEW_ASPECT) for it in by_set[s_]]
-    if name == "cnn_geometric":  # no shipped network never saw the synthetic training scenes
-        by_set = {s_: v for s_, v in by_set.items() if s_.startswith("camvid")}
     return by_set
+
+
+#: Sets of the ``cnn_geometric`` grid that guard its choice (no point that scores them
+#: below the unrefined network is kept) but do not enter its mean: the synthetic training
+#: scenes, scored with the shipped network, which saw them.
+CNN_GEOMETRIC_GUARD_ONLY: tuple[str, ...] = ("synth_train",)
 
 
 def geometric_tune_sets(items: list[Item], fast: bool = False) -> dict[str, list[tuple[Item, np.ndarray]]]:
@@ -1610,15 +1801,20 @@ def geometric_tune_sets(items: list[Item], fast: bool = False) -> dict[str, list
 
 def cnn_geometric_tune_sets(items: list[Item], cnn_dir: str | Path | None = None
                             ) -> dict[str, list[tuple[Item, np.ndarray]]]:
-    """The sets of the ``cnn_geometric`` grid, each frame with the road probability
-    (:func:`visnav.segment.road_net_probability`) of the network that never saw its
-    sequence: each CamVid sequence of ``items`` and its KITTI-like view (set
-    ``<set>_wide``) by the fold network trained without it (:func:`cnn_fold_path`, in
-    ``cnn_dir`` or the shipped folder), as :func:`sequence_holdout` scores them. The
-    synthetic training scenes are left out: every shipped network saw them (the fold
-    networks too), so their probabilities there would reward a geometry that does nothing."""
+    """The sets of the ``cnn_geometric`` grid, each frame with a road probability
+    (:func:`visnav.segment.road_net_probability`): each CamVid sequence of ``items`` and
+    its KITTI-like view (set ``<set>_wide``) by the fold network trained without that
+    sequence (:func:`cnn_fold_path`, in ``cnn_dir`` or the shipped folder), as
+    :func:`sequence_holdout` scores them. Every shipped network saw the synthetic training
+    scenes, so no network's probabilities there are those of an unseen frame: they are
+    scored with the shipped network (:func:`visnav.segment.default_road_net`) and only
+    guard the choice (:data:`CNN_GEOMETRIC_GUARD_ONLY`): their straight-line-free scenes
+    give spurious vanishing points, which a low ``min_support`` trusts."""
     sets = tune_sets(items, "cnn_geometric")
     out: dict[str, list[tuple[Item, np.ndarray]]] = {}
+    for name in CNN_GEOMETRIC_GUARD_ONLY:
+        if name in sets:
+            out[name] = [(it, segment.road_net_probability(it.rgb)) for it in sets[name]]
     for seq in TRAIN_CAMVID_SEQUENCES:
         names = [n for n in (f"camvid_{seq}", f"camvid_{seq}_wide") if n in sets]
         if not names:
@@ -1703,9 +1899,11 @@ def tune(items: list[Item] | None = None, which: tuple[str, ...] = tuple(TUNE_GR
     be passed.
 
     ``cnn_geometric`` keeps, of the points that score no set below the unrefined network
-    (:func:`unrefined_scores`), the one of the highest mean (the highest mean of all when
-    none does); its ``adopted`` is whether that point also beats the unrefined network's
-    mean, the condition for ``detect_path_cnn(geometry=True)`` to be the default.
+    (:func:`unrefined_scores`), the one of the highest mean over the CamVid sets (the
+    highest mean of all when none does; the synthetic scenes of
+    :data:`CNN_GEOMETRIC_GUARD_ONLY` guard, they are not averaged); its ``adopted`` is
+    whether that point also beats the unrefined network's mean, the condition for
+    ``detect_path_cnn(geometry=True)`` to be the default.
 
     Returns
     -------
@@ -1733,7 +1931,8 @@ def tune(items: list[Item] | None = None, which: tuple[str, ...] = tuple(TUNE_GR
         rec = {"detector": name, "points": len(_grid_points(TUNE_GRIDS[name]))}
         if name in ("geometric", "cnn_geometric"):
             held = geometric_tune_sets(items) if name == "geometric" else cnn_geometric_tune_sets(items)
-            rec.update(_choose_geometry(held, TUNE_GRIDS[name], guarded=name == "cnn_geometric"))
+            rec.update(_choose_geometry(held, TUNE_GRIDS[name], guarded=name == "cnn_geometric",
+                                        guard_only=CNN_GEOMETRIC_GUARD_ONLY if name == "cnn_geometric" else ()))
         else:
             sets = tune_sets(items, name)
             best, best_iou = None, -1.0
@@ -1748,14 +1947,15 @@ def tune(items: list[Item] | None = None, which: tuple[str, ...] = tuple(TUNE_GR
 
 
 def _choose_geometry(held: dict[str, list[tuple[Item, np.ndarray]]], grid: dict[str, list],
-                     guarded: bool) -> dict[str, Any]:
+                     guarded: bool, guard_only: tuple[str, ...] = ()) -> dict[str, Any]:
     """The grid point of :func:`tune` for a road-geometry grid: the highest mean over the
     sets (the first such point in grid order); ``guarded``: among the points that cost no
     set anything against the unrefined map, when there are any, with the per-set scores
-    and whether it is adopted."""
+    and whether it is adopted. Sets named in ``guard_only`` guard but are not averaged."""
     table = geometry_grid_scores(held, grid)
     sets = list(held)
-    mean = table[sets].mean(axis=1).to_numpy()
+    scored = [s_ for s_ in sets if s_ not in guard_only]
+    mean = table[scored].mean(axis=1).to_numpy()
     pick = np.ones(len(table), bool)
     out: dict[str, Any] = {}
     if guarded:
@@ -1768,9 +1968,9 @@ def _choose_geometry(held: dict[str, list[tuple[Item, np.ndarray]]], grid: dict[
     chosen = {k: float(row[k]) for k in grid}
     out.update(chosen=chosen, iou=float(mean[i]))
     if guarded:
-        plain_mean = float(np.mean(list(plain.values())))
+        plain_mean = float(np.mean([plain[s_] for s_ in scored]))
         set_iou = {s_: float(row[s_]) for s_ in sets}
-        out.update(set_iou=set_iou, unrefined_iou={**plain, "mean": plain_mean},
+        out.update(set_iou=set_iou, unrefined_iou={**plain, "mean": plain_mean}, guard_only=list(guard_only),
                    adopted=bool(all(set_iou[s_] >= plain[s_] - 1e-12 for s_ in sets)
                                 and mean[i] > plain_mean + 1e-12))
     return out

@@ -119,10 +119,12 @@ def tune_record(table: pd.DataFrame, set_frames: dict[str, dict[str, int]],
         for key in ("set_iou", "unrefined_iou"):
             if isinstance(row.get(key), dict):
                 grids[name][key] = {s: round(float(v), 6) for s, v in row[key].items()}
+        if isinstance(row.get("guard_only"), list):
+            grids[name]["guard_only"] = list(row["guard_only"])
         if name in ADOPTION:
-            grids[name]["rule"] = ("the highest mean of the points that score no set below the unrefined "
-                                   "probabilities (unrefined_iou); adopted as the default when it also beats "
-                                   "their mean")
+            grids[name]["rule"] = ("the highest mean (over the sets not in guard_only) of the points that score "
+                                   "no set below the unrefined probabilities (unrefined_iou); adopted as the "
+                                   "default when it also beats their mean")
             grids[name]["adopted"] = bool(row["adopted"])
     order = [g for g in pd_exp.TUNE_GRIDS if g in grids]
     return {
