@@ -302,3 +302,9 @@ def test_half_split_paragraph_verdicts_follow_the_numbers():
     assert "`learned` 0.8 (`best` **level with**)" in text and "the trapezoid 0.5 (`best` **above**)" in text
     assert f"`{exp.CNN_OTHER}` 0.85 (`best` **below**)" in text and "seed-0 scenes" in text
     _quotes_only_figures(prose, figs)
+
+
+def test_half_split_command_refuses_a_missing_folder_before_training(tmp_path, capsys):
+    assert exp._main(["half-split", "--out", str(tmp_path / "no" / "hs.csv")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "does not exist" in err and "Traceback" not in err

@@ -1705,8 +1705,12 @@ def _main(argv: list[str] | None = None) -> int:
             print(f"road network {w}: {net.info['train_frames']} training frames, {net.info['epochs']} passes "
                   f"-> {args.out_dir}")
     if args.cmd == "half-split":
+        import sys
         import time
 
+        if not Path(args.out).parent.is_dir():  # before minutes of training, not after
+            print(f"half-split: --out {args.out}: folder {Path(args.out).parent} does not exist", file=sys.stderr)
+            return 1
         t0 = time.perf_counter()
         table = synth_half_split()
         out = write_half_split(table, args.out, minutes=(time.perf_counter() - t0) / 60.0)
