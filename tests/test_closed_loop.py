@@ -279,3 +279,14 @@ def test_failures_command_refuses_held_out_worlds_and_reports_causes(capsys):
 
 def test_report_pipelines_are_pipelines_with_best():
     assert set(cl.REPORT_PIPELINES) <= set(cl.PIPELINES) and cl.TUNE_PIPELINE in cl.REPORT_PIPELINES
+
+
+def test_obstacle_check_scores_views_along_the_route_and_refuses_held_out_worlds(capsys):
+    cfg = cl.LoopConfig(goal_distance_m=3.0)
+    t = cl.obstacle_check(0, 1, ("invariant",), cfg).set_index("pipeline")
+    assert t.loc["invariant", "views"] == int(3.0 / cl.OBSTACLE_VIEW_STEP_M) + 1
+    assert 0.0 <= t.loc["invariant", "obstacle_as_road"] <= 1.0 and 0.0 < t.loc["invariant", "path_iou"] <= 1.0
+    with pytest.raises(ValueError, match="held-out worlds"):
+        cl.obstacle_check(110, 2)
+    assert cl._main(["obstacles", "99", "3"]) == 1
+    assert "must not see the held-out worlds 100-119" in capsys.readouterr().err

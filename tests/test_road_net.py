@@ -142,9 +142,84 @@ def test_shipped_road_nets_have_the_structure_the_train_command_builds():
         assert net.params.keys() == built["full"].params.keys()
         assert set(built["full"].info) == set(net.info)
         assert net.info["command"] == exp.CNN_COMMAND and net.info["epochs"] == exp.CNN_EPOCHS
+        opts = exp.training_options(exp.CNN_HOLE_WEIGHT, exp.TRAIN_OBSTACLE_SCENES, exp.TRAIN_OBSTACLE_PER_PASS)
+        assert all(net.info.get(k) == v for k, v in opts.items())
         assert net.info["held_out_sequence"] == (None if name == "full" else name)
         want = train if name == "full" else [it for it in train if it.set != f"camvid_{name}"]
-        assert net.info["train_frames"] == len(want) and net.info["train_sets"] == sorted({i.set for i in want})
-    assert built["0001TP"].info["train_sets"] == ["camvid_0016E5", "synth_train"]
+        assert net.info["train_frames"] == len(want)
+        pool = {"synth_obstacle"} if exp.TRAIN_OBSTACLE_PER_PASS else set()
+        assert net.info["train_sets"] == sorted({i.set for i in want} | pool)
+    assert built["0001TP"].info["train_sets"] == sorted({"camvid_0016E5", "synth_train"} | pool)
     total = sum(p.stat().st_size for p in sg.ROAD_NET_PATH.parent.glob("road_cnn*.npz"))
     assert total < 1_500_000
+
+
+def test_training_worlds_are_none_of_the_held_out_worlds():
+    from visnav.experiments import closed_loop as cl
+
+    seeds = exp.training_world_seeds()
+    assert len(seeds) == len(set(seeds)) == exp.TRAIN_SYNTH_SCENES + exp.TRAIN_OBSTACLE_SCENES
+    assert max(seeds) < exp.TRAIN_WORLD_SEED_LIMIT <= cl.HELD_OUT_WORLDS[0]
+    lo, n = cl.HELD_OUT_WORLDS
+    assert not set(seeds) & set(range(lo, lo + n))
+    # Held-out synthetic scenes of any other seed s use worlds 100003 * s + i (notebook 02: s = 1).
+    assert not set(seeds) & {100003 * s + i for s in (1, 2, 3) for i in range(1000)}
+    assert min(exp.obstacle_world_seeds()) == exp.TRAIN_SYNTH_SCENES  # they go on from the plain scenes
+    with pytest.raises(ValueError, match="stays below 100"):
+        exp.obstacle_world_seeds(exp.TRAIN_WORLD_SEED_LIMIT)
+
+
+def test_obstacle_pose_looks_at_an_obstacle_from_the_path():
+    from visnav import synth
+    from visnav.experiments import closed_loop as cl
+
+    world = synth.make_world(exp.obstacle_world_seeds(1)[0], "straight", size_m=24.0,
+                             obstacles_per_10m=exp.TRAIN_OBSTACLE_DENSITY)
+    rng = np.random.default_rng(0)
+    seen = []
+    for _ in range(4):
+        pose = exp.obstacle_pose(world, rng)
+        f = synth.render_frame(world, pose, rng=0, keep_linear=False)
+        obst = cl.obstacle_mask(world, pose, f.camera)
+        assert not (obst & f.path_mask).any()  # the truth excludes obstacles
+        seen.append(int(obst.sum()))
+    assert min(seen) > 0
+    items = exp.obstacle_items(2)
+    again = exp.obstacle_items(2)
+    assert [it.split for it in items] == ["train", "train"] and exp.split_of("synth_obstacle") == "train"
+    assert all(np.array_equal(a.rgb, b.rgb) and np.array_equal(a.truth, b.truth) for a, b in zip(items, again))
+
+
+def test_hole_weight_weighs_non_road_between_road_of_a_row():
+    truth = np.zeros((240, 320), bool)
+    truth[120:, 40:280] = True
+    truth[150:180, 140:180] = False  # a puddle on the road
+    truth[200:, 40:60] = False  # verge at the road's edge: not between road pixels
+    rgb = np.full((240, 320, 3), 128, np.uint8)
+    item = exp.Item("toy", "hole", rgb, truth, None, "train")
+    _, y, plain = exp._net_arrays([item])
+    _, y2, weighted = exp._net_arrays([item], hole_weight=3.0)
+    np.testing.assert_array_equal(y, y2)
+    assert set(np.unique(plain)) == {1.0}
+    hole = weighted[0] == 3.0
+    rows, cols = np.nonzero(hole)
+    assert hole.any() and rows.min() >= 150 // 2 - 1 and rows.max() < 180 // 2 + 1
+    assert cols.min() >= 140 // 2 - 1 and cols.max() < 180 // 2 + 1
+    assert set(np.unique(weighted[0][~hole])) == {1.0}
+    with pytest.raises(ValueError, match="hole_weight must be a positive number, got 0"):
+        exp.fit_road_net([item], hole_weight=0.0)
+
+
+def test_pool_frames_join_each_pass_a_few_at_a_time():
+    pytest.importorskip("torch")
+    items = _tiny_items()
+    kw = dict(epochs=2, batch=2, widths=(4, 8, 8, 4), seed=1)
+    a = exp.fit_road_net(items[:1], pool=items[1:], pool_per_pass=1, **kw)
+    b = exp.fit_road_net(items[:1], pool=items[1:], pool_per_pass=1, **kw)
+    assert a.info["train_frames"] == 1 and a.info["pool_frames"] == 2 and a.info["pool_per_pass"] == 1
+    assert exp.training_options(1.0, 2, 0) == {} and exp.training_options(2.0, 2, 0) == {"hole_weight": 2.0}
+    assert all(v.tobytes() == b.params[k].tobytes() for k, v in a.params.items())
+    alone = exp.fit_road_net(items[:1], **kw)
+    assert not np.array_equal(alone.params["e1.weight"], a.params["e1.weight"])
+    with pytest.raises(ValueError, match=r"pool_per_pass must be in \[0, 2\]"):
+        exp.fit_road_net(items[:1], pool=items[1:], pool_per_pass=3)

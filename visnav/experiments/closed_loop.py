@@ -77,6 +77,9 @@ __all__ = [
     "tune",
     "tuned_defaults",
     "failures",
+    "obstacle_mask",
+    "obstacle_check",
+    "OBSTACLE_VIEW_STEP_M",
     "wilson_interval",
     "summary",
     "AIM_SUCCESS_RATE",
@@ -866,8 +869,88 @@ def failures(first_world: int, n_worlds: int, pipelines=PIPELINES, config: LoopC
     return summary(table), failure_causes(table)
 
 
+def obstacle_mask(world: synth.World, world_pose: np.ndarray, camera) -> np.ndarray:
+    """(H, W) bool: the pixels of ``camera`` at ``world_pose`` that see a rock or puddle
+    (the nearest world cell, as the renderer samples the path truth)."""
+    from visnav.synth.render import camera_rays, world_cells
+
+    rays = camera_rays(camera)
+    r, c = world_cells(rays, np.asarray(world_pose, float), world)
+    ri, ci = np.floor(r + 0.5).astype(np.int64), np.floor(c + 0.5).astype(np.int64)
+    rows, cols = world.grid.shape
+    inside = rays["ground"] & (ri >= 0) & (ri < rows) & (ci >= 0) & (ci < cols)
+    out = np.zeros(camera.shape, bool)
+    out[inside] = world.obstacle[ri[inside], ci[inside]]
+    return out
+
+
+#: Spacing, metres, of the views :func:`obstacle_check` takes along each run's route.
+OBSTACLE_VIEW_STEP_M = 0.5
+
+
+def obstacle_check(first_world: int, n_worlds: int, pipelines=("best",), config: LoopConfig | None = None,
+                   step_m: float = OBSTACLE_VIEW_STEP_M) -> pd.DataFrame:
+    """How often a detector calls a rock or puddle road, where the loop would see it.
+
+    For each world of :func:`worlds` (not held out), the loop's camera and light look
+    along the route of its run (the path's centre line from ``start_m`` to the goal,
+    every ``step_m``); every pipeline's map observation of each view is scored against
+    the truth. A cheap stand-in for :func:`failures` (every failure of the recommended
+    detector on worlds 0-39 was an obstacle it marked as road).
+
+    Returns
+    -------
+    DataFrame, one row per pipeline
+        ``views``; ``views_with_obstacle`` (at least 20 obstacle pixels in view);
+        ``obstacle_as_road`` (share of the obstacle pixels in view the observation calls
+        path, pooled); ``obstacle_as_road_near`` (the same within the lower half of the
+        image, ground nearer than about 2 m); ``path_iou`` (mean IoU with the path truth over all views).
+    """
+    _check_training(int(first_world), check_int(n_worlds, "n_worlds", minimum=1), "obstacle_check")
+    bad = [p for p in pipelines if p not in PIPELINES]
+    if bad or not len(pipelines):
+        raise ValueError(f"pipelines must be some of {PIPELINES}, got {list(pipelines)}")
+    from dataclasses import replace
+
+    from visnav.metrics import mask_scores
+
+    base = config or LoopConfig()
+    camera = geometry.default_camera()
+    sensor = synth.Sensor.broadband()
+    near = np.zeros(camera.shape, bool)
+    near[camera.shape[0] // 2:] = True
+    acc = {p: {"views": 0, "with": 0, "hit": 0, "obst": 0, "hit_near": 0, "obst_near": 0, "iou": []}
+           for p in pipelines}
+    for w in worlds(n_worlds, first_world):
+        cfg = replace(base, time_of_day=w["time_of_day"])
+        world = _scene(w["world_seed"], w["layout"], 40.0, cfg.start_m, cfg.goal_distance_m, cfg.goal_tol_m)[0]
+        n_views = int(cfg.goal_distance_m / step_m) + 1
+        poses = synth.trajectory(world, n_views, step_m=step_m, start_m=cfg.start_m, wobble_m=0.0)
+        lighting = synth.Lighting.at(cfg.time_of_day, cfg.weather)
+        rng = np.random.default_rng([w["world_seed"], 3])
+        for pose in poses:
+            f = synth.render_frame(world, pose, camera, lighting, sensor, rng=rng, keep_linear=False)
+            obst = obstacle_mask(world, pose, camera)
+            for p in pipelines:
+                road = _perceive(p, f.rgb)[1] >= 0.5
+                a = acc[p]
+                a["views"] += 1
+                a["with"] += int(obst.sum() >= 20)
+                a["obst"] += int(obst.sum())
+                a["hit"] += int((obst & road).sum())
+                a["obst_near"] += int((obst & near).sum())
+                a["hit_near"] += int((obst & near & road).sum())
+                a["iou"].append(mask_scores(road, f.path_mask)["iou"])
+    return pd.DataFrame([{"pipeline": p, "views": a["views"], "views_with_obstacle": a["with"],
+                          "obstacle_pixels": a["obst"],
+                          "obstacle_as_road": a["hit"] / max(a["obst"], 1),
+                          "obstacle_as_road_near": a["hit_near"] / max(a["obst_near"], 1),
+                          "path_iou": float(np.mean(a["iou"]))} for p, a in acc.items()])
+
+
 _USAGE = ("usage: python -m visnav.experiments.closed_loop tune [--jobs N]\n"
-          "       python -m visnav.experiments.closed_loop failures FIRST_WORLD N_WORLDS [PIPELINE ...]")
+          "       python -m visnav.experiments.closed_loop failures FIRST_WORLD N_WORLDS [PIPELINE ...]\n"
+          "       python -m visnav.experiments.closed_loop obstacles FIRST_WORLD N_WORLDS [PIPELINE ...]")
 
 
 def _main(argv: list[str] | None = None) -> int:
@@ -876,12 +959,21 @@ def _main(argv: list[str] | None = None) -> int:
     import sys
 
     args = sys.argv[1:] if argv is None else argv
-    if args[:1] == ["failures"]:
+    if args[:1] in (["failures"], ["obstacles"]):
         ok = len(args) >= 3 and args[1].isdigit() and args[2].isdigit() and int(args[2]) >= 1
         if not ok or any(p not in PIPELINES for p in args[3:]):
             print(f"{_USAGE}\n(PIPELINE is one of {', '.join(PIPELINES)})", file=sys.stderr)
             return 1
         first, n = int(args[1]), int(args[2])
+        if args[0] == "obstacles":
+            try:
+                table = obstacle_check(first, n, tuple(args[3:]) or ("best",))
+            except ValueError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 1
+            print(f"worlds {first}-{first + n - 1} (not held out), views every {OBSTACLE_VIEW_STEP_M} m along each route:")
+            print(table.to_string(index=False))
+            return 0
         try:
             stats, causes = failures(first, n, tuple(args[3:]) or PIPELINES)
         except ValueError as exc:

@@ -82,6 +82,8 @@ __all__ = [
     "CNN_LR",
     "CNN_WEIGHT_DECAY",
     "CNN_COMMAND",
+    "CNN_HOLE_WEIGHT",
+    "training_options",
     "build_road_nets",
     "cnn_fold_path",
     "fit_road_net",
@@ -117,6 +119,15 @@ __all__ = [
     "split_of",
     "split_table",
     "train_items",
+    "obstacle_items",
+    "obstacle_pose",
+    "obstacle_world_seeds",
+    "training_world_seeds",
+    "TRAIN_OBSTACLE_SCENES",
+    "TRAIN_OBSTACLE_PER_PASS",
+    "TRAIN_OBSTACLE_DENSITY",
+    "TRAIN_OBSTACLE_AHEAD_M",
+    "TRAIN_WORLD_SEED_LIMIT",
     "truth_valid",
     "tune",
     "tune_sets",
@@ -297,7 +308,7 @@ def split_of(set_name: str) -> str:
     if set_name.startswith("camvid_"):
         return "train" if set_name[len("camvid_"):] in TRAIN_CAMVID_SEQUENCES else "test"
     if set_name.startswith("synth"):
-        return "train" if set_name == "synth_train" else "test"
+        return "train" if set_name in ("synth_train", "synth_obstacle") else "test"
     return "test"
 
 
@@ -338,6 +349,7 @@ def split_table(items: list[Item]) -> pd.DataFrame:
                                      "frames": 0})
         r["frames"] += 1
     src = {"synth": "visnav.synth.render_scenes", "synth_train": "visnav.synth.render_scenes",
+           "synth_obstacle": "visnav.experiments.path_detection.obstacle_items",
            "kitti_road": "data/kitti_road", "diplodoc": "data/diplodoc"}
     out = pd.DataFrame(list(recs.values())).set_index("set")
     out["source"] = [src.get(s, "data/camvid_shadows + data/camvid_train") for s in out.index]
@@ -356,6 +368,104 @@ def synth_items(n: int, seed: int, split: str | None = None) -> list[Item]:
     label = "synth_train" if is_train else "synth"
     sp = ("train" if is_train else "test") if split is None else split
     return [Item(label, f"seed{seed}_{i:02d}", f.rgb, f.path_mask, None, sp) for i, f in enumerate(frames)]
+
+
+#: Extra training scenes of the road network that look at a rock or puddle on the path
+#: (:func:`obstacle_items`): in the plain scenes an obstacle is rarely in view, and a
+#: closed-loop run fails where the network calls one road.
+TRAIN_OBSTACLE_SCENES = 48
+#: Of those, the scenes each training pass of the shipped network sees (a new draw each
+#: pass; 0: none, the network is trained without them). No setting tried beat the network
+#: trained without them on both training-split checks: the closed loop's failures on
+#: worlds 0-39 (``python -m visnav.experiments.closed_loop failures 0 40 best``) and the
+#: cross-sequence check (:func:`sequence_holdout`); ``train-cnn --obstacle-per-pass K
+#: [--hole-weight W] --out-dir DIR``, then ``holdout --cnn-dir DIR`` and ``closed_loop
+#: obstacles 0 40`` / ``failures 0 40 best`` with that network, re-run the comparison.
+TRAIN_OBSTACLE_PER_PASS = 0
+#: Rocks and puddles per 10 m of path in the worlds of those scenes (a default world has 1).
+TRAIN_OBSTACLE_DENSITY = 3.0
+#: Distance ahead, metres, of the obstacle each of those scenes looks at (the loop's camera
+#: sees the ground from 1.06 m on).
+TRAIN_OBSTACLE_AHEAD_M = (1.3, 4.0)
+#: Every training world's seed is below this. Scenes of seed ``s`` use worlds
+#: ``make_world(100003 * s + i)``: seed 0's scenes ``i < 100`` are worlds 0-99, no world of
+#: another seed's scenes (100003 and up) and none of the closed loop's held-out worlds (100-119).
+TRAIN_WORLD_SEED_LIMIT = 100
+
+
+def obstacle_world_seeds(n: int = TRAIN_OBSTACLE_SCENES) -> list[int]:
+    """World seeds of the ``n`` obstacle scenes: they go on from the plain scenes of
+    :data:`TRAIN_SYNTH_SEED` (worlds ``TRAIN_SYNTH_SCENES .. TRAIN_SYNTH_SCENES + n - 1``)
+    and stay below :data:`TRAIN_WORLD_SEED_LIMIT`."""
+    first = TRAIN_SYNTH_SEED * 100003 + TRAIN_SYNTH_SCENES
+    if not 0 <= n or first + n > TRAIN_WORLD_SEED_LIMIT:
+        raise ValueError(f"n obstacle scenes must be in [0, {TRAIN_WORLD_SEED_LIMIT - first}] so that every "
+                         f"training world seed stays below {TRAIN_WORLD_SEED_LIMIT}, got {n!r}")
+    return list(range(first, first + n))
+
+
+def training_world_seeds(n_synth: int = TRAIN_SYNTH_SCENES, n_obstacle: int = TRAIN_OBSTACLE_SCENES) -> list[int]:
+    """Every :func:`visnav.synth.make_world` seed the road network's training scenes use."""
+    return [TRAIN_SYNTH_SEED * 100003 + i for i in range(n_synth)] + obstacle_world_seeds(n_obstacle)
+
+
+def obstacle_pose(world, rng: np.random.Generator, ahead_m: tuple[float, float] = TRAIN_OBSTACLE_AHEAD_M,
+                  tries: int = 20) -> np.ndarray:
+    """A robot pose (world frame, (3,) x, y metres, theta radians) that looks at an obstacle.
+
+    A random obstacle cell of ``world`` is projected onto the path's centre line; the pose
+    stands ``ahead_m`` (uniform) before it along the line, up to 0.2 m off the line and
+    turned up to 10 deg from its direction, redrawn (up to ``tries`` times) until the
+    ground 1.1 m straight ahead is path (the robot stands on the path). Without obstacles,
+    any place at least 6 m along the path.
+    """
+    from visnav import se2, synth
+
+    line = world.centreline
+    sl = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+    cells = np.argwhere(world.obstacle)
+    pose = None
+    for _ in range(int(tries)):
+        if len(cells):
+            xy = world.grid.to_ground(cells[rng.integers(len(cells))].astype(float))
+            s_obst = float(sl[np.argmin(np.hypot(*(line - xy).T))])
+        else:
+            s_obst = float(rng.uniform(6.0, sl[-1] - 2.0))
+        s = float(np.clip(s_obst - rng.uniform(*ahead_m), 0.5, sl[-1] - 2.0))
+        base = synth.trajectory(world, 1, start_m=s, wobble_m=0.0, lookahead_m=2.0)[0]
+        lateral = rng.uniform(-0.2, 0.2)
+        pose = base + np.array([-math.sin(base[2]) * lateral, math.cos(base[2]) * lateral,
+                                math.radians(rng.uniform(-10.0, 10.0))])
+        if world.sample_path(se2.transform_points(pose, np.array([[1.1, 0.0], [1.1, 0.15], [1.1, -0.15]]))).all():
+            break
+    return pose
+
+
+def obstacle_items(n: int = TRAIN_OBSTACLE_SCENES) -> list[Item]:
+    """``n`` training scenes (set ``"synth_obstacle"``) with a rock or puddle ahead.
+
+    Scene ``k`` is world :func:`obstacle_world_seeds` ``[k]`` (24 m, a random layout,
+    :data:`TRAIN_OBSTACLE_DENSITY` obstacles per 10 m), seen by the closed loop's camera
+    (:func:`visnav.geometry.default_camera`, broadband sensor) from the path's centre line
+    (:func:`obstacle_pose`: :data:`TRAIN_OBSTACLE_AHEAD_M` before a random obstacle),
+    under a random time of day (7-17 h) and weather as :func:`visnav.synth.render_scenes`
+    draws them; truth = the rendered path mask, which
+    excludes the obstacles. Deterministic.
+    """
+    from visnav import synth
+
+    seeds = obstacle_world_seeds(n)
+    rng = np.random.default_rng(np.random.SeedSequence([TRAIN_SYNTH_SEED, 29]))
+    wprob = np.array([2.0 if w == "clear" else 1.0 for w in synth.WEATHERS])
+    items = []
+    for k, ws in enumerate(seeds):
+        world = synth.make_world(ws, str(rng.choice(synth.LAYOUTS)), size_m=24.0,
+                                 obstacles_per_10m=TRAIN_OBSTACLE_DENSITY)
+        pose = obstacle_pose(world, rng)
+        lt = synth.Lighting.at(float(rng.uniform(7.0, 17.0)), str(rng.choice(synth.WEATHERS, p=wprob / wprob.sum())))
+        f = synth.render_frame(world, pose, lighting=lt, rng=int(rng.integers(0, 2 ** 63)), keep_linear=False)
+        items.append(Item("synth_obstacle", f"obstacle{ws:02d}", f.rgb, f.path_mask, None, "train"))
+    return items
 
 
 # ----------------------------------------------------------------------------- running
@@ -1175,6 +1285,8 @@ def half_split_settings() -> dict[str, Any]:
     return {"train_synth_scenes": TRAIN_SYNTH_SCENES, "train_augmentations": TRAIN_AUGMENTATIONS,
             "cnn_epochs": CNN_EPOCHS, "cnn_widths": list(CNN_WIDTHS), "cnn_batch": CNN_BATCH, "cnn_lr": CNN_LR,
             "cnn_weight_decay": CNN_WEIGHT_DECAY, "cnn_plain_share": CNN_PLAIN_SHARE,
+            **{f"cnn_{k}": v for k, v in training_options(CNN_HOLE_WEIGHT, TRAIN_OBSTACLE_SCENES,
+                                                           TRAIN_OBSTACLE_PER_PASS).items()},
             "best": segment.BEST_METHOD, "cnn_other": CNN_OTHER,
             **{f"cnn_{k}": pars[k].default for k in ("geometry", "min_support", "edge_weight", "level", "weight")}}
 
@@ -1183,8 +1295,8 @@ def synth_half_split(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False, seed
     """A second training-split check of the learned detectors, beside :func:`sequence_holdout`:
     the synthetic training scenes (seed :data:`TRAIN_SYNTH_SEED`) cut into two halves by
     index; for each half, a road MLP and a road network trained as the shipped ones are
-    (:func:`_fit`, :func:`fit_road_net` with their defaults) on the CamVid training
-    frames and the other half, scored on that half (mean IoU), with the detectors of
+    (:func:`_fit`, :func:`fit_road_net` with their defaults, the network also with the
+    pool of :func:`obstacle_items`) on the CamVid training frames and the other half, scored on that half (mean IoU), with the detectors of
     :func:`_fold_methods`. The networks are trained here (about 2 min each on one core;
     ``fast``: 4 scenes, the fast CamVid frames and two passes) and not kept.
 
@@ -1198,6 +1310,7 @@ def synth_half_split(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False, seed
     """
     cam = real_items(fast=fast, split="train")
     syn = synth_items(4 if fast else n_synth, TRAIN_SYNTH_SEED)
+    pool = obstacle_items(2 if fast else TRAIN_OBSTACLE_SCENES) if TRAIN_OBSTACLE_PER_PASS > 0 else []
     k = len(syn) // 2
     if k < 1:
         raise ValueError(f"n_synth must be at least 2 to cut the synthetic scenes in halves, got {n_synth!r}")
@@ -1205,7 +1318,8 @@ def synth_half_split(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False, seed
     for name, idx in (("first", range(0, k)), ("second", range(k, len(syn)))):
         held = [syn[i] for i in idx]
         rest = cam + [it for i, it in enumerate(syn) if i not in idx]
-        net = fit_road_net(rest, seed=seed, epochs=2 if fast else CNN_EPOCHS,
+        net = fit_road_net(rest, seed=seed, epochs=2 if fast else CNN_EPOCHS, hole_weight=CNN_HOLE_WEIGHT,
+                           pool=pool, pool_per_pass=min(TRAIN_OBSTACLE_PER_PASS, len(pool)),
                            info={"held_out_half": name, "synth_seed": TRAIN_SYNTH_SEED})
         fns = _fold_methods(_fit(rest, seed=seed, fast=fast), net)
         recs.append({"held_out_half": name, "frames": len(held), "scenes": f"{idx[0]}-{idx[-1]}",
@@ -1433,6 +1547,11 @@ CNN_PLAIN_SHARE = 0.0
 #: Adam's starting learning rate (cosine-annealed to zero over the passes) and weight decay.
 CNN_LR = 3e-3
 CNN_WEIGHT_DECAY = 1e-3
+#: Loss weight of the non-road pixels between road pixels of the same row in the training
+#: truths (rocks and puddles on the path, cars on the road; :func:`_net_arrays`). A weight
+#: of 4 (with obstacle scenes) called fewer obstacles road on worlds 0-39 but scored lower
+#: on both CamVid sequences of the cross-sequence check, so the shipped network has none.
+CNN_HOLE_WEIGHT = 1.0
 #: The command that builds the shipped road networks.
 CNN_COMMAND = "python -m visnav.experiments.path_detection train-cnn"
 
@@ -1472,9 +1591,26 @@ def _torch_net(widths: tuple[int, int, int, int]):
     return RoadNet()
 
 
-def _net_arrays(items: list[Item]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def training_options(hole_weight: float, pool_frames: int, pool_per_pass: int) -> dict[str, Any]:
+    """The road network's training options beyond the plain recipe, as its info records them:
+    the hole weight when it is not 1, the obstacle pool (its size, frames per pass and
+    :data:`TRAIN_OBSTACLE_DENSITY`) when a pass draws from it; empty for the plain recipe,
+    so that a network built without them carries the info it always did."""
+    out: dict[str, Any] = {}
+    if hole_weight != 1.0:
+        out["hole_weight"] = float(hole_weight)
+    if pool_per_pass > 0:
+        out.update(pool_frames=int(pool_frames), pool_per_pass=int(pool_per_pass),
+                   obstacle_density_per_10m=TRAIN_OBSTACLE_DENSITY)
+    return out
+
+
+def _net_arrays(items: list[Item], hole_weight: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inputs (N, 11, h, w), road share of each input pixel's valid area (N, h, w) and
-    whether at least half of it has a truth (N, h, w), at :data:`visnav._road_net.INPUT_SIZE`."""
+    each pixel's loss weight (N, h, w), at :data:`visnav._road_net.INPUT_SIZE`: 0 where
+    under half of it has a truth, ``hole_weight`` on non-road with road to its left and
+    to its right in the same row (a rock or puddle on the path, a car on the road, the
+    verge between two branches), else 1."""
     import cv2
 
     from visnav import _road_net
@@ -1487,24 +1623,33 @@ def _net_arrays(items: list[Item]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         valid = np.ones_like(it.truth) if it.valid is None else it.valid
         road = cv2.resize((it.truth & valid).astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
         vf = cv2.resize(valid.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
-        ys.append(np.clip(road / np.maximum(vf, 1e-6), 0.0, 1.0))
-        vs.append(vf >= 0.5)
+        share = np.clip(road / np.maximum(vf, 1e-6), 0.0, 1.0)
+        ys.append(share)
+        weight = (vf >= 0.5).astype(np.float32)
+        if hole_weight != 1.0:
+            on = share >= 0.5
+            between = np.maximum.accumulate(on, axis=1) & np.maximum.accumulate(on[:, ::-1], axis=1)[:, ::-1]
+            weight[between & ~on] *= np.float32(hole_weight)
+        vs.append(weight)
     return np.stack(xs), np.stack(ys).astype(np.float32), np.stack(vs).astype(np.float32)
 
 
 def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, batch: int = CNN_BATCH,
                  widths: tuple[int, int, int, int] = CNN_WIDTHS, lr: float = CNN_LR,
                  weight_decay: float = CNN_WEIGHT_DECAY, plain_share: float = CNN_PLAIN_SHARE,
+                 hole_weight: float = 1.0, pool: list[Item] | None = None, pool_per_pass: int = 0,
                  info: dict | None = None, log: list | None = None) -> segment.RoadNet:
     """Train the road network of :func:`visnav.segment.detect_path_cnn` on labelled frames.
 
     PyTorch (the ``train`` extra) on one thread with deterministic algorithms and a fixed
-    data order: a seed gives one model, bit for bit. Each pass draws, for every frame,
-    either the frame itself (``plain_share`` of the time) or :func:`augment_item` of it
+    data order: a seed gives one model, bit for bit. Each pass takes every frame of
+    ``items`` and ``pool_per_pass`` frames of ``pool`` (drawn anew each pass, without
+    replacement) and draws, for every frame, either the frame itself (``plain_share`` of the time) or :func:`augment_item` of it
     (other camera shapes, white balance, exposure, gamma, shadows, mirror), balances it
     (:func:`visnav.segment.balance_image`) and reduces it to the network's input; the
     loss is the binary cross-entropy of the logits upsampled bilinearly to the input size
-    against the share of road in each input pixel, over pixels with a truth. Adam,
+    against the share of road in each input pixel, over pixels with a truth, weighted
+    ``hole_weight`` on non-road between road in the same row (:func:`_net_arrays`). Adam,
     cosine-annealed learning rate.
 
     Parameters
@@ -1515,6 +1660,13 @@ def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, 
         Seeds the weights' initialisation, the augmentations and the data order.
     epochs, batch : int
         Passes over ``items`` and frames per step.
+    hole_weight : float
+        Loss weight (> 0) of non-road between road pixels of the same row.
+    pool : list of Item, optional
+        Frames of which each pass sees only ``pool_per_pass`` (so that many of them add
+        variety without outweighing ``items``).
+    pool_per_pass : int
+        In [0, len(pool)].
     log : list, optional
         Receives the mean loss of each pass.
 
@@ -1529,6 +1681,13 @@ def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, 
 
     if not items or any(it.truth is None for it in items):
         raise ValueError(f"items must be a non-empty list of frames with a truth, got {len(items)} items")
+    if not (math.isfinite(hole_weight) and hole_weight > 0):
+        raise ValueError(f"hole_weight must be a positive number, got {hole_weight!r}")
+    pool = list(pool or [])
+    if any(it.truth is None for it in pool) or not 0 <= int(pool_per_pass) <= len(pool):
+        raise ValueError(f"pool_per_pass must be in [0, {len(pool)}] (the pool's frames, each with a truth), "
+                         f"got {pool_per_pass!r}")
+    k = int(pool_per_pass)
     epochs = int(epochs)
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True)
@@ -1536,13 +1695,15 @@ def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, 
     rng = np.random.default_rng(seed)
     net = _torch_net(tuple(int(v) for v in widths))
     opt = torch.optim.Adam(net.parameters(), lr=float(lr), weight_decay=float(weight_decay))
-    steps = epochs * -(-len(items) // int(batch))
+    n = len(items) + k
+    steps = epochs * -(-n // int(batch))
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: 0.5 * (1.0 + math.cos(math.pi * min(k, steps) / steps)))
     size = _road_net.INPUT_SIZE
     for _ in range(epochs):
-        drawn = [it if rng.random() < plain_share else augment_item(it, rng) for it in items]
-        X, Y, V = (torch.from_numpy(a) for a in _net_arrays(drawn))
-        order = rng.permutation(len(items))
+        chosen = items + [pool[j] for j in rng.choice(len(pool), k, replace=False)] if k else items
+        drawn = [it if rng.random() < plain_share else augment_item(it, rng) for it in chosen]
+        X, Y, V = (torch.from_numpy(a) for a in _net_arrays(drawn, hole_weight))
+        order = rng.permutation(n)
         total = 0.0
         for b in range(0, len(order), int(batch)):
             idx = torch.from_numpy(order[b:b + int(batch)])
@@ -1555,22 +1716,27 @@ def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, 
             sched.step()
             total += float(loss.detach()) * len(idx)
         if log is not None:
-            log.append(total / len(items))
-    meta = {"command": CNN_COMMAND, "train_sets": sorted({it.set for it in items}), "train_frames": len(items),
+            log.append(total / n)
+    used = items + pool if k else items
+    meta = {"command": CNN_COMMAND, "train_sets": sorted({it.set for it in used}), "train_frames": len(items),
             "epochs": epochs, "batch": int(batch), "seed": int(seed), "lr": float(lr),
-            "plain_share": float(plain_share), **(info or {})}
+            "plain_share": float(plain_share), **training_options(hole_weight, len(pool) if k else 0, k),
+            **(info or {})}
     return segment.RoadNet(net.params(), tuple(int(v) for v in widths), meta)
 
 
 def build_road_nets(out_dir: str | Path | None = None, *, which: tuple[str, ...] = ("full", *TRAIN_CAMVID_SEQUENCES),
                     seed: int = 0, fast: bool = False, epochs: int = CNN_EPOCHS,
-                    plain_share: float = CNN_PLAIN_SHARE,
-                    weight_decay: float = CNN_WEIGHT_DECAY) -> dict[str, segment.RoadNet]:
+                    plain_share: float = CNN_PLAIN_SHARE, weight_decay: float = CNN_WEIGHT_DECAY,
+                    n_obstacle: int = TRAIN_OBSTACLE_SCENES,
+                    hole_weight: float = CNN_HOLE_WEIGHT,
+                    per_pass: int = TRAIN_OBSTACLE_PER_PASS) -> dict[str, segment.RoadNet]:
     """Train the road networks of :func:`visnav.segment.detect_path_cnn` on the training split.
 
     Command: ``python -m visnav.experiments.path_detection train-cnn`` (about 2 min per
     network on one core). ``"full"`` is the shipped network (:data:`visnav.segment.ROAD_NET_PATH`),
-    trained on :func:`train_items`; a CamVid sequence of :data:`TRAIN_CAMVID_SEQUENCES`
+    trained on :func:`train_items` and, ``per_pass`` of them in each pass, ``n_obstacle``
+    :func:`obstacle_items` (:func:`fit_road_net`'s ``pool``); a CamVid sequence of :data:`TRAIN_CAMVID_SEQUENCES`
     names the network trained on the rest of the training split, without it
     (:func:`cnn_fold_path`), which :func:`sequence_holdout` scores on it. Files are
     written into ``out_dir`` (default ``visnav/models``) when it is given or by the
@@ -1585,11 +1751,13 @@ def build_road_nets(out_dir: str | Path | None = None, *, which: tuple[str, ...]
     if bad or not which:
         raise ValueError(f"which must name 'full' or CamVid sequences of {TRAIN_CAMVID_SEQUENCES}, got {which!r}")
     items = train_items(n_synth=4 if fast else TRAIN_SYNTH_SCENES, fast=fast)
+    pool = obstacle_items(min(2, n_obstacle) if fast else n_obstacle) if per_pass > 0 else []
     out: dict[str, segment.RoadNet] = {}
     for w in which:
         rest = items if w == "full" else [it for it in items if it.set != f"camvid_{w}"]
         net = fit_road_net(rest, seed=seed, epochs=2 if fast else epochs, plain_share=plain_share,
-                           weight_decay=weight_decay,
+                           weight_decay=weight_decay, hole_weight=hole_weight, pool=pool,
+                           pool_per_pass=min(per_pass, len(pool)),
                            info={"held_out_sequence": None if w == "full" else w,
                                  "camvid_sequences": list(TRAIN_CAMVID_SEQUENCES), "synth_seed": TRAIN_SYNTH_SEED})
         if out_dir is not None:
@@ -1672,6 +1840,12 @@ def _main(argv: list[str] | None = None) -> int:
     c.add_argument("--epochs", type=int, default=CNN_EPOCHS)
     c.add_argument("--plain-share", type=float, default=CNN_PLAIN_SHARE)
     c.add_argument("--weight-decay", type=float, default=CNN_WEIGHT_DECAY)
+    c.add_argument("--hole-weight", type=float, default=CNN_HOLE_WEIGHT,
+                   help="loss weight of non-road between road pixels of the same row")
+    c.add_argument("--obstacle-scenes", type=int, default=TRAIN_OBSTACLE_SCENES,
+                   help="training scenes with a rock or puddle ahead (obstacle_items)")
+    c.add_argument("--obstacle-per-pass", type=int, default=TRAIN_OBSTACLE_PER_PASS,
+                   help="of those, the scenes each training pass sees")
     hs = sub.add_parser("half-split", help="the synthetic half-split check of the learned detectors "
                                            "(trains two road networks, minutes; writes docs/synth_half_split.csv)")
     hs.add_argument("--out", default=str(HALF_SPLIT_RECORD), help="record to write")
@@ -1699,8 +1873,28 @@ def _main(argv: list[str] | None = None) -> int:
             print(table.to_string(index=False))
         print(f"record written to {args.record or tuning.record_path()}")
     if args.cmd == "train-cnn":
+        try:
+            obstacle_world_seeds(args.obstacle_scenes)
+        except ValueError as exc:
+            import sys
+
+            print(f"error: --obstacle-scenes: {exc}", file=sys.stderr)
+            return 1
+        if not 0 <= args.obstacle_per_pass <= args.obstacle_scenes:
+            import sys
+
+            print(f"error: --obstacle-per-pass must be in [0, --obstacle-scenes = {args.obstacle_scenes}], "
+                  f"got {args.obstacle_per_pass}", file=sys.stderr)
+            return 1
+        if not (math.isfinite(args.hole_weight) and args.hole_weight > 0):
+            import sys
+
+            print(f"error: --hole-weight must be a positive number, got {args.hole_weight!r}", file=sys.stderr)
+            return 1
         nets = build_road_nets(args.out_dir, which=tuple(args.only), seed=args.seed, epochs=args.epochs,
-                               plain_share=args.plain_share, weight_decay=args.weight_decay)
+                               plain_share=args.plain_share, weight_decay=args.weight_decay,
+                               n_obstacle=args.obstacle_scenes, hole_weight=args.hole_weight,
+                               per_pass=args.obstacle_per_pass)
         for w, net in nets.items():
             print(f"road network {w}: {net.info['train_frames']} training frames, {net.info['epochs']} passes "
                   f"-> {args.out_dir}")
