@@ -15,7 +15,7 @@ import pytest
 
 from visnav import io
 from visnav.cli import main
-from visnav.image import list_images, load_rgb, save_png
+from visnav.image import list_images, load_rgb
 
 N_FRAMES = 10
 

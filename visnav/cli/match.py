@@ -14,7 +14,7 @@ import argparse
 import json
 import sys
 
-from visnav.cli import EXIT_STATUSES, CommandError
+from visnav.cli import EXIT_STATUSES
 
 #: Largest image features are detected on, in pixels (2048 x 2048): SIFT needs about
 #: 100 bytes of memory per pixel.

@@ -980,7 +980,7 @@ def ablation_table(items: list[Item], angles: dict[str, float] | None = None,
         "chroma_only_43.58": lambda it: segment.detect_path(it.rgb, bands="chroma"),
         "and_camera": lambda it: segment.detect_path(it.rgb, theta_deg=angles[it.set]),
         "chroma_only_camera": lambda it: segment.detect_path(it.rgb, bands="chroma", theta_deg=angles[it.set]),
-        f"and_swept": lambda it: segment.detect_path(it.rgb, theta_deg=swept_theta),
+        "and_swept": lambda it: segment.detect_path(it.rgb, theta_deg=swept_theta),
         "rgb (no invariance)": lambda it: segment.detect_path_color(it.rgb),
         "trapezoid": lambda it: segment.detect_path_trapezoid(it.rgb),
     }
