@@ -14,7 +14,6 @@ compute exactly the formulas of ``visnav.color``:
 
 from __future__ import annotations
 
-
 import numpy as np
 from numba import njit
 
