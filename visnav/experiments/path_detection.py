@@ -33,6 +33,7 @@ from __future__ import annotations
 import inspect
 import json
 import math
+import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -476,6 +477,14 @@ def _quiet(fn: Callable[[np.ndarray], segment.PathDetection], rgb: np.ndarray) -
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", segment.PathNotFoundWarning)
         return fn(rgb)
+
+
+def _iou(mask: np.ndarray, it: Item) -> float:
+    return mask_scores(mask, it.truth, it.valid)["iou"]
+
+
+def _mean_iou(fn: Callable[[np.ndarray], segment.PathDetection], items: list[Item]) -> float:
+    return float(np.mean([_iou(_quiet(fn, it.rgb).mask, it) for it in items]))
 
 
 def run_methods(items: list[Item], methods: dict[str, Callable] | None = None) -> dict[tuple[str, str], np.ndarray]:
@@ -1281,14 +1290,13 @@ def half_split_settings() -> dict[str, Any]:
     """What :func:`synth_half_split`'s numbers depend on besides the data: the training
     settings of both learned detectors and the road network's geometry settings. The
     record stores them; a record whose settings differ from these is stale."""
-    pars = inspect.signature(segment.detect_path_cnn).parameters
     return {"train_synth_scenes": TRAIN_SYNTH_SCENES, "train_augmentations": TRAIN_AUGMENTATIONS,
             "cnn_epochs": CNN_EPOCHS, "cnn_widths": list(CNN_WIDTHS), "cnn_batch": CNN_BATCH, "cnn_lr": CNN_LR,
             "cnn_weight_decay": CNN_WEIGHT_DECAY, "cnn_plain_share": CNN_PLAIN_SHARE,
             **{f"cnn_{k}": v for k, v in training_options(CNN_HOLE_WEIGHT, TRAIN_OBSTACLE_SCENES,
                                                            TRAIN_OBSTACLE_PER_PASS).items()},
             "best": segment.BEST_METHOD, "cnn_other": CNN_OTHER,
-            **{f"cnn_{k}": pars[k].default for k in ("geometry", "min_support", "edge_weight", "level", "weight")}}
+            "cnn_geometry": CNN_REFINES, **{f"cnn_{k}": v for k, v in cnn_geometry_settings().items()}}
 
 
 def synth_half_split(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False, seed: int = 0) -> pd.DataFrame:
@@ -1876,19 +1884,13 @@ def _main(argv: list[str] | None = None) -> int:
         try:
             obstacle_world_seeds(args.obstacle_scenes)
         except ValueError as exc:
-            import sys
-
             print(f"error: --obstacle-scenes: {exc}", file=sys.stderr)
             return 1
         if not 0 <= args.obstacle_per_pass <= args.obstacle_scenes:
-            import sys
-
             print(f"error: --obstacle-per-pass must be in [0, --obstacle-scenes = {args.obstacle_scenes}], "
                   f"got {args.obstacle_per_pass}", file=sys.stderr)
             return 1
         if not (math.isfinite(args.hole_weight) and args.hole_weight > 0):
-            import sys
-
             print(f"error: --hole-weight must be a positive number, got {args.hole_weight!r}", file=sys.stderr)
             return 1
         nets = build_road_nets(args.out_dir, which=tuple(args.only), seed=args.seed, epochs=args.epochs,
@@ -1899,7 +1901,6 @@ def _main(argv: list[str] | None = None) -> int:
             print(f"road network {w}: {net.info['train_frames']} training frames, {net.info['epochs']} passes "
                   f"-> {args.out_dir}")
     if args.cmd == "half-split":
-        import sys
         import time
 
         if not Path(args.out).parent.is_dir():  # before minutes of training, not after
@@ -1956,8 +1957,6 @@ def _grid_points(grid: dict[str, list]) -> list[dict]:
     return [dict(zip(keys, vals)) for vals in itertools.product(*(grid[k] for k in keys))]
 
 
-def _mean_iou(fn: Callable[[np.ndarray], segment.PathDetection], items: list[Item]) -> float:
-    return float(np.mean([mask_scores(_quiet(fn, it.rgb).mask, it.truth, it.valid)["iou"] for it in items]))
 
 
 def tune_sets(items: list[Item], name: str) -> dict[str, list[Item]]:
@@ -2021,10 +2020,6 @@ def cnn_geometric_tune_sets(items: list[Item], cnn_dir: str | Path | None = None
         for name in names:
             out[name] = [(it, segment.road_net_probability(it.rgb, model=net)) for it in sets[name]]
     return out
-
-
-def _iou(mask: np.ndarray, it: Item) -> float:
-    return mask_scores(mask, it.truth, it.valid)["iou"]
 
 
 def geometry_grid_scores(held: dict[str, list[tuple[Item, np.ndarray]]], grid: dict[str, list]) -> pd.DataFrame:
