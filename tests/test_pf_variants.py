@@ -38,7 +38,10 @@ def test_xy_motion_noise_spreads_the_cloud_in_world_xy_only():
     T = sim.truth.shape[0]
     sd = np.hypot(0.02, 0.01) / np.sqrt(2.0) * np.sqrt(T - 1)
     assert xy.cloud_std[-1, :2] == pytest.approx([sd, sd], rel=0.2)
-    assert xy.cloud_std[-1, 2] == 0.0
+    # Every particle keeps the same heading, so the circular spread is the rounding of the
+    # arctan2 mean alone (about 1e-16 rad on any BLAS kernel); before it was summed from
+    # the deviations it read one ulp of R = |w @ exp(i theta)| as 2.6e-8 rad.
+    assert xy.cloud_std[-1, 2] < 1e-12
     with pytest.raises(ValueError, match="motion_noise must be"):
         sim_.run_simulation(sim, 10, motion_noise="polar")
 
@@ -116,3 +119,17 @@ def test_keypoints_on_detected_masks():
     assert exp.keypoint_figures(t)["keypoints_mask_iou"]["value"] == pytest.approx(det.mask_iou)
     with pytest.raises(ValueError, match="masks must be 'truth' or one of"):
         exp.track_keypoints(seq, masks="oracle")
+
+
+def test_circular_spread_is_exact_near_zero_and_matches_a_small_gaussian_spread():
+    rng = np.random.default_rng(5)
+    w = rng.random(4000)
+    w /= w.sum()
+    same = np.full(4000, 2.9)  # near +pi: the mean must not wrap
+    assert slam._circular_std(same, w, 2.9, float(abs(w @ np.exp(1j * same)))) < 1e-12
+    th = 2.9 + rng.normal(0.0, 0.01, 4000)
+    z = w @ np.exp(1j * th)
+    got = slam._circular_std(th, w, float(np.angle(z)), float(abs(z)))
+    mean = np.angle(z)
+    dev = np.angle(np.exp(1j * (th - mean)))
+    assert got == pytest.approx(np.sqrt(w @ dev**2), rel=1e-3)  # small spreads: circular = linear

@@ -602,6 +602,24 @@ class Estimate:
     best: int
 
 
+def _circular_std(theta: np.ndarray, w: np.ndarray, mean: float, rbar: float) -> float:
+    """Weighted circular standard deviation ``sqrt(-2 ln R)`` of headings ``theta`` (rad).
+
+    ``1 - R`` is summed from the deviations about the mean heading, ``w @ 2 sin^2(d / 2)``,
+    rather than taken as ``1 - |w @ exp(i theta)|``: near ``R = 1`` the subtraction keeps
+    only the rounding of the dot products (one ulp of ``R`` reads as a spread of about
+    1.5e-8 rad, and which ulp depends on the BLAS kernel), while the sum of squared sines
+    is zero when every heading is the same and accurate to its last bits otherwise.
+    """
+    if rbar <= 0.0:
+        return float(np.pi)
+    d = np.sin(0.5 * (theta - mean))
+    one_minus_r = float(w @ (2.0 * d * d))
+    if one_minus_r >= 1.0:
+        return float(np.pi)
+    return float(np.sqrt(-2.0 * np.log1p(-one_minus_r)))
+
+
 class FastSLAM:
     """FastSLAM 1.0: particles over SE(2) poses, one 2-D EKF per landmark per particle.
 
@@ -1042,8 +1060,7 @@ class FastSLAM:
         s, c = w @ np.sin(self.poses[:, 2]), w @ np.cos(self.poses[:, 2])
         th = float(np.arctan2(s, c))
         var_xy = w @ (self.poses[:, :2] - xy) ** 2
-        rbar = min(float(np.hypot(s, c)), 1.0)
-        std_th = float(np.sqrt(-2.0 * np.log(rbar))) if rbar > 0 else float(np.pi)
+        std_th = _circular_std(self.poses[:, 2], w, th, float(np.hypot(s, c)))
         pose = np.array([xy[0], xy[1], th])
         std = np.array([np.sqrt(var_xy[0]), np.sqrt(var_xy[1]), std_th])
         best = int(np.argmax(self.log_weights))
