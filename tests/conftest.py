@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 
 import nbformat
@@ -23,3 +24,21 @@ def write_notebook(path: Path, body: str, params: str = "fast = False\nfigures_p
 def make_notebook():
     """:func:`write_notebook`, for tests that run tiny notebooks."""
     return write_notebook
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark ``train`` every test that needs PyTorch (it calls ``importorskip("torch")``).
+
+    ``make test`` runs without PyTorch, where these tests skip; ``make test-train``
+    installs the ``train`` extra and runs ``pytest -m train``.
+    """
+    for item in items:
+        fn = getattr(item, "function", None)
+        if fn is None:
+            continue
+        try:
+            src = inspect.getsource(fn)
+        except (OSError, TypeError):
+            continue
+        if 'importorskip("torch")' in src or "importorskip('torch')" in src:
+            item.add_marker(pytest.mark.train)
