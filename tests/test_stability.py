@@ -9,6 +9,9 @@ from visnav import stability as st
 
 def test_every_figure_finds_a_rule_and_timings_are_not_judged():
     assert st.tolerance_for("01_color_invariance/time_per_frame_ms").compare is False
+    assert st.tolerance_for("02_path_detection/ms_per_frame_best").compare is False
+    assert st.tolerance_for("07_path_planning/replan_speedup").compare is False
+    assert st.tolerance_for("02_path_detection/sad_best_mean").abs == 2.0
     assert st.tolerance_for("08_closed_loop/success_rate_best").pattern.startswith("^08")
     assert st.tolerance_for("02_path_detection/iou_best_kitti").pattern == ""
     with pytest.raises(ValueError, match="no tolerance rule"):

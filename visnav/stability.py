@@ -96,8 +96,12 @@ class Tolerance:
 
 #: First match wins (``re.search`` on the figure's name, ``notebook/figure``).
 TOLERANCES: tuple[Tolerance, ...] = (
-    Tolerance(r"(_ms|_s|_seconds|_time|_fps|_hz|speed|realtime|real_time|per_s)(_|$)", 0.0, 0.0,
+    Tolerance(r"(^|/|_)(ms|s|seconds|time|fps|hz)(_|$)|speedup|per_s(_|$)", 0.0, 0.0,
               "wall time: depends on the machine's load, not on its arithmetic", compare=False),
+    Tolerance(r"^02_path_detection/sad_", 0.0, 2.0,
+              "Table 1's reference masks come from scikit-learn k-means, whose point-to-centre "
+              "distances go through BLAS: a pixel on a cluster boundary can change cluster, "
+              "one pixel of SAD"),
     Tolerance(r"^08_closed_loop/", 0.0, 0.15,
               "closed loop: a decision (turn, replan, stop) can flip on the last bits of a pose, "
               "so a run's outcome is chaotic; rates may move by up to the width of their "
