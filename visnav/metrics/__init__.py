@@ -33,7 +33,8 @@ from visnav.metrics.trajectory import (
     associate,
     read_trajectory,
 )
-from visnav.metrics.stats import bootstrap_mean_interval, clopper_pearson_interval, proportions_differ, wilson_interval
+from visnav.metrics.stats import (bootstrap_mean_interval, clopper_pearson_interval, proportions_differ, wilson_interval,
+                                  paired_bootstrap_interval, binomial_test, sign_test, mcnemar_exact, interval_verdict)
 from visnav.metrics import masks, matches, stats, trajectory
 
 __all__ = [*masks.__all__, *matches.__all__, *trajectory.__all__, *stats.__all__]
