@@ -43,7 +43,8 @@ def _sections(text: str) -> list[tuple[str, str]]:
         else:
             body.append(line)
     out.append((label, thesis.normalise_text(" ".join(body))))
-    return out
+    # the front matter's lists repeat captions out of place
+    return [(lab, b) for lab, b in out if not lab.startswith(("List of", "Table of", "front"))]
 
 
 def _captions(text: str) -> dict[str, str]:
