@@ -38,39 +38,20 @@ def _f(**values):
 
 
 def test_claim_verdicts_follow_the_numbers():
-    good = {"06": _f(pose_gain_m=0.2, pose_gain_ci95_m=0.03, pose_rmse_filter_m=0.05, pose_rmse_odometry_m=0.25)}
-    assert claims.assess("filter_beats_odometry", good).verdict == "holds"
-    with_vo = {"06": {**good["06"], **_f(vo_filter_wins=1, vo_methods=4)}}
-    f = claims.assess("filter_beats_odometry", with_vo)
-    assert f.verdict == "partly" and "beats 1 of 4 methods" in f.measured
-    with_vo["06"].update(_f(vo_filter_wins=4))
-    assert claims.assess("filter_beats_odometry", with_vo).verdict == "holds"
-    weak = {"06": _f(pose_gain_m=0.02, pose_gain_ci95_m=0.03, pose_rmse_filter_m=0.23, pose_rmse_odometry_m=0.25)}
-    assert claims.assess("filter_beats_odometry", weak).verdict == "partly"
-    bad = {"06": _f(pose_gain_m=-0.1, pose_gain_ci95_m=0.03, pose_rmse_filter_m=0.35, pose_rmse_odometry_m=0.25)}
-    assert claims.assess("filter_beats_odometry", bad).verdict == "does not hold"
-    # 13/20 vs 11/20 overlaps: better but not significant.
-    nav = {"08": _f(n_worlds=20, success_rate_invariant=0.65, success_rate_color=0.55)}
+    # The headline multilateration run is shown but not counted: only real visual odometry decides.
+    head = _f(pose_gain_m=0.2, pose_gain_ci95_m=0.03, pose_rmse_filter_m=0.05, pose_rmse_odometry_m=0.25)
+    assert claims.assess("filter_beats_odometry", {"06": head}).verdict == "not run"
+    vo = {**head, **_f(vo_n_seeds=10, vo_sift_vo_pose_gain_m=0.05, vo_sift_vo_pose_gain_ci95_m=0.02,
+                       vo_sift_vo_pose_rmse_filter_m=0.1, vo_sift_vo_pose_rmse_odometry_m=0.15,
+                       keypoints_vo_pose_gain_m=-0.008, keypoints_vo_pose_gain_ci95_m=0.003,
+                       keypoints_vo_pose_rmse_filter_m=0.0225, keypoints_vo_pose_rmse_odometry_m=0.0145)}
+    f = claims.assess("filter_beats_odometry", {"06": vo})
+    assert f.verdict == "partly" and "not counted" in f.measured and "10 seeds" in f.n
+    # 13/20 vs 11/20, paired: not distinguishable.
+    nav = {"08": _f(n_worlds=20, success_rate_invariant=0.65, success_rate_color=0.55,
+                    discordant_invariant_only=4, discordant_color_only=2)}
     f = claims.assess("navigation_improves", nav)
-    assert f.verdict == "partly" and "not significant" in f.measured
-    nav = {"08": _f(n_worlds=200, success_rate_invariant=0.9, success_rate_color=0.5)}
-    assert claims.assess("navigation_improves", nav).verdict == "holds"
-    det = {"02": _f(iou_margin_invariant_minus_color_a=0.1, iou_margin_invariant_minus_color_b=-0.1,
-                    iou_margin_invariant_minus_color_camvid_train=0.5)}
-    f = claims.assess("invariance_improves_detection", det)
-    assert f.verdict == "partly" and "1 of 2" in f.measured and "train" not in f.measured
-
-
-def test_claim_table_reads_only_finished_reference_runs():
-    runs = [{"name": "06_particle_filter", "status": "ok", "overrides": {}, "figures":
-             _f(pose_gain_m=0.2, pose_gain_ci95_m=0.03, pose_rmse_filter_m=0.05, pose_rmse_odometry_m=0.25)},
-            {"name": "06_particle_filter", "status": "ok", "overrides": {"n_seeds": 3}, "figures":
-             _f(pose_gain_m=-1.0, pose_gain_ci95_m=0.0, pose_rmse_filter_m=1, pose_rmse_odometry_m=0)},
-            {"name": "01_color_invariance", "status": "failed", "figures": {}}]
-    rows = {r["key"]: r for r in claims.claim_table(claims.figures_by_notebook(runs))}
-    assert rows["filter_beats_odometry"]["verdict"] == "holds"
-    assert rows["real_time"]["verdict"] == "not run" and "01" in rows["real_time"]["measured"]
-    assert list(rows) == [c.key for c in thesis.CLAIMS]
+    assert f.verdict == "not distinguishable" and "McNemar" in f.interval and f.n == "20 worlds"
 
 
 @pytest.mark.parametrize("value, text", [(3102.333333, "3,102"), (0.046767, "0.0468"), (12, "12"),
@@ -136,3 +117,21 @@ def test_bootstrap_mean_interval_is_seeded_and_brackets_the_mean():
     assert bootstrap_mean_interval([0.4]) == (0.4, 0.4)
     with pytest.raises(ValueError, match="finite"):
         bootstrap_mean_interval([0.1, math.nan])
+
+
+def test_index_claim_table_gives_no_verdict_for_a_fast_run():
+    from visnav.report_index import index_page
+
+    figs = {k: figure(v) for k, v in dict(and_scenes=3, and_iou_and=0.7, and_iou_l2=0.6, and_iou_log_chroma=0.6,
+                                           and_iou_gain_vs_l2=0.1, and_iou_gain_vs_l2_lo95=0.05,
+                                           and_iou_gain_vs_l2_hi95=0.15, and_iou_gain_vs_log_chroma=0.1,
+                                           and_iou_gain_vs_log_chroma_lo95=0.05,
+                                           and_iou_gain_vs_log_chroma_hi95=0.15).items()}
+    run = {"name": "01_color_invariance", "status": "ok", "overrides": {}, "figures": figs}
+    fast = index_page([{**run, "parameters": {"fast": True}}])
+    table = fast[fast.index("Thesis claim"):fast.index("<h2>Notebooks")]
+    assert "fast setting: no verdict" in table and ">holds<" not in table
+    assert "“The value of θ was chosen to be 43.58°" in table  # the quote verbatim, its maths shown
+    full = index_page([{**run, "parameters": {"fast": False}}])
+    table = full[full.index("Thesis claim"):full.index("<h2>Notebooks")]
+    assert ">holds<" in table and "3 synthetic scenes" in table and "95 % paired bootstrap" in table

@@ -20,7 +20,8 @@ from visnav.experiments._report import TABLE_CSS, fmt
 
 __all__ = ["index_page"]
 
-_VERDICT_CLASS = {"holds": "v-holds", "partly": "v-partly", "does not hold": "v-no", "not run": "v-none"}
+_VERDICT_CLASS = {"holds": "v-holds", "partly": "v-partly", "does not hold": "v-no",
+                  "not distinguishable": "v-none", "not run": "v-none", "fast setting: no verdict": "v-none"}
 
 
 def _e(v: Any) -> str:
@@ -46,21 +47,32 @@ def _status(r: dict) -> str:
 
 
 def _claims_section(runs: list[dict]) -> str:
-    from visnav.experiments.claims import claim_table, figures_by_notebook
+    from visnav.experiments.claims import FAST, claim_table, fast_notebooks, figures_by_notebook
 
-    rows = claim_table(figures_by_notebook(runs))
+    fast = fast_notebooks(runs)
+    rows = claim_table(figures_by_notebook(runs), fast)
     counts = {v: sum(r["verdict"] == v for r in rows) for v in _VERDICT_CLASS}
     body = "".join(
-        f'<tr><td>{_e(r["statement"])}<br><small class="q">{_e(r["where"])}: “{_e(r["quote"])}”</small></td>'
-        f'<td>{_e(r["notebook"])}</td><td class="note">{_e(r["measured"])}</td>'
-        f'<td class="{_VERDICT_CLASS[r["verdict"]]}">{_e(r["verdict"])}</td></tr>'
+        f'<tr><td>{_e(r["key"].replace("_", " "))}<br><small>notebook {_e(r["notebook"])}</small></td>'
+        f'<td class="note"><small class="q">“{_e(r["quote"].replace(chr(36) + chr(92) + "theta" + chr(36), "θ"))}”</small><br><small>thesis {_e(r["where"])}</small></td>'
+        f'<td class="note">{_e(r["statement"])}</td>'
+        f'<td class="note">{_e(r["measured"])}<br><small>n: {_e(r["n"] or "none")}</small></td>'
+        f'<td class="note"><small>{_e(r["interval"])}</small></td>'
+        f'<td class="note"><small>{_e(r["rule"])}</small></td>'
+        f'<td class="{_VERDICT_CLASS.get(r["verdict"], "v-none")}">{_e(r["verdict"])}</td></tr>'
         for r in rows)
     summary = ", ".join(f"{n} {v}" for v, n in counts.items() if n)
+    warn = (f'<p class="err">{_e(FAST)}: notebook(s) {_e(", ".join(sorted(fast)))} ran in their small setting, '
+            "so no claim that reads them is given a verdict.</p>" if fast else "")
     return (f"<h2>Thesis claim vs measured</h2><p>{len(rows)} claims: {_e(summary)}. Each verdict is "
-            "computed from the key figures of the reference runs (<code>visnav.experiments.claims</code>); "
-            "each thesis quote is kept in <code>visnav.thesis</code>.</p>"
-            '<div class="vn-table"><table><thead><tr><th>claim (thesis)</th><th>notebook</th>'
-            f"<th>measured</th><th>verdict</th></tr></thead><tbody>{body}</tbody></table></div>")
+            "computed from the key figures of the reference runs by the rule beside it "
+            "(<code>visnav.experiments.claims</code>): a verdict word only where the interval or exact test "
+            "decides, otherwise “not distinguishable”; “not run” where a figure is missing. Each quote is "
+            "the thesis's own words, kept in <code>visnav.thesis</code>; our statement is what we test.</p>"
+            f"{warn}"
+            '<div class="vn-table"><table><thead><tr><th>claim</th><th>thesis (verbatim, place)</th>'
+            "<th>our statement</th><th>evidence and n</th><th>interval</th><th>rule</th><th>verdict</th>"
+            f"</tr></thead><tbody>{body}</tbody></table></div>")
 
 
 def _runs_table(runs: list[dict], variant: bool) -> str:
