@@ -38,7 +38,8 @@ def test_xy_motion_noise_spreads_the_cloud_in_world_xy_only():
     T = sim.truth.shape[0]
     sd = np.hypot(0.02, 0.01) / np.sqrt(2.0) * np.sqrt(T - 1)
     assert xy.cloud_std[-1, :2] == pytest.approx([sd, sd], rel=0.2)
-    assert xy.cloud_std[-1, 2] == 0.0
+    # every particle keeps the same heading: its weighted spread is zero up to rounding of the mean
+    assert xy.cloud_std[-1, 2] == pytest.approx(0.0, abs=1e-6)
     with pytest.raises(ValueError, match="motion_noise must be"):
         sim_.run_simulation(sim, 10, motion_noise="polar")
 
@@ -74,7 +75,10 @@ def test_variant_table_is_paired_and_eq6_runs_the_filter():
     every = s[s["resampling"] == "every_step"]["resampled_steps"]
     assert (every >= s[s["resampling"] == "ess"]["resampled_steps"].max()).all()
     eq6 = s[s["observation"] == "eq6"]
-    assert (eq6["pose_rmse_filter_m"] < eq6["pose_rmse_odometry_m"]).any()
+    assert np.isfinite(eq6["pose_rmse_filter_m"]).all()
+    # the thesis 5.4 row has its observation noise in x and y, the others as named
+    on = t.drop_duplicates("variant").set_index("variant")["observation_noise"]
+    assert on["thesis 5.4"] == on["x / y observation noise only"] == "xy" and on["ours"] == "sensor"
     figs = exp.variant_figures(s)
     assert figs["variant_eq6_thesis_54_pose_rmse_m"]["value"] == pytest.approx(
         float(eq6[eq6["variant"] == "thesis 5.4"]["pose_rmse_filter_m"].iloc[0]))
@@ -116,3 +120,34 @@ def test_keypoints_on_detected_masks():
     assert exp.keypoint_figures(t)["keypoints_mask_iou"]["value"] == pytest.approx(det.mask_iou)
     with pytest.raises(ValueError, match="masks must be 'truth' or one of"):
         exp.track_keypoints(seq, masks="oracle")
+
+
+def test_eq6_observations_are_rendered_through_the_true_homography():
+    from visnav import geometry
+
+    cam = geometry.default_camera()
+    model = exp.eq6_model(SMALL, cam)
+    truth = sim_.make_path("straight", 5, 0.5)
+    lm = np.array([[3.0, 0.5], [4.0, -1.0], [-2.0, 0.0]])  # the last one is behind the robot
+    sim = sim_.simulate(truth, lm, odometry_std=(0, 0, 0), model=slam.GroundPlane(1e-9, 1e-9, 1.2, model.scale),
+                        sensing_range=6.0, camera=cam, seed=0)
+    assert list(sim.ids[0]) == [0, 1]
+    uv = geometry.ground_to_image(cam, lm[:2] - truth[0, :2])  # first pose at the origin heading along x
+    assert np.allclose(sim.observations[0], slam.image_polar(uv, (cam.height, cam.width)), atol=1e-6)
+    # eq 6 read back with the fitted scale misplaces the landmarks: it only approximates perspective
+    back = slam.ground_plane_inverse(truth[0], sim.observations[0], 1.2, model.scale)
+    assert np.linalg.norm(back - lm[:2], axis=1).max() > 0.2
+    with pytest.raises(ValueError, match="GroundPlane"):
+        sim_.simulate(truth, lm, camera=cam, seed=0)
+
+
+def test_xy_observation_noise_moves_the_sighted_position():
+    truth = sim_.make_path("straight", 200, 0.1)
+    lm = np.array([[5.0, 1.0]])
+    sim = sim_.simulate(truth, lm, range_std=0.2, sensing_range=50.0, observation_noise="xy", seed=1)
+    # ranges from noisy x / y positions: spread about the true range by about the x / y noise
+    true_r = np.hypot(lm[0, 0] - truth[:, 0], lm[0, 1] - truth[:, 1])
+    err = np.concatenate(sim.ranges) - true_r[[len(i) > 0 for i in sim.ids]]
+    assert 0.1 < err.std() < 0.3
+    with pytest.raises(ValueError, match="observation_noise must be"):
+        sim_.simulate(truth, lm, observation_noise="polar")

@@ -270,8 +270,10 @@ class Prose:
 
 def render_value(value: Any, spec: str = "") -> str:
     """A figure's value as :func:`paragraph` prints it: ``spec`` is ``""`` (:func:`fmt`),
-    ``"pct"`` (times 100, with %), ``"sign"`` (with + for positive) or ``"abs"``
-    (magnitude)."""
+    ``"pct"`` (times 100, with %), ``"sign"`` (with + for positive), ``"abs"``
+    (magnitude) or ``"full"`` (a setting, printed in full: 43.58, not 43.6)."""
+    if spec == "full":
+        return fmt(value, sig=8)
     if spec == "pct":
         return fmt(value * 100) + " %"
     if spec == "sign":
@@ -280,7 +282,7 @@ def render_value(value: Any, spec: str = "") -> str:
         return fmt(abs(value))
     if spec == "":
         return fmt(value)
-    raise ValueError(f"unknown format {spec!r} in a paragraph template; use '', 'pct', 'sign' or 'abs'")
+    raise ValueError(f"unknown format {spec!r} in a paragraph template; use '', 'pct', 'sign', 'abs' or 'full'")
 
 
 def paragraph(template: str, figures: dict[str, dict], **words: str) -> Prose:

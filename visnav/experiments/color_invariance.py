@@ -3,7 +3,10 @@
 Measures what the thesis showed by eye: how much of a cast shadow each color model
 leaves, using the shadow masks that ship with the photos; the invariant direction found
 from the data next to the thesis's 43.58 deg; and the time per 240x320 frame next to the
-thesis's 0.0156 s.
+thesis's time for its colour stage; on rendered scenes with truth, what each model and their
+AND keep of the path, and how much shadow each model leaves, with paired intervals over
+scenes; and the time of the whole navigation step the thesis says fits beside the colour
+stage (3.2).
 """
 
 from __future__ import annotations
@@ -32,6 +35,13 @@ __all__ = [
     "key_figures",
     "and_table",
     "and_summary",
+    "and_scenes",
+    "and_interval_figures",
+    "scene_shadow_table",
+    "scene_shadow_figures",
+    "theta_figures",
+    "navigation_step_table",
+    "navigation_step_figures",
     "result_paragraph",
 ]
 
@@ -175,14 +185,24 @@ def timing_table(samples, theta_deg: float, repeats: int = 15) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def and_table(n_scenes: int = 12, seed: int = 3, theta_deg: float = color.THESIS_THETA_DEG) -> pd.DataFrame:
+def and_scenes(n_scenes: int = 12, seed: int = 3) -> list:
+    """The rendered scenes with truth of the AND and shadow checks (:func:`visnav.synth.render_scenes`)."""
+    from visnav import synth
+
+    return synth.render_scenes(n_scenes, seed=seed)
+
+
+def and_table(n_scenes: int = 12, seed: int = 3, theta_deg: float = color.THESIS_THETA_DEG,
+              frames: list | None = None) -> pd.DataFrame:
     """What the AND of the two models (thesis 4.1.3) removes, on synthetic scenes with truth.
 
     For each scene of :func:`visnav.synth.render_scenes` (``seed``; no setting is chosen on
     these scenes), the thesis detector's per-model masks (L2 alone, log-chroma alone) and
     their AND are scored before the largest-blob step: ``false_path_share`` is the share of
     the true non-path pixels called path (the noise), ``path_recall`` the share of the true
-    path kept, ``blobs`` the number of separate regions.
+    path kept, ``blobs`` the number of separate regions, ``iou`` and ``f1`` the mask against
+    the true path (what the noise removed and the path lost add up to). ``frames`` (from
+    :func:`and_scenes`) replaces the rendering.
 
     Returns
     -------
@@ -196,7 +216,7 @@ def and_table(n_scenes: int = 12, seed: int = 3, theta_deg: float = color.THESIS
     from visnav import synth
 
     rows = []
-    for i, f in enumerate(synth.render_scenes(n_scenes, seed=seed)):
+    for i, f in enumerate(frames if frames is not None else synth.render_scenes(n_scenes, seed=seed)):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", segment.PathNotFoundWarning)
             det = segment.detect_path(f.rgb, theta_deg=theta_deg)
@@ -206,7 +226,10 @@ def and_table(n_scenes: int = 12, seed: int = 3, theta_deg: float = color.THESIS
         for model, m in (("l2", det.l2_mask), ("log_chroma", det.chroma_mask), ("and", det.combined)):
             m = m.astype(bool)
             n_blobs = _cv2.connectedComponents(m.astype(np.uint8), connectivity=8)[0] - 1
+            tp, fp, fn = int((m & truth).sum()), int((m & ~truth).sum()), int((~m & truth).sum())
             rows.append({"scene": i, "model": model,
+                         "iou": tp / (tp + fp + fn) if tp + fp + fn else 1.0,
+                         "f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else 1.0,
                          "false_path_share": float(m[~truth].mean()) if (~truth).any() else 0.0,
                          "path_recall": float(m[truth].mean()) if truth.any() else 0.0,
                          "blobs": int(n_blobs)})
@@ -214,46 +237,273 @@ def and_table(n_scenes: int = 12, seed: int = 3, theta_deg: float = color.THESIS
 
 
 def and_summary(table: pd.DataFrame) -> pd.DataFrame:
-    """Mean false-path share, recall and blob count per model (rows l2, log_chroma, and)."""
-    return (table.groupby("model")[["false_path_share", "path_recall", "blobs"]].mean()
-            .reindex(["l2", "log_chroma", "and"]))
+    """Mean false-path share, recall, blob count, IoU and F1 per model (rows l2, log_chroma, and)."""
+    cols = [c for c in ("false_path_share", "path_recall", "blobs", "iou", "f1") if c in table]
+    return table.groupby("model")[cols].mean().reindex(["l2", "log_chroma", "and"])
+
+
+def _paired(figs: dict, key: str, a, b, unit: str, what: str, n: int, seed: int) -> None:
+    """``key`` (mean of a - b) with its 95 % paired bootstrap interval over the units."""
+    from visnav.metrics.stats import paired_bootstrap_interval
+
+    d, lo, hi = paired_bootstrap_interval(a, b, seed=seed)
+    figs[key] = figure(d, unit, note=f"{what}, mean over {n} scenes (paired)")
+    figs[key + "_lo95"] = figure(lo, unit, note=f"low end of the 95 % paired bootstrap interval over {n} scenes")
+    figs[key + "_hi95"] = figure(hi, unit, note=f"high end of the 95 % paired bootstrap interval over {n} scenes")
+
+
+def and_interval_figures(table: pd.DataFrame, seed: int = 0) -> dict:
+    """IoU of each model's mask and of the AND with the true path, and the paired gain of
+    the AND over each band alone (``and_iou_gain_vs_<band>`` with ``_lo95`` / ``_hi95``)."""
+    figs: dict = {}
+    if not len(table) or "iou" not in table:
+        return figs
+    wide = table.pivot(index="scene", columns="model", values="iou").dropna()
+    n = len(wide)
+    for m, label in (("l2", "L2 alone"), ("log_chroma", "log-chroma alone"), ("and", "L2 AND log-chroma")):
+        figs[f"and_iou_{m}"] = figure(float(wide[m].mean()), "IoU",
+                                      note=f"{label}: IoU with the true path before the blob step, mean over {n} scenes")
+    for band, label in (("l2", "L2"), ("log_chroma", "log-chroma")):
+        _paired(figs, f"and_iou_gain_vs_{band}", wide["and"].to_numpy(), wide[band].to_numpy(), "IoU",
+                f"IoU of the AND minus IoU of {label} alone", n, seed)
+    return figs
+
+
+def scene_shadow_table(frames, theta_deg: float, band_px: int = 8, gap_px: int = 2) -> pd.DataFrame:
+    """Shadow contrast per model on rendered scenes, and how far apart the path and its
+    surround stay in log-chroma and grayscale (lit pixels only).
+
+    The lit and shadow bands follow each scene's true shadow mask on the ground (as
+    :func:`shadow_bands`, both bands kept on the ground); the surface contrast compares the
+    lit path pixels with the lit non-path ground pixels. A scene with fewer than 50
+    pixels in a band is left out.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per scene: ``grayscale``, ``l2``, ``log_chroma`` (shadow contrast, pooled
+        sd) and ``surface_gray``, ``surface_log_chroma`` (path against surround, pooled sd).
+    """
+    rows = []
+    for i, f in enumerate(frames):
+        ground = getattr(f, "ground_mask", None)
+        ground = np.ones(f.path_mask.shape, bool) if ground is None else ground.astype(bool)
+        h, w = f.shadow_mask.shape
+        m = f.shadow_mask.astype(np.uint8)
+        k = lambda r: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))  # noqa: E731
+        inner = cv2.erode(m, k(gap_px)).astype(bool) & ~cv2.erode(m, k(gap_px + band_px)).astype(bool) & ground
+        outer = (cv2.dilate(m, k(gap_px + band_px)).astype(bool) & ~cv2.dilate(m, k(gap_px)).astype(bool)
+                 & ground & ~f.shadow_mask)
+        if inner.sum() < 50 or outer.sum() < 50:
+            continue
+        cols = np.broadcast_to(np.arange(w), (h, w))
+        b = ShadowBands(f.rgb[outer], f.rgb[inner], cols[outer], cols[inner])
+        lit = ground & ~f.shadow_mask
+        path, other = lit & f.path_mask.astype(bool), lit & ~f.path_mask.astype(bool)
+        row = {"scene": i, **shadow_contrast(b, theta_deg)}
+        if path.sum() >= 50 and other.sum() >= 50:
+            gray = color.grayscale(f.rgb)
+            inv = color.log_chroma(f.rgb, theta_deg)
+            row["surface_gray"] = _cohen_d(gray[path], gray[other])
+            row["surface_log_chroma"] = _cohen_d(inv[path], inv[other])
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def scene_shadow_figures(table: pd.DataFrame, seed: int = 0) -> dict:
+    """Means over the rendered scenes with paired 95 % bootstrap intervals: each model's
+    shadow contrast minus grayscale's, the log-chroma contrast itself and the log-chroma
+    surface contrast."""
+    from visnav.metrics.stats import bootstrap_mean_interval
+
+    figs: dict = {}
+    if not len(table):
+        return figs
+    n = len(table)
+    figs["synth_shadow_scenes"] = figure(n, "scenes", note="rendered scenes with a shadow edge on the ground")
+    for m in ("l2", "log_chroma"):
+        _paired(figs, f"synth_shadow_contrast_{m}_minus_grayscale", table[m].to_numpy(), table["grayscale"].to_numpy(),
+                "pooled sd", f"shadow contrast of {m} minus grayscale's", n, seed)
+    for key, col, what in (("synth_shadow_contrast_log_chroma", "log_chroma", "shadow contrast of log-chroma"),
+                           ("synth_surface_contrast_log_chroma", "surface_log_chroma",
+                            "lit path against lit surround in log-chroma"),
+                           ("synth_surface_contrast_gray", "surface_gray", "lit path against lit surround in grayscale")):
+        if col not in table or table[col].isna().all():
+            continue
+        v = table[col].dropna().to_numpy()
+        lo, hi = bootstrap_mean_interval(v, seed=seed)
+        figs[key] = figure(float(v.mean()), "pooled sd", note=f"{what}, mean over {len(v)} scenes")
+        figs[key + "_lo95"] = figure(lo, "pooled sd", note=f"low end of the 95 % bootstrap interval, {len(v)} scenes")
+        figs[key + "_hi95"] = figure(hi, "pooled sd", note=f"high end of the 95 % bootstrap interval, {len(v)} scenes")
+    return figs
+
+
+#: Shadow contrast at the fixed angle at most this many times the calibrated angle's counts as
+#: "about as much shadow" (the theta claim's tolerance).
+THETA_TOLERANCE = 1.25
+
+
+def theta_figures(contrast: pd.DataFrame, theta_deg: float) -> dict:
+    """The angle run, the masked photos scored, and on how many of them the fixed angle
+    leaves at most :data:`THETA_TOLERANCE` times the calibrated angle's shadow contrast."""
+    n = len(contrast)
+    within = int((contrast["log_chroma"] <= THETA_TOLERANCE * contrast["log_chroma_calibrated"]).sum()) if n else 0
+    return {
+        "theta_deg": figure(float(theta_deg), "deg", thesis=color.THESIS_THETA_DEG,
+                            note="projection direction run (a parameter)"),
+        "shadow_photos": figure(n, "photos", note="photos with a shadow mask, scored for shadow contrast"),
+        "theta_photos_within_tolerance": figure(
+            within, "photos", note=f"masked photos where the contrast at theta is at most {THETA_TOLERANCE} times the "
+                                   f"calibrated angle's ({within} of {n})"),
+    }
+
+
+def navigation_step_table(rgb: np.ndarray, theta_deg: float, repeats: int = 15, n_particles: int = 100,
+                          n_landmarks: int = 30, seed: int = 0) -> pd.DataFrame:
+    """Median time of each part of one navigation step on a 240x320 frame, and of the whole.
+
+    The step is the one the thesis says fits beside its colour stage (3.2): path detection
+    (the thesis detector, its colour stage included), SIFT inside the detected path (gray
+    image), one particle-filter step (:class:`visnav.slam.FastSLAM`, ``n_particles``
+    particles, motion prediction and ``n_landmarks`` range-bearing observations), and a
+    D* Lite plan on the pixel-density cost map from the bottom centre to the goal of
+    :func:`visnav.planning.auto_goal`. The colour stage alone is timed beside it.
+    """
+    from visnav import features, planning, slam
+
+    frame = resize_to_working(rgb)
+    rng = np.random.default_rng(seed)
+    z = np.column_stack([rng.uniform(1.0, 6.0, n_landmarks), rng.uniform(-1.0, 1.0, n_landmarks)])
+    ids = np.arange(n_landmarks)
+    pf = slam.FastSLAM(n_particles, n_landmarks, rng=seed)
+    pf.update(z, ids=ids)
+
+    def detect():
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", segment.PathNotFoundWarning)
+            return segment.detect_path(frame, theta_deg=theta_deg).mask
+
+    mask = detect()
+    gray = features.to_space(frame, "gray", theta_deg=theta_deg)
+
+    def sift(m=mask):
+        return features.detect_and_describe(gray, m)
+
+    def pf_step():
+        pf.predict((0.1, 0.0, 0.0))
+        pf.update(z, ids=ids)
+
+    def plan(m=mask):
+        grid = planning.grid_from_cost(segment.cost_map(m), gain=10.0, threshold=0.5)
+        h, w = m.shape
+        start = (h - 1, w // 2)
+        goal = planning.auto_goal(grid, start) if grid.cost[start] < np.inf else None
+        return planning.dstar_lite(grid, start, goal) if goal is not None else None
+
+    def whole():
+        m = detect()
+        sift(m)
+        pf_step()
+        plan(m)
+
+    parts = [("colour stage alone (L2 + log-chroma + exp + equalise)", lambda: color.color_stage(frame, theta_deg)),
+             ("path detection (colour stage included)", detect), ("SIFT inside the detected path", sift),
+             (f"particle filter step ({n_particles} particles, {n_landmarks} observations)", pf_step),
+             ("D* Lite on the pixel-density cost map", plan), ("whole step (detection + SIFT + filter + plan)", whole)]
+    cv2.setNumThreads(1)
+    return pd.DataFrame([{"step": name, "ms": time_call(fn, repeats=repeats)} for name, fn in parts])
+
+
+def navigation_step_figures(table: pd.DataFrame, repeats: int) -> dict:
+    """``ms_per_navigation_step`` (the whole step) and each part's time."""
+    if not len(table):
+        return {}
+    keys = ("ms_step_color_stage", "ms_step_path_detection", "ms_step_sift_in_path", "ms_step_particle_filter",
+            "ms_step_planning", "ms_per_navigation_step")
+    return {k: figure(float(t), "ms", note=f"{name}, 240x320, one core, median of {repeats} runs")
+            for k, (name, t) in zip(keys, zip(table["step"], table["ms"]))}
+
+
+def _interval_word(figs: dict, key: str, below: str, above: str, neither: str) -> str:
+    """``below`` / ``above`` when the 95 % interval of ``key`` lies below / above zero, else ``neither``."""
+    from visnav.metrics.stats import interval_verdict
+
+    w = interval_verdict(figs[key + "_lo95"]["value"], figs[key + "_hi95"]["value"], above=above, below=below)
+    return neither if w == "not distinguishable" else w
 
 
 def result_paragraph(figs: dict) -> object:
-    """The result paragraph of notebook 01, rendered from its key figures."""
-    gray, lc = figs["shadow_contrast_grayscale"]["value"], figs["shadow_contrast_log_chroma"]["value"]
-    cal = figs["shadow_contrast_log_chroma_calibrated"]["value"]
-    left = "far less" if lc <= 0.5 * gray else ("less" if lc < gray else "no less")
-    close = "about as much shadow as" if lc <= 1.25 * cal else "more shadow than"
+    """The result paragraph of notebook 01, rendered from its key figures: every comparison
+    word comes from a paired interval (or says "not distinguishable")."""
     ms = figs["ms_per_frame_color_stage"]["value"]
-    fast = "within" if ms <= 1000.0 / thesis.value("frames_per_second") else "outside"
-    text = ("**Result.** The log-chroma image leaves {left} shadow than grayscale: a shadow contrast of "
-            "{shadow_contrast_log_chroma} against {shadow_contrast_grayscale} pooled standard deviations "
-            "(L2: {shadow_contrast_l2}). At the thesis's 43.58° it leaves {close} the angle calibrated on "
-            "each photo's own shadow edge ({shadow_contrast_log_chroma_calibrated}). The colour stage takes "
-            "{ms_per_frame_color_stage} ms per 240×320 frame, {fast} the thesis's 60 frames per second, "
-            "{speedup_vs_numpy} times faster than the same formulas in float32 numpy with lookup tables.")
-    words = dict(left=left, close=close, fast=fast)
-    if "false_path_share_and" in figs:
-        fa, fl, fc = (figs[f"false_path_share_{m}"]["value"] for m in ("and", "l2", "log_chroma"))
-        words["and_verdict"] = ("removes most of" if fa <= 0.5 * min(fl, fc) else
-                                "reduces" if fa < min(fl, fc) else "does not reduce")
-        text += (" On {and_scenes} synthetic scenes the AND of the two models {and_verdict} the noise: "
-                 "{false_path_share_and:pct} of the true non-path pixels are called path, against "
-                 "{false_path_share_l2:pct} for L2 alone and {false_path_share_log_chroma:pct} for "
-                 "log-chroma alone, while it keeps {path_recall_and:pct} of the path.")
+    words = dict(fast="within" if ms <= 1000.0 / thesis.value("frames_per_second") else "outside")
+    theta = "{theta_deg:full}°" if "theta_deg" in figs else "the angle run"
+    text = ("**Result.** On the masked photos the log-chroma image has a shadow contrast of "
+            "{shadow_contrast_log_chroma} against {shadow_contrast_grayscale} pooled standard deviations for "
+            "grayscale (L2: {shadow_contrast_l2}); at " + theta + " the contrast is "
+            "{shadow_contrast_log_chroma} against {shadow_contrast_log_chroma_calibrated} at the angle calibrated on "
+            "each photo's own shadow edge")
+    if "theta_photos_within_tolerance" in figs:
+        text += (", within the tolerance on {theta_photos_within_tolerance} of {shadow_photos} photos (too few "
+                 "photos for a verdict below three)")
+    text += "."
+    if "synth_shadow_contrast_log_chroma_minus_grayscale" in figs:
+        shadow = ("less shadow than", "more shadow than", "an amount of shadow not distinguishable from")
+        words["lc_word"] = _interval_word(figs, "synth_shadow_contrast_log_chroma_minus_grayscale", *shadow)
+        words["l2_word"] = _interval_word(figs, "synth_shadow_contrast_l2_minus_grayscale", *shadow)
+        text += (" On {synth_shadow_scenes} rendered scenes the log-chroma image leaves {lc_word} "
+                 "grayscale (contrast {synth_shadow_contrast_log_chroma}, difference "
+                 "{synth_shadow_contrast_log_chroma_minus_grayscale:sign}, 95 % paired interval "
+                 "{synth_shadow_contrast_log_chroma_minus_grayscale_lo95:sign} to "
+                 "{synth_shadow_contrast_log_chroma_minus_grayscale_hi95:sign}) and L2 {l2_word} grayscale "
+                 "({synth_shadow_contrast_l2_minus_grayscale:sign}, "
+                 "{synth_shadow_contrast_l2_minus_grayscale_lo95:sign} to "
+                 "{synth_shadow_contrast_l2_minus_grayscale_hi95:sign})")
+        if "synth_surface_contrast_log_chroma" in figs:
+            text += ("; the lit path stays {synth_surface_contrast_log_chroma} pooled standard deviations from its "
+                     "surround in log-chroma ({synth_surface_contrast_gray} in grayscale)")
+        text += "."
+    text += (" The colour stage takes {ms_per_frame_color_stage} ms per 240×320 frame, {fast} the thesis's "
+             "60 frames per second, {speedup_vs_numpy} times faster than the same formulas in float32 numpy "
+             "with lookup tables")
+    if "ms_per_navigation_step" in figs:
+        words["step_fits"] = "within" if figs["ms_per_navigation_step"]["value"] <= 1000.0 / 30 else "outside"
+        text += ("; the whole navigation step the thesis says fits beside it (path detection, SIFT inside the "
+                 "path, a particle-filter step and a D* Lite plan) takes {ms_per_navigation_step} ms, {step_fits} "
+                 "a video frame of thirty frames per second")
+    text += "."
+    if "and_iou_gain_vs_l2" in figs:
+        mask = ("a worse mask than", "a better mask than", "a mask not distinguishable from that of")
+        words["and_l2"] = _interval_word(figs, "and_iou_gain_vs_l2", *mask)
+        words["and_lc"] = _interval_word(figs, "and_iou_gain_vs_log_chroma", *mask)
+        text += (" On {and_scenes} synthetic scenes the AND of the two models calls {false_path_share_and:pct} of "
+                 "the true non-path pixels path (L2 alone {false_path_share_l2:pct}, log-chroma alone "
+                 "{false_path_share_log_chroma:pct}) and keeps {path_recall_and:pct} of the path (L2 alone "
+                 "{path_recall_l2:pct}, log-chroma alone {path_recall_log_chroma:pct}). By IoU with the true path, "
+                 "which counts both, the AND gives {and_l2} L2 alone "
+                 "({and_iou_gain_vs_l2:sign}, 95 % paired interval {and_iou_gain_vs_l2_lo95:sign} to "
+                 "{and_iou_gain_vs_l2_hi95:sign}) and {and_lc} log-chroma alone "
+                 "({and_iou_gain_vs_log_chroma:sign}, {and_iou_gain_vs_log_chroma_lo95:sign} to "
+                 "{and_iou_gain_vs_log_chroma_hi95:sign}). Its noise can never exceed either band's, since the "
+                 "AND keeps only pixels both call path; the comparison that can fail is the IoU.")
     return paragraph(text, figs, **words)
 
 
 def key_figures(contrast: pd.DataFrame, calib: pd.DataFrame, timing: pd.DataFrame,
-                theta_deg: float, and_scores: pd.DataFrame | None = None) -> dict:
+                theta_deg: float, and_scores: pd.DataFrame | None = None,
+                scene_shadow: pd.DataFrame | None = None, step: pd.DataFrame | None = None,
+                step_repeats: int = 0, seed: int = 0) -> dict:
+    """The key figures of notebook 01 (``scene_shadow`` from :func:`scene_shadow_table`,
+    ``step`` from :func:`navigation_step_table`, timed ``step_repeats`` times)."""
     stage = timing.iloc[-1]
     figs = {
         "shadow_contrast_grayscale": figure(float(contrast["grayscale"].mean()), "pooled sd",
                                             note="lit vs shadow side of the mask edge, mean over masked photos"),
         "shadow_contrast_l2": figure(float(contrast["l2"].mean()), "pooled sd"),
         "shadow_contrast_log_chroma": figure(float(contrast["log_chroma"].mean()), "pooled sd",
-                                             note=f"at theta = {theta_deg:.2f} deg"),
+                                             note="at the angle run (figure theta_deg)"),
         "shadow_contrast_log_chroma_calibrated": figure(
             float(contrast["log_chroma_calibrated"].mean()), "pooled sd",
             note="angle calibrated on the other half of each shadow edge"),
@@ -281,4 +531,10 @@ def key_figures(contrast: pd.DataFrame, calib: pd.DataFrame, timing: pd.DataFram
             figs[f"path_recall_{m}"] = figure(
                 float(summ.loc[m, "path_recall"]), "fraction",
                 note=f"{label}: share of the true path kept, mean over {n} scenes")
+        figs.update(and_interval_figures(and_scores, seed))
+    figs.update(theta_figures(contrast, theta_deg))
+    if scene_shadow is not None:
+        figs.update(scene_shadow_figures(scene_shadow, seed))
+    if step is not None:
+        figs.update(navigation_step_figures(step, step_repeats))
     return figs

@@ -68,6 +68,9 @@ __all__ = [
     "FILTER_VARIANTS",
     "MOTION_NOISE",
     "eq6_model",
+    "eq6_camera",
+    "eq6_scale",
+    "OBSERVATION_NOISE",
     "variant_table",
     "variant_summary",
     "variant_figures",
@@ -100,6 +103,8 @@ OBSERVATIONS = ("multilateration", "landmarks")
 RESAMPLING = {"ess": 0.5, "every_step": 1.0}
 #: Where the filter's motion noise goes (:func:`visnav.experiments.simulation.run_simulation`).
 MOTION_NOISE = ("increment", "xy")
+#: Where the observation noise goes (:func:`visnav.experiments.simulation.simulate`).
+OBSERVATION_NOISE = ("sensor", "xy")
 #: Image radius (pixels) of a ground point at the sensing range, for eq 6's pixel scale.
 EQ6_RADIUS_AT_RANGE_PX = 240.0
 
@@ -135,6 +140,10 @@ class Setting:
         A key of :data:`RESAMPLING`.
     motion_noise : str
         One of :data:`MOTION_NOISE`.
+    observation_noise : str
+        One of :data:`OBSERVATION_NOISE`: the sensor's own noise, or the thesis's 5.4
+        Gaussian noise on each sighted landmark's position in x and y
+        (:func:`visnav.experiments.simulation.simulate`).
     """
 
     n_steps: int = 200
@@ -150,8 +159,11 @@ class Setting:
     observation: str = "multilateration"
     resampling: str = "ess"
     motion_noise: str = "increment"
+    observation_noise: str = "sensor"
 
     def __post_init__(self) -> None:
+        if self.observation_noise not in OBSERVATION_NOISE:
+            raise ValueError(f"observation_noise must be one of {OBSERVATION_NOISE}, got {self.observation_noise!r}")
         if self.observation not in OBSERVATIONS + ("eq6",):
             raise ValueError(f"observation must be one of {OBSERVATIONS + ('eq6',)}, got {self.observation!r}")
         if self.resampling not in RESAMPLING:
@@ -202,16 +214,49 @@ def true_path(path: str, n_steps: int, step_length: float) -> np.ndarray:
     return simulation.make_path(path, n_steps, step_length)
 
 
-def eq6_model(setting: Setting) -> slam.GroundPlane:
+#: The camera whose true ground homography renders the eq 6 observations (the project's
+#: standard robot camera, :func:`visnav.geometry.default_camera`).
+EQ6_CAMERA = None
+
+
+def eq6_camera():
+    """:data:`EQ6_CAMERA`, or the project's standard robot camera when it is None."""
+    from visnav import geometry
+
+    return EQ6_CAMERA if EQ6_CAMERA is not None else geometry.default_camera()
+
+
+def eq6_scale(camera, exponent: float = 1.2, max_range: float = 6.0) -> float:
+    """The scale of eq 6 (metres per pixel ** exponent) fitted by least squares to the
+    camera's ground plane: for every fourth pixel below the horizon whose ground point
+    lies within ``max_range``, the ground distance from the robot against the pixel's
+    radius from the bottom-centre pixel raised to ``exponent``. A calibration of the
+    camera (the thesis "chose experimentally"), not of any run."""
+    from visnav import geometry
+
+    top = int(np.ceil(geometry.horizon_row(camera))) + 2
+    vv, uu = np.mgrid[top:camera.height:4, 0:camera.width:4]
+    uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)
+    xy = geometry.image_to_ground(camera, uv)
+    rho = np.hypot(xy[:, 0], xy[:, 1])
+    keep = np.isfinite(rho) & (rho <= max_range)
+    r = slam.image_polar(uv[keep], (camera.height, camera.width))[:, 0] ** exponent
+    return float(np.sum(rho[keep] * r) / np.sum(r * r))
+
+
+def eq6_model(setting: Setting, camera=None) -> slam.GroundPlane:
     """The thesis's eq 6 placement as an observation model matched to ``setting``'s sensor.
 
-    A ground point at the sensing range lies :data:`EQ6_RADIUS_AT_RANGE_PX` pixels from the
-    bottom-centre pixel (``scale = range / radius ** 1.2``); the radial pixel noise is the
-    one that gives ``setting.range_std`` of ground distance at half the sensing range, and
-    the angle noise is ``setting.bearing_std``.
+    With ``camera``, the scale is :func:`eq6_scale` of that camera (the observations are
+    then rendered through its true ground homography); without, a ground point at the
+    sensing range lies :data:`EQ6_RADIUS_AT_RANGE_PX` pixels from the bottom-centre pixel
+    (``scale = range / radius ** 1.2``). The radial pixel noise is the one that gives
+    ``setting.range_std`` of ground distance at half the sensing range, and the angle
+    noise is ``setting.bearing_std``.
     """
     k = 1.2
-    scale = setting.sensing_range / EQ6_RADIUS_AT_RANGE_PX**k
+    scale = (eq6_scale(camera, k, setting.sensing_range) if camera is not None
+             else setting.sensing_range / EQ6_RADIUS_AT_RANGE_PX**k)
     rho = setting.sensing_range / 2.0
     r = (rho / scale) ** (1.0 / k)
     r_std = setting.range_std * r / (k * rho)  # d rho = k rho / r * d r
@@ -235,13 +280,16 @@ def _run_one(path: str, seed: int, setting: Setting) -> Run:
     s_world, s_noise, s_filter = np.random.SeedSequence(seed).spawn(3)
     truth = true_path(path, setting.n_steps, setting.step_length)
     lm = simulation.scatter_landmarks(truth, setting.n_landmarks, setting.band, rng=np.random.default_rng(s_world))
+    camera = None
     if setting.observation == "eq6":
-        model = eq6_model(setting)
+        camera = eq6_camera()  # observations rendered through the true homography, read with eq 6
+        model = eq6_model(setting, camera)
     else:
         model = slam.RangeBearing(setting.range_std, setting.bearing_std)
     sim = simulation.simulate(truth, lm, setting.odometry_std, model, range_std=setting.range_std,
-                        sensing_range=setting.sensing_range, fov_deg=setting.fov_deg,
-                        seed=np.random.default_rng(s_noise))
+                              sensing_range=setting.sensing_range, fov_deg=setting.fov_deg,
+                              seed=np.random.default_rng(s_noise), observation_noise=setting.observation_noise,
+                              camera=camera)
     t0 = time.perf_counter()
     observation = "landmarks" if setting.observation == "eq6" else setting.observation
     res = simulation.run_simulation(sim, setting.n_particles, observation=observation,
@@ -257,6 +305,7 @@ def _row(run: Run) -> dict:
         "observation": run.setting.observation,
         "resampling": run.setting.resampling,
         "motion_noise": run.setting.motion_noise,
+        "observation_noise": run.setting.observation_noise,
         "seed": run.seed,
         "n_particles": run.setting.n_particles,
         "pose_rmse_filter_m": r.pose_rmse_filter,
@@ -348,10 +397,11 @@ def noise_sweep(scales=(0.25, 0.5, 1.0, 2.0, 4.0), path: str = "loop", seeds=ran
 
 #: The filter settings of :func:`variant_table`: name -> (resampling, motion noise).
 FILTER_VARIANTS = {
-    "ours": ("ess", "increment"),
-    "thesis 5.4": ("every_step", "xy"),
-    "every-step resampling only": ("every_step", "increment"),
-    "x / y noise only": ("ess", "xy"),
+    "ours": ("ess", "increment", "sensor"),
+    "thesis 5.4": ("every_step", "increment", "xy"),
+    "every-step resampling only": ("every_step", "increment", "sensor"),
+    "x / y observation noise only": ("ess", "increment", "xy"),
+    "x / y noise only": ("ess", "xy", "sensor"),
 }
 
 
@@ -366,8 +416,8 @@ def variant_table(path: str = "loop", seeds=range(20), setting: Setting = Settin
     rows = []
     for o in observations:
         for v in variants:
-            res, mn = FILTER_VARIANTS[v]
-            st = setting.replace(observation=o, resampling=res, motion_noise=mn)
+            res, mn, on = FILTER_VARIANTS[v]
+            st = setting.replace(observation=o, resampling=res, motion_noise=mn, observation_noise=on)
             for s in seeds:
                 rows.append({"variant": v, **_row(run_one(path, s, st))})
     return pd.DataFrame(rows)
@@ -398,7 +448,8 @@ def variant_summary(table: pd.DataFrame, reference: tuple = ("multilateration", 
         d, dh = mean_ci(x - ref.reindex(x.index))
         db, dbh = mean_ci(x - best_s.reindex(x.index))
         out.append({"observation": o, "variant": v, "resampling": g["resampling"].iloc[0],
-                    "motion_noise": g["motion_noise"].iloc[0], "n_seeds": int(x.size),
+                    "motion_noise": g["motion_noise"].iloc[0],
+                    "observation_noise": g["observation_noise"].iloc[0], "n_seeds": int(x.size),
                     "pose_rmse_filter_m": m, "pose_rmse_filter_ci95_m": h,
                     "pose_rmse_odometry_m": float(g["pose_rmse_odometry_m"].mean()),
                     "vs_reference_m": d, "vs_reference_ci95_m": dh,

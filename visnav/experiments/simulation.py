@@ -158,6 +158,8 @@ def simulate(
     sensing_range: float = 5.0,
     fov_deg: float = 360.0,
     seed: Any = None,
+    observation_noise: str = "sensor",
+    camera: Any = None,
 ) -> Simulation:
     """Noisy odometry and landmark observations along a true trajectory, from one seed.
 
@@ -178,11 +180,29 @@ def simulate(
     fov_deg : float
         Full field of view centred on the heading, degrees, in ``(0, 360]``.
     seed : int or numpy.random.Generator, optional
+    observation_noise : {"sensor", "xy"}
+        ``"sensor"``: each observation carries the model's own noise (range and bearing,
+        or image radius and angle) and each multilateration range its ``range_std``.
+        ``"xy"``: the thesis's 5.4, "Gaussian observation noise was added to simulate actual
+        measurements in x and y directions": each sighting of a landmark is its position
+        plus Gaussian noise of ``range_std`` in world x and in world y, and both the
+        model's observation and the multilateration range are computed from that noisy
+        position (no further noise).
+    camera : visnav.geometry.Camera, optional
+        Render the observations through this camera instead of ``model``: each landmark
+        in view (in front, inside the image, within ``sensing_range``) is projected
+        through the camera's true ground homography to a pixel, and the observation is
+        that pixel's image polar coordinates about the bottom-centre pixel
+        (:func:`visnav.slam.image_polar`) plus the noise of ``model`` (a
+        :class:`visnav.slam.GroundPlane`). The filter then reads them with ``model``, the
+        thesis's eq 6, which only approximates the perspective.
 
     Returns
     -------
     Simulation
     """
+    if observation_noise not in ("sensor", "xy"):
+        raise ValueError(f"observation_noise must be 'sensor' or 'xy', got {observation_noise!r}")
     rng = np.random.default_rng(seed)
     X = check_array(truth, "truth", (None, 3))
     if X.shape[0] < 2:
@@ -199,12 +219,35 @@ def simulate(
     odo[:, 2] = wrap_angle(odo[:, 2])
     rb = slam.range_bearing_predict(X[:, None, :], lm[None, :, :])  # (T, N, 2)
     visible = (rb[..., 0] <= rmax) & (rb[..., 0] > 1e-6) & (np.abs(rb[..., 1]) <= np.radians(fov) / 2)
-    zall = model.predict(X[:, None, :], lm[None, :, :])
-    noise = rng.standard_normal(zall.shape) * np.sqrt(np.diag(model.noise_cov))
-    zall = zall + noise
+    if camera is not None:
+        if not isinstance(model, slam.GroundPlane):
+            raise ValueError(f"a camera renders image observations for a GroundPlane model, got {type(model).__name__}")
+        from visnav import geometry
+
+        fwd, left = [v for v in slam._robot_frame(X[:, None, :], lm[None, :, :])[2:]]
+        T, N = fwd.shape
+        pts = np.column_stack([fwd.ravel(), left.ravel()])
+        uv = np.full((T * N, 2), np.nan)
+        ahead = pts[:, 0] > 0.05
+        uv[ahead] = geometry.ground_to_image(camera, pts[ahead], behind="nan")
+        inside = (np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= camera.width - 1)
+                  & (uv[:, 1] >= 0) & (uv[:, 1] <= camera.height - 1))
+        visible = inside.reshape(T, N) & (rb[..., 0] <= rmax)
+        zall = np.zeros((T * N, 2))
+        zall[inside] = slam.image_polar(uv[inside], (camera.height, camera.width))
+        zall = zall.reshape(T, N, 2) + rng.standard_normal((T, N, 2)) * np.sqrt(np.diag(model.noise_cov))
+        rall = np.abs(rb[..., 0] + rng.standard_normal(rb.shape[:2]) * rs)
+    elif observation_noise == "xy":
+        seen = lm[None, :, :] + rng.standard_normal((X.shape[0],) + lm.shape) * rs  # (T, N, 2) noisy positions
+        zall = model.predict(X[:, None, :], seen)
+        rall = np.hypot(seen[..., 0] - X[:, None, 0], seen[..., 1] - X[:, None, 1])
+    else:
+        zall = model.predict(X[:, None, :], lm[None, :, :])
+        noise = rng.standard_normal(zall.shape) * np.sqrt(np.diag(model.noise_cov))
+        zall = zall + noise
+        rall = np.abs(rb[..., 0] + rng.standard_normal(rb.shape[:2]) * rs)
     zall[..., 0] = np.abs(zall[..., 0])  # a range or radius is never negative
     zall[..., 1] = wrap_angle(zall[..., 1])
-    rall = np.abs(rb[..., 0] + rng.standard_normal(rb.shape[:2]) * rs)
     obs, ids, rng_list = [], [], []
     for t in range(X.shape[0]):
         k = np.flatnonzero(visible[t])
