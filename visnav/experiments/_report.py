@@ -25,6 +25,11 @@ __all__ = [
     "figures_frame",
     "figures_table",
     "fmt",
+    "markdown_cell_problems",
+    "number_words",
+    "prose_problems",
+    "stray_numbers",
+    "thesis_constants",
     "paragraph",
     "render_value",
     "settings_table",
@@ -335,3 +340,123 @@ def settings_table(obj, caption: str = "Settings") -> Table:
     items = dataclasses.asdict(obj) if dataclasses.is_dataclass(obj) else dict(obj)
     rows = [{"setting": k, "value": fmt(v) if not isinstance(v, str) else v} for k, v in items.items()]
     return show_table(pd.DataFrame(rows), caption, index=False, max_rows=40)
+
+
+# ------------------------------------------------------------------ prose checks
+
+#: Words that state a measured ratio or count without a digit ("twice as fast").
+NUMBER_WORDS = ("twice", "thrice", "half as", "halved", "halves the", "doubled", "doubles", "tripled", "triples",
+                "tenfold", "hundredfold", "an order of magnitude")
+
+#: Numbers that are references, not measurements: thesis sections, figures, tables, equations,
+#: notebooks, data-set sequence names, the confidence level, the working frame size, and the
+#: version numbers in method names.
+_REFERENCES = (
+    r"(?:thesis|section|sections|chapter|§)\s+[1-6](?:\.\d){1,2}(?:\s*(?:[,–-]|and|to)\s*[1-6](?:\.\d){1,2})*",
+    r"\(\s*[1-6](?:\.\d){1,2}(?:\s*(?:[,–-]|and)\s*[1-6](?:\.\d){1,2})*\s*[,;)]",
+    r"(?:Figures?|Figs?\.?|Tables?|eqs?\.?|equations?|notebooks?|KITTI odometry sequence|sequence)\s+\d+"
+    r"(?:\s*(?:[,–-]|and|through|to)\s*\d+)*",
+    r"KITTI \d\d\b",
+    r"\b95 %",
+    r"240\s*[×x]\s*320",
+    r"FastSLAM \d\.\d",
+    r"^#+\s*\d\d\b",
+    r"^\s*\d+\.\s",  # list numbering
+    r"(?:thesis's|in|of|from|see)\s+[1-6]\.\d(?:\.\d)?\b",
+    r"\b0\d\b(?!\s*[%.,]\d)",  # notebook numbers (00-08)
+    r"frames? \d+\s*[-–]\s*\d+",  # a data set's frame range
+    r"[A-Z][A-Za-z&.,\s]*? (?:19|20)\d\d\b",  # a citation's year
+)
+
+
+def thesis_constants() -> set[str]:
+    """The thesis's own numbers as prose prints them (``fmt`` and in full): quoting the
+    thesis is not typing a measurement."""
+    from visnav import thesis
+
+    out: set[str] = set()
+    for n in thesis.NUMBERS.values():
+        for v in (n.value if isinstance(n.value, tuple) else (n.value,)):
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                out |= {fmt(v), fmt(v, sig=8), fmt(float(v), sig=4)}
+    return out
+
+
+def _strip_references(text: str) -> str:
+    text = _re.sub(r"`[^`]*`", " ", text)  # code spans: names and settings, not prose
+    text = _re.sub(r"\$[^$]*\$", " ", text)  # maths
+    text = _re.sub(r"<[^>]+>", " ", text)  # HTML tags
+    for pat in _REFERENCES:
+        text = _re.sub(pat, " ", text, flags=_re.MULTILINE | _re.IGNORECASE)
+    return text
+
+
+def stray_numbers(text: str, allowed=()) -> list[str]:
+    """Numbers in ``text`` that are neither references (sections, figures, notebooks, ...),
+    thesis constants, nor in ``allowed`` (the texts of the figures the prose quotes).
+
+    Examples
+    --------
+    >>> stray_numbers("In 5 of 7 frames (thesis 4.1.3, Table 2) the IoU was 0.8.", allowed={"0.8"})
+    ['5', '7']
+    """
+    bare = _strip_references(text)
+    ok = {str(a).replace(" %", "").lstrip("+") for a in allowed} | thesis_constants()
+    for a in allowed:  # a quoted text figure (a name) may hold digits of its own
+        ok |= {t.rstrip(".,;:").lstrip("+") for t in _re.findall(r"[-+]?\d[\d,.]*", str(a))}
+    tokens = [t.rstrip(".,;:").lstrip("+") for t in _re.findall(r"(?<![\w.])[-+−]?\d[\d,.]*(?:e[-+]?\d+)?", bare)]
+    return [t for t in tokens if t and t.replace("−", "-") not in ok and t.lstrip("-−") not in ok]
+
+
+def number_words(text: str) -> list[str]:
+    """The :data:`NUMBER_WORDS` in ``text`` (a measured ratio written as a word)."""
+    low = text.lower()
+    return [w for w in NUMBER_WORDS if _re.search(rf"\b{_re.escape(w)}\b", low)]
+
+
+def markdown_cell_problems(nb) -> list[str]:
+    """Numbers typed into a notebook's Markdown cells (which no code renders): one line per
+    cell that has any, naming them. References, thesis constants, code spans and maths
+    are not counted."""
+    out = []
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type != "markdown":
+            continue
+        stray = stray_numbers(cell.source)
+        if stray:
+            out.append(f"Markdown cell {i}: typed numbers {stray}")
+    return out
+
+
+def prose_problems(nb, figures: dict[str, dict]) -> list[str]:
+    """What is wrong with the prose an executed notebook printed: numbers a rendered
+    paragraph did not take from its key figures (``figures``, the notebook's JSON), a
+    quoted figure whose text is not the JSON's, number words in result prose, and Markdown
+    output printed without the record of :class:`Prose` (``Markdown(...)``) that holds a
+    number."""
+    out = []
+    for i, cell in enumerate(nb.cells):
+        for o in cell.get("outputs", []):
+            data = o.get("data", {})
+            if "text/markdown" not in data:
+                continue
+            text = data["text/markdown"]
+            text = "".join(text) if isinstance(text, list) else text
+            meta = o.get("metadata", {}).get("visnav_prose")
+            if meta is None:
+                stray = stray_numbers(text)
+                if stray:
+                    out.append(f"cell {i}: Markdown output with numbers not rendered from figures {stray}")
+                continue
+            for v in meta["values"].values():
+                if v["key"] not in figures:
+                    out.append(f"cell {i}: quotes {v['key']!r}, which is not a key figure")
+                elif render_value(figures[v["key"]]["value"], v["spec"]) != v["text"]:
+                    out.append(f"cell {i}: {v['key']!r} printed as {v['text']!r}, not as the JSON has it")
+            stray = stray_numbers(text, {v["text"] for v in meta["values"].values()})
+            if stray:
+                out.append(f"cell {i}: numbers typed into the prose {stray}")
+            words = number_words(text)
+            if words:
+                out.append(f"cell {i}: number words in the prose {words}")
+    return out

@@ -288,7 +288,8 @@ def key_figures(sets: dict[str, datasets.Dataset], table: pd.DataFrame | None = 
     camvid = sets["camvid_shadows"]
     return {
         "bundled_size": figure(float(table["size_mb"].sum()), "MB", note="all bundled data files"),
-        "bundled_samples": figure(int(table["samples"].sum()), "images", note="samples over the six sets"),
+        "bundled_samples": figure(int(table["samples"].sum()), "images", note=f"samples over the {len(table)} sets"),
+        "bundled_sets": figure(int(len(table)), "sets", note="data sets bundled in data/ (rows of the table)"),
         "diplodoc_polygon_vs_raster_iou": figure(
             diplodoc_agreement(sets["diplodoc"]), "IoU", note="rasterised polygons vs upstream -gt.png"),
         "kitti_odometry_path_length": figure(
@@ -308,7 +309,7 @@ def result_paragraph(figs: dict) -> object:
     iou = figs["diplodoc_polygon_vs_raster_iou"]["value"]
     words = {"agree": "agrees closely with" if iou >= 0.95 else "differs from"}
     return paragraph(
-        "**Checks.** {bundled_samples} samples in {bundled_size} MB. The DIPLODOC truth rasterised from "
+        "**Checks.** {bundled_samples} samples of {bundled_sets} sets in {bundled_size} MB. The DIPLODOC truth rasterised from "
         "its polygons {agree} the raster that ships with it (IoU {diplodoc_polygon_vs_raster_iou}); the "
         "KITTI odometry truth covers {kitti_odometry_path_length} m on the ground plane; the leuven "
         "homographies move img1's corners by up to {leuven_corner_excursion} px; the road is "

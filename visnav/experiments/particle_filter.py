@@ -75,6 +75,7 @@ __all__ = [
     "variant_summary",
     "variant_figures",
     "variant_paragraph",
+    "variant_prose",
     "VO_METHODS",
     "VO_INPUTS",
     "VODrive",
@@ -522,6 +523,44 @@ def variant_paragraph(summary: pd.DataFrame) -> str:
     return text
 
 
+def variant_prose(summary: pd.DataFrame, figs: dict) -> object:
+    """:func:`variant_paragraph` rendered from the key figures of :func:`variant_figures`
+    (``figs``), so every number it prints is a figure of the notebook's JSON. A setting
+    is better or worse than the default only when the 95 % interval of their paired
+    difference excludes zero."""
+    from visnav.experiments._report import paragraph
+
+    if summary.empty:
+        raise ValueError("the variant summary is empty")
+    rows = list(summary.itertuples(index=False))
+    ref = rows[0]
+    rk = _slug(ref.observation, ref.variant)
+    words_of = {1: "worse than", -1: "better than", 0: "not distinguishable from"}
+    words: dict[str, str] = {}
+
+    def name(r) -> str:
+        return f"{r.observation} with {r.variant}"
+
+    text = (f"**Result.** Our default ({name(ref)}) has pose RMSE {{variant_{rk}_pose_rmse_m}} ± "
+            f"{{variant_{rk}_pose_rmse_ci95_m}} m over {{n_seeds}} seeds.")
+    parts = []
+    for i, r in enumerate(rows[1:]):
+        k = _slug(r.observation, r.variant)
+        words[f"w{chr(97 + i)}"] = words_of[_differs(r.vs_reference_m, r.vs_reference_ci95_m)]
+        parts.append(f"{name(r)}: {{variant_{k}_pose_rmse_m}} ± {{variant_{k}_pose_rmse_ci95_m}} m, "
+                     f"{{w{chr(97 + i)}}} the default (paired {{variant_{k}_vs_reference_m:sign}} ± "
+                     f"{{variant_{k}_vs_reference_ci95_m}} m)")
+    if parts:
+        text += " Paired by seed, " + "; ".join(parts) + "."
+    best = min(rows, key=lambda r: r.pose_rmse_filter_m)
+    ties = [name(r) for r in rows if r is not best and _differs(r.vs_best_m, r.vs_best_ci95_m) == 0]
+    text += f" The lowest mean is {name(best)}"
+    text += (f", but it is not distinguishable from {', '.join(ties)}: no single setting wins outright." if ties
+             else ", better than every other setting (each paired 95 % interval excludes zero).")
+    figs = {**figs, "n_seeds": figure(int(ref.n_seeds), "seeds", note="seeds per setting")}
+    return paragraph(text, figs, **words)
+
+
 # --------------------------------------------- the filter driven by visual odometry (5.4)
 
 #: The visual-odometry methods of notebooks 04 and 05 (:mod:`visnav.motion`) that drive
@@ -746,6 +785,8 @@ def vo_figures(summary: pd.DataFrame, drive: VODrive | None = None) -> dict:
             int(sum(_differs(r.pose_gain_m, r.pose_gain_ci95_m) > 0 for r in vo_rows.itertuples())), "methods",
             note="visual-odometry methods the filter beats (paired 95% interval of the gain above zero)")
         figs["vo_methods"] = figure(int(len(vo_rows)), "methods", note="visual-odometry methods run")
+        figs["vo_n_seeds"] = figure(int(vo_rows["n_seeds"].min()), "seeds",
+                                    note="landmark / sensor / filter seeds per visual-odometry method")
     if drive is not None:
         figs["vo_drive_length_m"] = figure(
             float(np.sum(np.linalg.norm(np.diff(drive.truth[:, :2], axis=0), axis=1))), "m",
@@ -1175,6 +1216,13 @@ def keypoint_figures(table: pd.DataFrame) -> dict:
                                                                note=f"{name} alone, {n} seeds")
         figs[f"keypoints_{tag}_landmark_rmse_filter_m"] = figure(float(g["landmark_rmse_filter_m"].mean()), "m",
                                                                  note=f"tracked keypoints' ground positions, {name} input")
+        gm, gh = mean_ci(g["pose_rmse_odometry_m"] - g["pose_rmse_filter_m"])
+        figs[f"keypoints_{tag}_pose_gain_m"] = figure(gm, "m", note=f"odometry minus filter pose RMSE, paired over {n} "
+                                                                    f"rendered drives, {name} input")
+        figs[f"keypoints_{tag}_pose_gain_ci95_m"] = figure(gh, "m", note=f"half-width of the 95% t interval over {n} "
+                                                                         "drives (0 for one drive: no interval)")
+        if tag == "vo":
+            figs["keypoints_n_seeds"] = figure(n, "drives", note="rendered drives of the tracked-keypoint runs")
         if "resampled_share" in g:
             figs[f"keypoints_{tag}_resampled_share"] = figure(
                 float(g["resampled_share"].mean()), "fraction", note=f"frames where the filter resampled, {name} input")
@@ -1198,33 +1246,43 @@ def result_paragraph(figs: dict, masks: str | None = None) -> object:
     :mod:`visnav.segment` detector), said beside their mean IoU with the truth."""
     from visnav.experiments._report import paragraph
 
-    gain, ci = figs["pose_gain_m"]["value"], figs.get("pose_gain_ci95_m", {"value": 0.0})["value"]
-    verdict = ("holds: the filter is closer to the truth, and the whole confidence interval of the gain is above zero"
-               if gain - ci > 0 else "holds only on average: the interval of the gain includes zero"
-               if gain > 0 else "does not hold: the filter is not closer to the truth than odometry")
-    text = ("**Result.** In simulation the filter's pose RMSE is {pose_rmse_filter_m} m against "
-            "{pose_rmse_odometry_m} m for odometry alone (paired gain {pose_gain_m} ± {pose_gain_ci95_m} m, "
-            "the filter better in {filter_better_share:pct} of runs): the thesis's claim {verdict}.")
-    words = {"verdict": verdict}
+    words = {"verdict": {1: "closer to the truth than", -1: "farther from the truth than",
+                         0: "not distinguishable from"}[_differs(figs["pose_gain_m"]["value"],
+                                                                  figs.get("pose_gain_ci95_m", {"value": 0.0})["value"])]}
+    text = ("**Result.** In simulation, with the odometry simulated and the multilateration fix on landmarks of known "
+            "position as the observation (the thesis's 5.4 set-up), the filter's pose RMSE is {pose_rmse_filter_m} m "
+            "against {pose_rmse_odometry_m} m for odometry alone (paired gain {pose_gain_m} ± {pose_gain_ci95_m} m "
+            "over {n_seeds} seeds per path): the filter is {verdict} the odometry. Knowing the landmarks' positions "
+            "makes this comparison nearly certain; the informative ones are the filter driven by real visual "
+            "odometry, below and in the visual-odometry section.")
     if "keypoints_vo_pose_rmse_filter_m" in figs:
-        vo_f, vo_o = figs["keypoints_vo_pose_rmse_filter_m"]["value"], figs["keypoints_vo_pose_rmse_odometry_m"]["value"]
-        words["vo_cmp"] = "beats" if vo_f < vo_o else "does not beat"
+        gain_key = "keypoints_vo_pose_gain_m"
+        if gain_key in figs:
+            words["vo_cmp"] = {1: "is closer to the truth than", -1: "is farther from the truth than",
+                               0: "cannot be told apart from"}[_differs(figs[gain_key]["value"],
+                                                                        figs["keypoints_vo_pose_gain_ci95_m"]["value"])]
+        else:
+            words["vo_cmp"] = "is compared with"
         where = ""
         if masks is not None and "keypoints_mask_iou" in figs:
             words["masks"] = "the rendered truth's" if masks == "truth" else f"the `{masks}` detector's"
             where = " (found in {masks} path masks, mean IoU {keypoints_mask_iou} with the truth)"
         text += (" On the tracked keypoints" + where + " of drives {keypoints_drive_length_m} m long, with the visual "
-                 "odometry as measured the filter ({keypoints_vo_pose_rmse_filter_m} m) {vo_cmp} the "
-                 "odometry alone ({keypoints_vo_pose_rmse_odometry_m} m): FastSLAM 1.0 samples poses from the "
-                 "motion model alone, which sets a floor of the order of the motion noise.")
+                 "odometry as measured, the filter ({keypoints_vo_pose_rmse_filter_m} m) {vo_cmp} the "
+                 "odometry alone ({keypoints_vo_pose_rmse_odometry_m} m")
+        if gain_key in figs:
+            text += ", paired gain {keypoints_vo_pose_gain_m} ± {keypoints_vo_pose_gain_ci95_m} m over {keypoints_n_seeds} drives"
+        text += "). This is the setting as measured; the one below adds noise to the odometry."
         if "keypoints_vo_resampled_share" in figs:
-            text += (" With many precise keypoint observations per frame the weights collapse: the filter "
-                     "resampled in {keypoints_vo_resampled_share:pct} of frames, the median effective sample "
-                     "size {keypoints_vo_ess_median_share:pct} of the particles (FastSLAM 2.0's proposal, which "
-                     "folds the observation into the sampling, is the known remedy).")
+            text += (" The filter resampled in {keypoints_vo_resampled_share:pct} of frames, its median effective "
+                     "sample size {keypoints_vo_ess_median_share:pct} of the particles.")
     if "keypoints_noisy_vo_pose_rmse_filter_m" in figs:
-        nf, no = (figs[f"keypoints_noisy_vo_pose_rmse_{w}_m"]["value"] for w in ("filter", "odometry"))
-        words["noisy_cmp"] = "holds the path closer to the truth than" if nf < no else "does no better than"
-        text += (" With a worse odometer the keypoint map {noisy_cmp} dead reckoning: "
+        if "keypoints_noisy_vo_pose_gain_m" in figs:
+            words["noisy_cmp"] = {1: "holds the path closer to the truth than", -1: "holds the path farther from the truth than",
+                                  0: "cannot be told apart from"}[_differs(figs["keypoints_noisy_vo_pose_gain_m"]["value"],
+                                                                           figs["keypoints_noisy_vo_pose_gain_ci95_m"]["value"])]
+        else:
+            words["noisy_cmp"] = "is compared with"
+        text += (" With a worse odometer (extra noise added) the keypoint map {noisy_cmp} dead reckoning: "
                  "{keypoints_noisy_vo_pose_rmse_filter_m} m against {keypoints_noisy_vo_pose_rmse_odometry_m} m.")
     return paragraph(text, figs, **words)

@@ -24,6 +24,7 @@ import time
 import warnings
 from dataclasses import dataclass, field
 
+import cv2
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
@@ -44,6 +45,12 @@ __all__ = [
     "key_figures",
     "fig20_summary",
     "result_paragraph",
+    "truth_goal_scenes",
+    "truth_goal",
+    "truth_goal_table",
+    "truth_goal_figures",
+    "obstacle_prose",
+    "TRUTH_GOAL_ROW_QUANTILE",
 ]
 
 WORKING = (240, 320)
@@ -58,9 +65,10 @@ class Scene:
     rgb: np.ndarray
     mask: np.ndarray
     cost: np.ndarray
+    truth: np.ndarray | None = None  # the true path mask, where the frame has one
 
 
-def _scene(name: str, source: str, rgb: np.ndarray, sigma: float) -> Scene:
+def _scene(name: str, source: str, rgb: np.ndarray, sigma: float, truth: np.ndarray | None = None) -> Scene:
     from visnav import segment
     from visnav.image import resize_to_working
 
@@ -68,7 +76,87 @@ def _scene(name: str, source: str, rgb: np.ndarray, sigma: float) -> Scene:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", segment.PathNotFoundWarning)
         mask = segment.detect_path(rgb).mask
-    return Scene(name, source, rgb, mask, segment.cost_map(mask, sigma=sigma))
+    if truth is not None:
+        truth = cv2.resize(truth.astype(np.uint8), (mask.shape[1], mask.shape[0]),
+                           interpolation=cv2.INTER_NEAREST).astype(bool)
+    return Scene(name, source, rgb, mask, segment.cost_map(mask, sigma=sigma), truth)
+
+
+def truth_goal_scenes(fast: bool = False, n_synthetic: int = 12, sigma: float = 6.0, seed: int = 0) -> list[Scene]:
+    """Frames with a true path mask, none picked by how well the detector does on them:
+    every bundled CamVid, KITTI road and DIPLODOC sample (fast: the first three CamVid
+    ones) and ``n_synthetic`` rendered scenes (seed ``seed + 1``, not Figure 20's)."""
+    from visnav import datasets, synth
+
+    scenes = []
+    for set_name in ("camvid_shadows", "kitti_road", "diplodoc"):
+        ds = datasets.load(set_name)
+        names = list(ds.sample_names)[:3] if fast else list(ds.sample_names)
+        if fast and set_name != "camvid_shadows":
+            continue
+        for name in names:
+            smp = ds[name]
+            if smp.truth_mask is not None and smp.image.ndim == 3:
+                scenes.append(_scene(name, set_name, smp.image, sigma, smp.truth_mask))
+    for i, fr in enumerate(synth.render_scenes(2 if fast else n_synthetic, seed=seed + 1)):
+        scenes.append(_scene(f"synthetic {i}", "synth", fr.rgb, sigma, fr.path_mask))
+    return scenes
+
+
+#: Where on the true path a goal is taken: this quantile of the true path's rows from the top.
+TRUTH_GOAL_ROW_QUANTILE = 0.25
+
+
+def truth_goal(truth: np.ndarray) -> tuple[int, int] | None:
+    """A goal taken from the true path alone: the row at :data:`TRUTH_GOAL_ROW_QUANTILE` of
+    the true path's rows (from the top), the true-path pixel of that row nearest its
+    middle. Chosen without looking at any planner's grid, so it may be unreachable."""
+    rows = np.flatnonzero(truth.any(axis=1))
+    if rows.size == 0:
+        return None
+    r = int(np.quantile(rows, TRUTH_GOAL_ROW_QUANTILE, method="nearest"))
+    cols = np.flatnonzero(truth[r])
+    c = int(cols[np.argmin(np.abs(cols - cols.mean()))])
+    return r, c
+
+
+def truth_goal_table(scenes: list[Scene], gain: float = 10.0, threshold: float = 0.5,
+                     inflate: float = 0.0) -> pd.DataFrame:
+    """D* Lite on each frame's detected binary mask and density map, from the start of
+    :func:`start_cell` to the goal of :func:`truth_goal`: reached or not, and the share of
+    the plan's pixels on the true path."""
+    rows = []
+    for sc in scenes:
+        if sc.truth is None:
+            continue
+        goal = truth_goal(sc.truth)
+        if goal is None:
+            continue
+        start = start_cell(sc.mask)
+        grids = {"binary": planning.grid_from_mask(sc.mask, inflate_radius=inflate),
+                 "density": planning.grid_from_cost(sc.cost, gain=gain, threshold=threshold, inflate_radius=inflate)}
+        for map_name, grid in grids.items():
+            res = planning.dstar_lite(planning.Grid(grid.cost), start, goal)
+            rows.append({"scene": sc.name, "source": sc.source, "map": map_name, "reached": bool(res.reached),
+                         "reason": res.reason,
+                         "on_true_path": float(sc.truth[res.path[:, 0], res.path[:, 1]].mean()) if res.reached else np.nan})
+    return pd.DataFrame(rows)
+
+
+def truth_goal_figures(table: pd.DataFrame) -> dict:
+    """Plans to goals taken from the true path: how many, how many reach, the share of the
+    reached plans' pixels on the true path."""
+    if not len(table):
+        return {}
+    n, k = int(len(table)), int(table["reached"].sum())
+    on = float(table["on_true_path"].mean()) if k else 0.0
+    where = f"{table['scene'].nunique()} frames with a true path, binary and density maps"
+    return {
+        "truth_goal_plans": figure(n, "plans", note=f"D* Lite plans to a goal taken from the true path, {where}"),
+        "truth_goal_reached": figure(k, "plans", note=f"of those, plans that reach the goal ({k} of {n})"),
+        "truth_goal_reached_fraction": figure(k / n, "", note="share of the plans to a true-path goal that reach it"),
+        "truth_goal_on_true_path_fraction": figure(on, "", note="share of the reached plans' pixels on the true path, mean"),
+    }
 
 
 def fig20_scenes(fast: bool = False, n_synthetic: int = 2, sigma: float = 6.0, seed: int = 0) -> list[Scene]:
@@ -412,8 +500,8 @@ def drive_figure(result: DriveResult):
     return fig
 
 
-def key_figures(fig20: pd.DataFrame, drive_result: DriveResult) -> dict:
-    """The notebook's key figures."""
+def key_figures(fig20: pd.DataFrame, drive_result: DriveResult, truth_goals: pd.DataFrame | None = None) -> dict:
+    """The notebook's key figures (``truth_goals`` from :func:`truth_goal_table`)."""
     t = drive_result.table
     rep = t[t.step > 0]
     dmed = float(rep.dstar_ms.median())
@@ -428,7 +516,32 @@ def key_figures(fig20: pd.DataFrame, drive_result: DriveResult) -> dict:
             a, b = both[(mp, "dstar-lite")], both[(mp, "astar")]
             agree.extend(((a.isna() & b.isna()) | np.isclose(a, b, rtol=1e-9)).tolist())
     dens = dl[dl["map"] == "density"]
-    return {
+    reach = dl.pivot_table(index="scene", columns="map", values="reached", aggfunc="first")
+    extra = {}
+    if {"binary", "density"} <= set(reach.columns):
+        b, d = reach["binary"].astype(bool), reach["density"].astype(bool)
+        extra["fig20_density_only_reached"] = figure(int((d & ~b).sum()), "frames",
+                                                     note="frames whose density plan reaches the goal and binary plan does not")
+        extra["fig20_binary_only_reached"] = figure(int((b & ~d).sum()), "frames",
+                                                    note="frames whose binary plan reaches the goal and density plan does not")
+    extra["field_runs"] = figure(int(len(field)), "runs", note="potential-field runs (no fallback) per tilt")
+    if len(rep) >= 2:
+        from visnav.metrics.stats import paired_bootstrap_interval
+
+        md, lo, hi = paired_bootstrap_interval(rep.dstar_ms.to_numpy(), rep.astar_ms.to_numpy(), seed=0)
+        extra.update({
+            "replan_steps": figure(int(len(rep)), "steps", note="drive steps after the first"),
+            "dstar_replan_ms_mean": figure(float(rep.dstar_ms.mean()), "ms", note="D* Lite repair per drive step, mean"),
+            "astar_scratch_ms_mean": figure(float(rep.astar_ms.mean()), "ms", note="A* from scratch per drive step, mean"),
+            "dstar_replan_ms_max": figure(float(rep.dstar_ms.max()), "ms", note="D* Lite repair, slowest step"),
+            "astar_scratch_ms_max": figure(float(rep.astar_ms.max()), "ms", note="A* from scratch, slowest step"),
+            "replan_minus_scratch_ms": figure(md, "ms", note=f"D* Lite minus A* per step, mean over {len(rep)} steps (paired)"),
+            "replan_minus_scratch_ms_lo95": figure(lo, "ms", note="low end of the 95 % paired bootstrap interval over steps"),
+            "replan_minus_scratch_ms_hi95": figure(hi, "ms", note="high end of the 95 % paired bootstrap interval over steps"),
+        })
+    if truth_goals is not None:
+        extra.update(truth_goal_figures(truth_goals))
+    return {**extra, **{
         "dstar_replan_ms_median": figure(dmed, "ms", note="D* Lite update + repair per drive step, median"),
         "astar_scratch_ms_median": figure(amed, "ms", note="A* from scratch on the same map, median"),
         "replan_speedup": figure(amed / dmed, "x", note="astar_scratch_ms_median / dstar_replan_ms_median"),
@@ -452,7 +565,7 @@ def key_figures(fig20: pd.DataFrame, drive_result: DriveResult) -> dict:
            if len(linear) else {}),
         "drive_mask_warnings": figure(int(drive_result.warnings), "",
                                       note="drive frames where the detector found no path"),
-    }
+    }}
 
 
 def fig20_summary(table: pd.DataFrame) -> pd.DataFrame:
@@ -465,28 +578,76 @@ def fig20_summary(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def result_paragraph(figs: dict) -> object:
-    """The result paragraph of notebook 07, from its key figures."""
+    """The result paragraph of notebook 07, from its key figures: "faster" only where the
+    paired interval over drive steps excludes zero."""
     from visnav.experiments._report import paragraph
+    from visnav.metrics.stats import interval_verdict
 
-    speed = figs["replan_speedup"]["value"]
     words = {
         "agree": ("always" if figs["fig20_dstar_equals_astar_fraction"]["value"] == 1
                   and figs["plans_equal_cost_fraction"]["value"] == 1 else "not always"),
-        "faster": ("faster than" if speed > 1 else "no faster than"),
     }
-    text = ("**Result.** On the detected masks of {fig20_scenes} frames, D* Lite's binary and density "
-            "plans reach the goal in {fig20_reached_fraction:pct} of cases, and its costs {agree} equal A*'s "
+    text = ("**Result.** On the detected masks of {fig20_scenes} frames, with the goal chosen reachable from the start "
+            "(a demonstration, as the thesis's Figure 20: reaching it cannot fail), D* Lite's costs {agree} equal A*'s "
             "(Figure 20: {fig20_dstar_equals_astar_fraction:pct}; drive: {plans_equal_cost_fraction:pct}). "
             "The density plans keep to cells the detector called path ({fig20_density_on_path_fraction:pct} "
             "of their cells). The tilted potential field alone stops in a local minimum in "
-            "{field_local_minimum_fraction:pct} of runs, the thesis's stated risk.{linear} On the replanning drive "
-            "D* Lite's repair takes {dstar_replan_ms_median} ms per step against {astar_scratch_ms_median} ms "
-            "for A* from scratch: {faster} replanning from scratch (ratio {replan_speedup}).")
+            "{field_local_minimum_fraction:pct} of {field_runs} runs, the thesis's stated risk.{linear}")
+    if "truth_goal_plans" in figs:
+        text += (" To a goal taken from the true path instead (chosen without the planner's grid), the plans on the "
+                 "detected masks reach it in {truth_goal_reached} of {truth_goal_plans} cases, and "
+                 "{truth_goal_on_true_path_fraction:pct} of the reached plans' pixels lie on the true path.")
+    if "replan_minus_scratch_ms" in figs:
+        words["faster"] = interval_verdict(figs["replan_minus_scratch_ms_lo95"]["value"],
+                                           figs["replan_minus_scratch_ms_hi95"]["value"],
+                                           above="slower than", below="faster than")
+        if words["faster"] == "not distinguishable":
+            words["faster"] = "not distinguishable in speed from"
+        text += (" On the replanning drive D* Lite's repair takes {dstar_replan_ms_median} ms per step at the "
+                 "median against {astar_scratch_ms_median} ms for A* from scratch, but {dstar_replan_ms_mean} against "
+                 "{astar_scratch_ms_mean} ms on average (slowest step {dstar_replan_ms_max} against "
+                 "{astar_scratch_ms_max} ms): paired over {replan_steps} steps, the mean difference is "
+                 "{replan_minus_scratch_ms:sign} ms (95 % interval {replan_minus_scratch_ms_lo95:sign} to "
+                 "{replan_minus_scratch_ms_hi95:sign}), so the repair is {faster} replanning from scratch.")
+    else:
+        text += (" On the replanning drive D* Lite's repair takes {dstar_replan_ms_median} ms per step at the median "
+                 "against {astar_scratch_ms_median} ms for A* from scratch (too few steps for an interval).")
     if "field_linear_local_minimum_fraction" in figs:
-        a, b = figs["field_local_minimum_fraction"]["value"], figs["field_linear_local_minimum_fraction"]["value"]
-        words["lin_cmp"] = "more often" if b > a else ("less often" if b < a else "as often")
         text = text.replace("{linear}", " Tilted linearly (the bottom raised) instead of toward the goal, it "
-                            "stops {lin_cmp}: in {field_linear_local_minimum_fraction:pct} of runs.")
+                            "stops in {field_linear_local_minimum_fraction:pct} of runs.")
     else:
         text = text.replace("{linear}", "")
     return paragraph(text, figs, **words)
+
+
+def obstacle_prose(figs: dict) -> object:
+    """The OR-map result of notebook 07 (thesis 4.5.2), rendered from the figures of
+    :func:`visnav.experiments.map_obstacles.obstacle_figures` and its thresholds: the
+    claim holds when the OR map keeps at least ``HOLDS_PERMANENT`` of the permanent
+    obstacle's cells and at most ``HOLDS_MOVING`` of the moving one's."""
+    from visnav.experiments import map_obstacles
+    from visnav.experiments._report import paragraph
+
+    figs = {**figs,
+            "map_or_permanent_threshold": figure(map_obstacles.HOLDS_PERMANENT, "fraction",
+                                                 note="share of the permanent obstacle's cells the OR map must keep"),
+            "map_or_moving_threshold": figure(map_obstacles.HOLDS_MOVING, "fraction",
+                                              note="share of the moving obstacle's cells the OR map may keep")}
+    p, m = (figs[f"map_or_{k}_marked_share"]["value"] for k in ("permanent", "moving"))
+    cm = figs["map_cost_moving_marked_share"]["value"]
+    ok_p, ok_m = p >= map_obstacles.HOLDS_PERMANENT, m <= map_obstacles.HOLDS_MOVING
+    words = {
+        "verdict": ("holds" if ok_p and ok_m else "does not hold" if not ok_p and not ok_m else
+                    "holds only in part: the permanent obstacle is " + ("kept" if ok_p else "lost")
+                    + " but the moving one is " + ("filled in" if ok_m else "left marked")),
+        "cost_word": ("it too forgets the moving obstacle, as a cell seen free more often than blocked averages to path"
+                      if cm <= map_obstacles.HOLDS_MOVING else
+                      "it keeps part of the moving obstacle, where a cell was seen blocked as often as free"),
+    }
+    return paragraph(
+        "**Result.** In the OR map {map_or_permanent_marked_share:pct} of the permanent obstacle's cells are still "
+        "marked not-path at the end of the drive, against {map_or_moving_marked_share:pct} of the cells the moving "
+        "obstacle covered while in view: with exact masks (a demonstration of the mapping, no detector), 4.5.2's "
+        "claim {verdict} (it holds when at least {map_or_permanent_threshold:pct} stay and at most "
+        "{map_or_moving_threshold:pct} of the moving one's). The cost map (the mean of the observations) keeps "
+        "{map_cost_permanent_marked_share:pct} and {map_cost_moving_marked_share:pct}: {cost_word}.", figs, **words)

@@ -194,8 +194,9 @@ def simulate(
         through the camera's true ground homography to a pixel, and the observation is
         that pixel's image polar coordinates about the bottom-centre pixel
         (:func:`visnav.slam.image_polar`) plus the noise of ``model`` (a
-        :class:`visnav.slam.GroundPlane`). The filter then reads them with ``model``, the
-        thesis's eq 6, which only approximates the perspective.
+        :class:`visnav.slam.GroundPlane`), or, with ``observation_noise="xy"``, of the
+        sighted position noisy in x and y and no pixel noise. The filter then reads them
+        with ``model``, the thesis's eq 6, which only approximates the perspective.
 
     Returns
     -------
@@ -224,7 +225,10 @@ def simulate(
             raise ValueError(f"a camera renders image observations for a GroundPlane model, got {type(model).__name__}")
         from visnav import geometry
 
-        fwd, left = [v for v in slam._robot_frame(X[:, None, :], lm[None, :, :])[2:]]
+        sighted = lm[None, :, :]
+        if observation_noise == "xy":  # the sighted position carries the noise, the pixel none
+            sighted = sighted + rng.standard_normal((X.shape[0],) + lm.shape) * rs
+        fwd, left = [v for v in slam._robot_frame(X[:, None, :], sighted)[2:]]
         T, N = fwd.shape
         pts = np.column_stack([fwd.ravel(), left.ravel()])
         uv = np.full((T * N, 2), np.nan)
@@ -235,7 +239,9 @@ def simulate(
         visible = inside.reshape(T, N) & (rb[..., 0] <= rmax)
         zall = np.zeros((T * N, 2))
         zall[inside] = slam.image_polar(uv[inside], (camera.height, camera.width))
-        zall = zall.reshape(T, N, 2) + rng.standard_normal((T, N, 2)) * np.sqrt(np.diag(model.noise_cov))
+        zall = zall.reshape(T, N, 2)
+        if observation_noise != "xy":
+            zall = zall + rng.standard_normal((T, N, 2)) * np.sqrt(np.diag(model.noise_cov))
         rall = np.abs(rb[..., 0] + rng.standard_normal(rb.shape[:2]) * rs)
     elif observation_noise == "xy":
         seen = lm[None, :, :] + rng.standard_normal((X.shape[0],) + lm.shape) * rs  # (T, N, 2) noisy positions
