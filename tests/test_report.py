@@ -135,3 +135,90 @@ def test_index_claim_table_gives_no_verdict_for_a_fast_run():
     full = index_page([{**run, "parameters": {"fast": False}}])
     table = full[full.index("Thesis claim"):full.index("<h2>Notebooks")]
     assert ">holds<" in table and "3 synthetic scenes" in table and "95 % paired bootstrap" in table
+
+
+# ------------------------------------------------------------------ prose checks
+
+#: Notebooks whose Markdown cells are checked for typed numbers (the lead extends this list
+#: as the other notebooks are cleaned).
+MARKDOWN_CHECKED = ("00_datasets", "01_color_invariance", "06_particle_filter", "07_path_planning")
+
+
+def _nb(*cells):
+    import nbformat
+
+    nb = nbformat.v4.new_notebook()
+    nb.cells = list(cells)
+    return nb
+
+
+def test_stray_numbers_keeps_references_and_catches_measurements():
+    from visnav.experiments._report import number_words, stray_numbers
+
+    text = ("On notebooks 04 and 05 (thesis 4.1.3, Table 2, Figures 17–19, eq 6) KITTI 06 frames 0-50 at "
+            "240×320 and the thesis's 43.58° gave 0.86 % in 5 of 7 frames, 95 % interval.")
+    assert stray_numbers(text) == ["0.86", "5", "7"]
+    assert stray_numbers(text, allowed={"0.86 %", "5", "7"}) == []
+    assert stray_numbers("`1 + gain * cost` and $r^{6/5}$") == []  # code and maths are not prose
+    assert number_words("D* Lite is twice as fast, half as costly") == ["twice", "half as"]
+
+
+def test_prose_problems_reads_markdown_cells_and_outputs():
+    import nbformat
+
+    from visnav.experiments._report import markdown_cell_problems, prose_problems
+
+    p = paragraph("Gain {g} m.", {"g": figure(0.2241)})
+    data, meta = p._repr_mimebundle_()
+    good = nbformat.v4.new_output("display_data", data=data, metadata=meta)
+    typed = nbformat.v4.new_output("display_data", data={"text/markdown": "The filter wins in 7 of 9 runs."})
+    words = nbformat.v4.new_output("display_data", data=paragraph("It is twice as fast: {g}.", {"g": figure(2.0)})
+                                   ._repr_mimebundle_()[0], metadata={"visnav_prose": {"values": {}}})
+    code = nbformat.v4.new_code_cell("x")
+    code.outputs = [good, typed, words]
+    nb = _nb(nbformat.v4.new_markdown_cell("## Method (thesis 5.4)\n\nOnly 2-3 keypoints, ~50-100 matches."), code)
+    assert markdown_cell_problems(nb) == ["Markdown cell 0: typed numbers ['2', '3', '50', '100']"]
+    problems = prose_problems(nb, {"g": figure(0.2241)})
+    assert any("7" in x and "not rendered from figures" in x for x in problems)
+    assert any("number words" in x for x in problems)
+    assert not any("'0.224'" in x for x in problems)  # the rendered figure is fine
+    assert any("cell 1: numbers typed into the prose ['2']" == x for x in problems)  # no record of its 2
+    wrong = prose_problems(_nb(code), {"g": figure(0.9)})
+    assert any("not as the JSON has it" in x for x in wrong)
+
+
+@pytest.mark.parametrize("name", MARKDOWN_CHECKED)
+def test_committed_markdown_types_no_measured_number(name):
+    import nbformat
+
+    from visnav.experiments._report import markdown_cell_problems
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    nb = nbformat.read(str(root / "notebooks" / f"{name}.ipynb"), as_version=4)
+    assert markdown_cell_problems(nb) == []
+
+
+def _executed_reports():
+    import os
+    from pathlib import Path
+
+    folder = os.environ.get("VISNAV_PROSE_REPORTS", "")
+    return Path(folder) if folder and Path(folder).is_dir() else None
+
+
+@pytest.mark.skipif(_executed_reports() is None,
+                    reason="set VISNAV_PROSE_REPORTS to a folder of executed reports (fast or full setting)")
+@pytest.mark.parametrize("name", MARKDOWN_CHECKED)
+def test_executed_prose_quotes_only_its_figures(name):
+    import json
+
+    import nbformat
+
+    from visnav.experiments._report import prose_problems
+
+    folder = _executed_reports()
+    path = folder / f"{name}.ipynb"
+    if not path.exists():
+        pytest.skip(f"{name} is not in {folder}")
+    figures = json.loads((folder / f"{name}.json").read_text())["figures"]
+    assert prose_problems(nbformat.read(str(path), as_version=4), figures) == []

@@ -363,7 +363,7 @@ _REFERENCES = (
     r"^#+\s*\d\d\b",
     r"^\s*\d+\.\s",  # list numbering
     r"(?:thesis's|in|of|from|see)\s+[1-6]\.\d(?:\.\d)?\b",
-    r"\b0\d\b(?!\s*[%.,]\d)",  # notebook numbers (00-08)
+    r"(?<![\d.,])\b0\d\b(?![.,]\d)(?!\s*%)",  # notebook numbers (00-08)
     r"frames? \d+\s*[-–]\s*\d+",  # a data set's frame range
     r"[A-Z][A-Za-z&.,\s]*? (?:19|20)\d\d\b",  # a citation's year
 )

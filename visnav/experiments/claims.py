@@ -480,7 +480,8 @@ def _filter(f: _Figs) -> Finding:
     for m in _prefixes(f, "06", r"vo_(\w+?)_vo_pose_gain_m"):
         k = f"vo_{m}_vo"
         g, h = f.v("06", f"{k}_pose_gain_m"), f.v("06", f"{k}_pose_gain_ci95_m")
-        sides.append(_side(g - h, g + h))
+        enough = not f.has("06", "vo_n_seeds") or f.v("06", "vo_n_seeds") >= 2
+        sides.append(_side(g - h, g + h) if enough else 0)
         parts.append(f"{m} {fmt(f.v('06', f'{k}_pose_rmse_filter_m'))} vs {fmt(f.v('06', f'{k}_pose_rmse_odometry_m'))} m")
         cis.append(f"{m} {fmt(g - h, sign=True)} to {fmt(g + h, sign=True)}")
     if parts:
@@ -488,7 +489,8 @@ def _filter(f: _Figs) -> Finding:
         ns.append(f"{n if n is not None else '?'} seeds per visual-odometry method")
     if f.has("06", "keypoints_vo_pose_gain_m", "keypoints_vo_pose_gain_ci95_m"):
         g, h = f.v("06", "keypoints_vo_pose_gain_m"), f.v("06", "keypoints_vo_pose_gain_ci95_m")
-        sides.append(_side(g - h, g + h))
+        n_kp = int(f.v("06", "keypoints_n_seeds")) if f.has("06", "keypoints_n_seeds") else 0
+        sides.append(_side(g - h, g + h) if n_kp >= 2 else 0)  # one drive: no interval
         parts.append(f"tracked keypoints, odometry as measured {fmt(f.v('06', 'keypoints_vo_pose_rmse_filter_m'))} vs "
                      f"{fmt(f.v('06', 'keypoints_vo_pose_rmse_odometry_m'))} m")
         cis.append(f"keypoints {fmt(g - h, sign=True)} to {fmt(g + h, sign=True)}")

@@ -338,6 +338,9 @@ def scene_shadow_figures(table: pd.DataFrame, seed: int = 0) -> dict:
     return figs
 
 
+#: The video frame rate the whole navigation step is held to (frames per second).
+VIDEO_RATE_FPS = 30
+
 #: Shadow contrast at the fixed angle at most this many times the calibrated angle's counts as
 #: "about as much shadow" (the theta claim's tolerance).
 THETA_TOLERANCE = 1.25
@@ -422,8 +425,10 @@ def navigation_step_figures(table: pd.DataFrame, repeats: int) -> dict:
         return {}
     keys = ("ms_step_color_stage", "ms_step_path_detection", "ms_step_sift_in_path", "ms_step_particle_filter",
             "ms_step_planning", "ms_per_navigation_step")
-    return {k: figure(float(t), "ms", note=f"{name}, 240x320, one core, median of {repeats} runs")
+    figs = {k: figure(float(t), "ms", note=f"{name}, 240x320, one core, median of {repeats} runs")
             for k, (name, t) in zip(keys, zip(table["step"], table["ms"]))}
+    figs["video_rate_fps"] = figure(VIDEO_RATE_FPS, "frames/s", note="the frame rate the whole step is held to")
+    return figs
 
 
 def _interval_word(figs: dict, key: str, below: str, above: str, neither: str) -> str:
@@ -469,10 +474,11 @@ def result_paragraph(figs: dict) -> object:
              "60 frames per second, {speedup_vs_numpy} times faster than the same formulas in float32 numpy "
              "with lookup tables")
     if "ms_per_navigation_step" in figs:
-        words["step_fits"] = "within" if figs["ms_per_navigation_step"]["value"] <= 1000.0 / 30 else "outside"
+        words["step_fits"] = ("within" if figs["ms_per_navigation_step"]["value"] <= 1000.0 / VIDEO_RATE_FPS
+                              else "outside")
         text += ("; the whole navigation step the thesis says fits beside it (path detection, SIFT inside the "
                  "path, a particle-filter step and a D* Lite plan) takes {ms_per_navigation_step} ms, {step_fits} "
-                 "a video frame of thirty frames per second")
+                 "a video frame at {video_rate_fps} frames per second")
     text += "."
     if "and_iou_gain_vs_l2" in figs:
         mask = ("a worse mask than", "a better mask than", "a mask not distinguishable from that of")

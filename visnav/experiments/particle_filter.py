@@ -477,6 +477,8 @@ def variant_figures(summary: pd.DataFrame) -> dict:
                                                      note="paired difference from the reference, positive is worse")
         figs[f"variant_{k}_vs_reference_ci95_m"] = figure(float(r.vs_reference_ci95_m), "m",
                                                           note="half-width of the 95% t interval")
+    if len(summary):
+        figs["variant_n_seeds"] = figure(int(summary["n_seeds"].min()), "seeds", note="seeds per filter setting")
     return figs
 
 
@@ -542,7 +544,7 @@ def variant_prose(summary: pd.DataFrame, figs: dict) -> object:
         return f"{r.observation} with {r.variant}"
 
     text = (f"**Result.** Our default ({name(ref)}) has pose RMSE {{variant_{rk}_pose_rmse_m}} ± "
-            f"{{variant_{rk}_pose_rmse_ci95_m}} m over {{n_seeds}} seeds.")
+            f"{{variant_{rk}_pose_rmse_ci95_m}} m over {{variant_n_seeds}} seeds.")
     parts = []
     for i, r in enumerate(rows[1:]):
         k = _slug(r.observation, r.variant)
@@ -557,7 +559,6 @@ def variant_prose(summary: pd.DataFrame, figs: dict) -> object:
     text += f" The lowest mean is {name(best)}"
     text += (f", but it is not distinguishable from {', '.join(ties)}: no single setting wins outright." if ties
              else ", better than every other setting (each paired 95 % interval excludes zero).")
-    figs = {**figs, "n_seeds": figure(int(ref.n_seeds), "seeds", note="seeds per setting")}
     return paragraph(text, figs, **words)
 
 
@@ -1254,13 +1255,15 @@ def result_paragraph(figs: dict, masks: str | None = None) -> object:
             "against {pose_rmse_odometry_m} m for odometry alone (paired gain {pose_gain_m} ± {pose_gain_ci95_m} m "
             "over {n_seeds} seeds per path): the filter is {verdict} the odometry. Knowing the landmarks' positions "
             "makes this comparison nearly certain; the informative ones are the filter driven by real visual "
-            "odometry, below and in the visual-odometry section.")
+            "odometry: the visual-odometry section above and the tracked keypoints here.")
     if "keypoints_vo_pose_rmse_filter_m" in figs:
         gain_key = "keypoints_vo_pose_gain_m"
+        few = figs.get("keypoints_n_seeds", {"value": 0})["value"] < 2  # one drive: no interval, no verdict
         if gain_key in figs:
-            words["vo_cmp"] = {1: "is closer to the truth than", -1: "is farther from the truth than",
-                               0: "cannot be told apart from"}[_differs(figs[gain_key]["value"],
-                                                                        figs["keypoints_vo_pose_gain_ci95_m"]["value"])]
+            words["vo_cmp"] = "cannot be told apart from" if few else {
+                1: "is closer to the truth than", -1: "is farther from the truth than",
+                0: "cannot be told apart from"}[_differs(figs[gain_key]["value"],
+                                                         figs["keypoints_vo_pose_gain_ci95_m"]["value"])]
         else:
             words["vo_cmp"] = "is compared with"
         where = ""
@@ -1271,15 +1274,17 @@ def result_paragraph(figs: dict, masks: str | None = None) -> object:
                  "odometry as measured, the filter ({keypoints_vo_pose_rmse_filter_m} m) {vo_cmp} the "
                  "odometry alone ({keypoints_vo_pose_rmse_odometry_m} m")
         if gain_key in figs:
-            text += ", paired gain {keypoints_vo_pose_gain_m} ± {keypoints_vo_pose_gain_ci95_m} m over {keypoints_n_seeds} drives"
+            text += ", paired gain {keypoints_vo_pose_gain_m} ± {keypoints_vo_pose_gain_ci95_m} m, rendered drives: {keypoints_n_seeds}"
         text += "). This is the setting as measured; the one below adds noise to the odometry."
         if "keypoints_vo_resampled_share" in figs:
             text += (" The filter resampled in {keypoints_vo_resampled_share:pct} of frames, its median effective "
                      "sample size {keypoints_vo_ess_median_share:pct} of the particles.")
     if "keypoints_noisy_vo_pose_rmse_filter_m" in figs:
         if "keypoints_noisy_vo_pose_gain_m" in figs:
-            words["noisy_cmp"] = {1: "holds the path closer to the truth than", -1: "holds the path farther from the truth than",
-                                  0: "cannot be told apart from"}[_differs(figs["keypoints_noisy_vo_pose_gain_m"]["value"],
+            few = figs.get("keypoints_n_seeds", {"value": 0})["value"] < 2
+            words["noisy_cmp"] = "cannot be told apart from" if few else {
+                1: "holds the path closer to the truth than", -1: "holds the path farther from the truth than",
+                0: "cannot be told apart from"}[_differs(figs["keypoints_noisy_vo_pose_gain_m"]["value"],
                                                                            figs["keypoints_noisy_vo_pose_gain_ci95_m"]["value"])]
         else:
             words["noisy_cmp"] = "is compared with"

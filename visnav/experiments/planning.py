@@ -50,6 +50,7 @@ __all__ = [
     "truth_goal_table",
     "truth_goal_figures",
     "obstacle_prose",
+    "obstacle_threshold_figures",
     "TRUTH_GOAL_ROW_QUANTILE",
 ]
 
@@ -620,6 +621,16 @@ def result_paragraph(figs: dict) -> object:
     return paragraph(text, figs, **words)
 
 
+def obstacle_threshold_figures() -> dict:
+    """The thresholds of the OR-map claim as key figures (they are settings)."""
+    from visnav.experiments import map_obstacles
+
+    return {"map_or_permanent_threshold": figure(map_obstacles.HOLDS_PERMANENT, "fraction",
+                                                 note="share of the permanent obstacle's cells the OR map must keep"),
+            "map_or_moving_threshold": figure(map_obstacles.HOLDS_MOVING, "fraction",
+                                              note="share of the moving obstacle's cells the OR map may keep")}
+
+
 def obstacle_prose(figs: dict) -> object:
     """The OR-map result of notebook 07 (thesis 4.5.2), rendered from the figures of
     :func:`visnav.experiments.map_obstacles.obstacle_figures` and its thresholds: the
@@ -628,11 +639,7 @@ def obstacle_prose(figs: dict) -> object:
     from visnav.experiments import map_obstacles
     from visnav.experiments._report import paragraph
 
-    figs = {**figs,
-            "map_or_permanent_threshold": figure(map_obstacles.HOLDS_PERMANENT, "fraction",
-                                                 note="share of the permanent obstacle's cells the OR map must keep"),
-            "map_or_moving_threshold": figure(map_obstacles.HOLDS_MOVING, "fraction",
-                                              note="share of the moving obstacle's cells the OR map may keep")}
+    figs = {**figs, **obstacle_threshold_figures()}
     p, m = (figs[f"map_or_{k}_marked_share"]["value"] for k in ("permanent", "moving"))
     cm = figs["map_cost_moving_marked_share"]["value"]
     ok_p, ok_m = p >= map_obstacles.HOLDS_PERMANENT, m <= map_obstacles.HOLDS_MOVING
@@ -647,7 +654,7 @@ def obstacle_prose(figs: dict) -> object:
     return paragraph(
         "**Result.** In the OR map {map_or_permanent_marked_share:pct} of the permanent obstacle's cells are still "
         "marked not-path at the end of the drive, against {map_or_moving_marked_share:pct} of the cells the moving "
-        "obstacle covered while in view: with exact masks (a demonstration of the mapping, no detector), 4.5.2's "
-        "claim {verdict} (it holds when at least {map_or_permanent_threshold:pct} stay and at most "
+        "obstacle covered while in view: with exact masks (a demonstration of the mapping, no detector), the "
+        "claim of thesis 4.5.2 {verdict} (it holds when at least {map_or_permanent_threshold:pct} stay and at most "
         "{map_or_moving_threshold:pct} of the moving one's). The cost map (the mean of the observations) keeps "
         "{map_cost_permanent_marked_share:pct} and {map_cost_moving_marked_share:pct}: {cost_word}.", figs, **words)
