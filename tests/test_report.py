@@ -222,3 +222,48 @@ def test_executed_prose_quotes_only_its_figures(name):
         pytest.skip(f"{name} is not in {folder}")
     figures = json.loads((folder / f"{name}.json").read_text())["figures"]
     assert prose_problems(nbformat.read(str(path), as_version=4), figures) == []
+
+
+def test_paired_tests_and_interval_words():
+    from visnav.metrics.stats import (binomial_test, interval_verdict, mcnemar_exact, paired_bootstrap_interval,
+                                      sign_test)
+
+    a, b = [0.8, 0.7, 0.9, 0.6, 0.75], [0.6, 0.65, 0.7, 0.55, 0.7]
+    d, lo, hi = paired_bootstrap_interval(a, b, seed=1)
+    assert lo <= d <= hi and lo > 0 and d == pytest.approx(0.11)  # every pair favours a
+    assert paired_bootstrap_interval(a, b, seed=1) == (d, lo, hi)  # seeded
+    with pytest.raises(ValueError, match="as many values"):
+        paired_bootstrap_interval(a, b[:3])
+    assert mcnemar_exact(0, 0) == 1.0 and mcnemar_exact(10, 0) == pytest.approx(2 * 0.5**10)
+    assert mcnemar_exact(3, 5) == mcnemar_exact(5, 3) > 0.05  # symmetric, undecided
+    assert sign_test(9, 0) < 0.01 and binomial_test(4, 7) == pytest.approx(1.0)
+    assert interval_verdict(0.1, 0.3) == "higher" and interval_verdict(-0.3, -0.1) == "lower"
+    assert interval_verdict(-0.1, 0.1) == "not distinguishable"
+    with pytest.raises(ValueError, match="low <= high"):
+        interval_verdict(0.3, 0.1)
+
+
+def test_and_interval_figures_pair_the_scenes():
+    from visnav.experiments import color_invariance as ci
+
+    rows = []
+    for s in range(6):
+        for m, iou in (("l2", 0.6 + 0.01 * s), ("log_chroma", 0.5), ("and", 0.7 + 0.01 * s)):
+            rows.append({"scene": s, "model": m, "iou": iou, "false_path_share": 0.1, "path_recall": 0.9, "blobs": 3})
+    figs = ci.and_interval_figures(pd.DataFrame(rows))
+    assert figs["and_iou_gain_vs_l2"]["value"] == pytest.approx(0.1)
+    # the same gain on every scene: the paired interval is that gain exactly (up to float rounding)
+    assert figs["and_iou_gain_vs_l2_lo95"]["value"] == pytest.approx(0.1)
+    assert figs["and_iou_gain_vs_log_chroma_lo95"]["value"] > 0.1
+
+
+def test_truth_goal_lies_on_the_true_path_whatever_the_detector():
+    import numpy as np
+
+    from visnav.experiments import planning as pe
+
+    truth = np.zeros((40, 30), bool)
+    truth[10:, 12:18] = True
+    r, c = pe.truth_goal(truth)
+    assert truth[r, c] and 10 <= r < 40 and 12 <= c < 18
+    assert pe.truth_goal(np.zeros((5, 5), bool)) is None

@@ -573,7 +573,7 @@ def _planning(f: _Figs) -> Finding:
         verdict = "holds" if on >= ON_PATH_SHARE else "partly"
     else:
         verdict = "not distinguishable"
-    return Finding(f"plans on the detected mask reach a goal taken from the true path in {k} of {n} frames; "
+    return Finding(f"plans on the detected mask reach a goal taken from the true path in {k} of {n} plans; "
                    f"{fmt(on)} of the planned cells lie on the true path", verdict, f"{n} plans",
                    f"95 % Clopper-Pearson interval of the share reached {fmt(lo)}-{fmt(hi)}")
 
