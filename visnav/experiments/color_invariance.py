@@ -471,7 +471,7 @@ def result_paragraph(figs: dict) -> object:
                      "surround in log-chroma ({synth_surface_contrast_gray} in grayscale)")
         text += "."
     text += (" The colour stage takes {ms_per_frame_color_stage} ms per 240×320 frame, {fast} the thesis's "
-             "60 frames per second, {speedup_vs_numpy} times faster than the same formulas in float32 numpy "
+             "60 frames per second, at {speedup_vs_numpy} times the speed of the same formulas in float32 numpy "
              "with lookup tables")
     if "ms_per_navigation_step" in figs:
         words["step_fits"] = ("within" if figs["ms_per_navigation_step"]["value"] <= 1000.0 / VIDEO_RATE_FPS
