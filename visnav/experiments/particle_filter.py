@@ -540,8 +540,9 @@ def variant_prose(summary: pd.DataFrame, figs: dict) -> object:
     words_of = {1: "worse than", -1: "better than", 0: "not distinguishable from"}
     words: dict[str, str] = {}
 
-    def name(r) -> str:
-        return f"{r.observation} with {r.variant}"
+    def name(r) -> str:  # section numbers stay out of result prose (they read as measurements)
+        variant = "the thesis's settings" if r.variant == "thesis 5.4" else r.variant
+        return f"{r.observation} with {variant}"
 
     text = (f"**Result.** Our default ({name(ref)}) has pose RMSE {{variant_{rk}_pose_rmse_m}} ± "
             f"{{variant_{rk}_pose_rmse_ci95_m}} m over {{variant_n_seeds}} seeds.")
@@ -1251,7 +1252,7 @@ def result_paragraph(figs: dict, masks: str | None = None) -> object:
                          0: "not distinguishable from"}[_differs(figs["pose_gain_m"]["value"],
                                                                   figs.get("pose_gain_ci95_m", {"value": 0.0})["value"])]}
     text = ("**Result.** In simulation, with the odometry simulated and the multilateration fix on landmarks of known "
-            "position as the observation (the thesis's 5.4 set-up), the filter's pose RMSE is {pose_rmse_filter_m} m "
+            "position as the observation (the set-up of the thesis's simulation), the filter's pose RMSE is {pose_rmse_filter_m} m "
             "against {pose_rmse_odometry_m} m for odometry alone (paired gain {pose_gain_m} ± {pose_gain_ci95_m} m "
             "over {n_seeds} seeds per path): the filter is {verdict} the odometry. Knowing the landmarks' positions "
             "makes this comparison nearly certain; the informative ones are the filter driven by real visual "

@@ -655,6 +655,6 @@ def obstacle_prose(figs: dict) -> object:
         "**Result.** In the OR map {map_or_permanent_marked_share:pct} of the permanent obstacle's cells are still "
         "marked not-path at the end of the drive, against {map_or_moving_marked_share:pct} of the cells the moving "
         "obstacle covered while in view: with exact masks (a demonstration of the mapping, no detector), the "
-        "claim of thesis 4.5.2 {verdict} (it holds when at least {map_or_permanent_threshold:pct} stay and at most "
+        "thesis's OR-map claim {verdict} (it holds when at least {map_or_permanent_threshold:pct} stay and at most "
         "{map_or_moving_threshold:pct} of the moving one's). The cost map (the mean of the observations) keeps "
         "{map_cost_permanent_marked_share:pct} and {map_cost_moving_marked_share:pct}: {cost_word}.", figs, **words)
