@@ -68,10 +68,14 @@ __all__ = [
     "FILTER_VARIANTS",
     "MOTION_NOISE",
     "eq6_model",
+    "eq6_camera",
+    "eq6_scale",
+    "OBSERVATION_NOISE",
     "variant_table",
     "variant_summary",
     "variant_figures",
     "variant_paragraph",
+    "variant_prose",
     "VO_METHODS",
     "VO_INPUTS",
     "VODrive",
@@ -100,6 +104,8 @@ OBSERVATIONS = ("multilateration", "landmarks")
 RESAMPLING = {"ess": 0.5, "every_step": 1.0}
 #: Where the filter's motion noise goes (:func:`visnav.experiments.simulation.run_simulation`).
 MOTION_NOISE = ("increment", "xy")
+#: Where the observation noise goes (:func:`visnav.experiments.simulation.simulate`).
+OBSERVATION_NOISE = ("sensor", "xy")
 #: Image radius (pixels) of a ground point at the sensing range, for eq 6's pixel scale.
 EQ6_RADIUS_AT_RANGE_PX = 240.0
 
@@ -135,6 +141,10 @@ class Setting:
         A key of :data:`RESAMPLING`.
     motion_noise : str
         One of :data:`MOTION_NOISE`.
+    observation_noise : str
+        One of :data:`OBSERVATION_NOISE`: the sensor's own noise, or the thesis's 5.4
+        Gaussian noise on each sighted landmark's position in x and y
+        (:func:`visnav.experiments.simulation.simulate`).
     """
 
     n_steps: int = 200
@@ -150,8 +160,11 @@ class Setting:
     observation: str = "multilateration"
     resampling: str = "ess"
     motion_noise: str = "increment"
+    observation_noise: str = "sensor"
 
     def __post_init__(self) -> None:
+        if self.observation_noise not in OBSERVATION_NOISE:
+            raise ValueError(f"observation_noise must be one of {OBSERVATION_NOISE}, got {self.observation_noise!r}")
         if self.observation not in OBSERVATIONS + ("eq6",):
             raise ValueError(f"observation must be one of {OBSERVATIONS + ('eq6',)}, got {self.observation!r}")
         if self.resampling not in RESAMPLING:
@@ -202,16 +215,49 @@ def true_path(path: str, n_steps: int, step_length: float) -> np.ndarray:
     return simulation.make_path(path, n_steps, step_length)
 
 
-def eq6_model(setting: Setting) -> slam.GroundPlane:
+#: The camera whose true ground homography renders the eq 6 observations (the project's
+#: standard robot camera, :func:`visnav.geometry.default_camera`).
+EQ6_CAMERA = None
+
+
+def eq6_camera():
+    """:data:`EQ6_CAMERA`, or the project's standard robot camera when it is None."""
+    from visnav import geometry
+
+    return EQ6_CAMERA if EQ6_CAMERA is not None else geometry.default_camera()
+
+
+def eq6_scale(camera, exponent: float = 1.2, max_range: float = 6.0) -> float:
+    """The scale of eq 6 (metres per pixel ** exponent) fitted by least squares to the
+    camera's ground plane: for every fourth pixel below the horizon whose ground point
+    lies within ``max_range``, the ground distance from the robot against the pixel's
+    radius from the bottom-centre pixel raised to ``exponent``. A calibration of the
+    camera (the thesis "chose experimentally"), not of any run."""
+    from visnav import geometry
+
+    top = int(np.ceil(geometry.horizon_row(camera))) + 2
+    vv, uu = np.mgrid[top:camera.height:4, 0:camera.width:4]
+    uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)
+    xy = geometry.image_to_ground(camera, uv)
+    rho = np.hypot(xy[:, 0], xy[:, 1])
+    keep = np.isfinite(rho) & (rho <= max_range)
+    r = slam.image_polar(uv[keep], (camera.height, camera.width))[:, 0] ** exponent
+    return float(np.sum(rho[keep] * r) / np.sum(r * r))
+
+
+def eq6_model(setting: Setting, camera=None) -> slam.GroundPlane:
     """The thesis's eq 6 placement as an observation model matched to ``setting``'s sensor.
 
-    A ground point at the sensing range lies :data:`EQ6_RADIUS_AT_RANGE_PX` pixels from the
-    bottom-centre pixel (``scale = range / radius ** 1.2``); the radial pixel noise is the
-    one that gives ``setting.range_std`` of ground distance at half the sensing range, and
-    the angle noise is ``setting.bearing_std``.
+    With ``camera``, the scale is :func:`eq6_scale` of that camera (the observations are
+    then rendered through its true ground homography); without, a ground point at the
+    sensing range lies :data:`EQ6_RADIUS_AT_RANGE_PX` pixels from the bottom-centre pixel
+    (``scale = range / radius ** 1.2``). The radial pixel noise is the one that gives
+    ``setting.range_std`` of ground distance at half the sensing range, and the angle
+    noise is ``setting.bearing_std``.
     """
     k = 1.2
-    scale = setting.sensing_range / EQ6_RADIUS_AT_RANGE_PX**k
+    scale = (eq6_scale(camera, k, setting.sensing_range) if camera is not None
+             else setting.sensing_range / EQ6_RADIUS_AT_RANGE_PX**k)
     rho = setting.sensing_range / 2.0
     r = (rho / scale) ** (1.0 / k)
     r_std = setting.range_std * r / (k * rho)  # d rho = k rho / r * d r
@@ -235,13 +281,16 @@ def _run_one(path: str, seed: int, setting: Setting) -> Run:
     s_world, s_noise, s_filter = np.random.SeedSequence(seed).spawn(3)
     truth = true_path(path, setting.n_steps, setting.step_length)
     lm = simulation.scatter_landmarks(truth, setting.n_landmarks, setting.band, rng=np.random.default_rng(s_world))
+    camera = None
     if setting.observation == "eq6":
-        model = eq6_model(setting)
+        camera = eq6_camera()  # observations rendered through the true homography, read with eq 6
+        model = eq6_model(setting, camera)
     else:
         model = slam.RangeBearing(setting.range_std, setting.bearing_std)
     sim = simulation.simulate(truth, lm, setting.odometry_std, model, range_std=setting.range_std,
-                        sensing_range=setting.sensing_range, fov_deg=setting.fov_deg,
-                        seed=np.random.default_rng(s_noise))
+                              sensing_range=setting.sensing_range, fov_deg=setting.fov_deg,
+                              seed=np.random.default_rng(s_noise), observation_noise=setting.observation_noise,
+                              camera=camera)
     t0 = time.perf_counter()
     observation = "landmarks" if setting.observation == "eq6" else setting.observation
     res = simulation.run_simulation(sim, setting.n_particles, observation=observation,
@@ -257,6 +306,7 @@ def _row(run: Run) -> dict:
         "observation": run.setting.observation,
         "resampling": run.setting.resampling,
         "motion_noise": run.setting.motion_noise,
+        "observation_noise": run.setting.observation_noise,
         "seed": run.seed,
         "n_particles": run.setting.n_particles,
         "pose_rmse_filter_m": r.pose_rmse_filter,
@@ -348,10 +398,11 @@ def noise_sweep(scales=(0.25, 0.5, 1.0, 2.0, 4.0), path: str = "loop", seeds=ran
 
 #: The filter settings of :func:`variant_table`: name -> (resampling, motion noise).
 FILTER_VARIANTS = {
-    "ours": ("ess", "increment"),
-    "thesis 5.4": ("every_step", "xy"),
-    "every-step resampling only": ("every_step", "increment"),
-    "x / y noise only": ("ess", "xy"),
+    "ours": ("ess", "increment", "sensor"),
+    "thesis 5.4": ("every_step", "increment", "xy"),
+    "every-step resampling only": ("every_step", "increment", "sensor"),
+    "x / y observation noise only": ("ess", "increment", "xy"),
+    "x / y noise only": ("ess", "xy", "sensor"),
 }
 
 
@@ -366,8 +417,8 @@ def variant_table(path: str = "loop", seeds=range(20), setting: Setting = Settin
     rows = []
     for o in observations:
         for v in variants:
-            res, mn = FILTER_VARIANTS[v]
-            st = setting.replace(observation=o, resampling=res, motion_noise=mn)
+            res, mn, on = FILTER_VARIANTS[v]
+            st = setting.replace(observation=o, resampling=res, motion_noise=mn, observation_noise=on)
             for s in seeds:
                 rows.append({"variant": v, **_row(run_one(path, s, st))})
     return pd.DataFrame(rows)
@@ -398,7 +449,8 @@ def variant_summary(table: pd.DataFrame, reference: tuple = ("multilateration", 
         d, dh = mean_ci(x - ref.reindex(x.index))
         db, dbh = mean_ci(x - best_s.reindex(x.index))
         out.append({"observation": o, "variant": v, "resampling": g["resampling"].iloc[0],
-                    "motion_noise": g["motion_noise"].iloc[0], "n_seeds": int(x.size),
+                    "motion_noise": g["motion_noise"].iloc[0],
+                    "observation_noise": g["observation_noise"].iloc[0], "n_seeds": int(x.size),
                     "pose_rmse_filter_m": m, "pose_rmse_filter_ci95_m": h,
                     "pose_rmse_odometry_m": float(g["pose_rmse_odometry_m"].mean()),
                     "vs_reference_m": d, "vs_reference_ci95_m": dh,
@@ -425,6 +477,8 @@ def variant_figures(summary: pd.DataFrame) -> dict:
                                                      note="paired difference from the reference, positive is worse")
         figs[f"variant_{k}_vs_reference_ci95_m"] = figure(float(r.vs_reference_ci95_m), "m",
                                                           note="half-width of the 95% t interval")
+    if len(summary):
+        figs["variant_n_seeds"] = figure(int(summary["n_seeds"].min()), "seeds", note="seeds per filter setting")
     return figs
 
 
@@ -469,6 +523,44 @@ def variant_paragraph(summary: pd.DataFrame) -> str:
     else:
         text += ", better than every other setting (each paired 95 % interval excludes zero): it wins."
     return text
+
+
+def variant_prose(summary: pd.DataFrame, figs: dict) -> object:
+    """:func:`variant_paragraph` rendered from the key figures of :func:`variant_figures`
+    (``figs``), so every number it prints is a figure of the notebook's JSON. A setting
+    is better or worse than the default only when the 95 % interval of their paired
+    difference excludes zero."""
+    from visnav.experiments._report import paragraph
+
+    if summary.empty:
+        raise ValueError("the variant summary is empty")
+    rows = list(summary.itertuples(index=False))
+    ref = rows[0]
+    rk = _slug(ref.observation, ref.variant)
+    words_of = {1: "worse than", -1: "better than", 0: "not distinguishable from"}
+    words: dict[str, str] = {}
+
+    def name(r) -> str:  # section numbers stay out of result prose (they read as measurements)
+        variant = "the thesis's settings" if r.variant == "thesis 5.4" else r.variant
+        return f"{r.observation} with {variant}"
+
+    text = (f"**Result.** Our default ({name(ref)}) has pose RMSE {{variant_{rk}_pose_rmse_m}} ± "
+            f"{{variant_{rk}_pose_rmse_ci95_m}} m over {{variant_n_seeds}} seeds.")
+    parts = []
+    for i, r in enumerate(rows[1:]):
+        k = _slug(r.observation, r.variant)
+        words[f"w{chr(97 + i)}"] = words_of[_differs(r.vs_reference_m, r.vs_reference_ci95_m)]
+        parts.append(f"{name(r)}: {{variant_{k}_pose_rmse_m}} ± {{variant_{k}_pose_rmse_ci95_m}} m, "
+                     f"{{w{chr(97 + i)}}} the default (paired {{variant_{k}_vs_reference_m:sign}} ± "
+                     f"{{variant_{k}_vs_reference_ci95_m}} m)")
+    if parts:
+        text += " Paired by seed, " + "; ".join(parts) + "."
+    best = min(rows, key=lambda r: r.pose_rmse_filter_m)
+    ties = [name(r) for r in rows if r is not best and _differs(r.vs_best_m, r.vs_best_ci95_m) == 0]
+    text += f" The lowest mean is {name(best)}"
+    text += (f", but it is not distinguishable from {', '.join(ties)}: no single setting wins outright." if ties
+             else ", better than every other setting (each paired 95 % interval excludes zero).")
+    return paragraph(text, figs, **words)
 
 
 # --------------------------------------------- the filter driven by visual odometry (5.4)
@@ -695,6 +787,8 @@ def vo_figures(summary: pd.DataFrame, drive: VODrive | None = None) -> dict:
             int(sum(_differs(r.pose_gain_m, r.pose_gain_ci95_m) > 0 for r in vo_rows.itertuples())), "methods",
             note="visual-odometry methods the filter beats (paired 95% interval of the gain above zero)")
         figs["vo_methods"] = figure(int(len(vo_rows)), "methods", note="visual-odometry methods run")
+        figs["vo_n_seeds"] = figure(int(vo_rows["n_seeds"].min()), "seeds",
+                                    note="landmark / sensor / filter seeds per visual-odometry method")
     if drive is not None:
         figs["vo_drive_length_m"] = figure(
             float(np.sum(np.linalg.norm(np.diff(drive.truth[:, :2], axis=0), axis=1))), "m",
@@ -1124,6 +1218,13 @@ def keypoint_figures(table: pd.DataFrame) -> dict:
                                                                note=f"{name} alone, {n} seeds")
         figs[f"keypoints_{tag}_landmark_rmse_filter_m"] = figure(float(g["landmark_rmse_filter_m"].mean()), "m",
                                                                  note=f"tracked keypoints' ground positions, {name} input")
+        gm, gh = mean_ci(g["pose_rmse_odometry_m"] - g["pose_rmse_filter_m"])
+        figs[f"keypoints_{tag}_pose_gain_m"] = figure(gm, "m", note=f"odometry minus filter pose RMSE, paired over {n} "
+                                                                    f"rendered drives, {name} input")
+        figs[f"keypoints_{tag}_pose_gain_ci95_m"] = figure(gh, "m", note=f"half-width of the 95% t interval over {n} "
+                                                                         "drives (0 for one drive: no interval)")
+        if tag == "vo":
+            figs["keypoints_n_seeds"] = figure(n, "drives", note="rendered drives of the tracked-keypoint runs")
         if "resampled_share" in g:
             figs[f"keypoints_{tag}_resampled_share"] = figure(
                 float(g["resampled_share"].mean()), "fraction", note=f"frames where the filter resampled, {name} input")
@@ -1147,33 +1248,47 @@ def result_paragraph(figs: dict, masks: str | None = None) -> object:
     :mod:`visnav.segment` detector), said beside their mean IoU with the truth."""
     from visnav.experiments._report import paragraph
 
-    gain, ci = figs["pose_gain_m"]["value"], figs.get("pose_gain_ci95_m", {"value": 0.0})["value"]
-    verdict = ("holds: the filter is closer to the truth, and the whole confidence interval of the gain is above zero"
-               if gain - ci > 0 else "holds only on average: the interval of the gain includes zero"
-               if gain > 0 else "does not hold: the filter is not closer to the truth than odometry")
-    text = ("**Result.** In simulation the filter's pose RMSE is {pose_rmse_filter_m} m against "
-            "{pose_rmse_odometry_m} m for odometry alone (paired gain {pose_gain_m} ± {pose_gain_ci95_m} m, "
-            "the filter better in {filter_better_share:pct} of runs): the thesis's claim {verdict}.")
-    words = {"verdict": verdict}
+    words = {"verdict": {1: "closer to the truth than", -1: "farther from the truth than",
+                         0: "not distinguishable from"}[_differs(figs["pose_gain_m"]["value"],
+                                                                  figs.get("pose_gain_ci95_m", {"value": 0.0})["value"])]}
+    text = ("**Result.** In simulation, with the odometry simulated and the multilateration fix on landmarks of known "
+            "position as the observation (the set-up of the thesis's simulation), the filter's pose RMSE is {pose_rmse_filter_m} m "
+            "against {pose_rmse_odometry_m} m for odometry alone (paired gain {pose_gain_m} ± {pose_gain_ci95_m} m "
+            "over {n_seeds} seeds per path): the filter is {verdict} the odometry. Knowing the landmarks' positions "
+            "makes this comparison nearly certain; the informative ones are the filter driven by real visual "
+            "odometry: the visual-odometry section above and the tracked keypoints here.")
     if "keypoints_vo_pose_rmse_filter_m" in figs:
-        vo_f, vo_o = figs["keypoints_vo_pose_rmse_filter_m"]["value"], figs["keypoints_vo_pose_rmse_odometry_m"]["value"]
-        words["vo_cmp"] = "beats" if vo_f < vo_o else "does not beat"
+        gain_key = "keypoints_vo_pose_gain_m"
+        few = figs.get("keypoints_n_seeds", {"value": 0})["value"] < 2  # one drive: no interval, no verdict
+        if gain_key in figs:
+            words["vo_cmp"] = "cannot be told apart from" if few else {
+                1: "is closer to the truth than", -1: "is farther from the truth than",
+                0: "cannot be told apart from"}[_differs(figs[gain_key]["value"],
+                                                         figs["keypoints_vo_pose_gain_ci95_m"]["value"])]
+        else:
+            words["vo_cmp"] = "is compared with"
         where = ""
         if masks is not None and "keypoints_mask_iou" in figs:
             words["masks"] = "the rendered truth's" if masks == "truth" else f"the `{masks}` detector's"
             where = " (found in {masks} path masks, mean IoU {keypoints_mask_iou} with the truth)"
         text += (" On the tracked keypoints" + where + " of drives {keypoints_drive_length_m} m long, with the visual "
-                 "odometry as measured the filter ({keypoints_vo_pose_rmse_filter_m} m) {vo_cmp} the "
-                 "odometry alone ({keypoints_vo_pose_rmse_odometry_m} m): FastSLAM 1.0 samples poses from the "
-                 "motion model alone, which sets a floor of the order of the motion noise.")
+                 "odometry as measured, the filter ({keypoints_vo_pose_rmse_filter_m} m) {vo_cmp} the "
+                 "odometry alone ({keypoints_vo_pose_rmse_odometry_m} m")
+        if gain_key in figs:
+            text += ", paired gain {keypoints_vo_pose_gain_m} ± {keypoints_vo_pose_gain_ci95_m} m, rendered drives: {keypoints_n_seeds}"
+        text += "). This is the setting as measured; the one below adds noise to the odometry."
         if "keypoints_vo_resampled_share" in figs:
-            text += (" With many precise keypoint observations per frame the weights collapse: the filter "
-                     "resampled in {keypoints_vo_resampled_share:pct} of frames, the median effective sample "
-                     "size {keypoints_vo_ess_median_share:pct} of the particles (FastSLAM 2.0's proposal, which "
-                     "folds the observation into the sampling, is the known remedy).")
+            text += (" The filter resampled in {keypoints_vo_resampled_share:pct} of frames, its median effective "
+                     "sample size {keypoints_vo_ess_median_share:pct} of the particles.")
     if "keypoints_noisy_vo_pose_rmse_filter_m" in figs:
-        nf, no = (figs[f"keypoints_noisy_vo_pose_rmse_{w}_m"]["value"] for w in ("filter", "odometry"))
-        words["noisy_cmp"] = "holds the path closer to the truth than" if nf < no else "does no better than"
-        text += (" With a worse odometer the keypoint map {noisy_cmp} dead reckoning: "
+        if "keypoints_noisy_vo_pose_gain_m" in figs:
+            few = figs.get("keypoints_n_seeds", {"value": 0})["value"] < 2
+            words["noisy_cmp"] = "cannot be told apart from" if few else {
+                1: "holds the path closer to the truth than", -1: "holds the path farther from the truth than",
+                0: "cannot be told apart from"}[_differs(figs["keypoints_noisy_vo_pose_gain_m"]["value"],
+                                                                           figs["keypoints_noisy_vo_pose_gain_ci95_m"]["value"])]
+        else:
+            words["noisy_cmp"] = "is compared with"
+        text += (" With a worse odometer (extra noise added) the keypoint map {noisy_cmp} dead reckoning: "
                  "{keypoints_noisy_vo_pose_rmse_filter_m} m against {keypoints_noisy_vo_pose_rmse_odometry_m} m.")
     return paragraph(text, figs, **words)
