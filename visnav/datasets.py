@@ -59,6 +59,8 @@ __all__ = [
     "info",
     "kitti_poses_to_se2",
     "load",
+    "KITTI_DRIVES",
+    "load_kitti_drive",
     "names",
     "read_checksums",
     "read_homography",
@@ -716,7 +718,7 @@ def _load_leuven(root: Path) -> tuple[list[Sample], dict]:
     return samples, {"reference": "img1"}
 
 
-def _load_kitti_odometry(root: Path) -> tuple[list[Sample], dict]:
+def _load_kitti_odometry(root: Path, sequence: str = "06") -> tuple[list[Sample], dict]:
     frames = sorted((root / "image_l").glob("*.png"))
     raw = read_kitti_poses(root / "poses.txt")
     if raw.shape[0] != len(frames):
@@ -734,7 +736,7 @@ def _load_kitti_odometry(root: Path) -> tuple[list[Sample], dict]:
         baseline = float(-calib["P1"][0, 3] / P0[0, 0])
     camera = Intrinsics(fx=float(P0[0, 0]), fy=float(P0[1, 1]), cx=float(P0[0, 2]), cy=float(P0[1, 2]),
                     width=w, height=h, baseline=baseline)
-    meta = {"poses_3x4": _ro(raw), "calib": calib, "frame_rate_hz": 10.0, "sequence": "06"}
+    meta = {"poses_3x4": _ro(raw), "calib": calib, "frame_rate_hz": 10.0, "sequence": sequence}
     meta["poses"], meta["camera"] = _ro(poses), camera
     return samples, meta
 
@@ -790,6 +792,61 @@ _SETS: dict[str, _SetInfo] = {
         _load_kitti_odometry,
     ),
 }
+
+
+#: Bundled KITTI odometry drives by name: (folder under the data folder, sequence, description).
+#: ``kitti_odom_seq06_f000-050`` is the set :func:`load` calls ``kitti_odometry``.
+KITTI_DRIVES: dict[str, tuple[str, str, str]] = {
+    "kitti_odom_seq06_f000-050": (
+        "kitti_odometry", "06",
+        "KITTI odometry sequence 06, frames 0-50, left gray camera, 1226x370, 10 Hz"),
+    "kitti_odom_seq00_f100-119": (
+        "kitti_odometry/seq00_f100-119", "00",
+        "KITTI odometry sequence 00, frames 100-119 (a 60-degree left turn, 7.4 m), left gray camera, "
+        "1241x376, 10 Hz"),
+}
+
+
+def load_kitti_drive(name: str, *, check: bool = True) -> Dataset:
+    """Load one bundled KITTI odometry drive by name (a key of :data:`KITTI_DRIVES`).
+
+    Parameters
+    ----------
+    name : str
+        ``"kitti_odom_seq06_f000-050"`` (the frames of ``load("kitti_odometry")``) or
+        ``"kitti_odom_seq00_f100-119"``.
+    check : bool
+        Verify the files against the drive's ``CHECKSUMS.sha256`` first.
+
+    Returns
+    -------
+    Dataset
+        As :func:`load` gives ``kitti_odometry``: gray frames, SE(2) ground-truth poses
+        re-based on the first frame (``poses``), the P0 intrinsics (``camera``), and in
+        ``meta`` the raw ``poses_3x4``, ``calib``, ``sequence`` and ``frame_rate_hz``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name (listing the valid ones) or a corrupted file.
+    FileNotFoundError
+        When the drive's folder or one of its files is missing.
+    """
+    if not isinstance(name, str) or name not in KITTI_DRIVES:
+        raise ValueError(f"unknown KITTI drive {name!r}; valid names are {', '.join(KITTI_DRIVES)}")
+    folder, sequence, description = KITTI_DRIVES[name]
+    root = data_dir() / folder
+    if not root.is_dir():
+        raise FileNotFoundError(f"KITTI drive {name!r} is missing: folder {root} does not exist")
+    if check:
+        verify(root)
+    samples, meta = _load_kitti_odometry(root, sequence)
+    if not samples:
+        raise FileNotFoundError(f"KITTI drive {name!r} in {root} holds no images")
+    poses, camera = meta.pop("poses"), meta.pop("camera")
+    info = _SETS["kitti_odometry"]
+    return Dataset(name=name, description=description, licence=info.licence, truth=info.truth, root=root,
+                   samples=samples, poses=poses, camera=camera, meta={"experiments": info.experiments, **meta})
 
 
 _CAMVID_SETS = ("camvid_shadows", "camvid_train")

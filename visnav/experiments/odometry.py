@@ -66,6 +66,9 @@ __all__ = [
     "figure_cost_map",
     "key_figures",
     "kitti_truth_pitch_deg",
+    "ODOMETRY_SPLIT",
+    "DRIVE_LABELS",
+    "kitti_drive",
     "essential_baseline",
     "reading_synthetic",
     "reading_sift_kitti",
@@ -94,8 +97,22 @@ KITTI_DRIFT_AIM_PCT = 2.0
 KITTI_HEADING_AIM_DEG = 1.0
 
 #: Synthetic drives (seeds) the epipolar method's settings were checked on: the training
-#: split. Seed 0 (the notebooks' drive) and KITTI 06 are held out.
+#: split. Seed 0 (the notebooks' drive) is held out.
 TRAINING_SEEDS = (100, 101)
+
+#: Which real drives may shape the odometry and which are only scored (names of
+#: :data:`visnav.datasets.KITTI_DRIVES`). The development drive, KITTI 06 frames 0-50, shaped
+#: the epipolar method: the dense ground fit (a sparse one read its steps short there), the
+#: corridor, the aims below and the step-length tests were all looked at on it. The held-out
+#: drive is scored only with every setting frozen, and never used to choose one.
+ODOMETRY_SPLIT: dict[str, tuple[str, ...]] = {
+    "development": ("kitti_odom_seq06_f000-050",),
+    "held_out": ("kitti_odom_seq00_f100-119",),
+}
+
+#: Short names of the KITTI drives in tables and prose.
+DRIVE_LABELS = {"kitti_odom_seq06_f000-050": "KITTI 06 frames 0-50",
+                "kitti_odom_seq00_f100-119": "KITTI 00 frames 100-119"}
 
 #: Name of the OpenCV essential-matrix baseline in the tables (it is given the true scale).
 ESSENTIAL_BASELINE = "opencv-essential (true step lengths)"
@@ -192,6 +209,30 @@ def kitti_sequence(pitch_deg: float = 1.0, height_m: float = KITTI_HEIGHT_M,
     n = len(ds) if n_frames is None else min(int(n_frames), len(ds))
     return Drive(name=f"KITTI 06 (pitch {pitch_deg:.2f} deg)", frames=[s.image for s in ds][:n],
                  truth=np.asarray(ds.poses)[:n], camera=cam)
+
+
+def kitti_drive(name: str, pitch_deg: float = 1.0, height_m: float = KITTI_HEIGHT_M) -> Drive:
+    """One bundled KITTI drive (a name of :data:`ODOMETRY_SPLIT`) as a :class:`Drive`.
+
+    Parameters
+    ----------
+    name : str
+        ``"kitti_odom_seq06_f000-050"`` (development) or ``"kitti_odom_seq00_f100-119"``
+        (held out).
+    pitch_deg, height_m : float
+        The ground camera made from the drive's intrinsics (the epipolar method estimates
+        the pitch itself and uses only the height).
+    """
+    from visnav import datasets
+
+    split = [k for k, names in ODOMETRY_SPLIT.items() if name in names]
+    if not split:
+        valid = [n for names in ODOMETRY_SPLIT.values() for n in names]
+        raise ValueError(f"unknown drive {name!r}; valid names are {', '.join(valid)}")
+    ds = datasets.load_kitti_drive(name)
+    cam = ds.camera.to_camera(height_m, pitch_deg)
+    return Drive(name=f"{DRIVE_LABELS[name]} ({split[0].replace('_', '-')})", frames=[s.image for s in ds],
+                 truth=np.asarray(ds.poses), camera=cam)
 
 
 def kitti_truth_pitch_deg(n_frames: int | None = None) -> float:
