@@ -111,3 +111,74 @@ def block_search(prev, cur, blocks, origins, n_rows, n_cols, bs, found, ok):  # 
         found[k, 1] = mc + sc
         ok[k] = True
     return found, ok
+
+
+@njit(cache=True)
+def ground_residuals(S, y, Ry, ia, t, m, gain, bias, fx, fy, cx, cy, n_fixed, hold, res, J):  # pragma: no cover - compiled
+    """Photometric residuals and Jacobian of the ground fit ``H = R + t m^T``.
+
+    Parameters
+    ----------
+    S : (H, W, 3) float32
+        Next frame's image and its d/du, d/dv, sampled bilinearly.
+    y, Ry : (N, 3) float64
+        The keyframe pixels' normalised rays and their rotation ``R y``.
+    ia : (N,) float64
+        The keyframe pixels' grey levels.
+    t, m : (3,) float64
+        Unit translation and the ground vector being fitted.
+    gain, bias : float
+        Affine brightness change.
+    fx, fy, cx, cy : float
+        Intrinsics of the level.
+    n_fixed : (3,) float64
+        The normal held when ``hold`` (then only ``|m|`` is fitted).
+    res : (N,) float64, out
+        Residuals of the pixels that land inside the next frame, first ``count`` entries.
+    J : (N, 5) float64, out
+        Their Jacobian rows: d/dm (3 columns; 1 when ``hold``), then d/dgain, d/dbias.
+
+    Returns
+    -------
+    count : int
+        Pixels inside the next frame (with positive depth).
+    """
+    h, w = S.shape[0], S.shape[1]
+    k = 0
+    for i in range(y.shape[0]):
+        s = y[i, 0] * m[0] + y[i, 1] * m[1] + y[i, 2] * m[2]
+        q0 = Ry[i, 0] + s * t[0]
+        q1 = Ry[i, 1] + s * t[1]
+        q2 = Ry[i, 2] + s * t[2]
+        if not q2 > 0:
+            continue
+        u = fx * q0 / q2 + cx
+        v = fy * q1 / q2 + cy
+        if not (u >= 0.0 and v >= 0.0 and u <= w - 1 and v <= h - 1):
+            continue
+        x0 = min(int(u), w - 2)
+        y0 = min(int(v), h - 2)
+        ax = u - x0
+        ay = v - y0
+        b00 = (1.0 - ax) * (1.0 - ay)
+        b01 = ax * (1.0 - ay)
+        b10 = (1.0 - ax) * ay
+        b11 = ax * ay
+        ib = b00 * S[y0, x0, 0] + b01 * S[y0, x0 + 1, 0] + b10 * S[y0 + 1, x0, 0] + b11 * S[y0 + 1, x0 + 1, 0]
+        gx = b00 * S[y0, x0, 1] + b01 * S[y0, x0 + 1, 1] + b10 * S[y0 + 1, x0, 1] + b11 * S[y0 + 1, x0 + 1, 1]
+        gy = b00 * S[y0, x0, 2] + b01 * S[y0, x0 + 1, 2] + b10 * S[y0 + 1, x0, 2] + b11 * S[y0 + 1, x0 + 1, 2]
+        res[k] = ib - (gain * ia[i] + bias)
+        # d(pixel)/dq times dq/dm = t y^T: one scalar per pixel times y.
+        g = (gx * fx * t[0] + gy * fy * t[1]) / q2 - (gx * fx * q0 + gy * fy * q1) * t[2] / (q2 * q2)
+        if hold:
+            J[k, 0] = g * (y[i, 0] * n_fixed[0] + y[i, 1] * n_fixed[1] + y[i, 2] * n_fixed[2])
+            J[k, 1] = -ia[i]
+            J[k, 2] = -1.0
+        else:
+            J[k, 0] = g * y[i, 0]
+            J[k, 1] = g * y[i, 1]
+            J[k, 2] = g * y[i, 2]
+            J[k, 3] = -ia[i]
+            J[k, 4] = -1.0
+        k += 1
+    return k

@@ -1164,34 +1164,26 @@ class _GroundWarp:
         self.y = np.column_stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones(len(uu))])
         self.Ry = self.y @ np.asarray(R, float).T
         self.t = np.asarray(t, float)
+        self._res = np.empty(len(uu))
+        self._J = np.empty((len(uu), 5))
+        self._zero3 = np.zeros(3)
 
     def evaluate(self, m: np.ndarray, gain_bias: np.ndarray, n_fixed: np.ndarray | None,
                  huber: float | None = None):
         """(robust cost, residuals, Jacobian, Huber weights, Huber threshold) at ``m``;
         residuals None when fewer than 50 pixels land inside the next frame. The Huber
         threshold is 1.345 robust sigmas of these residuals unless ``huber`` is given."""
+        from visnav import _motion_kernels
+
         fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
-        t = self.t
-        q = self.Ry + np.outer(self.y @ m, t)
-        q2 = q[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = (fx * q[:, 0] / q2 + cx).astype(np.float32).reshape(-1, 1)
-            v = (fy * q[:, 1] / q2 + cy).astype(np.float32).reshape(-1, 1)
-        nan = float("nan")
-        out = cv2.remap(self.S, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                        borderValue=(nan, nan, nan)).reshape(-1, 3)
-        ib = out[:, 0].astype(float)
-        ok = np.isfinite(ib) & (q2 > 0)
-        if ok.sum() < 50:
+        hold = n_fixed is not None
+        n = _motion_kernels.ground_residuals(
+            self.S, self.y, self.Ry, self.ia, self.t, np.asarray(m, float), float(gain_bias[0]),
+            float(gain_bias[1]), fx, fy, cx, cy, n_fixed if hold else self._zero3, hold, self._res, self._J)
+        if n < 50:
             return math.inf, None, None, None, huber
-        gx, gy = out[ok, 1], out[ok, 2]
-        q, q2, y, ia = q[ok], q2[ok], self.y[ok], self.ia[ok]
-        res = ib[ok] - (gain_bias[0] * ia + gain_bias[1])
-        # d(pixel)/dq times dq/dm = t y^T: one scalar per pixel times y.
-        g = ((gx * fx * t[0] + gy * fy * t[1]) / q2
-             - (gx * fx * q[:, 0] + gy * fy * q[:, 1]) * t[2] / q2 ** 2)
-        Jm = (g * (y @ n_fixed))[:, None] if n_fixed is not None else g[:, None] * y
-        J = np.column_stack([Jm, -ia, -np.ones_like(ia)])
+        res = self._res[:n].copy()
+        J = self._J[:n, :3 if hold else 5].copy()
         a = np.abs(res)
         c = huber if huber is not None else 1.345 * (1.4826 * float(np.median(a)) + 1e-6)
         w = np.where(a <= c, 1.0, c / np.maximum(a, 1e-12))
@@ -1234,6 +1226,10 @@ class GroundObservation:
         Ground pixels the fit used.
     held_normal : bool
         Whether the normal was held at the running estimate (scale-only fit).
+    borrowed : bool
+        Whether the step's own scale was not trusted (its speed jumped from that of the
+        recent steps, and a fit seeded there did not agree either), so that ``scale_m``
+        is the recent steps' speed times the frames of the step.
     """
 
     pitch_deg: float
@@ -1241,10 +1237,24 @@ class GroundObservation:
     scale_m: float
     pixels: int = 0
     held_normal: bool = False
+    borrowed: bool = False
 
 
 _LK = dict(winSize=(15, 15), maxLevel=3,
            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
+_LK_BACK = dict(winSize=(15, 15), maxLevel=1,
+                criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 0.03))
+#: A keyframe keeps the corners tracked into it while at least this share of
+#: ``max_corners`` is left; below it, its corners are found afresh.
+_KEEP_SHARE = 0.6
+_BACK_CHECK = True
+#: Largest number of correspondences the homography test and the pose refinement use
+#: (an even subsample of the inliers; more change the pose by far less than its noise).
+_MAX_FIT_POINTS = 300
+#: RANSAC draws of the homography test: the test asks whether nine in ten tracks fit one
+#: plane, and at that share 50 draws of four miss an all-inlier sample with probability
+#: (1 - 0.9^4)^50, below 1e-20.
+_H_ITERATIONS = 50
 
 
 def _normal_from_angles(pitch: float, roll: float) -> np.ndarray:
@@ -1268,6 +1278,15 @@ def _sampson(E: np.ndarray, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
     Ex0 = X0 @ E.T
     Etx1 = X1 @ E
     num = np.sum(X1 * Ex0, axis=1)
+    den = Ex0[:, 0] ** 2 + Ex0[:, 1] ** 2 + Etx1[:, 0] ** 2 + Etx1[:, 1] ** 2
+    return num / np.sqrt(den + 1e-300)
+
+
+def _sampson_h(E: np.ndarray, X0: np.ndarray, X1: np.ndarray) -> np.ndarray:
+    """:func:`_sampson` of homogeneous points (N, 3) with last coordinate 1."""
+    Ex0 = X0 @ E.T
+    Etx1 = X1 @ E
+    num = np.einsum("ij,ij->i", X1, Ex0)
     den = Ex0[:, 0] ** 2 + Ex0[:, 1] ** 2 + Etx1[:, 0] ** 2 + Etx1[:, 1] ** 2
     return num / np.sqrt(den + 1e-300)
 
@@ -1300,9 +1319,14 @@ def refine_relative_pose(R: np.ndarray, t: np.ndarray, x0: np.ndarray, x1: np.nd
     w0 = cv2.Rodrigues(np.asarray(R, float))[0].ravel()
     p = np.r_[w0, math.acos(float(np.clip(t[2], -1, 1))), math.atan2(t[1], t[0])]
 
+    X0 = np.ones((len(x0), 3))
+    X0[:, :2] = x0
+    X1 = np.ones((len(x1), 3))
+    X1[:, :2] = x1
+
     def res(q: np.ndarray) -> np.ndarray:
         Rq = cv2.Rodrigues(q[:3].reshape(3, 1))[0]
-        return focal_px * _sampson(_skew(_unit_from_angles(q[3], q[4])) @ Rq, x0, x1)
+        return focal_px * _sampson_h(_skew(_unit_from_angles(q[3], q[4])) @ Rq, X0, X1)
 
     eps = 1e-6
     for _ in range(iterations):
@@ -1330,8 +1354,32 @@ class _Keyframe:
     index: int
 
 
+def _even(n: int, k: int) -> np.ndarray:
+    """Indices of at most ``k`` of ``n`` items, evenly spread (all of them when n <= k)."""
+    return np.arange(n) if n <= k else np.linspace(0, n - 1, k).round().astype(int)
+
+
+#: Sine of the largest angle between the direction of travel and the running ground
+#: plane (30 deg: a car drives along the ground; the wide margin covers a start from a
+#: pitch guess far from the camera's).
+_MAX_CLIMB_SIN = 0.5
+#: Trusted steps whose median speed (ground vector length per frame) predicts the next.
+_SPEED_WINDOW = 5
+#: Largest relative change of speed from one step to the next that is taken as measured
+#: (0.25: a quarter in a frame, far beyond a car's acceleration at 10 Hz).
+_MAX_SPEED_CHANGE = 0.25
+#: Steps in a row that may borrow the recent speed; the next is taken as measured.
+_MAX_BORROWED = 2
+
+
+def _speed_agrees(length: float, predicted: float) -> bool:
+    """Whether a step's ground vector length is within :data:`_MAX_SPEED_CHANGE` of the prediction."""
+    return abs(math.log(max(length, 1e-12) / predicted)) <= math.log1p(_MAX_SPEED_CHANGE)
+
+
 def _blank(img: np.ndarray) -> bool:
-    return float(img.std()) < 255.0 * _MIN_STD
+    # Every fourth pixel of every fourth row: a frame with texture shows it there too.
+    return float(img[::4, ::4].std()) < 255.0 * _MIN_STD
 
 
 class EpipolarGroundOdometry:
@@ -1399,6 +1447,10 @@ class EpipolarGroundOdometry:
         self._corridor_mask = np.zeros(self.shape, bool)
         self._corridor_levels: list[np.ndarray] = []
         self.observations: list[GroundObservation] = []
+        self._inliers: np.ndarray | None = None
+        self._speeds: list[float] = []  # |m| per frame of the last trusted steps
+        self._weak = 0  # steps in a row whose scale was borrowed
+        self._tracked = np.zeros((0, 2))
 
     # ----------------------------------------------------------------- running ground
     @property
@@ -1486,8 +1538,11 @@ class EpipolarGroundOdometry:
             levels.insert(0, cv2.resize(g, (g.shape[1] // 2, g.shape[0] // 2), interpolation=cv2.INTER_AREA))
         return tuple(_Level.of(cv2.GaussianBlur(x, (0, 0), 1.0)) for x in levels)
 
-    def _keyframe(self, img: np.ndarray, index: int, pyr: tuple | None = None) -> _Keyframe:
-        return _Keyframe(img, self.corners(img), self._pyramid(img) if pyr is None else pyr, index)
+    def _keyframe(self, img: np.ndarray, index: int, pyr: tuple | None = None,
+                  pts: np.ndarray | None = None) -> _Keyframe:
+        """A keyframe of ``img``: its corners are ``pts`` (the ones tracked into it) or found afresh."""
+        pts = self.corners(img) if pts is None else np.asarray(pts, np.float32).reshape(-1, 2)
+        return _Keyframe(img, pts, self._pyramid(img) if pyr is None else pyr, index)
 
     def _corridor(self) -> np.ndarray:
         """(H, W) bool: pixels whose ray meets the ground inside the corridor ahead.
@@ -1563,9 +1618,15 @@ class EpipolarGroundOdometry:
         if len(p0) == 0:
             return np.zeros((0, 2)), np.zeros((0, 2))
         p1, st, _ = cv2.calcOpticalFlowPyrLK(key_img, img, p0, None, **_LK)
-        pb, st2, _ = cv2.calcOpticalFlowPyrLK(img, key_img, p1, p0.copy(),
-                                              flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **_LK)
-        ok = (st.ravel() == 1) & (st2.ravel() == 1) & (np.linalg.norm(pb - p0, axis=1) < 1.0)
+        # The backward track starts where the keyframe's corner is, so it needs neither
+        # the coarse levels nor many iterations: it only confirms the forward track.
+        ok = st.ravel() == 1
+        if _BACK_CHECK:
+            pb, st2, _ = cv2.calcOpticalFlowPyrLK(img, key_img, p1, p0.copy(),
+                                                  flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **_LK_BACK)
+            ok &= (st2.ravel() == 1) & (np.linalg.norm(pb - p0, axis=1) < 1.0)
+        h, w = self.shape
+        ok &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
         return p0[ok].astype(float), p1[ok].astype(float)
 
     def _relative_pose(self, key: _Keyframe, img: np.ndarray):
@@ -1575,7 +1636,10 @@ class EpipolarGroundOdometry:
         a, b = self.tracks(key.img, key.pts, img)
         if len(a) < self.min_inliers:
             return f"only {len(a)} corners tracked"
-        return self.pose_from_tracks(a, b)
+        self._inliers = None
+        out = self.pose_from_tracks(a, b)
+        self._tracked = b if self._inliers is None else b[self._inliers]
+        return out
 
     def pose_from_tracks(self, a: np.ndarray, b: np.ndarray):
         """Relative pose from pixel correspondences ``a`` -> ``b`` (N, 2).
@@ -1605,18 +1669,28 @@ class EpipolarGroundOdometry:
         # A scene that is (nearly) all ground fits one homography as well as the
         # essential matrix, which then has a second, wrong decomposition; there the
         # homography's decomposition with the normal nearest the running one is used.
-        Hg, hmask = cv2.findHomography(a, b, cv2.RANSAC, self.threshold_px, maxIters=300, confidence=0.99)
-        if Hg is not None and hmask.sum() >= 0.9 * inl.sum():
+        self._inliers = inl
+        sub = _even(len(a), _MAX_FIT_POINTS)
+        Hg, hmask = cv2.findHomography(a[sub], b[sub], cv2.RANSAC, self.threshold_px, maxIters=_H_ITERATIONS,
+                                       confidence=0.99)
+        if Hg is not None and hmask.sum() >= 0.9 * inl[sub].sum():
             planar = self._planar_pose(Hg)
             if planar is not None:
                 R, t, m = planar
                 # The decomposition is a start; the Sampson refinement of the calibrated
                 # pose stays at the right one of the plane's two (they are far apart).
-                hin = hmask.ravel() == 1
+                hin = sub[hmask.ravel() == 1]
                 R, t2 = refine_relative_pose(R, t, x0[hin], x1[hin], f)
-                return R, t2, int(hin.sum()), float(hin.mean()), m * float(np.sign(t2 @ t) or 1.0)
-        _, R, t, _ = cv2.recoverPose(E, x0[inl], x1[inl], np.eye(3))
-        R, t = refine_relative_pose(R, t.ravel(), x0[inl], x1[inl], f)
+                # A decomposition that moves the car out of the ground plane is the wrong one.
+                if abs(float(t2 @ self._n)) <= _MAX_CLIMB_SIN:
+                    return R, t2, int(inl.sum()), float(inl.mean()), m * float(np.sign(t2 @ t) or 1.0)
+        use = np.flatnonzero(inl)
+        use = use[_even(len(use), _MAX_FIT_POINTS)]
+        _, R, t, _ = cv2.recoverPose(E, x0[use], x1[use], np.eye(3))
+        R, t = refine_relative_pose(R, t.ravel(), x0[use], x1[use], f)
+        if abs(float(t @ self._n)) > _MAX_CLIMB_SIN:
+            return (f"the direction of travel leaves the ground by "
+                    f"{math.degrees(math.asin(min(1.0, abs(float(t @ self._n))))):.0f} deg")
         return R, t, int(inl.sum()), float(inl.mean()), None
 
     def _planar_pose(self, Hg: np.ndarray):
@@ -1709,6 +1783,8 @@ class EpipolarGroundOdometry:
         self._fails = 0
         self._gap_prev = 1
         self._m_prev = None if step_m is None else (step_m / float(self.camera.height_m)) * self._n
+        self._speeds = [] if step_m is None else [step_m / float(self.camera.height_m)]
+        self._weak = 0
 
     def checkpoint(self) -> object:
         """The odometry's running state (keyframe, ground estimate, counters), to :meth:`restore`.
@@ -1718,15 +1794,16 @@ class EpipolarGroundOdometry:
         """
         return (self._key, self._corridor_mask, list(self._corridor_levels), self._m_prev, self._gap_prev,
                 self._frames, self._fails, list(self._normals), self._n.copy(), len(self.observations),
-                self.rng.bit_generator.state)
+                self.rng.bit_generator.state, list(self._speeds), self._weak)
 
     def restore(self, checkpoint: object) -> None:
         """Return to a state taken by :meth:`checkpoint` (the observations since are dropped)."""
-        if not isinstance(checkpoint, tuple) or len(checkpoint) != 11:
+        if not isinstance(checkpoint, tuple) or len(checkpoint) != 13:
             raise ValueError(f"checkpoint must come from EpipolarGroundOdometry.checkpoint(), "
                              f"got {type(checkpoint).__name__}")
         (self._key, self._corridor_mask, levels, self._m_prev, self._gap_prev, self._frames, self._fails,
-         normals, n, n_obs, rng_state) = checkpoint
+         normals, n, n_obs, rng_state, speeds, self._weak) = checkpoint
+        self._speeds = list(speeds)
         self._corridor_levels, self._normals, self._n = list(levels), list(normals), n.copy()
         del self.observations[n_obs:]
         self.rng.bit_generator.state = rng_state
@@ -1755,10 +1832,13 @@ class EpipolarGroundOdometry:
         if isinstance(rel, str):
             self.observations.append(GroundObservation(math.nan, math.nan, math.nan))
             self._fails = 0 if rel.startswith("standing") else self._fails + 1
+            if rel.startswith("standing"):
+                self._speeds = []  # a car that stood may start at any speed
             if len(key.pts) < self.min_inliers or self._fails >= 3:
                 # The keyframe no longer connects to the images: start again from here.
                 self._key = self._keyframe(img, index)
                 self._m_prev = None
+                self._speeds = []
                 self._fails = 0
             return MotionEstimate.failed(rel)
         self._fails = 0
@@ -1783,18 +1863,48 @@ class EpipolarGroundOdometry:
                 m, t = -m, -t
             n = m / np.linalg.norm(m)
             strays = math.acos(float(np.clip(n @ self._n, -1, 1))) > self.max_tilt
+            gap = index - key.index
+            pred = float(np.median(self._speeds[-_SPEED_WINDOW:])) * gap if self._speeds else None
             if not hold and strays and len(self._normals) >= 3:
-                m, used = self._ground(key, pyr, R, t, float(np.linalg.norm(m)) * self._n, True)
+                # Refit the scale along the running normal, from the recent speed where
+                # there is one (the strayed fit's own length is the suspect part).
+                seed = pred if pred is not None else float(np.linalg.norm(m))
+                m, used = self._ground(key, pyr, R, t, seed * self._n, True)
                 hold = True
                 if float(m @ self._n) < 0:
                     m, t = -m, -t
+            borrowed = False
+            if pred is not None and not _speed_agrees(float(np.linalg.norm(m)), pred):
+                # A speed that jumps between frames is a fit gone to another minimum (a
+                # car does not change speed by a quarter in a frame): refit from the
+                # recent speed, and where that disagrees too, borrow it.
+                try:
+                    m2, used2 = self._ground(key, pyr, R, t, pred * self._n, True)
+                    if float(m2 @ self._n) < 0:
+                        m2 = -m2
+                    ok2 = _speed_agrees(float(np.linalg.norm(m2)), pred)
+                except _Held:
+                    ok2 = False
+                if ok2:
+                    m, used, hold = m2, used2, True
+                elif self._weak < _MAX_BORROWED:
+                    m, hold, borrowed = pred * self._n, True, True
         except _Held as exc:
             self.observations.append(GroundObservation(math.nan, math.nan, math.nan))
             return MotionEstimate.failed(str(exc))
+        if borrowed:
+            self._weak += 1
+        else:
+            # Trusted (or, after too many borrowed steps in a row, taken as the new speed).
+            if self._weak >= _MAX_BORROWED:
+                self._speeds = []
+            self._weak = 0
+            self._speeds = (self._speeds + [float(np.linalg.norm(m)) / gap])[-_SPEED_WINDOW:]
         s = float(self.camera.height_m) * float(np.linalg.norm(m))
         n = m / np.linalg.norm(m)
         pitch, roll = _angles_from_normal(n)
-        self.observations.append(GroundObservation(math.degrees(pitch), math.degrees(roll), s, used, hold))
+        self.observations.append(GroundObservation(math.degrees(pitch), math.degrees(roll), s, used, hold,
+                                                   borrowed))
         # The ground's tilt shows only through the parallax of a step: a turn on the spot
         # leaves m near zero and its direction arbitrary.
         if not hold and s > 0.03 * float(self.camera.height_m):
@@ -1802,7 +1912,8 @@ class EpipolarGroundOdometry:
             self._set_corridor()
         inc = self.robot_increment(R, t, s)
         self._m_prev, self._gap_prev = m, index - key.index
-        self._key = self._keyframe(img, index, pyr)
+        kept = self._tracked if len(self._tracked) >= _KEEP_SHARE * self.max_corners else None
+        self._key = self._keyframe(img, index, pyr, kept)
         return MotionEstimate(float(inc[0]), float(inc[1]), float(inc[2]), ok=True,
                               confidence=frac, inliers=inliers)
 

@@ -19,11 +19,15 @@ Baselines, each timed in the same run:
 - SIFT on the ground region against SIFT on the whole frame (then the same fit).
 
 The epipolar-ground method is timed on a car camera's frame size, 1241x376 (KITTI's
-largest): the bundled KITTI 06 frames 0 and 1 (1226x370) padded by edge replication,
-one core (``cv2.setNumThreads(1)`` inside the call). Beside it, timed in the same run on
-the same frames: the textbook OpenCV essential-matrix pipeline (SIFT, ratio test,
-``findEssentialMat``, ``recoverPose``; it has no scale) and the thesis's block matcher
-(with the camera at 1 degree of pitch, as the top-down methods need one given).
+largest): the bundled KITTI 06 frames (1226x370) padded by edge replication, one core
+(``cv2.setNumThreads(1)`` inside the call). Its main row runs the first
+:data:`RUN_FRAMES` + 1 frames as a drive (target: at most :data:`EPIPOLAR_TARGET_MS` ms
+per frame, and no slower than the baseline) beside, in the same run on the same frames,
+the textbook monocular odometry a user would write (:class:`KltEssentialOdometry`:
+Shi-Tomasi corners kept from frame to frame by KLT, ``findEssentialMat``,
+``recoverPose``; no scale). A second row times one frame pair beside OpenCV SIFT on both
+frames + ``findEssentialMat`` + ``recoverPose``; a third the thesis's block matcher (with
+the camera at 1 degree of pitch, as the top-down methods need one given).
 """
 
 from __future__ import annotations
@@ -43,6 +47,10 @@ __all__ = [
     "CAR_FRAME",
     "car_pair",
     "opencv_essential_step",
+    "KltEssentialOdometry",
+    "car_frames",
+    "RUN_FRAMES",
+    "EPIPOLAR_TARGET_MS",
     "cases",
     "block_accuracy",
 ]
@@ -206,6 +214,10 @@ def _full_frame_sift(prev_kp, frame, est):
 
 #: Frame size of the epipolar-ground benchmark (width, height).
 CAR_FRAME = (1241, 376)
+#: Frames after the first in the timed drive of the epipolar-ground benchmark, and the
+#: budget per frame: a 10 Hz camera three times faster than real time.
+RUN_FRAMES = 10
+EPIPOLAR_TARGET_MS = 30.0
 
 
 def car_pair() -> tuple[np.ndarray, np.ndarray, object]:
@@ -239,6 +251,93 @@ def opencv_essential_step(prev_gray: np.ndarray, frame: np.ndarray, K: np.ndarra
     E, mask = cv2.findEssentialMat(p1, p2, K, cv2.RANSAC, 0.999, 1.0)
     _, R, t, _ = cv2.recoverPose(E, p1, p2, K, mask=mask)
     return R, t.ravel()
+
+
+class KltEssentialOdometry:
+    """Textbook monocular visual odometry: KLT tracks kept from frame to frame and the
+    essential matrix (the same-run baseline of the epipolar-ground method).
+
+    Shi-Tomasi corners (``cv2.goodFeaturesToTrack``, the epipolar method's corner
+    settings) are tracked into each new frame by ``cv2.calcOpticalFlowPyrLK`` with
+    OpenCV's default parameters (21x21 window, 3 pyramid levels, 30 iterations or 0.01 px);
+    the tracked pairs give ``cv2.findEssentialMat`` (RANSAC, 0.999, 1 px) and
+    ``cv2.recoverPose``. The tracked corners are the next frame's features; they are found
+    afresh when fewer than ``min_tracked`` remain. No scale: ``t`` is a unit vector.
+
+    Parameters
+    ----------
+    K : (3, 3) float
+        Camera matrix.
+    max_corners, quality, min_distance_px : corner settings.
+    min_tracked : int
+        Re-detect below this many tracked corners.
+    """
+
+    def __init__(self, K: np.ndarray, max_corners: int = 800, quality: float = 0.01,
+                 min_distance_px: float = 10.0, min_tracked: int = 480) -> None:
+        self.K = np.asarray(K, float)
+        self.max_corners, self.quality, self.min_distance_px = max_corners, quality, min_distance_px
+        self.min_tracked = min_tracked
+        self.prev: np.ndarray | None = None
+        self.pts = np.zeros((0, 1, 2), np.float32)
+
+    def detect(self, gray: np.ndarray) -> np.ndarray:
+        p = cv2.goodFeaturesToTrack(gray, self.max_corners, self.quality, self.min_distance_px, blockSize=5)
+        return np.zeros((0, 1, 2), np.float32) if p is None else p
+
+    def start(self, gray: np.ndarray) -> None:
+        """Hold ``gray`` (H, W) uint8 as the previous frame, with fresh corners."""
+        self.prev, self.pts = gray, self.detect(gray)
+
+    def step(self, gray: np.ndarray):
+        """``(R, t)`` (t unit length) from the previous frame to ``gray``; None if it fails."""
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(self.prev, gray, self.pts, None)
+        ok = st.ravel() == 1
+        a, b = self.pts[ok].reshape(-1, 2), p1[ok].reshape(-1, 2)
+        out = None
+        if len(a) >= 8:
+            E, mask = cv2.findEssentialMat(a, b, self.K, cv2.RANSAC, 0.999, 1.0)
+            if E is not None and E.shape == (3, 3):
+                _, R, t, _ = cv2.recoverPose(E, a, b, self.K, mask=mask)
+                out = (R, t.ravel())
+        self.prev = gray
+        self.pts = b.reshape(-1, 1, 2) if len(b) >= self.min_tracked else self.detect(gray)
+        return out
+
+
+def car_frames(n: int = 11) -> tuple[list[np.ndarray], object]:
+    """The first ``n`` frames of KITTI 06 padded to :data:`CAR_FRAME` by edge replication,
+    and their camera (1.65 m, 1 deg)."""
+    import dataclasses
+
+    from visnav import datasets
+
+    ds = datasets.load("kitti_odometry")
+    w, h = CAR_FRAME
+    frames = []
+    for s in list(ds)[:n]:
+        img = np.asarray(s.image)
+        frames.append(cv2.copyMakeBorder(img, 0, h - img.shape[0], 0, w - img.shape[1], cv2.BORDER_REPLICATE))
+    return frames, dataclasses.replace(ds.camera.to_camera(1.65, 1.0), width=w, height=h)
+
+
+def _klt_run(frames: list[np.ndarray], K: np.ndarray):
+    """The textbook KLT + essential-matrix odometry over ``frames``: the last (R, t)."""
+    vo = KltEssentialOdometry(K)
+    vo.start(frames[0])
+    out = None
+    for f in frames[1:]:
+        out = vo.step(f)
+    return out
+
+
+def _epipolar_run(frames: list[np.ndarray], cam):
+    """The epipolar-ground odometry over ``frames``: the last increment."""
+    vo = motion.EpipolarGroundOdometry(cam)
+    out = None
+    for f in frames:
+        out = vo.step(f)
+    return out
 
 
 def _one_core(func):
@@ -340,8 +439,16 @@ def cases(quick: bool = False) -> list[Case]:
     prev = blk.prepare(ca, None, "prev")
     out.append(Case("motion", f"block (gray), ms per {w}x{h} frame, one core",
                     _one_core(lambda: _per_frame(blk, prev, cb))))
-    out.append(Case("motion", f"epipolar (gray), ms per {w}x{h} frame, one core",
+    # A run of frames, so that both sides pay for their corner detection as a drive does
+    # (the first frame's, and again wherever too few tracks are left); the time is per frame.
+    run, rcam = car_frames(RUN_FRAMES + 1)
+    out.append(Case("motion", f"epipolar (gray), ms per {RUN_FRAMES} frames of {w}x{h} (KITTI 06), one core",
+                    _one_core(lambda: _epipolar_run(run, rcam)),
+                    _one_core(lambda: _klt_run(run, rcam.K)),
+                    "Shi-Tomasi + KLT kept from frame to frame + findEssentialMat + recoverPose (no scale)",
+                    target_ms=EPIPOLAR_TARGET_MS * RUN_FRAMES, target_speedup=None if quick else 1.0))
+    out.append(Case("motion", f"epipolar (gray), ms per {w}x{h} frame pair, one core",
                     _one_core(_epipolar_frame(ca, cb, ccam)),
                     _one_core(lambda: opencv_essential_step(ca, cb, ccam.K)),
-                    "OpenCV SIFT + findEssentialMat + recoverPose (no scale)", target_ms=60.0))
+                    "OpenCV SIFT on both frames + findEssentialMat + recoverPose (no scale)"))
     return out
