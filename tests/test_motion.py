@@ -370,13 +370,20 @@ def test_benchmark_cases_run():
     from visnav.benchmarks.motion import cases
 
     cs = cases(quick=True)
-    assert [c.name.split()[0] for c in cs] == list(motion.TOPDOWN_METHODS) + ["block", "epipolar"]
-    epi = cs[-1]
-    assert "1241x376" in epi.name and epi.target_ms == 60.0
+    assert [c.name.split()[0] for c in cs] == list(motion.TOPDOWN_METHODS) + ["block", "epipolar", "epipolar"]
+    run, epi = cs[-2], cs[-1]
+    from visnav.benchmarks.motion import EPIPOLAR_TARGET_MS, RUN_FRAMES
+
+    assert "1241x376" in run.name and run.target_ms == EPIPOLAR_TARGET_MS * RUN_FRAMES
+    est = run.func()
+    assert est.ok and 0.9 < est.dx < 1.5, est  # KITTI 06 steps are about 1.2 m
+    R, t = run.baseline()
+    assert t[2] < -0.99  # the camera moved forward
+    assert "1241x376" in epi.name
     est = epi.func()
     assert est.ok and 0.9 < est.dx < 1.5, est  # KITTI 06 frames 0 -> 1 moved 1.20 m
     R, t = epi.baseline()
-    assert t[2] < -0.99  # the camera moved forward
+    assert t[2] < -0.99
     block = cs[0]
     assert block.target_ms == 5.0 and block.baseline is not None
     assert block.func().ok

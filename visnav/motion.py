@@ -1122,7 +1122,7 @@ def _poses(estimates: list[MotionEstimate]) -> np.ndarray:
 EPIPOLAR_DEFAULTS: dict[str, Any] = dict(
     estimate_pitch=True, max_corners=800, corner_quality=0.01, min_parallax_px=0.5,
     min_inliers=30, corridor_half_width_m=1.75, corridor_range_heights=12.0,
-    max_tilt_deg=3.0, ransac_threshold_px=1.0, max_pixels=3000, rng=0,
+    max_tilt_deg=3.0, ransac_threshold_px=1.0, max_pixels=3000, speed_check=True, rng=0,
 )
 
 # Resolutions of the ground fit, coarse to fine (the frame is halved between them).
@@ -1247,10 +1247,9 @@ _LK_BACK = dict(winSize=(15, 15), maxLevel=1,
 #: A keyframe keeps the corners tracked into it while at least this share of
 #: ``max_corners`` is left; below it, its corners are found afresh.
 _KEEP_SHARE = 0.6
-_BACK_CHECK = True
 #: Largest number of correspondences the homography test and the pose refinement use
-#: (an even subsample of the inliers; more change the pose by far less than its noise).
-_MAX_FIT_POINTS = 300
+#: (an even subsample; chosen on the synthetic test drives, where 300 let one step in seven read 6 % long).
+_MAX_FIT_POINTS = 450
 #: RANSAC draws of the homography test: the test asks whether nine in ten tracks fit one
 #: plane, and at that share 50 draws of four miss an all-inlier sample with probability
 #: (1 - 0.9^4)^50, below 1e-20.
@@ -1398,7 +1397,10 @@ class EpipolarGroundOdometry:
         rotation-compensated median parallax below which the car counts as standing),
         ``min_inliers`` (30), ``corridor_half_width_m`` (1.75, half a 3.5 m lane),
         ``corridor_range_heights`` (12, the corridor's far end in camera heights),
-        ``max_tilt_deg`` (3), ``ransac_threshold_px`` (1), ``rng`` (0).
+        ``max_tilt_deg`` (3), ``ransac_threshold_px`` (1), ``speed_check`` (True: a
+        step whose speed jumps by more than a quarter from the median of the last trusted
+        steps is refitted from that speed, and borrows it when the refit disagrees too;
+        False integrates every step's own scale), ``rng`` (0).
 
     Notes
     -----
@@ -1437,6 +1439,7 @@ class EpipolarGroundOdometry:
         self.threshold_px = check_positive(o["ransac_threshold_px"], "ransac_threshold_px")
         self.rng = np.random.default_rng(o["rng"])
         self.max_pixels = check_int(o["max_pixels"], "max_pixels", minimum=100)
+        self.speed_check = bool(o["speed_check"])
         self._normals: list[np.ndarray] = []
         self._n = _normal_from_angles(math.radians(float(camera.pitch_deg)), 0.0)
         self._key: _Keyframe | None = None
@@ -1619,12 +1622,12 @@ class EpipolarGroundOdometry:
             return np.zeros((0, 2)), np.zeros((0, 2))
         p1, st, _ = cv2.calcOpticalFlowPyrLK(key_img, img, p0, None, **_LK)
         # The backward track starts where the keyframe's corner is, so it needs neither
-        # the coarse levels nor many iterations: it only confirms the forward track.
-        ok = st.ravel() == 1
-        if _BACK_CHECK:
-            pb, st2, _ = cv2.calcOpticalFlowPyrLK(img, key_img, p1, p0.copy(),
-                                                  flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **_LK_BACK)
-            ok &= (st2.ravel() == 1) & (np.linalg.norm(pb - p0, axis=1) < 1.0)
+        # the coarse levels nor many iterations: it only confirms the forward track (one
+        # level below full resolution; at full resolution alone it let through tracks
+        # that put a step of the synthetic test drives 5 % long).
+        pb, st2, _ = cv2.calcOpticalFlowPyrLK(img, key_img, p1, p0.copy(),
+                                              flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **_LK_BACK)
+        ok = (st.ravel() == 1) & (st2.ravel() == 1) & (np.linalg.norm(pb - p0, axis=1) < 1.0)
         h, w = self.shape
         ok &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
         return p0[ok].astype(float), p1[ok].astype(float)
@@ -1864,7 +1867,8 @@ class EpipolarGroundOdometry:
             n = m / np.linalg.norm(m)
             strays = math.acos(float(np.clip(n @ self._n, -1, 1))) > self.max_tilt
             gap = index - key.index
-            pred = float(np.median(self._speeds[-_SPEED_WINDOW:])) * gap if self._speeds else None
+            pred = (float(np.median(self._speeds[-_SPEED_WINDOW:])) * gap
+                    if self._speeds and self.speed_check else None)
             if not hold and strays and len(self._normals) >= 3:
                 # Refit the scale along the running normal, from the recent speed where
                 # there is one (the strayed fit's own length is the suspect part).

@@ -22,11 +22,15 @@ top-down view, written after the thesis's description of the RoboRealm module it
 OpenCV pipeline (SIFT, ``findEssentialMat``, ``recoverPose``), which has no scale and is
 therefore given the true step lengths (labelled so in every table).
 
-Data splits: the settings of the epipolar method were checked on the synthetic drives of
-:data:`TRAINING_SEEDS` (:func:`compare_trackers` re-derives the tracker choice there); the
-notebooks' synthetic drive (seed 0) and the KITTI 06 frames are held out. On KITTI no
-value is chosen on the truth: the top-down methods, which need a pitch, get the one the
-epipolar method estimated from the frames.
+Data splits (:data:`ODOMETRY_SPLIT`): the settings of the epipolar method were checked on
+the synthetic drives of :data:`TRAINING_SEEDS` (:func:`compare_trackers` re-derives the
+tracker choice there) and on the development drive, KITTI 06 frames 0-50, which shaped
+the method (the dense ground fit, the corridor, the speed check, the aims); the
+notebooks' synthetic drive (seed 0) and KITTI 00 frames 100-119 are held out, the latter
+scored only with every setting frozen (:func:`heldout_table`). On KITTI the top-down
+methods, which need a pitch, get the one the epipolar method estimated from the frames.
+The SIFT contrast threshold of notebooks 05 and 06 is re-derived on the training drives by
+``python -m visnav.experiments.odometry sift-contrast`` (:func:`sift_contrast_sweep`).
 """
 
 from __future__ import annotations
@@ -80,6 +84,22 @@ __all__ = [
     "figure_accumulation",
     "pitch_table",
     "compare_trackers",
+    "HELDOUT_DRIFT_AIM_PCT",
+    "HELDOUT_HEADING_AIM_DEG",
+    "heldout_runs",
+    "heldout_table",
+    "step_length_table",
+    "step_length_summary",
+    "figure_step_lengths",
+    "heldout_figures",
+    "reading_heldout",
+    "SIFT_CONTRAST_CANDIDATES",
+    "sift_contrast_sweep",
+    "choose_sift_contrast",
+    "keypoints_in_path",
+    "LOWE_CONTRAST_THRESHOLD",
+    "keypoint_figures",
+    "reading_keypoints",
 ]
 
 THESIS_NOTE = ("the thesis shows this only as a picture (Figs 12-16) compared by eye with "
@@ -113,6 +133,14 @@ ODOMETRY_SPLIT: dict[str, tuple[str, ...]] = {
 #: Short names of the KITTI drives in tables and prose.
 DRIVE_LABELS = {"kitti_odom_seq06_f000-050": "KITTI 06 frames 0-50",
                 "kitti_odom_seq00_f100-119": "KITTI 00 frames 100-119"}
+
+#: Aims on the held-out drives: end-point drift and final heading error, with the
+#: intrinsics and the camera height as the only inputs.
+HELDOUT_DRIFT_AIM_PCT = 1.5
+HELDOUT_HEADING_AIM_DEG = 1.0
+
+#: SIFT contrast thresholds the re-derivation compares (Lowe's default is 0.04).
+SIFT_CONTRAST_CANDIDATES = (0.005, 0.01, 0.02, 0.04)
 
 #: Name of the OpenCV essential-matrix baseline in the tables (it is given the true scale).
 ESSENTIAL_BASELINE = "opencv-essential (true step lengths)"
@@ -211,7 +239,8 @@ def kitti_sequence(pitch_deg: float = 1.0, height_m: float = KITTI_HEIGHT_M,
                  truth=np.asarray(ds.poses)[:n], camera=cam)
 
 
-def kitti_drive(name: str, pitch_deg: float = 1.0, height_m: float = KITTI_HEIGHT_M) -> Drive:
+def kitti_drive(name: str, pitch_deg: float = 1.0, height_m: float = KITTI_HEIGHT_M,
+                n_frames: int | None = None) -> Drive:
     """One bundled KITTI drive (a name of :data:`ODOMETRY_SPLIT`) as a :class:`Drive`.
 
     Parameters
@@ -222,6 +251,8 @@ def kitti_drive(name: str, pitch_deg: float = 1.0, height_m: float = KITTI_HEIGH
     pitch_deg, height_m : float
         The ground camera made from the drive's intrinsics (the epipolar method estimates
         the pitch itself and uses only the height).
+    n_frames : int, optional
+        Keep only the first frames.
     """
     from visnav import datasets
 
@@ -231,8 +262,9 @@ def kitti_drive(name: str, pitch_deg: float = 1.0, height_m: float = KITTI_HEIGH
         raise ValueError(f"unknown drive {name!r}; valid names are {', '.join(valid)}")
     ds = datasets.load_kitti_drive(name)
     cam = ds.camera.to_camera(height_m, pitch_deg)
-    return Drive(name=f"{DRIVE_LABELS[name]} ({split[0].replace('_', '-')})", frames=[s.image for s in ds],
-                 truth=np.asarray(ds.poses), camera=cam)
+    n = len(ds) if n_frames is None else min(int(n_frames), len(ds))
+    return Drive(name=f"{DRIVE_LABELS[name]} ({split[0].replace('_', '-')})", frames=[s.image for s in ds][:n],
+                 truth=np.asarray(ds.poses)[:n], camera=cam)
 
 
 def kitti_truth_pitch_deg(n_frames: int | None = None) -> float:
@@ -387,6 +419,7 @@ def score_table(seq: Drive, runs: list[Run], truth: ViewMap | None = None) -> pd
             "kitti_t_pct": e.kitti_t_pct, "kitti_r_deg_per_m": e.kitti_r_deg_per_m,
             "heading_error_deg": float(np.degrees(
                 (r.trajectory.poses[-1, 2] - seq.truth[-1, 2] + np.pi) % (2 * np.pi) - np.pi)),
+            "heading_deg_per_m": e.heading_deg_per_m,
             "pitch_deg": (r.trajectory.pitch_deg if np.isfinite(r.trajectory.pitch_deg)
                           else float(seq.camera.pitch_deg)),
             "pitch_source": _pitch_source(r),
@@ -531,7 +564,8 @@ def key_figures(synth_table: pd.DataFrame, kitti_table: pd.DataFrame | None,
         figs["pitch_tolerance_deg"] = figure(PITCH_TOLERANCE_DEG, "deg", note="the pitch error aimed for")
     if kitti_table is not None and not kitti_table.empty:
         kb = _best(kitti_table[kitti_table.method != ESSENTIAL_BASELINE])
-        figs["kitti_best_method"] = figure(f"{kb.method}", "", note="lowest ATE on KITTI 06 (without the baseline)")
+        figs["kitti_best_method"] = figure(f"{kb.method}", "", note="lowest ATE on KITTI 06, the development "
+                                           "drive (without the baseline)")
         figs["kitti_ate_best_m"] = figure(round(float(kb.ate_m), 4), "m", note="KITTI 06 frames 0-50")
         figs["kitti_drift_best_pct"] = figure(round(float(kb.drift_pct), 3), "%", note="KITTI 06 frames 0-50")
         figs["kitti_length_m"] = figure(round(float(kb.length_m), 2), "m", note="KITTI 06 true path length")
@@ -616,8 +650,8 @@ def _synthetic_template(figs: dict, methods: Sequence[str]) -> tuple[list[str], 
             "On the **invariant** image " + head + " estimator did worse than on gray ("
             + "; ".join(f"{m} {{ate_{_key(m)}_invariant_m}} m ATE, {{held_{_key(m)}_invariant}} held steps"
                         for m in inv)
-            + "): the invariant image removes the cast shadows *and* the intensity texture the motion is "
-            "measured on; colour invariance helps find the path (notebook 02), the gray image carries the motion.")
+            + ")" + (": the invariant image removes the cast shadows *and* the intensity texture the motion is "
+                     "measured on." if words["inv_word"] == "every" else "."))
     return lines, words
 
 
@@ -627,7 +661,8 @@ def _kitti_template(figs: dict, methods: Sequence[str]) -> tuple[list[str], dict
     de, he = _v(figs, "kitti_drift_pct_epipolar"), _v(figs, "kitti_heading_error_deg_epipolar")
     words = {"aim_verdict": ("within" if de <= _v(figs, "kitti_drift_aim_pct")
                              and abs(he) <= _v(figs, "kitti_heading_aim_deg") else "outside")}
-    out = ["On the KITTI 06 frames ({kitti_length_m} m, held out), given only `calib.txt` and a "
+    out = ["On the KITTI 06 frames ({kitti_length_m} m; the development drive, which shaped the epipolar "
+           "method, so this is not a held-out score), given only `calib.txt` and a "
            "{kitti_camera_height_m} m mounting height, the epipolar method estimated the pitch at "
            "**{kitti_pitch_estimated_deg}°**"
            + (" (the true direction of travel gives {kitti_pitch_truth_deg}°)" if "kitti_pitch_truth_deg" in figs else "")
@@ -699,12 +734,14 @@ def reading(figs: dict, methods: Sequence[str], kitti_methods: Sequence[str] | N
 
 def kitti_comparison(n_frames: int | None, methods: Sequence[str], *, max_step_m: float = 2.0,
                      options: dict | None = None) -> tuple[Drive, list[Run], pd.DataFrame, float]:
-    """Every method on the same KITTI 06 frames, with the pitch estimated from the frames.
+    """Every method on the same KITTI 06 frames (the development drive), with the pitch
+    estimated from the frames.
 
     The epipolar method runs first from a level camera and estimates the pitch; the
     top-down methods then run with that pitch (clipped at 0: the camera model has no
-    upward tilt), and the OpenCV essential-matrix baseline with the true step lengths. No
-    value is chosen by looking at the truth.
+    upward tilt), and the OpenCV essential-matrix baseline with the true step lengths.
+    These frames shaped the epipolar method (:data:`ODOMETRY_SPLIT`); the held-out drive is
+    :func:`heldout_table`'s.
 
     Returns
     -------
@@ -846,3 +883,262 @@ def compare_trackers(drives: Sequence[Drive], trackers: Sequence[str] = TRACKERS
                          "direction_error_deg": float(np.mean(dirs)) if dirs else np.nan,
                          "pairs_ok": ok, "pairs": len(grays) - 1, "ms_per_pair": float(np.median(ms))})
     return pd.DataFrame(rows)
+
+
+# --------------------------------------------------------------------------- held-out drives, scale
+
+
+def heldout_runs(names: Sequence[str] | None = None) -> list[tuple[Drive, list[Run]]]:
+    """The frozen epipolar method (and the OpenCV baseline given the true steps) on each
+    held-out drive, with the intrinsics and :data:`KITTI_HEIGHT_M` as the only inputs.
+
+    The method starts from a level camera and estimates the pitch, as ``visnav odometry
+    FRAMES --camera calib.txt --height-m 1.65`` does. Nothing is chosen here: the drives
+    are scored, never tuned on.
+    """
+    out = []
+    for name in (ODOMETRY_SPLIT["held_out"] if names is None else names):
+        d = kitti_drive(name, pitch_deg=0.0)
+        out.append((d, [run_method(d, "epipolar"), run_method(d, ESSENTIAL_BASELINE)]))
+    return out
+
+
+def heldout_table(runs: list[tuple[Drive, list[Run]]]) -> pd.DataFrame:
+    """Scores of :func:`heldout_runs`: drift, final heading error and per metre, RPE,
+    KITTI relative error, estimated and true length, one row per drive and method."""
+    tables = []
+    for d, rs in runs:
+        t = score_table(d, rs)
+        t.insert(1, "frames", len(d.frames))
+        t["length_est_m"] = [float(np.sum(np.hypot(*np.diff(r.trajectory.poses[:, :2], axis=0).T))) for r in rs]
+        tables.append(t)
+    return pd.concat(tables, ignore_index=True)
+
+
+def step_length_table(drives: Sequence[Drive]) -> pd.DataFrame:
+    """Scale diagnosis: each step's estimated length beside the true one, per frame.
+
+    The epipolar method runs twice on every drive from a level start: as it is
+    (``speed_check=True``: a step whose speed jumps is refitted from, or borrows, the
+    recent speed) and with each step's own scale integrated raw (``speed_check=False``,
+    the method before the speed check). ``error_pct`` is estimated over true minus one.
+    """
+    from visnav.metrics.trajectory import step_lengths
+
+    rows = []
+    for d in drives:
+        cam = replace(d.camera, pitch_deg=0.0)
+        for check in (False, True):
+            traj = motion.estimate_trajectory(d.frames, cam, "epipolar", speed_check=check)
+            est, true = step_lengths(traj.poses, d.truth)
+            obs = list(traj.observations)
+            for i, (e_m, t_m) in enumerate(zip(est, true)):
+                o = obs[i] if i < len(obs) else None
+                rows.append({"drive": d.name, "variant": "speed check" if check else "own scale (before)",
+                             "frame": i + 1, "true_step_m": float(t_m), "est_step_m": float(e_m),
+                             "error_pct": 100.0 * (e_m / t_m - 1.0) if t_m > 0 else np.nan,
+                             "borrowed": bool(o.borrowed) if o is not None else False})
+    return pd.DataFrame(rows)
+
+
+def step_length_summary(table: pd.DataFrame) -> pd.DataFrame:
+    """Per drive and variant: steps, mean and standard deviation of the step-length error
+    (percent), its largest magnitude, and how many steps borrowed the recent speed."""
+    g = table.groupby(["drive", "variant"], sort=False)
+    return pd.DataFrame({
+        "steps": g.size(),
+        "error_mean_pct": g.error_pct.mean(),
+        "error_sd_pct": g.error_pct.std(ddof=1),
+        "error_max_abs_pct": g.error_pct.apply(lambda x: float(np.nanmax(np.abs(x)))),
+        "borrowed_steps": g.borrowed.sum().astype(int),
+    }).reset_index()
+
+
+def figure_step_lengths(table: pd.DataFrame):
+    """Estimated over true step length per frame, one panel per drive, both variants."""
+    drives = list(dict.fromkeys(table.drive))
+    fig, axes = plt.subplots(1, len(drives), figsize=(6.2 * len(drives), 3.4), squeeze=False)
+    for ax, name in zip(axes[0], drives):
+        sel = table[table.drive == name]
+        for variant, style in (("own scale (before)", dict(color="0.6", ls="--")),
+                               ("speed check", dict(color="C0"))):
+            v = sel[sel.variant == variant]
+            ax.plot(v.frame, v.est_step_m / v.true_step_m, marker=".", label=variant, **style)
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("frame")
+        ax.set_ylabel("estimated / true step length")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def heldout_figures(table: pd.DataFrame, steps: pd.DataFrame | None = None) -> dict:
+    """Key figures of the held-out drives (``heldout_*``) and of the scale diagnosis."""
+    figs: dict = {}
+    for name in table.sequence.unique():
+        sel = table[table.sequence == name]
+        epi = sel[sel.method == "epipolar"].iloc[0]
+        figs["heldout_drive"] = figure(str(name), "", note="scored once with every setting frozen")
+        figs["heldout_frames"] = figure(int(epi.frames), "frames", note="held-out drive")
+        figs["heldout_length_m"] = figure(round(float(epi.length_m), 3), "m", note="true path length")
+        figs["heldout_length_est_m"] = figure(round(float(epi.length_est_m), 3), "m",
+                                              note="epipolar: estimated path length")
+        for col, key, unit, what in (("drift_pct", "drift_pct", "%", "end-point drift"),
+                                     ("heading_error_deg", "heading_error_deg", "deg", "final heading error"),
+                                     ("heading_deg_per_m", "heading_deg_per_m", "deg/m", "heading error per metre"),
+                                     ("rpe_m", "rpe_m", "m", "RPE per frame, RMS translation"),
+                                     ("rpe_deg", "rpe_deg", "deg", "RPE per frame, RMS rotation"),
+                                     ("kitti_t_pct", "kitti_t_pct", "%", "KITTI relative translation error"),
+                                     ("kitti_r_deg_per_m", "kitti_r_deg_per_m", "deg/m",
+                                      "KITTI relative rotation error"),
+                                     ("pitch_deg", "pitch_deg", "deg", "pitch estimated")):
+            for method, mk in (("epipolar", "epipolar"), (ESSENTIAL_BASELINE, "essential_baseline")):
+                row = sel[sel.method == method]
+                if not row.empty and (method == "epipolar" or col in ("drift_pct", "heading_error_deg")):
+                    figs[f"heldout_{key}_{mk}"] = figure(round(float(row[col].iloc[0]), 4), unit,
+                                                         note=f"held-out drive, {method}: {what}")
+        break  # one held-out drive in the split; more would need their own keys
+    figs["heldout_drift_aim_pct"] = figure(HELDOUT_DRIFT_AIM_PCT, "%", note="aim on drives never tuned on")
+    figs["heldout_heading_aim_deg"] = figure(HELDOUT_HEADING_AIM_DEG, "deg", note="aim on drives never tuned on")
+    if steps is not None and not steps.empty:
+        summ = step_length_summary(steps)
+        for _, r in summ.iterrows():
+            split = "heldout" if "held-out" in r.drive else "dev"
+            v = "raw" if r.variant.startswith("own") else "checked"
+            figs[f"{split}_step_error_mean_pct_{v}"] = figure(round(float(r.error_mean_pct), 3), "%",
+                                                              note=f"{r.drive}, {r.variant}: mean step-length error")
+            figs[f"{split}_step_error_sd_pct_{v}"] = figure(round(float(r.error_sd_pct), 3), "%",
+                                                            note=f"{r.drive}, {r.variant}: sd over {int(r.steps)} steps")
+            figs[f"{split}_borrowed_steps_{v}"] = figure(int(r.borrowed_steps), "steps",
+                                                         note=f"{r.drive}, {r.variant}")
+    return figs
+
+
+def reading_heldout(figs: dict):
+    """The held-out paragraph: the frozen method's scores against the aims (rendered)."""
+    from visnav.experiments._report import paragraph
+
+    if "heldout_drift_pct_epipolar" not in figs:
+        return paragraph("The held-out drive was not run.", figs)
+    d, h = figs["heldout_drift_pct_epipolar"]["value"], figs["heldout_heading_error_deg_epipolar"]["value"]
+    words = {
+        "drift_verdict": "within" if d <= figs["heldout_drift_aim_pct"]["value"] else "outside",
+        "heading_verdict": "within" if abs(h) <= figs["heldout_heading_aim_deg"]["value"] else "outside",
+    }
+    text = ("On the held-out drive, {heldout_drive} ({heldout_frames} frames, {heldout_length_m} m; n = 1 drive), "
+            "scored once with every setting frozen and given only the intrinsics and a {kitti_camera_height_m} m "
+            "height, the epipolar method drifted **{heldout_drift_pct_epipolar} %** ({drift_verdict} the "
+            "{heldout_drift_aim_pct} % aimed for) and ended **{heldout_heading_error_deg_epipolar:abs}°** off the "
+            "true heading ({heading_verdict} {heldout_heading_aim_deg}°; {heldout_heading_deg_per_m_epipolar}°/m). "
+            "It estimated {heldout_length_est_m} m for the true {heldout_length_m} m; the per-frame RPE is "
+            "{heldout_rpe_m_epipolar} m and {heldout_rpe_deg_epipolar}° (RMS), the KITTI relative error over fifths "
+            "of the path {heldout_kitti_t_pct_epipolar} % and {heldout_kitti_r_deg_per_m_epipolar}°/m. The OpenCV "
+            "pipeline, given the true step lengths, drifted {heldout_drift_pct_essential_baseline} % "
+            "({heldout_heading_error_deg_essential_baseline:abs}° heading).")
+    if "kitti_camera_height_m" not in figs:
+        figs = {**figs, "kitti_camera_height_m": figure(KITTI_HEIGHT_M, "m", note="KITTI setup")}
+    return paragraph(text, figs, **words)
+
+
+# --------------------------------------------------------------------------- SIFT contrast threshold
+
+
+def keypoints_in_path(drive: Drive, contrast_threshold: float, frames: Sequence[int] | None = None) -> np.ndarray:
+    """SIFT keypoints found inside the detected path mask and the ground region, per frame
+    (gray image), at ``contrast_threshold``: what the ``sift`` method matches."""
+    if drive.detected_masks is None:
+        raise ValueError(f"drive {drive.name!r} has no detected path masks")
+    est = motion.estimator("sift", "gray", drive.camera, None, {"contrast_threshold": contrast_threshold})
+    idx = range(len(drive.frames)) if frames is None else frames
+    return np.array([est.prepare(drive.frames[i], drive.detected_masks[i], f"frame {i}").n for i in idx])
+
+
+#: Lowe's SIFT contrast threshold (OpenCV's default).
+LOWE_CONTRAST_THRESHOLD = 0.04
+
+
+def keypoint_figures(at_lowe: np.ndarray, at_setting: np.ndarray, setting: float) -> dict:
+    """Key figures of the keypoint counts inside the path: median, least and most per frame
+    at Lowe's threshold and at the notebook's ``contrast_threshold``."""
+    figs = {"sift_contrast_threshold": figure(float(setting), "", note="notebook setting"),
+            "sift_contrast_lowe": figure(LOWE_CONTRAST_THRESHOLD, "", note="Lowe's default"),
+            "sift_frames_counted": figure(int(len(at_setting)), "frames", note="frames whose keypoints were counted")}
+    for key, kp in (("lowe", at_lowe), ("setting", at_setting)):
+        kp = np.asarray(kp)
+        figs[f"sift_keypoints_median_{key}"] = figure(float(np.median(kp)), "keypoints", note="inside the path, per frame")
+        figs[f"sift_keypoints_min_{key}"] = figure(int(kp.min()), "keypoints", note="inside the path, per frame")
+        figs[f"sift_keypoints_max_{key}"] = figure(int(kp.max()), "keypoints", note="inside the path, per frame")
+    return figs
+
+
+def reading_keypoints(at_lowe: np.ndarray, at_setting: np.ndarray, setting: float):
+    """One rendered sentence: keypoints inside the path at Lowe's threshold and at the setting."""
+    from visnav.experiments._report import paragraph
+
+    figs = keypoint_figures(at_lowe, at_setting, setting)
+    return paragraph("Inside the detected path, over {sift_frames_counted} frames of this drive, SIFT finds "
+                     "{sift_keypoints_min_lowe} to {sift_keypoints_max_lowe} keypoints per frame (median "
+                     "{sift_keypoints_median_lowe}) at Lowe's threshold {sift_contrast_lowe}, and "
+                     "{sift_keypoints_min_setting} to {sift_keypoints_max_setting} (median "
+                     "{sift_keypoints_median_setting}) at this notebook's {sift_contrast_threshold}.", figs)
+
+
+def sift_contrast_sweep(thresholds: Sequence[float] = SIFT_CONTRAST_CANDIDATES,
+                        seeds: Sequence[int] = TRAINING_SEEDS, n_frames: int = 30) -> pd.DataFrame:
+    """The ``sift`` method (inside the detected path, gray, ratio 0.8) on the synthetic
+    training drives at each contrast threshold: keypoints per frame, held steps, ATE, drift.
+
+    Only the training split is used (:data:`TRAINING_SEEDS`); :func:`choose_sift_contrast`
+    picks the default from this table.
+    """
+    rows = []
+    for seed in seeds:
+        d = synthetic_sequence(n_frames=n_frames, seed=seed)
+        for th in thresholds:
+            r = run_method(d, "sift", "gray", use_masks=True, contrast_threshold=float(th), ratio=0.8)
+            e = trajectory_errors(r.trajectory.poses, d.truth)
+            kp = keypoints_in_path(d, float(th))
+            rows.append({"seed": seed, "contrast_threshold": float(th), "keypoints_median": float(np.median(kp)),
+                         "keypoints_min": int(kp.min()), "keypoints_max": int(kp.max()),
+                         "held_steps": int(sum(not s.ok for s in r.trajectory.estimates)),
+                         "steps": len(r.trajectory.estimates), "ate_m": e.ate_m, "drift_pct": e.drift_pct})
+    return pd.DataFrame(rows)
+
+
+def choose_sift_contrast(table: pd.DataFrame) -> float:
+    """The threshold with the lowest mean ATE over the training drives (ties: the larger)."""
+    mean = table.groupby("contrast_threshold").ate_m.mean()
+    best = mean.min()
+    return float(max(th for th, v in mean.items() if v <= best * (1 + 1e-9)))
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(prog="python -m visnav.experiments.odometry",
+                                description="Re-derive the odometry notebooks' data-chosen settings "
+                                            "on the training drives.")
+    sub = p.add_subparsers(dest="command", required=True)
+    c = sub.add_parser("sift-contrast", help="SIFT contrast threshold of notebooks 05 and 06")
+    c.add_argument("--frames", type=int, default=30, help="frames per training drive (default 30)")
+    c.add_argument("--out", metavar="CSV", help="also write the table here")
+    args = p.parse_args(argv)
+    if args.frames < 3:
+        print(f"--frames must be at least 3, got {args.frames}", file=sys.stderr)
+        return 2
+    table = sift_contrast_sweep(n_frames=args.frames)
+    print(table.to_string(index=False))
+    print(f"chosen contrast_threshold: {choose_sift_contrast(table):g} "
+          f"(lowest mean ATE over training seeds {', '.join(map(str, TRAINING_SEEDS))})")
+    if args.out:
+        from visnav._io import atomic_path
+
+        with atomic_path(args.out) as tmp:
+            table.to_csv(tmp, index=False)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover - the re-derivation command
+    raise SystemExit(_main())

@@ -13,6 +13,8 @@ Conventions
   relative pose ``inv(P_i) P_{i+delta}`` against the truth's, and reports the RMS
   translation error, the RMS rotation error and the translation error per metre travelled
   (total relative translation error over total true distance of those segments).
+* **Heading error** is the final heading of the estimate minus the truth's, both in
+  their start frames; per metre, its magnitude over the true path length.
 * **Drift** is the end-point position error over the distance travelled, with both
   trajectories expressed in their own start frame (no alignment), as a percentage.
 * **KITTI relative error** (:func:`kitti_relative_error`) is the KITTI odometry
@@ -49,6 +51,9 @@ __all__ = [
     "end_point_drift",
     "path_length",
     "trajectory_errors",
+    "final_heading_error",
+    "relative_pose_errors",
+    "step_lengths",
     "KITTI_LENGTHS_M",
     "KittiRelativeError",
     "kitti_relative_error",
@@ -100,6 +105,12 @@ class TrajectoryErrors:
     kitti_t_pct, kitti_r_deg_per_m : float
         KITTI-style relative translation (percent) and rotation (degrees per metre)
         error, :func:`kitti_relative_error` with its default lengths.
+    heading_error_deg : float
+        Final heading error, estimate minus truth in their start frames, degrees in
+        (-180, 180] (:func:`final_heading_error`).
+    heading_deg_per_m : float
+        Its magnitude over the true path length, degrees per metre (0 when the truth
+        does not move).
     """
 
     ate_m: float
@@ -111,6 +122,8 @@ class TrajectoryErrors:
     length_m: float
     kitti_t_pct: float = float("nan")
     kitti_r_deg_per_m: float = float("nan")
+    heading_error_deg: float = float("nan")
+    heading_deg_per_m: float = float("nan")
 
 
 def path_length(poses: Any) -> float:
@@ -204,6 +217,8 @@ def trajectory_errors(est: Any, truth: Any, delta: int = 1) -> TrajectoryErrors:
     rpe_m, rpe_deg, per_m = relative_pose_error(e, t, delta)
     end_m, drift = end_point_drift(e, t)
     kre = kitti_relative_error(e, t)
+    heading = final_heading_error(e, t)
+    length = path_length(t)
     return TrajectoryErrors(
         ate_m=absolute_trajectory_error(e, t),
         rpe_m=rpe_m,
@@ -211,10 +226,60 @@ def trajectory_errors(est: Any, truth: Any, delta: int = 1) -> TrajectoryErrors:
         rpe_per_m=per_m,
         drift_pct=drift,
         end_error_m=end_m,
-        length_m=path_length(t),
+        length_m=length,
         kitti_t_pct=kre.translation_pct,
         kitti_r_deg_per_m=kre.rotation_deg_per_m,
+        heading_error_deg=heading,
+        heading_deg_per_m=abs(heading) / length if length > 0 else 0.0,
     )
+
+
+def final_heading_error(est: Any, truth: Any) -> float:
+    """Heading of the estimate's last pose minus the truth's, both in their start frames.
+
+    Returns
+    -------
+    float
+        Degrees in (-180, 180]; positive when the estimate turned further counter-clockwise.
+    """
+    e, t = _check_pair(est, truth)
+    de = wrap_angle(e[-1, 2] - e[0, 2])
+    dt = wrap_angle(t[-1, 2] - t[0, 2])
+    return float(np.degrees(wrap_angle(de - dt)))
+
+
+def relative_pose_errors(est: Any, truth: Any, delta: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame relative pose error over ``delta`` frames (the terms :func:`relative_pose_error` sums).
+
+    Returns
+    -------
+    translation_m : (T - delta,) float ndarray
+        Length of the difference between the estimate's and the truth's relative
+        translation from frame i to frame i + delta, metres.
+    rotation_deg : (T - delta,) float ndarray
+        Signed difference of their relative headings, degrees (estimate minus truth).
+    """
+    e, t = _check_pair(est, truth)
+    if isinstance(delta, bool) or not isinstance(delta, (int, np.integer)) or delta < 1:
+        raise ValueError(f"delta must be an integer >= 1, got {delta!r}")
+    if len(e) <= delta:
+        return np.zeros(0), np.zeros(0)
+    re = relative_unchecked(e[:-delta], e[delta:])
+    rt = relative_unchecked(t[:-delta], t[delta:])
+    return (np.hypot(re[:, 0] - rt[:, 0], re[:, 1] - rt[:, 1]),
+            np.degrees(wrap_angle(re[:, 2] - rt[:, 2])))
+
+
+def step_lengths(est: Any, truth: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Length of every step (frame i to i + 1) of the estimate and of the truth.
+
+    Returns
+    -------
+    est_m, truth_m : (T - 1,) float ndarray
+        Metres; the scale diagnosis compares them frame by frame.
+    """
+    e, t = _check_pair(est, truth)
+    return np.hypot(*np.diff(e[:, :2], axis=0).T), np.hypot(*np.diff(t[:, :2], axis=0).T)
 
 
 #: Sub-sequence lengths of the KITTI odometry benchmark, metres.
