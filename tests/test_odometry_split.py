@@ -149,3 +149,69 @@ def test_klt_baseline_redetects_when_tracks_run_out():
     vo.step(frames[1])
     fresh = cv2.goodFeaturesToTrack(frames[1], 800, 0.01, 10.0, blockSize=5)
     np.testing.assert_array_equal(vo.pts, fresh)
+
+
+def test_sift_contrast_record_matches_notebook_default():
+    """The recorded re-derivation (docs/sift_contrast.csv) chooses notebook 05's default."""
+    import json
+    from pathlib import Path
+
+    import pandas as pd
+
+    root = Path(__file__).resolve().parents[1]
+    table = pd.read_csv(root / "docs" / "sift_contrast.csv")
+    assert set(table.seed) == set(E.TRAINING_SEEDS)
+    assert set(table.contrast_threshold) == set(E.SIFT_CONTRAST_CANDIDATES)
+    nb = json.loads((root / "notebooks" / "05_sift_odometry_map.ipynb").read_text())
+    params = "".join(nb["cells"][1]["source"])
+    line = next(x for x in params.splitlines() if x.startswith("contrast_threshold"))
+    assert float(line.split("=")[1].split("#")[0]) == E.choose_sift_contrast(table)
+
+
+def test_choose_sift_contrast_lowest_mean_ate_ties_to_larger():
+    import pandas as pd
+
+    t = pd.DataFrame({"contrast_threshold": [0.01, 0.02, 0.01, 0.02], "ate_m": [0.2, 0.1, 0.2, 0.3]})
+    assert E.choose_sift_contrast(t) == 0.02  # both means 0.2 (to rounding): the tie goes to the larger
+    t2 = pd.DataFrame({"contrast_threshold": [0.01, 0.02], "ate_m": [0.1, 0.3]})
+    assert E.choose_sift_contrast(t2) == 0.01
+
+
+def test_heldout_figures_and_reading_follow_the_numbers():
+    import pandas as pd
+
+    def table(drift, heading):
+        return pd.DataFrame([
+            {"sequence": "KITTI 00 frames 100-119 (held-out)", "frames": 20, "method": "epipolar", "length_m": 7.4,
+             "length_est_m": 7.5, "drift_pct": drift, "heading_error_deg": heading, "heading_deg_per_m": 0.1,
+             "rpe_m": 0.02, "rpe_deg": 0.06, "kitti_t_pct": 2.0, "kitti_r_deg_per_m": 0.2, "pitch_deg": 1.2},
+            {"sequence": "KITTI 00 frames 100-119 (held-out)", "frames": 20, "method": E.ESSENTIAL_BASELINE,
+             "length_m": 7.4, "length_est_m": 7.4, "drift_pct": 3.0, "heading_error_deg": 0.5,
+             "heading_deg_per_m": 0.07, "rpe_m": 0.03, "rpe_deg": 0.05, "kitti_t_pct": 3.0,
+             "kitti_r_deg_per_m": 0.1, "pitch_deg": 0.0}])
+
+    good = E.heldout_figures(table(0.9, -0.5))
+    assert good["heldout_drift_pct_epipolar"]["value"] == 0.9
+    text = str(E.reading_heldout(good))
+    assert "0.9 %** (within the 1.5 %" in text and "(within 1" in text
+    bad = str(E.reading_heldout(E.heldout_figures(table(2.0, -1.2))))
+    assert "(outside the 1.5 %" in bad and "(outside 1" in bad
+    assert "not run" in str(E.reading_heldout({}))
+
+
+def test_step_length_summary_counts_and_spread():
+    import pandas as pd
+
+    t = pd.DataFrame({"drive": ["d"] * 4, "variant": ["speed check"] * 4, "frame": [1, 2, 3, 4],
+                      "true_step_m": [1.0] * 4, "est_step_m": [1.0, 1.1, 0.9, 1.0],
+                      "error_pct": [0.0, 10.0, -10.0, 0.0], "borrowed": [False, True, False, False]})
+    s = E.step_length_summary(t).iloc[0]
+    assert s.steps == 4 and s.borrowed_steps == 1 and s.error_mean_pct == pytest.approx(0.0, abs=1e-12)
+    assert s.error_max_abs_pct == pytest.approx(10.0)
+    assert s.error_sd_pct == pytest.approx(np.std([0, 10, -10, 0], ddof=1))
+
+
+def test_sift_contrast_command_rejects_too_few_frames(capsys):
+    assert E._main(["sift-contrast", "--frames", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "--frames must be at least 3, got 1"

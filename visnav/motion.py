@@ -1113,8 +1113,8 @@ def _poses(estimates: list[MotionEstimate]) -> np.ndarray:
 # mean rotation error of 0.01-0.02 deg and direction-of-travel error of 0.1-0.3 deg;
 # ORB and SIFT found too few repeatable keypoints on the smooth synthetic ground to give
 # most pairs a pose at all (ORB 11 and 0 of 29, SIFT 0 and 8 of 29), and SIFT costs
-# several times KLT's time per pair. Notebook 04 shows the table (and KITTI's, held out,
-# where KLT also has the lowest errors). Re-derive with
+# several times KLT's time per pair. Notebook 04 shows the table (and KITTI 06's,
+# where KLT also has the lowest errors; KITTI 06 is the development drive). Re-derive with
 #   python -c "from visnav.experiments import odometry as e; print(e.compare_trackers(
 #       [e.synthetic_sequence(30, s) for s in e.TRAINING_SEEDS]))"
 
