@@ -193,7 +193,7 @@ def test_heldout_figures_and_reading_follow_the_numbers():
     good = E.heldout_figures(table(0.9, -0.5))
     assert good["heldout_drift_pct_epipolar"]["value"] == 0.9
     text = str(E.reading_heldout(good))
-    assert "0.9 %** (within the 1.5 %" in text and "(within 1" in text
+    assert "0.9 %** (within the 1.5 %" in text and "(within 1" in text and "n = 1 drive" in text
     bad = str(E.reading_heldout(E.heldout_figures(table(2.0, -1.2))))
     assert "(outside the 1.5 %" in bad and "(outside 1" in bad
     assert "not run" in str(E.reading_heldout({}))

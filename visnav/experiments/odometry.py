@@ -980,6 +980,7 @@ def heldout_figures(table: pd.DataFrame, steps: pd.DataFrame | None = None) -> d
         sel = table[table.sequence == name]
         epi = sel[sel.method == "epipolar"].iloc[0]
         figs["heldout_drive"] = figure(str(name), "", note="scored once with every setting frozen")
+        figs["heldout_drives"] = figure(int(table.sequence.nunique()), "drives", note="held-out drives scored")
         figs["heldout_frames"] = figure(int(epi.frames), "frames", note="held-out drive")
         figs["heldout_length_m"] = figure(round(float(epi.length_m), 3), "m", note="true path length")
         figs["heldout_length_est_m"] = figure(round(float(epi.length_est_m), 3), "m",
@@ -1026,7 +1027,7 @@ def reading_heldout(figs: dict):
         "drift_verdict": "within" if d <= figs["heldout_drift_aim_pct"]["value"] else "outside",
         "heading_verdict": "within" if abs(h) <= figs["heldout_heading_aim_deg"]["value"] else "outside",
     }
-    text = ("On the held-out drive, {heldout_drive} ({heldout_frames} frames, {heldout_length_m} m; n = 1 drive), "
+    text = ("On the held-out KITTI drive ({heldout_frames} frames, {heldout_length_m} m; n = {heldout_drives} drive), "
             "scored once with every setting frozen and given only the intrinsics and a {kitti_camera_height_m} m "
             "height, the epipolar method drifted **{heldout_drift_pct_epipolar} %** ({drift_verdict} the "
             "{heldout_drift_aim_pct} % aimed for) and ended **{heldout_heading_error_deg_epipolar:abs}°** off the "
