@@ -1,9 +1,10 @@
-"""Compiled (numba) block search behind :mod:`visnav.motion`'s block matcher.
+"""Compiled (numba) kernels behind :mod:`visnav.motion`: the block matcher's search and
+the epipolar-ground method's photometric ground residuals (:func:`ground_residuals`).
 
-Kept apart from :mod:`visnav.motion` so the compiler is loaded only when block
-odometry first runs. One call searches every block of a pass: for each block it
-computes the sum of squared differences (SSD) between the block and every placement
-in its search window of the previous view, takes the minimum, keeps it only when it
+Kept apart from :mod:`visnav.motion` so the compiler is loaded only when block or
+epipolar odometry first runs. One call of :func:`block_search` searches every block of a
+pass: for each block it computes the sum of squared differences (SSD) between the block
+and every placement in its search window of the previous view, takes the minimum, keeps it only when it
 is distinct (well below the surface's mean) and refines it to a sub-cell position by a
 parabola through its neighbours in each direction.
 
@@ -20,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["block_search"]
+__all__ = ["block_search", "ground_residuals"]
 
 
 @njit(cache=True, inline="always")
@@ -114,12 +115,12 @@ def block_search(prev, cur, blocks, origins, n_rows, n_cols, bs, found, ok):  # 
 
 
 @njit(cache=True)
-def ground_residuals(S, y, Ry, ia, t, m, gain, bias, fx, fy, cx, cy, n_fixed, hold, res, J):  # pragma: no cover - compiled
+def ground_residuals(B, Bx, By, y, Ry, ia, t, m, gain, bias, fx, fy, cx, cy, n_fixed, hold, res, J):  # pragma: no cover - compiled
     """Photometric residuals and Jacobian of the ground fit ``H = R + t m^T``.
 
     Parameters
     ----------
-    S : (H, W, 3) float32
+    B, Bx, By : (H, W) float32
         Next frame's image and its d/du, d/dv, sampled bilinearly.
     y, Ry : (N, 3) float64
         The keyframe pixels' normalised rays and their rotation ``R y``.
@@ -143,7 +144,7 @@ def ground_residuals(S, y, Ry, ia, t, m, gain, bias, fx, fy, cx, cy, n_fixed, ho
     count : int
         Pixels inside the next frame (with positive depth).
     """
-    h, w = S.shape[0], S.shape[1]
+    h, w = B.shape[0], B.shape[1]
     k = 0
     for i in range(y.shape[0]):
         s = y[i, 0] * m[0] + y[i, 1] * m[1] + y[i, 2] * m[2]
@@ -164,9 +165,9 @@ def ground_residuals(S, y, Ry, ia, t, m, gain, bias, fx, fy, cx, cy, n_fixed, ho
         b01 = ax * (1.0 - ay)
         b10 = (1.0 - ax) * ay
         b11 = ax * ay
-        ib = b00 * S[y0, x0, 0] + b01 * S[y0, x0 + 1, 0] + b10 * S[y0 + 1, x0, 0] + b11 * S[y0 + 1, x0 + 1, 0]
-        gx = b00 * S[y0, x0, 1] + b01 * S[y0, x0 + 1, 1] + b10 * S[y0 + 1, x0, 1] + b11 * S[y0 + 1, x0 + 1, 1]
-        gy = b00 * S[y0, x0, 2] + b01 * S[y0, x0 + 1, 2] + b10 * S[y0 + 1, x0, 2] + b11 * S[y0 + 1, x0 + 1, 2]
+        ib = b00 * B[y0, x0] + b01 * B[y0, x0 + 1] + b10 * B[y0 + 1, x0] + b11 * B[y0 + 1, x0 + 1]
+        gx = b00 * Bx[y0, x0] + b01 * Bx[y0, x0 + 1] + b10 * Bx[y0 + 1, x0] + b11 * Bx[y0 + 1, x0 + 1]
+        gy = b00 * By[y0, x0] + b01 * By[y0, x0 + 1] + b10 * By[y0 + 1, x0] + b11 * By[y0 + 1, x0 + 1]
         res[k] = ib - (gain * ia[i] + bias)
         # d(pixel)/dq times dq/dm = t y^T: one scalar per pixel times y.
         g = (gx * fx * t[0] + gy * fy * t[1]) / q2 - (gx * fx * q0 + gy * fy * q1) * t[2] / (q2 * q2)

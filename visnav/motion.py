@@ -1136,14 +1136,15 @@ class _Level:
     """One level of a frame's pyramid: the blurred image, its derivatives, textured pixels."""
 
     img: np.ndarray
-    stack: np.ndarray  # (H, W, 3) float32: image, d/du, d/dv (one remap samples all three)
+    gx: np.ndarray  # (H, W) float32 d/du
+    gy: np.ndarray  # (H, W) float32 d/dv
     textured: np.ndarray
 
     @staticmethod
     def of(img: np.ndarray) -> "_Level":
         gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
         gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-        return _Level(img, cv2.merge([img, gx, gy]), (gx * gx + gy * gy) > np.float32((1.0 / 255.0) ** 2))
+        return _Level(img, gx, gy, (gx * gx + gy * gy) > np.float32((1.0 / 255.0) ** 2))
 
 
 class _GroundWarp:
@@ -1158,7 +1159,7 @@ class _GroundWarp:
             keep = np.linspace(0, len(uu) - 1, max_pixels).astype(int)
             vv, uu = vv[keep], uu[keep]
         self.size = len(uu)
-        self.B, self.S = B.img, B.stack
+        self.B, self.Bx, self.By = B.img, B.gx, B.gy
         self.ia = A.img[vv, uu].astype(float)
         self.K = K
         self.y = np.column_stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones(len(uu))])
@@ -1178,7 +1179,7 @@ class _GroundWarp:
         fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
         hold = n_fixed is not None
         n = _motion_kernels.ground_residuals(
-            self.S, self.y, self.Ry, self.ia, self.t, np.asarray(m, float), float(gain_bias[0]),
+            self.B, self.Bx, self.By, self.y, self.Ry, self.ia, self.t, np.asarray(m, float), float(gain_bias[0]),
             float(gain_bias[1]), fx, fy, cx, cy, n_fixed if hold else self._zero3, hold, self._res, self._J)
         if n < 50:
             return math.inf, None, None, None, huber
