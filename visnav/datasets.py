@@ -801,7 +801,7 @@ KITTI_DRIVES: dict[str, tuple[str, str, str]] = {
         "kitti_odometry", "06",
         "KITTI odometry sequence 06, frames 0-50, left gray camera, 1226x370, 10 Hz"),
     "kitti_odom_seq00_f100-119": (
-        "kitti_odometry/seq00_f100-119", "00",
+        "kitti_odom_seq00_f100-119", "00",
         "KITTI odometry sequence 00, frames 100-119 (a 60-degree left turn, 7.4 m), left gray camera, "
         "1241x376, 10 Hz"),
 }
