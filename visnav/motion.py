@@ -1394,7 +1394,7 @@ class EpipolarGroundOdometry:
         Image the corners and the ground are measured on.
     **options
         See :data:`EPIPOLAR_DEFAULTS`: ``estimate_pitch`` (True), ``max_corners``
-        (1000), ``corner_quality`` (0.01, Shi-Tomasi), ``min_parallax_px`` (0.5,
+        (800), ``corner_quality`` (0.01, Shi-Tomasi), ``min_parallax_px`` (0.5,
         rotation-compensated median parallax below which the car counts as standing),
         ``min_inliers`` (30), ``corridor_half_width_m`` (1.75, half a 3.5 m lane),
         ``corridor_range_heights`` (12, the corridor's far end in camera heights),
