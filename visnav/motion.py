@@ -1273,13 +1273,7 @@ def _skew(t: np.ndarray) -> np.ndarray:
 
 def _sampson(E: np.ndarray, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
     """Sampson distances (normalised image units) of correspondences x0 -> x1 under E."""
-    X0 = np.c_[x0, np.ones(len(x0))]
-    X1 = np.c_[x1, np.ones(len(x1))]
-    Ex0 = X0 @ E.T
-    Etx1 = X1 @ E
-    num = np.sum(X1 * Ex0, axis=1)
-    den = Ex0[:, 0] ** 2 + Ex0[:, 1] ** 2 + Etx1[:, 0] ** 2 + Etx1[:, 1] ** 2
-    return num / np.sqrt(den + 1e-300)
+    return _sampson_h(E, np.c_[x0, np.ones(len(x0))], np.c_[x1, np.ones(len(x1))])
 
 
 def _sampson_h(E: np.ndarray, X0: np.ndarray, X1: np.ndarray) -> np.ndarray:
