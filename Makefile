@@ -23,10 +23,16 @@ reproduce: $(STAMP)
 reproduce-fast: $(STAMP)
 	$(BIN)/visnav reproduce --fast
 
-# JupyterLab on the notebooks, with this environment's kernel first on the kernel path.
+# JupyterLab on the notebooks with one Python kernel, this environment's, named after the
+# project ("visnav (.venv)"), so every notebook opens on it. Root (a container) needs
+# --allow-root; extra options in LAB_ARGS, e.g. make lab LAB_ARGS="--port 8899 --no-browser".
+LAB_ROOT := $(if $(filter 0,$(shell id -u)),--allow-root)
 lab: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[lab]"
-	JUPYTER_PATH=$(CURDIR)/$(VENV)/share/jupyter $(BIN)/jupyter lab notebooks
+	$(BIN)/python -m ipykernel install --sys-prefix --name visnav --display-name "visnav (.venv)" >/dev/null
+	JUPYTER_PATH=$(abspath $(VENV))/share/jupyter $(BIN)/jupyter lab notebooks $(LAB_ROOT) \
+	    --KernelSpecManager.ensure_native_kernel=False --KernelSpecManager.allowed_kernelspecs=visnav \
+	    --MultiKernelManager.default_kernel_name=visnav $(LAB_ARGS)
 
 # Remove outputs and execution counts from the notebooks (they are committed clean).
 strip: $(STAMP)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 
 import pytest
 
@@ -62,7 +63,7 @@ def test_damaged_key_figures_fail_their_notebook_only(tmp_path, monkeypatch, cap
 
 
 @pytest.mark.slow
-def test_damaged_records_in_out_cannot_stop_a_run(tmp_path, monkeypatch):
+def test_damaged_records_in_out_cannot_stop_a_run(tmp_path, monkeypatch, capsys):
     nbs = tmp_path / "nbs"
     nbs.mkdir()
     _nb(nbs / "a_good.ipynb", _GOOD.format(name="a_good"))
@@ -72,11 +73,15 @@ def test_damaged_records_in_out_cannot_stop_a_run(tmp_path, monkeypatch):
     (out / "runs.json").write_text('{"runs": [["not", "a", "record"]]}')  # never read
     (out / "x_old.run.json").write_text('{"name": "x_old", "status": "ok", "figures": ["bad"]}')
     (out / "y_old.run.json").write_text("{truncated")
-    assert main(["reproduce", "--out", str(out)]) == 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")  # as outside the test suite: a warning is a line on stderr
+        assert main(["reproduce", "--out", str(out)]) == 0
+    warned = [line for line in capsys.readouterr().err.splitlines() if "warning:" in line]
     runs = {r["name"]: r for r in _strict((out / "runs.json").read_text())["runs"]}
     assert runs["a_good"]["status"] == "ok"
     assert runs["x_old"]["status"] == "failed" and "damaged" in runs["x_old"]["error"]
     assert runs["y_old"]["status"] == "failed" and "damaged" in runs["y_old"]["error"]
+    assert len(warned) == 2 and "x_old.run.json is damaged" in warned[0] and "y_old" in warned[1]
     assert "x_old" in (out / "index.html").read_text()
 
 
@@ -144,3 +149,61 @@ def test_a_point_left_running_shows_as_interrupted(tmp_path):
     table = sweep.sweep_table(tmp_path, points)
     assert list(table["status"]) == ["interrupted", "pending"]
     assert "running" not in (tmp_path / "sweep.csv").read_text()
+
+
+def _record_01(value) -> dict:
+    """A reference run record of notebook 01 whose shadow-contrast figure holds ``value``."""
+    return {"name": "01_color_invariance", "status": "ok", "seconds": 1.0, "overrides": {},
+            "figures": {"shadow_contrast_grayscale": {"value": value, "unit": "", "thesis": None, "note": ""},
+                        "shadow_contrast_log_chroma": {"value": 0.5, "unit": "", "thesis": None, "note": ""}}}
+
+
+@pytest.mark.parametrize("value", ["abc", [1, 2], {"a": 1}])
+def test_a_record_with_a_figure_that_is_not_a_number_costs_its_row_not_the_index(tmp_path, value):
+    out = tmp_path / "reports"
+    out.mkdir()
+    write_json(out / "01_color_invariance.run.json", _record_01(value))
+    write_json(out / "02_path_detection.run.json", {"name": "02_path_detection", "status": "ok", "seconds": 2.0})
+    with pytest.warns(UserWarning, match=r"01_color_invariance\.run\.json is damaged") as caught:
+        runs = rp._load_records(out)
+    assert len(caught) == 1 and "\n" not in str(caught[0].message)
+    rows = {r["name"]: r for r in runs}
+    assert rows["01_color_invariance"]["status"] == "failed" and "damaged" in rows["01_color_invariance"]["error"]
+    assert rows["02_path_detection"]["status"] == "ok"
+    index = rp.build_index(out, runs).read_text()
+    assert "01_color_invariance.run.json is damaged" in index and "02_path_detection" in index
+    # The same record checked again in one run is not named twice.
+    warned: set = set()
+    with pytest.warns(UserWarning):
+        rp._load_records(out, warned)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rp._load_records(out, warned)
+
+
+def test_a_record_whose_figures_are_numbers_passes_the_claims_check(tmp_path):
+    out = tmp_path / "reports"
+    out.mkdir()
+    write_json(out / "01_color_invariance.run.json", _record_01(2.0))
+    runs = rp._load_records(out)
+    assert runs[0]["status"] == "ok" and runs[0]["figures"]["shadow_contrast_grayscale"]["value"] == 2.0
+
+
+@pytest.mark.slow
+def test_a_record_with_a_text_figure_does_not_stop_later_runs(tmp_path, monkeypatch, capsys):
+    nbs = tmp_path / "nbs"
+    nbs.mkdir()
+    _nb(nbs / "a_good.ipynb", _GOOD.format(name="a_good"))
+    monkeypatch.setenv("VISNAV_NOTEBOOKS", str(nbs))
+    out = tmp_path / "reports"
+    out.mkdir()
+    write_json(out / "01_color_invariance.run.json", _record_01("abc"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")  # as outside the test suite: a warning is a line on stderr
+        assert main(["reproduce", "--out", str(out)]) == 0
+    warned = [line for line in capsys.readouterr().err.splitlines() if "warning:" in line]
+    runs = {r["name"]: r for r in _strict((out / "runs.json").read_text())["runs"]}
+    assert runs["a_good"]["status"] == "ok" and runs["01_color_invariance"]["status"] == "failed"
+    index = (out / "index.html").read_text()
+    assert "a_good" in index and "01_color_invariance.run.json is damaged" in index
+    assert len(warned) == 1 and "claims table" in warned[0]

@@ -261,20 +261,41 @@ def read_figures(path: str | os.PathLike) -> dict[str, dict]:
         raise ValueError(f"key-figures file {p.name} must be an object with 'figures' an object, got {got}")
     figures = data.get("figures", {})
     for key, fig in figures.items():
-        if not isinstance(fig, dict) or "value" not in fig:
-            raise ValueError(f"key figure {key!r} in {p.name} must be an object with a 'value', got {fig!r:.80}")
-        for field_name in ("value", "unit", "thesis", "note"):
-            v = fig.get(field_name)
-            if not isinstance(v, _SCALARS):
-                raise ValueError(f"key figure {key!r} in {p.name}: {field_name!r} must be a number, "
-                                 f"string, bool or null, got {type(v).__name__}")
-            if isinstance(v, float) and not math.isfinite(v):
-                raise ValueError(f"key figure {key!r} in {p.name}: {field_name!r} is not finite ({v!r})")
+        problem = _figure_problem(key, fig, f" in {p.name}")
+        if problem:
+            raise ValueError(problem)
     return figures
 
 
+def _figure_problem(key: Any, fig: Any, where: str = "") -> str:
+    """What is wrong with one key figure (``""``: nothing).
+
+    A figure is an object with a ``value``; ``value``, ``unit``, ``thesis`` and ``note``
+    are each a number, string, bool or null, and finite.
+    """
+    if not isinstance(fig, dict) or "value" not in fig:
+        return f"key figure {key!r}{where} must be an object with a 'value', got {fig!r:.80}"
+    for field_name in ("value", "unit", "thesis", "note"):
+        v = fig.get(field_name)
+        if not isinstance(v, _SCALARS):
+            return (f"key figure {key!r}{where}: {field_name!r} must be a number, string, bool or null, "
+                    f"got {type(v).__name__}")
+        if isinstance(v, float) and not math.isfinite(v):
+            return f"key figure {key!r}{where}: {field_name!r} is not finite ({v!r})"
+    return ""
+
+
 def _check_record(rec: Any, where: str) -> dict:
-    """A run record (a :class:`RunResult` as a dict) after checking its fields' types."""
+    """A run record (a :class:`RunResult` as a dict) after checking its fields' types.
+
+    Each key figure is checked as :func:`read_figures` checks a notebook's JSON (a value
+    that is a list, an object or not finite is refused).
+
+    Raises
+    ------
+    ValueError
+        One sentence starting with ``where`` and naming the field that is wrong.
+    """
     if not isinstance(rec, dict):
         raise ValueError(f"{where} must be an object, got {type(rec).__name__}")
     kinds = {"name": str, "status": str, "seconds": (int, float), "parameters": dict, "error": str,
@@ -286,23 +307,73 @@ def _check_record(rec: Any, where: str) -> dict:
         if k in rec and (not isinstance(rec[k], kind) or isinstance(rec[k], bool)):
             raise ValueError(f"{where}: {k!r} must be {getattr(kind, '__name__', 'a number')}, "
                              f"got {type(rec[k]).__name__}")
+    if "seconds" in rec and not math.isfinite(rec["seconds"]):
+        raise ValueError(f"{where}: 'seconds' is not finite ({rec['seconds']!r})")
     for key, fig in rec.get("figures", {}).items():
-        if not isinstance(fig, dict):
-            raise ValueError(f"{where}: key figure {key!r} must be an object, got {type(fig).__name__}")
+        problem = _figure_problem(key, fig)
+        if problem:
+            raise ValueError(f"{where}: {problem}")
     json.dumps(rec, allow_nan=False)  # ValueError on NaN; TypeError on what JSON cannot hold
     return rec
 
 
-def _load_records(out: Path) -> list[dict]:
-    """Every notebook's run record in ``out``; a damaged one becomes a failed row naming it."""
-    runs = []
+def _claims_problem(runs: list[dict]) -> str:
+    """Why the claims table cannot be computed from ``runs`` (``""``: it can).
+
+    A figure the claims read as a number may hold a string (``"abc"``) in a hand-edited or
+    damaged record; that must cost the record its row, not the index.
+    """
+    from visnav.experiments.claims import claim_table, figures_by_notebook
+
+    try:
+        claim_table(figures_by_notebook(runs))
+    except Exception as exc:  # noqa: BLE001 - any failure names the record, the index still builds
+        return f"{type(exc).__name__}: {exc}"
+    return ""
+
+
+def _damaged_row(name: str, file: str, why: str) -> dict:
+    return {"name": name, "status": "failed", "seconds": 0.0,
+            "error": f"the run record {file} is damaged ({why}); run the notebook again"}
+
+
+def _load_records(out: Path, warned: set | None = None) -> list[dict]:
+    """Every notebook's run record in ``out``; a damaged one becomes a failed row naming it.
+
+    A record is damaged when it is not valid JSON, fails :func:`_check_record`, or holds
+    key figures the claims table of the index cannot read (a number that is text). Each
+    damaged record is named in a one-line warning (``UserWarning``), once per file for a
+    given ``warned`` set (which this function fills).
+    """
+    runs: list[dict] = []
+    files: list[str] = []
+    damaged: dict[str, str] = {}
     for p in sorted(out.glob(f"*{_RECORD}")):
         name = p.name[: -len(_RECORD)]
         try:
-            runs.append(_check_record(json.loads(p.read_text(encoding="utf-8")), f"run record {p.name}"))
+            runs.append(_check_record(json.loads(p.read_text(encoding="utf-8")), "the record"))
         except (ValueError, TypeError, UnicodeDecodeError) as exc:
-            runs.append({"name": name, "status": "failed", "seconds": 0.0,
-                         "error": f"the run record {p.name} is damaged ({exc}); run the notebook again"})
+            damaged[p.name] = str(exc)
+            runs.append(_damaged_row(name, p.name, str(exc)))
+        files.append(p.name)
+    if _claims_problem(runs):
+        # Keep the records the claims can read, one at a time; each one they cannot is damaged.
+        kept: list[dict] = []
+        for i, rec in enumerate(runs):
+            problem = _claims_problem(kept + [rec])
+            if problem:
+                damaged[files[i]] = f"its key figures cannot be read by the claims table: {problem}"
+                runs[i] = _damaged_row(str(rec.get("name", files[i])), files[i], damaged[files[i]])
+            kept.append(runs[i])
+    if damaged:
+        import warnings
+
+        for file, why in damaged.items():
+            if warned is None or file not in warned:
+                warnings.warn(f"the run record {out.name}/{file} is damaged ({why}); its row shows as failed "
+                              "until the notebook runs again", UserWarning, stacklevel=2)
+                if warned is not None:
+                    warned.add(file)
     return runs
 
 
@@ -557,6 +628,7 @@ def reproduce(
     plan = _plan(notebooks, declared, overrides, fast, separate_folders=out_dir is None)
     base = Path(out_dir if out_dir is not None else DEFAULT_OUT).resolve()
     results: dict[Path, RunResult] = {}
+    warned: set[str] = set()  # damaged records already named in a warning
 
     def one(nb: Path, params: dict, given: dict, sub: str) -> RunResult:
         if nb in unreadable:
@@ -578,7 +650,7 @@ def reproduce(
         _check_record(record, f"the run record of {res.name}")
         write_json(base / f"{Path(sub).name if sub else res.name}{_RECORD}", record)
         # Keep the index current after every notebook, so a stopped run still shows its rows.
-        runs = _load_records(base)
+        runs = _load_records(base, warned)
         write_json(base / _MANIFEST, {"runs": runs})
         build_index(base, runs)
         if progress:
