@@ -176,8 +176,10 @@ def folder_lock(folder: str | os.PathLike, what: str) -> Iterator[Path]:
     """Hold an exclusive lock on ``folder`` (created if needed) for the ``with`` block.
 
     The lock is an ``flock`` on ``folder/.visnav.lock``, so it ends with the process that
-    holds it, however that process ends; the file stays (removing it would race with a
-    waiting run) and says who held the lock last.
+    holds it, however that process ends. The file says who holds the lock; it is removed
+    when the block ends (while still locked), and a run that locked a file removed under it
+    in the meantime locks the new one instead, so two runs never both hold the folder. A
+    process that is killed leaves the file, which the next run takes over.
 
     Raises
     ------
@@ -188,22 +190,38 @@ def folder_lock(folder: str | os.PathLike, what: str) -> Iterator[Path]:
     import fcntl
 
     d = Path(folder)
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-        fd = os.open(d / ".visnav.lock", os.O_RDWR | os.O_CREAT, 0o666)
-    except OSError as exc:
-        raise _naming(exc, d) from None
-    try:
+    path = d / ".visnav.lock"
+    for _ in range(100):
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as exc:
+            raise _naming(exc, d) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
+            os.close(fd)
             raise FolderBusyError(f"{d} is in use by {holder}; wait for it to finish or choose "
                                   "another output folder") from None
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)  # the holder removed this file as it finished: lock the one at the path now
+    else:
+        raise FolderBusyError(f"{d} is being locked and unlocked by other runs; try again")
+    try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{what} (pid {os.getpid()}, started {time.strftime('%Y-%m-%d %H:%M:%S')})".encode(), 0)
         yield d
     finally:
+        try:
+            os.unlink(path)
+        except OSError:
+            pass  # a read-only folder keeps its lock file; the next run takes it over
         os.close(fd)
 
 

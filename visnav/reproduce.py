@@ -44,10 +44,14 @@ __all__ = [
     "RunResult",
     "build_index",
     "coerce_value",
+    "compact_images",
     "find_notebooks",
     "notebook_parameters",
     "notebooks_dir",
+    "page_header",
     "parameters_hash",
+    "provenance",
+    "provenance_line",
     "parse_value",
     "read_figures",
     "run_folder",
@@ -300,7 +304,7 @@ def _check_record(rec: Any, where: str) -> dict:
         raise ValueError(f"{where} must be an object, got {type(rec).__name__}")
     kinds = {"name": str, "status": str, "seconds": (int, float), "parameters": dict, "error": str,
              "figures": dict, "html": str, "ipynb": str, "json": str, "finished": str,
-             "overrides": dict, "folder": str}
+             "overrides": dict, "folder": str, "provenance": dict}
     for k, kind in kinds.items():
         if k in ("name", "status") and k not in rec:
             raise ValueError(f"{where} has no {k!r}")
@@ -397,14 +401,23 @@ class RunResult:
     overrides: dict = field(default_factory=dict)
     #: The folder of the files, relative to the index ("" for the index's own folder).
     folder: str = ""
+    #: Where and with what the notebook ran (:func:`provenance`): commit, package
+    #: versions, machine.
+    provenance: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
         return self.status == "ok"
 
 
-def _export_html(nb_path: Path, html_path: Path, show_code: bool, banner: str = "") -> None:
-    """Render an executed notebook to standalone HTML (images embedded as data URIs)."""
+def _export_html(nb_path: Path, html_path: Path, show_code: bool, banner: str = "", *,
+                 title: str = "", header: str = "") -> None:
+    """Render an executed notebook to standalone HTML (images embedded as data URIs).
+
+    ``banner`` is Markdown shown first (a failed run's error); ``title`` the page's
+    ``<title>``; ``header`` HTML put at the top of the page (the link back to the index,
+    the provenance line, a variant run's overrides), styled by :data:`PAGE_CSS`.
+    """
     import nbformat
     from nbconvert import HTMLExporter
 
@@ -414,8 +427,209 @@ def _export_html(nb_path: Path, html_path: Path, show_code: bool, banner: str = 
         nb.cells.insert(0, cell)
     exporter = HTMLExporter(template_name="lab", exclude_input=not show_code,
                             exclude_input_prompt=True, exclude_output_prompt=True)
-    body, _ = exporter.from_notebook_node(nb)
-    html_path.write_text(body, encoding="utf-8")
+    resources = {"metadata": {"name": title or nb_path.stem}}
+    body, _ = exporter.from_notebook_node(nb, resources=resources)
+    html_path.write_text(_decorate_page(body, header), encoding="utf-8")
+
+
+#: CSS of the lines :func:`page_header` puts at the top of every report, and of the wide
+#: tables of every output (:data:`visnav.experiments._report.TABLE_CSS`, repeated here so
+#: that a table the notebook shows with plain pandas scrolls with a visible bar too).
+PAGE_CSS = """
+.vn-nav { font: 14px system-ui, sans-serif; margin: 0 0 0.6em; padding: 0.5em 0; border-bottom: 1px solid #ddd; }
+.vn-nav a { color: #245; }
+.vn-prov { font: 12px system-ui, sans-serif; color: #555; margin-top: 0.3em; }
+.vn-variant { font: 14px system-ui, sans-serif; background: #fff4d6; border: 1px solid #e0b400;
+  border-left: 6px solid #e0b400; padding: 0.6em 0.9em; margin: 0.6em 0 1em; }
+.jp-RenderedHTMLCommon, .jp-OutputArea-output { overflow-x: auto; scrollbar-color: #8a8a8a #ececec; }
+.jp-OutputArea-output::-webkit-scrollbar { height: 12px; }
+.jp-OutputArea-output::-webkit-scrollbar-track { background: #ececec; }
+.jp-OutputArea-output::-webkit-scrollbar-thumb { background: #8a8a8a; border-radius: 6px; }
+.jp-OutputArea-output img { max-width: 100%; height: auto; }
+"""
+
+
+def _decorate_page(body: str, header: str) -> str:
+    """Put :data:`PAGE_CSS` in the page's head and ``header`` first in its body."""
+    import re
+
+    if "</head>" in body:
+        body = body.replace("</head>", f"<style>{PAGE_CSS}</style>\n</head>", 1)
+    if header:
+        m = re.search(r"<main[^>]*>", body) or re.search(r"<body[^>]*>", body)
+        at = m.end() if m else 0
+        body = body[:at] + f'\n<div class="jp-Cell vn-header">{header}</div>\n' + body[at:]
+    return body
+
+
+def page_header(name: str, *, index_href: str = "", provenance_line: str = "",
+                overrides: dict | None = None, defaults: dict | None = None, reference_href: str = "") -> str:
+    """The HTML put at the top of a report: a link back to the index, the provenance line
+    and, for a variant run, a banner naming each override beside its default.
+
+    >>> "theta_deg = 40" in page_header("01_x", overrides={"theta_deg": 40.0}, defaults={"theta_deg": "43.58"})
+    True
+    """
+    from visnav.experiments._report import fmt
+
+    e = html.escape
+    back = f'<a href="{e(index_href)}">&#8592; all reports (index)</a> · ' if index_href else ""
+    parts = [f'<div class="vn-nav">{back}<strong>{e(name)}</strong>'
+             + (f'<div class="vn-prov">{e(provenance_line)}</div>' if provenance_line else "") + "</div>"]
+    if overrides:
+        defaults = defaults or {}
+        items = "; ".join(
+            f"<code>{e(k)} = {e(fmt(v, sig=8))}</code>"
+            + (f" (default {e(str(defaults[k]))})" if k in defaults else "")
+            for k, v in sorted(overrides.items()))
+        ref = f' The reference report is <a href="{e(reference_href)}">here</a>.' if reference_href else ""
+        parts.append(f'<div class="vn-variant"><strong>Variant run</strong>, not the reference: it ran with '
+                     f"{items}. Every number, table and figure on this page comes from these settings; a "
+                     f"sentence that names a setting's default value describes the reference run.{ref}</div>")
+    return "".join(parts)
+
+
+def provenance(root: str | os.PathLike | None = None) -> dict:
+    """Where and with what a run happens: the project's commit, package versions, machine.
+
+    Parameters
+    ----------
+    root : path-like, optional
+        The project's checkout (default: the folder above this package).
+
+    Returns
+    -------
+    dict
+        ``commit`` (12 hex digits, ``"+ local changes"`` appended when tracked files differ
+        from it; ``"unknown"`` outside a git checkout), ``python``, ``packages`` (name to
+        version, of the packages the results depend on), ``machine`` (OS, architecture,
+        processor, cores).
+    """
+    import platform
+    import subprocess
+    from importlib import metadata
+
+    here = Path(root) if root else Path(__file__).resolve().parents[1]
+
+    def git(*args: str) -> str:
+        try:
+            done = subprocess.run(["git", "-C", str(here), *args], capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return ""
+        return done.stdout.strip() if done.returncode == 0 else ""
+
+    commit = git("rev-parse", "--short=12", "HEAD") or "unknown"
+    if commit != "unknown" and git("status", "--porcelain", "--untracked-files=no"):
+        commit += " + local changes"
+    packages = {}
+    for dist in ("visnav", "numpy", "scipy", "opencv-python-headless", "scikit-image", "scikit-learn",
+                 "pandas", "matplotlib", "numba", "torch", "papermill", "nbconvert"):
+        try:
+            packages[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            pass
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace").splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    machine = f"{platform.system()} {platform.machine()}, {cpu or 'unknown processor'}, {os.cpu_count() or '?'} cores"
+    return {"commit": commit, "python": platform.python_version(), "packages": packages, "machine": machine}
+
+
+#: Short names of the packages in a provenance line.
+_SHORT = {"opencv-python-headless": "OpenCV", "scikit-image": "scikit-image", "scikit-learn": "scikit-learn"}
+
+
+def provenance_line(prov: dict, finished: str = "", seconds: float | None = None, fast: bool = False) -> str:
+    """One line of text for :func:`provenance` (and a run's end time and length).
+
+    >>> provenance_line({"commit": "abc", "python": "3.11", "packages": {"numpy": "2.1"}, "machine": "Linux"},
+    ...                 "2026-01-01 10:00:00", 12.5)
+    'run 2026-01-01 10:00:00 (12.5 s) · commit abc · Python 3.11, numpy 2.1 · Linux'
+    """
+    from visnav.experiments._report import fmt
+
+    parts = []
+    if finished:
+        parts.append(f"run {finished}" + (f" ({fmt(float(seconds))} s)" if seconds is not None else "")
+                     + (", fast setting" if fast else ""))
+    if prov.get("commit"):
+        parts.append(f"commit {prov['commit']}")
+    pk = prov.get("packages") or {}
+    versions = ", ".join([f"Python {prov['python']}"] * bool(prov.get("python"))
+                         + [f"{_SHORT.get(k, k)} {v}" for k, v in pk.items() if isinstance(v, str)])
+    if versions:
+        parts.append(versions)
+    if prov.get("machine"):
+        parts.append(str(prov["machine"]))
+    return " · ".join(parts)
+
+
+def compact_images(nb, *, jpeg_quality: int = 90) -> int:
+    """Store each PNG output of ``nb`` (a notebook node, changed in place) in fewer bytes.
+
+    A figure of at most 256 colours (plots, masks, maps) becomes a palette PNG, which is
+    lossless for it; one with more (photographs, colour images) becomes a JPEG at
+    ``jpeg_quality`` without chroma subsampling when that is under 60 % of the PNG's bytes.
+    A transparent background is put on white first (as the page shows it). Returns the
+    bytes saved (of the decoded images).
+    """
+    import base64
+    import io
+
+    from PIL import Image
+
+    saved = 0
+    for cell in nb.cells:
+        for out in cell.get("outputs", []):
+            data = out.get("data") or {}
+            if "image/png" not in data:
+                continue
+            try:
+                raw = base64.b64decode(data["image/png"])
+                img = Image.open(io.BytesIO(raw))
+                img.load()
+            except Exception:  # noqa: BLE001 - an image we cannot read is kept as it is
+                continue
+            if img.mode in ("RGBA", "LA", "P"):
+                rgba = img.convert("RGBA")
+                flat = Image.new("RGB", rgba.size, (255, 255, 255))
+                flat.paste(rgba, mask=rgba.getchannel("A"))
+            else:
+                flat = img.convert("RGB")
+            buf = io.BytesIO()
+            if flat.getcolors(256) is not None:
+                flat.quantize(256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(
+                    buf, "PNG", optimize=True)
+                kind, limit = "image/png", len(raw)
+            else:
+                flat.save(buf, "JPEG", quality=jpeg_quality, subsampling=0, optimize=True)
+                kind, limit = "image/jpeg", 0.6 * len(raw)
+            if len(buf.getvalue()) < limit:
+                saved += len(raw) - len(buf.getvalue())
+                del data["image/png"]
+                data[kind] = base64.b64encode(buf.getvalue()).decode("ascii")
+    return saved
+
+
+def _notebook_title(nb_path: Path) -> str:
+    """The first Markdown heading of a notebook (without its ``#``), else its name."""
+    import nbformat
+
+    try:
+        nb = nbformat.read(str(nb_path), as_version=4)
+    except Exception:  # noqa: BLE001 - a damaged notebook is titled by its name
+        return nb_path.stem
+    for cell in nb.cells:
+        if cell.cell_type == "markdown":
+            for line in cell.source.splitlines():
+                if line.startswith("#"):
+                    return line.lstrip("#").strip() or nb_path.stem
+    return nb_path.stem
 
 
 def _quiet_kernel_manager():
@@ -470,6 +684,9 @@ def run_notebook(
     show_code: bool = False,
     cell_timeout: float = DEFAULT_CELL_TIMEOUT,
     staging: str | os.PathLike | None = None,
+    overrides: dict | None = None,
+    index_href: str = "",
+    prov: dict | None = None,
 ) -> RunResult:
     """Execute one notebook with papermill and publish its ``.ipynb``, ``.html`` and ``.json``.
 
@@ -488,6 +705,16 @@ def run_notebook(
     staging : path-like, optional
         A private folder for the files while they are written (default: a new hidden
         folder inside ``out_dir``, removed afterwards).
+    overrides : dict, optional
+        The user's ``-p`` overrides among ``parameters``: the page then opens with a banner
+        naming each beside its default, and its title says it is a variant.
+    index_href : str
+        The index page relative to ``out_dir``, for the link back at the top of the page.
+    prov : dict, optional
+        :func:`provenance` of the run (default: computed here), shown at the top of the
+        page and kept in the result.
+
+    Figures are stored compactly (:func:`compact_images`) in the published notebook and page.
 
     Returns
     -------
@@ -524,13 +751,24 @@ def run_notebook(
         banner = "" if status == "ok" else (
             f"**This notebook did not finish ({status}).** {html.escape(error)}"
         )
-        _export_html(staged_nb, staged_html, show_code, banner)
         result_params = {k: v for k, v in params.items() if k != "figures_path"}
         if status == "ok" and staged_json.exists():
             # The parameters as the notebook ran them (after its fast setting).
             ran = json.loads(staged_json.read_text(encoding="utf-8")).get("parameters")
             if isinstance(ran, dict):
                 result_params = {k: v for k, v in ran.items() if k != "figures_path"}
+        _compact_staged(staged_nb)
+        finished = time.strftime("%Y-%m-%d %H:%M:%S %Z")
+        prov = dict(prov) if prov is not None else provenance()
+        given = dict(overrides or {})
+        title = _notebook_title(src)
+        if given:
+            title = f"{title} [variant: " + ", ".join(f"{k}={v}" for k, v in sorted(given.items())) + "]"
+        header = page_header(
+            name, index_href=index_href, overrides=given, defaults=_defaults(src) if given else None,
+            provenance_line=provenance_line(prov, finished, seconds, bool(result_params.get("fast"))),
+            reference_href=str(Path(index_href).parent / f"{name}.html") if given and index_href else "")
+        _export_html(staged_nb, staged_html, show_code, banner, title=f"{title} · visnav", header=header)
         # Publish: each file replaces its old version only now that it is complete.
         published = {}
         for kind, staged in (("ipynb", staged_nb), ("html", staged_html), ("json", staged_json)):
@@ -542,10 +780,30 @@ def run_notebook(
                 target.unlink()  # an old JSON would misreport a failed run's figures
         return RunResult(name, status, round(seconds, 2), result_params, error, figures,
                          published.get("html", ""), published.get("ipynb", ""),
-                         published.get("json", ""), time.strftime("%Y-%m-%d %H:%M:%S"))
+                         published.get("json", ""), finished, given, provenance=prov)
     finally:
         if own_staging:
             shutil.rmtree(stage, ignore_errors=True)
+
+
+def _compact_staged(nb_path: Path) -> None:
+    """Rewrite a staged notebook with its figures stored compactly (:func:`compact_images`)."""
+    import nbformat
+
+    try:
+        nb = nbformat.read(str(nb_path), as_version=4)
+    except Exception:  # noqa: BLE001 - an unreadable notebook is published as it is
+        return
+    if compact_images(nb):
+        nbformat.write(nb, str(nb_path))
+
+
+def _defaults(nb_path: Path) -> dict:
+    """Each parameter's default as its notebook's parameters cell writes it."""
+    try:
+        return {k: v.get("default") for k, v in notebook_parameters(nb_path).items()}
+    except Exception:  # noqa: BLE001 - the banner then names the overrides only
+        return {}
 
 
 def build_index(out_dir: str | os.PathLike, runs: list[dict]) -> Path:
@@ -629,13 +887,16 @@ def reproduce(
     base = Path(out_dir if out_dir is not None else DEFAULT_OUT).resolve()
     results: dict[Path, RunResult] = {}
     warned: set[str] = set()  # damaged records already named in a warning
+    prov = provenance()
 
     def one(nb: Path, params: dict, given: dict, sub: str) -> RunResult:
         if nb in unreadable:
             return RunResult(nb.stem, "failed", 0.0, error=unreadable[nb],
-                             finished=time.strftime("%Y-%m-%d %H:%M:%S"))
-        res = run_notebook(nb, base / sub if sub else base, params, show_code=show_code,
-                           cell_timeout=cell_timeout)
+                             finished=time.strftime("%Y-%m-%d %H:%M:%S %Z"), provenance=prov)
+        where = base / sub if sub else base
+        res = run_notebook(nb, where, params, show_code=show_code, cell_timeout=cell_timeout,
+                           overrides=given, prov=prov,
+                           index_href=Path(os.path.relpath(base / "index.html", where)).as_posix())
         res.overrides = dict(given)
         return _relative(res, sub)
 

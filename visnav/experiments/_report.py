@@ -19,17 +19,21 @@ from visnav._io import write_json
 __all__ = [
     "SCRATCH_DIR",
     "TABLE_CSS",
+    "WIDE_TABLE_PX",
     "Prose",
     "Table",
     "figure",
     "figures_frame",
     "figures_table",
     "fmt",
+    "key_columns_first",
     "paragraph",
     "render_value",
     "settings_table",
     "show_table",
+    "split_columns",
     "table_html",
+    "table_width_px",
     "write_figures",
 ]
 
@@ -141,9 +145,15 @@ def _cell_text(v: Any, sig: int) -> str:
 SHORT_CELL = 40
 
 #: CSS shared by the index page and the tables the notebooks show: wide tables scroll
-#: inside their box, numbers align right, short labels stay on one line, notes wrap.
+#: inside their box with a scrollbar that stays visible (also where the system hides
+#: scrollbars until used) and their first column held in place, numbers align right, short
+#: labels stay on one line, notes wrap.
 TABLE_CSS = """
-.vn-table { overflow-x: auto; max-width: 100%; margin: 0.4em 0 1em; }
+.vn-table { overflow-x: auto; max-width: 100%; margin: 0.4em 0 1em; scrollbar-width: auto;
+  scrollbar-color: #8a8a8a #ececec; }
+.vn-table::-webkit-scrollbar { height: 12px; width: 12px; }
+.vn-table::-webkit-scrollbar-track { background: #ececec; }
+.vn-table::-webkit-scrollbar-thumb { background: #8a8a8a; border-radius: 6px; border: 2px solid #ececec; }
 .vn-table table { border-collapse: collapse; font-size: 13px; }
 .vn-table th, .vn-table td { border-bottom: 1px solid #ddd; padding: 3px 8px; text-align: left !important;
   vertical-align: top; }
@@ -153,11 +163,61 @@ TABLE_CSS = """
 .vn-table caption { caption-side: top; text-align: left; font-weight: 600; padding: 2px 0 4px; }
 .vn-table td.note { min-width: 18em; max-width: 40em; white-space: normal; }
 .vn-table details summary { cursor: pointer; color: #245; margin: 4px 0; }
+.vn-table.vn-wide tr > :first-child { position: sticky; left: 0; z-index: 1; background: #fff;
+  box-shadow: 1px 0 0 #ccc; }
+.vn-table.vn-wide thead tr > :first-child { background: #f4f4f4; }
+.vn-table .vn-scroll-hint { font-weight: normal; color: #666; font-size: 12px; }
 """
+
+#: A table estimated wider than this many pixels (at the table font) counts as wide: its
+#: caption says how many columns it has and that it scrolls sideways, and its first column
+#: stays in view while it scrolls. A report page's content is about 1,150 px wide at a
+#: 1,400 px window.
+WIDE_TABLE_PX = 1100
+
+
+def table_width_px(df, sig: int = 3, index: bool = True) -> int:
+    """A rough width in pixels of ``df`` rendered by :func:`table_html` (13 px font:
+    about 7 px a character, 16 px of padding a cell); used to tell a wide table."""
+    d = df.reset_index() if index and not _plain_index(df) else df
+    total = 0
+    for c in d.columns:
+        texts = [_cell_text(v, sig) for v in d[c].head(50)]
+        longest = max([len(str(c))] + [len(t) for t in texts])
+        if str(c) == "note":
+            longest = min(longest, 40)  # notes wrap at 40 em
+        total += 7 * min(longest, SHORT_CELL * 2) + 16
+    return total
+
+
+def key_columns_first(df, key_columns=()):
+    """``df`` with the ``key_columns`` (those present, in the order given) moved to the front.
+
+    >>> import pandas as pd
+    >>> list(key_columns_first(pd.DataFrame(columns=["a", "b", "c"]), ["c", "x"]).columns)
+    ['c', 'a', 'b']
+    """
+    first = [c for c in key_columns if c in df.columns]
+    return df[first + [c for c in df.columns if c not in first]]
+
+
+def split_columns(df, key_columns=(), max_columns: int = 10) -> list:
+    """``df`` cut into several tables of at most ``max_columns`` columns, each repeating the
+    ``key_columns`` (the row labels) first: for a table too wide to read in one piece.
+
+    >>> import pandas as pd
+    >>> parts = split_columns(pd.DataFrame(columns=["set", *"abcde"]), ["set"], max_columns=3)
+    >>> [list(p.columns) for p in parts]
+    [['set', 'a', 'b'], ['set', 'c', 'd'], ['set', 'e']]
+    """
+    keys = [c for c in key_columns if c in df.columns]
+    rest = [c for c in df.columns if c not in keys]
+    step = max(max_columns - len(keys), 1)
+    return [df[keys + rest[i:i + step]] for i in range(0, max(len(rest), 1), step)]
 
 
 def table_html(df, caption: str = "", *, sig: int = 3, max_rows: int = 15, summary=None,
-               index: bool = True) -> str:
+               index: bool = True, key_columns=()) -> str:
     """A DataFrame as a styled HTML table (``.vn-table``), long ones collapsed.
 
     Parameters
@@ -175,9 +235,18 @@ def table_html(df, caption: str = "", *, sig: int = 3, max_rows: int = 15, summa
         A short table shown in place of a long one (e.g. a pivot or a group mean).
     index : bool
         Show the index as the first column(s).
+    key_columns : sequence of str
+        Columns to show first (those present), e.g. the row label and the headline score,
+        so that they are on screen before the table scrolls.
+
+    A table wider than :data:`WIDE_TABLE_PX` gets ``vn-wide``: its caption names its
+    column count and says that it scrolls sideways, its first column stays in view.
     """
+    wide = table_width_px(df, sig, index) > WIDE_TABLE_PX
+
     def render(d, cap: str) -> str:
         d = d.reset_index() if index and not _plain_index(d) else d
+        d = key_columns_first(d, key_columns)
         head = "".join(f"<th>{_html.escape(str(c))}</th>" for c in d.columns)
         rows = []
         for rec in d.itertuples(index=False):
@@ -189,7 +258,9 @@ def table_html(df, caption: str = "", *, sig: int = 3, max_rows: int = 15, summa
                        else ' class="short"' if len(text) <= SHORT_CELL else "")
                 cells.append(f"<td{cls}>{_html.escape(text)}</td>")
             rows.append("<tr>" + "".join(cells) + "</tr>")
-        cap_html = f"<caption>{_html.escape(cap)}</caption>" if cap else ""
+        hint = (f' <span class="vn-scroll-hint">({len(d.columns)} columns: scroll sideways for the rest '
+                '&#8594;)</span>') if wide and cap else ""
+        cap_html = f"<caption>{_html.escape(cap)}{hint}</caption>" if cap else ""
         return f"<table>{cap_html}<thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
 
     if len(df) <= max_rows:
@@ -199,7 +270,7 @@ def table_html(df, caption: str = "", *, sig: int = 3, max_rows: int = 15, summa
         label = "summary" if summary is not None else f"first {max_rows} rows"
         body = (render(short, f"{caption} ({label}; {len(df)} rows in all)" if caption else "")
                 + f"<details><summary>show all {len(df)} rows</summary>{render(df, '')}</details>")
-    return f'<div class="vn-table"><style>{TABLE_CSS}</style>{body}</div>'
+    return f'<div class="vn-table{" vn-wide" if wide else ""}"><style>{TABLE_CSS}</style>{body}</div>'
 
 
 def _plain_index(df) -> bool:
