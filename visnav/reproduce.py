@@ -569,12 +569,18 @@ def provenance_line(prov: dict, finished: str = "", seconds: float | None = None
     return " · ".join(parts)
 
 
+#: A figure with at most this many colours is drawn, not photographed (see :func:`compact_images`).
+PLOT_COLOURS = 8192
+
+
 def compact_images(nb, *, jpeg_quality: int = 90) -> int:
     """Store each PNG output of ``nb`` (a notebook node, changed in place) in fewer bytes.
 
-    A figure of at most 256 colours (plots, masks, maps) becomes a palette PNG, which is
-    lossless for it; one with more (photographs, colour images) becomes a JPEG at
-    ``jpeg_quality`` without chroma subsampling when that is under 60 % of the PNG's bytes.
+    A figure of at most :data:`PLOT_COLOURS` colours (plots, masks, maps: a few colours and
+    their anti-aliased blends) becomes a palette PNG of 256 colours, which is lossless for
+    one of at most 256 and keeps every line and letter of the others; one with more
+    (photographs, colour images) becomes a JPEG at ``jpeg_quality`` without chroma
+    subsampling when that is under 60 % of the PNG's bytes.
     A transparent background is put on white first (as the page shows it). Returns the
     bytes saved (of the decoded images).
     """
@@ -602,7 +608,7 @@ def compact_images(nb, *, jpeg_quality: int = 90) -> int:
             else:
                 flat = img.convert("RGB")
             buf = io.BytesIO()
-            if flat.getcolors(256) is not None:
+            if flat.getcolors(PLOT_COLOURS) is not None:
                 flat.quantize(256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(
                     buf, "PNG", optimize=True)
                 kind, limit = "image/png", len(raw)

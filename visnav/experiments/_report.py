@@ -146,8 +146,8 @@ SHORT_CELL = 40
 
 #: CSS shared by the index page and the tables the notebooks show: wide tables scroll
 #: inside their box with a scrollbar that stays visible (also where the system hides
-#: scrollbars until used) and their first column held in place, numbers align right, short
-#: labels stay on one line, notes wrap.
+#: scrollbars until used), a shadow at the edge where more columns lie, and their first
+#: column held in place; numbers align right, short labels stay on one line, notes wrap.
 TABLE_CSS = """
 .vn-table { overflow-x: auto; max-width: 100%; margin: 0.4em 0 1em; scrollbar-width: auto;
   scrollbar-color: #8a8a8a #ececec; }
@@ -163,6 +163,11 @@ TABLE_CSS = """
 .vn-table caption { caption-side: top; text-align: left; font-weight: 600; padding: 2px 0 4px; }
 .vn-table td.note { min-width: 18em; max-width: 40em; white-space: normal; }
 .vn-table details summary { cursor: pointer; color: #245; margin: 4px 0; }
+.vn-table.vn-wide { background:
+    linear-gradient(to right, #fff 30%, rgba(255,255,255,0)) left center / 40px 100% no-repeat local,
+    linear-gradient(to left, #fff 30%, rgba(255,255,255,0)) right center / 40px 100% no-repeat local,
+    radial-gradient(farthest-side at 0 50%, rgba(0,0,0,.28), rgba(0,0,0,0)) left center / 14px 100% no-repeat scroll,
+    radial-gradient(farthest-side at 100% 50%, rgba(0,0,0,.28), rgba(0,0,0,0)) right center / 14px 100% no-repeat scroll; }
 .vn-table.vn-wide tr > :first-child { position: sticky; left: 0; z-index: 1; background: #fff;
   box-shadow: 1px 0 0 #ccc; }
 .vn-table.vn-wide thead tr > :first-child { background: #f4f4f4; }
