@@ -162,11 +162,11 @@ data and a physically lit synthetic world. {n_ok} of {len(ref)} reference notebo
 
 # ------------------------------------------------------------------ the README's results section
 
-#: The figures the README shows, each as (notebook, text of the Markdown heading above it,
-#: which image under that heading, file name in ``docs/``).
+#: The figures the README shows, each as (notebook, the start of the Markdown heading above
+#: it, which image under that heading, file name in ``docs/``).
 README_FIGURES = (
-    ("01_color_invariance", "Figures 1 and 2", 0, "results_color_invariance.png"),
-    ("02_path_detection", "Figure 8", 0, "results_path_detection.png"),
+    ("01_color_invariance", "Figures 1 and 2:", 0, "results_color_invariance.png"),
+    ("02_path_detection", "Figure 8:", 0, "results_path_detection.png"),
     ("04_optical_flow_map", "KITTI odometry 06", 0, "results_kitti_odometry.png"),
 )
 
@@ -245,7 +245,7 @@ def readme_section(snapshot: dict) -> str:
 
 
 def _image_under(nb_path, heading: str, which: int) -> bytes:
-    """The ``which``-th image output under the first Markdown heading containing ``heading``."""
+    """The ``which``-th image output under the first Markdown heading starting with ``heading``."""
     import base64
 
     import nbformat
@@ -257,7 +257,7 @@ def _image_under(nb_path, heading: str, which: int) -> bytes:
             heads = [ln for ln in cell.source.splitlines() if ln.startswith("#")]
             if heads and found and images:
                 break
-            if any(heading in h for h in heads):
+            if any(h.lstrip("#").strip().startswith(heading) for h in heads):
                 found = True
         elif found:
             for out in cell.get("outputs", []):
@@ -267,7 +267,7 @@ def _image_under(nb_path, heading: str, which: int) -> bytes:
                         images.append(base64.b64decode(data[kind]))
                         break
     if not found:
-        raise ValueError(f"{nb_path.name} has no heading containing {heading!r}")
+        raise ValueError(f"{nb_path.name} has no heading starting with {heading!r}")
     if which >= len(images):
         raise ValueError(f"{nb_path.name} has {len(images)} image(s) under {heading!r}, not {which + 1}")
     return images[which]
@@ -286,7 +286,7 @@ def small_png(raw: bytes, max_width: int = README_IMAGE_WIDTH, max_bytes: int = 
         h = max(1, round(img.height * width / img.width))
         small = img.resize((width, h), Image.Resampling.LANCZOS) if width != img.width else img
         buf = io.BytesIO()
-        small.quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.FLOYDSTEINBERG).save(
+        small.quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(
             buf, "PNG", optimize=True)
         if len(buf.getvalue()) <= max_bytes or width <= 200:
             return buf.getvalue()
@@ -346,7 +346,7 @@ def _heading_text(nb_path, heading: str) -> str:
     for cell in nbformat.read(str(nb_path), as_version=4).cells:
         if cell.cell_type == "markdown":
             for ln in cell.source.splitlines():
-                if ln.startswith("#") and heading in ln:
+                if ln.startswith("#") and ln.lstrip("#").strip().startswith(heading):
                     return ln.lstrip("#").strip()
     return heading
 
