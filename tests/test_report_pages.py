@@ -160,3 +160,22 @@ def test_page_header_escapes_and_lists_each_override():
                           overrides={"a": 1, "b": "<x>"}, defaults={"a": 0})
     assert "n&lt;1&gt;" in head and "&lt;x&gt;" in head and "(default 0)" in head
     assert head.index("<code>a = 1</code>") < head.index("<code>b = &lt;x&gt;</code>")
+
+
+def test_shared_figures_take_the_shared_font_sizes():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from visnav import plots
+
+    fig, ax = plt.subplots()
+    plots.show_image(ax, np.zeros((4, 5, 3), np.uint8), "t")
+    assert ax.title.get_fontsize() == plots.TITLE_SIZE
+    plt.close(fig)
+    grid = plots.image_grid([[np.zeros((4, 5)), np.zeros((4, 5))]], titles=[["a", ""]], col_titles=["x", "y"])
+    sizes = [a.title.get_fontsize() for a in grid.axes]
+    assert sizes == [plots.PANEL_TITLE_SIZE, plots.TITLE_SIZE]
+    plt.close(grid)
+    assert plots.LEGEND_SIZE >= 8 and plots.PANEL_TITLE_SIZE >= 9  # readable once a wide grid is scaled down

@@ -23,6 +23,13 @@ __all__ = [
     "view_map",
 ]
 
+#: Font sizes (points) of the shared figures: a panel's title, a grid cell's title, a
+#: legend. A report page shows a figure at most about 1,150 px wide, so a figure drawn
+#: wider (most grids of panels) is shown smaller: below these sizes its text is hard to read.
+TITLE_SIZE = 10
+PANEL_TITLE_SIZE = 9
+LEGEND_SIZE = 8
+
 
 def overlay_mask(rgb: np.ndarray, mask: np.ndarray, alpha: float = 0.45,
                  inside=(0, 90, 255), outside=(255, 40, 40), valid: np.ndarray | None = None) -> np.ndarray:
@@ -64,7 +71,7 @@ def outline(ax, mask: np.ndarray, color: str, *, lw: float = 0.7, ls: str | None
 
 
 def show_image(ax, img: np.ndarray, title: str = "", *, cmap: str = "gray", vmin: float | None = None,
-               vmax: float | None = None, fontsize: float | None = 9, interpolation: str | None = None):
+               vmax: float | None = None, fontsize: float | None = TITLE_SIZE, interpolation: str | None = None):
     """One image on ``ax`` with its title and no axes; returns the ``AxesImage``.
 
     ``img`` is (H, W, 3) RGB (``cmap`` unused) or (H, W) shown through ``cmap`` between
@@ -125,8 +132,8 @@ def cloud_spread(ax, std: np.ndarray, xlabel: str = "step",
     ax.plot(t, std[:, 1], label="std y")
     ax.set_xlabel(xlabel)
     ax.set_ylabel("m")
-    ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7)
+    ax.set_title(title, fontsize=TITLE_SIZE)
+    ax.legend(fontsize=LEGEND_SIZE)
 
 
 def view_map(ax, vm, poses: np.ndarray | None = None, title: str = "", *, image: np.ndarray | None = None,
@@ -152,7 +159,7 @@ def view_map(ax, vm, poses: np.ndarray | None = None, title: str = "", *, image:
             ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:orange", lw=1)
         start_end(ax, poses[0], poses[-1], start_color="limegreen")
         pts = poses[:, :2]
-    ax.set_title(title, fontsize=10)
+    ax.set_title(title, fontsize=TITLE_SIZE)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     if margin_m is None:
@@ -198,11 +205,11 @@ def image_grid(rows: Sequence[Sequence[np.ndarray]], titles: Sequence[Sequence[s
             if j >= len(row) or row[j] is None:
                 continue
             if titles is not None and titles[i][j]:
-                title, size = titles[i][j], 8
+                title, size = titles[i][j], PANEL_TITLE_SIZE
             elif i == 0 and col_titles is not None and j < len(col_titles):
-                title, size = col_titles[j], 9
+                title, size = col_titles[j], TITLE_SIZE
             else:
-                title, size = "", 8
+                title, size = "", PANEL_TITLE_SIZE
             show_image(ax, row[j], title, cmap=cmap, fontsize=size, interpolation="nearest")
     fig.tight_layout()
     return fig
