@@ -482,7 +482,8 @@ def page_header(name: str, *, index_href: str = "", provenance_line: str = "",
             f"<code>{e(k)} = {e(fmt(v, sig=8))}</code>"
             + (f" (default {e(str(defaults[k]))})" if k in defaults else "")
             for k, v in sorted(overrides.items()))
-        ref = f' The reference report is <a href="{e(reference_href)}">here</a>.' if reference_href else ""
+        ref = (f' The reference report: <a href="{e(reference_href)}">{e(Path(reference_href).name)}</a>.'
+               if reference_href else "")
         parts.append(f'<div class="vn-variant"><strong>Variant run</strong>, not the reference: it ran with '
                      f"{items}. Every number, table and figure on this page comes from these settings; a "
                      f"sentence that names a setting's default value describes the reference run.{ref}</div>")
