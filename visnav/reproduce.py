@@ -16,6 +16,12 @@ record shows as one damaged row and cannot stop a later run. A run holds a lock 
 ``<out>`` (:func:`visnav._io.folder_lock`): a second run into the same folder stops at
 once with a sentence saying which run holds it.
 
+Every report opens with a link back to the index and a line of provenance (:func:`provenance`:
+the commit, package versions and machine, with the run's end time and length), kept in its
+run record too; a variant run's page adds a banner naming each override beside its default.
+Figures are stored compactly (:func:`compact_images`), and the folder's lock file goes when
+the run ends.
+
 A run with ``-p`` overrides never replaces the reference report: unless ``out_dir`` is
 given, it goes to its own folder ``reports/runs/<name>-<hash of its parameters>/`` (its
 record ``reports/<name>-<hash>.run.json``), and the index lists reference runs and variant
