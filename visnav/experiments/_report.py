@@ -160,7 +160,8 @@ TABLE_CSS = """
 .vn-table td.short { white-space: nowrap; }
 .vn-table td.num { text-align: right !important; font-variant-numeric: tabular-nums; white-space: nowrap; }
 .vn-table th { background: #f4f4f4; }
-.vn-table caption { caption-side: top; text-align: left; font-weight: 600; padding: 2px 0 4px; }
+.vn-table caption, .vn-table .vn-caption { caption-side: top; text-align: left; font-weight: 600;
+  padding: 2px 0 4px; font-size: 13px; }
 .vn-table td.note { min-width: 18em; max-width: 40em; white-space: normal; }
 .vn-table details summary { cursor: pointer; color: #245; margin: 4px 0; }
 .vn-table.vn-wide { background:
@@ -265,8 +266,10 @@ def table_html(df, caption: str = "", *, sig: int = 3, max_rows: int = 15, summa
             rows.append("<tr>" + "".join(cells) + "</tr>")
         hint = (f' <span class="vn-scroll-hint">({len(d.columns)} columns: scroll sideways for the rest '
                 '&#8594;)</span>') if wide and cap else ""
-        cap_html = f"<caption>{_html.escape(cap)}{hint}</caption>" if cap else ""
-        return f"<table>{cap_html}<thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+        # The caption is a line above the table, not a <caption>: a <caption> is as wide as
+        # its table, so a narrow table's caption wrapped over several lines.
+        cap_html = f'<div class="vn-caption">{_html.escape(cap)}{hint}</div>' if cap else ""
+        return f"{cap_html}<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
 
     if len(df) <= max_rows:
         body = render(df, caption)
