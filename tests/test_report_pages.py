@@ -179,3 +179,19 @@ def test_shared_figures_take_the_shared_font_sizes():
     assert sizes == [plots.PANEL_TITLE_SIZE, plots.TITLE_SIZE]
     plt.close(grid)
     assert plots.LEGEND_SIZE >= 8 and plots.PANEL_TITLE_SIZE >= 9  # readable once a wide grid is scaled down
+
+
+def test_folder_lock_file_goes_when_the_run_ends_and_a_stale_one_is_taken_over(tmp_path):
+    from visnav._io import FolderBusyError, folder_lock
+
+    out = tmp_path / "reports"
+    with folder_lock(out, "first run"):
+        assert "first run" in (out / ".visnav.lock").read_text()
+        with pytest.raises(FolderBusyError, match="in use by first run"):
+            with folder_lock(out, "second run"):
+                pass
+    assert not (out / ".visnav.lock").exists()
+    (out / ".visnav.lock").write_text("a run that was killed (pid 1)")  # nobody holds it
+    with folder_lock(out, "third run"):
+        assert "third run" in (out / ".visnav.lock").read_text()
+    assert not (out / ".visnav.lock").exists()
