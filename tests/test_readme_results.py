@@ -9,7 +9,6 @@ from pathlib import Path
 
 import nbformat
 import numpy as np
-import pytest
 
 from visnav import report_index as ri
 
@@ -32,7 +31,9 @@ def test_readme_results_section_is_what_the_command_makes_from_the_snapshot():
         assert path.stat().st_size <= ri.README_IMAGE_BYTES, fig["file"]
         with Image.open(path) as img:
             assert img.width <= ri.README_IMAGE_WIDTH
-    assert {c["key"] for c in snapshot["claims"]} == {c.key for c in __import__("visnav.thesis").thesis.CLAIMS}
+    from visnav import thesis
+
+    assert {c["key"] for c in snapshot["claims"]} == {c.key for c in thesis.CLAIMS}
 
 
 def _png(h: int, w: int) -> str:
