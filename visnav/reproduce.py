@@ -16,6 +16,12 @@ record shows as one damaged row and cannot stop a later run. A run holds a lock 
 ``<out>`` (:func:`visnav._io.folder_lock`): a second run into the same folder stops at
 once with a sentence saying which run holds it.
 
+Every report opens with a link back to the index and a line of provenance (:func:`provenance`:
+the commit, package versions and machine, with the run's end time and length), kept in its
+run record too; a variant run's page adds a banner naming each override beside its default.
+Figures are stored compactly (:func:`compact_images`), and the folder's lock file goes when
+the run ends.
+
 A run with ``-p`` overrides never replaces the reference report: unless ``out_dir`` is
 given, it goes to its own folder ``reports/runs/<name>-<hash of its parameters>/`` (its
 record ``reports/<name>-<hash>.run.json``), and the index lists reference runs and variant
@@ -44,10 +50,14 @@ __all__ = [
     "RunResult",
     "build_index",
     "coerce_value",
+    "compact_images",
     "find_notebooks",
     "notebook_parameters",
     "notebooks_dir",
+    "page_header",
     "parameters_hash",
+    "provenance",
+    "provenance_line",
     "parse_value",
     "read_figures",
     "run_folder",
@@ -261,48 +271,119 @@ def read_figures(path: str | os.PathLike) -> dict[str, dict]:
         raise ValueError(f"key-figures file {p.name} must be an object with 'figures' an object, got {got}")
     figures = data.get("figures", {})
     for key, fig in figures.items():
-        if not isinstance(fig, dict) or "value" not in fig:
-            raise ValueError(f"key figure {key!r} in {p.name} must be an object with a 'value', got {fig!r:.80}")
-        for field_name in ("value", "unit", "thesis", "note"):
-            v = fig.get(field_name)
-            if not isinstance(v, _SCALARS):
-                raise ValueError(f"key figure {key!r} in {p.name}: {field_name!r} must be a number, "
-                                 f"string, bool or null, got {type(v).__name__}")
-            if isinstance(v, float) and not math.isfinite(v):
-                raise ValueError(f"key figure {key!r} in {p.name}: {field_name!r} is not finite ({v!r})")
+        problem = _figure_problem(key, fig, f" in {p.name}")
+        if problem:
+            raise ValueError(problem)
     return figures
 
 
+def _figure_problem(key: Any, fig: Any, where: str = "") -> str:
+    """What is wrong with one key figure (``""``: nothing).
+
+    A figure is an object with a ``value``; ``value``, ``unit``, ``thesis`` and ``note``
+    are each a number, string, bool or null, and finite.
+    """
+    if not isinstance(fig, dict) or "value" not in fig:
+        return f"key figure {key!r}{where} must be an object with a 'value', got {fig!r:.80}"
+    for field_name in ("value", "unit", "thesis", "note"):
+        v = fig.get(field_name)
+        if not isinstance(v, _SCALARS):
+            return (f"key figure {key!r}{where}: {field_name!r} must be a number, string, bool or null, "
+                    f"got {type(v).__name__}")
+        if isinstance(v, float) and not math.isfinite(v):
+            return f"key figure {key!r}{where}: {field_name!r} is not finite ({v!r})"
+    return ""
+
+
 def _check_record(rec: Any, where: str) -> dict:
-    """A run record (a :class:`RunResult` as a dict) after checking its fields' types."""
+    """A run record (a :class:`RunResult` as a dict) after checking its fields' types.
+
+    Each key figure is checked as :func:`read_figures` checks a notebook's JSON (a value
+    that is a list, an object or not finite is refused).
+
+    Raises
+    ------
+    ValueError
+        One sentence starting with ``where`` and naming the field that is wrong.
+    """
     if not isinstance(rec, dict):
         raise ValueError(f"{where} must be an object, got {type(rec).__name__}")
     kinds = {"name": str, "status": str, "seconds": (int, float), "parameters": dict, "error": str,
              "figures": dict, "html": str, "ipynb": str, "json": str, "finished": str,
-             "overrides": dict, "folder": str}
+             "overrides": dict, "folder": str, "provenance": dict}
     for k, kind in kinds.items():
         if k in ("name", "status") and k not in rec:
             raise ValueError(f"{where} has no {k!r}")
         if k in rec and (not isinstance(rec[k], kind) or isinstance(rec[k], bool)):
             raise ValueError(f"{where}: {k!r} must be {getattr(kind, '__name__', 'a number')}, "
                              f"got {type(rec[k]).__name__}")
+    if "seconds" in rec and not math.isfinite(rec["seconds"]):
+        raise ValueError(f"{where}: 'seconds' is not finite ({rec['seconds']!r})")
     for key, fig in rec.get("figures", {}).items():
-        if not isinstance(fig, dict):
-            raise ValueError(f"{where}: key figure {key!r} must be an object, got {type(fig).__name__}")
+        problem = _figure_problem(key, fig)
+        if problem:
+            raise ValueError(f"{where}: {problem}")
     json.dumps(rec, allow_nan=False)  # ValueError on NaN; TypeError on what JSON cannot hold
     return rec
 
 
-def _load_records(out: Path) -> list[dict]:
-    """Every notebook's run record in ``out``; a damaged one becomes a failed row naming it."""
-    runs = []
+def _claims_problem(runs: list[dict]) -> str:
+    """Why the claims table cannot be computed from ``runs`` (``""``: it can).
+
+    A figure the claims read as a number may hold a string (``"abc"``) in a hand-edited or
+    damaged record; that must cost the record its row, not the index.
+    """
+    from visnav.experiments.claims import claim_table, figures_by_notebook
+
+    try:
+        claim_table(figures_by_notebook(runs))
+    except Exception as exc:  # noqa: BLE001 - any failure names the record, the index still builds
+        return f"{type(exc).__name__}: {exc}"
+    return ""
+
+
+def _damaged_row(name: str, file: str, why: str) -> dict:
+    return {"name": name, "status": "failed", "seconds": 0.0,
+            "error": f"the run record {file} is damaged ({why}); run the notebook again"}
+
+
+def _load_records(out: Path, warned: set | None = None) -> list[dict]:
+    """Every notebook's run record in ``out``; a damaged one becomes a failed row naming it.
+
+    A record is damaged when it is not valid JSON, fails :func:`_check_record`, or holds
+    key figures the claims table of the index cannot read (a number that is text). Each
+    damaged record is named in a one-line warning (``UserWarning``), once per file for a
+    given ``warned`` set (which this function fills).
+    """
+    runs: list[dict] = []
+    files: list[str] = []
+    damaged: dict[str, str] = {}
     for p in sorted(out.glob(f"*{_RECORD}")):
         name = p.name[: -len(_RECORD)]
         try:
-            runs.append(_check_record(json.loads(p.read_text(encoding="utf-8")), f"run record {p.name}"))
+            runs.append(_check_record(json.loads(p.read_text(encoding="utf-8")), "the record"))
         except (ValueError, TypeError, UnicodeDecodeError) as exc:
-            runs.append({"name": name, "status": "failed", "seconds": 0.0,
-                         "error": f"the run record {p.name} is damaged ({exc}); run the notebook again"})
+            damaged[p.name] = str(exc)
+            runs.append(_damaged_row(name, p.name, str(exc)))
+        files.append(p.name)
+    if _claims_problem(runs):
+        # Keep the records the claims can read, one at a time; each one they cannot is damaged.
+        kept: list[dict] = []
+        for i, rec in enumerate(runs):
+            problem = _claims_problem(kept + [rec])
+            if problem:
+                damaged[files[i]] = f"its key figures cannot be read by the claims table: {problem}"
+                runs[i] = _damaged_row(str(rec.get("name", files[i])), files[i], damaged[files[i]])
+            kept.append(runs[i])
+    if damaged:
+        import warnings
+
+        for file, why in damaged.items():
+            if warned is None or file not in warned:
+                warnings.warn(f"the run record {out.name}/{file} is damaged ({why}); its row shows as failed "
+                              "until the notebook runs again", UserWarning, stacklevel=2)
+                if warned is not None:
+                    warned.add(file)
     return runs
 
 
@@ -326,14 +407,23 @@ class RunResult:
     overrides: dict = field(default_factory=dict)
     #: The folder of the files, relative to the index ("" for the index's own folder).
     folder: str = ""
+    #: Where and with what the notebook ran (:func:`provenance`): commit, package
+    #: versions, machine.
+    provenance: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
         return self.status == "ok"
 
 
-def _export_html(nb_path: Path, html_path: Path, show_code: bool, banner: str = "") -> None:
-    """Render an executed notebook to standalone HTML (images embedded as data URIs)."""
+def _export_html(nb_path: Path, html_path: Path, show_code: bool, banner: str = "", *,
+                 title: str = "", header: str = "") -> None:
+    """Render an executed notebook to standalone HTML (images embedded as data URIs).
+
+    ``banner`` is Markdown shown first (a failed run's error); ``title`` the page's
+    ``<title>``; ``header`` HTML put at the top of the page (the link back to the index,
+    the provenance line, a variant run's overrides), styled by :data:`PAGE_CSS`.
+    """
     import nbformat
     from nbconvert import HTMLExporter
 
@@ -343,8 +433,216 @@ def _export_html(nb_path: Path, html_path: Path, show_code: bool, banner: str = 
         nb.cells.insert(0, cell)
     exporter = HTMLExporter(template_name="lab", exclude_input=not show_code,
                             exclude_input_prompt=True, exclude_output_prompt=True)
-    body, _ = exporter.from_notebook_node(nb)
-    html_path.write_text(body, encoding="utf-8")
+    resources = {"metadata": {"name": title or nb_path.stem}}
+    body, _ = exporter.from_notebook_node(nb, resources=resources)
+    html_path.write_text(_decorate_page(body, header), encoding="utf-8")
+
+
+#: CSS of the lines :func:`page_header` puts at the top of every report, and of the wide
+#: tables of every output (:data:`visnav.experiments._report.TABLE_CSS`, repeated here so
+#: that a table the notebook shows with plain pandas scrolls with a visible bar too).
+PAGE_CSS = """
+.vn-nav { font: 14px system-ui, sans-serif; margin: 0 0 0.6em; padding: 0.5em 0; border-bottom: 1px solid #ddd; }
+.vn-nav a { color: #245; }
+.vn-prov { font: 12px system-ui, sans-serif; color: #555; margin-top: 0.3em; }
+.vn-variant { font: 14px system-ui, sans-serif; background: #fff4d6; border: 1px solid #e0b400;
+  border-left: 6px solid #e0b400; padding: 0.6em 0.9em; margin: 0.6em 0 1em; }
+.jp-RenderedHTMLCommon, .jp-OutputArea-output { overflow-x: auto; scrollbar-color: #8a8a8a #ececec; }
+.jp-OutputArea-output::-webkit-scrollbar { height: 12px; }
+.jp-OutputArea-output::-webkit-scrollbar-track { background: #ececec; }
+.jp-OutputArea-output::-webkit-scrollbar-thumb { background: #8a8a8a; border-radius: 6px; }
+.jp-OutputArea-output img { max-width: 100%; height: auto; }
+"""
+
+
+def _decorate_page(body: str, header: str) -> str:
+    """Put :data:`PAGE_CSS` in the page's head and ``header`` first in its body."""
+    import re
+
+    if "</head>" in body:
+        body = body.replace("</head>", f"<style>{PAGE_CSS}</style>\n</head>", 1)
+    if header:
+        m = re.search(r"<main[^>]*>", body) or re.search(r"<body[^>]*>", body)
+        at = m.end() if m else 0
+        body = body[:at] + f'\n<div class="jp-Cell vn-header">{header}</div>\n' + body[at:]
+    return body
+
+
+def page_header(name: str, *, index_href: str = "", provenance_line: str = "",
+                overrides: dict | None = None, defaults: dict | None = None, reference_href: str = "") -> str:
+    """The HTML put at the top of a report: a link back to the index, the provenance line
+    and, for a variant run, a banner naming each override beside its default.
+
+    >>> "theta_deg = 40" in page_header("01_x", overrides={"theta_deg": 40.0}, defaults={"theta_deg": "43.58"})
+    True
+    """
+    from visnav.experiments._report import fmt
+
+    e = html.escape
+    back = f'<a href="{e(index_href)}">&#8592; all reports (index)</a> · ' if index_href else ""
+    parts = [f'<div class="vn-nav">{back}<strong>{e(name)}</strong>'
+             + (f'<div class="vn-prov">{e(provenance_line)}</div>' if provenance_line else "") + "</div>"]
+    if overrides:
+        defaults = defaults or {}
+        items = "; ".join(
+            f"<code>{e(k)} = {e(fmt(v, sig=8))}</code>"
+            + (f" (default {e(str(defaults[k]))})" if k in defaults else "")
+            for k, v in sorted(overrides.items()))
+        ref = (f' The reference report: <a href="{e(reference_href)}">{e(Path(reference_href).name)}</a>.'
+               if reference_href else "")
+        parts.append(f'<div class="vn-variant"><strong>Variant run</strong>, not the reference: it ran with '
+                     f"{items}. Every number, table and figure on this page comes from these settings; a "
+                     f"sentence that names a setting's default value describes the reference run.{ref}</div>")
+    return "".join(parts)
+
+
+def provenance(root: str | os.PathLike | None = None) -> dict:
+    """Where and with what a run happens: the project's commit, package versions, machine.
+
+    Parameters
+    ----------
+    root : path-like, optional
+        The project's checkout (default: the folder above this package).
+
+    Returns
+    -------
+    dict
+        ``commit`` (12 hex digits, ``"+ local changes"`` appended when tracked files differ
+        from it; ``"unknown"`` outside a git checkout), ``python``, ``packages`` (name to
+        version, of the packages the results depend on), ``machine`` (OS, architecture,
+        processor, cores).
+    """
+    import platform
+    import subprocess
+    from importlib import metadata
+
+    here = Path(root) if root else Path(__file__).resolve().parents[1]
+
+    def git(*args: str) -> str:
+        try:
+            done = subprocess.run(["git", "-C", str(here), *args], capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return ""
+        return done.stdout.strip() if done.returncode == 0 else ""
+
+    commit = git("rev-parse", "--short=12", "HEAD") or "unknown"
+    if commit != "unknown" and git("status", "--porcelain", "--untracked-files=no"):
+        commit += " + local changes"
+    packages = {}
+    for dist in ("visnav", "numpy", "scipy", "opencv-python-headless", "scikit-image", "scikit-learn",
+                 "pandas", "matplotlib", "numba", "torch", "papermill", "nbconvert"):
+        try:
+            packages[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            pass
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace").splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    machine = f"{platform.system()} {platform.machine()}, {cpu or 'unknown processor'}, {os.cpu_count() or '?'} cores"
+    return {"commit": commit, "python": platform.python_version(), "packages": packages, "machine": machine}
+
+
+#: Short names of the packages in a provenance line.
+_SHORT = {"opencv-python-headless": "OpenCV", "scikit-image": "scikit-image", "scikit-learn": "scikit-learn"}
+
+
+def provenance_line(prov: dict, finished: str = "", seconds: float | None = None, fast: bool = False) -> str:
+    """One line of text for :func:`provenance` (and a run's end time and length).
+
+    >>> provenance_line({"commit": "abc", "python": "3.11", "packages": {"numpy": "2.1"}, "machine": "Linux"},
+    ...                 "2026-01-01 10:00:00", 12.5)
+    'run 2026-01-01 10:00:00 (12.5 s) · commit abc · Python 3.11, numpy 2.1 · Linux'
+    """
+    from visnav.experiments._report import fmt
+
+    parts = []
+    if finished:
+        parts.append(f"run {finished}" + (f" ({fmt(float(seconds))} s)" if seconds is not None else "")
+                     + (", fast setting" if fast else ""))
+    if prov.get("commit"):
+        parts.append(f"commit {prov['commit']}")
+    pk = prov.get("packages") or {}
+    versions = ", ".join([f"Python {prov['python']}"] * bool(prov.get("python"))
+                         + [f"{_SHORT.get(k, k)} {v}" for k, v in pk.items() if isinstance(v, str)])
+    if versions:
+        parts.append(versions)
+    if prov.get("machine"):
+        parts.append(str(prov["machine"]))
+    return " · ".join(parts)
+
+
+#: A figure with at most this many colours is drawn, not photographed (see :func:`compact_images`).
+PLOT_COLOURS = 8192
+
+
+def compact_images(nb, *, jpeg_quality: int = 90) -> int:
+    """Store each PNG output of ``nb`` (a notebook node, changed in place) in fewer bytes.
+
+    A figure of at most :data:`PLOT_COLOURS` colours (plots, masks, maps: a few colours and
+    their anti-aliased blends) becomes a palette PNG of 256 colours, which is lossless for
+    one of at most 256 and keeps every line and letter of the others; one with more
+    (photographs, colour images) becomes a JPEG at ``jpeg_quality`` without chroma
+    subsampling when that is under 60 % of the PNG's bytes.
+    A transparent background is put on white first (as the page shows it). Returns the
+    bytes saved (of the decoded images).
+    """
+    import base64
+    import io
+
+    from PIL import Image
+
+    saved = 0
+    for cell in nb.cells:
+        for out in cell.get("outputs", []):
+            data = out.get("data") or {}
+            if "image/png" not in data:
+                continue
+            try:
+                raw = base64.b64decode(data["image/png"])
+                img = Image.open(io.BytesIO(raw))
+                img.load()
+            except Exception:  # noqa: BLE001 - an image we cannot read is kept as it is
+                continue
+            if img.mode in ("RGBA", "LA", "P"):
+                rgba = img.convert("RGBA")
+                flat = Image.new("RGB", rgba.size, (255, 255, 255))
+                flat.paste(rgba, mask=rgba.getchannel("A"))
+            else:
+                flat = img.convert("RGB")
+            buf = io.BytesIO()
+            if flat.getcolors(PLOT_COLOURS) is not None:
+                flat.quantize(256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(
+                    buf, "PNG", optimize=True)
+                kind, limit = "image/png", len(raw)
+            else:
+                flat.save(buf, "JPEG", quality=jpeg_quality, subsampling=0, optimize=True)
+                kind, limit = "image/jpeg", 0.6 * len(raw)
+            if len(buf.getvalue()) < limit:
+                saved += len(raw) - len(buf.getvalue())
+                del data["image/png"]
+                data[kind] = base64.b64encode(buf.getvalue()).decode("ascii")
+    return saved
+
+
+def _notebook_title(nb_path: Path) -> str:
+    """The first Markdown heading of a notebook (without its ``#``), else its name."""
+    import nbformat
+
+    try:
+        nb = nbformat.read(str(nb_path), as_version=4)
+    except Exception:  # noqa: BLE001 - a damaged notebook is titled by its name
+        return nb_path.stem
+    for cell in nb.cells:
+        if cell.cell_type == "markdown":
+            for line in cell.source.splitlines():
+                if line.startswith("#"):
+                    return line.lstrip("#").strip() or nb_path.stem
+    return nb_path.stem
 
 
 def _quiet_kernel_manager():
@@ -399,6 +697,9 @@ def run_notebook(
     show_code: bool = False,
     cell_timeout: float = DEFAULT_CELL_TIMEOUT,
     staging: str | os.PathLike | None = None,
+    overrides: dict | None = None,
+    index_href: str = "",
+    prov: dict | None = None,
 ) -> RunResult:
     """Execute one notebook with papermill and publish its ``.ipynb``, ``.html`` and ``.json``.
 
@@ -417,6 +718,16 @@ def run_notebook(
     staging : path-like, optional
         A private folder for the files while they are written (default: a new hidden
         folder inside ``out_dir``, removed afterwards).
+    overrides : dict, optional
+        The user's ``-p`` overrides among ``parameters``: the page then opens with a banner
+        naming each beside its default, and its title says it is a variant.
+    index_href : str
+        The index page relative to ``out_dir``, for the link back at the top of the page.
+    prov : dict, optional
+        :func:`provenance` of the run (default: computed here), shown at the top of the
+        page and kept in the result.
+
+    Figures are stored compactly (:func:`compact_images`) in the published notebook and page.
 
     Returns
     -------
@@ -453,13 +764,24 @@ def run_notebook(
         banner = "" if status == "ok" else (
             f"**This notebook did not finish ({status}).** {html.escape(error)}"
         )
-        _export_html(staged_nb, staged_html, show_code, banner)
         result_params = {k: v for k, v in params.items() if k != "figures_path"}
         if status == "ok" and staged_json.exists():
             # The parameters as the notebook ran them (after its fast setting).
             ran = json.loads(staged_json.read_text(encoding="utf-8")).get("parameters")
             if isinstance(ran, dict):
                 result_params = {k: v for k, v in ran.items() if k != "figures_path"}
+        _compact_staged(staged_nb)
+        finished = time.strftime("%Y-%m-%d %H:%M:%S %Z")
+        prov = dict(prov) if prov is not None else provenance()
+        given = dict(overrides or {})
+        title = _notebook_title(src)
+        if given:
+            title = f"{title} [variant: " + ", ".join(f"{k}={v}" for k, v in sorted(given.items())) + "]"
+        header = page_header(
+            name, index_href=index_href, overrides=given, defaults=_defaults(src) if given else None,
+            provenance_line=provenance_line(prov, finished, seconds, bool(result_params.get("fast"))),
+            reference_href=str(Path(index_href).parent / f"{name}.html") if given and index_href else "")
+        _export_html(staged_nb, staged_html, show_code, banner, title=f"{title} · visnav", header=header)
         # Publish: each file replaces its old version only now that it is complete.
         published = {}
         for kind, staged in (("ipynb", staged_nb), ("html", staged_html), ("json", staged_json)):
@@ -471,10 +793,30 @@ def run_notebook(
                 target.unlink()  # an old JSON would misreport a failed run's figures
         return RunResult(name, status, round(seconds, 2), result_params, error, figures,
                          published.get("html", ""), published.get("ipynb", ""),
-                         published.get("json", ""), time.strftime("%Y-%m-%d %H:%M:%S"))
+                         published.get("json", ""), finished, given, provenance=prov)
     finally:
         if own_staging:
             shutil.rmtree(stage, ignore_errors=True)
+
+
+def _compact_staged(nb_path: Path) -> None:
+    """Rewrite a staged notebook with its figures stored compactly (:func:`compact_images`)."""
+    import nbformat
+
+    try:
+        nb = nbformat.read(str(nb_path), as_version=4)
+    except Exception:  # noqa: BLE001 - an unreadable notebook is published as it is
+        return
+    if compact_images(nb):
+        nbformat.write(nb, str(nb_path))
+
+
+def _defaults(nb_path: Path) -> dict:
+    """Each parameter's default as its notebook's parameters cell writes it."""
+    try:
+        return {k: v.get("default") for k, v in notebook_parameters(nb_path).items()}
+    except Exception:  # noqa: BLE001 - the banner then names the overrides only
+        return {}
 
 
 def build_index(out_dir: str | os.PathLike, runs: list[dict]) -> Path:
@@ -557,13 +899,17 @@ def reproduce(
     plan = _plan(notebooks, declared, overrides, fast, separate_folders=out_dir is None)
     base = Path(out_dir if out_dir is not None else DEFAULT_OUT).resolve()
     results: dict[Path, RunResult] = {}
+    warned: set[str] = set()  # damaged records already named in a warning
+    prov = provenance()
 
     def one(nb: Path, params: dict, given: dict, sub: str) -> RunResult:
         if nb in unreadable:
             return RunResult(nb.stem, "failed", 0.0, error=unreadable[nb],
-                             finished=time.strftime("%Y-%m-%d %H:%M:%S"))
-        res = run_notebook(nb, base / sub if sub else base, params, show_code=show_code,
-                           cell_timeout=cell_timeout)
+                             finished=time.strftime("%Y-%m-%d %H:%M:%S %Z"), provenance=prov)
+        where = base / sub if sub else base
+        res = run_notebook(nb, where, params, show_code=show_code, cell_timeout=cell_timeout,
+                           overrides=given, prov=prov,
+                           index_href=Path(os.path.relpath(base / "index.html", where)).as_posix())
         res.overrides = dict(given)
         return _relative(res, sub)
 
@@ -578,7 +924,7 @@ def reproduce(
         _check_record(record, f"the run record of {res.name}")
         write_json(base / f"{Path(sub).name if sub else res.name}{_RECORD}", record)
         # Keep the index current after every notebook, so a stopped run still shows its rows.
-        runs = _load_records(base)
+        runs = _load_records(base, warned)
         write_json(base / _MANIFEST, {"runs": runs})
         build_index(base, runs)
         if progress:
