@@ -230,6 +230,113 @@ def test_optimality_property(h, w, seed, blocked, uniform):
         check_result(grid, res, start, goal)
 
 
+def oracle_cost_moves(cost: np.ndarray, start, goal, connectivity=8, diagonal=SQRT2, step_cost="mean",
+                      cut_corners=False) -> float:
+    """Least path cost by scipy's Dijkstra under any of astar's move models (built here,
+    independently of the module): 4 or 8 neighbours, a diagonal of the given length,
+    a step costing the mean of its two cells or the cell entered, times its length."""
+    h, w = cost.shape
+    idx = np.arange(h * w).reshape(h, w)
+    free = np.isfinite(cost)
+    rows, cols, data = [], [], []
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if (dr == 0 and dc == 0) or (connectivity == 4 and dr and dc):
+                continue
+            r0, r1 = max(0, -dr), min(h, h - dr)
+            c0, c1 = max(0, -dc), min(w, w - dc)
+            a = (slice(r0, r1), slice(c0, c1))
+            b = (slice(r0 + dr, r1 + dr), slice(c0 + dc, c1 + dc))
+            ok = free[a] & free[b]
+            if dr and dc and not cut_corners:
+                ok &= free[r0 + dr : r1 + dr, c0:c1] & free[r0:r1, c0 + dc : c1 + dc]
+            length = diagonal if dr and dc else 1.0
+            wts = length * (cost[b] if step_cost == "enter" else (cost[a] + cost[b]) / 2)
+            rows.append(idx[a][ok])
+            cols.append(idx[b][ok])
+            data.append(wts[ok])
+    graph = coo_matrix(
+        (np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w)
+    ).tocsr()
+    if not (free[start] and free[goal]):
+        return math.inf
+    return float(dijkstra(graph, indices=idx[start])[idx[goal]])
+
+
+MOVE_MODELS = [
+    dict(connectivity=c, diagonal=d, step_cost=sc, cut_corners=cut)
+    for c in (8, 4) for d in ((1.0, SQRT2) if c == 8 else (SQRT2,)) for sc in ("mean", "enter")
+    for cut in ((False, True) if c == 8 else (False,))
+]
+
+
+@pytest.mark.parametrize("moves", MOVE_MODELS, ids=lambda m: "-".join(str(v) for v in m.values()))
+@pytest.mark.parametrize("integer", [True, False], ids=["whole-costs", "fractional-costs"])
+def test_astar_move_models_match_dijkstra(moves, integer):
+    rng = np.random.default_rng(77)
+    for trial in range(25):
+        shape = tuple(int(x) for x in rng.integers(2, 30, 2))
+        cost = rng.integers(1, 6, shape).astype(float) if integer else random_cost(rng, shape, 0.0)
+        cost[rng.random(shape) < rng.uniform(0.0, 0.4)] = np.inf
+        grid = P.Grid(cost)
+        start, goal = random_cell(rng, shape), random_cell(rng, shape)
+        want = oracle_cost_moves(cost, start, goal, **moves)
+        res = P.astar(grid, start, goal, **moves)
+        assert same_cost(res.cost, want), (trial, res.cost, want)
+        assert res.reached == math.isfinite(want)
+        if res.reached:
+            assert tuple(res.path[0]) == start and tuple(res.path[-1]) == goal
+            assert same_cost(P.path_cost(grid, res.path, **moves), res.cost)
+            assert P.is_valid_path(grid, res.path, start, goal, moves["connectivity"], moves["cut_corners"])
+
+
+def test_astar_whole_cost_grids_use_the_bucket_queue_fractional_ones_the_heap():
+    rng = np.random.default_rng(5)
+    cost = rng.integers(1, 4, (40, 50)).astype(float)
+    cost[rng.random(cost.shape) < 0.2] = np.inf
+    start, goal = (39, 25), (0, 25)
+    cost[start] = cost[goal] = 1.0
+    whole = P.Grid(cost)
+    res = P.astar(whole, start, goal, **P.PYASTAR2D_MOVES)
+    assert not whole._no_buckets  # the bucket search finished
+    frac = cost.copy()
+    frac[frac == 3.0] = 2.5
+    grid = P.Grid(frac)
+    res2 = P.astar(grid, start, goal, **P.PYASTAR2D_MOVES)
+    assert grid._no_buckets  # fell back to the heap
+    for g, c, r in ((whole, cost, res), (grid, frac, res2)):
+        assert same_cost(r.cost, oracle_cost_moves(c, start, goal, **P.PYASTAR2D_MOVES))
+    # a fractional grid found out once goes straight to the heap the next time
+    assert same_cost(P.astar(grid, start, goal, **P.PYASTAR2D_MOVES).cost, res2.cost)
+
+
+def test_pyastar2d_is_optimal_for_its_own_move_model():
+    pyastar2d = pytest.importorskip("pyastar2d")
+    from visnav.benchmarks.planning import random_grid, two_walls
+
+    for cost, start, goal in (random_grid((120, 90), seed=4), two_walls(60)):
+        grid = P.Grid(cost)
+        for conn in (8, 4):
+            moves = dict(P.PYASTAR2D_MOVES, connectivity=conn)
+            theirs = np.asarray(pyastar2d.astar_path(cost.astype(np.float32), start, goal,
+                                                     allow_diagonal=conn == 8))
+            want = oracle_cost_moves(cost, start, goal, **moves)
+            assert same_cost(P.path_cost(grid, theirs, **moves), want)
+            assert same_cost(P.astar(grid, start, goal, **moves).cost, want)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(connectivity=6), "connectivity must be 4 or 8"),
+    (dict(diagonal=3.0), "diagonal must be a step length between 1 and 2"),
+    (dict(diagonal="x"), "diagonal must be a step length"),
+    (dict(step_cost="max"), "step_cost must be one of mean, enter"),
+    (dict(cut_corners=1), "cut_corners must be True or False"),
+])
+def test_astar_error_bad_move_model(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        P.astar(P.grid_from_mask(np.ones((3, 3), bool)), (0, 0), (2, 2), **kwargs)
+
+
 @pytest.mark.parametrize("seed", range(25))
 def test_dstar_replans_equal_fresh_astar(seed):
     rng = np.random.default_rng(1000 + seed)

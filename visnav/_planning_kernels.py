@@ -33,8 +33,15 @@ __all__ = [
     "step_cost",
     "octile",
     "grow",
+    "SEEN",
     "CLOSED",
+    "QUEUED",
     "astar",
+    "astar_buckets",
+    "TILE_BITS",
+    "BUCKETS",
+    "state_size",
+    "trace",
     "dstar_update_vertex",
     "dstar_compute",
     "best_rhs",
@@ -172,9 +179,44 @@ def _dequeue(hv, k1, k2, pos, size, v):  # pragma: no cover - compiled
 # ----------------------------------------------------------------- A*
 
 
-#: Flag bit of A*'s per-cell byte: the cell has been expanded (the low 3 bits hold the
-#: direction of the step that reached it).
+#: Flag bits of A*'s per-cell byte (the low 3 bits hold the direction of the step that
+#: reached the cell): g holds a value (SEEN), the cell has been expanded (CLOSED), the
+#: cell has an entry in the heap whose place ``pos`` holds (QUEUED). A zeroed byte
+#: means "never reached", so the search's state arrays need no filling: only the
+#: memory of the cells the search reaches is ever touched.
+SEEN = 8
 CLOSED = 16
+QUEUED = 32
+
+#: A*'s per-cell state is laid out in square tiles of 2**TILE_BITS cells a side (cell
+#: by cell within a tile, tile by tile along the rows), so that a search front crossing
+#: the grid touches a few pages per tile instead of a few per row.
+TILE_BITS = 5
+_TB = TILE_BITS
+_TM = (1 << TILE_BITS) - 1
+
+
+#: Buckets in the ring of :func:`astar_buckets` (f values the open list may span).
+BUCKETS = 1 << 12
+
+
+def state_size(hp, wp):
+    """Cells of tiled A* state for an hp x wp padded grid."""
+    return (((hp + _TM) >> _TB) * ((wp + _TM) >> _TB)) << (2 * _TB)
+
+
+@njit(cache=True, inline="always")
+def _sidx(r, c, ntc):  # pragma: no cover - compiled
+    """Index of padded cell (r, c) in the tiled state (ntc tiles per row of tiles)."""
+    return (((r >> _TB) * ntc + (c >> _TB)) << (2 * _TB)) | ((r & _TM) << _TB) | (c & _TM)
+
+
+@njit(cache=True, inline="always")
+def _cell(si, ntc):  # pragma: no cover - compiled
+    """(r, c) of tiled state index si."""
+    tile = si >> (2 * _TB)
+    tr = tile // ntc
+    return (tr << _TB) | ((si >> _TB) & _TM), ((tile - tr * ntc) << _TB) | (si & _TM)
 
 
 @njit(cache=True, inline="always")
@@ -182,24 +224,41 @@ def _before(fa, ha, fb, hb):  # pragma: no cover - compiled
     return fa < fb or (fa == fb and ha < hb)
 
 
+@njit(cache=True, inline="always")
+def _heuristic(r, c, tr, tc, hscale, nk, c1):  # pragma: no cover - compiled
+    """hscale * (octile distance with diagonal length 1 + c1), or Manhattan when 4-connected."""
+    ar, ac = abs(r - tr), abs(c - tc)
+    if nk == 4:
+        return hscale * (ar + ac)
+    return hscale * (ar + c1 * ac if ar >= ac else ac + c1 * ar)
+
+
+@njit(cache=True, inline="always")
+def _weight(ci, cj, k, enter, dlen):  # pragma: no cover - compiled
+    """Cost of a step of direction k from a cell of cost ci into one of cost cj."""
+    if enter:
+        return cj if k < 4 else cj * dlen
+    return (ci + cj) * (0.5 if k < 4 else 0.5 * dlen)
+
+
 @njit(cache=True)
-def _astar_run(pc, wp, t, hscale, g, par, hf, hh, hv, size, st, ns, expanded, pos):  # pragma: no cover - compiled
+def _astar_run(pc, wp, ntc, t, hscale, nk, enter, cut, dlen, g, par, pos, hf, hh, hv, size, st, ns,
+               expanded):  # pragma: no cover - compiled
     """The loop of :func:`astar`; returns (full, size, ns, expanded), full when an array needs room.
 
-    ``pos`` holds each cell's place in the heap (-1: not there), so an improved cell's
-    entry moves up instead of being pushed again.
+    Heap and stack entries are tiled state indices; ``t`` is the goal's flat index.
     """
     tr, tc = t // wp, t % wp
-    c1 = SQRT2 - 1.0
+    c1 = dlen - 1.0
     cap, scap = hf.size - 8, st.size - 8
     while ns > 0 or size > 0:
         if size > cap or ns > scap:
             return True, size, ns, expanded
         if ns > 0:
             ns -= 1
-            i = st[ns]
+            si = st[ns]
         else:
-            i = hv[0]
+            si = hv[0]
             size -= 1
             if size > 0:  # pop: sift the last entry down from the hole at the root
                 lf = hf[size]
@@ -224,59 +283,93 @@ def _astar_run(pc, wp, t, hscale, g, par, hf, hh, hv, size, st, ns, expanded, po
                 hh[p] = lh
                 hv[p] = lv
                 pos[lv] = p
-            pos[i] = -1
-        if par[i] & CLOSED:
+            par[si] &= ~QUEUED
+        if par[si] & CLOSED:
             continue  # an older entry of a cell already expanded
-        par[i] |= CLOSED
+        par[si] |= CLOSED
         expanded += 1
+        r, c = _cell(si, ntc)
+        i = r * wp + c
         if i == t:
             break
-        gi, ci = g[i], pc[i]
-        r = i // wp
-        c = i - r * wp
-        ar, ac = abs(r - tr), abs(c - tc)
-        fi = gi + hscale * (ar + c1 * ac if ar >= ac else ac + c1 * ar)
-        for k in range(8):
+        gi, ci = g[si], pc[i]
+        fi = gi + _heuristic(r, c, tr, tc, hscale, nk, c1)
+        for k in range(nk):
             dr, dc = DROW[k], DCOL[k]
             j = i + dr * wp + dc
             cj = pc[j]
-            if cj == INF or (k >= 4 and (pc[i + dr * wp] == INF or pc[i + dc] == INF)):
+            if cj == INF or (k >= 4 and not cut and (pc[i + dr * wp] == INF or pc[i + dc] == INF)):
                 continue
-            ng = gi + (ci + cj) * HALF_LENGTH[k]
-            if ng < g[j]:  # never true for a closed cell (consistent heuristic); else it reopens
-                g[j] = ng
-                par[j] = k
-                ar, ac = abs(r + dr - tr), abs(c + dc - tc)
-                hj = hscale * (ar + c1 * ac if ar >= ac else ac + c1 * ar)
-                fj = ng + hj
-                if fj <= fi:
-                    st[ns] = j
-                    ns += 1
-                    continue
-                p = pos[j]
-                if p < 0:
-                    p = size  # push: sift up from a hole at the end
-                    size += 1
-                while p > 0:
-                    q = (p - 1) >> 1
-                    if not _before(fj, hj, hf[q], hh[q]):
-                        break
-                    hf[p] = hf[q]
-                    hh[p] = hh[q]
-                    hv[p] = hv[q]
-                    pos[hv[p]] = p
-                    p = q
-                hf[p] = fj
-                hh[p] = hj
-                hv[p] = j
-                pos[j] = p
+            ng = gi + _weight(ci, cj, k, enter, dlen)
+            sj = _sidx(r + dr, c + dc, ntc)
+            pj = par[sj]
+            if pj & SEEN and not ng < g[sj]:
+                continue  # never improves a closed cell (consistent heuristic); else it reopens
+            g[sj] = ng
+            par[sj] = (pj & QUEUED) | SEEN | k
+            hj = _heuristic(r + dr, c + dc, tr, tc, hscale, nk, c1)
+            fj = ng + hj
+            if fj <= fi:
+                st[ns] = sj
+                ns += 1
+                continue
+            if pj & QUEUED:
+                p = pos[sj]
+            else:
+                p = size  # push: sift up from a hole at the end
+                size += 1
+                par[sj] |= QUEUED
+            while p > 0:
+                q = (p - 1) >> 1
+                if not _before(fj, hj, hf[q], hh[q]):
+                    break
+                hf[p] = hf[q]
+                hh[p] = hh[q]
+                hv[p] = hv[q]
+                pos[hv[p]] = p
+                p = q
+            hf[p] = fj
+            hh[p] = hj
+            hv[p] = sj
+            pos[sj] = p
     return False, size, ns, expanded
 
 
+@njit(cache=True)
+def trace(par, wp, ntc, s, t):  # pragma: no cover - compiled
+    """Flat indices of the path from s to t, following the parent steps back from t."""
+    m = 1
+    r, c = t // wp, t % wp
+    j = t
+    while j != s:
+        k = par[_sidx(r, c, ntc)] & 7
+        r -= DROW[k]
+        c -= DCOL[k]
+        j = r * wp + c
+        m += 1
+    path = np.empty(m, np.int64)
+    r, c = t // wp, t % wp
+    for q in range(m - 1, -1, -1):
+        path[q] = r * wp + c
+        if q:
+            k = par[_sidx(r, c, ntc)] & 7
+            r -= DROW[k]
+            c -= DCOL[k]
+    return path
+
 
 @njit(cache=True)
-def astar(pc, wp, s, t, hscale):  # pragma: no cover - compiled
+def astar(pc, wp, s, t, hscale, nk, enter, cut, dlen, par):  # pragma: no cover - compiled
     """A* from flat index s to t. Returns (cost, expanded, path as flat indices from s).
+
+    ``nk`` is 4 or 8 (the first nk steps of the neighbour table), ``enter`` chooses the
+    step cost ``length * cost[b]`` over ``length * (cost[a] + cost[b]) / 2``, ``cut``
+    allows a diagonal past a blocked corner, ``dlen`` is the diagonal's length.
+    ``par`` is the zeroed per-cell byte (see :data:`SEEN`; :func:`state_size` cells,
+    tiled, see :data:`TILE_BITS`), from the caller, whose calloc'd pages stay untouched
+    until the search reaches them; g (float64) and the heap positions (int32) are
+    allocated here unfilled (plain pages, faulted in only where the search goes; the
+    flag byte says where they hold a value).
 
     The open list is an indexed binary heap of (f, h, cell) entries: a cell whose g
     improves moves up in place. Ties in f go to the smaller h (the deeper cell).
@@ -285,25 +378,26 @@ def astar(pc, wp, s, t, hscale):  # pragma: no cover - compiled
     goes on a stack that is expanded before the heap is touched again: on uniform
     ground, where f stays level along the way to the goal, many cells never enter the
     heap (a cell expanded from the stack may leave an entry in the heap, skipped when
-    it surfaces). Per-cell state: g (float64), heap position (int32) and one byte
-    (parent step | CLOSED).
+    it surfaces).
     """
-    n = pc.size
-    g = np.full(n, INF)
-    par = np.zeros(n, np.uint8)
-    pos = np.full(n, -1, np.int32)
+    ntc = (wp + _TM) >> _TB
+    g = np.empty(par.size, np.float64)
+    pos = np.empty(par.size, np.int32)
     cap = 1024
     hf = np.empty(cap, np.float64)
     hh = np.empty(cap, np.float64)
     hv = np.empty(cap, np.int64)
     st = np.empty(cap, np.int64)
-    st[0] = s
-    g[s] = 0.0
+    ss = _sidx(s // wp, s % wp, ntc)
+    st[0] = ss
+    g[ss] = 0.0
+    par[ss] = SEEN
     size, ns, expanded = 0, 1, 0
     while True:
         # The search runs in a loop whose arrays are never reassigned (that keeps it
         # fast); it returns when the heap or the stack may not hold another expansion.
-        full, size, ns, expanded = _astar_run(pc, wp, t, hscale, g, par, hf, hh, hv, size, st, ns, expanded, pos)
+        full, size, ns, expanded = _astar_run(pc, wp, ntc, t, hscale, nk, enter, cut, dlen, g, par, pos, hf,
+                                              hh, hv, size, st, ns, expanded)
         if not full:
             break
         if size + 8 > hf.size:
@@ -321,22 +415,155 @@ def astar(pc, wp, s, t, hscale):  # pragma: no cover - compiled
             nst = np.empty(2 * st.size, np.int64)
             nst[:ns] = st[:ns]
             st = nst
-    if not par[t] & CLOSED:
+    st_ = _sidx(t // wp, t % wp, ntc)
+    if not par[st_] & CLOSED:
         return INF, expanded, np.empty(0, np.int64)
-    m = 1
-    j = t
-    while j != s:
-        k = par[j] & 7
-        j -= DROW[k] * wp + DCOL[k]
-        m += 1
-    path = np.empty(m, np.int64)
-    j = t
-    for q in range(m - 1, -1, -1):
-        path[q] = j
-        if q:
-            k = par[j] & 7
-            j -= DROW[k] * wp + DCOL[k]
-    return g[t], expanded, path
+    return g[st_], expanded, trace(par, wp, ntc, s, t)
+
+
+@njit(cache=True)
+def _bucket_run(pc, wp, ntc, t, hscale, nk, enter, cut, dlen, unit, mask, g, par, head, ecell, enext, top,
+                free, count, cur, expanded):  # pragma: no cover - compiled
+    """The loop of :func:`astar_buckets`; returns (status, top, free, count, cur, expanded),
+    status 0 when done, 1 when the entry pool needs room, 2 when an f value is no whole
+    multiple of ``unit`` or lies a ring's length or more above the least (no bucket
+    queue then: the caller uses the heap).
+
+    Entries are tiled state indices; ``t`` is the goal's flat index.
+    """
+    tr, tc = t // wp, t % wp
+    c1 = dlen - 1.0
+    room = ecell.size - 8
+    level_j = np.empty(8, np.int64)
+    level_d = np.empty(8, np.int64)
+    while count > 0:
+        if top > room:
+            return 1, top, free, count, cur, expanded
+        b = cur & mask
+        while head[b] < 0:
+            cur += 1
+            b = cur & mask
+        e = head[b]
+        head[b] = enext[e]
+        si = ecell[e]
+        enext[e] = free
+        free = e
+        count -= 1
+        if par[si] & CLOSED:
+            continue  # an older entry of a cell expanded from a cheaper one
+        par[si] |= CLOSED
+        expanded += 1
+        r, c = _cell(si, ntc)
+        i = r * wp + c
+        if i == t:
+            break
+        gi, ci = g[si], pc[i]
+        nlevel = 0
+        for k in range(nk):
+            dr, dc = DROW[k], DCOL[k]
+            j = i + dr * wp + dc
+            cj = pc[j]
+            if cj == INF or (k >= 4 and not cut and (pc[i + dr * wp] == INF or pc[i + dc] == INF)):
+                continue
+            ng = gi + _weight(ci, cj, k, enter, dlen)
+            sj = _sidx(r + dr, c + dc, ntc)
+            pj = par[sj]
+            if pj & SEEN and not ng < g[sj]:
+                continue
+            g[sj] = ng
+            par[sj] = SEEN | k
+            x = (ng + _heuristic(r + dr, c + dc, tr, tc, hscale, nk, c1)) / unit
+            key = np.int64(x)
+            if key != x or key - cur > mask:
+                return 2, top, free, count, cur, expanded
+            if key <= cur:
+                # f as low as the cell's own: expanded next; sorted below so that the
+                # one nearest the goal (Euclidean) comes first
+                ar, ac = r + dr - tr, c + dc - tc
+                d2 = ar * ar + ac * ac
+                q = nlevel
+                while q > 0 and level_d[q - 1] < d2:
+                    level_d[q] = level_d[q - 1]
+                    level_j[q] = level_j[q - 1]
+                    q -= 1
+                level_d[q] = d2
+                level_j[q] = sj
+                nlevel += 1
+                continue
+            if free >= 0:
+                e = free
+                free = enext[e]
+            else:
+                e = top
+                top += 1
+            ecell[e] = sj
+            b = key & mask
+            enext[e] = head[b]
+            head[b] = e
+            count += 1
+        b = cur & mask
+        for q in range(nlevel):  # farthest first, so the nearest is on top of the list
+            if free >= 0:
+                e = free
+                free = enext[e]
+            else:
+                e = top
+                top += 1
+            ecell[e] = level_j[q]
+            enext[e] = head[b]
+            head[b] = e
+            count += 1
+    return 0, top, free, count, cur, expanded
+
+
+@njit(cache=True)
+def astar_buckets(pc, wp, s, t, hscale, nk, enter, cut, dlen, unit, par):  # pragma: no cover
+    """A* as :func:`astar` while every f value is a whole multiple of ``unit`` (whole-number
+    costs, steps of one length): the open list is then a ring of buckets, one per value
+    of f / unit (an O(1) queue instead of a heap), each a last-in first-out list, so
+    among cells of equal f the newest, deepest one is expanded first (and of the cells
+    one expansion adds at the same f, the one nearest the goal). A cell whose g improves
+    is queued again and its older entry skipped when it comes up. State as in
+    :func:`astar`, less the heap positions.
+
+    Returns (ok, cost, expanded, path); ok is False, and the search abandoned, as soon
+    as an f value is no whole multiple of ``unit`` or lies :data:`BUCKETS` or more above
+    the least queued one (a step dearer than the ring holds).
+    """
+    ntc = (wp + _TM) >> _TB
+    g = np.empty(par.size, np.float64)
+    head = np.full(BUCKETS, -1, np.int32)
+    ecell = np.empty(1024, np.int64)
+    enext = np.empty(1024, np.int32)
+    ss = _sidx(s // wp, s % wp, ntc)
+    g[ss] = 0.0
+    par[ss] = SEEN
+    x = _heuristic(s // wp, s % wp, t // wp, t % wp, hscale, nk, dlen - 1.0) / unit
+    cur = np.int64(x)
+    if cur != x:
+        return False, INF, 0, np.empty(0, np.int64)
+    ecell[0] = ss
+    enext[0] = -1
+    head[cur & (BUCKETS - 1)] = 0
+    top, free, count, expanded = 1, -1, 1, 0
+    while True:
+        status, top, free, count, cur, expanded = _bucket_run(pc, wp, ntc, t, hscale, nk, enter, cut, dlen,
+                                                              unit, BUCKETS - 1, g, par, head, ecell, enext,
+                                                              top, free, count, cur, expanded)
+        if status == 2:
+            return False, INF, expanded, np.empty(0, np.int64)
+        if status == 0:
+            break
+        ne = np.empty(2 * ecell.size, np.int64)
+        ne[:top] = ecell[:top]
+        ecell = ne
+        nn = np.empty(2 * enext.size, np.int32)
+        nn[:top] = enext[:top]
+        enext = nn
+    st_ = _sidx(t // wp, t % wp, ntc)
+    if not par[st_] & CLOSED:
+        return True, INF, expanded, np.empty(0, np.int64)
+    return True, g[st_], expanded, trace(par, wp, ntc, s, t)
 
 
 # ----------------------------------------------------------------- D* Lite

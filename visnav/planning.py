@@ -79,6 +79,8 @@ __all__ = [
     "grid_from_cost",
     "inflate",
     "astar",
+    "STEP_COSTS",
+    "PYASTAR2D_MOVES",
     "DStarLite",
     "dstar_lite",
     "TILTS",
@@ -140,13 +142,17 @@ class Grid:
         # border); ``cost`` is a read-only view of its interior, so a grid holds its
         # costs once.
         h, w = arr.shape
-        cp = np.full((h + 2, w + 2), np.inf)
+        cp = np.empty((h + 2, w + 2))
+        cp[0], cp[-1], cp[:, 0], cp[:, -1] = np.inf, np.inf, np.inf, np.inf
         inner = cp[1:-1, 1:-1]
         inner[...] = arr
-        if np.isnan(inner).any():
+        lowest = inner.min()  # one pass: NaN if any cell is NaN, else the least cost
+        if np.isnan(lowest):
             raise ValueError("cost must not contain NaN (use inf for blocked cells)")
-        if (inner <= 0).any():
-            raise ValueError(f"cost must be > 0 in every cell (inf = blocked), got minimum {inner.min()!r}")
+        if lowest <= 0:
+            raise ValueError(f"cost must be > 0 in every cell (inf = blocked), got minimum {lowest!r}")
+        object.__setattr__(self, "_lowest", float(lowest))
+        object.__setattr__(self, "_no_buckets", set())  # move models whose f values are not whole
         cp.setflags(write=False)
         inner.setflags(write=False)
         object.__setattr__(self, "cost", inner)
@@ -170,8 +176,8 @@ class Grid:
     @cached_property
     def min_cost(self) -> float:
         """Least cost of a free cell (1.0 if every cell is blocked); scales the heuristic."""
-        finite = self.cost[np.isfinite(self.cost)]
-        return float(finite.min()) if finite.size else 1.0
+        lowest = self._lowest  # type: ignore[attr-defined]
+        return lowest if math.isfinite(lowest) else 1.0
 
     def contains(self, cell: tuple[int, int]) -> bool:
         """True if ``cell`` = (row, col) lies inside the grid."""
@@ -425,8 +431,56 @@ def octile_distance(a: tuple[int, int], b: tuple[int, int]) -> float:
 # --------------------------------------------------------------------------- A*
 
 
-def astar(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:
-    """Least-cost 8-connected path by A* with an octile heuristic.
+#: Step costs :func:`astar` and :func:`path_cost` offer: ``"mean"`` (the module's
+#: convention, length times the mean of the two cells' costs) and ``"enter"`` (length
+#: times the cost of the cell entered, as pyastar2d and many grid planners count).
+STEP_COSTS = ("mean", "enter")
+
+#: The move model of pyastar2d (``astar_path(..., allow_diagonal=True)``), as keyword
+#: arguments of :func:`astar` and :func:`path_cost`: 8-connected, a diagonal step as
+#: long as a straight one, a step costs the cell entered, diagonals may pass a blocked
+#: corner.
+PYASTAR2D_MOVES = {"connectivity": 8, "diagonal": 1.0, "step_cost": "enter", "cut_corners": True}
+
+@dataclass(frozen=True)
+class _Moves:
+    connectivity: int
+    diagonal: float
+    enter: bool
+    cut: bool
+
+    @property
+    def default(self) -> bool:
+        return self == _DEFAULT_MOVES
+
+    @property
+    def lengths_equal(self) -> bool:
+        """Every step has length 1 (no diagonals, or diagonals as long as straight steps)."""
+        return self.connectivity == 4 or self.diagonal == 1.0
+
+
+def _check_moves(connectivity: Any, diagonal: Any, step_cost: Any, cut_corners: Any) -> _Moves:
+    if isinstance(connectivity, bool) or connectivity not in (4, 8):
+        raise ValueError(f"connectivity must be 4 or 8, got {connectivity!r}")
+    try:
+        d = float(diagonal)
+    except (TypeError, ValueError):
+        raise ValueError(f"diagonal must be a step length between 1 and 2, got {diagonal!r}") from None
+    if not 1.0 <= d <= 2.0:
+        raise ValueError(f"diagonal must be a step length between 1 and 2, got {diagonal!r}")
+    if step_cost not in STEP_COSTS:
+        raise ValueError(f"step_cost must be one of {', '.join(STEP_COSTS)}, got {step_cost!r}")
+    if not isinstance(cut_corners, (bool, np.bool_)):
+        raise ValueError(f"cut_corners must be True or False, got {cut_corners!r}")
+    return _Moves(int(connectivity), d, step_cost == "enter", bool(cut_corners))
+
+
+_DEFAULT_MOVES = _Moves(8, SQRT2, False, False)
+
+
+def astar(grid: Grid, start: Sequence[int], goal: Sequence[int], connectivity: int = 8,
+          diagonal: float = SQRT2, step_cost: str = "mean", cut_corners: bool = False) -> PlanResult:
+    """Least-cost path by A* with an octile heuristic.
 
     Parameters
     ----------
@@ -434,32 +488,56 @@ def astar(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:
         Costs and blocked cells.
     start, goal : (row, col) pair of int
         Cells to join.
+    connectivity : {8, 4}, optional
+        Moves to the 8 neighbours, or to the 4 straight ones only.
+    diagonal : float, optional
+        Length of a diagonal step, 1 to 2 (default sqrt(2); 1 makes a diagonal as long
+        as a straight step).
+    step_cost : {"mean", "enter"}, optional
+        A step from a to b costs ``length * (cost[a] + cost[b]) / 2`` (the module
+        convention) or ``length * cost[b]`` (the cell entered).
+    cut_corners : bool, optional
+        Allow a diagonal step past a blocked corner (never into a blocked cell).
+
+    The defaults are the module convention; :data:`PYASTAR2D_MOVES` are pyastar2d's.
 
     Returns
     -------
     PlanResult
-        ``algorithm="astar"``; ``expanded`` counts cells taken off the open list.
+        ``algorithm="astar"``; ``expanded`` counts cells taken off the open list;
+        ``cost`` is the path's cost under the chosen moves (:func:`path_cost` with
+        the same arguments).
 
     Notes
     -----
-    The heuristic is the octile distance times the grid's least cell cost, which is
-    a lower bound of every step's cost (see the module docstring), so it is admissible
-    and consistent and the path is optimal. Ties in f are broken toward the smaller
-    heuristic (deeper nodes), which on uniform grids avoids expanding whole plateaus.
-    Step costs are symmetric, so the search may run from either end; it starts from the
+    The heuristic is the octile distance (for the chosen diagonal length; Manhattan
+    when 4-connected) times the grid's least cell cost, which is a lower bound of
+    every step's cost, so it is admissible and consistent and the path is optimal.
+    Ties in f are broken toward the smaller heuristic (deeper nodes), which on uniform
+    grids avoids expanding whole plateaus.
+    When every step is as long as a straight one and the costs are whole numbers, f
+    takes whole (or half) values only, and the open list is a ring of buckets, one per
+    value of f, each last in first out (an O(1) queue in place of a heap, and the same
+    deep-first tie-breaking); otherwise it is an indexed binary heap of the search
+    front.
+    Step costs are symmetric (``"mean"``; ``"enter"`` with steps of one length, where
+    the two directions' path costs differ by a constant, the start's and the goal's
+    costs), so the search may run from either end; it starts from the
     less open one (the less cheap free space around it), which on a camera frame's map
     is the far, narrow end: the search then avoids flooding the wide ground at the
     robot's feet. The path is returned from ``start`` either way; among equally cheap
     paths, the two directions may pick different ones.
     The search is a compiled loop (:mod:`visnav._planning_kernels`) over the 8-step
-    neighbour table, on flat indices of the padded grid, with an indexed binary heap of
-    the search front as the open list; step costs and the heuristic are computed as
-    they are needed, so it keeps :data:`ASTAR_BYTES_PER_CELL` (13) bytes per cell (g,
-    heap position, parent direction and a closed flag) beside the grid's padded costs.
+    neighbour table, on flat indices of the padded grid; step costs and the heuristic
+    are computed as they are needed, so it keeps :data:`ASTAR_BYTES_PER_CELL` (13)
+    bytes per cell (g, heap position, parent direction and flags) beside the grid's
+    padded costs, and only for the cells it reaches (the arrays are allocated
+    unfilled, so the memory of cells it never reaches is never touched).
     """
     grid = _check_grid(grid)
     start = _check_cell(start, "start")
     goal = _check_cell(goal, "goal")
+    moves = _check_moves(connectivity, diagonal, step_cost, cut_corners)
     problem = _endpoint_problem(grid, start, goal)
     if problem:
         return _failure(problem, "astar")
@@ -469,14 +547,27 @@ def astar(grid: Grid, start: Sequence[int], goal: Sequence[int]) -> PlanResult:
 
     pad = grid._padded
     s, t = pad.index(start), pad.index(goal)
-    backward = _search_from_goal(grid, start, goal)
+    backward = (not moves.enter or moves.lengths_equal) and _search_from_goal(grid, start, goal)
     if backward:
         s, t = t, s
-    cost, expanded, path = K.astar(pad.cost, pad.wp, s, t, grid.min_cost)
+    # A zeroed flag byte per cell marks it unreached: its calloc'd pages stay untouched
+    # until the search reaches them, and so do those of the state the kernels allocate.
+    par = np.zeros(K.state_size(pad.cost.size // pad.wp, pad.wp), np.uint8)
+    args = (pad.cost, pad.wp, s, t, grid.min_cost, moves.connectivity, moves.enter, moves.cut, moves.diagonal)
+    ok = False
+    if moves.lengths_equal and moves not in grid._no_buckets:  # type: ignore[attr-defined]
+        ok, cost, expanded, path = K.astar_buckets(*args, 1.0 if moves.enter else 0.5, par)
+        if not ok:  # some f is not a whole number of units: the heap, from scratch
+            grid._no_buckets.add(moves)  # type: ignore[attr-defined]
+            par[:] = 0
+    if not ok:
+        cost, expanded, path = K.astar(*args, par)
     if not path.size:
         return _failure("unreachable", "astar", int(expanded))
-    return PlanResult(pad.cells(path[::-1] if backward else path), float(cost), int(expanded), True, None,
-                      "astar")
+    cells = pad.cells(path[::-1] if backward else path)
+    if backward and moves.enter:
+        cost = path_cost(grid, cells, moves.connectivity, moves.diagonal, "enter", moves.cut)
+    return PlanResult(cells, float(cost), int(expanded), True, None, "astar")
 
 
 def _openness(grid: Grid, cell: tuple[int, int], radius: int) -> float:
@@ -1000,20 +1091,24 @@ def _check_path(grid: Grid, path: Any) -> np.ndarray:
     return p.astype(np.int64)
 
 
-def path_cost(grid: Grid, path: Any) -> float:
-    """Cost of a path under the module's step-cost convention.
+def path_cost(grid: Grid, path: Any, connectivity: int = 8, diagonal: float = SQRT2, step_cost: str = "mean",
+              cut_corners: bool = False) -> float:
+    """Cost of a path under the module's step-cost convention (or the moves of :func:`astar`).
 
     Parameters
     ----------
     grid : Grid
     path : (N, 2) array_like of int
         (row, col) cells in order.
+    connectivity, diagonal, step_cost, cut_corners : optional
+        The move model, as in :func:`astar`; the defaults are the module convention.
 
     Returns
     -------
     float
         Sum of step costs; 0 for a single free cell; ``inf`` for an empty path or one
-        that enters a blocked cell or cuts a blocked corner (the cost of "no path").
+        that enters a blocked cell, cuts a blocked corner (unless ``cut_corners``) or
+        steps diagonally when 4-connected (the cost of "no path").
 
     Raises
     ------
@@ -1021,6 +1116,7 @@ def path_cost(grid: Grid, path: Any) -> float:
         If the path leaves the grid or two consecutive cells are not 8-neighbours.
     """
     grid = _check_grid(grid)
+    moves = _check_moves(connectivity, diagonal, step_cost, cut_corners)
     p = _check_path(grid, path)
     if len(p) == 0:
         return INF
@@ -1034,20 +1130,29 @@ def path_cost(grid: Grid, path: Any) -> float:
         return 0.0
     a, b = p[:-1], p[1:]
     diag = (d[:, 0] != 0) & (d[:, 1] != 0)
-    corner = np.isinf(c[b[:, 0], a[:, 1]]) | np.isinf(c[a[:, 0], b[:, 1]])
-    if (diag & corner).any():
+    if moves.connectivity == 4 and diag.any():
         return INF
-    length = np.where(diag, SQRT2, 1.0)
-    steps = (0.5 * length) * (c[a[:, 0], a[:, 1]] + c[b[:, 0], b[:, 1]])
+    if not moves.cut:
+        corner = np.isinf(c[b[:, 0], a[:, 1]]) | np.isinf(c[a[:, 0], b[:, 1]])
+        if (diag & corner).any():
+            return INF
+    if moves.enter:
+        steps = np.where(diag, moves.diagonal, 1.0) * c[b[:, 0], b[:, 1]]
+    else:
+        length = np.where(diag, moves.diagonal, 1.0)
+        steps = (0.5 * length) * (c[a[:, 0], a[:, 1]] + c[b[:, 0], b[:, 1]])
     return float(steps.sum())
 
 
 def is_valid_path(
-    grid: Grid, path: Any, start: Sequence[int] | None = None, goal: Sequence[int] | None = None
+    grid: Grid, path: Any, start: Sequence[int] | None = None, goal: Sequence[int] | None = None,
+    connectivity: int = 8, cut_corners: bool = False,
 ) -> bool:
     """True if ``path`` is a non-empty 8-connected walk over free cells with no cut corners.
 
-    Optionally also checks that it begins at ``start`` and ends at ``goal``.
+    Optionally also checks that it begins at ``start`` and ends at ``goal``;
+    ``connectivity=4`` also refuses diagonal steps, ``cut_corners=True`` accepts a
+    diagonal past a blocked corner (the moves of :func:`astar`).
     """
     grid = _check_grid(grid)
     p = np.asarray(path)
@@ -1063,7 +1168,7 @@ def is_valid_path(
     d = np.diff(p, axis=0)
     if len(d) and (np.abs(d).max(axis=1) != 1).any():
         return False
-    return bool(np.isfinite(path_cost(grid, p)))
+    return bool(np.isfinite(path_cost(grid, p, connectivity, cut_corners=cut_corners)))
 
 
 # --------------------------------------------------------------------------- goals
