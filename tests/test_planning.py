@@ -824,3 +824,52 @@ def test_planning_bench_large_plan_command(capsys):
 
     figs = _large_plan_subprocess(300)
     assert figs["reached"] == 1.0 and 0 < figs["peak_rss_mb"] < 1000 and figs["cpu_s"] > 0
+
+
+# --------------------------------------------------------------------------- fresh-plan fallback, mazes
+
+
+def test_dstar_change_near_the_goal_plans_afresh_and_stays_optimal():
+    from visnav.benchmarks.planning import random_grid
+
+    cost, start, goal = random_grid((80, 80), seed=3)
+    grid = P.Grid(cost)
+    planner = P.DStarLite(grid, start, goal)
+    first = planner.plan()
+    for at, fresh in ((3, True), (len(first.path) - 4, False)):  # from the goal's end, from the start's
+        r, c = first.path[::-1][at] if fresh else first.path[3]
+        block = np.argwhere(np.ones((3, 3), bool)) + (r - 1, c - 1)
+        block = block[(block >= 0).all(axis=1) & (block < 80).all(axis=1)]
+        block = block[[tuple(b) not in (start, goal) for b in block]]
+        planner.update_cells(block, np.inf)
+        assert planner._repair_dearer_than_fresh() == fresh
+        res = planner.plan()
+        changed = planner.grid
+        want = oracle_cost(changed.cost, start, goal)
+        assert same_cost(res.cost, want)
+        check_result(changed, res, start, goal)
+        assert not planner._repair_dearer_than_fresh()  # the changes are spent
+        # later repairs build on the fresh search
+        planner.update_cells(block, cost[block[:, 0], block[:, 1]])
+        back = planner.plan()
+        assert same_cost(back.cost, first.cost)
+
+
+def test_small_maze_path_has_the_published_length():
+    from visnav.datasets import load_maze
+
+    maze = load_maze("small")
+    assert maze.published_cells == 10032 and maze.free.shape == (1802, 1802)
+    grid = P.grid_from_mask(maze.free)
+    res = P.astar(grid, maze.start, maze.goal, connectivity=4, step_cost="enter")
+    assert len(res.path) == maze.published_cells and res.cost == maze.published_cells - 1
+    assert P.is_valid_path(grid, res.path, maze.start, maze.goal, connectivity=4)
+    # the module's own convention 4-connected gives the same length (unit costs)
+    assert len(P.astar(grid, maze.start, maze.goal, connectivity=4).path) == maze.published_cells
+
+
+def test_load_maze_rejects_an_unknown_name():
+    from visnav.datasets import load_maze
+
+    with pytest.raises(ValueError, match="maze name must be one of small, large"):
+        load_maze("medium")

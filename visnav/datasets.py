@@ -59,6 +59,9 @@ __all__ = [
     "info",
     "kitti_poses_to_se2",
     "load",
+    "MAZES",
+    "Maze",
+    "load_maze",
     "names",
     "read_checksums",
     "read_homography",
@@ -967,3 +970,73 @@ def fetch(name: str, dest: str | os.PathLike, *, sha256: str | None = None, time
             raise ValueError(f"download of {remote.url} is corrupted: sha256 {got} does not match {expected}")
     return target
 
+
+# --------------------------------------------------------------------------- mazes
+
+#: The bundled wall mazes (``data/mazes``, from pyastar2d's repository) and the length of
+#: their published shortest path, in cells with the start and the goal counted (the
+#: length of the path array pyastar2d's ``examples/maze_solver.py`` prints).
+MAZES = {"small": 10032, "large": 783737}
+
+
+@dataclass(frozen=True)
+class Maze:
+    """A wall maze with its planning query and published shortest-path length.
+
+    Attributes
+    ----------
+    name : str
+        ``"small"`` (1802 x 1802) or ``"large"`` (4002 x 4002).
+    free : (H, W) bool ndarray, read-only
+        True on the maze's corridors (white), False on its walls.
+    start, goal : (row, col)
+        The first free cell of the top row, and the first free cell of the last column.
+    published_cells : int
+        Cells on the published shortest 4-connected path, start and goal included.
+    """
+
+    name: str
+    free: np.ndarray
+    start: tuple[int, int]
+    goal: tuple[int, int]
+    published_cells: int
+
+
+def load_maze(name: str = "small", *, check: bool = True) -> Maze:
+    """Load a bundled maze (``data/mazes``) and its query, as its source's protocol sets it.
+
+    Parameters
+    ----------
+    name : {"small", "large"}
+    check : bool, optional
+        Verify the folder's checksums first (once per process).
+
+    Returns
+    -------
+    Maze
+
+    Raises
+    ------
+    ValueError
+        On an unknown name, a corrupted file or a maze without a free cell in its top
+        row or last column.
+    FileNotFoundError
+        When the maze file is missing.
+    """
+    if not isinstance(name, str) or name not in MAZES:
+        raise ValueError(f"maze name must be one of {', '.join(MAZES)}, got {name!r}")
+    folder = data_dir() / "mazes"
+    if check:
+        verify(folder)
+    path = folder / f"maze_{name}.png"
+    if not path.is_file():
+        raise FileNotFoundError(f"maze file {path} does not exist")
+    gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if gray is None:
+        raise ValueError(f"maze file {path} is not a readable image")
+    free = gray > 127
+    top, last = np.flatnonzero(free[0]), np.flatnonzero(free[:, -1])
+    if not top.size or not last.size:
+        raise ValueError(f"maze {path} has no free cell in its top row or its last column")
+    free.setflags(write=False)
+    return Maze(name, free, (0, int(top[0])), (int(last[0]), free.shape[1] - 1), MAZES[name])

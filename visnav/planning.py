@@ -82,6 +82,7 @@ __all__ = [
     "STEP_COSTS",
     "PYASTAR2D_MOVES",
     "DStarLite",
+    "REPAIR_FRESH_SHARE",
     "dstar_lite",
     "TILTS",
     "tilted_potential",
@@ -591,6 +592,13 @@ def _search_from_goal(grid: Grid, start: tuple[int, int], goal: tuple[int, int])
 
 # --------------------------------------------------------------------------- D* Lite
 
+#: :meth:`DStarLite.plan` searches afresh instead of repairing when a changed cell's cost
+#: to the goal is below this share of the start's: on 1000 x 1000 random grids (25 %
+#: blocked) a 5 x 5 block that far along the path from the goal costs a repair about as
+#: much as a fresh D* Lite plan (``python -m visnav.benchmarks.planning repair``
+#: measures the ratio against the share).
+REPAIR_FRESH_SHARE = 0.15
+
 
 class DStarLite:
     """Incremental least-cost planning by D* Lite (optimised version of [2]_).
@@ -642,6 +650,7 @@ class DStarLite:
         self._pc = pad.cost.copy()  # padded flat costs, written by update_cells
         self._hscale = grid.min_cost
         self._initialised = False
+        self._nearest_change = INF  # least g (cost to the goal) of a cell changed since the last plan
 
     # -- state -------------------------------------------------------------------
     @property
@@ -756,6 +765,8 @@ class DStarLite:
             return
         # Every cell of the 3x3 block around a changed cell has a changed outgoing step
         # (into the cell, or diagonally past its corner).
+        before = np.minimum(self._g[flat], self._rhs[flat]).min()
+        self._nearest_change = min(self._nearest_change, float(before))
         ring = np.array([-wp - 1, -wp, -wp + 1, -1, 0, 1, wp - 1, wp, wp + 1])
         near = unique_sorted(flat[:, None] + ring[None, :])
         r, c = np.divmod(near, wp)
@@ -889,6 +900,9 @@ class DStarLite:
             self._initialise()
         else:
             self._sync_start()
+            if self._repair_dearer_than_fresh():
+                self._initialise()
+        self._nearest_change = INF
         if self._pc[self._s] == INF:
             return _failure("start_blocked", "dstar-lite")
         if self._pc[self._t] == INF:
@@ -914,6 +928,23 @@ class DStarLite:
             total = float(self._rhs[self._s])
         r, c = np.divmod(path, self._wp)
         return PlanResult(np.stack([r - 1, c - 1], axis=1), total, expanded, True, None, "dstar-lite")
+
+    def _repair_dearer_than_fresh(self) -> bool:
+        """Whether repairing the search for the cells changed since the last plan is
+        expected to cost more than searching afresh.
+
+        The search runs backward from the goal, so a change invalidates the part of the
+        search tree beyond it, seen from the goal: near the start, little; near the goal,
+        most of the tree, which the repair must first raise and then lower again (about
+        twice a fresh search's work). The estimate is the changed cell's share of the
+        start's cost to the goal, ``g(change) / g(start)``: below
+        :data:`REPAIR_FRESH_SHARE` the planner starts afresh.
+        """
+        near = self._nearest_change
+        if not math.isfinite(near):
+            return False
+        gs = min(float(self._g[self._s]), float(self._rhs[self._s]))
+        return math.isfinite(gs) and gs > 0 and near < REPAIR_FRESH_SHARE * gs
 
     def _extract(self, limit: int | None) -> tuple[np.ndarray, float] | None:
         """Walk from the start by least step cost + g; None when g does not fall strictly."""

@@ -10,8 +10,8 @@ Cases, each on the binary grid (``grid_from_mask``) and the pixel-density grid
 
 - first plans by A* and D* Lite, grid set-up included, beside scikit-image's compiled
   ``MCP_Geometric`` (same mean-of-two-cells step cost; it does allow a diagonal to cut
-  a blocked corner, so its costs on the binary grid can be a little lower). Target
-  100 ms.
+  a blocked corner, so its costs on the binary grid can be a little lower), and A* on
+  pyastar2d's move model beside pyastar2d. Target 100 ms.
 - a D* Lite repair after a 5x5 block appears on the current path 25 cells ahead of the
   robot, beside A* from scratch on the changed grid (and, in a second row, beside
   ``MCP_Geometric`` from scratch). Target 10 ms. Every call toggles the block (appears,
@@ -19,18 +19,30 @@ Cases, each on the binary grid (``grid_from_mask``) and the pixel-density grid
 
 Then a 200x200 grid with two walls (:func:`two_walls`: the path must wind round both,
 so A* expands most of the grid) and random grids with 25 % of the cells blocked
-(:func:`random_grid`), 1000x1000 and 4000x4000 (one timed run at 4000x4000): A* first
-plans beside ``MCP_Geometric`` (target 2x faster at every size), beside pyastar2d (a
-compiled C++ A*, when installed; the 240x320 scenes have this row too: it has its own
-cost convention, a step costs the entered cell's weight and diagonals may cut blocked
-corners, and its search is not optimal, so the case name gives how much dearer its path
-is than the corner-cutting optimum and whether it cuts corners), the bytes of search
-state per cell in the case names, and at 1000x1000 the D* Lite first plan and its repairs for a 5x5 block ahead of
-the robot, half way along the path and near the goal (the backward search must redo
-most of its tree for a change near the goal), and after the robot moves 10 cells with
-no change. Last, :func:`large_plan` plans on a 5000x5000 random grid in a fresh
-process and reports its CPU seconds and peak memory (target under 1 GB):
-``python -m visnav.benchmarks.planning 5000``.
+(:func:`random_grid`), 1000x1000, 2000x2000 and 4000x4000 (one timed run at 4000x4000):
+A* first plans beside ``MCP_Geometric`` (target 2x faster; not at 2000x2000), the bytes
+of search state per cell in the case names, and beside pyastar2d (a compiled C++ A*,
+when installed; the 240x320 scenes have these rows too) on one metric, pyastar2d's own
+move model (:data:`visnav.planning.PYASTAR2D_MOVES`: a diagonal as long as a straight
+step, a step costs the cell entered, diagonals may pass blocked corners), 8- and
+4-connected, target 1x. pyastar2d is an optimal A* on that model (an admissible
+heuristic, weights of at least 1): the case names give both paths' costs under it
+(:func:`pyastar_agreement`). The bundled mazes (:func:`visnav.datasets.load_maze`) are
+planned 4-connected beside pyastar2d, and the case fails unless the path has the
+published number of cells (:func:`maze_case`). At 1000x1000 come the D* Lite first plan
+and its repairs for a 5x5 block ahead of the robot, half way along the path and near
+the goal, each beside A* from scratch and beside a fresh D* Lite plan (target 1x: near
+the goal, where the backward search must redo most of its tree, the planner starts
+afresh, see :data:`visnav.planning.REPAIR_FRESH_SHARE` and :func:`repair_profile`), and
+after the robot moves 10 cells with no change. Last, :func:`large_plan` plans on a
+5000x5000 random grid in a fresh process and reports its CPU seconds and peak memory
+(target under 1 GB): ``python -m visnav.benchmarks.planning 5000``.
+
+Timing: every first plan builds its :class:`~visnav.planning.Grid` (a padded float64
+copy of the costs) inside the timed call; pyastar2d copies its float32 weights inside
+its own call. Memory the allocator hands out afresh costs page faults on first touch
+(A*'s search state is allocated unfilled, so only the part a search reaches is faulted
+in); the ``cpu_ms`` column counts them, as it counts all of this process's time.
 """
 
 from __future__ import annotations
@@ -42,6 +54,9 @@ from visnav.bench import Case
 
 __all__ = [
     "BLOCK_AHEAD",
+    "maze_case",
+    "pyastar_agreement",
+    "repair_profile",
     "scene",
     "random_grid",
     "two_walls",
@@ -128,7 +143,9 @@ class _Toggle:
         first = self.planner.plan()
         n = len(first.path)
         at = {"ahead": BLOCK_AHEAD, "mid": n // 2, "goal": n - 1 - BLOCK_AHEAD}[where]
-        r, c = first.path[min(max(at, 3), n - 4)]
+        at = min(max(at, 3), n - 4)
+        r, c = first.path[at]
+        self.share = float(self.planner._g[self.planner._idx((int(r), int(c)))] / first.cost)
         h, w = cost.shape
         rows, cols = np.mgrid[r - 2 : r + 3, c - 2 : c + 3]
         keep = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
@@ -153,37 +170,122 @@ def _pyastar2d():
     return pyastar2d
 
 
-def _pyastar(weights: np.ndarray, start, goal) -> np.ndarray:
-    return _pyastar2d().astar_path(weights, start, goal, allow_diagonal=True)
+def _pyastar(weights: np.ndarray, start, goal, diagonal: bool = True) -> np.ndarray:
+    return _pyastar2d().astar_path(weights, start, goal, allow_diagonal=diagonal)
 
 
-def _pyastar_excess(cost: np.ndarray, start, goal) -> str:
-    """How good pyastar2d's path is: its cost with corner cutting allowed against the
-    corner-cutting optimum (MCP_Geometric's; the same mean-of-two-cells step costs), and
-    whether it cuts a blocked corner (a path our planners may not take)."""
-    path = np.asarray(_pyastar(cost.astype(np.float32), start, goal))
-    a, b = path[:-1], path[1:]
-    length = np.where((a != b).all(axis=1), np.sqrt(2.0), 1.0)
-    theirs = float((0.5 * length * (cost[a[:, 0], a[:, 1]] + cost[b[:, 0], b[:, 1]])).sum())
-    best = _mcp(cost, start, goal)
-    cuts = not np.isfinite(planning.path_cost(planning.Grid(cost), path))
-    return (f"its path {100 * (theirs / best - 1):.1f} % dearer than the corner-cutting optimum"
-            + (", and cuts blocked corners" if cuts else ""))
+def _pyastar_moves(connectivity: int) -> dict:
+    """pyastar2d's move model as :func:`visnav.planning.astar` arguments."""
+    return dict(planning.PYASTAR2D_MOVES, connectivity=connectivity)
+
+
+def pyastar_agreement(cost: np.ndarray, start, goal, connectivity: int = 8) -> str:
+    """How pyastar2d's path compares with ours on its own move model: the two path costs,
+    both under that model (:func:`visnav.planning.path_cost`), as a phrase for a case name."""
+    moves = _pyastar_moves(connectivity)
+    grid = planning.Grid(cost)
+    theirs = np.asarray(_pyastar(cost.astype(np.float32), start, goal, connectivity == 8))
+    their_cost = planning.path_cost(grid, theirs, **moves) if len(theirs) else float("inf")
+    ours = planning.astar(grid, start, goal, **moves).cost
+    if np.isclose(their_cost, ours, rtol=1e-9, atol=1e-9):
+        return f"both paths cost {ours:.6g}"
+    return f"its path costs {their_cost:.6g}, ours {ours:.6g}"
 
 
 def _first_plans(what: str, cost: np.ndarray, start, goal, quick: bool, target_ms: float | None = None,
                  repeats: int | None = None) -> list[Case]:
     """A* first plans (grid set-up included) beside MCP_Geometric (target 2x) and, when
-    installed, pyastar2d."""
+    installed, pyastar2d on its own move model, 8- and 4-connected."""
     ours = lambda: planning.astar(planning.Grid(cost), start, goal)  # noqa: E731
     out = [Case("planning", f"A* first plan, {what}", ours, lambda: _mcp(cost, start, goal),
                 "skimage MCP_Geometric", target_ms=target_ms, target_speedup=None if quick else 2.0,
                 repeats=repeats)]
     if _pyastar2d() is not None:
-        w32 = cost.astype(np.float32)
-        out.append(Case("planning", f"A* first plan vs pyastar2d, {what.split(' (')[0]} "
-                        f"({_pyastar_excess(cost, start, goal)})", ours, lambda: _pyastar(w32, start, goal),
-                        "pyastar2d (C++ A*, corner cutting)", repeats=repeats))
+        out += _pyastar_cases(what.split(" (")[0], cost, start, goal, quick, repeats)
+    return out
+
+
+def _pyastar_cases(what: str, cost: np.ndarray, start, goal, quick: bool, repeats: int | None,
+                   connectivities=(8, 4)) -> list[Case]:
+    """A* on pyastar2d's move model (grid set-up included) beside pyastar2d (its float32
+    weights made before the timing), target 1x."""
+    w32 = cost.astype(np.float32)
+    out = []
+    for conn in connectivities:
+        moves = _pyastar_moves(conn)
+        out.append(Case(
+            "planning", f"A* {conn}-connected, pyastar2d's moves (diagonal = straight, cost of the cell entered), "
+            f"{what} ({pyastar_agreement(cost, start, goal, conn)})",
+            lambda moves=moves: planning.astar(planning.Grid(cost), start, goal, **moves),
+            lambda conn=conn: _pyastar(w32, start, goal, conn == 8), "pyastar2d (C++ A*)",
+            target_speedup=None if quick else 1.0, repeats=repeats))
+    return out
+
+
+def maze_case(name: str, repeats: int | None = None) -> Case:
+    """The shortest 4-connected path through a bundled maze (:func:`visnav.datasets.load_maze`),
+    beside pyastar2d; raises when our path's length differs from the published one."""
+    from visnav.datasets import load_maze
+
+    maze = load_maze(name)
+    cost = np.where(maze.free, 1.0, np.inf)
+    moves = _pyastar_moves(4)
+
+    def ours() -> planning.PlanResult:
+        res = planning.astar(planning.Grid(cost), maze.start, maze.goal, **moves)
+        if len(res.path) != maze.published_cells:
+            raise AssertionError(f"maze {name}: path of {len(res.path)} cells, published {maze.published_cells}")
+        return res
+
+    cells = len(ours().path)
+    w32 = cost.astype(np.float32)
+    base = (lambda: _pyastar(w32, maze.start, maze.goal, False)) if _pyastar2d() is not None else None
+    return Case("planning", f"A* through the {name} maze {maze.free.shape[0]}x{maze.free.shape[1]}, 4-connected "
+                f"(path {cells} cells, published {maze.published_cells})", ours, base,
+                "pyastar2d (C++ A*)" if base else "", target_speedup=1.0 if base else None, repeats=repeats)
+
+
+def repair_profile(n: int = 1000, shares=(0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5, 0.7, 0.9),
+                   seed: int = 0, repeats: int = 3) -> list[dict[str, float]]:
+    """CPU time of a D* Lite repair against a fresh D* Lite plan, by where the change lies.
+
+    On a random n x n grid (25 % blocked), a 5 x 5 block appears on the planned path at
+    each share of the path's cost from the goal; the repair runs with the fresh-plan
+    fallback off. Returns per share the repair's and the fresh plan's CPU ms (medians of
+    ``repeats`` runs) and their ratio: :data:`visnav.planning.REPAIR_FRESH_SHARE` is
+    about where the ratio crosses 1.
+    """
+    import copy
+    import time
+
+    cost, start, goal = random_grid((n, n), seed=seed)
+    grid = planning.Grid(cost)
+    base = planning.DStarLite(grid, start, goal)
+    first = base.plan()
+    def cpu(func) -> float:
+        runs = []
+        for _ in range(repeats):
+            t0 = time.process_time()
+            func()
+            runs.append(time.process_time() - t0)
+        return float(np.median(runs))
+
+    fresh = cpu(lambda: planning.DStarLite(grid, start, goal).plan())
+    out = []
+    for share in shares:
+        k = int(np.argmin(np.abs(base._g[[base._idx(tuple(c)) for c in first.path]] - share * first.cost)))
+        r, c = first.path[min(max(k, 3), len(first.path) - 4)]
+        block = np.argwhere(np.ones((5, 5), bool)) + (r - 2, c - 2)
+        copies = [copy.deepcopy(base) for _ in range(repeats)]
+
+        def repair_once() -> None:
+            planner = copies.pop()
+            planner._repair_dearer_than_fresh = lambda: False  # the repair itself, however dear
+            planner.update_cells(block, np.inf)
+            planner.plan()
+
+        repair = cpu(repair_once)
+        out.append({"share": share, "repair_ms": repair * 1e3, "fresh_ms": fresh * 1e3, "ratio": repair / fresh})
     return out
 
 
@@ -290,10 +392,14 @@ def cases(quick: bool = False) -> list[Case]:
     # along the path and near the goal.
     walls = (60,) if quick else (200,)
     sizes = [("two walls", w, two_walls(w)) for w in walls]
-    sizes += [("random 25% blocked", n, random_grid((n, n))) for n in ((100,) if quick else (1000, 4000))]
+    sizes += [("random 25% blocked", n, random_grid((n, n))) for n in ((100,) if quick else (1000, 2000, 4000))]
     for what, n, (cost, start, goal) in sizes:
         big = n >= 4000
         rep = 1 if big else None
+        if n == 2000:  # only against pyastar2d
+            if _pyastar2d() is not None:
+                out += _pyastar_cases(f"{what} {n}x{n}", cost, start, goal, quick, rep)
+            continue
         grid = planning.Grid(cost)
         mcp = lambda cost=cost, start=start, goal=goal: _mcp(cost, start, goal)  # noqa: E731
         out += _first_plans(f"{what} {n}x{n} ({planning.ASTAR_BYTES_PER_CELL} B/cell search state + 8 B/cell "
@@ -318,13 +424,22 @@ def cases(quick: bool = False) -> list[Case]:
                 lambda changed=changed, start=start, goal=goal: planning.astar(planning.Grid(changed), start, goal),
                 "A* from scratch", repeats=rep,
             ))
+            out.append(Case(
+                "planning", f"D* Lite replan (as above, {toggle.share:.2f} of the path's cost from the goal) "
+                f"vs a fresh D* Lite plan, random {n}x{n}", toggle,
+                lambda changed=changed, start=start, goal=goal: planning.DStarLite(
+                    planning.Grid(changed), start, goal).plan(),
+                "D* Lite planned afresh", target_speedup=None if quick else 1.0, repeats=rep,
+            ))
         mover = _Mover(grid, start, goal)
         out.append(Case(
             "planning", f"D* Lite replan after the robot moves 10 cells, no change, random {n}x{n}", mover,
             lambda grid=grid, mover=mover, goal=goal: planning.astar(grid, mover.planner.start, goal),
             "A* from scratch", repeats=rep,
         ))
+    out.append(maze_case("small"))
     if not quick:
+        out.append(maze_case("large", repeats=1))
         large = _Large(5000)
         out.append(Case(
             "planning", "A* first plan, random 25% blocked 5000x5000, fresh process (CPU s, peak MB)", large,
@@ -353,6 +468,11 @@ if __name__ == "__main__":  # python -m visnav.benchmarks.planning N: large_plan
     import sys
 
     arg = sys.argv[1] if len(sys.argv) > 1 else "5000"
+    if arg == "repair":  # python -m visnav.benchmarks.planning repair: repair_profile() as a table
+        for row in repair_profile():
+            print(f"share {row['share']:.2f}  repair {row['repair_ms']:8.1f} ms  fresh {row['fresh_ms']:8.1f} ms  "
+                  f"ratio {row['ratio']:.2f}")
+        sys.exit(0)
     if not arg.isdigit() or int(arg) < 2:
         sys.exit(f"grid size must be an integer >= 2, got {arg!r}")
     print(json.dumps(large_plan(int(arg))))
