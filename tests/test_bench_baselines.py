@@ -77,3 +77,20 @@ def test_direct_phase_agrees_with_phase_motion(pair):
     ours = motion.phase_motion(a, b, cam)
     inc = bmotion.direct_phase(cam, a, b)
     assert ours.ok and np.hypot(*(inc[:2] - ours.increment[:2])) <= 0.01
+
+
+def test_loop_baseline_replanning_from_scratch_plans_the_same_cost():
+    from visnav import planning
+    from visnav.benchmarks import loop as bloop
+
+    ours = bloop.Drive(120)
+    ours.run(40)
+    scratch = bloop.scratch_copy(ours)
+    for _ in range(30):  # across a grid growth or two
+        a, b = ours.step(), scratch.step()
+        assert a.reached and b.reached and b.algorithm == "astar"
+        assert math.isclose(a.cost, b.cost, rel_tol=1e-9)
+        assert tuple(a.path[0]) == tuple(b.path[0]) and len(b.path) <= scratch.horizon + 1
+        np.testing.assert_array_equal(ours.pg.cost, scratch.pg.cost)
+        assert ours.goal_cell == scratch.goal_cell
+    assert planning.is_valid_path(planning.Grid(scratch.pg.cost), b.path)

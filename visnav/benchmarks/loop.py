@@ -12,8 +12,10 @@ line, so the grid ends about 4 times its first size), takes the cells the frame 
 changed cells only, the start moves, and the plan is extracted as far as the controller
 looks. Rendering, detection and odometry cost the same at every step and are left out.
 
-- ``loop step`` times one such step at the end of a drive, beside the same step with
-  the planning cost rebuilt from the whole map and diffed against the planner's
+- ``loop step`` times one such step at the end of a drive, beside the same step planned
+  by A* from scratch on the planning grid (:func:`scratch_copy`; the tests check both
+  plan the same cost), and beside the same step with the planning cost rebuilt from the
+  whole map and diffed against the planner's
   (:meth:`~visnav.experiments.closed_loop.PlanningGrid.costs_from`, the way the loop
   worked before; the tests check both give the same costs);
 - its row also reports the median step (CPU time) of a whole drive's first and last
@@ -41,6 +43,8 @@ __all__ = [
     "band_mask",
     "s_bend",
     "Drive",
+    "copy_rebuilding",
+    "scratch_copy",
     "first_and_last",
     "cases",
 ]
@@ -79,6 +83,9 @@ class Drive:
     ``incremental=False`` rebuilds the planning cost from the whole map every step and
     diffs it against the planner's (the loop's previous way). ``grow=False`` keeps the
     first grid (the robot is then clamped to its edge where the bend leaves it).
+    ``from_scratch=True`` plans every step by A* from scratch on the current planning
+    grid instead of repairing D* Lite (the mapping is the same): the baseline a user
+    without an incremental planner would write.
     """
 
     def __init__(self, n_steps: int = 2000, step_m: float = 0.2, incremental: bool = True,
@@ -96,6 +103,7 @@ class Drive:
         self.horizon = int(math.ceil(3 * self.cfg.lookahead_m / self.cfg.plan_m_per_cell)) + 4
         self.incremental = incremental
         self.grow = grow
+        self.from_scratch = False
         self.grew_at: list[int] = []
         self.t = 0
 
@@ -107,8 +115,11 @@ class Drive:
         if self.grow:
             counts = self.pg.grow_to_hold(self.vm, pose[:2], GROW_MARGIN_M, GROW_STEP_M)
             if any(counts):
-                self.planner.grow(*counts, cost=self.pg.cost)
-                self.goal_cell = self.planner.goal
+                if self.from_scratch:  # the D* Lite is not kept up to date
+                    self.goal_cell = (self.goal_cell[0] + counts[0], self.goal_cell[1] + counts[2])
+                else:
+                    self.planner.grow(*counts, cost=self.pg.cost)
+                    self.goal_cell = self.planner.goal
                 self.grew_at.append(self.t - 1)
         here = self.pg.grid.cell(pose[:2])
         if self.incremental:
@@ -122,6 +133,10 @@ class Drive:
             cells = np.argwhere(new != self.pg.cost)
             costs = new[cells[:, 0], cells[:, 1]]
             self.pg.cost = new
+        if self.from_scratch:
+            res = planning.astar(planning.Grid(self.pg.cost), here, self.goal_cell)
+            return planning.PlanResult(res.path[: self.horizon + 1], res.cost, res.expanded, res.reached,
+                                       res.reason, res.algorithm)
         if len(cells):
             self.planner.update_cells(cells, costs)
         self.planner.move_start(here)
@@ -176,20 +191,42 @@ class _Grower:
         return planning.DStarLite(planning.Grid(self.grown), self.start, self.goal).plan()
 
 
+def copy_rebuilding(drive: Drive) -> Drive:
+    """A copy of a drive in its current state that from now on rebuilds the planning cost
+    from the whole map every step (``incremental=False``)."""
+    import copy
+
+    out = copy.deepcopy(drive)
+    out.incremental = False
+    return out
+
+
+def scratch_copy(drive: Drive) -> Drive:
+    """A copy of a drive in its current state that from now on plans by A* from scratch."""
+    import copy
+
+    out = copy.deepcopy(drive)
+    out.from_scratch = True
+    return out
+
+
 def cases(quick: bool = False) -> list[Case]:
     n = 200 if quick else 2000
-    ours, full = Drive(n + 50), Drive(n + 50)
+    ours = Drive(n + 50)
     ours.run(n - 30)  # near the end of the drive: the map and the planning grid are large
-    full.run(n - 30)
-    full.incremental = False  # the same state, from here on rebuilt from the whole map
+    scratch = scratch_copy(ours)  # the same state, from here on replanned from scratch
+    full = copy_rebuilding(ours)  # ... or with the cost rebuilt from the whole map
     repeats = 5
     n_grid = 100 if quick else 1000
     grower = _Grower(n_grid, n_grid // 10, repeats)
     return [Case(
         "loop", f"loop step after {n - 30} steps (map + D* Lite; {ours.pg.grid.shape[0]}x{ours.pg.grid.shape[1]} grid)",
-        ours.step, full.step, "planning cost rebuilt from the whole map and diffed", repeats=repeats,
+        ours.step, scratch.step, "A* from scratch on the planning grid every step", repeats=repeats,
         measure=lambda: first_and_last(n, min(100, n // 4)),
         limits=None if quick else {"last_100_ms": 25.0, "last_over_first": 1.1},
+    ), Case(
+        "loop", "loop step (as above) vs the planning cost rebuilt from the whole map and diffed",
+        ours.step, full.step, "cost rebuilt from the whole map + D* Lite", repeats=repeats,
     ), Case(
         "loop", f"grid grows by {n_grid // 10} rows beside the robot + D* Lite replan, random {n_grid}x{n_grid}",
         grower, grower.fresh, "D* Lite built afresh on the grown grid", repeats=repeats,
