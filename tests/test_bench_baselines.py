@@ -94,3 +94,28 @@ def test_loop_baseline_replanning_from_scratch_plans_the_same_cost():
         np.testing.assert_array_equal(ours.pg.cost, scratch.pg.cost)
         assert ours.goal_cell == scratch.goal_cell
     assert planning.is_valid_path(planning.Grid(scratch.pg.cost), b.path)
+
+
+@pytest.mark.parametrize("fresh", [False, True], ids=["kept-buffers", "fresh-outputs"])
+def test_plain_opencv_chain_matches_our_color_stage(frames, fresh):
+    from visnav.benchmarks.color import PlainOpenCVStage
+
+    for rgb in frames:
+        stage = PlainOpenCVStage(rgb.shape[:2], fresh=fresh)
+        ours = color.color_stage(rgb)
+        for _ in range(2):  # kept buffers: the second frame overwrites the first's
+            l2, inv, eq = stage(rgb)
+        assert l2.dtype == inv.dtype == np.float32 and eq.dtype == np.uint8
+        np.testing.assert_allclose(l2, ours.l2, atol=1e-5)
+        # cv2.log is accurate to a few float32 ulps of values up to ln 255
+        np.testing.assert_allclose(inv, ours.chroma, atol=2e-5)
+        # cv2.log's last bits may move a value that lies on a bin edge into the next bin;
+        # in a sparse part of the histogram that moves its grey level by a few steps
+        diff = np.abs(eq.astype(int) - ours.invariant)
+        assert (diff > 0).mean() < 1e-3
+        if not fresh:  # the chain's equalisation itself, from our log-chroma
+            stage._equalize(ours.chroma)
+            same = np.abs(stage.eq.astype(int) - ours.invariant)
+            assert same.max() <= 1 and (same > 0).mean() < 1e-3
+    flat = np.full((6, 8, 3), 90, np.uint8)
+    assert not PlainOpenCVStage((6, 8), fresh=fresh)(flat)[2].any()

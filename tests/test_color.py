@@ -211,3 +211,20 @@ def test_color_input_errors(bad, match):
 def test_theta_error():
     with pytest.raises(ValueError, match="theta_deg"):
         color.log_chroma(np.zeros((2, 2, 3), np.uint8), float("nan"))
+
+
+def test_importing_color_loads_no_compiler_and_first_use_compiles():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import visnav.color as color\n"
+        "loaded = [m for m in ('numba', 'visnav._color_kernels') if m in sys.modules]\n"
+        "import numpy as np\n"
+        "color.color_stage(np.zeros((4, 5, 3), np.uint8))\n"
+        "from visnav import _color_kernels as K\n"
+        "print(loaded, bool(K.l2_u8.signatures), bool(K.chroma_u8.signatures))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[] True True"

@@ -10,6 +10,8 @@ compute exactly the formulas of ``visnav.color``:
   exponential and equalising the projection itself are the same thing);
 * the two band tests of :func:`visnav.segment.detect_path` (L2 components and
   log-chromaticity inside per-channel bounds) without storing the float images.
+
+The tables live in :mod:`visnav._color_tables` (numpy only) and are re-exported here.
 """
 
 from __future__ import annotations
@@ -31,42 +33,31 @@ __all__ = [
     "path_bands_u8",
 ]
 
-# Tables over the 256 uint8 levels, built once at import (a few kB). A zero channel is
-# floored to 0.5 so that its logarithm and its share of the L2 norm stay finite.
-LEVELS_U8 = np.maximum(np.arange(256, dtype=np.float64), 0.5)
-LN_U8 = np.log(LEVELS_U8 / 255.0)
-FLOORED_U8 = LEVELS_U8.astype(np.float32)
-SQUARED_U8 = (LEVELS_U8**2).astype(np.float32)
-INV_SQUARED_U8 = (1.0 / LEVELS_U8**2).astype(np.float32)
-
-_CHROMA_CACHE: dict = {}
-
-
-def chroma_tables(c: float, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """float32 tables ``(c ln r, -(c + s) ln g, s ln b)`` over the 256 levels, cached.
-
-    ``c, s`` are the cosine and sine of the projection angle; the log-chromaticity of a
-    uint8 pixel ``(r, g, b)`` is ``ln_r[r] + ln_g[g] + ln_b[b]``.
-    """
-    key = (c, s)
-    tables = _CHROMA_CACHE.get(key)
-    if tables is None:
-        tables = ((c * LN_U8).astype(np.float32), (-(c + s) * LN_U8).astype(np.float32),
-                  (s * LN_U8).astype(np.float32))
-        if len(_CHROMA_CACHE) > 64:
-            _CHROMA_CACHE.clear()
-        _CHROMA_CACHE[key] = tables
-    return tables
+from visnav._color_tables import (  # noqa: F401 - the tables, re-exported beside the kernels
+    FLOORED_U8,
+    INV_SQUARED_U8,
+    LEVELS_U8,
+    LN_U8,
+    SQUARED_U8,
+    chroma_tables,
+)
 
 
 @njit(cache=True, fastmath=True, boundscheck=False, nogil=True)
 def chroma_u8(rgb, ln_r, ln_g, ln_b, inv):  # pragma: no cover - compiled
-    # The frame's min and max are left to numpy, whose reductions are vectorised (a
-    # running min / max in this loop, or numba's own, costs more than the loop itself).
-    rows, cols = rgb.shape[0], rgb.shape[1]
-    for i in range(rows):
-        for j in range(cols):
-            inv[i, j] = ln_r[rgb[i, j, 0]] + ln_g[rgb[i, j, 1]] + ln_b[rgb[i, j, 2]]
+    """Log-chromaticity of a C-contiguous (H, W, 3) uint8 frame into ``inv``; returns its
+    (min, max). The three table loads per pixel keep the loop scalar, so the running
+    min / max cost nothing beside them (a second pass over ``inv`` would)."""
+    f = rgb.reshape(-1)
+    v = inv.reshape(-1)
+    lo = np.float32(np.inf)
+    hi = np.float32(-np.inf)
+    for p in range(v.size):
+        x = ln_r[f[3 * p]] + ln_g[f[3 * p + 1]] + ln_b[f[3 * p + 2]]
+        v[p] = x
+        lo = min(lo, x)
+        hi = max(hi, x)
+    return lo, hi
 
 
 @njit(cache=True, fastmath=True, boundscheck=False, nogil=True)

@@ -39,15 +39,10 @@ import numpy as np
 
 from visnav import thesis as _thesis
 from visnav._checks import check_int, check_rgb
-from visnav._color_kernels import (
-    FLOORED_U8,
-    SQUARED_U8,
-    chroma_tables,
-    chroma_u8,
-    equalization_lut,
-    equalize_range,
-    l2_u8,
-)
+from visnav._color_tables import FLOORED_U8, SQUARED_U8, chroma_tables
+
+# The compiled kernels (visnav._color_kernels) are imported on first use, so importing
+# this module loads no compiler.
 
 __all__ = [
     "THESIS_THETA_DEG",
@@ -140,6 +135,8 @@ def l2_normalize(rgb: np.ndarray) -> np.ndarray:
     """
     arr = check_rgb(rgb, "rgb")
     if arr.dtype == np.uint8:
+        from visnav._color_kernels import l2_u8
+
         out = np.empty(arr.shape, np.float32)
         l2_u8(np.ascontiguousarray(arr), FLOORED_U8, SQUARED_U8, out)
         return out
@@ -221,9 +218,12 @@ class ColorStage:
     chroma: np.ndarray
     invariant: np.ndarray
     theta_deg: float
+    _scratch: np.ndarray | None = field(default=None, repr=False, compare=False)
 
 
 def _run_stage_u8(arr: np.ndarray, theta_deg: float, want_l2: bool, out: "ColorStage | None" = None):
+    from visnav._color_kernels import chroma_u8, equalize_range, l2_u8
+
     arr = np.ascontiguousarray(arr)
     rows, cols = arr.shape[:2]
     ln_r, ln_g, ln_b = chroma_tables(*_projection_weights(theta_deg))
@@ -233,15 +233,27 @@ def _run_stage_u8(arr: np.ndarray, theta_deg: float, want_l2: bool, out: "ColorS
         l2 = out.l2 if reuse else np.empty((rows, cols, 3), np.float32)
         l2_u8(arr, FLOORED_U8, SQUARED_U8, l2)
     inv = out.chroma if reuse else np.empty((rows, cols), np.float32)
-    chroma_u8(arr, ln_r, ln_g, ln_b, inv)
+    lo, hi = chroma_u8(arr, ln_r, ln_g, ln_b, inv)
+    lo, hi = float(lo), float(hi)
     eq = out.invariant if reuse else np.empty((rows, cols), np.uint8)
-    lo, hi = float(inv.min()), float(inv.max())
     if hi - lo > 1e-6:
-        scratch = np.empty((rows, cols), np.uint16)
+        scratch = _scratch(out if reuse else None, (rows, cols))
         equalize_range(inv, lo, hi, EQUALIZE_LEVELS, scratch, eq)
     else:
         eq[:] = 0
     return l2, inv, eq
+
+
+def _scratch(out: "ColorStage | None", shape: tuple[int, int]) -> np.ndarray:
+    """The (H, W) uint16 quantisation buffer of the equalisation: the one kept with a
+    reused result (so a video loop allocates nothing per frame), else a new one."""
+    if out is None:
+        return np.empty(shape, np.uint16)
+    buf = out._scratch
+    if buf is None or buf.shape != shape:
+        buf = np.empty(shape, np.uint16)
+        object.__setattr__(out, "_scratch", buf)
+    return buf
 
 
 def color_stage(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG,
@@ -269,7 +281,8 @@ def color_stage(rgb: np.ndarray, theta_deg: float = THESIS_THETA_DEG,
     arr = check_rgb(rgb, "rgb")
     if arr.dtype == np.uint8:
         l2, inv, eq = _run_stage_u8(arr, theta_deg, True, out)
-        return ColorStage(l2, inv, eq, float(theta_deg))
+        kept = out._scratch if out is not None and out.chroma.shape == inv.shape else None
+        return ColorStage(l2, inv, eq, float(theta_deg), kept)
     return ColorStage(l2_normalize(arr), log_chroma(arr, theta_deg), invariant_image(arr, theta_deg),
                       float(theta_deg))
 
@@ -325,6 +338,8 @@ def equalize(values: np.ndarray, levels: int | None = None) -> np.ndarray:
         return np.zeros(v.shape, np.uint8)
     q = np.clip(((v - lo) * ((n - 1) / (hi - lo)) + 0.5).astype(np.int64), 0, n - 1)
     hist = np.bincount(q.ravel(), minlength=n)
+    from visnav._color_kernels import equalization_lut
+
     return equalization_lut(hist, q.size)[q]
 
 
