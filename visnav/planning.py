@@ -615,6 +615,11 @@ class DStarLite:
         Initial costs; the planner keeps its own copy.
     start, goal : (row, col) pair of int
         Robot cell and target cell. The goal is fixed for the planner's life.
+    fresh_share : float, optional
+        :meth:`plan` searches afresh instead of repairing when a cell changed since the
+        last plan has a cost to the goal below this share of the start's (a change near
+        the goal end of the backward search, which a repair would redo most of); 0
+        always repairs. Default :data:`REPAIR_FRESH_SHARE`.
 
     Notes
     -----
@@ -640,8 +645,10 @@ class DStarLite:
     19.828
     """
 
-    def __init__(self, grid: Grid, start: Sequence[int], goal: Sequence[int]) -> None:
+    def __init__(self, grid: Grid, start: Sequence[int], goal: Sequence[int],
+                 fresh_share: float = REPAIR_FRESH_SHARE) -> None:
         grid = _check_grid(grid)
+        self._fresh_share = check_positive(fresh_share, "fresh_share", allow_zero=True)
         self._shape = grid.shape
         self._start = _check_cell(start, "start")
         self._goal = _check_cell(goal, "goal")
@@ -653,6 +660,18 @@ class DStarLite:
         self._nearest_change = INF  # least g (cost to the goal) of a cell changed since the last plan
 
     # -- state -------------------------------------------------------------------
+    def cost_to_goal(self, cell: Sequence[int]) -> float:
+        """The search's current cost from ``cell`` (row, col) to the goal: ``inf`` where it
+        has not reached (or before the first :meth:`plan`); exact where the last plan
+        settled it."""
+        cell = _check_cell(cell, "cell")
+        if not self._inside(cell):
+            raise ValueError(f"cell must lie inside the {self._shape[0]}x{self._shape[1]} grid, got {cell}")
+        if not self._initialised:
+            return INF
+        i = self._idx(cell)
+        return float(min(self._g[i], self._rhs[i]))
+
     @property
     def start(self) -> tuple[int, int]:
         """Current robot cell (row, col)."""
@@ -937,14 +956,14 @@ class DStarLite:
         search tree beyond it, seen from the goal: near the start, little; near the goal,
         most of the tree, which the repair must first raise and then lower again (about
         twice a fresh search's work). The estimate is the changed cell's share of the
-        start's cost to the goal, ``g(change) / g(start)``: below
-        :data:`REPAIR_FRESH_SHARE` the planner starts afresh.
+        start's cost to the goal, ``g(change) / g(start)``: below ``fresh_share`` the
+        planner starts afresh.
         """
         near = self._nearest_change
         if not math.isfinite(near):
             return False
         gs = min(float(self._g[self._s]), float(self._rhs[self._s]))
-        return math.isfinite(gs) and gs > 0 and near < REPAIR_FRESH_SHARE * gs
+        return math.isfinite(gs) and gs > 0 and near < self._fresh_share * gs
 
     def _extract(self, limit: int | None) -> tuple[np.ndarray, float] | None:
         """Walk from the start by least step cost + g; None when g does not fall strictly."""

@@ -26,7 +26,6 @@ import numpy as np
 
 from visnav import color
 from visnav.baselines import (
-    _equalization_lut,
     numpy_equalize,
     numpy_grayscale,
     numpy_l2,
@@ -39,9 +38,20 @@ from visnav.baselines import (
 )
 from visnav.bench import Case
 
-__all__ = ["PlainOpenCVStage", "cases"]
+__all__ = ["PlainOpenCVStage", "equalization_lut", "cases"]
 
 _ONES3 = np.ones((1, 3), np.float32)
+
+
+def equalization_lut(hist: np.ndarray, total: int) -> np.ndarray:
+    """OpenCV's equalisation rule over ``len(hist)`` levels by ``cumsum``: the lowest
+    occupied level maps to 0, level k to round(255 (cdf(k) - cdf(lowest)) / (total -
+    cdf(lowest))); all zeros when one level holds every value."""
+    cdf = np.cumsum(hist)
+    first = cdf[np.flatnonzero(hist)[0]]
+    if first == total:
+        return np.zeros(len(hist), np.uint8)
+    return np.clip(np.floor((cdf - first) * (255.0 / (total - first)) + 0.5), 0, 255).astype(np.uint8)
 
 
 class PlainOpenCVStage:
@@ -101,7 +111,7 @@ class PlainOpenCVStage:
         np.add(self.tmp, np.float32(0.5) - np.float32(lo) * a, out=self.tmp)
         np.copyto(self.q, self.tmp, casting="unsafe")
         np.clip(self.q, 0, levels - 1, out=self.q)
-        lut = _equalization_lut(np.bincount(self.q.ravel(), minlength=levels), self.q.size)
+        lut = equalization_lut(np.bincount(self.q.ravel(), minlength=levels), self.q.size)
         np.take(lut, self.q, out=self.eq)
 
     def _fresh(self, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -145,7 +145,7 @@ class _Toggle:
         at = {"ahead": BLOCK_AHEAD, "mid": n // 2, "goal": n - 1 - BLOCK_AHEAD}[where]
         at = min(max(at, 3), n - 4)
         r, c = first.path[at]
-        self.share = float(self.planner._g[self.planner._idx((int(r), int(c)))] / first.cost)
+        self.share = self.planner.cost_to_goal((int(r), int(c))) / first.cost
         h, w = cost.shape
         rows, cols = np.mgrid[r - 2 : r + 3, c - 2 : c + 3]
         keep = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
@@ -260,7 +260,7 @@ def repair_profile(n: int = 1000, shares=(0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5, 
 
     cost, start, goal = random_grid((n, n), seed=seed)
     grid = planning.Grid(cost)
-    base = planning.DStarLite(grid, start, goal)
+    base = planning.DStarLite(grid, start, goal, fresh_share=0.0)  # the repair itself, however dear
     first = base.plan()
     def cpu(func) -> float:
         runs = []
@@ -273,14 +273,14 @@ def repair_profile(n: int = 1000, shares=(0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5, 
     fresh = cpu(lambda: planning.DStarLite(grid, start, goal).plan())
     out = []
     for share in shares:
-        k = int(np.argmin(np.abs(base._g[[base._idx(tuple(c)) for c in first.path]] - share * first.cost)))
+        to_goal = np.array([base.cost_to_goal(tuple(c)) for c in first.path])
+        k = int(np.argmin(np.abs(to_goal - share * first.cost)))
         r, c = first.path[min(max(k, 3), len(first.path) - 4)]
         block = np.argwhere(np.ones((5, 5), bool)) + (r - 2, c - 2)
         copies = [copy.deepcopy(base) for _ in range(repeats)]
 
         def repair_once() -> None:
             planner = copies.pop()
-            planner._repair_dearer_than_fresh = lambda: False  # the repair itself, however dear
             planner.update_cells(block, np.inf)
             planner.plan()
 
