@@ -5,11 +5,16 @@ first runs. Both searches work on the flat padded cost array of a grid (a one-ce
 blocked border, so no neighbour index falls off the array) and compute each step's
 cost when they need it, from the neighbour table below and the module convention of
 :mod:`visnav.planning`: ``length * (cost[a] + cost[b]) / 2``, ``inf`` into a blocked
-cell or diagonally past a blocked corner. The heuristic (octile distance times the
+cell or diagonally past a blocked corner (A* also takes the other move models of
+:func:`visnav.planning.astar`: 4-connected, another diagonal length, the cost of the
+cell entered, corner cutting). The heuristic (octile distance times the
 least cell cost) is also computed on demand, so per-cell state is a few flat arrays:
 
-- A*: g (float64), heap position (int32) and one byte (parent direction, closed
-  flag): 13 bytes per cell beside the padded costs (8 bytes);
+- A*: g (float64), heap position (int32) and one byte (parent direction and flags):
+  13 bytes per cell beside the padded costs (8 bytes), laid out in square tiles and
+  allocated unfilled, so that only the pages of cells the search reaches are touched
+  (a zeroed flag byte marks a cell unreached); with whole-number f values the open
+  list is a ring of buckets (:func:`astar_buckets`) and the heap positions go;
 - D* Lite: g and rhs (float64), heap position (int32): 20 bytes per cell beside the
   padded costs.
 

@@ -26,6 +26,12 @@ costs can be slightly lower.) Every function here (:func:`astar`, :class:`DStarL
 convention, so a path's cost means the same thing whichever planner found it. The cost
 of a path is the sum of its steps; a single-cell path costs 0.
 
+:func:`astar` also offers other move models, for comparison with other planners:
+4-connected moves, another diagonal length (1: a diagonal as long as a straight step),
+a step costing ``length * cost[b]`` (the cell entered) and diagonals past blocked
+corners (:data:`PYASTAR2D_MOVES` are pyastar2d's); :func:`path_cost` and
+:func:`is_valid_path` take the same arguments.
+
 Grids are built from a mask (:func:`grid_from_mask`: free cells cost 1) or from a cost
 image (:func:`grid_from_cost`: cost per cell ``1 + gain * c`` for ``c`` in [0, 1],
 blocked where ``c >= threshold``). Either can *inflate* obstacles by a radius in cells,
