@@ -45,6 +45,7 @@ __all__ = [
     "astar_buckets",
     "TILE_BITS",
     "BUCKETS",
+    "G32_EXACT",
     "state_size",
     "trace",
     "dstar_update_vertex",
@@ -203,6 +204,10 @@ _TM = (1 << TILE_BITS) - 1
 
 #: Buckets in the ring of :func:`astar_buckets` (f values the open list may span).
 BUCKETS = 1 << 12
+
+
+#: Largest g of :func:`astar_buckets` (float32 holds every whole multiple of 0.5 up to it).
+G32_EXACT = float(2**22)
 
 
 def state_size(hp, wp):
@@ -462,7 +467,7 @@ def _bucket_run(pc, wp, ntc, t, hscale, nk, enter, cut, dlen, unit, mask, g, par
         i = r * wp + c
         if i == t:
             break
-        gi, ci = g[si], pc[i]
+        gi, ci = np.float64(g[si]), pc[i]
         nlevel = 0
         for k in range(nk):
             dr, dc = DROW[k], DCOL[k]
@@ -475,12 +480,12 @@ def _bucket_run(pc, wp, ntc, t, hscale, nk, enter, cut, dlen, unit, mask, g, par
             pj = par[sj]
             if pj & SEEN and not ng < g[sj]:
                 continue
-            g[sj] = ng
-            par[sj] = SEEN | k
             x = (ng + _heuristic(r + dr, c + dc, tr, tc, hscale, nk, c1)) / unit
             key = np.int64(x)
-            if key != x or key - cur > mask:
+            if key != x or key - cur > mask or ng > G32_EXACT:
                 return 2, top, free, count, cur, expanded
+            g[sj] = ng
+            par[sj] = SEEN | k
             if key <= cur:
                 # f as low as the cell's own: expanded next; sorted below so that the
                 # one nearest the goal (Euclidean) comes first
@@ -529,16 +534,18 @@ def astar_buckets(pc, wp, s, t, hscale, nk, enter, cut, dlen, unit, par):  # pra
     among cells of equal f the newest, deepest one is expanded first (and of the cells
     one expansion adds at the same f, the one nearest the goal). A cell whose g improves
     is queued again and its older entry skipped when it comes up. State as in
-    :func:`astar`, less the heap positions.
+    :func:`astar`, less the heap positions, and with g in float32 (4 bytes a cell):
+    whole multiples of ``unit`` up to :data:`G32_EXACT` are exact there.
 
     Returns (ok, cost, expanded, path); ok is False, and the search abandoned, as soon
     as an f value is no whole multiple of ``unit`` or lies :data:`BUCKETS` or more above
-    the least queued one (a step dearer than the ring holds).
+    the least queued one (a step dearer than the ring holds), or a g exceeds
+    :data:`G32_EXACT`.
     """
     ntc = (wp + _TM) >> _TB
-    g = np.empty(par.size, np.float64)
+    g = np.empty(par.size, np.float32)  # whole multiples of unit up to G32_EXACT: exact in float32
     head = np.full(BUCKETS, -1, np.int32)
-    ecell = np.empty(1024, np.int64)
+    ecell = np.empty(1024, np.int32)
     enext = np.empty(1024, np.int32)
     ss = _sidx(s // wp, s % wp, ntc)
     g[ss] = 0.0
@@ -559,7 +566,7 @@ def astar_buckets(pc, wp, s, t, hscale, nk, enter, cut, dlen, unit, par):  # pra
             return False, INF, expanded, np.empty(0, np.int64)
         if status == 0:
             break
-        ne = np.empty(2 * ecell.size, np.int64)
+        ne = np.empty(2 * ecell.size, np.int32)
         ne[:top] = ecell[:top]
         ecell = ne
         nn = np.empty(2 * enext.size, np.int32)
@@ -568,7 +575,7 @@ def astar_buckets(pc, wp, s, t, hscale, nk, enter, cut, dlen, unit, par):  # pra
     st_ = _sidx(t // wp, t % wp, ntc)
     if not par[st_] & CLOSED:
         return True, INF, expanded, np.empty(0, np.int64)
-    return True, g[st_], expanded, trace(par, wp, ntc, s, t)
+    return True, np.float64(g[st_]), expanded, trace(par, wp, ntc, s, t)
 
 
 # ----------------------------------------------------------------- D* Lite

@@ -562,7 +562,7 @@ def astar(grid: Grid, start: Sequence[int], goal: Sequence[int], connectivity: i
     par = np.zeros(K.state_size(pad.cost.size // pad.wp, pad.wp), np.uint8)
     args = (pad.cost, pad.wp, s, t, grid.min_cost, moves.connectivity, moves.enter, moves.cut, moves.diagonal)
     ok = False
-    if moves.lengths_equal and moves not in grid._no_buckets:  # type: ignore[attr-defined]
+    if moves.lengths_equal and moves not in grid._no_buckets and par.size < 2**31:  # type: ignore[attr-defined]
         ok, cost, expanded, path = K.astar_buckets(*args, 1.0 if moves.enter else 0.5, par)
         if not ok:  # some f is not a whole number of units: the heap, from scratch
             grid._no_buckets.add(moves)  # type: ignore[attr-defined]
