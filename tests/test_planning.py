@@ -230,6 +230,113 @@ def test_optimality_property(h, w, seed, blocked, uniform):
         check_result(grid, res, start, goal)
 
 
+def oracle_cost_moves(cost: np.ndarray, start, goal, connectivity=8, diagonal=SQRT2, step_cost="mean",
+                      cut_corners=False) -> float:
+    """Least path cost by scipy's Dijkstra under any of astar's move models (built here,
+    independently of the module): 4 or 8 neighbours, a diagonal of the given length,
+    a step costing the mean of its two cells or the cell entered, times its length."""
+    h, w = cost.shape
+    idx = np.arange(h * w).reshape(h, w)
+    free = np.isfinite(cost)
+    rows, cols, data = [], [], []
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if (dr == 0 and dc == 0) or (connectivity == 4 and dr and dc):
+                continue
+            r0, r1 = max(0, -dr), min(h, h - dr)
+            c0, c1 = max(0, -dc), min(w, w - dc)
+            a = (slice(r0, r1), slice(c0, c1))
+            b = (slice(r0 + dr, r1 + dr), slice(c0 + dc, c1 + dc))
+            ok = free[a] & free[b]
+            if dr and dc and not cut_corners:
+                ok &= free[r0 + dr : r1 + dr, c0:c1] & free[r0:r1, c0 + dc : c1 + dc]
+            length = diagonal if dr and dc else 1.0
+            wts = length * (cost[b] if step_cost == "enter" else (cost[a] + cost[b]) / 2)
+            rows.append(idx[a][ok])
+            cols.append(idx[b][ok])
+            data.append(wts[ok])
+    graph = coo_matrix(
+        (np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w)
+    ).tocsr()
+    if not (free[start] and free[goal]):
+        return math.inf
+    return float(dijkstra(graph, indices=idx[start])[idx[goal]])
+
+
+MOVE_MODELS = [
+    dict(connectivity=c, diagonal=d, step_cost=sc, cut_corners=cut)
+    for c in (8, 4) for d in ((1.0, SQRT2) if c == 8 else (SQRT2,)) for sc in ("mean", "enter")
+    for cut in ((False, True) if c == 8 else (False,))
+]
+
+
+@pytest.mark.parametrize("moves", MOVE_MODELS, ids=lambda m: "-".join(str(v) for v in m.values()))
+@pytest.mark.parametrize("integer", [True, False], ids=["whole-costs", "fractional-costs"])
+def test_astar_move_models_match_dijkstra(moves, integer):
+    rng = np.random.default_rng(77)
+    for trial in range(25):
+        shape = tuple(int(x) for x in rng.integers(2, 30, 2))
+        cost = rng.integers(1, 6, shape).astype(float) if integer else random_cost(rng, shape, 0.0)
+        cost[rng.random(shape) < rng.uniform(0.0, 0.4)] = np.inf
+        grid = P.Grid(cost)
+        start, goal = random_cell(rng, shape), random_cell(rng, shape)
+        want = oracle_cost_moves(cost, start, goal, **moves)
+        res = P.astar(grid, start, goal, **moves)
+        assert same_cost(res.cost, want), (trial, res.cost, want)
+        assert res.reached == math.isfinite(want)
+        if res.reached:
+            assert tuple(res.path[0]) == start and tuple(res.path[-1]) == goal
+            assert same_cost(P.path_cost(grid, res.path, **moves), res.cost)
+            assert P.is_valid_path(grid, res.path, start, goal, moves["connectivity"], moves["cut_corners"])
+
+
+def test_astar_whole_cost_grids_use_the_bucket_queue_fractional_ones_the_heap():
+    rng = np.random.default_rng(5)
+    cost = rng.integers(1, 4, (40, 50)).astype(float)
+    cost[rng.random(cost.shape) < 0.2] = np.inf
+    start, goal = (39, 25), (0, 25)
+    cost[start] = cost[goal] = 1.0
+    whole = P.Grid(cost)
+    res = P.astar(whole, start, goal, **P.PYASTAR2D_MOVES)
+    assert not whole._no_buckets  # the bucket search finished
+    frac = cost.copy()
+    frac[frac == 3.0] = 2.5
+    grid = P.Grid(frac)
+    res2 = P.astar(grid, start, goal, **P.PYASTAR2D_MOVES)
+    assert grid._no_buckets  # fell back to the heap
+    for g, c, r in ((whole, cost, res), (grid, frac, res2)):
+        assert same_cost(r.cost, oracle_cost_moves(c, start, goal, **P.PYASTAR2D_MOVES))
+    # a fractional grid found out once goes straight to the heap the next time
+    assert same_cost(P.astar(grid, start, goal, **P.PYASTAR2D_MOVES).cost, res2.cost)
+
+
+def test_pyastar2d_is_optimal_for_its_own_move_model():
+    pyastar2d = pytest.importorskip("pyastar2d")
+    from visnav.benchmarks.planning import random_grid, two_walls
+
+    for cost, start, goal in (random_grid((120, 90), seed=4), two_walls(60)):
+        grid = P.Grid(cost)
+        for conn in (8, 4):
+            moves = dict(P.PYASTAR2D_MOVES, connectivity=conn)
+            theirs = np.asarray(pyastar2d.astar_path(cost.astype(np.float32), start, goal,
+                                                     allow_diagonal=conn == 8))
+            want = oracle_cost_moves(cost, start, goal, **moves)
+            assert same_cost(P.path_cost(grid, theirs, **moves), want)
+            assert same_cost(P.astar(grid, start, goal, **moves).cost, want)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(connectivity=6), "connectivity must be 4 or 8"),
+    (dict(diagonal=3.0), "diagonal must be a step length between 1 and 2"),
+    (dict(diagonal="x"), "diagonal must be a step length"),
+    (dict(step_cost="max"), "step_cost must be one of mean, enter"),
+    (dict(cut_corners=1), "cut_corners must be True or False"),
+])
+def test_astar_error_bad_move_model(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        P.astar(P.grid_from_mask(np.ones((3, 3), bool)), (0, 0), (2, 2), **kwargs)
+
+
 @pytest.mark.parametrize("seed", range(25))
 def test_dstar_replans_equal_fresh_astar(seed):
     rng = np.random.default_rng(1000 + seed)
@@ -717,3 +824,52 @@ def test_planning_bench_large_plan_command(capsys):
 
     figs = _large_plan_subprocess(300)
     assert figs["reached"] == 1.0 and 0 < figs["peak_rss_mb"] < 1000 and figs["cpu_s"] > 0
+
+
+# --------------------------------------------------------------------------- fresh-plan fallback, mazes
+
+
+def test_dstar_change_near_the_goal_plans_afresh_and_stays_optimal():
+    from visnav.benchmarks.planning import random_grid
+
+    cost, start, goal = random_grid((80, 80), seed=3)
+    grid = P.Grid(cost)
+    planner = P.DStarLite(grid, start, goal)
+    first = planner.plan()
+    for at, fresh in ((3, True), (len(first.path) - 4, False)):  # from the goal's end, from the start's
+        r, c = first.path[::-1][at] if fresh else first.path[3]
+        block = np.argwhere(np.ones((3, 3), bool)) + (r - 1, c - 1)
+        block = block[(block >= 0).all(axis=1) & (block < 80).all(axis=1)]
+        block = block[[tuple(b) not in (start, goal) for b in block]]
+        planner.update_cells(block, np.inf)
+        assert planner._repair_dearer_than_fresh() == fresh
+        res = planner.plan()
+        changed = planner.grid
+        want = oracle_cost(changed.cost, start, goal)
+        assert same_cost(res.cost, want)
+        check_result(changed, res, start, goal)
+        assert not planner._repair_dearer_than_fresh()  # the changes are spent
+        # later repairs build on the fresh search
+        planner.update_cells(block, cost[block[:, 0], block[:, 1]])
+        back = planner.plan()
+        assert same_cost(back.cost, first.cost)
+
+
+def test_small_maze_path_has_the_published_length():
+    from visnav.datasets import load_maze
+
+    maze = load_maze("small")
+    assert maze.published_cells == 10032 and maze.free.shape == (1802, 1802)
+    grid = P.grid_from_mask(maze.free)
+    res = P.astar(grid, maze.start, maze.goal, connectivity=4, step_cost="enter")
+    assert len(res.path) == maze.published_cells and res.cost == maze.published_cells - 1
+    assert P.is_valid_path(grid, res.path, maze.start, maze.goal, connectivity=4)
+    # the module's own convention 4-connected gives the same length (unit costs)
+    assert len(P.astar(grid, maze.start, maze.goal, connectivity=4).path) == maze.published_cells
+
+
+def test_load_maze_rejects_an_unknown_name():
+    from visnav.datasets import load_maze
+
+    with pytest.raises(ValueError, match="maze name must be one of small, large"):
+        load_maze("medium")
