@@ -109,14 +109,19 @@ def conv2d(x: np.ndarray, weight: np.ndarray, bias: np.ndarray, stride: int = 1,
     if k == 1 and stride == 1:
         return (x.reshape(h * w, c) @ weight.reshape(o, c).T + bias).reshape(h, w, o)
     p = dilation * (k // 2)
-    xp = np.pad(x, ((p, p), (p, p), (0, 0)))
+    xp = np.zeros((h + 2 * p, w + 2 * p, c), np.float32)
+    xp[p:p + h, p:p + w] = x
     ho, wo = (h - 1) // stride + 1, (w - 1) // stride + 1
-    taps = [xp[dy * dilation: dy * dilation + stride * (ho - 1) + 1: stride,
-               dx * dilation: dx * dilation + stride * (wo - 1) + 1: stride]
-            for dy in range(k) for dx in range(k)]
-    cols = np.concatenate(taps, axis=2).reshape(ho * wo, k * k * c)
-    wm = weight.transpose(2, 3, 1, 0).reshape(k * k * c, o)
-    return (cols @ wm + bias).reshape(ho, wo, o)
+    # The taps are written straight into one buffer (no list of views concatenated).
+    cols = np.empty((ho, wo, k * k, c), np.float32)
+    for t in range(k * k):
+        dy, dx = divmod(t, k)
+        cols[:, :, t] = xp[dy * dilation: dy * dilation + stride * (ho - 1) + 1: stride,
+                           dx * dilation: dx * dilation + stride * (wo - 1) + 1: stride]
+    wm = np.ascontiguousarray(weight.transpose(2, 3, 1, 0).reshape(k * k * c, o), dtype=np.float32)
+    out = cols.reshape(ho * wo, k * k * c) @ wm
+    out += bias
+    return out.reshape(ho, wo, o)
 
 
 def _relu(a: np.ndarray) -> np.ndarray:

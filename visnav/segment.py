@@ -82,6 +82,8 @@ __all__ = [
     "balance_image",
     "default_road_model",
     "default_road_net",
+    "ROAD_NET_RUNTIMES",
+    "road_net_runtime",
     "detect_path_cnn",
     "road_net_probability",
     "detect_path_geometric",
@@ -1625,10 +1627,19 @@ class RoadNet:
                 if got != want:
                     raise ValueError(f"road network parameter {key} must have shape {want}, got {got}")
 
-    def logits(self, rgb_u8: np.ndarray, seed_box: tuple[int, int, int, int]) -> np.ndarray:
+    def logits(self, rgb_u8: np.ndarray, seed_box: tuple[int, int, int, int], runtime: str = "auto") -> np.ndarray:
         """Road logits, (30, 40) float32, of a uint8 frame (balanced by :func:`balance_image`
-        here) whose seed region has the bounding box ``seed_box`` (:meth:`SeedRegion.box`)."""
-        return _road_net.forward(self.params, _road_net.net_input(balance_image(rgb_u8), seed_box))
+        here) whose seed region has the bounding box ``seed_box`` (:meth:`SeedRegion.box`),
+        computed by ``runtime`` (:data:`ROAD_NET_RUNTIMES`, :func:`road_net_runtime`)."""
+        x = _road_net.net_input(balance_image(rgb_u8), seed_box)
+        if road_net_runtime(runtime) == "onnxruntime":
+            from visnav import _road_net_onnx
+
+            sess = _ORT_SESSIONS.get(self)
+            if sess is None:
+                sess = _ORT_SESSIONS[self] = _road_net_onnx.session(self.params)
+            return _road_net_onnx.forward(sess, x)
+        return _road_net.forward(self.params, x)
 
     def save(self, path) -> None:
         """Write the network as a NumPy ``.npz`` (no pickled objects)."""
@@ -1657,6 +1668,39 @@ class RoadNet:
             return cls(params, tuple(int(v) for v in z["widths"]), _json.loads(str(z["info"])))
 
         return _load_npz(path, "road network", read)[1]
+
+
+#: Runtimes that compute the road network: ``numpy`` (:mod:`visnav._road_net`, always
+#: there), ``onnxruntime`` (:mod:`visnav._road_net_onnx`, the optional ``onnx`` extra:
+#: about twice as fast, the same masks) and ``auto`` (onnxruntime when it is installed).
+ROAD_NET_RUNTIMES: tuple[str, ...] = ("auto", "numpy", "onnxruntime")
+_ORT_SESSIONS: "weakref.WeakKeyDictionary" = __import__("weakref").WeakKeyDictionary()
+_ORT_OK: list = []
+
+
+def road_net_runtime(runtime: str = "auto") -> str:
+    """The runtime a road-network call with ``runtime`` uses: ``numpy`` or ``onnxruntime``.
+
+    Raises
+    ------
+    ValueError
+        For a name not in :data:`ROAD_NET_RUNTIMES`, or ``onnxruntime`` when it is not
+        installed (``pip install 'visnav[onnx]'``).
+    """
+    if runtime not in ROAD_NET_RUNTIMES:
+        raise ValueError(f"runtime must be one of {', '.join(ROAD_NET_RUNTIMES)}, got {runtime!r}")
+    if runtime == "numpy":
+        return runtime
+    if not _ORT_OK:
+        from visnav import _road_net_onnx
+
+        _ORT_OK.append(_road_net_onnx.available())
+    if _ORT_OK[0]:
+        return "onnxruntime"
+    if runtime == "onnxruntime":
+        raise ValueError("runtime 'onnxruntime' needs the packages onnx and onnxruntime "
+                         "(pip install 'visnav[onnx]'); runtime 'numpy' needs nothing more")
+    return "numpy"
 
 
 #: The shipped network, built by ``python -m visnav.experiments.path_detection train-cnn``.
@@ -1693,9 +1737,9 @@ def road_net_probability(rgb: np.ndarray, *, model: RoadNet | None = None,
     return _road_net_probability(arr, default_road_net() if model is None else model, box)
 
 
-def _road_net_probability(arr: np.ndarray, net: RoadNet, box) -> np.ndarray:
+def _road_net_probability(arr: np.ndarray, net: RoadNet, box, runtime: str = "auto") -> np.ndarray:
     h, w = arr.shape[:2]
-    logit = cv2.resize(net.logits(arr, box), (w, h), interpolation=cv2.INTER_LINEAR)
+    logit = cv2.resize(net.logits(arr, box, runtime), (w, h), interpolation=cv2.INTER_LINEAR)
     return (1.0 / (1.0 + np.exp(-np.clip(logit, -30.0, 30.0)))).astype(np.float32)
 
 
@@ -1714,6 +1758,7 @@ def detect_path_cnn(
     close_holes: bool = False,
     dark_level: int = 8,
     min_lit_fraction: float = 0.25,
+    runtime: str = "auto",
 ) -> PathDetection:
     """A convolutional road network that sees the road's context (``visnav detect --method cnn``).
 
@@ -1754,6 +1799,9 @@ def detect_path_cnn(
         not the road MLP's that :func:`detect_path_geometric`'s defaults were chosen on.
     min_blob : float
         Least blob area kept, as a fraction of the frame, in [0, 1).
+    runtime : str
+        What computes the network (:data:`ROAD_NET_RUNTIMES`): ``auto`` is onnxruntime
+        when the ``onnx`` extra is installed, else numpy; both give the same masks.
 
     Returns
     -------
@@ -1769,10 +1817,11 @@ def detect_path_cnn(
     _check_common(1.0, 0.0, dark_level, min_lit_fraction)
     if model is not None and not isinstance(model, RoadNet):
         raise ValueError(f"model must be a RoadNet, got {type(model).__name__}")
+    road_net_runtime(runtime)
     arr, box, roi, sel, dark = _seeded(rgb, seed_region, dark_level, min_lit_fraction, "cnn", False)
     if dark is not None:
         return dark
-    prob = _road_net_probability(arr, default_road_net() if model is None else model, box)
+    prob = _road_net_probability(arr, default_road_net() if model is None else model, box, runtime)
     if not geometry:
         return path_from_probability(prob, threshold=t, min_blob=min_blob, close_holes=close_holes,
                                      seed_region=seed_region, method="cnn")
