@@ -136,7 +136,7 @@ def test_shipped_road_nets_have_the_structure_the_train_command_builds():
     built = exp.build_road_nets(fast=True, which=("full", "0001TP"))  # the command's code path, small
     shipped = {"full": sg.default_road_net(),
                **{q: sg.RoadNet.load(exp.cnn_fold_path(q)) for q in exp.TRAIN_CAMVID_SEQUENCES}}
-    train = exp.train_items()
+    train = exp.train_items(more=exp.CNN_MORE_CAMVID)
     for name, net in shipped.items():
         assert net.widths == exp.CNN_WIDTHS == built["full"].widths
         assert net.params.keys() == built["full"].params.keys()
@@ -145,6 +145,7 @@ def test_shipped_road_nets_have_the_structure_the_train_command_builds():
         opts = exp.training_options(exp.CNN_HOLE_WEIGHT, exp.TRAIN_OBSTACLE_SCENES, exp.TRAIN_OBSTACLE_PER_PASS)
         assert all(net.info.get(k) == v for k, v in opts.items())
         assert net.info["held_out_sequence"] == (None if name == "full" else name)
+        assert net.info["camvid_more"] is exp.CNN_MORE_CAMVID and net.info["torch"].startswith("2.")
         want = train if name == "full" else [it for it in train if it.set != f"camvid_{name}"]
         assert net.info["train_frames"] == len(want)
         pool = {"synth_obstacle"} if exp.TRAIN_OBSTACLE_PER_PASS else set()

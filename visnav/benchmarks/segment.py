@@ -5,7 +5,8 @@ plainly with float32 numpy lookup tables and OpenCV (:func:`plain_detect_path`, 
 give the same mask). The other detectors are timed beside the thesis detector; the road
 geometry refinement (target <= 8 ms per frame added to the map it refines) beside the road
 probability it refines, the road network with it (``cnn``'s default) beside the plain network,
-and ``geometric`` beside ``learned``; the cost map beside a float32 ``cv2.GaussianBlur`` (the same call our cost map makes, so the
+and ``geometric`` beside ``learned``; ``detect(best)`` (target <= 15 ms) beside the trained
+trapezoid, and its numpy fallback beside the same network on onnxruntime; the cost map beside a float32 ``cv2.GaussianBlur`` (the same call our cost map makes, so the
 ratio shows only the wrapper's overhead).
 """
 
@@ -87,6 +88,26 @@ def opencv_cost_map(mask: np.ndarray, sigma: float = 6.0) -> np.ndarray:
     return 1.0 - cv2.GaussianBlur(mask.astype(np.float32), (ksize, ksize), sigma)
 
 
+def _runtime_cases(rgb: np.ndarray, quick: bool) -> list[Case]:
+    """The road network's numpy pass beside the same network on onnxruntime (when installed:
+    the ``onnx`` extra), whole detector and network alone; the masks are the same
+    (``tests/test_drive_labels.py``)."""
+    from visnav import _road_net, _road_net_onnx
+
+    if segment.road_net_runtime() != "onnxruntime":
+        return []
+    net = segment.default_road_net()
+    x = _road_net.net_input(segment.balance_image(rgb), segment.SeedRegion().box(rgb.shape))
+    sess = _road_net_onnx.session(net.params)
+    return [
+        Case("segment", "detect_path_cnn(runtime='numpy') (the fallback)",
+             lambda: segment.detect_path_cnn(rgb, runtime="numpy"),
+             lambda: segment.detect_path_cnn(rgb, runtime="onnxruntime"), "the same network on onnxruntime"),
+        Case("segment", "road network forward, numpy (120x160 input)", lambda: _road_net.forward(net.params, x),
+             lambda: _road_net_onnx.forward(sess, x), "the same network on onnxruntime, one thread"),
+    ]
+
+
 def cases(quick: bool = False) -> list[Case]:
     rgb = _frame(quick)
     mask = segment.detect_path(rgb).mask
@@ -102,6 +123,10 @@ def cases(quick: bool = False) -> list[Case]:
              "thesis detector"),
         Case(g, f"detect(best) = {segment.BEST_METHOD} (recommended)",
              lambda: segment.detect(rgb, "best"), thesis, "thesis detector", target_ms=None if quick else 20.0),
+        Case(g, f"detect(best) beside the trained trapezoid (runtime {segment.road_net_runtime()})",
+             lambda: segment.detect(rgb, "best"), lambda: segment.detect_path_trapezoid(rgb),
+             "detect_path_trapezoid (no image at all)", target_ms=None if quick else 15.0),
+        *_runtime_cases(rgb, quick),
         *(Case(g, f"detect({m})", (lambda m=m: segment.detect(rgb, m)), thesis,
                "thesis detector", target_ms=None if quick else 20.0)
           for m in ("learned", "cnn") if m != segment.BEST_METHOD),

@@ -40,6 +40,7 @@ COMMANDS = [
     "match",
     "detect",
     "odometry",
+    "adapt",
     "plan",
     "synth",
     "sweep",

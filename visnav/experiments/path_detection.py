@@ -99,6 +99,7 @@ __all__ = [
     "TRAIN_AUGMENTATIONS",
     "TRAIN_BALANCE",
     "augment_item",
+    "augment_in_camera",
     "AUGMENT_ASPECTS",
     "camera_view",
     "ablation_table",
@@ -115,11 +116,15 @@ __all__ = [
     "write_half_split",
     "load_half_split",
     "HALF_SPLIT_COMMAND",
+    "HALF_SPLIT_EPOCHS",
     "HALF_SPLIT_RECORD",
     "WIDE_VIEW_ASPECT",
     "split_of",
     "split_table",
     "train_items",
+    "more_items",
+    "camvid_train_items",
+    "CNN_MORE_CAMVID",
     "obstacle_items",
     "obstacle_pose",
     "obstacle_world_seeds",
@@ -336,10 +341,34 @@ def real_items(fast: bool = False, split: str = "all", size: tuple[int, int] = W
     return [it for it in items if split == "all" or it.split == split]
 
 
-def train_items(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False) -> list[Item]:
-    """The whole training split: CamVid frames of :data:`TRAIN_CAMVID_SEQUENCES` and
-    ``n_synth`` synthetic scenes of :data:`TRAIN_SYNTH_SEED`."""
-    return real_items(fast=fast, split="train") + synth_items(n_synth, TRAIN_SYNTH_SEED)
+def more_items(fast: bool = False) -> list[Item]:
+    """The ``camvid_more`` frames (:mod:`visnav.experiments.road_data`): the other 352
+    labelled frames of :data:`TRAIN_CAMVID_SEQUENCES`, labelled ``camvid_<sequence>`` like
+    the frames of :func:`real_items` (training split). Fast: the first frame of each sequence."""
+    from visnav.experiments import road_data
+
+    out, seen = [], set()
+    for name, seq, rgb, truth, valid in road_data.camvid_more_frames():
+        if seq not in TRAIN_CAMVID_SEQUENCES or (fast and seq in seen):
+            continue
+        seen.add(seq)
+        out.append(Item(f"camvid_{seq}", name, rgb, truth, valid, "train"))
+    return out
+
+
+def camvid_train_items(fast: bool = False, more: bool = True) -> list[Item]:
+    """Every labelled CamVid frame of the training split: :func:`real_items` ``split="train"``
+    and, with ``more``, :func:`more_items` (429 frames of two sequences)."""
+    return real_items(fast=fast, split="train") + (more_items(fast) if more else [])
+
+
+def train_items(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False, more: bool = False) -> list[Item]:
+    """The training split: CamVid frames of :data:`TRAIN_CAMVID_SEQUENCES` (with ``more``
+    also the ``camvid_more`` frames, :func:`camvid_train_items`) and ``n_synth`` synthetic
+    scenes of :data:`TRAIN_SYNTH_SEED`. The road MLP and the tuning grids use the 77 frames
+    of ``camvid_train`` and ``camvid_shadows``; the road network uses all
+    (:data:`CNN_MORE_CAMVID`)."""
+    return camvid_train_items(fast, more) + synth_items(n_synth, TRAIN_SYNTH_SEED)
 
 
 def split_table(items: list[Item]) -> pd.DataFrame:
@@ -1286,12 +1315,17 @@ HALF_SPLIT_COMMAND = "python -m visnav.experiments.path_detection half-split"
 HALF_SPLIT_RECORD = Path(__file__).resolve().parents[2] / "docs" / "synth_half_split.csv"
 
 
+#: Passes of the half split's networks: it trains on the 77 frames of ``camvid_train`` and
+#: ``camvid_shadows`` (not :func:`more_items`) with the passes of that recipe.
+HALF_SPLIT_EPOCHS = 120
+
+
 def half_split_settings() -> dict[str, Any]:
     """What :func:`synth_half_split`'s numbers depend on besides the data: the training
     settings of both learned detectors and the road network's geometry settings. The
     record stores them; a record whose settings differ from these is stale."""
     return {"train_synth_scenes": TRAIN_SYNTH_SCENES, "train_augmentations": TRAIN_AUGMENTATIONS,
-            "cnn_epochs": CNN_EPOCHS, "cnn_widths": list(CNN_WIDTHS), "cnn_batch": CNN_BATCH, "cnn_lr": CNN_LR,
+            "cnn_epochs": HALF_SPLIT_EPOCHS, "cnn_widths": list(CNN_WIDTHS), "cnn_batch": CNN_BATCH, "cnn_lr": CNN_LR,
             "cnn_weight_decay": CNN_WEIGHT_DECAY, "cnn_plain_share": CNN_PLAIN_SHARE,
             **{f"cnn_{k}": v for k, v in training_options(CNN_HOLE_WEIGHT, TRAIN_OBSTACLE_SCENES,
                                                            TRAIN_OBSTACLE_PER_PASS).items()},
@@ -1326,7 +1360,7 @@ def synth_half_split(n_synth: int = TRAIN_SYNTH_SCENES, fast: bool = False, seed
     for name, idx in (("first", range(0, k)), ("second", range(k, len(syn)))):
         held = [syn[i] for i in idx]
         rest = cam + [it for i, it in enumerate(syn) if i not in idx]
-        net = fit_road_net(rest, seed=seed, epochs=2 if fast else CNN_EPOCHS, hole_weight=CNN_HOLE_WEIGHT,
+        net = fit_road_net(rest, seed=seed, epochs=2 if fast else HALF_SPLIT_EPOCHS, hole_weight=CNN_HOLE_WEIGHT,
                            pool=pool, pool_per_pass=min(TRAIN_OBSTACLE_PER_PASS, len(pool)),
                            info={"held_out_half": name, "synth_seed": TRAIN_SYNTH_SEED})
         fns = _fold_methods(_fit(rest, seed=seed, fast=fast), net)
@@ -1493,6 +1527,22 @@ def augment_item(item: Item, rng: np.random.Generator) -> Item:
                 np.ascontiguousarray(it.truth), np.ascontiguousarray(it.valid), item.split)
 
 
+def augment_in_camera(item: Item, rng: np.random.Generator) -> Item:
+    """A frame as the same camera might see it another time: mirrored half the time, then
+    another colour response (:func:`_photometric`) and, 30 % of the time, a cast shadow;
+    the frame's geometry (horizon, field of view, aspect) is kept, unlike
+    :func:`augment_item`'s camera views. Truth and validity follow the mirror."""
+    v = np.ones_like(item.truth) if item.valid is None else item.valid
+    rgb, t = item.rgb, item.truth
+    if rng.random() < 0.5:
+        rgb, t, v = rgb[:, ::-1], t[:, ::-1], v[:, ::-1]
+    f = _photometric(rgb, rng)
+    if rng.random() < 0.3:
+        f = _cast_shadow(f, rng)
+    return Item(item.set, item.name + "_aug", np.round(f * 255).astype(np.uint8),
+                np.ascontiguousarray(t), np.ascontiguousarray(v), item.split)
+
+
 #: Whether the road model sees :func:`visnav.segment.balance_image` of each frame.
 TRAIN_BALANCE = True
 
@@ -1541,7 +1591,11 @@ def build_road_model(out: str | Path | None = None, *, n_synth: int = TRAIN_SYNT
 #: stack) and ``d1`` (:mod:`visnav._road_net`).
 CNN_WIDTHS: tuple[int, int, int, int] = (16, 32, 48, 24)
 #: Passes over the training frames, each with fresh augmentations (:func:`augment_item`).
-CNN_EPOCHS = 120
+CNN_EPOCHS = 30
+#: Whether the road network trains on every labelled frame of the training sequences
+#: (:func:`more_items` too: 429 CamVid frames, not 77). With 5.6 times the frames, a
+#: quarter of the passes keeps the training's cost about what it was.
+CNN_MORE_CAMVID = True
 #: Frames per gradient step.
 CNN_BATCH = 8
 #: Share of each pass's frames used as they are, without augmentation. Chosen with the
@@ -1646,7 +1700,8 @@ def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, 
                  widths: tuple[int, int, int, int] = CNN_WIDTHS, lr: float = CNN_LR,
                  weight_decay: float = CNN_WEIGHT_DECAY, plain_share: float = CNN_PLAIN_SHARE,
                  hole_weight: float = 1.0, pool: list[Item] | None = None, pool_per_pass: int = 0,
-                 info: dict | None = None, log: list | None = None) -> segment.RoadNet:
+                 info: dict | None = None, log: list | None = None,
+                 init: segment.RoadNet | None = None) -> segment.RoadNet:
     """Train the road network of :func:`visnav.segment.detect_path_cnn` on labelled frames.
 
     PyTorch (the ``train`` extra) on one thread with deterministic algorithms and a fixed
@@ -1677,6 +1732,11 @@ def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, 
         In [0, len(pool)].
     log : list, optional
         Receives the mean loss of each pass.
+    init : RoadNet, optional
+        Start from these weights (fine-tuning; its widths are used) instead of a seeded
+        initialisation. Frames of a set named ``drive...`` (self-supervised labels of one
+        camera, :mod:`visnav.experiments.road_adapt`) are augmented by
+        :func:`augment_in_camera`, which keeps that camera's geometry.
 
     Returns
     -------
@@ -1701,7 +1761,14 @@ def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, 
     torch.use_deterministic_algorithms(True)
     torch.manual_seed(int(seed))
     rng = np.random.default_rng(seed)
+    if init is not None:
+        widths = tuple(init.widths)
     net = _torch_net(tuple(int(v) for v in widths))
+    if init is not None:
+        with torch.no_grad():
+            for name, conv in net.convs.items():
+                conv.weight.copy_(torch.from_numpy(np.asarray(init.params[f"{name}.weight"], np.float32)))
+                conv.bias.copy_(torch.from_numpy(np.asarray(init.params[f"{name}.bias"], np.float32)))
     opt = torch.optim.Adam(net.parameters(), lr=float(lr), weight_decay=float(weight_decay))
     n = len(items) + k
     steps = epochs * -(-n // int(batch))
@@ -1709,7 +1776,9 @@ def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, 
     size = _road_net.INPUT_SIZE
     for _ in range(epochs):
         chosen = items + [pool[j] for j in rng.choice(len(pool), k, replace=False)] if k else items
-        drawn = [it if rng.random() < plain_share else augment_item(it, rng) for it in chosen]
+        drawn = [it if rng.random() < plain_share else
+                 (augment_in_camera(it, rng) if it.set.startswith("drive") else augment_item(it, rng))
+                 for it in chosen]
         X, Y, V = (torch.from_numpy(a) for a in _net_arrays(drawn, hole_weight))
         order = rng.permutation(n)
         total = 0.0
@@ -1726,9 +1795,13 @@ def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, 
         if log is not None:
             log.append(total / n)
     used = items + pool if k else items
-    meta = {"command": CNN_COMMAND, "train_sets": sorted({it.set for it in used}), "train_frames": len(items),
+    if init is not None:
+        meta0 = {f"start_{key}": val for key, val in init.info.items() if key in ("command", "train_frames", "epochs")}
+    else:
+        meta0 = {}
+    meta = {**meta0, "command": CNN_COMMAND, "train_sets": sorted({it.set for it in used}), "train_frames": len(items),
             "epochs": epochs, "batch": int(batch), "seed": int(seed), "lr": float(lr),
-            "plain_share": float(plain_share), **training_options(hole_weight, len(pool) if k else 0, k),
+            "plain_share": float(plain_share), "torch": str(torch.__version__), **training_options(hole_weight, len(pool) if k else 0, k),
             **(info or {})}
     return segment.RoadNet(net.params(), tuple(int(v) for v in widths), meta)
 
@@ -1738,7 +1811,8 @@ def build_road_nets(out_dir: str | Path | None = None, *, which: tuple[str, ...]
                     plain_share: float = CNN_PLAIN_SHARE, weight_decay: float = CNN_WEIGHT_DECAY,
                     n_obstacle: int = TRAIN_OBSTACLE_SCENES,
                     hole_weight: float = CNN_HOLE_WEIGHT,
-                    per_pass: int = TRAIN_OBSTACLE_PER_PASS) -> dict[str, segment.RoadNet]:
+                    per_pass: int = TRAIN_OBSTACLE_PER_PASS,
+                    more: bool = CNN_MORE_CAMVID) -> dict[str, segment.RoadNet]:
     """Train the road networks of :func:`visnav.segment.detect_path_cnn` on the training split.
 
     Command: ``python -m visnav.experiments.path_detection train-cnn`` (about 2 min per
@@ -1758,7 +1832,7 @@ def build_road_nets(out_dir: str | Path | None = None, *, which: tuple[str, ...]
     bad = [w for w in which if w != "full" and w not in TRAIN_CAMVID_SEQUENCES]
     if bad or not which:
         raise ValueError(f"which must name 'full' or CamVid sequences of {TRAIN_CAMVID_SEQUENCES}, got {which!r}")
-    items = train_items(n_synth=4 if fast else TRAIN_SYNTH_SCENES, fast=fast)
+    items = train_items(n_synth=4 if fast else TRAIN_SYNTH_SCENES, fast=fast, more=more)
     pool = obstacle_items(min(2, n_obstacle) if fast else n_obstacle) if per_pass > 0 else []
     out: dict[str, segment.RoadNet] = {}
     for w in which:
@@ -1766,7 +1840,7 @@ def build_road_nets(out_dir: str | Path | None = None, *, which: tuple[str, ...]
         net = fit_road_net(rest, seed=seed, epochs=2 if fast else epochs, plain_share=plain_share,
                            weight_decay=weight_decay, hole_weight=hole_weight, pool=pool,
                            pool_per_pass=min(per_pass, len(pool)),
-                           info={"held_out_sequence": None if w == "full" else w,
+                           info={"held_out_sequence": None if w == "full" else w, "camvid_more": bool(more),
                                  "camvid_sequences": list(TRAIN_CAMVID_SEQUENCES), "synth_seed": TRAIN_SYNTH_SEED})
         if out_dir is not None:
             name = segment.ROAD_NET_PATH.name if w == "full" else cnn_fold_path(w).name
@@ -1854,6 +1928,8 @@ def _main(argv: list[str] | None = None) -> int:
                    help="training scenes with a rock or puddle ahead (obstacle_items)")
     c.add_argument("--obstacle-per-pass", type=int, default=TRAIN_OBSTACLE_PER_PASS,
                    help="of those, the scenes each training pass sees")
+    c.add_argument("--without-camvid-more", action="store_true",
+                   help="train on the 77 frames of camvid_train and camvid_shadows only (the earlier recipe)")
     hs = sub.add_parser("half-split", help="the synthetic half-split check of the learned detectors "
                                            "(trains two road networks, minutes; writes docs/synth_half_split.csv)")
     hs.add_argument("--out", default=str(HALF_SPLIT_RECORD), help="record to write")
@@ -1896,7 +1972,7 @@ def _main(argv: list[str] | None = None) -> int:
         nets = build_road_nets(args.out_dir, which=tuple(args.only), seed=args.seed, epochs=args.epochs,
                                plain_share=args.plain_share, weight_decay=args.weight_decay,
                                n_obstacle=args.obstacle_scenes, hole_weight=args.hole_weight,
-                               per_pass=args.obstacle_per_pass)
+                               per_pass=args.obstacle_per_pass, more=not args.without_camvid_more)
         for w, net in nets.items():
             print(f"road network {w}: {net.info['train_frames']} training frames, {net.info['epochs']} passes "
                   f"-> {args.out_dir}")
