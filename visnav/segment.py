@@ -1631,7 +1631,16 @@ class RoadNet:
         """Road logits, (30, 40) float32, of a uint8 frame (balanced by :func:`balance_image`
         here) whose seed region has the bounding box ``seed_box`` (:meth:`SeedRegion.box`),
         computed by ``runtime`` (:data:`ROAD_NET_RUNTIMES`, :func:`road_net_runtime`)."""
-        x = _road_net.net_input(balance_image(rgb_u8), seed_box)
+        return self.forward(self.input(rgb_u8, seed_box), runtime)
+
+    def input(self, rgb_u8: np.ndarray, seed_box: tuple[int, int, int, int]) -> np.ndarray:
+        """The network's (120, 160, 11) float32 input of a uint8 frame, balanced by
+        :func:`balance_image` here (:func:`visnav._road_net.net_input`)."""
+        return _road_net.net_input(balance_image(rgb_u8), seed_box)
+
+    def forward(self, x: np.ndarray, runtime: str = "auto") -> np.ndarray:
+        """Road logits, (30, 40) float32, of an :meth:`input`, computed by ``runtime``
+        (:data:`ROAD_NET_RUNTIMES`; an onnxruntime session is opened once per network)."""
         if road_net_runtime(runtime) == "onnxruntime":
             from visnav import _road_net_onnx
 

@@ -92,19 +92,17 @@ def _runtime_cases(rgb: np.ndarray, quick: bool) -> list[Case]:
     """The road network's numpy pass beside the same network on onnxruntime (when installed:
     the ``onnx`` extra), whole detector and network alone; the masks are the same
     (``tests/test_drive_labels.py``)."""
-    from visnav import _road_net, _road_net_onnx
-
     if segment.road_net_runtime() != "onnxruntime":
         return []
     net = segment.default_road_net()
-    x = _road_net.net_input(segment.balance_image(rgb), segment.SeedRegion().box(rgb.shape))
-    sess = _road_net_onnx.session(net.params)
+    x = net.input(rgb, segment.SeedRegion().box(rgb.shape))
+    net.forward(x, "onnxruntime")  # the session is opened here, not in the timing
     return [
         Case("segment", "detect_path_cnn(runtime='numpy') (the fallback)",
              lambda: segment.detect_path_cnn(rgb, runtime="numpy"),
              lambda: segment.detect_path_cnn(rgb, runtime="onnxruntime"), "the same network on onnxruntime"),
-        Case("segment", "road network forward, numpy (120x160 input)", lambda: _road_net.forward(net.params, x),
-             lambda: _road_net_onnx.forward(sess, x), "the same network on onnxruntime, one thread"),
+        Case("segment", "road network forward, numpy (120x160 input)", lambda: net.forward(x, "numpy"),
+             lambda: net.forward(x, "onnxruntime"), "the same network on onnxruntime, one thread"),
     ]
 
 
