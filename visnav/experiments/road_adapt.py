@@ -109,14 +109,17 @@ def drive_items(frames: Sequence[np.ndarray], poses: np.ndarray, camera: Camera,
 
 def adapt_road_net(frames: Sequence[np.ndarray], poses: np.ndarray, camera: Camera, *,
                    net: segment.RoadNet | None = None, epochs: int = ADAPT_EPOCHS, lr: float = ADAPT_LR,
-                   replay: float = ADAPT_REPLAY, seed: int = 0, fast: bool = False) -> segment.RoadNet:
+                   replay: float = ADAPT_REPLAY, seed: int = 0, fast: bool = False,
+                   without: tuple[str, ...] = ()) -> segment.RoadNet:
     """Fine-tune the road network on one drive's self-supervised labels (:func:`drive_items`).
 
     Each pass sees every labelled drive frame (augmented in its own camera:
     :func:`visnav.experiments.path_detection.augment_in_camera`) and ``replay`` times as
     many frames drawn from the labelled training split (augmented as in training), from
     ``net``'s weights (default :func:`visnav.segment.default_road_net`), deterministic for a
-    ``seed``. PyTorch (the ``train`` extra).
+    ``seed``. ``without`` names training sets (``camvid_<sequence>``) left out of the replay,
+    so that a network of the cross-sequence check never sees the sequence it is scored on.
+    PyTorch (the ``train`` extra).
 
     Returns
     -------
@@ -138,7 +141,8 @@ def adapt_road_net(frames: Sequence[np.ndarray], poses: np.ndarray, camera: Came
                          f"{drive_labels.MIN_AHEAD_M:g} m after a frame and its footprint must be in view")
     if not replay >= 0:
         raise ValueError(f"replay must be >= 0, got {replay!r}")
-    pool = pdx.train_items(n_synth=4 if fast else pdx.TRAIN_SYNTH_SCENES, fast=fast, more=pdx.CNN_MORE_CAMVID)
+    pool = [it for it in pdx.train_items(n_synth=4 if fast else pdx.TRAIN_SYNTH_SCENES, fast=fast,
+                                         more=pdx.CNN_MORE_CAMVID) if it.set not in without]
     k = min(len(pool), int(round(replay * len(items))))
     net = pdx.fit_road_net(items, seed=seed, epochs=1 if fast else int(epochs), lr=float(lr), init=start,
                            pool=pool if k else None, pool_per_pass=k,
@@ -148,6 +152,7 @@ def adapt_road_net(frames: Sequence[np.ndarray], poses: np.ndarray, camera: Came
                                  "ahead_m": drive_labels.AHEAD_M, "camera": camera.to_dict()})
     # The pool here is the training split replayed, not the obstacle scenes of train-cnn.
     info = {key: v for key, v in net.info.items() if key not in ("obstacle_density_per_10m", "pool_per_pass")}
+    info.update(replay_without=list(without), held_out_sequence=start.info.get("held_out_sequence"))
     return segment.RoadNet(net.params, net.widths, info)
 
 

@@ -231,8 +231,22 @@ def _main(argv: list[str] | None = None) -> int:
     a.add_argument("--out", default=str(ABLATION_RECORD))
     d = sub.add_parser("adaptation", help="adapt on KITTI and on a rendered drive; score before / after")
     d.add_argument("--out", default=str(ADAPTATION_RECORD))
+    f = sub.add_parser("adapt-folds", help="adapt each fold network of a folder on the KITTI odometry drive "
+                                           "(replaying no frame of its held-out sequence)")
+    f.add_argument("source", help="folder holding road_cnn_without_<sequence>.npz")
+    f.add_argument("out", help="folder to write the adapted fold networks into")
     sub.add_parser("heldout", help="print the held-out table of the shipped network")
     args = p.parse_args(argv)
+    if args.cmd == "adapt-folds":
+        from visnav.experiments import road_adapt
+        from visnav.experiments.path_detection import cnn_fold_path
+
+        frames, poses, cam = road_adapt.kitti_drive()
+        for q, net in _folds(args.source).items():
+            adapted = road_adapt.adapt_road_net(frames, poses, cam, net=net, without=(f"camvid_{q}",))
+            adapted.save(cnn_fold_path(q, args.out))
+            print(f"{q}: adapted on {adapted.info['labelled_frames']} KITTI frames -> {cnn_fold_path(q, args.out)}")
+        return 0
     with pd.option_context("display.width", 220, "display.max_columns", 40):
         if args.cmd == "ablation":
             t = cross_sequence_table({name: _folds(folder) for name, folder in args.variant})
