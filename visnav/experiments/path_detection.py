@@ -1591,11 +1591,14 @@ def build_road_model(out: str | Path | None = None, *, n_synth: int = TRAIN_SYNT
 #: stack) and ``d1`` (:mod:`visnav._road_net`).
 CNN_WIDTHS: tuple[int, int, int, int] = (16, 32, 48, 24)
 #: Passes over the training frames, each with fresh augmentations (:func:`augment_item`).
-CNN_EPOCHS = 30
-#: Whether the road network trains on every labelled frame of the training sequences
-#: (:func:`more_items` too: 429 CamVid frames, not 77). With 5.6 times the frames, a
-#: quarter of the passes keeps the training's cost about what it was.
-CNN_MORE_CAMVID = True
+CNN_EPOCHS = 120
+#: Whether the shipped road network trains on every labelled frame of the training
+#: sequences (:func:`more_items` too: 429 CamVid frames, not 77). ``train-cnn --camvid-more
+#: --epochs 30`` builds that recipe (5.6 times the frames, a quarter of the passes: about the
+#: same cost). It is not the default: on the cross-sequence check (``frames_429`` beside
+#: ``frames_77`` in ``docs/road_ablation.csv``, notebook 02) it did not score above the
+#: 77-frame recipe.
+CNN_MORE_CAMVID = False
 #: Frames per gradient step.
 CNN_BATCH = 8
 #: Share of each pass's frames used as they are, without augmentation. Chosen with the
@@ -1928,8 +1931,8 @@ def _main(argv: list[str] | None = None) -> int:
                    help="training scenes with a rock or puddle ahead (obstacle_items)")
     c.add_argument("--obstacle-per-pass", type=int, default=TRAIN_OBSTACLE_PER_PASS,
                    help="of those, the scenes each training pass sees")
-    c.add_argument("--without-camvid-more", action="store_true",
-                   help="train on the 77 frames of camvid_train and camvid_shadows only (the earlier recipe)")
+    c.add_argument("--camvid-more", action=argparse.BooleanOptionalAction, default=CNN_MORE_CAMVID,
+                   help="also train on the 352 frames of data/camvid_more (default: %(default)s)")
     hs = sub.add_parser("half-split", help="the synthetic half-split check of the learned detectors "
                                            "(trains two road networks, minutes; writes docs/synth_half_split.csv)")
     hs.add_argument("--out", default=str(HALF_SPLIT_RECORD), help="record to write")
@@ -1972,7 +1975,7 @@ def _main(argv: list[str] | None = None) -> int:
         nets = build_road_nets(args.out_dir, which=tuple(args.only), seed=args.seed, epochs=args.epochs,
                                plain_share=args.plain_share, weight_decay=args.weight_decay,
                                n_obstacle=args.obstacle_scenes, hole_weight=args.hole_weight,
-                               per_pass=args.obstacle_per_pass, more=not args.without_camvid_more)
+                               per_pass=args.obstacle_per_pass, more=args.camvid_more)
         for w, net in nets.items():
             print(f"road network {w}: {net.info['train_frames']} training frames, {net.info['epochs']} passes "
                   f"-> {args.out_dir}")

@@ -115,7 +115,8 @@ def adapt_road_net(frames: Sequence[np.ndarray], poses: np.ndarray, camera: Came
 
     Each pass sees every labelled drive frame (augmented in its own camera:
     :func:`visnav.experiments.path_detection.augment_in_camera`) and ``replay`` times as
-    many frames drawn from the labelled training split (augmented as in training), from
+    many frames drawn from the labelled training split (all 429 CamVid frames and the
+    synthetic training scenes, augmented as in training), from
     ``net``'s weights (default :func:`visnav.segment.default_road_net`), deterministic for a
     ``seed``. ``without`` names training sets (``camvid_<sequence>``) left out of the replay,
     so that a network of the cross-sequence check never sees the sequence it is scored on.
@@ -141,8 +142,8 @@ def adapt_road_net(frames: Sequence[np.ndarray], poses: np.ndarray, camera: Came
                          f"{drive_labels.MIN_AHEAD_M:g} m after a frame and its footprint must be in view")
     if not replay >= 0:
         raise ValueError(f"replay must be >= 0, got {replay!r}")
-    pool = [it for it in pdx.train_items(n_synth=4 if fast else pdx.TRAIN_SYNTH_SCENES, fast=fast,
-                                         more=pdx.CNN_MORE_CAMVID) if it.set not in without]
+    pool = [it for it in pdx.train_items(n_synth=4 if fast else pdx.TRAIN_SYNTH_SCENES, fast=fast, more=True)
+            if it.set not in without]
     k = min(len(pool), int(round(replay * len(items))))
     net = pdx.fit_road_net(items, seed=seed, epochs=1 if fast else int(epochs), lr=float(lr), init=start,
                            pool=pool if k else None, pool_per_pass=k,
