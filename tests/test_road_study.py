@@ -77,3 +77,18 @@ def test_the_committed_records_hold_both_sequences_of_each_variant():
     ad = rs.load_record(rs.ADAPTATION_RECORD)
     assert set(ad["set"]) == {"kitti_road", "synth_new_camera"}
     assert ((ad[["iou_before", "iou_after"]] >= 0) & (ad[["iou_before", "iou_after"]] <= 1)).all().all()
+
+
+def test_ablation_verdicts_need_intervals_apart():
+    rows = [{"variant": "frames_77", "held_out_sequence": "A", "frames": 3, "iou_best": 0.7, "best_lo95": 0.68,
+             "best_hi95": 0.72},
+            {"variant": "more", "held_out_sequence": "A", "frames": 3, "iou_best": 0.8, "best_lo95": 0.78,
+             "best_hi95": 0.82},
+            {"variant": "close", "held_out_sequence": "A", "frames": 3, "iou_best": 0.71, "best_lo95": 0.69,
+             "best_hi95": 0.73}]
+    abl = pd.DataFrame(rows)
+    empty = pd.DataFrame(columns=["frames"])
+    figs = rs.key_figures(empty, abl, empty)
+    text = str(rs.ablation_paragraph(abl, figs))
+    assert "`more` scores 0.800 on A against 0.700 (**higher**)" in text or "(**higher**)" in text
+    assert "`close`" in text and "(**not distinguishable**)" in text

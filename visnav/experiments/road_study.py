@@ -32,6 +32,7 @@ __all__ = [
     "ADAPTATION_RECORD",
     "TARGET_IOU",
     "TARGET_MARGIN",
+    "ablation_paragraph",
     "adaptation_summary",
     "cross_sequence_table",
     "fixed_trapezoid",
@@ -197,6 +198,29 @@ def targets_paragraph(heldout: pd.DataFrame, adaptation: pd.DataFrame, figs: dic
     if ad:
         text += " Adapting on one drive of a camera, scored on other frames of it: " + "; ".join(ad) + "."
     return paragraph(text, figs, **words)
+
+
+def ablation_paragraph(ablation: pd.DataFrame, figs: dict[str, dict], base: str = "frames_77"):
+    """Markdown: each variant of the ablation against ``base`` per held-out sequence; a
+    variant is called higher or lower only where the two 95 % intervals do not overlap, else
+    not distinguishable (every number a key figure of :func:`key_figures`)."""
+    from visnav.experiments._report import paragraph
+
+    ref = ablation[ablation["variant"] == base].set_index("held_out_sequence")
+    words: dict[str, str] = {}
+    bits = []
+    for variant, g in ablation[ablation["variant"] != base].groupby("variant", sort=False):
+        for _, r in g.iterrows():
+            q = r["held_out_sequence"]
+            b = ref.loc[q]
+            key = f"w_{variant}_{q}"
+            words[key] = ("higher" if r["best_lo95"] > b["best_hi95"] else
+                          "lower" if r["best_hi95"] < b["best_lo95"] else "not distinguishable")
+            bits.append(f"`{variant}` scores {{ablation_{variant}_{q}_iou_best}} on {q} against "
+                        f"{{ablation_{base}_{q}_iou_best}} (**{{{key}}}**)")
+    if not bits:
+        return paragraph("", figs)
+    return paragraph(f"On the cross-sequence check, against `{base}`: " + "; ".join(bits) + ".", figs, **words)
 
 
 def write_record(table: pd.DataFrame, path: str | Path) -> Path:
