@@ -187,8 +187,8 @@ def targets_paragraph(heldout: pd.DataFrame, adaptation: pd.DataFrame, figs: dic
         words[f"m_{s}"] = "meets" if r["meets_margin_target"] else "misses"
         bits.append(f"on {s} (n = {{heldout_{s}_frames}}) `best` scores {{heldout_{s}_iou_best}} "
                     f"[{{heldout_{s}_best_lo95}}, {{heldout_{s}_best_hi95}}], so it **{{t_{s}}}** the "
-                    f"{{target_iou_heldout}} target, and {{heldout_{s}_margin}} above the stronger trapezoid, so it "
-                    f"**{{m_{s}}}** the {{target_margin_heldout}} margin")
+                    f"{{target_iou_heldout}} target; `best` minus the stronger trapezoid is {{heldout_{s}_margin}}, "
+                    f"so it **{{m_{s}}}** the {{target_margin_heldout}} margin")
     ad = []
     for s, r in adaptation.iterrows():
         words[f"a_{s}"] = str(r["verdict"])
