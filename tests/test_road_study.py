@@ -48,7 +48,7 @@ def test_adaptation_verdicts_follow_the_interval_and_the_paragraph_quotes_figure
     abl = pd.DataFrame([{"variant": "v", "held_out_sequence": "0016E5", "frames": 3, "iou_best": 0.8}])
     figs = rs.key_figures(held, abl, up)
     assert figs["heldout_kitti_road_iou_best"]["value"] == 0.9
-    assert figs["ablation_v_0016E5_iou_best"]["value"] == 0.8
+    assert figs["cnn_ablation_v_0016E5_iou_best"]["value"] == 0.8
     text = str(rs.targets_paragraph(held, up, figs))
     assert "**meets** the 0.85 target" in text and "**better**" in text
 

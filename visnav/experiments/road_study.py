@@ -160,7 +160,7 @@ def key_figures(heldout: pd.DataFrame, ablation: pd.DataFrame, adaptation: pd.Da
         f[f"heldout_{s}_margin"] = figure(float(r["best_minus_stronger_trapezoid"]), "IoU", None,
                                           f"{s}: best minus the stronger trapezoid")
     for _, r in ablation.iterrows():
-        f[f"ablation_{r['variant']}_{r['held_out_sequence']}_iou_best"] = figure(
+        f[f"cnn_ablation_{r['variant']}_{r['held_out_sequence']}_iou_best"] = figure(
             float(r["iou_best"]), "IoU", None,
             f"cross-sequence check, variant {r['variant']}, {r['held_out_sequence']} held out "
             f"({int(r['frames'])} frames)")
@@ -216,8 +216,8 @@ def ablation_paragraph(ablation: pd.DataFrame, figs: dict[str, dict], base: str 
             key = f"w_{variant}_{q}"
             words[key] = ("higher" if r["best_lo95"] > b["best_hi95"] else
                           "lower" if r["best_hi95"] < b["best_lo95"] else "not distinguishable")
-            bits.append(f"`{variant}` scores {{ablation_{variant}_{q}_iou_best}} on {q} against "
-                        f"{{ablation_{base}_{q}_iou_best}} (**{{{key}}}**)")
+            bits.append(f"`{variant}` scores {{cnn_ablation_{variant}_{q}_iou_best}} on {q} against "
+                        f"{{cnn_ablation_{base}_{q}_iou_best}} (**{{{key}}}**)")
     if not bits:
         return paragraph("", figs)
     return paragraph(f"On the cross-sequence check, against `{base}`: " + "; ".join(bits) + ".", figs, **words)
