@@ -456,7 +456,7 @@ def test_cli_detect_overlay_video_from_a_bag(drive, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--overlay", "o.mp4"], "--overlay takes one video or bag input, got 2 input(s) of which 1 video(s) or bag(s)"),
+    (["--overlay", "o.mp4"], "--overlay takes one input (a video, bag or image), got 2"),
     ([], "give --out DIR for the masks"),
 ])
 def test_cli_detect_errors(drive, tmp_path, capsys, args, message):

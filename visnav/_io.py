@@ -9,17 +9,23 @@ the target file, never the temporary one.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import stat
 import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from contextlib import ExitStack
+from typing import Any, Iterator, Mapping
 
 __all__ = [
     "FolderBusyError",
+    "OutputSet",
     "atomic_path",
+    "check_input",
+    "check_outputs",
     "check_writable",
     "current_umask",
     "file_mode",
@@ -99,12 +105,11 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
         raise IsADirectoryError(f"cannot write {target}: it is a directory")
     if target.parent.exists() and not target.parent.is_dir():
         raise NotADirectoryError(f"cannot write {target}: {target.parent} is not a folder")
+    end = suffix if suffix is not None else target.suffix
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(
-            prefix=f".{target.name}.", suffix=suffix if suffix is not None else target.suffix,
-            dir=target.parent,
-        )
+        _remove_stale_temporaries(target, end)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}-", suffix=end, dir=target.parent)
         os.close(fd)
     except OSError as exc:
         raise _naming(exc, target) from None
@@ -118,6 +123,178 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's process: alive
+        return True
+    return True
+
+
+def _remove_stale_temporaries(target: Path, suffix: str) -> None:
+    """Remove the temporary files of ``target`` that a killed writer left behind.
+
+    A temporary name is ``.<name>.<pid>-<random><suffix>``; one whose process no longer
+    runs can never be completed (SIGKILL, a power cut), so the next write removes it.
+    """
+    prefix = f".{target.name}."
+    try:
+        names = os.listdir(target.parent)
+    except OSError:
+        return
+    for name in names:
+        if not (name.startswith(prefix) and name.endswith(suffix)):
+            continue
+        pid, dash, _ = name[len(prefix):].partition("-")
+        if dash and pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+            try:
+                (target.parent / name).unlink()
+            except OSError:
+                pass
+
+
+_KINDS = {stat.S_ISFIFO: "a FIFO (named pipe)", stat.S_ISCHR: "a character device",
+          stat.S_ISBLK: "a block device", stat.S_ISSOCK: "a socket"}
+
+
+def check_input(path: str | os.PathLike, what: str = "input", *, folder: bool | None = False) -> Path:
+    """Check that an input ``path`` names something that can be read, before reading it.
+
+    Parameters
+    ----------
+    path : path-like
+    what : str
+        How the message names the input (``"--camera"``, ``"map"``, ...).
+    folder : bool or None
+        ``False``: a regular file is wanted; ``True``: a folder; ``None``: either.
+
+    Raises
+    ------
+    FileNotFoundError
+        A missing path, or a symbolic link to a missing file (the message says which).
+    ValueError
+        An empty name, a symbolic link loop, a FIFO or device (reading one would hang or
+        never end), a folder where a file is wanted or the reverse.
+    NotADirectoryError
+        A path through a file (``file.png/x``).
+    """
+    text = os.fspath(path)
+    if text == "":
+        raise ValueError(f"{what} is an empty file name")
+    p = Path(text)
+    try:
+        st = os.stat(p)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise ValueError(f"{what} {p} is a symbolic link loop: it never reaches a file") from None
+        if exc.errno == errno.ENOTDIR:
+            raise NotADirectoryError(f"{what} {p} goes through a file as if it were a folder") from None
+        if exc.errno == errno.ENOENT:
+            if os.path.islink(p):
+                raise FileNotFoundError(f"{what} {p} is a symbolic link to {os.readlink(p)}, "
+                                        "which does not exist") from None
+            raise FileNotFoundError(f"{what} {p} does not exist") from None
+        raise _naming(exc, p) from None
+    if stat.S_ISDIR(st.st_mode):
+        if folder is False:
+            raise IsADirectoryError(f"{what} {p} is a folder; give a file")
+        return p
+    if folder is True:
+        raise NotADirectoryError(f"{what} {p} is a file; give a folder")
+    for test, kind in _KINDS.items():
+        if test(st.st_mode):
+            raise ValueError(f"{what} {p} is {kind}, not a regular file")
+    return p
+
+
+def _identity(p: Path) -> tuple:
+    """What names one file: its device and inode when it exists, else its real path."""
+    try:
+        st = os.stat(p)
+        return ("inode", st.st_dev, st.st_ino)
+    except OSError:
+        return ("path", os.path.realpath(os.path.abspath(p)))
+
+
+def check_outputs(outputs: Mapping[str, Any], inputs: Mapping[str, Any] = {}) -> dict[str, Path]:
+    """Check, before any work, that a command's outputs can be written and lose nothing.
+
+    Refused, each with one sentence naming the options: an output with an empty name, an
+    output that is a symbolic link (the write would replace the link, not its target), two
+    outputs naming one file, and an output that is one of the command's inputs (the same
+    file under any name: a hard link, a ``..`` path, a symbolic link to it). Then every
+    output must be writable (:func:`check_writable`).
+
+    Parameters
+    ----------
+    outputs, inputs : mapping of option name -> path (or None, skipped)
+        E.g. ``{"--out": "poses.csv", "--plot": "p.png"}``; an input may be a folder.
+
+    Returns
+    -------
+    dict of option name -> Path
+        The outputs that were given.
+
+    Raises
+    ------
+    ValueError
+        A collision or a link, as above.
+    OSError
+        The error a later write would meet (permission, read-only file system, ...).
+    """
+    given = {k: v for k, v in outputs.items() if v is not None}
+    for name, value in given.items():
+        if os.fspath(value) == "":
+            raise ValueError(f"{name} is an empty file name")
+    seen_in = {}
+    for name, value in inputs.items():
+        if value is not None and os.fspath(value) != "":
+            seen_in.setdefault(_identity(Path(value)), (name, value))
+    seen_out: dict[tuple, str] = {}
+    for name, value in given.items():
+        p = Path(value)
+        if os.path.islink(p):
+            raise ValueError(f"{name} {p} is a symbolic link (to {os.readlink(p)}); writing would "
+                             "replace the link, not its target: give the target's own path")
+        key = _identity(p)
+        if key in seen_in:
+            what, src = seen_in[key]
+            raise ValueError(f"{name} {p} would overwrite the input {src}" + (f" ({what})" if what else "")
+                             + "; choose another name")
+        if key in seen_out:
+            raise ValueError(f"{seen_out[key]} and {name} both name {p}; give each output its own file")
+        seen_out[key] = name
+    for name, value in given.items():
+        check_writable(value)
+    return {k: Path(v) for k, v in given.items()}
+
+
+class OutputSet:
+    """Write several files so that either all are replaced or none is.
+
+    ``with OutputSet() as out:`` then ``tmp = out.path(target)`` for each output; write
+    each ``tmp``. When the block ends without an error, every temporary file is renamed
+    onto its target; on an error (or a signal) all are removed and every target is left
+    as it was.
+    """
+
+    def __init__(self):
+        self._stack = ExitStack()
+
+    def __enter__(self) -> "OutputSet":
+        self._stack.__enter__()
+        return self
+
+    def path(self, target: str | os.PathLike, suffix: str | None = None) -> Path:
+        """A temporary path beside ``target``, renamed onto it when the set completes."""
+        return self._stack.enter_context(atomic_path(target, suffix))
+
+    def __exit__(self, *exc) -> bool:
+        return self._stack.__exit__(*exc)
 
 
 def write_text(path: str | os.PathLike, text: str) -> Path:

@@ -38,6 +38,7 @@ z; KITTI keeps ``(t_z, -t_x)`` and the heading of the optical axis seen from abo
 
 from __future__ import annotations
 
+import errno
 import io as _stdio
 import os
 from dataclasses import dataclass
@@ -229,6 +230,9 @@ class _VideoSource(FrameSource):
             while True:
                 # grab() without retrieve() skips the colour conversion of frames not kept.
                 if not cap.grab():
+                    if self.frames and i < self.frames - _frame_count_slack(self.frames):
+                        raise ValueError(f"video {self.path} ends after {i} of the {self.frames} frames "
+                                         "its header announces: the file is truncated or corrupt")
                     return
                 t = cap.get(cv2.CAP_PROP_POS_MSEC) / 1e3
                 if self.fps > 0 and (t <= 0 and i > 0):
@@ -253,6 +257,15 @@ class _VideoSource(FrameSource):
     def describe(self):
         h, w = self.shape
         return f"video {self.path} ({w}x{h}, {self.fps:g} fps, {self.frames} frames)"
+
+
+def _frame_count_slack(frames: int) -> int:
+    """Frames a video may fall short of its header's count and still count as complete.
+
+    A container without a frame index gives its count from duration x rate, which may be
+    a frame or two high; a cut file falls short by far more.
+    """
+    return max(1, frames // 100)
 
 
 class _BagSource(FrameSource):
@@ -555,6 +568,7 @@ def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: floa
                 if writer is None:
                     writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*fourcc), float(fps), (w, h))
                     if not writer.isOpened():
+                        _check_space(Path(path), tmp.parent)
                         raise ValueError(f"OpenCV cannot write {Path(path).suffix or 'this'} video with codec {fourcc!r}")
                     size = (h, w)
                 elif (h, w) != size:
@@ -566,7 +580,40 @@ def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: floa
                 writer.release()
         if n == 0:
             raise ValueError("frames must hold at least one frame, got none")
+        # VideoWriter reports no failed write (a full disk leaves an MP4 without its index):
+        # read the file back before it replaces anything.
+        found = _readable_frames(tmp)
+        if found != n:
+            _check_space(Path(path), tmp.parent)
+            raise OSError(errno.EIO, f"the video written holds {found} readable frames of the {n} "
+                                     "given (the disk may be full or the codec failed)", str(path))
     return Path(path)
+
+
+def _readable_frames(path: Path) -> int:
+    """Frames a video file's header announces, 0 unless its first frame also decodes."""
+    cap = cv2.VideoCapture(str(path))
+    try:
+        if not cap.isOpened() or not cap.read()[0]:
+            return 0
+        return int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+    finally:
+        cap.release()
+
+
+def _check_space(target: Path, folder: Path, probe_bytes: int = 64 * 1024) -> None:
+    """Raise the error a write into ``folder`` meets now (no space left, ...), naming ``target``."""
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=folder) as fh:
+            fh.write(b"\0" * probe_bytes)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as exc:
+        if exc.errno is None:
+            raise
+        raise OSError(exc.errno, exc.strerror, str(target)) from None
 
 
 def write_bag(path: str | os.PathLike, frames: Iterable[np.ndarray], *, fps: float = 10.0,

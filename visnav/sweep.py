@@ -101,6 +101,19 @@ ID_LENGTH = 10
 _GRID_KEYS = ("parameters", "fixed", "points")
 _SCALARS = (bool, int, float, str, type(None))
 
+#: Most points a grid may define (the product of the value lists plus the explicit points).
+MAX_POINTS = 50_000
+#: Most values (scalars, lists and mappings counted one each) a grid file may hold: a YAML
+#: alias refers to a value again without storing it again, so a small file can name
+#: billions of values.
+MAX_GRID_VALUES = 100_000
+#: Longest string value, in characters.
+MAX_STRING_CHARS = 10_000
+#: Deepest nesting of lists / mappings inside one value.
+MAX_VALUE_DEPTH = 20
+#: Most local worker processes per core.
+MAX_WORKERS_PER_CORE = 4
+
 
 # ----------------------------------------------------------------------------------- grids
 
@@ -152,16 +165,39 @@ class Grid:
         return list(out.values())
 
 
-def _check_value(value: Any, where: str) -> Any:
-    """A grid value must be a JSON-like scalar or a list / dict of them (no NaN)."""
+class _Budget:
+    """Values still allowed in one grid (see :data:`MAX_GRID_VALUES`)."""
+
+    def __init__(self, where: str, limit: int = MAX_GRID_VALUES):
+        self.where, self.left, self.limit = where, limit, limit
+
+    def take(self) -> None:
+        self.left -= 1
+        if self.left < 0:
+            from visnav._checks import SizeLimitError
+
+            raise SizeLimitError(f"{self.where} holds more than {self.limit:,} values (YAML aliases "
+                                 "count once per use); split the grid")
+
+
+def _check_value(value: Any, where: str, budget: _Budget | None = None, depth: int = 0) -> Any:
+    """A grid value must be a JSON-like scalar or a list / dict of them (no NaN), of
+    bounded size (:data:`MAX_STRING_CHARS`, :data:`MAX_VALUE_DEPTH`, :data:`MAX_GRID_VALUES`)."""
+    budget = budget if budget is not None else _Budget(where)
+    budget.take()
+    if depth > MAX_VALUE_DEPTH:
+        raise ValueError(f"{where} is nested more than {MAX_VALUE_DEPTH} levels deep")
     if isinstance(value, float) and not math.isfinite(value):
         raise ValueError(f"{where} must be a finite number, got {value!r}")
+    if isinstance(value, str) and len(value) > MAX_STRING_CHARS:
+        raise ValueError(f"{where} is a string of {len(value):,} characters, more than the limit of "
+                         f"{MAX_STRING_CHARS:,}")
     if isinstance(value, _SCALARS):
         return value
     if isinstance(value, (list, tuple)):
-        return [_check_value(v, where) for v in value]
+        return [_check_value(v, where, budget, depth + 1) for v in value]
     if isinstance(value, dict):
-        return {str(k): _check_value(v, where) for k, v in value.items()}
+        return {str(k): _check_value(v, where, budget, depth + 1) for k, v in value.items()}
     raise ValueError(f"{where} must be a number, string, bool, null or a list / mapping of them, "
                      f"got {type(value).__name__}")
 
@@ -201,11 +237,19 @@ def load_grid(source: str | os.PathLike | Mapping[str, Any]) -> Grid:
         import yaml
 
         path = Path(source)
-        if not path.is_file():
-            raise FileNotFoundError(f"grid file {path} does not exist")
         where = f"grid file {path}"
+        from visnav._io import check_input
+
+        check_input(path, "grid file")
         try:
-            data = yaml.safe_load(path.read_text(encoding="utf-8"))
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            raise ValueError(f"{where} is not UTF-8 text") from None
+        try:
+            data = yaml.safe_load(text)
+        except RecursionError:
+            raise ValueError(f"{where} is nested too deeply to read (lists or mappings inside "
+                             f"one another; at most {MAX_VALUE_DEPTH} levels are used)") from None
         except yaml.YAMLError as exc:
             mark = getattr(exc, "problem_mark", None)
             at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
@@ -227,30 +271,45 @@ def load_grid(source: str | os.PathLike | Mapping[str, Any]) -> Grid:
         raise ValueError(f"'fixed' in {where} must map names to values, got {type(fixed).__name__}")
     if not isinstance(points, list):
         raise ValueError(f"'points' in {where} must be a list of mappings, got {type(points).__name__}")
+    budget = _Budget(where)
     swept: dict[str, list] = {}
     for name, values in params.items():
         _check_name(name, f"the keys of 'parameters' in {where}")
         if not isinstance(values, list):
-            raise ValueError(f"parameter {name!r} in {where} must be a list of values, got {values!r}")
+            raise ValueError(f"parameter {name!r} in {where} must be a list of values, got {_short(values)}")
         if not values:
             raise ValueError(f"parameter {name!r} in {where} has an empty list of values")
-        swept[name] = [_check_value(v, f"each value of parameter {name!r}") for v in values]
+        swept[name] = [_check_value(v, f"each value of parameter {name!r}", budget, 1) for v in values]
     fixed_ok: dict[str, Any] = {}
     for name, value in fixed.items():
         _check_name(name, f"the keys of 'fixed' in {where}")
         if name in swept:
             raise ValueError(f"parameter {name!r} in {where} is both swept and fixed")
-        fixed_ok[name] = _check_value(value, f"fixed value {name!r}")
+        fixed_ok[name] = _check_value(value, f"fixed value {name!r}", budget)
     extra: list[dict[str, Any]] = []
     for i, q in enumerate(points):
         if not isinstance(q, dict) or not q:
             raise ValueError(f"point {i + 1} in {where} must be a non-empty mapping of names to "
-                             f"values, got {q!r}")
+                             f"values, got {_short(q)}")
         extra.append({_check_name(k, f"the keys of point {i + 1} in {where}"):
-                      _check_value(v, f"value {k!r} of point {i + 1}") for k, v in q.items()})
+                      _check_value(v, f"value {k!r} of point {i + 1}", budget) for k, v in q.items()})
     if not swept and not extra:
         raise ValueError(f"{where} defines no points: give 'parameters' (lists of values) or 'points'")
+    n = math.prod(len(v) for v in swept.values()) if swept else 0
+    if n + len(extra) > MAX_POINTS:
+        from visnav._checks import SizeLimitError
+
+        sizes = " x ".join(str(len(v)) for v in swept.values())
+        raise SizeLimitError(f"{where} defines {n + len(extra):,} points ({sizes} combinations"
+                             f"{f' and {len(extra)} explicit' if extra else ''}), more than the limit of "
+                             f"{MAX_POINTS:,}; split the grid")
     return Grid(swept, fixed_ok, extra)
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` on one line, cut to ``limit`` characters."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def point_id(parameters: Mapping[str, Any]) -> str:
@@ -526,8 +585,20 @@ def _same_run(status: dict | None, target: Target, fast: bool) -> bool:
         and bool(status.get("fast")) == bool(fast)
 
 
-def _is_done(status: dict | None, target: Target, fast: bool) -> bool:
-    return _same_run(status, target, fast) and status.get("status") == "ok"
+def _is_done(status: dict | None, target: Target, fast: bool, point: Mapping[str, Any] | None = None,
+             folder: Path | None = None) -> bool:
+    """Whether a recorded point is finished: ``ok`` for this target and setting, and (given
+    the point and its folder) a record of this very point whose report is in place."""
+    if not (_same_run(status, target, fast) and status.get("status") == "ok"):
+        return False
+    if point is None:
+        return True
+    if status.get("id") != point_id(point) or status.get("parameters") != json.loads(json.dumps(point)):
+        return False
+    if not isinstance(status.get("figures"), dict):
+        return False
+    report = status.get("report") or ""
+    return folder is None or not report or (folder / Path(report).name).is_file()
 
 
 def sweep_table(out_dir: str | os.PathLike, points: list[dict[str, Any]]):
@@ -727,6 +798,12 @@ def run_sweep(
     tgt.check(g)
     if workers is not None:
         workers = check_int(workers, "workers", minimum=1)
+        most = MAX_WORKERS_PER_CORE * (os.cpu_count() or 1)
+        if workers > most:
+            from visnav._checks import SizeLimitError
+
+            raise SizeLimitError(f"workers {workers} is more than the limit of {most} "
+                                 f"({MAX_WORKERS_PER_CORE} per core on {os.cpu_count() or 1} cores)")
     if cell_timeout is not None and not cell_timeout > 0:
         raise ValueError(f"cell_timeout must be > 0 seconds, got {cell_timeout}")
     points = g.points()
@@ -736,15 +813,16 @@ def run_sweep(
         todo = []
         for p in points:
             st = read_status(out / "points" / point_id(p))
-            if _is_done(st, tgt, fast):
+            if _is_done(st, tgt, fast, p, out / "points" / point_id(p)):
                 continue
             if not retry_failed and _same_run(st, tgt, fast) and st.get("status") in ("failed", "timeout"):
                 continue
             todo.append(p)
         try:
             if todo:
-                _run_on_dask(tgt, todo, out, scheduler=scheduler, workers=workers, fast=fast,
-                             progress=progress, cell_timeout=cell_timeout)
+                with _quiet_dask():
+                    _run_on_dask(tgt, todo, out, scheduler=scheduler, workers=workers, fast=fast,
+                                 progress=progress, cell_timeout=cell_timeout)
         finally:
             # Also after an interruption: the table shows what is done so far.
             table = sweep_table(out, points)
@@ -764,13 +842,14 @@ def _run_on_dask(tgt: Target, todo: list[dict], out: Path, *, scheduler: str | N
         except (OSError, TimeoutError) as exc:
             raise ValueError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     else:
-        n = workers or min(len(todo), os.cpu_count() or 1)
+        n = min(workers or os.cpu_count() or 1, len(todo))  # never more workers than points
         # Worker warnings (e.g. a nanny killing a slow-to-exit worker at close) would
         # clutter the progress bar; a point's own failure is recorded in its status.json.
         with _workers_ignore_ctrl_c():
             cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                               dashboard_address=":0", silence_logs=logging.CRITICAL)
+                                               dashboard_address=":0", silence_logs=_SILENT)
         client = distributed.Client(cluster)
+    stopped = True  # until the points are all gathered: a signal, an error
     try:
         futures = {}
         attempts = {point_id(p): int((read_status(out / "points" / point_id(p)) or {}).get("attempts", 0) or 0)
@@ -801,10 +880,47 @@ def _run_on_dask(tgt: Target, todo: list[dict], out: Path, *, scheduler: str | N
                 bar.set_postfix(failed=failed)
         finally:
             bar.close()
+        stopped = False
     finally:
-        client.close()
+        # Stopped early, the scheduler's complaints about the connections closing under it
+        # (CommClosedError, "Closed comm") are expected and not the user's to read; and the
+        # close should not wait for running points.
+        wait = 2 if stopped else 30
+        try:
+            client.close(timeout=wait)
+        except Exception:  # noqa: BLE001 - closing a client whose scheduler is gone
+            pass
         if cluster is not None:
-            cluster.close()
+            try:
+                cluster.close(timeout=wait)
+            except Exception:  # noqa: BLE001 - a worker that had to be killed
+                pass
+
+
+#: A log level above CRITICAL: Dask's loggers print nothing at it.
+_SILENT = logging.CRITICAL + 10
+
+#: Loggers of the scheduler and its event loop, which the local cluster runs in this process.
+_DASK_LOGGERS = ("distributed", "tornado", "asyncio", "bokeh")
+
+
+@contextlib.contextmanager
+def _quiet_dask():
+    """Keep Dask's (and its event loop's) log lines off the terminal while a sweep runs.
+
+    A point's own failure is recorded in its ``status.json``; the scheduler's messages
+    (a connection closed by a signal, a worker restarted) are not the user's to read.
+    """
+    loggers = [logging.getLogger(name) for name in _DASK_LOGGERS]
+    before = [(lg.level, lg.propagate) for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(_SILENT)
+    try:
+        yield
+    finally:
+        for lg, (level, propagate) in zip(loggers, before):
+            lg.setLevel(level)
+            lg.propagate = propagate
 
 
 @contextlib.contextmanager

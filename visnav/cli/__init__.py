@@ -52,18 +52,25 @@ EXIT_NO_RESULT = 2  # the input was fine but holds no answer (plan: no path); al
 EXIT_TOO_LARGE = 3  # over a stated size limit, or out of memory
 EXIT_SYSTEM = 4  # the system refused a read or write: permission, read-only, disk full, ...
 EXIT_LOCKED = 5  # another run holds the output folder
-EXIT_BROKEN_PIPE = 141  # standard output was closed early (128 + SIGPIPE)
+EXIT_BROKEN_PIPE = 141  # standard output was closed, or closed early (128 + SIGPIPE)
 EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT); SIGTERM gives 143 (128 + SIGTERM)
+EXIT_HANGUP = 129  # the terminal went away (128 + SIGHUP)
+EXIT_TERMINATED = 143  # SIGTERM (128 + SIGTERM)
 
 EXIT_STATUSES = f"""exit status:
   0    success
-  {EXIT_INPUT}    bad input (an option value, a file that is missing or cannot be decoded)
+  {EXIT_INPUT}    bad input (an option value; a file that is missing, unreadable, a FIFO or
+       device, a link loop or cannot be decoded; an output that would overwrite an input)
   {EXIT_NO_RESULT}    usage error, or no result for good input (plan: no path)
   {EXIT_TOO_LARGE}    over a size limit (see each command's --help) or out of memory
   {EXIT_SYSTEM}    the system refused a read or write (permission, read-only, disk full, ...)
   {EXIT_LOCKED}    another run is using the output folder
-  {EXIT_INTERRUPTED}  interrupted (Ctrl-C); 143 terminated (SIGTERM)
-  {EXIT_BROKEN_PIPE}  standard output was closed early (broken pipe)"""
+  {EXIT_HANGUP}  hung up (SIGHUP: the terminal closed)
+  {EXIT_INTERRUPTED}  interrupted (Ctrl-C, SIGINT)
+  {EXIT_BROKEN_PIPE}  standard output is closed (>&-) or was closed early (broken pipe)
+  {EXIT_TERMINATED}  terminated (SIGTERM)
+Every failure prints one line on stderr; an output is replaced only when the whole command
+succeeded, so on any non-zero status the files it would write are as they were."""
 
 
 class CommandError(Exception):
@@ -128,6 +135,8 @@ def describe_error(exc: BaseException) -> tuple[int, str] | None:
         return EXIT_INPUT, f"OpenCV could not process the input: {lines[-1] if lines else exc}"
     if isinstance(exc, OverflowError):
         return EXIT_INPUT, f"a value is too large to compute with: {exc}"
+    if isinstance(exc, RecursionError):
+        return EXIT_INPUT, "an input is nested too deeply to read"
     return None
 
 
@@ -177,15 +186,62 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _say(command: str, message: str) -> None:
+    text = " ".join(str(message).split())  # one line, whatever a library put in its message
     try:
-        print(f"visnav {command}: {message}", file=sys.stderr, flush=True)
+        print(f"visnav {command}: {text}" if command else f"visnav: {text}", file=sys.stderr, flush=True)
     except (OSError, ValueError):
         pass  # stderr itself is gone: the exit status still tells
 
 
+def _stdout_closed() -> bool:
+    """Whether standard output is closed (``>&-``): Python then has no ``sys.stdout``."""
+    if sys.stdout is None:
+        return True
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        return False  # not a file (a test's capture): it takes writes
+    try:
+        os.fstat(fd)
+    except OSError:
+        return True
+    return False
+
+
+def _forgiving_streams() -> None:
+    """Let a name the terminal's encoding cannot show be escaped rather than fail the run."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):
+            pass
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """The parsed arguments; ``--help`` and a usage error exit as argparse makes them,
+    and a help text that cannot be written (``> /dev/full``) with status 4."""
+    try:
+        return parser.parse_args(argv)
+    except SystemExit:
+        try:
+            if sys.stdout is not None:
+                sys.stdout.flush()
+        except OSError as err:  # --help > /dev/full
+            _quiet_stdout()
+            _say("", f"could not write the help: {_os_message(err)}")
+            raise SystemExit(EXIT_SYSTEM) from None
+        raise
+
+
 def main(argv: list[str] | None = None) -> int:
+    _forgiving_streams()
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = _parse(parser, argv)
+    if _stdout_closed():
+        # Every command prints its result or its progress there: refuse before any work
+        # rather than fail after writing some files.
+        _say(args.command, "standard output is closed; redirect it to a file or /dev/null instead")
+        return EXIT_BROKEN_PIPE
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
         if sig is not None:

@@ -11,6 +11,10 @@ A video file or a ROS bag (``--topic``, ``--stride``, ``--start``, ``--end`` as 
 FILE.mp4``, the frames with the path tinted blue and the rest red go into one video
 instead.
 
+Overlays of still images: ``--overlay FILE.png`` with one image input writes that image
+tinted the same way (a PNG); with ``--out DIR``, ``--overlays`` writes ``<stem>_overlay.png``
+beside every mask (for images and for every frame of a video or bag).
+
 Before any work, the inputs are checked so that no output can overwrite another or an
 input: two inputs with one stem (``img.jpg``, ``img.png``) are refused, and so is an
 input that is itself one of the outputs (``x_mask.png`` beside ``x.png`` with
@@ -34,6 +38,9 @@ invariant image of ``visnav match`` / ``visnav odometry --space invariant``).
 from __future__ import annotations
 
 import argparse
+import itertools
+import os
+import re
 import sys
 import warnings
 from pathlib import Path
@@ -44,6 +51,7 @@ import numpy as np
 # The detector names come from the table segment runs them by (segment itself loads numba,
 # so it is imported only when a detection runs: --help stays quick).
 from visnav._detectors import BEST_METHOD, METHODS, THETA_METHODS, resolve
+from visnav._io import check_input
 from visnav.cli import EXIT_STATUSES, CommandError, describe_error
 from visnav.cli._sources import add_source_arguments, open_from_args, progress
 
@@ -57,7 +65,7 @@ __all__ = [
 #: Largest --working-size, in pixels (2048 x 2048): detection memory grows with it.
 MAX_WORKING_PIXELS = 2048 * 2048
 
-_OUTPUT_SUFFIXES = ("_mask", "_cost")
+_OUTPUT_SUFFIXES = ("_mask", "_cost", "_overlay")
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -74,8 +82,12 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("images", nargs="+", metavar="IMAGE",
                    help="image files, folders of images, video files or ROS bags")
     p.add_argument("--out", metavar="DIR", help="folder for <stem>_mask.png files")
-    p.add_argument("--overlay", metavar="VIDEO",
-                   help="for one video or bag input: write the frames with the path tinted as a video")
+    p.add_argument("--overlay", metavar="FILE",
+                   help="for one video or bag input: write the frames with the path tinted as a video "
+                        "(FILE.mp4, .avi); for one image input: the image with the path tinted (FILE.png)")
+    p.add_argument("--overlays", action="store_true",
+                   help="with --out: also write <stem>_overlay.png, the frame with the path tinted blue "
+                        "and the rest red, beside each mask")
     p.add_argument("--method", default="best", choices=list(METHODS),
                    help="detector (default: best, the project's recommendation, now an alias of "
                         f"{BEST_METHOD}; invariant is the thesis's colour-invariant detector, also "
@@ -113,7 +125,7 @@ def _inputs(items: list[str], out: Path) -> list[Path]:
 
     found_all: list[Path] = []
     for item in items:
-        p = Path(item)
+        p = check_input(item, "input", folder=None)
         if p.is_dir():
             found = list_images(p)
             if _same_folder(p, out):  # our own outputs from an earlier run are not inputs
@@ -133,9 +145,9 @@ def _same_folder(a: Path, b: Path) -> bool:
         return False
 
 
-def _outputs(paths: list[Path], out: Path, cost: bool) -> list[dict[str, Path]]:
+def _outputs(paths: list[Path], out: Path, cost: bool, overlays: bool = False) -> list[dict[str, Path]]:
     """Each input's output files, after checking none collides with another or an input."""
-    kinds = ("mask", "cost") if cost else ("mask",)
+    kinds = ("mask",) + (("cost",) if cost else ()) + (("overlay",) if overlays else ())
     plans = [{k: out / f"{p.stem}_{k}.png" for k in kinds} for p in paths]
     inputs = {_key(p): p for p in paths}
     owner: dict[str, Path] = {}
@@ -153,7 +165,24 @@ def _outputs(paths: list[Path], out: Path, cost: bool) -> list[dict[str, Path]]:
 
 
 def _key(p: Path) -> str:
-    return str(p.resolve()) if p.parent.exists() else str(p.absolute())
+    # realpath, unlike Path.resolve, leaves a symbolic link loop as it is instead of raising.
+    return os.path.realpath(p) if p.parent.exists() else str(p.absolute())
+
+
+def _frame_stems(images: list[Path], streams: list[Path], out: Path) -> None:
+    """Refuse an image whose outputs a video's or bag's frame would also write.
+
+    Frame ``i`` of ``x.mp4`` writes ``x_<i:06d>_mask.png``: so would an image
+    ``x_000005.png``. The stream's length is not known before it is read, so any such name
+    is refused.
+    """
+    for s in streams:
+        pattern = re.compile(re.escape(s.stem) + r"_(\d{6})")
+        for p in images:
+            m = pattern.fullmatch(p.stem)
+            if m:
+                raise ValueError(f"{p} and frame {int(m.group(1))} of {s} would both write "
+                                 f"{out / (p.stem + '_mask.png')}; rename one or run them separately")
 
 
 def run(args) -> int:
@@ -164,19 +193,31 @@ def run(args) -> int:
         raise ValueError(f"--theta must be a finite angle in degrees, got {args.theta}")
     if args.theta is not None and resolve(args.method) not in THETA_METHODS:
         raise ValueError(f"--theta applies to --method {_or(THETA_METHODS)}, not {args.method}")
+    for item in args.images:
+        check_input(item, "input", folder=None)
     streams = [Path(i) for i in args.images if _is_stream(Path(i))]
     if args.overlay:
-        if len(streams) != 1 or len(args.images) != 1:
-            raise ValueError(f"--overlay takes one video or bag input, got {len(args.images)} input(s) "
-                             f"of which {len(streams)} video(s) or bag(s)")
+        if args.out or args.overlays or args.cost:
+            raise ValueError("--overlay writes one file; drop --out, --overlays and --cost "
+                             "(or drop --overlay and write masks with --out)")
+        if len(args.images) != 1:
+            raise ValueError(f"--overlay takes one input (a video, bag or image), got {len(args.images)}; "
+                             "for several images give --out DIR --overlays")
+        from visnav._io import check_outputs
+
+        check_outputs({"--overlay": args.overlay}, {"": args.images[0]})
+        if not streams:
+            return _still_overlay(args, Path(args.images[0]), size)
         return _run_overlay(args, streams[0], size)
     if not args.out:
-        raise ValueError("give --out DIR for the masks (or --overlay VIDEO for a video or bag input)")
+        raise ValueError("give --out DIR for the masks (or --overlay FILE for one video, bag or image)")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CommandError(f"--out {out} exists and is not a folder")
     paths = _inputs([i for i in args.images if not _is_stream(Path(i))], out)
-    _outputs(paths + [s.with_name(f"{s.stem}_000000{s.suffix}") for s in streams], out, args.cost)
+    _outputs(paths + [s.with_name(f"{s.stem}_000000{s.suffix}") for s in streams], out, args.cost,
+             args.overlays)
+    _frame_stems(paths, streams, out)
     from visnav._io import check_writable
 
     check_writable(out, folder=True)
@@ -190,9 +231,13 @@ def run(args) -> int:
     for path in streams:  # a video or bag is one item: it stops at its first bad frame
         try:
             source = open_from_args(path, args)
+            n = 0
             for f in progress(source, len(source), f"visnav detect {path}"):
                 _detect_and_save(args, f.image, size, f"{path} frame {f.index}", out,
                                  f"{path.stem}_{f.index:06d}")
+                n += 1
+            if n == 0:
+                raise ValueError(_no_frames(path, args))
         except Exception as exc:  # noqa: BLE001 - one bad input must not stop the others
             failed.append(_failed(path, exc, "stopped"))
     if failed:
@@ -200,6 +245,12 @@ def run(args) -> int:
         raise CommandError(f"{len(failed)} of {len(paths) + len(streams)} input(s) failed: {names}",
                            max(s for _, s, _ in failed))
     return 0
+
+
+def _no_frames(path: Path, args) -> str:
+    """Why a video or bag gave no frame, for the error line."""
+    chosen = [f"--{k} {getattr(args, k)}" for k in ("start", "end") if getattr(args, k) is not None]
+    return f"{path} yields no frames" + (f" between {' and '.join(chosen)}" if chosen else "")
 
 
 def _failed(path: Path, exc: Exception, verb: str) -> tuple[Path, int, str]:
@@ -242,18 +293,47 @@ def _detect_and_save(args, rgb: np.ndarray, size: tuple[int, int], name: str, ou
     from visnav.image import save_png
 
     det, mask = _detect_one(args, rgb, size, name)
-    cost = None
-    if args.cost:  # both images are computed before either is written
+    images = {"mask": mask}
+    if args.cost:  # every image is computed before any is written
         c = cv2.resize(segment.cost_map(det.mask), (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_LINEAR)
-        cost = np.round(np.clip(c, 0, 1) * 255).astype(np.uint8)
-    save_png(out / f"{stem}_mask.png", mask)
-    if cost is not None:
-        save_png(out / f"{stem}_cost.png", cost)
-    print(f"{name}: {100.0 * det.fraction:.1f}% path -> {out / (stem + '_mask.png')}")
+        images["cost"] = np.round(np.clip(c, 0, 1) * 255).astype(np.uint8)
+    if getattr(args, "overlays", False):
+        from visnav.plots import overlay_mask
+
+        images["overlay"] = overlay_mask(rgb, mask)
+    written = args.__dict__.setdefault("_written", set())
+    targets = {k: out / f"{stem}_{k}.png" for k in images}
+    for target in targets.values():
+        if _key(target) in written:  # a check before the run should have caught it
+            raise ValueError(f"{name} would overwrite {target}, written earlier in this run")
+    from visnav._io import OutputSet
+
+    with OutputSet() as files:
+        for k, img in images.items():
+            save_png(files.path(targets[k]), img)
+    written.update(_key(t) for t in targets.values())
+    print(f"{name}: {100.0 * det.fraction:.1f}% path -> {targets['mask']}")
+
+
+def _still_overlay(args, path: Path, size: tuple[int, int]) -> int:
+    """One image with its detected path tinted (thesis Fig 3 colours), to ``--overlay``."""
+    from visnav.image import load_rgb, save_png
+    from visnav.plots import overlay_mask
+
+    target = Path(args.overlay)
+    if target.suffix.lower() != ".png":
+        raise ValueError(f"--overlay for an image input writes a PNG image, so its name must end in .png, "
+                         f"got {args.overlay!r}")
+    rgb = load_rgb(path)
+    det, mask = _detect_one(args, rgb, size, str(path))
+    save_png(target, overlay_mask(rgb, mask))
+    print(f"{path}: {100.0 * det.fraction:.1f}% path -> {target}")
+    return 0
 
 
 def _run_overlay(args, path: Path, size: tuple[int, int]) -> int:
     """Write one video of the source's frames with the detected path tinted (thesis Fig 3)."""
+    from visnav.image import IMAGE_SUFFIXES
     from visnav.io import write_video
     from visnav.plots import overlay_mask
 
@@ -271,7 +351,14 @@ def _run_overlay(args, path: Path, size: tuple[int, int]) -> int:
     fps = getattr(source, "fps", 0.0) / args.stride if source.kind == "video" else 0.0
     if not fps > 0:
         fps = 10.0  # a bag's or folder's frames carry stamps, not a rate
-    write_video(args.overlay, tinted(), fps=fps)
+    if Path(args.overlay).suffix.lower() in IMAGE_SUFFIXES:
+        raise ValueError(f"--overlay for a video or bag input writes a video (.mp4, .avi), got {args.overlay!r}")
+    it = tinted()
+    try:
+        first = next(it)
+    except StopIteration:
+        raise ValueError(_no_frames(path, args)) from None
+    write_video(args.overlay, itertools.chain([first], it), fps=fps)
     print(f"{path}: {len(fractions)} frames, {100.0 * float(np.mean(fractions)):.1f}% path on average "
           f"-> {args.overlay}")
     return 0

@@ -137,7 +137,10 @@ def run(args) -> int:
     import numpy as np
 
     from visnav import features
+    from visnav._io import check_input
 
+    check_input(args.image1, "IMAGE1")
+    check_input(args.image2, "IMAGE2")
     if not 0 < args.ratio <= 1:
         raise ValueError(f"--ratio must be in (0, 1], got {args.ratio}")
     if args.window is not None and not args.window > 0:

@@ -114,14 +114,18 @@ def run(args) -> int:
     from visnav.image import load_mask
     from visnav.motion import estimate_trajectory
 
-    root = Path(args.frames_dir)
-    if not root.exists():
-        raise FileNotFoundError(f"source {root} does not exist")
+    from visnav._io import check_input
+
+    root = check_input(args.frames_dir, "source", folder=None)
+    for name, value in (("--camera", args.camera), ("--truth", args.truth)):
+        if value is not None:
+            check_input(value, name)
     _check_outputs(args)
     want_map = args.map or args.map_cells
     source = open_from_args(root, args, gray=True)
     if len(source) == 0:
         raise ValueError(f"source {root} holds no frames")
+    _check_outputs_against_inputs(args, root, source)
     camera, pitch_given = _camera(args, root, source)
     if args.method != "epipolar" and not pitch_given:
         raise ValueError(f"--method {args.method} needs the camera's pitch (pitch_deg in the camera "
@@ -161,25 +165,34 @@ def run(args) -> int:
 
     options = {"estimate_pitch": not pitch_given} if args.method == "epipolar" else {}
     traj = estimate_trajectory(frames(), camera, method=args.method, space=args.space, **options)
+    if len(traj.poses) == 0:
+        raise ValueError(f"source {root} yields no frames" + (" in the --start/--end range"
+                         if args.start is not None or args.end is not None else ""))
     if want_map:
         _map_cells(camera, args.m_per_cell, traj.poses)  # the whole drive, before any file
     fmt = "tum" if args.tum else "kitti" if args.kitti else "csv"
     text = format_trajectory(traj.poses, fmt, stamps=stamps)
-    if args.out:
-        from visnav._io import write_text
-
-        write_text(args.out, text)
-    else:
-        sys.stdout.write(text)
-    if want_map:
-        _write_maps(args, camera, masks, traj.poses)
-    paired = None
+    # Everything that can fail on the data comes before the first file is replaced: the
+    # score against the truth, the map. Then all files are renamed into place together.
+    paired = score = None
     if truth is not None:
         est = TimedPoses(traj.poses, np.array(stamps), fmt, np.array(indices))
-        print(_score_line(est, truth, args.truth), file=sys.stderr)
+        score = _score_line(est, truth, args.truth)
         paired = associate(est, truth)
-    if args.plot:
-        _plot(traj, paired, args.plot, args.method)
+    vm = _build_map(args, camera, masks, traj.poses) if want_map else None
+    from visnav._io import OutputSet
+
+    with OutputSet() as files:
+        if args.out:
+            files.path(args.out).write_text(text, encoding="utf-8")
+        if vm is not None:
+            _write_maps(args, vm, traj.poses, files)
+        if args.plot:
+            _plot(traj, paired, files.path(args.plot), args.method)
+    if not args.out:
+        sys.stdout.write(text)
+    if score is not None:
+        print(score, file=sys.stderr)
     print(summary(traj, pitch_given, args.out or "stdout")
           + (f", map ({MAP_MASKS[detector or 'files']}) -> "
              + " and ".join(t for t in (args.map, args.map_cells) if t) if want_map else "")
@@ -187,20 +200,44 @@ def run(args) -> int:
     return 0
 
 
+def _outputs(args) -> dict[str, str | None]:
+    out = {"--out": args.out, "--map": args.map, "--map-cells": args.map_cells, "--plot": args.plot}
+    if args.map_cells:
+        out["--map-cells placement"] = f"{args.map_cells}.json"
+    return out
+
+
 def _check_outputs(args) -> None:
     """Every output file can be written and is named as what it holds, before any work."""
     if args.out and Path(args.out).is_dir():
         raise IsADirectoryError(f"--out {args.out} is a folder; give a file name")
-    from visnav._io import check_writable
+    from visnav._io import check_outputs
 
-    for target in (args.out, args.map, args.map_cells, args.plot):
-        if target:
-            check_writable(target)
+    inputs = {"SOURCE": args.frames_dir, "--camera": args.camera, "--truth": args.truth}
+    check_outputs(_outputs(args), inputs)
     for name, target in (("--map", args.map), ("--map-cells", args.map_cells)):
         if target and not target.lower().endswith(".png"):
             raise ValueError(f"{name} writes a PNG image, so its name must end in .png, got {target!r}")
     if args.plot and not args.plot.lower().endswith(".png"):
         raise ValueError(f"--plot must name a .png file, got {args.plot}")
+
+
+def _check_outputs_against_inputs(args, root: Path, source) -> None:
+    """No output may replace a file the run reads: a frame, a mask, the camera file."""
+    from visnav.image import list_images
+    from visnav._io import check_outputs
+
+    inputs: dict[str, object] = {"--camera": args.camera, "--truth": args.truth}
+    if source.kind == "folder":
+        inputs["camera file"] = root / "camera.json"
+        for i, f in enumerate(source.files):
+            inputs[f"frame {i}"] = f
+        if (root / "masks").is_dir():
+            for i, f in enumerate(list_images(root / "masks")):
+                inputs[f"mask {f.name}"] = f
+    else:
+        inputs["SOURCE"] = root
+    check_outputs(_outputs(args), inputs)
 
 
 def _mask_files(root: Path, source) -> list[Path]:
@@ -216,20 +253,35 @@ def _mask_files(root: Path, source) -> list[Path]:
     return mask_files if len(mask_files) == len(source) else []
 
 
-def _write_maps(args, camera, masks: list[np.ndarray], poses: np.ndarray) -> None:
-    """The view map of the drive: ``--map`` drawn with its track, ``--map-cells`` bare."""
-    from visnav.image import save_png
-    from visnav.mapping import ViewMap, render_map
+def _build_map(args, camera, masks: list[np.ndarray], poses: np.ndarray):
+    """The view map of the drive's masks (a :class:`visnav.mapping.ViewMap`)."""
+    from visnav.mapping import ViewMap
 
     vm = ViewMap(camera, m_per_cell=args.m_per_cell)
     for mask, pose in zip(masks, poses):
         if mask.shape != camera.shape:
             raise ValueError(f"mask shape {mask.shape} does not match the camera {camera.shape}")
         vm.add(mask, pose)
+    return vm
+
+
+def _write_maps(args, vm, poses: np.ndarray, files) -> None:
+    """``--map`` drawn with its track; ``--map-cells`` bare, with ``MAP.png.json`` beside
+    it placing the cells in the world (the centre of cell (0, 0) and metres per cell)."""
+    import json
+
+    from visnav.image import save_png
+    from visnav.mapping import render_map
+
     if args.map:
-        save_png(args.map, render_map(vm, poses))
+        save_png(files.path(args.map), render_map(vm, poses))
     if args.map_cells:
-        vm.to_png(args.map_cells)
+        vm.to_png(files.path(args.map_cells))
+        placement = {"origin_xy_m": [float(v) for v in vm.origin], "m_per_cell": float(vm.m_per_cell),
+                     "shape": [int(v) for v in vm.shape],
+                     "note": "world (x, y) in metres of the centre of cell (row 0, col 0); "
+                             "row grows towards -y, col towards +x"}
+        files.path(f"{args.map_cells}.json").write_text(json.dumps(placement, indent=2) + "\n", encoding="utf-8")
 
 
 def _score_line(est, truth, name: str) -> str:
@@ -264,7 +316,7 @@ def summary(traj, pitch_given: bool, dest: str) -> str:
     return ", ".join(parts) + f"; poses -> {dest}"
 
 
-def _plot(traj, paired, path: str, method: str) -> None:
+def _plot(traj, paired, path, method: str) -> None:
     """The trajectory (and, with ``paired`` (estimate, truth) poses, the truth) as a PNG."""
     import matplotlib
 
@@ -290,11 +342,10 @@ def _plot(traj, paired, path: str, method: str) -> None:
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    from visnav._io import atomic_path
-
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    try:
+        fig.savefig(path, format="png", dpi=110)
+    finally:
+        plt.close(fig)
 
 
 def _camera(args, root: Path, source):
@@ -330,10 +381,19 @@ def _camera(args, root: Path, source):
             raise ValueError(f"the intrinsics come from {source.info_topic}; give the mounting with --height-m "
                              "and --pitch-deg (the epipolar method estimates the pitch when it is left out)")
         raise ValueError(f"{what} gives no height_m; give the camera's height with --height-m")
-    if "width" not in d or "height" not in d:
-        first = next(iter(source)).image
-        d.setdefault("width", int(first.shape[1]))
-        d.setdefault("height", int(first.shape[0]))
+    first = next(iter(source)).image
+    h, w = first.shape[:2]
+    for key in ("width", "height"):
+        v = d.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                              or not float(v).is_integer() or v < 1):
+            raise ValueError(f"{what}: {key} must be a whole number of pixels >= 1, got {v!r}")
+    if ("width" in d and int(d["width"]) != w) or ("height" in d and int(d["height"]) != h):
+        raise ValueError(f"frame 0 is {h}x{w} (rows x columns) but {what} says height "
+                         f"{d.get('height', h):g} and width {d.get('width', w):g}; the camera must "
+                         "describe these frames (leave width and height out to take the frames' size)")
+    d.setdefault("width", int(w))
+    d.setdefault("height", int(h))
     pitch_given = "pitch_deg" in d
     d.setdefault("pitch_deg", 0.0)
     return Camera.from_dict(d), pitch_given

@@ -6,6 +6,15 @@ value >= 128 counts as free. With ``--cost`` it is a cost image: 0 = free and ch
 255 = worst; a cell costs ``1 + gain * value / 255`` and is blocked where
 ``value / 255 >= threshold`` (see :func:`visnav.planning.grid_from_cost`).
 
+``--start-from POSES`` takes the start from the last pose of a pose file that
+``visnav odometry --out`` wrote (CSV ``frame,x,y,theta``, or its TUM / KITTI formats),
+on a map that ``visnav odometry --map-cells MAP.png`` wrote: beside the map,
+``MAP.png.json`` gives the world position of cell (0, 0) and the metres per cell.
+
+The drawing (``--out``) shows the map in gray, the path in red, the start as a green disc
+and the goal as a blue one, each outlined in black and white; the line and discs grow
+with the map so that they stay visible when the image is shown scaled down.
+
 Exit status: 0 with a path, 2 when there is none (one line on stderr saying why),
 1 for bad input (unreadable map, malformed ``ROW,COL``, a point outside the map), 3 for
 a map of more than :data:`MAX_PLAN_CELLS` cells (refused before planning starts).
@@ -15,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 
@@ -46,7 +56,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("map", metavar="MAP", help="grayscale map image (PNG, ...)")
-    p.add_argument("--start", required=True, metavar="ROW,COL", help="start cell, e.g. 239,160")
+    start = p.add_mutually_exclusive_group(required=True)
+    start.add_argument("--start", metavar="ROW,COL", help="start cell, e.g. 239,160")
+    start.add_argument("--start-from", metavar="POSES",
+                       help="start at the last pose of this pose file (visnav odometry --out) on a map "
+                            "written by visnav odometry --map-cells (its MAP.png.json places the cells)")
     p.add_argument("--goal", required=True, metavar="ROW,COL|auto",
                    help="goal cell, e.g. 0,160, or 'auto': the reachable cell farthest ahead "
                    "(the topmost row reachable from the start, mid-way across its reachable cells)")
@@ -93,14 +107,72 @@ def _number(text: str, name: str) -> float:
     return v
 
 
+#: Colours of the drawing: path, start and goal (RGB).
+PATH_COLOR, START_COLOR, GOAL_COLOR = (230, 0, 0), (0, 200, 0), (0, 90, 255)
+
+
+def marker_sizes(shape: tuple[int, int]) -> tuple[int, int]:
+    """(path line width, marker disc radius) in pixels for a map of ``shape`` (rows, cols).
+
+    About 1/150 and 1/30 of the shorter side, at least 1 and 4 pixels: a map shown at a
+    third of its size still shows a line one pixel wide and discs of several pixels.
+    """
+    side = min(shape)
+    return max(1, round(side / 150)), max(4, round(side / 30))
+
+
 def _draw(gray: np.ndarray, path: np.ndarray) -> np.ndarray:
     """The map as RGB with the path in red, the start in green and the goal in blue."""
-    rgb = np.repeat(gray[:, :, None], 3, axis=2)
-    rgb[path[:, 0], path[:, 1]] = (255, 0, 0)
-    h, w = gray.shape
-    for (r, c), color in ((path[0], (0, 200, 0)), (path[-1], (0, 80, 255))):
-        rgb[max(r - 2, 0) : min(r + 3, h), max(c - 2, 0) : min(c + 3, w)] = color
+    import cv2
+
+    rgb = np.ascontiguousarray(np.repeat(gray[:, :, None], 3, axis=2))
+    width, radius = marker_sizes(gray.shape)
+    pts = np.ascontiguousarray(path[:, ::-1], dtype=np.int32).reshape(-1, 1, 2)  # (x, y) = (col, row)
+    if width == 1:
+        rgb[path[:, 0], path[:, 1]] = PATH_COLOR
+    else:
+        cv2.polylines(rgb, [pts], False, PATH_COLOR, thickness=width, lineType=cv2.LINE_8)
+    for (r, c), color in ((path[0], START_COLOR), (path[-1], GOAL_COLOR)):
+        centre = (int(c), int(r))
+        cv2.circle(rgb, centre, radius + 2, (0, 0, 0), thickness=-1)  # dark ring on light maps
+        cv2.circle(rgb, centre, radius + 1, (255, 255, 255), thickness=-1)  # light ring on dark ones
+        cv2.circle(rgb, centre, radius, color, thickness=-1)
     return rgb
+
+
+def _start_from(poses_file: str, map_file: str, shape: tuple[int, int]) -> tuple[int, int]:
+    """The map cell of the last pose in ``poses_file``, placed by ``map_file``'s ``.json``."""
+    import json
+    import math
+
+    from visnav._io import check_input
+    from visnav.io import read_trajectory
+
+    check_input(poses_file, "--start-from")
+    meta_file = Path(f"{map_file}.json")
+    if not meta_file.exists():
+        raise ValueError(f"--start-from needs {meta_file}, which visnav odometry --map-cells writes beside "
+                         f"the map, to place the pose on {map_file}; give --start ROW,COL instead")
+    check_input(meta_file, "map placement")
+    try:
+        meta = json.loads(meta_file.read_text(encoding="utf-8"))
+        ox, oy = (float(v) for v in meta["origin_xy_m"])
+        m = float(meta["m_per_cell"])
+        rows, cols = (int(v) for v in meta["shape"])
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError):
+        raise ValueError(f"{meta_file} must be JSON with origin_xy_m [x, y], m_per_cell and shape "
+                         "[rows, cols], as visnav odometry --map-cells writes it") from None
+    if not (math.isfinite(ox) and math.isfinite(oy) and math.isfinite(m) and m > 0):
+        raise ValueError(f"{meta_file} holds a non-finite origin or a cell size <= 0")
+    if (rows, cols) != tuple(shape):
+        raise ValueError(f"{meta_file} describes a {rows}x{cols} map but {map_file} is {shape[0]}x{shape[1]}; "
+                         "they are not from one run")
+    x, y, _ = read_trajectory(poses_file).poses[-1]
+    row, col = round((oy - y) / m), round((x - ox) / m)
+    if not (0 <= row < shape[0] and 0 <= col < shape[1]):
+        raise ValueError(f"the last pose of {poses_file} ({x:.2f}, {y:.2f} m) lies at cell {row},{col}, "
+                         f"outside the {shape[0]}x{shape[1]} map {map_file}")
+    return row, col
 
 
 def run(args) -> int:
@@ -111,13 +183,18 @@ def run(args) -> int:
 
     if args.out and not args.out.lower().endswith(".png"):
         raise ValueError(f"--out writes a PNG image, so its name must end in .png, got {args.out!r}")
-    if args.out:
-        from visnav._io import check_writable
+    from visnav._io import check_input, check_outputs
 
-        check_writable(args.out)
+    check_input(args.map, "map")
+    check_outputs({"--out": args.out}, {"MAP": args.map, "--start-from": args.start_from})
     gray = load_gray(args.map)
     check_cells(*gray.shape, MAX_PLAN_CELLS, f"map {args.map}")
-    start = _cell(args.start, "--start", gray.shape)
+    if args.start_from is not None:
+        start = _start_from(args.start_from, args.map, gray.shape)
+        if not args.json:
+            print(f"start (last pose of {args.start_from}): {start[0]},{start[1]}")
+    else:
+        start = _cell(args.start, "--start", gray.shape)
     auto = args.goal.strip().lower() == "auto"
     goal = None if auto else _cell(args.goal, "--goal", gray.shape)
     inflate = _number(args.inflate, "--inflate")
@@ -151,7 +228,7 @@ def run(args) -> int:
         save_png(args.out, _draw(gray, res.path))
     if args.json:
         print(json.dumps({"cost": res.cost, "path": res.path.tolist(), "expanded": res.expanded,
-                          "goal": list(goal)}))
+                          "start": list(start), "goal": list(goal)}))
     else:
         print(f"{res.algorithm}: cost {res.cost:.3f} over {len(res.path)} cells "
               f"({res.expanded} expanded)")
