@@ -35,10 +35,9 @@ def one_line(err: str) -> str:
     return lines[0]
 
 
-def visnav(*argv, **kw) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    return subprocess.run([*VISNAV, *map(str, argv)], capture_output=True, text=True, timeout=300,
-                          env=env, **kw)
+def visnav(*argv, env=None) -> subprocess.CompletedProcess:
+    env = dict(os.environ if env is None else env, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    return subprocess.run([*VISNAV, *map(str, argv)], capture_output=True, text=True, timeout=300, env=env)
 
 
 def path_frame(h: int = 48, w: int = 64, shift: int = 0) -> np.ndarray:
@@ -437,3 +436,297 @@ def test_sigterm_on_a_long_sweep_is_one_line_and_prompt(tmp_path):
     assert one_line(err) == "visnav sweep: terminated"  # no scheduler logs, no CommClosedError
     assert took < 30, took  # generous: a loaded 2-core machine; it was far longer with every point queued
     assert json.loads(next(out.glob("points/*/status.json")).read_text())["status"] in ("ok", "running", "interrupted")
+
+
+# ----------------------------------------------------------------- 12: multi-line messages
+
+
+def test_a_malformed_ros2_metadata_is_one_line(tmp_path, capsys):
+    pytest.importorskip("rosbags")
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  version: [\n  - : :\n")
+    status, _, err = run(capsys, "detect", bag, "--out", tmp_path / "d")
+    assert status == cli.EXIT_INPUT and str(bag) in err.splitlines()[-1]
+    assert all("Traceback" not in ln for ln in err.splitlines()) and len(err.strip().splitlines()) == 2
+
+
+def test_grid_given_as_the_target_is_one_line(tmp_path, capsys):
+    grid = tmp_path / "g.yaml"
+    grid.write_text("parameters:\n  x: [1, 2]\n# a comment\n")
+    status, _, err = run(capsys, "sweep", grid, grid, "--out", tmp_path / "o")
+    assert status == cli.EXIT_INPUT and "is a YAML file" in one_line(err)
+
+
+def test_every_error_message_is_printed_on_one_line(capsys):
+    from visnav.cli import _say
+
+    _say("detect", "first line\n  second line\n\nthird")
+    assert capsys.readouterr().err == "visnav detect: first line second line third\n"
+
+
+# ----------------------------------------------------------------- 13: file-system cases named
+
+
+def test_a_folder_where_a_file_is_wanted_and_a_path_through_a_file(tmp_path, capsys):
+    m = tmp_path / "map.png"
+    cv2.imwrite(str(m), np.full((10, 10), 255, np.uint8))
+    status, _, err = run(capsys, "plan", tmp_path, "--start", "0,0", "--goal", "1,1")
+    assert status == cli.EXIT_INPUT and "is a folder; give a file" in one_line(err)
+    status, _, err = run(capsys, "plan", m / "x.png", "--start", "0,0", "--goal", "1,1")
+    assert status == cli.EXIT_INPUT and "goes through a file" in one_line(err)
+    status, _, err = run(capsys, "match", m, tmp_path)
+    assert status == cli.EXIT_INPUT and "IMAGE2" in one_line(err) and "folder" in err
+
+
+# ----------------------------------------------------------------- 14: no frames, an unused camera
+
+
+def test_detect_on_a_selection_without_frames_says_so(tmp_path, capsys):
+    video = write_avi(tmp_path / "v.avi", n=4)
+    status, _, err = run(capsys, "detect", video, "--out", tmp_path / "d", "--start", "100")
+    assert status == cli.EXIT_INPUT and "yields no frames" in err and "--start 100" in err
+    status, _, err = run(capsys, "detect", video, "--overlay", tmp_path / "o.avi", "--start", "100")
+    assert status == cli.EXIT_INPUT and "yields no frames" in one_line(err)
+    assert not (tmp_path / "o.avi").exists()
+
+
+def test_detect_reads_a_bag_whose_camera_info_is_invalid(tmp_path, capsys):
+    pytest.importorskip("rosbags")
+    from types import SimpleNamespace
+
+    from visnav.io import write_bag
+
+    bad = SimpleNamespace(fx=0.0, fy=0.0, cx=0.0, cy=0.0, width=64, height=48)
+    bag = write_bag(tmp_path / "bag", [path_frame(), path_frame(shift=2)], intrinsics=bad)
+    status, _, err = run(capsys, "detect", bag, "--out", tmp_path / "d", "--method", "thesis")
+    assert status == 0, err
+    assert len(list((tmp_path / "d").glob("bag_*_mask.png"))) == 2
+    status, _, err = run(capsys, "odometry", bag, "--height-m", "0.5", "--pitch-deg", "20", "--method", "block")
+    assert status == cli.EXIT_INPUT and "holds no calibration" in one_line(err)
+
+
+# ----------------------------------------------------------------- 15: FIFOs, devices, SIGHUP, --help
+
+
+def test_a_fifo_or_a_device_as_input_is_refused_at_once(tmp_path, capsys, copy_drive):
+    fifo = tmp_path / "fifo.png"
+    os.mkfifo(fifo)
+    status, _, err = run(capsys, "plan", fifo, "--start", "0,0", "--goal", "1,1")
+    assert status == cli.EXIT_INPUT and "is a FIFO" in one_line(err)
+    status, _, err = run(capsys, "odometry", copy_drive, "--camera", "/dev/zero", "--method", "block")
+    assert status == cli.EXIT_INPUT and "character device" in one_line(err)
+    status, _, err = run(capsys, "odometry", copy_drive, "--truth", fifo, "--method", "block")
+    assert status == cli.EXIT_INPUT and "is a FIFO" in one_line(err)
+
+
+def test_help_lists_every_status_and_fails_on_a_full_device(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    out = capsys.readouterr().out
+    for status in ("129", "130", "141", "143", " 1 ", " 2 ", " 3 ", " 4 ", " 5 "):
+        assert f"\n  {status.strip()} " in out, status
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full here")
+    with open("/dev/full", "w") as full:
+        env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+        proc = subprocess.run([*VISNAV, "--help"], stdout=full, stderr=subprocess.PIPE, text=True,
+                              timeout=120, env=env)
+    assert proc.returncode == cli.EXIT_SYSTEM and "no space left" in one_line(proc.stderr)
+
+
+def test_sighup_ends_with_129(tmp_path):
+    import signal
+    import time
+
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    # A command that says it is ready, then waits.
+    code = ("import sys, time, types; from visnav import cli; "
+            "cli.COMMANDS.append('x'); m = types.ModuleType('visnav.cli.x'); "
+            "m.add_parser = lambda s: s.add_parser('x'); "
+            "m.run = lambda a: (print('ready', flush=True), time.sleep(60)); "
+            "sys.modules['visnav.cli.x'] = m; sys.exit(cli.main(['x']))")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)
+    assert proc.stdout.readline().strip() == "ready"
+    proc.send_signal(signal.SIGHUP)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == cli.EXIT_HANGUP and "hung up" in one_line(err)
+
+
+# ----------------------------------------------------------------- 16: two outputs, links, empty names
+
+
+def test_two_outputs_naming_one_file_are_refused(copy_drive, tmp_path, capsys):
+    status, _, err = run(capsys, "odometry", copy_drive, "--method", "block", "--map", tmp_path / "x.png",
+                         "--plot", tmp_path / "x.png")
+    assert status == cli.EXIT_INPUT and "--map and --plot both name" in one_line(err)
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_an_output_that_is_a_symlink_is_refused(tmp_path, capsys):
+    m = tmp_path / "map.png"
+    cv2.imwrite(str(m), np.full((10, 10), 255, np.uint8))
+    real = tmp_path / "real.png"
+    real.write_bytes(b"precious")
+    link = tmp_path / "link.png"
+    link.symlink_to(real)
+    status, _, err = run(capsys, "plan", m, "--start", "9,5", "--goal", "0,5", "--out", link)
+    assert status == cli.EXIT_INPUT and "symbolic link" in one_line(err)
+    assert real.read_bytes() == b"precious" and link.is_symlink()
+
+
+@pytest.mark.parametrize("argv", [["plan", "", "--start", "0,0", "--goal", "1,1"], ["odometry", ""],
+                                  ["detect", "", "--out", "OUT"], ["plan", "MAP", "--start", "9,5",
+                                                                   "--goal", "0,5", "--out", ""]])
+def test_an_empty_name_is_not_the_current_folder(tmp_path, capsys, argv):
+    m = tmp_path / "map.png"
+    cv2.imwrite(str(m), np.full((10, 10), 255, np.uint8))
+    argv = [str(m) if a == "MAP" else str(tmp_path / "o") if a == "OUT" else a for a in argv]
+    status, _, err = run(capsys, *argv)
+    assert status == cli.EXIT_INPUT and "empty file name" in one_line(err)
+
+
+# ----------------------------------------------------------------- 17: a name the terminal cannot show
+
+
+def test_a_unicode_name_on_an_ascii_terminal_is_escaped_not_an_error(tmp_path):
+    img = tmp_path / "wegrand_ü.png"
+    cv2.imwrite(str(img), path_frame()[:, :, ::-1])
+    proc = visnav("detect", img, "--out", tmp_path / "d", "--method", "thesis",
+                  env={**os.environ, "PYTHONIOENCODING": "ascii",
+                       "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    assert proc.returncode == 0, proc.stderr
+    assert "\\xfc" in proc.stdout and "Traceback" not in proc.stderr
+    assert (tmp_path / "d" / "wegrand_ü_mask.png").exists()
+
+
+# ----------------------------------------------------------------- 18: malformed truth values
+
+
+@pytest.mark.parametrize("text, message", [
+    ("frame,x,y,theta\n0,0,0,0\n0,1,0,0\n", "repeats the frame 0"),
+    ("1.0 0 0 0 0 0 0 1\n1.0 1 0 0 0 0 0 1\n", "repeats the timestamp 1"),
+    ("1.0 0 0 0 0 0 0 0\n2.0 1 0 0 0 0 0 1\n", "quaternion of length 0"),
+    ("1.0 0 0 0 0 0 0 1 9\n", "not TUM"),
+    ("frame,x,y,theta\n0,0,0,0,5\n", "must hold 4 finite numbers"),
+])
+def test_malformed_trajectory_values_are_refused(tmp_path, text, message):
+    from visnav.io import read_trajectory
+
+    f = tmp_path / "t.txt"
+    f.write_text(text)
+    with pytest.raises(ValueError, match=message):
+        read_trajectory(f)
+
+
+# ----------------------------------------------------------------- 19: leftovers of killed runs
+
+
+def test_a_killed_writers_temporary_file_is_removed_by_the_next_write(tmp_path):
+    from visnav._io import write_text
+
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()  # a pid that no longer runs
+    stale = tmp_path / f".o.avi.{proc.pid}-abc123.avi"
+    stale.write_bytes(b"half a video")
+    alive = tmp_path / f".o.avi.{os.getppid()}-def456.avi"  # a live writer's file stays
+    alive.write_bytes(b"being written")
+    from visnav.io import write_video
+
+    write_video(tmp_path / "o.avi", [path_frame()] * 2, fourcc="MJPG")
+    assert not stale.exists() and alive.exists()
+    write_text(tmp_path / "x.txt", "x")
+
+
+def test_write_bag_names_its_data_file_after_the_bag(tmp_path):
+    pytest.importorskip("rosbags")
+    from visnav.io import open_source, write_bag
+
+    bag = write_bag(tmp_path / "drive", [path_frame(), path_frame(shift=1)])
+    files = sorted(p.name for p in bag.iterdir())
+    assert files == ["drive.db3", "metadata.yaml"], files
+    assert len(list(open_source(bag))) == 2
+    assert [p.name for p in tmp_path.iterdir()] == ["drive"]
+
+
+# ----------------------------------------------------------------- command line: overlays, plans
+
+
+def test_overlay_of_a_still_image(tmp_path, capsys):
+    img = tmp_path / "a.png"
+    cv2.imwrite(str(img), path_frame(96, 128)[:, :, ::-1])
+    status, out, _ = run(capsys, "detect", img, "--overlay", tmp_path / "a_tinted.png", "--method", "thesis")
+    assert status == 0 and "a_tinted.png" in out
+    tinted = cv2.imread(str(tmp_path / "a_tinted.png"))[:, :, ::-1].astype(int)
+    assert tinted.shape == (96, 128, 3)
+    # The path (bottom centre) leans blue, the verge (bottom corners) red.
+    assert tinted[80:, 56:72, 2].mean() > tinted[80:, 56:72, 0].mean()
+    assert tinted[80:, :8, 0].mean() > tinted[80:, :8, 2].mean()
+    status, _, err = run(capsys, "detect", img, "--overlay", tmp_path / "a.mp4")
+    assert status == cli.EXIT_INPUT and "must end in .png" in one_line(err)
+
+
+def test_overlays_beside_each_mask(tmp_path, capsys):
+    for k in range(2):
+        cv2.imwrite(str(tmp_path / f"i{k}.png"), path_frame(shift=k)[:, :, ::-1])
+    video = write_avi(tmp_path / "v.avi", n=2)
+    status, _, err = run(capsys, "detect", tmp_path / "i0.png", tmp_path / "i1.png", video, "--out",
+                         tmp_path / "d", "--overlays", "--method", "thesis")
+    assert status == 0, err
+    names = sorted(p.name for p in (tmp_path / "d").iterdir())
+    assert names == ["i0_mask.png", "i0_overlay.png", "i1_mask.png", "i1_overlay.png", "v_000000_mask.png",
+                     "v_000000_overlay.png", "v_000001_mask.png", "v_000001_overlay.png"]
+
+
+@pytest.fixture(scope="module")
+def long_drive(tmp_path_factory):
+    """A 30-frame drive of 2.9 m: the robot ends on ground that its earlier frames saw."""
+    root = tmp_path_factory.mktemp("long") / "seq"
+    assert cli.main(["synth", "--out", str(root), "--frames", "30", "--layout", "straight"]) == 0
+    return root
+
+
+def test_plan_starts_from_the_last_pose_of_an_odometry_run(long_drive, tmp_path, capsys):
+    import json
+
+    poses, cells = tmp_path / "p.csv", tmp_path / "cells.png"
+    assert run(capsys, "odometry", long_drive, "--method", "block", "--out", poses, "--map-cells", cells)[0] == 0
+    meta = json.loads(Path(f"{cells}.json").read_text())
+    gray = cv2.imread(str(cells), cv2.IMREAD_GRAYSCALE)
+    assert meta["shape"] == list(gray.shape) and meta["m_per_cell"] == 0.05
+    status, out, err = run(capsys, "plan", cells, "--start-from", poses, "--goal", "auto", "--json")
+    assert status == 0, err
+    from visnav.io import read_trajectory
+
+    x, y, _ = read_trajectory(poses).poses[-1]
+    row = round((meta["origin_xy_m"][1] - y) / 0.05)
+    col = round((x - meta["origin_xy_m"][0]) / 0.05)
+    if status == 0:
+        assert json.loads(out)["start"] == [row, col]
+    else:
+        assert f"{row},{col}" in one_line(err)
+    # Without the placement file the pose cannot be put on the map: one line, status 1.
+    Path(f"{cells}.json").unlink()
+    status, _, err = run(capsys, "plan", cells, "--start-from", poses, "--goal", "auto")
+    assert status == cli.EXIT_INPUT and "cells.png.json" in one_line(err)
+
+
+def test_plan_markers_are_visible(tmp_path, capsys):
+    from visnav.cli.plan import GOAL_COLOR, PATH_COLOR, START_COLOR, marker_sizes
+
+    m = tmp_path / "map.png"
+    cv2.imwrite(str(m), np.full((240, 320), 255, np.uint8))
+    drawn = tmp_path / "drawn.png"
+    assert run(capsys, "plan", m, "--start", "230,160", "--goal", "10,160", "--out", drawn)[0] == 0
+    rgb = cv2.imread(str(drawn))[:, :, ::-1]
+    width, radius = marker_sizes((240, 320))
+    assert width >= 2 and radius >= 8
+    for color, (r, c) in ((START_COLOR, (230, 160)), (GOAL_COLOR, (10, 160))):
+        disc = np.all(rgb == color, axis=2)
+        assert disc.sum() > 150  # a disc of radius 8: about 200 pixels, not a 5 x 5 square
+        assert disc[r, c]
+    # Shown at a third of its size the path is still a line of its colour.
+    small = cv2.resize(rgb, (107, 80), interpolation=cv2.INTER_AREA).astype(int)
+    red = (small[:, :, 0] > 180) & (small[:, :, 1] < 120)
+    assert red[:, 50:56].any(axis=1).sum() > 40

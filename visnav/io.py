@@ -295,8 +295,24 @@ class _BagSource(FrameSource):
             self.msgtype = topics[topic]
             self.frames = counts[topic]
             self.info_topic = _info_topic(topic, [t for t, m in topics.items() if m == _INFO_TYPE])
+            self._info_error: ValueError | None = None
             if self.info_topic is not None:
-                self.intrinsics = _read_camera_info(reader, self.info_topic, path)
+                try:
+                    self.intrinsics = _read_camera_info(reader, self.info_topic, path)
+                except ValueError as exc:  # raised when the camera is asked for, not before
+                    self._info_error = exc
+
+    @property
+    def intrinsics(self):
+        """The bag's CameraInfo intrinsics (None without one); an invalid CameraInfo raises
+        its ValueError here, so a reader that needs no camera (``visnav detect``) is not refused."""
+        if getattr(self, "_info_error", None) is not None:
+            raise self._info_error
+        return getattr(self, "_intrinsics", None)
+
+    @intrinsics.setter
+    def intrinsics(self, value):
+        self._intrinsics = value
 
     def _raw(self):
         with _bag_reader(self.reader_path) as reader:
@@ -659,8 +675,13 @@ def write_bag(path: str | os.PathLike, frames: Iterable[np.ndarray], *, fps: flo
     Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
     kind = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
     ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
-    tmp = target.with_name(f".{target.name}.partial")
-    _remove_partial(tmp)
+    # The writer names a ROS 2 bag's data file after its folder, so the bag is written under
+    # its own name inside a hidden staging folder and moved out complete.
+    staging = target.with_name(f".{target.name}.partial-{os.getpid()}")
+    _remove_partial(staging)
+    _remove_dead_stagings(target)
+    staging.mkdir(parents=True)
+    tmp = staging / target.name
 
     def header(i: int):
         ns = int(round((start_s + i / fps) * 1e9))
@@ -694,8 +715,23 @@ def write_bag(path: str | os.PathLike, frames: Iterable[np.ndarray], *, fps: flo
             raise ValueError("frames must hold at least one frame, got none")
         os.replace(tmp, target)
     finally:
-        _remove_partial(tmp)
+        _remove_partial(staging)
     return target
+
+
+def _remove_dead_stagings(target: Path) -> None:
+    """Remove the staging folders of ``target`` that a killed writer left (its pid is gone)."""
+    from visnav._io import _pid_alive
+
+    prefix = f".{target.name}.partial-"
+    try:
+        names = os.listdir(target.parent)
+    except OSError:
+        return
+    for name in names:
+        pid = name[len(prefix):]
+        if name.startswith(prefix) and pid.isdigit() and not _pid_alive(int(pid)):
+            _remove_partial(target.parent / name)
 
 
 def _remove_partial(tmp: Path) -> None:
@@ -856,11 +892,14 @@ def read_trajectory(path: str | os.PathLike, fmt: str | None = None) -> TimedPos
         When it is none of the formats (the message says what its first line holds), or
         a line is malformed (the message gives the line number).
     """
+    from visnav._io import check_input
+
     p = Path(path)
-    if not p.exists():
+    if not p.exists() and not p.is_symlink():
         raise FileNotFoundError(f"trajectory file {p} does not exist")
     if p.is_dir():
         raise ValueError(f"trajectory file {p} is a folder")
+    check_input(p, "trajectory file")
     if fmt is not None and fmt not in TRAJECTORY_FORMATS:
         raise ValueError(f"fmt must be one of {', '.join(TRAJECTORY_FORMATS)}, got {fmt!r}")
     try:
@@ -887,9 +926,30 @@ def read_trajectory(path: str | os.PathLike, fmt: str | None = None) -> TimedPos
     rows = _numbers(p, lines, 8 if fmt == "tum" else 12)
     if fmt == "kitti":
         return TimedPoses(poses_from_kitti(rows.reshape(-1, 3, 4)), None, "kitti")
+    _no_repeats(p, rows[:, 0], lines[0:], "timestamp")
+    norm = np.sqrt(np.sum(rows[:, 4:8] ** 2, axis=1))
+    bad = np.flatnonzero(np.abs(norm - 1.0) > _QUATERNION_TOLERANCE)
+    if bad.size:
+        raise ValueError(f"trajectory file {p} line {lines[bad[0]][0]} holds a quaternion of length "
+                         f"{norm[bad[0]]:.4g}, not a rotation (length 1)")
     qx, qy, qz, qw = rows[:, 4], rows[:, 5], rows[:, 6], rows[:, 7]
     yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy**2 + qz**2))
     return TimedPoses(np.stack([rows[:, 1], rows[:, 2], yaw], axis=1), rows[:, 0].copy(), "tum")
+
+
+#: How far from 1 a TUM quaternion's length may be (files round it to 4-9 decimals).
+_QUATERNION_TOLERANCE = 1e-2
+
+
+def _no_repeats(p: Path, values: np.ndarray, lines: list[tuple[int, str]], what: str) -> None:
+    """Refuse a trajectory whose ``what`` (frame, timestamp) occurs twice: no pose pairs then."""
+    _, first, counts = np.unique(values, return_index=True, return_counts=True)
+    if np.any(counts > 1):
+        k = int(np.flatnonzero(counts > 1)[0])
+        v = values[first[k]]
+        again = [ln for (ln, _), x in zip(lines, values) if x == v]
+        raise ValueError(f"trajectory file {p} repeats the {what} {v:g} (lines {again[0]} and {again[1]}); "
+                         f"each pose needs its own {what}")
 
 
 def _numbers(p: Path, lines: list[tuple[int, str]], n: int) -> np.ndarray:
@@ -920,6 +980,7 @@ def _read_csv(p: Path, lines: list[tuple[int, str]]) -> TimedPoses:
         if not np.array_equal(f, np.round(f)):
             raise ValueError(f"CSV trajectory file {p} has a frame column that is not whole numbers")
         frames = f.astype(np.int64)
+        _no_repeats(p, f, lines[1:], "frame")
     return TimedPoses(rows[:, cols].copy(), None if tcol is None else rows[:, tcol].copy(), "csv", frames)
 
 

@@ -69,8 +69,8 @@ EXIT_STATUSES = f"""exit status:
   {EXIT_INTERRUPTED}  interrupted (Ctrl-C, SIGINT)
   {EXIT_BROKEN_PIPE}  standard output is closed (>&-) or was closed early (broken pipe)
   {EXIT_TERMINATED}  terminated (SIGTERM)
-Every failure prints one line on stderr; an output is replaced only when the whole command
-succeeded, so on any non-zero status the files it would write are as they were."""
+Every failure prints one line on stderr. A file is replaced only once it is complete, and
+the files of one result (odometry's poses, maps and plot) together or not at all."""
 
 
 class CommandError(Exception):
@@ -169,8 +169,21 @@ def _on_signal(signum, frame):  # noqa: ARG001 - the signal-handler signature
     raise Interrupted(signum)
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose help text, when it cannot be written, fails the run.
+
+    argparse ignores an error writing ``--help`` (``visnav --help > /dev/full`` would exit 0).
+    """
+
+    def _print_message(self, message, file=None):
+        if message:
+            file = file if file is not None else sys.stderr  # stdout closed: argparse's choice
+            file.write(message)
+            file.flush()
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="visnav",
         description="Color-invariant visual navigation: experiments, tools and benchmarks.",
         epilog=EXIT_STATUSES,
@@ -222,15 +235,12 @@ def _parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.
     and a help text that cannot be written (``> /dev/full``) with status 4."""
     try:
         return parser.parse_args(argv)
-    except SystemExit:
-        try:
-            if sys.stdout is not None:
-                sys.stdout.flush()
-        except OSError as err:  # --help > /dev/full
-            _quiet_stdout()
-            _say("", f"could not write the help: {_os_message(err)}")
-            raise SystemExit(EXIT_SYSTEM) from None
-        raise
+    except OSError as err:  # --help > /dev/full, or | head
+        _quiet_stdout()
+        if err.errno == errno.EPIPE:
+            raise SystemExit(EXIT_BROKEN_PIPE) from None
+        _say("", f"could not write the help: {_os_message(err)}")
+        raise SystemExit(EXIT_SYSTEM) from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -258,7 +268,8 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
-        _say(args.command, "terminated" if signum != signal.SIGINT else "interrupted")
+        _say(args.command, {signal.SIGINT: "interrupted", getattr(signal, "SIGHUP", -1): "hung up"}
+             .get(signum, "terminated"))
         if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
             # Worker threads (parallel notebooks) would hold the exit until they finish;
             # every clean-up of this call stack has run, so end the process now.

@@ -258,7 +258,7 @@ def _failed(path: Path, exc: Exception, verb: str) -> tuple[Path, int, str]:
     described = describe_error(exc)
     if described is None or isinstance(exc, BrokenPipeError):
         raise exc
-    print(f"visnav detect: {verb} {path}: {described[1]}", file=sys.stderr)
+    print(f"visnav detect: {verb} {path}: {' '.join(described[1].split())}", file=sys.stderr)
     return (path, *described)
 
 

@@ -6,7 +6,16 @@ import argparse
 import math
 from pathlib import Path
 
-from visnav.cli import CommandError
+from visnav.cli import EXIT_STATUSES, CommandError
+
+
+def _limits() -> str:
+    from visnav.sweep import MAX_GRID_VALUES, MAX_POINTS, MAX_STRING_CHARS, MAX_VALUE_DEPTH, MAX_WORKERS_PER_CORE
+
+    return (f"size limits: at most {MAX_POINTS:,} points and {MAX_GRID_VALUES:,} values a grid (YAML\n"
+            f"aliases count once per use), strings of {MAX_STRING_CHARS:,} characters, values nested\n"
+            f"{MAX_VALUE_DEPTH} deep; --workers at most {MAX_WORKERS_PER_CORE} per core, and never "
+            "more than the points to run.")
 
 __all__ = [
     "add_parser",
@@ -21,6 +30,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
         description="Run TARGET (a notebook name or path, or module:function) at every point "
         "of GRID (YAML: parameters / fixed / points) on a Dask cluster, then write "
         "<out>/sweep.csv and <out>/sweep.html. Points already done in <out> are skipped.",
+        epilog=_limits() + "\n\n" + EXIT_STATUSES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("target", metavar="TARGET",
                    help="notebook (01, color_invariance, path.ipynb) or module:function")
@@ -44,6 +55,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args) -> int:
     from visnav import sweep
 
+    if str(args.target).lower().endswith((".yaml", ".yml")):
+        raise ValueError(f"TARGET {args.target} is a YAML file; give the notebook or module:function "
+                         "first and the grid second")
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.timeout is not None and not (args.timeout > 0 and math.isfinite(args.timeout)):
