@@ -217,7 +217,7 @@ def test_detect_folder_into_itself_twice_skips_its_own_masks(frames, tmp_path, c
     for _ in range(2):
         status, out, _ = run(capsys, "detect", d, "--out", d, "--cost")
         assert status == 0 and len(out.splitlines()) == 1
-    assert sorted(p.name for p in d.iterdir()) == ["x.png", "x_cost.png", "x_mask.png"]
+    assert sorted(p.name for p in d.iterdir() if not p.name.startswith(".")) == ["x.png", "x_cost.png", "x_mask.png"]
 
 
 # --------------------------------------------------------------- non-finite numbers

@@ -234,7 +234,7 @@ def test_a_deeply_nested_grid_is_one_line(tmp_path, capsys):
     from visnav import sweep
 
     grid = tmp_path / "deep.yaml"
-    grid.write_text("parameters:\n  x: " + "[" * 5000 + "]" * 5000 + "\n")
+    grid.write_text("parameters:\n  x: " + "[" * 2000 + "]" * 2000 + "\n")  # past the recursion limit
     with pytest.raises(ValueError, match="nested"):
         sweep.load_grid(grid)
     status, _, err = run(capsys, "sweep", "visnav.sweep:demo_point", grid, "--out", tmp_path / "o")
@@ -730,3 +730,33 @@ def test_plan_markers_are_visible(tmp_path, capsys):
     small = cv2.resize(rgb, (107, 80), interpolation=cv2.INTER_AREA).astype(int)
     red = (small[:, :, 0] > 180) & (small[:, :, 1] < 120)
     assert red[:, 50:56].any(axis=1).sum() > 40
+
+
+def test_detect_into_its_own_folder_keeps_a_users_mask(tmp_path, capsys):
+    d = tmp_path / "d"
+    d.mkdir()
+    cv2.imwrite(str(d / "x.png"), path_frame()[:, :, ::-1])
+    cv2.imwrite(str(d / "y.png"), path_frame(shift=3)[:, :, ::-1])
+    hand = np.zeros((48, 64), np.uint8)
+    hand[20:, 20:40] = 255
+    cv2.imwrite(str(d / "x_mask.png"), hand)  # a hand-labelled truth mask
+    before = (d / "x_mask.png").read_bytes()
+    status, _, err = run(capsys, "detect", d, "--out", d, "--method", "thesis")
+    assert status == cli.EXIT_INPUT and "x_mask.png exists and was not written by visnav detect" in one_line(err)
+    assert (d / "x_mask.png").read_bytes() == before and not (d / "y_mask.png").exists()
+    (d / "x_mask.png").unlink()
+    for _ in range(2):  # its own masks it replaces, run after run
+        assert run(capsys, "detect", d, "--out", d, "--method", "thesis")[0] == 0
+    cv2.imwrite(str(d / "y_mask.png"), hand)  # a user replaced one: it is theirs now
+    status, _, err = run(capsys, "detect", d, "--out", d, "--method", "thesis")
+    assert status == cli.EXIT_INPUT and "y_mask.png" in one_line(err)
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--height-m", "nan", "--height-m must be a finite number of metres > 0, got nan"),
+    ("--height-m", "-1", "--height-m must be a finite number of metres > 0, got -1.0"),
+    ("--pitch-deg", "inf", "--pitch-deg must be a number of degrees in [0, 90), got inf"),
+])
+def test_option_errors_name_the_option_not_an_internal_key(copy_drive, capsys, option, value, message):
+    status, _, err = run(capsys, "odometry", copy_drive, "--method", "block", option, value)
+    assert status == cli.EXIT_INPUT and message in one_line(err)

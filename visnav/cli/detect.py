@@ -19,7 +19,11 @@ Before any work, the inputs are checked so that no output can overwrite another 
 input: two inputs with one stem (``img.jpg``, ``img.png``) are refused, and so is an
 input that is itself one of the outputs (``x_mask.png`` beside ``x.png`` with
 ``--out .``). A folder given as input skips the ``*_mask.png`` / ``*_cost.png`` files this
-command writes when it is also the ``--out`` folder.
+command writes when it is also the ``--out`` folder; there the command records what it
+wrote (``.visnav-detect.json``: name, size and time of each file) and refuses to replace a
+file it did not write, such as a hand-labelled ``x_mask.png`` beside ``x.png``. An image
+named like a video's frame (``x_000005.png`` beside ``x.mp4``) is refused for the same
+reason: both would write ``x_000005_mask.png``.
 
 An input image that cannot be read, decoded, detected or written is reported on stderr
 (one line naming it) and skipped; once every other image is done a last line lists the
@@ -120,6 +124,58 @@ def _parse_size(text: str) -> tuple[int, int]:
     return check_cells(rows, cols, MAX_WORKING_PIXELS, "--working-size", unit="pixels")
 
 
+#: Where ``--out`` records the files this command wrote there (name -> size and mtime), so a
+#: later run into a folder of inputs tells its own earlier masks from a user's files.
+MANIFEST = ".visnav-detect.json"
+
+
+def _read_manifest(out: Path) -> dict[str, list[int]]:
+    import json
+
+    try:
+        data = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _ours(target: Path, manifest: dict[str, list[int]]) -> bool:
+    """Whether ``target`` is a file this command wrote and nobody changed since."""
+    try:
+        st = target.stat()
+    except OSError:
+        return False
+    return manifest.get(target.name) == [st.st_size, st.st_mtime_ns]
+
+
+def _check_users_files(plans: list[dict[str, Path]], paths: list[Path], out: Path) -> None:
+    """In a folder of inputs that is also ``--out``, refuse to replace a file that is not
+    one of this command's earlier outputs (a hand-made ``x_mask.png`` beside ``x.png``)."""
+    folders = {_key(p.parent) for p in paths}
+    if _key(out) not in folders:
+        return
+    manifest = _read_manifest(out)
+    for plan in plans:
+        for target in plan.values():
+            if target.exists() and not _ours(target, manifest):
+                raise ValueError(f"{target} exists and was not written by visnav detect (the folder "
+                                 "holds the inputs too); move it or choose another --out")
+
+
+def _record_outputs(out: Path, written: list[Path]) -> None:
+    """Add ``written`` to ``out``'s manifest (see :data:`MANIFEST`)."""
+    from visnav._io import write_json
+
+    manifest = _read_manifest(out)
+    for target in written:
+        try:
+            st = target.stat()
+        except OSError:
+            continue
+        manifest[target.name] = [st.st_size, st.st_mtime_ns]
+    write_json(out / MANIFEST, manifest)
+
+
 def _inputs(items: list[str], out: Path) -> list[Path]:
     from visnav.image import list_images
 
@@ -215,31 +271,40 @@ def run(args) -> int:
     if out.exists() and not out.is_dir():
         raise CommandError(f"--out {out} exists and is not a folder")
     paths = _inputs([i for i in args.images if not _is_stream(Path(i))], out)
-    _outputs(paths + [s.with_name(f"{s.stem}_000000{s.suffix}") for s in streams], out, args.cost,
-             args.overlays)
+    plans = _outputs(paths + [s.with_name(f"{s.stem}_000000{s.suffix}") for s in streams], out, args.cost,
+                     args.overlays)
     _frame_stems(paths, streams, out)
+    _check_users_files(plans[: len(paths)], paths, out)
     from visnav._io import check_writable
 
     check_writable(out, folder=True)
 
     failed: list[tuple[Path, int, str]] = []
-    for path in paths:
-        try:
-            _detect_and_save(args, load_rgb(path), size, str(path), out, path.stem)
-        except Exception as exc:  # noqa: BLE001 - one bad image must not stop the batch
-            failed.append(_failed(path, exc, "skipped"))
-    for path in streams:  # a video or bag is one item: it stops at its first bad frame
-        try:
-            source = open_from_args(path, args)
-            n = 0
-            for f in progress(source, len(source), f"visnav detect {path}"):
-                _detect_and_save(args, f.image, size, f"{path} frame {f.index}", out,
-                                 f"{path.stem}_{f.index:06d}")
-                n += 1
-            if n == 0:
-                raise ValueError(_no_frames(path, args))
-        except Exception as exc:  # noqa: BLE001 - one bad input must not stop the others
-            failed.append(_failed(path, exc, "stopped"))
+    try:
+        for path in paths:
+            try:
+                _detect_and_save(args, load_rgb(path), size, str(path), out, path.stem)
+            except Exception as exc:  # noqa: BLE001 - one bad image must not stop the batch
+                failed.append(_failed(path, exc, "skipped"))
+        for path in streams:  # a video or bag is one item: it stops at its first bad frame
+            try:
+                source = open_from_args(path, args)
+                n = 0
+                for f in progress(source, len(source), f"visnav detect {path}"):
+                    _detect_and_save(args, f.image, size, f"{path} frame {f.index}", out,
+                                     f"{path.stem}_{f.index:06d}")
+                    n += 1
+                if n == 0:
+                    raise ValueError(_no_frames(path, args))
+            except Exception as exc:  # noqa: BLE001 - one bad input must not stop the others
+                failed.append(_failed(path, exc, "stopped"))
+    finally:  # also after Ctrl-C: a later run must know these files are its own
+        written = [Path(k) for k in args.__dict__.get("_written", ())]
+        if written and _key(out) in {_key(p.parent) for p in paths}:
+            try:
+                _record_outputs(out, written)
+            except OSError:
+                pass  # the next run then asks before replacing them: nothing is lost
     if failed:
         names = ", ".join(str(p) for p, _, _ in failed)
         raise CommandError(f"{len(failed)} of {len(paths) + len(streams)} input(s) failed: {names}",

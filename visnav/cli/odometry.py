@@ -17,7 +17,15 @@ in each RGB frame at the working size (240 x 320, resized back), else (gray fram
 that colour detector cannot read) the fixed trapezoid prior. The PNG is drawn by
 :func:`visnav.mapping.render_map`: the cells, the estimated track, its start and end,
 and a scale bar in metres; ``--map-cells FILE.png`` writes the bare cells (255 path,
-one pixel a cell), the mask ``visnav plan`` reads.
+one pixel a cell), the mask ``visnav plan`` reads, and ``FILE.png.json`` beside it (the
+world position of the centre of cell (0, 0) and the metres per cell), with which ``visnav
+plan --start-from POSES`` puts the drive's last pose on the map.
+
+All outputs are checked before any frame is read: none may be one of the inputs (a frame,
+a mask, the camera or truth file, under any name), two may not name one file, and none may
+be a symbolic link. The camera's ``width`` and ``height``, when given, must be those of
+frame 0. The files are written only once everything has succeeded (the poses, the score
+against the truth, the maps, the plot) and replace the earlier ones together.
 """
 
 from __future__ import annotations
@@ -116,6 +124,11 @@ def run(args) -> int:
 
     from visnav._io import check_input
 
+    # Checked under the options' own names (the camera's keys are height_m and pitch_deg).
+    if args.height_m is not None and not (np.isfinite(args.height_m) and args.height_m > 0):
+        raise ValueError(f"--height-m must be a finite number of metres > 0, got {args.height_m}")
+    if args.pitch_deg is not None and not (0 <= args.pitch_deg < 90):
+        raise ValueError(f"--pitch-deg must be a number of degrees in [0, 90), got {args.pitch_deg}")
     root = check_input(args.frames_dir, "source", folder=None)
     for name, value in (("--camera", args.camera), ("--truth", args.truth)):
         if value is not None:
