@@ -220,7 +220,8 @@ def _identity(p: Path) -> tuple:
         return ("path", os.path.realpath(os.path.abspath(p)))
 
 
-def check_outputs(outputs: Mapping[str, Any], inputs: Mapping[str, Any] = {}) -> dict[str, Path]:
+def check_outputs(outputs: Mapping[str, Any], inputs: Mapping[str, Any] = {}, *,
+                  probe: bool = True) -> dict[str, Path]:
     """Check, before any work, that a command's outputs can be written and lose nothing.
 
     Refused, each with one sentence naming the options: an output with an empty name, an
@@ -233,6 +234,9 @@ def check_outputs(outputs: Mapping[str, Any], inputs: Mapping[str, Any] = {}) ->
     ----------
     outputs, inputs : mapping of option name -> path (or None, skipped)
         E.g. ``{"--out": "poses.csv", "--plot": "p.png"}``; an input may be a folder.
+    probe : bool
+        Also check that each output could be written (:func:`check_writable`); a caller
+        writing many files into one folder probes the folder once instead.
 
     Returns
     -------
@@ -263,13 +267,14 @@ def check_outputs(outputs: Mapping[str, Any], inputs: Mapping[str, Any] = {}) ->
         key = _identity(p)
         if key in seen_in:
             what, src = seen_in[key]
-            raise ValueError(f"{name} {p} would overwrite the input {src}" + (f" ({what})" if what else "")
-                             + "; choose another name")
+            named = f" ({what})" if what and what != os.fspath(src) else ""
+            raise ValueError(f"{name} {p} would overwrite the input {src}{named}; choose another name")
         if key in seen_out:
             raise ValueError(f"{seen_out[key]} and {name} both name {p}; give each output its own file")
         seen_out[key] = name
-    for name, value in given.items():
-        check_writable(value)
+    if probe:
+        for name, value in given.items():
+            check_writable(value)
     return {k: Path(v) for k, v in given.items()}
 
 

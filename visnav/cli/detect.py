@@ -203,9 +203,10 @@ def _same_folder(a: Path, b: Path) -> bool:
 
 def _outputs(paths: list[Path], out: Path, cost: bool, overlays: bool = False) -> list[dict[str, Path]]:
     """Each input's output files, after checking none collides with another or an input."""
+    from visnav._io import check_outputs
+
     kinds = ("mask",) + (("cost",) if cost else ()) + (("overlay",) if overlays else ())
     plans = [{k: out / f"{p.stem}_{k}.png" for k in kinds} for p in paths]
-    inputs = {_key(p): p for p in paths}
     owner: dict[str, Path] = {}
     for src, plan in zip(paths, plans):
         for target in plan.values():
@@ -213,10 +214,10 @@ def _outputs(paths: list[Path], out: Path, cost: bool, overlays: bool = False) -
             if k in owner and owner[k] != src:
                 raise ValueError(f"{owner[k]} and {src} would both write {target}; "
                                  "rename one or run them separately")
-            if k in inputs:
-                raise ValueError(f"the output {target} (for {src}) would overwrite the input "
-                                 f"{inputs[k]}; choose another --out")
             owner[k] = src
+    # The check every writer shares: no output is an input (under any name) or a link.
+    check_outputs({f"{src}'s {k}": t for src, plan in zip(paths, plans) for k, t in plan.items()},
+                  {str(p): p for p in paths}, probe=False)
     return plans
 
 
@@ -261,7 +262,7 @@ def run(args) -> int:
                              "for several images give --out DIR --overlays")
         from visnav._io import check_outputs
 
-        check_outputs({"--overlay": args.overlay}, {"": args.images[0]})
+        check_outputs({"--overlay": args.overlay}, {args.images[0]: args.images[0]})
         if not streams:
             return _still_overlay(args, Path(args.images[0]), size)
         return _run_overlay(args, streams[0], size)
