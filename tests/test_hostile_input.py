@@ -760,3 +760,66 @@ def test_detect_into_its_own_folder_keeps_a_users_mask(tmp_path, capsys):
 def test_option_errors_name_the_option_not_an_internal_key(copy_drive, capsys, option, value, message):
     status, _, err = run(capsys, "odometry", copy_drive, "--method", "block", option, value)
     assert status == cli.EXIT_INPUT and message in one_line(err)
+
+
+def test_a_signal_swallowed_by_a_gc_callback_still_ends_the_run(capsys, monkeypatch):
+    import gc
+    import signal
+    import types
+
+    from visnav import _interrupt
+
+    def callback(phase, info):
+        if phase == "start":
+            gc.callbacks.remove(callback)
+            os.kill(os.getpid(), signal.SIGTERM)  # its exception is raised here, and swallowed
+
+    def run_x(args):
+        gc.callbacks.append(callback)
+        gc.collect()
+        for _ in range(500):  # a long wait that checks, as the sweep's does
+            _interrupt.raise_if_pending()
+            import time
+
+            time.sleep(0.01)
+        return 0
+
+    module = types.ModuleType("visnav.cli.x")
+    module.add_parser = lambda sub: sub.add_parser("x")
+    module.run = run_x
+    monkeypatch.setitem(sys.modules, "visnav.cli.x", module)
+    monkeypatch.setattr(cli, "COMMANDS", cli.COMMANDS + ["x"])
+    status = cli.main(["x"])
+    assert status == cli.EXIT_TERMINATED
+    assert one_line(capsys.readouterr().err) == "visnav x: terminated"  # no "Exception ignored"
+    assert _interrupt.pending() is not None
+    cli.main(["reproduce", "--list", "00_no_such_notebook"])  # a new run starts clean
+    assert _interrupt.pending() is None
+
+
+def test_the_sweep_wait_sees_a_recorded_signal():
+    import signal
+
+    from visnav import _interrupt, sweep
+
+    class Waiting:  # futures that never finish
+        def is_empty(self):
+            return False
+
+        def has_ready(self):
+            return False
+
+    fake = types_namespace(as_completed=lambda futures: Waiting())
+    _interrupt.note(signal.SIGTERM)
+    try:
+        with pytest.raises(KeyboardInterrupt) as caught:
+            next(sweep._completed(fake, []))
+    finally:
+        _interrupt.clear()
+    assert caught.value.signum == signal.SIGTERM
+
+
+def types_namespace(**kw):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(**kw)

@@ -864,7 +864,7 @@ def _run_on_dask(tgt: Target, todo: list[dict], out: Path, *, scheduler: str | N
                    dynamic_ncols=True, desc="sweep")
         failed = 0
         try:
-            for fut in distributed.as_completed(list(futures)):
+            for fut in _completed(distributed, list(futures)):
                 pid, p = futures[fut]
                 if fut.status != "finished":
                     # The worker died or the task could not run: record it from here.
@@ -895,6 +895,24 @@ def _run_on_dask(tgt: Target, todo: list[dict], out: Path, *, scheduler: str | N
                 cluster.close(timeout=wait)
             except Exception:  # noqa: BLE001 - a worker that had to be killed
                 pass
+
+
+def _completed(distributed, futures: list, poll_s: float = 0.1):
+    """The futures as they finish, checking every ``poll_s`` seconds for a stop request.
+
+    A signal's exception may land in a callback that swallows it (Dask's garbage-collector
+    diagnosis); the signal is recorded too (:mod:`visnav._interrupt`), and seen here.
+    """
+    from visnav import _interrupt
+
+    done = distributed.as_completed(futures)
+    while not done.is_empty():
+        _interrupt.raise_if_pending()
+        if not done.has_ready():
+            time.sleep(poll_s)
+            continue
+        yield from done.next_batch(block=False)
+    _interrupt.raise_if_pending()
 
 
 #: A log level above CRITICAL: Dask's loggers print nothing at it.

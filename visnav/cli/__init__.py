@@ -166,7 +166,27 @@ def _on_signal(signum, frame):  # noqa: ARG001 - the signal-handler signature
     # must not cut short the clean-up the first one started.
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+    from visnav import _interrupt
+
+    _interrupt.note(signum)  # seen by a long wait should the exception below be swallowed
     raise Interrupted(signum)
+
+
+def _quiet_unraisable(default):
+    """A ``sys.unraisablehook`` that stays silent about the interruption it swallowed.
+
+    A signal's exception raised inside a garbage-collector callback or a finaliser cannot
+    propagate; Python would print it (and the errors it causes there) as a traceback.
+    """
+
+    def hook(unraisable):
+        from visnav import _interrupt
+
+        if isinstance(unraisable.exc_value, KeyboardInterrupt) or _interrupt.pending() is not None:
+            return
+        default(unraisable)
+
+    return hook
 
 
 class _Parser(argparse.ArgumentParser):
@@ -261,8 +281,13 @@ def main(argv: list[str] | None = None) -> int:
                 pass
     import warnings
 
+    from visnav import _interrupt
+
+    _interrupt.clear()
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warnings(args.command)  # a library warning is one line too
+    unraisable = sys.unraisablehook
+    sys.unraisablehook = _quiet_unraisable(unraisable)
     try:
         status = args._run(args)
         sys.stdout.flush()
@@ -287,6 +312,7 @@ def main(argv: list[str] | None = None) -> int:
         return status
     finally:
         warnings.showwarning = shown
+        sys.unraisablehook = unraisable
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return int(status or 0)
