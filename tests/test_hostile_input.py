@@ -713,7 +713,7 @@ def test_plan_starts_from_the_last_pose_of_an_odometry_run(long_drive, tmp_path,
 
 
 def test_plan_markers_are_visible(tmp_path, capsys):
-    from visnav.cli.plan import GOAL_COLOR, PATH_COLOR, START_COLOR, marker_sizes
+    from visnav.cli.plan import GOAL_COLOR, START_COLOR, marker_sizes
 
     m = tmp_path / "map.png"
     cv2.imwrite(str(m), np.full((240, 320), 255, np.uint8))

@@ -220,7 +220,7 @@ def _identity(p: Path) -> tuple:
         return ("path", os.path.realpath(os.path.abspath(p)))
 
 
-def check_outputs(outputs: Mapping[str, Any], inputs: Mapping[str, Any] = {}, *,
+def check_outputs(outputs: Mapping[str, Any], inputs: Mapping[str, Any] | None = None, *,
                   probe: bool = True) -> dict[str, Path]:
     """Check, before any work, that a command's outputs can be written and lose nothing.
 
@@ -255,7 +255,7 @@ def check_outputs(outputs: Mapping[str, Any], inputs: Mapping[str, Any] = {}, *,
         if os.fspath(value) == "":
             raise ValueError(f"{name} is an empty file name")
     seen_in = {}
-    for name, value in inputs.items():
+    for name, value in (inputs or {}).items():
         if value is not None and os.fspath(value) != "":
             seen_in.setdefault(_identity(Path(value)), (name, value))
     seen_out: dict[tuple, str] = {}
@@ -273,7 +273,7 @@ def check_outputs(outputs: Mapping[str, Any], inputs: Mapping[str, Any] = {}, *,
             raise ValueError(f"{seen_out[key]} and {name} both name {p}; give each output its own file")
         seen_out[key] = name
     if probe:
-        for name, value in given.items():
+        for value in given.values():
             check_writable(value)
     return {k: Path(v) for k, v in given.items()}
 

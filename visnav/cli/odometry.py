@@ -246,7 +246,7 @@ def _check_outputs_against_inputs(args, root: Path, source) -> None:
         for i, f in enumerate(source.files):
             inputs[f"frame {i}"] = f
         if (root / "masks").is_dir():
-            for i, f in enumerate(list_images(root / "masks")):
+            for f in list_images(root / "masks"):
                 inputs[f"mask {f.name}"] = f
     else:
         inputs["SOURCE"] = root
