@@ -702,10 +702,7 @@ def test_plan_starts_from_the_last_pose_of_an_odometry_run(long_drive, tmp_path,
     x, y, _ = read_trajectory(poses).poses[-1]
     row = round((meta["origin_xy_m"][1] - y) / 0.05)
     col = round((x - meta["origin_xy_m"][0]) / 0.05)
-    if status == 0:
-        assert json.loads(out)["start"] == [row, col]
-    else:
-        assert f"{row},{col}" in one_line(err)
+    assert json.loads(out)["path"][0] == [row, col]  # the path starts where the drive ended
     # Without the placement file the pose cannot be put on the map: one line, status 1.
     Path(f"{cells}.json").unlink()
     status, _, err = run(capsys, "plan", cells, "--start-from", poses, "--goal", "auto")

@@ -228,7 +228,7 @@ def run(args) -> int:
         save_png(args.out, _draw(gray, res.path))
     if args.json:
         print(json.dumps({"cost": res.cost, "path": res.path.tolist(), "expanded": res.expanded,
-                          "start": list(start), "goal": list(goal)}))
+                          "goal": list(goal)}))
     else:
         print(f"{res.algorithm}: cost {res.cost:.3f} over {len(res.path)} cells "
               f"({res.expanded} expanded)")
