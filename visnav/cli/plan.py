@@ -108,7 +108,7 @@ def _number(text: str, name: str) -> float:
 
 
 #: Colours of the drawing: path, start and goal (RGB).
-PATH_COLOR, START_COLOR, GOAL_COLOR = (230, 0, 0), (0, 200, 0), (0, 90, 255)
+PATH_COLOR, START_COLOR, GOAL_COLOR = (255, 0, 0), (0, 200, 0), (0, 80, 255)
 
 
 def marker_sizes(shape: tuple[int, int]) -> tuple[int, int]:
