@@ -38,6 +38,7 @@ z; KITTI keeps ``(t_z, -t_x)`` and the heading of the optical axis seen from abo
 
 from __future__ import annotations
 
+import errno
 import io as _stdio
 import os
 from dataclasses import dataclass
@@ -229,6 +230,9 @@ class _VideoSource(FrameSource):
             while True:
                 # grab() without retrieve() skips the colour conversion of frames not kept.
                 if not cap.grab():
+                    if self.frames and i < self.frames - _frame_count_slack(self.frames):
+                        raise ValueError(f"video {self.path} ends after {i} of the {self.frames} frames "
+                                         "its header announces: the file is truncated or corrupt")
                     return
                 t = cap.get(cv2.CAP_PROP_POS_MSEC) / 1e3
                 if self.fps > 0 and (t <= 0 and i > 0):
@@ -253,6 +257,15 @@ class _VideoSource(FrameSource):
     def describe(self):
         h, w = self.shape
         return f"video {self.path} ({w}x{h}, {self.fps:g} fps, {self.frames} frames)"
+
+
+def _frame_count_slack(frames: int) -> int:
+    """Frames a video may fall short of its header's count and still count as complete.
+
+    A container without a frame index gives its count from duration x rate, which may be
+    a frame or two high; a cut file falls short by far more.
+    """
+    return max(1, frames // 100)
 
 
 class _BagSource(FrameSource):
@@ -282,8 +295,24 @@ class _BagSource(FrameSource):
             self.msgtype = topics[topic]
             self.frames = counts[topic]
             self.info_topic = _info_topic(topic, [t for t, m in topics.items() if m == _INFO_TYPE])
+            self._info_error: ValueError | None = None
             if self.info_topic is not None:
-                self.intrinsics = _read_camera_info(reader, self.info_topic, path)
+                try:
+                    self.intrinsics = _read_camera_info(reader, self.info_topic, path)
+                except ValueError as exc:  # raised when the camera is asked for, not before
+                    self._info_error = exc
+
+    @property
+    def intrinsics(self):
+        """The bag's CameraInfo intrinsics (None without one); an invalid CameraInfo raises
+        its ValueError here, so a reader that needs no camera (``visnav detect``) is not refused."""
+        if getattr(self, "_info_error", None) is not None:
+            raise self._info_error
+        return getattr(self, "_intrinsics", None)
+
+    @intrinsics.setter
+    def intrinsics(self, value):
+        self._intrinsics = value
 
     def _raw(self):
         with _bag_reader(self.reader_path) as reader:
@@ -555,6 +584,7 @@ def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: floa
                 if writer is None:
                     writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*fourcc), float(fps), (w, h))
                     if not writer.isOpened():
+                        _check_space(Path(path), tmp.parent)
                         raise ValueError(f"OpenCV cannot write {Path(path).suffix or 'this'} video with codec {fourcc!r}")
                     size = (h, w)
                 elif (h, w) != size:
@@ -566,7 +596,40 @@ def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: floa
                 writer.release()
         if n == 0:
             raise ValueError("frames must hold at least one frame, got none")
+        # VideoWriter reports no failed write (a full disk leaves an MP4 without its index):
+        # read the file back before it replaces anything.
+        found = _readable_frames(tmp)
+        if found != n:
+            _check_space(Path(path), tmp.parent)
+            raise OSError(errno.EIO, f"the video written holds {found} readable frames of the {n} "
+                                     "given (the disk may be full or the codec failed)", str(path))
     return Path(path)
+
+
+def _readable_frames(path: Path) -> int:
+    """Frames a video file's header announces, 0 unless its first frame also decodes."""
+    cap = cv2.VideoCapture(str(path))
+    try:
+        if not cap.isOpened() or not cap.read()[0]:
+            return 0
+        return int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+    finally:
+        cap.release()
+
+
+def _check_space(target: Path, folder: Path, probe_bytes: int = 64 * 1024) -> None:
+    """Raise the error a write into ``folder`` meets now (no space left, ...), naming ``target``."""
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=folder) as fh:
+            fh.write(b"\0" * probe_bytes)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as exc:
+        if exc.errno is None:
+            raise
+        raise OSError(exc.errno, exc.strerror, str(target)) from None
 
 
 def write_bag(path: str | os.PathLike, frames: Iterable[np.ndarray], *, fps: float = 10.0,
@@ -612,8 +675,13 @@ def write_bag(path: str | os.PathLike, frames: Iterable[np.ndarray], *, fps: flo
     Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
     kind = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
     ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
-    tmp = target.with_name(f".{target.name}.partial")
-    _remove_partial(tmp)
+    # The writer names a ROS 2 bag's data file after its folder, so the bag is written under
+    # its own name inside a hidden staging folder and moved out complete.
+    staging = target.with_name(f".{target.name}.partial-{os.getpid()}")
+    _remove_partial(staging)
+    _remove_dead_stagings(target)
+    staging.mkdir(parents=True)
+    tmp = staging / target.name
 
     def header(i: int):
         ns = int(round((start_s + i / fps) * 1e9))
@@ -647,8 +715,23 @@ def write_bag(path: str | os.PathLike, frames: Iterable[np.ndarray], *, fps: flo
             raise ValueError("frames must hold at least one frame, got none")
         os.replace(tmp, target)
     finally:
-        _remove_partial(tmp)
+        _remove_partial(staging)
     return target
+
+
+def _remove_dead_stagings(target: Path) -> None:
+    """Remove the staging folders of ``target`` that a killed writer left (its pid is gone)."""
+    from visnav._io import _pid_alive
+
+    prefix = f".{target.name}.partial-"
+    try:
+        names = os.listdir(target.parent)
+    except OSError:
+        return
+    for name in names:
+        pid = name[len(prefix):]
+        if name.startswith(prefix) and pid.isdigit() and not _pid_alive(int(pid)):
+            _remove_partial(target.parent / name)
 
 
 def _remove_partial(tmp: Path) -> None:
@@ -809,11 +892,14 @@ def read_trajectory(path: str | os.PathLike, fmt: str | None = None) -> TimedPos
         When it is none of the formats (the message says what its first line holds), or
         a line is malformed (the message gives the line number).
     """
+    from visnav._io import check_input
+
     p = Path(path)
-    if not p.exists():
+    if not p.exists() and not p.is_symlink():
         raise FileNotFoundError(f"trajectory file {p} does not exist")
     if p.is_dir():
         raise ValueError(f"trajectory file {p} is a folder")
+    check_input(p, "trajectory file")
     if fmt is not None and fmt not in TRAJECTORY_FORMATS:
         raise ValueError(f"fmt must be one of {', '.join(TRAJECTORY_FORMATS)}, got {fmt!r}")
     try:
@@ -840,9 +926,30 @@ def read_trajectory(path: str | os.PathLike, fmt: str | None = None) -> TimedPos
     rows = _numbers(p, lines, 8 if fmt == "tum" else 12)
     if fmt == "kitti":
         return TimedPoses(poses_from_kitti(rows.reshape(-1, 3, 4)), None, "kitti")
+    _no_repeats(p, rows[:, 0], lines[0:], "timestamp")
+    norm = np.sqrt(np.sum(rows[:, 4:8] ** 2, axis=1))
+    bad = np.flatnonzero(np.abs(norm - 1.0) > _QUATERNION_TOLERANCE)
+    if bad.size:
+        raise ValueError(f"trajectory file {p} line {lines[bad[0]][0]} holds a quaternion of length "
+                         f"{norm[bad[0]]:.4g}, not a rotation (length 1)")
     qx, qy, qz, qw = rows[:, 4], rows[:, 5], rows[:, 6], rows[:, 7]
     yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy**2 + qz**2))
     return TimedPoses(np.stack([rows[:, 1], rows[:, 2], yaw], axis=1), rows[:, 0].copy(), "tum")
+
+
+#: How far from 1 a TUM quaternion's length may be (files round it to 4-9 decimals).
+_QUATERNION_TOLERANCE = 1e-2
+
+
+def _no_repeats(p: Path, values: np.ndarray, lines: list[tuple[int, str]], what: str) -> None:
+    """Refuse a trajectory whose ``what`` (frame, timestamp) occurs twice: no pose pairs then."""
+    _, first, counts = np.unique(values, return_index=True, return_counts=True)
+    if np.any(counts > 1):
+        k = int(np.flatnonzero(counts > 1)[0])
+        v = values[first[k]]
+        again = [ln for (ln, _), x in zip(lines, values) if x == v]
+        raise ValueError(f"trajectory file {p} repeats the {what} {v:g} (lines {again[0]} and {again[1]}); "
+                         f"each pose needs its own {what}")
 
 
 def _numbers(p: Path, lines: list[tuple[int, str]], n: int) -> np.ndarray:
@@ -873,6 +980,7 @@ def _read_csv(p: Path, lines: list[tuple[int, str]]) -> TimedPoses:
         if not np.array_equal(f, np.round(f)):
             raise ValueError(f"CSV trajectory file {p} has a frame column that is not whole numbers")
         frames = f.astype(np.int64)
+        _no_repeats(p, f, lines[1:], "frame")
     return TimedPoses(rows[:, cols].copy(), None if tcol is None else rows[:, tcol].copy(), "csv", frames)
 
 

@@ -53,18 +53,25 @@ EXIT_NO_RESULT = 2  # the input was fine but holds no answer (plan: no path); al
 EXIT_TOO_LARGE = 3  # over a stated size limit, or out of memory
 EXIT_SYSTEM = 4  # the system refused a read or write: permission, read-only, disk full, ...
 EXIT_LOCKED = 5  # another run holds the output folder
-EXIT_BROKEN_PIPE = 141  # standard output was closed early (128 + SIGPIPE)
+EXIT_BROKEN_PIPE = 141  # standard output was closed, or closed early (128 + SIGPIPE)
 EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT); SIGTERM gives 143 (128 + SIGTERM)
+EXIT_HANGUP = 129  # the terminal went away (128 + SIGHUP)
+EXIT_TERMINATED = 143  # SIGTERM (128 + SIGTERM)
 
 EXIT_STATUSES = f"""exit status:
   0    success
-  {EXIT_INPUT}    bad input (an option value, a file that is missing or cannot be decoded)
+  {EXIT_INPUT}    bad input (an option value; a file that is missing, unreadable, a FIFO or
+       device, a link loop or cannot be decoded; an output that would overwrite an input)
   {EXIT_NO_RESULT}    usage error, or no result for good input (plan: no path)
   {EXIT_TOO_LARGE}    over a size limit (see each command's --help) or out of memory
   {EXIT_SYSTEM}    the system refused a read or write (permission, read-only, disk full, ...)
   {EXIT_LOCKED}    another run is using the output folder
-  {EXIT_INTERRUPTED}  interrupted (Ctrl-C); 143 terminated (SIGTERM)
-  {EXIT_BROKEN_PIPE}  standard output was closed early (broken pipe)"""
+  {EXIT_HANGUP}  hung up (SIGHUP: the terminal closed)
+  {EXIT_INTERRUPTED}  interrupted (Ctrl-C, SIGINT)
+  {EXIT_BROKEN_PIPE}  standard output is closed (>&-) or was closed early (broken pipe)
+  {EXIT_TERMINATED}  terminated (SIGTERM)
+Every failure prints one line on stderr. A file is replaced only once it is complete, and
+the files of one result (odometry's poses, maps and plot) together or not at all."""
 
 
 class CommandError(Exception):
@@ -129,6 +136,8 @@ def describe_error(exc: BaseException) -> tuple[int, str] | None:
         return EXIT_INPUT, f"OpenCV could not process the input: {lines[-1] if lines else exc}"
     if isinstance(exc, OverflowError):
         return EXIT_INPUT, f"a value is too large to compute with: {exc}"
+    if isinstance(exc, RecursionError):
+        return EXIT_INPUT, "an input is nested too deeply to read"
     return None
 
 
@@ -158,11 +167,44 @@ def _on_signal(signum, frame):  # noqa: ARG001 - the signal-handler signature
     # must not cut short the clean-up the first one started.
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+    from visnav import _interrupt
+
+    _interrupt.note(signum)  # seen by a long wait should the exception below be swallowed
     raise Interrupted(signum)
 
 
+def _quiet_unraisable(default):
+    """A ``sys.unraisablehook`` that stays silent about the interruption it swallowed.
+
+    A signal's exception raised inside a garbage-collector callback or a finaliser cannot
+    propagate; Python would print it (and the errors it causes there) as a traceback.
+    """
+
+    def hook(unraisable):
+        from visnav import _interrupt
+
+        if isinstance(unraisable.exc_value, KeyboardInterrupt) or _interrupt.pending() is not None:
+            return
+        default(unraisable)
+
+    return hook
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose help text, when it cannot be written, fails the run.
+
+    argparse ignores an error writing ``--help`` (``visnav --help > /dev/full`` would exit 0).
+    """
+
+    def _print_message(self, message, file=None):
+        if message:
+            file = file if file is not None else sys.stderr  # stdout closed: argparse's choice
+            file.write(message)
+            file.flush()
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="visnav",
         description="Color-invariant visual navigation: experiments, tools and benchmarks.",
         epilog=EXIT_STATUSES,
@@ -178,15 +220,59 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _say(command: str, message: str) -> None:
+    text = " ".join(str(message).split())  # one line, whatever a library put in its message
     try:
-        print(f"visnav {command}: {message}", file=sys.stderr, flush=True)
+        print(f"visnav {command}: {text}" if command else f"visnav: {text}", file=sys.stderr, flush=True)
     except (OSError, ValueError):
         pass  # stderr itself is gone: the exit status still tells
 
 
+def _stdout_closed() -> bool:
+    """Whether standard output is closed (``>&-``): Python then has no ``sys.stdout``."""
+    if sys.stdout is None:
+        return True
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        return False  # not a file (a test's capture): it takes writes
+    try:
+        os.fstat(fd)
+    except OSError:
+        return True
+    return False
+
+
+def _forgiving_streams() -> None:
+    """Let a name the terminal's encoding cannot show be escaped rather than fail the run."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):
+            pass
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """The parsed arguments; ``--help`` and a usage error exit as argparse makes them,
+    and a help text that cannot be written (``> /dev/full``) with status 4."""
+    try:
+        return parser.parse_args(argv)
+    except OSError as err:  # --help > /dev/full, or | head
+        _quiet_stdout()
+        if err.errno == errno.EPIPE:
+            raise SystemExit(EXIT_BROKEN_PIPE) from None
+        _say("", f"could not write the help: {_os_message(err)}")
+        raise SystemExit(EXIT_SYSTEM) from None
+
+
 def main(argv: list[str] | None = None) -> int:
+    _forgiving_streams()
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = _parse(parser, argv)
+    if _stdout_closed():
+        # Every command prints its result or its progress there: refuse before any work
+        # rather than fail after writing some files.
+        _say(args.command, "standard output is closed; redirect it to a file or /dev/null instead")
+        return EXIT_BROKEN_PIPE
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
         if sig is not None:
@@ -196,14 +282,20 @@ def main(argv: list[str] | None = None) -> int:
                 pass
     import warnings
 
+    from visnav import _interrupt
+
+    _interrupt.clear()
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warnings(args.command)  # a library warning is one line too
+    unraisable = sys.unraisablehook
+    sys.unraisablehook = _quiet_unraisable(unraisable)
     try:
         status = args._run(args)
         sys.stdout.flush()
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
-        _say(args.command, "terminated" if signum != signal.SIGINT else "interrupted")
+        _say(args.command, {signal.SIGINT: "interrupted", getattr(signal, "SIGHUP", -1): "hung up"}
+             .get(signum, "terminated"))
         if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
             # Worker threads (parallel notebooks) would hold the exit until they finish;
             # every clean-up of this call stack has run, so end the process now.
@@ -221,6 +313,7 @@ def main(argv: list[str] | None = None) -> int:
         return status
     finally:
         warnings.showwarning = shown
+        sys.unraisablehook = unraisable
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return int(status or 0)
