@@ -209,7 +209,7 @@ def markdown_table(rows: list[Comparison], configs: tuple[Configuration, Configu
                   "|---|---|---|---|---|---|---|"]
         for r in moved:
             d = r.difference
-            tol = f"{r.rule.abs:g} + {r.rule.rel:g} x |value|"
+            tol = f"abs {r.rule.abs:g}, rel {r.rule.rel:g}"
             lines.append(f"| `{r.key}` | {_fmt(r.a)} | {_fmt(r.b)} | {'' if d is None else f'{d:.3g}'} | "
                          f"{tol} | {r.status} | {r.rule.why} |")
         lines.append("")
