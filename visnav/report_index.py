@@ -20,7 +20,7 @@ from typing import Any
 
 from visnav.experiments._report import TABLE_CSS, fmt
 
-__all__ = ["README_FIGURES", "index_page", "readme_results_section", "readme_section", "results_snapshot",
+__all__ = ["README_FIGURES", "index_page", "main", "readme_results_section", "readme_section", "results_snapshot",
            "small_png", "write_readme_results"]
 
 _VERDICT_CLASS = {"holds": "v-holds", "partly": "v-partly", "does not hold": "v-no",

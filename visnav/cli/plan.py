@@ -35,6 +35,7 @@ MAX_PLAN_CELLS = 2048 * 2048
 
 __all__ = [
     "add_parser",
+    "marker_sizes",
     "run",
 ]
 

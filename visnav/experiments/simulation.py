@@ -228,7 +228,9 @@ def simulate(
         sighted = lm[None, :, :]
         if observation_noise == "xy":  # the sighted position carries the noise, the pixel none
             sighted = sighted + rng.standard_normal((X.shape[0],) + lm.shape) * rs
-        fwd, left = [v for v in slam._robot_frame(X[:, None, :], sighted)[2:]]
+        dx, dy = sighted[..., 0] - X[:, None, 0], sighted[..., 1] - X[:, None, 1]
+        c, s = np.cos(X[:, None, 2]), np.sin(X[:, None, 2])
+        fwd, left = c * dx + s * dy, -s * dx + c * dy  # robot frame: forward, left
         T, N = fwd.shape
         pts = np.column_stack([fwd.ravel(), left.ravel()])
         uv = np.full((T * N, 2), np.nan)
