@@ -261,6 +261,7 @@ def test_guarded_geometry_choice_never_costs_a_set():
 
 
 def test_synth_half_split_trains_on_the_other_half_and_round_trips(tmp_path):
+    pytest.importorskip("torch")  # trains road networks: the train extra
     table = exp.synth_half_split(fast=True)  # 4 scenes, two passes: the command's code path, small
     assert list(table.index) == ["first", "second"] and list(table["scenes"]) == ["0-1", "2-3"]
     assert (table["frames"] == 2).all()
