@@ -28,7 +28,7 @@ from visnav._checks import check_array, check_int, check_positive
 from visnav.geometry import Camera, GroundGrid, ground_grid, horizon_row, image_to_ground, warp_to_ground
 from visnav.se2 import transform_points_unchecked
 
-__all__ = ["RENDER_COLORS", "ViewMap", "WorldGrid", "render_map", "scale_bar_length", "view_extent"]
+__all__ = ["RENDER_COLORS", "ViewMap", "WorldGrid", "range_weight", "render_map", "scale_bar_length", "view_extent"]
 
 
 def view_extent(camera: Camera, max_range_m: float | None = None) -> tuple[float, float, float, float]:
@@ -47,6 +47,24 @@ def view_extent(camera: Camera, max_range_m: float | None = None) -> tuple[float
     side = image_to_ground(camera, np.array([[0.0, v], [camera.width - 1.0, v]]))
     half = float(np.max(np.abs(side[:, 1]))) if np.all(np.isfinite(side)) else (x1 - x0)
     return (x0, x1, -half, half)
+
+
+def range_weight(camera: Camera, scale_m: float) -> np.ndarray:
+    """(H, W) float32 weight of each pixel's observation by the distance of the ground it
+    sees: ``1 / (1 + (d / scale_m)^2)`` (d metres along the ground from the camera's foot),
+    0 at and above the horizon.
+
+    A pixel far away covers more ground and is more often wrong about small things on
+    it (a rock, a puddle), so a cost map built with these weights (:meth:`ViewMap.add`)
+    lets near views outvote far ones.
+    """
+    scale = check_positive(scale_m, "scale_m")
+    v, u = np.mgrid[0:camera.height, 0:camera.width]
+    g = np.asarray(image_to_ground(camera, np.c_[u.ravel(), v.ravel()].astype(float), above_horizon="nan"))
+    d = np.hypot(g[:, 0], g[:, 1]).reshape(camera.shape)
+    with np.errstate(invalid="ignore"):
+        w = 1.0 / (1.0 + (d / scale) ** 2)
+    return np.where(np.isfinite(w), w, 0.0).astype(np.float32)
 
 
 class ViewMap:
@@ -178,19 +196,32 @@ class ViewMap:
         seen : (N,) bool
             Whether the cell was observed.
         """
+        values, counts = self.sample_counts(xy)
+        return values, counts > 0
+
+    def sample_counts(self, xy: Any) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`sample` with the observation count (summed weights) of each cell.
+
+        Returns
+        -------
+        values : (N,) float32
+            As :meth:`sample`.
+        counts : (N,) float32
+            :attr:`count` there (0 where unseen or outside the map).
+        """
         rc = np.rint(self.world_to_cell(np.asarray(xy, float).reshape(-1, 2))).astype(np.int64)
         rows, cols = self.shape
         inside = (rc[:, 0] >= 0) & (rc[:, 0] < rows) & (rc[:, 1] >= 0) & (rc[:, 1] < cols)
         r, c = rc[inside, 0], rc[inside, 1]
-        seen = np.zeros(len(rc), bool)
+        counts = np.zeros(len(rc), np.float32)
         values = np.zeros(len(rc), np.float32)
         cnt = self._count[r, c]
-        seen[inside] = cnt > 0
+        counts[inside] = cnt
         if self.kind == "binary":
             values[inside] = self._sum[r, c] > 0
         else:
-            values[inside] = np.where(cnt > 0, self._sum[r, c] / np.maximum(cnt, 1), 0)
-        return values, seen
+            values[inside] = np.where(cnt > 0, self._sum[r, c] / np.where(cnt > 0, cnt, 1), 0)
+        return values, counts
 
     def to_uint8(self) -> np.ndarray:
         """The map as 8-bit: 255 = path (binary), or the cost scaled to 0..255."""
@@ -235,7 +266,7 @@ class ViewMap:
             self._count = np.pad(self._count, pad)
             self.origin = self.origin + np.array([-left * m, top * m])
 
-    def add(self, observation: np.ndarray, pose: Any) -> None:
+    def add(self, observation: np.ndarray, pose: Any, weight: np.ndarray | None = None) -> None:
         """Add one frame's path mask (or cost map) seen from ``pose``.
 
         Parameters
@@ -247,14 +278,93 @@ class ViewMap:
             path (a probability of path, not a cost). uint8 input is read as 0..255.
         pose : (3,) array_like
             ``(x, y, theta)`` of the robot in the world frame, metres and radians.
+        weight : (H, W) float array, optional
+            Cost maps only: how much each pixel's value counts (>= 0; default 1
+            everywhere). A cell's value is then the weighted mean of its observations and
+            :attr:`count` holds the summed weights (see :func:`range_weight`).
         """
+        vals = self._values(observation)
+        w = None
+        if weight is not None:
+            if self.kind != "cost":
+                raise ValueError("weight is for cost maps only (kind='cost'), got a binary map")
+            w = np.asarray(weight, dtype=np.float32)
+            if w.shape != self.camera.shape or not np.all(np.isfinite(w)) or np.any(w < 0):
+                raise ValueError(f"weight must be finite values >= 0 of shape {self.camera.shape}, "
+                                 f"got shape {w.shape}")
+        proj = self._project(vals, pose, grow=True, weight=w)
+        r0, r1, c0, c1, seen, chunk, wchunk = proj
+        # Step 4: OR (binary) or add (cost) into the global map.
+        win_sum = self._sum[r0:r1, c0:c1]
+        win_cnt = self._count[r0:r1, c0:c1]
+        if self.kind == "binary":
+            win_sum[seen & (chunk > 0.5)] = 1.0
+            win_cnt[seen] += 1.0
+        elif wchunk is None:
+            win_sum[seen] += chunk[seen]
+            win_cnt[seen] += 1.0
+        else:
+            win_sum[seen] += chunk[seen] * wchunk[seen]
+            win_cnt[seen] += wchunk[seen]
+        self.frames += 1
+        m = self.m_per_cell
+        (xa, ya), (xb, yb) = self.cell_to_world(np.array([[r1 - 1, c0], [r0, c1 - 1]], float))
+        self.dirty_m = (xa - m / 2, xb + m / 2, ya - m / 2, yb + m / 2)
+
+    def disagreement(self, observation: np.ndarray, poses: Any) -> tuple[np.ndarray, np.ndarray]:
+        """How far a frame is from the map if it were seen from each of ``poses`` (cost
+        maps only; nothing is added).
+
+        The frame is projected as :meth:`add` would and compared with the map's means on
+        the cells both cover. A frame placed at the pose it was truly seen from agrees
+        with a map built from well-placed frames better than one placed turned or
+        shifted, which is what an odometry check can use
+        (:meth:`visnav.navigation.Navigator.align_heading`).
+
+        Parameters
+        ----------
+        observation : (H, W) bool mask, or float values in [0, 1]
+        poses : (3,) or (K, 3) array_like
+            ``(x, y, theta)`` in the world frame, metres and radians.
+
+        Returns
+        -------
+        mean_abs : (K,) float ndarray
+            Mean absolute difference between the frame's values and the map's means on
+            the cells both cover (nan where there are none).
+        cells : (K,) int ndarray
+            How many cells that is.
+        """
+        if self.kind != "cost":
+            raise ValueError("disagreement needs a cost map (kind='cost'), got a binary map")
+        P = np.asarray(poses, dtype=float)
+        P = P.reshape(1, -1) if P.ndim == 1 else P
+        if P.ndim != 2 or P.shape[1] != 3:
+            raise ValueError(f"poses must be a (3,) or (K, 3) array, got shape {np.shape(poses)}")
+        out = np.full(len(P), np.nan)
+        cells = np.zeros(len(P), np.int64)
+        if self.frames == 0:
+            return out, cells
+        raster = self._raster(self._values(observation))
+        for k, pose in enumerate(P):
+            proj = self._project(raster, pose, grow=False, weight=None)
+            if proj is None:
+                continue
+            r0, r1, c0, c1, seen, chunk, _ = proj
+            cnt = self._count[r0:r1, c0:c1]
+            both = seen & (cnt > 0)
+            cells[k] = int(np.count_nonzero(both))
+            if cells[k]:
+                mean = self._sum[r0:r1, c0:c1][both] / cnt[both]
+                out[k] = float(np.mean(np.abs(chunk[both] - mean)))
+        return out, cells
+
+    def _values(self, observation: np.ndarray) -> np.ndarray:
+        """An observation as float32 values in [0, 1] (checked against the camera)."""
         obs = np.asarray(observation)
         if obs.ndim != 2 or obs.shape != self.camera.shape:
             raise ValueError(f"observation must be a ({self.camera.shape[0]}, {self.camera.shape[1]}) "
                              f"mask or cost map matching the camera, got shape {obs.shape}")
-        p = np.asarray(pose, dtype=float).reshape(-1)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ValueError(f"pose must be three finite numbers (x, y, theta), got {pose!r}")
         if obs.dtype == bool:
             vals = obs.astype(np.float32)
         elif np.issubdtype(obs.dtype, np.floating):
@@ -268,23 +378,40 @@ class ViewMap:
             raise ValueError(f"observation must be bool, integer or float, got dtype {obs.dtype}")
         if self.kind == "binary":
             vals = (vals >= 0.5).astype(np.float32)
-        # Step 1 (eq 9, Fig 6): perspective correction to a top-down raster in metres.
+        return vals
+
+    def _raster(self, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Step 1 (eq 9, Fig 6): perspective correction of a frame's values to a top-down
+        raster in metres; ``(values, valid)`` float32."""
         raster = warp_to_ground(vals, self.camera, self.extent_m, self.m_per_cell,
                                 interpolation="nearest" if self.kind == "binary" else "linear")
-        data = np.asarray(raster.data, np.float32)
-        valid = raster.valid.astype(np.float32)
+        return np.asarray(raster.data, np.float32), raster.valid.astype(np.float32)
+
+    def _project(self, vals: np.ndarray | tuple[np.ndarray, np.ndarray], pose: Any, *, grow: bool,
+                 weight: np.ndarray | None):
+        """A frame's values (and weights) in the map's cells: ``(r0, r1, c0, c1, seen,
+        values, weights)`` for the window ``[r0:r1, c0:c1]``, growing the map to hold it
+        when ``grow`` (else clipped to the map; None when nothing of it is inside).
+        ``vals`` is the frame's values, or their :meth:`_raster`."""
+        p = np.asarray(pose, dtype=float).reshape(-1)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"pose must be three finite numbers (x, y, theta), got {pose!r}")
+        data, valid = vals if isinstance(vals, tuple) else self._raster(vals)
         # Step 2: the raster's footprint in the world, so the map can grow to hold it.
         x0, x1, y0, y1 = self.extent_m
         world = transform_points_unchecked(p, np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]]))
         c, s = math.cos(p[2]), math.sin(p[2])
         # Cells are addressed at their centres; an outer margin of one cell covers edges.
         rc = self.world_to_cell(world)
-        self._ensure((rc[:, 0].min(), rc[:, 0].max()), (rc[:, 1].min(), rc[:, 1].max()))
-        rc = self.world_to_cell(world)
+        if grow:
+            self._ensure((rc[:, 0].min(), rc[:, 0].max()), (rc[:, 1].min(), rc[:, 1].max()))
+            rc = self.world_to_cell(world)
         r0 = max(0, math.floor(rc[:, 0].min()) - 1)
         c0 = max(0, math.floor(rc[:, 1].min()) - 1)
         r1 = min(self.shape[0], math.ceil(rc[:, 0].max()) + 2)
         c1 = min(self.shape[1], math.ceil(rc[:, 1].max()) + 2)
+        if r1 <= r0 or c1 <= c0:
+            return None
         # Step 3 (Fig 7): rotate and shift the raster by the pose into that window. The
         # affine map takes window (col, row) -> world -> robot frame -> raster (col, row).
         m = self.m_per_cell
@@ -301,17 +428,12 @@ class ViewMap:
         seen = cv2.warpAffine(valid, M, size, flags=flags, borderMode=cv2.BORDER_CONSTANT,
                               borderValue=0) > (0.5 if self.kind == "binary" else 0.999)
         chunk = cv2.warpAffine(data, M, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        # Step 4: OR (binary) or add (cost) into the global map.
-        win_sum = self._sum[r0:r1, c0:c1]
-        win_cnt = self._count[r0:r1, c0:c1]
-        if self.kind == "binary":
-            win_sum[seen & (chunk > 0.5)] = 1.0
-        else:
-            win_sum[seen] += chunk[seen]
-        win_cnt[seen] += 1.0
-        self.frames += 1
-        (xa, ya), (xb, yb) = self.cell_to_world(np.array([[r1 - 1, c0], [r0, c1 - 1]], float))
-        self.dirty_m = (xa - m / 2, xb + m / 2, ya - m / 2, yb + m / 2)
+        wchunk = None
+        if weight is not None:
+            wr = warp_to_ground(weight, self.camera, self.extent_m, self.m_per_cell, interpolation="linear")
+            wchunk = cv2.warpAffine(np.asarray(wr.data, np.float32), M, size, flags=flags,
+                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return r0, r1, c0, c1, seen, chunk, wchunk
 
     def add_sequence(self, observations: Any, poses: Any) -> "ViewMap":
         """Add every frame of a sequence (masks and poses in step); returns ``self``."""
@@ -627,7 +749,14 @@ class WorldGrid:
         seen : (R, C) bool
             Whether that view-map cell was observed.
         """
+        values, counts = self.resample_counts(view_map, rows, cols)
+        return values, counts > 0
+
+    def resample_counts(self, view_map: ViewMap, rows: slice = slice(None), cols: slice = slice(None)
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`resample` with the view map's observation count (summed weights) per cell:
+        ``values`` (R, C) float32 and ``counts`` (R, C) float32 (0 where unseen)."""
         rr, cc = np.meshgrid(np.arange(*rows.indices(self.shape[0])), np.arange(*cols.indices(self.shape[1])),
                              indexing="ij")
-        values, seen = view_map.sample(self.xy(np.stack([rr.ravel(), cc.ravel()], axis=1)))
-        return values.reshape(rr.shape), seen.reshape(rr.shape)
+        values, counts = view_map.sample_counts(self.xy(np.stack([rr.ravel(), cc.ravel()], axis=1)))
+        return values.reshape(rr.shape), counts.reshape(rr.shape)

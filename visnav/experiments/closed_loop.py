@@ -50,11 +50,12 @@ import numpy as np
 import pandas as pd
 
 from visnav import geometry, motion, planning, se2, segment, synth
-from visnav._arrays import unique_sorted
-from visnav._checks import check_int, check_positive
+from visnav._checks import check_int
 from visnav.experiments._report import figure, paragraph
-from visnav.mapping import ViewMap, WorldGrid
-from visnav.metrics.stats import proportions_differ, wilson_interval
+from visnav.mapping import ViewMap
+from visnav.metrics.paired import mcnemar_exact, paired_verdict
+from visnav.metrics.stats import wilson_interval
+from visnav.navigation import LoopConfig, Navigator, PlanningGrid, arc, believes_arrived, gate_odometry
 
 __all__ = [
     "PIPELINES",
@@ -82,7 +83,14 @@ __all__ = [
     "OBSTACLE_VIEW_STEP_M",
     "wilson_interval",
     "summary",
+    "COMPARISONS",
+    "paired",
+    "paired_table",
+    "sensitivity",
+    "sensitivity_figures",
+    "sensitivity_paragraph",
     "AIM_SUCCESS_RATE",
+    "AIM_CI95_LOW",
     "held_out",
     "split_caption",
     "key_figures",
@@ -98,92 +106,12 @@ PIPELINES = ("invariant", "color", "likelihood", "best", "fused")
 REPORT_PIPELINES = ("invariant", "color", "likelihood", "best")
 #: The detectors whose masks a pipeline's map averages (the first one's mask is the odometry's).
 _FUSED = {"fused": ("best", "invariant")}
+#: The navigator and the motion increment under their earlier names here.
+_Navigator = Navigator
+_arc = arc
 _DETECTORS = {"invariant": segment.detect_path, "color": segment.detect_path_color,
               "best": lambda rgb, **kw: segment.detect(rgb, "best", **kw),
               "likelihood": segment.detect_path_likelihood}
-
-
-@dataclass(frozen=True)
-class LoopConfig:
-    """Settings of one closed-loop run (lengths in metres, angles in degrees).
-
-    Attributes
-    ----------
-    goal_distance_m : float
-        Arc length along the path from the start to the goal.
-    start_m : float
-        Arc length of the start pose along the path's centre line.
-    step_m : float
-        Distance commanded per step.
-    max_turn_deg : float
-        Largest heading change commanded per step (the odometry searches +-8 deg).
-    lookahead_m : float
-        The robot heads for the plan's point this far ahead.
-    plan_m_per_cell : float
-        Resolution of the planning grid.
-    margin_m : float
-        Planning grid margin around the start-goal box.
-    unknown_cost, path_gain, block_below : float
-        Unseen cells cost ``unknown_cost``; a seen cell with path belief p (mean of the
-        masks that covered it) costs ``1 + path_gain (1 - p)``, and is blocked when p is
-        below ``block_below`` (0: never; a drifting map with hard walls can shut the goal
-        off, so by default seen verge is only expensive).
-    clearance_m : float
-        A seen cell's path belief is the least of the seen cells within this radius, so
-        the plan keeps this far from the verge and from obstacles (0: the cell's own).
-    goal_tol_m : float
-        Success radius around the goal (true position).
-    off_path_limit : int
-        Consecutive steps off the true path that count as leaving it.
-    max_steps_factor : float
-        Steps allowed: this times ``goal_distance_m / step_m``.
-    noise_forward, noise_lateral_m, noise_turn_deg : float
-        Motion noise: relative std of the distance, std sideways slip (m), std of the
-        heading change (deg), per step.
-    time_of_day : float
-        Hours (lighting and shadow direction).
-    weather : str
-    odometry_space : {"gray", "invariant"}
-        Image the block matcher works on (both pipelines use the same).
-    gate_m, gate_deg : float
-        The camera's motion estimate is used when it agrees with the commanded motion
-        within these bounds (translation, heading); otherwise, or when the camera gives no
-        estimate, the robot dead-reckons its command.
-    """
-
-    goal_distance_m: float = 15.0
-    start_m: float = 2.0
-    step_m: float = 0.2
-    max_turn_deg: float = 6.0
-    lookahead_m: float = 1.2
-    plan_m_per_cell: float = 0.1
-    margin_m: float = 5.0
-    unknown_cost: float = 6.0
-    path_gain: float = 12.0
-    block_below: float = 0.0
-    clearance_m: float = 0.0
-    goal_tol_m: float = 0.75
-    off_path_limit: int = 3
-    max_steps_factor: float = 2.0
-    noise_forward: float = 0.05
-    noise_lateral_m: float = 0.01
-    noise_turn_deg: float = 0.5
-    time_of_day: float = 10.0
-    weather: str = "clear"
-    odometry_space: str = "gray"
-    gate_m: float = 0.08
-    gate_deg: float = 1.5
-
-    def __post_init__(self) -> None:
-        if self.odometry_space not in ("gray", "invariant"):
-            raise ValueError(f"odometry_space must be 'gray' or 'invariant', got {self.odometry_space!r}")
-        for name in ("goal_distance_m", "step_m", "max_turn_deg", "lookahead_m", "plan_m_per_cell",
-                     "unknown_cost", "goal_tol_m", "max_steps_factor"):
-            check_positive(getattr(self, name), name)
-        for name in ("margin_m", "path_gain", "block_below", "clearance_m", "noise_forward", "noise_lateral_m",
-                     "noise_turn_deg", "start_m"):
-            check_positive(getattr(self, name), name, allow_zero=True)
-        check_int(self.off_path_limit, "off_path_limit", minimum=1)
 
 
 @dataclass(frozen=True)
@@ -223,6 +151,12 @@ class LoopRun:
         :data:`CAUSES`; ``"none"`` for a success); see :func:`failure_cause`.
     pose_error_m : float
         Distance between the true and the estimated position at the end.
+    recoveries, recovery_steps : int
+        Recoveries the robot began (it stopped and turned in place to look again) and the
+        steps they took (:meth:`visnav.navigation.Navigator.command`).
+    heading_fixes : int
+        Steps at which the map check replaced the odometry's heading
+        (:meth:`visnav.navigation.Navigator.align_heading`).
     """
 
     world_seed: int
@@ -244,6 +178,9 @@ class LoopRun:
     camera_fraction: float = 0.0
     cause: str = "none"
     pose_error_m: float = 0.0
+    recoveries: int = 0
+    recovery_steps: int = 0
+    heading_fixes: int = 0
 
     @property
     def distance_ratio(self) -> float:
@@ -285,162 +222,6 @@ def shortest_on_path_m(world: synth.World, a_xy: np.ndarray, b_xy: np.ndarray, t
     return d * world.m_per_cell if math.isfinite(d) else float("inf")
 
 
-class PlanningGrid:
-    """The planner's costs on a fixed :class:`visnav.mapping.WorldGrid` in the start frame,
-    fed from the growing view map.
-
-    The grid keeps, per cell, the cost the map implies (``base``) and the cost the
-    planner was last told (``cost``: ``base`` with the robot's 3 x 3 block and the goal
-    cell never dearer than an unseen cell). :meth:`refresh` re-reads only the cells a
-    frame touched (the view map's dirty rectangle) plus the clamped cells, and returns
-    only the cells whose cost changed, so a step's cost does not grow with the map.
-    """
-
-    def __init__(self, start_xy: np.ndarray, goal_xy: np.ndarray, cfg: LoopConfig):
-        lo = np.minimum(start_xy, goal_xy) - cfg.margin_m
-        hi = np.maximum(start_xy, goal_xy) + cfg.margin_m
-        self.grid = WorldGrid((lo[0], hi[0], lo[1], hi[1]), cfg.plan_m_per_cell)
-        self.cfg = cfg
-        self.base = np.full(self.grid.shape, cfg.unknown_cost)
-        self.cost = self.base.copy()
-        self._clamped = np.zeros((0, 2), np.int64)
-        self._stale = np.zeros(0, np.int64)  # cells (flat) a growth re-costed, for the next refresh
-        self._clear_cells = int(round(cfg.clearance_m / cfg.plan_m_per_cell))
-        d = 2 * self._clear_cells + 1
-        self._disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
-
-    def _map_costs(self, vm: ViewMap, rows: slice, cols: slice) -> np.ndarray:
-        """Costs the map implies for a block of cells (the rule of :class:`LoopConfig`).
-
-        A seen cell is costed by the least path belief of the seen cells within
-        ``clearance_m`` (so the plan keeps the robot's half width off the verge and off
-        obstacles); the block is read with that margin so its edge cells are exact.
-        """
-        cfg, r = self.cfg, self._clear_cells
-        (r0, r1, _), (c0, c1, _) = rows.indices(self.grid.shape[0]), cols.indices(self.grid.shape[1])
-        a0, a1 = max(r0 - r, 0), min(r1 + r, self.grid.shape[0])
-        b0, b1 = max(c0 - r, 0), min(c1 + r, self.grid.shape[1])
-        p, seen = self.grid.resample(vm, slice(a0, a1), slice(b0, b1))
-        p = np.where(seen, p, np.float32(1.0))  # unseen cells do not narrow the clearance
-        if r:
-            p = cv2.erode(p, self._disc, borderType=cv2.BORDER_REPLICATE)
-        inner = (slice(r0 - a0, r1 - a0), slice(c0 - b0, c1 - b0))
-        p, seen = p[inner], seen[inner]
-        out = np.full(p.shape, cfg.unknown_cost)
-        q = p[seen].astype(np.float64)
-        out[seen] = np.where(q < cfg.block_below, np.inf, 1.0 + cfg.path_gain * (1.0 - q))
-        return out
-
-    def costs_from(self, vm: ViewMap) -> np.ndarray:
-        """The map's costs for the whole grid, rebuilt from scratch (the reference for
-        :meth:`refresh`; O(grid size))."""
-        if vm.frames == 0:
-            return np.full(self.grid.shape, self.cfg.unknown_cost)
-        return self._map_costs(vm, slice(0, self.grid.shape[0]), slice(0, self.grid.shape[1]))
-
-    def _clamp_cells(self, here: tuple[int, int], goal: tuple[int, int]) -> np.ndarray:
-        r0, c0 = here
-        rr, cc = np.mgrid[max(r0 - 1, 0):min(r0 + 2, self.grid.shape[0]), max(c0 - 1, 0):min(c0 + 2, self.grid.shape[1])]
-        return np.concatenate([np.stack([rr.ravel(), cc.ravel()], axis=1), np.array([goal])])
-
-    def refresh(self, vm: ViewMap, here: tuple[int, int], goal: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-        """Fold the view map's last frame in; returns the changed cells (K, 2) and their costs (K,).
-
-        The robot stands on its own cell, so its 3 x 3 block (and the goal cell) is never
-        dearer than an unseen cell: the planner must be able to leave it.
-        """
-        if vm.frames and vm.dirty_m is not None:
-            rows, cols = self.grid.cells_in(vm.dirty_m)
-            if rows.stop > rows.start and cols.stop > cols.start:
-                r, (h, w) = self._clear_cells, self.grid.shape  # and the cells whose clearance changed
-                rows = slice(max(rows.start - r, 0), min(rows.stop + r, h))
-                cols = slice(max(cols.start - r, 0), min(cols.stop + r, w))
-                self.base[rows, cols] = self._map_costs(vm, rows, cols)
-        else:
-            rows = cols = slice(0, 0)
-        clamp = self._clamp_cells(here, goal)
-        w = self.grid.shape[1]
-        region = (np.arange(rows.start, rows.stop)[:, None] * w + np.arange(cols.start, cols.stop)[None, :]).ravel()
-        ckey = clamp[:, 0] * w + clamp[:, 1]
-        touched = unique_sorted(np.concatenate([region, self._clamped[:, 0] * w + self._clamped[:, 1], ckey,
-                                                self._stale]))
-        self._stale = np.zeros(0, np.int64)
-        new = self.base.reshape(-1)[touched]
-        new = np.where(np.isin(touched, ckey), np.minimum(new, self.cfg.unknown_cost), new)
-        self._clamped = clamp
-        flat = self.cost.reshape(-1)
-        diff = new != flat[touched]
-        keys, costs = touched[diff], new[diff]
-        flat[keys] = costs
-        return np.stack(np.divmod(keys, w), axis=1), costs
-
-    def grow_to_hold(self, vm: ViewMap, xy: np.ndarray, margin_m: float, step_m: float = 0.0
-                     ) -> tuple[int, int, int, int]:
-        """Grow the grid (no rebuild) so the points ``xy`` lie ``margin_m`` inside it.
-
-        Returns the rows and columns added (top, bottom, left, right; all zero when none
-        were needed, see :meth:`visnav.mapping.WorldGrid.growth_to_hold`). Old cells keep
-        their costs and move by (top, left); the new cells take the map's costs. Pass the
-        same counts and :attr:`cost` to :meth:`visnav.planning.DStarLite.grow` (and shift
-        any cell kept, such as the goal's), and after the next :meth:`refresh` the
-        planner plans as on a grid built at the grown extent from the start. (With a
-        clearance, the old cells within it of a grown side see map cells beyond the old
-        edge now: they are re-costed here and reported by that refresh.)
-        """
-        counts = self.grid.growth_to_hold(xy, margin_m, step_m)
-        if not any(counts):
-            return counts
-        top, bottom, left, right = counts
-        old_h, old_w = self.grid.shape
-        self.grid = self.grid.grown(*counts)
-        fill = ((top, bottom), (left, right))
-        self.base = np.pad(self.base, fill, constant_values=self.cfg.unknown_cost)
-        self.cost = np.pad(self.cost, fill, constant_values=self.cfg.unknown_cost)
-        self._clamped = self._clamped + np.array([top, left])
-        if vm.frames:  # the new strips, as far as the map reaches (beyond it all is unseen)
-            h, w, r = *self.grid.shape, self._clear_cells
-            mr, mc = self.grid.cells_in(vm.bounds_m)
-            old = np.zeros((h, w), bool)
-            old[top : top + old_h, left : left + old_w] = True
-            # each grown side's strip, and the old cells within the clearance of it
-            strips = [(0, top + r, 0, w, top), (top + old_h - r, h, 0, w, bottom),
-                      (0, h, 0, left + r, left), (0, h, left + old_w - r, w, right)]
-            stale = []
-            for r0, r1, c0, c1, grew in strips:
-                rows = slice(max(r0, mr.start, 0), min(r1, mr.stop))
-                cols = slice(max(c0, mc.start, 0), min(c1, mc.stop))
-                if not grew or rows.stop <= rows.start or cols.stop <= cols.start:
-                    continue
-                costs = self._map_costs(vm, rows, cols)
-                self.base[rows, cols] = costs
-                keep = old[rows, cols]
-                self.cost[rows, cols] = np.where(keep, self.cost[rows, cols], costs)
-                rr, cc = np.nonzero(keep)
-                stale.append((rr + rows.start) * w + cc + cols.start)
-            pending = np.divmod(self._stale, old_w)  # cells still owed to a refresh, moved
-            self._stale = np.concatenate([(pending[0] + top) * w + pending[1] + left, *stale])
-        return counts
-
-
-def _command(path_xy: np.ndarray, pose: np.ndarray, cfg: LoopConfig) -> tuple[float, float]:
-    """(distance, heading change) toward the plan point ``lookahead_m`` ahead."""
-    d = np.hypot(path_xy[:, 0] - pose[0], path_xy[:, 1] - pose[1])
-    ahead = np.nonzero(d >= cfg.lookahead_m)[0]
-    target = path_xy[ahead[0]] if len(ahead) else path_xy[-1]
-    bearing = math.atan2(target[1] - pose[1], target[0] - pose[0])
-    turn = float(se2.wrap_angle(bearing - pose[2]))
-    lim = math.radians(cfg.max_turn_deg)
-    turn = max(-lim, min(lim, turn))
-    # Slow down for sharp turns so the camera keeps seeing the path.
-    dist = cfg.step_m * (0.5 if abs(turn) >= lim else 1.0)
-    return dist, turn
-
-
-def _arc(dist: float, turn: float) -> np.ndarray:
-    """SE(2) increment of driving ``dist`` while turning by ``turn`` (constant curvature)."""
-    return np.array([dist * math.cos(turn / 2), dist * math.sin(turn / 2), turn])
-
-
 @functools.lru_cache(maxsize=2)
 def _scene(world_seed: int, layout: str, world_size_m: float, start_m: float, goal_distance_m: float,
            goal_tol_m: float) -> tuple[synth.World, np.ndarray, np.ndarray, float]:
@@ -453,37 +234,6 @@ def _scene(world_seed: int, layout: str, world_size_m: float, start_m: float, go
     start_world = synth.trajectory(world, 1, start_m=start_m, wobble_m=0.0)[0]
     goal_world = point_along(world.centreline, start_m + goal_distance_m)
     return world, start_world, goal_world, shortest_on_path_m(world, start_world[:2], goal_world, goal_tol_m)
-
-
-class _Navigator:
-    """The robot's map and planner: the view map grown from each mask at the estimated
-    pose, the planning grid fed from it, and D* Lite replanned from the robot's cell."""
-
-    def __init__(self, camera, goal_xy: np.ndarray, cfg: LoopConfig):
-        self.cfg = cfg
-        self.view_map = ViewMap(camera, m_per_cell=cfg.plan_m_per_cell / 2, kind="cost")
-        self.costs = PlanningGrid(np.zeros(2), goal_xy, cfg)
-        self.goal_cell = self.costs.grid.cell(goal_xy)
-        self.planner = planning.DStarLite(planning.Grid(self.costs.cost.copy()),
-                                          self.costs.grid.cell(np.zeros(2)), self.goal_cell)
-        # The controller needs the plan only as far as its lookahead point (and a margin).
-        self.horizon = int(math.ceil(3 * cfg.lookahead_m / cfg.plan_m_per_cell)) + 4
-
-    def replan(self, observation: np.ndarray, est_pose: np.ndarray) -> planning.PlanResult:
-        """Paint ``observation`` (path belief per pixel, in [0, 1]) into the map at ``est_pose``,
-        pass the changed costs to the planner and plan from the robot's cell (as far as
-        :attr:`horizon`)."""
-        self.view_map.add(observation.astype(np.float32), est_pose)
-        here = self.costs.grid.cell(est_pose[:2])
-        changed, costs = self.costs.refresh(self.view_map, here, self.goal_cell)
-        if len(changed):
-            self.planner.update_cells(changed, costs)
-        self.planner.move_start(here)
-        return self.planner.plan(max_cells=self.horizon)
-
-    def command(self, plan: planning.PlanResult, est_pose: np.ndarray) -> tuple[float, float]:
-        """(distance, heading change) toward the plan's point ``lookahead_m`` ahead."""
-        return _command(self.costs.grid.xy(plan.path), est_pose, self.cfg)
 
 
 def _detect_mask(detect, rgb: np.ndarray) -> np.ndarray:
@@ -506,18 +256,12 @@ def _perceive(pipeline: str, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _odometry_increment(prev: tuple[np.ndarray, np.ndarray], rgb: np.ndarray, mask: np.ndarray,
                         command: tuple[float, float], camera, cfg: LoopConfig) -> tuple[np.ndarray, bool]:
-    """The motion since the previous frame, and whether it came from the camera.
-
-    The block matcher's estimate is trusted when it agrees with the commanded motion
-    within ``gate_m`` / ``gate_deg``; without one (or far from it) the robot
-    dead-reckons its own command.
-    """
+    """The motion since the previous frame, and whether it came from the camera: block
+    matching on the ground inside the path masks, checked against the command
+    (:func:`visnav.navigation.gate_odometry`)."""
     est = motion.block_motion(prev[0], rgb, camera, space=cfg.odometry_space, mask_prev=prev[1],
                               mask_curr=mask, max_turn_deg=8.0)
-    cmd = _arc(*command)
-    agree = (est.ok and np.hypot(*(est.increment[:2] - cmd[:2])) <= cfg.gate_m
-             and abs(float(se2.wrap_angle(est.dtheta - cmd[2]))) <= math.radians(cfg.gate_deg))
-    return (est.increment if agree else cmd), bool(agree)
+    return gate_odometry(est, command, cfg)
 
 
 def _drive(command: tuple[float, float], cfg: LoopConfig, rng: np.random.Generator) -> np.ndarray:
@@ -527,13 +271,6 @@ def _drive(command: tuple[float, float], cfg: LoopConfig, rng: np.random.Generat
                  turn + math.radians(cfg.noise_turn_deg) * rng.standard_normal())
     noisy[1] += cfg.noise_lateral_m * rng.standard_normal()
     return noisy
-
-
-def _believes_arrived(plan: planning.PlanResult, est_pose: np.ndarray, goal_xy: np.ndarray,
-                      cfg: LoopConfig) -> bool:
-    """Whether the robot thinks it is at the goal (the plan is a cell or two, or its
-    estimate is within half the goal radius)."""
-    return len(plan.path) <= 2 or float(np.hypot(*(est_pose[:2] - goal_xy))) <= cfg.goal_tol_m / 2
 
 
 def _judge(world: synth.World, world_pose: np.ndarray, true_pose: np.ndarray, goal_xy: np.ndarray,
@@ -565,14 +302,16 @@ class _Trace:
 
 def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved",
              config: LoopConfig | None = None, *, rng=None, keep_strip: int = 6,
-             world_size_m: float = 40.0) -> LoopRun:
+             world_size_m: float = 40.0, odometry_jitter: float = 0.0, jitter_seed: int = 0) -> LoopRun:
     """Drive one robot from the start to the goal in a generated world.
 
     Each step: render the frame at the true pose, detect the path, estimate the motion
-    since the previous frame (:func:`_odometry_increment`), map and replan
-    (:class:`_Navigator`), stop if the robot believes it has arrived, else command a
-    move toward the plan and make it with noise (:func:`_drive`); the run ends when
-    the true position reaches the goal, leaves the path, or the steps run out.
+    since the previous frame (:func:`_odometry_increment`, then
+    :meth:`visnav.navigation.Navigator.align_heading`), map and replan
+    (:class:`visnav.navigation.Navigator`), stop if the robot believes it has arrived,
+    else command a move toward the plan (or a turn in place while it recovers) and
+    make it with noise (:func:`_drive`); the run ends when the true position reaches
+    the goal, leaves the path, or the steps run out.
 
     Parameters
     ----------
@@ -586,6 +325,12 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
         Motion and sensor noise.
     keep_strip : int
         Frames kept (evenly spaced) for a figure.
+    odometry_jitter : float
+        Standard deviation of a perturbation added to every odometry increment (metres
+        for x and y, radians for the heading), drawn from its own generator seeded by
+        ``jitter_seed``, so the motion and sensor noise stay the same: a probe of how
+        much a run's outcome hangs on the last bits of a result (0: none).
+    jitter_seed : int
 
     Returns
     -------
@@ -601,10 +346,11 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
     lighting = synth.Lighting.at(cfg.time_of_day, cfg.weather)
     sensor = synth.Sensor.broadband()
     goal_xy = se2.transform_points(se2.inverse(start_world), goal_world)
-    nav = _Navigator(camera, goal_xy, cfg)
+    nav = Navigator(camera, goal_xy, cfg)
     max_steps = int(math.ceil(cfg.max_steps_factor * cfg.goal_distance_m / cfg.step_m))
     strip_at = set(np.linspace(0, max_steps - 1, keep_strip).astype(int).tolist()) if keep_strip else set()
 
+    jitter = np.random.default_rng([int(jitter_seed), 9]) if odometry_jitter > 0 else None
     trace = _Trace()
     true_pose, est_pose = np.zeros(3), np.zeros(3)
     prev, command, off_path, reason = None, (0.0, 0.0), 0, "max_steps"
@@ -616,7 +362,9 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
         mask, observation = _perceive(pipeline, rgb)
         if prev is not None:
             inc, used = _odometry_increment(prev, rgb, mask, command, camera, cfg)
-            est_pose = se2.compose(est_pose, inc)
+            if jitter is not None:
+                inc = inc + odometry_jitter * jitter.standard_normal(3)
+            est_pose = nav.align_heading(observation, se2.compose(est_pose, inc))
             trace.used_camera.append(used)
             trace.est_poses.append(est_pose.copy())
         plan = nav.replan(observation, est_pose)
@@ -627,7 +375,7 @@ def run_loop(world_seed: int, pipeline: str = "invariant", layout: str = "curved
         if not plan.reached:
             reason = "no_plan"
             break
-        if _believes_arrived(plan, est_pose, goal_xy, cfg):
+        if believes_arrived(plan, est_pose, goal_xy, cfg):
             reason = "believed_arrived"
             break
         command = nav.command(plan, est_pose)
@@ -681,7 +429,7 @@ def failure_cause(reason: str, world: synth.World, world_xy: np.ndarray, map_bel
 
 
 def _finish(trace: _Trace, world_seed: int, layout: str, pipeline: str, reason: str, true_pose: np.ndarray,
-            goal_xy: np.ndarray, shortest: float, nav: _Navigator, cfg: LoopConfig, world: synth.World,
+            goal_xy: np.ndarray, shortest: float, nav: Navigator, cfg: LoopConfig, world: synth.World,
             start_world: np.ndarray, off_path: int) -> LoopRun:
     """The :class:`LoopRun` of a finished drive (a believed arrival within the goal radius
     counts as reached), with the cause of a failure."""
@@ -698,7 +446,8 @@ def _finish(trace: _Trace, world_seed: int, layout: str, pipeline: str, reason: 
                    float(np.median(trace.render_ms)), true_poses, est_poses,
                    goal_xy, trace.strip, nav.view_map,
                    float(np.mean(trace.used_camera)) if trace.used_camera else 0.0, cause,
-                   float(np.hypot(*(true_poses[-1, :2] - est_poses[-1, :2]))))
+                   float(np.hypot(*(true_poses[-1, :2] - est_poses[-1, :2]))), nav.recoveries,
+                   nav.recovery_steps, nav.heading_fixes)
 
 
 def worlds(n: int, seed: int = 0) -> list[dict]:
@@ -710,37 +459,93 @@ def worlds(n: int, seed: int = 0) -> list[dict]:
             for i in range(n)]
 
 
-def run_many(n_worlds: int = 20, seed: int = 0, config: LoopConfig | None = None,
-             pipelines=PIPELINES, progress=None) -> tuple[pd.DataFrame, list[LoopRun]]:
-    """Run every pipeline on ``n_worlds`` worlds; one table row per run."""
+def _run_row(w: dict, pipe: str, base: LoopConfig, keep: bool, odometry_jitter: float = 0.0,
+             jitter_seed: int = 0) -> tuple[dict, LoopRun | None]:
+    """One run of :func:`run_many`: its table row, and the run itself when ``keep``."""
     from dataclasses import replace
 
+    cfg = replace(base, time_of_day=w["time_of_day"])
+    run = run_loop(w["world_seed"], pipe, w["layout"], cfg, rng=[w["world_seed"], 1], keep_strip=6 if keep else 0,
+                   odometry_jitter=odometry_jitter, jitter_seed=jitter_seed)
+    row = {"world": w["world_seed"], "layout": w["layout"], "time_of_day": w["time_of_day"],
+           "pipeline": pipe, "success": run.success, "reason": run.reason, "steps": run.steps,
+           "driven_m": run.driven_m, "shortest_m": run.shortest_m,
+           "distance_ratio": run.distance_ratio, "final_error_m": run.final_error_m,
+           "ms_per_step": float(np.median(run.pipeline_ms)) if len(run.pipeline_ms) else np.nan,
+           "render_ms": run.render_ms, "camera_fraction": run.camera_fraction,
+           "cause": run.cause, "pose_error_m": run.pose_error_m, "recoveries": run.recoveries,
+           "recovery_steps": run.recovery_steps, "heading_fixes": run.heading_fixes}
+    return row, (run if keep else None)
+
+
+def _run_rows(tasks: list[tuple], jobs: int, progress=None) -> list[tuple[dict, LoopRun | None]]:
+    """:func:`_run_row` of every task, in the order given, on ``jobs`` worker processes."""
+    if jobs == 1 or len(tasks) <= 1:
+        out = []
+        for k, t in enumerate(tasks):
+            out.append(_run_row(*t))
+            if progress:
+                progress(k + 1, len(tasks))
+        return out
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    # Worlds are dealt out one task at a time, so a slow world does not hold up a block of them.
+    ctx = multiprocessing.get_context("fork") if "fork" in multiprocessing.get_all_start_methods() else None
+    with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=ctx) as pool:
+        out = []
+        for k, r in enumerate(pool.map(_run_row, *zip(*tasks), chunksize=1)):
+            out.append(r)
+            if progress:
+                progress(k + 1, len(tasks))
+    return out
+
+
+def run_many(n_worlds: int = 20, seed: int = 0, config: LoopConfig | None = None,
+             pipelines=PIPELINES, progress=None, *, jobs: int = 1, keep_runs=None,
+             odometry_jitter: float = 0.0, jitter_seed: int = 0) -> tuple[pd.DataFrame, list[LoopRun]]:
+    """Run every pipeline on ``n_worlds`` worlds; one table row per run.
+
+    Parameters
+    ----------
+    n_worlds, seed : int
+        The worlds of :func:`worlds`.
+    config : LoopConfig, optional
+    pipelines : sequence of str
+    progress : callable (done, total), optional
+    jobs : int
+        Worker processes the runs are spread over (each run is seeded by its world, so the
+        table does not depend on it).
+    keep_runs : sequence of int, optional
+        Worlds whose :class:`LoopRun` objects (with view maps and frames, for figures) are
+        returned; default all when ``jobs`` is 1, none otherwise.
+    odometry_jitter, jitter_seed : float, int
+        See :func:`run_loop`.
+
+    Returns
+    -------
+    table : pandas.DataFrame
+        One row per run (world-major, pipelines in the order given).
+    runs : list of LoopRun
+        The kept runs, in the table's order.
+    """
     base = config or LoopConfig()
-    rows, runs = [], []
+    jobs = check_int(jobs, "jobs", minimum=1)
     settings = worlds(n_worlds, seed)
-    for k, w in enumerate(settings):
-        cfg = replace(base, time_of_day=w["time_of_day"])
-        for pipe in pipelines:
-            run = run_loop(w["world_seed"], pipe, w["layout"], cfg, rng=[w["world_seed"], 1])
-            runs.append(run)
-            rows.append({"world": w["world_seed"], "layout": w["layout"], "time_of_day": w["time_of_day"],
-                         "pipeline": pipe, "success": run.success, "reason": run.reason, "steps": run.steps,
-                         "driven_m": run.driven_m, "shortest_m": run.shortest_m,
-                         "distance_ratio": run.distance_ratio, "final_error_m": run.final_error_m,
-                         "ms_per_step": float(np.median(run.pipeline_ms)) if len(run.pipeline_ms) else np.nan,
-                         "render_ms": run.render_ms, "camera_fraction": run.camera_fraction,
-                         "cause": run.cause, "pose_error_m": run.pose_error_m})
-        if progress:
-            progress(k + 1, len(settings))
-    return pd.DataFrame(rows), runs
-
-
+    keep = ({w["world_seed"] for w in settings} if jobs == 1 else set()) if keep_runs is None else set(keep_runs)
+    tasks = [(w, pipe, base, w["world_seed"] in keep, float(odometry_jitter), int(jitter_seed))
+             for w in settings for pipe in pipelines]
+    per_world = max(len(pipelines), 1)
+    prog = (lambda k, n: progress(k // per_world, len(settings))
+            if k % per_world == 0 else None) if progress else None
+    out = _run_rows(tasks, jobs, prog)
+    return pd.DataFrame([r for r, _ in out]), [run for _, run in out if run is not None]
 
 
 #: The worlds the loop's settings are chosen on: ``(first seed, count)``.
 TRAIN_WORLDS = (0, 20)
 #: The worlds notebook 08 scores (no setting is chosen on them).
-HELD_OUT_WORLDS = (100, 20)
+HELD_OUT_WORLDS = (100, 100)
 #: The loop settings :func:`tune` chooses, and the values it tries (every combination).
 #: The defaults of :class:`LoopConfig` are the choice ``python -m
 #: visnav.experiments.closed_loop tune`` prints (docs/closed_loop_tune.txt holds its output).
@@ -1032,6 +837,8 @@ def failure_causes(table: pd.DataFrame) -> pd.DataFrame:
 
 #: The success rate the loop aims for with the recommended detector on held-out worlds.
 AIM_SUCCESS_RATE = 0.95
+#: ... with the low end of its 95 % Wilson interval above this (on at least 100 worlds).
+AIM_CI95_LOW = 0.90
 
 
 def held_out(first_world: int, n_worlds: int) -> bool:
@@ -1060,7 +867,9 @@ def key_figures(table: pd.DataFrame) -> dict:
             "first_train_world": figure(lo, "seed", note="first world the loop's settings were chosen on"),
             "last_train_world": figure(lo + n - 1, "seed", note="last world the loop's settings were chosen on"),
             "aim_success_rate": figure(AIM_SUCCESS_RATE, "fraction",
-                                       note=f"aim for the {TUNE_PIPELINE} pipeline on held-out worlds")}
+                                       note=f"aim for the {TUNE_PIPELINE} pipeline on held-out worlds"),
+            "aim_ci95_low": figure(AIM_CI95_LOW, "fraction",
+                                   note=f"the low end of {TUNE_PIPELINE}'s 95% interval should be above this")}
     for pipe in s.index:
         figs[f"success_rate_{pipe}"] = figure(float(s.loc[pipe, "success_rate"]), "fraction",
                                               note="goal reached without leaving the path")
@@ -1076,6 +885,19 @@ def key_figures(table: pd.DataFrame) -> dict:
                                                     note="median over successful runs")
         figs[f"ms_per_step_{pipe}"] = figure(float(s.loc[pipe, "ms_per_step_median"]), "ms",
                                              note="detect + odometry + map + D* Lite replan; rendering excluded")
+        for col, what in (("recoveries", "recoveries begun (stop, turn in place, replan), all runs"),
+                          ("heading_fixes", "steps whose heading the map check replaced, all runs")):
+            if col in table:
+                figs[f"{col}_{pipe}"] = figure(int(table.loc[table["pipeline"] == pipe, col].sum()), "count",
+                                               note=what)
+    for a, b in COMPARISONS:
+        if a in s.index and b in s.index:
+            r = paired(table, a, b)
+            key = f"{a}_vs_{b}"
+            figs[f"paired_n_{key}"] = figure(r.n, "worlds", note=f"worlds both {a} and {b} ran")
+            figs[f"paired_only_{a}_{key}"] = figure(r.a_only, "worlds", note=f"worlds only {a} succeeded on")
+            figs[f"paired_only_{b}_{key}"] = figure(r.b_only, "worlds", note=f"worlds only {b} succeeded on")
+            figs[f"paired_p_{key}"] = figure(r.p_value, "p", note="McNemar exact test, two-sided")
     if TUNE_PIPELINE in s.index and "cause" in table:
         causes = failure_causes(table).loc[TUNE_PIPELINE]
         figs[f"failures_{TUNE_PIPELINE}"] = figure(int(causes.sum()), "runs", note="failed runs")
@@ -1099,21 +921,27 @@ def result_paragraph(figs: dict) -> object:
     ranked = sorted(pipes, key=lambda p: -figs[f"success_rate_{p}"]["value"])
     parts = [f"{{successes_{p}}} of {{n_worlds}} for **{p}** ({{success_ci95_low_{p}}}–{{success_ci95_high_{p}}})"
              for p in ranked]
-    top, second = ranked[0], ranked[1] if len(ranked) > 1 else ranked[0]
-    kb, ks = figs[f"successes_{top}"]["value"], figs[f"successes_{second}"]["value"]
-    if kb == ks:
-        words = {"ranking": f"{top} and {second} tie, so there is no ranking to test"}
-    elif proportions_differ(kb, n, ks, n):
-        words = {"ranking": f"{top} is ahead of {second}, and the difference is significant"}
-    else:
-        words = {"ranking": (f"{top} is ahead of {second}, but on this many worlds "
-                             "the difference is not significant")}
+    words = {}
+    sentences = []
+    for a, b in COMPARISONS:
+        key = f"{a}_vs_{b}"
+        if f"paired_p_{key}" not in figs:
+            continue
+        verdict = _paired_words(figs, a, b)
+        words[f"verdict_{key}"] = verdict
+        sentences.append(f"**{a}** against **{b}** on the same {{paired_n_{key}}} worlds: only {a} succeeded on "
+                         f"{{paired_only_{a}_{key}}}, only {b} on {{paired_only_{b}_{key}}} (McNemar exact p = "
+                         f"{{paired_p_{key}}}): {{verdict_{key}}}")
+    if not sentences:
+        top = ranked[0]
+        words["ranking"] = f"with one pipeline ({top}) there is no pair to compare"
+        sentences.append("{ranking}")
     first, count = int(figs["first_world"]["value"]), int(figs["last_world"]["value"]) - int(figs["first_world"]["value"]) + 1
     words["split"] = ("held-out" if held_out(first, count)
                       else "training (not held out, so this is no test of the settings)")
     text = ("**Result.** On the {split} worlds {first_world}–{last_world} (the loop's settings were chosen "
             "on worlds {first_train_world}–{last_train_world}), goal reached (95 % Wilson interval of the "
-            "success rate): " + "; ".join(parts) + ". {ranking}.")
+            "success rate): " + "; ".join(parts) + ". Paired on the same worlds: " + "; ".join(sentences) + ".")
     if f"success_rate_{TUNE_PIPELINE}" in figs:
         rate, aim = figs[f"success_rate_{TUNE_PIPELINE}"]["value"], figs["aim_success_rate"]["value"]
         low = figs[f"success_ci95_low_{TUNE_PIPELINE}"]["value"]
@@ -1123,6 +951,10 @@ def result_paragraph(figs: dict) -> object:
                          if rate >= aim else "")
         text += (f" **{TUNE_PIPELINE}** (success rate {{success_rate_{TUNE_PIPELINE}}}) {{aim}} of "
                  "{aim_success_rate}" + (", {sure}" if words["sure"] else "") + ".")
+        if "aim_ci95_low" in figs:
+            words["bound"] = ("is above" if low > figs["aim_ci95_low"]["value"] else "is not above")
+            text += (f" The low end of its interval ({{success_ci95_low_{TUNE_PIPELINE}}}) {{bound}} the "
+                     "{aim_ci95_low} the aim asks of it.")
     key = f"failures_{TUNE_PIPELINE}"
     if figs.get(key, {}).get("value"):
         detector = (figs[f"failures_obstacle_as_path_{TUNE_PIPELINE}"]["value"]
@@ -1135,6 +967,150 @@ def result_paragraph(figs: dict) -> object:
                  f"non-path in {{failures_off_mapped_non_path_{TUNE_PIPELINE}}}, believed it had arrived in "
                  f"{{failures_believed_arrived_{TUNE_PIPELINE}}}, and had no plan or ran out of steps in "
                  f"{{failures_no_plan_or_steps_{TUNE_PIPELINE}}}.")
+    return paragraph(text, figs, **words)
+
+
+#: The paired comparisons notebook 08 reports: the recommended detector against the thesis
+#: detector, and the thesis detector against colour classification (the thesis's claim).
+COMPARISONS = (("best", "invariant"), ("invariant", "color"))
+
+
+def paired(table: pd.DataFrame, a: str, b: str):
+    """McNemar's exact test of pipelines ``a`` and ``b`` on the worlds both ran
+    (:func:`visnav.metrics.paired.mcnemar_exact`)."""
+    wide = table.pivot_table(index="world", columns="pipeline", values="success", aggfunc="first")
+    if a not in wide or b not in wide:
+        raise ValueError(f"the table must hold runs of both {a!r} and {b!r}, got {sorted(wide.columns)}")
+    both = wide[[a, b]].dropna()
+    return mcnemar_exact(both[a].astype(bool).to_numpy(), both[b].astype(bool).to_numpy())
+
+
+def paired_table(table: pd.DataFrame, comparisons=COMPARISONS) -> pd.DataFrame:
+    """One row per comparison of :data:`COMPARISONS` whose pipelines the table holds: the
+    worlds, the discordant counts, the difference of success rates, McNemar's exact p and
+    the verdict (:func:`visnav.metrics.paired.paired_verdict`, with the pipelines' names)."""
+    rows = []
+    present = set(table["pipeline"])
+    for a, b in comparisons:
+        if a in present and b in present:
+            r = paired(table, a, b)
+            v = paired_verdict(r)
+            rows.append({"a": a, "b": b, "worlds": r.n, "both": r.both, "only a": r.a_only, "only b": r.b_only,
+                         "neither": r.neither, "rate_a_minus_b": r.difference, "p_value": r.p_value,
+                         "verdict": {"a better": f"{a} better", "b better": f"{b} better"}.get(v, v)})
+    return pd.DataFrame(rows)
+
+
+def _paired_words(figs: dict, a: str, b: str) -> str:
+    """The verdict of a paired comparison, from its key figures."""
+    from visnav.metrics.paired import PairedComparison
+
+    key = f"{a}_vs_{b}"
+    ka, kb, n = (int(figs[f"paired_only_{a}_{key}"]["value"]), int(figs[f"paired_only_{b}_{key}"]["value"]),
+                 int(figs[f"paired_n_{key}"]["value"]))
+    r = PairedComparison(n, ka, kb, 0, 0, (ka - kb) / max(n, 1), float(figs[f"paired_p_{key}"]["value"]), 0.95)
+    v = paired_verdict(r)
+    if v == "a better":
+        return f"{a} is better (the paired test rejects equal success)"
+    if v == "b better":
+        return f"{b} is better (the paired test rejects equal success)"
+    if v == "undecidable":
+        return (f"too few worlds split them for the test to decide either way, so at this n {a} and {b} "
+                "cannot be told apart")
+    return f"{a} and {b} are not distinguishable at this n"
+
+
+def sensitivity(n_worlds: int, seed: int, config: LoopConfig | None = None, pipeline: str = TUNE_PIPELINE,
+                jitter: float = 1e-9, jitter_seeds=(1, 2), jobs: int = 1, reference: pd.DataFrame | None = None
+                ) -> pd.DataFrame:
+    """How much the closed loop's outcome hangs on the last bits of a result.
+
+    The same runs are driven again with every odometry increment perturbed by ``jitter``
+    (:func:`run_loop`'s ``odometry_jitter``: metres and radians), once per seed of
+    ``jitter_seeds``; the perturbation is far below any real error, so a run whose
+    outcome changes under it is one whose outcome a different BLAS kernel, thread count
+    or processor could change too.
+
+    Parameters
+    ----------
+    n_worlds, seed : int
+        The worlds of :func:`worlds`.
+    config : LoopConfig, optional
+    pipeline : str
+    jitter : float
+    jitter_seeds : sequence of int
+    jobs : int
+    reference : DataFrame, optional
+        :func:`run_many`'s table holding the unperturbed runs of ``pipeline`` on these
+        worlds (run here when not given).
+
+    Returns
+    -------
+    DataFrame
+        One row per variant (``"none"`` for the unperturbed runs, then each seed):
+        ``runs``, ``successes``, ``success_rate`` and its Wilson interval,
+        ``flipped`` (worlds whose outcome differs from the unperturbed run's).
+    """
+    if pipeline not in PIPELINES:
+        raise ValueError(f"pipeline must be one of {PIPELINES}, got {pipeline!r}")
+    check_int(n_worlds, "n_worlds", minimum=1)
+    ids = [w["world_seed"] for w in worlds(n_worlds, seed)]
+    if reference is None:
+        reference, _ = run_many(n_worlds, seed, config, (pipeline,), jobs=jobs, keep_runs=())
+    ref = reference[reference["pipeline"] == pipeline].set_index("world")["success"]
+    missing = sorted(set(ids) - set(ref.index))
+    if missing:
+        raise ValueError(f"reference lacks {pipeline} runs on worlds {missing[:5]}")
+    ref = ref.loc[ids].astype(bool)
+    variants = [("none", ref.to_numpy())]
+    for js in jitter_seeds:
+        t, _ = run_many(n_worlds, seed, config, (pipeline,), jobs=jobs, keep_runs=(), odometry_jitter=jitter,
+                        jitter_seed=int(js))
+        variants.append((f"seed {int(js)}", t.set_index("world").loc[ids, "success"].astype(bool).to_numpy()))
+    rows = []
+    for name, ok in variants:
+        k = int(ok.sum())
+        lo, hi = wilson_interval(k, len(ok))
+        rows.append({"jitter": name, "runs": len(ok), "successes": k, "success_rate": k / len(ok),
+                     "success_ci95_low": lo, "success_ci95_high": hi,
+                     "flipped": int(np.sum(ok != variants[0][1]))})
+    return pd.DataFrame(rows)
+
+
+def sensitivity_figures(sens: pd.DataFrame, jitter: float, pipeline: str = TUNE_PIPELINE) -> dict:
+    """Key figures of :func:`sensitivity`: the spread of the success rate over the jittered
+    reruns and the worlds whose outcome flipped, beside the unperturbed interval."""
+    jit = sens[sens["jitter"] != "none"]
+    ref = sens[sens["jitter"] == "none"].iloc[0]
+    rates = jit["success_rate"] if len(jit) else sens["success_rate"]
+    return {
+        "jitter_size": figure(float(jitter), "m or rad", note="std of the perturbation of each odometry increment"),
+        f"jitter_reruns_{pipeline}": figure(int(len(jit)), "reruns", note="seeds of the perturbation"),
+        f"jitter_worlds_{pipeline}": figure(int(ref["runs"]), "worlds", note="worlds rerun under each seed"),
+        f"jitter_success_min_{pipeline}": figure(float(rates.min()), "fraction", note="lowest rate over the reruns"),
+        f"jitter_success_max_{pipeline}": figure(float(rates.max()), "fraction", note="highest rate over the reruns"),
+        f"jitter_success_ref_{pipeline}": figure(float(ref["success_rate"]), "fraction",
+                                                 note="unperturbed rate on the same worlds"),
+        f"jitter_flipped_max_{pipeline}": figure(int(jit["flipped"].max()) if len(jit) else 0, "worlds",
+                                                 note="most worlds whose outcome a rerun changed"),
+        f"jitter_ci95_halfwidth_{pipeline}": figure(float((ref["success_ci95_high"] - ref["success_ci95_low"]) / 2),
+                                                    "fraction", note="half width of the unperturbed 95% interval"),
+    }
+
+
+def sensitivity_paragraph(figs: dict, pipeline: str = TUNE_PIPELINE) -> object:
+    """Whether the success rate moves under the jitter by more than its own interval."""
+    lo, hi = figs[f"jitter_success_min_{pipeline}"]["value"], figs[f"jitter_success_max_{pipeline}"]["value"]
+    ref, half = figs[f"jitter_success_ref_{pipeline}"]["value"], figs[f"jitter_ci95_halfwidth_{pipeline}"]["value"]
+    shift = max(abs(lo - ref), abs(hi - ref))
+    words = {"within": ("so the rate moves by less than its own 95 % interval's half width"
+                        if shift < half else "which is as much as its own 95 % interval's half width or more: "
+                        "the rate is not stable at this n")}
+    text = (f"**Sensitivity.** Rerun with every odometry increment perturbed by {{jitter_size}} "
+            f"({{jitter_reruns_{pipeline}}} seeds, {{jitter_worlds_{pipeline}}} worlds each), **{pipeline}** "
+            f"succeeds on a share between {{jitter_success_min_{pipeline}}} and {{jitter_success_max_{pipeline}}} "
+            f"(unperturbed {{jitter_success_ref_{pipeline}}}); at most {{jitter_flipped_max_{pipeline}}} worlds "
+            f"change outcome, {{within}} ({{jitter_ci95_halfwidth_{pipeline}}}).")
     return paragraph(text, figs, **words)
 
 
