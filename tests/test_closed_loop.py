@@ -94,7 +94,7 @@ def test_summary_and_figures():
     assert figs["success_rate_invariant"]["value"] == 1.0
     assert figs["successes_color"]["value"] == 0 and figs["success_ci95_high_color"]["value"] > 0.5
     text = str(cl.result_paragraph(figs))
-    assert "1 of 1 for **invariant**" in text and "not significant" in text
+    assert "1 of 1 for **invariant**" in text and "cannot be told apart" in text  # one world: undecidable
     assert "distance_ratio_color" not in figs  # no successful run to measure
     assert "training (not held out" in text  # world 0 is a training world
 
@@ -111,7 +111,9 @@ def test_result_paragraph_verdict_against_the_aim(wins, verdict):
     text = str(cl.result_paragraph(figs))
     assert f"**best** (success rate {figs['success_rate_best']['value']:.2f}) {verdict}" in text
     assert "held-out worlds 100–119" in text and "chosen on worlds 0–19" in text
-    assert "difference is significant" in text and f"{wins} of 20 for **best**" in text
+    assert "best is better (the paired test rejects equal success)" in text and f"{wins} of 20 for **best**" in text
+    assert figs["paired_only_best_best_vs_invariant"]["value"] == wins - 5
+    assert figs["paired_p_best_vs_invariant"]["value"] < 0.05
     assert figs["failures_best"]["value"] == figs["failures_obstacle_as_path_best"]["value"] == 20 - wins
     assert f"Of its {20 - wins} failed runs most were the detector's" in text
 
@@ -141,14 +143,15 @@ def test_failure_causes_from_the_truth():
     assert counts.loc["invariant"].sum() == 1 and "none" not in counts.columns
 
 
-@pytest.mark.parametrize("clearance_m", [0.0, 0.3])
-def test_incremental_costs_equal_a_full_rebuild(clearance_m):
+@pytest.mark.parametrize("clearance_m, extra", [(0.0, {}), (0.3, {}), (0.0, {"doubt_k": 1.0, "inflation_m": 0.5}),
+                                                 (0.2, {"doubt_k": 1.0, "prior_weight": 1.0, "inflation_m": 0.3})])
+def test_incremental_costs_equal_a_full_rebuild(clearance_m, extra):
     """The planning grid refreshed from each frame's dirty rectangle equals a rebuild."""
     from visnav.geometry import default_camera
     from visnav.mapping import ViewMap
 
     cam = default_camera()
-    cfg = cl.LoopConfig(plan_m_per_cell=0.1, margin_m=2.0, clearance_m=clearance_m)
+    cfg = cl.LoopConfig(plan_m_per_cell=0.1, margin_m=2.0, clearance_m=clearance_m, **extra)
     pg = cl.PlanningGrid(np.zeros(2), np.array([6.0, 1.0]), cfg)
     vm = ViewMap(cam, m_per_cell=0.05, kind="cost", chunk_cells=32)  # small chunks: the map grows often
     rng = np.random.default_rng(0)
@@ -205,7 +208,8 @@ def test_clearance_keeps_the_plan_off_the_verge():
     mask[:, : cam.shape[1] // 2] = 1.0  # path on the left half of the view only
     vm = ViewMap(cam, m_per_cell=0.05, kind="cost")
     vm.add(mask, (0.0, 0.0, 0.0))
-    costs = {c: cl.PlanningGrid(np.zeros(2), np.array([6.0, 0.0]), cl.LoopConfig(clearance_m=c)).costs_from(vm)
+    costs = {c: cl.PlanningGrid(np.zeros(2), np.array([6.0, 0.0]),
+                                cl.LoopConfig(clearance_m=c, doubt_k=0.0, inflation_m=0.0)).costs_from(vm)
              for c in (0.0, 0.3)}
     plain, clear = costs[0.0], costs[0.3]
     assert (plain == 1.0).sum() > 200
@@ -241,7 +245,7 @@ def test_tiny_tune_runs_and_refuses_held_out_worlds():
     assert choice["clearance_m"] in (0.0, 0.3)
     best = table.sort_values(["successes"], ascending=False, kind="stable").iloc[0]
     assert table.loc[table["clearance_m"] == choice["clearance_m"], "successes"].iloc[0] == best["successes"]
-    with pytest.raises(ValueError, match="held-out worlds 100-119"):
+    with pytest.raises(ValueError, match="held-out worlds 100-199"):
         cl.tune({"clearance_m": (0.0,)}, seed=110, n_worlds=2)
     with pytest.raises(ValueError, match="LoopConfig fields"):
         cl.tune({"no_such": (1,)}, seed=0, n_worlds=1)
@@ -269,7 +273,7 @@ def test_fused_pipeline_maps_the_mean_of_its_detectors():
 
 def test_failures_command_refuses_held_out_worlds_and_reports_causes(capsys):
     assert cl._main(["failures", "105", "3"]) == 1
-    assert "must not see the held-out worlds 100-119" in capsys.readouterr().err
+    assert "must not see the held-out worlds 100-199" in capsys.readouterr().err
     assert cl._main(["failures", "0", "1", "sonar"]) == 1
     assert "PIPELINE is one of" in capsys.readouterr().err
     stats, causes = cl.failures(1, 1, ("invariant",), cl.LoopConfig(goal_distance_m=2.0))
@@ -289,4 +293,47 @@ def test_obstacle_check_scores_views_along_the_route_and_refuses_held_out_worlds
     with pytest.raises(ValueError, match="held-out worlds"):
         cl.obstacle_check(110, 2)
     assert cl._main(["obstacles", "99", "3"]) == 1
-    assert "must not see the held-out worlds 100-119" in capsys.readouterr().err
+    assert "must not see the held-out worlds 100-199" in capsys.readouterr().err
+
+
+def test_runs_spread_over_workers_give_the_same_table():
+    cfg = cl.LoopConfig(goal_distance_m=2.0)
+    one, runs = cl.run_many(2, 0, cfg, pipelines=("invariant",), jobs=1)
+    two, none = cl.run_many(2, 0, cfg, pipelines=("invariant",), jobs=2)
+    cols = ["world", "pipeline", "success", "reason", "steps", "driven_m", "pose_error_m", "recoveries"]
+    pd_equal = one[cols].equals(two[cols])
+    assert pd_equal, (one[cols], two[cols])
+    assert len(runs) == 2 and none == []  # with workers, runs are kept only when asked for
+
+
+def test_odometry_jitter_moves_the_estimate_only():
+    cfg = cl.LoopConfig(goal_distance_m=2.0)
+    a = cl.run_loop(1, "invariant", "straight", cfg, rng=5, keep_strip=0)
+    b = cl.run_loop(1, "invariant", "straight", cfg, rng=5, keep_strip=0, odometry_jitter=1e-9, jitter_seed=3)
+    n = min(len(a.est_poses), len(b.est_poses))
+    d = np.abs(a.est_poses[:n] - b.est_poses[:n])
+    assert d[1:].max() > 0  # perturbed ...
+    np.testing.assert_array_equal(a.true_poses[:2], b.true_poses[:2])  # ... the motion noise is the same draw
+    assert d[2].max() < 1e-6  # and by a tiny amount at first
+
+
+def test_sensitivity_table_and_paragraph():
+    cfg = cl.LoopConfig(goal_distance_m=2.0)
+    sens = cl.sensitivity(1, 0, cfg, "invariant", jitter=1e-9, jitter_seeds=(1,))
+    assert list(sens["jitter"]) == ["none", "seed 1"] and sens["runs"].tolist() == [1, 1]
+    assert sens.loc[0, "flipped"] == 0 and sens.loc[1, "flipped"] in (0, 1)
+    figs = cl.sensitivity_figures(sens, 1e-9, "invariant")
+    text = str(cl.sensitivity_paragraph(figs, "invariant"))
+    assert "Sensitivity" in text and "interval" in text
+    with pytest.raises(ValueError, match="pipeline must be one of"):
+        cl.sensitivity(1, 0, cfg, "sonar")
+
+
+def test_paired_table_names_the_better_pipeline():
+    import pandas as pd
+
+    rows = [{"world": w, "pipeline": p, "success": (p == "best") or w < 2} for w in range(12)
+            for p in ("best", "invariant", "color")]
+    t = cl.paired_table(pd.DataFrame(rows)).set_index("a")
+    assert t.loc["best", "verdict"] == "best better" and t.loc["best", "only a"] == 10
+    assert t.loc["invariant", "verdict"] == "undecidable" and t.loc["invariant", "p_value"] == 1.0

@@ -316,3 +316,57 @@ def test_render_map_refuses_an_empty_map_and_a_bar_too_long():
     vm, poses = _drive_map()
     with pytest.raises(ValueError, match="scale_bar_m 100 m"):
         render_map(vm, poses, scale_bar_m=100.0)
+
+
+def test_weighted_cost_map_is_the_weighted_mean():
+    from visnav.geometry import default_camera
+    from visnav.mapping import ViewMap, range_weight
+
+    cam = default_camera()
+    w = range_weight(cam, 2.0)
+    assert w.dtype == np.float32 and w[: cam.height // 3].max() <= w[-1].min()  # far pixels weigh less
+    assert w[0, 0] == 0.0 or w[0, 0] < w[-1, 0]
+    vm = ViewMap(cam, 0.05, kind="cost")
+    ones, zeros = np.ones(cam.shape, np.float32), np.zeros(cam.shape, np.float32)
+    vm.add(ones, (0.0, 0.0, 0.0), weight=np.full(cam.shape, 3.0, np.float32))
+    vm.add(zeros, (0.0, 0.0, 0.0), weight=np.ones(cam.shape, np.float32))
+    v, n = vm.sample_counts(np.array([[2.0, 0.0]]))
+    np.testing.assert_allclose(v, [0.75], atol=1e-5)  # (3 * 1 + 1 * 0) / 4 (float32 bilinear warps)
+    np.testing.assert_allclose(n, [4.0], atol=1e-5)
+    with pytest.raises(ValueError, match="weight is for cost maps only"):
+        ViewMap(cam, 0.05).add(ones, (0.0, 0.0, 0.0), weight=ones)
+    with pytest.raises(ValueError, match="weight must be finite"):
+        vm.add(ones, (0.0, 0.0, 0.0), weight=-ones)
+
+
+def test_disagreement_is_least_at_the_pose_a_frame_was_seen_from():
+    from visnav.geometry import default_camera
+    from visnav.mapping import ViewMap
+
+    cam = default_camera()
+    mask = np.zeros(cam.shape, np.float32)
+    mask[:, : cam.shape[1] // 2] = 1.0
+    vm = ViewMap(cam, 0.05, kind="cost")
+    vm.add(mask, (0.0, 0.0, 0.0))
+    poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.05], [0.0, 0.3, 0.0], [90.0, 0.0, 0.0]])
+    err, cells = vm.disagreement(mask, poses)
+    assert err[0] < 1e-6 and err[1] > err[0] and err[2] > err[0]
+    assert cells[0] > 1000 and cells[3] == 0 and np.isnan(err[3])  # nothing in common far away
+    assert vm.frames == 1  # nothing was added
+    with pytest.raises(ValueError, match="cost map"):
+        ViewMap(cam, 0.05).disagreement(mask, poses[0])
+
+
+def test_render_map_draws_a_plan():
+    from visnav.geometry import default_camera
+    from visnav.mapping import RENDER_COLORS, ViewMap, render_map
+
+    cam = default_camera()
+    vm = ViewMap(cam, 0.05)
+    vm.add(np.ones(cam.shape, bool), (0.0, 0.0, 0.0))
+    poses = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0]])
+    plain = render_map(vm, poses)
+    drawn = render_map(vm, poses, plan_xy=np.array([[0.3, 0.0], [2.0, 0.5], [6.0, 1.0]]))
+    orange = np.abs(drawn.astype(int) - RENDER_COLORS["plan"]).sum(axis=2) < 60
+    assert orange.sum() > 50 and not (np.abs(plain.astype(int) - RENDER_COLORS["plan"]).sum(axis=2) < 60).any()
+    assert drawn.shape[1] > plain.shape[1]  # the canvas grew to hold the plan's end at 6 m

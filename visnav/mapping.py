@@ -123,6 +123,7 @@ class ViewMap:
         self.chunk_cells = check_int(chunk_cells, "chunk_cells", minimum=1)
         self.origin = np.zeros(2)
         self._sum = np.zeros((0, 0), np.float32)  # OR (binary) or summed values (cost)
+        self._sumsq = np.zeros((0, 0), np.float32)  # summed squared values (cost)
         self._count = np.zeros((0, 0), np.float32)  # observations per cell
         self.frames = 0
         self.dirty_m: tuple[float, float, float, float] | None = None
@@ -178,7 +179,8 @@ class ViewMap:
         if self.kind == "binary":
             return self._sum > 0
         with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(self._count > 0, self._sum / np.maximum(self._count, 1), 0).astype(np.float32)
+            return np.where(self._count > 0, self._sum / np.where(self._count > 0, self._count, 1), 0
+                            ).astype(np.float32)
 
     def sample(self, xy: Any) -> tuple[np.ndarray, np.ndarray]:
         """The map at world points, from the nearest cell of each.
@@ -198,6 +200,26 @@ class ViewMap:
         """
         values, counts = self.sample_counts(xy)
         return values, counts > 0
+
+    def sample_spread(self, xy: Any) -> np.ndarray:
+        """(N,) float32: the standard deviation of a cost map's observations at world points
+        (weighted like the mean; 0 where unseen, outside the map, or for a binary map).
+
+        Ground whose views disagree (some frames call it path, some not) has a large
+        spread; ground every view agrees on has none."""
+        rc = np.rint(self.world_to_cell(np.asarray(xy, float).reshape(-1, 2))).astype(np.int64)
+        rows, cols = self.shape
+        inside = (rc[:, 0] >= 0) & (rc[:, 0] < rows) & (rc[:, 1] >= 0) & (rc[:, 1] < cols)
+        out = np.zeros(len(rc), np.float32)
+        if self.kind != "cost":
+            return out
+        r, c = rc[inside, 0], rc[inside, 1]
+        cnt = self._count[r, c]
+        n = np.where(cnt > 0, cnt, 1)
+        mean = self._sum[r, c] / n
+        var = np.maximum(self._sumsq[r, c] / n - mean * mean, 0)
+        out[inside] = np.where(cnt > 0, np.sqrt(var), 0)
+        return out
 
     def sample_counts(self, xy: Any) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`sample` with the observation count (summed weights) of each cell.
@@ -252,6 +274,7 @@ class ViewMap:
             ch = self.chunk_cells
             shape = (ch * math.ceil(n_r / ch), ch * math.ceil(n_c / ch))
             self._sum = np.zeros(shape, np.float32)
+            self._sumsq = np.zeros(shape, np.float32)
             self._count = np.zeros(shape, np.float32)
             return
         R, C = self.shape
@@ -263,6 +286,7 @@ class ViewMap:
         if top or left or bottom or right:
             pad = ((top, bottom), (left, right))
             self._sum = np.pad(self._sum, pad)
+            self._sumsq = np.pad(self._sumsq, pad)
             self._count = np.pad(self._count, pad)
             self.origin = self.origin + np.array([-left * m, top * m])
 
@@ -301,11 +325,15 @@ class ViewMap:
             win_sum[seen & (chunk > 0.5)] = 1.0
             win_cnt[seen] += 1.0
         elif wchunk is None:
-            win_sum[seen] += chunk[seen]
+            v = chunk[seen]
+            win_sum[seen] += v
+            self._sumsq[r0:r1, c0:c1][seen] += v * v
             win_cnt[seen] += 1.0
         else:
-            win_sum[seen] += chunk[seen] * wchunk[seen]
-            win_cnt[seen] += wchunk[seen]
+            v, wv = chunk[seen], wchunk[seen]
+            win_sum[seen] += v * wv
+            self._sumsq[r0:r1, c0:c1][seen] += v * v * wv
+            win_cnt[seen] += wv
         self.frames += 1
         m = self.m_per_cell
         (xa, ya), (xb, yb) = self.cell_to_world(np.array([[r1 - 1, c0], [r0, c1 - 1]], float))
@@ -457,7 +485,7 @@ class ViewMap:
 RENDER_COLORS = {
     "path": (255, 255, 255), "seen": (96, 96, 96), "unseen": (24, 24, 24),
     "track": (30, 120, 255), "start": (0, 200, 0), "end": (230, 0, 0),
-    "band": (235, 235, 235), "ink": (0, 0, 0),
+    "band": (235, 235, 235), "ink": (0, 0, 0), "plan": (255, 140, 0),
 }
 _BAND_PX = 44       # height of the legend strip under the map
 _MIN_WIDTH_PX = 480  # the legend needs this much width
@@ -497,6 +525,7 @@ def render_map(
     *,
     px_per_cell: int | None = None,
     scale_bar_m: float | None = None,
+    plan_xy: Any = None,
 ) -> np.ndarray:
     """An RGB picture of a view map with the track, its start and end, and a scale bar.
 
@@ -523,6 +552,8 @@ def render_map(
         Length of the scale bar, metres. Default :func:`scale_bar_length` of the
         drawn width. The bar spans ``round(scale_bar_m / m_per_cell * px_per_cell)``
         pixels.
+    plan_xy : (K, 2) array_like, optional
+        A planned path (world metres), drawn as an orange line; the canvas holds it.
 
     Returns
     -------
@@ -544,7 +575,11 @@ def render_map(
         raise ValueError("poses must hold at least one (x, y, theta) row, got shape (0, 3)")
     m = view_map.m_per_cell
     rc = view_map.world_to_cell(P[:, :2])
-    r0, r1, c0, c1 = _canvas_bounds(view_map.observed, rc)
+    plan_rc = None
+    if plan_xy is not None:
+        plan = check_array(plan_xy, "plan_xy", (None, 2))
+        plan_rc = view_map.world_to_cell(plan) if len(plan) else None
+    r0, r1, c0, c1 = _canvas_bounds(view_map.observed, rc if plan_rc is None else np.vstack([rc, plan_rc]))
     R, C = r1 - r0, c1 - c0
     if px_per_cell is None:
         k = int(min(8, max(1, math.ceil(480 / max(R, C)))))
@@ -553,6 +588,10 @@ def render_map(
     img = _map_picture(view_map, (r0, r1, c0, c1), k)
     # The track, in pixels (cell centres at (i + 0.5) k - 0.5).
     px = np.stack([(rc[:, 1] - c0 + 0.5) * k - 0.5, (rc[:, 0] - r0 + 0.5) * k - 0.5], axis=1)
+    if plan_rc is not None and len(plan_rc) > 1:
+        ppx = np.stack([(plan_rc[:, 1] - c0 + 0.5) * k - 0.5, (plan_rc[:, 0] - r0 + 0.5) * k - 0.5], axis=1)
+        cv2.polylines(img, [np.round(ppx * 16).astype(np.int32).reshape(-1, 1, 2)], False, RENDER_COLORS["plan"],
+                      max(2, k // 2 + 1), cv2.LINE_AA, shift=4)
     _draw_track(img, px, P[0, 2], k)
     bar_m = scale_bar_length(img.shape[1] / k * m) if scale_bar_m is None else check_positive(scale_bar_m, "scale_bar_m")
     return np.concatenate([img, _legend(img.shape[1], k, m, bar_m)], axis=0)
@@ -751,6 +790,13 @@ class WorldGrid:
         """
         values, counts = self.resample_counts(view_map, rows, cols)
         return values, counts > 0
+
+    def resample_spread(self, view_map: ViewMap, rows: slice = slice(None), cols: slice = slice(None)
+                        ) -> np.ndarray:
+        """(R, C) float32: :meth:`ViewMap.sample_spread` at the centres of a block of cells."""
+        rr, cc = np.meshgrid(np.arange(*rows.indices(self.shape[0])), np.arange(*cols.indices(self.shape[1])),
+                             indexing="ij")
+        return view_map.sample_spread(self.xy(np.stack([rr.ravel(), cc.ravel()], axis=1))).reshape(rr.shape)
 
     def resample_counts(self, view_map: ViewMap, rows: slice = slice(None), cols: slice = slice(None)
                         ) -> tuple[np.ndarray, np.ndarray]:

@@ -95,6 +95,11 @@ class LoopConfig:
         ``(sum + prior_weight / 2) / (count + prior_weight)``, so ground seen once, or only
         from far away (see ``range_weight_m``), costs more than ground seen well (0: the
         plain mean).
+    doubt_k : float
+        A seen cell's belief is lowered by this many standard deviations of its
+        observations: ground the views disagree on (a puddle some frames call path and
+        some not, the flickering edge of an obstacle) costs more than ground they agree
+        on (0: the mean alone).
     range_weight_m : float
         Each pixel's observation counts ``1 / (1 + (d / range_weight_m)^2)`` for ground
         ``d`` metres away (:func:`visnav.mapping.range_weight`), so near views outvote far
@@ -110,9 +115,12 @@ class LoopConfig:
         with the map, when that agreement is better by at least the share
         ``align_margin`` (0: no check).
     recovery_below : float
-        Recovery: when the plan's next ``lookahead_m`` (or the robot's own cell) crosses
-        seen ground of belief below this, the robot stops and turns in place to look
-        again, then replans (0: never).
+        Recovery: when the plan's next ``recovery_ahead_m`` (or the robot's own cell)
+        crosses seen ground of belief below this, the robot stops and turns in place to
+        look again, then replans (0: never).
+    recovery_ahead_m : float
+        How far along the plan that is checked (the camera sees the ground from about a
+        metre ahead, so this must reach past that).
     recovery_turns : int
         Turns in place of one recovery before the robot drives on whatever it sees.
     """
@@ -140,14 +148,16 @@ class LoopConfig:
     gate_m: float = 0.08
     gate_deg: float = 1.5
     prior_weight: float = 0.0
+    doubt_k: float = 0.0
     range_weight_m: float = 0.0
     inflation_m: float = 0.0
     inflation_gain: float = 6.0
     align_deg: float = 0.0
     align_step_deg: float = 0.5
     align_margin: float = 0.05
-    recovery_below: float = 0.0
+    recovery_below: float = 0.3
     recovery_turns: int = 3
+    recovery_ahead_m: float = 2.0
 
     def __post_init__(self) -> None:
         if self.odometry_space not in ("gray", "invariant"):
@@ -156,10 +166,11 @@ class LoopConfig:
                      "unknown_cost", "goal_tol_m", "max_steps_factor"):
             check_positive(getattr(self, name), name)
         for name in ("margin_m", "path_gain", "block_below", "clearance_m", "noise_forward", "noise_lateral_m",
-                     "noise_turn_deg", "start_m", "prior_weight", "range_weight_m", "inflation_m", "inflation_gain",
+                     "noise_turn_deg", "start_m", "prior_weight", "doubt_k", "range_weight_m", "inflation_m", "inflation_gain",
                      "align_deg", "align_margin", "recovery_below"):
             check_positive(getattr(self, name), name, allow_zero=True)
         check_positive(self.align_step_deg, "align_step_deg")
+        check_positive(self.recovery_ahead_m, "recovery_ahead_m")
         check_int(self.off_path_limit, "off_path_limit", minimum=1)
         check_int(self.recovery_turns, "recovery_turns", minimum=1)
 
@@ -206,6 +217,9 @@ class PlanningGrid:
         b0, b1 = max(c0 - r, 0), min(c1 + r, self.grid.shape[1])
         p, count = self.grid.resample_counts(vm, slice(a0, a1), slice(b0, b1))
         seen = count > 0
+        if cfg.doubt_k > 0:  # views that disagree lower the belief
+            p = p - np.float32(cfg.doubt_k) * self.grid.resample_spread(vm, slice(a0, a1), slice(b0, b1))
+            np.clip(p, 0, 1, out=p)
         if cfg.prior_weight > 0:  # shrink toward one half by how little a cell was seen
             a = np.float32(cfg.prior_weight)
             p = (p * count + a / 2) / (count + a)
@@ -418,14 +432,16 @@ class Navigator:
         return poses[best]
 
     def _doubtful_ahead(self, plan: planning.PlanResult, est_pose: np.ndarray) -> bool:
-        """Whether the plan's next ``lookahead_m`` (or the robot's own spot) lies on seen
-        ground of belief below ``recovery_below``."""
+        """Whether the plan's next ``recovery_ahead_m`` (or the robot's own spot) lies on
+        seen ground of belief below ``recovery_below``."""
         cfg = self.cfg
         xy = self.costs.grid.xy(plan.path)
         d = np.hypot(xy[:, 0] - est_pose[0], xy[:, 1] - est_pose[1])
-        ahead = xy[(d <= cfg.lookahead_m) & (d >= 2 * cfg.plan_m_per_cell)]
+        ahead = xy[(d <= cfg.recovery_ahead_m) & (d >= 2 * cfg.plan_m_per_cell)]
         pts = np.vstack([np.asarray(est_pose[:2], float)[None], ahead])
         p, count = self.view_map.sample_counts(pts)
+        if cfg.doubt_k > 0:
+            p = np.clip(p - cfg.doubt_k * self.view_map.sample_spread(pts), 0, 1)
         if cfg.prior_weight > 0:
             p = (p * count + cfg.prior_weight / 2) / (count + cfg.prior_weight)
         return bool(np.any((count > 0) & (p < cfg.recovery_below)))
@@ -434,7 +450,7 @@ class Navigator:
         """(distance, heading change) toward the plan's point ``lookahead_m`` ahead, or a
         turn in place (distance 0) while recovering.
 
-        A recovery begins when the plan's next stretch crosses ground the map doubts
+        A recovery begins when the plan's next ``recovery_ahead_m`` crosses ground the map doubts
         (``recovery_below``): the robot stops and turns toward the plan's point (or, when
         that is nearly straight ahead, by the largest turn, to the left on odd and the
         right on even recoveries) so that the next frames look again, from nearer, at what

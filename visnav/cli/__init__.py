@@ -40,6 +40,7 @@ COMMANDS = [
     "match",
     "detect",
     "odometry",
+    "navigate",
     "plan",
     "synth",
     "sweep",

@@ -550,9 +550,8 @@ HELD_OUT_WORLDS = (100, 100)
 #: The defaults of :class:`LoopConfig` are the choice ``python -m
 #: visnav.experiments.closed_loop tune`` prints (docs/closed_loop_tune.txt holds its output).
 TUNE_GRID = {
-    "clearance_m": (0.0, 0.2, 0.3),
-    "gate_deg": (1.5, 3.0),
-    "lookahead_m": (0.8, 1.2),
+    "doubt_k": (0.0, 1.0),
+    "inflation_m": (0.0, 0.5),
 }
 #: The pipeline whose success :func:`tune` maximises (the project's recommended detector).
 TUNE_PIPELINE = "best"
@@ -573,11 +572,11 @@ def _check_training(seed: int, n_worlds: int, what: str = "tune") -> None:
                          f"got worlds {seed}-{seed + n_worlds - 1}")
 
 
-def _tune_point(point: dict, seed: int, n_worlds: int, base: LoopConfig, pipeline: str) -> dict:
+def _tune_point(point: dict, seed: int, n_worlds: int, base: LoopConfig, pipeline: str, jobs: int = 1) -> dict:
     """One grid point of :func:`tune`: its successes and median distance ratio."""
     from dataclasses import replace
 
-    table, _ = run_many(n_worlds, seed, replace(base, **point), pipelines=(pipeline,))
+    table, _ = run_many(n_worlds, seed, replace(base, **point), pipelines=(pipeline,), jobs=jobs, keep_runs=())
     s = summary(table).iloc[0]
     return {**point, "successes": int(s["successes"]), "runs": int(s["runs"]),
             "success_rate": float(s["success_rate"]),
@@ -605,7 +604,7 @@ def tune(grid: dict | None = None, seed: int = TRAIN_WORLDS[0], n_worlds: int = 
     pipeline : str
         One of :data:`PIPELINES`.
     jobs : int
-        Grid points run at once (worker processes); the result does not depend on it.
+        Worker processes each point's worlds are spread over; the result does not depend on it.
 
     Returns
     -------
@@ -630,22 +629,11 @@ def tune(grid: dict | None = None, seed: int = TRAIN_WORLDS[0], n_worlds: int = 
     jobs = check_int(jobs, "jobs", minimum=1)
     base = config or LoopConfig()
     points = _grid_points(grid)
-    if jobs == 1:
-        rows = []
-        for i, point in enumerate(points):
-            rows.append(_tune_point(point, seed, n_worlds, base, pipeline))
-            if progress:
-                progress(i + 1, len(points))
-    else:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(jobs) as pool:
-            futures = [pool.submit(_tune_point, p, seed, n_worlds, base, pipeline) for p in points]
-            rows = []
-            for i, f in enumerate(futures):
-                rows.append(f.result())
-                if progress:
-                    progress(i + 1, len(points))
+    rows = []
+    for i, point in enumerate(points):  # each point's worlds are spread over the workers
+        rows.append(_tune_point(point, seed, n_worlds, base, pipeline, jobs))
+        if progress:
+            progress(i + 1, len(points))
     out = pd.DataFrame(rows)
     ratio = out["distance_ratio_median"].fillna(np.inf)
     order = sorted(range(len(out)), key=lambda i: (-out["successes"][i], ratio[i], i))
