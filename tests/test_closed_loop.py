@@ -337,3 +337,30 @@ def test_paired_table_names_the_better_pipeline():
     t = cl.paired_table(pd.DataFrame(rows)).set_index("a")
     assert t.loc["best", "verdict"] == "best better" and t.loc["best", "only a"] == 10
     assert t.loc["invariant", "verdict"] == "undecidable" and t.loc["invariant", "p_value"] == 1.0
+
+
+def test_before_settings_turn_the_new_behaviour_off_and_pair_with_after(tmp_path):
+    import pandas as pd
+
+    from dataclasses import replace
+
+    off = replace(cl.LoopConfig(), **cl.BEFORE_SETTINGS)
+    assert off.doubt_k == 0.0 and off.inflation_m == 0.0 and off.recovery_below == 0.0
+    before = pd.DataFrame({"world": [1, 2, 3, 4, 5, 6, 7], "pipeline": "best", "success": [0, 0, 0, 0, 0, 0, 1],
+                           "reason": "left_path", "cause": "verge taken as path"})
+    after = before.assign(success=[1, 1, 1, 1, 1, 1, 1], reason="reached", cause="none")
+    t = cl.before_after_table(before, after).set_index("pipeline")
+    assert t.loc["best", "only_after"] == 6 and t.loc["best", "only_before"] == 0
+    assert t.loc["best", "verdict"] == "after better" and t.loc["best", "successes_before"] == 1
+    path = tmp_path / "b.csv"
+    before.to_csv(path, index=False)
+    assert cl.load_before(path).equals(before) and cl.load_before(tmp_path / "none.csv") is None
+    before.drop(columns="cause").to_csv(path, index=False)
+    with pytest.raises(ValueError, match="lacks the columns"):
+        cl.load_before(path)
+
+
+@pytest.mark.parametrize("argv", [["before", "100"], ["before", "100", "5", "sonar"], ["tune", "--jobs", "0"]])
+def test_command_line_usage_errors(argv, capsys):
+    assert cl._main(argv) == 1
+    assert "usage:" in capsys.readouterr().err

@@ -25,8 +25,9 @@ are compared on the same worlds and lighting:
     disagree is one to go around.
 
 All use the same odometry (block matching on the ground inside the detected path,
-gated against the commanded motion), mapping and planner, so the difference between
-them is the path detection.
+gated against the commanded motion), mapping and planner (:mod:`visnav.navigation`: the
+cost map with its doubt cost and inflation, D* Lite, the recovery), so the difference
+between them is the path detection.
 
 A run succeeds when the robot's true position comes within ``goal_tol_m`` of the goal
 without leaving the path (standing off the true path, or on an obstacle, for
@@ -84,6 +85,11 @@ __all__ = [
     "wilson_interval",
     "summary",
     "COMPARISONS",
+    "BEFORE_SETTINGS",
+    "BEFORE_RECORD",
+    "run_before",
+    "load_before",
+    "before_after_table",
     "paired",
     "paired_table",
     "sensitivity",
@@ -646,8 +652,8 @@ def tuned_defaults(grid: dict | None = None) -> dict:
     return {k: getattr(d, k) for k in (TUNE_GRID if grid is None else grid)}
 
 
-def failures(first_world: int, n_worlds: int, pipelines=PIPELINES, config: LoopConfig | None = None
-             ) -> tuple[pd.DataFrame, pd.DataFrame]:
+def failures(first_world: int, n_worlds: int, pipelines=PIPELINES, config: LoopConfig | None = None,
+             jobs: int = 1) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Success and failure causes of ``pipelines`` on worlds that are not held out.
 
     Returns :func:`summary`'s table and :func:`failure_causes`' table of
@@ -658,7 +664,7 @@ def failures(first_world: int, n_worlds: int, pipelines=PIPELINES, config: LoopC
     bad = [p for p in pipelines if p not in PIPELINES]
     if bad or not len(pipelines):
         raise ValueError(f"pipelines must be some of {PIPELINES}, got {list(pipelines)}")
-    table, _ = run_many(n_worlds, int(first_world), config, pipelines=tuple(pipelines))
+    table, _ = run_many(n_worlds, int(first_world), config, pipelines=tuple(pipelines), jobs=jobs, keep_runs=())
     return summary(table), failure_causes(table)
 
 
@@ -742,6 +748,7 @@ def obstacle_check(first_world: int, n_worlds: int, pipelines=("best",), config:
 
 
 _USAGE = ("usage: python -m visnav.experiments.closed_loop tune [--jobs N]\n"
+          "       python -m visnav.experiments.closed_loop before FIRST_WORLD N_WORLDS [PIPELINE ...] [--jobs N]\n"
           "       python -m visnav.experiments.closed_loop failures FIRST_WORLD N_WORLDS [PIPELINE ...]\n"
           "       python -m visnav.experiments.closed_loop obstacles FIRST_WORLD N_WORLDS [PIPELINE ...]")
 
@@ -751,7 +758,28 @@ def _main(argv: list[str] | None = None) -> int:
     ``... failures FIRST N [PIPELINE ...]``: why runs fail on worlds that are not held out."""
     import sys
 
-    args = sys.argv[1:] if argv is None else argv
+    args = list(sys.argv[1:] if argv is None else argv)
+    jobs = 1
+    if len(args) >= 2 and args[-2] == "--jobs":
+        if not (args[-1].isdigit() and int(args[-1]) >= 1):
+            print(_USAGE, file=sys.stderr)
+            return 1
+        jobs, args = int(args[-1]), args[:-2]
+    if args[:1] == ["before"]:
+        ok = len(args) >= 3 and args[1].isdigit() and args[2].isdigit() and int(args[2]) >= 1
+        if not ok or any(p not in PIPELINES for p in args[3:]):
+            print(f"{_USAGE}\n(PIPELINE is one of {', '.join(PIPELINES)})", file=sys.stderr)
+            return 1
+        from visnav._io import write_text
+
+        first, n = int(args[1]), int(args[2])
+        table = run_before(first, n, tuple(args[3:]) or REPORT_PIPELINES, jobs=jobs)
+        write_text(_repo_file(BEFORE_RECORD), table.to_csv(index=False))
+        print(f"{split_caption(first, n)}, the loop before ({BEFORE_SETTINGS}) -> {BEFORE_RECORD}:")
+        print(summary(table)[["pipeline", "runs", "successes", "success_rate", "success_ci95_low",
+                              "success_ci95_high", "failures"]].to_string(index=False))
+        print(failure_causes(table).to_string())
+        return 0
     if args[:1] in (["failures"], ["obstacles"]):
         ok = len(args) >= 3 and args[1].isdigit() and args[2].isdigit() and int(args[2]) >= 1
         if not ok or any(p not in PIPELINES for p in args[3:]):
@@ -768,7 +796,7 @@ def _main(argv: list[str] | None = None) -> int:
             print(table.to_string(index=False))
             return 0
         try:
-            stats, causes = failures(first, n, tuple(args[3:]) or PIPELINES)
+            stats, causes = failures(first, n, tuple(args[3:]) or PIPELINES, jobs=jobs)
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
@@ -778,9 +806,6 @@ def _main(argv: list[str] | None = None) -> int:
         print("failed runs by cause:")
         print(causes.to_string())
         return 0
-    jobs = 1
-    if len(args) == 3 and args[1] == "--jobs" and args[2].isdigit() and int(args[2]) >= 1:
-        jobs, args = int(args[2]), args[:1]
     if args != ["tune"]:
         print(_USAGE, file=sys.stderr)
         return 1
@@ -1091,8 +1116,8 @@ def sensitivity_paragraph(figs: dict, pipeline: str = TUNE_PIPELINE) -> object:
     lo, hi = figs[f"jitter_success_min_{pipeline}"]["value"], figs[f"jitter_success_max_{pipeline}"]["value"]
     ref, half = figs[f"jitter_success_ref_{pipeline}"]["value"], figs[f"jitter_ci95_halfwidth_{pipeline}"]["value"]
     shift = max(abs(lo - ref), abs(hi - ref))
-    words = {"within": ("so the rate moves by less than its own 95 % interval's half width"
-                        if shift < half else "which is as much as its own 95 % interval's half width or more: "
+    words = {"within": ("so the rate moves by less than the half width of its own interval"
+                        if shift < half else "which is as much as the half width of its own interval or more: "
                         "the rate is not stable at this n")}
     text = (f"**Sensitivity.** Rerun with every odometry increment perturbed by {{jitter_size}} "
             f"({{jitter_reruns_{pipeline}}} seeds, {{jitter_worlds_{pipeline}}} worlds each), **{pipeline}** "
@@ -1100,6 +1125,66 @@ def sensitivity_paragraph(figs: dict, pipeline: str = TUNE_PIPELINE) -> object:
             f"(unperturbed {{jitter_success_ref_{pipeline}}}); at most {{jitter_flipped_max_{pipeline}}} worlds "
             f"change outcome, {{within}} ({{jitter_ci95_halfwidth_{pipeline}}}).")
     return paragraph(text, figs, **words)
+
+
+#: The settings that give the loop as it was before the doubt cost, the inflation and the
+#: recovery (with them its runs are those of that loop, bit for bit).
+BEFORE_SETTINGS = {"doubt_k": 0.0, "inflation_m": 0.0, "recovery_below": 0.0}
+#: Where ``python -m visnav.experiments.closed_loop before`` records its runs.
+BEFORE_RECORD = "docs/closed_loop_before.csv"
+
+
+def _repo_file(rel: str):
+    from pathlib import Path
+
+    return Path(__file__).resolve().parents[2] / rel
+
+
+def run_before(first_world: int, n_worlds: int, pipelines=REPORT_PIPELINES, config: LoopConfig | None = None,
+               jobs: int = 1) -> pd.DataFrame:
+    """:func:`run_many` with :data:`BEFORE_SETTINGS` (the loop before its doubt cost,
+    inflation and recovery): the table of its runs."""
+    from dataclasses import replace
+
+    bad = [p for p in pipelines if p not in PIPELINES]
+    if bad or not len(pipelines):
+        raise ValueError(f"pipelines must be some of {PIPELINES}, got {list(pipelines)}")
+    cfg = replace(config or LoopConfig(), **BEFORE_SETTINGS)
+    table, _ = run_many(n_worlds, first_world, cfg, tuple(pipelines), jobs=jobs, keep_runs=())
+    return table
+
+
+def load_before(path=None) -> pd.DataFrame | None:
+    """The recorded runs of the loop before (:data:`BEFORE_RECORD`), or None when there is
+    no record."""
+    f = _repo_file(BEFORE_RECORD) if path is None else path
+    try:
+        t = pd.read_csv(f)
+    except FileNotFoundError:
+        return None
+    need = {"world", "pipeline", "success", "reason", "cause"}
+    if not need <= set(t.columns):
+        raise ValueError(f"{f} lacks the columns {sorted(need - set(t.columns))}")
+    return t
+
+
+def before_after_table(before: pd.DataFrame, after: pd.DataFrame) -> pd.DataFrame:
+    """Per pipeline in both tables: successes before and after on the worlds both ran, and
+    McNemar's exact test of the change (a = after, b = before)."""
+    rows = []
+    for pipe in [p for p in dict.fromkeys(after["pipeline"]) if p in set(before["pipeline"])]:
+        a = after[after["pipeline"] == pipe].set_index("world")["success"]
+        b = before[before["pipeline"] == pipe].set_index("world")["success"]
+        common = sorted(set(a.index) & set(b.index))
+        if not common:
+            continue
+        r = mcnemar_exact(a.loc[common].astype(bool).to_numpy(), b.loc[common].astype(bool).to_numpy())
+        v = paired_verdict(r)
+        rows.append({"pipeline": pipe, "worlds": r.n, "successes_before": r.b_only + r.both,
+                     "successes_after": r.a_only + r.both, "only_after": r.a_only, "only_before": r.b_only,
+                     "p_value": r.p_value,
+                     "verdict": {"a better": "after better", "b better": "before better"}.get(v, v)})
+    return pd.DataFrame(rows)
 
 
 def pick_runs(runs: list[LoopRun]) -> list[list[LoopRun]]:
