@@ -46,11 +46,10 @@ import time
 import warnings
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 import pandas as pd
 
-from visnav import geometry, motion, planning, se2, segment, synth
+from visnav import geometry, motion, se2, segment, synth
 from visnav._checks import check_int
 from visnav.experiments._report import figure, paragraph
 from visnav.mapping import ViewMap
