@@ -364,3 +364,11 @@ def test_before_settings_turn_the_new_behaviour_off_and_pair_with_after(tmp_path
 def test_command_line_usage_errors(argv, capsys):
     assert cl._main(argv) == 1
     assert "usage:" in capsys.readouterr().err
+
+
+def test_the_recorded_before_runs_are_readable_and_on_held_out_worlds():
+    t = cl.load_before()
+    assert t is not None and len(t) > 0
+    lo, n = cl.HELD_OUT_WORLDS
+    assert t["world"].between(lo, lo + n - 1).all() and set(t["pipeline"]) <= set(cl.PIPELINES)
+    assert set(t["cause"]) <= set(cl.CAUSES) and (t["success"] == (t["cause"] == "none")).all()
