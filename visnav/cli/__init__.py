@@ -41,6 +41,7 @@ COMMANDS = [
     "detect",
     "odometry",
     "adapt",
+    "navigate",
     "plan",
     "synth",
     "sweep",
