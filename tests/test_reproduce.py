@@ -310,7 +310,9 @@ def test_result_paragraphs_quote_the_json(fast_reports, name):
                 quoted.append(v["key"])
             # No number in the paragraph that did not come from a figure (thesis constants aside).
             allowed = {v["text"].replace(" %", "").lstrip("+") for v in meta["values"].values()}
-            bare = re.sub(r"43\.58|240×320|\b60\b|95 %|FastSLAM \d\.\d|(?:Figure|Table|Fig|notebooks?|KITTI) \d+(?: and \d+)?", "", text)
+            # names that hold digits are not measurements: CamVid sequences (0016E5, 0001TP)
+            bare = re.sub(r"\b\d+[A-Z]{1,2}\d*\b", "", text)
+            bare = re.sub(r"43\.58|240×320|\b60\b|95 %|FastSLAM \d\.\d|(?:Figure|Table|Fig|notebooks?|KITTI) \d+(?: and \d+)?", "", bare)
             tokens = [t.rstrip(".,").lstrip("+") for t in re.findall(r"(?<![\w.])[-+]?\d[\d,.]*(?:e[-+]?\d+)?", bare)]
             stray = [t for t in tokens if t not in allowed]
             assert not stray, f"{name}: numbers typed into the prose: {stray}"

@@ -155,7 +155,13 @@ def _record_01(value) -> dict:
     """A reference run record of notebook 01 whose shadow-contrast figure holds ``value``."""
     return {"name": "01_color_invariance", "status": "ok", "seconds": 1.0, "overrides": {},
             "figures": {"shadow_contrast_grayscale": {"value": value, "unit": "", "thesis": None, "note": ""},
-                        "shadow_contrast_log_chroma": {"value": 0.5, "unit": "", "thesis": None, "note": ""}}}
+                        "shadow_contrast_l2": {"value": 0.5, "unit": "", "thesis": None, "note": ""},
+                        "shadow_contrast_log_chroma": {"value": 0.5, "unit": "", "thesis": None, "note": ""},
+                        # what the L2-shadow claim reads first, so that it reaches the photo figures
+                        "synth_shadow_scenes": {"value": 14, "unit": "", "thesis": None, "note": ""},
+                        "synth_shadow_contrast_l2_minus_grayscale": {"value": -1.0, "unit": "", "thesis": None, "note": ""},
+                        "synth_shadow_contrast_l2_minus_grayscale_lo95": {"value": -1.4, "unit": "", "thesis": None, "note": ""},
+                        "synth_shadow_contrast_l2_minus_grayscale_hi95": {"value": -0.6, "unit": "", "thesis": None, "note": ""}}}
 
 
 @pytest.mark.parametrize("value", ["abc", [1, 2], {"a": 1}])

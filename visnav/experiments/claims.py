@@ -31,6 +31,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, replace
 from typing import Callable, Iterable
@@ -102,12 +103,20 @@ class _Figs:
     def __init__(self, figs: Figures):
         self.figs, self.used = figs, set()
 
-    def v(self, nb: str, key: str) -> float:
+    def raw(self, nb: str, key: str):
+        """The figure's value as recorded (number, string, bool or null)."""
         try:
             val = self.figs[nb][key]["value"]
         except (KeyError, TypeError):
             raise _Missing(nb, key) from None
         self.used.add(nb)
+        return val
+
+    def v(self, nb: str, key: str) -> float:
+        """The figure's value, which a rule reads as a number: anything else is a damaged record."""
+        val = self.raw(nb, key)
+        if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+            raise ValueError(f"key figure {key!r} of notebook {nb} must be a finite number, got {val!r:.40}")
         return val
 
     def has(self, nb: str, *keys: str) -> bool:

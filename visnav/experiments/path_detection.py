@@ -1745,11 +1745,6 @@ def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, 
     -------
     RoadNet
     """
-    import torch
-    import torch.nn.functional as F
-
-    from visnav import _road_net
-
     if not items or any(it.truth is None for it in items):
         raise ValueError(f"items must be a non-empty list of frames with a truth, got {len(items)} items")
     if not (math.isfinite(hole_weight) and hole_weight > 0):
@@ -1758,6 +1753,11 @@ def fit_road_net(items: list[Item], *, seed: int = 0, epochs: int = CNN_EPOCHS, 
     if any(it.truth is None for it in pool) or not 0 <= int(pool_per_pass) <= len(pool):
         raise ValueError(f"pool_per_pass must be in [0, {len(pool)}] (the pool's frames, each with a truth), "
                          f"got {pool_per_pass!r}")
+    import torch
+    import torch.nn.functional as F
+
+    from visnav import _road_net
+
     k = int(pool_per_pass)
     epochs = int(epochs)
     torch.set_num_threads(1)
