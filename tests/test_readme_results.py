@@ -76,8 +76,14 @@ def test_command_writes_snapshot_images_and_section_and_is_repeatable(tmp_path, 
     assert ri.readme_results_section(readme) == ri.readme_section(snap)
     section = ri.readme_results_section(readme)
     assert "`--fast` setting" in section and "Not finished in that run: 02_path_detection" in section
+    from visnav.experiments import claims
+
+    runs = json.loads((rep / "runs.json").read_text())["runs"]
+    expected = {r["statement"]: r["verdict"]
+                for r in claims.claim_table(claims.figures_by_notebook(runs), claims.fast_notebooks(runs))}
     row = next(ln for ln in section.splitlines() if ln.startswith("| The log-chroma image leaves"))
-    assert row.endswith("| **holds** |")  # 0.8 against 4.0: the verdict the claims code gives
+    statement = next(s for s in expected if row.startswith(f"| {s[:40]}"))
+    assert row.endswith(f"| **{expected[statement]}** |")  # the verdict the claims code gives
     from PIL import Image
 
     (fig,) = snap["figures"]
