@@ -11,7 +11,8 @@ import pytest
 
 from visnav import datasets as D
 
-ALL = ["camvid_shadows", "camvid_train", "kitti_road", "diplodoc", "shadow_ground", "oxford_leuven", "kitti_odometry"]
+ALL = ["camvid_shadows", "camvid_train", "kitti_road", "diplodoc", "shadow_ground", "oxford_leuven", "ef_scenes",
+       "kitti_odometry"]
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ name                truth
 ``diplodoc``        ``truth_mask`` = rasterised DIPLODOC road polygons (frame 1 only)
 ``shadow_ground``   ``shadow_mask`` = soft shadow mask > 127 (two of eleven images)
 ``oxford_leuven``   ``homography`` = H1toN (img1 pixel coordinates -> imgN)
+``ef_scenes``       ``homography`` = H1toN within each of five scenes (img1 -> imgN)
 ``kitti_odometry``  ``pose`` (x, y, theta) on the ground plane; ``Dataset.poses``, ``camera``
 ==================  ====================================================================
 
@@ -716,6 +717,21 @@ def _load_leuven(root: Path) -> tuple[list[Sample], dict]:
     return samples, {"reference": "img1"}
 
 
+def _load_ef_scenes(root: Path) -> tuple[list[Sample], dict]:
+    samples = []
+    scenes = sorted(d.name for d in root.iterdir() if d.is_dir())
+    for scene in scenes:
+        paths = sorted((root / scene).glob("img*.png"), key=lambda q: int(q.stem[3:]))
+        if not paths or paths[0].stem != "img1":
+            raise FileNotFoundError(f"data set folder {root / scene} has no img1.png")
+        for p in paths:
+            n = int(p.stem[3:])
+            H = np.eye(3) if n == 1 else read_homography(root / scene / f"H1to{n}p")
+            samples.append(Sample(f"{scene}/{p.stem}", p, _ro(load_rgb(p)), homography=_ro(H),
+                                  meta={"scene": scene, "index": n}))
+    return samples, {"scenes": scenes, "reference": "img1"}
+
+
 def _load_kitti_odometry(root: Path) -> tuple[list[Sample], dict]:
     frames = sorted((root / "image_l").glob("*.png"))
     raw = read_kitti_poses(root / "poses.txt")
@@ -782,6 +798,13 @@ _SETS: dict[str, _SetInfo] = {
         "homography img1 -> imgN", "03 features",
         _load_leuven,
     ),
+    "ef_scenes": _SetInfo(
+        "ef_scenes",
+        "EF data set (Zitnick & Ramnath 2011): 5 places by day, night and season, 38 images of 427-858 px",
+        "none stated upstream (Microsoft Research; research use)",
+        "homography img1 -> imgN per scene", "03 features (held out)",
+        _load_ef_scenes,
+    ),
     "kitti_odometry": _SetInfo(
         "kitti_odometry",
         "KITTI odometry sequence 06, frames 0-50, left gray camera, 1226x370, 10 Hz",
@@ -827,7 +850,7 @@ def load(name: str, *, classes: tuple[int, ...] | None = None, check: bool = Tru
     ----------
     name : str
         One of :func:`names`: ``"camvid_shadows"``, ``"camvid_train"``, ``"kitti_road"``, ``"diplodoc"``,
-        ``"shadow_ground"``, ``"oxford_leuven"``, ``"kitti_odometry"``.
+        ``"shadow_ground"``, ``"oxford_leuven"``, ``"ef_scenes"``, ``"kitti_odometry"``.
     classes : tuple of int, optional
         CamVid only: the label indices that make ``truth_mask`` (default ``(3,)``, road;
         ``(3, 4)`` adds the pavement).
@@ -846,6 +869,8 @@ def load(name: str, *, classes: tuple[int, ...] | None = None, check: bool = Tru
         - diplodoc: ``frame``; on frame 1 ``raster_mask`` (the upstream -gt.png decoded).
         - shadow_ground: ``group``; ``shadow_free`` / ``shadow_free_of`` link the ISTD pair.
         - oxford_leuven: ``index`` N of imgN.
+        - ef_scenes: ``scene`` and ``index`` N of ``<scene>/imgN``; ``homography`` maps the
+          scene's img1 to imgN; the dataset's meta has ``scenes``.
         - kitti_odometry: ``frame``; the dataset's meta has ``poses_3x4`` (T, 3, 4) and ``calib``.
 
         Every dataset's meta has ``experiments`` (which notebooks use it); camvid_shadows

@@ -1,11 +1,14 @@
-"""``visnav match``: SIFT matches between two images, on grayscale, colour or invariant images.
+"""``visnav match``: feature matches between two images, on grayscale, colour or invariant images.
 
-``--space`` names a method of :data:`visnav.features.METHODS`; ``best`` is the one the
-project recommends for matching across lighting (:data:`visnav.features.BEST_METHOD`,
-chosen on the training split of experiment 03). Keypoints are detected at a working
-size (the thesis's 240 x 320 by default; ``best`` works at each input's own size unless
-``--working-size`` is given) and the reported coordinates are scaled back to each input
-image's own pixels.
+``--space`` names a method of :data:`visnav.features.METHODS` (or ``<matcher>@<image>``);
+``best``, the default, is the one the project recommends for matching across lighting
+(:func:`visnav.features.best_method`: :data:`visnav.features.BEST_METHOD` when its matcher
+is installed, else the classical :data:`visnav.features.BEST_CLASSICAL`; both chosen on the
+training split of experiment 03, and a note on stderr says which ran). Keypoints are
+detected at a working size (the thesis's 240 x 320 by default; ``best`` works at each
+input's own size unless ``--working-size`` is given) and the reported coordinates are
+scaled back to each input image's own pixels; each keypoint pair is matched at most once.
+``--draw`` writes the matches drawn on the two images side by side.
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ from visnav.cli import EXIT_STATUSES
 #: Largest image features are detected on, in pixels (2048 x 2048): SIFT needs about
 #: 100 bytes of memory per pixel.
 MAX_FEATURE_PIXELS = 2048 * 2048
+#: Most match lines ``--draw`` draws (every match's two ends are marked).
+DRAWN_LINES = 200
 
 __all__ = [
     "add_parser",
@@ -49,25 +54,41 @@ def _theta(text: str):
     return value  # a non-finite angle is refused by run(), as every number option is
 
 
+def _method(text: str) -> str:
+    from visnav.features import resolve_method
+
+    if text == "best":
+        return text
+    try:
+        return resolve_method(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def add_parser(sub) -> argparse.ArgumentParser:
     from visnav.features import BEST_METHOD, METHODS
     from visnav.image import MAX_IMAGE_PIXELS
 
-    p = sub.add_parser("match", help="match SIFT features between two images",
-                       description="Detect and match SIFT features between two images "
-                                   "(Lowe's ratio test), on grayscale, colour or invariant images.",
+    from visnav.features import BEST_CLASSICAL, IMAGES
+
+    p = sub.add_parser("match", help="match features between two images",
+                       description="Detect and match features between two images (SIFT and binary "
+                                   "descriptors with Lowe's ratio test, or a learned matcher), on "
+                                   "grayscale, colour or invariant images.",
                        epilog="methods: " + "; ".join(f"{k}: {v}" for k, v in METHODS.items())
-                              + f". best = {BEST_METHOD} (recommended across lighting).\n\n"
+                              + f"; any <matcher>@<image> with image one of {', '.join(IMAGES)}. "
+                              f"best = {BEST_METHOD} (recommended across lighting; {BEST_CLASSICAL} "
+                              "without the match-learned extra).\n\n"
                               f"size limits: input images up to {MAX_IMAGE_PIXELS:,} pixels; "
                               f"features are detected on at most {MAX_FEATURE_PIXELS:,} pixels "
                               f"(--working-size, or each image with --full-size).\n\n{EXIT_STATUSES}",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("image1", metavar="IMAGE1", help="first image file")
     p.add_argument("image2", metavar="IMAGE2", help="second image file")
-    p.add_argument("--space", choices=("best",) + tuple(METHODS), default="gray", metavar="METHOD",
-                   help="image / descriptor features are computed on: best (the recommended "
-                        f"method across lighting, now {BEST_METHOD}), "
-                        + ", ".join(METHODS) + " (default: gray)")
+    p.add_argument("--space", type=_method, default="best", metavar="METHOD",
+                   help="method: best (the recommended method across lighting, now "
+                        f"{BEST_METHOD}; {BEST_CLASSICAL} without the match-learned extra), "
+                        + ", ".join(METHODS) + " or <matcher>@<image> (default: best)")
     p.add_argument("--theta", type=_theta, default=43.58, metavar="DEG|auto",
                    help="invariant direction for the chromaticity methods, degrees, or auto: "
                         "calibrated on the two inputs by least entropy (default: 43.58, which "
@@ -84,11 +105,14 @@ def add_parser(sub) -> argparse.ArgumentParser:
     size.add_argument("--full-size", action="store_true",
                       help="detect at each input's own size")
     p.add_argument("--json", action="store_true", help="print the matches as JSON")
+    p.add_argument("--draw", default=None, metavar="OUT.png",
+                   help="also write the matches drawn on the two images side by side (PNG)")
     return p
 
 
-def _prepare(path: str, args):
-    from visnav import features
+def _prepare(path: str, args, method: str):
+    """The working-size RGB frame of one input, its path mask (or None) and the factors
+    from working-size pixels back to the input's pixels."""
     import numpy as np
 
     from visnav.image import load_gray, load_rgb, resize_to_working
@@ -96,9 +120,9 @@ def _prepare(path: str, args):
     try:
         rgb = load_rgb(path)
     except ValueError as exc:
-        # A gray file is fine for grayscale SIFT (not for the chromaticity spaces or the
+        # A gray file is fine for grayscale matchers (not for the chromaticity images or the
         # path detector, which need color): the original error stands otherwise.
-        if args.space not in ("gray", "clahe", "rootsift", "clahe_rootsift") or args.mask_path:
+        if not _gray_ok(method) or args.mask_path:
             raise
         try:
             g = load_gray(path)
@@ -123,9 +147,44 @@ def _prepare(path: str, args):
             mask = detect_path(work).mask
         for warning in caught:
             print(f"visnav match: note: {path}: {warning.message}", file=sys.stderr)
-    kp = features.extract(work, args.space, mask, theta_deg=args.theta)
-    # Scale factors from working-size pixels back to the input's pixels.
-    return kp, w / work.shape[1], h / work.shape[0]
+    return work, mask, w / work.shape[1], h / work.shape[0]
+
+
+def _gray_ok(method: str) -> bool:
+    """Whether a method needs only the gray image (so a gray input file is fine)."""
+    from visnav.features import split_method
+
+    base, image = split_method(method)
+    return image in ("gray", "clahe") or method in ("gray", "clahe", "rootsift", "clahe_rootsift")
+
+
+def _draw(path: str, rgb1, rgb2, x1, y1, x2, y2) -> None:
+    """Write the two frames side by side (heights matched) with a line per match, atomically."""
+    import cv2
+    import numpy as np
+
+    from visnav._io import atomic_path
+
+    h = max(rgb1.shape[0], rgb2.shape[0])
+    canvas = np.zeros((h, rgb1.shape[1] + rgb2.shape[1], 3), np.uint8)
+    canvas[:rgb1.shape[0], :rgb1.shape[1]] = rgb1
+    canvas[:rgb2.shape[0], rgb1.shape[1]:] = rgb2
+    # Every match's ends are marked; lines for at most DRAWN_LINES of them, evenly taken and
+    # blended at half strength, so that a dense set of matches does not cover the frames.
+    ends = canvas.copy()
+    lines = canvas.copy()
+    width = max(1, int(round(h / 800)))
+    for k in range(len(x1)):
+        cv2.circle(ends, (int(round(x1[k])), int(round(y1[k]))), 2 * width, (255, 210, 0), -1, cv2.LINE_AA)
+        cv2.circle(ends, (int(round(x2[k])) + rgb1.shape[1], int(round(y2[k]))), 2 * width, (255, 210, 0),
+                   -1, cv2.LINE_AA)
+    for k in np.unique(np.linspace(0, len(x1) - 1, min(len(x1), DRAWN_LINES)).round().astype(int)) if len(x1) else []:
+        cv2.line(lines, (int(round(x1[k])), int(round(y1[k]))),
+                 (int(round(x2[k])) + rgb1.shape[1], int(round(y2[k]))), (60, 220, 60), width, cv2.LINE_AA)
+    canvas = cv2.addWeighted(cv2.addWeighted(canvas, 0.5, lines, 0.5, 0), 0.6, ends, 0.4, 0)
+    with atomic_path(path, suffix=".png") as tmp:
+        if not cv2.imwrite(str(tmp), cv2.cvtColor(canvas, cv2.COLOR_RGB2BGR)):
+            raise OSError(f"could not write the drawing {path}")
 
 
 def _full_size(args) -> bool:
@@ -150,18 +209,37 @@ def run(args) -> int:
         args.theta = est.theta_deg
         print(f"visnav match: note: invariant direction calibrated on the inputs: "
               f"{est.theta_deg:.1f} degrees", file=sys.stderr)
-    kp1, sx1, sy1 = _prepare(args.image1, args)
-    kp2, sx2, sy2 = _prepare(args.image2, args)
-    m = features.match(kp1, kp2, ratio=args.ratio, mutual=args.mutual, window=args.window)
-    for name, kp in ((args.image1, kp1), (args.image2, kp2)):
+    name, note = features.best_method() if args.space == "best" else (args.space, "")
+    why = features.method_unavailable(name)
+    if why:
+        from visnav.cli import CommandError
+
+        raise CommandError(f"--space {args.space}: {why}")
+    if note and name != features.BEST_METHOD:
+        print(f"visnav match: note: {note}", file=sys.stderr)
+    work1, mask1, sx1, sy1 = _prepare(args.image1, args, name)
+    work2, mask2, sx2, sy2 = _prepare(args.image2, args, name)
+    found = features.match_images(work1, work2, name, mask1=mask1, mask2=mask2, ratio=args.ratio,
+                                  mutual=args.mutual, window=args.window, theta_deg=args.theta)
+    kp1, kp2, m = found.kp1, found.kp2, found.matches
+    for path, kp in ((args.image1, kp1), (args.image2, kp2)):
         if len(kp) == 0:
             where = " on the detected path" if args.mask_path else ""
-            print(f"visnav match: note: no keypoints found{where} in {name}; 0 matches",
+            print(f"visnav match: note: no keypoints found{where} in {path}; 0 matches",
                   file=sys.stderr)
     x1 = (m.xy1[:, 0] + 0.5) * sx1 - 0.5
     y1 = (m.xy1[:, 1] + 0.5) * sy1 - 0.5
     x2 = (m.xy2[:, 0] + 0.5) * sx2 - 0.5
     y2 = (m.xy2[:, 1] + 0.5) * sy2 - 0.5
+    if args.draw:
+        from visnav.image import load_gray, load_rgb
+
+        def full(path):
+            try:
+                return load_rgb(path)
+            except ValueError:  # a gray input (already read once as gray above)
+                return np.repeat(load_gray(path)[:, :, None], 3, axis=2)
+        _draw(args.draw, full(args.image1), full(args.image2), x1, y1, x2, y2)
     if args.json:
         out = {
             "keypoints": [len(kp1), len(kp2)],
@@ -174,9 +252,8 @@ def run(args) -> int:
         print(json.dumps(out))
         return 0
     size = "full size" if _full_size(args) else "x".join(map(str, args.working_size or (240, 320)))
-    name = features.resolve_method(args.space)
     label = f"best ({name})" if args.space == "best" else name
-    print(f"{label} SIFT at {size}{', path only' if args.mask_path else ''}: "
+    print(f"{label} at {size}{', path only' if args.mask_path else ''}: "
           f"{len(kp1)} and {len(kp2)} keypoints, {len(m)} matches (ratio {args.ratio})")
     if len(m):
         print(f"median descriptor distance {float(np.median(m.distances)):.1f}")

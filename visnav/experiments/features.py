@@ -32,6 +32,8 @@ Synthetic frames are rendered at the thesis's 240x320.
 
 from __future__ import annotations
 
+import functools
+import time
 import warnings
 from dataclasses import dataclass, field
 from typing import Any, Sequence
@@ -41,6 +43,7 @@ import numpy as np
 import pandas as pd
 
 from visnav import color, datasets, features, thesis
+from visnav._checks import check_int
 from visnav.experiments._report import Table, figure, show_table
 from visnav.metrics import match_score, repeatability, wilson_interval
 from visnav.plots import outline, panel_grid, show_image
@@ -65,6 +68,26 @@ __all__ = [
     "night_lighting",
     "webcam_pairs",
     "camera_angle",
+    "ef_pairs",
+    "CLASSICAL_SPACES",
+    "available_spaces",
+    "ordered_spaces",
+    "BEST_MIN_PRECISION",
+    "CLASSICAL_MIN_PRECISION",
+    "TIME_BUDGET",
+    "time_ratios",
+    "pick_within_budget",
+    "choice_table",
+    "ABLATION_IMAGES",
+    "ablation_spaces",
+    "bootstrap_ratio",
+    "ablation_table",
+    "ablation_figures",
+    "modern_table2_figures",
+    "homography_accuracy",
+    "homography_figures",
+    "timing_table",
+    "matcher_summary",
     "ANGLE_SOURCE",
     "CHROMA_GRID",
     "pooled",
@@ -117,6 +140,22 @@ SPACE_LABELS = {"gray": "grayscale", "invariant": "invariant image (thesis: exp 
                 "csift": "C-SIFT", "clahe_invariant_concat": "CLAHE gray + invariant, concatenated",
                 "clahe+invariant": "CLAHE gray + invariant, union of keypoints"}
 REGIONS = ("full", "path")
+
+#: The methods whose matcher needs no optional extra.
+CLASSICAL_SPACES = tuple(m for m in SPACES if features.split_method(m)[0] not in features.LEARNED)
+
+
+def available_spaces(spaces: Sequence[str] = SPACES) -> tuple[str, ...]:
+    """The methods of ``spaces`` that can run on this install (learned ones need their extra,
+    the binary descriptors OpenCV's contrib modules)."""
+    return tuple(m for m in spaces if not features.method_unavailable(m))
+
+
+def ordered_spaces(present: Any) -> list[str]:
+    """The methods in ``present``, those of :data:`SPACES` first in its order, then the rest
+    (``"<matcher>@<image>"`` names) in their order of appearance."""
+    seen = list(dict.fromkeys(str(x) for x in present))
+    return [s for s in SPACES if s in seen] + [s for s in seen if s not in SPACES]
 
 
 # --------------------------------------------------------------------------- pairs
@@ -365,6 +404,33 @@ def webcam_pairs(seeds: Sequence[int] = TEST_SEEDS, *, size: tuple[int, int] = W
     return out
 
 
+def ef_pairs(scenes: Sequence[str] | None = None) -> list[Pair]:
+    """The EF scenes' cross-time pairs: each scene's img1 against every other of its images.
+
+    Five real places by day, night and season (``data/ef_scenes``, Zitnick & Ramnath
+    2011), with true homographies img1 -> imgN; held out (nothing is chosen on them).
+
+    Returns
+    -------
+    list of Pair
+        ``source = "ef"``; ``meta`` holds ``scene`` and ``index`` N.
+    """
+    ds = datasets.load("ef_scenes")
+    wanted = list(scenes) if scenes is not None else list(ds.meta["scenes"])
+    unknown = [s for s in wanted if s not in ds.meta["scenes"]]
+    if unknown:
+        raise ValueError(f"unknown EF scene(s) {unknown}; the scenes are {', '.join(ds.meta['scenes'])}")
+    out = []
+    for scene in wanted:
+        ref = ds[f"{scene}/img1"]
+        for smp in ds:
+            if smp.meta["scene"] == scene and smp.meta["index"] > 1:
+                out.append(Pair(f"{scene} 1-{smp.meta['index']}", np.ascontiguousarray(ref.image),
+                                np.ascontiguousarray(smp.image), np.asarray(smp.homography, np.float64),
+                                source="ef", meta={"scene": scene, "index": int(smp.meta["index"])}))
+    return out
+
+
 def camera_angle(pairs: Sequence[Pair], source: str = "thesis", *, rng: int = 0) -> float:
     """The invariant direction for one camera's images.
 
@@ -415,9 +481,45 @@ def pick_method(table: pd.DataFrame, min_precision: float = 0.8,
     return str(row["space"])
 
 
+#: Least pooled precision the recommended method must keep on the training split, with the
+#: learned extra and without it (the classical fallback).
+BEST_MIN_PRECISION = 0.85
+CLASSICAL_MIN_PRECISION = 0.95
+#: Most time per pair the recommended method may take, in units of OpenCV SIFT on CLAHE
+#: gray timed on the same pairs in the same run.
+TIME_BUDGET = 5.0
+
+
+def time_ratios(table: pd.DataFrame, baseline: str = "clahe") -> pd.Series:
+    """Per method: its summed time per pair over ``baseline``'s on the same pairs."""
+    if not (table["space"] == baseline).any():
+        raise ValueError(f"the table holds no {baseline!r} rows to time against")
+    sec = table.groupby("space", sort=False)["seconds"].sum()
+    return (sec / max(float(sec[baseline]), 1e-9)).round(3)
+
+
+def pick_within_budget(table: pd.DataFrame, min_precision: float, time_budget: float = TIME_BUDGET,
+                       candidates: Sequence[str] | None = None, baseline: str = "clahe") -> str:
+    """The method with the most correct matches at pooled precision >= ``min_precision`` and
+    at most ``time_budget`` times ``baseline``'s time per pair.
+
+    Falls back to :func:`pick_method` over the methods within the time budget when none
+    reaches the precision floor.
+    """
+    ratios = time_ratios(table, baseline)
+    cand = [m for m in (candidates if candidates is not None else ratios.index) if m in ratios.index]
+    fast = [m for m in cand if ratios[m] <= time_budget] or [baseline]
+    return pick_method(table, min_precision, candidates=fast)
+
+
 @dataclass(frozen=True)
 class Choice:
-    """What :func:`choose` picked on the training split, and the tables it looked at."""
+    """What :func:`choose` picked on the training split, and the tables it looked at.
+
+    ``method`` is the choice among every method that ran (learned ones included when
+    their extra is installed); ``classical`` the choice among the classical ones (what
+    ``best`` falls back to without the extra); ``learned`` whether learned methods ran.
+    """
 
     method: str
     chroma: dict
@@ -425,19 +527,25 @@ class Choice:
     chroma_table: pd.DataFrame
     method_table: pd.DataFrame
     seeds: tuple[int, ...]
+    classical: str = ""
+    learned: bool = False
 
 
 def choose(seeds: Sequence[int] = TRAIN_SEEDS, *, size: tuple[int, int] = WEBCAM_SIZE,
-           ratio: float = 0.8, tol_px: float = 3.0, min_precision: float = 0.8,
+           ratio: float = 0.8, tol_px: float = 3.0, min_precision: float = BEST_MIN_PRECISION,
+           classical_min_precision: float = CLASSICAL_MIN_PRECISION, time_budget: float = TIME_BUDGET,
            chroma_grid: Sequence[dict] = CHROMA_GRID, angle_sources: Sequence[str] = ("thesis", "entropy"),
-           size_m: float = 40.0) -> Choice:
+           size_m: float = 40.0, spaces: Sequence[str] | None = None, workers: int = 1) -> Choice:
     """Re-derive the tuned choices of the feature stage on the training split.
 
     1. The robust invariant's smoothing (:data:`CHROMA_GRID`) and the angle source
        (``"thesis"`` or ``"entropy"``): the setting whose ``robust_invariant`` SIFT has
        the most correct matches over the training pairs.
-    2. The method ``best`` stands for: :func:`pick_method` over every method of
-       :data:`visnav.features.METHODS` with that setting.
+    2. The method ``best`` stands for: :func:`pick_within_budget` over every method that
+       can run here (``spaces``, default :func:`available_spaces`) with that setting, at
+       precision >= ``min_precision`` and within ``time_budget`` x SIFT on CLAHE gray's
+       time; and the classical fallback, the same over the classical methods at
+       precision >= ``classical_min_precision``.
 
     Run as ``python -m visnav.experiments.features choose``; ``chroma_grid``,
     ``angle_sources`` and ``size_m`` exist to run a smaller version in tests.
@@ -449,7 +557,8 @@ def choose(seeds: Sequence[int] = TRAIN_SEEDS, *, size: tuple[int, int] = WEBCAM
         for kw in chroma_grid:
             chroma = {**features.ROBUST_CHROMA, **kw}
             t = results_table(evaluate_pairs(pairs, spaces=("robust_invariant",), regions=("full",),
-                                             ratio=ratio, tol_px=tol_px, theta_deg=theta, chroma=chroma))
+                                             ratio=ratio, tol_px=tol_px, theta_deg=theta, chroma=chroma,
+                                             workers=workers))
             c, n = int(t["correct"].sum()), int(t["matches"].sum())
             rows.append({"angle source": source, "theta_deg": round(theta, 2), **kw, "correct": c,
                          "matches": n, "precision": round(c / n, 4) if n else 0.0})
@@ -457,11 +566,25 @@ def choose(seeds: Sequence[int] = TRAIN_SEEDS, *, size: tuple[int, int] = WEBCAM
     top = chroma_table.sort_values("correct", ascending=False, kind="stable").iloc[0]
     chroma = {**features.ROBUST_CHROMA, "smoothing": str(top["smoothing"]), "sigma_px": float(top["sigma_px"])}
     theta = float(top["theta_deg"])
-    t = results_table(evaluate_pairs(pairs, spaces=SPACES, regions=("full",), ratio=ratio, tol_px=tol_px,
-                                     theta_deg=theta, chroma=chroma))
+    run = list(available_spaces(spaces if spaces is not None else SPACES))
+    if "clahe" not in run:
+        run.insert(0, "clahe")
+    t = results_table(evaluate_pairs(pairs, spaces=run, regions=("full",), ratio=ratio, tol_px=tol_px,
+                                     theta_deg=theta, chroma=chroma, workers=workers))
     t["condition"] = t["pair"].map({p.name: p.meta["condition"] for p in pairs})
-    method = pick_method(t, min_precision)
-    return Choice(method, chroma, str(top["angle source"]), chroma_table, t, tuple(int(x) for x in seeds))
+    classical = [m for m in run if m in CLASSICAL_SPACES]
+    method = pick_within_budget(t, min_precision, time_budget)
+    fallback = pick_within_budget(t, classical_min_precision, time_budget, candidates=classical)
+    learned = any(m not in CLASSICAL_SPACES for m in run)
+    return Choice(method, chroma, str(top["angle source"]), chroma_table, t, tuple(int(x) for x in seeds),
+                  fallback, learned)
+
+
+def choice_table(choice: Choice) -> pd.DataFrame:
+    """Every method of a :class:`Choice` pooled over the training pairs, with its time ratio."""
+    g = pooled(choice.method_table).set_index("space")
+    g["time x clahe"] = time_ratios(choice.method_table).reindex(g.index)
+    return g.reindex(ordered_spaces(g.index))
 
 
 def invariant_noise(pairs: Sequence[Pair], theta_deg: float = color.THESIS_THETA_DEG,
@@ -516,6 +639,8 @@ class PairResult:
     correct: np.ndarray
     repeatability: float = 0.0
     note: str = ""
+    seconds: float = 0.0
+    corner_error_px: float = float("inf")
 
     def row(self) -> dict:
         s = match_score(self.correct)
@@ -523,6 +648,8 @@ class PairResult:
                 "keypoints1": len(self.kp1), "keypoints2": len(self.kp2),
                 "repeatability": round(self.repeatability, 4),
                 "matches": s.n_matches, "correct": s.n_correct, "precision": round(s.precision, 4),
+                "seconds": round(self.seconds, 4),
+                "corner_error_px": round(self.corner_error_px, 3) if np.isfinite(self.corner_error_px) else None,
                 "note": self.note}
 
 
@@ -539,11 +666,13 @@ def evaluate_pairs(
     max_hole_px: int = 64,
     sift: dict | None = None,
     chroma: dict | None = None,
+    workers: int = 1,
 ) -> list[PairResult]:
-    """Detect, describe and match every pair in every space and region.
+    """Detect, describe and match every pair in every space and region, timed.
 
-    Keypoints of an image shared by several pairs (leuven's img1) are computed once.
-    A region with no keypoints (an empty path mask, a blank frame) gives zero matches
+    Each pair is matched by :func:`visnav.features.match_images` (one match per keypoint
+    pair); ``seconds`` is the wall time of that call (both frames' features and the
+    matching), and ``corner_error_px`` the homography accuracy of the matches. A region with no keypoints (an empty path mask, a blank frame) gives zero matches
     and a note, not an exception.
 
     Parameters
@@ -569,40 +698,80 @@ def evaluate_pairs(
         Further keyword arguments for :func:`visnav.features.detect_and_describe`.
     chroma : dict, optional
         Robust-invariant settings (default :data:`visnav.features.ROBUST_CHROMA`).
+    workers : int
+        Processes the pairs are spread over (1: this process).
 
     Returns
     -------
     list of PairResult, ordered by pair, region, space.
     """
     sift = dict(sift or {})
-    cache: dict[tuple[int, str, str], features.Keypoints] = {}
+    kw = dict(spaces=tuple(spaces), regions=tuple(regions), ratio=ratio, tol_px=tol_px, window=window,
+              theta_deg=theta_deg, erode_px=erode_px, max_hole_px=max_hole_px, sift=sift, chroma=chroma)
+    for region in regions:
+        if region == "path" and any(p.mask1 is None or p.mask2 is None for p in pairs):
+            raise ValueError("region 'path' needs pairs with masks, got a pair without mask1/mask2")
+    workers = check_int(workers, "workers", minimum=1)
+    if workers == 1 or len(pairs) < 2:
+        return [r for p in pairs for r in _evaluate_pair(p, **kw)]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
 
-    def kps(rgb: np.ndarray, mask: np.ndarray | None, space: str, region: str) -> features.Keypoints:
-        key = (id(rgb), id(mask) if region == "path" else 0, space, region)
-        if key not in cache:
-            m = mask if region == "path" else None
-            if region == "path" and m is None:
-                raise ValueError("region 'path' needs pairs with masks, got a pair without mask1/mask2")
-            cache[key] = features.extract(rgb, space, m, theta_deg=theta_deg, chroma=chroma,
-                                          erode_px=erode_px, max_hole_px=max_hole_px, **sift)
-        return cache[key]
+    # Forked workers inherit the pairs; each returns its pair's results in order.
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+        chunks = list(pool.map(functools.partial(_evaluate_pair, **kw), pairs))
+    return [r for chunk in chunks for r in chunk]
 
+
+def _evaluate_pair(p: Pair, *, spaces: tuple[str, ...], regions: tuple[str, ...], ratio: float, tol_px: float,
+                   window: float | None, theta_deg: float, erode_px: int, max_hole_px: int, sift: dict,
+                   chroma: dict | None) -> list[PairResult]:
+    """:func:`evaluate_pairs` of one pair: every region and space, timed."""
     results = []
-    for p in pairs:
-        for region in regions:
-            for space in spaces:
-                k1 = kps(p.rgb1, p.mask1, space, region)
-                k2 = kps(p.rgb2, p.mask2, space, region)
-                expected = p.homography if window is not None else None
-                m = features.match(k1, k2, ratio=ratio, expected=expected, window=window)
-                c = features.match_correctness(m, p.homography, tol_px=tol_px)
-                notes = [p.meta.get("note", "")] if p.meta.get("note") else []
-                if len(k1) == 0 or len(k2) == 0:
-                    notes.append("no keypoints in " + " and ".join(
-                        n for n, k in (("image 1", k1), ("image 2", k2)) if len(k) == 0))
-                rep = repeatability(k1.xy, k2.xy, p.homography, tol_px=tol_px, shape2=p.rgb2.shape[:2])
-                results.append(PairResult(p.name, space, region, k1, k2, m, c, rep, "; ".join(notes)))
+    for region in regions:
+        for space in spaces:
+            m1, m2 = (p.mask1, p.mask2) if region == "path" else (None, None)
+            expected = p.homography if window is not None else None
+            notes = [p.meta.get("note", "")] if p.meta.get("note") else []
+            start = time.perf_counter()
+            found = features.match_images(p.rgb1, p.rgb2, space, mask1=m1, mask2=m2, ratio=ratio,
+                                          expected=expected, window=window, theta_deg=theta_deg,
+                                          chroma=chroma, erode_px=erode_px, max_hole_px=max_hole_px, **sift)
+            seconds = time.perf_counter() - start
+            k1, k2, m = _without_descriptors(found.kp1), _without_descriptors(found.kp2), found.matches
+            c = features.match_correctness(m, p.homography, tol_px=tol_px)
+            if len(k1) == 0 or len(k2) == 0:
+                notes.append("no keypoints in " + " and ".join(
+                    n for n, k in (("image 1", k1), ("image 2", k2)) if len(k) == 0))
+            rep = repeatability(k1.xy, k2.xy, p.homography, tol_px=tol_px, shape2=p.rgb2.shape[:2])
+            results.append(PairResult(p.name, space, region, k1, k2, m, c, rep, "; ".join(notes), seconds,
+                                      _corner_error(m, p)))
     return results
+
+
+def _without_descriptors(kp: features.Keypoints) -> features.Keypoints:
+    """The keypoints without their descriptors (what a result keeps: positions, for plots)."""
+    return features.Keypoints(kp.xy, kp.size, kp.angle, kp.response, kp.descriptors[:, :0], kp.channel)
+
+
+#: RANSAC reprojection threshold of the estimated homography, pixels (OpenCV's default).
+RANSAC_PX = 3.0
+
+
+def _corner_error(m: features.Matches, p: Pair) -> float:
+    """Mean distance, pixels, between image 1's corners mapped by the homography estimated
+    from the matches (RANSAC) and by the truth; inf with fewer than 4 matches or no fit."""
+    if len(m) < 4:
+        return float("inf")
+    h, _ = cv2.findHomography(m.xy1.astype(np.float64), m.xy2.astype(np.float64), cv2.RANSAC, RANSAC_PX,
+                              maxIters=2000, confidence=0.999)
+    if h is None or not np.all(np.isfinite(h)):
+        return float("inf")
+    rows, cols = p.rgb1.shape[:2]
+    corners = np.array([[0, 0], [cols - 1, 0], [cols - 1, rows - 1], [0, rows - 1]], np.float64)
+    gap = features.project_points(h, corners) - features.project_points(p.homography, corners)
+    err = float(np.mean(np.sqrt(np.einsum("ij,ij->i", gap, gap))))
+    return err if np.isfinite(err) else float("inf")
 
 
 def results_table(results: Sequence[PairResult]) -> pd.DataFrame:
@@ -617,7 +786,7 @@ def side_by_side(table: pd.DataFrame) -> pd.DataFrame:
     space in the table (``gray``, ``invariant``, ``log_chroma``).
     """
     rows = []
-    spaces = [s for s in SPACES if (table["space"] == s).any()]
+    spaces = ordered_spaces(table["space"])
     for (pair, region), g in table.groupby(["pair", "region"], sort=False):
         row: dict[str, Any] = {"pair": pair, "region": region}
         for space in spaces:
@@ -916,7 +1085,7 @@ def source_figures(table: pd.DataFrame, prefix: str, region: str, *, thesis: boo
     """
     figs: dict[str, dict] = {}
     t = table[table["region"] == region]
-    spaces = list(spaces or [s for s in SPACES if (t["space"] == s).any()])
+    spaces = list(spaces or ordered_spaces(t["space"]))
     where = f"{region} region" if region == "path" else "full frame"
     for space in spaces:
         ts = t[t["space"] == space]
@@ -983,7 +1152,7 @@ def table2(table: pd.DataFrame, region: str = "full") -> pd.DataFrame:
     t = table[table["region"] == region]
     pairs = list(dict.fromkeys(t["pair"]))
     rows = []
-    for space in [s for s in SPACES if (t["space"] == s).any()]:
+    for space in ordered_spaces(t["space"]):
         ts = t[t["space"] == space].set_index("pair")
         row: dict[str, Any] = {"method": space}
         for p in pairs:
@@ -1028,11 +1197,11 @@ def method_figures(table: pd.DataFrame, prefix: str, region: str = "full", *,
     winner per ``condition`` column value.
     """
     t = table[table["region"] == region]
-    best = features.BEST_METHOD
+    best = features.resolve_method("best")
     where = f"{t['pair'].nunique()} pairs{', ' + what if what else ''}, {'full frame' if region == 'full' else region}"
     figs: dict[str, dict] = {}
     g = pooled(t).set_index("space")
-    for space in [s for s in SPACES if s in g.index]:
+    for space in ordered_spaces(g.index):
         c, n = int(g.loc[space, "correct"]), int(g.loc[space, "matches"])
         figs[f"{prefix}_correct_{space}"] = figure(c, "matches", note=f"{c} of {n} correct, {where}")
         figs[f"{prefix}_precision_{space}"] = figure(
@@ -1083,17 +1252,26 @@ def _wilson(figs: dict, prefix: str, space: str, inside: bool = False) -> str:
     return f"; {text}" if inside else f" ({text})"
 
 
-#: What ``--space best`` was built for on the webcam-like pairs: this many times the correct
-#: matches of OpenCV SIFT on CLAHE gray, at least this pooled precision.
-TARGET_RATIO = 1.1
-MIN_PRECISION = 0.8
+#: What ``--space best`` is aimed at on held-out cross-time pairs: this many times the correct
+#: matches of OpenCV SIFT on CLAHE gray at least at this pooled precision, with the learned
+#: extra (``TARGET_RATIO``, ``MIN_PRECISION``) and without it (the classical fallback).
+TARGET_RATIO = 5.0
+MIN_PRECISION = 0.85
+CLASSICAL_TARGET_RATIO = 1.3
+CLASSICAL_MIN_PRECISION_TARGET = 0.95
 
 
-def table2_figures(figs: dict[str, dict], *, webcam: str = "webcam", target: float = TARGET_RATIO,
-                   min_precision: float = MIN_PRECISION) -> dict[str, dict]:
+def table2_figures(figs: dict[str, dict], *, webcam: str = "webcam", target: float | None = None,
+                   min_precision: float | None = None) -> dict[str, dict]:
     """The figures :func:`table2_paragraph` quotes beyond the measured ones: the target and
-    the precision floor it compares with, and the RootSIFT share of the gain."""
-    best = features.BEST_METHOD
+    the precision floor it compares with (the learned or the classical one, after what
+    ``best`` is on this install), and the RootSIFT share of the gain."""
+    best = features.resolve_method("best")
+    learned = features.split_method(best)[0] in features.LEARNED
+    if target is None:
+        target = TARGET_RATIO if learned else CLASSICAL_TARGET_RATIO
+    if min_precision is None:
+        min_precision = MIN_PRECISION if learned else CLASSICAL_MIN_PRECISION_TARGET
     out = {"table2_target_ratio": figure(float(target), "x", note="correct matches of best over CLAHE gray aimed for"),
            "table2_min_precision": figure(float(min_precision), "fraction", note="least pooled precision aimed for")}
     root, base = f"{webcam}_correct_clahe_rootsift", f"{webcam}_correct_clahe"
@@ -1115,7 +1293,7 @@ def table2_paragraph(figs: dict[str, dict], *, webcam: str = "webcam", leuven: s
     from visnav.experiments._report import paragraph
 
     figs = {**table2_figures(figs, webcam=webcam), **figs}
-    best = features.BEST_METHOD
+    best = features.resolve_method("best")
     target, min_precision = figs["table2_target_ratio"]["value"], figs["table2_min_precision"]["value"]
     ratio = figs[f"{webcam}_best_over_clahe"]["value"]
     prec = figs[f"{webcam}_precision_{best}"]["value"]
@@ -1149,11 +1327,11 @@ def table2_paragraph(figs: dict[str, dict], *, webcam: str = "webcam", leuven: s
             f"{{{key}_precision_{best}}}; the winner there is `{figs[f'{key}_winner']['value']}`; "
             f"the thesis's invariant image has precision {{{key}_precision_invariant}} "
             f"against gray's {{{key}_precision_gray}}.")
-    if f"{webcam}_rootsift_over_clahe" in figs:
+    if f"{webcam}_rootsift_over_clahe" in figs and best == "clahe+invariant":
         parts.insert(1,
             f"Of that gain, RootSIFT on CLAHE gray alone gives {{{webcam}_rootsift_over_clahe}}x "
-            f"({{{webcam}_correct_clahe_rootsift}} correct); the invariant image's own keypoints add the rest, "
-            f"{{{webcam}_best_over_rootsift}}x over it.")
+            f"({{{webcam}_correct_clahe_rootsift}} correct); with the invariant image's own keypoints, best has "
+            f"{{{webcam}_best_over_rootsift}}x its correct matches.")
     inv, gray = f"{webcam}_correct_robust_invariant", f"{webcam}_correct_clahe"
     if inv in figs:
         words["inv_verdict"] = "beats" if figs[inv]["value"] > figs[gray]["value"] else "does not replace"
@@ -1164,21 +1342,199 @@ def table2_paragraph(figs: dict[str, dict], *, webcam: str = "webcam", leuven: s
     return paragraph(" ".join(parts), figs, **words)
 
 
+# --------------------------------------------------------------------------- every matcher
+
+
+#: The images the thesis's question is asked of, for any matcher: gray, CLAHE gray, the
+#: robust invariant image, and the union of CLAHE gray's and the invariant's matches.
+ABLATION_IMAGES = ("gray", "clahe", "invariant", "clahe+invariant")
+
+
+def ablation_spaces(matchers: Sequence[str]) -> list[str]:
+    """``"<matcher>@<image>"`` for every matcher that can run here and every :data:`ABLATION_IMAGES`."""
+    return [f"{m}@{im}" for m in matchers if not features.method_unavailable(m) for im in ABLATION_IMAGES]
+
+
+def bootstrap_ratio(table: pd.DataFrame, num: str, den: str, *, n_boot: int = 2000, rng: int = 0,
+                    level: float = 0.95) -> tuple[float, float, float, int]:
+    """Ratio of summed correct matches of method ``num`` over ``den``, with a bootstrap interval.
+
+    Pairs are resampled with replacement (``n_boot`` times, generator seeded by ``rng``);
+    the interval holds the central ``level`` of the resampled ratios.
+
+    Returns
+    -------
+    ratio, lo, hi : float
+        0 where ``den`` has no correct match.
+    n : int
+        Pairs both methods ran on.
+    """
+    a = table[table["space"] == num].groupby("pair", sort=False)["correct"].sum()
+    b = table[table["space"] == den].groupby("pair", sort=False)["correct"].sum()
+    common = a.index.intersection(b.index)
+    x, y = a[common].to_numpy(float), b[common].to_numpy(float)
+    if not len(common) or y.sum() == 0:
+        return 0.0, 0.0, 0.0, int(len(common))
+    g = np.random.default_rng(rng)
+    idx = g.integers(0, len(x), size=(int(n_boot), len(x)))
+    sy = y[idx].sum(axis=1)
+    boot = np.where(sy > 0, x[idx].sum(axis=1) / np.maximum(sy, 1e-12), 0.0)
+    lo, hi = np.quantile(boot, [(1 - level) / 2, (1 + level) / 2])
+    return float(x.sum() / y.sum()), float(lo), float(hi), int(len(common))
+
+
+def _verdict(lo: float, hi: float) -> str:
+    """``"more"`` / ``"fewer"`` when the interval excludes 1, else ``"not distinguishable"``."""
+    return "more" if lo > 1 else "fewer" if hi < 1 else "not distinguishable"
+
+
+def ablation_table(table: pd.DataFrame, matchers: Sequence[str], *, n_boot: int = 2000,
+                   rng: int = 0) -> pd.DataFrame:
+    """The thesis's question per matcher: correct matches and precision on each image, and two
+    ratios with bootstrap 95 % intervals over pairs: the invariant image alone over gray,
+    and the union over CLAHE gray (whether adding the invariant's matches helps).
+
+    ``table`` holds :func:`ablation_spaces`'s methods; a matcher absent from it is skipped.
+    """
+    rows = []
+    g = pooled(table).set_index("space")
+    for m in matchers:
+        names = {im: f"{m}@{im}" for im in ABLATION_IMAGES}
+        if not all(n in g.index for n in names.values()):
+            continue
+        row: dict[str, Any] = {"matcher": m}
+        for im, n in names.items():
+            row[f"correct {im}"] = int(g.loc[n, "correct"])
+            row[f"precision {im}"] = float(g.loc[n, "precision"])
+        for key, num, den in (("invariant / gray", names["invariant"], names["gray"]),
+                              ("union / clahe", names["clahe+invariant"], names["clahe"])):
+            r, lo, hi, n_pairs = bootstrap_ratio(table, num, den, n_boot=n_boot, rng=rng)
+            row.update({key: round(r, 3), f"{key} lo95": round(lo, 3), f"{key} hi95": round(hi, 3),
+                        f"{key} verdict": _verdict(lo, hi)})
+        row["pairs"] = n_pairs
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("matcher") if rows else pd.DataFrame()
+
+
+def ablation_figures(ablation: pd.DataFrame, prefix: str, what: str) -> dict[str, dict]:
+    """Key figures of :func:`ablation_table`: ``<prefix>_ablation_<matcher>_<ratio>`` (``invariant_over_gray``,
+    ``union_over_clahe``) with ``_lo95`` / ``_hi95``, and ``<prefix>_ablation_<matcher>_correct_<image>``."""
+    figs: dict[str, dict] = {}
+    for m, row in ablation.iterrows():
+        n = int(row["pairs"])
+        for key, col, label in (("invariant_over_gray", "invariant / gray", "robust invariant over gray"),
+                                ("union_over_clahe", "union / clahe", "CLAHE gray + invariant union over CLAHE gray")):
+            base = f"{prefix}_ablation_{m}_{key}"
+            figs[base] = figure(float(row[col]), "x", note=f"correct matches of {m}, {label}, {n} pairs, {what}")
+            for end in ("lo95", "hi95"):
+                figs[f"{base}_{end}"] = figure(float(row[f"{col} {end}"]), "x",
+                                               note=f"bootstrap 95 % interval over {n} pairs "
+                                                    f"({'lower' if end == 'lo95' else 'upper'} end), {what}")
+        for im in ABLATION_IMAGES:
+            figs[f"{prefix}_ablation_{m}_correct_{im}"] = figure(
+                int(row[f"correct {im}"]), "matches", note=f"correct matches of {m} on {im}, {n} pairs, {what}")
+            figs[f"{prefix}_ablation_{m}_precision_{im}"] = figure(
+                float(row[f"precision {im}"]), "fraction", note=f"precision of {m} on {im}, {n} pairs, {what}")
+    return figs
+
+
+def modern_table2_figures(ablation: pd.DataFrame, matcher: str, what: str) -> dict[str, dict]:
+    """Table 2 asked of a modern matcher: ``table2_modern_*`` key figures (the matcher, n, and
+    the two ratios of :func:`ablation_table` with their intervals). Empty when it did not run."""
+    if ablation.empty or matcher not in ablation.index:
+        return {}
+    row = ablation.loc[matcher]
+    n = int(row["pairs"])
+    figs = {"table2_modern_matcher": figure(matcher, "method", note=f"the modern matcher Table 2 is asked of, {what}"),
+            "table2_modern_pairs": figure(n, "pairs", note=f"held-out pairs, {what}")}
+    for key, col in (("invariant_over_gray", "invariant / gray"), ("union_over_clahe", "union / clahe")):
+        figs[f"table2_modern_{key}"] = figure(float(row[col]), "x", note=f"correct matches of {matcher}, {col}, "
+                                                                       f"{n} pairs, {what}")
+        for end in ("lo95", "hi95"):
+            figs[f"table2_modern_{key}_{end}"] = figure(float(row[f"{col} {end}"]), "x",
+                                                        note=f"bootstrap 95 % interval over pairs, {what}")
+    for im in ABLATION_IMAGES:
+        figs[f"table2_modern_precision_{im}"] = figure(float(row[f"precision {im}"]), "fraction",
+                                                       note=f"precision of {matcher} on {im}, {what}")
+    return figs
+
+
+#: Corner-error thresholds of the homography accuracy, pixels.
+HOMOGRAPHY_PX = (3.0, 5.0)
+
+
+def homography_accuracy(table: pd.DataFrame, thresholds: Sequence[float] = HOMOGRAPHY_PX) -> pd.DataFrame:
+    """Per method: the share of pairs whose RANSAC homography from the matches maps image 1's
+    corners within each threshold of where the truth maps them (mean corner error)."""
+    rows = []
+    for space in ordered_spaces(table["space"]):
+        t = table[table["space"] == space]
+        err = t["corner_error_px"].astype(float).fillna(np.inf).to_numpy()
+        row: dict[str, Any] = {"method": space, "pairs": len(t)}
+        for th in thresholds:
+            row[f"within {th:g} px"] = round(float(np.mean(err <= th)), 4) if len(err) else 0.0
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("method")
+
+
+def homography_figures(acc: pd.DataFrame, prefix: str, what: str) -> dict[str, dict]:
+    """:func:`homography_accuracy` as ``<prefix>_homography_<px>px_<method>`` key figures."""
+    figs = {}
+    for m, row in acc.iterrows():
+        for col in [c for c in acc.columns if c.startswith("within ")]:
+            px = col.split()[1]
+            figs[f"{prefix}_homography_{px}px_{m}"] = figure(
+                float(row[col]), "fraction of pairs",
+                note=f"pairs whose estimated homography maps the corners within {px} px (mean), "
+                     f"{int(row['pairs'])} pairs, {what}")
+    return figs
+
+
+def timing_table(table: pd.DataFrame, baseline: str = "clahe") -> pd.DataFrame:
+    """Per method: median seconds per pair and the summed time over ``baseline``'s."""
+    med = table.groupby("space", sort=False)["seconds"].median()
+    out = pd.DataFrame({"median s per pair": med.round(4)})
+    if (table["space"] == baseline).any():
+        out[f"time x {baseline}"] = time_ratios(table, baseline)
+    return out.reindex(ordered_spaces(out.index))
+
+
+def matcher_summary(table: pd.DataFrame, baseline: str = "clahe") -> pd.DataFrame:
+    """The issue-style summary per method: correct, precision, x ``baseline`` correct, time x ``baseline``."""
+    g = pooled(table).set_index("space")
+    base = int(g.loc[baseline, "correct"]) if baseline in g.index else 0
+    g[f"x {baseline} correct"] = (g["correct"] / base).round(3) if base else 0.0
+    if (table["space"] == baseline).any():
+        g[f"time x {baseline}"] = time_ratios(table, baseline)
+    return g.reindex(ordered_spaces(g.index))
+
+
 def choice_paragraph(choice: Choice) -> str:
     """What :func:`choose` found on the training split, against the library's settings, as Markdown."""
-    g = pooled(choice.method_table).set_index("space")
-    m = choice.method
-    agree = (m == features.BEST_METHOD and choice.angle_source == ANGLE_SOURCE
-             and all(choice.chroma.get(k) == features.ROBUST_CHROMA.get(k) for k in ("smoothing", "sigma_px")))
+    g = choice_table(choice)
+    agree_chroma = (choice.angle_source == ANGLE_SOURCE
+                    and all(choice.chroma.get(k) == features.ROBUST_CHROMA.get(k) for k in ("smoothing", "sigma_px")))
+    library = features.BEST_METHOD if choice.learned else features.BEST_CLASSICAL
+    agree = agree_chroma and choice.method == library and (not choice.classical
+                                                            or choice.classical == features.BEST_CLASSICAL)
     base = int(g.loc["clahe", "correct"]) if "clahe" in g.index else 0
-    return (f"On the training scenes {list(choice.seeds)} the method with the most correct matches at "
-            f"pooled precision >= 0.8 is `{m}` ({int(g.loc[m, 'correct'])} correct of "
-            f"{int(g.loc[m, 'matches'])}, precision {g.loc[m, 'precision']:.2f}; CLAHE gray {base}), with "
-            f"the robust invariant smoothed by `{choice.chroma['smoothing']}` at "
-            f"{choice.chroma['sigma_px']:g} px and the `{choice.angle_source}` angle. The library's "
-            f"`best` is `{features.BEST_METHOD}` with `{features.ROBUST_CHROMA['smoothing']}` at "
+
+    def said(m: str) -> str:
+        return (f"`{m}` ({int(g.loc[m, 'correct'])} correct of {int(g.loc[m, 'matches'])}, precision "
+                f"{g.loc[m, 'precision']:.2f}, {g.loc[m, 'time x clahe']:.2f}x the time of SIFT on CLAHE gray)")
+
+    learned = ("" if choice.learned else " The learned matchers (extra `match-learned`) are not installed "
+               "here, so only the classical methods ran.")
+    text = (f"On the training scenes {list(choice.seeds)} the method with the most correct matches at pooled "
+            f"precision >= {BEST_MIN_PRECISION} within {TIME_BUDGET:g}x SIFT's time is {said(choice.method)}; "
+            f"among the classical methods at precision >= {CLASSICAL_MIN_PRECISION} it is "
+            f"{said(choice.classical or choice.method)}; CLAHE gray finds {base}.{learned} The robust invariant "
+            f"is smoothed by `{choice.chroma['smoothing']}` at {choice.chroma['sigma_px']:g} px with the "
+            f"`{choice.angle_source}` angle. The library's `best` is `{features.BEST_METHOD}` with the learned "
+            f"extra and `{features.BEST_CLASSICAL}` without it, with `{features.ROBUST_CHROMA['smoothing']}` at "
             f"{features.ROBUST_CHROMA['sigma_px']:g} px and the `{ANGLE_SOURCE}` angle: "
             f"**{'this run agrees' if agree else 'this run chose differently'}**.")
+    return text
 
 
 if __name__ == "__main__":  # pragma: no cover - the re-derivation command
@@ -1186,8 +1542,8 @@ if __name__ == "__main__":  # pragma: no cover - the re-derivation command
 
     if sys.argv[1:] != ["choose"]:
         sys.exit("usage: python -m visnav.experiments.features choose")
-    ch = choose()
+    ch = choose(workers=2)
     print(ch.chroma_table.to_string(index=False))
-    print(pooled(ch.method_table).to_string(index=False))
-    print(f"training scenes {list(ch.seeds)}: best = {ch.method!r}, robust invariant "
-          f"{ch.chroma}, angle source {ch.angle_source!r}")
+    print(choice_table(ch).to_string())
+    print(f"training scenes {list(ch.seeds)}: best = {ch.method!r} (learned methods ran: {ch.learned}), "
+          f"classical fallback = {ch.classical!r}, robust invariant {ch.chroma}, angle source {ch.angle_source!r}")
