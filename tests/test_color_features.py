@@ -131,7 +131,7 @@ def test_extract_refuses_unknown_methods_and_method_owned_keywords():
         F.extract(_rgb(), "hsv")
     with pytest.raises(ValueError, match="set by the method"):
         F.extract(_rgb(), "gray", descriptor="rootsift")
-    assert F.resolve_method("best") == F.BEST_METHOD
+    assert F.resolve_method("best") == F.best_method()[0]
 
 
 def test_cli_space_best_works_at_full_size_in_input_pixels(tmp_path, capsys):
@@ -144,11 +144,11 @@ def test_cli_space_best_works_at_full_size_in_input_pixels(tmp_path, capsys):
     save_png(tmp_path / "b.png", b)
     assert main(["match", str(tmp_path / "a.png"), str(tmp_path / "b.png"), "--space", "best", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["keypoints"][0] == len(F.extract(a, "best"))
+    assert out["keypoints"][0] == len(F.match_images(a, b, "best").kp1)
     dx = np.median([m["x2"] - m["x1"] for m in out["matches"]])
     assert dx == pytest.approx(10, abs=0.5)
     assert main(["match", str(tmp_path / "a.png"), str(tmp_path / "b.png"), "--space", "best"]) == 0
-    assert f"best ({F.BEST_METHOD}) SIFT at full size" in capsys.readouterr().out
+    assert f"best ({F.resolve_method('best')}) at full size" in capsys.readouterr().out
 
 
 def test_webcam_pairs_and_the_choice_rules():
@@ -186,10 +186,11 @@ def test_table2_paragraph_numbers_and_verdict_come_from_the_figures():
     from visnav.experiments import features as E
     from visnav.experiments import figure
 
-    best = F.BEST_METHOD
+    best = F.resolve_method("best")
 
     def figs(best_correct, precision):
         f = {"webcam_correct_clahe": figure(1000, "matches"), "webcam_precision_clahe": figure(0.9, "fraction"),
+             "table2_target_ratio": figure(1.1, "x"), "table2_min_precision": figure(0.8, "fraction"),
              f"webcam_correct_{best}": figure(best_correct, "matches"),
              f"webcam_precision_{best}": figure(precision, "fraction"),
              "webcam_best_over_clahe": figure(best_correct / 1000, "x")}
@@ -211,7 +212,7 @@ def test_headline_precisions_carry_a_wilson_interval_into_table2_and_the_prose()
     from visnav.experiments import features as E
     from visnav.metrics import wilson_interval
 
-    best = F.BEST_METHOD
+    best = F.resolve_method("best")
     t = pd.DataFrame({"region": "full", "pair": ["p1", "p2"] * 2, "space": [best, best, "clahe", "clahe"],
                       "correct": [60, 20, 40, 17], "matches": [70, 30, 45, 24]})
     figs = E.method_figures(t, "webcam")

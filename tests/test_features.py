@@ -440,7 +440,7 @@ def test_cli_full_size_and_invariant_and_summary(images, capsys):
     assert dx == pytest.approx(16, abs=0.5)
     assert main(["match", str(images["a"]), str(images["b"]), "--space", "invariant"]) == 0
     text = capsys.readouterr().out
-    assert text.startswith("invariant SIFT at 240x320:") and "matches" in text
+    assert text.startswith("invariant at 240x320:") and "matches" in text
 
 
 def test_cli_blank_image_gives_zero_matches_and_a_note(images, capsys):
@@ -585,3 +585,170 @@ def test_cli_gray_input_works_for_gray_sift_only(tmp_path, capsys):
     assert all(m["distance"] == 0 and m["x1"] == m["x2"] for m in out["matches"])
     assert main(["match", str(path), str(path), "--space", "invariant"]) == 1
     assert "RGB" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- every matcher on known geometry
+
+
+def _rgb_texture(shape=(240, 320), seed=3) -> np.ndarray:
+    return np.dstack([texture(shape, seed=seed + k) for k in range(3)])
+
+
+#: A perspective warp: rotation, scale, shear and a little keystone.
+WARP = np.array([[0.96, 0.06, 9.0], [-0.05, 1.01, -6.0], [3e-5, 2e-5, 1.0]])
+
+
+@pytest.fixture(scope="module")
+def warped():
+    a = _rgb_texture()
+    b = cv2.warpPerspective(a, WARP, (a.shape[1], a.shape[0]), flags=cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_REFLECT)
+    return a, b
+
+
+ALL_MATCHERS = ["gray", "clahe+invariant", "sift@clahe+invariant", "teblid", "beblid", "sift_teblid",
+                "teblid@clahe", "teblid@clahe+invariant", "xfeat", "xfeat_star", "xfeat_lighterglue",
+                "xfeat_lighterglue@clahe+invariant", "aliked_lightglue", "disk_lightglue"]
+
+
+@pytest.mark.parametrize("method", ALL_MATCHERS)
+def test_every_matcher_recovers_a_known_homography_in_input_pixels(warped, method):
+    why = F.method_unavailable(method)
+    if why:
+        pytest.skip(why)
+    a, b = warped
+    found = F.match_images(a, b, method)
+    m = found.matches
+    assert found.method == method and len(m) >= 40
+    ok = F.match_correctness(m, WARP, tol_px=3.0)
+    # The learned detectors place keypoints on a coarser grid than SIFT's sub-pixel extrema.
+    assert ok.mean() >= (0.8 if F.split_method(method)[0] in F.LEARNED else 0.9)
+    for kp, shape in ((found.kp1, a.shape), (found.kp2, b.shape)):  # in the frames' own pixels
+        assert kp.xy.min() >= -1 and (kp.xy[:, 0] < shape[1] + 1).all() and (kp.xy[:, 1] < shape[0] + 1).all()
+    assert m.n_keypoints == (len(found.kp1), len(found.kp2))
+    np.testing.assert_array_equal(m.xy2, found.kp2.xy[m.pairs[:, 1]])
+    if method != "xfeat_star":  # XFeat* refines the image-1 end of each match
+        np.testing.assert_array_equal(m.xy1, found.kp1.xy[m.pairs[:, 0]])
+    ends = np.round(np.hstack([m.xy1, m.xy2]).astype(np.float64), 3)
+    assert len(np.unique(ends, axis=0)) == len(m)  # one match per keypoint pair
+    assert len(np.unique(m.pairs, axis=0)) == len(m)
+
+
+def test_binary_descriptors_are_packed_bits_matched_by_hamming_distance(warped):
+    if F.method_unavailable("teblid"):
+        pytest.skip(F.method_unavailable("teblid"))
+    a, b = warped
+    k1 = F.binary_describe(F.to_space(a, "gray"), descriptor="teblid")
+    k2 = F.binary_describe(F.to_space(b, "gray"), descriptor="teblid")
+    assert k1.descriptors.dtype == np.uint8 and k1.descriptors.shape[1] == 32
+    assert F.binary_describe(F.to_space(a, "gray"), descriptor="beblid").descriptors.shape[1] == 64
+    m = F.match(k1, k2, ratio=0.8)
+    knn = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(k1.descriptors, k2.descriptors, k=2)
+    ref = {(p[0].queryIdx, p[0].trainIdx) for p in knn if p[0].distance < 0.8 * p[1].distance}
+    assert {tuple(r) for r in m.pairs.tolist()} == ref
+    i, j = m.pairs[0]
+    assert m.distances[0] == np.unpackbits(k1.descriptors[i] ^ k2.descriptors[j]).sum()
+    # With a window the bit vectors go through the matrix product: the same Hamming ratio test.
+    w = F.match(k1, k2, ratio=0.8, expected=WARP, window=4000.0)
+    assert len(w) == pytest.approx(len(m), rel=0.02)  # ties of equal Hamming distances break either way
+    with pytest.raises(ValueError, match="both be binary"):
+        F.match(k1, F.extract(a, "gray"))
+    blank = F.binary_describe(np.zeros((64, 64), np.uint8))
+    assert len(blank) == 0 and blank.descriptors.dtype == np.uint8
+
+
+def test_unique_matches_keeps_the_closest_of_matches_joining_the_same_points():
+    xy1 = np.array([[1, 1], [1, 1], [5, 5], [1, 1]], np.float32)
+    xy2 = np.array([[2, 2], [2, 2], [6, 6], [3, 3]], np.float32)
+    m = F.Matches(np.array([[0, 0], [1, 1], [2, 2], [3, 3]]), np.array([5.0, 2.0, 1.0, 4.0], np.float32),
+                  xy1, xy2, (4, 4))
+    u = F.unique_matches(m)
+    assert u.pairs.tolist() == [[1, 1], [2, 2], [3, 3]]  # order kept, the closer duplicate kept
+    assert len(F.unique_matches(F.Matches.empty())) == 0
+
+
+def test_best_falls_back_to_the_classical_choice_and_says_so(monkeypatch, warped):
+    monkeypatch.setattr(F, "BEST_METHOD", "xfeat_lighterglue@clahe+invariant")
+    monkeypatch.setattr(F, "learned_unavailable", lambda method="xfeat": "not installed here")
+    name, note = F.best_method()
+    assert name == F.BEST_CLASSICAL and "not installed here" in note and F.BEST_CLASSICAL in note
+    assert F.resolve_method("best") == F.BEST_CLASSICAL
+    found = F.match_images(*warped, "best")
+    assert found.method == F.BEST_CLASSICAL and "classical" in found.note
+    with pytest.raises(RuntimeError, match="not installed here"):
+        F.match_images(*warped, "xfeat")
+
+
+def test_method_names_of_matcher_and_image():
+    assert F.split_method("teblid") == ("teblid", "gray")
+    assert F.split_method("xfeat") == ("xfeat", "rgb")
+    assert F.split_method("clahe+invariant") == ("rootsift", "clahe+invariant")
+    assert F.split_method("opponent") == ("opponent", "")
+    assert F.resolve_method("teblid@invariant") == "teblid@invariant"
+    with pytest.raises(ValueError, match="image after '@' must be one of"):
+        F.resolve_method("teblid@hsv")
+    with pytest.raises(ValueError, match="method must be 'best' or one of"):
+        F.resolve_method("surf@gray")
+
+
+def test_cli_draw_writes_a_png_and_the_json_holds_each_pair_once(images, tmp_path, capsys):
+    from visnav.cli import main
+
+    out_png = tmp_path / "drawn" / "m.png"
+    assert main(["match", str(images["a"]), str(images["b"]), "--space", "gray", "--json",
+                 "--draw", str(out_png)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    ends = {(m["x1"], m["y1"], m["x2"], m["y2"]) for m in out["matches"]}
+    assert len(ends) == len(out["matches"]) > 10
+    drawn = cv2.imread(str(out_png))
+    assert drawn.shape == (480, 1280, 3)
+    assert not list(out_png.parent.glob(".m.png.*"))  # no temporary file left
+
+
+def test_cli_default_is_best_and_an_uninstalled_method_is_one_line(images, capsys, monkeypatch):
+    from visnav.cli import main
+
+    assert main(["match", str(images["a"]), str(images["b"])]) == 0
+    assert capsys.readouterr().out.startswith(f"best ({F.resolve_method('best')}) at full size:")
+    monkeypatch.setattr(F, "method_unavailable", lambda m: "needs the match-learned extra")
+    assert main(["match", str(images["a"]), str(images["b"]), "--space", "xfeat"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == "visnav match: --space xfeat: needs the match-learned extra"
+
+
+def test_ef_scenes_pairs_and_homography_accuracy_of_a_perfect_matcher():
+    from visnav.experiments import features as E
+
+    pairs = E.ef_pairs(["notredame"])
+    assert [p.name for p in pairs] == [f"notredame 1-{n}" for n in range(2, 7)]
+    p = pairs[0]
+    rows, cols = p.rgb1.shape[:2]
+    grid = np.stack(np.meshgrid(np.linspace(20, cols - 20, 12), np.linspace(20, rows - 20, 9)), -1).reshape(-1, 2)
+    m = F.Matches(np.tile(np.arange(len(grid))[:, None], 2), np.zeros(len(grid), np.float32),
+                  grid.astype(np.float32), F.project_points(p.homography, grid).astype(np.float32))
+    assert E._corner_error(m, p) < 0.05  # float32 ends: a small rounding error only
+    shifted_m = F.Matches(m.pairs, m.distances, m.xy1, m.xy2 + np.float32(4.0))
+    assert E._corner_error(shifted_m, p) == pytest.approx(4 * np.sqrt(2), abs=0.1)
+    t = pd.DataFrame({"space": ["a", "a", "b", "b"], "corner_error_px": [1.0, 4.0, None, 6.0]})
+    acc = E.homography_accuracy(t)
+    assert acc.loc["a", "within 3 px"] == 0.5 and acc.loc["a", "within 5 px"] == 1.0
+    assert acc.loc["b", "within 5 px"] == 0.0
+    with pytest.raises(ValueError, match="unknown EF scene"):
+        E.ef_pairs(["louvre"])
+
+
+def test_bootstrap_ratio_and_the_time_budget_rule():
+    from visnav.experiments import features as E
+
+    t = pd.DataFrame({"pair": ["p1", "p2", "p3"] * 3, "space": ["clahe"] * 3 + ["x"] * 3 + ["y"] * 3,
+                      "correct": [100, 100, 100, 300, 200, 250, 900, 800, 1000],
+                      "matches": [110, 110, 110, 310, 210, 260, 950, 850, 1050],
+                      "seconds": [1.0] * 3 + [2.0] * 3 + [20.0] * 3})
+    r, lo, hi, n = E.bootstrap_ratio(t, "x", "clahe", n_boot=500, rng=1)
+    assert r == pytest.approx(2.5) and lo <= r <= hi and n == 3 and lo >= 2.0 and hi <= 3.0
+    assert E.bootstrap_ratio(t, "x", "clahe", n_boot=500, rng=1) == (r, lo, hi, n)  # seeded
+    assert E.time_ratios(t)["y"] == 20.0
+    assert E.pick_within_budget(t, 0.85, time_budget=5.0) == "x"  # y finds more but takes 20x
+    assert E.pick_within_budget(t, 0.85, time_budget=50.0) == "y"
+    assert E._verdict(1.2, 1.5) == "more" and E._verdict(0.9, 1.1) == "not distinguishable"
+    assert E._verdict(0.5, 0.9) == "fewer"

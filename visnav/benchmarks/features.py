@@ -11,10 +11,14 @@ Baselines, each timed in the same run:
 - :func:`visnav.features.match` against OpenCV's ``BFMatcher.knnMatch(k=2)`` with the
   ratio test in Python (the library reference for brute-force matching);
 - windowed matching against matching without a window (the window's cost or saving);
-- ``--space best`` (:data:`visnav.features.BEST_METHOD`) on a full-resolution pair
+- ``--space best`` (:func:`visnav.features.best_method`) on a full-resolution pair
   (leuven img1 / img2, 900x600) against plain OpenCV SIFT, on gray and on CLAHE gray
   (``cvtColor``, ``createCLAHE``, ``SIFT.detectAndCompute``, ``BFMatcher`` with the ratio
-  test): the time per pair the recommended method costs over the textbook pipeline.
+  test): the time per pair the recommended method costs over the textbook pipeline;
+- every installed matcher of :data:`TIMED_METHODS` (binary descriptors, and the learned
+  matchers of the ``match-learned`` extra) on the same pair at full size and resized to
+  640x480, against OpenCV SIFT on CLAHE gray at the same size. The learned matchers run
+  in torch, which keeps its own CPU threads (the one-thread BLAS limit does not reach it).
 
 Matching is one float32 matrix product per chunk of rows; like OpenCV (which
 ``visnav bench`` pins to one thread), the BLAS behind numpy is limited to one thread
@@ -33,6 +37,7 @@ __all__ = [
     "trapezoid",
     "bf_ratio_match",
     "opencv_sift_pair",
+    "TIMED_METHODS",
     "cases",
 ]
 
@@ -83,7 +88,16 @@ def opencv_sift_pair(a: np.ndarray, b: np.ndarray, equalise: bool = False, ratio
 
 
 def _best_pair(a, b):
-    return features.match(features.extract(a, "best"), features.extract(b, "best"))
+    return features.match_images(a, b, "best").matches
+
+
+#: The matchers timed per pair against OpenCV SIFT on CLAHE gray (those installed).
+TIMED_METHODS = ("teblid", "beblid", "teblid@clahe+invariant", "xfeat", "xfeat_star", "xfeat_lighterglue",
+                 "xfeat_lighterglue@clahe+invariant", "aliked_lightglue", "disk_lightglue")
+
+
+def _method_pair(a, b, method):
+    return features.match_images(a, b, method).matches
 
 
 def _pipeline(a, b, space, mask, matcher):
@@ -146,10 +160,25 @@ def cases(quick: bool = False) -> list[Case]:
         ds = datasets.load("oxford_leuven")
         fa, fb = (np.ascontiguousarray(ds[n].rgb) for n in ("img1", "img2"))
     size = f"{fa.shape[1]}x{fa.shape[0]}"
+    best = features.resolve_method("best")
     for equalise, what in ((False, "gray"), (True, "CLAHE gray")):
         out.append(Case(
-            "features", f"best ({features.BEST_METHOD}): one {size} pair vs OpenCV SIFT on {what}",
+            "features", f"best ({best}): one {size} pair vs OpenCV SIFT on {what}",
             lambda: _best_pair(fa, fb), lambda e=equalise: opencv_sift_pair(fa, fb, e),
             f"cv2 SIFT on {what} + BFMatcher ratio test", repeats=None if quick else 5,
         ))
+    # Every installed matcher per pair, at full size and at 640x480, against the same baseline.
+    sizes = [(fa, fb)]
+    if not quick:
+        sizes.append(tuple(cv2.resize(x, (640, 480), interpolation=cv2.INTER_AREA) for x in (fa, fb)))
+    methods = [m for m in (TIMED_METHODS[:1] if quick else TIMED_METHODS) if not features.method_unavailable(m)]
+    for pa, pb in sizes:
+        sz = f"{pa.shape[1]}x{pa.shape[0]}"
+        for method in methods:
+            out.append(Case(
+                "features", f"{method}: one {sz} pair vs OpenCV SIFT on CLAHE gray",
+                lambda m=method, pa=pa, pb=pb: _method_pair(pa, pb, m),
+                lambda pa=pa, pb=pb: opencv_sift_pair(pa, pb, True),
+                "cv2 SIFT on CLAHE gray + BFMatcher ratio test", repeats=None if quick else 3,
+            ))
     return out

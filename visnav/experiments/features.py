@@ -79,6 +79,7 @@ __all__ = [
     "pick_within_budget",
     "choice_table",
     "ABLATION_IMAGES",
+    "ablation_name",
     "ablation_spaces",
     "bootstrap_ratio",
     "ablation_table",
@@ -87,7 +88,11 @@ __all__ = [
     "homography_accuracy",
     "homography_figures",
     "timing_table",
+    "timing_figures",
+    "modern_paragraph",
     "matcher_summary",
+    "HELDOUT_METHODS",
+    "heldout_summary",
     "ANGLE_SOURCE",
     "CHROMA_GRID",
     "pooled",
@@ -404,11 +409,14 @@ def webcam_pairs(seeds: Sequence[int] = TEST_SEEDS, *, size: tuple[int, int] = W
     return out
 
 
-def ef_pairs(scenes: Sequence[str] | None = None) -> list[Pair]:
+def ef_pairs(scenes: Sequence[str] | None = None, *, scale: float = 1.0, limit: int | None = None) -> list[Pair]:
     """The EF scenes' cross-time pairs: each scene's img1 against every other of its images.
 
     Five real places by day, night and season (``data/ef_scenes``, Zitnick & Ramnath
     2011), with true homographies img1 -> imgN; held out (nothing is chosen on them).
+
+    ``scale`` resizes every image (the homographies carried to the new grids, see
+    :func:`scale_homography`); ``limit`` keeps the first pairs of each scene.
 
     Returns
     -------
@@ -423,11 +431,16 @@ def ef_pairs(scenes: Sequence[str] | None = None) -> list[Pair]:
     out = []
     for scene in wanted:
         ref = ds[f"{scene}/img1"]
-        for smp in ds:
-            if smp.meta["scene"] == scene and smp.meta["index"] > 1:
-                out.append(Pair(f"{scene} 1-{smp.meta['index']}", np.ascontiguousarray(ref.image),
-                                np.ascontiguousarray(smp.image), np.asarray(smp.homography, np.float64),
-                                source="ef", meta={"scene": scene, "index": int(smp.meta["index"])}))
+        a = _resize(np.ascontiguousarray(ref.image), scale)
+        others = [smp for smp in ds if smp.meta["scene"] == scene and smp.meta["index"] > 1][:limit]
+        for smp in others:
+            b = _resize(np.ascontiguousarray(smp.image), scale)
+            h = np.asarray(smp.homography, np.float64)
+            if scale != 1.0:
+                h = scale_homography(h, (a.shape[1] / ref.image.shape[1], a.shape[0] / ref.image.shape[0]),
+                                     (b.shape[1] / smp.image.shape[1], b.shape[0] / smp.image.shape[0]))
+            out.append(Pair(f"{scene} 1-{smp.meta['index']}", a, b, h, source="ef",
+                            meta={"scene": scene, "index": int(smp.meta["index"])}))
     return out
 
 
@@ -1007,6 +1020,10 @@ def plot_fig9(frame: tuple, corners: dict, table: pd.DataFrame,
 # --------------------------------------------------------------------------- Figs 10-11
 
 
+#: Most lines of each kind (correct, wrong) a match drawing shows; the title gives the counts.
+DRAWN_LINES = 120
+
+
 def _draw_pair(ax, img1: np.ndarray, img2: np.ndarray, res: PairResult | None, title: str) -> None:
     a = img1 if img1.ndim == 3 else np.dstack([img1] * 3)
     b = img2 if img2.ndim == 3 else np.dstack([img2] * 3)
@@ -1025,16 +1042,23 @@ def _draw_pair(ax, img1: np.ndarray, img2: np.ndarray, res: PairResult | None, t
         from matplotlib.collections import LineCollection
 
         for ok, col in ((True, "lime"), (False, "red")):
-            sel = res.correct == ok
-            if sel.any():
+            sel = np.flatnonzero(res.correct == ok)
+            if sel.size:
+                # At most DRAWN_LINES lines of each kind, evenly taken, so dense matches stay readable.
+                sel = sel[np.unique(np.linspace(0, sel.size - 1, min(sel.size, DRAWN_LINES)).round().astype(int))]
                 p2 = m.xy2[sel] + np.float32([a.shape[1], 0])
                 segs = np.stack([m.xy1[sel], p2], axis=1)
-                ax.add_collection(LineCollection(segs, colors=col, linewidths=0.6, alpha=0.8))
+                ax.add_collection(LineCollection(segs, colors=col, linewidths=0.5, alpha=0.7))
 
 
 def shown_image(rgb: np.ndarray, method: str, theta_deg: float = color.THESIS_THETA_DEG) -> np.ndarray:
     """The image a method's keypoints are drawn on: the single image it detects on."""
     name = features.resolve_method(method)
+    base, image = features.split_method(name)
+    if image == "rgb":
+        return rgb
+    if image:
+        name = {"invariant": "robust_invariant", "clahe+invariant": "clahe"}.get(image, image)
     space = {"rootsift": "gray", "opponent": "gray", "csift": "gray", "clahe_rootsift": "clahe",
              "clahe_invariant_concat": "clahe", "clahe+invariant": "clahe"}.get(name, name)
     return features.to_space(rgb, space, theta_deg=theta_deg)
@@ -1060,7 +1084,8 @@ def plot_matches(pair: Pair, results: Sequence[PairResult], region: str = "path"
     for ax, space in zip(axes[1:], spaces):
         a, b = (shown_image(x, space, theta_deg) for x in (pair.rgb1, pair.rgb2))
         _draw_pair(ax, a, b, by.get((space, region)), f"{SPACE_LABELS.get(space, space)}, {region}")
-    fig.suptitle(f"{label}: SIFT matching (green correct, red wrong)", fontsize=10)
+    fig.suptitle(f"{label}: matches (green correct, red wrong; at most {DRAWN_LINES} lines of each drawn)",
+                 fontsize=10)
     fig.tight_layout()
     return fig
 
@@ -1350,9 +1375,22 @@ def table2_paragraph(figs: dict[str, dict], *, webcam: str = "webcam", leuven: s
 ABLATION_IMAGES = ("gray", "clahe", "invariant", "clahe+invariant")
 
 
+#: The methods of :data:`SPACES` that are a matcher on one of :data:`ABLATION_IMAGES`.
+_ABLATION_ALIASES = {("sift", "gray"): "gray", ("sift", "clahe"): "clahe", ("sift", "invariant"): "robust_invariant",
+                     ("rootsift", "gray"): "rootsift", ("rootsift", "clahe"): "clahe_rootsift",
+                     ("rootsift", "clahe+invariant"): "clahe+invariant"}
+
+
+def ablation_name(matcher: str, image: str) -> str:
+    """The method that runs ``matcher`` on ``image`` (a :data:`SPACES` name where there is one)."""
+    if (matcher, image) in _ABLATION_ALIASES:
+        return _ABLATION_ALIASES[(matcher, image)]
+    return matcher if features.split_method(matcher) == (matcher, image) else f"{matcher}@{image}"
+
+
 def ablation_spaces(matchers: Sequence[str]) -> list[str]:
-    """``"<matcher>@<image>"`` for every matcher that can run here and every :data:`ABLATION_IMAGES`."""
-    return [f"{m}@{im}" for m in matchers if not features.method_unavailable(m) for im in ABLATION_IMAGES]
+    """The methods of every matcher that can run here on every :data:`ABLATION_IMAGES`."""
+    return [ablation_name(m, im) for m in matchers if not features.method_unavailable(m) for im in ABLATION_IMAGES]
 
 
 def bootstrap_ratio(table: pd.DataFrame, num: str, den: str, *, n_boot: int = 2000, rng: int = 0,
@@ -1399,7 +1437,7 @@ def ablation_table(table: pd.DataFrame, matchers: Sequence[str], *, n_boot: int 
     rows = []
     g = pooled(table).set_index("space")
     for m in matchers:
-        names = {im: f"{m}@{im}" for im in ABLATION_IMAGES}
+        names = {im: ablation_name(m, im) for im in ABLATION_IMAGES}
         if not all(n in g.index for n in names.values()):
             continue
         row: dict[str, Any] = {"matcher": m}
@@ -1499,6 +1537,43 @@ def timing_table(table: pd.DataFrame, baseline: str = "clahe") -> pd.DataFrame:
     return out.reindex(ordered_spaces(out.index))
 
 
+def timing_figures(table: pd.DataFrame, prefix: str, what: str, baseline: str = "clahe") -> dict[str, dict]:
+    """``<prefix>_time_over_clahe_<method>`` (summed time per pair over SIFT on CLAHE gray's, same
+    run) and ``<prefix>_seconds_<method>`` (median seconds per pair)."""
+    t = timing_table(table, baseline)
+    figs = {}
+    n = table["pair"].nunique()
+    for m, row in t.iterrows():
+        figs[f"{prefix}_seconds_{m}"] = figure(float(row["median s per pair"]), "s",
+                                               note=f"median time per pair, {n} pairs, {what}")
+        if f"time x {baseline}" in t:
+            figs[f"{prefix}_time_over_clahe_{m}"] = figure(float(row[f"time x {baseline}"]), "x",
+                                                           note=f"time per pair over SIFT on CLAHE gray, "
+                                                                f"same run, {n} pairs, {what}")
+    return figs
+
+
+def modern_paragraph(figs: dict[str, dict], ablation_prefix: str = "ef"):
+    """The thesis's question asked of the modern matcher, rendered from ``figs``: each verdict
+    word follows its bootstrap interval ("more" / "fewer" only when the interval excludes 1)."""
+    from visnav.experiments._report import paragraph
+
+    if "table2_modern_matcher" not in figs:
+        return paragraph("No modern matcher ran here, so Table 2 was not asked of one.", figs)
+    words = {"matcher": str(figs["table2_modern_matcher"]["value"])}
+    for key in ("invariant_over_gray", "union_over_clahe"):
+        words[key] = _verdict(figs[f"table2_modern_{key}_lo95"]["value"], figs[f"table2_modern_{key}_hi95"]["value"])
+    text = ("Asked of `{matcher}` on {table2_modern_pairs} held-out pairs: on the robust invariant image alone it "
+            "finds {table2_modern_invariant_over_gray}x the correct matches it finds on gray (bootstrap 95 % "
+            "interval {table2_modern_invariant_over_gray_lo95} to {table2_modern_invariant_over_gray_hi95}: "
+            "**{invariant_over_gray}**), at precision {table2_modern_precision_invariant} against "
+            "{table2_modern_precision_gray}; adding the invariant image's matches to CLAHE gray's gives "
+            "{table2_modern_union_over_clahe}x CLAHE gray's correct matches (interval "
+            "{table2_modern_union_over_clahe_lo95} to {table2_modern_union_over_clahe_hi95}: **{union_over_clahe}**), "
+            "at precision {table2_modern_precision_clahe+invariant} against {table2_modern_precision_clahe}.")
+    return paragraph(text, figs, **words)
+
+
 def matcher_summary(table: pd.DataFrame, baseline: str = "clahe") -> pd.DataFrame:
     """The issue-style summary per method: correct, precision, x ``baseline`` correct, time x ``baseline``."""
     g = pooled(table).set_index("space")
@@ -1537,11 +1612,37 @@ def choice_paragraph(choice: Choice) -> str:
     return text
 
 
+#: The methods ``python -m visnav.experiments.features heldout`` scores (those installed).
+HELDOUT_METHODS = ("clahe", "clahe_rootsift", "clahe+invariant", "teblid", "beblid", "teblid@clahe+invariant",
+                   "xfeat", "xfeat_star", "xfeat_lighterglue", "xfeat_lighterglue@clahe+invariant",
+                   "aliked_lightglue", "disk_lightglue")
+
+
+def heldout_summary(workers: int = 2, methods: Sequence[str] = HELDOUT_METHODS) -> dict[str, pd.DataFrame]:
+    """:func:`matcher_summary` (with the homography accuracy on the EF scenes) of every installed
+    method of ``methods`` and of ``best`` on the held-out EF scenes and webcam-like scenes."""
+    spaces = list(dict.fromkeys(available_spaces([*methods, features.resolve_method("best")])))
+    out = {}
+    for name, pairs in (("EF scenes", ef_pairs()), ("webcam-like", webcam_pairs(TEST_SEEDS))):
+        t = results_table(evaluate_pairs(pairs, spaces=spaces, regions=("full",), workers=workers))
+        summary = matcher_summary(t)
+        if name == "EF scenes":
+            summary = summary.join(homography_accuracy(t).drop(columns="pairs"))
+        summary.insert(0, "pairs", t["pair"].nunique())
+        out[name] = summary
+    return out
+
+
 if __name__ == "__main__":  # pragma: no cover - the re-derivation command
     import sys
 
+    if sys.argv[1:] == ["heldout"]:
+        for name, summary in heldout_summary().items():
+            print(f"{name} (best = {features.resolve_method('best')}):")
+            print(summary.to_string())
+        sys.exit(0)
     if sys.argv[1:] != ["choose"]:
-        sys.exit("usage: python -m visnav.experiments.features choose")
+        sys.exit("usage: python -m visnav.experiments.features choose|heldout")
     ch = choose(workers=2)
     print(ch.chroma_table.to_string(index=False))
     print(choice_table(ch).to_string())
