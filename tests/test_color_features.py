@@ -96,12 +96,17 @@ def test_to_space_new_spaces_and_the_error_names_them():
         F.to_space(rgb, "hsv")
 
 
-@pytest.mark.parametrize("method", list(F.METHODS) + ["best"])
+@pytest.mark.parametrize("method", [m for m in F.METHODS if F.split_method(m)[0] not in F.LEARNED] + ["best"])
 def test_every_method_matches_a_shifted_frame_correctly(method):
+    # The learned matchers are tested on a known homography in test_features.py.
+    if F.method_unavailable(F.resolve_method(method)):
+        pytest.skip(F.method_unavailable(F.resolve_method(method)))
     a = _rgb((160, 200), seed=3)
     b = np.dstack([shifted(a[..., k], 6, 3) for k in range(3)])
+    if F.split_method(F.resolve_method(method))[0] in F.LEARNED:
+        pytest.skip("a learned best: tested in test_features.py")
     k1, k2 = F.extract(a, method), F.extract(b, method)
-    assert len(k1) > 20 and k1.descriptors.shape[1] in (128, 256, 384)
+    assert len(k1) > 20 and k1.descriptors.shape[1] in (32, 64, 128, 256, 384)
     m = F.match(k1, k2)
     ok = F.match_correctness(m, np.array([[1, 0, 6], [0, 1, 3], [0, 0, 1.0]]), tol_px=2.0)
     assert len(m) > 10 and ok.mean() > 0.9

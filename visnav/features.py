@@ -1141,12 +1141,12 @@ def _match_options(kp1: Keypoints, kp2: Keypoints, ratio: float, expected: Expec
         if not isinstance(kp, Keypoints):
             raise ValueError(f"{name} must be a Keypoints, got {type(kp).__name__}")
     if len(kp1) and len(kp2):
-        if kp1.descriptors.shape[1] != kp2.descriptors.shape[1]:
-            raise ValueError(f"kp1 and kp2 descriptors must have the same length, got "
-                             f"{kp1.descriptors.shape[1]} and {kp2.descriptors.shape[1]}")
         if (kp1.descriptors.dtype == np.uint8) != (kp2.descriptors.dtype == np.uint8):
             raise ValueError(f"kp1 and kp2 descriptors must both be binary (uint8) or both real, got "
                              f"{kp1.descriptors.dtype} and {kp2.descriptors.dtype}")
+        if kp1.descriptors.shape[1] != kp2.descriptors.shape[1]:
+            raise ValueError(f"kp1 and kp2 descriptors must have the same length, got "
+                             f"{kp1.descriptors.shape[1]} and {kp2.descriptors.shape[1]}")
         duplicate_px = check_positive(duplicate_px, "duplicate_px", allow_zero=True)
     return ratio, window, max_distance, chunk, duplicate_px
 

@@ -746,6 +746,7 @@ def _evaluate_pair(p: Pair, *, spaces: tuple[str, ...], regions: tuple[str, ...]
             m1, m2 = (p.mask1, p.mask2) if region == "path" else (None, None)
             expected = p.homography if window is not None else None
             notes = [p.meta.get("note", "")] if p.meta.get("note") else []
+            _warm_up(space)
             start = time.perf_counter()
             found = features.match_images(p.rgb1, p.rgb2, space, mask1=m1, mask2=m2, ratio=ratio,
                                           expected=expected, window=window, theta_deg=theta_deg,
@@ -760,6 +761,18 @@ def _evaluate_pair(p: Pair, *, spaces: tuple[str, ...], regions: tuple[str, ...]
             results.append(PairResult(p.name, space, region, k1, k2, m, c, rep, "; ".join(notes), seconds,
                                       _corner_error(m, p)))
     return results
+
+
+_WARM: set[str] = set()
+
+
+def _warm_up(space: str) -> None:
+    """Run a learned matcher once on a small frame, so that no pair's time holds its model loading."""
+    base = features.split_method(space)[0]
+    if base in features.LEARNED and base not in _WARM:
+        frame = np.random.default_rng(0).integers(0, 256, (96, 128, 3), dtype=np.uint8)
+        features.match_images(frame, frame, base)
+        _WARM.add(base)
 
 
 def _without_descriptors(kp: features.Keypoints) -> features.Keypoints:
@@ -1075,8 +1088,8 @@ def plot_matches(pair: Pair, results: Sequence[PairResult], region: str = "path"
     by = {(r.space, r.region): r for r in results if r.pair == pair.name}
     w = pair.rgb1.shape[1] + pair.rgb2.shape[1]
     h = max(pair.rgb1.shape[0], pair.rgb2.shape[0])
-    height = 8.0 * h / w
-    fig, axes = panel_grid(1 + len(spaces), 1, (8, height + 0.4))
+    height = 6.5 * h / w
+    fig, axes = panel_grid(1 + len(spaces), 1, (6.5, height + 0.4))
     _draw_pair(axes[0], pair.rgb1, pair.rgb2, None, f"{pair.name}: originals")
     if region == "path" and pair.mask1 is not None:
         for k, m in ((0, pair.mask1), (1, pair.mask2)):
