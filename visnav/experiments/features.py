@@ -1631,12 +1631,17 @@ HELDOUT_METHODS = ("clahe", "clahe_rootsift", "clahe+invariant", "teblid", "bebl
                    "aliked_lightglue", "disk_lightglue")
 
 
-def heldout_summary(workers: int = 2, methods: Sequence[str] = HELDOUT_METHODS) -> dict[str, pd.DataFrame]:
+def heldout_summary(workers: int = 2, methods: Sequence[str] = HELDOUT_METHODS,
+                    sets: Sequence[str] = ("ef", "webcam")) -> dict[str, pd.DataFrame]:
     """:func:`matcher_summary` (with the homography accuracy on the EF scenes) of every installed
     method of ``methods`` and of ``best`` on the held-out EF scenes and webcam-like scenes."""
     spaces = list(dict.fromkeys(available_spaces([*methods, features.resolve_method("best")])))
     out = {}
-    for name, pairs in (("EF scenes", ef_pairs()), ("webcam-like", webcam_pairs(TEST_SEEDS))):
+    loaders = {"ef": ("EF scenes", ef_pairs), "webcam": ("webcam-like", lambda: webcam_pairs(TEST_SEEDS))}
+    for key in sets:
+        if key not in loaders:
+            raise ValueError(f"sets must be among {', '.join(loaders)}, got {key!r}")
+    for name, pairs in ((loaders[k][0], loaders[k][1]()) for k in sets):
         t = results_table(evaluate_pairs(pairs, spaces=spaces, regions=("full",), workers=workers))
         summary = matcher_summary(t)
         if name == "EF scenes":
@@ -1649,13 +1654,13 @@ def heldout_summary(workers: int = 2, methods: Sequence[str] = HELDOUT_METHODS) 
 if __name__ == "__main__":  # pragma: no cover - the re-derivation command
     import sys
 
-    if sys.argv[1:] == ["heldout"]:
-        for name, summary in heldout_summary().items():
+    if sys.argv[1:2] == ["heldout"]:
+        for name, summary in heldout_summary(sets=sys.argv[2:] or ("ef", "webcam")).items():
             print(f"{name} (best = {features.resolve_method('best')}):")
             print(summary.to_string())
         sys.exit(0)
     if sys.argv[1:] != ["choose"]:
-        sys.exit("usage: python -m visnav.experiments.features choose|heldout")
+        sys.exit("usage: python -m visnav.experiments.features choose | heldout [ef] [webcam]")
     ch = choose(workers=2)
     print(ch.chroma_table.to_string(index=False))
     print(choice_table(ch).to_string())
