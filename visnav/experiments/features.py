@@ -1460,8 +1460,8 @@ def ablation_table(table: pd.DataFrame, matchers: Sequence[str], *, n_boot: int 
         for key, num, den in (("invariant / gray", names["invariant"], names["gray"]),
                               ("union / clahe", names["clahe+invariant"], names["clahe"])):
             r, lo, hi, n_pairs = bootstrap_ratio(table, num, den, n_boot=n_boot, rng=rng)
-            row.update({key: round(r, 3), f"{key} lo95": round(lo, 3), f"{key} hi95": round(hi, 3),
-                        f"{key} verdict": _verdict(lo, hi)})
+            lo, hi = round(lo, 3), round(hi, 3)  # the verdict reads the interval as printed
+            row.update({key: round(r, 3), f"{key} lo95": lo, f"{key} hi95": hi, f"{key} verdict": _verdict(lo, hi)})
         row["pairs"] = n_pairs
         rows.append(row)
     return pd.DataFrame(rows).set_index("matcher") if rows else pd.DataFrame()
