@@ -1079,8 +1079,10 @@ def shown_image(rgb: np.ndarray, method: str, theta_deg: float = color.THESIS_TH
 
 def plot_matches(pair: Pair, results: Sequence[PairResult], region: str = "path",
                  label: str = "Fig 10", spaces: Sequence[str] = ("gray", "invariant"),
-                 theta_deg: float = color.THESIS_THETA_DEG, max_hole_px: int = 64):
-    """Thesis Figs 10-11: originals (top), then one row of drawn matches per space.
+                 theta_deg: float = color.THESIS_THETA_DEG, max_hole_px: int = 64, originals: bool = True,
+                 width_in: float = 5.5):
+    """Thesis Figs 10-11: originals (top, unless ``originals=False``), then one row of drawn
+    matches per space, ``width_in`` inches wide.
 
     Lines join matched keypoints: green when the true homography agrees, red when not.
     With ``region="path"`` the path masks are outlined in cyan on the originals.
@@ -1088,13 +1090,15 @@ def plot_matches(pair: Pair, results: Sequence[PairResult], region: str = "path"
     by = {(r.space, r.region): r for r in results if r.pair == pair.name}
     w = pair.rgb1.shape[1] + pair.rgb2.shape[1]
     h = max(pair.rgb1.shape[0], pair.rgb2.shape[0])
-    height = 6.5 * h / w
-    fig, axes = panel_grid(1 + len(spaces), 1, (6.5, height + 0.4))
-    _draw_pair(axes[0], pair.rgb1, pair.rgb2, None, f"{pair.name}: originals")
-    if region == "path" and pair.mask1 is not None:
-        for k, m in ((0, pair.mask1), (1, pair.mask2)):
-            outline(axes[0], features.fill_small_holes(m, max_hole_px), "cyan", x_offset=k * pair.rgb1.shape[1])
-    for ax, space in zip(axes[1:], spaces):
+    height = width_in * h / w
+    fig, axes = panel_grid(int(originals) + len(spaces), 1, (width_in, height + 0.4))
+    axes = list(np.atleast_1d(axes))
+    if originals:
+        _draw_pair(axes[0], pair.rgb1, pair.rgb2, None, f"{pair.name}: originals")
+        if region == "path" and pair.mask1 is not None:
+            for k, m in ((0, pair.mask1), (1, pair.mask2)):
+                outline(axes[0], features.fill_small_holes(m, max_hole_px), "cyan", x_offset=k * pair.rgb1.shape[1])
+    for ax, space in zip(axes[int(originals):], spaces):
         a, b = (shown_image(x, space, theta_deg) for x in (pair.rgb1, pair.rgb2))
         _draw_pair(ax, a, b, by.get((space, region)), f"{SPACE_LABELS.get(space, space)}, {region}")
     fig.suptitle(f"{label}: matches (green correct, red wrong; at most {DRAWN_LINES} lines of each drawn)",
