@@ -730,8 +730,12 @@ def evaluate_pairs(
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    # Forked workers inherit the pairs; each returns its pair's results in order.
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+    # Forked workers inherit the pairs; each returns its pair's results in order. A worker
+    # runs one pair at a time, so a learned matcher's torch gets one thread there (its
+    # default, a thread per core in every worker, oversubscribes the cores).
+    learned = any(features.split_method(sp)[0] in features.LEARNED for sp in spaces)
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                             initializer=_one_torch_thread if learned else None) as pool:
         chunks = list(pool.map(functools.partial(_evaluate_pair, **kw), pairs))
     return [r for chunk in chunks for r in chunk]
 
@@ -761,6 +765,13 @@ def _evaluate_pair(p: Pair, *, spaces: tuple[str, ...], regions: tuple[str, ...]
             results.append(PairResult(p.name, space, region, k1, k2, m, c, rep, "; ".join(notes), seconds,
                                       _corner_error(m, p)))
     return results
+
+
+def _one_torch_thread() -> None:
+    """A pool worker's initializer: torch on one thread (in that worker process only)."""
+    import torch
+
+    torch.set_num_threads(1)
 
 
 _WARM: set[str] = set()
