@@ -855,11 +855,13 @@ METHODS: dict[str, str] = {
                        "each matched within its own image",
 }
 
-#: What ``--space best`` means: the method the project recommends for matching across
-#: lighting, chosen on the training split (synthetic static-camera worlds, see
-#: :mod:`visnav.experiments.features`; re-derive with ``python -m
-#: visnav.experiments.features choose``).
-BEST_METHOD = "clahe+invariant"
+#: What ``--space best`` means with the learned extra installed: the method the project
+#: recommends for matching across lighting, chosen on the training split (synthetic
+#: static-camera worlds, see :mod:`visnav.experiments.features`) among every method by the
+#: most correct matches at pooled precision >= 0.85 within 5x the time per pair of SIFT on
+#: CLAHE gray; re-derive with ``python -m visnav.experiments.features choose``. XFeat* (more
+#: correct matches there) took just over the time budget.
+BEST_METHOD = "xfeat"
 
 
 def resolve_method(method: str) -> str:
@@ -1498,8 +1500,9 @@ for _name in ("teblid", *LEARNED):
 del _name
 
 #: ``best`` when the learned extra is not installed: the classical method chosen on the
-#: training split (``python -m visnav.experiments.features choose``).
-BEST_CLASSICAL = BEST_METHOD
+#: training split by the same rule at pooled precision >= 0.95 (``python -m
+#: visnav.experiments.features choose``).
+BEST_CLASSICAL = "clahe_rootsift"
 
 #: Classical methods named in :data:`METHODS` and what they are built from.
 _CLASSICAL_ALIASES = {"gray": ("sift", "gray"), "clahe": ("sift", "clahe"),
