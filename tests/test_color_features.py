@@ -96,12 +96,17 @@ def test_to_space_new_spaces_and_the_error_names_them():
         F.to_space(rgb, "hsv")
 
 
-@pytest.mark.parametrize("method", list(F.METHODS) + ["best"])
+@pytest.mark.parametrize("method", [m for m in F.METHODS if F.split_method(m)[0] not in F.LEARNED] + ["best"])
 def test_every_method_matches_a_shifted_frame_correctly(method):
+    # The learned matchers are tested on a known homography in test_features.py.
+    if F.method_unavailable(F.resolve_method(method)):
+        pytest.skip(F.method_unavailable(F.resolve_method(method)))
     a = _rgb((160, 200), seed=3)
     b = np.dstack([shifted(a[..., k], 6, 3) for k in range(3)])
+    if F.split_method(F.resolve_method(method))[0] in F.LEARNED:
+        pytest.skip("a learned best: tested in test_features.py")
     k1, k2 = F.extract(a, method), F.extract(b, method)
-    assert len(k1) > 20 and k1.descriptors.shape[1] in (128, 256, 384)
+    assert len(k1) > 20 and k1.descriptors.shape[1] in (32, 64, 128, 256, 384)
     m = F.match(k1, k2)
     ok = F.match_correctness(m, np.array([[1, 0, 6], [0, 1, 3], [0, 0, 1.0]]), tol_px=2.0)
     assert len(m) > 10 and ok.mean() > 0.9
@@ -131,7 +136,7 @@ def test_extract_refuses_unknown_methods_and_method_owned_keywords():
         F.extract(_rgb(), "hsv")
     with pytest.raises(ValueError, match="set by the method"):
         F.extract(_rgb(), "gray", descriptor="rootsift")
-    assert F.resolve_method("best") == F.BEST_METHOD
+    assert F.resolve_method("best") == F.best_method()[0]
 
 
 def test_cli_space_best_works_at_full_size_in_input_pixels(tmp_path, capsys):
@@ -144,11 +149,11 @@ def test_cli_space_best_works_at_full_size_in_input_pixels(tmp_path, capsys):
     save_png(tmp_path / "b.png", b)
     assert main(["match", str(tmp_path / "a.png"), str(tmp_path / "b.png"), "--space", "best", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["keypoints"][0] == len(F.extract(a, "best"))
+    assert out["keypoints"][0] == len(F.match_images(a, b, "best").kp1)
     dx = np.median([m["x2"] - m["x1"] for m in out["matches"]])
     assert dx == pytest.approx(10, abs=0.5)
     assert main(["match", str(tmp_path / "a.png"), str(tmp_path / "b.png"), "--space", "best"]) == 0
-    assert f"best ({F.BEST_METHOD}) SIFT at full size" in capsys.readouterr().out
+    assert f"best ({F.resolve_method('best')}) at full size" in capsys.readouterr().out
 
 
 def test_webcam_pairs_and_the_choice_rules():
@@ -186,10 +191,11 @@ def test_table2_paragraph_numbers_and_verdict_come_from_the_figures():
     from visnav.experiments import features as E
     from visnav.experiments import figure
 
-    best = F.BEST_METHOD
+    best = F.resolve_method("best")
 
     def figs(best_correct, precision):
         f = {"webcam_correct_clahe": figure(1000, "matches"), "webcam_precision_clahe": figure(0.9, "fraction"),
+             "table2_target_ratio": figure(1.1, "x"), "table2_min_precision": figure(0.8, "fraction"),
              f"webcam_correct_{best}": figure(best_correct, "matches"),
              f"webcam_precision_{best}": figure(precision, "fraction"),
              "webcam_best_over_clahe": figure(best_correct / 1000, "x")}
@@ -211,7 +217,7 @@ def test_headline_precisions_carry_a_wilson_interval_into_table2_and_the_prose()
     from visnav.experiments import features as E
     from visnav.metrics import wilson_interval
 
-    best = F.BEST_METHOD
+    best = F.resolve_method("best")
     t = pd.DataFrame({"region": "full", "pair": ["p1", "p2"] * 2, "space": [best, best, "clahe", "clahe"],
                       "correct": [60, 20, 40, 17], "matches": [70, 30, 45, 24]})
     figs = E.method_figures(t, "webcam")
