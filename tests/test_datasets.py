@@ -437,7 +437,7 @@ def test_experiment_key_figures(sets):
     table = exp.summary_table(sets)
     assert list(table.index) == ALL
     assert table.loc["kitti_odometry", "samples"] == 51 and table.loc["diplodoc", "files"] == 7
-    assert 30 < table["size_mb"].sum() < 50
+    assert 50 < table["size_mb"].sum() < 80  # the sets load() names, ef_scenes (20 MB) among them
     figs = exp.key_figures(sets, table)
     assert figs["diplodoc_polygon_vs_raster_iou"]["value"] > 0.95
     assert abs(figs["kitti_odometry_path_length"]["value"] - 59.85) < 0.05
