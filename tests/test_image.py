@@ -119,3 +119,19 @@ def test_list_images_sorted(tmp_path, rgb):
     assert [p.name for p in image.list_images(tmp_path)] == ["a.jpg", "b.png"]
     with pytest.raises(FileNotFoundError):
         image.list_images(tmp_path / "missing")
+
+
+@pytest.mark.parametrize("orientation", range(1, 9))
+def test_exif_orientation_is_applied_as_pillow_applies_it(tmp_path, orientation):
+    from PIL import Image, ImageOps
+
+    rgb = np.random.default_rng(orientation).integers(0, 256, (12, 20, 3), dtype=np.uint8)
+    im = Image.fromarray(rgb)
+    exif = im.getexif()
+    exif[0x0112] = orientation
+    path = tmp_path / f"o{orientation}.png"  # PNG: lossless, so pixels compare exactly
+    im.save(path, exif=exif)
+    with Image.open(path) as back:
+        want = np.asarray(ImageOps.exif_transpose(back).convert("RGB"))
+    got = image.load_rgb(path)
+    assert got.shape == want.shape and np.array_equal(got, want)

@@ -53,8 +53,8 @@ MAX_IMAGE_PIXELS = 8192 * 8192
 _STDERR_LOCK = threading.Lock()
 
 
-def _header_shape(p: Path) -> tuple[int, int, str] | None:
-    """(rows, cols, Pillow mode) from the file's header without decoding it; None if unknown."""
+def _header_shape(p: Path) -> tuple[int, int, str, int] | None:
+    """(rows, cols, Pillow mode, EXIF orientation) from the file's header without decoding it; None if unknown."""
     from PIL import Image
 
     try:
@@ -63,6 +63,7 @@ def _header_shape(p: Path) -> tuple[int, int, str] | None:
             with Image.open(p) as im:
                 cols, rows = im.size
                 mode = im.mode
+                orientation = int(im.getexif().get(0x0112, 1) or 1)
     except Image.DecompressionBombError as exc:
         found = re.search(r"\((\d+) pixels\)", str(exc))
         n = f"{int(found.group(1)):,} pixels" if found else "too many pixels"
@@ -70,7 +71,25 @@ def _header_shape(p: Path) -> tuple[int, int, str] | None:
                              f"{MAX_IMAGE_PIXELS:,} pixels") from None
     except Exception:  # noqa: BLE001 - not a format Pillow knows: OpenCV decides below
         return None
-    return rows, cols, mode
+    return rows, cols, mode, orientation
+
+
+def _orient(img: np.ndarray, orientation: int) -> np.ndarray:
+    """``img`` (rows, cols[, channels]) turned upright by its EXIF orientation tag (1-8).
+
+    The same turns as Pillow's ``ImageOps.exif_transpose``; 1 or an unknown value leaves
+    the image as stored.
+    """
+    turn = {
+        2: lambda a: a[:, ::-1],
+        3: lambda a: a[::-1, ::-1],
+        4: lambda a: a[::-1],
+        5: lambda a: np.swapaxes(a, 0, 1),
+        6: lambda a: np.rot90(a, -1),
+        7: lambda a: np.swapaxes(a, 0, 1)[::-1, ::-1],
+        8: lambda a: np.rot90(a, 1),
+    }.get(orientation)
+    return img if turn is None else np.ascontiguousarray(turn(img))
 
 
 def _decode_quietly(data: np.ndarray, flags: int) -> tuple[np.ndarray | None, str]:
@@ -126,6 +145,8 @@ def _read_raw(path: str | os.PathLike) -> np.ndarray:
     img = _decode(np.fromfile(str(p), dtype=np.uint8), f"image file {p}")
     if header is not None and header[2] in _GRAY_MODES and img.ndim == 3 and img.shape[2] == 4:
         img = img[:, :, 0]  # gray + alpha: the three colour channels are equal copies
+    if header is not None and header[3] != 1:
+        img = _orient(img, header[3])  # a photo taken with the camera turned: upright, as shown
     return img
 
 
