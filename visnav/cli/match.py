@@ -196,10 +196,11 @@ def run(args) -> int:
     import numpy as np
 
     from visnav import features
-    from visnav._io import check_input
+    from visnav._io import check_input, check_outputs
 
     check_input(args.image1, "IMAGE1")
     check_input(args.image2, "IMAGE2")
+    check_outputs({"--draw": args.draw}, {"IMAGE1": args.image1, "IMAGE2": args.image2})
     if not 0 < args.ratio <= 1:
         raise ValueError(f"--ratio must be in (0, 1], got {args.ratio}")
     if args.window is not None and not args.window > 0:
@@ -218,13 +219,13 @@ def run(args) -> int:
         from visnav.cli import CommandError
 
         raise CommandError(f"--space {args.space}: {why}")
-    if note and name != features.BEST_METHOD:
-        print(f"visnav match: note: {note}", file=sys.stderr)
     work1, mask1, sx1, sy1 = _prepare(args.image1, args, name)
     work2, mask2, sx2, sy2 = _prepare(args.image2, args, name)
     found = features.match_images(work1, work2, name, mask1=mask1, mask2=mask2, ratio=args.ratio,
                                   mutual=args.mutual, window=args.window, theta_deg=args.theta)
     kp1, kp2, m = found.kp1, found.kp2, found.matches
+    if note and name != features.BEST_METHOD:  # said once the inputs have been read: an error stays one line
+        print(f"visnav match: note: {note}", file=sys.stderr)
     for path, kp in ((args.image1, kp1), (args.image2, kp2)):
         if len(kp) == 0:
             where = " on the detected path" if args.mask_path else ""
